@@ -1,0 +1,44 @@
+# lfdpipe: every target bootstraps the virtual environment it needs.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+export MPLBACKEND := Agg
+# One BLAS thread is as fast as two for our sizes and much faster on a busy machine.
+export OMP_NUM_THREADS := 1
+export OPENBLAS_NUM_THREADS := 1
+
+.PHONY: setup test pipeline bench lint datasets clean
+
+setup: $(STAMP)
+
+# Reinstall only when pyproject.toml changed.
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+pipeline: $(STAMP)
+	$(BIN)/lfd ingest configs/tunnel.toml
+	$(BIN)/lfd ingest configs/skim.toml
+	@echo "pipeline outputs: runs/tunnel and runs/skim"
+
+bench: $(STAMP)
+	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
+
+lint: $(STAMP)
+	$(BIN)/ruff check lfdpipe tests
+	$(BIN)/ruff format --check lfdpipe tests
+	$(BIN)/mypy
+
+# Regenerate the sample datasets byte-for-byte from configs and seeds.
+datasets: $(STAMP)
+	$(BIN)/lfd synth configs/tunnel.toml
+	$(BIN)/lfd synth configs/skim.toml
+
+clean:
+	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

@@ -1,0 +1,5 @@
+"""Entry point for ``python -m lfdpipe``."""
+
+from lfdpipe.cli import main
+
+main()

@@ -1,0 +1,1 @@
+"""Readers and writers of raw logs, tables and artefacts."""

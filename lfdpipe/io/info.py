@@ -1,0 +1,162 @@
+"""What a log holds: topics, types, counts, rates and time span (``lfd inspect``).
+
+Counts and spans come from one sequential pass over the messages (the MCAP summary has
+no per-topic time span, and a truncated file has no summary at all), so a file cut by
+a crashing recorder is reported up to its break.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.mcapstream import McapStream
+
+__all__ = ["TopicInfo", "LogInfo", "info_from_mcap", "info_from_path"]
+
+
+@dataclass
+class TopicInfo:
+    """One topic of a log."""
+
+    topic: str
+    msgtype: str
+    encoding: str
+    count: int = 0
+    start_ns: int = 0
+    end_ns: int = 0
+
+    @property
+    def rate_hz(self) -> float:
+        """Mean message rate over the topic's own span (0 for fewer than 2 messages)."""
+        span = (self.end_ns - self.start_ns) / 1e9
+        return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
+
+
+@dataclass
+class LogInfo:
+    """A log's summary, as ``ros2 bag info`` would print it."""
+
+    path: str
+    format: str
+    profile: str
+    library: str
+    topics: list[TopicInfo] = field(default_factory=list)
+    truncated: bool = False
+    error: str = ""
+
+    @property
+    def messages(self) -> int:
+        """Total message count."""
+        return sum(t.count for t in self.topics)
+
+    @property
+    def start_ns(self) -> int:
+        """Log time of the first message (0 when empty)."""
+        starts = [t.start_ns for t in self.topics if t.count]
+        return min(starts) if starts else 0
+
+    @property
+    def end_ns(self) -> int:
+        """Log time of the last message (0 when empty)."""
+        ends = [t.end_ns for t in self.topics if t.count]
+        return max(ends) if ends else 0
+
+    @property
+    def duration_s(self) -> float:
+        """Span from the first to the last message in seconds."""
+        return (self.end_ns - self.start_ns) / 1e9
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (for ``--json``)."""
+        return {
+            "path": self.path,
+            "format": self.format,
+            "profile": self.profile,
+            "library": self.library,
+            "truncated": self.truncated,
+            "error": self.error,
+            "messages": self.messages,
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": round(self.duration_s, 6),
+            "topics": [
+                {
+                    "topic": t.topic,
+                    "type": t.msgtype,
+                    "encoding": t.encoding,
+                    "count": t.count,
+                    "rate_hz": round(t.rate_hz, 4),
+                    "start_ns": t.start_ns,
+                    "end_ns": t.end_ns,
+                }
+                for t in self.topics
+            ],
+        }
+
+
+def info_from_mcap(path: Path) -> LogInfo:
+    """Summarise an MCAP file.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.mcap`` file.
+
+    Returns
+    -------
+    LogInfo
+        Topics, types, counts and time span; ``truncated`` is set when the file ends
+        before its footer (a recorder that crashed): the counts are then those of the
+        messages recovered before the break.
+
+    Raises
+    ------
+    InputError
+        When the file does not start with the MCAP magic or cannot be read at all.
+    """
+    stream = McapStream(path)
+    topics: dict[int, TopicInfo] = {}
+    for channel, message in stream.messages():
+        t = topics.get(channel.id)
+        if t is None:
+            sch = stream.schema_of(channel)
+            t = topics[channel.id] = TopicInfo(
+                channel.topic, sch.name if sch else "", channel.message_encoding
+            )
+            t.start_ns = t.end_ns = message.log_time
+        t.start_ns = min(t.start_ns, message.log_time)
+        t.end_ns = max(t.end_ns, message.log_time)
+        t.count += 1
+    for cid, channel in stream.channels.items():
+        if cid not in topics:
+            sch = stream.schema_of(channel)
+            topics[cid] = TopicInfo(
+                channel.topic, sch.name if sch else "", channel.message_encoding
+            )
+    return LogInfo(
+        path=str(path),
+        format="mcap",
+        profile=stream.profile,
+        library=stream.library,
+        topics=sorted(topics.values(), key=lambda t: t.topic),
+        truncated=stream.truncated,
+        error=stream.error,
+    )
+
+
+def info_from_path(path: Path) -> LogInfo:
+    """Summarise any log lfdpipe reads (dispatching on what the path is).
+
+    Raises
+    ------
+    InputError
+        When the path does not exist or is not a log of a supported format.
+    """
+    if not path.exists():
+        raise InputError(f"{path}: no such file or folder")
+    if path.is_file():
+        return info_from_mcap(path)
+    raise InputError(f"{path}: not a log file (expected an .mcap file)")

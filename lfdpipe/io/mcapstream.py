@@ -1,0 +1,102 @@
+"""Sequential MCAP reading that survives truncation and reports where a file broke.
+
+One pass, in file order, with chunk CRCs checked. A recorder that crashed leaves a file
+without footer or with a cut chunk: every message before the break is still yielded,
+and :attr:`McapStream.error` says what stopped the read.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+
+from lfdpipe.errors import InputError
+
+__all__ = ["MCAP_MAGIC", "McapStream", "check_mcap_magic"]
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+# What the mcap library raises on a cut or corrupted stream (CRC errors are ValueError).
+_BREAK_ERRORS = (McapError, struct.error, zlib.error, EOFError, ValueError, RuntimeError, KeyError)
+
+
+def check_mcap_magic(path: Path) -> None:
+    """Raise InputError unless ``path`` starts with the MCAP magic bytes."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise InputError(f"{path}: cannot open ({exc.strerror})") from None
+    if head != MCAP_MAGIC:
+        what = "empty file" if not head else "not an MCAP file"
+        raise InputError(f"{path}: {what} (expected the MCAP magic bytes)")
+
+
+class McapStream:
+    """Iterate the messages of one MCAP file in file order.
+
+    Attributes
+    ----------
+    schemas, channels : dict
+        Records seen so far, keyed by id (channels with no message are kept too).
+    profile, library : str
+        From the header.
+    error : str
+        Empty when the file was read to its footer; otherwise why reading stopped.
+    """
+
+    def __init__(self, path: Path) -> None:
+        check_mcap_magic(path)
+        self.path = path
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.profile = ""
+        self.library = ""
+        self.error = ""
+        self.bytes_read = 0
+
+    @property
+    def truncated(self) -> bool:
+        """Whether the read stopped before the footer."""
+        return bool(self.error)
+
+    def messages(self) -> Iterator[tuple[Channel, Message]]:
+        """Yield ``(channel, message)`` for every message up to the end or the break."""
+        with self.path.open("rb") as f:
+            yield from self._records(f)
+
+    def _records(self, f: BinaryIO) -> Iterator[tuple[Channel, Message]]:
+        reader = StreamReader(f, validate_crcs=True)
+        saw_footer = False
+        try:
+            for record in reader.records:
+                kind = type(record).__name__
+                if isinstance(record, Message):
+                    channel = self.channels.get(record.channel_id)
+                    if channel is not None:
+                        yield channel, record
+                elif isinstance(record, Channel):
+                    self.channels[record.id] = record
+                elif isinstance(record, Schema):
+                    self.schemas[record.id] = record
+                elif kind == "Header":
+                    self.profile = getattr(record, "profile", "")
+                    self.library = getattr(record, "library", "")
+                elif kind == "Footer":
+                    saw_footer = True
+        except _BREAK_ERRORS as exc:
+            self.error = f"stream breaks at byte {f.tell()} ({type(exc).__name__}: {exc})"
+        self.bytes_read = f.tell()
+        if not saw_footer and not self.error:
+            self.error = "file ends before the MCAP footer"
+
+    def schema_of(self, channel: Channel) -> Schema | None:
+        """Return the schema record of ``channel`` (None for schemaless channels)."""
+        return self.schemas.get(channel.schema_id)

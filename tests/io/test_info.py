@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.errors import InputError
+from lfdpipe.io.info import info_from_mcap
+
+
+def write_mcap(path: Path, n_fast: int = 101, n_slow: int = 11, chunk: int = 1 << 20) -> None:
+    """A JSON-encoded MCAP: /fast at 100 Hz and /slow at 10 Hz over 1 s."""
+    with path.open("wb") as f:
+        w = Writer(f, chunk_size=chunk)
+        w.start(profile="", library="test")
+        sid = w.register_schema("Num", "jsonschema", b'{"type":"object"}')
+        fast = w.register_channel("/fast", "json", sid)
+        slow = w.register_channel("/slow", "json", sid)
+        w.register_channel("/silent", "json", sid)
+        t0 = 1_700_000_000_000_000_000
+        for i in range(n_fast):
+            t = t0 + i * 10_000_000
+            w.add_message(fast, log_time=t, publish_time=t, data=json.dumps({"v": i}).encode())
+        for i in range(n_slow):
+            t = t0 + i * 100_000_000
+            w.add_message(slow, log_time=t, publish_time=t, data=b'{"v":0}')
+        w.finish()
+
+
+def test_info_counts_rates(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    write_mcap(p)
+    info = info_from_mcap(p)
+    by = {t.topic: t for t in info.topics}
+    assert by["/fast"].count == 101 and by["/slow"].count == 11 and by["/silent"].count == 0
+    assert by["/fast"].rate_hz == pytest.approx(100.0)
+    assert by["/slow"].rate_hz == pytest.approx(10.0)
+    assert info.duration_s == pytest.approx(1.0)
+    assert info.messages == 112
+    assert not info.truncated
+
+
+def test_info_truncated(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    write_mcap(p, n_fast=5000, chunk=4096)
+    data = p.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    info = info_from_mcap(cut)
+    assert info.truncated
+    assert 1000 < info.messages < 5011
+
+
+def test_not_mcap(tmp_path: Path) -> None:
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"PK\x03\x04garbage")
+    with pytest.raises(InputError, match=r"x\.mcap: not an MCAP file"):
+        info_from_mcap(p)
+    e = tmp_path / "empty.mcap"
+    e.write_bytes(b"")
+    with pytest.raises(InputError, match="empty file"):
+        info_from_mcap(e)
+
+
+def test_cli_inspect_json(runner: CliRunner, tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    write_mcap(p)
+    res = runner.invoke(app, ["inspect", str(p), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    topics = {t["topic"]: t for t in doc["topics"]}
+    assert topics["/fast"]["count"] == 101
+    assert topics["/slow"]["rate_hz"] == pytest.approx(10.0)
+    res = runner.invoke(app, ["inspect", str(p)])
+    assert res.exit_code == 0
+    assert "/fast" in res.stdout and "100.00" in res.stdout

@@ -1,0 +1,45 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from lfdpipe import __version__
+from lfdpipe.cli import app
+
+
+def test_version(runner: CliRunner) -> None:
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0
+    assert res.stdout.strip() == f"lfd {__version__}"
+
+
+def test_help_lists_commands(runner: CliRunner) -> None:
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0
+    assert "inspect" in res.stdout
+
+
+def test_usage_error_exit_2(runner: CliRunner) -> None:
+    res = runner.invoke(app, ["inspect"])
+    assert res.exit_code == 2
+    res = runner.invoke(app, ["no-such-command"])
+    assert res.exit_code == 2
+
+
+def test_lfd_error_is_one_line_exit_1(runner: CliRunner, tmp_path: Path) -> None:
+    bad = tmp_path / "notes.txt"
+    bad.write_text("hello")
+    res = runner.invoke(app, ["inspect", str(bad)])
+    assert res.exit_code == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith("lfd: error: ")
+    assert "notes.txt" in lines[0] and "not an MCAP file" in lines[0]
+    assert "Traceback" not in res.output
+
+
+def test_missing_file(runner: CliRunner, tmp_path: Path) -> None:
+    res = runner.invoke(app, ["inspect", str(tmp_path / "gone.mcap")])
+    assert res.exit_code == 1
+    assert "no such file" in res.stderr

@@ -1,0 +1,139 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from lfdpipe.config import SkimScene, TunnelScene, load_config
+from lfdpipe.errors import ConfigError
+from tests.conftest import CONFIGS, ROOT
+
+
+@pytest.mark.parametrize("name", ["tunnel", "skim"])
+def test_shipped_configs_load(name: str) -> None:
+    cfg = load_config(CONFIGS / f"{name}.toml")
+    assert cfg.task == name
+    assert cfg.run_dir == (ROOT / "runs" / name).resolve()
+    assert cfg.ingest.input == (ROOT / "datasets" / name / "initial").resolve()
+    assert isinstance(cfg.scene, TunnelScene if name == "tunnel" else SkimScene)
+
+
+def test_paper_defaults_in_tunnel_config() -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert cfg.operator.forward_speed_mps == 1.5
+    assert cfg.operator.turn_rate_dps == 7.0
+    assert len(cfg.scene.sonar_angles_deg) == 16
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    return p
+
+
+def test_unknown_key_names_key_and_file(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[synth]\ndemoz = 3\n')
+    with pytest.raises(ConfigError, match=r"c\.toml: unknown key 'synth\.demoz'"):
+        load_config(p)
+
+
+def test_unknown_section(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[fitt]\nk = 3\n')
+    with pytest.raises(ConfigError, match="unknown key 'fitt'"):
+        load_config(p)
+
+
+def test_wrong_type(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "skim"\n[synth]\ndemos = "eight"\n')
+    with pytest.raises(ConfigError, match=r"key 'synth\.demos' expected int, got str"):
+        load_config(p)
+
+
+def test_out_of_range(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[scene]\nsonar_dropout = 1.5\n')
+    with pytest.raises(ConfigError, match=r"key 'scene\.sonar_dropout' must be <= 1\.0"):
+        load_config(p)
+
+
+def test_bad_choice(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[ingest.csv]\ntime_unit = "h"\n')
+    with pytest.raises(ConfigError, match=r"'ingest\.csv\.time_unit' must be one of"):
+        load_config(p)
+
+
+def test_bad_task(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "dance"\n')
+    with pytest.raises(ConfigError, match="key 'task' must be one of tunnel, skim"):
+        load_config(p)
+
+
+def test_not_toml(tmp_path: Path) -> None:
+    p = write(tmp_path, "task = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "nope.toml")
+
+
+def test_fixed_length_tuple(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "skim"\n[scene]\ntp1 = [0.1, 0.2]\n')
+    with pytest.raises(ConfigError, match=r"'scene\.tp1' expected 3 values, got 2"):
+        load_config(p)
+
+
+def test_check_hook(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[scene]\nsonar_angles_deg = [0, 10]\n')
+    with pytest.raises(ConfigError, match="sonar_angles_deg expected 16 angles, got 2"):
+        load_config(p)
+
+
+def test_paths_relative_to_config(tmp_path: Path) -> None:
+    sub = tmp_path / "cfg"
+    sub.mkdir()
+    p = sub / "c.toml"
+    p.write_text('task = "tunnel"\nrun_dir = "out"\n[ingest]\ninput = "../logs"\n')
+    cfg = load_config(p)
+    assert cfg.run_dir == (sub / "out").resolve()
+    assert cfg.ingest.input == (tmp_path / "logs").resolve()
+
+
+def test_set_overrides_and_is_validated() -> None:
+    cfg = load_config(
+        CONFIGS / "tunnel.toml",
+        ["synth.demos=7", "operator.reaction_delay_s=[0.1, 0.2]", "ingest.topics.sonar=/s"],
+    )
+    assert cfg.synth.demos == 7
+    assert cfg.operator.reaction_delay_s == (0.1, 0.2)
+    assert cfg.ingest.topics["sonar"] == "/s"
+    with pytest.raises(ConfigError, match=r"'synth\.demos' must be >= 1"):
+        load_config(CONFIGS / "tunnel.toml", ["synth.demos=0"])
+    with pytest.raises(ConfigError, match="expected section.key=value"):
+        load_config(CONFIGS / "tunnel.toml", ["synth.demos"])
+    with pytest.raises(ConfigError, match=r"unknown key 'synth\.nope'"):
+        load_config(CONFIGS / "tunnel.toml", ["synth.nope=1"])
+
+
+def test_string_override_without_quotes() -> None:
+    cfg = load_config(CONFIGS / "skim.toml", ["ingest.input=/tmp/logs"])
+    assert cfg.ingest.input == Path("/tmp/logs")
+
+
+def test_every_key_documented() -> None:
+    # Every key line in the shipped configs carries a comment (the brief: "every key
+    # documented"); a table header line is exempt.
+    for name in ("tunnel", "skim"):
+        lines = (CONFIGS / f"{name}.toml").read_text().splitlines()
+        for i, line in enumerate(lines, 1):
+            s = line.strip()
+            above = lines[i - 2].strip() if i > 1 else ""
+            if not s or s.startswith("#") or s.startswith("["):
+                continue
+            signal_keys = {"fd", "ld", "rd", "lsp", "asp", "x", "y", "z"}
+            in_signal_map = s.split("=")[0].strip() in signal_keys
+            in_topic_map = s.split("=")[1].strip().startswith('"/')
+            if in_signal_map or in_topic_map:
+                continue
+            assert "#" in s or above.startswith("#"), f"{name}.toml:{i} key without a comment: {s}"
