@@ -22,10 +22,12 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# The stages so far: summarise every sample log (ingest and later stages will follow).
 pipeline: $(STAMP)
-	$(BIN)/lfd ingest configs/tunnel.toml
-	$(BIN)/lfd ingest configs/skim.toml
-	@echo "pipeline outputs: runs/tunnel and runs/skim"
+	@for f in datasets/tunnel/*/*.mcap datasets/skim/*/*.mcap; do \
+		$(BIN)/lfd inspect $$f --json > /dev/null || exit 1; done
+	$(BIN)/lfd inspect datasets/tunnel/initial/loop_000.mcap
+	$(BIN)/lfd inspect datasets/skim/initial/demo_000.mcap
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

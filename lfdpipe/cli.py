@@ -125,6 +125,82 @@ def inspect(
     out.print(table)
 
 
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override a config key: section.key=value (repeatable)."),
+]
+
+
+def resolve_config(arg: str) -> Path:
+    """Map a task name (``tunnel``, ``skim``) to ``configs/<task>.toml``; else a path."""
+    from lfdpipe.config import TASKS
+
+    if arg in TASKS and not Path(arg).exists():
+        return Path("configs") / f"{arg}.toml"
+    return Path(arg)
+
+
+@app.command()
+@handle_errors
+def synth(
+    config: Annotated[
+        str, typer.Argument(help="Config file, or a task name: tunnel | skim.", show_default=False)
+    ],
+    demos: Annotated[
+        int | None, typer.Option(min=1, help="Demonstrations in the initial batch.")
+    ] = None,
+    update_demos: Annotated[
+        int | None, typer.Option(min=0, help="Demonstrations in the update batch.")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(min=0, help="Seed of the first demonstration.")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder (default from config).")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="Parallel simulations.")] = 2,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Record simulated teleoperation demonstrations as ROS 2 MCAP logs."""
+    from rich.progress import Progress
+
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.synth import plan_jobs
+    from lfdpipe.stages.synth import synth as run_synth
+
+    overrides = list(set_ or [])
+    if demos is not None:
+        overrides.append(f"synth.demos={demos}")
+    if update_demos is not None:
+        overrides.append(f"synth.update_demos={update_demos}")
+    if seed is not None:
+        overrides.append(f"synth.seed={seed}")
+    cfg = load_config(resolve_config(config), overrides)
+    dest = out if out is not None else cfg.synth.out
+    n = len(plan_jobs(cfg, dest))
+    with Progress(console=stderr, transient=True) as progress:
+        bar = progress.add_task(f"synth {cfg.task}", total=n)
+        results = run_synth(cfg, dest, workers, on_done=lambda r: progress.advance(bar))
+    summary = [
+        {
+            "file": str(r.job.path),
+            "batch": r.job.batch,
+            "seed": r.job.seed,
+            "duration_s": r.duration_s,
+            "messages": r.messages,
+            "collisions": r.collisions,
+            "size_bytes": r.size_bytes,
+            "sha256": r.sha256,
+            **r.detail,
+        }
+        for r in results
+    ]
+    if as_json:
+        print_json({"task": cfg.task, "out": str(dest), "demonstrations": summary})
+    else:
+        total = sum(r.size_bytes for r in results)
+        stderr.print(f"wrote {len(results)} demonstrations ({total / 1e6:.2f} MB) to {dest}")
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -73,6 +73,15 @@ class TunnelScene:
         90.0, 50.0, 30.0, 10.0, -10.0, -30.0, -50.0, -90.0,
         -90.0, -130.0, -150.0, -170.0, 170.0, 150.0, 130.0, 90.0,
     )  # fmt: skip
+    sonar_x_m: tuple[float, ...] = (
+        0.069, 0.114, 0.148, 0.166, 0.166, 0.148, 0.114, 0.069,
+        -0.157, -0.203, -0.237, -0.255, -0.255, -0.237, -0.203, -0.157,
+    )  # fmt: skip
+    sonar_y_m: tuple[float, ...] = (
+        0.136, 0.119, 0.078, 0.027, -0.027, -0.078, -0.119, -0.136,
+        -0.136, -0.119, -0.078, -0.027, 0.027, 0.078, 0.119, 0.136,
+    )  # fmt: skip
+    sonar_beam_deg: float = field(default=15.0, metadata={"ge": 0.0, "le": 60.0})
     sonar_max_range_m: float = field(default=5.0, metadata=POS)
     sonar_min_range_m: float = field(default=0.1, metadata=NONNEG)
     sonar_noise_m: float = field(default=0.01, metadata=NONNEG)
@@ -82,11 +91,11 @@ class TunnelScene:
     pose_rate_hz: float = field(default=10.0, metadata=POS)
 
     def check(self) -> None:
-        """Raise ValueError when the sonar ring is not 16 angles in [-180, 180]."""
-        if len(self.sonar_angles_deg) != 16:
-            raise ValueError(
-                f"sonar_angles_deg expected 16 angles, got {len(self.sonar_angles_deg)}"
-            )
+        """Raise ValueError unless the sonar ring is 16 transducers with angles in [-180, 180]."""
+        for name in ("sonar_angles_deg", "sonar_x_m", "sonar_y_m"):
+            n = len(getattr(self, name))
+            if n != 16:
+                raise ValueError(f"{name} expected 16 values (one per transducer), got {n}")
         if any(abs(a) > 180.0 for a in self.sonar_angles_deg):
             raise ValueError("sonar_angles_deg must lie in [-180, 180]")
 
@@ -130,7 +139,8 @@ class SkimScene:
     strip_size: tuple[float, float, float] = field(default=(0.01, 0.40, 0.45), metadata=POS)
     tp1: tuple[float, float, float] = (0.55, -0.22, 0.22)
     tp2: tuple[float, float, float] = (0.55, 0.22, 0.22)
-    tp3: tuple[float, float, float] = (0.10, 0.55, 0.40)
+    tp3: tuple[float, float, float] = (0.22, 0.56, 0.40)
+    tp3_yaw_deg: float = field(default=-90.0, metadata={"ge": -180.0, "le": 180.0})
     frame_jitter_m: tuple[float, float, float] = field(default=(0.04, 0.03, 0.0), metadata=NONNEG)
     bucket_jitter_m: tuple[float, float, float] = field(default=(0.06, 0.06, 0.03), metadata=NONNEG)
     frame_yaw_jitter_deg: float = field(default=8.0, metadata=NONNEG)
@@ -142,12 +152,12 @@ class SkimScene:
     ball_damping: float = field(default=0.9, metadata=PROB)
     tool_size: tuple[float, float, float] = field(default=(0.10, 0.09, 0.004), metadata=POS)
     tool_lip_m: float = field(default=0.025, metadata=POS)
-    time_step_s: float = field(default=1.0 / 240.0, metadata={"gt": 0.0, "le": 0.05})
+    time_step_s: float = field(default=0.005, metadata={"gt": 0.0, "le": 0.05})
     solver_iterations: int = field(default=30, metadata={"ge": 1, "le": 500})
     ik_iterations: int = field(default=100, metadata={"ge": 1})
     ik_threshold: float = field(default=1e-5, metadata=POS)
     pose_rate_hz: float = field(default=100.0, metadata=POS)
-    joint_rate_hz: float = field(default=50.0, metadata=POS)
+    joint_rate_hz: float = field(default=25.0, metadata=POS)
 
 
 @dataclass(frozen=True)
@@ -162,7 +172,7 @@ class SkimOperator:
     overshoot: float = field(default=0.06, metadata={"ge": 0.0, "le": 0.5})
     pause_s: tuple[float, float] = field(default=(0.4, 1.2), metadata=NONNEG)
     lift_height_m: float = field(default=0.12, metadata=POS)
-    dump_tilt_deg: float = field(default=80.0, metadata={"ge": 0.0, "le": 150.0})
+    dump_tilt_deg: float = field(default=55.0, metadata={"ge": 0.0, "le": 150.0})
     stamp_jitter_s: float = field(default=0.0005, metadata=NONNEG)
 
 

@@ -86,7 +86,7 @@ def test_fixed_length_tuple(tmp_path: Path) -> None:
 
 def test_check_hook(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "tunnel"\n[scene]\nsonar_angles_deg = [0, 10]\n')
-    with pytest.raises(ConfigError, match="sonar_angles_deg expected 16 angles, got 2"):
+    with pytest.raises(ConfigError, match="sonar_angles_deg expected 16 values"):
         load_config(p)
 
 

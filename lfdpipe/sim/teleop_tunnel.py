@@ -1,0 +1,333 @@
+"""A simulated human teleoperating the P3-DX around the tunnel route, logged as ROSARIA.
+
+The route is the paper's Fig. 5: (1) forward, (2) turn left 90 deg at the junction,
+(3) forward, (4) stop before the muck pile for a while, (5) U-turn (right, 180 deg),
+(6) forward, (7) turn right 90 deg, (8) forward, (9) U-turn at the start.
+
+Operator model (parameters in ``[operator]``):
+
+- Keyboard-style commands at ``cmd_rate_hz``: forward at ``forward_speed_mps`` with 0
+  deg/s, turns at ``turn_rate_dps`` with 0 m/s (the paper's values), scaled per
+  demonstration by a factor ~ U(1 -/+ ``speed_jitter``).
+- Cues are judged from the true pose (the operator watches the robot's video): the
+  junction centre, the gap to the muck pile or start wall (``stop_distance_m``). The
+  operator anticipates the robot's braking distance, then acts after a reaction delay
+  ~ U(``reaction_delay_s``); a turn is released with a heading error ~ N(0,
+  ``turn_error_deg``), corrected later while driving.
+- Lane keeping while driving forward: small steering corrections (at most
+  ``steer_rate_dps``) towards the drift's centre line whenever the offset exceeds
+  ``steer_deadband_m`` or the heading is off by more than 2 deg.
+- The robot follows commands with acceleration limits (1.5 m/s^2, 60 deg/s^2); wheel
+  slip ~ N(0, ``wheel_slip``) per command makes the odometry drift from the true pose.
+- Sonar with noise and dropouts (see :mod:`lfdpipe.sim.tunnel`); header stamps with
+  jitter ~ N(0, ``stamp_jitter_s``); log time 1-4 ms after the stamp (transport).
+
+Topics: ``/RosAria/sonar`` (sensor_msgs/msg/PointCloud), ``/RosAria/pose``
+(nav_msgs/msg/Odometry), ``/RosAria/cmd_vel`` (geometry_msgs/msg/Twist), ``/tf``
+(odom -> base_link), and ``/teleop/annotation`` (std_msgs/msg/String, JSON: the action
+being performed and the true pose), the ground truth kept for scoring only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfdpipe.config import TunnelOperator, TunnelScene
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
+
+__all__ = ["ROUTE", "ACTION_NAMES", "TunnelDemoStats", "record_tunnel_demo", "EPOCH_NS"]
+
+#: (action index, action name, drift for forward / signed turn angle in deg)
+ROUTE: tuple[tuple[int, str, str | float], ...] = (
+    (1, "forward", "main_out"),
+    (2, "turn_left", 90.0),
+    (3, "forward", "branch_out"),
+    (4, "stop", 0.0),
+    (5, "u_turn", -180.0),
+    (6, "forward", "branch_in"),
+    (7, "turn_right", -90.0),
+    (8, "forward", "main_in"),
+    (9, "u_turn", -180.0),
+)
+ACTION_NAMES = ("forward", "turn_left", "stop", "turn_right", "u_turn")
+
+#: Log time of the first demonstration: 2026-01-01T00:00:00Z.
+EPOCH_NS = 1_767_225_600_000_000_000
+
+_DT = 0.01  # kinematic integration step (s)
+_ACC = 1.5  # m/s^2
+_ANG_ACC = math.radians(60.0)  # rad/s^2
+
+
+@dataclass
+class TunnelDemoStats:
+    """What one recorded demonstration contains (for tests and the dataset README)."""
+
+    duration_s: float = 0.0
+    messages: dict[str, int] = field(default_factory=dict)
+    actions: list[int] = field(default_factory=list)
+    min_clearance_m: float = math.inf
+    collisions: int = 0
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _quat_xyzw(yaw: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _stamp(t_ns: int) -> dict[str, int]:
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+def _approach(v: float, target: float, rate: float) -> float:
+    step = rate * _DT
+    return v + max(-step, min(step, target - v))
+
+
+class _Operator:
+    """The human at the keyboard: a state machine over the route's nine actions."""
+
+    def __init__(self, scene: TunnelScene, op: TunnelOperator, rng: np.random.Generator) -> None:
+        self.scene, self.op, self.rng = scene, op, rng
+        self.speed_factor = 1.0 + rng.uniform(-op.speed_jitter, op.speed_jitter)
+        self.v = op.forward_speed_mps * self.speed_factor
+        self.w = math.radians(op.turn_rate_dps) * self.speed_factor
+        self.stop_gap = rng.uniform(*op.stop_distance_m)
+        self.phase = 0
+        self.phase_start_t = 0.0
+        self.phase_start_yaw = 0.0
+        self.switch_at: float | None = None
+        self.done_at: float | None = None
+        self.turn_release = 0.0
+        self.lsp = 0.0
+        self.asp = 0.0
+
+    @property
+    def action(self) -> tuple[int, str]:
+        idx, name, _ = ROUTE[min(self.phase, len(ROUTE) - 1)]
+        return idx, name
+
+    def _delay(self) -> float:
+        return float(self.rng.uniform(*self.op.reaction_delay_s))
+
+    def _cue(self, t: float, x: float, y: float, yaw: float) -> bool:
+        """Whether the operator perceives that the current action should end."""
+        sc = self.scene
+        _, kind, arg = ROUTE[self.phase]
+        half_len = sc.robot_size_m[0] / 2
+        brake = self.v**2 / (2 * _ACC) + self.v * float(np.mean(self.op.reaction_delay_s))
+        if kind == "forward":
+            drift = str(arg)
+            if drift == "main_out":
+                return x >= sc.main_length_m - brake + self._aim_error
+            if drift == "branch_out":
+                return sc.branch_length_m - (y + half_len) <= self.stop_gap + brake
+            if drift == "branch_in":
+                return y <= brake + self._aim_error
+            return x - half_len <= self.stop_gap + brake
+        if kind == "stop":
+            return t - self.phase_start_t >= self._stop_for
+        # ``yaw`` is unwrapped here, so a U-turn's 180 deg is measured without wrapping
+        turned = abs(yaw - self.phase_start_yaw)
+        return turned >= math.radians(abs(float(arg))) - self.turn_release
+
+    def _enter(self, t: float, yaw: float) -> None:
+        self.phase_start_t = t
+        self.phase_start_yaw = yaw
+        self._aim_error = float(self.rng.normal(0.0, 0.2))
+        self._stop_for = float(self.rng.uniform(*self.op.stop_duration_s))
+        # release the key early by the angle the robot turns during the reaction delay,
+        # with the operator's heading error on top
+        err = math.radians(float(self.rng.normal(0.0, self.op.turn_error_deg)))
+        self.turn_release = self.w * float(np.mean(self.op.reaction_delay_s)) + err
+
+    def start(self, t: float, yaw: float) -> None:
+        self._enter(t, yaw)
+
+    def command(self, t: float, x: float, y: float, yaw: float) -> tuple[float, float]:
+        """Return (lsp, asp) in m/s and rad/s for this command tick."""
+        if self.done_at is not None:
+            return 0.0, 0.0
+        if self.switch_at is None and self._cue(t, x, y, yaw):
+            # ``yaw`` is the unwrapped heading
+            self.switch_at = t + self._delay()
+        if self.switch_at is not None and t >= self.switch_at:
+            self.switch_at = None
+            self.phase += 1
+            if self.phase >= len(ROUTE):
+                self.done_at = t
+                self.phase = len(ROUTE) - 1
+                return 0.0, 0.0
+            self._enter(t, yaw)
+        _, kind, arg = ROUTE[self.phase]
+        if kind == "forward":
+            return self.v, self._steer(str(arg), x, y, yaw)
+        if kind == "stop":
+            return 0.0, 0.0
+        return 0.0, math.copysign(self.w, float(arg))
+
+    def _steer(self, drift: str, x: float, y: float, yaw: float) -> float:
+        h = heading_of_drift(drift)
+        cx, cy = (0.0, 0.0) if drift.startswith("main") else (self.scene.main_length_m, 0.0)
+        e = (x - cx) * -math.sin(h) + (y - cy) * math.cos(h)
+        psi = _wrap(yaw - h)  # yaw may be unwrapped
+        desired = -math.atan2(e, 3.0)
+        err = desired - psi
+        if abs(e) < self.op.steer_deadband_m and abs(psi) < math.radians(2.0):
+            return 0.0
+        lim = math.radians(self.op.steer_rate_dps)
+        return max(-lim, min(lim, self.op.steer_gain * err))
+
+
+def record_tunnel_demo(
+    scene: TunnelScene,
+    op: TunnelOperator,
+    seed: int,
+    path: Path,
+    loop_index: int = 0,
+    max_duration_s: float = 600.0,
+) -> TunnelDemoStats:
+    """Drive one loop of the route and write it to ``path`` as a ROS 2 MCAP log.
+
+    Parameters
+    ----------
+    scene, op : TunnelScene, TunnelOperator
+        Scene and operator parameters.
+    seed : int
+        Seeds every random choice of this demonstration.
+    path : Path
+        Output ``.mcap`` file.
+    loop_index : int
+        Recorded in the annotation.
+    max_duration_s : float
+        Safety cap on the simulated time.
+
+    Returns
+    -------
+    TunnelDemoStats
+    """
+    rng = np.random.default_rng(seed)
+    stats = TunnelDemoStats()
+    t0_ns = EPOCH_NS + seed * 3_600_000_000_000
+    with bullet_client() as cid, Ros2McapWriter(path) as out:
+        world = TunnelWorld(cid, scene)
+        x, y, yaw = world.start_pose
+        yaw += math.radians(float(rng.normal(0.0, op.start_heading_error_deg)))
+        ox, oy, oyaw = x, y, yaw  # odometry estimate
+        oper = _Operator(scene, op, rng)
+        yaw_total = yaw  # unwrapped heading, for the operator's sense of "turned enough"
+        oper.start(0.0, yaw_total)
+        v = w = 0.0
+        lsp = asp = 0.0
+        slip_v = slip_w = 1.0
+        cmd_every = round(1.0 / (op.cmd_rate_hz * _DT))
+        sonar_every = round(1.0 / (scene.sonar_rate_hz * _DT))
+        pose_every = round(1.0 / (scene.pose_rate_hz * _DT))
+        sonar_phase = sonar_every // 2
+        last_action = -1
+        step = 0
+        counts: dict[str, int] = {}
+
+        def emit(topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
+            stamp = t0_ns + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
+            log_ns = stamp + int(rng.uniform(1e6, 4e6))
+            if "header" in msg:
+                msg["header"]["stamp"] = _stamp(stamp)
+            for tf in msg.get("transforms", ()):
+                tf["header"]["stamp"] = _stamp(stamp)
+            out.write(topic, typename, msg, log_ns)
+            counts[topic] = counts.get(topic, 0) + 1
+
+        while True:
+            t = step * _DT
+            if step % cmd_every == 0:
+                lsp, asp = oper.command(t, x, y, yaw_total)
+                slip_v = 1.0 + float(rng.normal(0.0, op.wheel_slip))
+                slip_w = 1.0 + float(rng.normal(0.0, op.wheel_slip))
+                if oper.done_at is None or t - oper.done_at < 0.5:
+                    emit(
+                        "/RosAria/cmd_vel",
+                        "geometry_msgs/msg/Twist",
+                        {"linear": {"x": lsp}, "angular": {"z": asp}},
+                        t,
+                    )
+                idx, name = oper.action
+                if idx != last_action or step % (cmd_every * 5) == 0:
+                    if idx != last_action:
+                        stats.actions.append(idx)
+                    last_action = idx
+                    note = {
+                        "action": name,
+                        "action_index": idx,
+                        "loop": loop_index,
+                        "x": round(x, 4),
+                        "y": round(y, 4),
+                        "yaw": round(yaw, 5),
+                    }
+                    emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
+            if oper.done_at is not None and t - oper.done_at >= 0.5:
+                break
+            if t > max_duration_s:
+                break
+            # the robot: acceleration-limited tracking of the command, slip on the true pose
+            v = _approach(v, lsp, _ACC)
+            w = _approach(w, asp, _ANG_ACC)
+            x += v * slip_v * math.cos(yaw) * _DT
+            y += v * slip_v * math.sin(yaw) * _DT
+            yaw_total += w * slip_w * _DT
+            yaw = _wrap(yaw_total)
+            ox += v * math.cos(oyaw) * _DT
+            oy += v * math.sin(oyaw) * _DT
+            oyaw = _wrap(oyaw + w * _DT)
+            if step % sonar_every == sonar_phase:
+                scan = world.sonar(x, y, yaw, rng)
+                points = [
+                    {"x": float(a), "y": float(b), "z": 0.0}
+                    for a, b in zip(scan.x_m, scan.y_m, strict=True)
+                ]
+                emit(
+                    "/RosAria/sonar",
+                    "sensor_msgs/msg/PointCloud",
+                    {"header": {"frame_id": "base_link"}, "points": points},
+                    t,
+                )
+                clear = world.clearance(x, y, yaw)
+                stats.min_clearance_m = min(stats.min_clearance_m, clear)
+                stats.collisions += int(clear <= 0.0)
+            if step % pose_every == 0:
+                pose = {"position": {"x": ox, "y": oy}, "orientation": _quat_xyzw(oyaw)}
+                emit(
+                    "/RosAria/pose",
+                    "nav_msgs/msg/Odometry",
+                    {
+                        "header": {"frame_id": "odom"},
+                        "child_frame_id": "base_link",
+                        "pose": {"pose": pose},
+                        "twist": {"twist": {"linear": {"x": v}, "angular": {"z": w}}},
+                    },
+                    t,
+                )
+                tf = {
+                    "header": {"frame_id": "odom"},
+                    "child_frame_id": "base_link",
+                    "transform": {
+                        "translation": {"x": ox, "y": oy},
+                        "rotation": _quat_xyzw(oyaw),
+                    },
+                }
+                emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
+            step += 1
+        stats.duration_s = step * _DT
+        stats.messages = counts
+    return stats

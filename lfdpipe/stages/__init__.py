@@ -1,0 +1,1 @@
+"""Pipeline stages: each a pure transform plus a thin shell that reads, validates, writes."""
