@@ -22,12 +22,12 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# The stages so far: summarise every sample log (ingest and later stages will follow).
+# Every stage that exists so far, on the sample datasets (later stages will follow).
 pipeline: $(STAMP)
-	@for f in datasets/tunnel/*/*.mcap datasets/skim/*/*.mcap; do \
-		$(BIN)/lfd inspect $$f --json > /dev/null || exit 1; done
-	$(BIN)/lfd inspect datasets/tunnel/initial/loop_000.mcap
+	$(BIN)/lfd ingest configs/tunnel.toml
+	$(BIN)/lfd ingest configs/skim.toml
 	$(BIN)/lfd inspect datasets/skim/initial/demo_000.mcap
+	@echo "ingested tables: runs/tunnel/01_ingest and runs/skim/01_ingest"
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -201,6 +201,68 @@ def synth(
         stderr.print(f"wrote {len(results)} demonstrations ({total / 1e6:.2f} MB) to {dest}")
 
 
+RunDirOpt = Annotated[
+    Path | None, typer.Option("--run-dir", help="Output root (default: the config's run_dir).")
+]
+
+
+@app.command()
+@handle_errors
+def ingest(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    input_path: Annotated[
+        Path | None, typer.Option("--input", help="Log file or folder (default from config).")
+    ] = None,
+    run_dir: RunDirOpt = None,
+    force: Annotated[bool, typer.Option("--force", help="Rerun even if up to date.")] = False,
+    keep_going: Annotated[
+        bool, typer.Option("--keep-going", help="Skip bad files, exit 3 listing them.")
+    ] = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Ingest raw logs (ROS 2 MCAP) into validated Parquet tables under 01_ingest/."""
+    from rich.progress import Progress
+
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.ingest import find_logs
+    from lfdpipe.stages.ingest import ingest as run_ingest
+
+    cfg = load_config(config, list(set_ or []))
+    src = input_path or cfg.ingest.input
+    n = len(find_logs(src))
+    with Progress(console=stderr, transient=True) as progress:
+        bar = progress.add_task("ingest", total=n)
+        res = run_ingest(
+            cfg,
+            run_dir or cfg.run_dir,
+            src,
+            force=force,
+            keep_going=keep_going,
+            on_file=lambda p: progress.advance(bar),
+        )
+    for w in res.warnings:
+        stderr.print(f"lfd: warning: {w}", soft_wrap=True, markup=False)
+    if as_json:
+        print_json(
+            {
+                "stage": "ingest",
+                "out": str(res.out),
+                "up_to_date": res.up_to_date,
+                "episodes": res.episodes,
+                "skipped": res.skipped,
+                "warnings": res.warnings,
+            }
+        )
+    else:
+        state = "up to date" if res.up_to_date else f"{len(res.episodes)} episodes"
+        stderr.print(f"ingest: {state} -> {res.out}", markup=False)
+    if res.skipped:
+        for s in res.skipped:
+            stderr.print(f"lfd: skipped: {s}", soft_wrap=True, markup=False)
+        raise typer.Exit(EXIT_PARTIAL)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

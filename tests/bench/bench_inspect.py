@@ -1,9 +1,10 @@
 """Benchmark: `lfd inspect` against its floor, the bare mcap reader on the same file.
 
 Writes a ROS 2 log (200 000 PoseStamped by default) with the project's writer, then
-times, in the same run, (a) mcap's SeekingReader.iter_messages(log_time_order=False) touching every message
-(the floor: no Python reader can beat its per-message loop) and (b) info_from_mcap,
-which also validates chunk CRCs and survives truncation. Prints the ratio; target <= 1.5.
+times, in the same run, (a) mcap's SeekingReader.iter_messages(log_time_order=False)
+touching every message (the floor: no Python reader beats its per-message loop) and
+(b) info_from_mcap, which also validates chunk CRCs and survives truncation. Prints
+the ratio; target <= 1.5.
 """
 
 from __future__ import annotations

@@ -1,0 +1,175 @@
+"""Flattening decoded messages into columns, one registered flattener per message type.
+
+Every row starts with ``t_ns`` (log time), ``t_header_ns`` (header stamp, or the log
+time when the message has no header) and ``frame_id``; the message's fields follow,
+flattened with dots (``pose.position.x``). Quaternions leave as wxyz columns
+(``orientation.w`` first) - lfdpipe's convention, ROS sends xyzw.
+
+Sonar (``sensor_msgs/msg/PointCloud`` from ROSARIA) becomes one row per transducer and
+scan: ROSARIA skips a transducer without an echo, so point k is not transducer k;
+points are matched to transducers by geometry - the transducer whose axis the point
+lies on, within ``tolerance`` - and a transducer with no point gets ``range_m = NaN``
+and ``valid = False``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["SonarGeometry", "Columns", "Flattener", "FLATTENERS", "flattener_for"]
+
+
+@dataclass(frozen=True)
+class SonarGeometry:
+    """Transducer positions (m, robot frame) and headings (rad), ARIA order."""
+
+    x: tuple[float, ...]
+    y: tuple[float, ...]
+    angle: tuple[float, ...]
+    tolerance_rad: float
+
+
+@dataclass
+class Columns:
+    """Column buffers of one signal of one episode."""
+
+    data: dict[str, list[Any]] = field(default_factory=dict)
+    rows: int = 0
+
+    def add(self, row: dict[str, Any]) -> None:
+        """Append one row; a column first seen late is back-filled with None."""
+        for k, v in row.items():
+            col = self.data.get(k)
+            if col is None:
+                col = self.data[k] = [None] * self.rows
+            col.append(v)
+        self.rows += 1
+        for col in self.data.values():
+            if len(col) < self.rows:
+                col.append(None)
+
+
+def _stamp_ns(msg: Any, log_ns: int) -> tuple[int, str]:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return log_ns, ""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec), str(header.frame_id)
+
+
+def _base(msg: Any, log_ns: int) -> dict[str, Any]:
+    t_h, frame = _stamp_ns(msg, log_ns)
+    return {"t_ns": log_ns, "t_header_ns": t_h, "frame_id": frame}
+
+
+def _xyz(prefix: str, v: Any) -> dict[str, float]:
+    return {f"{prefix}.x": float(v.x), f"{prefix}.y": float(v.y), f"{prefix}.z": float(v.z)}
+
+
+def _wxyz(prefix: str, q: Any) -> dict[str, float]:
+    return {
+        f"{prefix}.w": float(q.w),
+        f"{prefix}.x": float(q.x),
+        f"{prefix}.y": float(q.y),
+        f"{prefix}.z": float(q.z),
+    }
+
+
+Flattener = Callable[[Any, int, Columns, "SonarGeometry | None"], None]
+
+
+def _pose_stamped(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    row = _base(msg, t)
+    row |= _xyz("pose.position", msg.pose.position) | _wxyz(
+        "pose.orientation", msg.pose.orientation
+    )
+    out.add(row)
+
+
+def _odometry(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    row = _base(msg, t) | {"child_frame_id": str(msg.child_frame_id)}
+    row |= _xyz("pose.position", msg.pose.pose.position)
+    row |= _wxyz("pose.orientation", msg.pose.pose.orientation)
+    row |= _xyz("twist.linear", msg.twist.twist.linear) | _xyz(
+        "twist.angular", msg.twist.twist.angular
+    )
+    out.add(row)
+
+
+def _twist(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    out.add(_base(msg, t) | _xyz("linear", msg.linear) | _xyz("angular", msg.angular))
+
+
+def _tf(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    for tf in msg.transforms:
+        row = _base(tf, t) | {"child_frame_id": str(tf.child_frame_id)}
+        row |= _xyz("translation", tf.transform.translation)
+        row |= _wxyz("rotation", tf.transform.rotation)
+        out.add(row)
+
+
+def _joint_state(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    row = _base(msg, t)
+    pos, vel = list(msg.position), list(msg.velocity)
+    for i, name in enumerate(msg.name):
+        row[f"position.{name}"] = float(pos[i]) if i < len(pos) else math.nan
+        row[f"velocity.{name}"] = float(vel[i]) if i < len(vel) else math.nan
+    out.add(row)
+
+
+def _string(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    out.add(_base(msg, t) | {"data": str(msg.data)})
+
+
+def _point_cloud(msg: Any, t: int, out: Columns, geo: SonarGeometry | None) -> None:
+    base = _base(msg, t)
+    if geo is None:
+        for i, p in enumerate(msg.points):
+            out.add(base | {"point_index": i, "x_m": float(p.x), "y_m": float(p.y)})
+        return
+    sx, sy, sa = np.asarray(geo.x), np.asarray(geo.y), np.asarray(geo.angle)
+    dx, dy = np.cos(sa), np.sin(sa)
+    n = len(sx)
+    rng = np.full(n, np.nan)
+    px = np.full(n, np.nan)
+    py = np.full(n, np.nan)
+    for p in msg.points:
+        ex, ey = float(p.x) - sx, float(p.y) - sy
+        along = ex * dx + ey * dy
+        perp = np.abs(ex * dy - ey * dx)
+        bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
+        k = int(np.argmin(bearing))
+        if bearing[k] <= geo.tolerance_rad and np.isnan(rng[k]):
+            rng[k], px[k], py[k] = along[k], float(p.x), float(p.y)
+    for k in range(n):
+        out.add(
+            base
+            | {
+                "sensor_index": k,
+                "angle_rad": float(sa[k]),
+                "range_m": float(rng[k]),
+                "valid": bool(not np.isnan(rng[k])),
+                "x_m": float(px[k]),
+                "y_m": float(py[k]),
+            }
+        )
+
+
+FLATTENERS: dict[str, Flattener] = {
+    "geometry_msgs/msg/PoseStamped": _pose_stamped,
+    "nav_msgs/msg/Odometry": _odometry,
+    "geometry_msgs/msg/Twist": _twist,
+    "tf2_msgs/msg/TFMessage": _tf,
+    "sensor_msgs/msg/JointState": _joint_state,
+    "std_msgs/msg/String": _string,
+    "sensor_msgs/msg/PointCloud": _point_cloud,
+}
+
+
+def flattener_for(msgtype: str) -> Flattener | None:
+    """Return the flattener registered for a message type, or None."""
+    return FLATTENERS.get(msgtype)

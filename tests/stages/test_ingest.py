@@ -1,0 +1,182 @@
+"""lfd ingest on the sample datasets and on bad input (MCAP, ROS 2 profile)."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.io.info import info_from_mcap
+from lfdpipe.io.signals import Columns, SonarGeometry, flattener_for
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.tunnel import TunnelWorld
+from tests.conftest import CONFIGS, DATASETS
+
+ROWS_PER_MESSAGE = {"sonar": 16, "tf_static": 3}  # a ring of 16; TP1-TP3
+
+
+@pytest.mark.parametrize("task", ["tunnel", "skim"])
+def test_sample_dataset_rows_match_inspect(runner: CliRunner, tmp_path: Path, task: str) -> None:
+    res = runner.invoke(
+        app, ["ingest", str(CONFIGS / f"{task}.toml"), "--run-dir", str(tmp_path), "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    cfg = load_config(CONFIGS / f"{task}.toml")
+    logs = sorted((DATASETS / task / "initial").glob("*.mcap"))
+    assert len(doc["episodes"]) == len(logs)
+    out = tmp_path / "01_ingest"
+    for log in logs:
+        info = {t.topic: t.count for t in info_from_mcap(log).topics}
+        for signal, topic in cfg.ingest.topics.items():
+            table = pd.read_parquet(out / log.stem / f"{signal}.parquet")
+            assert len(table) == info[topic] * ROWS_PER_MESSAGE.get(signal, 1), (log, signal)
+            assert {"t_ns", "t_header_ns", "frame_id"} <= set(table.columns)
+            assert table["t_ns"].is_monotonic_increasing
+    episodes = pd.read_parquet(out / "episodes.parquet")
+    assert list(episodes["episode_index"]) == list(range(len(logs)))
+    manifest = json.loads((out / "_manifest.json").read_text())
+    assert {o["path"] for o in manifest["outputs"]} >= {"episodes.parquet"}
+    # quaternions leave ingest as wxyz
+    if task == "skim":
+        pose = pd.read_parquet(out / "demo_000" / "ee_pose.parquet")
+        q = pose[
+            ["pose.orientation.w", "pose.orientation.x", "pose.orientation.y", "pose.orientation.z"]
+        ]
+        assert np.allclose(np.linalg.norm(q.to_numpy(), axis=1), 1.0, atol=1e-6)
+    # a rerun is a no-op, --force reruns
+    res = runner.invoke(
+        app, ["ingest", str(CONFIGS / f"{task}.toml"), "--run-dir", str(tmp_path), "--json"]
+    )
+    assert json.loads(res.stdout)["up_to_date"] is True
+    res = runner.invoke(
+        app,
+        ["ingest", str(CONFIGS / f"{task}.toml"), "--run-dir", str(tmp_path), "--json", "--force"],
+    )
+    assert json.loads(res.stdout)["up_to_date"] is False
+
+
+def test_sonar_points_matched_to_transducers_by_geometry() -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    sc = cfg.scene
+    geo = SonarGeometry(
+        sc.sonar_x_m,
+        sc.sonar_y_m,
+        tuple(math.radians(a) for a in sc.sonar_angles_deg),
+        math.radians(6),
+    )
+    flat = flattener_for("sensor_msgs/msg/PointCloud")
+    assert flat is not None
+    rng = np.random.default_rng(3)
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, sc)
+        for x, y, yaw in [(5.0, 0.3, 0.1), (19.5, 0.0, 0.8), (20.0, 14.0, 1.57), (3.0, -0.5, 3.1)]:
+            scan = world.sonar(x, y, yaw, rng)
+            header = SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=0), frame_id="base_link")
+            pts = [
+                SimpleNamespace(x=a, y=b, z=0.0) for a, b in zip(scan.x_m, scan.y_m, strict=True)
+            ]
+            cols = Columns()
+            flat(SimpleNamespace(header=header, points=pts), 1_000_000_000, cols, geo)
+            valid = np.array(cols.data["valid"])
+            assert sorted(np.flatnonzero(valid)) == sorted(scan.index.tolist())
+            got = np.array(cols.data["range_m"])[scan.index]
+            assert np.allclose(got, scan.range_m, atol=1e-5)
+            assert np.all(np.isnan(np.array(cols.data["range_m"])[~valid]))
+
+
+def make_input(tmp_path: Path, n: int = 2) -> Path:
+    src = tmp_path / "logs"
+    src.mkdir()
+    for p in sorted((DATASETS / "tunnel" / "initial").glob("*.mcap"))[:n]:
+        shutil.copy(p, src / p.name)
+    return src
+
+
+def test_bad_file_fails_one_line_and_keeps_earlier_outputs(
+    runner: CliRunner, tmp_path: Path
+) -> None:
+    src = make_input(tmp_path)
+    cfg = str(CONFIGS / "tunnel.toml")
+    run = tmp_path / "run"
+    assert (
+        runner.invoke(app, ["ingest", cfg, "--input", str(src), "--run-dir", str(run)]).exit_code
+        == 0
+    )
+    before = (run / "01_ingest" / "_manifest.json").read_text()
+    (src / "zz_broken.mcap").write_bytes(b"this is not a log")
+    res = runner.invoke(app, ["ingest", cfg, "--input", str(src), "--run-dir", str(run)])
+    assert res.exit_code == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "zz_broken.mcap: not an MCAP file" in lines[0]
+    assert (run / "01_ingest" / "_manifest.json").read_text() == before
+    assert not list(run.glob(".01_ingest*"))
+    res = runner.invoke(
+        app, ["ingest", cfg, "--input", str(src), "--run-dir", str(run), "--keep-going", "--json"]
+    )
+    assert res.exit_code == 3
+    doc = json.loads(res.stdout)
+    assert len(doc["episodes"]) == 2 and len(doc["skipped"]) == 1
+    assert "zz_broken.mcap" in res.stderr
+
+
+def test_missing_topic_and_empty_file(runner: CliRunner, tmp_path: Path) -> None:
+    src = make_input(tmp_path, 1)
+    cfg = str(CONFIGS / "tunnel.toml")
+    res = runner.invoke(
+        app,
+        [
+            "ingest",
+            cfg,
+            "--input",
+            str(src),
+            "--run-dir",
+            str(tmp_path / "r"),
+            "--set",
+            "ingest.topics.sonar=/nope",
+        ],
+    )
+    assert res.exit_code == 1
+    assert "missing required signal sonar on /nope" in res.stderr
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    res = runner.invoke(
+        app, ["ingest", cfg, "--input", str(empty), "--run-dir", str(tmp_path / "r")]
+    )
+    assert res.exit_code == 1 and "empty file" in res.stderr
+    assert not (tmp_path / "r" / "01_ingest").exists()
+
+
+def test_truncated_log_recovers_messages_before_the_break(
+    runner: CliRunner, tmp_path: Path
+) -> None:
+    log = sorted((DATASETS / "tunnel" / "initial").glob("*.mcap"))[0]
+    data = log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    res = runner.invoke(
+        app,
+        [
+            "ingest",
+            str(CONFIGS / "tunnel.toml"),
+            "--input",
+            str(cut),
+            "--run-dir",
+            str(tmp_path),
+            "--json",
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "truncated log" in res.stderr and "recovered" in res.stderr
+    sonar = pd.read_parquet(tmp_path / "01_ingest" / "cut" / "sonar.parquet")
+    full = {t.topic: t.count for t in info_from_mcap(log).topics}["/RosAria/sonar"]
+    assert 0.3 * full * 16 < len(sonar) < full * 16
