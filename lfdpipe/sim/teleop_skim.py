@@ -36,10 +36,11 @@ from lfdpipe.config import SkimOperator, SkimScene
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames
+from lfdpipe.sim.teleop_tunnel import EPOCH_NS
+from lfdpipe.sim.teleop_tunnel import stamp_msg as _stamp
 
 __all__ = ["SkimDemoStats", "record_skim_demo", "plan_strokes", "Stroke", "ZINC_DEPTH_M"]
 
-EPOCH_NS = 1_767_225_600_000_000_000
 #: The operator holds the scoop plate this far below the zinc level while raking, so
 #: the floating dross passes over the plate.
 ZINC_DEPTH_M = 0.008
@@ -148,10 +149,6 @@ class _Hand:
 
 def _quat_msg(q_xyzw: tuple[float, float, float, float] | list[float]) -> dict[str, float]:
     return {"x": q_xyzw[0], "y": q_xyzw[1], "z": q_xyzw[2], "w": q_xyzw[3]}
-
-
-def _stamp(t_ns: int) -> dict[str, int]:
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
 
 
 def record_skim_demo(

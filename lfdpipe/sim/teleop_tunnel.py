@@ -43,7 +43,14 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
 
-__all__ = ["ROUTE", "ACTION_NAMES", "TunnelDemoStats", "record_tunnel_demo", "EPOCH_NS"]
+__all__ = [
+    "ROUTE",
+    "ACTION_NAMES",
+    "TunnelDemoStats",
+    "record_tunnel_demo",
+    "EPOCH_NS",
+    "stamp_msg",
+]
 
 #: (action index, action name, drift for forward / signed turn angle in deg)
 ROUTE: tuple[tuple[int, str, str | float], ...] = (
@@ -86,7 +93,8 @@ def _quat_xyzw(yaw: float) -> dict[str, float]:
     return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
 
 
-def _stamp(t_ns: int) -> dict[str, int]:
+def stamp_msg(t_ns: int) -> dict[str, int]:
+    """Build a builtin_interfaces/msg/Time from nanoseconds."""
     return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
 
 
@@ -243,9 +251,9 @@ def record_tunnel_demo(
             stamp = t0_ns + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
             log_ns = stamp + int(rng.uniform(1e6, 4e6))
             if "header" in msg:
-                msg["header"]["stamp"] = _stamp(stamp)
+                msg["header"]["stamp"] = stamp_msg(stamp)
             for tf in msg.get("transforms", ()):
-                tf["header"]["stamp"] = _stamp(stamp)
+                tf["header"]["stamp"] = stamp_msg(stamp)
             out.write(topic, typename, msg, log_ns)
             counts[topic] = counts.get(topic, 0) + 1
 
