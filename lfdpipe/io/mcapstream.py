@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
@@ -24,7 +25,16 @@ __all__ = ["MCAP_MAGIC", "McapStream", "check_mcap_magic"]
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 # What the mcap library raises on a cut or corrupted stream (CRC errors are ValueError).
-_BREAK_ERRORS = (McapError, struct.error, zlib.error, EOFError, ValueError, RuntimeError, KeyError)
+_BREAK_ERRORS = (
+    McapError,
+    struct.error,
+    zlib.error,
+    zstandard.ZstdError,
+    EOFError,
+    ValueError,
+    RuntimeError,
+    KeyError,
+)
 
 
 def check_mcap_magic(path: Path) -> None:
@@ -50,6 +60,9 @@ class McapStream:
         From the header.
     error : str
         Empty when the file was read to its footer; otherwise why reading stopped.
+    corrupt : bool
+        The read broke although the file is complete (ends with the magic): a damaged
+        chunk (CRC mismatch, bad compression), not a recorder that was cut off.
     """
 
     def __init__(self, path: Path) -> None:
@@ -60,6 +73,7 @@ class McapStream:
         self.profile = ""
         self.library = ""
         self.error = ""
+        self.corrupt = False
         self.bytes_read = 0
 
     @property
@@ -93,6 +107,9 @@ class McapStream:
                     saw_footer = True
         except _BREAK_ERRORS as exc:
             self.error = f"stream breaks at byte {f.tell()} ({type(exc).__name__}: {exc})"
+            # a complete file ends with the magic: then the break is damage, not a cut
+            f.seek(-len(MCAP_MAGIC), 2)
+            self.corrupt = f.read(len(MCAP_MAGIC)) == MCAP_MAGIC
         self.bytes_read = f.tell()
         if not saw_footer and not self.error:
             self.error = "file ends before the MCAP footer"

@@ -159,7 +159,74 @@ def _point_cloud(msg: Any, t: int, out: Columns, geo: SonarGeometry | None) -> N
         )
 
 
+def _valid_range(r: float, lo: float, hi: float) -> bool:
+    # REP 117: -inf (too close), +inf (nothing seen), NaN and out-of-limits are invalid
+    return math.isfinite(r) and lo <= r <= hi
+
+
+def _range(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    r, lo, hi = float(msg.range), float(msg.min_range), float(msg.max_range)
+    ok = _valid_range(r, lo, hi)
+    out.add(
+        _base(msg, t)
+        | {
+            "range_m": r if ok else math.nan,
+            "valid": ok,
+            "raw_range_m": r,
+            "min_range_m": lo,
+            "max_range_m": hi,
+            "field_of_view_rad": float(msg.field_of_view),
+            "radiation_type": int(msg.radiation_type),
+        }
+    )
+
+
+def _laser_scan(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    base = _base(msg, t)
+    a0, da = float(msg.angle_min), float(msg.angle_increment)
+    lo, hi = float(msg.range_min), float(msg.range_max)
+    intens = list(msg.intensities)
+    for i, r in enumerate(msg.ranges):
+        r = float(r)
+        ok = _valid_range(r, lo, hi)
+        out.add(
+            base
+            | {
+                "beam_index": i,
+                "angle_rad": a0 + i * da,
+                "range_m": r if ok else math.nan,
+                "valid": ok,
+                "intensity": float(intens[i]) if i < len(intens) else math.nan,
+            }
+        )
+
+
+def _flatten_tree(prefix: str, obj: Any, row: dict[str, Any]) -> None:
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            _flatten_tree(f"{prefix}.{k}" if prefix else str(k), v, row)
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            _flatten_tree(f"{prefix}.{i}", v, row)
+    elif isinstance(obj, bool | int | float | str) or obj is None:
+        row[prefix] = obj
+
+
+def _generic(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+    """Any JSON message: every scalar leaf becomes a dotted column."""
+    row: dict[str, Any] = {"t_ns": t, "t_header_ns": t, "frame_id": ""}
+    _flatten_tree("", msg, row)
+    header = row.pop("header.stamp.sec", None), row.pop("header.stamp.nanosec", None)
+    if header[0] is not None and header[1] is not None:
+        row["t_header_ns"] = int(header[0]) * 1_000_000_000 + int(header[1])
+    if "header.frame_id" in row:
+        row["frame_id"] = str(row.pop("header.frame_id"))
+    out.add(row)
+
+
 FLATTENERS: dict[str, Flattener] = {
+    "sensor_msgs/msg/Range": _range,
+    "sensor_msgs/msg/LaserScan": _laser_scan,
     "geometry_msgs/msg/PoseStamped": _pose_stamped,
     "nav_msgs/msg/Odometry": _odometry,
     "geometry_msgs/msg/Twist": _twist,
@@ -170,6 +237,18 @@ FLATTENERS: dict[str, Flattener] = {
 }
 
 
-def flattener_for(msgtype: str) -> Flattener | None:
-    """Return the flattener registered for a message type, or None."""
-    return FLATTENERS.get(msgtype)
+def _ros2_name(msgtype: str) -> str:
+    # ROS 1 names (sensor_msgs/Range) map onto the ROS 2 ones (sensor_msgs/msg/Range)
+    parts = msgtype.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else msgtype
+
+
+def flattener_for(msgtype: str, generic: bool = False) -> Flattener | None:
+    """Return the flattener for a message type (ROS 1 or ROS 2 name).
+
+    With ``generic`` (JSON messages), an unknown type gets the dotted-leaf flattener.
+    """
+    flat = FLATTENERS.get(_ros2_name(msgtype))
+    if flat is None and generic:
+        return _generic
+    return flat

@@ -1,19 +1,26 @@
 """``lfd ingest``: raw robot logs into the validated ``01_ingest/`` Parquet tables.
 
-One episode per log file, in sorted path order. Each channel is decoded with the schema
-embedded in its file; a channel that cannot be decoded is reported and skipped. The
-config maps topics to signals (``[ingest.topics]``); an episode missing a required
-signal, an empty or unreadable file is an error naming the file (``keep_going`` skips
-it instead). A truncated file (recorder crash) yields every message before the break,
-with a warning. Timestamps: log time and header stamp are both kept; rows are sorted by
-log time and exact duplicates dropped, and both are counted in the manifest.
+Inputs: a log or a folder of logs, one episode each, in sorted path order - MCAP (ROS 2
+CDR with embedded ``ros2msg`` schemas, or JSON), rosbag2 folders (MCAP or sqlite3
+storage), ROS 1 bags, and CSV/Parquet tables with the ``[ingest.csv]`` column map.
+Each channel is decoded with the definition its log carries; an undecodable channel is
+reported and skipped. ``[ingest.topics]`` maps topics to signals; an episode missing a
+``required`` signal, an empty or unreadable log is an error naming the file
+(``keep_going`` skips it and the CLI exits 3). A truncated log (recorder crash) yields
+every message before the break, with a warning.
 
-Outputs: ``01_ingest/<episode>/<signal>.parquet`` (zstd; file metadata: source path
-and sha256, topic, message type, schema version), ``01_ingest/episodes.parquet`` and
-``_manifest.json``. The folder is built under a temporary name and swapped in.
+Timestamps: log time (``t_ns``) and header stamp (``t_header_ns``) are both kept; a
+message repeated with the same log time and bytes is dropped, a signal whose log times
+go backwards is sorted; both are counted in the manifest.
 
-Not yet read (tracked in the ingest issue): JSON-only MCAP without ROS types beyond
-flat JSON objects, rosbag2 folders, ROS 1 bags, CSV tables, Range and LaserScan.
+Memory stays bounded: each signal streams to its Parquet file in row groups of
+``row_group_rows`` rows. Files are processed in parallel (``workers``); each episode's
+outputs depend only on its own log, so the result does not depend on the order.
+
+Outputs: ``01_ingest/<episode>/<signal>.parquet`` (zstd; metadata: source path and
+sha256, topic, message type, schema version, quaternion order wxyz),
+``01_ingest/episodes.parquet`` and ``_manifest.json``. The folder is built under a
+temporary name and swapped in, so an interrupted run leaves the previous one intact.
 """
 
 from __future__ import annotations
@@ -23,48 +30,28 @@ import math
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
-from lfdpipe.errors import InputError
-from lfdpipe.io.mcapstream import McapStream
-from lfdpipe.io.ros2read import decoder_for
-from lfdpipe.io.signals import Columns, Flattener, SonarGeometry, flattener_for
-from lfdpipe.stages._manifest import (
-    MANIFEST,
-    file_record,
-    git_commit,
-    is_up_to_date,
-    swap_in,
-)
+from lfdpipe.errors import InputError, LfdError
+from lfdpipe.io.parquet import SignalWriter
+from lfdpipe.io.signals import SonarGeometry, flattener_for
+from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
+from lfdpipe.io.tables import iter_table_chunks
+from lfdpipe.stages._manifest import MANIFEST, file_record, git_commit, is_up_to_date, swap_in
 
-__all__ = ["IngestResult", "EpisodeResult", "ingest", "find_logs", "read_episode", "SCHEMA_VERSION"]
+__all__ = ["IngestResult", "ingest", "find_logs", "ingest_episode", "SCHEMA_VERSION", "STAGE_DIR"]
 
 SCHEMA_VERSION = "1"
 STAGE_DIR = "01_ingest"
-
-
-@dataclass
-class EpisodeResult:
-    """One ingested episode."""
-
-    episode_index: int
-    episode_id: str
-    source: Path
-    signals: dict[str, Columns]
-    topics: dict[str, tuple[str, str]]
-    messages: dict[str, int]
-    warnings: list[str] = field(default_factory=list)
-    reordered: dict[str, int] = field(default_factory=dict)
-    duplicates: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -79,21 +66,40 @@ class IngestResult:
 
 
 def find_logs(path: Path) -> list[Path]:
-    """List the log files of an input path: the file itself, or the ``.mcap`` files below it."""
+    """List the episodes of an input: a log itself, or every log below a folder.
+
+    A folder holding ``metadata.yaml`` is one rosbag2 episode; other files (READMEs,
+    notes) are ignored.
+
+    Raises
+    ------
+    InputError
+        When the path does not exist or holds no log.
+    """
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
-    if path.is_file():
+    if path.is_file() or log_kind(path) == "rosbag2":
         return [path]
-    logs = sorted(p for p in path.rglob("*.mcap") if not p.name.startswith("."))
+    logs: list[Path] = []
+    for child in sorted(path.iterdir()):
+        if child.name.startswith("."):
+            continue
+        if child.is_dir():
+            logs += find_logs(child) if log_kind(child) != "rosbag2" else [child]
+        elif child.suffix.lower() in (".mcap", ".bag", ".csv", ".parquet"):
+            logs.append(child)
     if not logs:
-        raise InputError(f"{path}: no .mcap log files in this folder")
+        raise InputError(
+            f"{path}: no logs in this folder (expected .mcap, .bag, .csv, .parquet files "
+            "or rosbag2 folders)"
+        )
     return logs
 
 
 def _geometry(cfg: Config) -> SonarGeometry | None:
-    sc = cfg.scene
     if cfg.task != "tunnel":
         return None
+    sc = cfg.scene
     return SonarGeometry(
         tuple(sc.sonar_x_m),
         tuple(sc.sonar_y_m),
@@ -102,94 +108,155 @@ def _geometry(cfg: Config) -> SonarGeometry | None:
     )
 
 
-def read_episode(cfg: Config, path: Path, index: int, episode_id: str) -> EpisodeResult:
-    """Decode one log into per-signal column buffers.
+def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
+    return {
+        "lfdpipe.schema_version": SCHEMA_VERSION,
+        "lfdpipe.source": str(path),
+        "lfdpipe.source_sha256": sha,
+        "lfdpipe.topic": topic,
+        "lfdpipe.msgtype": msgtype,
+        "lfdpipe.quaternion_order": "wxyz",
+    }
+
+
+def _ingest_table(cfg: Config, path: Path, sha: str, ep_dir: Path) -> dict[str, SignalWriter]:
+    rows = cfg.ingest.row_group_rows
+    writers: dict[str, SignalWriter] = {}
+    for table, note in iter_table_chunks(path, cfg.ingest.csv, rows):
+        for signal, cols in (("table", table), ("annotation", note)):
+            if cols is None:
+                continue
+            w = writers.get(signal)
+            if w is None:
+                w = writers[signal] = SignalWriter(
+                    ep_dir / f"{signal}.parquet", _meta(path, sha, "", "table"), rows
+                )
+            w.buffer.data, w.buffer.rows = dict(cols), len(cols["t_ns"])
+            w.flush()
+    if not writers:
+        raise InputError(f"{path}: empty table (no rows)")
+    return writers
+
+
+def _ingest_log(
+    cfg: Config, path: Path, sha: str, ep_dir: Path, warnings: list[str]
+) -> tuple[dict[str, SignalWriter], dict[str, int], dict[str, int]]:
+    src = open_source(path)
+    by_topic = {topic: signal for signal, topic in cfg.ingest.topics.items()}
+    geo = _geometry(cfg)
+    writers: dict[str, SignalWriter] = {}
+    flat_of: dict[str, Any] = {}
+    counts: dict[str, int] = {}
+    for topic, msgtype, t, msg in src.messages(set(by_topic)):
+        signal = by_topic[topic]
+        w = writers.get(signal)
+        if w is None:
+            flat = flattener_for(msgtype, generic=src.kind == "mcap" and isinstance(msg, dict))
+            if flat is None:
+                if topic not in flat_of:
+                    warnings.append(
+                        f"{path}: topic {topic}: message type {msgtype} is not supported; skipped"
+                    )
+                    flat_of[topic] = None
+                continue
+            flat_of[topic] = flat
+            w = writers[signal] = SignalWriter(
+                ep_dir / f"{signal}.parquet",
+                _meta(path, sha, topic, msgtype),
+                cfg.ingest.row_group_rows,
+            )
+        flat_of[topic](msg, t, w.buffer, geo)
+        w.maybe_flush()
+        counts[signal] = counts.get(signal, 0) + 1
+    warnings += src.warnings
+    if src.truncated:
+        warnings.append(
+            f"{path}: truncated log ({src.error}); recovered {src.n_messages} messages "
+            "before the break"
+        )
+    if src.kind == "rosbag2":
+        expected = rosbag2_expected_count(path)
+        if expected and src.n_messages != expected:
+            warnings.append(
+                f"{path}: read {src.n_messages} messages, metadata.yaml announces {expected}"
+            )
+    if src.n_messages == 0:
+        raise InputError(f"{path}: empty log (no messages)")
+    missing = [s for s in cfg.ingest.required if s not in counts]
+    if missing:
+        want = ", ".join(f"{s} on {cfg.ingest.topics.get(s, '?')}" for s in missing)
+        raise InputError(f"{path}: missing required signal {want}")
+    dups = {by_topic[t]: n for t, n in src.duplicates.items() if t in by_topic}
+    return writers, counts, dups
+
+
+def ingest_episode(
+    cfg: Config, path: Path, sha: str, index: int, episode_id: str, ep_dir: Path
+) -> dict[str, Any]:
+    """Ingest one log into ``ep_dir``; return its episodes row, outputs and counts.
 
     Raises
     ------
     InputError
-        For a file that is not a log, an empty log, or a missing required signal.
+        For a log that cannot be read or lacks a required signal; ``ep_dir`` is removed.
     """
-    stream = McapStream(path)
-    by_topic = {topic: signal for signal, topic in cfg.ingest.topics.items()}
-    geo = _geometry(cfg)
-    res = EpisodeResult(index, episode_id, path, {}, {}, {})
-    decoders: dict[int, Callable[[bytes], Any] | None] = {}
-    flatteners: dict[int, Flattener] = {}
-    n_total = 0
-    for channel, message in stream.messages():
-        n_total += 1
-        signal = by_topic.get(channel.topic)
-        if signal is None:
-            continue
-        dec = decoders.get(channel.id, ...)
-        if dec is ...:
-            schema = stream.schema_of(channel)
-            msgtype = schema.name if schema else ""
-            flat = flattener_for(msgtype)
-            if flat is None:
-                res.warnings.append(
-                    f"{path}: topic {channel.topic}: message type {msgtype or '?'} is not "
-                    "supported; skipped"
-                )
-                dec = None
-            else:
-                try:
-                    dec = decoder_for(schema, channel, str(path))
-                except InputError as exc:
-                    res.warnings.append(f"{exc}; skipped")
-                    dec = None
-            decoders[channel.id] = dec
-            if dec is not None and flat is not None:
-                flatteners[channel.id] = flat
-                res.topics[signal] = (channel.topic, msgtype)
-                res.signals[signal] = Columns()
-        if dec is None:
-            continue
-        flat = flatteners[channel.id]
-        try:
-            msg = dec(message.data)
-        except Exception as exc:  # a corrupt message: report, keep the rest
-            res.warnings.append(f"{path}: topic {channel.topic}: undecodable message ({exc})")
-            continue
-        flat(msg, int(message.log_time), res.signals[signal], geo)
-        res.messages[signal] = res.messages.get(signal, 0) + 1
-    if stream.truncated:
-        res.warnings.append(
-            f"{path}: truncated log ({stream.error}); recovered {n_total} messages before the break"
-        )
-    if n_total == 0:
-        raise InputError(f"{path}: empty log (no messages)")
-    missing = [s for s in cfg.ingest.required if s not in res.messages]
-    if missing:
-        want = ", ".join(f"{s} on {cfg.ingest.topics.get(s, '?')}" for s in missing)
-        raise InputError(f"{path}: missing required signal {want}")
-    return res
+    ep_dir.mkdir(parents=True)
+    warnings: list[str] = []
+    writers: dict[str, SignalWriter] = {}
+    try:
+        if log_kind(path) == "table":
+            writers = _ingest_table(cfg, path, sha, ep_dir)
+            counts = {s: w.rows + w.buffer.rows for s, w in writers.items()}
+            dups: dict[str, int] = {}
+        else:
+            writers, counts, dups = _ingest_log(cfg, path, sha, ep_dir, warnings)
+        row: dict[str, Any] = {
+            "episode_index": index,
+            "episode_id": episode_id,
+            "task": cfg.task,
+            "source": str(path),
+            "source_sha256": sha,
+        }
+        reordered: dict[str, int] = {}
+        spans = []
+        for signal in sorted(writers):
+            w = writers[signal]
+            rows, back, dropped = w.close()
+            reordered[signal] = back
+            dups[signal] = dups.get(signal, 0) + dropped
+            spans.append(w.span)
+            n = counts.get(signal, rows)
+            span_s = (w.span[1] - w.span[0]) / 1e9
+            row[f"{signal}_messages"] = n
+            row[f"{signal}_rows"] = rows
+            row[f"{signal}_rate_hz"] = (n - 1) / span_s if n > 1 and span_s > 0 else 0.0
+        row["start_ns"] = min(s[0] for s in spans)
+        row["end_ns"] = max(s[1] for s in spans)
+        row["duration_s"] = (row["end_ns"] - row["start_ns"]) / 1e9
+    except BaseException:
+        for w in writers.values():
+            w.abort()
+        shutil.rmtree(ep_dir, ignore_errors=True)
+        raise
+    return {
+        "row": row,
+        "warnings": warnings,
+        "reordered": {f"{episode_id}/{k}": v for k, v in reordered.items()},
+        "duplicates": {f"{episode_id}/{k}": v for k, v in dups.items()},
+    }
 
 
-def _table(cols: Columns) -> tuple[pa.Table, int, int]:
-    """Columns -> table sorted by log time, exact duplicates dropped (counts returned)."""
-    table = pa.table(cols.data)
-    t = np.asarray(table.column("t_ns"))
-    order = np.argsort(t, kind="stable")
-    reordered = int(np.count_nonzero(np.diff(t) < 0))
-    table = table.take(pa.array(order))
-    # a duplicate: same log time and identical content in every column
-    keys = table.to_pandas()
-    dup = keys.duplicated(keep="first").to_numpy()
-    if dup.any():
-        table = table.filter(pa.array(~dup))
-    return table, reordered, int(dup.sum())
+def _episode_id(path: Path, root: Path) -> str:
+    rel = Path(path.name) if path == root else path.relative_to(root)
+    stem = rel.with_suffix("") if rel.suffix else rel
+    return str(stem).replace("/", "__")
 
 
-def _write_signal(table: pa.Table, dest: Path, meta: dict[str, str], row_group: int) -> None:
-    schema = table.schema.with_metadata({k.encode(): v.encode() for k, v in meta.items()})
-    pq.write_table(
-        table.replace_schema_metadata(schema.metadata),
-        dest,
-        compression="zstd",
-        row_group_size=row_group,
-    )
+def _work(args: tuple[Config, Path, str, int, str, Path]) -> dict[str, Any]:
+    try:
+        return ingest_episode(*args)
+    except LfdError as exc:
+        return {"error": str(exc)}
 
 
 def ingest(
@@ -205,11 +272,17 @@ def ingest(
     Raises
     ------
     InputError
-        For the first bad file, unless ``keep_going``.
+        For the first bad log (in path order), unless ``keep_going``.
     """
     src = input_path or cfg.ingest.input
     logs = find_logs(src)
-    inputs = [file_record(p) for p in logs]
+    inputs = []
+    for p in logs:
+        if p.is_dir():
+            files = sorted(f for f in p.rglob("*") if f.is_file())
+            inputs.append({"path": str(p), "files": [file_record(f, p) for f in files]})
+        else:
+            inputs.append(file_record(p))
     config = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
     if cfg.task == "tunnel":
         config["sonar"] = {
@@ -225,68 +298,48 @@ def ingest(
     tmp = run_dir / f".{STAGE_DIR}.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    episodes: list[dict[str, Any]] = []
-    skipped: list[str] = []
-    warnings: list[str] = []
-    outputs: list[dict[str, Any]] = []
-    counts: dict[str, dict[str, int]] = {"reordered": {}, "duplicates": {}}
     try:
-        for path, rec in zip(logs, inputs, strict=True):
-            if on_file:
-                on_file(path)
-            rel = path.relative_to(src) if path != src else Path(path.name)
-            episode_id = str(rel.with_suffix("")).replace("/", "__")
-            try:
-                ep = read_episode(cfg, path, len(episodes), episode_id)
-            except InputError as exc:
+        jobs = []
+        for i, (p, rec) in enumerate(zip(logs, inputs, strict=True)):
+            sha = rec.get("sha256") or json.dumps(rec["files"], sort_keys=True)
+            eid = _episode_id(p, src)
+            jobs.append((cfg, p, str(sha), i, eid, tmp / eid))
+        if cfg.ingest.workers > 1 and len(jobs) > 1:
+            with ProcessPoolExecutor(max_workers=cfg.ingest.workers) as pool:
+                results = []
+                for job, res in zip(jobs, pool.map(_work, jobs), strict=True):
+                    if on_file:
+                        on_file(job[1])
+                    results.append(res)
+        else:
+            results = []
+            for job in jobs:
+                if on_file:
+                    on_file(job[1])
+                results.append(_work(job))
+        episodes: list[dict[str, Any]] = []
+        skipped: list[str] = []
+        warnings: list[str] = []
+        timestamps: dict[str, dict[str, int]] = {"reordered": {}, "duplicates": {}}
+        for res in results:
+            if "error" in res:
                 if not keep_going:
-                    raise
-                skipped.append(str(exc))
+                    raise InputError(res["error"])
+                skipped.append(res["error"])
                 continue
-            warnings += ep.warnings
-            ep_dir = tmp / episode_id
-            ep_dir.mkdir()
-            row: dict[str, Any] = {
-                "episode_index": ep.episode_index,
-                "episode_id": episode_id,
-                "task": cfg.task,
-                "source": str(path),
-                "source_sha256": rec["sha256"],
-            }
-            t_lo, t_hi = [], []
-            for signal, cols in ep.signals.items():
-                table, reordered, dups = _table(cols)
-                counts["reordered"][f"{episode_id}/{signal}"] = reordered
-                counts["duplicates"][f"{episode_id}/{signal}"] = dups
-                topic, msgtype = ep.topics[signal]
-                meta = {
-                    "lfdpipe.schema_version": SCHEMA_VERSION,
-                    "lfdpipe.source": str(path),
-                    "lfdpipe.source_sha256": rec["sha256"],
-                    "lfdpipe.topic": topic,
-                    "lfdpipe.msgtype": msgtype,
-                    "lfdpipe.quaternion_order": "wxyz",
-                }
-                dest = ep_dir / f"{signal}.parquet"
-                _write_signal(table, dest, meta, cfg.ingest.row_group_rows)
-                out = file_record(dest, tmp) | {"rows": table.num_rows}
-                outputs.append(out)
-                t = np.asarray(table.column("t_ns"))
-                t_lo.append(int(t.min()))
-                t_hi.append(int(t.max()))
-                n = ep.messages[signal]
-                span = (t.max() - t.min()) / 1e9
-                row[f"{signal}_messages"] = n
-                row[f"{signal}_rate_hz"] = (n - 1) / span if n > 1 and span > 0 else 0.0
-            row["start_ns"] = min(t_lo)
-            row["end_ns"] = max(t_hi)
-            row["duration_s"] = (row["end_ns"] - row["start_ns"]) / 1e9
+            row = res["row"]
+            row["episode_index"] = len(episodes)
             episodes.append(row)
+            warnings += res["warnings"]
+            timestamps["reordered"] |= res["reordered"]
+            timestamps["duplicates"] |= res["duplicates"]
         if not episodes:
             raise InputError(f"{src}: no episode could be ingested ({len(skipped)} skipped)")
-        ep_table = pa.Table.from_pylist(episodes)
-        pq.write_table(ep_table, tmp / "episodes.parquet", compression="zstd")
-        outputs.append(file_record(tmp / "episodes.parquet", tmp) | {"rows": len(episodes)})
+        pq.write_table(pa.Table.from_pylist(episodes), tmp / "episodes.parquet", compression="zstd")
+        outputs = [
+            file_record(f, tmp) | {"rows": pq.ParquetFile(f).metadata.num_rows}
+            for f in sorted(tmp.rglob("*.parquet"))
+        ]
         manifest = {
             "stage": "ingest",
             "schema_version": SCHEMA_VERSION,
@@ -296,7 +349,7 @@ def ingest(
             "episodes": episodes,
             "skipped": skipped,
             "warnings": warnings,
-            "timestamps": counts,
+            "timestamps": timestamps,
             "lfdpipe_version": __version__,
             "git_commit": git_commit(),
             "wall_s": round(time.perf_counter() - started, 3),

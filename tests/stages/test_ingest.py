@@ -180,3 +180,73 @@ def test_truncated_log_recovers_messages_before_the_break(
     sonar = pd.read_parquet(tmp_path / "01_ingest" / "cut" / "sonar.parquet")
     full = {t.topic: t.count for t in info_from_mcap(log).topics}["/RosAria/sonar"]
     assert 0.3 * full * 16 < len(sonar) < full * 16
+
+
+def test_crc_corrupted_chunk_is_refused(runner: CliRunner, tmp_path: Path) -> None:
+    src = make_input(tmp_path, 1)
+    log = next(src.glob("*.mcap"))
+    from mcap.reader import make_reader
+
+    with log.open("rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]  # type: ignore[union-attr]
+    data = bytearray(log.read_bytes())
+    mid = chunk.chunk_start_offset + chunk.chunk_length // 2  # inside the compressed records
+    data[mid : mid + 8] = bytes(b ^ 0xFF for b in data[mid : mid + 8])
+    log.write_bytes(bytes(data))
+    res = runner.invoke(
+        app,
+        [
+            "ingest",
+            str(CONFIGS / "tunnel.toml"),
+            "--input",
+            str(src),
+            "--run-dir",
+            str(tmp_path / "r"),
+        ],
+    )
+    assert res.exit_code == 1
+    line = res.stderr.strip().splitlines()
+    assert len(line) == 1 and "corrupt log" in line[0] and log.name in line[0]
+    assert not (tmp_path / "r" / "01_ingest").exists()
+
+
+def test_unknown_encoding_channel_is_skipped_not_fatal(runner: CliRunner, tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from lfdpipe.io.ros2write import message_from_dict, typestore_for
+
+    ts = typestore_for("humble")
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    with (logs / "a.mcap").open("wb") as f:
+        mw = Writer(f)
+        mw.start(profile="ros2", library="test")
+        typ = "geometry_msgs/msg/PoseStamped"
+        pose_s = mw.register_schema(
+            typ, "ros2msg", ts.generate_msgdef(typ, ros_version=2)[0].encode()
+        )
+        pose_c = mw.register_channel("/ee_pose", "cdr", pose_s)
+        # joint states as protobuf, which lfdpipe does not decode
+        pb_s = mw.register_schema("pkg.Joints", "protobuf", b"\x00")
+        pb_c = mw.register_channel("/joint_states", "protobuf", pb_s)
+        for i in range(3):
+            t = 1_767_225_600_000_000_000 + i * 10**8
+            raw = ts.serialize_cdr(
+                message_from_dict(ts, typ, {"pose": {"orientation": {"w": 1.0}}}), typ
+            )
+            mw.add_message(pose_c, log_time=t, publish_time=t, data=bytes(raw))
+            mw.add_message(pb_c, log_time=t, publish_time=t, data=b"\x01\x02")
+        mw.finish()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        'task = "skim"\n[ingest]\nworkers = 1\nrequired = ["ee_pose"]\n'
+        '[ingest.topics]\nee_pose = "/ee_pose"\njoint_states = "/joint_states"\n'
+    )
+    res = runner.invoke(
+        app, ["ingest", str(cfg), "--input", str(logs), "--run-dir", str(tmp_path / "r")]
+    )
+    assert res.exit_code == 0, res.output
+    assert "topic /joint_states: unsupported message encoding 'protobuf'" in res.stderr
+    pose = pd.read_parquet(tmp_path / "r" / "01_ingest" / "a" / "ee_pose.parquet")
+    assert len(pose) == 3
+    assert not (tmp_path / "r" / "01_ingest" / "a" / "joint_states.parquet").exists()
