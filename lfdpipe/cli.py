@@ -98,7 +98,12 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Machine-readable output o
 @app.command()
 @handle_errors
 def inspect(
-    path: Annotated[Path, typer.Argument(help="A log file (.mcap).", show_default=False)],
+    path: Annotated[
+        Path,
+        typer.Argument(
+            help="A log: .mcap, rosbag2 folder, ROS 1 .bag, .csv or .parquet.", show_default=False
+        ),
+    ],
     as_json: JsonOpt = False,
 ) -> None:
     """Show what a log holds: topics, types, counts, rates, start, end, duration."""

@@ -35,7 +35,7 @@ def test_lfd_error_is_one_line_exit_1(runner: CliRunner, tmp_path: Path) -> None
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1
     assert lines[0].startswith("lfd: error: ")
-    assert "notes.txt" in lines[0] and "not an MCAP file" in lines[0]
+    assert "notes.txt" in lines[0] and "not a log" in lines[0]
     assert "Traceback" not in res.output
 
 

@@ -147,16 +147,90 @@ def info_from_mcap(path: Path) -> LogInfo:
     )
 
 
+def _info_from_rosbags(path: Path, fmt: str) -> LogInfo:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            topics: dict[str, TopicInfo] = {}
+            for c in reader.connections:
+                topics.setdefault(
+                    c.topic, TopicInfo(c.topic, c.msgtype, "cdr" if fmt != "ros1" else "ros1")
+                )
+            for conn, t, _ in reader.messages():
+                ti = topics[conn.topic]
+                if ti.count == 0:
+                    ti.start_ns = ti.end_ns = t
+                ti.start_ns, ti.end_ns = min(ti.start_ns, t), max(ti.end_ns, t)
+                ti.count += 1
+    except Exception as exc:  # rosbags raises its own reader errors
+        raise InputError(f"{path}: cannot read {fmt} log ({exc})") from None
+    return LogInfo(str(path), fmt, "", "rosbags", sorted(topics.values(), key=lambda t: t.topic))
+
+
+def _info_from_rosbag2(path: Path) -> LogInfo:
+    from lfdpipe.io.sources import _read_metadata
+
+    storage, files, _ = _read_metadata(path)
+    if storage != "mcap":
+        return _info_from_rosbags(path, "rosbag2")
+    parts = [info_from_mcap(f) for f in files]
+    merged: dict[str, TopicInfo] = {}
+    for part in parts:
+        for t in part.topics:
+            m = merged.setdefault(t.topic, TopicInfo(t.topic, t.msgtype, t.encoding))
+            if t.count:
+                m.start_ns = t.start_ns if not m.count else min(m.start_ns, t.start_ns)
+                m.end_ns = max(m.end_ns, t.end_ns)
+                m.count += t.count
+    info = LogInfo(str(path), "rosbag2 (mcap)", "ros2", parts[0].library if parts else "")
+    info.topics = sorted(merged.values(), key=lambda t: t.topic)
+    info.truncated = any(p.truncated for p in parts)
+    info.error = "; ".join(p.error for p in parts if p.error)
+    return info
+
+
+def _info_from_table(path: Path) -> LogInfo:
+    import pandas as pd
+
+    try:
+        df = pd.read_parquet(path) if path.suffix.lower() == ".parquet" else pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read table ({exc})") from None
+    fmt = path.suffix.lower().lstrip(".")
+    ti = TopicInfo("(table)", f"{len(df.columns)} columns: {', '.join(map(str, df.columns))}", fmt)
+    ti.count = len(df)
+    time_col = next((c for c in df.columns if str(c).lower() in ("time", "t", "timestamp")), None)
+    if time_col is not None and len(df):
+        t = pd.to_numeric(df[time_col], errors="coerce")
+        ti.start_ns, ti.end_ns = int(t.min() * 1e9), int(t.max() * 1e9)
+    return LogInfo(str(path), fmt, "", "", [ti])
+
+
 def info_from_path(path: Path) -> LogInfo:
-    """Summarise any log lfdpipe reads (dispatching on what the path is).
+    """Summarise any log lfdpipe reads: MCAP, rosbag2 folder, ROS 1 bag, CSV/Parquet.
 
     Raises
     ------
     InputError
         When the path does not exist or is not a log of a supported format.
     """
+    from lfdpipe.io.sources import log_kind
+
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
-    if path.is_file():
+    kind = log_kind(path)
+    if kind == "mcap":
         return info_from_mcap(path)
-    raise InputError(f"{path}: not a log file (expected an .mcap file)")
+    if kind == "rosbag2":
+        return _info_from_rosbag2(path)
+    if kind == "ros1":
+        return _info_from_rosbags(path, "ros1")
+    if kind == "table":
+        return _info_from_table(path)
+    if path.is_dir():
+        raise InputError(f"{path}: not a log (a folder without metadata.yaml)")
+    raise InputError(
+        f"{path}: not a log (expected .mcap, a rosbag2 folder, a ROS 1 .bag, .csv or .parquet)"
+    )

@@ -20,7 +20,10 @@ import pyarrow.parquet as pq
 from lfdpipe.errors import SchemaError
 from lfdpipe.io.signals import Columns
 
-__all__ = ["SignalWriter"]
+__all__ = ["SignalWriter", "MAX_CELLS"]
+
+#: Largest number of buffered values (rows x columns) before a row group is written.
+MAX_CELLS = 1 << 18
 
 
 class SignalWriter:
@@ -49,8 +52,14 @@ class SignalWriter:
         self._schema: pa.Schema | None = None
 
     def maybe_flush(self) -> None:
-        """Write the buffer as a row group once it holds ``row_group_rows`` rows."""
-        if self.buffer.rows >= self.row_group_rows:
+        """Write the buffer as a row group once it holds ``row_group_rows`` rows.
+
+        A wide signal flushes earlier: the buffer holds at most :data:`MAX_CELLS` values
+        (Python objects, ~32 bytes each), so several signals buffered at once stay
+        within a few tens of MB whatever the row-group setting.
+        """
+        rows = self.buffer.rows
+        if rows >= self.row_group_rows or rows * len(self.buffer.data) >= MAX_CELLS:
             self.flush()
 
     def flush(self) -> None:

@@ -17,9 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["SonarGeometry", "Columns", "Flattener", "FLATTENERS", "flattener_for"]
 
@@ -33,6 +35,18 @@ class SonarGeometry:
     angle: tuple[float, ...]
     tolerance_rad: float
 
+    @cached_property
+    def arrays(self) -> tuple[npt.NDArray[np.float64], ...]:
+        """(x, y, cos angle, sin angle, angle) as arrays, computed once."""
+        a = np.asarray(self.angle, dtype=np.float64)
+        return (
+            np.asarray(self.x, dtype=np.float64),
+            np.asarray(self.y, dtype=np.float64),
+            np.cos(a),
+            np.sin(a),
+            a,
+        )
+
 
 @dataclass
 class Columns:
@@ -40,9 +54,16 @@ class Columns:
 
     data: dict[str, list[Any]] = field(default_factory=dict)
     rows: int = 0
+    _keys: tuple[str, ...] = ()
+    _cols: list[list[Any]] = field(default_factory=list)
 
     def add(self, row: dict[str, Any]) -> None:
         """Append one row; a column first seen late is back-filled with None."""
+        if tuple(row) == self._keys:  # the common case: the same columns as before
+            for same, v in zip(self._cols, row.values(), strict=True):
+                same.append(v)
+            self.rows += 1
+            return
         for k, v in row.items():
             col = self.data.get(k)
             if col is None:
@@ -52,6 +73,30 @@ class Columns:
         for col in self.data.values():
             if len(col) < self.rows:
                 col.append(None)
+        self._keys = tuple(self.data)
+        self._cols = list(self.data.values())
+
+    def extend(self, base: dict[str, Any], columns: dict[str, list[Any]]) -> None:
+        """Append ``len`` rows at once: ``base`` values repeated, ``columns`` as given."""
+        m = len(next(iter(columns.values())))
+        keys = (*base, *columns)
+        if keys != self._keys:
+            if self.rows:
+                for k in keys:
+                    if k not in self.data:
+                        self.data[k] = [None] * self.rows
+            else:
+                self.data = {k: [] for k in keys}
+            self._keys = tuple(self.data)
+            self._cols = list(self.data.values())
+        for k, v in base.items():
+            self.data[k].extend([v] * m)
+        for k, vals in columns.items():
+            self.data[k].extend(vals)
+        self.rows += m
+        for col in self.data.values():
+            if len(col) < self.rows:
+                col.extend([None] * (self.rows - len(col)))
 
 
 def _stamp_ns(msg: Any, log_ns: int) -> tuple[int, str]:
@@ -127,36 +172,45 @@ def _string(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
 
 def _point_cloud(msg: Any, t: int, out: Columns, geo: SonarGeometry | None) -> None:
     base = _base(msg, t)
+    pts = msg.points
+    xs = np.fromiter((p.x for p in pts), dtype=np.float64, count=len(pts))
+    ys = np.fromiter((p.y for p in pts), dtype=np.float64, count=len(pts))
     if geo is None:
-        for i, p in enumerate(msg.points):
-            out.add(base | {"point_index": i, "x_m": float(p.x), "y_m": float(p.y)})
+        out.extend(
+            base, {"point_index": list(range(len(pts))), "x_m": xs.tolist(), "y_m": ys.tolist()}
+        )
         return
-    sx, sy, sa = np.asarray(geo.x), np.asarray(geo.y), np.asarray(geo.angle)
-    dx, dy = np.cos(sa), np.sin(sa)
-    n = len(sx)
+    sx, sy, dx, dy, sa = geo.arrays
+    n = sx.size
     rng = np.full(n, np.nan)
     px = np.full(n, np.nan)
     py = np.full(n, np.nan)
-    for p in msg.points:
-        ex, ey = float(p.x) - sx, float(p.y) - sy
+    if xs.size:
+        ex = xs[:, None] - sx[None, :]  # (n_points, n_transducers)
+        ey = ys[:, None] - sy[None, :]
         along = ex * dx + ey * dy
         perp = np.abs(ex * dy - ey * dx)
         bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
-        k = int(np.argmin(bearing))
-        if bearing[k] <= geo.tolerance_rad and np.isnan(rng[k]):
-            rng[k], px[k], py[k] = along[k], float(p.x), float(p.y)
-    for k in range(n):
-        out.add(
-            base
-            | {
-                "sensor_index": k,
-                "angle_rad": float(sa[k]),
-                "range_m": float(rng[k]),
-                "valid": bool(not np.isnan(rng[k])),
-                "x_m": float(px[k]),
-                "y_m": float(py[k]),
-            }
-        )
+        k = np.argmin(bearing, axis=1)
+        i = np.arange(xs.size)
+        ok = bearing[i, k] <= geo.tolerance_rad
+        # a transducer reports at most one echo per scan: keep the first point matched
+        ks, first = np.unique(k[ok], return_index=True)
+        src = i[ok][first]
+        rng[ks] = along[src, ks]
+        px[ks] = xs[src]
+        py[ks] = ys[src]
+    out.extend(
+        base,
+        {
+            "sensor_index": list(range(n)),
+            "angle_rad": sa.tolist(),
+            "range_m": rng.tolist(),
+            "valid": (~np.isnan(rng)).tolist(),
+            "x_m": px.tolist(),
+            "y_m": py.tolist(),
+        },
+    )
 
 
 def _valid_range(r: float, lo: float, hi: float) -> bool:

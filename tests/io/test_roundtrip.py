@@ -23,6 +23,7 @@ from rosbags.rosbag2 import Writer as Bag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from lfdpipe.config import load_config
+from lfdpipe.io.info import info_from_path
 from lfdpipe.io.ros2write import message_from_dict
 from lfdpipe.stages.ingest import ingest
 
@@ -185,6 +186,16 @@ def check(run: Path, episode: str, signals: list[str], float32: set[str] = froze
 SIGNALS = list(CASES)
 
 
+def assert_inspect_counts(path: Path) -> None:
+    """`lfd inspect` reads this container too, and counts N messages on every topic."""
+    info = info_from_path(path)
+    assert {t.topic: t.count for t in info.topics} == {
+        **{CASES[s][0]: N for s in CASES},
+        "/scan": N,
+    }
+    assert info.duration_s == pytest.approx((N - 1) * 0.1)
+
+
 def test_mcap_ros2_support_roundtrip(tmp_path: Path) -> None:
     ts = get_typestore(Stores.ROS2_HUMBLE)
     log = tmp_path / "logs" / "a.mcap"
@@ -207,6 +218,7 @@ def test_mcap_ros2_support_roundtrip(tmp_path: Path) -> None:
                 log_time=T0 + i * 100_000_000 + 1000,
             )
         w.finish()
+    assert_inspect_counts(log)
     cfg = load_config(config_for(tmp_path, SIGNALS))
     res = ingest(cfg, tmp_path / "run", tmp_path / "logs")
     assert not res.warnings
@@ -236,6 +248,7 @@ def test_rosbag2_roundtrip(tmp_path: Path, storage: StoragePlugin) -> None:
     bag.parent.mkdir()
     with Bag2Writer(bag, version=9, storage_plugin=storage) as w:
         write_rosbags(bag, w, ts)
+    assert_inspect_counts(bag)
     cfg = load_config(config_for(tmp_path, SIGNALS))
     res = ingest(cfg, tmp_path / "run", tmp_path / "logs")
     assert [e["episode_id"] for e in res.episodes] == ["bag2"]
@@ -268,6 +281,7 @@ def test_ros1_bag_roundtrip(tmp_path: Path) -> None:
                     tf["header"].setdefault("seq", i)
                 msg = message_from_dict(ts, typ1, data)
                 w.write(conns[topic], T0 + i * 100_000_000 + 1000, ts.serialize_ros1(msg, typ1))
+    assert_inspect_counts(bag)
     cfg = load_config(config_for(tmp_path, SIGNALS))
     ingest(cfg, tmp_path / "run", tmp_path / "logs")
     check(tmp_path / "run", "old", SIGNALS, float32={"range"})
@@ -343,6 +357,8 @@ def test_csv_table(tmp_path: Path) -> None:
         '[ingest.csv.signals]\nfd = "front"\nld = "left"\nrd = "right"\nlsp = "v"\nasp = "w"\n'
     )
     ingest(load_config(p), tmp_path / "run", logs)
+    info = info_from_path(logs / "drive.csv")
+    assert info.topics[0].count == 20 and info.duration_s == pytest.approx(19.0)
     table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "drive" / "table.parquet")
     assert list(table["t_ns"]) == [int(x * 1e9) for x in t]
     assert list(table["fd"]) == list(t + 1)

@@ -1,0 +1,156 @@
+"""Benchmark: `lfd ingest` against the bare mcap reader decoding the same log (the floor).
+
+Generates a >= 50 MB ROS 2 MCAP log (sonar PointClouds, odometry and commands, as a
+P3-DX records them) with the project's writer, then measures in the same run:
+
+- floor: mcap's reader with mcap-ros2-support's DecoderFactory decoding every message;
+- ingest: `lfd ingest` of that file (one worker), in a fresh process, with its peak
+  resident memory (ru_maxrss of the child).
+
+Targets: ingest <= 2x the floor, peak memory < 300 MB.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from lfdpipe.io.ros2write import Ros2McapWriter
+
+ROOT = Path(__file__).resolve().parents[2]
+
+CHILD = """
+import resource, sys
+from lfdpipe.cli import app
+try:
+    app(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+else:
+    code = 0
+print("peak_rss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def make_log(path: Path, target_mb: float) -> int:
+    rng = np.random.default_rng(0)
+    n = 0
+    t = 1_767_225_600_000_000_000
+    angles = np.radians(
+        [90, 50, 30, 10, -10, -30, -50, -90, -90, -130, -150, -170, 170, 150, 130, 90]
+    )
+    with Ros2McapWriter(path, chunk_size=4 << 20) as w:
+        while path.stat().st_size < target_mb * 1e6:
+            for _ in range(2000):
+                t += 100_000_000
+                stamp = {"sec": t // 10**9, "nanosec": t % 10**9}
+                r = rng.uniform(0.3, 5.0, 16)
+                pts = [
+                    {"x": float(r[k] * math.cos(a)), "y": float(r[k] * math.sin(a)), "z": 0.0}
+                    for k, a in enumerate(angles)
+                ]
+                w.write(
+                    "/RosAria/sonar",
+                    "sensor_msgs/msg/PointCloud",
+                    {"header": {"stamp": stamp, "frame_id": "base_link"}, "points": pts},
+                    t,
+                )
+                w.write(
+                    "/RosAria/pose",
+                    "nav_msgs/msg/Odometry",
+                    {
+                        "header": {"stamp": stamp, "frame_id": "odom"},
+                        "pose": {
+                            "pose": {
+                                "position": {"x": float(rng.normal()), "y": float(rng.normal())},
+                                "orientation": {"w": 1.0},
+                            }
+                        },
+                    },
+                    t + 1000,
+                )
+                w.write(
+                    "/RosAria/cmd_vel",
+                    "geometry_msgs/msg/Twist",
+                    {"linear": {"x": float(rng.normal())}, "angular": {"z": float(rng.normal())}},
+                    t + 2000,
+                )
+                n += 3
+    return n
+
+
+def floor(path: Path) -> int:
+    count = 0
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _ in reader.iter_decoded_messages(log_time_order=False):
+            count += 1
+    return count
+
+
+def main() -> int:
+    target = float(sys.argv[1]) if len(sys.argv) > 1 else 50.0
+    with tempfile.TemporaryDirectory() as d:
+        log = Path(d) / "logs" / "big.mcap"
+        log.parent.mkdir()
+        n = make_log(log, target)
+        size = log.stat().st_size
+        t = time.perf_counter()
+        assert floor(log) == n
+        t_floor = time.perf_counter() - t
+        cfg = Path(d) / "bench.toml"
+        cfg.write_text(
+            (ROOT / "configs" / "tunnel.toml")
+            .read_text()
+            .replace('input = "../datasets/tunnel/initial"', f'input = "{log.parent}"')
+            .replace("workers = 2 ", "workers = 1 ")
+            .replace('run_dir = "../runs/tunnel"', f'run_dir = "{d}/run"')
+        )
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        t = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "lfdpipe", "ingest", str(cfg), "--json", "--force"],
+            capture_output=True,
+            text=True,
+        )
+        t_ingest = time.perf_counter() - t
+        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        if proc.returncode != 0:
+            print(proc.stderr)
+            return 1
+        _ = before
+    ratio = t_ingest / t_floor
+    print(
+        json.dumps(
+            {
+                "benchmark": "ingest_vs_mcap_decoder",
+                "file_mb": round(size / 1e6, 1),
+                "messages": n,
+                "floor_s": round(t_floor, 2),
+                "floor_msg_per_s": round(n / t_floor),
+                "ingest_s": round(t_ingest, 2),
+                "ingest_msg_per_s": round(n / t_ingest),
+                "ratio": round(ratio, 2),
+                "target_ratio": 2.0,
+                "peak_rss_mb": round(peak_mb, 1),
+                "target_peak_mb": 300,
+                "ok": ratio <= 2.0 and peak_mb < 300,
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
