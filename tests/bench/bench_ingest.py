@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import resource
 import subprocess
 import sys
 import tempfile
@@ -29,8 +28,10 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 
 ROOT = Path(__file__).resolve().parents[2]
 
+# VmHWM is the peak of this process image; ru_maxrss would carry over the parent's
+# peak across fork + exec on Linux.
 CHILD = """
-import resource, sys
+import sys
 from lfdpipe.cli import app
 try:
     app(sys.argv[1:])
@@ -38,7 +39,8 @@ except SystemExit as exc:
     code = exc.code
 else:
     code = 0
-print("peak_rss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, file=sys.stderr)
+hwm = [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]
+print("peak_rss_mb", int(hwm) / 1024, file=sys.stderr)
 sys.exit(code)
 """
 
@@ -117,19 +119,19 @@ def main() -> int:
             .replace("workers = 2 ", "workers = 1 ")
             .replace('run_dir = "../runs/tunnel"', f'run_dir = "{d}/run"')
         )
-        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         t = time.perf_counter()
+        # the child reports its own peak RSS (RUSAGE_CHILDREN would include this large
+        # parent's pages at fork time)
         proc = subprocess.run(
-            [sys.executable, "-m", "lfdpipe", "ingest", str(cfg), "--json", "--force"],
+            [sys.executable, "-c", CHILD, "ingest", str(cfg), "--json", "--force"],
             capture_output=True,
             text=True,
         )
         t_ingest = time.perf_counter() - t
-        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         if proc.returncode != 0:
             print(proc.stderr)
             return 1
-        _ = before
+        peak_mb = float(proc.stderr.strip().splitlines()[-1].split()[-1])
     ratio = t_ingest / t_floor
     print(
         json.dumps(

@@ -250,3 +250,40 @@ def test_unknown_encoding_channel_is_skipped_not_fatal(runner: CliRunner, tmp_pa
     pose = pd.read_parquet(tmp_path / "r" / "01_ingest" / "a" / "ee_pose.parquet")
     assert len(pose) == 3
     assert not (tmp_path / "r" / "01_ingest" / "a" / "joint_states.parquet").exists()
+
+
+def test_out_of_order_and_duplicate_messages_are_sorted_and_counted(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from lfdpipe.io.ros2write import message_from_dict, typestore_for
+    from lfdpipe.stages.ingest import ingest
+
+    ts = typestore_for("humble")
+    typ = "geometry_msgs/msg/PoseStamped"
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    order = [0, 1, 3, 2, 4, 4, 5]  # 3/2 swapped (a late message), 4 recorded twice
+    with (logs / "jitter.mcap").open("wb") as f:
+        mw = Writer(f)
+        mw.start(profile="ros2", library="test")
+        sid = mw.register_schema(typ, "ros2msg", ts.generate_msgdef(typ, ros_version=2)[0].encode())
+        cid = mw.register_channel("/ee_pose", "cdr", sid)
+        for i in order:
+            t = 1_767_225_600_000_000_000 + i * 10**7
+            msg = {
+                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}},
+                "pose": {"position": {"x": float(i)}},
+            }
+            raw = bytes(ts.serialize_cdr(message_from_dict(ts, typ, msg), typ))
+            mw.add_message(cid, log_time=t, publish_time=t, data=raw)
+        mw.finish()
+    cfg_path = tmp_path / "c.toml"
+    cfg_path.write_text(
+        'task = "skim"\n[ingest]\nworkers = 1\n[ingest.topics]\nee_pose = "/ee_pose"\n'
+    )
+    res = ingest(load_config(cfg_path), tmp_path / "run", logs)
+    table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "jitter" / "ee_pose.parquet")
+    assert list(table["pose.position.x"]) == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    manifest = json.loads((res.out / "_manifest.json").read_text())
+    assert manifest["timestamps"]["reordered"]["jitter/ee_pose"] == 1
+    assert manifest["timestamps"]["duplicates"]["jitter/ee_pose"] == 1

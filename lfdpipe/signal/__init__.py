@@ -1,0 +1,1 @@
+"""Signal processing on arrays only: smoothing, resampling, information extraction, DTW."""
