@@ -268,6 +268,40 @@ def ingest(
         raise typer.Exit(EXIT_PARTIAL)
 
 
+ForceOpt = Annotated[bool, typer.Option("--force", help="Rerun even if up to date.")]
+
+
+@app.command()
+@handle_errors
+def extract(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    force: ForceOpt = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Smooth, resample to the task clock and extract features into 02_extract/."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.extract import extract as run_extract
+
+    cfg = load_config(config, list(set_ or []))
+    with stderr.status("extract"):
+        manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force)
+    if as_json:
+        print_json({k: manifest[k] for k in ("stage", "outputs", "metrics", "up_to_date")})
+        return
+    state = "up to date" if manifest["up_to_date"] else "done"
+    amb = manifest["metrics"].get("ambiguity", {})
+    if "with_flag" in amb:
+        stderr.print(
+            "extract: action accuracy (k-NN) "
+            f"{amb['without_flag']['knn_accuracy']:.3f} without the flag, "
+            f"{amb['with_flag']['knn_accuracy']:.3f} with it",
+            markup=False,
+        )
+    stderr.print(f"extract: {state} -> {(run_dir or cfg.run_dir) / '02_extract'}", markup=False)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

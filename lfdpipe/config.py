@@ -28,6 +28,7 @@ __all__ = [
     "SkimScene",
     "SkimOperator",
     "IngestConfig",
+    "ExtractConfig",
     "CsvColumns",
     "SCENES",
     "OPERATORS",
@@ -109,7 +110,7 @@ class TunnelOperator:
     speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
     reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
     stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
-    stop_duration_s: tuple[float, float] = field(default=(8.0, 14.0), metadata=POS)
+    stop_duration_s: tuple[float, float] = field(default=(9.5, 10.5), metadata=POS)
     turn_error_deg: float = field(default=3.0, metadata=NONNEG)
     steer_gain: float = field(default=0.6, metadata=NONNEG)
     steer_deadband_m: float = field(default=0.25, metadata=NONNEG)
@@ -199,6 +200,40 @@ class IngestConfig:
     csv: CsvColumns = field(default_factory=CsvColumns)
 
 
+@dataclass(frozen=True)
+class ExtractConfig:
+    """``lfd extract``: common clock, smoothing and information extraction."""
+
+    rate_hz: float = field(default=1.0, metadata={"gt": 0.0, "le": 1000.0})
+    # tunnel: decisions from the mean of the last `sonar_window` scans (paper: 10)
+    sonar_window: int = field(default=10, metadata={"ge": 1, "le": 100})
+    sonar_max_range_m: float = field(default=5.0, metadata=POS)
+    front_deg: tuple[float, float] = (-15.0, 15.0)
+    left_deg: tuple[float, float] = (75.0, 105.0)
+    right_deg: tuple[float, float] = (-105.0, -75.0)
+    flag_close_m: float = field(default=2.2, metadata=POS)
+    flag_open_m: float = field(default=2.8, metadata=POS)
+    flag_steady_m: float = field(default=0.08, metadata=POS)
+    flag_dwell_n: int = field(default=7, metadata={"ge": 1})
+    # skim: position smoother and the task frames expected on /tf_static
+    smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
+    smoother_window: int = field(default=11, metadata={"ge": 1})
+    smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
+    smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
+    frames: tuple[str, ...] = ("tp1_entry", "tp2_exit", "tp3_bucket")
+    frame_prefixes: tuple[str, ...] = ("tp1", "tp2", "tp3")
+    # gaps: longer than this between samples is reported; longer than max_gap_s fails
+    report_gap_s: float = field(default=0.05, metadata=POS)
+    max_gap_s: float = field(default=0.5, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError when the frame names and prefixes do not pair up."""
+        if len(self.frames) != len(self.frame_prefixes):
+            raise ValueError("frames and frame_prefixes must have the same length")
+        if self.flag_open_m <= self.flag_close_m:
+            raise ValueError("flag_open_m must exceed flag_close_m (hysteresis)")
+
+
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
 OPERATORS: dict[str, type[Any]] = {"tunnel": TunnelOperator, "skim": SkimOperator}
 
@@ -214,6 +249,7 @@ class Config:
     scene: Any
     operator: Any
     ingest: IngestConfig
+    extract: ExtractConfig
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -221,6 +257,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "scene": None,
     "operator": None,
     "ingest": IngestConfig,
+    "extract": ExtractConfig,
 }
 
 

@@ -61,7 +61,9 @@ def _savgol(x: Array, causal: bool, window: int = 11, order: int = 3, **_: Any) 
     return out
 
 
-def _butter(x: Array, causal: bool, cutoff_hz: float = 2.0, order: int = 4, rate_hz: float = 100.0, **_: Any) -> Array:
+def _butter(
+    x: Array, causal: bool, cutoff_hz: float = 2.0, order: int = 4, rate_hz: float = 100.0, **_: Any
+) -> Array:
     sos = sps.butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
     if causal:
         zi = sps.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]

@@ -335,7 +335,10 @@ def ingest(
             timestamps["duplicates"] |= res["duplicates"]
         if not episodes:
             raise InputError(f"{src}: no episode could be ingested ({len(skipped)} skipped)")
-        pq.write_table(pa.Table.from_pylist(episodes), tmp / "episodes.parquet", compression="zstd")
+        ep_table = pa.Table.from_pylist(episodes).replace_schema_metadata(
+            {b"lfdpipe.schema_version": SCHEMA_VERSION.encode()}
+        )
+        pq.write_table(ep_table, tmp / "episodes.parquet", compression="zstd")
         outputs = [
             file_record(f, tmp) | {"rows": pq.ParquetFile(f).metadata.num_rows}
             for f in sorted(tmp.rglob("*.parquet"))
