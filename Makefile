@@ -24,10 +24,10 @@ test: $(STAMP)
 
 # Every stage that exists so far, on the sample datasets (later stages will follow).
 pipeline: $(STAMP)
-	$(BIN)/lfd ingest configs/tunnel.toml
-	$(BIN)/lfd ingest configs/skim.toml
-	$(BIN)/lfd inspect datasets/skim/initial/demo_000.mcap
-	@echo "ingested tables: runs/tunnel/01_ingest and runs/skim/01_ingest"
+	@for c in configs/tunnel.toml configs/skim.toml; do \
+		$(BIN)/lfd ingest $$c && $(BIN)/lfd extract $$c && $(BIN)/lfd segment $$c || exit 1; \
+	done
+	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest, 02_extract, 03_segment)"
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -302,6 +302,36 @@ def extract(
     stderr.print(f"extract: {state} -> {(run_dir or cfg.run_dir) / '02_extract'}", markup=False)
 
 
+@app.command()
+@handle_errors
+def segment(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    force: ForceOpt = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Split every episode into sub-tasks (skim T1-T3) or route actions (tunnel 1-9)."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.segment import segment as run_segment
+
+    cfg = load_config(config, list(set_ or []))
+    with stderr.status("segment"):
+        manifest = run_segment(cfg, run_dir or cfg.run_dir, force=force)
+    if as_json:
+        print_json({k: manifest[k] for k in ("stage", "outputs", "metrics", "up_to_date")})
+        return
+    summary = manifest["metrics"]["summary"]
+    if summary.get("agreement_min") is not None:
+        stderr.print(
+            f"segment: agreement with the annotation >= {summary['agreement_min']:.4f}, "
+            f"largest boundary error {summary['max_boundary_error_s']} s",
+            markup=False,
+        )
+    state = "up to date" if manifest["up_to_date"] else "done"
+    stderr.print(f"segment: {state} -> {(run_dir or cfg.run_dir) / '03_segment'}", markup=False)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

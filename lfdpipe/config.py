@@ -29,6 +29,7 @@ __all__ = [
     "SkimOperator",
     "IngestConfig",
     "ExtractConfig",
+    "SegmentConfig",
     "CsvColumns",
     "SCENES",
     "OPERATORS",
@@ -211,10 +212,10 @@ class ExtractConfig:
     front_deg: tuple[float, float] = (-15.0, 15.0)
     left_deg: tuple[float, float] = (75.0, 105.0)
     right_deg: tuple[float, float] = (-105.0, -75.0)
-    flag_close_m: float = field(default=2.2, metadata=POS)
-    flag_open_m: float = field(default=2.8, metadata=POS)
-    flag_steady_m: float = field(default=0.08, metadata=POS)
-    flag_dwell_n: int = field(default=7, metadata={"ge": 1})
+    flag_close_m: float = field(default=1.7, metadata=POS)
+    flag_steady_m: float = field(default=0.06, metadata=POS)
+    flag_still_n: int = field(default=2, metadata={"ge": 1})
+    flag_dwell_n: int = field(default=9, metadata={"ge": 2})
     # skim: position smoother and the task frames expected on /tf_static
     smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
     smoother_window: int = field(default=11, metadata={"ge": 1})
@@ -230,8 +231,27 @@ class ExtractConfig:
         """Raise ValueError when the frame names and prefixes do not pair up."""
         if len(self.frames) != len(self.frame_prefixes):
             raise ValueError("frames and frame_prefixes must have the same length")
-        if self.flag_open_m <= self.flag_close_m:
-            raise ValueError("flag_open_m must exceed flag_close_m (hysteresis)")
+        if self.flag_dwell_n <= self.flag_still_n:
+            raise ValueError("flag_dwell_n must exceed flag_still_n")
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """``lfd segment``: the segmentation rule of the task and its thresholds."""
+
+    method: str = field(default="commands", metadata={"choices": ("commands", "frames")})
+    # commands (tunnel)
+    lsp_mps: float = field(default=0.3, metadata=POS)
+    asp_dps: float = field(default=3.0, metadata=POS)
+    min_segment_s: float = field(default=1.0, metadata=NONNEG)
+    uturn_deg: float = field(default=135.0, metadata=POS)
+    # frames (skim)
+    near_m: float = field(default=0.04, metadata=POS)
+    zinc_band_m: float = field(default=0.015, metadata=POS)
+    still_mps: float = field(default=0.0008, metadata=POS)
+    cutoff_hz: float = field(default=2.0, metadata=POS)
+    # acceptance of the rule against the annotation (recorded in the manifest)
+    boundary_tolerance_s: float = field(default=0.2, metadata=POS)
 
 
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
@@ -250,6 +270,7 @@ class Config:
     operator: Any
     ingest: IngestConfig
     extract: ExtractConfig
+    segment: SegmentConfig
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -258,6 +279,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "operator": None,
     "ingest": IngestConfig,
     "extract": ExtractConfig,
+    "segment": SegmentConfig,
 }
 
 

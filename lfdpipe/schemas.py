@@ -3,7 +3,8 @@
 Version history
 ---------------
 1. First contracts: ingest signals (open columns, versioned by file metadata),
-   ``02_extract/features.parquet`` (tunnel and skim), ``02_extract/frames.parquet``.
+   ``02_extract/features.parquet`` (tunnel and skim), ``02_extract/frames.parquet``,
+   ``03_segment/segments.parquet``.
 
 Writing casts to the contract and refuses missing or mistyped columns (extra columns
 are allowed only where the contract says so, e.g. the per-frame local coordinates);
@@ -26,6 +27,7 @@ __all__ = [
     "FEATURES_TUNNEL",
     "FEATURES_SKIM",
     "FRAMES",
+    "SEGMENTS",
     "write_table",
     "read_table",
 ]
@@ -74,6 +76,21 @@ FRAMES = pa.schema(
         ("frame", pa.string()),
         ("prefix", pa.string()),
         *[(c, pa.float64()) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")],
+    ]
+)
+
+
+SEGMENTS = pa.schema(
+    [
+        ("episode_index", pa.int64()),
+        ("segment_index", pa.int64()),
+        ("label", pa.string()),
+        ("action_index", pa.int64()),
+        ("start_frame", pa.int64()),
+        ("end_frame", pa.int64()),
+        ("start_s", pa.float64()),
+        ("end_s", pa.float64()),
+        ("method", pa.string()),
     ]
 )
 

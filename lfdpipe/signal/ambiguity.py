@@ -5,8 +5,10 @@ the flag.
 
 Two measures per feature set, on decision rows labelled with the demonstrated action:
 
-- cross-validated accuracy of a k-nearest-neighbour action classifier (standardised
-  features, leave-one-episode-out, so a loop is never classified by its own samples);
+- cross-validated accuracy of a k-nearest-neighbour action classifier, leave-one-
+  episode-out (a loop is never classified by its own samples). The distances share one
+  unit (m) and are used as they are; the flag is a discrete context, so neighbours
+  must share it (its axis is scaled by :data:`CONTEXT_SCALE`, far beyond any distance);
 - conditional entropy H(action | state bin) in bits, the states binned on a grid of
   ``bin_m`` metres (the flag is discrete and used as is): 0 when every state bin leads
   to one action.
@@ -22,21 +24,33 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-__all__ = ["knn_accuracy", "conditional_entropy", "ambiguity_report"]
+__all__ = ["knn_accuracy", "conditional_entropy", "ambiguity_report", "CONTEXT_SCALE"]
+
+#: Scale of a discrete context column in the k-NN metric: states with different flags are
+#: never neighbours.
+CONTEXT_SCALE = 1000.0
 
 
-def knn_accuracy(X: npt.ArrayLike, y: npt.ArrayLike, groups: npt.ArrayLike, k: int = 5) -> float:
-    """Leave-one-group-out accuracy of a standardised k-NN classifier."""
+def knn_accuracy(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    groups: npt.ArrayLike,
+    k: int = 5,
+    discrete: tuple[int, ...] = (),
+) -> float:
+    """Leave-one-group-out accuracy of k-NN (columns in ``discrete`` are contexts)."""
     from sklearn.model_selection import LeaveOneGroupOut, cross_val_score
     from sklearn.neighbors import KNeighborsClassifier
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
 
     g = np.asarray(groups)
     if len(np.unique(g)) < 2:
         return math.nan
-    model = make_pipeline(StandardScaler(), KNeighborsClassifier(n_neighbors=k))
-    scores = cross_val_score(model, np.asarray(X), np.asarray(y), groups=g, cv=LeaveOneGroupOut())
+    arr = np.array(X, dtype=np.float64)
+    for c in discrete:
+        arr[:, c] *= CONTEXT_SCALE
+    model = KNeighborsClassifier(n_neighbors=k)
+    labels = np.asarray(y, dtype=object)
+    scores = cross_val_score(model, arr, labels, groups=g, cv=LeaveOneGroupOut())
     return float(np.mean(scores))
 
 
@@ -65,7 +79,7 @@ def ambiguity_report(features: pd.DataFrame, bin_m: float = 0.25, k: int = 5) ->
     rows = features[features["truth"].notna()]
     if rows.empty:
         return {"note": "no ground truth in these logs"}
-    y = rows["truth"].to_numpy()
+    y = rows["truth"].to_numpy(dtype=object)
     g = rows["episode_index"].to_numpy()
     out: dict[str, Any] = {"samples": len(rows), "k": k, "bin_m": bin_m}
     for name, cols in (
@@ -73,11 +87,10 @@ def ambiguity_report(features: pd.DataFrame, bin_m: float = 0.25, k: int = 5) ->
         ("with_flag", ["flag", "fd", "ld", "rd"]),
     ):
         X = rows[cols].to_numpy(dtype=np.float64)
+        discrete = (0,) if cols[0] == "flag" else ()
         out[name] = {
             "features": cols,
-            "knn_accuracy": round(knn_accuracy(X, y, g, k), 4),
-            "conditional_entropy_bits": round(
-                conditional_entropy(X, y, bin_m, (0,) if cols[0] == "flag" else ()), 4
-            ),
+            "knn_accuracy": round(knn_accuracy(X, y, g, k, discrete), 4),
+            "conditional_entropy_bits": round(conditional_entropy(X, y, bin_m, discrete), 4),
         }
     return out

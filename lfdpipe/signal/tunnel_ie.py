@@ -6,23 +6,25 @@ within range). ``fd``, ``ld`` and ``rd`` are the smallest averaged range among t
 transducers whose heading lies in the front, left and right sector.
 
 The flag (a causal context; paper §II.B: "generated according to changes in fd, ld and
-rd ... a state leads to only one action") counts the dead-end events of the route,
-detected from the distances alone:
+rd ... a state leads to only one action"; Fig. 3 shows three groups) remembers where
+the robot is on the route, from the changes of the distances alone:
 
-- a *blocking* event: the front closes in while both sides stay close (``fd <
-  block_m`` and ``ld, rd < side_m``) after the front had been clear (``fd > clear_m``,
-  hysteresis) - the robot reached the muck pile or the start wall;
-- a *dwell* event: while blocked, the distances have stayed steady (every frame-to-frame
-  change below ``steady_m``) for ``dwell_n`` consecutive decisions - the robot has
-  waited at the dead end; at most one per blocking.
+- a decision is *still* when no distance changed by ``steady_m`` or more since the last
+  one while an obstacle is close ahead (``fd < close_m``) - a robot driving down a
+  straight drift also sees steady side distances, but never a steady close front;
+- after ``still_n`` consecutive still decisions the flag becomes 1 (stopped at a dead
+  end: the muck pile), after ``dwell_n`` it becomes 2 (the wait is over: return);
+- it never decreases within an episode.
 
-``flag`` is the number of events so far in the episode: on the paper's route it is 0
-going out (forward, left turn, forward), 1 while stopped before the muck pile, 2 coming
-back (U-turn, forward, right turn, forward) and 3 at the start wall (U-turn) - so the
-left turn at the junction (flag 0) and the right turn (flag 2), the stop (1) and the two
-U-turns (2, 3) no longer share a state. It never reads time, commands or annotations,
-and :func:`flag_step` is the one implementation used offline (extract) and online
-(reproduce), decision by decision.
+So flag 0 holds the way out (forward, the left turn at the junction, forward), 1 the
+stop before the muck pile, 2 the way back (U-turn, forward, the right turn, forward,
+U-turn at the start) - the paper's three groups: the left turn and the right turn at
+the junction, and the stop at the pile versus the U-turn at the start, no longer share
+a state. A count of every front open/close crossing separates all nine actions on the
+data it was tuned on (0.974 k-NN accuracy on the initial batch) but one missed or extra
+crossing shifts every later value (0.75 on the update batch), so the robust memory is
+used. The rule never reads time, commands or annotations, and :func:`flag_step` is the
+one implementation used offline (extract) and online (reproduce), decision by decision.
 """
 
 from __future__ import annotations
@@ -47,12 +49,12 @@ Array = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class FlagParams:
-    """Thresholds of the flag rule (metres; ``dwell_n`` in decisions)."""
+    """Thresholds of the flag rule (metres; ``still_n``, ``dwell_n`` in decisions)."""
 
-    close_m: float = 2.2
-    open_m: float = 2.8
-    steady_m: float = 0.08
-    dwell_n: int = 7
+    close_m: float = 1.7
+    steady_m: float = 0.06
+    still_n: int = 2
+    dwell_n: int = 9
 
 
 @dataclass(frozen=True)
@@ -60,25 +62,23 @@ class FlagState:
     """What the rule remembers between decisions."""
 
     flag: int = 0
-    closed: bool = False
-    steady_run: int = 0
-    dwelled: bool = False
+    still_run: int = 0
     last: tuple[float, float, float] | None = None
 
 
 def flag_step(state: FlagState, fd: float, ld: float, rd: float, p: FlagParams) -> FlagState:
     """Advance the flag rule by one decision with the new distances (m)."""
-    flag, closed, run, dwelled = state.flag, state.closed, state.steady_run, state.dwelled
-    if not closed and fd < p.close_m:
-        closed, flag, run, dwelled = True, flag + 1, 0, False
-    elif closed and fd > p.open_m:
-        closed, flag, run = False, flag + 1, 0
-    elif closed and not dwelled and state.last is not None:
+    run = 0
+    if state.last is not None and fd < p.close_m:
         change = max(abs(fd - state.last[0]), abs(ld - state.last[1]), abs(rd - state.last[2]))
-        run = run + 1 if change < p.steady_m else 0
-        if run >= p.dwell_n:
-            flag, dwelled = flag + 1, True
-    return FlagState(flag, closed, run, dwelled, (fd, ld, rd))
+        if change < p.steady_m:
+            run = state.still_run + 1
+    flag = state.flag
+    if run >= p.dwell_n:
+        flag = max(flag, 2)
+    elif run >= p.still_n:
+        flag = max(flag, 1)
+    return FlagState(flag, run, (fd, ld, rd))
 
 
 def flags_from_distances(d: npt.ArrayLike, p: FlagParams) -> npt.NDArray[np.int64]:

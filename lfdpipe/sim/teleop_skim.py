@@ -10,9 +10,10 @@ minimum-jerk strokes between the sub-task's via points at a per-sub-task speed
 target overshoot by a random fraction of up to ``overshoot`` and are corrected; hand
 tremor through the device is a sum of three sinusoids near ``tremor_hz`` of amplitude
 ``tremor_m``; holding the level while raking is imperfect: a slow height drift of
-amplitude ``drift_m``; the operator hesitates ``pause_s`` between sub-tasks. The
-intended tool pose goes through IK to the arm's position-controlled joints, and the
-*executed* tool pose is what ``/ee_pose`` records, at 100 Hz as in the thesis.
+amplitude ``drift_m`` that builds up and fades with the raking stroke; the operator
+hesitates ``pause_s`` between sub-tasks. The intended tool pose goes through IK to the
+arm's position-controlled joints, and the *executed* tool pose is what ``/ee_pose``
+records, at 100 Hz as in the thesis.
 
 Topics: ``/ee_pose`` (geometry_msgs/msg/PoseStamped, tool centre point in the
 ``world`` = arm base frame), ``/joint_states`` (sensor_msgs/msg/JointState),
@@ -225,6 +226,7 @@ def record_skim_demo(
         for stroke in strokes:
             n = max(1, round(stroke.duration_s / dt))
             a, b = np.asarray(stroke.start), np.asarray(stroke.end)
+            moving = bool(np.any(a != b))
             for i in range(n):
                 t = step * dt
                 if stroke.label != label:
@@ -239,8 +241,10 @@ def record_skim_demo(
                 if step % ik_every == 0:
                     pose = a + (b - a) * _min_jerk((i + 1) / n)
                     target = pose[:3] + hand.tremor(t)
-                    if label == "T2":
-                        target[2] += hand.height_drift(t)
+                    if label == "T2" and moving:
+                        # the level wanders while raking; it fades in and out with the
+                        # stroke, so holding still at TP1/TP2 is still
+                        target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
                     world.command_joints(world.joint_targets(target, pose[3], pose[4]))
                 world.step()
                 if step % pose_every == 0:

@@ -69,7 +69,7 @@ def _gaps(t_ns: np.ndarray, report_s: float) -> tuple[int, float]:
 def flag_params(cfg: Config) -> FlagParams:
     """Return the flag thresholds of a config (shared with the online policy)."""
     e = cfg.extract
-    return FlagParams(e.flag_close_m, e.flag_open_m, e.flag_steady_m, e.flag_dwell_n)
+    return FlagParams(e.flag_close_m, e.flag_steady_m, e.flag_still_n, e.flag_dwell_n)
 
 
 def _truth_labels(note: pd.DataFrame | None, key: str) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,1 @@
+"""Sub-task segmentation rules, one registered segmenter per task; pure functions."""

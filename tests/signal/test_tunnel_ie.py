@@ -1,0 +1,65 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lfdpipe.signal.tunnel_ie import (
+    FlagParams,
+    FlagState,
+    flag_step,
+    flags_from_distances,
+    ring_average,
+    sector_distances,
+    sector_masks,
+)
+
+
+def test_ring_average_ignores_missing_echoes() -> None:
+    w = np.array([[1.0, np.nan, np.nan], [3.0, 2.0, np.nan]])
+    assert np.allclose(ring_average(w, 5.0), [2.0, 2.0, 5.0])
+
+
+def test_sectors() -> None:
+    angles = [90, 50, 30, 10, -10, -30, -50, -90]
+    masks = sector_masks(angles, {"front": (-15, 15), "left": (75, 105), "right": (-105, -75)})
+    avg = np.array([1.1, 9, 9, 3.0, 2.5, 9, 9, 0.7])
+    assert np.allclose(sector_distances(avg, masks), [2.5, 1.1, 0.7])
+    with pytest.raises(ValueError, match="holds no transducer"):
+        sector_masks(angles, {"front": (100, 120)})
+
+
+def route() -> np.ndarray:
+    """Out (moving), stopped at the pile (still, close), back (moving), the start wall."""
+    rng = np.random.default_rng(2)
+    out = np.column_stack([np.linspace(3.4, 2.0, 20), np.full(20, 1.4), np.full(20, 1.4)])
+    stop = np.tile([1.4, 1.45, 1.3], (12, 1)) + rng.normal(0, 0.005, (12, 3))
+    back = np.column_stack([np.linspace(1.4, 3.4, 20), np.linspace(1.3, 4.0, 20), np.full(20, 1.4)])
+    wall = np.column_stack(
+        [np.linspace(1.6, 1.2, 6), np.linspace(1.2, 2.0, 6), np.linspace(1.4, 3.0, 6)]
+    )
+    return np.vstack([out, stop, back, wall])
+
+
+def test_flag_marks_out_stop_and_back() -> None:
+    p = FlagParams(close_m=1.7, steady_m=0.06, still_n=2, dwell_n=9)
+    f = flags_from_distances(route(), p)
+    assert set(f[:20]) == {0}
+    assert f[20 + 2] == 1 and f[20 + 8] == 1  # still for >= 2, < 9 decisions
+    assert f[20 + 9] == 2 and set(f[32:]) == {2}  # the wait is over; never decreases
+    assert np.all(np.diff(f) >= 0)
+
+
+def test_flag_is_causal_and_online_equals_offline() -> None:
+    d = route()
+    p = FlagParams()
+    offline = flags_from_distances(d, p)
+    state = FlagState()
+    online = []
+    for row in d:  # the closed loop: one decision at a time
+        state = flag_step(state, *map(float, row), p)
+        online.append(state.flag)
+    assert np.array_equal(offline, online)
+    for k in (5, 25, 40):
+        e = d.copy()
+        e[k:] += 3.0
+        assert np.array_equal(flags_from_distances(e, p)[:k], offline[:k])
