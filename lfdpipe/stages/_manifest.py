@@ -9,6 +9,7 @@ stage whose input hashes and config match its manifest is up to date.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -19,7 +20,15 @@ from typing import Any
 
 from lfdpipe import __version__
 
-__all__ = ["sha256_file", "file_record", "git_commit", "is_up_to_date", "swap_in", "MANIFEST"]
+__all__ = [
+    "sha256_file",
+    "file_record",
+    "git_commit",
+    "code_fingerprint",
+    "is_up_to_date",
+    "swap_in",
+    "MANIFEST",
+]
 
 MANIFEST = "_manifest.json"
 
@@ -51,15 +60,26 @@ def git_commit() -> str:
     return out.stdout.strip() if out.returncode == 0 else ""
 
 
+@functools.cache
+def code_fingerprint() -> str:
+    """Sha256 over lfdpipe's own source files: a code change makes every stage stale."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def is_up_to_date(folder: Path, inputs: list[dict[str, Any]], config: dict[str, Any]) -> bool:
-    """Whether ``folder`` holds a manifest for exactly these inputs, config and version."""
+    """Whether ``folder`` holds a manifest for exactly these inputs, config and code."""
     try:
         old = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError):
         return False
     if old.get("inputs") != inputs or old.get("config") != config:
         return False
-    if old.get("lfdpipe_version") != __version__:
+    if old.get("lfdpipe_version") != __version__ or old.get("code") != code_fingerprint():
         return False
     return all((folder / o["path"]).is_file() for o in old.get("outputs", []))
 

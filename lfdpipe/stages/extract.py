@@ -46,7 +46,14 @@ from lfdpipe.signal.tunnel_ie import (
     sector_distances,
     sector_masks,
 )
-from lfdpipe.stages._manifest import MANIFEST, file_record, git_commit, is_up_to_date, swap_in
+from lfdpipe.stages._manifest import (
+    MANIFEST,
+    code_fingerprint,
+    file_record,
+    git_commit,
+    is_up_to_date,
+    swap_in,
+)
 
 __all__ = ["extract", "tunnel_features", "skim_features", "flag_params", "STAGE_DIR"]
 
@@ -348,6 +355,7 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             "outputs": outputs,
             "metrics": metrics,
             "lfdpipe_version": __version__,
+            "code": code_fingerprint(),
             "git_commit": git_commit(),
             "wall_s": round(time.perf_counter() - started, 3),
         }

@@ -46,7 +46,14 @@ from lfdpipe.io.parquet import SignalWriter
 from lfdpipe.io.signals import SonarGeometry, flattener_for
 from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
 from lfdpipe.io.tables import iter_table_chunks
-from lfdpipe.stages._manifest import MANIFEST, file_record, git_commit, is_up_to_date, swap_in
+from lfdpipe.stages._manifest import (
+    MANIFEST,
+    code_fingerprint,
+    file_record,
+    git_commit,
+    is_up_to_date,
+    swap_in,
+)
 
 __all__ = ["IngestResult", "ingest", "find_logs", "ingest_episode", "SCHEMA_VERSION", "STAGE_DIR"]
 
@@ -354,6 +361,7 @@ def ingest(
             "warnings": warnings,
             "timestamps": timestamps,
             "lfdpipe_version": __version__,
+            "code": code_fingerprint(),
             "git_commit": git_commit(),
             "wall_s": round(time.perf_counter() - started, 3),
         }

@@ -35,7 +35,14 @@ from lfdpipe.errors import InputError
 from lfdpipe.schemas import SEGMENTS, read_table, write_table
 from lfdpipe.segment.rules import Segment, segment_commands, segment_skim
 from lfdpipe.signal.dtw import aligned_phase
-from lfdpipe.stages._manifest import MANIFEST, file_record, git_commit, is_up_to_date, swap_in
+from lfdpipe.stages._manifest import (
+    MANIFEST,
+    code_fingerprint,
+    file_record,
+    git_commit,
+    is_up_to_date,
+    swap_in,
+)
 
 __all__ = ["segment", "agreement", "STAGE_DIR", "RELEVANT_START_FRAME"]
 
@@ -247,6 +254,7 @@ def segment(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             "outputs": outputs,
             "metrics": {"summary": summary, "episodes": per_episode},
             "lfdpipe_version": __version__,
+            "code": code_fingerprint(),
             "git_commit": git_commit(),
             "wall_s": round(time.perf_counter() - started, 3),
         }
