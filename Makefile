@@ -25,9 +25,10 @@ test: $(STAMP)
 # Every stage that exists so far, on the sample datasets (later stages will follow).
 pipeline: $(STAMP)
 	@for c in configs/tunnel.toml configs/skim.toml; do \
-		$(BIN)/lfd ingest $$c && $(BIN)/lfd extract $$c && $(BIN)/lfd segment $$c || exit 1; \
+		$(BIN)/lfd ingest $$c && $(BIN)/lfd extract $$c && $(BIN)/lfd segment $$c \
+			&& $(BIN)/lfd fit $$c || exit 1; \
 	done
-	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest, 02_extract, 03_segment)"
+	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest, 02_extract, 03_segment, models)"
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -332,6 +332,86 @@ def segment(
     stderr.print(f"segment: {state} -> {(run_dir or cfg.run_dir) / '03_segment'}", markup=False)
 
 
+@app.command()
+@handle_errors
+def fit(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    update: Annotated[
+        str | None,
+        typer.Option(
+            help="Warm-start from this stored model, NAME[@VERSION] (incremental update)."
+        ),
+    ] = None,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Fit GMM/GMR (tunnel) or TP-GMM per sub-task (skim) into models/<name>/vNNNN/."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.fit import fit as run_fit
+
+    cfg = load_config(config, list(set_ or []))
+    with stderr.status("fit"):
+        doc = run_fit(cfg, run_dir or cfg.run_dir, update=update)
+    if as_json:
+        print_json(doc)
+        return
+    state = "new version" if doc["created"] else "unchanged inputs: existing version"
+    stderr.print(
+        f"fit: {doc['name']}@v{doc['version']:04d} ({state}) -> {doc['path']}", markup=False
+    )
+
+
+models_app = typer.Typer(help="List and inspect stored models.", no_args_is_help=True)
+app.add_typer(models_app, name="models")
+
+ModelsDirOpt = Annotated[Path, typer.Option("--run-dir", help="Run folder holding models/.")]
+
+
+@models_app.command("list")
+@handle_errors
+def models_list(run_dir: ModelsDirOpt = Path("runs"), as_json: JsonOpt = False) -> None:
+    """List every stored model version."""
+    from lfdpipe.io.artefacts import list_models
+
+    rows = list_models(run_dir / "models")
+    if as_json:
+        print_json(rows)
+        return
+    table = Table("name", "version", "kind", "parent", "samples", box=None)
+    for r in rows:
+        parent = f"{r['parent']['name']}@v{r['parent']['version']:04d}" if r["parent"] else "-"
+        table.add_row(r["name"], f"v{r['version']:04d}", r["kind"], parent, str(r["samples"]))
+    Console(highlight=False).print(table)
+
+
+@models_app.command("show")
+@handle_errors
+def models_show(
+    ref: Annotated[str, typer.Argument(help="NAME or NAME@VERSION.", show_default=False)],
+    run_dir: ModelsDirOpt = Path("runs"),
+    as_json: JsonOpt = False,
+) -> None:
+    """Show one model version (its artefact is verified: sha256 and schema version)."""
+    from lfdpipe.io.artefacts import load_model, parse_ref
+
+    name, version = parse_ref(ref)
+    arrays, meta = load_model(run_dir / "models", name, version)
+    if as_json:
+        print_json(meta | {"verified": True})
+        return
+    out = Console(highlight=False)
+    out.print(f"{meta['name']}@v{meta['version']:04d}  kind {meta['kind']}  (sha256 verified)")
+    out.print(f"features: {', '.join(meta.get('features', []))}")
+    out.print(
+        f"trained on {meta['training']['samples']} samples, episodes {meta['training']['episodes']}"
+    )
+    if meta.get("parent"):
+        out.print(f"parent: {meta['parent']['name']}@v{meta['parent']['version']:04d}")
+    out.print("metrics: " + json.dumps(meta.get("metrics", {})))
+    out.print("arrays: " + ", ".join(f"{k} {list(v.shape)}" for k, v in arrays.items()))
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -30,6 +30,7 @@ __all__ = [
     "IngestConfig",
     "ExtractConfig",
     "SegmentConfig",
+    "FitConfig",
     "CsvColumns",
     "SCENES",
     "OPERATORS",
@@ -254,6 +255,28 @@ class SegmentConfig:
     boundary_tolerance_s: float = field(default=0.2, metadata=POS)
 
 
+@dataclass(frozen=True)
+class FitConfig:
+    """``lfd fit``: mixture sizes, regularisation, and (skim) frames per sub-task."""
+
+    name: str = "model"
+    # tunnel: GMM over [flag, fd, ld, rd, lsp, asp]; K by BIC over k_range unless k > 0
+    k: int = field(default=0, metadata={"ge": 0, "le": 64})
+    k_range: tuple[int, int] = field(default=(4, 14), metadata={"ge": 1, "le": 64})
+    reg_covar: float = field(default=1e-4, metadata=POS)
+    max_iter: int = field(default=500, metadata={"ge": 1})
+    tol: float = field(default=1e-4, metadata=POS)
+    seed: int = field(default=0, metadata=NONNEG)
+    # skim: one TP-GMM per sub-task, input phase (DTW) or time (s)
+    input: str = field(default="phase", metadata={"choices": ("phase", "time")})
+    k_subtask: dict[str, int] = field(default_factory=lambda: {"T1": 5, "T2": 5, "T3": 5})
+    frames_subtask: dict[str, str] = field(
+        default_factory=lambda: {"T1": "tp1", "T2": "tp1,tp2", "T3": "tp2,tp3"}
+    )
+    tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
+    relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
+
+
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
 OPERATORS: dict[str, type[Any]] = {"tunnel": TunnelOperator, "skim": SkimOperator}
 
@@ -271,6 +294,7 @@ class Config:
     ingest: IngestConfig
     extract: ExtractConfig
     segment: SegmentConfig
+    fit: FitConfig
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -280,6 +304,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "ingest": IngestConfig,
     "extract": ExtractConfig,
     "segment": SegmentConfig,
+    "fit": FitConfig,
 }
 
 

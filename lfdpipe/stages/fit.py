@@ -1,0 +1,257 @@
+"""``lfd fit``: GMM/GMR (tunnel) and TP-GMM per sub-task (skim) into versioned artefacts.
+
+Tunnel (paper §II.C): a GMM over [flag, fd, ld, rd, lsp, asp] (K by BIC unless given),
+GMR from [flag, fd, ld, rd] to [lsp, asp], and the paper's classifier step: every
+component carries the action its samples were segmented as (``lfd segment``, from the
+commands - not the annotation), and P(action | state) = sum of the responsibilities of
+that action's components; the most probable action is the decision.
+
+Skim (thesis §4.2, Table 4.2): one TP-GMM per sub-task over [input, x, y, z] seen from
+the sub-task's relevant frames (T1: TP1; T2: TP1, TP2; T3: TP2, TP3), input the DTW
+phase (or time). Each training demonstration is reproduced for its own frames and
+compared with the demonstration (mean distance, metres); frame relevance over the input
+is stored with the model.
+
+``update`` warm-starts EM from a stored model with the current training data (old and
+new episodes) and records the parent version.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe import __version__
+from lfdpipe._configload import to_plain
+from lfdpipe.config import Config
+from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import load_model, parse_ref, save_model
+from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
+from lfdpipe.models.gmr import GMR
+from lfdpipe.models.tpgmm import TPGMM, frame_relevance
+from lfdpipe.schemas import read_table
+from lfdpipe.signal.geometry import matrix_from_quaternion
+from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
+
+__all__ = ["fit", "TUNNEL_FEATURES", "frame_transforms", "subtask_data"]
+
+TUNNEL_FEATURES = ["flag", "fd", "ld", "rd", "lsp", "asp"]
+UNITS = {"flag": "1", "fd": "m", "ld": "m", "rd": "m", "lsp": "m/s", "asp": "rad/s"}
+
+
+def _training(run_dir: Path) -> tuple[pd.DataFrame, Path]:
+    path = run_dir / "03_segment" / "features.parquet"
+    if not path.exists():
+        raise InputError(f"{path}: no segmented features (run lfd segment first)")
+    return read_table(path).to_pandas(), path
+
+
+def _fit_tunnel(
+    cfg: Config, feats: pd.DataFrame, parent: dict[str, Any] | None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    f = cfg.fit
+    X = feats[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+    if parent is None:
+        k: int | tuple[int, int] = f.k if f.k > 0 else (f.k_range[0], f.k_range[1])
+        gm = fit_gmm(X, k, f.seed, f.reg_covar, f.max_iter, f.tol)
+    else:
+        arr = parent["arrays"]
+        prev = GMMFit(arr["weights"], arr["means"], arr["covariances"], 0.0, 0.0, 0, True)
+        gm = update_gmm(prev, X, f.seed, f.reg_covar, f.max_iter, f.tol)
+    i_in, i_out = np.arange(4), np.array([4, 5])
+    model = GMR.from_gmm(gm.weights, gm.means, gm.covariances, i_in, i_out)
+    resp = model.responsibilities(X[:, :4])
+    labels = feats["segment"].to_numpy(dtype=object)
+    actions = sorted(set(labels))
+    score = np.stack([resp[labels == a].sum(axis=0) for a in actions])  # (A, K)
+    comp_action = np.argmax(score, axis=0)
+    p_action = np.stack([resp[:, comp_action == i].sum(axis=1) for i in range(len(actions))], 1)
+    pred = np.array(actions, dtype=object)[np.argmax(p_action, axis=1)]
+    speeds = model.predict_mean(X[:, :4])
+    metrics = {
+        "log_likelihood": round(gm.log_likelihood, 6),
+        "bic": round(gm.bic, 3),
+        "bic_curve": {str(k_): round(v, 3) for k_, v in gm.bic_curve.items()},
+        "n_components": len(gm.weights),
+        "n_iter": gm.n_iter,
+        "converged": gm.converged,
+        "action_accuracy_train": round(float(np.mean(pred == labels)), 4),
+        "speed_rmse": {
+            "lsp_mps": round(float(np.sqrt(np.mean((speeds[:, 0] - X[:, 4]) ** 2))), 4),
+            "asp_rad_s": round(float(np.sqrt(np.mean((speeds[:, 1] - X[:, 5]) ** 2))), 4),
+        },
+    }
+    arrays = {
+        "weights": gm.weights,
+        "means": gm.means,
+        "covariances": gm.covariances,
+        "component_action": comp_action.astype(np.int64),
+    }
+    meta = {
+        "kind": "gmm-gmr",
+        "features": TUNNEL_FEATURES,
+        "units": UNITS,
+        "inputs": TUNNEL_FEATURES[:4],
+        "outputs": TUNNEL_FEATURES[4:],
+        "i_in": i_in.tolist(),
+        "i_out": i_out.tolist(),
+        "actions": actions,
+        "metrics": metrics,
+    }
+    return {"arrays": arrays}, meta
+
+
+def frame_transforms(
+    frames: pd.DataFrame, episode: int, prefixes: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return A (P, 4, 4) and b (P, 4) of an episode's frames for data [input, x, y, z]."""
+    A = np.zeros((len(prefixes), 4, 4))
+    b = np.zeros((len(prefixes), 4))
+    rows = frames[frames["episode_index"] == episode].set_index("prefix")
+    for j, pre in enumerate(prefixes):
+        r = rows.loc[pre]
+        A[j, 0, 0] = 1.0
+        A[j, 1:, 1:] = matrix_from_quaternion(
+            r[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
+        )[0]
+        b[j, 1:] = r[["x", "y", "z"]].to_numpy(dtype=np.float64)
+    return A, b
+
+
+def subtask_data(
+    feats: pd.DataFrame, label: str, prefixes: list[str], input_col: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return one sub-task's samples as (n, P, 4) frame views, and their episodes."""
+    rows = feats[feats["segment"] == label]
+    views = [
+        np.column_stack(
+            [rows[input_col].to_numpy(), rows[[f"{p}.x", f"{p}.y", f"{p}.z"]].to_numpy()]
+        )
+        for p in prefixes
+    ]
+    return np.stack(views, axis=1), rows["episode_index"].to_numpy()
+
+
+def _fit_skim(
+    cfg: Config, feats: pd.DataFrame, frames: pd.DataFrame, parent: dict[str, Any] | None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    f = cfg.fit
+    input_col = "phase" if f.input == "phase" else "t_sub"
+    if input_col == "t_sub":
+        feats = feats.copy()
+        feats["t_sub"] = feats["timestamp"] - feats.groupby(["episode_index", "segment"])[
+            "timestamp"
+        ].transform("min")
+    arrays: dict[str, Any] = {}
+    sub_meta: dict[str, Any] = {}
+    grid = np.linspace(
+        0.0, 1.0 if f.input == "phase" else float(feats[input_col].max()), f.relevance_points
+    )
+    for label in sorted(f.k_subtask):
+        prefixes = [p.strip() for p in f.frames_subtask[label].split(",")]
+        X, ep = subtask_data(feats, label, prefixes, input_col)
+        if len(X) == 0:
+            raise InputError(f"no samples of sub-task {label} in the segmented features")
+        model = TPGMM(f.k_subtask[label], f.reg_covar, f.max_iter, f.tol, f.tp_init, f.seed)
+        warm = None
+        if parent is not None and f"{label}.weights" in parent["arrays"]:
+            a = parent["arrays"]
+            warm = (a[f"{label}.weights"], a[f"{label}.means"], a[f"{label}.covariances"])
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model.fit(X, warm_start=warm)
+        # reproduce every demonstration for its own frames; distance to the demonstration
+        errs = []
+        for e in np.unique(ep):
+            A, b = frame_transforms(frames, int(e), prefixes)
+            demo = feats[(feats["episode_index"] == e) & (feats["segment"] == label)]
+            mean, _ = model.reproduce(A, b, demo[input_col].to_numpy())
+            errs.append(
+                float(np.mean(np.linalg.norm(mean - demo[["x", "y", "z"]].to_numpy(), axis=1)))
+            )
+        rel = frame_relevance(model, grid)
+        arrays[f"{label}.weights"] = model.weights_
+        arrays[f"{label}.means"] = model.means_
+        arrays[f"{label}.covariances"] = model.covariances_
+        arrays[f"{label}.relevance"] = rel
+        sub_meta[label] = {
+            "frames": prefixes,
+            "n_components": f.k_subtask[label],
+            "samples": int(len(X)),
+            "log_likelihood": round(float(model.lower_bound_), 6),
+            "n_iter": int(model.n_iter_),
+            "converged": bool(model.converged_) and not caught,
+            "reproduction_error_m": {
+                "mean": round(float(np.mean(errs)), 5),
+                "max": round(float(np.max(errs)), 5),
+            },
+            "mean_relevance": dict(
+                zip(prefixes, np.round(rel.mean(axis=0), 4).tolist(), strict=True)
+            ),
+        }
+    arrays["relevance_grid"] = grid
+    meta = {
+        "kind": "tpgmm",
+        "features": ["input", "x", "y", "z"],
+        "units": {"input": "1" if f.input == "phase" else "s", "x": "m", "y": "m", "z": "m"},
+        "input": f.input,
+        "i_in": [0],
+        "i_out": [1, 2, 3],
+        "subtasks": sub_meta,
+        "metrics": {
+            label: {
+                k: v
+                for k, v in m.items()
+                if k in ("log_likelihood", "n_iter", "converged", "reproduction_error_m")
+            }
+            for label, m in sub_meta.items()
+        },
+    }
+    return {"arrays": arrays}, meta
+
+
+def fit(cfg: Config, run_dir: Path, update: str | None = None) -> dict[str, Any]:
+    """Fit the task's model on ``03_segment`` and store it; return its model.json."""
+    feats, path = _training(run_dir)
+    models = run_dir / "models"
+    parent = None
+    parent_ref = None
+    if update:
+        name, version = parse_ref(update)
+        arrays, pmeta = load_model(models, name, version)
+        parent = {"arrays": arrays, "meta": pmeta}
+        parent_ref = {"name": name, "version": pmeta["version"]}
+    data_sha = sha256_file(path)
+    config = {"task": cfg.task, "fit": to_plain(cfg.fit)}
+    fingerprint = hashlib.sha256(
+        json.dumps(
+            {"data": data_sha, "config": config, "code": code_fingerprint(), "parent": parent_ref},
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()
+    if cfg.task == "tunnel":
+        body, meta = _fit_tunnel(cfg, feats, parent)
+    else:
+        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+        body, meta = _fit_skim(cfg, feats, frames, parent)
+    meta |= {
+        "task": cfg.task,
+        "parent": parent_ref,
+        "training": {
+            "features_sha256": data_sha,
+            "samples": int(len(feats)),
+            "episodes": sorted(int(e) for e in feats["episode_index"].unique()),
+        },
+        "config": config,
+        "lfdpipe_version": __version__,
+        "git_commit": git_commit(),
+    }
+    version, folder, created = save_model(models, cfg.fit.name, body["arrays"], meta, fingerprint)
+    doc: dict[str, Any] = json.loads((folder / "model.json").read_text())
+    return doc | {"created": created, "path": str(folder)}

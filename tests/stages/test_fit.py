@@ -1,0 +1,103 @@
+"""lfd fit on the sample datasets, model versions, updates, lfd models."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.stages.extract import extract
+from lfdpipe.stages.ingest import ingest
+from lfdpipe.stages.segment import segment
+from tests.conftest import CONFIGS, DATASETS
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = {}
+    for task in ("tunnel", "skim"):
+        run = tmp_path_factory.mktemp(f"fit-{task}")
+        cfg = load_config(CONFIGS / f"{task}.toml")
+        ingest(cfg, run)
+        extract(cfg, run)
+        segment(cfg, run)
+        out[task] = run
+    return out
+
+
+def fit_json(runner: CliRunner, task: str, run: Path, *extra: str) -> dict:
+    res = runner.invoke(
+        app, ["fit", str(CONFIGS / f"{task}.toml"), "--run-dir", str(run), "--json", *extra]
+    )
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def test_tunnel_fit_version_and_update(
+    runner: CliRunner, runs: dict[str, Path], tmp_path: Path
+) -> None:
+    doc = fit_json(runner, "tunnel", runs["tunnel"])
+    assert doc["kind"] == "gmm-gmr" and doc["version"] == 1 and doc["created"]
+    m = doc["metrics"]
+    assert m["converged"] and m["n_components"] >= 5
+    assert min(m["bic_curve"], key=lambda k: m["bic_curve"][k]) == str(m["n_components"])
+    assert m["action_accuracy_train"] > 0.8
+    assert set(doc["actions"]) == {"forward", "turn_left", "stop", "u_turn", "turn_right"}
+    # identical inputs: the existing version, not a duplicate
+    again = fit_json(runner, "tunnel", runs["tunnel"])
+    assert again["version"] == 1 and not again["created"]
+    # the paper's update: warm-start from v1 with the initial and the update batch
+    upd_run = tmp_path / "upd"
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    ingest(cfg, upd_run, DATASETS / "tunnel")
+    extract(cfg, upd_run)
+    segment(cfg, upd_run)
+    (upd_run / "models").symlink_to(runs["tunnel"] / "models", target_is_directory=True)
+    up = fit_json(runner, "tunnel", upd_run, "--update", "tunnel-gmm@1")
+    assert up["parent"] == {"name": "tunnel-gmm", "version": 1} and up["version"] == 2
+    assert up["training"]["samples"] > 1200  # paper: 610 to initialise, 1271 to update
+    res = runner.invoke(app, ["models", "list", "--run-dir", str(runs["tunnel"]), "--json"])
+    rows = json.loads(res.stdout)
+    assert [(r["name"], r["version"]) for r in rows] == [("tunnel-gmm", 1), ("tunnel-gmm", 2)]
+    res = runner.invoke(
+        app, ["models", "show", "tunnel-gmm@2", "--run-dir", str(runs["tunnel"]), "--json"]
+    )
+    assert res.exit_code == 0 and json.loads(res.stdout)["verified"] is True
+
+
+def test_skim_tpgmm_per_subtask(runner: CliRunner, runs: dict[str, Path]) -> None:
+    doc = fit_json(runner, "skim", runs["skim"])
+    sub = doc["subtasks"]
+    assert {k: v["frames"] for k, v in sub.items()} == {
+        "T1": ["tp1"],
+        "T2": ["tp1", "tp2"],
+        "T3": ["tp2", "tp3"],
+    }
+    # reproduction for each training demonstration's own frames (metres)
+    assert sub["T1"]["reproduction_error_m"]["mean"] < 0.03
+    assert sub["T2"]["reproduction_error_m"]["mean"] < 0.01
+    assert sub["T3"]["reproduction_error_m"]["mean"] < 0.06
+    arrays, meta = load_model(runs["skim"] / "models", "skim-tpgmm", doc["version"])
+    rel = arrays["T2.relevance"]
+    assert rel.shape == (100, 2) and np.allclose(rel.sum(axis=1), 1.0)
+    # raking starts at TP1 and ends at TP2: the relevance says so
+    assert rel[0, 0] > 0.5 and rel[-1, 1] > 0.5
+    assert meta["training"]["features_sha256"]
+
+
+def test_tampered_model_is_refused_by_show(runner: CliRunner, runs: dict[str, Path]) -> None:
+    fit_json(runner, "skim", runs["skim"])
+    npz = runs["skim"] / "models" / "skim-tpgmm" / "v0001" / "model.npz"
+    original = npz.read_bytes()
+    try:
+        npz.write_bytes(original[:-1] + bytes([original[-1] ^ 1]))
+        res = runner.invoke(app, ["models", "show", "skim-tpgmm@1", "--run-dir", str(runs["skim"])])
+        assert res.exit_code == 1 and "refused" in res.stderr
+    finally:
+        npz.write_bytes(original)
