@@ -217,6 +217,8 @@ class ExtractConfig:
     flag_steady_m: float = field(default=0.06, metadata=POS)
     flag_still_n: int = field(default=2, metadata={"ge": 1})
     flag_dwell_n: int = field(default=9, metadata={"ge": 2})
+    flag_open_m: float = field(default=3.0, metadata=POS)
+    flag_side_m: float = field(default=1.8, metadata=POS)
     # skim: position smoother and the task frames expected on /tf_static
     smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
     smoother_window: int = field(default=11, metadata={"ge": 1})

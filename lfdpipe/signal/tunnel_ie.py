@@ -6,25 +6,27 @@ within range). ``fd``, ``ld`` and ``rd`` are the smallest averaged range among t
 transducers whose heading lies in the front, left and right sector.
 
 The flag (a causal context; paper §II.B: "generated according to changes in fd, ld and
-rd ... a state leads to only one action"; Fig. 3 shows three groups) remembers where
-the robot is on the route, from the changes of the distances alone:
+rd ... a state leads to only one action") is a small state machine over the route that
+advances only on the event expected next, detected from the distances alone:
 
-- a decision is *still* when no distance changed by ``steady_m`` or more since the last
-  one while an obstacle is close ahead (``fd < close_m``) - a robot driving down a
-  straight drift also sees steady side distances, but never a steady close front;
-- after ``still_n`` consecutive still decisions the flag becomes 1 (stopped at a dead
-  end: the muck pile), after ``dwell_n`` it becomes 2 (the wait is over: return);
-- it never decreases within an episode.
+- 0 -> 1 *stopped*: ``still_n`` consecutive *still* decisions - no distance moved by
+  ``steady_m`` or more while an obstacle is close ahead (``fd < close_m``; a robot
+  driving down a straight drift sees steady sides too, but never a steady close front);
+- 1 -> 2 *waited*: ``dwell_n`` consecutive still decisions (the inspection is over);
+- 2 -> 3 *turned back*: the front opens (``fd > open_m``) - the U-turn faces the drift;
+- 3 -> 4 *dead end again*: the front closes in with both sides close (``fd < close_m``,
+  ``ld, rd < side_m``) - the start wall, not the junction, where one side is open.
 
-So flag 0 holds the way out (forward, the left turn at the junction, forward), 1 the
-stop before the muck pile, 2 the way back (U-turn, forward, the right turn, forward,
-U-turn at the start) - the paper's three groups: the left turn and the right turn at
-the junction, and the stop at the pile versus the U-turn at the start, no longer share
-a state. A count of every front open/close crossing separates all nine actions on the
-data it was tuned on (0.974 k-NN accuracy on the initial batch) but one missed or extra
-crossing shifts every later value (0.75 on the update batch), so the robust memory is
-used. The rule never reads time, commands or annotations, and :func:`flag_step` is the
-one implementation used offline (extract) and online (reproduce), decision by decision.
+On the paper's route: 0 going out (forward, left turn at the junction, forward), 1
+stopped before the muck pile, 2 its U-turn, 3 coming back (forward, right turn at the
+junction, forward), 4 the U-turn at the start. The left and the right turn at the
+junction, the stop and the two U-turns no longer share a state. Because each event is
+only looked for in the state before it, a spurious crossing elsewhere changes nothing
+(a plain count of every front open/close crossing reached 0.974 k-NN accuracy on the
+batch it was tuned on but 0.75 on the held-out batch: one extra crossing shifts every
+later value). The rule never reads time, commands or annotations, and
+:func:`flag_step` is the one implementation used offline (extract) and online
+(reproduce), decision by decision.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ class FlagParams:
     steady_m: float = 0.06
     still_n: int = 2
     dwell_n: int = 9
+    open_m: float = 3.0
+    side_m: float = 1.8
 
 
 @dataclass(frozen=True)
@@ -74,10 +78,14 @@ def flag_step(state: FlagState, fd: float, ld: float, rd: float, p: FlagParams) 
         if change < p.steady_m:
             run = state.still_run + 1
     flag = state.flag
-    if run >= p.dwell_n:
-        flag = max(flag, 2)
-    elif run >= p.still_n:
-        flag = max(flag, 1)
+    if flag <= 1 and run >= p.dwell_n:
+        flag = 2
+    elif flag == 0 and run >= p.still_n:
+        flag = 1
+    elif flag == 2 and fd > p.open_m:
+        flag = 3
+    elif flag == 3 and fd < p.close_m and ld < p.side_m and rd < p.side_m:
+        flag = 4
     return FlagState(flag, run, (fd, ld, rd))
 
 

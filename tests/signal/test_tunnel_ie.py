@@ -29,23 +29,28 @@ def test_sectors() -> None:
 
 
 def route() -> np.ndarray:
-    """Out (moving), stopped at the pile (still, close), back (moving), the start wall."""
+    """Out, stopped at the pile, U-turn, back past the junction, the start wall."""
     rng = np.random.default_rng(2)
     out = np.column_stack([np.linspace(3.4, 2.0, 20), np.full(20, 1.4), np.full(20, 1.4)])
     stop = np.tile([1.4, 1.45, 1.3], (12, 1)) + rng.normal(0, 0.005, (12, 3))
-    back = np.column_stack([np.linspace(1.4, 3.4, 20), np.linspace(1.3, 4.0, 20), np.full(20, 1.4)])
-    wall = np.column_stack(
-        [np.linspace(1.6, 1.2, 6), np.linspace(1.2, 2.0, 6), np.linspace(1.4, 3.0, 6)]
-    )
-    return np.vstack([out, stop, back, wall])
+    uturn = np.column_stack([np.linspace(1.3, 3.4, 8), np.linspace(1.3, 4.5, 8), np.full(8, 1.4)])
+    # the junction: the front closes but one side is open - not a dead end
+    front = np.r_[np.full(10, 3.3), np.full(5, 1.3), np.full(5, 3.3)]
+    left = np.r_[np.full(10, 1.4), np.full(5, 4.0), np.full(5, 1.4)]
+    back = np.column_stack([front, left, np.full(20, 1.4)])
+    wall = np.column_stack([np.linspace(1.6, 1.2, 6), np.full(6, 1.3), np.full(6, 1.5)])
+    return np.vstack([out, stop, uturn, back, wall])
 
 
-def test_flag_marks_out_stop_and_back() -> None:
-    p = FlagParams(close_m=1.7, steady_m=0.06, still_n=2, dwell_n=9)
+def test_flag_follows_the_route() -> None:
+    p = FlagParams(close_m=1.7, steady_m=0.06, still_n=2, dwell_n=9, open_m=3.0, side_m=1.8)
     f = flags_from_distances(route(), p)
     assert set(f[:20]) == {0}
     assert f[20 + 2] == 1 and f[20 + 8] == 1  # still for >= 2, < 9 decisions
-    assert f[20 + 9] == 2 and set(f[32:]) == {2}  # the wait is over; never decreases
+    assert f[20 + 9] == 2  # the wait is over
+    assert set(f[32:38]) == {2} and f[39] == 3  # U-turn until the front opens
+    assert set(f[40:60]) == {3}  # the junction (one side open) is not a dead end
+    assert set(f[60:]) == {4}  # the start wall is
     assert np.all(np.diff(f) >= 0)
 
 
@@ -59,7 +64,7 @@ def test_flag_is_causal_and_online_equals_offline() -> None:
         state = flag_step(state, *map(float, row), p)
         online.append(state.flag)
     assert np.array_equal(offline, online)
-    for k in (5, 25, 40):
+    for k in (5, 25, 45):
         e = d.copy()
         e[k:] += 3.0
         assert np.array_equal(flags_from_distances(e, p)[:k], offline[:k])

@@ -82,9 +82,9 @@ def test_flag_makes_the_tunnel_mapping_much_less_ambiguous(
     assert with_["conditional_entropy_bits"] < 0.6 * without["conditional_entropy_bits"]
     feats = pd.read_parquet(runs["tunnel"] / "02_extract" / "features.parquet")
     truth = feats["truth"].to_numpy(dtype=object)
-    # the paper's Fig. 3 groups: the left turn and the right turn never share a flag
+    # the left turn (going out) and the right turn (coming back) never share a flag
     assert set(feats["flag"][truth == "turn_left"]) == {0}
-    assert set(feats["flag"][truth == "turn_right"]) == {2}
+    assert set(feats["flag"][truth == "turn_right"]) == {3}
     assert {"fd", "ld", "rd", "lsp", "asp", "flag"} <= set(feats.columns)
 
 
