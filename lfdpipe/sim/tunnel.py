@@ -136,7 +136,8 @@ class TunnelWorld:
 
     def in_collision(self, x: float, y: float, yaw: float) -> bool:
         """Whether the robot body touches a wall or the muck pile at this pose."""
-        return self.clearance(x, y, yaw, horizon=0.0) <= 0.0
+        # a positive horizon: with none, "no point found" would read as distance 0
+        return self.clearance(x, y, yaw, horizon=0.05) <= 0.0
 
     def sonar(self, x: float, y: float, yaw: float, rng: np.random.Generator) -> SonarReading:
         """Cast the 16-transducer ring from pose (x, y, yaw) and return the echoes.

@@ -201,3 +201,17 @@ def test_cli_synth_small_run(runner: CliRunner, tmp_path: Path) -> None:
     )
     assert res.exit_code == 1
     assert "scene.width_m" in res.stderr
+
+
+def test_tunnel_collision_check_needs_contact() -> None:
+    from lfdpipe.sim._bullet import bullet_client
+    from lfdpipe.sim.tunnel import TunnelWorld
+
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, cfg.scene)
+        x, y, yaw = world.start_pose
+        assert not world.in_collision(x, y, yaw)  # free space is not a collision
+        assert world.clearance(x, y, yaw) == pytest.approx(1.5 - 0.381 / 2, abs=0.01)
+        assert world.in_collision(x, 1.5 - 0.1, yaw)  # the body reaches into the left wall
+        assert world.in_collision(0.1, 0.0, 0.0)  # and into the start wall
