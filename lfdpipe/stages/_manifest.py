@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ __all__ = [
     "code_fingerprint",
     "is_up_to_date",
     "swap_in",
+    "finish_stage",
     "MANIFEST",
 ]
 
@@ -82,6 +84,53 @@ def is_up_to_date(folder: Path, inputs: list[dict[str, Any]], config: dict[str, 
     if old.get("lfdpipe_version") != __version__ or old.get("code") != code_fingerprint():
         return False
     return all((folder / o["path"]).is_file() for o in old.get("outputs", []))
+
+
+def finish_stage(
+    tmp: Path,
+    final: Path,
+    stage: str,
+    config: dict[str, Any],
+    inputs: list[dict[str, Any]],
+    started: float,
+    **fields: Any,
+) -> dict[str, Any]:
+    """Write ``_manifest.json`` for the finished folder ``tmp`` and swap it in as ``final``.
+
+    Every Parquet file below ``tmp`` is recorded with its sha256, size and rows; extra
+    ``fields`` (metrics, episodes, ...) go into the manifest as given.
+    """
+    import pyarrow.parquet as pq
+
+    outputs = [
+        file_record(f, tmp) | {"rows": int(pq.ParquetFile(f).metadata.num_rows)}
+        for f in sorted(tmp.rglob("*.parquet"))
+    ]
+    manifest = {
+        "stage": stage,
+        "config": config,
+        "inputs": inputs,
+        "outputs": outputs,
+        **fields,
+        "lfdpipe_version": __version__,
+        "code": code_fingerprint(),
+        "git_commit": git_commit(),
+        "wall_s": round(time.perf_counter() - started, 3),
+    }
+    (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=_json_default) + "\n")
+    swap_in(tmp, final)
+    return manifest
+
+
+def _json_default(obj: Any) -> Any:
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, np.integer | np.floating):
+        v = obj.item()
+        return None if isinstance(v, float) and not math.isfinite(v) else v
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def swap_in(tmp: Path, final: Path) -> None:

@@ -22,7 +22,6 @@ state -> action mapping is with and without the flag (:mod:`lfdpipe.signal.ambig
 from __future__ import annotations
 
 import json
-import math
 import shutil
 import time
 from pathlib import Path
@@ -32,7 +31,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
@@ -46,14 +44,7 @@ from lfdpipe.signal.tunnel_ie import (
     sector_distances,
     sector_masks,
 )
-from lfdpipe.stages._manifest import (
-    MANIFEST,
-    code_fingerprint,
-    file_record,
-    git_commit,
-    is_up_to_date,
-    swap_in,
-)
+from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_to_date
 
 __all__ = ["extract", "tunnel_features", "skim_features", "flag_params", "STAGE_DIR"]
 
@@ -351,30 +342,7 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             metrics["ambiguity"] = ambiguity_report(features)
         else:
             write_table(pa.Table.from_pylist(frame_rows), FRAMES, tmp / "frames.parquet")
-        outputs = [
-            file_record(f, tmp) | {"rows": int(pa.parquet.ParquetFile(f).metadata.num_rows)}
-            for f in sorted(tmp.glob("*.parquet"))
-        ]
-        manifest = {
-            "stage": "extract",
-            "config": config,
-            "inputs": inputs,
-            "outputs": outputs,
-            "metrics": metrics,
-            "lfdpipe_version": __version__,
-            "code": code_fingerprint(),
-            "git_commit": git_commit(),
-            "wall_s": round(time.perf_counter() - started, 3),
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=_json) + "\n")
-        swap_in(tmp, final)
+        manifest = finish_stage(tmp, final, "extract", config, inputs, started, metrics=metrics)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return manifest | {"up_to_date": False}
-
-
-def _json(obj: Any) -> Any:
-    if isinstance(obj, np.integer | np.floating):
-        v = obj.item()
-        return None if isinstance(v, float) and not math.isfinite(v) else v
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")

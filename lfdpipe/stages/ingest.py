@@ -38,7 +38,6 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
@@ -46,14 +45,7 @@ from lfdpipe.io.parquet import SignalWriter
 from lfdpipe.io.signals import SonarGeometry, flattener_for
 from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
 from lfdpipe.io.tables import iter_table_chunks
-from lfdpipe.stages._manifest import (
-    MANIFEST,
-    code_fingerprint,
-    file_record,
-    git_commit,
-    is_up_to_date,
-    swap_in,
-)
+from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_to_date
 
 __all__ = ["IngestResult", "ingest", "find_logs", "ingest_episode", "SCHEMA_VERSION", "STAGE_DIR"]
 
@@ -346,27 +338,19 @@ def ingest(
             {b"lfdpipe.schema_version": SCHEMA_VERSION.encode()}
         )
         pq.write_table(ep_table, tmp / "episodes.parquet", compression="zstd")
-        outputs = [
-            file_record(f, tmp) | {"rows": pq.ParquetFile(f).metadata.num_rows}
-            for f in sorted(tmp.rglob("*.parquet"))
-        ]
-        manifest = {
-            "stage": "ingest",
-            "schema_version": SCHEMA_VERSION,
-            "config": config,
-            "inputs": inputs,
-            "outputs": outputs,
-            "episodes": episodes,
-            "skipped": skipped,
-            "warnings": warnings,
-            "timestamps": timestamps,
-            "lfdpipe_version": __version__,
-            "code": code_fingerprint(),
-            "git_commit": git_commit(),
-            "wall_s": round(time.perf_counter() - started, 3),
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        swap_in(tmp, final)
+        finish_stage(
+            tmp,
+            final,
+            "ingest",
+            config,
+            inputs,
+            started,
+            schema_version=SCHEMA_VERSION,
+            episodes=episodes,
+            skipped=skipped,
+            warnings=warnings,
+            timestamps=timestamps,
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return IngestResult(final, False, episodes, skipped, warnings)

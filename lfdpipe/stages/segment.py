@@ -28,21 +28,13 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.schemas import SEGMENTS, read_table, write_table
 from lfdpipe.segment.rules import Segment, segment_commands, segment_skim
 from lfdpipe.signal.dtw import aligned_phase
-from lfdpipe.stages._manifest import (
-    MANIFEST,
-    code_fingerprint,
-    file_record,
-    git_commit,
-    is_up_to_date,
-    swap_in,
-)
+from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_to_date
 
 __all__ = ["segment", "agreement", "STAGE_DIR", "RELEVANT_START_FRAME"]
 
@@ -243,23 +235,15 @@ def segment(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             "boundary_tolerance_s": tol,
             "episodes_with_all_boundaries": sum(1 for e in errs if e is not None),
         }
-        outputs = [
-            file_record(f, tmp) | {"rows": int(pa.parquet.ParquetFile(f).metadata.num_rows)}
-            for f in sorted(tmp.glob("*.parquet"))
-        ]
-        manifest = {
-            "stage": "segment",
-            "config": config,
-            "inputs": inputs,
-            "outputs": outputs,
-            "metrics": {"summary": summary, "episodes": per_episode},
-            "lfdpipe_version": __version__,
-            "code": code_fingerprint(),
-            "git_commit": git_commit(),
-            "wall_s": round(time.perf_counter() - started, 3),
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n")
-        swap_in(tmp, final)
+        manifest = finish_stage(
+            tmp,
+            final,
+            "segment",
+            config,
+            inputs,
+            started,
+            metrics={"summary": summary, "episodes": per_episode},
+        )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return manifest | {"up_to_date": False}
