@@ -59,9 +59,13 @@ def _prev(t_src: np.ndarray, values: np.ndarray, t_dst: np.ndarray, fill: Any) -
     return np.asarray(out)
 
 
-def _gaps(t_ns: np.ndarray, report_s: float) -> tuple[int, float]:
+def _gaps(t_ns: np.ndarray, report_s: float, max_s: float, what: str) -> tuple[int, float]:
+    """Count gaps longer than ``report_s``; fail on one longer than ``max_s``."""
     d = np.diff(t_ns) / 1e9
-    return int(np.count_nonzero(d > report_s)), float(d.max()) if d.size else 0.0
+    longest = float(d.max()) if d.size else 0.0
+    if longest > max_s:
+        raise InputError(f"{what} gap of {longest:.2f} s, longer than max_gap_s = {max_s}")
+    return int(np.count_nonzero(d > report_s)), longest
 
 
 def flag_params(cfg: Config) -> FlagParams:
@@ -111,12 +115,7 @@ def tunnel_features(
             f"episode {episode}: {len(t_scan)} sonar scans, the decision window needs "
             f"{e.sonar_window}"
         )
-    n_gaps, longest = _gaps(t_scan, e.report_gap_s)
-    if longest > e.max_gap_s:
-        raise InputError(
-            f"episode {episode}: sonar gap of {longest:.2f} s, longer than max_gap_s = "
-            f"{e.max_gap_s}"
-        )
+    n_gaps, longest = _gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {episode}: sonar")
     period = round(1e9 / e.rate_hz)
     start = t_scan[e.sonar_window - 1]
     t_dec = np.arange(start, t_scan[-1] + 1, period, dtype=np.int64)
@@ -210,11 +209,7 @@ def skim_features(
             f"episode {episode}: {int(bad.sum())} end-effector poses are NaN (first at "
             f"{(t[np.argmax(bad)] - t[0]) / 1e9:.2f} s); expected finite poses"
         )
-    n_gaps, longest = _gaps(t, e.report_gap_s)
-    if longest > e.max_gap_s:
-        raise InputError(
-            f"episode {episode}: pose gap of {longest:.3f} s, longer than max_gap_s = {e.max_gap_s}"
-        )
+    n_gaps, longest = _gaps(t, e.report_gap_s, e.max_gap_s, f"episode {episode}: pose")
     period = round(1e9 / e.rate_hz)
     clock = np.arange(t[0], t[-1] + 1, period, dtype=np.int64)
     params: dict[str, Any] = {
