@@ -226,7 +226,7 @@ def ingest(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Ingest raw logs (ROS 2 MCAP) into validated Parquet tables under 01_ingest/."""
+    """Ingest logs (MCAP, rosbag2, ROS 1 bag, CSV/Parquet) into Parquet under 01_ingest/."""
     from rich.progress import Progress
 
     from lfdpipe.config import load_config
