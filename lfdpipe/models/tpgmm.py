@@ -34,17 +34,25 @@ _LOG2PI = float(np.log(2 * np.pi))
 
 
 def _log_gauss_frames(X: Array, means: Array, covs: Array) -> Array:
-    """Sum over frames of log N(X_j | mu_kj, Sigma_kj), shape (n_samples, K)."""
+    """Sum over frames of log N(X_j | mu_kj, Sigma_kj), shape (n_samples, K).
+
+    Per frame, one GEMM whitens the data for all components at once:
+    X_j [L_1j^-T ... L_Kj^-T], minus the whitened means.
+    """
     n, P, D = X.shape
     K = means.shape[0]
-    out = np.zeros((n, K))
-    for k in range(K):
-        for j in range(P):
-            L = np.linalg.cholesky(covs[k, j])
-            z = np.linalg.solve(L, (X[:, j, :] - means[k, j]).T)  # (D, N)
-            logdet = 2.0 * np.log(np.diag(L)).sum()
-            out[:, k] += -0.5 * (np.einsum("dn,dn->n", z, z) + logdet + D * _LOG2PI)
-    return out
+    chol = np.linalg.cholesky(covs)  # (K, P, D, D)
+    inv_t = np.transpose(np.linalg.inv(chol), (0, 1, 3, 2))  # L^-T
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=2, axis2=3)).sum(axis=2)  # (K, P)
+    out = np.full((n, K), -0.5 * P * D * _LOG2PI) - 0.5 * logdet.sum(axis=1)[None, :]
+    for j in range(P):
+        w = np.concatenate(list(inv_t[:, j]), axis=1)  # (D, K*D)
+        off = np.einsum("kd,kde->ke", means[:, j], inv_t[:, j]).reshape(-1)
+        z = X[:, j, :] @ w
+        z -= off
+        z3 = z.reshape(n, K, D)
+        out -= 0.5 * np.einsum("nkd,nkd->nk", z3, z3)
+    return np.asarray(out, dtype=np.float64)
 
 
 def tpgmm_log_likelihood(
@@ -61,12 +69,21 @@ def tpgmm_log_likelihood(
 
 
 def _m_step(X: Array, resp: Array, reg: float) -> tuple[Array, Array, Array]:
+    """Priors, per-frame means and covariances from responsibilities (one GEMM each)."""
+    n, P, D = X.shape
+    K = resp.shape[1]
     nk = resp.sum(axis=0) + 10 * np.finfo(float).eps
     priors = nk / nk.sum()
-    means = np.einsum("nk,npd->kpd", resp, X) / nk[:, None, None]
-    diff = X[:, None, :, :] - means[None]  # (N, K, P, D)
-    covs = np.einsum("nk,nkpd,nkpe->kpde", resp, diff, diff) / nk[:, None, None, None]
-    covs += reg * np.eye(X.shape[2])
+    flat = X.reshape(n, P * D)
+    means = (resp.T @ flat / nk[:, None]).reshape(K, P, D)
+    covs = np.empty((K, P, D, D))
+    for k in range(K):
+        diff = flat - means[k].reshape(-1)
+        weighted = diff * resp[:, k : k + 1]
+        full = weighted.T @ diff / nk[k]  # (P*D, P*D); keep the per-frame diagonal blocks
+        for j in range(P):
+            covs[k, j] = full[j * D : (j + 1) * D, j * D : (j + 1) * D]
+    covs += reg * np.eye(D)
     return priors, means, covs
 
 
