@@ -22,12 +22,11 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# Every stage that exists so far, on the sample datasets (later stages will follow).
+# The main job: every stage that exists, on the sample datasets (lfd run skips the
+# stages that are up to date).
 pipeline: $(STAMP)
-	@for c in configs/tunnel.toml configs/skim.toml; do \
-		$(BIN)/lfd ingest $$c && $(BIN)/lfd extract $$c && $(BIN)/lfd segment $$c \
-			&& $(BIN)/lfd fit $$c || exit 1; \
-	done
+	$(BIN)/lfd run configs/tunnel.toml
+	$(BIN)/lfd run configs/skim.toml
 	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest, 02_extract, 03_segment, models)"
 
 bench: $(STAMP)

@@ -412,6 +412,80 @@ def models_show(
     out.print("arrays: " + ", ".join(f"{k} {list(v.shape)}" for k, v in arrays.items()))
 
 
+@app.command("run")
+@handle_errors
+def run_all(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    input_path: Annotated[
+        Path | None, typer.Option("--input", help="Raw logs (default from config).")
+    ] = None,
+    force: ForceOpt = False,
+    from_stage: Annotated[
+        str | None,
+        typer.Option("--from", help="Rerun from this stage on: ingest|extract|segment|fit."),
+    ] = None,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run every stage in order, skipping those whose inputs, config and code are unchanged."""
+    from rich.progress import Progress
+
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.run import STAGES
+    from lfdpipe.stages.run import run as run_stages
+
+    cfg = load_config(config, list(set_ or []))
+    out = run_dir or cfg.run_dir
+    with Progress(console=stderr, transient=True) as progress:
+        bar = progress.add_task(f"run {cfg.task}", total=len(STAGES))
+
+        def step(stage: str) -> None:
+            progress.update(bar, description=f"{cfg.task}: {stage}")
+            progress.advance(bar, 0 if stage == STAGES[0] else 1)
+
+        results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step)
+    if as_json:
+        print_json({"task": cfg.task, "run_dir": str(out), "stages": results})
+        return
+    done = ", ".join(f"{r['stage']} {'ran' if r['ran'] else 'up to date'}" for r in results)
+    stderr.print(f"run {cfg.task}: {done}", markup=False)
+    stderr.print(f"outputs: {out}", markup=False)
+
+
+@app.command()
+@handle_errors
+def status(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    input_path: Annotated[
+        Path | None, typer.Option("--input", help="Raw logs (default from config).")
+    ] = None,
+    check: Annotated[
+        bool, typer.Option("--check", help="Exit 1 when anything is stale or missing.")
+    ] = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Show each stage as up to date, stale (and why) or missing."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.run import status as stage_status
+
+    cfg = load_config(config, list(set_ or []))
+    states = stage_status(cfg, run_dir or cfg.run_dir, input_path)
+    if as_json:
+        print_json([s.to_dict() for s in states])
+    else:
+        table = Table("stage", "state", "why", box=None)
+        for s in states:
+            table.add_row(
+                s.stage, s.state, "; ".join(s.reasons[:4]) + (" ..." if len(s.reasons) > 4 else "")
+            )
+        Console(highlight=False).print(table)
+    if check and any(s.state != "up to date" for s in states):
+        raise typer.Exit(EXIT_FAILURE)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

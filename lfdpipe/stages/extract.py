@@ -267,6 +267,16 @@ def _read_signal(ep_dir: Path, signal: str, required: bool, episode: str) -> pd.
     return df
 
 
+def plan(cfg: Config, run_dir: Path) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+    """Return the stage folder, input records and config this stage would run with."""
+    src = run_dir / INGEST_DIR
+    inputs = [file_record(f, run_dir) for f in sorted(src.rglob("*.parquet"))]
+    config: dict[str, Any] = {"task": cfg.task, "extract": to_plain(cfg.extract)}
+    if cfg.task == "tunnel":
+        config["sonar_angles_deg"] = list(cfg.scene.sonar_angles_deg)
+    return run_dir / STAGE_DIR, inputs, config
+
+
 def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
     """Run the extract stage on ``<run_dir>/01_ingest`` into ``<run_dir>/02_extract``.
 
@@ -278,11 +288,7 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
     if not (src / "episodes.parquet").exists():
         raise InputError(f"{src}: no ingested episodes (run lfd ingest first)")
     episodes = read_table(src / "episodes.parquet").to_pandas()
-    inputs = [file_record(f, run_dir) for f in sorted(src.rglob("*.parquet"))]
-    config = {"task": cfg.task, "extract": to_plain(cfg.extract)}
-    if cfg.task == "tunnel":
-        config["sonar_angles_deg"] = list(cfg.scene.sonar_angles_deg)
-    final = run_dir / STAGE_DIR
+    final, inputs, config = plan(cfg, run_dir)
     if not force and is_up_to_date(final, inputs, config):
         old: dict[str, Any] = json.loads((final / MANIFEST).read_text())
         return old | {"up_to_date": True}

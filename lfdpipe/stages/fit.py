@@ -216,6 +216,17 @@ def _fit_skim(
     return {"arrays": arrays}, meta
 
 
+def fit_fingerprint(
+    cfg: Config, features: Path, parent_ref: dict[str, Any] | None = None
+) -> tuple[str, dict[str, Any], str]:
+    """Training-data sha256, resolved config and the model fingerprint (data, config, code)."""
+    data_sha = sha256_file(features)
+    config = {"task": cfg.task, "fit": to_plain(cfg.fit)}
+    payload = {"data": data_sha, "config": config, "code": code_fingerprint(), "parent": parent_ref}
+    fingerprint = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    return data_sha, config, fingerprint
+
+
 def fit(cfg: Config, run_dir: Path, update: str | None = None) -> dict[str, Any]:
     """Fit the task's model on ``03_segment`` and store it; return its model.json."""
     feats, path = _training(run_dir)
@@ -227,14 +238,7 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None) -> dict[str, Any]
         arrays, pmeta = load_model(models, name, version)
         parent = {"arrays": arrays, "meta": pmeta}
         parent_ref = {"name": name, "version": pmeta["version"]}
-    data_sha = sha256_file(path)
-    config = {"task": cfg.task, "fit": to_plain(cfg.fit)}
-    fingerprint = hashlib.sha256(
-        json.dumps(
-            {"data": data_sha, "config": config, "code": code_fingerprint(), "parent": parent_ref},
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()
+    data_sha, config, fingerprint = fit_fingerprint(cfg, path, parent_ref)
     if cfg.task == "tunnel":
         body, meta = _fit_tunnel(cfg, feats, parent)
     else:

@@ -258,6 +258,28 @@ def _work(args: tuple[Config, Path, str, int, str, Path]) -> dict[str, Any]:
         return {"error": str(exc)}
 
 
+def plan(
+    cfg: Config, run_dir: Path, input_path: Path | None = None
+) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+    """Return the stage folder, input records and config this stage would run with."""
+    src = input_path or cfg.ingest.input
+    logs = find_logs(src)
+    inputs: list[dict[str, Any]] = []
+    for p in logs:
+        if p.is_dir():
+            files = sorted(f for f in p.rglob("*") if f.is_file())
+            inputs.append({"path": str(p), "files": [file_record(f, p) for f in files]})
+        else:
+            inputs.append(file_record(p))
+    config: dict[str, Any] = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
+    if cfg.task == "tunnel":
+        config["sonar"] = {
+            k: to_plain(getattr(cfg.scene, k))
+            for k in ("sonar_x_m", "sonar_y_m", "sonar_angles_deg")
+        }
+    return run_dir / STAGE_DIR, inputs, config
+
+
 def ingest(
     cfg: Config,
     run_dir: Path,
@@ -275,20 +297,7 @@ def ingest(
     """
     src = input_path or cfg.ingest.input
     logs = find_logs(src)
-    inputs = []
-    for p in logs:
-        if p.is_dir():
-            files = sorted(f for f in p.rglob("*") if f.is_file())
-            inputs.append({"path": str(p), "files": [file_record(f, p) for f in files]})
-        else:
-            inputs.append(file_record(p))
-    config = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
-    if cfg.task == "tunnel":
-        config["sonar"] = {
-            k: to_plain(getattr(cfg.scene, k))
-            for k in ("sonar_x_m", "sonar_y_m", "sonar_angles_deg")
-        }
-    final = run_dir / STAGE_DIR
+    final, inputs, config = plan(cfg, run_dir, input_path)
     if not force and is_up_to_date(final, inputs, config):
         old = json.loads((final / MANIFEST).read_text())
         return IngestResult(final, True, old.get("episodes", []), [], [])

@@ -92,19 +92,23 @@ def _tunnel(cfg: Config, run_dir: Path, feats: pd.DataFrame, eid: str) -> tuple[
     return segs, t_cmd
 
 
+def plan(cfg: Config, run_dir: Path) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+    """Return the stage folder, input records and config this stage would run with."""
+    src = run_dir / "02_extract"
+    inputs = [file_record(f, run_dir) for f in sorted(src.glob("*.parquet"))]
+    if cfg.task == "tunnel":
+        cmds = sorted((run_dir / "01_ingest").glob("*/cmd_vel.parquet"))
+        inputs += [file_record(f, run_dir) for f in cmds]
+    config: dict[str, Any] = {"task": cfg.task, "segment": to_plain(cfg.segment)}
+    return run_dir / STAGE_DIR, inputs, config
+
+
 def segment(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
     """Run the segment stage on ``02_extract`` into ``03_segment``; return the manifest."""
     src = run_dir / "02_extract"
     if not (src / "features.parquet").exists():
         raise InputError(f"{src}: no features (run lfd extract first)")
-    inputs = [file_record(f, run_dir) for f in sorted(src.glob("*.parquet"))]
-    if cfg.task == "tunnel":
-        inputs += [
-            file_record(f, run_dir)
-            for f in sorted((run_dir / "01_ingest").glob("*/cmd_vel.parquet"))
-        ]
-    config = {"task": cfg.task, "segment": to_plain(cfg.segment)}
-    final = run_dir / STAGE_DIR
+    final, inputs, config = plan(cfg, run_dir)
     if not force and is_up_to_date(final, inputs, config):
         old: dict[str, Any] = json.loads((final / MANIFEST).read_text())
         return old | {"up_to_date": True}

@@ -1,0 +1,78 @@
+"""lfd run and lfd status: skipping, staleness reasons, exactly the downstream reruns."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from tests.conftest import CONFIGS
+
+CFG = str(CONFIGS / "tunnel.toml")
+
+
+def states(runner: CliRunner, run: Path, *extra: str) -> dict[str, str]:
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *extra])
+    assert res.exit_code == 0, res.output
+    return {s["stage"]: s["state"] for s in json.loads(res.stdout)}
+
+
+def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
+    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json", *extra])
+    assert res.exit_code == 0, res.output
+    return {s["stage"]: s["ran"] for s in json.loads(res.stdout)["stages"]}
+
+
+def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert set(states(runner, run).values()) == {"missing"}
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check"])
+    assert res.exit_code == 1
+    assert run_json(runner, run) == {"ingest": True, "extract": True, "segment": True, "fit": True}
+    assert set(states(runner, run).values()) == {"up to date"}
+    assert run_json(runner, run) == {
+        "ingest": False,
+        "extract": False,
+        "segment": False,
+        "fit": False,
+    }
+    # one segment key changed: segment and fit are stale, and only they rerun
+    key = ["--set", "segment.min_segment_s=0.3"]  # the closing 0.5 s stop becomes a segment
+    assert states(runner, run, *key) == {
+        "ingest": "up to date",
+        "extract": "up to date",
+        "segment": "stale",
+        "fit": "stale",
+    }
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *key])
+    why = {s["stage"]: s["reasons"] for s in json.loads(res.stdout)}
+    assert why["segment"] == ["config segment.min_segment_s: 1.0 -> 0.3"]
+    assert why["fit"] == ["upstream segment is stale"]
+    assert run_json(runner, run, *key) == {
+        "ingest": False,
+        "extract": False,
+        "segment": True,
+        "fit": True,
+    }
+    assert set(states(runner, run, *key).values()) == {"up to date"}
+    # --from reruns that stage and the later ones
+    ran = run_json(runner, run, *key, "--from", "extract")
+    assert ran == {"ingest": False, "extract": True, "segment": True, "fit": False}  # same model
+
+
+def test_changed_input_file_is_named(runner: CliRunner, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run_json(runner, run)
+    cmd = run / "01_ingest" / "loop_001" / "cmd_vel.parquet"
+    cmd.write_bytes(cmd.read_bytes())  # same bytes: still up to date
+    assert states(runner, run)["extract"] == "up to date"
+    cmd.unlink()
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json"])
+    by = {s["stage"]: s for s in json.loads(res.stdout)}
+    assert by["ingest"]["state"] == "stale"
+    assert "output missing: loop_001/cmd_vel.parquet" in by["ingest"]["reasons"]
+    assert any(
+        "input gone: 01_ingest/loop_001/cmd_vel.parquet" in r for r in by["extract"]["reasons"]
+    )
