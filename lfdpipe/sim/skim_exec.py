@@ -1,0 +1,142 @@
+"""Executing a tool trajectory on the arm in the skim scene, behind the safety monitor.
+
+The trajectory (positions, yaw, tilt per control tick, with the sub-task of each tick
+and optionally the GMR covariance) is followed by IK and position control, as in the
+synthetic demonstrations (PyBullet's damped, null-space IK with joint limits, 100
+iterations: 0.05 mm median error here, against FABRIK in the thesis - it is the solver
+the scene already has, and accurate at this rate). Every control tick the monitor
+(thesis §2.2, §5.2.5):
+
+- measures the closest points between the arm and tool and the bath walls, the strip,
+  the bucket and the floor; a contact, or one predicted within ``margin_m``, stops the
+  autonomous execution: event ``collision_stop`` ("handed back to the operator");
+- computes the Mahalanobis distance of the executed position from the GMR mean with
+  the GMR covariance; beyond ``deviation_limit`` it records a ``deviation_warning``
+  (once per excursion) and execution continues.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from lfdpipe.config import SkimScene
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.skim import SkimWorld, TaskFrames
+
+__all__ = ["Trajectory", "Rollout", "execute"]
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass
+class Trajectory:
+    """What to execute: one row per control tick."""
+
+    pos: Array  # (n, 3) commanded tool positions, world
+    yaw: Array  # (n,)
+    tilt: Array  # (n,)
+    label: list[str]  # (n,) sub-task of each tick
+    cov: Array | None = None  # (n, 3, 3) GMR covariance, for the deviation check
+    mean: Array | None = None  # (n, 3) GMR mean the check refers to (default: pos)
+
+
+@dataclass
+class Rollout:
+    """What happened."""
+
+    t: Array
+    commanded: Array
+    executed: Array
+    label: list[str]
+    mahalanobis: Array
+    events: list[dict[str, Any]] = field(default_factory=list)
+    stopped: bool = False
+    balls_in_bucket: int = 0
+    balls_spilled: int = 0
+
+
+def execute(
+    scene: SkimScene,
+    frames: TaskFrames,
+    traj: Trajectory,
+    rng: np.random.Generator,
+    rate_hz: float = 100.0,
+    margin_m: float = 0.0,
+    deviation_limit: float = 4.0,
+    balls: bool = True,
+    min_deviation_m: float = 0.01,
+) -> Rollout:
+    """Follow ``traj`` on the arm; stop at a (predicted) collision.
+
+    A deviation counts only beyond ``min_deviation_m`` as well, so a GMR covariance that
+    shrinks to millimetres at the frames does not flag IK tracking noise.
+    """
+    n = len(traj.pos)
+    dt_tick = 1.0 / rate_hz
+    steps = max(1, round(dt_tick / scene.time_step_s))
+    executed = np.full((n, 3), np.nan)
+    maha = np.full(n, np.nan)
+    out = Rollout(
+        np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label), maha
+    )
+    with bullet_client() as cid:
+        world = SkimWorld(cid, scene, frames, rng, balls=balls)
+        world.reset_joints(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
+        for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles
+            world.step()
+        deviating = False
+        for i in range(n):
+            world.command_joints(world.joint_targets(traj.pos[i], traj.yaw[i], traj.tilt[i]))
+            for _ in range(steps):
+                world.step()
+            tcp, _ = world.tcp_pose()
+            executed[i] = tcp
+            if traj.cov is not None:
+                ref = traj.pos if traj.mean is None else traj.mean
+                d = tcp - ref[i]
+                m = float(np.sqrt(d @ np.linalg.solve(traj.cov[i], d)))
+                maha[i] = m
+                off = m > deviation_limit and float(np.linalg.norm(d)) > min_deviation_m
+                if off and not deviating:
+                    out.events.append(
+                        {
+                            "t_s": round(i * dt_tick, 3),
+                            "kind": "deviation_warning",
+                            "subtask": traj.label[i],
+                            "mahalanobis": round(m, 2),
+                            "distance_m": round(float(np.linalg.norm(d)), 4),
+                        }
+                    )
+                deviating = off
+            hits = world.contacts(margin=max(margin_m, 0.0) + 1e-4)
+            close = [(k, dist) for k, dist in hits if dist <= margin_m]
+            if close:
+                kind, dist = min(close, key=lambda c: c[1])
+                out.events.append(
+                    {
+                        "t_s": round(i * dt_tick, 3),
+                        "kind": "collision_stop",
+                        "subtask": traj.label[i],
+                        "obstacle": kind,
+                        "distance_m": round(dist, 4),
+                        "note": "autonomous execution stopped; handed back to the operator",
+                    }
+                )
+                out.stopped = True
+                break
+        if world.balls:
+            xyz = world.ball_positions()
+            inside = world.in_bucket(xyz)
+            out.balls_in_bucket = int(inside.sum())
+            fallen = xyz[:, 2] < scene.zinc_level_m - 0.1
+            out.balls_spilled = int((fallen & ~inside).sum())
+    if math.isnan(executed[-1, 0]):
+        last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
+        out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]
+        out.label, out.mahalanobis = out.label[:last], maha[:last]
+    return out
