@@ -412,6 +412,33 @@ def models_show(
     out.print("arrays: " + ", ".join(f"{k} {list(v.shape)}" for k, v in arrays.items()))
 
 
+@app.command()
+@handle_errors
+def reproduce(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    model: Annotated[str | None, typer.Option(help="NAME[@VERSION] (default: the newest).")] = None,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Skim: TP-GMR trajectories on the arm in PyBullet behind the safety monitor, scored."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.reproduce import reproduce as run_reproduce
+
+    cfg = load_config(config, list(set_ or []))
+    with stderr.status("reproduce"):
+        metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model)
+    if as_json:
+        print_json(metrics)
+        return
+    for key, s in metrics["summary"].items():
+        stderr.print(
+            f"{key}: success {s['success_rate']:.2f}, collisions {s['collisions']}, "
+            f"warnings {s['deviation_warnings']}, time {s['time_s_mean']['total']} s",
+            markup=False,
+        )
+
+
 @app.command("run")
 @handle_errors
 def run_all(

@@ -31,6 +31,7 @@ __all__ = [
     "ExtractConfig",
     "SegmentConfig",
     "FitConfig",
+    "ReproduceConfig",
     "CsvColumns",
     "SCENES",
     "OPERATORS",
@@ -279,6 +280,25 @@ class FitConfig:
     relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
 
 
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """``lfd reproduce``: execution speed, safety limits, scenes, the dross budget."""
+
+    speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
+    rate_hz: float = field(default=100.0, metadata=POS)
+    collision_margin_m: float = field(default=0.0, metadata=NONNEG)
+    deviation_limit: float = field(default=4.0, metadata=POS)
+    deviation_min_m: float = field(default=0.01, metadata=NONNEG)
+    training_scenes: int = field(default=0, metadata={"ge": 0})
+    generalisation_scenes: int = field(default=3, metadata={"ge": 0, "le": 100})
+    generalisation_seed: int = field(default=500, metadata=NONNEG)
+    budget_s: float = field(default=100.0, metadata=POS)
+    budget_scenes: int = field(default=1, metadata={"ge": 0, "le": 20})
+    efficiency_per_ball_pct: float = field(default=100.0 / 30.0, metadata=POS)
+    spill_penalty_pct: float = field(default=2.0, metadata=NONNEG)
+    balls: bool = True
+
+
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
 OPERATORS: dict[str, type[Any]] = {"tunnel": TunnelOperator, "skim": SkimOperator}
 
@@ -297,6 +317,7 @@ class Config:
     extract: ExtractConfig
     segment: SegmentConfig
     fit: FitConfig
+    reproduce: ReproduceConfig
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -307,6 +328,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "extract": ExtractConfig,
     "segment": SegmentConfig,
     "fit": FitConfig,
+    "reproduce": ReproduceConfig,
 }
 
 

@@ -1,0 +1,60 @@
+"""lfd reproduce (skim): metrics by hand, and a reduced run on the sample datasets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.stages.reproduce import disturbance, efficiency, subtask_times
+from tests.conftest import CONFIGS
+
+
+def test_metrics_of_a_hand_built_rollout() -> None:
+    labels = ["T1"] * 150 + ["T2"] * 300 + ["T3"] * 50
+    assert subtask_times(labels, 100.0) == {"T1": 1.5, "T2": 3.0, "T3": 0.5, "total": 5.0}
+    t = np.arange(400) / 100.0
+    z = 0.22 + 0.002 * np.sin(2 * np.pi * 2.0 * t)  # 2 Hz wobble of 2 mm about the level
+    d = disturbance(z, 0.22, 100.0)
+    assert d["std_m"] == pytest.approx(0.002 / np.sqrt(2), rel=0.02)
+    assert d["peak_m"] == pytest.approx(0.002, rel=0.01)
+    assert d["oscillations_per_s"] == pytest.approx(2.0, rel=0.1)
+    # thesis: 21 of 30 balls with one spilled -> 21 x 3.333 - 2 = 68 %
+    assert efficiency(21, 1, 100 / 30, 2.0) == pytest.approx(68.0, abs=0.01)
+
+
+def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path: Path) -> None:
+    cfg = str(CONFIGS / "skim.toml")
+    run = str(tmp_path)
+    res = runner.invoke(app, ["run", cfg, "--run-dir", run])
+    assert res.exit_code == 0, res.output
+    reduced = [
+        "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
+        "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
+    ]  # fmt: skip
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)
+    assert m["model"] == {"name": "skim-tpgmm", "version": 1}
+    auto = [s for s in m["scenarios"] if s["mode"] == "autonomous"]
+    manual = [s for s in m["scenarios"] if s["mode"] == "manual"]
+    assert {s["kind"] for s in auto} == {"training", "generalisation"} and len(manual) == 2
+    for s in auto:
+        assert s["success"] and s["collisions"] == 0
+        assert set(s["time_s"]) == {"T1", "T2", "T3", "total"}
+    # not slower than the manual demonstrations (thesis: 43 s vs 52 s)
+    assert (
+        m["summary"]["training_autonomous"]["time_s_mean"]["total"]
+        < (m["summary"]["training_manual"]["time_s_mean"]["total"])
+    )
+    assert all(s["distance_to_demo_m"] < 0.1 for s in auto if s["kind"] == "training")
+    out = tmp_path / "05_reproduce"
+    roll = pd.read_parquet(out / "rollouts.parquet")
+    expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
+    assert expected <= set(roll.columns)
+    assert json.loads((out / "metrics.json").read_text()) == m
