@@ -27,7 +27,7 @@ test: $(STAMP)
 pipeline: $(STAMP)
 	$(BIN)/lfd run configs/tunnel.toml
 	$(BIN)/lfd run configs/skim.toml
-	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest, 02_extract, 03_segment, models)"
+	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest ... models, 05_reproduce for skim)"
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -418,6 +418,7 @@ def reproduce(
     config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
     run_dir: RunDirOpt = None,
     model: Annotated[str | None, typer.Option(help="NAME[@VERSION] (default: the newest).")] = None,
+    force: ForceOpt = False,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -427,7 +428,7 @@ def reproduce(
 
     cfg = load_config(config, list(set_ or []))
     with stderr.status("reproduce"):
-        metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model)
+        metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force)
     if as_json:
         print_json(metrics)
         return

@@ -35,14 +35,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from lfdpipe import __version__
+from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import matrix_from_quaternion
-from lfdpipe.stages._manifest import code_fingerprint, git_commit, swap_in
+from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
 
 __all__ = [
     "reproduce",
@@ -207,7 +207,37 @@ def _score(
     return rec
 
 
-def reproduce(cfg: Config, run_dir: Path, model: str | None = None) -> dict[str, Any]:
+def plan(
+    cfg: Config, run_dir: Path, model: str | None = None
+) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+    """Return the stage folder, input records and config this stage would run with."""
+    name, version = parse_ref(model) if model else (cfg.fit.name, None)
+    inputs = []
+    root = run_dir / "models" / name
+    versions = sorted(root.glob("v*/model.json"))
+    if version is not None:
+        versions = [v for v in versions if v.parent.name == f"v{version:04d}"]
+    if versions:
+        inputs.append(file_record(versions[-1], run_dir))
+    for f in (
+        "03_segment/features.parquet",
+        "03_segment/segments.parquet",
+        "02_extract/frames.parquet",
+    ):
+        if (run_dir / f).exists():
+            inputs.append(file_record(run_dir / f, run_dir))
+    config = {
+        "task": cfg.task,
+        "reproduce": to_plain(cfg.reproduce),
+        "scene": to_plain(cfg.scene),
+        "model": model,
+    }
+    return run_dir / STAGE_DIR, inputs, config
+
+
+def reproduce(
+    cfg: Config, run_dir: Path, model: str | None = None, force: bool = False
+) -> dict[str, Any]:
     """Reproduce and score every scene; write ``05_reproduce/``; return ``metrics.json``."""
     if cfg.task != "skim":
         raise InputError(
@@ -216,6 +246,10 @@ def reproduce(cfg: Config, run_dir: Path, model: str | None = None) -> dict[str,
     from lfdpipe.sim.skim import sample_frames
     from lfdpipe.sim.skim_exec import execute
 
+    final, inputs, config = plan(cfg, run_dir, model)
+    if not force and is_up_to_date(final, inputs, config):
+        done: dict[str, Any] = json.loads((final / "metrics.json").read_text())
+        return done | {"up_to_date": True}
     name, version = parse_ref(model) if model else (cfg.fit.name, None)
     arrays, meta = load_model(run_dir / "models", name, version)
     feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
@@ -364,19 +398,10 @@ def reproduce(cfg: Config, run_dir: Path, model: str | None = None) -> dict[str,
             compression="zstd",
         )
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        manifest = {
-            "stage": "reproduce",
-            "model": metrics["model"],
-            "lfdpipe_version": __version__,
-            "code": code_fingerprint(),
-            "git_commit": git_commit(),
-            "wall_s": round(time.perf_counter() - started, 3),
-        }
-        (tmp / "_manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
-        swap_in(tmp, out)
+        finish_stage(tmp, out, "reproduce", config, inputs, started, model=metrics["model"])
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return metrics
+    return metrics | {"up_to_date": False}
 
 
 def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:

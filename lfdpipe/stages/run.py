@@ -23,7 +23,7 @@ from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
 
 __all__ = ["STAGES", "StageStatus", "status", "run"]
 
-STAGES = ("ingest", "extract", "segment", "fit")
+STAGES = ("ingest", "extract", "segment", "fit", "reproduce")
 
 
 @dataclass
@@ -109,10 +109,16 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     for name, mod in (("extract", extract), ("segment", segment)):
         out.append(_diff(name, *mod.plan(cfg, run_dir)))
     out.append(_fit_status(cfg, run_dir))
+    if cfg.task == "skim":
+        from lfdpipe.stages import reproduce
+
+        out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
+    else:
+        out.append(StageStatus("reproduce", "n/a", ["no closed-loop reproduction for tunnel yet"]))
     # downstream of a stage that is not up to date, inputs are about to change
     for i in range(1, len(out)):
         prev = out[i - 1]
-        if prev.state != "up to date" and out[i].state == "up to date":
+        if prev.state not in ("up to date", "n/a") and out[i].state == "up to date":
             out[i] = StageStatus(out[i].stage, "stale", [f"upstream {prev.stage} is {prev.state}"])
     return out
 
@@ -150,8 +156,14 @@ def run(
             ran = not extract(cfg, run_dir, force=forced)["up_to_date"]
         elif stage == "segment":
             ran = not segment(cfg, run_dir, force=forced)["up_to_date"]
-        else:
+        elif stage == "fit":
             doc = fit(cfg, run_dir)
             ran = bool(doc["created"])
+        elif cfg.task == "skim":
+            from lfdpipe.stages.reproduce import reproduce
+
+            ran = not reproduce(cfg, run_dir, force=forced)["up_to_date"]
+        else:
+            continue  # no closed-loop reproduction for tunnel yet
         results.append({"stage": stage, "ran": ran})
     return results

@@ -31,15 +31,16 @@ def test_metrics_of_a_hand_built_rollout() -> None:
 def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path: Path) -> None:
     cfg = str(CONFIGS / "skim.toml")
     run = str(tmp_path)
-    res = runner.invoke(app, ["run", cfg, "--run-dir", run])
-    assert res.exit_code == 0, res.output
     reduced = [
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
     ]  # fmt: skip
-    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
+    res = runner.invoke(app, ["run", cfg, "--run-dir", run, *reduced])  # up to fit + reproduce
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", "--force", *reduced])
     assert res.exit_code == 0, res.output
     m = json.loads(res.stdout)
+    assert m.pop("up_to_date") is False
     assert m["model"] == {"name": "skim-tpgmm", "version": 1}
     auto = [s for s in m["scenarios"] if s["mode"] == "autonomous"]
     manual = [s for s in m["scenarios"] if s["mode"] == "manual"]
@@ -58,3 +59,6 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
     expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
     assert expected <= set(roll.columns)
     assert json.loads((out / "metrics.json").read_text()) == m
+    # unchanged inputs, config and code: skipped
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
+    assert json.loads(res.stdout)["up_to_date"] is True

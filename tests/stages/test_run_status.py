@@ -16,7 +16,9 @@ CFG = str(CONFIGS / "tunnel.toml")
 def states(runner: CliRunner, run: Path, *extra: str) -> dict[str, str]:
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *extra])
     assert res.exit_code == 0, res.output
-    return {s["stage"]: s["state"] for s in json.loads(res.stdout)}
+    got = {s["stage"]: s["state"] for s in json.loads(res.stdout)}
+    assert got.pop("reproduce") == "n/a"  # no closed loop for tunnel yet
+    return got
 
 
 def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
