@@ -17,6 +17,10 @@ and for ``budget_scenes`` scenes the dross removal over ``budget_s`` of repeated
 ``efficiency_per_ball_pct`` per ball in the bucket minus ``spill_penalty_pct`` per
 spilled ball, with the number of raking and scooping operations (Figs. 5.4-5.5).
 
+``repro.mcap`` holds the demonstrated (replayed) and reproduced tool paths of every
+scene as ``nav_msgs/msg/Path`` and ``geometry_msgs/msg/PoseStamped`` with the task frames
+on ``/tf_static`` (Foxglove Studio and Rerun open it).
+
 Orientation: the model encodes positions; the tool is held level with the frames' yaw
 (TP1 in T1, TP1 -> TP2 in T2, TP2 in T3).
 """
@@ -54,6 +58,7 @@ __all__ = [
 ]
 
 STAGE_DIR = "05_reproduce"
+_EPOCH_NS = 1_767_225_600_000_000_000
 SUBTASKS = ("T1", "T2", "T3")
 
 
@@ -235,6 +240,73 @@ def plan(
     return run_dir / STAGE_DIR, inputs, config
 
 
+def write_repro_mcap(path: Path, rollouts: pd.DataFrame, scenes: list[Any], epoch_ns: int) -> None:
+    """Demonstrated and reproduced paths for Foxglove / Rerun: one ROS 2 MCAP.
+
+    Per scenario and mode: ``/<scenario>/<mode>/path`` (nav_msgs/msg/Path, executed
+    tool positions, decimated to 10 Hz) and ``/<scenario>/<mode>/tool``
+    (geometry_msgs/msg/PoseStamped at 10 Hz); the task frames on ``/tf_static``.
+    """
+    from lfdpipe.io.ros2write import Ros2McapWriter
+
+    def stamp(t: float) -> dict[str, int]:
+        ns = epoch_ns + int(round(t * 1e9))
+        return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+    with Ros2McapWriter(path) as out:
+        tfs = []
+        for sname, _kind, pose, _tf, _ep in scenes:
+            for p, v in pose.items():
+                tfs.append(
+                    {
+                        "header": {"stamp": stamp(0.0), "frame_id": "world"},
+                        "child_frame_id": f"{sname}/{p}",
+                        "transform": {
+                            "translation": dict(zip("xyz", map(float, v[:3]), strict=True)),
+                            "rotation": {
+                                "w": float(v[3]),
+                                "x": float(v[4]),
+                                "y": float(v[5]),
+                                "z": float(v[6]),
+                            },
+                        },
+                    }
+                )
+        out.write(
+            "/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, epoch_ns, latched=True
+        )
+        for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
+            g = g.iloc[::10]
+            stamps = [float(t) for t, x in zip(g["t_s"], g["exe_x"], strict=True) if np.isfinite(x)]
+            poses: list[dict[str, Any]] = [
+                {
+                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
+                    "pose": {
+                        "position": {"x": float(x), "y": float(y), "z": float(z)},
+                        "orientation": {"w": 1.0},
+                    },
+                }
+                for t, x, y, z in zip(g["t_s"], g["exe_x"], g["exe_y"], g["exe_z"], strict=True)
+                if np.isfinite(x)
+            ]
+            base = f"/{sname}/{mode}"
+            for t, p in zip(stamps, poses, strict=True):
+                out.write(
+                    f"{base}/tool", "geometry_msgs/msg/PoseStamped", p, epoch_ns + round(t * 1e9)
+                )
+            if poses:
+                path_msg = {
+                    "header": {"stamp": stamp(stamps[-1]), "frame_id": "world"},
+                    "poses": poses,
+                }
+                out.write(
+                    f"{base}/path",
+                    "nav_msgs/msg/Path",
+                    path_msg,
+                    epoch_ns + round(stamps[-1] * 1e9),
+                )
+
+
 def reproduce(
     cfg: Config, run_dir: Path, model: str | None = None, force: bool = False
 ) -> dict[str, Any]:
@@ -398,6 +470,7 @@ def reproduce(
             compression="zstd",
         )
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_repro_mcap(tmp / "repro.mcap", pd.concat(rows, ignore_index=True), scenes, _EPOCH_NS)
         finish_stage(tmp, out, "reproduce", config, inputs, started, model=metrics["model"])
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

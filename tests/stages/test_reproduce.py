@@ -59,6 +59,12 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
     expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
     assert expected <= set(roll.columns)
     assert json.loads((out / "metrics.json").read_text()) == m
+    from lfdpipe.io.info import info_from_mcap
+
+    topics = {t.topic: t for t in info_from_mcap(out / "repro.mcap").topics}
+    assert topics["/tf_static"].count == 1
+    paths = [t for name, t in topics.items() if name.endswith("/path")]
+    assert len(paths) == 5 and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
     # unchanged inputs, config and code: skipped
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert json.loads(res.stdout)["up_to_date"] is True
