@@ -27,7 +27,7 @@ test: $(STAMP)
 pipeline: $(STAMP)
 	$(BIN)/lfd run configs/tunnel.toml
 	$(BIN)/lfd run configs/skim.toml
-	@echo "stage outputs: runs/tunnel and runs/skim (01_ingest ... models, 05_reproduce for skim)"
+	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

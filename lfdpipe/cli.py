@@ -440,6 +440,29 @@ def reproduce(
         )
 
 
+@app.command()
+@handle_errors
+def report(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    force: ForceOpt = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Write 06_report/: report.md, a self-contained report.html, figures, metrics.json."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.report import report as run_report
+
+    cfg = load_config(config, list(set_ or []))
+    out = run_dir or cfg.run_dir
+    with stderr.status("report"):
+        metrics = run_report(cfg, out, force=force)
+    if as_json:
+        print_json(metrics)
+        return
+    stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
+
+
 @app.command("run")
 @handle_errors
 def run_all(
@@ -478,7 +501,7 @@ def run_all(
         return
     done = ", ".join(f"{r['stage']} {'ran' if r['ran'] else 'up to date'}" for r in results)
     stderr.print(f"run {cfg.task}: {done}", markup=False)
-    stderr.print(f"outputs: {out}", markup=False)
+    stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
 
 
 @app.command()

@@ -23,7 +23,7 @@ from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
 
 __all__ = ["STAGES", "StageStatus", "status", "run"]
 
-STAGES = ("ingest", "extract", "segment", "fit", "reproduce")
+STAGES = ("ingest", "extract", "segment", "fit", "reproduce", "report")
 
 
 @dataclass
@@ -115,11 +115,16 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
         out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
     else:
         out.append(StageStatus("reproduce", "n/a", ["no closed-loop reproduction for tunnel yet"]))
+    from lfdpipe.stages import report
+
+    out.append(_diff("report", *report.plan(cfg, run_dir)))
     # downstream of a stage that is not up to date, inputs are about to change
+    prev = out[0]
     for i in range(1, len(out)):
-        prev = out[i - 1]
-        if prev.state not in ("up to date", "n/a") and out[i].state == "up to date":
+        if prev.state != "up to date" and out[i].state == "up to date":
             out[i] = StageStatus(out[i].stage, "stale", [f"upstream {prev.stage} is {prev.state}"])
+        if out[i].state != "n/a":
+            prev = out[i]
     return out
 
 
@@ -159,6 +164,10 @@ def run(
         elif stage == "fit":
             doc = fit(cfg, run_dir)
             ran = bool(doc["created"])
+        elif stage == "report":
+            from lfdpipe.stages.report import report
+
+            ran = not report(cfg, run_dir, force=forced)["up_to_date"]
         elif cfg.task == "skim":
             from lfdpipe.stages.reproduce import reproduce
 

@@ -32,14 +32,10 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
     assert set(states(runner, run).values()) == {"missing"}
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check"])
     assert res.exit_code == 1
-    assert run_json(runner, run) == {"ingest": True, "extract": True, "segment": True, "fit": True}
+    everything = {"ingest": True, "extract": True, "segment": True, "fit": True, "report": True}
+    assert run_json(runner, run) == everything
     assert set(states(runner, run).values()) == {"up to date"}
-    assert run_json(runner, run) == {
-        "ingest": False,
-        "extract": False,
-        "segment": False,
-        "fit": False,
-    }
+    assert run_json(runner, run) == dict.fromkeys(everything, False)
     # one segment key changed: segment and fit are stale, and only they rerun
     key = ["--set", "segment.min_segment_s=0.3"]  # the closing 0.5 s stop becomes a segment
     assert states(runner, run, *key) == {
@@ -47,6 +43,7 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "extract": "up to date",
         "segment": "stale",
         "fit": "stale",
+        "report": "stale",
     }
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *key])
     why = {s["stage"]: s["reasons"] for s in json.loads(res.stdout)}
@@ -57,11 +54,13 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "extract": False,
         "segment": True,
         "fit": True,
+        "report": True,
     }
     assert set(states(runner, run, *key).values()) == {"up to date"}
     # --from reruns that stage and the later ones
     ran = run_json(runner, run, *key, "--from", "extract")
-    assert ran == {"ingest": False, "extract": True, "segment": True, "fit": False}  # same model
+    # the same features again: the same model version, and the report is rewritten
+    assert ran == {"ingest": False, "extract": True, "segment": True, "fit": False, "report": True}
 
 
 def test_changed_input_file_is_named(runner: CliRunner, tmp_path: Path) -> None:

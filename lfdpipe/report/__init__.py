@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg) and the html/markdown report writer."""

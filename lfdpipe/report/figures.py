@@ -1,0 +1,276 @@
+"""The report's figures: matplotlib with the Agg backend, saved byte-identically.
+
+Each function draws one figure from tables and arrays and returns the caption that says
+what to see. PNGs are saved with ``metadata={"Software": None}`` and a fixed dpi, so a
+rerun on the same inputs writes the same bytes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+__all__ = [
+    "save",
+    "fig_flag_ambiguity",
+    "fig_tunnel_routes",
+    "fig_bic",
+    "fig_segmentation",
+    "fig_skim_reproduction",
+    "fig_raking_height",
+    "fig_subtask_times",
+    "fig_relevance",
+]
+
+ACTION_COLOURS = {
+    "forward": "#4c72b0",
+    "turn_left": "#55a868",
+    "stop": "#8c8c8c",
+    "u_turn": "#c44e52",
+    "turn_right": "#dd8452",
+    "T1": "#55a868",
+    "T2": "#dd8452",
+    "T3": "#c44e52",
+}
+
+
+def save(fig: Any, path: Path) -> None:
+    """Write a PNG whose bytes depend only on the figure (no timestamps, no version)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    plt.close(fig)
+
+
+def fig_flag_ambiguity(feats: pd.DataFrame, path: Path) -> str:
+    """Paper Figs. 2-3: |distance vector| vs angular speed, without and with the flag."""
+    d = np.linalg.norm(feats[["fd", "ld", "rd"]].to_numpy(), axis=1)
+    asp = np.degrees(feats["asp"].to_numpy())
+    truth = feats["truth"].to_numpy(dtype=object)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    for a in ACTION_COLOURS:
+        m = truth == a
+        if m.any():
+            ax[0].scatter(d[m], asp[m], s=9, color=ACTION_COLOURS[a], label=a)
+            ax[1].scatter(
+                d[m] + 6.0 * feats["flag"].to_numpy()[m], asp[m], s=9, color=ACTION_COLOURS[a]
+            )
+    ax[0].set(
+        title="without IE: |[fd, ld, rd]|",
+        xlabel="distance vector norm (m)",
+        ylabel="angular speed (deg/s)",
+    )
+    ax[1].set(title="with IE: flag groups (|d| + 6 m x flag)", xlabel="|d| offset by flag (m)")
+    ax[0].legend(fontsize=8, loc="lower left")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Distance-vector norm against the commanded angular speed at each 1 Hz decision, "
+        "coloured by the demonstrated action. Left: the same state leads to left turns, "
+        "right turns and U-turns. Right: split by the flag, each group holds one turning "
+        "direction (the paper's Fig. 2 vs Fig. 3)."
+    )
+
+
+def fig_tunnel_routes(feats: pd.DataFrame, path: Path) -> str:
+    """Paper Figs. 5-6: top view of the demonstrated routes, coloured by action."""
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    for _, g in feats.groupby("episode_index"):
+        ax.plot(g["odom_x"], g["odom_y"], color="0.8", lw=0.8, zorder=1)
+    truth = feats["truth"].to_numpy(dtype=object)
+    for a in ("forward", "turn_left", "stop", "u_turn", "turn_right"):
+        m = truth == a
+        ax.scatter(
+            feats["odom_x"][m], feats["odom_y"][m], s=6, color=ACTION_COLOURS[a], label=a, zorder=2
+        )
+    ax.set(
+        xlabel="x (m, odometry)",
+        ylabel="y (m)",
+        title="demonstrated routes (odometry)",
+        aspect="equal",
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Odometry of every demonstrated loop, one dot per decision coloured by action: out "
+        "along the main drift, left at the junction, stop and U-turn before the muck pile, "
+        "back, right at the junction, U-turn at the start. Odometry drifts with wheel slip."
+    )
+
+
+def fig_bic(model_json: dict[str, Any], path: Path) -> str:
+    """BIC against the number of GMM components."""
+    curve = model_json["metrics"]["bic_curve"]
+    ks = sorted(int(k) for k in curve)
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    ax.plot(ks, [curve[str(k)] for k in ks], "o-")
+    best = model_json["metrics"]["n_components"]
+    ax.axvline(best, color="C3", ls="--", label=f"chosen K = {best}")
+    ax.set(xlabel="components K", ylabel="BIC (lower is better)", title="tunnel GMM: BIC vs K")
+    ax.legend()
+    fig.tight_layout()
+    save(fig, path)
+    return f"BIC of the tunnel GMM for each K tried; the lowest (K = {best}) is kept."
+
+
+def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path, episodes: int = 3) -> str:
+    """Segments found from the signals against the annotation, per demonstration."""
+    fig, ax = plt.subplots(figsize=(10, 0.8 + 0.7 * episodes))
+    labels: dict[str, int] = {}
+    for row, (_, g) in enumerate(list(feats.groupby("episode_index"))[:episodes]):
+        t = g[time_col].to_numpy()
+        for off, col in ((0.18, "segment"), (-0.18, "truth")):
+            vals = g[col].to_numpy(dtype=object)
+            start = 0
+            for i in range(1, len(vals) + 1):
+                if i == len(vals) or vals[i] != vals[start]:
+                    colour = ACTION_COLOURS.get(str(vals[start]), "white")
+                    labels.setdefault(str(vals[start]), 1)
+                    ax.barh(
+                        row + off, t[i - 1] - t[start], left=t[start], height=0.32, color=colour
+                    )
+                    start = i
+    ax.set_yticks([r + d for r in range(episodes) for d in (-0.18, 0.18)])
+    ax.set_yticklabels(
+        [f"ep {r} {w}" for r in range(episodes) for w in ("truth", "found")], fontsize=8
+    )
+    ax.set(
+        xlabel="time (s)", title="segmentation from the signals (found) vs the annotation (truth)"
+    )
+    handles = [
+        Rectangle((0, 0), 1, 1, color=ACTION_COLOURS[k]) for k in labels if k in ACTION_COLOURS
+    ]
+    ax.legend(
+        handles, [k for k in labels if k in ACTION_COLOURS], fontsize=7, ncol=5, loc="upper right"
+    )
+    fig.tight_layout()
+    save(fig, path)
+    return "Per demonstration, the segments found from the signals above the annotated ones."
+
+
+def fig_skim_reproduction(
+    demos: list[tuple[np.ndarray, np.ndarray]],
+    repro: dict[str, tuple[np.ndarray, np.ndarray]],
+    path: Path,
+) -> str:
+    """Thesis Fig. 5.1: demonstrations (thin) vs reproduction (bold) with the GMR envelope.
+
+    ``demos``: (labels (n,), positions (n, 3)) per demonstration, all in the same scene's
+    frame of reference; ``repro``: sub-task -> (mean (m, 3), std (m, 3)) at phase 0..1.
+    """
+    fig, ax = plt.subplots(3, 3, figsize=(11, 7), sharex=True)
+    for c, s in enumerate(("T1", "T2", "T3")):
+        for labels, pos in demos:
+            seg = pos[labels == s]
+            if len(seg) > 1:
+                u = np.linspace(0, 1, len(seg))
+                for r in range(3):
+                    ax[r, c].plot(u, seg[:, r], color="0.6", lw=0.6)
+        if s in repro:
+            mean, std = repro[s]
+            u = np.linspace(0, 1, len(mean))
+            for r in range(3):
+                ax[r, c].fill_between(
+                    u,
+                    mean[:, r] - 2 * std[:, r],
+                    mean[:, r] + 2 * std[:, r],
+                    color=ACTION_COLOURS[s],
+                    alpha=0.25,
+                )
+                ax[r, c].plot(u, mean[:, r], color=ACTION_COLOURS[s], lw=2.2)
+        ax[0, c].set_title(s)
+        ax[2, c].set_xlabel("phase")
+    for r, a in enumerate("xyz"):
+        ax[r, 0].set_ylabel(f"{a} (m)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Tool position per axis and sub-task against phase: the demonstrations (thin grey) "
+        "and the TP-GMR reproduction for the first training scene (bold) with +/- 2 GMR "
+        "standard deviations; the demonstrations' frames differ, so their spread includes "
+        "the frame jitter (thesis Fig. 5.1)."
+    )
+
+
+def fig_raking_height(rollouts: pd.DataFrame, zinc: float, path: Path) -> str:
+    """Thesis Fig. 5.2: tool height against the zinc level during raking."""
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    for mode, colour in (("manual", "0.5"), ("autonomous", "C3")):
+        g = rollouts[(rollouts["mode"] == mode) & (rollouts["subtask"] == "T2")]
+        for i, (_, s) in enumerate(g.groupby("scenario")):
+            t = s["t_s"].to_numpy() - s["t_s"].to_numpy()[0]
+            ax.plot(
+                t, (s["exe_z"] - zinc) * 1000, color=colour, lw=0.7, label=mode if i == 0 else None
+            )
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set(
+        xlabel="time in T2 (s)",
+        ylabel="tool height - zinc level (mm)",
+        title="bath disturbance while raking",
+    )
+    ax.legend()
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Tool height relative to the zinc level during raking, every scene: replayed "
+        "demonstrations (grey) and autonomous TP-GMR (red). The autonomous stroke holds the "
+        "level more steadily (thesis Fig. 5.2)."
+    )
+
+
+def fig_subtask_times(summary: dict[str, Any], path: Path) -> str:
+    """Thesis Fig. 5.3: time per sub-task, manual vs autonomous."""
+    keys = [
+        k
+        for k in ("training_manual", "training_autonomous", "generalisation_autonomous")
+        if k in summary
+    ]
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    width = 0.8 / max(1, len(keys))
+    for i, k in enumerate(keys):
+        vals = [summary[k]["time_s_mean"][s] for s in ("T1", "T2", "T3", "total")]
+        ax.bar(np.arange(4) + i * width, vals, width, label=k.replace("_", " "))
+    ax.set_xticks(np.arange(4) + width * (len(keys) - 1) / 2)
+    ax.set_xticklabels(["T1", "T2", "T3", "total"])
+    ax.set(ylabel="time (s)", title="time per sub-task (mean over scenes)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, path)
+    return "Mean time per sub-task and per cycle (thesis Fig. 5.3: 43 s autonomous, 52 s manual)."
+
+
+def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Path) -> str:
+    """Frame relevance over phase per sub-task (thesis §4.2)."""
+    grid = arrays["relevance_grid"]
+    fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
+    for c, s in enumerate(("T1", "T2", "T3")):
+        rel = arrays.get(f"{s}.relevance")
+        if rel is None:
+            continue
+        for j, name in enumerate(meta["subtasks"][s]["frames"]):
+            ax[c].plot(grid, rel[:, j], label=name)
+        ax[c].set(title=s, xlabel="phase", ylim=(-0.02, 1.02))
+        ax[c].legend(fontsize=8)
+    ax[0].set_ylabel("relevance (normalised)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Which frame constrains the movement, along each sub-task: the normalised "
+        "determinant of the GMR precision in each frame. Raking (T2) starts pinned to "
+        "TP1 and ends pinned to TP2."
+    )
+
+
+def finite(x: float) -> str:
+    """Format a number for the report (NaN as a dash)."""
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:g}"
