@@ -30,6 +30,7 @@ __all__ = [
     "fig_raking_height",
     "fig_subtask_times",
     "fig_relevance",
+    "fig_components",
 ]
 
 ACTION_COLOURS = {
@@ -268,6 +269,38 @@ def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Pat
         "Which frame constrains the movement, along each sub-task: the normalised "
         "determinant of the GMR precision in each frame. Raking (T2) starts pinned to "
         "TP1 and ends pinned to TP2."
+    )
+
+
+def _ellipse(ax: Any, mean: np.ndarray, cov: np.ndarray, colour: str) -> None:
+    """Draw the 2-sigma ellipse of a 2-D Gaussian."""
+    from matplotlib.patches import Ellipse
+
+    vals, vecs = np.linalg.eigh(cov)
+    angle = float(np.degrees(np.arctan2(vecs[1, 1], vecs[0, 1])))
+    w, h = 4.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
+    ax.add_patch(Ellipse(tuple(mean), w, h, angle=angle, fill=False, color=colour, lw=1.5))
+
+
+def fig_components(
+    panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[str, str]]], path: Path
+) -> str:
+    """Mixture components as 2-sigma ellipses over the data, one panel per view.
+
+    ``panels``: (title, data (n, 2), means (K, 2), covariances (K, 2, 2), axis labels).
+    """
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.0), squeeze=False)
+    for ax, (title, data, means, covs, (xl, yl)) in zip(axes[0], panels, strict=True):
+        ax.scatter(data[:, 0], data[:, 1], s=2, color="0.7")
+        for k in range(len(means)):
+            _ellipse(ax, means[k], covs[k], f"C{k % 10}")
+        ax.set(title=title, xlabel=xl, ylabel=yl)
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Mixture components (2-sigma ellipses of their marginals) over the training data: "
+        "for skim, the raking (T2) TP-GMM seen from TP1 and from TP2 - tight where a frame "
+        "pins the motion; for tunnel, the GMM in the (fd, asp) plane."
     )
 
 

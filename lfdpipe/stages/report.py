@@ -179,6 +179,16 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
         model = _newest_model(run_dir, cfg.fit.name)
         if model is not None:
             out.append(("bic.png", F.fig_bic(json.loads(model.read_text()), figdir / "bic.png")))
+            arrays, _ = load_model(run_dir / "models", cfg.fit.name, int(model.parent.name[1:]))
+            ix = np.array([1, 5])  # fd, asp
+            panel = (
+                "tunnel GMM: fd vs asp",
+                feats[["fd", "asp"]].to_numpy(),
+                arrays["means"][:, ix],
+                arrays["covariances"][:, ix[:, None], ix[None, :]],
+                ("fd (m)", "asp (rad/s)"),
+            )
+            out.append(("components.png", F.fig_components([panel], figdir / "components.png")))
     if cfg.task == "skim" and feats is not None:
         out.append(
             (
@@ -190,6 +200,16 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
         if model is not None:
             arrays, meta = load_model(run_dir / "models", cfg.fit.name, int(model.parent.name[1:]))
             out.append(("relevance.png", F.fig_relevance(arrays, meta, figdir / "relevance.png")))
+            panels = []
+            t2 = feats[feats["segment"] == "T2"]
+            for j, pre in enumerate(meta["subtasks"]["T2"]["frames"]):
+                mu = arrays["T2.means"][:, j, 1:3]
+                cv = arrays["T2.covariances"][:, j, 1:3, 1:3]
+                data = t2[[f"{pre}.x", f"{pre}.y"]].to_numpy()
+                panels.append(
+                    (f"T2 seen from {pre}", data, mu, cv, (f"{pre} x (m)", f"{pre} y (m)"))
+                )
+            out.append(("components.png", F.fig_components(panels, figdir / "components.png")))
             from lfdpipe.models.tpgmm import TPGMM
             from lfdpipe.stages.reproduce import _scene_frames, _transforms
 
