@@ -419,6 +419,7 @@ def reproduce(
     run_dir: RunDirOpt = None,
     model: Annotated[str | None, typer.Option(help="NAME[@VERSION] (default: the newest).")] = None,
     force: ForceOpt = False,
+    gui: Annotated[bool, typer.Option("--gui", help="Open the PyBullet window to watch.")] = False,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -428,7 +429,7 @@ def reproduce(
 
     cfg = load_config(config, list(set_ or []))
     with stderr.status("reproduce"):
-        metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force)
+        metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)
     if as_json:
         print_json(metrics)
         return

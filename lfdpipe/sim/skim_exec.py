@@ -70,6 +70,7 @@ def execute(
     deviation_limit: float = 4.0,
     balls: bool = True,
     min_deviation_m: float = 0.01,
+    gui: bool = False,
 ) -> Rollout:
     """Follow ``traj`` on the arm; stop at a (predicted) collision.
 
@@ -84,7 +85,7 @@ def execute(
     out = Rollout(
         np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label), maha
     )
-    with bullet_client() as cid:
+    with bullet_client(gui) as cid:
         world = SkimWorld(cid, scene, frames, rng, balls=balls)
         world.reset_joints(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
         for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles

@@ -308,7 +308,11 @@ def write_repro_mcap(path: Path, rollouts: pd.DataFrame, scenes: list[Any], epoc
 
 
 def reproduce(
-    cfg: Config, run_dir: Path, model: str | None = None, force: bool = False
+    cfg: Config,
+    run_dir: Path,
+    model: str | None = None,
+    force: bool = False,
+    gui: bool = False,
 ) -> dict[str, Any]:
     """Reproduce and score every scene; write ``05_reproduce/``; return ``metrics.json``."""
     if cfg.task != "skim":
@@ -359,7 +363,7 @@ def reproduce(
             rng_seed += 1
             ro = execute(
                 cfg.scene, tf, traj, np.random.default_rng(rng_seed), r.rate_hz,
-                r.collision_margin_m, r.deviation_limit, r.balls, r.deviation_min_m,
+                r.collision_margin_m, r.deviation_limit, r.balls, r.deviation_min_m, gui,
             )  # fmt: skip
             rec = _score(sname, kind, mode, ro, cfg, demo if mode == "autonomous" else None)
             records.append(rec)
