@@ -177,6 +177,14 @@ class TPGMM:
         self.weights_, self.means_, self.covariances_ = priors, means, covs
         return self
 
+    @classmethod
+    def from_params(cls, weights: Array, means: Array, covariances: Array) -> TPGMM:
+        """Build a fitted model from stored priors, per-frame means and covariances."""
+        model = cls(n_components=len(weights))
+        model.weights_, model.means_, model.covariances_ = weights, means, covariances
+        model.converged_, model.n_iter_, model.lower_bound_ = True, 0, float("nan")
+        return model
+
     def product(
         self, A: npt.ArrayLike, b: npt.ArrayLike, frames: npt.ArrayLike | None = None
     ) -> tuple[Array, Array, Array]:

@@ -39,7 +39,14 @@ from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import matrix_from_quaternion
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
 
-__all__ = ["fit", "TUNNEL_FEATURES", "frame_transforms", "subtask_data"]
+__all__ = [
+    "fit",
+    "TUNNEL_FEATURES",
+    "frame_poses",
+    "frame_transforms",
+    "subtask_data",
+    "subtask_model",
+]
 
 TUNNEL_FEATURES = ["flag", "fd", "ld", "rd", "lsp", "asp"]
 UNITS = {"flag": "1", "fd": "m", "ld": "m", "rd": "m", "lsp": "m/s", "asp": "rad/s"}
@@ -107,21 +114,31 @@ def _fit_tunnel(
     return {"arrays": arrays}, meta
 
 
+def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Frame prefix -> [x, y, z, qw, qx, qy, qz] from the ``frames.parquet`` rows of a scene."""
+    by = rows.set_index("prefix")
+    cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+    return {str(p): by.loc[p, cols].to_numpy(dtype=np.float64) for p in by.index}
+
+
 def frame_transforms(
-    frames: pd.DataFrame, episode: int, prefixes: list[str]
+    pose: dict[str, np.ndarray], prefixes: list[str]
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Return A (P, 4, 4) and b (P, 4) of an episode's frames for data [input, x, y, z]."""
+    """Return A (P, 4, 4) and b (P, 4) of the named frames for data [input, x, y, z]."""
     A = np.zeros((len(prefixes), 4, 4))
     b = np.zeros((len(prefixes), 4))
-    rows = frames[frames["episode_index"] == episode].set_index("prefix")
-    for j, pre in enumerate(prefixes):
-        r = rows.loc[pre]
+    for j, p in enumerate(prefixes):
         A[j, 0, 0] = 1.0
-        A[j, 1:, 1:] = matrix_from_quaternion(
-            r[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
-        )[0]
-        b[j, 1:] = r[["x", "y", "z"]].to_numpy(dtype=np.float64)
+        A[j, 1:, 1:] = matrix_from_quaternion(pose[p][3:][None])[0]
+        b[j, 1:] = pose[p][:3]
     return A, b
+
+
+def subtask_model(arrays: dict[str, np.ndarray], label: str) -> TPGMM:
+    """Rebuild the stored TP-GMM of one sub-task."""
+    return TPGMM.from_params(
+        arrays[f"{label}.weights"], arrays[f"{label}.means"], arrays[f"{label}.covariances"]
+    )
 
 
 def subtask_data(
@@ -169,7 +186,7 @@ def _fit_skim(
         # reproduce every demonstration for its own frames; distance to the demonstration
         errs = []
         for e in np.unique(ep):
-            A, b = frame_transforms(frames, int(e), prefixes)
+            A, b = frame_transforms(frame_poses(frames[frames["episode_index"] == e]), prefixes)
             demo = feats[(feats["episode_index"] == e) & (feats["segment"] == label)]
             mean, _ = model.reproduce(A, b, demo[input_col].to_numpy())
             errs.append(

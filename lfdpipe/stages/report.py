@@ -210,21 +210,14 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                     (f"T2 seen from {pre}", data, mu, cv, (f"{pre} x (m)", f"{pre} y (m)"))
                 )
             out.append(("components.png", F.fig_components(panels, figdir / "components.png")))
-            from lfdpipe.models.tpgmm import TPGMM
-            from lfdpipe.stages.reproduce import _scene_frames, _transforms
+            from lfdpipe.stages.fit import frame_poses, frame_transforms, subtask_model
 
             frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
-            pose, _ = _scene_frames(
-                frames[frames["episode_index"] == frames["episode_index"].min()]
-            )
+            pose = frame_poses(frames[frames["episode_index"] == frames["episode_index"].min()])
             repro = {}
             for s in ("T1", "T2", "T3"):
-                m = TPGMM()
-                m.weights_, m.means_, m.covariances_ = (
-                    arrays[f"{s}.{k}"] for k in ("weights", "means", "covariances")
-                )
-                A, b = _transforms(pose, meta["subtasks"][s]["frames"])
-                mean, cov = m.reproduce(A, b, np.linspace(0, 1, 200))
+                A, b = frame_transforms(pose, meta["subtasks"][s]["frames"])
+                mean, cov = subtask_model(arrays, s).reproduce(A, b, np.linspace(0, 1, 200))
                 repro[s] = (mean, np.sqrt(np.diagonal(cov, axis1=1, axis2=2)))
             demos = [
                 (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())

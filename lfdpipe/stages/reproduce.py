@@ -43,10 +43,10 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
-from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import matrix_from_quaternion
 from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
+from lfdpipe.stages.fit import frame_poses, frame_transforms, subtask_model
 
 __all__ = [
     "reproduce",
@@ -105,26 +105,12 @@ def _yaw(q: np.ndarray) -> float:
 def _scene_frames(rows: pd.DataFrame) -> tuple[dict[str, Any], Any]:
     from lfdpipe.sim.skim import TaskFrames
 
-    by = rows.set_index("prefix")
-    pose = {
-        p: by.loc[p, ["x", "y", "z", "qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
-        for p in by.index
-    }
+    pose = frame_poses(rows)
     tf = TaskFrames(
         tuple(pose["tp1"][:3]), tuple(pose["tp2"][:3]), tuple(pose["tp3"][:3]),  # type: ignore[arg-type]
         _yaw(pose["tp1"][3:]), _yaw(pose["tp2"][3:]), _yaw(pose["tp3"][3:]),
     )  # fmt: skip
     return pose, tf
-
-
-def _transforms(pose: dict[str, np.ndarray], prefixes: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    A = np.zeros((len(prefixes), 4, 4))
-    b = np.zeros((len(prefixes), 4))
-    for j, p in enumerate(prefixes):
-        A[j, 0, 0] = 1.0
-        A[j, 1:, 1:] = matrix_from_quaternion(pose[p][3:][None])[0]
-        b[j, 1:] = pose[p][:3]
-    return A, b
 
 
 def _trajectory(
@@ -141,12 +127,9 @@ def _trajectory(
     parts_p, parts_c, yaw, labels = [], [], [], []
     yaws = {"T1": (tf.yaw1, tf.yaw1), "T2": (tf.yaw1, tf.yaw2), "T3": (tf.yaw2, tf.yaw2)}
     for s in SUBTASKS:
-        model = TPGMM()
-        model.weights_ = arrays[f"{s}.weights"]
-        model.means_ = arrays[f"{s}.means"]
-        model.covariances_ = arrays[f"{s}.covariances"]
+        model = subtask_model(arrays, s)
         n = max(2, round(durations[s] / r.speed_factor * r.rate_hz))
-        A, b = _transforms(pose, meta["subtasks"][s]["frames"])
+        A, b = frame_transforms(pose, meta["subtasks"][s]["frames"])
         x = (
             np.linspace(0.0, 1.0, n)
             if meta["input"] == "phase"
