@@ -423,7 +423,11 @@ def reproduce(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Skim: TP-GMR trajectories on the arm in PyBullet behind the safety monitor, scored."""
+    """Run the learned skill in PyBullet behind the safety monitor and score it.
+
+    Skim: TP-GMR trajectories on the arm. Tunnel: the sonar policy in closed loop,
+    with the no-flag ablation.
+    """
     from lfdpipe.config import load_config
     from lfdpipe.stages.reproduce import reproduce as run_reproduce
 
@@ -434,9 +438,11 @@ def reproduce(
         print_json(metrics)
         return
     for key, s in metrics["summary"].items():
+        t = s["time_s_mean"]
+        warn = f"warnings {s['deviation_warnings']}, " if "deviation_warnings" in s else ""
         stderr.print(
             f"{key}: success {s['success_rate']:.2f}, collisions {s['collisions']}, "
-            f"warnings {s['deviation_warnings']}, time {s['time_s_mean']['total']} s",
+            f"{warn}time {t['total'] if isinstance(t, dict) else t} s",
             markup=False,
         )
 

@@ -6,8 +6,9 @@ with a :class:`~lfdpipe.errors.ConfigError` naming the key and the file. Paths a
 relative to the config file. ``--set section.key=value`` overrides any key before the
 dataclasses are built, so overrides are validated like the file itself.
 
-The scene and operator sections depend on the task (``tunnel`` or ``skim``); the
-classes for each are kept in the registries :data:`SCENES` and :data:`OPERATORS`.
+The scene, operator and reproduce sections depend on the task (``tunnel`` or
+``skim``); the classes for each are kept in the registries :data:`SCENES`,
+:data:`OPERATORS` and :data:`REPRODUCERS`.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ __all__ = [
     "CsvColumns",
     "SCENES",
     "OPERATORS",
+    "REPRODUCERS",
+    "TunnelReproduce",
     "TASKS",
     "load_config",
 ]
@@ -270,6 +273,7 @@ class FitConfig:
     max_iter: int = field(default=500, metadata={"ge": 1})
     tol: float = field(default=1e-4, metadata=POS)
     seed: int = field(default=0, metadata=NONNEG)
+    classifier_k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
     # skim: one TP-GMM per sub-task, input phase (DTW) or time (s)
     input: str = field(default="phase", metadata={"choices": ("phase", "time")})
     k_subtask: dict[str, int] = field(default_factory=lambda: {"T1": 5, "T2": 5, "T3": 5})
@@ -282,7 +286,7 @@ class FitConfig:
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """``lfd reproduce``: execution speed, safety limits, scenes, the dross budget."""
+    """``lfd reproduce`` (skim): execution speed, safety limits, scenes, the dross budget."""
 
     speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
     rate_hz: float = field(default=100.0, metadata=POS)
@@ -299,8 +303,35 @@ class ReproduceConfig:
     balls: bool = True
 
 
+@dataclass(frozen=True)
+class TunnelReproduce:
+    """``lfd reproduce`` (tunnel): the closed-loop policy, its reflexes, scenes, success."""
+
+    decision_hz: float = field(default=1.0, metadata=POS)
+    hold_fraction: float = field(default=0.3, metadata={"ge": 0.0, "le": 1.0})
+    forward_from_gmr: bool = False
+    forward_min_mps: float = field(default=0.5, metadata=NONNEG)
+    limiter_slow_m: float = field(default=2.5, metadata=NONNEG)
+    limiter_stop_m: float = field(default=0.8, metadata=NONNEG)
+    lane_gain_dps_per_m: float = field(default=8.0, metadata=NONNEG)
+    lane_damping_s: float = field(default=2.0, metadata=NONNEG)
+    lane_max_dps: float = field(default=6.0, metadata=NONNEG)
+    lane_side_max_m: float = field(default=2.5, metadata=POS)
+    max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0})
+    stop_zone_m: float = field(default=3.5, metadata=POS)
+    home_tolerance_m: float = field(default=2.5, metadata=POS)
+    training_scenes: int = field(default=0, metadata={"ge": 0})
+    generalisation_scenes: int = field(default=4, metadata={"ge": 0, "le": 100})
+    generalisation_seed: int = field(default=500, metadata=NONNEG)
+    main_length_range_m: tuple[float, float] = (14.0, 26.0)
+    branch_length_range_m: tuple[float, float] = (10.0, 22.0)
+    width_range_m: tuple[float, float] = (2.85, 3.15)
+    ablation: bool = True
+
+
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
 OPERATORS: dict[str, type[Any]] = {"tunnel": TunnelOperator, "skim": SkimOperator}
+REPRODUCERS: dict[str, type[Any]] = {"tunnel": TunnelReproduce, "skim": ReproduceConfig}
 
 
 @dataclass(frozen=True)
@@ -317,7 +348,7 @@ class Config:
     extract: ExtractConfig
     segment: SegmentConfig
     fit: FitConfig
-    reproduce: ReproduceConfig
+    reproduce: Any
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -328,7 +359,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "extract": ExtractConfig,
     "segment": SegmentConfig,
     "fit": FitConfig,
-    "reproduce": ReproduceConfig,
+    "reproduce": None,
 }
 
 
@@ -382,7 +413,7 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
         raise ConfigError(f"{where}: key 'run_dir' expected str, got {run_dir_raw!r}")
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
-        cls = cls or (SCENES if name == "scene" else OPERATORS)[task]
+        cls = cls or {"scene": SCENES, "operator": OPERATORS, "reproduce": REPRODUCERS}[name][task]
         table = data.get(name, {})
         if not isinstance(table, dict):
             raise ConfigError(f"{where}: key '{name}' expected a table, got {table!r}")

@@ -38,6 +38,7 @@ import numpy.typing as npt
 
 __all__ = [
     "FlagParams",
+    "OnlineIE",
     "FlagState",
     "flag_step",
     "flags_from_distances",
@@ -141,3 +142,47 @@ def sector_masks(
 def sector_distances(avg: Array, masks: dict[str, npt.NDArray[np.bool_]]) -> Array:
     """Nearest averaged range in the front, left and right sectors: (fd, ld, rd)."""
     return np.array([avg[masks[s]].min() for s in ("front", "left", "right")])
+
+
+class OnlineIE:
+    """The tunnel features computed scan by scan, as a robot does in closed loop.
+
+    :meth:`push` takes each sonar scan (range per transducer, NaN = no echo) as it
+    arrives; :meth:`decide` averages the last ``window`` scans, takes the sector minima
+    and advances the flag by one decision. ``lfd extract`` runs this same object over a
+    logged episode, so offline and online features are the same computation.
+    """
+
+    def __init__(
+        self,
+        window: int,
+        max_range: float,
+        masks: dict[str, npt.NDArray[np.bool_]],
+        params: FlagParams,
+    ) -> None:
+        self.window = window
+        self.max_range = max_range
+        self.masks = masks
+        self.params = params
+        self._scans: list[Array] = []
+        self.state = FlagState()
+
+    def push(self, ranges: npt.ArrayLike) -> None:
+        """Add one scan, shape (n_transducers,)."""
+        self._scans.append(np.asarray(ranges, dtype=np.float64))
+        if len(self._scans) > self.window:
+            del self._scans[0]
+
+    @property
+    def ready(self) -> bool:
+        """Whether a full window of scans has arrived."""
+        return len(self._scans) == self.window
+
+    def decide(self) -> tuple[float, float, float, int]:
+        """Return (fd, ld, rd, flag) for a decision now."""
+        if not self._scans:
+            raise ValueError("no sonar scan yet")
+        d = sector_distances(ring_average(np.stack(self._scans), self.max_range), self.masks)
+        fd, ld, rd = (float(v) for v in d)
+        self.state = flag_step(self.state, fd, ld, rd, self.params)
+        return fd, ld, rd, self.state.flag

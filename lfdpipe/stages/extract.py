@@ -39,9 +39,7 @@ from lfdpipe.signal.geometry import angular_velocity, slerp, to_local
 from lfdpipe.signal.smooth import min_samples, smooth
 from lfdpipe.signal.tunnel_ie import (
     FlagParams,
-    flags_from_distances,
-    ring_average,
-    sector_distances,
+    OnlineIE,
     sector_masks,
 )
 from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_to_date
@@ -123,16 +121,18 @@ def tunnel_features(
         cfg.scene.sonar_angles_deg,
         {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg},
     )
+    # the online feature code, scan by scan: what the robot computes in closed loop
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg))
     idx = np.searchsorted(t_scan, t_dec, side="right")
-    dist = np.array(
-        [
-            sector_distances(
-                ring_average(ranges[max(0, k - e.sonar_window) : k], e.sonar_max_range_m), masks
-            )
-            for k in idx
-        ]
-    )
-    flags = flags_from_distances(dist, flag_params(cfg))
+    dist = np.empty((len(t_dec), 3))
+    flags = np.empty(len(t_dec), dtype=np.int64)
+    pushed = 0
+    for j, k in enumerate(idx):
+        while pushed < k:
+            ie.push(ranges[pushed])
+            pushed += 1
+        fd, ld, rd, flags[j] = ie.decide()
+        dist[j] = (fd, ld, rd)
     t_cmd = cmd["t_ns"].to_numpy()
     lsp = _prev(t_cmd, cmd["linear.x"].to_numpy(), t_dec, 0.0)
     asp = _prev(t_cmd, cmd["angular.z"].to_numpy(), t_dec, 0.0)

@@ -56,31 +56,37 @@ def _training(run_dir: Path) -> tuple[pd.DataFrame, Path]:
     path = run_dir / "03_segment" / "features.parquet"
     if not path.exists():
         raise InputError(f"{path}: no segmented features (run lfd segment first)")
-    return read_table(path).to_pandas(), path
+    feats = read_table(path).to_pandas()
+    segs = path.with_name("segments.parquet")
+    if segs.exists():
+        feats.attrs["segments"] = read_table(segs).to_pandas()
+    return feats, path
 
 
-def _fit_tunnel(
-    cfg: Config, feats: pd.DataFrame, parent: dict[str, Any] | None
-) -> tuple[dict[str, Any], dict[str, Any]]:
+def _fit_gmm_gmr(
+    cfg: Config,
+    X: np.ndarray,
+    labels: np.ndarray,
+    actions: list[str],
+    n_in: int,
+    parent: dict[str, np.ndarray] | None,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """GMM over [inputs, lsp, asp], GMR to the speeds, and the component -> action map."""
     f = cfg.fit
-    X = feats[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
     if parent is None:
         k: int | tuple[int, int] = f.k if f.k > 0 else (f.k_range[0], f.k_range[1])
         gm = fit_gmm(X, k, f.seed, f.reg_covar, f.max_iter, f.tol)
     else:
-        arr = parent["arrays"]
-        prev = GMMFit(arr["weights"], arr["means"], arr["covariances"], 0.0, 0.0, 0, True)
+        prev = GMMFit(parent["weights"], parent["means"], parent["covariances"], 0.0, 0.0, 0, True)
         gm = update_gmm(prev, X, f.seed, f.reg_covar, f.max_iter, f.tol)
-    i_in, i_out = np.arange(4), np.array([4, 5])
+    i_in, i_out = np.arange(n_in), np.array([n_in, n_in + 1])
     model = GMR.from_gmm(gm.weights, gm.means, gm.covariances, i_in, i_out)
-    resp = model.responsibilities(X[:, :4])
-    labels = feats["segment"].to_numpy(dtype=object)
-    actions = sorted(set(labels))
+    resp = model.responsibilities(X[:, :n_in])
     score = np.stack([resp[labels == a].sum(axis=0) for a in actions])  # (A, K)
     comp_action = np.argmax(score, axis=0)
     p_action = np.stack([resp[:, comp_action == i].sum(axis=1) for i in range(len(actions))], 1)
     pred = np.array(actions, dtype=object)[np.argmax(p_action, axis=1)]
-    speeds = model.predict_mean(X[:, :4])
+    speeds = model.predict_mean(X[:, :n_in])
     metrics = {
         "log_likelihood": round(gm.log_likelihood, 6),
         "bic": round(gm.bic, 3),
@@ -90,8 +96,8 @@ def _fit_tunnel(
         "converged": gm.converged,
         "action_accuracy_train": round(float(np.mean(pred == labels)), 4),
         "speed_rmse": {
-            "lsp_mps": round(float(np.sqrt(np.mean((speeds[:, 0] - X[:, 4]) ** 2))), 4),
-            "asp_rad_s": round(float(np.sqrt(np.mean((speeds[:, 1] - X[:, 5]) ** 2))), 4),
+            "lsp_mps": round(float(np.sqrt(np.mean((speeds[:, 0] - X[:, n_in]) ** 2))), 4),
+            "asp_rad_s": round(float(np.sqrt(np.mean((speeds[:, 1] - X[:, n_in + 1]) ** 2))), 4),
         },
     }
     arrays = {
@@ -100,18 +106,156 @@ def _fit_tunnel(
         "covariances": gm.covariances,
         "component_action": comp_action.astype(np.int64),
     }
+    return arrays, metrics
+
+
+def _fit_classifier(
+    cfg: Config, X: np.ndarray, labels: np.ndarray, actions: list[str]
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Fit the action classifier: one GMM per action over the state, weighted by its share.
+
+    Stored as one mixture whose components carry their action, so P(action | state) is
+    the sum of the responsibilities of that action's components - the joint GMM's
+    components are not used for this because, fitted for the speeds, a component spans
+    several actions wherever their states overlap (the end of a turn, the approach to a
+    stop) and the majority action swallows the rest (measured: 0.86-0.96 training
+    accuracy, and a closed loop that turned at the muck pile).
+    """
+    f = cfg.fit
+    w, m, c, comp = [], [], [], []
+    ks = {}
+    for i, a in enumerate(actions):
+        Xa = X[labels == a]
+        hi = max(1, min(f.classifier_k_max, len(Xa) // (4 * X.shape[1])))
+        gm = fit_gmm(Xa, (1, hi), f.seed, f.reg_covar, f.max_iter, f.tol)
+        w.append(gm.weights * (len(Xa) / len(X)))
+        m.append(gm.means)
+        c.append(gm.covariances)
+        comp += [i] * len(gm.weights)
+        ks[a] = len(gm.weights)
+    arrays = {
+        "weights": np.concatenate(w),
+        "means": np.vstack(m),
+        "covariances": np.vstack(c),
+        "component_action": np.asarray(comp, dtype=np.int64),
+    }
+    # training accuracy
+    from lfdpipe.models.gmr import log_gaussian
+
+    chol = np.linalg.cholesky(np.asarray(arrays["covariances"], dtype=np.float64))
+    ll = (
+        log_gaussian(X, np.asarray(arrays["means"], dtype=np.float64), chol)
+        + np.log(arrays["weights"])[None, :]
+    )
+    score = np.full((len(X), len(actions)), -np.inf)
+    for i in range(len(actions)):
+        score[:, i] = np.logaddexp.reduce(ll[:, arrays["component_action"] == i], axis=1)
+    pred = np.array(actions, dtype=object)[np.argmax(score, axis=1)]
+    return arrays, {
+        "components_per_action": ks,
+        "accuracy_train": round(float(np.mean(pred == labels)), 4),
+    }
+
+
+def _fit_tunnel(
+    cfg: Config, feats: pd.DataFrame, parent: dict[str, Any] | None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    X = feats[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+    labels = feats["segment"].to_numpy(dtype=object)
+    actions = sorted(set(labels))
+    prev = parent["arrays"] if parent is not None else None
+    arrays, metrics = _fit_gmm_gmr(cfg, X, labels, actions, 4, prev)
+    # the paper's ablation: the same data without the flag ([fd, ld, rd] -> [lsp, asp])
+    prev_nf = None
+    if prev is not None and "no_flag.weights" in prev:
+        prev_nf = {k[len("no_flag.") :]: v for k, v in prev.items() if k.startswith("no_flag.")}
+    arr_nf, met_nf = _fit_gmm_gmr(cfg, X[:, 1:], labels, actions, 3, prev_nf)
+    arrays |= {f"no_flag.{k}": v for k, v in arr_nf.items()}
+    metrics["no_flag"] = {k: v for k, v in met_nf.items() if k != "bic_curve"}
+    # what the policy commands for each action: the demonstrated median speeds
+    nominal = np.array([[float(np.median(X[labels == a, c])) for c in (4, 5)] for a in actions])
+    arrays["action_command"] = nominal
+    for pre, Xin in (("classifier.", X[:, :4]), ("no_flag.classifier.", X[:, 1:4])):
+        arr_c, met_c = _fit_classifier(cfg, Xin, labels, actions)
+        arrays |= {f"{pre}{k}": v for k, v in arr_c.items()}
+        (metrics if pre == "classifier." else metrics["no_flag"])["classifier"] = met_c
+    arrays["action_angle"] = _turn_angles(feats, actions, nominal)
+    arrays["action_min_s"] = _shortest(feats, actions)
+    arrays["action_next"], arrays["action_first"] = _transitions(feats, actions)
     meta = {
         "kind": "gmm-gmr",
         "features": TUNNEL_FEATURES,
         "units": UNITS,
         "inputs": TUNNEL_FEATURES[:4],
         "outputs": TUNNEL_FEATURES[4:],
-        "i_in": i_in.tolist(),
-        "i_out": i_out.tolist(),
+        "i_in": [0, 1, 2, 3],
+        "i_out": [4, 5],
         "actions": actions,
+        "route": _route(feats),
+        "route_end_flag": int(
+            feats.groupby("episode_index", sort=True)["flag"].last().mode().iloc[0]
+        ),
+        "ablation": {"no_flag": {"inputs": TUNNEL_FEATURES[1:4], "arrays": "no_flag.*"}},
         "metrics": metrics,
     }
     return {"arrays": arrays}, meta
+
+
+def _turn_angles(feats: pd.DataFrame, actions: list[str], nominal: np.ndarray) -> np.ndarray:
+    """Median angle (rad) each turning action sweeps: its segments' duration x its speed.
+
+    Durations come from ``segments.parquet`` (command times, not the 1 Hz decisions);
+    0 for actions that do not turn.
+    """
+    segs = feats.attrs.get("segments")
+    out = np.zeros(len(actions))
+    for i, a in enumerate(actions):
+        if abs(nominal[i, 1]) < 1e-9 or segs is None:
+            continue
+        rows = segs[segs["label"] == a]
+        if len(rows):
+            out[i] = float(np.median(rows["end_s"] - rows["start_s"])) * abs(nominal[i, 1])
+    return out
+
+
+def _shortest(feats: pd.DataFrame, actions: list[str]) -> np.ndarray:
+    """Return the shortest demonstrated segment of each action (s; ``segments.parquet``)."""
+    segs = feats.attrs.get("segments")
+    out = np.zeros(len(actions))
+    if segs is not None:
+        for i, a in enumerate(actions):
+            d = (segs["end_s"] - segs["start_s"])[segs["label"] == a]
+            out[i] = float(d.min()) if len(d) else 0.0
+    return out
+
+
+def _transitions(feats: pd.DataFrame, actions: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Which action follows which in the demonstrations (A, A), and which ones start (A,).
+
+    ``next[i, j]``: some demonstration goes from action i to action j; ``next[i, i]`` is
+    set for every action (an action may go on).
+    """
+    idx = {a: i for i, a in enumerate(actions)}
+    nxt = np.eye(len(actions), dtype=bool)
+    first = np.zeros(len(actions), dtype=bool)
+    for _, g in feats.groupby("episode_index", sort=True):
+        lab = [idx[str(x)] for x in g["segment"]]
+        first[lab[0]] = True
+        for a, b in zip(lab[:-1], lab[1:], strict=True):
+            nxt[a, b] = True
+    return nxt, first
+
+
+def _route(feats: pd.DataFrame) -> list[str]:
+    """Return the demonstrated action sequence (the most common across the episodes)."""
+    seqs: dict[tuple[str, ...], int] = {}
+    for _, g in feats.groupby("episode_index", sort=True):
+        lab = g["segment"].to_numpy(dtype=object)
+        keep = np.r_[True, lab[1:] != lab[:-1]]
+        seq = tuple(str(x) for x in lab[keep])
+        seqs[seq] = seqs.get(seq, 0) + 1
+    best = max(seqs.items(), key=lambda kv: (kv[1], kv[0]))
+    return list(best[0])
 
 
 def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:

@@ -1,4 +1,6 @@
-"""``lfd reproduce`` (skim): TP-GMR trajectories executed on the arm, scored like the thesis.
+"""``lfd reproduce``: skim here (TP-GMR on the arm); tunnel in :mod:`.reproduce_tunnel`.
+
+Skim: TP-GMR trajectories executed on the arm, scored like the thesis.
 
 For each scene - the training scenes (the frames of each demonstration) and unseen
 generalisation scenes (frames drawn from the scene's ranges) - T1 -> T2 -> T3 are
@@ -220,6 +222,13 @@ def plan(
         "scene": to_plain(cfg.scene),
         "model": model,
     }
+    if cfg.task == "tunnel":
+        # the closed loop runs the extract and segment code and the operator's noise model
+        config |= {
+            "extract": to_plain(cfg.extract),
+            "segment": to_plain(cfg.segment),
+            "operator": to_plain(cfg.operator),
+        }
     return run_dir / STAGE_DIR, inputs, config
 
 
@@ -298,14 +307,16 @@ def reproduce(
     gui: bool = False,
 ) -> dict[str, Any]:
     """Reproduce and score every scene; write ``05_reproduce/``; return ``metrics.json``."""
-    if cfg.task != "skim":
-        raise InputError(
-            f"lfd reproduce: task {cfg.task!r} has no closed-loop reproduction yet (skim only)"
-        )
+    final, inputs, config = plan(cfg, run_dir, model)
+    if not (run_dir / "03_segment" / "features.parquet").exists():
+        raise InputError(f"{run_dir / '03_segment'}: no segmented features (run lfd segment first)")
+    if cfg.task == "tunnel":
+        from lfdpipe.stages.reproduce_tunnel import reproduce_tunnel
+
+        return reproduce_tunnel(cfg, run_dir, final, inputs, config, model, force, gui)
     from lfdpipe.sim.skim import sample_frames
     from lfdpipe.sim.skim_exec import execute
 
-    final, inputs, config = plan(cfg, run_dir, model)
     if not force and is_up_to_date(final, inputs, config):
         done: dict[str, Any] = json.loads((final / "metrics.json").read_text())
         return done | {"up_to_date": True}

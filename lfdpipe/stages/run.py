@@ -109,12 +109,9 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     for name, mod in (("extract", extract), ("segment", segment)):
         out.append(_diff(name, *mod.plan(cfg, run_dir)))
     out.append(_fit_status(cfg, run_dir))
-    if cfg.task == "skim":
-        from lfdpipe.stages import reproduce
+    from lfdpipe.stages import reproduce
 
-        out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
-    else:
-        out.append(StageStatus("reproduce", "n/a", ["no closed-loop reproduction for tunnel yet"]))
+    out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
     from lfdpipe.stages import report
 
     out.append(_diff("report", *report.plan(cfg, run_dir)))
@@ -168,11 +165,9 @@ def run(
             from lfdpipe.stages.report import report
 
             ran = not report(cfg, run_dir, force=forced)["up_to_date"]
-        elif cfg.task == "skim":
+        else:
             from lfdpipe.stages.reproduce import reproduce
 
             ran = not reproduce(cfg, run_dir, force=forced)["up_to_date"]
-        else:
-            continue  # no closed-loop reproduction for tunnel yet
         results.append({"stage": stage, "ran": ran})
     return results

@@ -1,0 +1,424 @@
+"""``lfd reproduce`` (tunnel): the learned sonar policy in closed loop, scored like the paper.
+
+Scenes: one training scene per demonstration (the configured tunnel, its own sensor
+noise and start heading) and ``generalisation_scenes`` unseen tunnels of the same route
+shape with the main drift, the branch and the width drawn from the configured ranges.
+Each is driven by the fitted model (:mod:`lfdpipe.sim.tunnel_drive`) and, with
+``ablation``, by the model fitted on the same data without the flag (the paper's Fig. 2
+vs Fig. 3 argument, run instead of plotted); those records carry ``"ablation":
+"no_flag"``. The demonstrations themselves are the manual baseline, scored by the same
+code from their logged odometry and segmented commands.
+
+Route success (:func:`judge_route`): the executed actions - the executed commands cut by
+the same segmenter as the demonstrations (``lfd segment``) - equal the demonstrated
+route, no collision stop, no timeout, the stop made within ``stop_zone_m`` of the muck
+pile and the run ended within ``home_tolerance_m`` of the start. Also scored: time,
+the mean distance to the route's centre line and (training scenes) to the demonstrated
+paths, and the stop gap.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lfdpipe.config import Config
+from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.schemas import read_table
+from lfdpipe.segment.rules import segment_commands
+from lfdpipe.stages._manifest import finish_stage, is_up_to_date
+
+__all__ = [
+    "reproduce_tunnel",
+    "judge_route",
+    "executed_actions",
+    "path_distance",
+    "centreline",
+    "EVENT_COLUMNS",
+]
+
+STAGE_DIR = "05_reproduce"
+_EPOCH_NS = 1_767_225_600_000_000_000
+EVENT_COLUMNS = [
+    "scenario", "mode", "ablation", "t_s", "kind", "subtask", "obstacle", "distance_m",
+    "mahalanobis", "note",
+]  # fmt: skip
+
+
+def executed_actions(t_s: np.ndarray, lsp: np.ndarray, asp: np.ndarray, cfg: Config) -> list[str]:
+    """Return the action names of an executed command stream, cut like the demonstrations."""
+    s = cfg.segment
+    segs = segment_commands(t_s, lsp, asp, s.lsp_mps, s.asp_dps, s.min_segment_s, s.uturn_deg)
+    return [g.label for g in segs]
+
+
+def judge_route(
+    actions: list[str],
+    expected: list[str],
+    ended: str,
+    stop_gap_m: float | None,
+    home_error_m: float,
+    stop_zone_m: float,
+    home_tolerance_m: float,
+) -> tuple[bool, str | None]:
+    """Route success and, when it failed, the first reason (``None`` on success).
+
+    ``ended`` is how the run ended: ``done``, ``collision`` or ``timeout``.
+    """
+    if ended == "collision":
+        return False, "collision"
+    if ended == "timeout":
+        return False, "timeout"
+    if actions != expected:
+        for i, (a, b) in enumerate(zip(actions, expected, strict=False)):
+            if a != b:
+                return False, f"action {i + 1}: expected {b}, got {a}"
+        if len(actions) < len(expected):
+            return (
+                False,
+                f"missing actions from {len(actions) + 1}: {', '.join(expected[len(actions) :])}",
+            )
+        return (
+            False,
+            f"extra actions from {len(expected) + 1}: {', '.join(actions[len(expected) :])}",
+        )
+    if stop_gap_m is None:
+        return False, "no stop before the muck pile"
+    if stop_gap_m > stop_zone_m:
+        return False, f"stopped {stop_gap_m:.2f} m from the muck pile (zone {stop_zone_m} m)"
+    if home_error_m > home_tolerance_m:
+        return False, f"ended {home_error_m:.2f} m from the start (tolerance {home_tolerance_m} m)"
+    return True, None
+
+
+def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance (m) from each 2-D point (n, 2) to the polyline ``path`` (m, 2)."""
+    p = np.asarray(points, dtype=np.float64)[:, None, :]
+    a = np.asarray(path[:-1], dtype=np.float64)[None, :, :]
+    b = np.asarray(path[1:], dtype=np.float64)[None, :, :]
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(axis=2), 1e-12)
+    u = np.clip(((p - a) * ab).sum(axis=2) / L2, 0.0, 1.0)
+    d = np.linalg.norm(p - (a + u[:, :, None] * ab), axis=2)
+    return np.asarray(d.min(axis=1))
+
+
+def centreline(scene: Any) -> np.ndarray:
+    """Return the route's centre line: start wall -> junction centre -> muck-pile face."""
+    return np.array(
+        [[0.0, 0.0], [scene.main_length_m, 0.0], [scene.main_length_m, scene.branch_length_m]]
+    )
+
+
+def _stop_gap(
+    x: np.ndarray, y: np.ndarray, lsp: np.ndarray, scene: Any, half_len: float
+) -> float | None:
+    """Distance from the robot's front to the muck-pile face where it stood still in the branch."""
+    still = (np.abs(lsp) < 1e-6) & (y > scene.branch_length_m / 2)
+    if not still.any():
+        return None
+    return round(float(scene.branch_length_m - (y[still].max() + half_len)), 4)
+
+
+def _scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
+    rep = cfg.reproduce
+    out = [(f"training_{i:02d}", "training", cfg.scene, 1000 + i) for i in range(n_train)]
+    for k in range(rep.generalisation_scenes):
+        g = np.random.default_rng(rep.generalisation_seed + k)
+        sc = replace(
+            cfg.scene,
+            main_length_m=round(float(g.uniform(*rep.main_length_range_m)), 2),
+            branch_length_m=round(float(g.uniform(*rep.branch_length_range_m)), 2),
+            width_m=round(float(g.uniform(*rep.width_range_m)), 2),
+        )
+        out.append((f"generalisation_{k:02d}", "generalisation", sc, 2000 + k))
+    return out
+
+
+def reproduce_tunnel(
+    cfg: Config,
+    run_dir: Path,
+    final: Path,
+    inputs: list[dict[str, Any]],
+    config: dict[str, Any],
+    model: str | None = None,
+    force: bool = False,
+    gui: bool = False,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """Drive and score every scene; write ``05_reproduce/``; return ``metrics.json``."""
+    from lfdpipe.sim._bullet import bullet_client
+    from lfdpipe.sim.tunnel import TunnelWorld
+    from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+
+    if not force and is_up_to_date(final, inputs, config):
+        done: dict[str, Any] = json.loads((final / "metrics.json").read_text())
+        return done | {"up_to_date": True}
+    name, version = parse_ref(model) if model else (cfg.fit.name, None)
+    arrays, meta = load_model(run_dir / "models", name, version)
+    feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
+    rep = cfg.reproduce
+    started = time.perf_counter()
+    route = list(meta["route"])
+    episodes = sorted(int(e) for e in feats["episode_index"].unique())
+    n_train = rep.training_scenes or len(episodes)
+    demo_paths = [
+        g[["odom_x", "odom_y"]].to_numpy(dtype=np.float64)
+        for _, g in feats.groupby("episode_index", sort=True)
+    ]
+    longest = float(feats.groupby("episode_index")["timestamp"].max().max())
+    policies = [("", TunnelPolicy.from_model(arrays, meta))]
+    if rep.ablation and "no_flag.weights" in arrays:
+        policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag")))
+    half_len = cfg.scene.robot_size_m[0] / 2
+    records: list[dict[str, Any]] = []
+    rows: list[pd.DataFrame] = []
+    events: list[dict[str, Any]] = []
+    wall = {"sim_s": 0.0, "wall_s": 0.0}
+    for sname, kind, scene, seed in _scenes(cfg, n_train):
+        for abl, policy in policies:
+            rng = np.random.default_rng(seed)
+            x0, y0, yaw0 = scene.start_offset_m, 0.0, 0.0
+            yaw0 += math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
+            t0 = time.perf_counter()
+            with bullet_client(gui) as cid:
+                world = TunnelWorld(cid, scene)
+                res = drive(
+                    world, policy, cfg.extract, rep, route[-1], int(meta["route_end_flag"]),
+                    rep.max_duration_factor * longest, rng, (x0, y0, yaw0),
+                    cfg.operator.wheel_slip, gui,
+                )  # fmt: skip
+            wall["wall_s"] += time.perf_counter() - t0
+            wall["sim_s"] += res.duration_s
+            df = pd.DataFrame(res.rows)
+            xy = df[["x", "y"]].to_numpy()
+            # the route starts with the first decision (the window fills while standing)
+            go = df["action"].to_numpy(dtype=object) != ""
+            acts = executed_actions(
+                df["t_s"].to_numpy()[go], df["lsp_cmd"].to_numpy()[go],
+                df["asp_cmd"].to_numpy()[go], cfg,
+            )  # fmt: skip
+            gap = _stop_gap(
+                df["x"].to_numpy(), df["y"].to_numpy(), df["lsp_cmd"].to_numpy(), scene, half_len
+            )
+            home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1] - y0))
+            ok, why = judge_route(
+                acts, route, res.ended, gap, home, rep.stop_zone_m, rep.home_tolerance_m
+            )
+            rec: dict[str, Any] = {
+                "name": sname,
+                "kind": kind,
+                "mode": "autonomous",
+                **({"ablation": abl} if abl else {}),
+                "success": ok,
+                "failure": why,
+                "ended": res.ended,
+                "collisions": int(res.collided),
+                "deviation_warnings": 0,
+                "time_s": {"total": res.duration_s},
+                "actions": acts,
+                "expected_actions": route,
+                "stop_gap_m": gap,
+                "home_error_m": round(home, 4),
+                "centreline_error_m": round(float(path_distance(xy, centreline(scene)).mean()), 4),
+                "scene": {
+                    "main_length_m": scene.main_length_m,
+                    "branch_length_m": scene.branch_length_m,
+                    "width_m": scene.width_m,
+                },
+            }
+            if kind == "training":
+                d = np.array([path_distance(xy, p) for p in demo_paths]).min(axis=0)
+                rec["path_error_m"] = round(float(d.mean()), 4)
+            records.append(rec)
+            mode = "autonomous" + (f"_{abl}" if abl else "")
+            df.insert(0, "scenario", sname)
+            df.insert(1, "mode", mode)
+            rows.append(df)
+            events += [
+                {"scenario": sname, "mode": mode, "ablation": abl, "mahalanobis": math.nan, **e}
+                for e in res.events
+            ]
+            if progress is not None:
+                progress(f"{sname} {mode}: {'ok' if ok else why}")
+    # the manual baseline: the demonstrations, scored by the same code
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, cfg.scene)
+        for i, (e, g) in enumerate(feats.groupby("episode_index", sort=True)):
+            xy = g[["odom_x", "odom_y"]].to_numpy(dtype=np.float64)
+            yaw = g["odom_yaw"].to_numpy(dtype=np.float64)
+            lab = g["segment"].to_numpy(dtype=object)
+            keep = np.r_[True, lab[1:] != lab[:-1]]
+            acts = [str(a) for a in lab[keep]]
+            hits = sum(
+                world.in_collision(float(a), float(b), float(c))
+                for (a, b), c in zip(xy, yaw, strict=True)
+            )
+            gap = _stop_gap(xy[:, 0], xy[:, 1], g["lsp"].to_numpy(), cfg.scene, half_len)
+            x0 = cfg.scene.start_offset_m
+            home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1]))
+            dur = float(g["timestamp"].max() - g["timestamp"].min())
+            ok, why = judge_route(
+                acts, route, "done", gap, home, rep.stop_zone_m, rep.home_tolerance_m
+            )
+            records.append(
+                {
+                    "name": f"training_{i:02d}",
+                    "kind": "training",
+                    "mode": "manual",
+                    "episode_index": int(e),
+                    "success": ok and hits == 0,
+                    "failure": why if hits == 0 else "collision",
+                    "ended": "done",
+                    "collisions": int(hits > 0),
+                    "deviation_warnings": 0,
+                    "time_s": {"total": round(dur, 3)},
+                    "actions": acts,
+                    "expected_actions": route,
+                    "stop_gap_m": gap,
+                    "home_error_m": round(home, 4),
+                    "centreline_error_m": round(
+                        float(path_distance(xy, centreline(cfg.scene)).mean()), 4
+                    ),
+                }
+            )
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "scenario": f"training_{i:02d}",
+                        "mode": "manual",
+                        "t_s": g["timestamp"].to_numpy() - float(g["timestamp"].min()),
+                        "x": xy[:, 0],
+                        "y": xy[:, 1],
+                        "yaw": yaw,
+                        "lsp_cmd": g["lsp"].to_numpy(),
+                        "asp_cmd": g["asp"].to_numpy(),
+                        "action": lab.astype(str),
+                        "flag": g["flag"].to_numpy(),
+                        "fd": g["fd"].to_numpy(),
+                        "ld": g["ld"].to_numpy(),
+                        "rd": g["rd"].to_numpy(),
+                    }
+                )
+            )
+    metrics = {
+        "task": cfg.task,
+        "model": {"name": name, "version": meta["version"]},
+        "route": route,
+        "scenarios": records,
+        "summary": _summary(records),
+    }
+    tmp = run_dir / f".{STAGE_DIR}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        meta_v = {b"lfdpipe.schema_version": b"1"}
+        all_rows = pd.concat(rows, ignore_index=True)
+        pq.write_table(
+            pa.Table.from_pandas(all_rows, preserve_index=False).replace_schema_metadata(meta_v),
+            tmp / "rollouts.parquet",
+            compression="zstd",
+        )
+        ev = pd.DataFrame(events, columns=EVENT_COLUMNS)
+        pq.write_table(
+            pa.Table.from_pandas(
+                ev.astype({"scenario": str, "mode": str, "kind": str}), preserve_index=False
+            ).replace_schema_metadata(meta_v),
+            tmp / "events.parquet",
+            compression="zstd",
+        )
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_tunnel_mcap(tmp / "repro.mcap", all_rows, _EPOCH_NS)
+        speed = wall["sim_s"] / wall["wall_s"] if wall["wall_s"] > 0 else math.nan
+        finish_stage(
+            tmp, final, "reproduce", config, inputs, started, model=metrics["model"],
+            realtime_factor=round(speed, 1),
+        )  # fmt: skip
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return metrics | {"up_to_date": False}
+
+
+def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
+    """Driven and demonstrated routes for Foxglove / Rerun: one ROS 2 MCAP.
+
+    Per scenario and mode: ``/<scenario>/<mode>/path`` (nav_msgs/msg/Path of the whole
+    run), ``/<scenario>/<mode>/pose`` (geometry_msgs/msg/PoseStamped) and ``/tf``
+    (``world`` -> ``<scenario>/<mode>/base_link``), at the rows' rate (10 Hz driven,
+    1 Hz demonstrated).
+    """
+    from lfdpipe.io.ros2write import Ros2McapWriter
+
+    def stamp(t: float) -> dict[str, int]:
+        ns = epoch_ns + int(round(t * 1e9))
+        return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+    with Ros2McapWriter(path) as out:
+        for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
+            base = f"/{sname}/{mode}"
+            poses = []
+            for t, x, y, yaw in zip(g["t_s"], g["x"], g["y"], g["yaw"], strict=True):
+                q = {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+                msg = {
+                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
+                    "pose": {
+                        "position": {"x": float(x), "y": float(y), "z": 0.0},
+                        "orientation": q,
+                    },
+                }
+                ns = epoch_ns + round(float(t) * 1e9)
+                out.write(f"{base}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
+                tf = {
+                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
+                    "child_frame_id": f"{sname}/{mode}/base_link",
+                    "transform": {
+                        "translation": {"x": float(x), "y": float(y), "z": 0.0},
+                        "rotation": q,
+                    },
+                }
+                out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, ns)
+                poses.append(msg)
+            if poses:
+                t_end = float(g["t_s"].iloc[-1])
+                out.write(
+                    f"{base}/path",
+                    "nav_msgs/msg/Path",
+                    {"header": {"stamp": stamp(t_end), "frame_id": "world"}, "poses": poses},
+                    epoch_ns + round(t_end * 1e9),
+                )
+
+
+def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for kind in ("training", "generalisation"):
+        for mode, abl in (("autonomous", None), ("autonomous", "no_flag"), ("manual", None)):
+            rs = [
+                r for r in records
+                if r["kind"] == kind and r["mode"] == mode and r.get("ablation") == abl
+            ]  # fmt: skip
+            if not rs:
+                continue
+            key = f"{kind}_{mode}" + (f"_{abl}" if abl else "")
+            pe = [r["path_error_m"] for r in rs if r.get("path_error_m") is not None]
+            out[key] = {
+                "scenes": len(rs),
+                "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
+                "collisions": sum(r["collisions"] for r in rs),
+                "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 2),
+                "centreline_error_m_mean": round(
+                    float(np.mean([r["centreline_error_m"] for r in rs])), 4
+                ),
+                **({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {}),
+                "failures": sorted({r["failure"] for r in rs if r["failure"]}),
+            }
+    return out
