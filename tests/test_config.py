@@ -14,7 +14,9 @@ def test_shipped_configs_load(name: str) -> None:
     cfg = load_config(CONFIGS / f"{name}.toml")
     assert cfg.task == name
     assert cfg.run_dir == (ROOT / "runs" / name).resolve()
-    assert cfg.ingest.input == (ROOT / "datasets" / name / "initial").resolve()
+    # tunnel: both batches (the paper's model after its update); skim: the initial batch
+    want = ROOT / "datasets" / name / ("" if name == "tunnel" else "initial")
+    assert cfg.ingest.input == want.resolve()
     assert isinstance(cfg.scene, TunnelScene if name == "tunnel" else SkimScene)
 
 

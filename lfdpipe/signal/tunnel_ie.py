@@ -178,11 +178,16 @@ class OnlineIE:
         """Whether a full window of scans has arrived."""
         return len(self._scans) == self.window
 
-    def decide(self) -> tuple[float, float, float, int]:
-        """Return (fd, ld, rd, flag) for a decision now."""
+    def distances(self) -> tuple[float, float, float]:
+        """Return (fd, ld, rd) from the current window, leaving the flag as it is."""
         if not self._scans:
             raise ValueError("no sonar scan yet")
         d = sector_distances(ring_average(np.stack(self._scans), self.max_range), self.masks)
         fd, ld, rd = (float(v) for v in d)
+        return fd, ld, rd
+
+    def decide(self) -> tuple[float, float, float, int]:
+        """Return (fd, ld, rd, flag) for a decision now, advancing the flag by one step."""
+        fd, ld, rd = self.distances()
         self.state = flag_step(self.state, fd, ld, rd, self.params)
         return fd, ld, rd, self.state.flag

@@ -229,6 +229,8 @@ def drive(
     out = DriveResult()
     scan_every = round(1.0 / (sc.sonar_rate_hz * _DT))
     decide_every = round(1.0 / (rep.decision_hz * _DT))
+    flag_every = max(1, round(rep.decision_hz / e.rate_hz))
+    decision_k = 0
     action = -1
     cmd = np.zeros(2)
     speeds = np.full(2, np.nan)
@@ -265,23 +267,32 @@ def drive(
             del offsets[:-10]
             front = r[masks["front"]]
             fd_now = float(np.nanmin(front)) if np.isfinite(front).any() else math.inf
+        just_done = False
         if turn_left_rad > 0.0:
             # a committed turn ends once the rest of it is what braking still sweeps
             brake = w * w / (2 * ANG_ACC_RADPS2)
             if abs(yaw_total - turn_from) >= turn_left_rad - brake:
                 turn_left_rad = 0.0
-                turn_done = True
+                turn_done = just_done = True
                 cmd = np.zeros(2)
-        if step % decide_every == decide_every - 1 and ie.ready:
-            # the features and the flag advance every decision, committed or not
-            fd, ld, rd, flag = ie.decide()
+        tick = step % decide_every == decide_every - 1
+        if ie.ready and (tick or (just_done and t >= hold_until)):
+            # the features and the flag advance every decision tick, committed or not; the
+            # flag at the rate it was learned at (its counters are in decisions). The end
+            # of a turn asks for a decision at once (distances only; the flag waits).
+            if tick and decision_k % flag_every == 0:
+                fd, ld, rd, flag = ie.decide()
+            else:
+                fd, ld, rd = ie.distances()
+            decision_k += int(tick)
             committed = turn_left_rad > 0.0 or t < hold_until
+            # the route's last action is under way in the state the demonstrations end in
+            seen_last = seen_last or (action == i_last and flag == final_flag)
             a, p_act, speeds, cov = policy.decide(fd, ld, rd, flag, action, turn_done)
             if not committed:
                 if seen_last and a != i_last:
                     out.ended = "done"
                     break
-                seen_last = seen_last or (a == i_last and flag == final_flag)
                 if a != action:
                     hold_until = t + rep.hold_fraction * float(policy.min_s[a])
                 action = a

@@ -122,18 +122,18 @@ def test_missing_task_frame_is_a_clear_error(runs: dict[str, Path], tmp_path: Pa
 
 def test_too_short_and_gaps_are_clear_errors(runs: dict[str, Path], tmp_path: Path) -> None:
     run = copy_run(runs["tunnel"], tmp_path)
-    sonar = run / "01_ingest" / "loop_002" / "sonar.parquet"
+    sonar = run / "01_ingest" / "initial__loop_002" / "sonar.parquet"
     table = pq.read_table(sonar)
     pq.write_table(table.slice(0, 16 * 5), sonar)  # 5 scans, the window needs 10
     with pytest.raises(
-        InputError, match="episode loop_002: 5 sonar scans, the decision window needs 10"
+        InputError, match="episode initial__loop_002: 5 sonar scans, the decision window needs 10"
     ):
         extract(load_config(CONFIGS / "tunnel.toml"), run)
     t = table.column("t_ns").to_numpy()
     cut = (t < t[0] + 20 * 10**9) | (t > t[0] + 25 * 10**9)  # a 5 s hole
     pq.write_table(table.filter(pa.array(cut)), sonar)
     with pytest.raises(
-        InputError, match=r"episode loop_002: sonar gap of 5\.\d+ s, longer than max_gap_s"
+        InputError, match=r"episode initial__loop_002: sonar gap of 5\.\d+ s, longer than max_gap_s"
     ):
         extract(load_config(CONFIGS / "tunnel.toml"), run)
 

@@ -24,7 +24,8 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for task in ("tunnel", "skim"):
         run = tmp_path_factory.mktemp(f"fit-{task}")
         cfg = load_config(CONFIGS / f"{task}.toml")
-        ingest(cfg, run)
+        # the initial batches only: the tunnel's update is tested below
+        ingest(cfg, run, DATASETS / task / "initial")
         extract(cfg, run)
         segment(cfg, run)
         out[task] = run

@@ -32,13 +32,15 @@ def test_sample_dataset_rows_match_inspect(runner: CliRunner, tmp_path: Path, ta
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     cfg = load_config(CONFIGS / f"{task}.toml")
-    logs = sorted((DATASETS / task / "initial").glob("*.mcap"))
-    assert len(doc["episodes"]) == len(logs)
+    logs = sorted(cfg.ingest.input.rglob("*.mcap"))
+    assert len(doc["episodes"]) == len(logs) == (10 if task == "tunnel" else 8)
     out = tmp_path / "01_ingest"
     for log in logs:
         info = {t.topic: t.count for t in info_from_mcap(log).topics}
+        # an episode is named by its path below the input folder
+        episode = "__".join(log.relative_to(cfg.ingest.input).with_suffix("").parts)
         for signal, topic in cfg.ingest.topics.items():
-            table = pd.read_parquet(out / log.stem / f"{signal}.parquet")
+            table = pd.read_parquet(out / episode / f"{signal}.parquet")
             assert len(table) == info[topic] * ROWS_PER_MESSAGE.get(signal, 1), (log, signal)
             assert {"t_ns", "t_header_ns", "frame_id"} <= set(table.columns)
             assert table["t_ns"].is_monotonic_increasing

@@ -11,18 +11,21 @@ from lfdpipe.cli import app
 from tests.conftest import CONFIGS
 
 CFG = str(CONFIGS / "tunnel.toml")
+#: a reduced closed loop (one training scene, no ablation) keeps the test short
+BASE = [
+    "--set", "reproduce.training_scenes=1", "--set", "reproduce.generalisation_scenes=0",
+    "--set", "reproduce.ablation=false",
+]  # fmt: skip
 
 
 def states(runner: CliRunner, run: Path, *extra: str) -> dict[str, str]:
-    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *extra])
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE, *extra])
     assert res.exit_code == 0, res.output
-    got = {s["stage"]: s["state"] for s in json.loads(res.stdout)}
-    assert got.pop("reproduce") == "n/a"  # no closed loop for tunnel yet
-    return got
+    return {s["stage"]: s["state"] for s in json.loads(res.stdout)}
 
 
 def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
-    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json", *extra])
+    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json", *BASE, *extra])
     assert res.exit_code == 0, res.output
     return {s["stage"]: s["ran"] for s in json.loads(res.stdout)["stages"]}
 
@@ -30,9 +33,9 @@ def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
 def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Path) -> None:
     run = tmp_path / "run"
     assert set(states(runner, run).values()) == {"missing"}
-    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check"])
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check", *BASE])
     assert res.exit_code == 1
-    everything = {"ingest": True, "extract": True, "segment": True, "fit": True, "report": True}
+    everything = dict.fromkeys(("ingest", "extract", "segment", "fit", "reproduce", "report"), True)
     assert run_json(runner, run) == everything
     assert set(states(runner, run).values()) == {"up to date"}
     assert run_json(runner, run) == dict.fromkeys(everything, False)
@@ -43,9 +46,10 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "extract": "up to date",
         "segment": "stale",
         "fit": "stale",
+        "reproduce": "stale",
         "report": "stale",
     }
-    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *key])
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE, *key])
     why = {s["stage"]: s["reasons"] for s in json.loads(res.stdout)}
     assert why["segment"] == ["config segment.min_segment_s: 1.0 -> 0.3"]
     assert why["fit"] == ["upstream segment is stale"]
@@ -54,26 +58,35 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "extract": False,
         "segment": True,
         "fit": True,
+        "reproduce": True,
         "report": True,
     }
     assert set(states(runner, run, *key).values()) == {"up to date"}
     # --from reruns that stage and the later ones
     ran = run_json(runner, run, *key, "--from", "extract")
     # the same features again: the same model version, and the report is rewritten
-    assert ran == {"ingest": False, "extract": True, "segment": True, "fit": False, "report": True}
+    assert ran == {
+        "ingest": False,
+        "extract": True,
+        "segment": True,
+        "fit": False,
+        "reproduce": True,
+        "report": True,
+    }
 
 
 def test_changed_input_file_is_named(runner: CliRunner, tmp_path: Path) -> None:
     run = tmp_path / "run"
     run_json(runner, run)
-    cmd = run / "01_ingest" / "loop_001" / "cmd_vel.parquet"
+    cmd = run / "01_ingest" / "initial__loop_001" / "cmd_vel.parquet"
     cmd.write_bytes(cmd.read_bytes())  # same bytes: still up to date
     assert states(runner, run)["extract"] == "up to date"
     cmd.unlink()
-    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json"])
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE])
     by = {s["stage"]: s for s in json.loads(res.stdout)}
     assert by["ingest"]["state"] == "stale"
-    assert "output missing: loop_001/cmd_vel.parquet" in by["ingest"]["reasons"]
+    assert "output missing: initial__loop_001/cmd_vel.parquet" in by["ingest"]["reasons"]
     assert any(
-        "input gone: 01_ingest/loop_001/cmd_vel.parquet" in r for r in by["extract"]["reasons"]
+        "input gone: 01_ingest/initial__loop_001/cmd_vel.parquet" in r
+        for r in by["extract"]["reasons"]
     )

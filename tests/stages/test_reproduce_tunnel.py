@@ -1,0 +1,161 @@
+"""lfd reproduce for the tunnel: online = offline features, the collision stop, route judging."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.schemas import read_table
+from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.stages.extract import extract, flag_params
+from lfdpipe.stages.fit import fit
+from lfdpipe.stages.ingest import ingest
+from lfdpipe.stages.reproduce_tunnel import judge_route, path_distance
+from lfdpipe.stages.segment import segment
+from tests.conftest import CONFIGS
+
+ROUTE = [
+    "forward", "turn_left", "forward", "stop", "u_turn", "forward", "turn_right", "forward",
+    "u_turn",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("tunnel-repro")
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    ingest(cfg, out)
+    extract(cfg, out)
+    segment(cfg, out)
+    fit(cfg, out)
+    return out
+
+
+def test_online_features_equal_the_offline_ones_bit_for_bit(run: Path) -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    e = cfg.extract
+    feats = read_table(run / "02_extract" / "features.parquet").to_pandas()
+    ep = sorted((run / "01_ingest").glob("*/sonar.parquet"))[0]
+    sonar = read_table(ep).to_pandas()
+    ring = sonar.pivot_table(index="t_ns", columns="sensor_index", values="range_m", dropna=False)
+    ring = ring.reindex(columns=range(16))
+    t_scan = ring.index.to_numpy()
+    scans = ring.to_numpy(dtype=np.float64)
+    offline = feats[feats["episode_index"] == 0]
+    masks = sector_masks(
+        cfg.scene.sonar_angles_deg, {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg}
+    )
+    # the robot's loop: a scan arrives, and at each decision time the features are read
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg))
+    got = []
+    k = 0
+    for t_dec in offline["t_ns"].to_numpy():
+        while k < len(t_scan) and t_scan[k] <= t_dec:
+            ie.push(scans[k])
+            k += 1
+        got.append(ie.decide())
+    got_arr = np.array(got)
+    want = offline[["fd", "ld", "rd", "flag"]].to_numpy(dtype=np.float64)
+    assert got_arr.shape == want.shape and len(want) > 100
+    assert np.array_equal(got_arr, want)  # bit for bit, flag included
+    assert set(offline["flag"]) == {0, 1, 2, 3, 4}
+
+
+def test_a_robot_driven_into_a_wall_stops_with_a_collision_event(run: Path) -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    arrays, meta = load_model(run / "models", "tunnel-gmm")
+    learned = TunnelPolicy.from_model(arrays, meta)
+    # a scripted driver: the learned model, allowed nothing but forward, no reflexes
+    fwd = np.array([a == "forward" for a in learned.actions])
+    policy = replace(learned, allowed_first=fwd, allowed_next=np.tile(fwd, (len(fwd), 1)))
+    rep = replace(cfg.reproduce, limiter_slow_m=0.0, lane_gain_dps_per_m=0.0)
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, cfg.scene)
+        # facing the right wall at 60 deg, 1.5 m from it: forward drives into it
+        res = drive(
+            world, policy, cfg.extract, rep, "u_turn", 4, 60.0,
+            np.random.default_rng(0), (5.0, 0.0, -math.radians(60)),
+        )  # fmt: skip
+        assert res.ended == "collision" and res.collided
+        stops = [e for e in res.events if e["kind"] == "collision_stop"]
+        assert len(stops) == 1 and "handed back" in stops[0]["note"]
+        # it stopped at the wall, not through it: the last pose barely touches
+        x, y, yaw = res.rows["x"][-1], res.rows["y"][-1], res.rows["yaw"][-1]
+        assert world.clearance(x, y, yaw, horizon=0.5) > -0.05
+        assert y > -cfg.scene.width_m / 2
+
+
+def test_route_success_is_judged_on_hand_built_sequences() -> None:
+    ok = judge_route(ROUTE, ROUTE, "done", 1.4, 0.8, 3.5, 2.5)
+    assert ok == (True, None)
+    no_stop = [a for a in ROUTE if a != "stop"]
+    good, why = judge_route(no_stop, ROUTE, "done", None, 0.8, 3.5, 2.5)
+    assert not good and why == "action 4: expected stop, got u_turn"
+    wrong_turn = ROUTE.copy()
+    wrong_turn[6] = "turn_left"
+    good, why = judge_route(wrong_turn, ROUTE, "done", 1.4, 0.8, 3.5, 2.5)
+    assert not good and why == "action 7: expected turn_right, got turn_left"
+    assert judge_route(ROUTE[:5], ROUTE, "collision", None, 9.0, 3.5, 2.5) == (False, "collision")
+    assert judge_route(ROUTE[:5], ROUTE, "timeout", None, 9.0, 3.5, 2.5) == (False, "timeout")
+    good, why = judge_route(ROUTE[:8], ROUTE, "done", 1.4, 0.8, 3.5, 2.5)
+    assert not good and why is not None and why.startswith("missing actions from 9")
+    good, why = judge_route(ROUTE, ROUTE, "done", 5.0, 0.8, 3.5, 2.5)
+    assert not good and why is not None and "from the muck pile" in why
+    good, why = judge_route(ROUTE, ROUTE, "done", 1.4, 4.0, 3.5, 2.5)
+    assert not good and why is not None and "from the start" in why
+
+
+def test_path_distance_to_a_polyline() -> None:
+    line = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]])
+    pts = np.array([[5.0, 1.0], [12.0, 2.0], [-3.0, -4.0], [10.0, 5.0]])
+    assert np.allclose(path_distance(pts, line), [1.0, 2.0, 5.0, 0.0])
+
+
+def test_reduced_tunnel_reproduction_on_the_sample_datasets(runner: CliRunner, run: Path) -> None:
+    cfg = str(CONFIGS / "tunnel.toml")
+    reduced = ["--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1"]
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--json", *reduced])
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)
+    assert m.pop("up_to_date") is False and m["route"] == ROUTE
+    auto = [s for s in m["scenarios"] if s["mode"] == "autonomous" and "ablation" not in s]
+    ablation = [s for s in m["scenarios"] if s.get("ablation") == "no_flag"]
+    manual = [s for s in m["scenarios"] if s["mode"] == "manual"]
+    assert len(auto) == 3 and len(ablation) == 3 and len(manual) == 10
+    train = [s for s in auto if s["kind"] == "training"]
+    # the first two training scenes complete the route (measured: 10 of 10 with full settings)
+    assert all(s["success"] and s["collisions"] == 0 for s in train), train
+    assert all(s["actions"] == ROUTE and s["path_error_m"] < 0.3 for s in train)
+    # the paper's point: without the flag the same data does not give a working policy
+    assert not any(s["success"] for s in ablation)
+    assert all(s["success"] for s in manual)
+    out = run / "05_reproduce"
+    roll = pd.read_parquet(out / "rollouts.parquet")
+    assert {"scenario", "mode", "t_s", "x", "y", "yaw", "action", "flag", "gmr_lsp"} <= set(
+        roll.columns
+    )
+    assert set(roll["mode"]) == {"autonomous", "autonomous_no_flag", "manual"}
+    from lfdpipe.io.info import info_from_mcap
+
+    topics = {t.topic: t for t in info_from_mcap(out / "repro.mcap").topics}
+    paths = [t for name, t in topics.items() if name.endswith("/path")]
+    assert len(paths) == 3 + 3 + 10 and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
+    assert topics["/tf"].msgtype == "tf2_msgs/msg/TFMessage"
+    # deterministic: a forced rerun writes the same metrics and rollouts
+    before = (out / "metrics.json").read_bytes(), (out / "rollouts.parquet").read_bytes()
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--force", *reduced])
+    assert res.exit_code == 0, res.output
+    assert ((out / "metrics.json").read_bytes(), (out / "rollouts.parquet").read_bytes()) == before
