@@ -24,6 +24,7 @@ __all__ = [
     "save",
     "fig_flag_ambiguity",
     "fig_tunnel_routes",
+    "fig_tunnel_driven",
     "fig_bic",
     "fig_segmentation",
     "fig_skim_reproduction",
@@ -106,6 +107,65 @@ def fig_tunnel_routes(feats: pd.DataFrame, path: Path) -> str:
         "Odometry of every demonstrated loop, one dot per decision coloured by action: out "
         "along the main drift, left at the junction, stop and U-turn before the muck pile, "
         "back, right at the junction, U-turn at the start. Odometry drifts with wheel slip."
+    )
+
+
+def _tunnel_outline(ax: Any, scene: dict[str, float]) -> None:
+    L, B, W = scene["main_length_m"], scene["branch_length_m"], scene["width_m"]
+    w2 = W / 2
+    kw = {"color": "0.35", "lw": 1.0}
+    ax.plot([0, 0], [-w2, w2], **kw)  # start wall
+    ax.plot([0, L - w2], [w2, w2], **kw)
+    ax.plot([L - w2, L - w2], [w2, B], **kw)
+    ax.plot([L + w2, L + w2], [w2, B], **kw)
+    ax.plot([L + w2, L + w2 + scene.get("stub_length_m", 3.0)], [w2, w2], **kw)
+    ax.plot([0, L + w2 + scene.get("stub_length_m", 3.0)], [-w2, -w2], **kw)
+    ax.add_patch(Rectangle((L - w2, B), W, 0.6, color="#7f6a55"))  # muck pile face
+
+
+def fig_tunnel_driven(
+    rollouts: pd.DataFrame, records: list[dict[str, Any]], stub_m: float, path: Path
+) -> str:
+    """Paper Fig. 6: the driven routes of every scene, with the no-flag ablation."""
+    scenes = [r for r in records if r["mode"] == "autonomous" and "ablation" not in r]
+    n = len(scenes)
+    cols = min(4, max(1, n))
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.0 * rows), squeeze=False)
+    abl = {r["name"]: r for r in records if r.get("ablation") == "no_flag"}
+    for ax, rec in zip(axes.ravel(), scenes, strict=False):
+        name = rec["name"]
+        _tunnel_outline(ax, rec["scene"] | {"stub_length_m": stub_m})
+        if rec["kind"] == "training":
+            g = rollouts[(rollouts["scenario"] == name) & (rollouts["mode"] == "manual")]
+            ax.plot(g["x"], g["y"], color="0.75", lw=0.8)
+        g = rollouts[(rollouts["scenario"] == name) & (rollouts["mode"] == "autonomous_no_flag")]
+        if len(g):
+            ax.plot(g["x"], g["y"], color="#c44e52", lw=0.8, ls="--", alpha=0.8)
+        g = rollouts[(rollouts["scenario"] == name) & (rollouts["mode"] == "autonomous")]
+        for a, c in ACTION_COLOURS.items():
+            m = (g["action"] == a).to_numpy()
+            if m.any():
+                ax.scatter(g["x"][m], g["y"][m], s=2, color=c, zorder=3)
+        ok = "route completed" if rec["success"] else f"failed: {rec['failure']}"
+        nf = abl.get(name)
+        nf_txt = "" if nf is None else ("; no flag: ok" if nf["success"] else "; no flag: fails")
+        ax.set_title(f"{name}\n{ok}{nf_txt}", fontsize=7)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    axes[-1, 0].set_xlabel("x (m)", fontsize=7)
+    axes[-1, 0].set_ylabel("y (m)", fontsize=7)
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Driven routes (top view, m) of every scene: the learned policy's path coloured by the "
+        "action in force (forward blue, left green, stop grey, U-turn red, right orange), the "
+        "model fitted without the flag dashed red, the demonstrations grey (training scenes). "
+        "Unseen tunnels have other lengths and widths. Without the flag the robot cannot tell "
+        "the stop from the U-turn at the muck pile or the left from the right turn at the "
+        "junction (paper Fig. 1)."
     )
 
 

@@ -136,14 +136,48 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "5 loops of the route",
                 )
             )
-        rows.append(
-            (
-                "route completed autonomously",
-                "not yet measured",
-                "the robot finished the task independently (paper Fig. 6)",
-                "the tunnel's closed-loop reproduction is not built yet",
+        s = metrics.get("reproduce", {}).get("summary", {})
+        auto, nf = s.get("training_autonomous"), s.get("training_autonomous_no_flag")
+        man, gen = s.get("training_manual"), s.get("generalisation_autonomous")
+        if auto:
+            rows.append(
+                (
+                    "route completed autonomously (training scenes), collisions",
+                    f"{auto['success_rate']:.0%} of {auto['scenes']}, {auto['collisions']}",
+                    "the robot finished the task independently (paper Fig. 6)",
+                    "1 Hz decisions from 10 averaged scans, as in the paper; turns run "
+                    "through their learned angle",
+                )
             )
-        )
+        if nf:
+            rows.append(
+                (
+                    "the same, model fitted without the flag",
+                    f"{nf['success_rate']:.0%} of {nf['scenes']}",
+                    "without IE similar states call for different actions (paper Figs. 1-2)",
+                    "fails where the paper says: " + "; ".join(nf["failures"][:3]),
+                )
+            )
+        if auto and man:
+            rows.append(
+                (
+                    "time per loop, autonomous vs the demonstrations; path error",
+                    f"{auto['time_s_mean']:.0f} s vs {man['time_s_mean']:.0f} s; "
+                    f"{auto.get('path_error_m_mean', float('nan')):.2f} m",
+                    "-",
+                    "mean distance of the driven path to the nearest demonstrated path",
+                )
+            )
+        if gen:
+            rows.append(
+                (
+                    "unseen tunnels (other lengths and widths) completed",
+                    f"{gen['success_rate']:.0%} of {gen['scenes']}",
+                    "the kernel applies to similar domains (paper §IV)",
+                    "where a 1 Hz decision falls past the junction centre the robot turns "
+                    "too late to enter the branch; all demonstrations come from one tunnel",
+                )
+            )
     seg = metrics.get("segment", {}).get("summary", {})
     if seg:
         rows.append(
@@ -189,6 +223,20 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                 ("fd (m)", "asp (rad/s)"),
             )
             out.append(("components.png", F.fig_components([panel], figdir / "components.png")))
+        rollouts = run_dir / "05_reproduce" / "rollouts.parquet"
+        if rollouts.exists():
+            import pandas as pd
+
+            roll = pd.read_parquet(rollouts)
+            recs = json.loads((run_dir / "05_reproduce" / "metrics.json").read_text())["scenarios"]
+            out.append(
+                (
+                    "driven_routes.png",
+                    F.fig_tunnel_driven(
+                        roll, recs, cfg.scene.stub_length_m, figdir / "driven_routes.png"
+                    ),
+                )
+            )
     if cfg.task == "skim" and feats is not None:
         out.append(
             (

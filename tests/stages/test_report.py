@@ -31,6 +31,7 @@ def test_tunnel_report(runner: CliRunner, tmp_path: Path) -> None:
         "routes.png",
         "bic.png",
         "segmentation.png",
+        "driven_routes.png",
     }
     embedded = re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", page)
     assert len(embedded) == len(figures)
@@ -46,6 +47,10 @@ def test_tunnel_report(runner: CliRunner, tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["model"]["name"] == "tunnel-gmm" and metrics["datasets"]
     assert "tunnel-gmm@v0001" in md
+    heads = {h["quantity"]: h for h in metrics["headline"]}
+    done = heads["route completed autonomously (training scenes), collisions"]["ours"]
+    assert done.startswith("100% of 10, 0")  # measured with the full settings
+    assert heads["the same, model fitted without the flag"]["ours"].startswith("0%")
     # rerun: up to date; forced: the same bytes
     before = {f.name: f.read_bytes() for f in figures}
     res = runner.invoke(app, ["report", cfg, "--run-dir", str(tmp_path), "--json"])
