@@ -449,6 +449,46 @@ def reproduce(
 
 @app.command()
 @handle_errors
+def improve(
+    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    run_dir: RunDirOpt = None,
+    model: Annotated[
+        str | None,
+        typer.Option(help="Start from NAME[@VERSION] (default: fit on improve.initial_input)."),
+    ] = None,
+    max_rounds: Annotated[
+        int | None, typer.Option("--max-rounds", min=1, help="Rounds at most (improve.max_rounds).")
+    ] = None,
+    force: ForceOpt = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Tunnel: the supervisor loop - drive, correct where it fails, update, repeat."""
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.improve import improve as run_improve
+
+    cfg = load_config(config, list(set_ or []))
+    with stderr.status("improve") as status:
+
+        def progress(msg: str) -> None:
+            status.update(f"improve: {msg}")
+            stderr.print(f"improve: {msg}", markup=False)
+
+        doc = run_improve(cfg, run_dir or cfg.run_dir, model, max_rounds, force, progress)
+    if as_json:
+        print_json(doc)
+        return
+    for row in doc["learning_curve"]:
+        stderr.print(
+            f"round {row['round']}: {row['model']} {row['successes']}/{row['scenes']} scenes, "
+            f"{row['interventions']} interventions, samples {row['samples']}",
+            markup=False,
+        )
+    stderr.print(f"improve: {'success' if doc['success'] else 'not yet successful'}", markup=False)
+
+
+@app.command()
+@handle_errors
 def report(
     config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
     run_dir: RunDirOpt = None,
@@ -481,7 +521,10 @@ def run_all(
     force: ForceOpt = False,
     from_stage: Annotated[
         str | None,
-        typer.Option("--from", help="Rerun from this stage on: ingest|extract|segment|fit."),
+        typer.Option(
+            "--from",
+            help="Rerun from this stage on: ingest|extract|segment|fit|reproduce|improve|report.",
+        ),
     ] = None,
     set_: SetOpt = None,
     as_json: JsonOpt = False,

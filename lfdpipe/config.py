@@ -38,6 +38,7 @@ __all__ = [
     "OPERATORS",
     "REPRODUCERS",
     "TunnelReproduce",
+    "ImproveConfig",
     "TASKS",
     "load_config",
 ]
@@ -329,6 +330,21 @@ class TunnelReproduce:
     ablation: bool = True
 
 
+@dataclass(frozen=True)
+class ImproveConfig:
+    """``lfd improve``: the weak start, the supervisor, and how far the loop may go."""
+
+    initial_input: Path = Path("datasets")
+    max_rounds: int = field(default=5, metadata={"ge": 1, "le": 50})
+    scenes: int = field(default=0, metadata={"ge": 0})
+    corrections_per_round: int = field(default=2, metadata={"ge": 1, "le": 20})
+    takeover_after_s: float = field(default=0.3, metadata=NONNEG)
+    correction_s: float = field(default=40.0, metadata=POS)
+    takeover_distance_m: float = field(default=0.5, metadata=POS)
+    ll_drop_max: float = field(default=0.5, metadata=NONNEG)
+    seed: int = field(default=7, metadata=NONNEG)
+
+
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}
 OPERATORS: dict[str, type[Any]] = {"tunnel": TunnelOperator, "skim": SkimOperator}
 REPRODUCERS: dict[str, type[Any]] = {"tunnel": TunnelReproduce, "skim": ReproduceConfig}
@@ -349,6 +365,7 @@ class Config:
     segment: SegmentConfig
     fit: FitConfig
     reproduce: Any
+    improve: ImproveConfig
 
 
 SECTIONS: dict[str, type[Any] | None] = {
@@ -360,6 +377,7 @@ SECTIONS: dict[str, type[Any] | None] = {
     "segment": SegmentConfig,
     "fit": FitConfig,
     "reproduce": None,
+    "improve": ImproveConfig,
 }
 
 

@@ -25,6 +25,7 @@ __all__ = [
     "fig_flag_ambiguity",
     "fig_tunnel_routes",
     "fig_tunnel_driven",
+    "fig_learning_curve",
     "fig_bic",
     "fig_segmentation",
     "fig_skim_reproduction",
@@ -166,6 +167,38 @@ def fig_tunnel_driven(
         "Unseen tunnels have other lengths and widths. Without the flag the robot cannot tell "
         "the stop from the U-turn at the muck pile or the left from the right turn at the "
         "junction (paper Fig. 1)."
+    )
+
+
+def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
+    """Plot the supervisor loop: scenes completed, interventions and samples per round."""
+    lc = doc["learning_curve"]
+    r = np.array([e["round"] for e in lc])
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax.bar(r - 0.2, [e["successes"] for e in lc], 0.4, color="#55a868", label="scenes completed")
+    ax.bar(r + 0.2, [e["interventions"] for e in lc], 0.4, color="#c44e52", label="interventions")
+    ax.axhline(lc[0]["scenes"], color="0.5", lw=0.8, ls=":")
+    ax.set(xlabel="round", ylabel="count", title="task success and interventions per round")
+    ax.set_xticks(r)
+    ax.legend(fontsize=7)
+    # the samples behind the model driven in each round: the initial batch, then each update
+    used = [doc.get("initial_samples")] + [e.get("samples") for e in lc[:-1]]
+    pts = [(e["round"], n, e["model"]) for e, n in zip(lc, used, strict=True) if n]
+    if pts:
+        bx.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="#4c72b0")
+        for a, n, m in pts:
+            bx.annotate(m.split("@")[-1].join(("v", "")), (a, n), fontsize=7, xytext=(4, -10),
+                        textcoords="offset points")  # fmt: skip
+    bx.set(xlabel="round", ylabel="training samples of the model driven",
+           title="data and model versions")  # fmt: skip
+    bx.set_xticks(r)
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "lfd improve: per round, the scenes the current model completes (green, of the dotted "
+        "total) and the supervisor's interventions (red); right, the training samples of the "
+        "model version driven in that round (each update adds the corrections). The loop "
+        "starts from the initial batch only and stops when every scene is completed."
     )
 
 

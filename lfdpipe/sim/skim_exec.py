@@ -71,11 +71,15 @@ def execute(
     balls: bool = True,
     min_deviation_m: float = 0.01,
     gui: bool = False,
+    ik_every: int = 1,
 ) -> Rollout:
     """Follow ``traj`` on the arm; stop at a (predicted) collision.
 
     A deviation counts only beyond ``min_deviation_m`` as well, so a GMR covariance that
-    shrinks to millimetres at the frames does not flag IK tracking noise.
+    shrinks to millimetres at the frames does not flag IK tracking noise. ``ik_every``:
+    solve IK every that many ticks and interpolate the joint targets linearly in between
+    (the targets move a few millimetres per tick, so joint-space interpolation is exact
+    to well under the IK's own error; see ``tests/bench/bench_skim_rollout.py``).
     """
     n = len(traj.pos)
     dt_tick = 1.0 / rate_hz
@@ -91,8 +95,23 @@ def execute(
         for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles
             world.step()
         deviating = False
+        e = max(1, ik_every)
+        key_a = key_b = 0
+        q_a = q_b = np.asarray(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
         for i in range(n):
-            world.command_joints(world.joint_targets(traj.pos[i], traj.yaw[i], traj.tilt[i]))
+            if e == 1:
+                q = world.joint_targets(traj.pos[i], traj.yaw[i], traj.tilt[i])
+            else:
+                if i >= key_b:  # the next key frame, solved from the current state
+                    key_a, q_a = key_b, q_b
+                    key_b = min(key_a + e, n - 1)
+                    if key_b > key_a:
+                        q_b = np.asarray(
+                            world.joint_targets(traj.pos[key_b], traj.yaw[key_b], traj.tilt[key_b])
+                        )
+                u = (i - key_a) / (key_b - key_a) if key_b > key_a else 1.0
+                q = list((1.0 - u) * q_a + u * q_b)
+            world.command_joints(q)
             for _ in range(steps):
                 world.step()
             tcp, _ = world.tcp_pose()

@@ -45,6 +45,8 @@ from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
 
 __all__ = [
     "ROUTE",
+    "Supervisor",
+    "TunnelLog",
     "ACTION_NAMES",
     "TunnelDemoStats",
     "record_tunnel_demo",
@@ -96,6 +98,71 @@ def _quat_xyzw(yaw: float) -> dict[str, float]:
 def stamp_msg(t_ns: int) -> dict[str, int]:
     """Build a builtin_interfaces/msg/Time from nanoseconds."""
     return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+class TunnelLog:
+    """ROSARIA-style topics written to an MCAP log, with stamp jitter and transport delay.
+
+    Used by the simulated teleoperation and by ``lfd improve``'s correction episodes, so
+    both write the same topics and message layouts. ``rng`` draws the jitter and delay;
+    ``t0_ns`` is the log time of t = 0.
+    """
+
+    def __init__(
+        self, out: Ros2McapWriter, rng: np.random.Generator, t0_ns: int, jitter_s: float
+    ) -> None:
+        self.out, self.rng, self.t0_ns, self.jitter_s = out, rng, t0_ns, jitter_s
+        self.counts: dict[str, int] = {}
+
+    def emit(self, topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
+        """Stamp (with jitter) and write one message at simulated time ``t``."""
+        stamp = self.t0_ns + int(round((t + self.rng.normal(0.0, self.jitter_s)) * 1e9))
+        log_ns = stamp + int(self.rng.uniform(1e6, 4e6))
+        if "header" in msg:
+            msg["header"]["stamp"] = stamp_msg(stamp)
+        for tf in msg.get("transforms", ()):
+            tf["header"]["stamp"] = stamp_msg(stamp)
+        self.out.write(topic, typename, msg, log_ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def cmd(self, t: float, lsp: float, asp: float) -> None:
+        """Write a /RosAria/cmd_vel Twist."""
+        msg = {"linear": {"x": lsp}, "angular": {"z": asp}}
+        self.emit("/RosAria/cmd_vel", "geometry_msgs/msg/Twist", msg, t)
+
+    def note(self, t: float, note: dict[str, Any]) -> None:
+        """Write a /teleop/annotation String (JSON)."""
+        self.emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
+
+    def sonar(self, t: float, scan: Any) -> None:
+        """Write a /RosAria/sonar PointCloud (echo points in the robot frame)."""
+        points = [
+            {"x": float(a), "y": float(b), "z": 0.0}
+            for a, b in zip(scan.x_m, scan.y_m, strict=True)
+        ]
+        msg = {"header": {"frame_id": "base_link"}, "points": points}
+        self.emit("/RosAria/sonar", "sensor_msgs/msg/PointCloud", msg, t)
+
+    def pose(self, t: float, x: float, y: float, yaw: float, v: float, w: float) -> None:
+        """Write /RosAria/pose (Odometry) and the odom -> base_link /tf."""
+        pose = {"position": {"x": x, "y": y}, "orientation": _quat_xyzw(yaw)}
+        self.emit(
+            "/RosAria/pose",
+            "nav_msgs/msg/Odometry",
+            {
+                "header": {"frame_id": "odom"},
+                "child_frame_id": "base_link",
+                "pose": {"pose": pose},
+                "twist": {"twist": {"linear": {"x": v}, "angular": {"z": w}}},
+            },
+            t,
+        )
+        tf = {
+            "header": {"frame_id": "odom"},
+            "child_frame_id": "base_link",
+            "transform": {"translation": {"x": x, "y": y}, "rotation": _quat_xyzw(yaw)},
+        }
+        self.emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
 
 
 def _approach(v: float, target: float, rate: float) -> float:
@@ -198,6 +265,42 @@ class _Operator:
         return max(-lim, min(lim, self.op.steer_gain * err))
 
 
+class Supervisor:
+    """The teleoperator of :func:`record_tunnel_demo`, shadowing an autonomous run.
+
+    It follows the route in its head from the robot's true pose (the video the operator
+    watches) with its own reaction delays, so ``action_name`` is what it would be doing
+    now; once it takes over, :meth:`command` drives. Its random draws come from its own
+    generator, so watching never changes the run it watches.
+    """
+
+    def __init__(self, scene: TunnelScene, op: TunnelOperator, rng: np.random.Generator) -> None:
+        self._op = _Operator(scene, op, rng)
+        self._started = False
+
+    @property
+    def phase(self) -> int:
+        """Index (0-based) of the route step it is on."""
+        return self._op.phase
+
+    @property
+    def action_name(self) -> str:
+        """The action it is doing (or would be doing)."""
+        return self._op.action[1]
+
+    @property
+    def done(self) -> bool:
+        """Whether the route is finished."""
+        return self._op.done_at is not None
+
+    def command(self, t: float, x: float, y: float, yaw_total: float) -> tuple[float, float]:
+        """(lsp, asp) for this command tick, from the true pose (``yaw_total`` unwrapped)."""
+        if not self._started:
+            self._op.start(t, yaw_total)
+            self._started = True
+        return self._op.command(t, x, y, yaw_total)
+
+
 def record_tunnel_demo(
     scene: TunnelScene,
     op: TunnelOperator,
@@ -245,17 +348,7 @@ def record_tunnel_demo(
         sonar_phase = sonar_every // 2
         last_action = -1
         step = 0
-        counts: dict[str, int] = {}
-
-        def emit(topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
-            stamp = t0_ns + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
-            log_ns = stamp + int(rng.uniform(1e6, 4e6))
-            if "header" in msg:
-                msg["header"]["stamp"] = stamp_msg(stamp)
-            for tf in msg.get("transforms", ()):
-                tf["header"]["stamp"] = stamp_msg(stamp)
-            out.write(topic, typename, msg, log_ns)
-            counts[topic] = counts.get(topic, 0) + 1
+        log = TunnelLog(out, rng, t0_ns, op.stamp_jitter_s)
 
         while True:
             t = step * _DT
@@ -264,12 +357,7 @@ def record_tunnel_demo(
                 slip_v = 1.0 + float(rng.normal(0.0, op.wheel_slip))
                 slip_w = 1.0 + float(rng.normal(0.0, op.wheel_slip))
                 if oper.done_at is None or t - oper.done_at < 0.5:
-                    emit(
-                        "/RosAria/cmd_vel",
-                        "geometry_msgs/msg/Twist",
-                        {"linear": {"x": lsp}, "angular": {"z": asp}},
-                        t,
-                    )
+                    log.cmd(t, lsp, asp)
                 idx, name = oper.action
                 if idx != last_action or step % (cmd_every * 5) == 0:
                     if idx != last_action:
@@ -283,7 +371,7 @@ def record_tunnel_demo(
                         "y": round(y, 4),
                         "yaw": round(yaw, 5),
                     }
-                    emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
+                    log.note(t, note)
             if oper.done_at is not None and t - oper.done_at >= 0.5:
                 break
             if t > max_duration_s:
@@ -300,42 +388,13 @@ def record_tunnel_demo(
             oyaw = _wrap(oyaw + w * _DT)
             if step % sonar_every == sonar_phase:
                 scan = world.sonar(x, y, yaw, rng)
-                points = [
-                    {"x": float(a), "y": float(b), "z": 0.0}
-                    for a, b in zip(scan.x_m, scan.y_m, strict=True)
-                ]
-                emit(
-                    "/RosAria/sonar",
-                    "sensor_msgs/msg/PointCloud",
-                    {"header": {"frame_id": "base_link"}, "points": points},
-                    t,
-                )
+                log.sonar(t, scan)
                 clear = world.clearance(x, y, yaw)
                 stats.min_clearance_m = min(stats.min_clearance_m, clear)
                 stats.collisions += int(clear <= 0.0)
             if step % pose_every == 0:
-                pose = {"position": {"x": ox, "y": oy}, "orientation": _quat_xyzw(oyaw)}
-                emit(
-                    "/RosAria/pose",
-                    "nav_msgs/msg/Odometry",
-                    {
-                        "header": {"frame_id": "odom"},
-                        "child_frame_id": "base_link",
-                        "pose": {"pose": pose},
-                        "twist": {"twist": {"linear": {"x": v}, "angular": {"z": w}}},
-                    },
-                    t,
-                )
-                tf = {
-                    "header": {"frame_id": "odom"},
-                    "child_frame_id": "base_link",
-                    "transform": {
-                        "translation": {"x": ox, "y": oy},
-                        "rotation": _quat_xyzw(oyaw),
-                    },
-                }
-                emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
+                log.pose(t, ox, oy, oyaw, v, w)
             step += 1
         stats.duration_s = step * _DT
-        stats.messages = counts
+        stats.messages = log.counts
     return stats

@@ -153,9 +153,10 @@ class DriveResult:
     rows: dict[str, list[Any]] = field(default_factory=dict)
     decisions: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
-    ended: str = "timeout"  # "done", "collision" or "timeout"
+    ended: str = "timeout"  # "done", "collision", "timeout" or "corrected"
     duration_s: float = 0.0
     collided: bool = False
+    takeover: tuple[float, float, float, float] | None = None  # (t, x, y, yaw)
 
     def add(self, **row: Any) -> None:
         """Append one row of named values."""
@@ -179,6 +180,11 @@ def drive(
     start: tuple[float, float, float] | None = None,
     wheel_slip: float = 0.0,
     gui: bool = False,
+    supervisor: Any = None,
+    watch_step: int | None = None,
+    takeover_after_s: float = 0.3,
+    correction_s: float = 40.0,
+    log: Any = None,
 ) -> DriveResult:
     """Drive ``policy`` in ``world`` (a :class:`~lfdpipe.sim.tunnel.TunnelWorld`).
 
@@ -205,6 +211,14 @@ def drive(
         Std of the multiplicative wheel-speed error per command.
     gui : bool
         Pace the run in real time (for a person watching the PyBullet window).
+    supervisor : Supervisor, optional
+        A simulated supervisor shadowing the run (``lfd improve``): it follows the route
+        in its head from the true pose; once the robot's action differs from its own for
+        ``takeover_after_s`` - at route step ``watch_step`` or later, when given - it
+        takes over (an ``intervention`` event) and drives for ``correction_s``.
+    log : TunnelLog, optional
+        Write the run as a raw ROSARIA log (sonar, odometry, commands, /tf and an
+        annotation saying who drives).
     """
     import time as _time
 
@@ -240,6 +254,7 @@ def drive(
     flag = 0
     offsets: list[float] = []
     fd_now = math.inf
+    last_scan: Any = None
     slip_v = slip_w = 1.0
     seen_last = False
     turn_left_rad = turn_from = 0.0
@@ -247,12 +262,17 @@ def drive(
     hold_until = 0.0
     i_last = policy.actions.index(last_action)
     next_check = 0
+    in_control = False  # the supervisor drives
+    t_takeover = 0.0
+    differ_since: float | None = None
+    cmd_every = scan_every  # commands and annotations at the sonar rate (10 Hz)
     n_steps = int(round(max_duration_s / _DT))
     step = 0
     while step < n_steps:
         t = step * _DT
         if step % scan_every == scan_every // 2:
             scan = world.sonar(x, y, yaw, rng)
+            last_scan = scan
             r = np.full(len(sc.sonar_angles_deg), np.nan)
             r[scan.index] = scan.range_m
             ie.push(r)
@@ -275,8 +295,40 @@ def drive(
                 turn_left_rad = 0.0
                 turn_done = just_done = True
                 cmd = np.zeros(2)
+        if supervisor is not None and step % cmd_every == 0:
+            s_cmd = supervisor.command(t, x, y, yaw_total)
+            mine = policy.actions[action] if action >= 0 else ""
+            if in_control:
+                cmd = np.asarray(s_cmd, dtype=np.float64)
+                if t - t_takeover >= correction_s or supervisor.done:
+                    out.ended = "corrected"
+                    break
+            elif (
+                mine
+                and mine != supervisor.action_name
+                and (watch_step is None or supervisor.phase >= watch_step)
+            ):
+                differ_since = t if differ_since is None else differ_since
+                if t - differ_since >= takeover_after_s - 1e-9:
+                    in_control, t_takeover = True, t
+                    cmd = np.asarray(s_cmd, dtype=np.float64)
+                    turn_left_rad = 0.0
+                    out.takeover = (round(t, 3), x, y, yaw)
+                    out.events.append(
+                        {
+                            "t_s": round(t, 3),
+                            "kind": "intervention",
+                            "subtask": mine,
+                            "obstacle": "",
+                            "distance_m": math.nan,
+                            "note": f"supervisor took over: robot {mine}, supervisor "
+                            f"{supervisor.action_name} (route step {supervisor.phase + 1})",
+                        }
+                    )
+            else:
+                differ_since = None
         tick = step % decide_every == decide_every - 1
-        if ie.ready and (tick or (just_done and t >= hold_until)):
+        if not in_control and ie.ready and (tick or (just_done and t >= hold_until)):
             # the features and the flag advance every decision tick, committed or not; the
             # flag at the rate it was learned at (its counters are in decisions). The end
             # of a turn asks for a decision at once (distances only; the flag waits).
@@ -321,12 +373,37 @@ def drive(
                 }
             )
         lsp, asp = float(cmd[0]), float(cmd[1])
-        if action >= 0 and policy.actions[action] == "forward":
+        if not in_control and action >= 0 and policy.actions[action] == "forward":
             if rep.lane_gain_dps_per_m > 0:
                 asp += _reflex(offsets, rep, sc.sonar_rate_hz)
             if rep.limiter_slow_m > rep.limiter_stop_m:
                 ramp = (fd_now - rep.limiter_stop_m) / (rep.limiter_slow_m - rep.limiter_stop_m)
                 lsp *= min(1.0, max(0.0, ramp))
+        if log is not None:
+            if step % cmd_every == 0:
+                log.cmd(t, lsp, asp)
+                who = "supervisor" if in_control else "robot"
+                doing = (
+                    supervisor.action_name
+                    if in_control
+                    else (policy.actions[action] if action >= 0 else "stop")
+                )
+                if step % (cmd_every * 5) == 0 or (in_control and t == t_takeover):
+                    log.note(
+                        t,
+                        {
+                            "action": doing,
+                            "mode": who,
+                            "takeover": bool(in_control and t == t_takeover),
+                            "x": round(x, 4),
+                            "y": round(y, 4),
+                            "yaw": round(yaw, 5),
+                        },
+                    )
+                log.pose(t, x, y, yaw, v, w)
+            if last_scan is not None:
+                log.sonar(t, last_scan)
+                last_scan = None
         if step % scan_every == scan_every // 2:
             out.add(
                 t_s=round(t, 3),

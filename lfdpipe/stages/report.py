@@ -27,7 +27,7 @@ from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_
 __all__ = ["report", "plan", "STAGE_DIR"]
 
 STAGE_DIR = "06_report"
-_SOURCES = ("01_ingest", "02_extract", "03_segment", "05_reproduce")
+_SOURCES = ("01_ingest", "02_extract", "03_segment", "05_reproduce", "07_improve")
 
 
 def _manifest(run_dir: Path, stage: str) -> dict[str, Any]:
@@ -133,7 +133,8 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "training samples (1 Hz decisions)",
                     str(fit.get("training", {}).get("samples")),
                     "610 to initialise, 1271 to update (paper §III)",
-                    "5 loops of the route",
+                    f"{len(fit.get('training', {}).get('episodes', []))} loops of the route "
+                    "(both sample batches)",
                 )
             )
         s = metrics.get("reproduce", {}).get("summary", {})
@@ -166,6 +167,23 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     f"{auto.get('path_error_m_mean', float('nan')):.2f} m",
                     "-",
                     "mean distance of the driven path to the nearest demonstrated path",
+                )
+            )
+        imp = metrics.get("improve")
+        if imp and imp.get("learning_curve"):
+            lc = imp["learning_curve"]
+            last = imp["rounds"][-1]
+            samples = [r["samples"] for r in lc if r.get("samples")]
+            rows.append(
+                (
+                    "supervisor loop from the initial batch: rounds, interventions, samples",
+                    f"{'success' if imp['success'] else 'no success'} in round {last['round']}; "
+                    f"{sum(r['interventions'] for r in lc)} interventions; samples "
+                    f"{imp.get('initial_samples', '-')} -> {samples[-1] if samples else '-'}",
+                    "repeated until the robot finished independently; 610 -> 1271 samples "
+                    "(paper §III)",
+                    "each correction is a raw log: the supervisor takes over where the robot "
+                    "goes wrong",
                 )
             )
         if gen:
@@ -236,6 +254,12 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                         roll, recs, cfg.scene.stub_length_m, figdir / "driven_routes.png"
                     ),
                 )
+            )
+        rounds = run_dir / "07_improve" / "rounds.json"
+        if rounds.exists():
+            doc = json.loads(rounds.read_text())
+            out.append(
+                ("learning_curve.png", F.fig_learning_curve(doc, figdir / "learning_curve.png"))
             )
     if cfg.task == "skim" and feats is not None:
         out.append(
@@ -323,6 +347,9 @@ def report(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
         rp = run_dir / "05_reproduce" / "metrics.json"
         if rp.exists():
             metrics["reproduce"] = json.loads(rp.read_text())
+        ri = run_dir / "07_improve" / "rounds.json"
+        if ri.exists():
+            metrics["improve"] = json.loads(ri.read_text())
         figs = _figures(cfg, run_dir, tmp / "figures")
         rows = _headline(cfg, metrics)
         metrics["headline"] = [

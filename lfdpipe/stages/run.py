@@ -23,7 +23,7 @@ from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
 
 __all__ = ["STAGES", "StageStatus", "status", "run"]
 
-STAGES = ("ingest", "extract", "segment", "fit", "reproduce", "report")
+STAGES = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
 
 
 @dataclass
@@ -112,6 +112,12 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     from lfdpipe.stages import reproduce
 
     out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
+    if cfg.task == "tunnel":
+        from lfdpipe.stages import improve
+
+        out.append(_diff("improve", *improve.plan(cfg, run_dir)))
+    else:
+        out.append(StageStatus("improve", "n/a", ["the supervisor loop is built for tunnel only"]))
     from lfdpipe.stages import report
 
     out.append(_diff("report", *report.plan(cfg, run_dir)))
@@ -165,6 +171,12 @@ def run(
             from lfdpipe.stages.report import report
 
             ran = not report(cfg, run_dir, force=forced)["up_to_date"]
+        elif stage == "improve":
+            if cfg.task != "tunnel":
+                continue
+            from lfdpipe.stages.improve import improve
+
+            ran = not improve(cfg, run_dir, force=forced)["up_to_date"]
         else:
             from lfdpipe.stages.reproduce import reproduce
 

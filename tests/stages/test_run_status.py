@@ -14,7 +14,8 @@ CFG = str(CONFIGS / "tunnel.toml")
 #: a reduced closed loop (one training scene, no ablation) keeps the test short
 BASE = [
     "--set", "reproduce.training_scenes=1", "--set", "reproduce.generalisation_scenes=0",
-    "--set", "reproduce.ablation=false",
+    "--set", "reproduce.ablation=false", "--set", "improve.max_rounds=1",
+    "--set", "improve.scenes=1",
 ]  # fmt: skip
 
 
@@ -35,7 +36,9 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
     assert set(states(runner, run).values()) == {"missing"}
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check", *BASE])
     assert res.exit_code == 1
-    everything = dict.fromkeys(("ingest", "extract", "segment", "fit", "reproduce", "report"), True)
+    everything = dict.fromkeys(
+        ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report"), True
+    )
     assert run_json(runner, run) == everything
     assert set(states(runner, run).values()) == {"up to date"}
     assert run_json(runner, run) == dict.fromkeys(everything, False)
@@ -47,6 +50,7 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "segment": "stale",
         "fit": "stale",
         "reproduce": "stale",
+        "improve": "stale",
         "report": "stale",
     }
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE, *key])
@@ -59,6 +63,7 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "segment": True,
         "fit": True,
         "reproduce": True,
+        "improve": True,
         "report": True,
     }
     assert set(states(runner, run, *key).values()) == {"up to date"}
@@ -71,6 +76,7 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
         "segment": True,
         "fit": False,
         "reproduce": True,
+        "improve": True,
         "report": True,
     }
 

@@ -1,0 +1,398 @@
+"""``lfd improve`` (tunnel): the supervisor loop of the paper's step 4.
+
+"If the robot didn't work properly, the task would be interrupted by a supervisor.
+Extra training was performed at the spot where the robot made mistakes, and new
+training data was added to the previous training data" (paper §III). Each round:
+
+1. every scene (the training scenes of ``lfd reproduce``) is driven by the current model
+   and judged (:func:`~lfdpipe.stages.reproduce_tunnel.judge_route`);
+2. all succeed: done. Otherwise, for up to ``corrections_per_round`` failed scenes, the
+   run is repeated - identically, same seed - with the simulated supervisor of
+   ``lfd synth`` watching (:class:`~lfdpipe.sim.teleop_tunnel.Supervisor`). It follows
+   the route in its head from the true pose; at the route step the robot got wrong (or
+   later) it takes over as soon as the robot's action differs from its own for
+   ``takeover_after_s``, and drives on for ``correction_s``. The whole run is written as
+   a raw ROSARIA MCAP log - the robot's part (each of its actions the supervisor
+   agreed with) and the supervisor's, marked in ``/teleop/annotation`` (``mode``,
+   ``takeover``) - so the flag is computed from the start of the route as always;
+3. the demonstrations and every correction so far are ingested, extracted and segmented
+   into ``rounds/round_NN/`` and the model is updated (``fit --update``, warm start) to
+   a new version whose ``parent`` is the previous one.
+
+Without ``--model`` the loop starts from a model fitted on ``improve.initial_input``
+only - the paper's "610 samples to initialise". Every update is checked against the
+starting data: the mean log-likelihood of the initial batch under the new model may
+drop by at most ``ll_drop_max`` nats per sample (recorded per round).
+
+Output: ``07_improve/rounds.json`` (one entry per round: model version, outcome per
+scene with the failure and where, the correction episodes written, samples, the new
+version), ``corrections/*.mcap``, ``rounds/round_NN/`` (the stage outputs of each
+update); the model versions in ``<run-dir>/models/<fit.name>-improve/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfdpipe._configload import to_plain
+from lfdpipe.config import Config
+from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.schemas import read_table
+from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
+
+__all__ = ["improve", "STAGE_DIR", "mean_log_likelihood"]
+
+STAGE_DIR = "07_improve"
+_EPOCH_NS = 1_767_225_600_000_000_000
+
+
+def mean_log_likelihood(arrays: dict[str, np.ndarray], X: np.ndarray) -> float:
+    """Mean log-likelihood (nats per sample) of ``X`` under a stored GMM."""
+    from lfdpipe.models.gmr import log_gaussian
+
+    chol = np.linalg.cholesky(np.asarray(arrays["covariances"], dtype=np.float64))
+    ll = log_gaussian(X, np.asarray(arrays["means"], dtype=np.float64), chol)
+    ll = ll + np.log(np.asarray(arrays["weights"], dtype=np.float64))[None, :]
+    return float(np.mean(np.logaddexp.reduce(ll, axis=1)))
+
+
+def _prepare(cfg: Config, run: Path, logs: list[Path]) -> Path:
+    """Ingest, extract and segment ``logs`` into ``run``; return the segmented features."""
+    from lfdpipe.stages.extract import extract
+    from lfdpipe.stages.ingest import ingest
+    from lfdpipe.stages.segment import segment
+
+    data = run / "input"
+    shutil.rmtree(data, ignore_errors=True)
+    data.mkdir(parents=True)
+    for log in logs:
+        link = data / f"{log.parent.name}__{log.name}"
+        # relative, so the links survive the swap of the stage folder into place
+        os.symlink(os.path.relpath(log.resolve(), data.resolve()), link)
+    ingest(cfg, run, data)
+    extract(cfg, run)
+    segment(cfg, run)
+    return run / "03_segment" / "features.parquet"
+
+
+def _write_json(path: Path, doc: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def plan(
+    cfg: Config, run_dir: Path, model: str | None = None, max_rounds: int | None = None
+) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+    """Return the stage folder, input records and config this stage would run with."""
+    logs = sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
+    inputs = [file_record(p) for p in logs]
+    if model:
+        name, version = parse_ref(model)
+        folder = run_dir / "models" / name
+        found = sorted(folder.glob("v*/model.json"))
+        if version is not None:
+            found = [f for f in found if f.parent.name == f"v{version:04d}"]
+        if found:
+            inputs.append(file_record(found[-1], run_dir))
+    config = {
+        "task": cfg.task,
+        "model": model,
+        "max_rounds": max_rounds,
+        **{k: to_plain(getattr(cfg, k)) for k in _SECTIONS},
+    }
+    return run_dir / STAGE_DIR, inputs, config
+
+
+_SECTIONS = ("improve", "reproduce", "extract", "segment", "fit", "operator", "scene", "ingest")
+
+
+def improve(
+    cfg: Config,
+    run_dir: Path,
+    model: str | None = None,
+    max_rounds: int | None = None,
+    force: bool = False,
+    progress: Any = None,
+) -> dict[str, Any]:
+    """Run the supervisor loop; write ``07_improve/``; return ``rounds.json``."""
+    if cfg.task != "tunnel":
+        raise InputError(f"lfd improve: task {cfg.task!r} has no supervisor loop yet (tunnel)")
+    final, inputs, config = plan(cfg, run_dir, model, max_rounds)
+    if not force and is_up_to_date(final, inputs, config):
+        done: dict[str, Any] = json.loads((final / "rounds.json").read_text())
+        return done | {"up_to_date": True}
+    imp = cfg.improve
+    rounds_n = max_rounds if max_rounds is not None else imp.max_rounds
+    started = time.perf_counter()
+    # everything is built under a temporary name and swapped in at the end
+    root = run_dir / f".{STAGE_DIR}.tmp"
+    shutil.rmtree(root, ignore_errors=True)
+    (root / "corrections").mkdir(parents=True)
+    try:
+        doc_out = _loop(cfg, run_dir, root, model, rounds_n, progress)
+        _write_json(root / "rounds.json", doc_out)
+        finish_stage(root, final, "improve", config, inputs, started,
+                     success=doc_out["success"], rounds=len(doc_out["rounds"]))  # fmt: skip
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    return doc_out | {"up_to_date": False}
+
+
+def _loop(
+    cfg: Config, run_dir: Path, root: Path, model: str | None, rounds_n: int, progress: Any
+) -> dict[str, Any]:
+    """Run the rounds, built in ``root``; return the ``rounds.json`` document."""
+    from lfdpipe.sim._bullet import bullet_client
+    from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
+    from lfdpipe.sim.tunnel import TunnelWorld
+    from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+    from lfdpipe.stages.fit import TUNNEL_FEATURES, fit
+    from lfdpipe.stages.reproduce_tunnel import _scenes, executed_actions, judge_route
+
+    imp = cfg.improve
+    name = f"{cfg.fit.name}-improve"
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=name))
+    models = run_dir / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
+    if not initial:
+        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
+
+    def link_models(run: Path) -> None:
+        if not (run / "models").exists():
+            os.symlink(models.resolve(), run / "models", target_is_directory=True)
+
+    # the starting point
+    r0 = root / "rounds" / "round_00"
+    r0.mkdir(parents=True)
+    link_models(r0)
+    feats0 = _prepare(cfg_i, r0, initial)
+    if model:
+        sname, sver = parse_ref(model)
+        arrays, meta = load_model(models, sname, sver)
+        version_ref = f"{sname}@{meta['version']}"
+    else:
+        doc = fit(cfg_i, r0)
+        version_ref = f"{name}@{doc['version']}"
+        arrays, meta = load_model(models, name, doc["version"])
+    X0 = read_table(feats0).to_pandas()[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+    ll0 = mean_log_likelihood(arrays, X0)
+    corrections: list[Path] = []
+    rounds: list[dict[str, Any]] = []
+    n_scenes = imp.scenes or len(initial)
+    scenes = _scenes(
+        replace(cfg, reproduce=replace(cfg.reproduce, generalisation_scenes=0)), n_scenes
+    )
+    longest = float(
+        read_table(feats0).to_pandas().groupby("episode_index")["timestamp"].max().max()
+    )
+    route = list(meta["route"])
+    rep = cfg.reproduce
+    half_len = cfg.scene.robot_size_m[0] / 2
+    success = False
+    for r in range(1, rounds_n + 1):
+        mname, mver = parse_ref(version_ref)
+        arrays, meta = load_model(models, mname, mver)
+        policy = TunnelPolicy.from_model(arrays, meta)
+        outcomes: list[dict[str, Any]] = []
+        for sname_, _kind, scene, seed in scenes:
+            res = _drive_scene(
+                cfg, scene, seed, policy, meta, longest, drive, TunnelWorld, bullet_client
+            )
+            acts = _acts(res, cfg, executed_actions)
+            gap = _gap(res, scene, half_len)
+            home = float(np.hypot(res.rows["x"][-1] - scene.start_offset_m, res.rows["y"][-1]))
+            ok, why = judge_route(
+                acts, route, res.ended, gap, home, rep.stop_zone_m, rep.home_tolerance_m
+            )
+            step = _first_wrong(acts, route)
+            outcomes.append(
+                {
+                    "scene": sname_,
+                    "seed": seed,
+                    "success": ok,
+                    "failure": why,
+                    "wrong_step": None if ok else step,
+                    "ended_at": None
+                    if ok
+                    else {
+                        "x": round(res.rows["x"][-1], 3),
+                        "y": round(res.rows["y"][-1], 3),
+                        "t_s": res.duration_s,
+                    },
+                }
+            )
+        entry: dict[str, Any] = {
+            "round": r,
+            "model": version_ref,
+            "scenes": len(outcomes),
+            "successes": sum(o["success"] for o in outcomes),
+            "success": all(o["success"] for o in outcomes),
+            "outcomes": outcomes,
+            "corrections": [],
+        }
+        if progress is not None:
+            progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {version_ref}")
+        if entry["success"]:
+            rounds.append(entry)
+            success = True
+            break
+        failed = [o for o in outcomes if not o["success"]][: imp.corrections_per_round]
+        for k, o in enumerate(failed):
+            scene = next(s for n_, _k, s, _seed in scenes if n_ == o["scene"])
+            path = root / "corrections" / f"round_{r:02d}_{o['scene']}.mcap"
+            sup_rng = np.random.default_rng(imp.seed * 1000 + r * 10 + k)
+            t0_ns = EPOCH_NS + (imp.seed * 100 + r * 10 + k) * 3_600_000_000_000
+            res = _drive_scene(
+                cfg, scene, o["seed"], policy, meta, longest, drive, TunnelWorld, bullet_client,
+                supervisor=Supervisor(scene, cfg.operator, sup_rng),
+                watch_step=o["wrong_step"],
+                log_path=path, log_rng=np.random.default_rng(sup_rng.integers(2**31)), t0_ns=t0_ns,
+                TunnelLog=TunnelLog,
+            )  # fmt: skip
+            if res.takeover is None:
+                path.unlink(missing_ok=True)
+                entry["corrections"].append(
+                    {"scene": o["scene"], "episode": None, "note": "no takeover"}
+                )
+                continue
+            t_to, x_to, y_to, _ = res.takeover
+            corrections.append(path)
+            entry["corrections"].append(
+                {
+                    "scene": o["scene"],
+                    "episode": f"{STAGE_DIR}/{path.relative_to(root)}",
+                    "takeover": {"t_s": t_to, "x": round(x_to, 3), "y": round(y_to, 3)},
+                    "supervised_s": round(res.duration_s - t_to, 2),
+                }
+            )
+        if not corrections:
+            rounds.append(entry | {"note": "no correction could be recorded"})
+            break
+        # the update: the demonstrations and every correction so far
+        rd = root / "rounds" / f"round_{r:02d}"
+        rd.mkdir(parents=True)
+        link_models(rd)
+        _prepare(cfg_i, rd, initial + corrections)
+        doc = fit(cfg_i, rd, update=version_ref)
+        new_ref = f"{name}@{doc['version']}"
+        new_arrays, _ = load_model(models, name, doc["version"])
+        ll_after = mean_log_likelihood(new_arrays, X0)
+        entry |= {
+            "samples_added": int(doc["training"]["samples"] - len(X0)),
+            "samples": int(doc["training"]["samples"]),
+            "episodes": len(doc["training"]["episodes"]),
+            "new_model": new_ref,
+            "parent": doc["parent"],
+            "initial_data_ll": {
+                "before": round(ll0, 4),
+                "after": round(ll_after, 4),
+                "ok": bool(ll_after >= ll0 - imp.ll_drop_max),
+            },
+        }
+        rounds.append(entry)
+        version_ref = new_ref
+        _write_json(root / "rounds.json", _doc(cfg, rounds, ll0, len(X0), success))
+    return _doc(cfg, rounds, ll0, len(X0), success)
+
+
+def _doc(
+    cfg: Config, rounds: list[dict[str, Any]], ll0: float, n0: int, success: bool
+) -> dict[str, Any]:
+    return {
+        "task": cfg.task,
+        "success": success,
+        "rounds": rounds,
+        "learning_curve": [
+            {
+                "round": e["round"],
+                "model": e["model"],
+                "successes": e["successes"],
+                "scenes": e["scenes"],
+                "interventions": len([c for c in e["corrections"] if c.get("episode")]),
+                "samples": e.get("samples"),
+            }
+            for e in rounds
+        ],
+        "initial_data_ll": round(ll0, 4),
+        "initial_samples": n0,
+    }
+
+
+def _first_wrong(acts: list[str], route: list[str]) -> int:
+    for i, (a, b) in enumerate(zip(acts, route, strict=False)):
+        if a != b:
+            return i
+    return min(len(acts), len(route) - 1)
+
+
+def _acts(res: Any, cfg: Config, executed_actions: Any) -> list[str]:
+    a = np.asarray(res.rows["action"], dtype=object)
+    go = a != ""
+    t = np.asarray(res.rows["t_s"])[go]
+    lsp = np.asarray(res.rows["lsp_cmd"])[go]
+    asp = np.asarray(res.rows["asp_cmd"])[go]
+    return list(executed_actions(t, lsp, asp, cfg))
+
+
+def _gap(res: Any, scene: Any, half_len: float) -> float | None:
+    from lfdpipe.stages.reproduce_tunnel import _stop_gap
+
+    return _stop_gap(
+        np.asarray(res.rows["x"]), np.asarray(res.rows["y"]), np.asarray(res.rows["lsp_cmd"]),
+        scene, half_len,
+    )  # fmt: skip
+
+
+def _drive_scene(
+    cfg: Config,
+    scene: Any,
+    seed: int,
+    policy: Any,
+    meta: dict[str, Any],
+    longest: float,
+    drive: Any,
+    TunnelWorld: Any,
+    bullet_client: Any,
+    supervisor: Any = None,
+    watch_step: int | None = None,
+    log_path: Path | None = None,
+    log_rng: np.random.Generator | None = None,
+    t0_ns: int = _EPOCH_NS,
+    TunnelLog: Any = None,
+) -> Any:
+    """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start)."""
+    imp, rep = cfg.improve, cfg.reproduce
+    rng = np.random.default_rng(seed)
+    yaw0 = math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
+    start = (scene.start_offset_m, 0.0, yaw0)
+    args = (
+        policy, cfg.extract, rep, meta["route"][-1], int(meta["route_end_flag"]),
+        rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
+    )  # fmt: skip
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, scene)
+        if log_path is None:
+            return drive(world, *args)
+        from lfdpipe.io.ros2write import Ros2McapWriter
+
+        tmp = log_path.with_name(f".{log_path.name}.tmp")
+        with Ros2McapWriter(tmp) as out:
+            log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
+            res = drive(
+                world, *args, supervisor=supervisor, watch_step=watch_step,
+                takeover_after_s=imp.takeover_after_s, correction_s=imp.correction_s, log=log,
+            )  # fmt: skip
+        tmp.replace(log_path)
+        return res

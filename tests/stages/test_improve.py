@@ -1,0 +1,124 @@
+"""lfd improve: the supervisor takes over where the robot goes wrong, the loop converges."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
+from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.stages.extract import extract
+from lfdpipe.stages.fit import fit
+from lfdpipe.stages.ingest import ingest
+from lfdpipe.stages.segment import segment
+from tests.conftest import CONFIGS, DATASETS
+
+CFG = str(CONFIGS / "tunnel.toml")
+
+
+@pytest.fixture(scope="module")
+def loop(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("improve")
+    res = CliRunner().invoke(app, ["improve", CFG, "--run-dir", str(run), "--max-rounds", "4"])
+    assert res.exit_code == 0, res.output
+    return run
+
+
+def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    run = tmp_path / "fit"
+    ingest(cfg, run, DATASETS / "tunnel" / "initial")
+    extract(cfg, run)
+    segment(cfg, run)
+    fit(cfg, run)
+    learned = TunnelPolicy.from_model(*load_model(run / "models", "tunnel-gmm"))
+    # a robot that never turns: it drives past the junction where the route turns left
+    fwd = np.array([a == "forward" for a in learned.actions])
+    policy = replace(learned, allowed_first=fwd, allowed_next=np.tile(fwd, (len(fwd), 1)))
+    log_path = tmp_path / "correction.mcap"
+    _, meta = load_model(run / "models", "tunnel-gmm")
+    with bullet_client() as cid, Ros2McapWriter(log_path) as out:
+        world = TunnelWorld(cid, cfg.scene)
+        res = drive(
+            world, policy, cfg.extract, cfg.reproduce, "u_turn", 4, 200.0,
+            np.random.default_rng(3), world.start_pose, 0.0,
+            supervisor=Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)),
+            watch_step=1, takeover_after_s=0.3, correction_s=20.0,
+            log=TunnelLog(out, np.random.default_rng(5), EPOCH_NS, 0.002),
+        )  # fmt: skip
+    assert res.ended == "corrected" and res.takeover is not None
+    t_to, x_to, y_to, _ = res.takeover
+    # the supervisor turns at the junction centre (x = 20): it took over right there
+    assert abs(x_to - cfg.scene.main_length_m) < 1.0 and abs(y_to) < 0.5
+    events = [e for e in res.events if e["kind"] == "intervention"]
+    assert len(events) == 1 and "supervisor turn_left" in events[0]["note"]
+    # the correction is a raw log like a demonstration: it goes through ingest
+    rd = tmp_path / "corr"
+    ingest(cfg, rd, log_path)
+    ep = next((rd / "01_ingest").glob("*/annotation.parquet")).parent
+    notes = [json.loads(d) for d in pd.read_parquet(ep / "annotation.parquet")["data"]]
+    sup = [n for n in notes if n["mode"] == "supervisor"]
+    assert sup and sup[0]["takeover"] is True
+    assert math.hypot(sup[0]["x"] - x_to, sup[0]["y"] - y_to) <= cfg.improve.takeover_distance_m
+    assert {n["mode"] for n in notes} == {"robot", "supervisor"}
+    cmd = pd.read_parquet(ep / "cmd_vel.parquet")
+    t = (cmd["t_ns"] - cmd["t_ns"].iloc[0]).to_numpy() / 1e9
+    after = cmd[t > t_to + 1.5]
+    # the supervisor's command after the takeover: stop and turn left at 7 deg/s
+    assert (np.degrees(after["angular.z"].iloc[:50]) > 5.0).mean() > 0.8
+    extract(cfg, rd)  # the features and the flag computed from the route's start
+
+
+def test_the_loop_reaches_a_successful_run_with_lineage(loop: Path) -> None:
+    doc = json.loads((loop / "07_improve" / "rounds.json").read_text())
+    assert doc["success"] is True
+    rounds = doc["rounds"]
+    assert 2 <= len(rounds) <= 4  # the weak start fails somewhere, the loop fixes it
+    assert not rounds[0]["success"] and rounds[-1]["success"]
+    for prev, cur in zip(rounds[:-1], rounds[1:], strict=True):
+        assert prev["new_model"] == cur["model"]  # each round drives the previous update
+    models = loop / "models"
+    for e in rounds[:-1]:
+        assert e["corrections"] and all((loop / c["episode"]).is_file() for c in e["corrections"])
+        name, ver = e["new_model"].split("@")
+        _, meta = load_model(models, name, int(ver))
+        pname, pver = e["model"].split("@")
+        assert meta["parent"] == {"name": pname, "version": int(pver)}
+        assert e["samples_added"] > 0 and e["samples"] == meta["training"]["samples"]
+        # an update never loses the earlier data's fit
+        ll = e["initial_data_ll"]
+        assert ll["ok"] and ll["after"] >= ll["before"] - 0.5
+    samples = [e["samples"] for e in rounds[:-1]]
+    assert samples == sorted(samples) and samples[0] > doc["initial_samples"]
+    # the last round: every scene completed without an intervention
+    assert rounds[-1]["successes"] == rounds[-1]["scenes"] and not rounds[-1]["corrections"]
+
+
+def test_rounds_are_deterministic_and_skipped_when_up_to_date(loop: Path, tmp_path: Path) -> None:
+    runner = CliRunner()
+    res = runner.invoke(
+        app, ["improve", CFG, "--run-dir", str(loop), "--max-rounds", "4", "--json"]
+    )
+    assert res.exit_code == 0 and json.loads(res.stdout)["up_to_date"] is True
+    again = tmp_path / "again"
+    res = runner.invoke(app, ["improve", CFG, "--run-dir", str(again), "--max-rounds", "4"])
+    assert res.exit_code == 0, res.output
+    a, b = loop / "07_improve", again / "07_improve"
+    assert (a / "rounds.json").read_bytes() == (b / "rounds.json").read_bytes()
+    logs = sorted(p.name for p in (a / "corrections").glob("*.mcap"))
+    assert logs and logs == sorted(p.name for p in (b / "corrections").glob("*.mcap"))
+    for name in logs:
+        assert (a / "corrections" / name).read_bytes() == (b / "corrections" / name).read_bytes()
