@@ -291,6 +291,10 @@ class ReproduceConfig:
 
     speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
     rate_hz: float = field(default=100.0, metadata=POS)
+    time_step_s: float = field(default=0.01, metadata={"gt": 0.0, "le": 0.05})
+    solver_iterations: int = field(default=10, metadata={"ge": 1, "le": 500})
+    ik_every: int = field(default=5, metadata={"ge": 1, "le": 100})
+    monitor_reach_m: float = field(default=0.05, metadata=NONNEG)
     collision_margin_m: float = field(default=0.0, metadata=NONNEG)
     deviation_limit: float = field(default=4.0, metadata=POS)
     deviation_min_m: float = field(default=0.01, metadata=NONNEG)

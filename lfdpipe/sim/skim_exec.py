@@ -28,7 +28,11 @@ from lfdpipe.config import SkimScene
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
 
-__all__ = ["Trajectory", "Rollout", "execute"]
+__all__ = ["Trajectory", "Rollout", "execute", "MAX_TOOL_SPEED_MPS"]
+
+#: A bound on how fast any point of the arm or tool moves (m/s), for skipping monitor
+#: ticks in which no contact is possible (the demonstrations peak near 0.5 m/s).
+MAX_TOOL_SPEED_MPS = 1.0
 
 Array = npt.NDArray[np.float64]
 
@@ -72,6 +76,7 @@ def execute(
     min_deviation_m: float = 0.01,
     gui: bool = False,
     ik_every: int = 1,
+    monitor_reach_m: float = 0.0,
 ) -> Rollout:
     """Follow ``traj`` on the arm; stop at a (predicted) collision.
 
@@ -80,6 +85,9 @@ def execute(
     solve IK every that many ticks and interpolate the joint targets linearly in between
     (the targets move a few millimetres per tick, so joint-space interpolation is exact
     to well under the IK's own error; see ``tests/bench/bench_skim_rollout.py``).
+    ``monitor_reach_m > 0``: the monitor measures clearances up to that distance and,
+    while everything is farther than one tick of motion at :data:`MAX_TOOL_SPEED_MPS`
+    beyond the margin, skips the ticks in which no contact is possible.
     """
     n = len(traj.pos)
     dt_tick = 1.0 / rate_hz
@@ -95,6 +103,7 @@ def execute(
         for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles
             world.step()
         deviating = False
+        next_check = 0
         e = max(1, ik_every)
         key_a = key_b = 0
         q_a = q_b = np.asarray(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
@@ -133,8 +142,15 @@ def execute(
                         }
                     )
                 deviating = off
-            hits = world.contacts(margin=max(margin_m, 0.0) + 1e-4)
+            if i < next_check:
+                continue
+            reach = max(margin_m, 0.0) + max(monitor_reach_m, 1e-4)
+            hits = world.contacts(margin=reach)
             close = [(k, dist) for k, dist in hits if dist <= margin_m]
+            if monitor_reach_m > 0:
+                clearance = min((dist for _, dist in hits), default=reach)
+                free_ticks = int((clearance - margin_m) / (MAX_TOOL_SPEED_MPS * dt_tick))
+                next_check = i + max(1, free_ticks)
             if close:
                 kind, dist = min(close, key=lambda c: c[1])
                 out.events.append(

@@ -33,6 +33,7 @@ import json
 import math
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -327,6 +328,8 @@ def reproduce(
     frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
     durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
     r = cfg.reproduce
+    # the reproduction's physics settings (bench_skim_rollout shows what they keep)
+    physics = replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
     started = time.perf_counter()
     scenes: list[tuple[str, str, dict[str, np.ndarray], Any, int | None]] = []
     episodes = sorted(frames["episode_index"].unique())
@@ -356,8 +359,9 @@ def reproduce(
         for mode, traj in runs:
             rng_seed += 1
             ro = execute(
-                cfg.scene, tf, traj, np.random.default_rng(rng_seed), r.rate_hz,
+                physics, tf, traj, np.random.default_rng(rng_seed), r.rate_hz,
                 r.collision_margin_m, r.deviation_limit, r.balls, r.deviation_min_m, gui,
+                r.ik_every, r.monitor_reach_m,
             )  # fmt: skip
             rec = _score(sname, kind, mode, ro, cfg, demo if mode == "autonomous" else None)
             records.append(rec)
@@ -389,15 +393,9 @@ def reproduce(
             (one.label * (cycles + 1))[:n_budget],
         )
         ro = execute(
-            cfg.scene,
-            tf,
-            rep,
-            np.random.default_rng(999),
-            r.rate_hz,
-            r.collision_margin_m,
-            r.deviation_limit,
-            True,
-        )
+            physics, tf, rep, np.random.default_rng(999), r.rate_hz, r.collision_margin_m,
+            r.deviation_limit, True, r.deviation_min_m, False, r.ik_every, r.monitor_reach_m,
+        )  # fmt: skip
         for rec in records:
             if rec["name"] == sname and rec["mode"] == "autonomous":
                 rec["efficiency_pct"] = efficiency(
