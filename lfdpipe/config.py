@@ -282,6 +282,7 @@ class FitConfig:
         default_factory=lambda: {"T1": "tp1", "T2": "tp1,tp2", "T3": "tp2,tp3"}
     )
     tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
+    tilt: bool = False
     relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
 
 

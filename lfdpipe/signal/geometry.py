@@ -9,6 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "yaw_tilt",
     "check_quaternions",
     "matrix_from_quaternion",
     "quaternion_multiply",
@@ -137,3 +138,15 @@ def to_local(
     local_p = (np.asarray(p, dtype=np.float64) - np.asarray(frame_p, dtype=np.float64)) @ A
     local_q = quaternion_multiply(quaternion_conjugate(np.asarray(frame_q, dtype=np.float64)), q)
     return np.asarray(local_p), check_quaternions(local_q)
+
+
+def yaw_tilt(q: npt.ArrayLike) -> tuple[Array, Array]:
+    """Yaw and tilt (rad) of orientations R = Rz(yaw) Rx(-tilt), wxyz of shape (n, 4).
+
+    The skim tool's convention: yaw about world z, then a tilt about the tool's x axis
+    that lowers its open front (positive tilt empties the scoop).
+    """
+    R = matrix_from_quaternion(q)
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    tilt = -np.arcsin(np.clip(R[:, 2, 1], -1.0, 1.0))
+    return np.asarray(yaw), np.asarray(tilt)

@@ -123,9 +123,11 @@ class SkimWorld:
         frames: TaskFrames,
         rng: np.random.Generator,
         balls: bool = True,
+        carry: bool = False,
     ) -> None:
         import pybullet_data
 
+        self.carry = carry
         self.cid, self.scene, self.frames = cid, scene, frames
         pb.setGravity(0, 0, -9.81, physicsClientId=cid)
         pb.setPhysicsEngineParameter(
@@ -281,9 +283,22 @@ class SkimWorld:
         return tcp, tq
 
     def sync_tool(self) -> None:
-        """Move the tool body onto the flange (rigid attachment)."""
+        """Move the tool body onto the flange (rigid attachment).
+
+        With ``carry``, the tool also gets the flange's velocity (at the tool's origin):
+        a body that is only teleported has none, so the solver's friction cannot carry
+        the dross resting on the scoop - it slides off as the scoop moves away under it.
+        """
         tcp, tq = self.tcp_pose()
         pb.resetBasePositionAndOrientation(self.tool, tcp.tolist(), tq, physicsClientId=self.cid)
+        if self.carry:
+            ls = pb.getLinkState(
+                self.arm, self.ee_link, computeLinkVelocity=1, computeForwardKinematics=True,
+                physicsClientId=self.cid,
+            )  # fmt: skip
+            w = np.asarray(ls[7], dtype=np.float64)
+            v = np.asarray(ls[6], dtype=np.float64) + np.cross(w, tcp - np.asarray(ls[4]))
+            pb.resetBaseVelocity(self.tool, v.tolist(), w.tolist(), physicsClientId=self.cid)
 
     def joint_targets(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
         """Joint angles (rad) that put the TCP at ``tcp`` with the given yaw and tilt (IK)."""

@@ -98,7 +98,7 @@ def execute(
         np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label), maha
     )
     with bullet_client(gui) as cid:
-        world = SkimWorld(cid, scene, frames, rng, balls=balls)
+        world = SkimWorld(cid, scene, frames, rng, balls=balls, carry=True)
         world.reset_joints(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
         for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles
             world.step()

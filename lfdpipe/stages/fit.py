@@ -36,7 +36,7 @@ from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
 from lfdpipe.models.gmr import GMR
 from lfdpipe.models.tpgmm import TPGMM, frame_relevance
 from lfdpipe.schemas import read_table
-from lfdpipe.signal.geometry import matrix_from_quaternion
+from lfdpipe.signal.geometry import matrix_from_quaternion, yaw_tilt
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
 
 __all__ = [
@@ -266,15 +266,21 @@ def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:
 
 
 def frame_transforms(
-    pose: dict[str, np.ndarray], prefixes: list[str]
+    pose: dict[str, np.ndarray], prefixes: list[str], extra: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Return A (P, 4, 4) and b (P, 4) of the named frames for data [input, x, y, z]."""
-    A = np.zeros((len(prefixes), 4, 4))
-    b = np.zeros((len(prefixes), 4))
+    """Return A (P, D, D) and b (P, D) of the named frames for [input, x, y, z, extra...].
+
+    The ``extra`` trailing dimensions (the scoop's tilt) are the same in every frame:
+    identity rows, no offset.
+    """
+    D = 4 + extra
+    A = np.zeros((len(prefixes), D, D))
+    b = np.zeros((len(prefixes), D))
     for j, p in enumerate(prefixes):
         A[j, 0, 0] = 1.0
-        A[j, 1:, 1:] = matrix_from_quaternion(pose[p][3:][None])[0]
-        b[j, 1:] = pose[p][:3]
+        A[j, 1:4, 1:4] = matrix_from_quaternion(pose[p][3:][None])[0]
+        A[j, 4:, 4:] = np.eye(extra)
+        b[j, 1:4] = pose[p][:3]
     return A, b
 
 
@@ -286,13 +292,20 @@ def subtask_model(arrays: dict[str, np.ndarray], label: str) -> TPGMM:
 
 
 def subtask_data(
-    feats: pd.DataFrame, label: str, prefixes: list[str], input_col: str
+    feats: pd.DataFrame, label: str, prefixes: list[str], input_col: str, tilt: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Return one sub-task's samples as (n, P, 4) frame views, and their episodes."""
+    """Return one sub-task's samples as (n, P, 4 or 5) frame views, and their episodes.
+
+    With ``tilt`` the scoop's tilt (from the world orientation) is a fifth, frame-
+    invariant column.
+    """
     rows = feats[feats["segment"] == label]
+    extra = []
+    if tilt:
+        extra = [yaw_tilt(rows[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))[1]]
     views = [
         np.column_stack(
-            [rows[input_col].to_numpy(), rows[[f"{p}.x", f"{p}.y", f"{p}.z"]].to_numpy()]
+            [rows[input_col].to_numpy(), rows[[f"{p}.x", f"{p}.y", f"{p}.z"]].to_numpy(), *extra]
         )
         for p in prefixes
     ]
@@ -316,7 +329,7 @@ def _fit_skim(
     )
     for label in sorted(f.k_subtask):
         prefixes = [p.strip() for p in f.frames_subtask[label].split(",")]
-        X, ep = subtask_data(feats, label, prefixes, input_col)
+        X, ep = subtask_data(feats, label, prefixes, input_col, f.tilt)
         if len(X) == 0:
             raise InputError(f"no samples of sub-task {label} in the segmented features")
         model = TPGMM(f.k_subtask[label], f.reg_covar, f.max_iter, f.tol, f.tp_init, f.seed)
@@ -330,11 +343,15 @@ def _fit_skim(
         # reproduce every demonstration for its own frames; distance to the demonstration
         errs = []
         for e in np.unique(ep):
-            A, b = frame_transforms(frame_poses(frames[frames["episode_index"] == e]), prefixes)
+            A, b = frame_transforms(
+                frame_poses(frames[frames["episode_index"] == e]), prefixes, int(f.tilt)
+            )
             demo = feats[(feats["episode_index"] == e) & (feats["segment"] == label)]
             mean, _ = model.reproduce(A, b, demo[input_col].to_numpy())
             errs.append(
-                float(np.mean(np.linalg.norm(mean - demo[["x", "y", "z"]].to_numpy(), axis=1)))
+                float(
+                    np.mean(np.linalg.norm(mean[:, :3] - demo[["x", "y", "z"]].to_numpy(), axis=1))
+                )
             )
         rel = frame_relevance(model, grid)
         arrays[f"{label}.weights"] = model.weights_
@@ -359,11 +376,13 @@ def _fit_skim(
     arrays["relevance_grid"] = grid
     meta = {
         "kind": "tpgmm",
-        "features": ["input", "x", "y", "z"],
-        "units": {"input": "1" if f.input == "phase" else "s", "x": "m", "y": "m", "z": "m"},
+        "features": ["input", "x", "y", "z"] + (["tilt"] if f.tilt else []),
+        "units": {"input": "1" if f.input == "phase" else "s", "x": "m", "y": "m", "z": "m"}
+        | ({"tilt": "rad"} if f.tilt else {}),
         "input": f.input,
         "i_in": [0],
-        "i_out": [1, 2, 3],
+        "i_out": [1, 2, 3, 4] if f.tilt else [1, 2, 3],
+        "extra": ["tilt"] if f.tilt else [],
         "subtasks": sub_meta,
         "metrics": {
             label: {

@@ -100,18 +100,19 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                 )
             )
         eff = [
-            r.get("efficiency_pct")
-            for r in metrics.get("reproduce", {}).get("scenarios", [])
+            r for r in metrics.get("reproduce", {}).get("scenarios", [])
             if r.get("efficiency_pct") is not None
-        ]
+        ]  # fmt: skip
         if eff:
+            d = eff[0]["dross"]
             rows.append(
                 (
-                    "dross removal efficiency in 100 s",
-                    f"{eff[0]:.0f} %",
+                    "dross removal efficiency in 100 s (balls in the bucket, spilled)",
+                    f"{eff[0]['efficiency_pct']:.0f} % ({d['balls_in_bucket']}, "
+                    f"{d['balls_spilled']})",
                     "68 % autonomous, 100 % manual (thesis §5.2.4)",
-                    "our scoop does not yet hold the balls through the lift: pushing "
-                    "works, carrying does not",
+                    "the scoop carries a few balls per cycle; the model holds it level (the "
+                    "demonstrations' dump tilt, learned with fit.tilt, smears to 37 of 55 deg)",
                 )
             )
     else:
@@ -288,9 +289,12 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
             pose = frame_poses(frames[frames["episode_index"] == frames["episode_index"].min()])
             repro = {}
             for s in ("T1", "T2", "T3"):
-                A, b = frame_transforms(pose, meta["subtasks"][s]["frames"])
+                A, b = frame_transforms(
+                    pose, meta["subtasks"][s]["frames"], len(meta.get("extra", []))
+                )
                 mean, cov = subtask_model(arrays, s).reproduce(A, b, np.linspace(0, 1, 200))
-                repro[s] = (mean, np.sqrt(np.diagonal(cov, axis1=1, axis2=2)))
+                std = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+                repro[s] = (mean[:, :3], std[:, :3])
             demos = [
                 (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())
                 for _, g in feats.groupby("episode_index")

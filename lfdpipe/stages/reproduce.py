@@ -23,8 +23,9 @@ spilled ball, with the number of raking and scooping operations (Figs. 5.4-5.5).
 scene as ``nav_msgs/msg/Path`` and ``geometry_msgs/msg/PoseStamped`` with the task frames
 on ``/tf_static`` (Foxglove Studio and Rerun open it).
 
-Orientation: the model encodes positions; the tool is held level with the frames' yaw
-(TP1 in T1, TP1 -> TP2 in T2, TP2 in T3).
+Orientation: the yaw follows the frames (TP1 in T1, TP1 -> TP2 in T2, TP2 in T3); the
+scoop's tilt - how the demonstrations empty it over the bucket - is learned with the
+positions as a frame-invariant output of each TP-GMM (``fit.tilt``).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
-from lfdpipe.signal.geometry import matrix_from_quaternion
+from lfdpipe.signal.geometry import yaw_tilt
 from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
 from lfdpipe.stages.fit import frame_poses, frame_transforms, subtask_model
 
@@ -127,34 +128,34 @@ def _trajectory(
     from lfdpipe.sim.skim_exec import Trajectory
 
     r = cfg.reproduce
-    parts_p, parts_c, yaw, labels = [], [], [], []
+    parts_p, parts_c, yaw, tilt, labels = [], [], [], [], []
     yaws = {"T1": (tf.yaw1, tf.yaw1), "T2": (tf.yaw1, tf.yaw2), "T3": (tf.yaw2, tf.yaw2)}
+    extra = len(meta.get("extra", []))
     for s in SUBTASKS:
         model = subtask_model(arrays, s)
         n = max(2, round(durations[s] / r.speed_factor * r.rate_hz))
-        A, b = frame_transforms(pose, meta["subtasks"][s]["frames"])
+        A, b = frame_transforms(pose, meta["subtasks"][s]["frames"], extra)
         x = (
             np.linspace(0.0, 1.0, n)
             if meta["input"] == "phase"
             else np.linspace(0, durations[s], n)
         )
         mean, cov = model.reproduce(A, b, x)
-        parts_p.append(mean)
-        parts_c.append(cov)
+        parts_p.append(mean[:, :3])
+        parts_c.append(cov[:, :3, :3])
+        # the learned tilt (frame-invariant), or the tool held level by a position-only model
+        tilt.append(mean[:, 3] if extra else np.zeros(n))
         yaw.append(np.linspace(*yaws[s], n))
         labels += [s] * n
     pos = np.vstack(parts_p)
-    return Trajectory(pos, np.concatenate(yaw), np.zeros(len(pos)), labels, np.vstack(parts_c))
+    return Trajectory(pos, np.concatenate(yaw), np.concatenate(tilt), labels, np.vstack(parts_c))
 
 
 def _replay(feats: pd.DataFrame, episode: int) -> Any:
     from lfdpipe.sim.skim_exec import Trajectory
 
     g = feats[feats["episode_index"] == episode]
-    q = g[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
-    R = matrix_from_quaternion(q)
-    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    tilt = -np.arcsin(np.clip(R[:, 2, 1], -1, 1))
+    yaw, tilt = yaw_tilt(g[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))
     return Trajectory(g[["x", "y", "z"]].to_numpy(), yaw, tilt, [str(s) for s in g["segment"]])
 
 
