@@ -26,6 +26,8 @@ __all__ = [
     "fig_tunnel_routes",
     "fig_tunnel_driven",
     "fig_learning_curve",
+    "fig_dross",
+    "fig_skim_scenes",
     "fig_bic",
     "fig_segmentation",
     "fig_skim_reproduction",
@@ -199,6 +201,79 @@ def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
         "total) and the supervisor's interventions (red); right, the training samples of the "
         "model version driven in that round (each update adds the corrections). The loop "
         "starts from the initial batch only and stops when every scene is completed."
+    )
+
+
+def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, path: Path) -> str:
+    """Thesis Figs. 5.4-5.5: dross removed over the 100 s budget, with the operations."""
+    runs = [r for r in records if r.get("dross", {}).get("timeline")]
+    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.6 * len(runs)), squeeze=False)
+    for ax, rec in zip(axes[:, 0], runs, strict=True):
+        d = rec["dross"]
+        tl = d["timeline"]
+        eff = np.array(tl["in_bucket"]) * per_ball - np.array(tl["spilled"]) * penalty
+        for op in d["operations"]:
+            colour = ACTION_COLOURS["T2" if op["kind"] == "raking" else "T3"]
+            ax.axvspan(op["start_s"], op["end_s"], color=colour, alpha=0.15, lw=0)
+        ax.step(tl["t_s"], eff, where="post", color="k", lw=1.4, label="efficiency (%)")
+        ax.step(tl["t_s"], tl["in_bucket"], where="post", color="#4c72b0", lw=0.9,
+                label="balls in the bucket")  # fmt: skip
+        ax.step(tl["t_s"], tl["spilled"], where="post", color="#c44e52", lw=0.9,
+                label="balls spilled")  # fmt: skip
+        ax.set(
+            xlim=(0, d["budget_s"]),
+            ylabel="% / balls",
+            title=f"{rec['name']} {rec['mode']}: {rec['efficiency_pct']:.0f} %, "
+            f"{d['raking_operations']} raking and {d['scooping_operations']} scooping "
+            "operations",
+        )
+        ax.title.set_fontsize(9)
+        ax.legend(fontsize=7, loc="upper left")
+    axes[-1, 0].set_xlabel("time in the budget (s)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Dross removal over the 100 s budget of repeated T1-T3 cycles (thesis Figs. 5.4-5.5): "
+        "the efficiency (3.333 % per ball in the bucket, -2 % per spilled ball, black), the "
+        "balls in the bucket and spilled, with the raking (T2, orange) and scooping (T3, red) "
+        "operations shaded; the learned cycle and the demonstration replayed in the same scene."
+    )
+
+
+def fig_skim_scenes(
+    rollouts: pd.DataFrame, records: list[dict[str, Any]], scene: Any, path: Path
+) -> str:
+    """Every scene's reproduction from above with its task frames (small multiples)."""
+    auto = [r for r in records if r["mode"] == "autonomous"]
+    cols = min(4, len(auto))
+    rows = math.ceil(len(auto) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 2.9 * rows), squeeze=False)
+    cx, cy = scene.bath_center
+    sx, sy = scene.bath_size[0] / 2, scene.bath_size[1] / 2
+    for ax, rec in zip(axes.ravel(), auto, strict=False):
+        ax.add_patch(Rectangle((cx - sx, cy - sy), 2 * sx, 2 * sy, fill=False, color="0.5"))
+        g = rollouts[(rollouts["scenario"] == rec["name"]) & (rollouts["mode"] == "autonomous")]
+        for sub_task in ("T1", "T2", "T3"):
+            m = (g["subtask"] == sub_task).to_numpy()
+            ax.plot(g["exe_x"][m], g["exe_y"][m], color=ACTION_COLOURS[sub_task], lw=1.2)
+        for k, v in enumerate(rec.get("frames", {}).values()):
+            ax.plot(v[0], v[1], "kx^s"[k + 1], ms=6, mfc="none")
+            ax.annotate(f"TP{k + 1}", (v[0], v[1]), fontsize=6, xytext=(3, 3),
+                        textcoords="offset points")  # fmt: skip
+        ok = "completed" if rec["success"] else "stopped"
+        ax.set_title(f"{rec['name']} ({rec['kind'][:5]}.): {ok}", fontsize=7)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=6)
+    for ax in axes.ravel()[len(auto) :]:
+        ax.axis("off")
+    axes[-1, 0].set(xlabel="x (m)", ylabel="y (m)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Top view of every reproduction - training scenes (each demonstration's frames) and "
+        "unseen ones (frames drawn from the scene's ranges) - with T1 green, T2 orange, T3 red, "
+        "the task frames TP1 (entry), TP2 (exit), TP3 (bucket) and the bath outline: the "
+        "trajectory follows its frames wherever they are, which is what TP-GMM is for."
     )
 
 

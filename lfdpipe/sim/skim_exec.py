@@ -62,6 +62,15 @@ class Rollout:
     stopped: bool = False
     balls_in_bucket: int = 0
     balls_spilled: int = 0
+    dross: list[tuple[float, int, int]] = field(default_factory=list)
+
+
+def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
+    """Balls in the bucket, and balls spilled (fallen below the bath, not in the bucket)."""
+    xyz = world.ball_positions()
+    inside = world.in_bucket(xyz)
+    fallen = xyz[:, 2] < scene.zinc_level_m - 0.1
+    return int(inside.sum()), int((fallen & ~inside).sum())
 
 
 def execute(
@@ -77,6 +86,7 @@ def execute(
     gui: bool = False,
     ik_every: int = 1,
     monitor_reach_m: float = 0.0,
+    dross_every_s: float = 0.0,
 ) -> Rollout:
     """Follow ``traj`` on the arm; stop at a (predicted) collision.
 
@@ -88,6 +98,7 @@ def execute(
     ``monitor_reach_m > 0``: the monitor measures clearances up to that distance and,
     while everything is farther than one tick of motion at :data:`MAX_TOOL_SPEED_MPS`
     beyond the margin, skips the ticks in which no contact is possible.
+    ``dross_every_s > 0`` samples (t, balls in the bucket, balls spilled) that often.
     """
     n = len(traj.pos)
     dt_tick = 1.0 / rate_hz
@@ -125,6 +136,12 @@ def execute(
                 world.step()
             tcp, _ = world.tcp_pose()
             executed[i] = tcp
+            if (
+                dross_every_s > 0
+                and world.balls
+                and i % max(1, round(dross_every_s * rate_hz)) == 0
+            ):
+                out.dross.append((i * dt_tick, *_dross_count(world, scene)))
             if traj.cov is not None:
                 ref = traj.pos if traj.mean is None else traj.mean
                 d = tcp - ref[i]
@@ -166,11 +183,10 @@ def execute(
                 out.stopped = True
                 break
         if world.balls:
-            xyz = world.ball_positions()
-            inside = world.in_bucket(xyz)
-            out.balls_in_bucket = int(inside.sum())
-            fallen = xyz[:, 2] < scene.zinc_level_m - 0.1
-            out.balls_spilled = int((fallen & ~inside).sum())
+            out.balls_in_bucket, out.balls_spilled = _dross_count(world, scene)
+            if dross_every_s > 0:
+                done = int(np.count_nonzero(~np.isnan(executed[:, 0])))
+                out.dross.append((done * dt_tick, out.balls_in_bucket, out.balls_spilled))
     if math.isnan(executed[-1, 0]):
         last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
         out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]

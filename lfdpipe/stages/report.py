@@ -316,9 +316,29 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                     F.fig_raking_height(roll, cfg.scene.zinc_level_m, figdir / "raking_height.png"),
                 )
             )
-            summary = json.loads((run_dir / "05_reproduce" / "metrics.json").read_text())["summary"]
+            rep = json.loads((run_dir / "05_reproduce" / "metrics.json").read_text())
             out.append(
-                ("subtask_times.png", F.fig_subtask_times(summary, figdir / "subtask_times.png"))
+                (
+                    "subtask_times.png",
+                    F.fig_subtask_times(rep["summary"], figdir / "subtask_times.png"),
+                )
+            )
+            if any(r.get("dross", {}).get("timeline") for r in rep["scenarios"]):
+                r = cfg.reproduce
+                out.append(
+                    (
+                        "dross.png",
+                        F.fig_dross(
+                            rep["scenarios"], r.efficiency_per_ball_pct, r.spill_penalty_pct,
+                            figdir / "dross.png",
+                        ),
+                    )
+                )  # fmt: skip
+            out.append(
+                (
+                    "scenes.png",
+                    F.fig_skim_scenes(roll, rep["scenarios"], cfg.scene, figdir / "scenes.png"),
+                )
             )
     return out
 

@@ -54,6 +54,8 @@ from lfdpipe.stages.fit import frame_poses, frame_transforms, subtask_model
 
 __all__ = [
     "reproduce",
+    "budget_trajectory",
+    "operations",
     "subtask_times",
     "disturbance",
     "efficiency",
@@ -100,6 +102,42 @@ def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
 def efficiency(in_bucket: int, spilled: int, per_ball: float, penalty: float) -> float:
     """Dross removal efficiency in percent (thesis §5.1.4)."""
     return round(in_bucket * per_ball - spilled * penalty, 2)
+
+
+def budget_trajectory(one: Any, budget_s: float, rate_hz: float) -> Any:
+    """Repeat one T1-T3 cycle back to back and cut it at ``budget_s`` (thesis: 100 s)."""
+    from lfdpipe.sim.skim_exec import Trajectory
+
+    n_budget = round(budget_s * rate_hz)
+    reps = -(-n_budget // len(one.pos))  # ceil
+    return Trajectory(
+        np.vstack([one.pos] * reps)[:n_budget],
+        np.concatenate([one.yaw] * reps)[:n_budget],
+        np.concatenate([one.tilt] * reps)[:n_budget],
+        (list(one.label) * reps)[:n_budget],
+    )
+
+
+def operations(labels: list[str], rate_hz: float) -> list[dict[str, Any]]:
+    """Raking (T2) and scooping (T3) operations as runs of ticks: kind, start_s, end_s.
+
+    A run cut off by the end of the budget still counts (it was started).
+    """
+    kinds = {"T2": "raking", "T3": "scooping"}
+    out: list[dict[str, Any]] = []
+    start = 0
+    for i in range(1, len(labels) + 1):
+        if i == len(labels) or labels[i] != labels[start]:
+            if labels[start] in kinds:
+                out.append(
+                    {
+                        "kind": kinds[labels[start]],
+                        "start_s": round(start / rate_hz, 2),
+                        "end_s": round(i / rate_hz, 2),
+                    }
+                )
+            start = i
+    return out
 
 
 def _yaw(q: np.ndarray) -> float:
@@ -365,6 +403,9 @@ def reproduce(
                 r.ik_every, r.monitor_reach_m,
             )  # fmt: skip
             rec = _score(sname, kind, mode, ro, cfg, demo if mode == "autonomous" else None)
+            rec["frames"] = {
+                k: [round(float(v), 4) for v in (*p, yaw)] for k, (p, yaw) in tf.as_dict().items()
+            }
             records.append(rec)
             events += [{"scenario": sname, "mode": mode, **e} for e in ro.events]
             rows.append(
@@ -380,51 +421,39 @@ def reproduce(
                     }
                 )
             )
-    # dross removal: repeated autonomous cycles within the budget, and the manual replay
-    for sname, _kind, pose, tf, _ep in scenes[: r.budget_scenes]:
-        one = _trajectory(arrays, meta, pose, tf, durations, cfg)
-        cycles = max(1, int(r.budget_s // (len(one.pos) / r.rate_hz)))
-        from lfdpipe.sim.skim_exec import Trajectory
-
-        n_budget = round(r.budget_s * r.rate_hz)
-        rep = Trajectory(
-            np.vstack([one.pos] * (cycles + 1))[:n_budget],
-            np.concatenate([one.yaw] * (cycles + 1))[:n_budget],
-            np.concatenate([one.tilt] * (cycles + 1))[:n_budget],
-            (one.label * (cycles + 1))[:n_budget],
-        )
-        ro = execute(
-            physics, tf, rep, np.random.default_rng(999), r.rate_hz, r.collision_margin_m,
-            r.deviation_limit, True, r.deviation_min_m, False, r.ik_every, r.monitor_reach_m,
-        )  # fmt: skip
-        for rec in records:
-            if rec["name"] == sname and rec["mode"] == "autonomous":
-                rec["efficiency_pct"] = efficiency(
-                    ro.balls_in_bucket,
-                    ro.balls_spilled,
-                    r.efficiency_per_ball_pct,
-                    r.spill_penalty_pct,
-                )
-                rec["dross"] = {
-                    "budget_s": r.budget_s,
-                    "balls_in_bucket": ro.balls_in_bucket,
-                    "balls_spilled": ro.balls_spilled,
-                    "raking_operations": int(
-                        sum(
-                            1
-                            for i in range(1, len(ro.label))
-                            if ro.label[i] == "T2" and ro.label[i - 1] != "T2"
-                        )
-                        + (ro.label[0] == "T2")
-                    ),
-                    "scooping_operations": int(
-                        sum(
-                            1
-                            for i in range(1, len(ro.label))
-                            if ro.label[i] == "T3" and ro.label[i - 1] != "T3"
-                        )
-                    ),
-                }
+    # dross removal: repeated cycles within the budget, autonomous and the manual replay
+    for sname, _kind, pose, tf, ep in scenes[: r.budget_scenes]:
+        cycles_of = {"autonomous": _trajectory(arrays, meta, pose, tf, durations, cfg)}
+        if ep is not None:
+            cycles_of["manual"] = _replay(feats, ep)
+        for mode, one in cycles_of.items():
+            rep = budget_trajectory(one, r.budget_s, r.rate_hz)
+            ro = execute(
+                physics, tf, rep, np.random.default_rng(999), r.rate_hz, r.collision_margin_m,
+                r.deviation_limit, True, r.deviation_min_m, False, r.ik_every,
+                r.monitor_reach_m, dross_every_s=1.0,
+            )  # fmt: skip
+            rec = next(x for x in records if x["name"] == sname and x["mode"] == mode)
+            rec["efficiency_pct"] = efficiency(
+                ro.balls_in_bucket, ro.balls_spilled, r.efficiency_per_ball_pct,
+                r.spill_penalty_pct,
+            )  # fmt: skip
+            ops = operations(ro.label, r.rate_hz)
+            rec["dross"] = {
+                "budget_s": r.budget_s,
+                "executed_s": round(len(ro.label) / r.rate_hz, 2),
+                "stopped": ro.stopped,
+                "balls_in_bucket": ro.balls_in_bucket,
+                "balls_spilled": ro.balls_spilled,
+                "raking_operations": sum(1 for o in ops if o["kind"] == "raking"),
+                "scooping_operations": sum(1 for o in ops if o["kind"] == "scooping"),
+                "operations": ops,
+                "timeline": {
+                    "t_s": [round(t, 2) for t, _, _ in ro.dross],
+                    "in_bucket": [int(a) for _, a, _ in ro.dross],
+                    "spilled": [int(b) for _, _, b in ro.dross],
+                },
+            }
     metrics = {
         "task": cfg.task,
         "model": {"name": name, "version": meta["version"]},

@@ -68,3 +68,20 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
     # unchanged inputs, config and code: skipped
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert json.loads(res.stdout)["up_to_date"] is True
+
+
+def test_the_budget_is_enforced_and_operations_counted() -> None:
+    from lfdpipe.sim.skim_exec import Trajectory
+    from lfdpipe.stages.reproduce import budget_trajectory, operations
+
+    rate = 100.0
+    labels = ["T1"] * 1000 + ["T2"] * 1500 + ["T3"] * 1700  # a 42 s cycle
+    n = len(labels)
+    one = Trajectory(np.zeros((n, 3)), np.zeros(n), np.zeros(n), labels)
+    rep = budget_trajectory(one, 100.0, rate)
+    # exactly 100 s of ticks: two whole cycles and 16 s of a third (T1 and 6 s of T2)
+    assert len(rep.pos) == len(rep.label) == len(rep.yaw) == 10_000
+    ops = operations(rep.label, rate)
+    assert [o["kind"] for o in ops] == ["raking", "scooping", "raking", "scooping", "raking"]
+    assert ops[0] == {"kind": "raking", "start_s": 10.0, "end_s": 25.0}
+    assert ops[-1] == {"kind": "raking", "start_s": 94.0, "end_s": 100.0}  # cut by the budget
