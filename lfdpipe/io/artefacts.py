@@ -49,6 +49,14 @@ def model_dir(models: Path, name: str, version: int) -> Path:
     return models / name / f"v{version:04d}"
 
 
+def model_json(models: Path, name: str, version: int | None = None) -> Path | None:
+    """Return the ``model.json`` of a version (the newest when ``version`` is None) or None."""
+    found = sorted((models / name).glob("v*/model.json"))
+    if version is not None:
+        found = [f for f in found if f.parent.name == f"v{version:04d}"]
+    return found[-1] if found else None
+
+
 def parse_ref(ref: str) -> tuple[str, int | None]:
     """Split ``NAME[@VERSION]`` (``tunnel-gmm@3`` or ``tunnel-gmm@v0003``)."""
     name, _, ver = ref.partition("@")

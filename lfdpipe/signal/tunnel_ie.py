@@ -32,6 +32,7 @@ later value). The rule never reads time, commands or annotations, and
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -60,6 +61,14 @@ class FlagParams:
     dwell_n: int = 9
     open_m: float = 3.0
     side_m: float = 1.8
+
+    @classmethod
+    def from_config(cls, e: Any) -> FlagParams:
+        """Build the thresholds from an ``[extract]`` section (``flag_close_m`` ...)."""
+        return cls(
+            e.flag_close_m, e.flag_steady_m, e.flag_still_n, e.flag_dwell_n, e.flag_open_m,
+            e.flag_side_m,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -227,15 +227,7 @@ def drive(
     masks = sector_masks(
         sc.sonar_angles_deg, {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg}
     )
-    fp = FlagParams(
-        e.flag_close_m,
-        e.flag_steady_m,
-        e.flag_still_n,
-        e.flag_dwell_n,
-        e.flag_open_m,
-        e.flag_side_m,
-    )
-    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, fp)
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, FlagParams.from_config(e))
     side_l, side_r = masks["left"], masks["right"]
     x, y, yaw = start if start is not None else world.start_pose
     yaw_total = yaw

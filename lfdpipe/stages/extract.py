@@ -68,15 +68,7 @@ def _gaps(t_ns: np.ndarray, report_s: float, max_s: float, what: str) -> tuple[i
 
 def flag_params(cfg: Config) -> FlagParams:
     """Return the flag thresholds of a config (shared with the online policy)."""
-    e = cfg.extract
-    return FlagParams(
-        e.flag_close_m,
-        e.flag_steady_m,
-        e.flag_still_n,
-        e.flag_dwell_n,
-        e.flag_open_m,
-        e.flag_side_m,
-    )
+    return FlagParams.from_config(cfg.extract)
 
 
 def _truth_labels(note: pd.DataFrame | None, key: str) -> tuple[np.ndarray, np.ndarray]:

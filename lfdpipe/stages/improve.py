@@ -46,7 +46,7 @@ import numpy as np
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.io.artefacts import load_model, model_json, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
 
@@ -98,13 +98,9 @@ def plan(
     logs = sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
     inputs = [file_record(p) for p in logs]
     if model:
-        name, version = parse_ref(model)
-        folder = run_dir / "models" / name
-        found = sorted(folder.glob("v*/model.json"))
-        if version is not None:
-            found = [f for f in found if f.parent.name == f"v{version:04d}"]
-        if found:
-            inputs.append(file_record(found[-1], run_dir))
+        found = model_json(run_dir / "models", *parse_ref(model))
+        if found is not None:
+            inputs.append(file_record(found, run_dir))
     config = {
         "task": cfg.task,
         "model": model,

@@ -46,7 +46,7 @@ import pyarrow.parquet as pq
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.io.artefacts import load_model, model_json, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import yaw_tilt
 from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
@@ -237,18 +237,42 @@ def _score(
     return rec
 
 
+#: events.parquet columns (``ablation`` for the tunnel's no-flag runs)
+EVENT_COLUMNS = [
+    "scenario", "mode", "ablation", "t_s", "kind", "subtask", "obstacle", "distance_m",
+    "mahalanobis", "note",
+]  # fmt: skip
+
+
+def write_tables(
+    folder: Path, rollouts: pd.DataFrame, events: pd.DataFrame, metrics: dict[str, Any]
+) -> None:
+    """Write ``rollouts.parquet``, ``events.parquet`` and ``metrics.json`` into ``folder``."""
+    meta_v = {b"lfdpipe.schema_version": b"1"}
+    pq.write_table(
+        pa.Table.from_pandas(rollouts, preserve_index=False).replace_schema_metadata(meta_v),
+        folder / "rollouts.parquet",
+        compression="zstd",
+    )
+    pq.write_table(
+        pa.Table.from_pandas(
+            events.astype({"scenario": str, "mode": str, "kind": str}), preserve_index=False
+        ).replace_schema_metadata(meta_v),
+        folder / "events.parquet",
+        compression="zstd",
+    )
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+
+
 def plan(
     cfg: Config, run_dir: Path, model: str | None = None
 ) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
     """Return the stage folder, input records and config this stage would run with."""
     name, version = parse_ref(model) if model else (cfg.fit.name, None)
     inputs = []
-    root = run_dir / "models" / name
-    versions = sorted(root.glob("v*/model.json"))
-    if version is not None:
-        versions = [v for v in versions if v.parent.name == f"v{version:04d}"]
-    if versions:
-        inputs.append(file_record(versions[-1], run_dir))
+    found = model_json(run_dir / "models", name, version)
+    if found is not None:
+        inputs.append(file_record(found, run_dir))
     for f in (
         "03_segment/features.parquet",
         "03_segment/segments.parquet",
@@ -466,36 +490,8 @@ def reproduce(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        meta_v = {b"lfdpipe.schema_version": b"1"}
-        pq.write_table(
-            pa.Table.from_pandas(
-                pd.concat(rows, ignore_index=True), preserve_index=False
-            ).replace_schema_metadata(meta_v),
-            tmp / "rollouts.parquet",
-            compression="zstd",
-        )
-        ev = pd.DataFrame(
-            events,
-            columns=[
-                "scenario",
-                "mode",
-                "t_s",
-                "kind",
-                "subtask",
-                "obstacle",
-                "distance_m",
-                "mahalanobis",
-                "note",
-            ],
-        )
-        pq.write_table(
-            pa.Table.from_pandas(
-                ev.astype({"scenario": str, "mode": str, "kind": str}), preserve_index=False
-            ).replace_schema_metadata(meta_v),
-            tmp / "events.parquet",
-            compression="zstd",
-        )
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        ev = pd.DataFrame(events, columns=EVENT_COLUMNS[:2] + EVENT_COLUMNS[3:])
+        write_tables(tmp, pd.concat(rows, ignore_index=True), ev, metrics)
         write_repro_mcap(tmp / "repro.mcap", pd.concat(rows, ignore_index=True), scenes, _EPOCH_NS)
         finish_stage(tmp, out, "reproduce", config, inputs, started, model=metrics["model"])
     finally:

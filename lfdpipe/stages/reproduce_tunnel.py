@@ -29,14 +29,13 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from lfdpipe.config import Config
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.stages._manifest import finish_stage, is_up_to_date
+from lfdpipe.stages.reproduce import EVENT_COLUMNS, write_tables
 
 __all__ = [
     "reproduce_tunnel",
@@ -44,15 +43,10 @@ __all__ = [
     "executed_actions",
     "path_distance",
     "centreline",
-    "EVENT_COLUMNS",
 ]
 
 STAGE_DIR = "05_reproduce"
 _EPOCH_NS = 1_767_225_600_000_000_000
-EVENT_COLUMNS = [
-    "scenario", "mode", "ablation", "t_s", "kind", "subtask", "obstacle", "distance_m",
-    "mahalanobis", "note",
-]  # fmt: skip
 
 
 def executed_actions(t_s: np.ndarray, lsp: np.ndarray, asp: np.ndarray, cfg: Config) -> list[str]:
@@ -322,22 +316,8 @@ def reproduce_tunnel(
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        meta_v = {b"lfdpipe.schema_version": b"1"}
         all_rows = pd.concat(rows, ignore_index=True)
-        pq.write_table(
-            pa.Table.from_pandas(all_rows, preserve_index=False).replace_schema_metadata(meta_v),
-            tmp / "rollouts.parquet",
-            compression="zstd",
-        )
-        ev = pd.DataFrame(events, columns=EVENT_COLUMNS)
-        pq.write_table(
-            pa.Table.from_pandas(
-                ev.astype({"scenario": str, "mode": str, "kind": str}), preserve_index=False
-            ).replace_schema_metadata(meta_v),
-            tmp / "events.parquet",
-            compression="zstd",
-        )
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        write_tables(tmp, all_rows, pd.DataFrame(events, columns=EVENT_COLUMNS), metrics)
         write_tunnel_mcap(tmp / "repro.mcap", all_rows, _EPOCH_NS)
         speed = wall["sim_s"] / wall["wall_s"] if wall["wall_s"] > 0 else math.nan
         finish_stage(

@@ -14,39 +14,21 @@ balls, and the balls' floating height.
 from __future__ import annotations
 
 import json
-import tempfile
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
+from _prepare import fitted  # the benchmarks run as scripts from their folder
 
-from lfdpipe.config import load_config
-from lfdpipe.io.artefacts import load_model
-from lfdpipe.schemas import read_table
 from lfdpipe.sim import skim as skim_mod
 from lfdpipe.sim.skim_exec import execute
-from lfdpipe.stages.extract import extract
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.reproduce import _scene_frames, _trajectory, disturbance
-from lfdpipe.stages.segment import segment
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def main() -> int:
-    cfg = load_config(ROOT / "configs" / "skim.toml")
+    cfg, arrays, meta, tables = fitted("skim")
     r = cfg.reproduce
-    with tempfile.TemporaryDirectory() as tmp:
-        run = Path(tmp)
-        ingest(cfg, run)
-        extract(cfg, run)
-        segment(cfg, run)
-        fit(cfg, run)
-        arrays, meta = load_model(run / "models", cfg.fit.name)
-        segs = read_table(run / "03_segment" / "segments.parquet").to_pandas()
-        frames = read_table(run / "02_extract" / "frames.parquet").to_pandas()
+    segs, frames = tables["segments"], tables["frames"]
     durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
     # ball displacement: positions after the dross settles vs at the end
     starts: dict[int, np.ndarray] = {}

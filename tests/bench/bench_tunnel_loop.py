@@ -12,34 +12,18 @@ from __future__ import annotations
 
 import json
 import math
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
+from _prepare import fitted  # the benchmarks run as scripts from their folder
 
-from lfdpipe.config import load_config
-from lfdpipe.io.artefacts import load_model
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
-from lfdpipe.stages.extract import extract
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.ingest import ingest
-from lfdpipe.stages.segment import segment
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def main() -> int:
-    cfg = load_config(ROOT / "configs" / "tunnel.toml")
-    with tempfile.TemporaryDirectory() as tmp:
-        run = Path(tmp)
-        ingest(cfg, run)
-        extract(cfg, run)
-        segment(cfg, run)
-        fit(cfg, run)
-        arrays, meta = load_model(run / "models", cfg.fit.name)
+    cfg, arrays, meta, _ = fitted("tunnel")
     policy = TunnelPolicy.from_model(arrays, meta)
     longest = 300.0
     rng = np.random.default_rng(1000)
