@@ -157,6 +157,7 @@ class DriveResult:
     duration_s: float = 0.0
     collided: bool = False
     takeover: tuple[float, float, float, float] | None = None  # (t, x, y, yaw)
+    disagreements: list[dict[str, Any]] = field(default_factory=list)
 
     def add(self, **row: Any) -> None:
         """Append one row of named values."""
@@ -181,8 +182,7 @@ def drive(
     wheel_slip: float = 0.0,
     gui: bool = False,
     supervisor: Any = None,
-    watch_step: int | None = None,
-    takeover_after_s: float = 0.3,
+    takeover_at: float | None = None,
     correction_s: float = 40.0,
     log: Any = None,
 ) -> DriveResult:
@@ -213,9 +213,10 @@ def drive(
         Pace the run in real time (for a person watching the PyBullet window).
     supervisor : Supervisor, optional
         A simulated supervisor shadowing the run (``lfd improve``): it follows the route
-        in its head from the true pose; once the robot's action differs from its own for
-        ``takeover_after_s`` - at route step ``watch_step`` or later, when given - it
-        takes over (an ``intervention`` event) and drives for ``correction_s``.
+        in its head from the true pose, and every stretch in which the robot's action
+        differs from its own is recorded in ``disagreements``. At ``takeover_at`` (s) it
+        takes over (an ``intervention`` event) and drives for ``correction_s``, up to
+        its next action change.
     log : TunnelLog, optional
         Write the run as a raw ROSARIA log (sonar, odometry, commands, /tf and an
         annotation saying who drives).
@@ -255,6 +256,7 @@ def drive(
     i_last = policy.actions.index(last_action)
     next_check = 0
     in_control = False  # the supervisor drives
+    phase_at_limit = -1
     t_takeover = 0.0
     differ_since: float | None = None
     cmd_every = scan_every  # commands and annotations at the sonar rate (10 Hz)
@@ -292,16 +294,26 @@ def drive(
             mine = policy.actions[action] if action >= 0 else ""
             if in_control:
                 cmd = np.asarray(s_cmd, dtype=np.float64)
-                if t - t_takeover >= correction_s or supervisor.done:
+                # the stretch ends at the first action change after correction_s, so the
+                # log holds whole actions
+                if t - t_takeover >= correction_s and phase_at_limit < 0:
+                    phase_at_limit = supervisor.phase
+                if supervisor.done or 0 <= phase_at_limit != supervisor.phase:
                     out.ended = "corrected"
                     break
-            elif (
-                mine
-                and mine != supervisor.action_name
-                and (watch_step is None or supervisor.phase >= watch_step)
-            ):
-                differ_since = t if differ_since is None else differ_since
-                if t - differ_since >= takeover_after_s - 1e-9:
+            else:
+                # shadowing: where the robot does something else than the supervisor would
+                differs = bool(mine) and mine != supervisor.action_name
+                if differs and differ_since is None:
+                    differ_since = t
+                    out.disagreements.append(
+                        {"start_s": round(t, 3), "end_s": None, "step": supervisor.phase,
+                         "robot": mine, "supervisor": supervisor.action_name}
+                    )  # fmt: skip
+                elif not differs and differ_since is not None:
+                    out.disagreements[-1]["end_s"] = round(t, 3)
+                    differ_since = None
+                if takeover_at is not None and t >= takeover_at - 1e-9:
                     in_control, t_takeover = True, t
                     cmd = np.asarray(s_cmd, dtype=np.float64)
                     turn_left_rad = 0.0
@@ -313,12 +325,11 @@ def drive(
                             "subtask": mine,
                             "obstacle": "",
                             "distance_m": math.nan,
-                            "note": f"supervisor took over: robot {mine}, supervisor "
-                            f"{supervisor.action_name} (route step {supervisor.phase + 1})",
+                            "note": f"supervisor took over: robot {mine or 'waiting'}, "
+                            f"supervisor {supervisor.action_name} "
+                            f"(route step {supervisor.phase + 1})",
                         }
                     )
-            else:
-                differ_since = None
         tick = step % decide_every == decide_every - 1
         if not in_control and ie.ready and (tick or (just_done and t >= hold_until)):
             # the features and the flag advance every decision tick, committed or not; the

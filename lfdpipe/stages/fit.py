@@ -110,7 +110,11 @@ def _fit_gmm_gmr(
 
 
 def _fit_classifier(
-    cfg: Config, X: np.ndarray, labels: np.ndarray, actions: list[str]
+    cfg: Config,
+    X: np.ndarray,
+    labels: np.ndarray,
+    actions: list[str],
+    warm: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Fit the action classifier: one GMM per action over the state, weighted by its share.
 
@@ -120,14 +124,25 @@ def _fit_classifier(
     several actions wherever their states overlap (the end of a turn, the approach to a
     stop) and the majority action swallows the rest (measured: 0.86-0.96 training
     accuracy, and a closed loop that turned at the muck pile).
+
+    With ``warm`` (the parent's classifier arrays, ``fit --update``) each action's GMM
+    is warm-started from the parent's components of that action, keeping their number:
+    an update refines the classifier where the new samples are instead of refitting it
+    everywhere.
     """
     f = cfg.fit
     w, m, c, comp = [], [], [], []
     ks = {}
     for i, a in enumerate(actions):
         Xa = X[labels == a]
-        hi = max(1, min(f.classifier_k_max, len(Xa) // (4 * X.shape[1])))
-        gm = fit_gmm(Xa, (1, hi), f.seed, f.reg_covar, f.max_iter, f.tol)
+        if warm is not None and (warm["component_action"] == i).any():
+            own = warm["component_action"] == i
+            w0 = warm["weights"][own] / warm["weights"][own].sum()
+            prev = GMMFit(w0, warm["means"][own], warm["covariances"][own], 0.0, 0.0, 0, True)
+            gm = update_gmm(prev, Xa, f.seed, f.reg_covar, f.max_iter, f.tol)
+        else:
+            hi = max(1, min(f.classifier_k_max, len(Xa) // (4 * X.shape[1])))
+            gm = fit_gmm(Xa, (1, hi), f.seed, f.reg_covar, f.max_iter, f.tol)
         w.append(gm.weights * (len(Xa) / len(X)))
         m.append(gm.means)
         c.append(gm.covariances)
@@ -164,6 +179,7 @@ def _fit_tunnel(
     labels = feats["segment"].to_numpy(dtype=object)
     actions = sorted(set(labels))
     prev = parent["arrays"] if parent is not None else None
+    parent_actions = parent["meta"].get("actions", []) if parent is not None else []
     arrays, metrics = _fit_gmm_gmr(cfg, X, labels, actions, 4, prev)
     # the paper's ablation: the same data without the flag ([fd, ld, rd] -> [lsp, asp])
     prev_nf = None
@@ -176,11 +192,22 @@ def _fit_tunnel(
     nominal = np.array([[float(np.median(X[labels == a, c])) for c in (4, 5)] for a in actions])
     arrays["action_command"] = nominal
     for pre, Xin in (("classifier.", X[:, :4]), ("no_flag.classifier.", X[:, 1:4])):
-        arr_c, met_c = _fit_classifier(cfg, Xin, labels, actions)
+        warm = None
+        if prev is not None and f"{pre}weights" in prev and list(parent_actions) == actions:
+            warm = {k[len(pre) :]: v for k, v in prev.items() if k.startswith(pre)}
+        arr_c, met_c = _fit_classifier(cfg, Xin, labels, actions, warm)
         arrays |= {f"{pre}{k}": v for k, v in arr_c.items()}
         (metrics if pre == "classifier." else metrics["no_flag"])["classifier"] = met_c
-    arrays["action_angle"] = _turn_angles(feats, actions, nominal)
-    arrays["action_min_s"] = _shortest(feats, actions)
+    # the route and its timing from the episodes that run the whole route (a correction
+    # of lfd improve covers a stretch of it); the transitions from every episode
+    route, complete = _route(feats)
+    whole = feats[feats["episode_index"].isin(complete)]
+    whole.attrs = dict(feats.attrs)
+    segs = feats.attrs.get("segments")
+    if segs is not None:
+        whole.attrs["segments"] = segs[segs["episode_index"].isin(complete)]
+    arrays["action_angle"] = _turn_angles(whole, actions, nominal)
+    arrays["action_min_s"] = _shortest(whole, actions)
     arrays["action_next"], arrays["action_first"] = _transitions(feats, actions)
     meta = {
         "kind": "gmm-gmr",
@@ -191,10 +218,11 @@ def _fit_tunnel(
         "i_in": [0, 1, 2, 3],
         "i_out": [4, 5],
         "actions": actions,
-        "route": _route(feats),
+        "route": route,
         "route_end_flag": int(
-            feats.groupby("episode_index", sort=True)["flag"].last().mode().iloc[0]
+            whole.groupby("episode_index", sort=True)["flag"].last().mode().iloc[0]
         ),
+        "route_episodes": len(complete),
         "ablation": {"no_flag": {"inputs": TUNNEL_FEATURES[1:4], "arrays": "no_flag.*"}},
         "metrics": metrics,
     }
@@ -246,16 +274,24 @@ def _transitions(feats: pd.DataFrame, actions: list[str]) -> tuple[np.ndarray, n
     return nxt, first
 
 
-def _route(feats: pd.DataFrame) -> list[str]:
-    """Return the demonstrated action sequence (the most common across the episodes)."""
-    seqs: dict[tuple[str, ...], int] = {}
-    for _, g in feats.groupby("episode_index", sort=True):
+def _route(feats: pd.DataFrame) -> tuple[list[str], list[int]]:
+    """Return the demonstrated action sequence and the episodes that run all of it.
+
+    An episode runs the whole route when its flag ends in the last state any episode
+    reaches (the flag counts the route's events); a correction of ``lfd improve`` covers
+    a stretch of it. The sequence is the most common one among those.
+    """
+    last = feats.groupby("episode_index", sort=True)["flag"].last()
+    whole = set(last.index[last == last.max()].tolist())
+    seqs: dict[tuple[str, ...], list[int]] = {}
+    for e, g in feats.groupby("episode_index", sort=True):
+        if e not in whole:
+            continue
         lab = g["segment"].to_numpy(dtype=object)
         keep = np.r_[True, lab[1:] != lab[:-1]]
-        seq = tuple(str(x) for x in lab[keep])
-        seqs[seq] = seqs.get(seq, 0) + 1
-    best = max(seqs.items(), key=lambda kv: (kv[1], kv[0]))
-    return list(best[0])
+        seqs.setdefault(tuple(str(x) for x in lab[keep]), []).append(int(str(e)))
+    best = max(seqs.items(), key=lambda kv: (len(kv[1]), kv[0]))
+    return list(best[0]), best[1]
 
 
 def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:

@@ -9,12 +9,14 @@ training data was added to the previous training data" (paper §III). Each round
 2. all succeed: done. Otherwise, for up to ``corrections_per_round`` failed scenes, the
    run is repeated - identically, same seed - with the simulated supervisor of
    ``lfd synth`` watching (:class:`~lfdpipe.sim.teleop_tunnel.Supervisor`). It follows
-   the route in its head from the true pose; at the route step the robot got wrong (or
-   later) it takes over as soon as the robot's action differs from its own for
-   ``takeover_after_s``, and drives on for ``correction_s``. The whole run is written as
-   a raw ROSARIA MCAP log - the robot's part (each of its actions the supervisor
-   agreed with) and the supervisor's, marked in ``/teleop/annotation`` (``mode``,
-   ``takeover``) - so the flag is computed from the start of the route as always;
+   the route in its head from the true pose and notes where the robot's action differs
+   from its own (:func:`takeover_time`: at the route step the robot got wrong, or
+   later, once it lasts ``takeover_after_s``; before it, ``takeover_late_s``). The run
+   is repeated once more, identically, and the supervisor takes over where that
+   disagreement began and drives for ``correction_s`` (to its next action change). The
+   whole run is written as a raw ROSARIA MCAP log - the robot's part (only actions the
+   supervisor agreed with) and the supervisor's, marked in ``/teleop/annotation``
+   (``mode``, ``takeover``) - so the flag is computed from the start of the route;
 3. the demonstrations and every correction so far are ingested, extracted and segmented
    into ``rounds/round_NN/`` and the model is updated (``fit --update``, warm start) to
    a new version whose ``parent`` is the previous one.
@@ -50,7 +52,7 @@ from lfdpipe.io.artefacts import load_model, model_json, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import file_record, finish_stage, is_up_to_date
 
-__all__ = ["improve", "STAGE_DIR", "mean_log_likelihood"]
+__all__ = ["improve", "plan", "takeover_time", "STAGE_DIR", "mean_log_likelihood"]
 
 STAGE_DIR = "07_improve"
 _EPOCH_NS = 1_767_225_600_000_000_000
@@ -188,7 +190,11 @@ def _loop(
     rounds: list[dict[str, Any]] = []
     n_scenes = imp.scenes or len(initial)
     scenes = _scenes(
-        replace(cfg, reproduce=replace(cfg.reproduce, generalisation_scenes=0)), n_scenes
+        replace(
+            cfg,
+            reproduce=replace(cfg.reproduce, generalisation_scenes=imp.generalisation_scenes),
+        ),
+        n_scenes,
     )
     longest = float(
         read_table(feats0).to_pandas().groupby("episode_index")["timestamp"].max().max()
@@ -248,16 +254,28 @@ def _loop(
         for k, o in enumerate(failed):
             scene = next(s for n_, _k, s, _seed in scenes if n_ == o["scene"])
             path = root / "corrections" / f"round_{r:02d}_{o['scene']}.mcap"
-            sup_rng = np.random.default_rng(imp.seed * 1000 + r * 10 + k)
+            sup_seed = imp.seed * 1000 + r * 10 + k
             t0_ns = EPOCH_NS + (imp.seed * 100 + r * 10 + k) * 3_600_000_000_000
-            res = _drive_scene(
+            # 1. the same run, the supervisor watching: where does the robot go wrong?
+            shadow = _drive_scene(
                 cfg, scene, o["seed"], policy, meta, longest, drive, TunnelWorld, bullet_client,
-                supervisor=Supervisor(scene, cfg.operator, sup_rng),
-                watch_step=o["wrong_step"],
-                log_path=path, log_rng=np.random.default_rng(sup_rng.integers(2**31)), t0_ns=t0_ns,
-                TunnelLog=TunnelLog,
+                supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
             )  # fmt: skip
-            if res.takeover is None:
+            t_d = takeover_time(
+                shadow.disagreements, shadow.duration_s, o["wrong_step"], imp.takeover_after_s,
+                imp.takeover_late_s,
+            )  # fmt: skip
+            res = None
+            if t_d is not None:
+                # 2. again, identically, and the supervisor takes over where it began
+                res = _drive_scene(
+                    cfg, scene, o["seed"], policy, meta, longest, drive, TunnelWorld,
+                    bullet_client,
+                    supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
+                    takeover_at=t_d, log_path=path,
+                    log_rng=np.random.default_rng(sup_seed + 1), t0_ns=t0_ns, TunnelLog=TunnelLog,
+                )  # fmt: skip
+            if res is None or res.takeover is None:
                 path.unlink(missing_ok=True)
                 entry["corrections"].append(
                     {"scene": o["scene"], "episode": None, "note": "no takeover"}
@@ -273,7 +291,7 @@ def _loop(
                     "supervised_s": round(res.duration_s - t_to, 2),
                 }
             )
-        if not corrections:
+        if not any(c.get("episode") for c in entry["corrections"]):
             rounds.append(entry | {"note": "no correction could be recorded"})
             break
         # the update: the demonstrations and every correction so far
@@ -326,6 +344,28 @@ def _doc(
     }
 
 
+def takeover_time(
+    disagreements: list[dict[str, Any]],
+    end_s: float,
+    wrong_step: int | None,
+    after_s: float,
+    late_s: float,
+) -> float | None:
+    """When the supervisor takes over: the start of the first disagreement that matters.
+
+    A disagreement at the route step the robot got wrong (or later) matters once it
+    lasts ``after_s``; one before it only once it lasts ``late_s`` (the robot's timing
+    differs from the supervisor's by up to a decision or two without harm). Taking over
+    at its start keeps every robot action in the log one the supervisor agreed with.
+    """
+    for d in disagreements:
+        dur = (d["end_s"] if d["end_s"] is not None else end_s) - d["start_s"]
+        at_fault = wrong_step is None or d["step"] >= wrong_step
+        if dur >= (after_s if at_fault else late_s) - 1e-9:
+            return float(d["start_s"])
+    return None
+
+
 def _first_wrong(acts: list[str], route: list[str]) -> int:
     for i, (a, b) in enumerate(zip(acts, route, strict=False)):
         if a != b:
@@ -362,7 +402,7 @@ def _drive_scene(
     TunnelWorld: Any,
     bullet_client: Any,
     supervisor: Any = None,
-    watch_step: int | None = None,
+    takeover_at: float | None = None,
     log_path: Path | None = None,
     log_rng: np.random.Generator | None = None,
     t0_ns: int = _EPOCH_NS,
@@ -380,15 +420,15 @@ def _drive_scene(
     with bullet_client() as cid:
         world = TunnelWorld(cid, scene)
         if log_path is None:
-            return drive(world, *args)
+            return drive(world, *args, supervisor=supervisor)
         from lfdpipe.io.ros2write import Ros2McapWriter
 
         tmp = log_path.with_name(f".{log_path.name}.tmp")
         with Ros2McapWriter(tmp) as out:
             log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
             res = drive(
-                world, *args, supervisor=supervisor, watch_step=watch_step,
-                takeover_after_s=imp.takeover_after_s, correction_s=imp.correction_s, log=log,
+                world, *args, supervisor=supervisor, takeover_at=takeover_at,
+                correction_s=imp.correction_s, log=log,
             )  # fmt: skip
         tmp.replace(log_path)
         return res

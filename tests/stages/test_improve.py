@@ -22,6 +22,7 @@ from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
+from lfdpipe.stages.improve import takeover_time
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from tests.conftest import CONFIGS, DATASETS
@@ -50,17 +51,35 @@ def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) ->
     policy = replace(learned, allowed_first=fwd, allowed_next=np.tile(fwd, (len(fwd), 1)))
     log_path = tmp_path / "correction.mcap"
     _, meta = load_model(run / "models", "tunnel-gmm")
+    args = (
+        policy, cfg.extract, cfg.reproduce, "u_turn", 4, 200.0,
+    )  # fmt: skip
+    # 1. the supervisor watches: the robot drives on where the route turns left
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, cfg.scene)
+        shadow = drive(
+            world, *args, np.random.default_rng(3), world.start_pose, 0.0,
+            supervisor=Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)),
+        )  # fmt: skip
+    first = shadow.disagreements[0]
+    assert (first["robot"], first["supervisor"], first["step"]) == ("forward", "turn_left", 1)
+    t_d = takeover_time(shadow.disagreements, shadow.duration_s, 1, 0.3, 2.0)
+    assert t_d == first["start_s"]
+    # 2. the same run again: the supervisor takes over where the disagreement began
     with bullet_client() as cid, Ros2McapWriter(log_path) as out:
         world = TunnelWorld(cid, cfg.scene)
         res = drive(
-            world, policy, cfg.extract, cfg.reproduce, "u_turn", 4, 200.0,
-            np.random.default_rng(3), world.start_pose, 0.0,
+            world, *args, np.random.default_rng(3), world.start_pose, 0.0,
             supervisor=Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)),
-            watch_step=1, takeover_after_s=0.3, correction_s=20.0,
+            takeover_at=t_d, correction_s=20.0,
             log=TunnelLog(out, np.random.default_rng(5), EPOCH_NS, 0.002),
         )  # fmt: skip
     assert res.ended == "corrected" and res.takeover is not None
     t_to, x_to, y_to, _ = res.takeover
+    assert t_to == pytest.approx(t_d, abs=0.11)
+    # the identical run up to the takeover: the same path as the watched one
+    k = int(np.searchsorted(shadow.rows["t_s"], t_to))
+    assert np.allclose(res.rows["x"][:k], shadow.rows["x"][:k])
     # the supervisor turns at the junction centre (x = 20): it took over right there
     assert abs(x_to - cfg.scene.main_length_m) < 1.0 and abs(y_to) < 0.5
     events = [e for e in res.events if e["kind"] == "intervention"]
@@ -122,3 +141,14 @@ def test_rounds_are_deterministic_and_skipped_when_up_to_date(loop: Path, tmp_pa
     assert logs and logs == sorted(p.name for p in (b / "corrections").glob("*.mcap"))
     for name in logs:
         assert (a / "corrections" / name).read_bytes() == (b / "corrections" / name).read_bytes()
+
+
+def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> None:
+    def d(start: float, end: float | None, step: int) -> dict[str, object]:
+        return {"start_s": start, "end_s": end, "step": step, "robot": "a", "supervisor": "b"}
+
+    timing = [d(10.0, 11.0, 1), d(30.0, 30.2, 4)]  # 1 s early, then 0.2 s at the failed step
+    assert takeover_time(timing, 100.0, 4, 0.3, 2.0) is None
+    assert takeover_time([*timing, d(50.0, None, 4)], 100.0, 4, 0.3, 2.0) == 50.0  # to the end
+    assert takeover_time([d(10.0, 13.0, 1), d(50.0, 51.0, 4)], 100.0, 4, 0.3, 2.0) == 10.0
+    assert takeover_time([d(10.0, 10.5, 1)], 100.0, None, 0.3, 2.0) == 10.0  # any step
