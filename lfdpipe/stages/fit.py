@@ -1,10 +1,15 @@
 """``lfd fit``: GMM/GMR (tunnel) and TP-GMM per sub-task (skim) into versioned artefacts.
 
 Tunnel (paper §II.C): a GMM over [flag, fd, ld, rd, lsp, asp] (K by BIC unless given),
-GMR from [flag, fd, ld, rd] to [lsp, asp], and the paper's classifier step: every
-component carries the action its samples were segmented as (``lfd segment``, from the
-commands - not the annotation), and P(action | state) = sum of the responsibilities of
-that action's components; the most probable action is the decision.
+GMR from [flag, fd, ld, rd] to [lsp, asp], and the paper's classifier step: one GMM per
+action over the state (the actions as ``lfd segment`` cut them from the commands - not
+the annotation), weighted by the action's share, so P(action | state) is the summed
+responsibility of that action's components; the most probable action is the decision.
+The same is fitted without the flag (arrays ``no_flag.*``: the paper's ablation). For
+the closed loop the model also stores what the demonstrations show about the actions:
+the median command of each, the angle each turn sweeps, the shortest segment of each,
+which action follows which, the route and the flag it ends in - from the episodes that
+run the whole route (a correction of ``lfd improve`` covers a stretch of it).
 
 Skim (thesis §4.2, Table 4.2): one TP-GMM per sub-task over [input, x, y, z] seen from
 the sub-task's relevant frames (T1: TP1; T2: TP1, TP2; T3: TP2, TP3), input the DTW
@@ -13,7 +18,8 @@ compared with the demonstration (mean distance, metres); frame relevance over th
 is stored with the model.
 
 ``update`` warm-starts EM from a stored model with the current training data (old and
-new episodes) and records the parent version.
+new episodes) - the joint GMM, each action's classifier GMM, each sub-task's TP-GMM -
+and records the parent version.
 """
 
 from __future__ import annotations
