@@ -111,19 +111,25 @@ def main() -> int:
         t = time.perf_counter()
         assert floor(log) == n
         t_floor = time.perf_counter() - t
-        cfg = Path(d) / "bench.toml"
-        cfg.write_text(
-            (ROOT / "configs" / "tunnel.toml")
-            .read_text()
-            .replace('input = "../datasets/tunnel/initial"', f'input = "{log.parent}"')
-            .replace("workers = 2 ", "workers = 1 ")
-            .replace('run_dir = "../runs/tunnel"', f'run_dir = "{d}/run"')
-        )
         t = time.perf_counter()
         # the child reports its own peak RSS (RUSAGE_CHILDREN would include this large
         # parent's pages at fork time)
         proc = subprocess.run(
-            [sys.executable, "-c", CHILD, "ingest", str(cfg), "--json", "--force"],
+            [
+                sys.executable,
+                "-c",
+                CHILD,
+                "ingest",
+                str(ROOT / "configs" / "tunnel.toml"),
+                "--input",
+                str(log.parent),
+                "--run-dir",
+                f"{d}/run",
+                "--set",
+                "ingest.workers=1",
+                "--json",
+                "--force",
+            ],  # fmt: skip
             capture_output=True,
             text=True,
         )
