@@ -156,7 +156,7 @@ def _loop(
     from lfdpipe.sim.tunnel import TunnelWorld
     from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
     from lfdpipe.stages.fit import TUNNEL_FEATURES, fit
-    from lfdpipe.stages.reproduce_tunnel import _scenes, executed_actions, judge_route
+    from lfdpipe.stages.reproduce_tunnel import executed_actions, judge_route, tunnel_scenes
 
     imp = cfg.improve
     name = f"{cfg.fit.name}-improve"
@@ -189,7 +189,7 @@ def _loop(
     corrections: list[Path] = []
     rounds: list[dict[str, Any]] = []
     n_scenes = imp.scenes or len(initial)
-    scenes = _scenes(
+    scenes = tunnel_scenes(
         replace(
             cfg,
             reproduce=replace(cfg.reproduce, generalisation_scenes=imp.generalisation_scenes),
@@ -383,9 +383,9 @@ def _acts(res: Any, cfg: Config, executed_actions: Any) -> list[str]:
 
 
 def _gap(res: Any, scene: Any, half_len: float) -> float | None:
-    from lfdpipe.stages.reproduce_tunnel import _stop_gap
+    from lfdpipe.stages.reproduce_tunnel import stop_gap
 
-    return _stop_gap(
+    return stop_gap(
         np.asarray(res.rows["x"]), np.asarray(res.rows["y"]), np.asarray(res.rows["lsp_cmd"]),
         scene, half_len,
     )  # fmt: skip

@@ -43,6 +43,8 @@ __all__ = [
     "executed_actions",
     "path_distance",
     "centreline",
+    "stop_gap",
+    "tunnel_scenes",
 ]
 
 STAGE_DIR = "05_reproduce"
@@ -114,7 +116,7 @@ def centreline(scene: Any) -> np.ndarray:
     )
 
 
-def _stop_gap(
+def stop_gap(
     x: np.ndarray, y: np.ndarray, lsp: np.ndarray, scene: Any, half_len: float
 ) -> float | None:
     """Distance from the robot's front to the muck-pile face where it stood still in the branch."""
@@ -124,7 +126,8 @@ def _stop_gap(
     return round(float(scene.branch_length_m - (y[still].max() + half_len)), 4)
 
 
-def _scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
+def tunnel_scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
+    """(name, kind, scene, seed) of the training scenes and the unseen tunnels."""
     rep = cfg.reproduce
     out = [(f"training_{i:02d}", "training", cfg.scene, 1000 + i) for i in range(n_train)]
     for k in range(rep.generalisation_scenes):
@@ -179,7 +182,7 @@ def reproduce_tunnel(
     rows: list[pd.DataFrame] = []
     events: list[dict[str, Any]] = []
     wall = {"sim_s": 0.0, "wall_s": 0.0}
-    for sname, kind, scene, seed in _scenes(cfg, n_train):
+    for sname, kind, scene, seed in tunnel_scenes(cfg, n_train):
         for abl, policy in policies:
             rng = np.random.default_rng(seed)
             x0, y0, yaw0 = scene.start_offset_m, 0.0, 0.0
@@ -202,7 +205,7 @@ def reproduce_tunnel(
                 df["t_s"].to_numpy()[go], df["lsp_cmd"].to_numpy()[go],
                 df["asp_cmd"].to_numpy()[go], cfg,
             )  # fmt: skip
-            gap = _stop_gap(
+            gap = stop_gap(
                 df["x"].to_numpy(), df["y"].to_numpy(), df["lsp_cmd"].to_numpy(), scene, half_len
             )
             home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1] - y0))
@@ -258,7 +261,7 @@ def reproduce_tunnel(
                 world.in_collision(float(a), float(b), float(c))
                 for (a, b), c in zip(xy, yaw, strict=True)
             )
-            gap = _stop_gap(xy[:, 0], xy[:, 1], g["lsp"].to_numpy(), cfg.scene, half_len)
+            gap = stop_gap(xy[:, 0], xy[:, 1], g["lsp"].to_numpy(), cfg.scene, half_len)
             x0 = cfg.scene.start_offset_m
             home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1]))
             dur = float(g["timestamp"].max() - g["timestamp"].min())
