@@ -374,19 +374,19 @@ def reproduce(
     final, inputs, config = plan(cfg, run_dir, model)
     if not (run_dir / "03_segment" / "features.parquet").exists():
         raise InputError(f"{run_dir / '03_segment'}: no segmented features (run lfd segment first)")
-    if cfg.task == "tunnel":
-        from lfdpipe.stages.reproduce_tunnel import reproduce_tunnel
-
-        return reproduce_tunnel(cfg, run_dir, final, inputs, config, model, force, gui)
-    from lfdpipe.sim.skim import sample_frames
-    from lfdpipe.sim.skim_exec import execute
-
     if not force and is_up_to_date(final, inputs, config):
         done: dict[str, Any] = json.loads((final / "metrics.json").read_text())
         return done | {"up_to_date": True}
     name, version = parse_ref(model) if model else (cfg.fit.name, None)
     arrays, meta = load_model(run_dir / "models", name, version)
     feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
+    if cfg.task == "tunnel":
+        from lfdpipe.stages.reproduce_tunnel import reproduce_tunnel
+
+        return reproduce_tunnel(cfg, run_dir, final, inputs, config, name, arrays, meta, feats, gui)
+    from lfdpipe.sim.skim import sample_frames
+    from lfdpipe.sim.skim_exec import execute
+
     segs = read_table(run_dir / "03_segment" / "segments.parquet").to_pandas()
     frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
     durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()

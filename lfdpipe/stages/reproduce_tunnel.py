@@ -19,7 +19,6 @@ paths, and the stop gap.
 
 from __future__ import annotations
 
-import json
 import math
 import shutil
 import time
@@ -31,10 +30,8 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.config import Config
-from lfdpipe.io.artefacts import load_model, parse_ref
-from lfdpipe.schemas import read_table
 from lfdpipe.segment.rules import segment_commands
-from lfdpipe.stages._manifest import finish_stage, is_up_to_date
+from lfdpipe.stages._manifest import finish_stage
 from lfdpipe.stages.reproduce import EVENT_COLUMNS, write_tables
 
 __all__ = [
@@ -148,22 +145,22 @@ def reproduce_tunnel(
     final: Path,
     inputs: list[dict[str, Any]],
     config: dict[str, Any],
-    model: str | None = None,
-    force: bool = False,
+    name: str,
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, Any],
+    feats: pd.DataFrame,
     gui: bool = False,
     progress: Any = None,
 ) -> dict[str, Any]:
-    """Drive and score every scene; write ``05_reproduce/``; return ``metrics.json``."""
+    """Drive and score every scene; write ``05_reproduce/``; return ``metrics.json``.
+
+    Called by :func:`lfdpipe.stages.reproduce.reproduce` with the loaded model and the
+    segmented features once it has found the stage stale.
+    """
     from lfdpipe.sim._bullet import bullet_client
     from lfdpipe.sim.tunnel import TunnelWorld
     from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
 
-    if not force and is_up_to_date(final, inputs, config):
-        done: dict[str, Any] = json.loads((final / "metrics.json").read_text())
-        return done | {"up_to_date": True}
-    name, version = parse_ref(model) if model else (cfg.fit.name, None)
-    arrays, meta = load_model(run_dir / "models", name, version)
-    feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
     rep = cfg.reproduce
     started = time.perf_counter()
     route = list(meta["route"])
@@ -251,7 +248,7 @@ def reproduce_tunnel(
     # the manual baseline: the demonstrations, scored by the same code
     with bullet_client() as cid:
         world = TunnelWorld(cid, cfg.scene)
-        for i, (e, g) in enumerate(feats.groupby("episode_index", sort=True)):
+        for i, (_, g) in enumerate(feats.groupby("episode_index", sort=True)):
             xy = g[["odom_x", "odom_y"]].to_numpy(dtype=np.float64)
             yaw = g["odom_yaw"].to_numpy(dtype=np.float64)
             lab = g["segment"].to_numpy(dtype=object)
@@ -273,7 +270,7 @@ def reproduce_tunnel(
                     "name": f"training_{i:02d}",
                     "kind": "training",
                     "mode": "manual",
-                    "episode_index": int(e),
+                    "episode_index": int(g["episode_index"].iloc[0]),
                     "success": ok and hits == 0,
                     "failure": why if hits == 0 else "collision",
                     "ended": "done",
