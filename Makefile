@@ -41,6 +41,7 @@ lint: $(STAMP)
 datasets: $(STAMP)
 	$(BIN)/lfd synth configs/tunnel.toml
 	$(BIN)/lfd synth configs/skim.toml
+	$(BIN)/lfd synth configs/skim.toml --demos 5 --update-demos 0 --out datasets/skim/fixed_bucket --set "scene.bucket_jitter_m=[0.0,0.0,0.0]"
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

@@ -463,7 +463,7 @@ def improve(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Tunnel: the supervisor loop - drive, correct where it fails, update, repeat."""
+    """Run the supervisor loop: drive, correct where it fails, update, repeat."""
     from lfdpipe.config import load_config
     from lfdpipe.stages.improve import improve as run_improve
 

@@ -350,6 +350,11 @@ class ImproveConfig:
     takeover_distance_m: float = field(default=0.5, metadata=POS)
     ll_drop_max: float = field(default=0.5, metadata=NONNEG)
     seed: int = field(default=7, metadata=NONNEG)
+    # skim: the bucket moves of the scenes, and how close T3 must end to the dump point
+    bucket_moves_m: tuple[tuple[float, float, float], ...] = (
+        (-0.15, 0.0, 0.0), (0.1, -0.1, 0.0), (0.0, -0.1, 0.0), (-0.12, -0.06, 0.0),
+    )  # fmt: skip
+    reach_margin_m: float = field(default=0.02, metadata=NONNEG)
 
 
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}

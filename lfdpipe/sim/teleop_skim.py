@@ -159,6 +159,7 @@ def record_skim_demo(
     path: Path,
     frames: TaskFrames | None = None,
     balls: bool = True,
+    prefix: Any = None,
 ) -> SkimDemoStats:
     """Perform one skimming cycle and write it to ``path`` as a ROS 2 MCAP log.
 
@@ -174,6 +175,11 @@ def record_skim_demo(
         Task frames to use instead of sampling them.
     balls : bool
         Simulate the 30 dross balls (slower, realistic contacts).
+    prefix : Trajectory, optional
+        A correction of ``lfd improve``: the robot first follows these tool poses (one
+        per 10 ms, annotated ``"mode": "robot"``); the operator - the supervisor - then
+        takes over with the rest of the cycle from the start of raking (the pause at
+        TP1, T2, T3), annotated ``"mode": "supervisor"``.
 
     Returns
     -------
@@ -183,6 +189,10 @@ def record_skim_demo(
     frames = frames or sample_frames(scene, rng)
     strokes = plan_strokes(scene, op, frames, rng)
     hand = _Hand(op, rng)
+    if prefix is not None:
+        # the supervisor's part: from the pause at TP1 that starts raking on
+        first_t2 = min(i for i, s in enumerate(strokes) if s.label == "T2")
+        strokes = strokes[first_t2:]
     stats = SkimDemoStats(frames=frames)
     t0_ns = EPOCH_NS + seed * 3_600_000_000_000
     dt = scene.time_step_s
@@ -215,6 +225,8 @@ def record_skim_demo(
         ]
         emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
         first = strokes[0].start
+        if prefix is not None:
+            first = (*prefix.pos[0], prefix.yaw[0], prefix.tilt[0])
         world.reset_joints(world.joint_targets(first[:3], first[3], first[4]))
         # let the balls settle on the zinc before the operator starts
         for _ in range(round(0.5 / dt)):
@@ -223,6 +235,49 @@ def record_skim_demo(
         label = ""
         subtask_start = 0.0
         ik_every = max(1, round(0.01 / dt))
+        mode = {} if prefix is None else {"mode": "supervisor"}
+        if prefix is not None:
+            for k in range(len(prefix.pos)):
+                world.command_joints(
+                    world.joint_targets(prefix.pos[k], prefix.yaw[k], prefix.tilt[k])
+                )
+                for _ in range(ik_every):
+                    t = step * dt
+                    lab = prefix.label[k]
+                    if lab != label or step % round(1.0 / dt) == 0:
+                        note = json.dumps({"subtask": lab, "demo": seed, "mode": "robot"})
+                        emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
+                        label = lab
+                    world.step()
+                    if step % pose_every == 0:
+                        tcp, tq = world.tcp_pose()
+                        emit(
+                            "/ee_pose",
+                            "geometry_msgs/msg/PoseStamped",
+                            {
+                                "header": {"frame_id": "world"},
+                                "pose": {
+                                    "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
+                                    "orientation": _quat_msg(tq),
+                                },
+                            },
+                            t,
+                        )
+                    if step % joint_every == 0:
+                        qpos, qvel = world.joint_state()
+                        emit(
+                            "/joint_states",
+                            "sensor_msgs/msg/JointState",
+                            {
+                                "header": {"frame_id": ""},
+                                "name": world.joint_names,
+                                "position": qpos,
+                                "velocity": qvel,
+                            },
+                            t,
+                        )
+                    step += 1
+            label = ""  # the supervisor's first note says it took over
         for stroke in strokes:
             n = max(1, round(stroke.duration_s / dt))
             a, b = np.asarray(stroke.start), np.asarray(stroke.end)
@@ -230,13 +285,15 @@ def record_skim_demo(
             for i in range(n):
                 t = step * dt
                 if stroke.label != label:
+                    took_over = prefix is not None and not label
                     if label:
                         stats.subtask_s[label] = t - subtask_start
                     label, subtask_start = stroke.label, t
-                    note = json.dumps({"subtask": label, "demo": seed})
+                    extra = mode | ({"takeover": True} if took_over else {})
+                    note = json.dumps({"subtask": label, "demo": seed} | extra)
                     emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
                 elif step % round(1.0 / dt) == 0:
-                    note = json.dumps({"subtask": label, "demo": seed})
+                    note = json.dumps({"subtask": label, "demo": seed} | mode)
                     emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
                 if step % ik_every == 0:
                     pose = a + (b - a) * _min_jerk((i + 1) / n)

@@ -124,8 +124,6 @@ def improve(
     progress: Any = None,
 ) -> dict[str, Any]:
     """Run the supervisor loop; write ``07_improve/``; return ``rounds.json``."""
-    if cfg.task != "tunnel":
-        raise InputError(f"lfd improve: task {cfg.task!r} has no supervisor loop yet (tunnel)")
     final, inputs, config = plan(cfg, run_dir, model, max_rounds)
     if not force and is_up_to_date(final, inputs, config):
         done: dict[str, Any] = json.loads((final / "rounds.json").read_text())
@@ -138,7 +136,8 @@ def improve(
     shutil.rmtree(root, ignore_errors=True)
     (root / "corrections").mkdir(parents=True)
     try:
-        doc_out = _loop(cfg, run_dir, root, model, rounds_n, progress)
+        loop = _loop if cfg.task == "tunnel" else _loop_skim
+        doc_out = loop(cfg, run_dir, root, model, rounds_n, progress)
         _write_json(root / "rounds.json", doc_out)
         finish_stage(root, final, "improve", config, inputs, started,
                      success=doc_out["success"], rounds=len(doc_out["rounds"]))  # fmt: skip
@@ -339,7 +338,7 @@ def _doc(
             }
             for e in rounds
         ],
-        "initial_data_ll": round(ll0, 4),
+        "initial_data_ll": None if math.isnan(ll0) else round(ll0, 4),
         "initial_samples": n0,
     }
 
@@ -432,3 +431,152 @@ def _drive_scene(
             )  # fmt: skip
         tmp.replace(log_path)
         return res
+
+
+def _loop_skim(
+    cfg: Config, run_dir: Path, root: Path, model: str | None, rounds_n: int, progress: Any
+) -> dict[str, Any]:
+    """Skim: the weak start never saw the bucket move; the supervisor corrects where it misses.
+
+    Scenes: the initial demonstrations' frames with the bucket (TP3) moved by each of
+    ``improve.bucket_moves_m``. A scene succeeds when T1-T3 complete without a collision
+    stop and the tool ends T3 over the bucket: horizontally within its inner half-width,
+    less ``reach_margin_m``, of the dump point TP3. For a failed scene the robot's T1 is
+    recorded as a raw log and the supervisor (the ``lfd synth`` operator) takes over at
+    TP1 and rakes and scoops (T2, T3; ``"mode"`` in ``/teleop/annotation``): the robot's
+    own cycle does not come to rest at TP1/TP2 as the demonstrations do, so a log of its
+    raking would not segment.
+    """
+    from lfdpipe.sim.skim_exec import Trajectory, execute
+    from lfdpipe.sim.teleop_skim import record_skim_demo
+    from lfdpipe.stages.fit import fit
+    from lfdpipe.stages.reproduce import _scene_frames, _trajectory
+
+    imp, r = cfg.improve, cfg.reproduce
+    name = f"{cfg.fit.name}-improve"
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=name))
+    models = run_dir / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
+    if not initial:
+        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
+    r0 = root / "rounds" / "round_00"
+    r0.mkdir(parents=True)
+    os.symlink(models.resolve(), r0 / "models", target_is_directory=True)
+    feats0 = _prepare(cfg_i, r0, initial)
+    if model:
+        sname, sver = parse_ref(model)
+        _, meta = load_model(models, sname, sver)
+        version_ref = f"{sname}@{meta['version']}"
+    else:
+        version_ref = f"{name}@{fit(cfg_i, r0)['version']}"
+    n0 = len(read_table(feats0))
+    frames = read_table(r0 / "02_extract" / "frames.parquet").to_pandas()
+    segs = read_table(r0 / "03_segment" / "segments.parquet").to_pandas()
+    durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
+    episodes = sorted(frames["episode_index"].unique())
+    scenes = []
+    for i, move in enumerate(imp.bucket_moves_m):
+        pose, tf = _scene_frames(frames[frames["episode_index"] == episodes[i % len(episodes)]])
+        tp3 = tuple(float(a + b) for a, b in zip(tf.tp3, move, strict=True))
+        tf = replace(tf, tp3=tp3)
+        pose = dict(pose) | {"tp3": np.r_[tp3, pose["tp3"][3:]]}
+        scenes.append((f"moved_bucket_{i:02d}", pose, tf, 3000 + i))
+    physics = replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
+    # over the bucket: within its inner half-width, less a margin for the scoop's lip
+    reach = min(cfg.scene.bucket_size[:2]) / 2 - imp.reach_margin_m
+    corrections: list[Path] = []
+    rounds: list[dict[str, Any]] = []
+    success = False
+    for rnd in range(1, rounds_n + 1):
+        mname, mver = parse_ref(version_ref)
+        arrays, meta = load_model(models, mname, mver)
+        outcomes, trajs = [], {}
+        for sname, pose, tf, seed in scenes:
+            traj = _trajectory(arrays, meta, pose, tf, durations, cfg)
+            trajs[sname] = traj
+            ro = execute(
+                physics, tf, traj, np.random.default_rng(seed), r.rate_hz, r.collision_margin_m,
+                r.deviation_limit, False, r.deviation_min_m, False, r.ik_every,
+                r.monitor_reach_m,
+            )  # fmt: skip
+            dump = np.asarray(tf.tp3)
+            miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))
+            done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
+            ok = done and miss <= reach
+            why = (
+                None
+                if ok
+                else ("collision" if ro.stopped else f"missed the bucket by {miss:.3f} m")
+            )
+            outcomes.append(
+                {
+                    "scene": sname, "seed": seed, "success": ok, "failure": why,
+                    "miss_m": round(miss, 4),
+                    "ended_at": None if ok else {
+                        "x": round(float(ro.executed[-1, 0]), 3),
+                        "y": round(float(ro.executed[-1, 1]), 3),
+                    },
+                }
+            )  # fmt: skip
+        entry: dict[str, Any] = {
+            "round": rnd,
+            "model": version_ref,
+            "scenes": len(outcomes),
+            "successes": sum(o["success"] for o in outcomes),
+            "success": all(o["success"] for o in outcomes),
+            "outcomes": outcomes,
+            "corrections": [],
+        }
+        if progress is not None:
+            progress(
+                f"round {rnd}: {entry['successes']}/{entry['scenes']} scenes with {version_ref}"
+            )
+        if entry["success"]:
+            rounds.append(entry)
+            success = True
+            break
+        failed = [o for o in outcomes if not o["success"]][: imp.corrections_per_round]
+        for k, o in enumerate(failed):
+            sname, pose, tf, seed = next(s for s in scenes if s[0] == o["scene"])
+            traj = trajs[sname]
+            keep = [i for i, lab in enumerate(traj.label) if lab == "T1"]
+            prefix = Trajectory(
+                traj.pos[keep], traj.yaw[keep], traj.tilt[keep], [traj.label[i] for i in keep]
+            )
+            path = root / "corrections" / f"round_{rnd:02d}_{sname}.mcap"
+            tmp = path.with_name(f".{path.name}.tmp")
+            record_skim_demo(
+                cfg.scene, cfg.operator, imp.seed * 1000 + rnd * 10 + k, tmp, frames=tf,
+                balls=False, prefix=prefix,
+            )  # fmt: skip
+            tmp.replace(path)
+            corrections.append(path)
+            end = prefix.pos[-1]
+            entry["corrections"].append(
+                {
+                    "scene": sname,
+                    "episode": f"{STAGE_DIR}/{path.relative_to(root)}",
+                    "takeover": {
+                        "t_s": round(len(keep) / r.rate_hz, 2),
+                        "x": round(float(end[0]), 3),
+                        "y": round(float(end[1]), 3),
+                    },
+                }
+            )
+        rd = root / "rounds" / f"round_{rnd:02d}"
+        rd.mkdir(parents=True)
+        os.symlink(models.resolve(), rd / "models", target_is_directory=True)
+        _prepare(cfg_i, rd, initial + corrections)
+        doc = fit(cfg_i, rd, update=version_ref)
+        new_ref = f"{name}@{doc['version']}"
+        entry |= {
+            "samples_added": int(doc["training"]["samples"] - n0),
+            "samples": int(doc["training"]["samples"]),
+            "episodes": len(doc["training"]["episodes"]),
+            "new_model": new_ref,
+            "parent": doc["parent"],
+        }
+        rounds.append(entry)
+        version_ref = new_ref
+    return _doc(cfg, rounds, math.nan, n0, success)

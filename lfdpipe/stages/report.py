@@ -89,6 +89,21 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "the monitor stops on contact; none happened",
                 )
             )
+        imp = metrics.get("improve")
+        if imp and imp.get("learning_curve"):
+            lc = imp["learning_curve"]
+            rows.append(
+                (
+                    "supervisor loop from demonstrations whose bucket never moved",
+                    f"{'success' if imp['success'] else 'no success'} in round "
+                    f"{lc[-1]['round']}: {lc[0]['successes']} -> {lc[-1]['successes']} of "
+                    f"{lc[-1]['scenes']} moved-bucket scenes, "
+                    f"{sum(r['interventions'] for r in lc)} interventions",
+                    "extra training where the robot fails (paper §III; thesis §5.4)",
+                    "TP-GMM cannot tell TP2 from TP3 while the bucket never moves; the "
+                    "supervisor's T2-T3 in the failing scenes teach it",
+                )
+            )
         gen = s.get("generalisation_autonomous")
         if gen:
             rows.append(
@@ -256,12 +271,7 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                     ),
                 )
             )
-        rounds = run_dir / "07_improve" / "rounds.json"
-        if rounds.exists():
-            doc = json.loads(rounds.read_text())
-            out.append(
-                ("learning_curve.png", F.fig_learning_curve(doc, figdir / "learning_curve.png"))
-            )
+
     if cfg.task == "skim" and feats is not None:
         out.append(
             (
@@ -340,6 +350,10 @@ def _figures(cfg: Config, run_dir: Path, figdir: Path) -> list[tuple[str, str]]:
                     F.fig_skim_scenes(roll, rep["scenarios"], cfg.scene, figdir / "scenes.png"),
                 )
             )
+    rounds = run_dir / "07_improve" / "rounds.json"
+    if rounds.exists():
+        doc = json.loads(rounds.read_text())
+        out.append(("learning_curve.png", F.fig_learning_curve(doc, figdir / "learning_curve.png")))
     return out
 
 

@@ -112,12 +112,9 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     from lfdpipe.stages import reproduce
 
     out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
-    if cfg.task == "tunnel":
-        from lfdpipe.stages import improve
+    from lfdpipe.stages import improve
 
-        out.append(_diff("improve", *improve.plan(cfg, run_dir)))
-    else:
-        out.append(StageStatus("improve", "n/a", ["the supervisor loop is built for tunnel only"]))
+    out.append(_diff("improve", *improve.plan(cfg, run_dir)))
     from lfdpipe.stages import report
 
     out.append(_diff("report", *report.plan(cfg, run_dir)))
@@ -172,8 +169,6 @@ def run(
 
             ran = not report(cfg, run_dir, force=forced)["up_to_date"]
         elif stage == "improve":
-            if cfg.task != "tunnel":
-                continue
             from lfdpipe.stages.improve import improve
 
             ran = not improve(cfg, run_dir, force=forced)["up_to_date"]

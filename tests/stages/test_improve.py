@@ -152,3 +152,39 @@ def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> No
     assert takeover_time([*timing, d(50.0, None, 4)], 100.0, 4, 0.3, 2.0) == 50.0  # to the end
     assert takeover_time([d(10.0, 13.0, 1), d(50.0, 51.0, 4)], 100.0, 4, 0.3, 2.0) == 10.0
     assert takeover_time([d(10.0, 10.5, 1)], 100.0, None, 0.3, 2.0) == 10.0  # any step
+
+
+def test_skim_loop_teaches_a_bucket_that_never_moved(tmp_path: Path) -> None:
+    cfg_path = str(CONFIGS / "skim.toml")
+    res = CliRunner().invoke(
+        app, ["improve", cfg_path, "--run-dir", str(tmp_path), "--max-rounds", "3", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    rounds = doc["rounds"]
+    assert doc["success"] and len(rounds) >= 2
+    # the weak start (trained where the bucket never moved) misses some moved buckets
+    first = rounds[0]
+    misses = [o for o in first["outcomes"] if not o["success"]]
+    assert misses and all(o["failure"].startswith("missed the bucket") for o in misses)
+    assert rounds[1]["model"] == first["new_model"]
+    assert first["parent"] == {"name": "skim-tpgmm-improve", "version": 1}
+    # every correction is a raw log the pipeline reads: robot until TP1, then the supervisor
+    cfg = load_config(CONFIGS / "skim.toml")
+    for c in first["corrections"]:
+        log = tmp_path / c["episode"]
+        run = tmp_path / f"check_{log.stem}"
+        ingest(cfg, run, log)
+        ep = next((run / "01_ingest").glob("*/annotation.parquet")).parent
+        notes = pd.read_parquet(ep / "annotation.parquet")
+        parsed = [json.loads(d) for d in notes["data"]]
+        modes = [n.get("mode") for n in parsed]
+        assert modes[0] == "robot" and "supervisor" in modes
+        k = next(i for i, n in enumerate(parsed) if n.get("takeover"))
+        t_take = int(notes["t_ns"].iloc[k])
+        pose = pd.read_parquet(ep / "ee_pose.parquet")
+        at = pose.iloc[int(np.searchsorted(pose["t_ns"].to_numpy(), t_take))]
+        # the supervisor's first pose is where the robot handed over (the end of its T1)
+        got = np.array([at["pose.position.x"], at["pose.position.y"]])
+        want = np.array([c["takeover"]["x"], c["takeover"]["y"]])
+        assert np.linalg.norm(got - want) < 0.02

@@ -34,6 +34,7 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
     reduced = [
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
+        "--set", "improve.max_rounds=1",
     ]  # fmt: skip
     res = runner.invoke(app, ["run", cfg, "--run-dir", run, *reduced])  # up to fit + reproduce
     assert res.exit_code == 0, res.output
