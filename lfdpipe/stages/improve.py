@@ -433,6 +433,24 @@ def _drive_scene(
         return res
 
 
+def skim_log_likelihood(arrays: dict[str, np.ndarray], meta: dict[str, Any], feats: Any) -> float:
+    """Mean log-likelihood (nats per sample) of segmented skim features under a TP-GMM."""
+    from lfdpipe.models.tpgmm import tpgmm_log_likelihood
+    from lfdpipe.stages.fit import subtask_data
+
+    total, n = 0.0, 0
+    col = "phase" if meta.get("input") == "phase" else "t_sub"
+    for s, sub_meta in meta["subtasks"].items():
+        X, _ = subtask_data(feats, s, sub_meta["frames"], col, bool(meta.get("extra")))
+        if len(X):
+            ll, _ = tpgmm_log_likelihood(
+                X, arrays[f"{s}.weights"], arrays[f"{s}.means"], arrays[f"{s}.covariances"]
+            )
+            total += ll * len(X)
+            n += len(X)
+    return total / max(n, 1)
+
+
 def _loop_skim(
     cfg: Config, run_dir: Path, root: Path, model: str | None, rounds_n: int, progress: Any
 ) -> dict[str, Any]:
@@ -471,6 +489,9 @@ def _loop_skim(
     else:
         version_ref = f"{name}@{fit(cfg_i, r0)['version']}"
     n0 = len(read_table(feats0))
+    f0 = read_table(feats0).to_pandas()
+    a0, m0 = load_model(models, *parse_ref(version_ref))
+    ll0 = skim_log_likelihood(a0, m0, f0)
     frames = read_table(r0 / "02_extract" / "frames.parquet").to_pandas()
     segs = read_table(r0 / "03_segment" / "segments.parquet").to_pandas()
     durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
@@ -570,13 +591,20 @@ def _loop_skim(
         _prepare(cfg_i, rd, initial + corrections)
         doc = fit(cfg_i, rd, update=version_ref)
         new_ref = f"{name}@{doc['version']}"
+        new_arrays, new_meta = load_model(models, name, doc["version"])
+        ll_after = skim_log_likelihood(new_arrays, new_meta, f0)
         entry |= {
             "samples_added": int(doc["training"]["samples"] - n0),
             "samples": int(doc["training"]["samples"]),
             "episodes": len(doc["training"]["episodes"]),
             "new_model": new_ref,
             "parent": doc["parent"],
+            "initial_data_ll": {
+                "before": round(ll0, 4),
+                "after": round(ll_after, 4),
+                "ok": bool(ll_after >= ll0 - imp.ll_drop_max),
+            },
         }
         rounds.append(entry)
         version_ref = new_ref
-    return _doc(cfg, rounds, math.nan, n0, success)
+    return _doc(cfg, rounds, ll0, n0, success)
