@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup test pipeline bench lint datasets clean
+.PHONY: setup test pipeline pipeline-tunnel pipeline-skim bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -22,12 +22,15 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# The main job: every stage that exists, on the sample datasets (lfd run skips the
-# stages that are up to date).
+# The main job: every stage, on the sample datasets (lfd run skips the stages that are up
+# to date). The two tasks are independent and run side by side, one core each; each
+# one's output is printed when it finishes.
 pipeline: $(STAMP)
-	$(BIN)/lfd run configs/tunnel.toml
-	$(BIN)/lfd run configs/skim.toml
+	@$(MAKE) --no-print-directory -j2 --output-sync=target pipeline-tunnel pipeline-skim
 	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
+
+pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
+	$(BIN)/lfd run configs/$*.toml
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
@@ -41,7 +44,6 @@ lint: $(STAMP)
 datasets: $(STAMP)
 	$(BIN)/lfd synth configs/tunnel.toml
 	$(BIN)/lfd synth configs/skim.toml
-	$(BIN)/lfd synth configs/skim.toml --demos 5 --update-demos 0 --out datasets/skim/fixed_bucket --set "scene.bucket_jitter_m=[0.0,0.0,0.0]"
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

@@ -355,6 +355,7 @@ class ImproveConfig:
         (-0.15, 0.0, 0.0), (0.1, -0.1, 0.0), (0.0, -0.1, 0.0), (-0.12, -0.06, 0.0),
     )  # fmt: skip
     reach_margin_m: float = field(default=0.02, metadata=NONNEG)
+    fixed_bucket_demos: int = field(default=0, metadata={"ge": 0, "le": 50})
 
 
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}

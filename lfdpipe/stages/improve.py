@@ -97,7 +97,11 @@ def plan(
     cfg: Config, run_dir: Path, model: str | None = None, max_rounds: int | None = None
 ) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
     """Return the stage folder, input records and config this stage would run with."""
-    logs = sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
+    logs = (
+        []
+        if cfg.improve.fixed_bucket_demos
+        else sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
+    )
     inputs = [file_record(p) for p in logs]
     if model:
         found = model_json(run_dir / "models", *parse_ref(model))
@@ -475,7 +479,16 @@ def _loop_skim(
     cfg_i = replace(cfg, fit=replace(cfg.fit, name=name))
     models = run_dir / "models"
     models.mkdir(parents=True, exist_ok=True)
-    initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
+    if imp.fixed_bucket_demos > 0:
+        # the weak start: demonstrations whose bucket never moves, recorded here and
+        # kept with the run
+        from lfdpipe.stages.synth import skim_fixed_bucket_demos
+
+        initial = skim_fixed_bucket_demos(
+            cfg, root / "initial", imp.fixed_bucket_demos, cfg.synth.seed, cfg.ingest.workers
+        )
+    else:
+        initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
     if not initial:
         raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
     r0 = root / "rounds" / "round_00"

@@ -202,3 +202,35 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
         )
     lines += ["", f"Total: {len(results)} files, {total} bytes.", ""]
     (out / "README.md").write_text("\n".join(lines), encoding="utf-8")
+
+
+def skim_fixed_bucket_demos(
+    cfg: Config, out: Path, n: int, seed: int, workers: int = 2
+) -> list[Path]:
+    """Record ``n`` skim demonstrations whose bucket never moves (``lfd improve``'s start).
+
+    The frames TP1 and TP2 vary as usual; TP3 stays at its nominal pose. The same
+    seeds and dross as ``lfd synth`` (``synth.seed + i``), in parallel. Returns the log
+    paths.
+    """
+    from dataclasses import replace
+
+    scene = replace(cfg.scene, bucket_jitter_m=(0.0, 0.0, 0.0))
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"demo_{i:03d}.mcap" for i in range(n)]
+    with ProcessPoolExecutor(max_workers=max(1, min(workers, n))) as pool:
+        list(
+            pool.map(
+                _record_skim, [(scene, cfg.operator, seed + i, p) for i, p in enumerate(paths)]
+            )
+        )
+    return paths
+
+
+def _record_skim(job: tuple[Any, Any, int, Path]) -> None:
+    from lfdpipe.sim.teleop_skim import record_skim_demo
+
+    scene, op, seed, path = job
+    tmp = path.with_name(f".{path.name}.tmp")
+    record_skim_demo(scene, op, seed, tmp)
+    tmp.replace(path)
