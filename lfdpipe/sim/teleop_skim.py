@@ -224,6 +224,37 @@ def record_skim_demo(
             for name, (p, yaw) in frames.as_dict().items()
         ]
         emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
+
+        def emit_pose(t: float) -> npt.NDArray[np.float64]:
+            tcp, tq = world.tcp_pose()
+            emit(
+                "/ee_pose",
+                "geometry_msgs/msg/PoseStamped",
+                {
+                    "header": {"frame_id": "world"},
+                    "pose": {
+                        "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
+                        "orientation": _quat_msg(tq),
+                    },
+                },
+                t,
+            )
+            return tcp
+
+        def emit_joints(t: float) -> None:
+            qpos, qvel = world.joint_state()
+            emit(
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                {
+                    "header": {"frame_id": ""},
+                    "name": world.joint_names,
+                    "position": qpos,
+                    "velocity": qvel,
+                },
+                t,
+            )
+
         first = strokes[0].start
         if prefix is not None:
             first = (*prefix.pos[0], prefix.yaw[0], prefix.tilt[0])
@@ -250,32 +281,9 @@ def record_skim_demo(
                         label = lab
                     world.step()
                     if step % pose_every == 0:
-                        tcp, tq = world.tcp_pose()
-                        emit(
-                            "/ee_pose",
-                            "geometry_msgs/msg/PoseStamped",
-                            {
-                                "header": {"frame_id": "world"},
-                                "pose": {
-                                    "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
-                                    "orientation": _quat_msg(tq),
-                                },
-                            },
-                            t,
-                        )
+                        emit_pose(t)
                     if step % joint_every == 0:
-                        qpos, qvel = world.joint_state()
-                        emit(
-                            "/joint_states",
-                            "sensor_msgs/msg/JointState",
-                            {
-                                "header": {"frame_id": ""},
-                                "name": world.joint_names,
-                                "position": qpos,
-                                "velocity": qvel,
-                            },
-                            t,
-                        )
+                        emit_joints(t)
                     step += 1
             label = ""  # the supervisor's first note says it took over
         for stroke in strokes:
@@ -305,34 +313,11 @@ def record_skim_demo(
                     world.command_joints(world.joint_targets(target, pose[3], pose[4]))
                 world.step()
                 if step % pose_every == 0:
-                    tcp, tq = world.tcp_pose()
-                    emit(
-                        "/ee_pose",
-                        "geometry_msgs/msg/PoseStamped",
-                        {
-                            "header": {"frame_id": "world"},
-                            "pose": {
-                                "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
-                                "orientation": _quat_msg(tq),
-                            },
-                        },
-                        t,
-                    )
+                    tcp = emit_pose(t)
                     if label == "T2":
                         stats.t2_height_dev_m.append(float(tcp[2] - scene.zinc_level_m))
                 if step % joint_every == 0:
-                    qpos, qvel = world.joint_state()
-                    emit(
-                        "/joint_states",
-                        "sensor_msgs/msg/JointState",
-                        {
-                            "header": {"frame_id": ""},
-                            "name": world.joint_names,
-                            "position": qpos,
-                            "velocity": qvel,
-                        },
-                        t,
-                    )
+                    emit_joints(t)
                 if step % 12 == 0:
                     cs = world.contacts(margin=0.05)
                     if cs:

@@ -298,30 +298,51 @@ def _loop(
             rounds.append(entry | {"note": "no correction could be recorded"})
             break
         # the update: the demonstrations and every correction so far
-        rd = root / "rounds" / f"round_{r:02d}"
-        rd.mkdir(parents=True)
-        link_models(rd)
-        _prepare(cfg_i, rd, initial + corrections)
-        doc = fit(cfg_i, rd, update=version_ref)
-        new_ref = f"{name}@{doc['version']}"
-        new_arrays, _ = load_model(models, name, doc["version"])
-        ll_after = mean_log_likelihood(new_arrays, X0)
-        entry |= {
-            "samples_added": int(doc["training"]["samples"] - len(X0)),
-            "samples": int(doc["training"]["samples"]),
-            "episodes": len(doc["training"]["episodes"]),
-            "new_model": new_ref,
-            "parent": doc["parent"],
-            "initial_data_ll": {
-                "before": round(ll0, 4),
-                "after": round(ll_after, 4),
-                "ok": bool(ll_after >= ll0 - imp.ll_drop_max),
-            },
-        }
+        version_ref, fields = _update(
+            cfg_i, root / "rounds" / f"round_{r:02d}", models, initial + corrections,
+            version_ref, len(X0), ll0, lambda a, m: mean_log_likelihood(a, X0),
+        )  # fmt: skip
+        entry |= fields
         rounds.append(entry)
-        version_ref = new_ref
         _write_json(root / "rounds.json", _doc(cfg, rounds, ll0, len(X0), success))
     return _doc(cfg, rounds, ll0, len(X0), success)
+
+
+def _update(
+    cfg_i: Config,
+    rd: Path,
+    models: Path,
+    logs: list[Path],
+    version_ref: str,
+    n0: int,
+    ll0: float,
+    ll_of: Any,
+) -> tuple[str, dict[str, Any]]:
+    """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
+
+    ``ll_of(arrays, meta)`` is the initial data's mean log-likelihood under a model.
+    """
+    from lfdpipe.stages.fit import fit
+
+    rd.mkdir(parents=True)
+    os.symlink(models.resolve(), rd / "models", target_is_directory=True)
+    _prepare(cfg_i, rd, logs)
+    doc = fit(cfg_i, rd, update=version_ref)
+    name = cfg_i.fit.name
+    new_arrays, new_meta = load_model(models, name, doc["version"])
+    ll_after = float(ll_of(new_arrays, new_meta))
+    return f"{name}@{doc['version']}", {
+        "samples_added": int(doc["training"]["samples"] - n0),
+        "samples": int(doc["training"]["samples"]),
+        "episodes": len(doc["training"]["episodes"]),
+        "new_model": f"{name}@{doc['version']}",
+        "parent": doc["parent"],
+        "initial_data_ll": {
+            "before": round(ll0, 4),
+            "after": round(ll_after, 4),
+            "ok": bool(ll_after >= ll0 - cfg_i.improve.ll_drop_max),
+        },
+    }
 
 
 def _doc(
@@ -598,26 +619,10 @@ def _loop_skim(
                     },
                 }
             )
-        rd = root / "rounds" / f"round_{rnd:02d}"
-        rd.mkdir(parents=True)
-        os.symlink(models.resolve(), rd / "models", target_is_directory=True)
-        _prepare(cfg_i, rd, initial + corrections)
-        doc = fit(cfg_i, rd, update=version_ref)
-        new_ref = f"{name}@{doc['version']}"
-        new_arrays, new_meta = load_model(models, name, doc["version"])
-        ll_after = skim_log_likelihood(new_arrays, new_meta, f0)
-        entry |= {
-            "samples_added": int(doc["training"]["samples"] - n0),
-            "samples": int(doc["training"]["samples"]),
-            "episodes": len(doc["training"]["episodes"]),
-            "new_model": new_ref,
-            "parent": doc["parent"],
-            "initial_data_ll": {
-                "before": round(ll0, 4),
-                "after": round(ll_after, 4),
-                "ok": bool(ll_after >= ll0 - imp.ll_drop_max),
-            },
-        }
+        version_ref, fields = _update(
+            cfg_i, root / "rounds" / f"round_{rnd:02d}", models, initial + corrections,
+            version_ref, n0, ll0, lambda a, m: skim_log_likelihood(a, m, f0),
+        )  # fmt: skip
+        entry |= fields
         rounds.append(entry)
-        version_ref = new_ref
     return _doc(cfg, rounds, ll0, n0, success)
