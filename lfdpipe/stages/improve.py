@@ -238,17 +238,7 @@ def _loop(
                     },
                 }
             )
-        entry: dict[str, Any] = {
-            "round": r,
-            "model": version_ref,
-            "scenes": len(outcomes),
-            "successes": sum(o["success"] for o in outcomes),
-            "success": all(o["success"] for o in outcomes),
-            "outcomes": outcomes,
-            "corrections": [],
-        }
-        if progress is not None:
-            progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {version_ref}")
+        entry = _entry(r, version_ref, outcomes, progress)
         if entry["success"]:
             rounds.append(entry)
             success = True
@@ -306,6 +296,22 @@ def _loop(
         rounds.append(entry)
         _write_json(root / "rounds.json", _doc(cfg, rounds, ll0, len(X0), success))
     return _doc(cfg, rounds, ll0, len(X0), success)
+
+
+def _entry(r: int, model: str, outcomes: list[dict[str, Any]], progress: Any) -> dict[str, Any]:
+    """Return a round's record before its corrections, and report progress."""
+    entry: dict[str, Any] = {
+        "round": r,
+        "model": model,
+        "scenes": len(outcomes),
+        "successes": sum(o["success"] for o in outcomes),
+        "success": all(o["success"] for o in outcomes),
+        "outcomes": outcomes,
+        "corrections": [],
+    }
+    if progress is not None:
+        progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {model}")
+    return entry
 
 
 def _update(
@@ -574,19 +580,7 @@ def _loop_skim(
                     },
                 }
             )  # fmt: skip
-        entry: dict[str, Any] = {
-            "round": rnd,
-            "model": version_ref,
-            "scenes": len(outcomes),
-            "successes": sum(o["success"] for o in outcomes),
-            "success": all(o["success"] for o in outcomes),
-            "outcomes": outcomes,
-            "corrections": [],
-        }
-        if progress is not None:
-            progress(
-                f"round {rnd}: {entry['successes']}/{entry['scenes']} scenes with {version_ref}"
-            )
+        entry = _entry(rnd, version_ref, outcomes, progress)
         if entry["success"]:
             rounds.append(entry)
             success = True
