@@ -208,12 +208,11 @@ def _fit_tunnel(
     # of lfd improve covers a stretch of it); the transitions from every episode
     route, complete = _route(feats)
     whole = feats[feats["episode_index"].isin(complete)]
-    whole.attrs = dict(feats.attrs)
     segs = feats.attrs.get("segments")
     if segs is not None:
-        whole.attrs["segments"] = segs[segs["episode_index"].isin(complete)]
-    arrays["action_angle"] = _turn_angles(whole, actions, nominal)
-    arrays["action_min_s"] = _shortest(whole, actions)
+        segs = segs[segs["episode_index"].isin(complete)]
+    arrays["action_angle"] = _turn_angles(segs, actions, nominal)
+    arrays["action_min_s"] = _shortest(segs, actions)
     arrays["action_next"], arrays["action_first"] = _transitions(feats, actions)
     meta = {
         "kind": "gmm-gmr",
@@ -235,13 +234,12 @@ def _fit_tunnel(
     return {"arrays": arrays}, meta
 
 
-def _turn_angles(feats: pd.DataFrame, actions: list[str], nominal: np.ndarray) -> np.ndarray:
+def _turn_angles(segs: pd.DataFrame | None, actions: list[str], nominal: np.ndarray) -> np.ndarray:
     """Median angle (rad) each turning action sweeps: its segments' duration x its speed.
 
     Durations come from ``segments.parquet`` (command times, not the 1 Hz decisions);
     0 for actions that do not turn.
     """
-    segs = feats.attrs.get("segments")
     out = np.zeros(len(actions))
     for i, a in enumerate(actions):
         if abs(nominal[i, 1]) < 1e-9 or segs is None:
@@ -252,9 +250,8 @@ def _turn_angles(feats: pd.DataFrame, actions: list[str], nominal: np.ndarray) -
     return out
 
 
-def _shortest(feats: pd.DataFrame, actions: list[str]) -> np.ndarray:
+def _shortest(segs: pd.DataFrame | None, actions: list[str]) -> np.ndarray:
     """Return the shortest demonstrated segment of each action (s; ``segments.parquet``)."""
-    segs = feats.attrs.get("segments")
     out = np.zeros(len(actions))
     if segs is not None:
         for i, a in enumerate(actions):

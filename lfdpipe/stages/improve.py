@@ -154,12 +154,10 @@ def _loop(
     cfg: Config, run_dir: Path, root: Path, model: str | None, rounds_n: int, progress: Any
 ) -> dict[str, Any]:
     """Run the rounds, built in ``root``; return the ``rounds.json`` document."""
-    from lfdpipe.sim._bullet import bullet_client
-    from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
-    from lfdpipe.sim.tunnel import TunnelWorld
-    from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+    from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor
+    from lfdpipe.sim.tunnel_drive import TunnelPolicy
     from lfdpipe.stages.fit import TUNNEL_FEATURES, fit
-    from lfdpipe.stages.reproduce_tunnel import executed_actions, judge_route, tunnel_scenes
+    from lfdpipe.stages.reproduce_tunnel import judge_run, tunnel_scenes
 
     imp = cfg.improve
     name = f"{cfg.fit.name}-improve"
@@ -169,16 +167,9 @@ def _loop(
     initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
     if not initial:
         raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
-
-    def link_models(run: Path) -> None:
-        if not (run / "models").exists():
-            os.symlink(models.resolve(), run / "models", target_is_directory=True)
-
     # the starting point
-    r0 = root / "rounds" / "round_00"
-    r0.mkdir(parents=True)
-    link_models(r0)
-    feats0 = _prepare(cfg_i, r0, initial)
+    r0 = _round_dir(root / "rounds" / "round_00", models)
+    feats0 = read_table(_prepare(cfg_i, r0, initial)).to_pandas()
     if model:
         sname, sver = parse_ref(model)
         arrays, meta = load_model(models, sname, sver)
@@ -187,7 +178,7 @@ def _loop(
         doc = fit(cfg_i, r0)
         version_ref = f"{name}@{doc['version']}"
         arrays, meta = load_model(models, name, doc["version"])
-    X0 = read_table(feats0).to_pandas()[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+    X0 = feats0[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
     ll0 = mean_log_likelihood(arrays, X0)
     corrections: list[Path] = []
     rounds: list[dict[str, Any]] = []
@@ -199,12 +190,8 @@ def _loop(
         ),
         n_scenes,
     )
-    longest = float(
-        read_table(feats0).to_pandas().groupby("episode_index")["timestamp"].max().max()
-    )
+    longest = float(feats0.groupby("episode_index")["timestamp"].max().max())
     route = list(meta["route"])
-    rep = cfg.reproduce
-    half_len = cfg.scene.robot_size_m[0] / 2
     success = False
     for r in range(1, rounds_n + 1):
         mname, mver = parse_ref(version_ref)
@@ -212,15 +199,8 @@ def _loop(
         policy = TunnelPolicy.from_model(arrays, meta)
         outcomes: list[dict[str, Any]] = []
         for sname_, _kind, scene, seed in scenes:
-            res = _drive_scene(
-                cfg, scene, seed, policy, meta, longest, drive, TunnelWorld, bullet_client
-            )
-            acts = _acts(res, cfg, executed_actions)
-            gap = _gap(res, scene, half_len)
-            home = float(np.hypot(res.rows["x"][-1] - scene.start_offset_m, res.rows["y"][-1]))
-            ok, why = judge_route(
-                acts, route, res.ended, gap, home, rep.stop_zone_m, rep.home_tolerance_m
-            )
+            res, start = _drive_scene(cfg, scene, seed, policy, meta, longest)
+            acts, _, _, ok, why = judge_run(res.rows, res.ended, scene, route, start, cfg)
             step = _first_wrong(acts, route)
             outcomes.append(
                 {
@@ -250,8 +230,8 @@ def _loop(
             sup_seed = imp.seed * 1000 + r * 10 + k
             t0_ns = EPOCH_NS + (imp.seed * 100 + r * 10 + k) * 3_600_000_000_000
             # 1. the same run, the supervisor watching: where does the robot go wrong?
-            shadow = _drive_scene(
-                cfg, scene, o["seed"], policy, meta, longest, drive, TunnelWorld, bullet_client,
+            shadow, _ = _drive_scene(
+                cfg, scene, o["seed"], policy, meta, longest,
                 supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
             )  # fmt: skip
             t_d = takeover_time(
@@ -261,12 +241,11 @@ def _loop(
             res = None
             if t_d is not None:
                 # 2. again, identically, and the supervisor takes over where it began
-                res = _drive_scene(
-                    cfg, scene, o["seed"], policy, meta, longest, drive, TunnelWorld,
-                    bullet_client,
+                res, _ = _drive_scene(
+                    cfg, scene, o["seed"], policy, meta, longest,
                     supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
                     takeover_at=t_d, log_path=path,
-                    log_rng=np.random.default_rng(sup_seed + 1), t0_ns=t0_ns, TunnelLog=TunnelLog,
+                    log_rng=np.random.default_rng(sup_seed + 1), t0_ns=t0_ns,
                 )  # fmt: skip
             if res is None or res.takeover is None:
                 path.unlink(missing_ok=True)
@@ -330,9 +309,7 @@ def _update(
     """
     from lfdpipe.stages.fit import fit
 
-    rd.mkdir(parents=True)
-    os.symlink(models.resolve(), rd / "models", target_is_directory=True)
-    _prepare(cfg_i, rd, logs)
+    _prepare(cfg_i, _round_dir(rd, models), logs)
     doc = fit(cfg_i, rd, update=version_ref)
     name = cfg_i.fit.name
     new_arrays, new_meta = load_model(models, name, doc["version"])
@@ -403,24 +380,6 @@ def _first_wrong(acts: list[str], route: list[str]) -> int:
     return min(len(acts), len(route) - 1)
 
 
-def _acts(res: Any, cfg: Config, executed_actions: Any) -> list[str]:
-    a = np.asarray(res.rows["action"], dtype=object)
-    go = a != ""
-    t = np.asarray(res.rows["t_s"])[go]
-    lsp = np.asarray(res.rows["lsp_cmd"])[go]
-    asp = np.asarray(res.rows["asp_cmd"])[go]
-    return list(executed_actions(t, lsp, asp, cfg))
-
-
-def _gap(res: Any, scene: Any, half_len: float) -> float | None:
-    from lfdpipe.stages.reproduce_tunnel import stop_gap
-
-    return stop_gap(
-        np.asarray(res.rows["x"]), np.asarray(res.rows["y"]), np.asarray(res.rows["lsp_cmd"]),
-        scene, half_len,
-    )  # fmt: skip
-
-
 def _drive_scene(
     cfg: Config,
     scene: Any,
@@ -428,21 +387,25 @@ def _drive_scene(
     policy: Any,
     meta: dict[str, Any],
     longest: float,
-    drive: Any,
-    TunnelWorld: Any,
-    bullet_client: Any,
     supervisor: Any = None,
     takeover_at: float | None = None,
     log_path: Path | None = None,
     log_rng: np.random.Generator | None = None,
     t0_ns: int = _EPOCH_NS,
-    TunnelLog: Any = None,
-) -> Any:
-    """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start)."""
+) -> tuple[Any, tuple[float, float, float]]:
+    """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start).
+
+    Returns the :class:`~lfdpipe.sim.tunnel_drive.DriveResult` and the start pose.
+    """
+    from lfdpipe.sim._bullet import bullet_client
+    from lfdpipe.sim.teleop_tunnel import TunnelLog
+    from lfdpipe.sim.tunnel import TunnelWorld
+    from lfdpipe.sim.tunnel_drive import drive
+    from lfdpipe.stages.reproduce_tunnel import start_pose
+
     imp, rep = cfg.improve, cfg.reproduce
     rng = np.random.default_rng(seed)
-    yaw0 = math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
-    start = (scene.start_offset_m, 0.0, yaw0)
+    start = start_pose(scene, rng, cfg)
     args = (
         policy, cfg.extract, rep, meta["route"][-1], int(meta["route_end_flag"]),
         rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
@@ -450,18 +413,28 @@ def _drive_scene(
     with bullet_client() as cid:
         world = TunnelWorld(cid, scene)
         if log_path is None:
-            return drive(world, *args, supervisor=supervisor)
-        from lfdpipe.io.ros2write import Ros2McapWriter
+            res = drive(world, *args, supervisor=supervisor)
+        else:
+            from lfdpipe.io.ros2write import Ros2McapWriter
 
-        tmp = log_path.with_name(f".{log_path.name}.tmp")
-        with Ros2McapWriter(tmp) as out:
-            log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
-            res = drive(
-                world, *args, supervisor=supervisor, takeover_at=takeover_at,
-                correction_s=imp.correction_s, log=log,
-            )  # fmt: skip
-        tmp.replace(log_path)
-        return res
+            if log_rng is None:
+                raise ValueError("a logged run needs log_rng")
+            tmp = log_path.with_name(f".{log_path.name}.tmp")
+            with Ros2McapWriter(tmp) as out:
+                log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
+                res = drive(
+                    world, *args, supervisor=supervisor, takeover_at=takeover_at,
+                    correction_s=imp.correction_s, log=log,
+                )  # fmt: skip
+            tmp.replace(log_path)
+    return res, start
+
+
+def _round_dir(folder: Path, models: Path) -> Path:
+    """Create a round's stage folder with the shared model store linked in."""
+    folder.mkdir(parents=True)
+    os.symlink(models.resolve(), folder / "models", target_is_directory=True)
+    return folder
 
 
 def skim_log_likelihood(arrays: dict[str, np.ndarray], meta: dict[str, Any], feats: Any) -> float:
@@ -518,9 +491,7 @@ def _loop_skim(
         initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
     if not initial:
         raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
-    r0 = root / "rounds" / "round_00"
-    r0.mkdir(parents=True)
-    os.symlink(models.resolve(), r0 / "models", target_is_directory=True)
+    r0 = _round_dir(root / "rounds" / "round_00", models)
     feats0 = _prepare(cfg_i, r0, initial)
     if model:
         sname, sver = parse_ref(model)
@@ -528,8 +499,8 @@ def _loop_skim(
         version_ref = f"{sname}@{meta['version']}"
     else:
         version_ref = f"{name}@{fit(cfg_i, r0)['version']}"
-    n0 = len(read_table(feats0))
     f0 = read_table(feats0).to_pandas()
+    n0 = len(f0)
     a0, m0 = load_model(models, *parse_ref(version_ref))
     ll0 = skim_log_likelihood(a0, m0, f0)
     frames = read_table(r0 / "02_extract" / "frames.parquet").to_pandas()

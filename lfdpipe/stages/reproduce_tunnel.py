@@ -42,6 +42,8 @@ __all__ = [
     "centreline",
     "stop_gap",
     "tunnel_scenes",
+    "start_pose",
+    "judge_run",
 ]
 
 STAGE_DIR = "05_reproduce"
@@ -123,6 +125,35 @@ def stop_gap(
     return round(float(scene.branch_length_m - (y[still].max() + half_len)), 4)
 
 
+def start_pose(scene: Any, rng: np.random.Generator, cfg: Config) -> tuple[float, float, float]:
+    """Return a scene's start pose, the operator's start heading error drawn from ``rng``."""
+    yaw = math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
+    return (scene.start_offset_m, 0.0, yaw)
+
+
+def judge_run(
+    rows: dict[str, list[Any]],
+    ended: str,
+    scene: Any,
+    route: list[str],
+    start: tuple[float, float, float],
+    cfg: Config,
+) -> tuple[list[str], float | None, float, bool, str | None]:
+    """Score a closed-loop run's rows: (actions, stop gap, home error, success, failure)."""
+    rep = cfg.reproduce
+    x, y = np.asarray(rows["x"]), np.asarray(rows["y"])
+    lsp = np.asarray(rows["lsp_cmd"])
+    # the route starts with the first decision (the window fills while standing)
+    go = np.asarray(rows["action"], dtype=object) != ""
+    acts = executed_actions(
+        np.asarray(rows["t_s"])[go], lsp[go], np.asarray(rows["asp_cmd"])[go], cfg
+    )
+    gap = stop_gap(x, y, lsp, scene, cfg.scene.robot_size_m[0] / 2)
+    home = float(np.hypot(x[-1] - start[0], y[-1] - start[1]))
+    ok, why = judge_route(acts, route, ended, gap, home, rep.stop_zone_m, rep.home_tolerance_m)
+    return acts, gap, home, ok, why
+
+
 def tunnel_scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
     """(name, kind, scene, seed) of the training scenes and the unseen tunnels."""
     rep = cfg.reproduce
@@ -182,33 +213,19 @@ def reproduce_tunnel(
     for sname, kind, scene, seed in tunnel_scenes(cfg, n_train):
         for abl, policy in policies:
             rng = np.random.default_rng(seed)
-            x0, y0, yaw0 = scene.start_offset_m, 0.0, 0.0
-            yaw0 += math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
+            start = start_pose(scene, rng, cfg)
             t0 = time.perf_counter()
             with bullet_client(gui) as cid:
                 world = TunnelWorld(cid, scene)
                 res = drive(
                     world, policy, cfg.extract, rep, route[-1], int(meta["route_end_flag"]),
-                    rep.max_duration_factor * longest, rng, (x0, y0, yaw0),
-                    cfg.operator.wheel_slip, gui,
+                    rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip, gui,
                 )  # fmt: skip
             wall["wall_s"] += time.perf_counter() - t0
             wall["sim_s"] += res.duration_s
             df = pd.DataFrame(res.rows)
             xy = df[["x", "y"]].to_numpy()
-            # the route starts with the first decision (the window fills while standing)
-            go = df["action"].to_numpy(dtype=object) != ""
-            acts = executed_actions(
-                df["t_s"].to_numpy()[go], df["lsp_cmd"].to_numpy()[go],
-                df["asp_cmd"].to_numpy()[go], cfg,
-            )  # fmt: skip
-            gap = stop_gap(
-                df["x"].to_numpy(), df["y"].to_numpy(), df["lsp_cmd"].to_numpy(), scene, half_len
-            )
-            home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1] - y0))
-            ok, why = judge_route(
-                acts, route, res.ended, gap, home, rep.stop_zone_m, rep.home_tolerance_m
-            )
+            acts, gap, home, ok, why = judge_run(res.rows, res.ended, scene, route, start, cfg)
             rec: dict[str, Any] = {
                 "name": sname,
                 "kind": kind,
