@@ -296,7 +296,9 @@ def extract(
         stderr.print(
             "extract: action accuracy (k-NN) "
             f"{amb['without_flag']['knn_accuracy']:.3f} without the flag, "
-            f"{amb['with_flag']['knn_accuracy']:.3f} with it",
+            f"{amb['with_flag']['knn_accuracy']:.3f} with it "
+            f"({amb['with_flag'].get('knn_accuracy_within_action', float('nan')):.3f} "
+            "away from action changes)",
             markup=False,
         )
     stderr.print(f"extract: {state} -> {(run_dir or cfg.run_dir) / '02_extract'}", markup=False)

@@ -12,6 +12,17 @@ Two measures per feature set, on decision rows labelled with the demonstrated ac
 - conditional entropy H(action | state bin) in bits, the states binned on a grid of
   ``bin_m`` metres (the flag is discrete and used as is): 0 when every state bin leads
   to one action.
+
+The accuracy is also given for the decisions *within an action*: every decision but the
+first after each action change. That first decision's sonar window (the last 1 s)
+straddles the operator's switch, so its state is a blend of two actions and no state
+rule can own it; the figure on all decisions stays the headline.
+``errors_by_decisions_since_change`` shows where the misclassified decisions sit.
+
+``with_flag_history`` adds the distances of the previous ``history`` decisions to
+[flag, fd, ld, rd]: k-NN on everything a causal rule could read up to the last
+``history`` seconds. It bounds what a better flag could gain on the same data (a flag is
+a function of that past, compressed to one discrete value).
 """
 
 from __future__ import annotations
@@ -24,11 +35,40 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-__all__ = ["knn_accuracy", "conditional_entropy", "ambiguity_report", "CONTEXT_SCALE"]
+__all__ = [
+    "knn_accuracy",
+    "knn_predict",
+    "conditional_entropy",
+    "decisions_since_change",
+    "ambiguity_report",
+    "CONTEXT_SCALE",
+]
 
 #: Scale of a discrete context column in the k-NN metric: states with different flags are
 #: never neighbours.
 CONTEXT_SCALE = 1000.0
+
+
+def knn_predict(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    groups: npt.ArrayLike,
+    k: int = 5,
+    discrete: tuple[int, ...] = (),
+) -> npt.NDArray[Any]:
+    """Leave-one-group-out k-NN predictions (columns in ``discrete`` are contexts)."""
+    from sklearn.model_selection import LeaveOneGroupOut, cross_val_predict
+    from sklearn.neighbors import KNeighborsClassifier
+
+    arr = np.array(X, dtype=np.float64)
+    for c in discrete:
+        arr[:, c] *= CONTEXT_SCALE
+    labels = np.asarray(y, dtype=object)
+    model = KNeighborsClassifier(n_neighbors=k)
+    pred: npt.NDArray[Any] = cross_val_predict(
+        model, arr, labels, groups=np.asarray(groups), cv=LeaveOneGroupOut()
+    )
+    return pred
 
 
 def knn_accuracy(
@@ -38,20 +78,41 @@ def knn_accuracy(
     k: int = 5,
     discrete: tuple[int, ...] = (),
 ) -> float:
-    """Leave-one-group-out accuracy of k-NN (columns in ``discrete`` are contexts)."""
-    from sklearn.model_selection import LeaveOneGroupOut, cross_val_score
-    from sklearn.neighbors import KNeighborsClassifier
-
-    g = np.asarray(groups)
-    if len(np.unique(g)) < 2:
+    """Leave-one-group-out accuracy of k-NN over all rows (NaN with fewer than 2 groups)."""
+    if len(np.unique(np.asarray(groups))) < 2:
         return math.nan
-    arr = np.array(X, dtype=np.float64)
-    for c in discrete:
-        arr[:, c] *= CONTEXT_SCALE
-    model = KNeighborsClassifier(n_neighbors=k)
+    pred = knn_predict(X, y, groups, k, discrete)
+    return float(np.mean(pred == np.asarray(y, dtype=object)))
+
+
+def decisions_since_change(y: npt.ArrayLike, groups: npt.ArrayLike) -> npt.NDArray[np.int64]:
+    """Decisions since the label last changed within a group (0 at a change and at a start).
+
+    The rows must be in time order within each group.
+    """
     labels = np.asarray(y, dtype=object)
-    scores = cross_val_score(model, arr, labels, groups=g, cv=LeaveOneGroupOut())
-    return float(np.mean(scores))
+    g = np.asarray(groups)
+    out = np.zeros(len(labels), dtype=np.int64)
+    for i in range(1, len(labels)):
+        if g[i] == g[i - 1] and labels[i] == labels[i - 1]:
+            out[i] = out[i - 1] + 1
+    return out
+
+
+def _history(X: npt.NDArray[np.float64], groups: npt.NDArray[Any], lags: int) -> Any:
+    """Return ``X`` with the rows of the ``lags`` previous decisions appended.
+
+    Before a group's first row, its first row stands in.
+    """
+    cols = [X]
+    for n in range(1, lags + 1):
+        lagged = np.empty_like(X)
+        for grp in np.unique(groups):
+            idx = np.flatnonzero(groups == grp)
+            src = np.maximum(np.arange(len(idx)) - n, 0)
+            lagged[idx] = X[idx[src]]
+        cols.append(lagged)
+    return np.concatenate(cols, axis=1)
 
 
 def conditional_entropy(
@@ -74,23 +135,54 @@ def conditional_entropy(
     return h
 
 
-def ambiguity_report(features: pd.DataFrame, bin_m: float = 0.25, k: int = 5) -> dict[str, Any]:
-    """Accuracy and entropy on [fd, ld, rd] versus [flag, fd, ld, rd] (rows with truth)."""
+def ambiguity_report(
+    features: pd.DataFrame, bin_m: float = 0.25, k: int = 5, history: int = 3
+) -> dict[str, Any]:
+    """Accuracy and entropy on [fd, ld, rd] versus [flag, fd, ld, rd] (rows with truth).
+
+    ``features`` holds decision rows in time order per ``episode_index``.
+    """
     rows = features[features["truth"].notna()]
     if rows.empty:
         return {"note": "no ground truth in these logs"}
     y = rows["truth"].to_numpy(dtype=object)
     g = rows["episode_index"].to_numpy()
-    out: dict[str, Any] = {"samples": len(rows), "k": k, "bin_m": bin_m}
-    for name, cols in (
-        ("without_flag", ["fd", "ld", "rd"]),
-        ("with_flag", ["flag", "fd", "ld", "rd"]),
-    ):
-        X = rows[cols].to_numpy(dtype=np.float64)
-        discrete = (0,) if cols[0] == "flag" else ()
-        out[name] = {
-            "features": cols,
-            "knn_accuracy": round(knn_accuracy(X, y, g, k, discrete), 4),
-            "conditional_entropy_bits": round(conditional_entropy(X, y, bin_m, discrete), 4),
-        }
+    since = decisions_since_change(y, g)
+    within = since > 0
+    out: dict[str, Any] = {
+        "samples": len(rows),
+        "k": k,
+        "bin_m": bin_m,
+        "decisions_within_action": int(within.sum()),
+    }
+    if len(np.unique(g)) < 2:
+        out["note"] = "one episode: no leave-one-episode-out accuracy"
+    dist = rows[["fd", "ld", "rd"]].to_numpy(dtype=np.float64)
+    flag = rows[["flag"]].to_numpy(dtype=np.float64)
+    sets = {
+        "without_flag": (["fd", "ld", "rd"], dist, ()),
+        "with_flag": (["flag", "fd", "ld", "rd"], np.hstack([flag, dist]), (0,)),
+        "with_flag_history": (
+            ["flag", "fd", "ld", "rd"] + [f"{c}[-{n}]" for n in range(1, history + 1)
+                                          for c in ("fd", "ld", "rd")],
+            np.hstack([flag, _history(dist, g, history)]),
+            (0,),
+        ),
+    }  # fmt: skip
+    for name, (cols, X, discrete) in sets.items():
+        entry: dict[str, Any] = {"features": cols}
+        if len(np.unique(g)) >= 2:
+            ok = knn_predict(X, y, g, k, discrete) == y
+            errors = Counter(min(int(s), 2) for s in since[~ok])
+            entry["knn_accuracy"] = round(float(ok.mean()), 4)
+            entry["knn_accuracy_within_action"] = round(float(ok[within].mean()), 4)
+            entry["errors"] = int((~ok).sum())
+            entry["errors_by_decisions_since_change"] = {
+                "0": errors[0], "1": errors[1], "2+": errors[2]
+            }  # fmt: skip
+        else:
+            entry["knn_accuracy"] = math.nan
+        if name != "with_flag_history":
+            entry["conditional_entropy_bits"] = round(conditional_entropy(X, y, bin_m, discrete), 4)
+        out[name] = entry
     return out

@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 import shutil
 import time
 from pathlib import Path
@@ -137,9 +138,13 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                 (
                     "action accuracy from the state (k-NN), without vs with the flag",
                     f"{amb['without_flag']['knn_accuracy']:.3f} vs "
-                    f"{amb['with_flag']['knn_accuracy']:.3f}",
+                    f"{amb['with_flag']['knn_accuracy']:.3f} "
+                    f"({amb['with_flag'].get('knn_accuracy_within_action', math.nan):.3f} "
+                    "away from action changes)",
                     "with IE a state leads to only one action (paper Figs. 2-3)",
-                    "the errors left sit within a decision or two of an action change",
+                    "target 0.97; the first decision after a change blends two actions in its "
+                    "1 s sonar window; k-NN on the last 3 s of distances reaches "
+                    f"{amb.get('with_flag_history', {}).get('knn_accuracy', math.nan):.3f}",
                 )
             )
         fit = metrics.get("fit", {})

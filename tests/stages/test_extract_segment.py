@@ -80,6 +80,13 @@ def test_flag_makes_the_tunnel_mapping_much_less_ambiguous(
     without, with_ = amb["without_flag"], amb["with_flag"]
     assert with_["knn_accuracy"] >= without["knn_accuracy"] + 0.05
     assert with_["conditional_entropy_bits"] < 0.6 * without["conditional_entropy_bits"]
+    # the errors left sit at action changes: within an action the flag does better, and the
+    # distances' own past (what any causal flag could read) fixes most of the rest
+    assert with_["knn_accuracy_within_action"] > with_["knn_accuracy"]
+    assert sum(with_["errors_by_decisions_since_change"].values()) == with_["errors"]
+    hist = amb["with_flag_history"]
+    assert hist["knn_accuracy_within_action"] > with_["knn_accuracy_within_action"]
+    assert hist["errors_by_decisions_since_change"]["0"] >= with_["errors"] // 3
     feats = pd.read_parquet(runs["tunnel"] / "02_extract" / "features.parquet")
     truth = feats["truth"].to_numpy(dtype=object)
     # the left turn (going out) and the right turn (coming back) never share a flag
