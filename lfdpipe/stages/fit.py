@@ -145,10 +145,10 @@ def _fit_classifier(
             own = warm["component_action"] == i
             w0 = warm["weights"][own] / warm["weights"][own].sum()
             prev = GMMFit(w0, warm["means"][own], warm["covariances"][own], 0.0, 0.0, 0, True)
-            gm = update_gmm(prev, Xa, f.seed, f.reg_covar, f.max_iter, f.tol)
+            gm = update_gmm(prev, Xa, f.seed, f.classifier_reg_covar, f.max_iter, f.tol)
         else:
             hi = max(1, min(f.classifier_k_max, len(Xa) // (4 * X.shape[1])))
-            gm = fit_gmm(Xa, (1, hi), f.seed, f.reg_covar, f.max_iter, f.tol)
+            gm = fit_gmm(Xa, (1, hi), f.seed, f.classifier_reg_covar, f.max_iter, f.tol)
         w.append(gm.weights * (len(Xa) / len(X)))
         m.append(gm.means)
         c.append(gm.covariances)

@@ -168,7 +168,7 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     f"{auto['success_rate']:.0%} of {auto['scenes']}, {auto['collisions']}",
                     "the robot finished the task independently (paper Fig. 6)",
                     "1 Hz decisions from 10 averaged scans, as in the paper; turns run "
-                    "through their learned angle",
+                    "through their learned angle and pivot where the demonstrations did",
                 )
             )
         if nf:
@@ -177,7 +177,8 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "the same, model fitted without the flag",
                     f"{nf['success_rate']:.0%} of {nf['scenes']}",
                     "without IE similar states call for different actions (paper Figs. 1-2)",
-                    "fails where the paper says: " + "; ".join(nf["failures"][:3]),
+                    "fails where the paper says: "
+                    + "; ".join((nf.get("deviations") or nf["failures"])[:3]),
                 )
             )
         if auto and man:
@@ -213,8 +214,9 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "unseen tunnels (other lengths and widths) completed",
                     f"{gen['success_rate']:.0%} of {gen['scenes']}",
                     "the kernel applies to similar domains (paper §IV)",
-                    "where a 1 Hz decision falls past the junction centre the robot turns "
-                    "too late to enter the branch; all demonstrations come from one tunnel",
+                    "a junction turn pivots where the demonstrations pivoted (junction creep); "
+                    "tunnels 3.25 m wide and more still fail: the side distances encode "
+                    "the one width all demonstrations come from",
                 )
             )
     seg = metrics.get("segment", {}).get("summary", {})

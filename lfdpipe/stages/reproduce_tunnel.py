@@ -57,6 +57,18 @@ def executed_actions(t_s: np.ndarray, lsp: np.ndarray, asp: np.ndarray, cfg: Con
     return [g.label for g in segs]
 
 
+def first_deviation(actions: list[str], expected: list[str]) -> str | None:
+    """Where an executed action sequence first leaves the route (``None``: it does not)."""
+    for i, (a, b) in enumerate(zip(actions, expected, strict=False)):
+        if a != b:
+            return f"action {i + 1}: expected {b}, got {a}"
+    if len(actions) < len(expected):
+        return f"missing actions from {len(actions) + 1}: {', '.join(expected[len(actions) :])}"
+    if len(actions) > len(expected):
+        return f"extra actions from {len(expected) + 1}: {', '.join(actions[len(expected) :])}"
+    return None
+
+
 def judge_route(
     actions: list[str],
     expected: list[str],
@@ -74,19 +86,9 @@ def judge_route(
         return False, "collision"
     if ended == "timeout":
         return False, "timeout"
-    if actions != expected:
-        for i, (a, b) in enumerate(zip(actions, expected, strict=False)):
-            if a != b:
-                return False, f"action {i + 1}: expected {b}, got {a}"
-        if len(actions) < len(expected):
-            return (
-                False,
-                f"missing actions from {len(actions) + 1}: {', '.join(expected[len(actions) :])}",
-            )
-        return (
-            False,
-            f"extra actions from {len(expected) + 1}: {', '.join(actions[len(expected) :])}",
-        )
+    deviation = first_deviation(actions, expected)
+    if deviation is not None:
+        return False, deviation
     if stop_gap_m is None:
         return False, "no stop before the muck pile"
     if stop_gap_m > stop_zone_m:
@@ -417,5 +419,14 @@ def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
                 ),
                 **({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {}),
                 "failures": sorted({r["failure"] for r in rs if r["failure"]}),
+                # where failed runs first left the route (a timeout's failure hides it)
+                "deviations": sorted(
+                    {
+                        d
+                        for r in rs
+                        if not r["success"]
+                        and (d := first_deviation(r["actions"], r["expected_actions"]))
+                    }
+                ),
             }
     return out

@@ -19,11 +19,11 @@ from lfdpipe.schemas import read_table
 from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive, junction_creep
 from lfdpipe.stages.extract import extract, flag_params
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
-from lfdpipe.stages.reproduce_tunnel import judge_route, path_distance
+from lfdpipe.stages.reproduce_tunnel import judge_route, judge_run, path_distance, start_pose
 from lfdpipe.stages.segment import segment
 from tests.conftest import CONFIGS
 
@@ -159,3 +159,66 @@ def test_reduced_tunnel_reproduction_on_the_sample_datasets(runner: CliRunner, r
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--force", *reduced])
     assert res.exit_code == 0, res.output
     assert ((out / "metrics.json").read_bytes(), (out / "rollouts.parquet").read_bytes()) == before
+
+
+def test_junction_creep_moves_the_pivot_to_the_demonstrated_place(run: Path) -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    rep = cfg.reproduce
+    arrays, meta = load_model(run / "models", "tunnel-gmm")
+    policy = TunnelPolicy.from_model(arrays, meta)
+    left, right, uturn = (policy.actions.index(a) for a in ("turn_left", "turn_right", "u_turn"))
+    w = abs(float(policy.command[left][1]))
+    arc = math.radians(rep.junction_arc_deg)
+    # standing 0.25 m past the demonstrated pivot: creep back, and exactly that far
+    opened = {1: 9.0, -1: math.nan}
+    at = 9.0 + rep.junction_offset_m + 0.25
+    creep = junction_creep(policy, left, rep, at, 0.0, opened)
+    assert creep < 0 and math.isclose(creep / w * math.sin(arc), -0.25, rel_tol=1e-9)
+    # at 1.5 m/s the braking distance counts: a decision 0.6 m early still overshoots
+    creep = junction_creep(policy, left, rep, at - 0.85, 1.5, opened)
+    assert creep < 0
+    # early and standing: creep forward, never faster than the cap (it must read as a turn)
+    creep = junction_creep(policy, left, rep, 9.1, 0.0, opened)
+    assert 0 < creep <= rep.junction_creep_mps < cfg.segment.lsp_mps
+    # no opening on the turn's side, an opening too far back, a U-turn, the rule off
+    assert junction_creep(policy, right, rep, at, 0.0, opened) == 0.0
+    assert junction_creep(policy, left, rep, 9.0 + rep.junction_window_m + 0.1, 0.0, opened) == 0
+    assert junction_creep(policy, uturn, rep, at, 0.0, {1: 9.0, -1: 9.0}) == 0.0
+    off = replace(rep, junction_open_m=0.0)
+    assert junction_creep(policy, left, off, at, 0.0, opened) == 0.0
+
+
+def test_an_unseen_tunnel_whose_decision_lands_past_the_junction(run: Path) -> None:
+    """Main drift 20.8 m: the 1 Hz decision to turn comes 0.7 m past the junction centre
+    (measured). Turning in place there fails the route; the junction creep pivots the
+    robot back near the centre and the route completes."""
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    arrays, meta = load_model(run / "models", "tunnel-gmm")
+    policy = TunnelPolicy.from_model(arrays, meta)
+    scene = replace(cfg.scene, main_length_m=20.8, branch_length_m=20.25, width_m=3.04)
+    route = list(meta["route"])
+    pivots = {}
+    for name, rep in (
+        ("creep", cfg.reproduce),
+        ("in_place", replace(cfg.reproduce, junction_open_m=0.0)),
+    ):
+        rng = np.random.default_rng(2000)
+        start = start_pose(scene, rng, cfg)
+        with bullet_client() as cid:
+            res = drive(
+                TunnelWorld(cid, scene), policy, cfg.extract, rep, route[-1],
+                int(meta["route_end_flag"]), 270.0, rng, start, cfg.operator.wheel_slip,
+            )  # fmt: skip
+        acts, _, _, ok, why = judge_run(res.rows, res.ended, scene, route, start, cfg)
+        rows = pd.DataFrame(res.rows)
+        # where the first left turn ended
+        is_left = (rows["action"] == "turn_left").to_numpy()
+        first = int(np.argmax(is_left))
+        end = first + int(np.argmin(is_left[first:]))
+        pivots[name] = (ok, why, float(rows["x"].iloc[end - 1]) - scene.main_length_m)
+    ok, why, pivot = pivots["creep"]
+    assert ok, why
+    assert abs(pivot) < 0.5
+    ok, why, pivot = pivots["in_place"]
+    assert not ok and why is not None and why.startswith("action 3")
+    assert pivot > 0.8
