@@ -148,7 +148,7 @@ class SkimScene:
     tp1: tuple[float, float, float] = (0.55, -0.22, 0.22)
     tp2: tuple[float, float, float] = (0.55, 0.22, 0.22)
     tp3: tuple[float, float, float] = (0.22, 0.56, 0.40)
-    tp3_yaw_deg: float = field(default=-90.0, metadata={"ge": -180.0, "le": 180.0})
+    tp3_yaw_deg: float = field(default=90.0, metadata={"ge": -180.0, "le": 180.0})
     frame_jitter_m: tuple[float, float, float] = field(default=(0.04, 0.03, 0.0), metadata=NONNEG)
     bucket_jitter_m: tuple[float, float, float] = field(default=(0.06, 0.06, 0.03), metadata=NONNEG)
     frame_yaw_jitter_deg: float = field(default=8.0, metadata=NONNEG)
@@ -362,6 +362,7 @@ class ImproveConfig:
     )  # fmt: skip
     reach_margin_m: float = field(default=0.02, metadata=NONNEG)
     fixed_bucket_demos: int = field(default=0, metadata={"ge": 0, "le": 50})
+    fixed_layout: bool = False
 
 
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}

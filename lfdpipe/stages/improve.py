@@ -485,8 +485,9 @@ def _loop_skim(
         from lfdpipe.stages.synth import skim_fixed_bucket_demos
 
         initial = skim_fixed_bucket_demos(
-            cfg, root / "initial", imp.fixed_bucket_demos, cfg.synth.seed, cfg.ingest.workers
-        )
+            cfg, root / "initial", imp.fixed_bucket_demos, cfg.synth.seed, cfg.ingest.workers,
+            imp.fixed_layout,
+        )  # fmt: skip
     else:
         initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
     if not initial:

@@ -101,8 +101,8 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     f"{lc[-1]['scenes']} moved-bucket scenes, "
                     f"{sum(r['interventions'] for r in lc)} interventions",
                     "extra training where the robot fails (paper §III; thesis §5.4)",
-                    "TP-GMM cannot tell TP2 from TP3 while the bucket never moves; the "
-                    "supervisor's T2-T3 in the failing scenes teach it",
+                    "in TP3's frame the demonstrations' T3 always ends at 0, in TP2's it "
+                    "moves with TP2: TP-GMM weights TP3 even while the bucket never moves",
                 )
             )
         gen = s.get("generalisation_autonomous")

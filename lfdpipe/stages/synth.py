@@ -205,17 +205,19 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
 
 
 def skim_fixed_bucket_demos(
-    cfg: Config, out: Path, n: int, seed: int, workers: int = 2
+    cfg: Config, out: Path, n: int, seed: int, workers: int = 2, layout: bool = False
 ) -> list[Path]:
     """Record ``n`` skim demonstrations whose bucket never moves (``lfd improve``'s start).
 
-    The frames TP1 and TP2 vary as usual; TP3 stays at its nominal pose. The same
-    seeds and dross as ``lfd synth`` (``synth.seed + i``), in parallel. Returns the log
-    paths.
+    The frames TP1 and TP2 vary as usual; TP3 stays at its nominal position. With
+    ``layout`` every frame stays put, yaw included: one fixed cell. The same seeds and
+    dross as ``lfd synth`` (``synth.seed + i``), in parallel. Returns the log paths.
     """
     from dataclasses import replace
 
     scene = replace(cfg.scene, bucket_jitter_m=(0.0, 0.0, 0.0))
+    if layout:
+        scene = replace(scene, frame_jitter_m=(0.0, 0.0, 0.0), frame_yaw_jitter_deg=0.0)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"demo_{i:03d}.mcap" for i in range(n)]
     with ProcessPoolExecutor(max_workers=max(1, min(workers, n))) as pool:

@@ -107,6 +107,9 @@ def test_skim_features_and_frames(runs: dict[str, Path]) -> None:
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0)
     # expressed in TP1, the tool sits at TP1's origin at some point (the entry)
     assert np.min(np.linalg.norm(g[["tp1.x", "tp1.y", "tp1.z"]].to_numpy(), axis=1)) < 0.02
+    # the arm followed the operator everywhere: no demonstration holds an IK flip (with
+    # the bucket's yaw at -90 deg four did, the logged tool jumping at 10-12 m/s)
+    assert feats.groupby("episode_index")["speed"].max().max() < 0.5
 
 
 def copy_run(src: Path, dst: Path) -> Path:

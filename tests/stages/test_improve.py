@@ -154,20 +154,34 @@ def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> No
     assert takeover_time([d(10.0, 10.5, 1)], 100.0, None, 0.3, 2.0) == 10.0  # any step
 
 
-def test_skim_loop_teaches_a_bucket_that_never_moved(tmp_path: Path) -> None:
+def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
+    """Trained where the bucket never moved, T3 still ends over moved buckets: in TP3's
+    frame every demonstration's T3 ends at the origin, in TP2's it moves with TP2, so
+    TP-GMM trusts TP3 at the end (measured misses 0.3-4.6 cm, success within ~6 cm)."""
     cfg_path = str(CONFIGS / "skim.toml")
     res = CliRunner().invoke(
-        app, ["improve", cfg_path, "--run-dir", str(tmp_path), "--max-rounds", "3", "--json"]
+        app, ["improve", cfg_path, "--run-dir", str(tmp_path), "--max-rounds", "1", "--json"]
     )
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    rounds = doc["rounds"]
-    assert doc["success"] and len(rounds) >= 2
-    # the weak start (trained where the bucket never moved) misses some moved buckets
-    first = rounds[0]
+    (first,) = doc["rounds"]
+    assert doc["success"] and first["successes"] == first["scenes"] == 4
+    assert not first["corrections"]
+    assert max(o["miss_m"] for o in first["outcomes"]) < 0.06
+
+
+def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Path) -> None:
+    # every frame fixed, yaw included: in both frames T3 always ends at the same point, so
+    # TP-GMM cannot tell which one the bucket is and misses moved buckets
+    cfg_path = str(CONFIGS / "skim.toml")
+    args = ["--max-rounds", "1", "--set", "improve.fixed_layout=true", "--json"]
+    res = CliRunner().invoke(app, ["improve", cfg_path, "--run-dir", str(tmp_path), *args])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    (first,) = doc["rounds"]
     misses = [o for o in first["outcomes"] if not o["success"]]
-    assert misses and all(o["failure"].startswith("missed the bucket") for o in misses)
-    assert rounds[1]["model"] == first["new_model"]
+    assert len(misses) >= 2 and all(o["failure"].startswith("missed the bucket") for o in misses)
+    assert len(first["corrections"]) == 2 and first["samples_added"] > 0
     assert first["parent"] == {"name": "skim-tpgmm-improve", "version": 1}
     # every correction is a raw log the pipeline reads: robot until TP1, then the supervisor
     cfg = load_config(CONFIGS / "skim.toml")
