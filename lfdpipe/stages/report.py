@@ -177,7 +177,7 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     "the same, model fitted without the flag",
                     f"{nf['success_rate']:.0%} of {nf['scenes']}",
                     "without IE similar states call for different actions (paper Figs. 1-2)",
-                    "fails where the paper says: "
+                    "where the runs first leave the route: "
                     + "; ".join((nf.get("deviations") or nf["failures"])[:3]),
                 )
             )
