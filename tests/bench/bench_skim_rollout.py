@@ -74,7 +74,8 @@ def main() -> int:
             err = np.linalg.norm(ro.executed - ro.commanded, axis=1)
             (k0,) = starts
             moved = np.linalg.norm(finals[k0][:, :2] - starts[k0][:, :2], axis=1)
-            floating = finals[k0][:, 2] > scene.zinc_level_m - 0.05
+            # balls floating on the zinc (not those in the scoop, the bucket or spilled)
+            floating = np.abs(finals[k0][:, 2] - scene.zinc_level_m) < 0.05
             row[key] = {
                 "realtime_factor": round(sim_s / wall, 1),
                 "t2_height_std_mm": round(
