@@ -131,6 +131,10 @@ def _fit_classifier(
     stop) and the majority action swallows the rest (measured: 0.86-0.96 training
     accuracy, and a closed loop that turned at the muck pile).
 
+    Its covariances get their own floor, ``classifier_reg_covar`` (2e-3 m^2, 4.5 cm):
+    fitted with the joint GMM's 1e-4, the forward component knew the training tunnel's
+    width to 9.5 mm (std of ld + rd), so a tunnel 0.1 m narrower read as another action.
+
     With ``warm`` (the parent's classifier arrays, ``fit --update``) each action's GMM
     is warm-started from the parent's components of that action, keeping their number:
     an update refines the classifier where the new samples are instead of refitting it
