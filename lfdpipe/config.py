@@ -363,6 +363,7 @@ class ImproveConfig:
     reach_margin_m: float = field(default=0.02, metadata=NONNEG)
     fixed_bucket_demos: int = field(default=0, metadata={"ge": 0, "le": 50})
     fixed_layout: bool = False
+    warm_start: bool = True
 
 
 SCENES: dict[str, type[Any]] = {"tunnel": TunnelScene, "skim": SkimScene}

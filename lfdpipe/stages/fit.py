@@ -19,7 +19,8 @@ is stored with the model.
 
 ``update`` warm-starts EM from a stored model with the current training data (old and
 new episodes) - the joint GMM, each action's classifier GMM, each sub-task's TP-GMM -
-and records the parent version.
+and records the parent version; ``lfd improve`` can instead refit on all the data and
+record the parent (``improve.warm_start = false``, skim's default).
 """
 
 from __future__ import annotations
@@ -450,8 +451,14 @@ def fit_fingerprint(
     return data_sha, config, fingerprint
 
 
-def fit(cfg: Config, run_dir: Path, update: str | None = None) -> dict[str, Any]:
-    """Fit the task's model on ``03_segment`` and store it; return its model.json."""
+def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True) -> dict[str, Any]:
+    """Fit the task's model on ``03_segment`` and store it; return its model.json.
+
+    ``update`` names the parent version; with ``warm`` (``lfd fit --update``) EM starts
+    from it, without it the model is refitted from scratch on all the data and the parent
+    is recorded with ``"warm_start": false`` (``lfd improve`` with ``improve.warm_start =
+    false``).
+    """
     feats, path = _training(run_dir)
     models = run_dir / "models"
     parent = None
@@ -459,8 +466,10 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None) -> dict[str, Any]
     if update:
         name, version = parse_ref(update)
         arrays, pmeta = load_model(models, name, version)
-        parent = {"arrays": arrays, "meta": pmeta}
+        parent = {"arrays": arrays, "meta": pmeta} if warm else None
         parent_ref = {"name": name, "version": pmeta["version"]}
+        if not warm:
+            parent_ref["warm_start"] = False
     data_sha, config, fingerprint = fit_fingerprint(cfg, path, parent_ref)
     if cfg.task == "tunnel":
         body, meta = _fit_tunnel(cfg, feats, parent)

@@ -310,7 +310,7 @@ def _update(
     from lfdpipe.stages.fit import fit
 
     _prepare(cfg_i, _round_dir(rd, models), logs)
-    doc = fit(cfg_i, rd, update=version_ref)
+    doc = fit(cfg_i, rd, update=version_ref, warm=cfg_i.improve.warm_start)
     name = cfg_i.fit.name
     new_arrays, new_meta = load_model(models, name, doc["version"])
     ll_after = float(ll_of(new_arrays, new_meta))

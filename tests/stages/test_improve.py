@@ -174,15 +174,21 @@ def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Pat
     # every frame fixed, yaw included: in both frames T3 always ends at the same point, so
     # TP-GMM cannot tell which one the bucket is and misses moved buckets
     cfg_path = str(CONFIGS / "skim.toml")
-    args = ["--max-rounds", "1", "--set", "improve.fixed_layout=true", "--json"]
+    args = ["--max-rounds", "3", "--set", "improve.fixed_layout=true", "--json"]
     res = CliRunner().invoke(app, ["improve", cfg_path, "--run-dir", str(tmp_path), *args])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
-    (first,) = doc["rounds"]
+    rounds = doc["rounds"]
+    first = rounds[0]
     misses = [o for o in first["outcomes"] if not o["success"]]
     assert len(misses) >= 2 and all(o["failure"].startswith("missed the bucket") for o in misses)
     assert len(first["corrections"]) == 2 and first["samples_added"] > 0
-    assert first["parent"] == {"name": "skim-tpgmm-improve", "version": 1}
+    # the supervisor's T2-T3 where it failed teach it: the refitted model (the paper's
+    # "new training data added to the previous", retrained) ends over every moved bucket
+    assert doc["success"] and len(rounds) >= 2
+    assert all(o["miss_m"] < 0.03 for o in rounds[-1]["outcomes"])
+    assert rounds[1]["model"] == first["new_model"]
+    assert first["parent"] == {"name": "skim-tpgmm-improve", "version": 1, "warm_start": False}
     # every correction is a raw log the pipeline reads: robot until TP1, then the supervisor
     cfg = load_config(CONFIGS / "skim.toml")
     for c in first["corrections"]:
