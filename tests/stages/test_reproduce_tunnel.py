@@ -141,6 +141,10 @@ def test_reduced_tunnel_reproduction_on_the_sample_datasets(runner: CliRunner, r
     assert all(s["actions"] == ROUTE and s["path_error_m"] < 0.3 for s in train)
     # the paper's point: without the flag the same data does not give a working policy
     assert not any(s["success"] for s in ablation)
+    # ... and the summary says where those runs first left the route
+    dev = m["summary"]["training_autonomous_no_flag"]["deviations"]
+    assert dev and all(d.startswith(("action ", "missing ", "extra ")) for d in dev)
+    assert m["summary"]["training_autonomous"]["deviations"] == []
     assert all(s["success"] for s in manual)
     out = run / "05_reproduce"
     roll = pd.read_parquet(out / "rollouts.parquet")
