@@ -127,8 +127,9 @@ def _headline(cfg: Config, metrics: dict[str, Any]) -> list[tuple[str, str, str,
                     f"{eff[0]['efficiency_pct']:.0f} % ({d['balls_in_bucket']}, "
                     f"{d['balls_spilled']})",
                     "68 % autonomous, 100 % manual (thesis §5.2.4)",
-                    "the scoop carries a few balls per cycle; the model holds it level (the "
-                    "demonstrations' dump tilt, learned with fit.tilt, smears to 37 of 55 deg)",
+                    "the scoop carries a few balls per cycle, held level at TP2's yaw; turning "
+                    "it to TP3's yaw as demonstrated, or learning the dump tilt (fit.tilt), "
+                    "spills more (README)",
                 )
             )
     else:
