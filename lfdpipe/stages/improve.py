@@ -1,4 +1,4 @@
-"""``lfd improve`` (tunnel): the supervisor loop of the paper's step 4.
+"""``lfd improve``: the supervisor loop of the paper's step 4 (tunnel; skim below).
 
 "If the robot didn't work properly, the task would be interrupted by a supervisor.
 Extra training was performed at the spot where the robot made mistakes, and new
@@ -18,8 +18,15 @@ training data was added to the previous training data" (paper §III). Each round
    supervisor agreed with) and the supervisor's, marked in ``/teleop/annotation``
    (``mode``, ``takeover``) - so the flag is computed from the start of the route;
 3. the demonstrations and every correction so far are ingested, extracted and segmented
-   into ``rounds/round_NN/`` and the model is updated (``fit --update``, warm start) to
-   a new version whose ``parent`` is the previous one.
+   into ``rounds/round_NN/`` and the model is updated to a new version whose ``parent``
+   is the previous one: EM warm-started from it (``improve.warm_start``, tunnel) or
+   refitted on all the data (skim: warm-started TP-GMM kept a fixed cell's
+   millimetre-tight components and did not converge, measured).
+
+Skim (:func:`_loop_skim`): the weak start is ``fixed_bucket_demos`` demonstrations
+recorded with the bucket (``fixed_layout``: every frame) at its nominal pose; the scenes
+move TP3 by ``bucket_moves_m``; a scene succeeds when T3 ends over the bucket; where it
+misses, the robot's T1 is logged and the supervisor rakes and scoops from TP1.
 
 Without ``--model`` the loop starts from a model fitted on ``improve.initial_input``
 only - the paper's "610 samples to initialise". Every update is checked against the
