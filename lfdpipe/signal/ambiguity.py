@@ -36,7 +36,6 @@ import numpy.typing as npt
 import pandas as pd
 
 __all__ = [
-    "knn_accuracy",
     "knn_predict",
     "conditional_entropy",
     "decisions_since_change",
@@ -69,20 +68,6 @@ def knn_predict(
         model, arr, labels, groups=np.asarray(groups), cv=LeaveOneGroupOut()
     )
     return pred
-
-
-def knn_accuracy(
-    X: npt.ArrayLike,
-    y: npt.ArrayLike,
-    groups: npt.ArrayLike,
-    k: int = 5,
-    discrete: tuple[int, ...] = (),
-) -> float:
-    """Leave-one-group-out accuracy of k-NN over all rows (NaN with fewer than 2 groups)."""
-    if len(np.unique(np.asarray(groups))) < 2:
-        return math.nan
-    pred = knn_predict(X, y, groups, k, discrete)
-    return float(np.mean(pred == np.asarray(y, dtype=object)))
 
 
 def decisions_since_change(y: npt.ArrayLike, groups: npt.ArrayLike) -> npt.NDArray[np.int64]:

@@ -263,10 +263,7 @@ def drive(
     turn_done = False
     hold_until = 0.0
     odo = 0.0  # the robot's odometer: wheel speed integrated (m)
-    opened = {1: math.nan, -1: math.nan}  # odometer where the left (1) / right (-1) side opened
-    candidate = {1: math.nan, -1: math.nan}
-    open_run = {1: 0, -1: 0}  # scans in a row the side has read open ...
-    closed_run = {1: 0, -1: 0}  # ... and closed before that
+    sides = {1: _Opening(), -1: _Opening()}  # the left (1) and right (-1) side
     i_last = policy.actions.index(last_action)
     next_check = 0
     in_control = False  # the supervisor drives
@@ -296,22 +293,8 @@ def drive(
             front = r[masks["front"]]
             fd_now = float(np.nanmin(front)) if np.isfinite(front).any() else math.inf
             for sgn, vals in ((1, left), (-1, right)):
-                # an opening: the first open scan after a stretch of wall (5 scans), once
-                # the side has read open two scans in a row (a dropout or the flicker at
-                # a corner neither starts nor ends one)
                 near = float(np.nanmin(vals)) if np.isfinite(vals).any() else math.inf
-                if near > rep.junction_open_m > 0:
-                    closed_run[sgn] = 0
-                    open_run[sgn] += 1
-                    if math.isnan(candidate[sgn]):
-                        candidate[sgn] = odo
-                    if open_run[sgn] >= 2:
-                        opened[sgn] = candidate[sgn]
-                else:
-                    open_run[sgn] = 0
-                    closed_run[sgn] += 1
-                    if closed_run[sgn] >= 5:
-                        candidate[sgn] = math.nan
+                sides[sgn].scan(near > rep.junction_open_m > 0, odo)
         just_done = False
         # the creep that moves a junction turn's pivot lasts its first junction_arc_deg
         if (
@@ -396,6 +379,7 @@ def drive(
                     cmd[0] = min(cmd[0], max(rep.forward_min_mps, float(speeds[0])))
                 if policy.angle[a] > 0.0:
                     turn_left_rad, turn_from = float(policy.angle[a]), yaw_total
+                    opened = {sgn: side.at for sgn, side in sides.items()}
                     cmd[0] = junction_creep(policy, a, rep, odo, v, opened)
                 slip_v = 1.0 + float(rng.normal(0.0, wheel_slip))
                 slip_w = 1.0 + float(rng.normal(0.0, wheel_slip))
@@ -507,6 +491,36 @@ def drive(
             }
         )
     return out
+
+
+@dataclass
+class _Opening:
+    """Where (odometer, m) one side of the robot last opened; NaN until it has.
+
+    An opening starts at the first open scan after a stretch of wall (5 scans) and counts
+    once the side has read open two scans in a row: a dropout or the flicker at a corner
+    neither starts nor ends one.
+    """
+
+    at: float = math.nan
+    candidate: float = math.nan
+    open_run: int = 0
+    closed_run: int = 0
+
+    def scan(self, is_open: bool, odo: float) -> None:
+        """Take one scan of this side: whether it read open, at odometer ``odo``."""
+        if is_open:
+            self.closed_run = 0
+            self.open_run += 1
+            if math.isnan(self.candidate):
+                self.candidate = odo
+            if self.open_run >= 2:
+                self.at = self.candidate
+        else:
+            self.open_run = 0
+            self.closed_run += 1
+            if self.closed_run >= 5:
+                self.candidate = math.nan
 
 
 def junction_creep(
