@@ -130,6 +130,7 @@ def inspect(
     out.print(table)
 
 
+ConfigArg = Annotated[Path, typer.Argument(help="Config file.", show_default=False)]
 SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a config key: section.key=value (repeatable)."),
@@ -137,10 +138,10 @@ SetOpt = Annotated[
 
 
 def resolve_config(arg: str) -> Path:
-    """Map a task name (``tunnel``, ``skim``) to ``configs/<task>.toml``; else a path."""
-    from lfdpipe.config import TASKS
+    """Map a registered task's name (``tunnel``) to ``configs/<task>.toml``; else a path."""
+    from lfdpipe.tasks import registered_tasks
 
-    if arg in TASKS and not Path(arg).exists():
+    if arg in registered_tasks() and not Path(arg).exists():
         return Path("configs") / f"{arg}.toml"
     return Path(arg)
 
@@ -149,7 +150,8 @@ def resolve_config(arg: str) -> Path:
 @handle_errors
 def synth(
     config: Annotated[
-        str, typer.Argument(help="Config file, or a task name: tunnel | skim.", show_default=False)
+        str,
+        typer.Argument(help="Config file, or a task name (see lfd tasks).", show_default=False),
     ],
     demos: Annotated[
         int | None, typer.Option(min=1, help="Demonstrations in the initial batch.")
@@ -214,7 +216,7 @@ RunDirOpt = Annotated[
 @app.command()
 @handle_errors
 def ingest(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     input_path: Annotated[
         Path | None, typer.Option("--input", help="Log file or folder (default from config).")
     ] = None,
@@ -274,7 +276,7 @@ ForceOpt = Annotated[bool, typer.Option("--force", help="Rerun even if up to dat
 @app.command()
 @handle_errors
 def extract(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
@@ -307,7 +309,7 @@ def extract(
 @app.command()
 @handle_errors
 def segment(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
@@ -337,7 +339,7 @@ def segment(
 @app.command()
 @handle_errors
 def fit(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     update: Annotated[
         str | None,
@@ -417,7 +419,7 @@ def models_show(
 @app.command()
 @handle_errors
 def reproduce(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     model: Annotated[str | None, typer.Option(help="NAME[@VERSION] (default: the newest).")] = None,
     force: ForceOpt = False,
@@ -452,7 +454,7 @@ def reproduce(
 @app.command()
 @handle_errors
 def improve(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     model: Annotated[
         str | None,
@@ -492,7 +494,7 @@ def improve(
 @app.command()
 @handle_errors
 def report(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
@@ -515,7 +517,7 @@ def report(
 @app.command("run")
 @handle_errors
 def run_all(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     input_path: Annotated[
         Path | None, typer.Option("--input", help="Raw logs (default from config).")
@@ -559,7 +561,7 @@ def run_all(
 @app.command()
 @handle_errors
 def status(
-    config: Annotated[Path, typer.Argument(help="Config file.", show_default=False)],
+    config: ConfigArg,
     run_dir: RunDirOpt = None,
     input_path: Annotated[
         Path | None, typer.Option("--input", help="Raw logs (default from config).")
@@ -587,6 +589,28 @@ def status(
         Console(highlight=False).print(table)
     if check and any(s.state != "up to date" for s in states):
         raise typer.Exit(EXIT_FAILURE)
+
+
+@app.command()
+@handle_errors
+def tasks(as_json: JsonOpt = False) -> None:
+    """List the registered tasks (built in and from the lfdpipe.tasks entry points)."""
+    from lfdpipe.tasks import get_task, registered_tasks
+
+    rows: list[dict[str, Any]] = []
+    for name, target in registered_tasks().items():
+        task = get_task(name)
+        rows.append(
+            {"task": name, "plugin": target, "stages": list(task.stages),
+             "description": task.description}
+        )  # fmt: skip
+    if as_json:
+        print_json(rows)
+        return
+    table = Table("task", "plugin", "description", box=None)
+    for r in rows:
+        table.add_row(r["task"], r["plugin"], r["description"])
+    Console(highlight=False).print(table)
 
 
 def main() -> None:

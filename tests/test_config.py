@@ -4,7 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from lfdpipe.config import SkimScene, TunnelScene, load_config
+from lfdpipe.config import load_config
+from lfdpipe.tasks.skim.config import SkimScene
+from lfdpipe.tasks.tunnel.config import TunnelScene
 from lfdpipe.errors import ConfigError
 from tests.conftest import CONFIGS, ROOT
 
@@ -65,7 +67,7 @@ def test_bad_choice(tmp_path: Path) -> None:
 
 def test_bad_task(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "dance"\n')
-    with pytest.raises(ConfigError, match="key 'task' must be one of tunnel, skim"):
+    with pytest.raises(ConfigError, match="key 'task' must be one of the registered tasks tunnel, skim, got 'dance'"):
         load_config(p)
 
 

@@ -17,6 +17,7 @@ import json
 import os
 import re
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -73,7 +74,7 @@ def parse_ref(ref: str) -> tuple[str, int | None]:
 def save_model(
     models: Path,
     name: str,
-    arrays: dict[str, npt.ArrayLike],
+    arrays: Mapping[str, npt.ArrayLike],
     meta: dict[str, Any],
     fingerprint: str,
 ) -> tuple[int, Path, bool]:

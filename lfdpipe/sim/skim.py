@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.config import SkimScene
 from lfdpipe.sim._bullet import pb, static_box
+from lfdpipe.tasks.skim.config import SkimScene
 
 __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "STALK_M"]
 

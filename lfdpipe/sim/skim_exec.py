@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.config import SkimScene
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
+from lfdpipe.tasks.skim.config import SkimScene
 
 __all__ = ["Trajectory", "Rollout", "execute", "MAX_TOOL_SPEED_MPS"]
 

@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
-from lfdpipe.config import TunnelOperator, TunnelScene
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
+from lfdpipe.tasks.tunnel.config import TunnelOperator, TunnelScene
 
 __all__ = [
     "ROUTE",

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.config import TunnelScene
 from lfdpipe.sim._bullet import pb, static_box
+from lfdpipe.tasks.tunnel.config import TunnelScene
 
 __all__ = ["TunnelWorld", "SonarReading", "heading_of_drift"]
 

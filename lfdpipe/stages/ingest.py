@@ -26,9 +26,7 @@ temporary name and swapped in, so an interrupted run leaves the previous one int
 from __future__ import annotations
 
 import json
-import math
 import shutil
-import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -42,10 +40,12 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.parquet import SignalWriter
-from lfdpipe.io.signals import SonarGeometry, flattener_for
+from lfdpipe.io.signals import flattener_for
 from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
 from lfdpipe.io.tables import iter_table_chunks
-from lfdpipe.stages._manifest import MANIFEST, file_record, finish_stage, is_up_to_date
+from lfdpipe.stages._manifest import file_record
+from lfdpipe.stages._runner import StagePlan, run_stage
+from lfdpipe.tasks import get_task
 
 __all__ = ["IngestResult", "ingest", "find_logs", "ingest_episode", "SCHEMA_VERSION", "STAGE_DIR"]
 
@@ -95,18 +95,6 @@ def find_logs(path: Path) -> list[Path]:
     return logs
 
 
-def _geometry(cfg: Config) -> SonarGeometry | None:
-    if cfg.task != "tunnel":
-        return None
-    sc = cfg.scene
-    return SonarGeometry(
-        tuple(sc.sonar_x_m),
-        tuple(sc.sonar_y_m),
-        tuple(math.radians(a) for a in sc.sonar_angles_deg),
-        math.radians(cfg.ingest.sonar_angle_tolerance_deg),
-    )
-
-
 def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
     return {
         "lfdpipe.schema_version": SCHEMA_VERSION,
@@ -142,7 +130,7 @@ def _ingest_log(
 ) -> tuple[dict[str, SignalWriter], dict[str, int], dict[str, int]]:
     src = open_source(path)
     by_topic = {topic: signal for signal, topic in cfg.ingest.topics.items()}
-    geo = _geometry(cfg)
+    geo = get_task(cfg.task).ingest_context(cfg)
     writers: dict[str, SignalWriter] = {}
     flat_of: dict[str, Any] = {}
     counts: dict[str, int] = {}
@@ -258,9 +246,7 @@ def _work(args: tuple[Config, Path, str, int, str, Path]) -> dict[str, Any]:
         return {"error": str(exc)}
 
 
-def plan(
-    cfg: Config, run_dir: Path, input_path: Path | None = None
-) -> tuple[Path, list[dict[str, Any]], dict[str, Any]]:
+def plan(cfg: Config, run_dir: Path, input_path: Path | None = None) -> StagePlan:
     """Return the stage folder, input records and config this stage would run with."""
     src = input_path or cfg.ingest.input
     logs = find_logs(src)
@@ -272,12 +258,8 @@ def plan(
         else:
             inputs.append(file_record(p))
     config: dict[str, Any] = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
-    if cfg.task == "tunnel":
-        config["sonar"] = {
-            k: to_plain(getattr(cfg.scene, k))
-            for k in ("sonar_x_m", "sonar_y_m", "sonar_angles_deg")
-        }
-    return run_dir / STAGE_DIR, inputs, config
+    config |= get_task(cfg.task).stage_config("ingest", cfg)
+    return StagePlan("ingest", run_dir / STAGE_DIR, inputs, config)
 
 
 def ingest(
@@ -297,69 +279,71 @@ def ingest(
     """
     src = input_path or cfg.ingest.input
     logs = find_logs(src)
-    final, inputs, config = plan(cfg, run_dir, input_path)
-    if not force and is_up_to_date(final, inputs, config):
-        old = json.loads((final / MANIFEST).read_text())
-        return IngestResult(final, True, old.get("episodes", []), [], [])
-    started = time.perf_counter()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / f".{STAGE_DIR}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    the_plan = plan(cfg, run_dir, input_path)
+
+    def build(tmp: Path) -> dict[str, Any]:
         jobs = []
-        for i, (p, rec) in enumerate(zip(logs, inputs, strict=True)):
+        for i, (p, rec) in enumerate(zip(logs, the_plan.inputs, strict=True)):
             sha = rec.get("sha256") or json.dumps(rec["files"], sort_keys=True)
             eid = _episode_id(p, src)
             jobs.append((cfg, p, str(sha), i, eid, tmp / eid))
-        if cfg.ingest.workers > 1 and len(jobs) > 1:
-            with ProcessPoolExecutor(max_workers=cfg.ingest.workers) as pool:
-                results = []
-                for job, res in zip(jobs, pool.map(_work, jobs), strict=True):
-                    if on_file:
-                        on_file(job[1])
-                    results.append(res)
-        else:
-            results = []
-            for job in jobs:
-                if on_file:
-                    on_file(job[1])
-                results.append(_work(job))
-        episodes: list[dict[str, Any]] = []
-        skipped: list[str] = []
-        warnings: list[str] = []
-        timestamps: dict[str, dict[str, int]] = {"reordered": {}, "duplicates": {}}
-        for res in results:
-            if "error" in res:
-                if not keep_going:
-                    raise InputError(res["error"])
-                skipped.append(res["error"])
-                continue
-            row = res["row"]
-            row["episode_index"] = len(episodes)
-            episodes.append(row)
-            warnings += res["warnings"]
-            timestamps["reordered"] |= res["reordered"]
-            timestamps["duplicates"] |= res["duplicates"]
-        if not episodes:
-            raise InputError(f"{src}: no episode could be ingested ({len(skipped)} skipped)")
-        ep_table = pa.Table.from_pylist(episodes).replace_schema_metadata(
+        fields = _collect(_run_jobs(jobs, cfg.ingest.workers, on_file), src, keep_going)
+        ep_table = pa.Table.from_pylist(fields["episodes"]).replace_schema_metadata(
             {b"lfdpipe.schema_version": SCHEMA_VERSION.encode()}
         )
         pq.write_table(ep_table, tmp / "episodes.parquet", compression="zstd")
-        finish_stage(
-            tmp,
-            final,
-            "ingest",
-            config,
-            inputs,
-            started,
-            schema_version=SCHEMA_VERSION,
-            episodes=episodes,
-            skipped=skipped,
-            warnings=warnings,
-            timestamps=timestamps,
-        )
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return IngestResult(final, False, episodes, skipped, warnings)
+        return {"schema_version": SCHEMA_VERSION} | fields
+
+    doc = run_stage(the_plan, build, force)
+    if doc["up_to_date"]:
+        return IngestResult(the_plan.folder, True, doc.get("episodes", []), [], [])
+    return IngestResult(the_plan.folder, False, doc["episodes"], doc["skipped"], doc["warnings"])
+
+
+def _run_jobs(
+    jobs: list[tuple[Config, Path, str, int, str, Path]],
+    workers: int,
+    on_file: Callable[[Path], None] | None,
+) -> list[dict[str, Any]]:
+    """Ingest every log, in parallel when ``workers`` > 1; results in path order."""
+    results = []
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for job, res in zip(jobs, pool.map(_work, jobs), strict=True):
+                if on_file:
+                    on_file(job[1])
+                results.append(res)
+        return results
+    for job in jobs:
+        if on_file:
+            on_file(job[1])
+        results.append(_work(job))
+    return results
+
+
+def _collect(results: list[dict[str, Any]], src: Path, keep_going: bool) -> dict[str, Any]:
+    """Return the manifest fields of the episodes; raise the first error unless ``keep_going``."""
+    episodes: list[dict[str, Any]] = []
+    skipped: list[str] = []
+    warnings: list[str] = []
+    timestamps: dict[str, dict[str, int]] = {"reordered": {}, "duplicates": {}}
+    for res in results:
+        if "error" in res:
+            if not keep_going:
+                raise InputError(res["error"])
+            skipped.append(res["error"])
+            continue
+        row = res["row"]
+        row["episode_index"] = len(episodes)
+        episodes.append(row)
+        warnings += res["warnings"]
+        timestamps["reordered"] |= res["reordered"]
+        timestamps["duplicates"] |= res["duplicates"]
+    if not episodes:
+        raise InputError(f"{src}: no episode could be ingested ({len(skipped)} skipped)")
+    return {
+        "episodes": episodes,
+        "skipped": skipped,
+        "warnings": warnings,
+        "timestamps": timestamps,
+    }

@@ -1,12 +1,15 @@
 """``lfd run`` and ``lfd status``: every stage in order, and which outputs are stale and why.
 
-A stage is *up to date* when its manifest records exactly the inputs (sha256 of every
-file), config and code it would run with now; *stale* otherwise, with the reasons (the
-input files that changed, appeared or disappeared, the config keys whose values
-differ, a code change); *missing* without a manifest. A stage downstream of one that
-is not up to date is stale by inheritance: its inputs are about to change. ``fit`` has
-no folder manifest: it is up to date when a stored model version carries the
-fingerprint (training data, config, code) it would be fitted with.
+The stages are nodes (:data:`NODES`): each has a name, a plan (its folder, inputs and
+config) and a runner; ``run`` and ``status`` are loops over them, skipping the stages
+the task does not support (``n/a``). A stage is *up to date* when its manifest records
+exactly the inputs (sha256 of every file), config and code it would run with now;
+*stale* otherwise, with the reasons (the input files that changed, appeared or
+disappeared, the config keys whose values differ, a code change); *missing* without a
+manifest. A stage downstream of one that is not up to date is stale by inheritance: its
+inputs are about to change. ``fit`` has no folder manifest: it is up to date when a
+stored model version carries the fingerprint (training data, config, code) it would be
+fitted with.
 """
 
 from __future__ import annotations
@@ -19,16 +22,20 @@ from typing import Any
 
 from lfdpipe.config import Config
 from lfdpipe.errors import LfdError
+from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
+from lfdpipe.stages._runner import StagePlan
+from lfdpipe.stages.fit import fit, fit_fingerprint, training_path
+from lfdpipe.tasks import ALL_STAGES, get_task
 
-__all__ = ["STAGES", "StageStatus", "status", "run"]
+__all__ = ["STAGES", "NODES", "StageNode", "StageStatus", "status", "run"]
 
-STAGES = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
+STAGES = ALL_STAGES
 
 
 @dataclass
 class StageStatus:
-    """One stage's state: ``up to date``, ``stale`` or ``missing``, and why."""
+    """One stage's state: ``up to date``, ``stale``, ``missing`` or ``n/a``, and why."""
 
     stage: str
     state: str
@@ -37,6 +44,20 @@ class StageStatus:
     def to_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {"stage": self.stage, "state": self.state, "reasons": self.reasons}
+
+
+@dataclass(frozen=True)
+class StageNode:
+    """One stage as ``lfd run`` and ``lfd status`` see it.
+
+    ``status(cfg, run_dir, input_path)`` says whether it is up to date;
+    ``run(cfg, run_dir, input_path, force)`` runs it (skipping itself when up to date)
+    and says whether it ran.
+    """
+
+    name: str
+    status: Callable[[Config, Path, Path | None], StageStatus]
+    run: Callable[[Config, Path, Path | None, bool], bool]
 
 
 def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -48,16 +69,15 @@ def _flatten(d: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: d}
 
 
-def _diff(
-    stage: str, folder: Path, inputs: list[dict[str, Any]], config: dict[str, Any]
-) -> StageStatus:
+def _diff(plan: StagePlan) -> StageStatus:
+    stage, folder = plan.stage, plan.folder
     try:
         old = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError):
         return StageStatus(stage, "missing", [f"no {folder.name}/{MANIFEST}"])
     reasons = []
     old_in = {r["path"]: r for r in old.get("inputs", [])}
-    new_in = {r["path"]: r for r in inputs}
+    new_in = {r["path"]: r for r in plan.inputs}
     for p in sorted(set(old_in) | set(new_in)):
         if p not in new_in:
             reasons.append(f"input gone: {p}")
@@ -65,7 +85,7 @@ def _diff(
             reasons.append(f"new input: {p}")
         elif old_in[p] != new_in[p]:
             reasons.append(f"input changed: {p}")
-    a, b = _flatten(old.get("config", {})), _flatten(config)
+    a, b = _flatten(old.get("config", {})), _flatten(plan.config)
     for k in sorted(set(a) | set(b)):
         if a.get(k) != b.get(k):
             reasons.append(f"config {k}: {a.get(k)!r} -> {b.get(k)!r}")
@@ -76,10 +96,8 @@ def _diff(
     return StageStatus(stage, "stale" if reasons else "up to date", reasons)
 
 
-def _fit_status(cfg: Config, run_dir: Path) -> StageStatus:
-    from lfdpipe.stages.fit import fit_fingerprint
-
-    feats = run_dir / "03_segment" / "features.parquet"
+def _fit_status(cfg: Config, run_dir: Path, _input: Path | None) -> StageStatus:
+    feats = training_path(run_dir)
     if not feats.exists():
         return StageStatus("fit", "missing", ["no segmented features"])
     _, _, fingerprint = fit_fingerprint(cfg, feats)
@@ -97,27 +115,61 @@ def _fit_status(cfg: Config, run_dir: Path) -> StageStatus:
     )
 
 
+def _ingest_status(cfg: Config, run_dir: Path, input_path: Path | None) -> StageStatus:
+    try:
+        return _diff(ingest.plan(cfg, run_dir, input_path))
+    except LfdError as exc:
+        return StageStatus("ingest", "stale", [str(exc)])
+
+
+def _ran(doc: dict[str, Any]) -> bool:
+    return not doc["up_to_date"]
+
+
+NODES: tuple[StageNode, ...] = (
+    StageNode(
+        "ingest",
+        _ingest_status,
+        lambda c, r, i, f: not ingest.ingest(c, r, i, force=f).up_to_date,
+    ),
+    StageNode(
+        "extract",
+        lambda c, r, i: _diff(extract.plan(c, r)),
+        lambda c, r, i, f: _ran(extract.extract(c, r, force=f)),
+    ),
+    StageNode(
+        "segment",
+        lambda c, r, i: _diff(segment.plan(c, r)),
+        lambda c, r, i, f: _ran(segment.segment(c, r, force=f)),
+    ),
+    StageNode("fit", _fit_status, lambda c, r, i, f: bool(fit(c, r)["created"])),
+    StageNode(
+        "reproduce",
+        lambda c, r, i: _diff(reproduce.plan(c, r)),
+        lambda c, r, i, f: _ran(reproduce.reproduce(c, r, force=f)),
+    ),
+    StageNode(
+        "improve",
+        lambda c, r, i: _diff(improve.plan(c, r)),
+        lambda c, r, i, f: _ran(improve.improve(c, r, force=f)),
+    ),
+    StageNode(
+        "report",
+        lambda c, r, i: _diff(report.plan(c, r)),
+        lambda c, r, i, f: _ran(report.report(c, r, force=f)),
+    ),
+)
+
+
 def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[StageStatus]:
     """Return the state of every stage, in order, for ``cfg`` in ``run_dir``."""
-    from lfdpipe.stages import extract, ingest, segment
-
-    out: list[StageStatus] = []
-    try:
-        out.append(_diff("ingest", *ingest.plan(cfg, run_dir, input_path)))
-    except LfdError as exc:
-        out.append(StageStatus("ingest", "stale", [str(exc)]))
-    for name, mod in (("extract", extract), ("segment", segment)):
-        out.append(_diff(name, *mod.plan(cfg, run_dir)))
-    out.append(_fit_status(cfg, run_dir))
-    from lfdpipe.stages import reproduce
-
-    out.append(_diff("reproduce", *reproduce.plan(cfg, run_dir)))
-    from lfdpipe.stages import improve
-
-    out.append(_diff("improve", *improve.plan(cfg, run_dir)))
-    from lfdpipe.stages import report
-
-    out.append(_diff("report", *report.plan(cfg, run_dir)))
+    task = get_task(cfg.task)
+    out = [
+        node.status(cfg, run_dir, input_path)
+        if task.supports(node.name)
+        else StageStatus(node.name, "n/a", [f"task {cfg.task} has no {node.name} stage"])
+        for node in NODES
+    ]
     # downstream of a stage that is not up to date, inputs are about to change
     prev = out[0]
     for i in range(1, len(out)):
@@ -136,45 +188,21 @@ def run(
     input_path: Path | None = None,
     on_stage: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every stage in order; each skips itself when up to date (unless forced).
+    """Run every stage the task supports, in order; each skips itself when up to date.
 
     ``from_stage`` forces that stage and every later one. Returns, per stage, whether
     it ran or was up to date.
     """
-    from lfdpipe.stages.extract import extract
-    from lfdpipe.stages.fit import fit
-    from lfdpipe.stages.ingest import ingest
-    from lfdpipe.stages.segment import segment
-
     if from_stage is not None and from_stage not in STAGES:
         raise LfdError(f"--from {from_stage!r}: expected one of {', '.join(STAGES)}")
+    task = get_task(cfg.task)
     start = STAGES.index(from_stage) if from_stage else len(STAGES)
     results: list[dict[str, Any]] = []
-    for i, stage in enumerate(STAGES):
-        forced = force or i >= start
+    for i, node in enumerate(NODES):
+        if not task.supports(node.name):
+            continue
         if on_stage:
-            on_stage(stage)
-        if stage == "ingest":
-            res = ingest(cfg, run_dir, input_path, force=forced)
-            ran = not res.up_to_date
-        elif stage == "extract":
-            ran = not extract(cfg, run_dir, force=forced)["up_to_date"]
-        elif stage == "segment":
-            ran = not segment(cfg, run_dir, force=forced)["up_to_date"]
-        elif stage == "fit":
-            doc = fit(cfg, run_dir)
-            ran = bool(doc["created"])
-        elif stage == "report":
-            from lfdpipe.stages.report import report
-
-            ran = not report(cfg, run_dir, force=forced)["up_to_date"]
-        elif stage == "improve":
-            from lfdpipe.stages.improve import improve
-
-            ran = not improve(cfg, run_dir, force=forced)["up_to_date"]
-        else:
-            from lfdpipe.stages.reproduce import reproduce
-
-            ran = not reproduce(cfg, run_dir, force=forced)["up_to_date"]
-        results.append({"stage": stage, "ran": ran})
+            on_stage(node.name)
+        ran = node.run(cfg, run_dir, input_path, force or i >= start)
+        results.append({"stage": node.name, "ran": ran})
     return results

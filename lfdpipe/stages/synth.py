@@ -18,6 +18,7 @@ from typing import Any
 
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
+from lfdpipe.tasks import get_task
 
 __all__ = ["SynthJob", "SynthResult", "plan_jobs", "run_job", "synth", "BATCHES"]
 
@@ -50,7 +51,7 @@ class SynthResult:
 
 def plan_jobs(cfg: Config, out: Path) -> list[SynthJob]:
     """List the demonstrations of both batches, with their seeds and file names."""
-    stem = "loop" if cfg.task == "tunnel" else "demo"
+    stem = get_task(cfg.task).synth_stem
     jobs = []
     for batch, n, seed0 in (
         ("initial", cfg.synth.demos, cfg.synth.seed),
@@ -67,35 +68,19 @@ def run_job(cfg: Config, job: SynthJob) -> SynthResult:
     tmp = job.path.with_name(f".{job.path.name}.tmp{os.getpid()}")
     job.path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        detail: dict[str, Any]
-        if cfg.task == "tunnel":
-            from lfdpipe.sim.teleop_tunnel import record_tunnel_demo
-
-            st = record_tunnel_demo(cfg.scene, cfg.operator, job.seed, tmp, loop_index=job.index)
-            detail = {"actions": st.actions, "min_clearance_m": round(st.min_clearance_m, 4)}
-            duration, messages, collisions = st.duration_s, st.messages, st.collisions
-        else:
-            from lfdpipe.sim.teleop_skim import record_skim_demo
-
-            sk = record_skim_demo(cfg.scene, cfg.operator, job.seed, tmp)
-            detail = {
-                "subtask_s": {k: round(v, 3) for k, v in sk.subtask_s.items()},
-                "min_clearance_m": round(sk.min_clearance_m, 4),
-                "balls_in_bucket": sk.balls_in_bucket,
-            }
-            duration, messages, collisions = sk.duration_s, sk.messages, sk.collisions
+        rec = get_task(cfg.task).record(cfg, job.seed, job.index, tmp)
         os.replace(tmp, job.path)
     finally:
         tmp.unlink(missing_ok=True)
     data = job.path.read_bytes()
     return SynthResult(
         job=job,
-        duration_s=round(duration, 3),
-        messages=dict(sorted(messages.items())),
-        collisions=collisions,
+        duration_s=round(rec.duration_s, 3),
+        messages=dict(sorted(rec.messages.items())),
+        collisions=rec.collisions,
         size_bytes=len(data),
         sha256=hashlib.sha256(data).hexdigest(),
-        detail=detail,
+        detail=rec.detail,
     )
 
 
@@ -135,23 +120,6 @@ def synth(
     return results
 
 
-_TOPICS = {
-    "tunnel": [
-        ("/RosAria/sonar", "sensor_msgs/msg/PointCloud", "10 Hz", "sonar ring echoes, robot frame"),
-        ("/RosAria/pose", "nav_msgs/msg/Odometry", "10 Hz", "wheel odometry (drifts)"),
-        ("/RosAria/cmd_vel", "geometry_msgs/msg/Twist", "10 Hz", "the operator's commands"),
-        ("/tf", "tf2_msgs/msg/TFMessage", "10 Hz", "odom -> base_link"),
-        ("/teleop/annotation", "std_msgs/msg/String", "2 Hz + changes", "ground truth (JSON)"),
-    ],
-    "skim": [
-        ("/ee_pose", "geometry_msgs/msg/PoseStamped", "100 Hz", "tool centre point, world"),
-        ("/joint_states", "sensor_msgs/msg/JointState", "25 Hz", "iiwa joints"),
-        ("/tf_static", "tf2_msgs/msg/TFMessage", "once, latched", "TP1, TP2, TP3"),
-        ("/teleop/annotation", "std_msgs/msg/String", "1 Hz + changes", "ground truth (JSON)"),
-    ],
-}
-
-
 def _rel(path: Path) -> str:
     try:
         return str(path.resolve().relative_to(Path.cwd().resolve()))
@@ -185,7 +153,7 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
         "| topic | type | rate | content |",
         "|---|---|---|---|",
     ]
-    lines += [f"| `{t}` | `{ty}` | {r} | {c} |" for t, ty, r, c in _TOPICS[cfg.task]]
+    lines += [f"| `{t}` | `{ty}` | {r} | {c} |" for t, ty, r, c in get_task(cfg.task).synth_topics]
     lines += [
         "",
         "| file | seed | duration (s) | messages | size (bytes) | sha256 |",
@@ -202,37 +170,3 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
         )
     lines += ["", f"Total: {len(results)} files, {total} bytes.", ""]
     (out / "README.md").write_text("\n".join(lines), encoding="utf-8")
-
-
-def skim_fixed_bucket_demos(
-    cfg: Config, out: Path, n: int, seed: int, workers: int = 2, layout: bool = False
-) -> list[Path]:
-    """Record ``n`` skim demonstrations whose bucket never moves (``lfd improve``'s start).
-
-    The frames TP1 and TP2 vary as usual; TP3 stays at its nominal position. With
-    ``layout`` every frame stays put, yaw included: one fixed cell. The same seeds and
-    dross as ``lfd synth`` (``synth.seed + i``), in parallel. Returns the log paths.
-    """
-    from dataclasses import replace
-
-    scene = replace(cfg.scene, bucket_jitter_m=(0.0, 0.0, 0.0))
-    if layout:
-        scene = replace(scene, frame_jitter_m=(0.0, 0.0, 0.0), frame_yaw_jitter_deg=0.0)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"demo_{i:03d}.mcap" for i in range(n)]
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, n))) as pool:
-        list(
-            pool.map(
-                _record_skim, [(scene, cfg.operator, seed + i, p) for i, p in enumerate(paths)]
-            )
-        )
-    return paths
-
-
-def _record_skim(job: tuple[Any, Any, int, Path]) -> None:
-    from lfdpipe.sim.teleop_skim import record_skim_demo
-
-    scene, op, seed, path = job
-    tmp = path.with_name(f".{path.name}.tmp")
-    record_skim_demo(scene, op, seed, tmp)
-    tmp.replace(path)

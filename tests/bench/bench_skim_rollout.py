@@ -22,7 +22,8 @@ from _prepare import fitted  # the benchmarks run as scripts from their folder
 
 from lfdpipe.sim import skim as skim_mod
 from lfdpipe.sim.skim_exec import execute
-from lfdpipe.stages.reproduce import _scene_frames, _trajectory, disturbance
+from lfdpipe.tasks.skim.reproduce import cycle_trajectory, scene_frames
+from lfdpipe.tasks.skim.scoring import disturbance
 
 
 def main() -> int:
@@ -57,8 +58,8 @@ def main() -> int:
     }
     rows = []
     for ep in sorted(frames["episode_index"].unique())[:3]:
-        pose, tf = _scene_frames(frames[frames["episode_index"] == ep])
-        traj = _trajectory(arrays, meta, pose, tf, durations, cfg)
+        pose, tf = scene_frames(frames[frames["episode_index"] == ep])
+        traj = cycle_trajectory(arrays, meta, pose, tf, durations, cfg)
         sim_s = len(traj.pos) / r.rate_hz
         row: dict[str, object] = {"scene": int(ep), "simulated_s": round(sim_s, 2)}
         for key, (scene, ik_every, reach) in settings.items():

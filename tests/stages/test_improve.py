@@ -22,7 +22,7 @@ from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
-from lfdpipe.stages.improve import takeover_time
+from lfdpipe.tasks.tunnel.improve import takeover_time
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from tests.conftest import CONFIGS, DATASETS

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.stages.reproduce import disturbance, efficiency, subtask_times
+from lfdpipe.tasks.skim.scoring import disturbance, efficiency, subtask_times
 from tests.conftest import CONFIGS
 
 
@@ -73,7 +73,8 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
 
 def test_the_budget_is_enforced_and_operations_counted() -> None:
     from lfdpipe.sim.skim_exec import Trajectory
-    from lfdpipe.stages.reproduce import budget_trajectory, operations
+    from lfdpipe.tasks.skim.reproduce import budget_trajectory
+    from lfdpipe.tasks.skim.scoring import operations
 
     rate = 100.0
     labels = ["T1"] * 1000 + ["T2"] * 1500 + ["T3"] * 1700  # a 42 s cycle

@@ -20,10 +20,11 @@ from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive, junction_creep
-from lfdpipe.stages.extract import extract, flag_params
+from lfdpipe.stages.extract import extract
+from lfdpipe.tasks.tunnel.features import flag_params
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
-from lfdpipe.stages.reproduce_tunnel import judge_route, judge_run, path_distance, start_pose
+from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose
 from lfdpipe.stages.segment import segment
 from tests.conftest import CONFIGS
 

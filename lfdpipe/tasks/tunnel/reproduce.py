@@ -1,4 +1,4 @@
-"""``lfd reproduce`` (tunnel): the learned sonar policy in closed loop, scored like the paper.
+"""Tunnel reproduction: the learned sonar policy in closed loop, scored like the paper.
 
 Scenes: one training scene per demonstration (the configured tunnel, its own sensor
 noise and start heading) and ``generalisation_scenes`` unseen tunnels of the same route
@@ -20,7 +20,6 @@ paths, and the stop gap.
 from __future__ import annotations
 
 import math
-import shutil
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,10 +28,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.config import Config
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
+from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.segment.rules import segment_commands
-from lfdpipe.stages._manifest import finish_stage
-from lfdpipe.stages.reproduce import EVENT_COLUMNS, write_tables
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 
 __all__ = [
     "reproduce_tunnel",
@@ -46,11 +49,10 @@ __all__ = [
     "judge_run",
 ]
 
-STAGE_DIR = "05_reproduce"
-_EPOCH_NS = 1_767_225_600_000_000_000
 
-
-def executed_actions(t_s: np.ndarray, lsp: np.ndarray, asp: np.ndarray, cfg: Config) -> list[str]:
+def executed_actions(
+    t_s: np.ndarray, lsp: np.ndarray, asp: np.ndarray, cfg: TunnelConfig
+) -> list[str]:
     """Return the action names of an executed command stream, cut like the demonstrations."""
     s = cfg.segment
     segs = segment_commands(t_s, lsp, asp, s.lsp_mps, s.asp_dps, s.min_segment_s, s.uturn_deg)
@@ -110,7 +112,7 @@ def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     return np.asarray(d.min(axis=1))
 
 
-def centreline(scene: Any) -> np.ndarray:
+def centreline(scene: TunnelScene) -> np.ndarray:
     """Return the route's centre line: start wall -> junction centre -> muck-pile face."""
     return np.array(
         [[0.0, 0.0], [scene.main_length_m, 0.0], [scene.main_length_m, scene.branch_length_m]]
@@ -118,7 +120,7 @@ def centreline(scene: Any) -> np.ndarray:
 
 
 def stop_gap(
-    x: np.ndarray, y: np.ndarray, lsp: np.ndarray, scene: Any, half_len: float
+    x: np.ndarray, y: np.ndarray, lsp: np.ndarray, scene: TunnelScene, half_len: float
 ) -> float | None:
     """Distance from the robot's front to the muck-pile face where it stood still in the branch."""
     still = (np.abs(lsp) < 1e-6) & (y > scene.branch_length_m / 2)
@@ -127,7 +129,9 @@ def stop_gap(
     return round(float(scene.branch_length_m - (y[still].max() + half_len)), 4)
 
 
-def start_pose(scene: Any, rng: np.random.Generator, cfg: Config) -> tuple[float, float, float]:
+def start_pose(
+    scene: TunnelScene, rng: np.random.Generator, cfg: TunnelConfig
+) -> tuple[float, float, float]:
     """Return a scene's start pose, the operator's start heading error drawn from ``rng``."""
     yaw = math.radians(float(rng.normal(0.0, cfg.operator.start_heading_error_deg)))
     return (scene.start_offset_m, 0.0, yaw)
@@ -136,10 +140,10 @@ def start_pose(scene: Any, rng: np.random.Generator, cfg: Config) -> tuple[float
 def judge_run(
     rows: dict[str, list[Any]],
     ended: str,
-    scene: Any,
+    scene: TunnelScene,
     route: list[str],
     start: tuple[float, float, float],
-    cfg: Config,
+    cfg: TunnelConfig,
 ) -> tuple[list[str], float | None, float, bool, str | None]:
     """Score a closed-loop run's rows: (actions, stop gap, home error, success, failure)."""
     rep = cfg.reproduce
@@ -156,7 +160,7 @@ def judge_run(
     return acts, gap, home, ok, why
 
 
-def tunnel_scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
+def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[tuple[str, str, TunnelScene, int]]:
     """(name, kind, scene, seed) of the training scenes and the unseen tunnels."""
     rep = cfg.reproduce
     out = [(f"training_{i:02d}", "training", cfg.scene, 1000 + i) for i in range(n_train)]
@@ -173,29 +177,14 @@ def tunnel_scenes(cfg: Config, n_train: int) -> list[tuple[str, str, Any, int]]:
 
 
 def reproduce_tunnel(
-    cfg: Config,
-    run_dir: Path,
-    final: Path,
-    inputs: list[dict[str, Any]],
-    config: dict[str, Any],
-    name: str,
-    arrays: dict[str, np.ndarray],
-    meta: dict[str, Any],
-    feats: pd.DataFrame,
-    gui: bool = False,
-    progress: Any = None,
-) -> dict[str, Any]:
-    """Drive and score every scene; write ``05_reproduce/``; return ``metrics.json``.
+    cfg: TunnelConfig, ctx: ReproduceContext
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Drive and score every scene; write the tables into ``ctx.out``.
 
-    Called by :func:`lfdpipe.stages.reproduce.reproduce` with the loaded model and the
-    segmented features once it has found the stage stale.
+    Returns ``metrics.json`` and the extra manifest fields (the real-time factor).
     """
-    from lfdpipe.sim._bullet import bullet_client
-    from lfdpipe.sim.tunnel import TunnelWorld
-    from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
-
     rep = cfg.reproduce
-    started = time.perf_counter()
+    arrays, meta, feats, gui = ctx.arrays, ctx.meta, ctx.features, ctx.gui
     route = list(meta["route"])
     episodes = sorted(int(e) for e in feats["episode_index"].unique())
     n_train = rep.training_scenes or len(episodes)
@@ -262,8 +251,6 @@ def reproduce_tunnel(
                 {"scenario": sname, "mode": mode, "ablation": abl, "mahalanobis": math.nan, **e}
                 for e in res.events
             ]
-            if progress is not None:
-                progress(f"{sname} {mode}: {'ok' if ok else why}")
     # the manual baseline: the demonstrations, scored by the same code
     with bullet_client() as cid:
         world = TunnelWorld(cid, cfg.scene)
@@ -326,26 +313,16 @@ def reproduce_tunnel(
             )
     metrics = {
         "task": cfg.task,
-        "model": {"name": name, "version": meta["version"]},
+        "model": {"name": ctx.model_name, "version": meta["version"]},
         "route": route,
         "scenarios": records,
         "summary": _summary(records),
     }
-    tmp = run_dir / f".{STAGE_DIR}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    try:
-        all_rows = pd.concat(rows, ignore_index=True)
-        write_tables(tmp, all_rows, pd.DataFrame(events, columns=EVENT_COLUMNS), metrics)
-        write_tunnel_mcap(tmp / "repro.mcap", all_rows, _EPOCH_NS)
-        speed = wall["sim_s"] / wall["wall_s"] if wall["wall_s"] > 0 else math.nan
-        finish_stage(
-            tmp, final, "reproduce", config, inputs, started, model=metrics["model"],
-            realtime_factor=round(speed, 1),
-        )  # fmt: skip
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return metrics | {"up_to_date": False}
+    all_rows = pd.concat(rows, ignore_index=True)
+    write_tables(ctx.out, all_rows, pd.DataFrame(events, columns=EVENT_COLUMNS), metrics)
+    write_tunnel_mcap(ctx.out / "repro.mcap", all_rows, EPOCH_NS)
+    speed = wall["sim_s"] / wall["wall_s"] if wall["wall_s"] > 0 else math.nan
+    return metrics, {"model": metrics["model"], "realtime_factor": round(speed, 1)}
 
 
 def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
@@ -356,7 +333,6 @@ def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None
     (``world`` -> ``<scenario>/<mode>/base_link``), at the rows' rate (10 Hz driven,
     1 Hz demonstrated).
     """
-    from lfdpipe.io.ros2write import Ros2McapWriter
 
     def stamp(t: float) -> dict[str, int]:
         ns = epoch_ns + int(round(t * 1e9))

@@ -1,0 +1,42 @@
+"""The reproduce stage's tables: ``rollouts.parquet``, ``events.parquet``, ``metrics.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+__all__ = ["EVENT_COLUMNS", "EPOCH_NS", "write_tables"]
+
+#: Log time of t = 0 in the MCAP files lfdpipe writes (2026-01-01T00:00:00Z).
+EPOCH_NS = 1_767_225_600_000_000_000
+
+#: events.parquet columns (``ablation`` for the tunnel's no-flag runs)
+EVENT_COLUMNS = [
+    "scenario", "mode", "ablation", "t_s", "kind", "subtask", "obstacle", "distance_m",
+    "mahalanobis", "note",
+]  # fmt: skip
+
+
+def write_tables(
+    folder: Path, rollouts: pd.DataFrame, events: pd.DataFrame, metrics: dict[str, Any]
+) -> None:
+    """Write ``rollouts.parquet``, ``events.parquet`` and ``metrics.json`` into ``folder``."""
+    meta_v = {b"lfdpipe.schema_version": b"1"}
+    pq.write_table(
+        pa.Table.from_pandas(rollouts, preserve_index=False).replace_schema_metadata(meta_v),
+        folder / "rollouts.parquet",
+        compression="zstd",
+    )
+    pq.write_table(
+        pa.Table.from_pandas(
+            events.astype({"scenario": str, "mode": str, "kind": str}), preserve_index=False
+        ).replace_schema_metadata(meta_v),
+        folder / "events.parquet",
+        compression="zstd",
+    )
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -1,0 +1,83 @@
+"""The one shell every stage runs in: up-to-date check, temporary folder, swap, manifest.
+
+A stage plans (:class:`StagePlan`: its folder, the input records and the config it
+depends on), then :func:`run_stage` either returns the stored result (up to date) or
+builds the outputs in a temporary folder, writes the manifest
+and swaps the folder into place, so an interrupted run leaves the previous results
+intact.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lfdpipe.stages._manifest import MANIFEST, finish_stage, is_up_to_date
+
+__all__ = ["StagePlan", "run_stage", "temp_folder"]
+
+
+@dataclass(frozen=True)
+class StagePlan:
+    """What a stage would run with: its output folder, input records and config."""
+
+    stage: str
+    folder: Path
+    inputs: list[dict[str, Any]]
+    config: dict[str, Any]
+
+
+def temp_folder(final: Path) -> Path:
+    """Return a fresh, empty temporary folder ``.<name>.tmp`` beside ``final``.
+
+    The name is fixed, not per process: paths below it are recorded in the outputs (the
+    improve rounds ingest logs linked from there), and a rerun must give the same bytes.
+    """
+    tmp = final.with_name(f".{final.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    return tmp
+
+
+def _read(path: Path) -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads(path.read_text())
+    return doc
+
+
+def run_stage(
+    plan: StagePlan,
+    build: Callable[[Path], dict[str, Any]],
+    force: bool = False,
+    result: str = MANIFEST,
+) -> dict[str, Any]:
+    """Run one stage unless it is up to date; return its result document.
+
+    Parameters
+    ----------
+    plan : StagePlan
+        The stage's folder, inputs and config.
+    build : callable
+        ``build(tmp)`` writes every output into the temporary folder ``tmp`` and returns
+        the extra manifest fields (metrics, episodes, ...).
+    force : bool
+        Rebuild even when up to date.
+    result : str
+        The JSON file in the stage folder returned as the result (the manifest,
+        ``metrics.json``, ``rounds.json``), with ``up_to_date`` added.
+    """
+    if not force and is_up_to_date(plan.folder, plan.inputs, plan.config):
+        return _read(plan.folder / result) | {"up_to_date": True}
+    started = time.perf_counter()
+    plan.folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_folder(plan.folder)
+    try:
+        fields = build(tmp)
+        finish_stage(tmp, plan.folder, plan.stage, plan.config, plan.inputs, started, **fields)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return _read(plan.folder / result) | {"up_to_date": False}

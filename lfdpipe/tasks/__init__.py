@@ -1,0 +1,35 @@
+"""Tasks as plugins: the :class:`Task` contract and the registry that finds tasks by name.
+
+Built in: ``tunnel`` (:mod:`lfdpipe.tasks.tunnel`) and ``skim``
+(:mod:`lfdpipe.tasks.skim`); more through the ``lfdpipe.tasks`` entry-point group.
+"""
+
+from lfdpipe.tasks.base import (
+    ALL_STAGES,
+    EpisodeFeatures,
+    Figure,
+    HeadlineRow,
+    ImproveContext,
+    ReportInputs,
+    ReproduceContext,
+    Segmentation,
+    SynthRecord,
+    Task,
+)
+from lfdpipe.tasks.registry import ENTRY_POINT_GROUP, get_task, registered_tasks
+
+__all__ = [
+    "ALL_STAGES",
+    "ENTRY_POINT_GROUP",
+    "EpisodeFeatures",
+    "Figure",
+    "HeadlineRow",
+    "ImproveContext",
+    "ReportInputs",
+    "ReproduceContext",
+    "Segmentation",
+    "SynthRecord",
+    "Task",
+    "get_task",
+    "registered_tasks",
+]

@@ -1,0 +1,278 @@
+"""The ``Task`` contract: the hooks a task fills, and the records they exchange with stages.
+
+A task is one robot, its sensors and its skill. The stage shells (:mod:`lfdpipe.stages`)
+own everything a stage does for every task - finding inputs, the up-to-date check, the
+temporary folder and atomic swap, schema checks, the manifest - and call the task's
+hooks for the parts that differ, as scikit-learn's ``BaseMixture.fit_predict`` drives
+``_initialize`` and ``_m_step``. A new task subclasses :class:`Task`, fills the hooks of
+the stages it supports (:attr:`Task.stages`) and is found by name in the registry
+(:mod:`lfdpipe.tasks.registry`), which also reads the ``lfdpipe.tasks`` entry-point
+group.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar, Generic, TypeVar, cast
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from lfdpipe._configload import to_plain
+from lfdpipe.config import Config
+from lfdpipe.errors import ConfigError, InputError
+from lfdpipe.io.episode import EpisodeSignals
+
+__all__ = [
+    "Task",
+    "EpisodeFeatures",
+    "Segmentation",
+    "ReproduceContext",
+    "ImproveContext",
+    "ReportInputs",
+    "SynthRecord",
+    "HeadlineRow",
+    "Figure",
+    "ALL_STAGES",
+]
+
+C = TypeVar("C", bound=Config)
+
+#: Every stage a task can support, in pipeline order.
+ALL_STAGES = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
+
+#: One row of the report's headline table: quantity, ours, seed document, comment.
+HeadlineRow = tuple[str, str, str, str]
+#: One report figure: file name under ``figures/`` and its caption.
+Figure = tuple[str, str]
+#: A progress callback: one short line of what is happening.
+Progress = Callable[[str], None]
+
+
+@dataclass
+class EpisodeFeatures:
+    """What the ``features`` hook returns for one episode.
+
+    Attributes
+    ----------
+    table : DataFrame
+        One row per sample on the task clock: ``frame_index``, ``timestamp`` (s from the
+        episode start), ``t_ns`` and the task's feature columns.
+    stats : dict
+        The episode's entry in the extract manifest (gaps, samples, ...).
+    frames : dict of str to ndarray of shape (7,)
+        Task frames seen in the episode, prefix -> [x, y, z, qw, qx, qy, qz] (frame-skill
+        tasks; written to ``frames.parquet``). Empty for tasks without frames.
+    frame_names : dict of str to str
+        Prefix -> frame name (the ``/tf_static`` child frame) of each entry of ``frames``.
+    """
+
+    table: pd.DataFrame
+    stats: dict[str, Any]
+    frames: dict[str, np.ndarray] = field(default_factory=dict)
+    frame_names: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class Segmentation:
+    """What the ``segment`` hook returns for all episodes.
+
+    Attributes
+    ----------
+    segments : list of dict
+        Rows of ``segments.parquet`` (``episode_index, segment_index, label,
+        action_index, start_frame, end_frame, start_s, end_s, method``).
+    labels : ndarray of shape (n_samples,)
+        The segment label of every feature row.
+    action_index : ndarray of shape (n_samples,)
+        The 1-based segment number of every feature row within its episode.
+    columns : dict of str to ndarray of shape (n_samples,)
+        Extra per-row columns the task adds (skim: ``phase``).
+    episodes : dict
+        Per-episode scores against the annotation, for the manifest.
+    """
+
+    segments: list[dict[str, Any]]
+    labels: np.ndarray
+    action_index: np.ndarray
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    episodes: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReproduceContext:
+    """What the ``reproduce`` hook gets: the model, the training data and where to write."""
+
+    run_dir: Path
+    out: Path
+    model_name: str
+    arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
+    features: pd.DataFrame
+    gui: bool = False
+
+
+@dataclass(frozen=True)
+class ImproveContext:
+    """What the ``improve`` hook gets: the run, the folder it builds in, its limits."""
+
+    run_dir: Path
+    out: Path
+    model: str | None
+    max_rounds: int
+    progress: Progress | None = None
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """What the report's figure hook draws from; each part None when not yet made."""
+
+    run_dir: Path
+    features: pd.DataFrame | None
+    model: tuple[dict[str, np.ndarray], dict[str, Any]] | None
+    rollouts: pd.DataFrame | None
+    reproduce: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
+class SynthRecord:
+    """What recording one simulated demonstration produced."""
+
+    duration_s: float
+    messages: dict[str, int]
+    collisions: int
+    detail: dict[str, Any]
+
+
+class Task(ABC, Generic[C]):
+    """One task: its config sections and the hooks the stage shells call.
+
+    Subclasses set :attr:`name`, :attr:`config_class` and :attr:`description`, and fill
+    the hooks of every stage in :attr:`stages`. Hooks receive the generic
+    :class:`~lfdpipe.config.Config`; :meth:`config` narrows it to the task's own class.
+    """
+
+    #: The name a config's ``task`` key selects.
+    name: ClassVar[str]
+    #: One line for ``lfd tasks``.
+    description: ClassVar[str] = ""
+    #: The task's config class (a :class:`~lfdpipe.config.Config` subclass).
+    config_class: ClassVar[type[Config]]
+    #: The stages this task supports; the others are ``n/a`` in ``lfd run``/``status``.
+    stages: ClassVar[tuple[str, ...]] = ALL_STAGES
+    #: Config sections a stage depends on beyond its own (reproduce: the scene ...).
+    depends: ClassVar[Mapping[str, tuple[str, ...]]] = {}
+    #: The extract table's pyarrow schema, and whether extra columns may follow it.
+    features_schema: ClassVar[pa.Schema]
+    features_extra: ClassVar[bool] = False
+
+    def config(self, cfg: Config) -> C:
+        """Return ``cfg`` as this task's config class.
+
+        Raises
+        ------
+        ConfigError
+            When ``cfg`` belongs to another task.
+        """
+        if not isinstance(cfg, self.config_class):
+            raise ConfigError(
+                f"task {self.name!r} got a config of task {cfg.task!r} "
+                f"({type(cfg).__name__}, expected {self.config_class.__name__})"
+            )
+        return cast(C, cfg)
+
+    def supports(self, stage: str) -> bool:
+        """Whether the task has this stage."""
+        return stage in self.stages
+
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+        """Return the config values ``stage`` depends on beyond its own section.
+
+        The default serialises the sections named in :attr:`depends`; a task may narrow
+        this to single keys (the tunnel's ingest depends on the sonar geometry only).
+        """
+        return {s: to_plain(getattr(cfg, s)) for s in self.depends.get(stage, ())}
+
+    def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
+        """Return files beyond the stage's usual inputs whose change makes it stale."""
+        return []
+
+    # ingest ------------------------------------------------------------------------
+    def ingest_context(self, cfg: Config) -> Any:
+        """Return the extra context the signal flatteners need (sonar geometry), or None."""
+        return None
+
+    # extract -----------------------------------------------------------------------
+    @abstractmethod
+    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
+        """Compute one episode's feature rows on the task clock (pure: tables in, out).
+
+        Raises
+        ------
+        InputError
+            Naming the episode, for data the task cannot use.
+        """
+
+    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
+        """Return task metrics over all episodes' features for the extract manifest."""
+        return {}
+
+    # segment -----------------------------------------------------------------------
+    @abstractmethod
+    def segment(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
+    ) -> Segmentation:
+        """Cut every episode of ``features`` into labelled segments."""
+
+    # fit ---------------------------------------------------------------------------
+    @abstractmethod
+    def fit(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Fit the model on the segmented features; return its arrays and metadata.
+
+        ``parent`` (``{"arrays", "meta"}``) is the stored model an update warm-starts
+        from, or None.
+        """
+
+    # reproduce, improve ------------------------------------------------------------
+    def reproduce(
+        self, cfg: Config, ctx: ReproduceContext
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Reproduce and score every scene into ``ctx.out``.
+
+        Writes ``rollouts.parquet``, ``events.parquet``, ``metrics.json`` and
+        ``repro.mcap``; returns the metrics and the extra manifest fields.
+        """
+        raise InputError(f"task {self.name!r} has no reproduce stage")
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the raw logs the improve stage starts from (for its up-to-date check)."""
+        return sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
+
+    def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
+        """Run the supervisor loop in ``ctx.out``; return the ``rounds.json`` document."""
+        raise InputError(f"task {self.name!r} has no improve stage")
+
+    # report ------------------------------------------------------------------------
+    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+        """Return the report's headline rows from the run's metrics."""
+        return []
+
+    def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
+        """Draw the task's report figures into ``figdir``; return names and captions."""
+        return []
+
+    # synth -------------------------------------------------------------------------
+    #: Stem of the recorded log files (``loop_000.mcap``).
+    synth_stem: ClassVar[str] = "demo"
+    #: What a recorded log holds: (topic, type, rate, content) rows for its README.
+    synth_topics: ClassVar[tuple[tuple[str, str, str, str], ...]] = ()
+
+    def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
+        """Record one simulated demonstration to ``path``."""
+        raise InputError(f"task {self.name!r} has no simulator (lfd synth)")

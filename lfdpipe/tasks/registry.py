@@ -1,0 +1,72 @@
+"""The task registry: the one place that knows which tasks exist.
+
+Built-in tasks are listed here by import path and loaded on first use; a user's package
+adds its own through the ``lfdpipe.tasks`` entry-point group, without forking::
+
+    [project.entry-points."lfdpipe.tasks"]
+    conveyor = "mypkg.conveyor:ConveyorTask"
+
+An entry point names a :class:`~lfdpipe.tasks.base.Task` subclass; its ``name`` must be
+the entry point's name.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+from importlib.metadata import entry_points
+from typing import Any
+
+from lfdpipe.errors import ConfigError
+from lfdpipe.tasks.base import Task
+
+__all__ = ["get_task", "registered_tasks", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "lfdpipe.tasks"
+
+_BUILTIN = {
+    "tunnel": "lfdpipe.tasks.tunnel.task:TunnelTask",
+    "skim": "lfdpipe.tasks.skim.task:SkimTask",
+}
+
+
+def registered_tasks() -> dict[str, str]:
+    """Return every registered task name and the ``module:Class`` it loads from.
+
+    Built-in tasks come first; an entry point may not shadow a built-in name.
+    """
+    found = dict(_BUILTIN)
+    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        found.setdefault(ep.name, ep.value)
+    return found
+
+
+def _load(name: str, target: str) -> Task[Any]:
+    module, _, attr = target.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(f"task {name!r}: cannot load {target} ({exc})") from None
+    if not (isinstance(cls, type) and issubclass(cls, Task)):
+        raise ConfigError(f"task {name!r}: {target} is not a lfdpipe.tasks.Task subclass")
+    if cls.name != name:
+        raise ConfigError(f"task {name!r}: {target} calls itself {cls.name!r}")
+    return cls()
+
+
+@functools.cache
+def get_task(name: str) -> Task[Any]:
+    """Return the task registered as ``name``.
+
+    Raises
+    ------
+    ConfigError
+        When no task of that name is registered (listing the registered ones), or its
+        plugin cannot be loaded.
+    """
+    tasks = registered_tasks()
+    if name not in tasks:
+        raise ConfigError(
+            f"key 'task' must be one of the registered tasks {', '.join(tasks)}, got {name!r}"
+        )
+    return _load(name, tasks[name])

@@ -1,0 +1,179 @@
+"""The skim task's config sections: the bath, the arm, the operator, TP-GMM and scoring.
+
+Every section here is the skim's own: :class:`SkimConfig` narrows the generic
+:class:`~lfdpipe.config.Config` to them, and ``configs/skim.toml`` documents each key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lfdpipe.config import (
+    NONNEG,
+    POS,
+    PROB,
+    Config,
+    ExtractBase,
+    FitBase,
+    ImproveBase,
+    Section,
+    SegmentBase,
+)
+
+__all__ = [
+    "SkimConfig",
+    "SkimScene",
+    "SkimOperator",
+    "SkimExtract",
+    "SkimSegment",
+    "SkimFit",
+    "SkimReproduce",
+    "SkimImprove",
+]
+
+
+@dataclass(frozen=True)
+class SkimScene(Section):
+    """The zinc bath, steel strip and dross bucket around a KUKA iiwa (pybullet_data).
+
+    Dimensions are scaled to the iiwa's ~0.8 m reach; the layout follows the thesis'
+    Figs. 2.1-2.2 and 4.6: entry point TP1 and exit point TP2 at the zinc level on the
+    two short ends of the bath, the dross bucket TP3 beside it.
+    """
+
+    arm_urdf: str = "kuka_iiwa/model.urdf"
+    bath_center: tuple[float, float] = (0.58, 0.0)
+    bath_size: tuple[float, float] = field(default=(0.34, 0.62), metadata=POS)
+    bath_wall_height_m: float = field(default=0.06, metadata=POS)
+    bath_wall_thickness_m: float = field(default=0.02, metadata=POS)
+    zinc_level_m: float = field(default=0.22, metadata=POS)
+    strip_center: tuple[float, float] = (0.78, 0.0)
+    strip_size: tuple[float, float, float] = field(default=(0.01, 0.40, 0.45), metadata=POS)
+    tp1: tuple[float, float, float] = (0.55, -0.22, 0.22)
+    tp2: tuple[float, float, float] = (0.55, 0.22, 0.22)
+    tp3: tuple[float, float, float] = (0.22, 0.56, 0.40)
+    tp3_yaw_deg: float = field(default=90.0, metadata={"ge": -180.0, "le": 180.0})
+    frame_jitter_m: tuple[float, float, float] = field(default=(0.04, 0.03, 0.0), metadata=NONNEG)
+    bucket_jitter_m: tuple[float, float, float] = field(default=(0.06, 0.06, 0.03), metadata=NONNEG)
+    frame_yaw_jitter_deg: float = field(default=8.0, metadata=NONNEG)
+    bucket_size: tuple[float, float, float] = field(default=(0.16, 0.16, 0.12), metadata=POS)
+    home: tuple[float, float, float] = (0.35, -0.35, 0.55)
+    n_balls: int = field(default=30, metadata={"ge": 0, "le": 200})
+    ball_radius_m: float = field(default=0.012, metadata=POS)
+    ball_mass_kg: float = field(default=0.01, metadata=POS)
+    ball_damping: float = field(default=0.9, metadata=PROB)
+    tool_size: tuple[float, float, float] = field(default=(0.10, 0.09, 0.004), metadata=POS)
+    tool_lip_m: float = field(default=0.025, metadata=POS)
+    time_step_s: float = field(default=0.005, metadata={"gt": 0.0, "le": 0.05})
+    solver_iterations: int = field(default=30, metadata={"ge": 1, "le": 500})
+    ik_iterations: int = field(default=100, metadata={"ge": 1})
+    ik_threshold: float = field(default=1e-5, metadata=POS)
+    pose_rate_hz: float = field(default=100.0, metadata=POS)
+    joint_rate_hz: float = field(default=25.0, metadata=POS)
+
+
+@dataclass(frozen=True)
+class SkimOperator(Section):
+    """The simulated haptic teleoperator (the thesis' Geomagic Touch operator)."""
+
+    speed_mps: tuple[float, float, float] = field(default=(0.05, 0.025, 0.05), metadata=POS)
+    speed_jitter: float = field(default=0.15, metadata={"ge": 0.0, "le": 0.5})
+    tremor_m: float = field(default=0.0015, metadata=NONNEG)
+    tremor_hz: float = field(default=6.0, metadata=POS)
+    drift_m: float = field(default=0.004, metadata=NONNEG)
+    overshoot: float = field(default=0.06, metadata={"ge": 0.0, "le": 0.5})
+    pause_s: tuple[float, float] = field(default=(0.4, 1.2), metadata=NONNEG)
+    lift_height_m: float = field(default=0.12, metadata=POS)
+    dump_tilt_deg: float = field(default=55.0, metadata={"ge": 0.0, "le": 150.0})
+    stamp_jitter_s: float = field(default=0.0005, metadata=NONNEG)
+
+
+@dataclass(frozen=True)
+class SkimExtract(ExtractBase):
+    """``lfd extract``: the position smoother and the task frames expected on /tf_static."""
+
+    smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
+    smoother_window: int = field(default=11, metadata={"ge": 1})
+    smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
+    smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
+    frames: tuple[str, ...] = ("tp1_entry", "tp2_exit", "tp3_bucket")
+    frame_prefixes: tuple[str, ...] = ("tp1", "tp2", "tp3")
+
+    def check(self) -> None:
+        """Raise ValueError when the frame names and prefixes do not pair up."""
+        if len(self.frames) != len(self.frame_prefixes):
+            raise ValueError("frames and frame_prefixes must have the same length")
+
+
+@dataclass(frozen=True)
+class SkimSegment(SegmentBase):
+    """``lfd segment``: T1-T3 from tool height, task frames and rest."""
+
+    method: str = field(default="frames", metadata={"choices": ("frames",)})
+    near_m: float = field(default=0.04, metadata=POS)
+    zinc_band_m: float = field(default=0.015, metadata=POS)
+    still_mps: float = field(default=0.0008, metadata=POS)
+    cutoff_hz: float = field(default=2.0, metadata=POS)
+
+
+@dataclass(frozen=True)
+class SkimFit(FitBase):
+    """``lfd fit``: one TP-GMM per sub-task with its relevant frames."""
+
+    input: str = field(default="phase", metadata={"choices": ("phase", "time")})
+    k_subtask: dict[str, int] = field(default_factory=lambda: {"T1": 5, "T2": 5, "T3": 5})
+    frames_subtask: dict[str, str] = field(
+        default_factory=lambda: {"T1": "tp1", "T2": "tp1,tp2", "T3": "tp2,tp3"}
+    )
+    tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
+    tilt: bool = False
+    relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
+
+
+@dataclass(frozen=True)
+class SkimReproduce(Section):
+    """``lfd reproduce`` (skim): execution speed, safety limits, scenes, the dross budget."""
+
+    speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
+    rate_hz: float = field(default=100.0, metadata=POS)
+    time_step_s: float = field(default=0.01, metadata={"gt": 0.0, "le": 0.05})
+    solver_iterations: int = field(default=10, metadata={"ge": 1, "le": 500})
+    ik_every: int = field(default=5, metadata={"ge": 1, "le": 100})
+    monitor_reach_m: float = field(default=0.05, metadata=NONNEG)
+    collision_margin_m: float = field(default=0.0, metadata=NONNEG)
+    deviation_limit: float = field(default=4.0, metadata=POS)
+    deviation_min_m: float = field(default=0.01, metadata=NONNEG)
+    training_scenes: int = field(default=0, metadata={"ge": 0})
+    generalisation_scenes: int = field(default=3, metadata={"ge": 0, "le": 100})
+    generalisation_seed: int = field(default=500, metadata=NONNEG)
+    budget_s: float = field(default=100.0, metadata=POS)
+    budget_scenes: int = field(default=1, metadata={"ge": 0, "le": 20})
+    efficiency_per_ball_pct: float = field(default=100.0 / 30.0, metadata=POS)
+    spill_penalty_pct: float = field(default=2.0, metadata=NONNEG)
+    balls: bool = True
+
+
+@dataclass(frozen=True)
+class SkimImprove(ImproveBase):
+    """``lfd improve``: the weak start and the bucket moves of the scenes."""
+
+    bucket_moves_m: tuple[tuple[float, float, float], ...] = (
+        (-0.15, 0.0, 0.0), (0.1, -0.1, 0.0), (0.0, -0.1, 0.0), (-0.12, -0.06, 0.0),
+    )  # fmt: skip
+    reach_margin_m: float = field(default=0.02, metadata=NONNEG)
+    fixed_bucket_demos: int = field(default=0, metadata={"ge": 0, "le": 50})
+    fixed_layout: bool = False
+    warm_start: bool = False
+
+
+@dataclass(frozen=True)
+class SkimConfig(Config):
+    """A skim run configuration: the generic one with the skim's sections."""
+
+    scene: SkimScene
+    operator: SkimOperator
+    extract: SkimExtract
+    segment: SkimSegment
+    fit: SkimFit
+    reproduce: SkimReproduce
+    improve: SkimImprove

@@ -1,0 +1,201 @@
+"""Skim supervisor loop: the weak start never saw the bucket move; the supervisor corrects.
+
+The weak start is ``fixed_bucket_demos`` demonstrations recorded with the bucket
+(``fixed_layout``: every frame) at its nominal pose; the scenes are the initial
+demonstrations' frames with the bucket (TP3) moved by each of ``improve.bucket_moves_m``.
+A scene succeeds when T1-T3 complete without a collision stop and the tool ends T3 over
+the bucket: horizontally within its inner half-width, less ``reach_margin_m``, of the
+dump point TP3. For a failed scene the robot's T1 is recorded as a raw log and the
+supervisor (the ``lfd synth`` operator) takes over at TP1 and rakes and scoops (T2, T3;
+``"mode"`` in ``/teleop/annotation``): the robot's own cycle does not come to rest at
+TP1/TP2 as the demonstrations do, so a log of its raking would not segment. Updates
+refit TP-GMM on all the data (``improve.warm_start = false``): warm-started EM kept a
+fixed cell's millimetre-tight components.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.schemas import read_table
+from lfdpipe.sim.skim_exec import Trajectory, execute
+from lfdpipe.sim.teleop_skim import record_skim_demo
+from lfdpipe.stages.fit import fit
+from lfdpipe.stages.improve import (
+    STAGE_DIR,
+    prepare_round,
+    round_dir,
+    round_entry,
+    rounds_doc,
+    update_model,
+)
+from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.skim.fit import skim_log_likelihood
+from lfdpipe.tasks.skim.reproduce import Scene, cycle_trajectory, scene_frames
+from lfdpipe.tasks.skim.synth import skim_fixed_bucket_demos
+
+__all__ = ["improve_skim"]
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every round drives with: the scenes, sub-task durations, the reach."""
+
+    cfg: SkimConfig
+    scenes: list[tuple[Scene, int]]
+    durations: dict[str, float]
+    reach: float
+
+
+def _initial_logs(cfg: SkimConfig, ctx: ImproveContext) -> list[Path]:
+    imp = cfg.improve
+    if imp.fixed_bucket_demos > 0:
+        # the weak start: demonstrations whose bucket never moves, recorded here and
+        # kept with the run
+        return skim_fixed_bucket_demos(
+            cfg, ctx.out / "initial", imp.fixed_bucket_demos, cfg.synth.seed,
+            cfg.ingest.workers, imp.fixed_layout,
+        )  # fmt: skip
+    return sorted(Path(imp.initial_input).rglob("*.mcap"))
+
+
+def _setup(cfg: SkimConfig, r0: Path) -> _Setup:
+    """Build the moved-bucket scenes from the initial demonstrations' frames."""
+    imp = cfg.improve
+    frames = read_table(r0 / "02_extract" / "frames.parquet").to_pandas()
+    segs = read_table(r0 / "03_segment" / "segments.parquet").to_pandas()
+    durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
+    episodes = sorted(frames["episode_index"].unique())
+    scenes = []
+    for i, move in enumerate(imp.bucket_moves_m):
+        pose, tf = scene_frames(frames[frames["episode_index"] == episodes[i % len(episodes)]])
+        tp3 = (float(tf.tp3[0] + move[0]), float(tf.tp3[1] + move[1]), float(tf.tp3[2] + move[2]))
+        tf = replace(tf, tp3=tp3)
+        pose = dict(pose) | {"tp3": np.r_[tp3, pose["tp3"][3:]]}
+        scenes.append((Scene(f"moved_bucket_{i:02d}", "moved_bucket", pose, tf, None), 3000 + i))
+    # over the bucket: within its inner half-width, less a margin for the scoop's lip
+    reach = min(cfg.scene.bucket_size[:2]) / 2 - imp.reach_margin_m
+    return _Setup(cfg, scenes, durations, reach)
+
+
+def _judge(
+    su: _Setup, arrays: dict[str, np.ndarray], meta: dict[str, Any]
+) -> tuple[list[dict[str, Any]], dict[str, Trajectory]]:
+    """Run every scene's learned cycle; return the outcomes and the trajectories."""
+    cfg, r = su.cfg, su.cfg.reproduce
+    physics = replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
+    outcomes, trajs = [], {}
+    for sc, seed in su.scenes:
+        traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)
+        trajs[sc.name] = traj
+        ro = execute(
+            physics, sc.frames, traj, np.random.default_rng(seed), r.rate_hz,
+            r.collision_margin_m, r.deviation_limit, False, r.deviation_min_m, False,
+            r.ik_every, r.monitor_reach_m,
+        )  # fmt: skip
+        dump = np.asarray(sc.frames.tp3)
+        miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))
+        done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
+        ok = done and miss <= su.reach
+        why = None if ok else ("collision" if ro.stopped else f"missed the bucket by {miss:.3f} m")
+        outcomes.append(
+            {
+                "scene": sc.name, "seed": seed, "success": ok, "failure": why,
+                "miss_m": round(miss, 4),
+                "ended_at": None if ok else {
+                    "x": round(float(ro.executed[-1, 0]), 3),
+                    "y": round(float(ro.executed[-1, 1]), 3),
+                },
+            }
+        )  # fmt: skip
+    return outcomes, trajs
+
+
+def _correct(
+    su: _Setup, root: Path, name: str, traj: Trajectory, rnd: int, k: int
+) -> tuple[dict[str, Any], Path]:
+    """Record the robot's T1, then the supervisor's T2 and T3, as one raw log."""
+    cfg = su.cfg
+    sc = next(s for s, _ in su.scenes if s.name == name)
+    keep = [i for i, lab in enumerate(traj.label) if lab == "T1"]
+    prefix = Trajectory(
+        traj.pos[keep], traj.yaw[keep], traj.tilt[keep], [traj.label[i] for i in keep]
+    )
+    path = root / "corrections" / f"round_{rnd:02d}_{name}.mcap"
+    tmp = path.with_name(f".{path.name}.tmp")
+    record_skim_demo(
+        cfg.scene, cfg.operator, cfg.improve.seed * 1000 + rnd * 10 + k, tmp, frames=sc.frames,
+        balls=False, prefix=prefix,
+    )  # fmt: skip
+    tmp.replace(path)
+    end = prefix.pos[-1]
+    return {
+        "scene": name,
+        "episode": f"{STAGE_DIR}/{path.relative_to(root)}",
+        "takeover": {
+            "t_s": round(len(keep) / cfg.reproduce.rate_hz, 2),
+            "x": round(float(end[0]), 3),
+            "y": round(float(end[1]), 3),
+        },
+    }, path
+
+
+def _start(
+    cfg_i: SkimConfig, ctx: ImproveContext, r0: Path, initial: list[Path]
+) -> tuple[str, pd.DataFrame]:
+    """Round 0: the initial data prepared and the starting model (given or fitted)."""
+    feats0 = prepare_round(cfg_i, r0, initial)
+    if ctx.model:
+        sname, sver = parse_ref(ctx.model)
+        _, meta = load_model(ctx.run_dir / "models", sname, sver)
+        version_ref = f"{sname}@{meta['version']}"
+    else:
+        version_ref = f"{cfg_i.fit.name}@{fit(cfg_i, r0)['version']}"
+    return version_ref, read_table(feats0).to_pandas()
+
+
+def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
+    """Run the rounds, built in ``ctx.out``; return the ``rounds.json`` document."""
+    imp = cfg.improve
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+    models = ctx.run_dir / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    initial = _initial_logs(cfg, ctx)
+    if not initial:
+        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
+    r0 = round_dir(ctx.out / "rounds" / "round_00", models)
+    version_ref, f0 = _start(cfg_i, ctx, r0, initial)
+    n0 = len(f0)
+    ll0 = skim_log_likelihood(*load_model(models, *parse_ref(version_ref)), f0)
+    su = _setup(cfg, r0)
+    corrections: list[Path] = []
+    rounds: list[dict[str, Any]] = []
+    success = False
+    for rnd in range(1, ctx.max_rounds + 1):
+        arrays, meta = load_model(models, *parse_ref(version_ref))
+        outcomes, trajs = _judge(su, arrays, meta)
+        entry = round_entry(rnd, version_ref, outcomes, ctx.progress)
+        if entry["success"]:
+            rounds.append(entry)
+            success = True
+            break
+        failed = [o for o in outcomes if not o["success"]][: imp.corrections_per_round]
+        for k, o in enumerate(failed):
+            record, path = _correct(su, ctx.out, o["scene"], trajs[o["scene"]], rnd, k)
+            corrections.append(path)
+            entry["corrections"].append(record)
+        version_ref, fields = update_model(
+            cfg_i, ctx.out / "rounds" / f"round_{rnd:02d}", models, initial + corrections,
+            version_ref, n0, ll0, lambda a, m: skim_log_likelihood(a, m, f0),
+        )  # fmt: skip
+        entry |= fields
+        rounds.append(entry)
+    return rounds_doc(cfg, rounds, ll0, n0, success)

@@ -1,0 +1,162 @@
+"""Skim scoring (thesis §5.1): time per sub-task, bath disturbance, dross efficiency, summary.
+
+A scenario record holds, per run: time per sub-task and in all (thesis Fig. 5.3),
+collisions and deviation warnings, success (all three sub-tasks without a collision
+stop), the bath disturbance during T2 (tool height minus the zinc level: std, peak,
+oscillations = sign changes of the detrended height per second; Fig. 5.2) and, for
+training scenes, the mean distance to the scene's own demonstration at equal phase
+(Fig. 5.1).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from lfdpipe.sim.skim_exec import Rollout
+from lfdpipe.tasks.skim.config import SkimConfig
+
+__all__ = [
+    "SUBTASKS",
+    "subtask_times",
+    "disturbance",
+    "efficiency",
+    "operations",
+    "score_run",
+    "summary",
+]
+
+
+SUBTASKS = ("T1", "T2", "T3")
+
+
+def subtask_times(labels: list[str], rate_hz: float) -> dict[str, float]:
+    """Seconds spent in each sub-task and in all, from per-tick labels."""
+    out = {s: round(sum(1 for x in labels if x == s) / rate_hz, 3) for s in SUBTASKS}
+    out["total"] = round(len(labels) / rate_hz, 3)
+    return out
+
+
+def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
+    """Tool height against the zinc level during raking: std, peak, oscillations per s.
+
+    Oscillations: cycles per second of the height about its 0.5 s moving average (the
+    thesis' "frequency of variation"), counted where the average is defined.
+    """
+    if z.size < 3:
+        return {"std_m": math.nan, "peak_m": math.nan, "oscillations_per_s": math.nan}
+    dev = z - zinc
+    w = max(3, int(round(0.5 * rate_hz)) | 1)
+    if dev.size > w:
+        h = w // 2
+        trend = np.convolve(dev, np.ones(w) / w, mode="valid")
+        wobble = dev[h : h + trend.size] - trend
+    else:
+        wobble = dev - dev.mean()
+    crossings = int(np.count_nonzero(np.diff(np.sign(wobble)) != 0))
+    return {
+        "std_m": round(float(np.std(dev)), 5),
+        "peak_m": round(float(np.max(np.abs(dev))), 5),
+        "oscillations_per_s": round(crossings / 2 / (wobble.size / rate_hz), 3),
+    }
+
+
+def efficiency(in_bucket: int, spilled: int, per_ball: float, penalty: float) -> float:
+    """Dross removal efficiency in percent (thesis §5.1.4)."""
+    return round(in_bucket * per_ball - spilled * penalty, 2)
+
+
+def operations(labels: list[str], rate_hz: float) -> list[dict[str, Any]]:
+    """Raking (T2) and scooping (T3) operations as runs of ticks: kind, start_s, end_s.
+
+    A run cut off by the end of the budget still counts (it was started).
+    """
+    kinds = {"T2": "raking", "T3": "scooping"}
+    out: list[dict[str, Any]] = []
+    start = 0
+    for i in range(1, len(labels) + 1):
+        if i == len(labels) or labels[i] != labels[start]:
+            if labels[start] in kinds:
+                out.append(
+                    {
+                        "kind": kinds[labels[start]],
+                        "start_s": round(start / rate_hz, 2),
+                        "end_s": round(i / rate_hz, 2),
+                    }
+                )
+            start = i
+    return out
+
+
+def score_run(
+    name: str,
+    kind: str,
+    mode: str,
+    ro: Rollout,
+    cfg: SkimConfig,
+    demo: tuple[np.ndarray, np.ndarray] | None,
+) -> dict[str, Any]:
+    """Return one run's scenario record; ``demo`` = (labels, positions) of its demonstration."""
+    rate = cfg.reproduce.rate_hz
+    labels = ro.label
+    z = ro.executed[[i for i, s in enumerate(labels) if s == "T2"], 2] if labels else np.array([])
+    rec: dict[str, Any] = {
+        "name": name,
+        "kind": kind,
+        "mode": mode,
+        "success": (not ro.stopped) and all(s in labels for s in SUBTASKS),
+        "collisions": sum(1 for e in ro.events if e["kind"] == "collision_stop"),
+        "deviation_warnings": sum(1 for e in ro.events if e["kind"] == "deviation_warning"),
+        "time_s": subtask_times(labels, rate),
+        "disturbance": disturbance(np.asarray(z), cfg.scene.zinc_level_m, rate),
+    }
+    if demo is not None and len(ro.executed):
+        # at equal phase: both paths resampled to the same number of points per sub-task
+        d = []
+        for s in SUBTASKS:
+            a = ro.executed[[i for i, x in enumerate(labels) if x == s]]
+            b = demo[1][demo[0] == s]
+            if len(a) > 1 and len(b) > 1:
+                u = np.linspace(0, 1, 200)
+                ai = np.column_stack(
+                    [np.interp(u, np.linspace(0, 1, len(a)), a[:, k]) for k in range(3)]
+                )
+                bi = np.column_stack(
+                    [np.interp(u, np.linspace(0, 1, len(b)), b[:, k]) for k in range(3)]
+                )
+                d.append(float(np.mean(np.linalg.norm(ai - bi, axis=1))))
+        rec["distance_to_demo_m"] = round(float(np.mean(d)), 5) if d else None
+    return rec
+
+
+def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Return the per kind and mode means of the scenario records (``metrics.json``)."""
+
+    def pick(kind: str, mode: str) -> list[dict[str, Any]]:
+        return [r for r in records if r["kind"] == kind and r["mode"] == mode]
+
+    out: dict[str, Any] = {}
+    for kind, mode in (
+        ("training", "autonomous"),
+        ("training", "manual"),
+        ("generalisation", "autonomous"),
+    ):
+        rs = pick(kind, mode)
+        if not rs:
+            continue
+        out[f"{kind}_{mode}"] = {
+            "scenes": len(rs),
+            "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
+            "collisions": sum(r["collisions"] for r in rs),
+            "deviation_warnings": sum(r["deviation_warnings"] for r in rs),
+            "time_s_mean": {
+                k: round(float(np.mean([r["time_s"][k] for r in rs])), 2)
+                for k in ("T1", "T2", "T3", "total")
+            },
+            "t2_height_std_m_mean": round(
+                float(np.nanmean([r["disturbance"]["std_m"] for r in rs])), 5
+            ),
+        }
+    return out

@@ -1,0 +1,111 @@
+"""The skim task's hooks: end-effector pose + task frames -> T1-T3 -> TP-GMM -> the arm."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.config import Config
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.schemas import FEATURES_SKIM, read_table
+from lfdpipe.sim.teleop_skim import record_skim_demo
+from lfdpipe.tasks.base import (
+    EpisodeFeatures,
+    Figure,
+    HeadlineRow,
+    ImproveContext,
+    ReportInputs,
+    ReproduceContext,
+    Segmentation,
+    SynthRecord,
+    Task,
+)
+from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.skim.features import skim_features
+from lfdpipe.tasks.skim.fit import fit_skim
+from lfdpipe.tasks.skim.improve import improve_skim
+from lfdpipe.tasks.skim.report import skim_figures, skim_headline
+from lfdpipe.tasks.skim.reproduce import reproduce_skim
+from lfdpipe.tasks.skim.segment import segment_subtasks
+
+__all__ = ["SkimTask"]
+
+
+class SkimTask(Task[SkimConfig]):
+    """Dross skimming of a zinc bath: sub-tasks T1-T3, TP-GMM with frames TP1-TP3."""
+
+    name = "skim"
+    description = "arm skimming dross off a zinc bath (T1-T3, TP-GMM with frames TP1-TP3)"
+    config_class = SkimConfig
+    features_schema = FEATURES_SKIM
+    features_extra = True  # the local coordinates tpj.* follow the schema's columns
+    synth_stem = "demo"
+    synth_topics = (
+        ("/ee_pose", "geometry_msgs/msg/PoseStamped", "100 Hz", "tool centre point, world"),
+        ("/joint_states", "sensor_msgs/msg/JointState", "25 Hz", "iiwa joints"),
+        ("/tf_static", "tf2_msgs/msg/TFMessage", "once, latched", "TP1, TP2, TP3"),
+        ("/teleop/annotation", "std_msgs/msg/String", "1 Hz + changes", "ground truth (JSON)"),
+    )
+
+    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
+        """Return the pose on the 100 Hz clock, its velocities, and the pose in every task frame."""
+        c = self.config(cfg)
+        note = episode.get("annotation")
+        table, frames, stats = skim_features(
+            episode.require("ee_pose"), episode.require("tf_static"), note, c,
+            episode.episode_id,
+        )  # fmt: skip
+        names = dict(zip(c.extract.frame_prefixes, c.extract.frames, strict=True))
+        poses = {p: frames[n] for p, n in names.items()}
+        return EpisodeFeatures(table, stats, poses, names)
+
+    def segment(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
+    ) -> Segmentation:
+        """T1-T3 from height, frames and rest, and the DTW phase of each sub-task."""
+        return segment_subtasks(self.config(cfg), run_dir, features, episode_ids)
+
+    def fit(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """One TP-GMM per sub-task with its relevant frames."""
+        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+        return fit_skim(self.config(cfg), features, frames, parent)
+
+    def reproduce(
+        self, cfg: Config, ctx: ReproduceContext
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """TP-GMR cycles on the arm behind the safety monitor; the demonstrations replayed."""
+        return reproduce_skim(self.config(cfg), ctx)
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the weak start's logs (none when it is recorded by the loop itself)."""
+        if self.config(cfg).improve.fixed_bucket_demos:
+            return []
+        return super().improve_inputs(cfg)
+
+    def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
+        """Run the moved-bucket loop: the supervisor rakes and scoops where T3 misses."""
+        return improve_skim(self.config(cfg), ctx)
+
+    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+        """Return the thesis' claims next to ours."""
+        return skim_headline(metrics)
+
+    def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
+        """Segmentation, TP-GMM, reproduction, raking height, times, dross, scenes."""
+        return skim_figures(self.config(cfg), data, figdir)
+
+    def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
+        """One skimming cycle by the simulated haptic operator."""
+        c = self.config(cfg)
+        sk = record_skim_demo(c.scene, c.operator, seed, path)
+        detail = {
+            "subtask_s": {k: round(v, 3) for k, v in sk.subtask_s.items()},
+            "min_clearance_m": round(sk.min_clearance_m, 4),
+            "balls_in_bucket": sk.balls_in_bucket,
+        }
+        return SynthRecord(sk.duration_s, sk.messages, sk.collisions, detail)

@@ -1,0 +1,208 @@
+"""The tunnel task's config sections: the P3-DX, its sonar ring, the tunnel and the policy.
+
+Every section here is the tunnel's own: :class:`TunnelConfig` narrows the generic
+:class:`~lfdpipe.config.Config` to them, and ``configs/tunnel.toml`` documents each key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lfdpipe.config import (
+    NONNEG,
+    POS,
+    PROB,
+    Config,
+    ExtractBase,
+    FitBase,
+    ImproveBase,
+    IngestConfig,
+    Section,
+    SegmentBase,
+)
+
+__all__ = [
+    "TunnelConfig",
+    "TunnelScene",
+    "TunnelOperator",
+    "TunnelIngest",
+    "TunnelExtract",
+    "TunnelSegment",
+    "TunnelFit",
+    "TunnelReproduce",
+    "TunnelImprove",
+]
+
+
+@dataclass(frozen=True)
+class TunnelScene(Section):
+    """The mining tunnel of the paper's Fig. 5 and the P3-DX with its sonar ring.
+
+    Map: a main drift along +x from the start wall to a junction, continuing past it as
+    a short stub, and a branch to the left (+y) that ends at the muck pile.
+    """
+
+    main_length_m: float = field(default=20.0, metadata={"ge": 6.0})
+    branch_length_m: float = field(default=16.0, metadata={"ge": 6.0})
+    stub_length_m: float = field(default=3.0, metadata={"ge": 0.0})
+    width_m: float = field(default=3.0, metadata={"ge": 1.2, "le": 8.0})
+    wall_height_m: float = field(default=2.5, metadata=POS)
+    muck_pile_depth_m: float = field(default=2.5, metadata=POS)
+    start_offset_m: float = field(default=2.5, metadata=POS)
+    robot_size_m: tuple[float, float, float] = field(default=(0.455, 0.381, 0.237), metadata=POS)
+    sonar_angles_deg: tuple[float, ...] = (
+        90.0, 50.0, 30.0, 10.0, -10.0, -30.0, -50.0, -90.0,
+        -90.0, -130.0, -150.0, -170.0, 170.0, 150.0, 130.0, 90.0,
+    )  # fmt: skip
+    sonar_x_m: tuple[float, ...] = (
+        0.069, 0.114, 0.148, 0.166, 0.166, 0.148, 0.114, 0.069,
+        -0.157, -0.203, -0.237, -0.255, -0.255, -0.237, -0.203, -0.157,
+    )  # fmt: skip
+    sonar_y_m: tuple[float, ...] = (
+        0.136, 0.119, 0.078, 0.027, -0.027, -0.078, -0.119, -0.136,
+        -0.136, -0.119, -0.078, -0.027, 0.027, 0.078, 0.119, 0.136,
+    )  # fmt: skip
+    sonar_beam_deg: float = field(default=15.0, metadata={"ge": 0.0, "le": 60.0})
+    sonar_max_range_m: float = field(default=5.0, metadata=POS)
+    sonar_min_range_m: float = field(default=0.1, metadata=NONNEG)
+    sonar_noise_m: float = field(default=0.01, metadata=NONNEG)
+    sonar_noise_rel: float = field(default=0.01, metadata=NONNEG)
+    sonar_dropout: float = field(default=0.02, metadata=PROB)
+    sonar_rate_hz: float = field(default=10.0, metadata=POS)
+    pose_rate_hz: float = field(default=10.0, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError unless the sonar ring is 16 transducers with angles in [-180, 180]."""
+        for name in ("sonar_angles_deg", "sonar_x_m", "sonar_y_m"):
+            n = len(getattr(self, name))
+            if n != 16:
+                raise ValueError(f"{name} expected 16 values (one per transducer), got {n}")
+        if any(abs(a) > 180.0 for a in self.sonar_angles_deg):
+            raise ValueError("sonar_angles_deg must lie in [-180, 180]")
+
+
+@dataclass(frozen=True)
+class TunnelOperator(Section):
+    """The simulated human teleoperator driving the P3-DX through the route."""
+
+    forward_speed_mps: float = field(default=1.5, metadata=POS)
+    turn_rate_dps: float = field(default=7.0, metadata=POS)
+    speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
+    reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
+    stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
+    stop_duration_s: tuple[float, float] = field(default=(9.5, 10.5), metadata=POS)
+    turn_error_deg: float = field(default=3.0, metadata=NONNEG)
+    steer_gain: float = field(default=0.6, metadata=NONNEG)
+    steer_deadband_m: float = field(default=0.25, metadata=NONNEG)
+    steer_rate_dps: float = field(default=2.0, metadata=NONNEG)
+    start_heading_error_deg: float = field(default=2.0, metadata=NONNEG)
+    wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
+    cmd_rate_hz: float = field(default=10.0, metadata=POS)
+    stamp_jitter_s: float = field(default=0.002, metadata=NONNEG)
+
+
+@dataclass(frozen=True)
+class TunnelIngest(IngestConfig):
+    """``lfd ingest`` for the sonar ring: how PointCloud points are matched to transducers."""
+
+    sonar_angle_tolerance_deg: float = field(default=6.0, metadata=POS)
+
+
+@dataclass(frozen=True)
+class TunnelExtract(ExtractBase):
+    """``lfd extract``: decisions from the last ``sonar_window`` scans, sectors, the flag."""
+
+    sonar_window: int = field(default=10, metadata={"ge": 1, "le": 100})
+    sonar_max_range_m: float = field(default=5.0, metadata=POS)
+    front_deg: tuple[float, float] = (-15.0, 15.0)
+    left_deg: tuple[float, float] = (75.0, 105.0)
+    right_deg: tuple[float, float] = (-105.0, -75.0)
+    flag_close_m: float = field(default=1.7, metadata=POS)
+    flag_steady_m: float = field(default=0.06, metadata=POS)
+    flag_still_n: int = field(default=2, metadata={"ge": 1})
+    flag_dwell_n: int = field(default=9, metadata={"ge": 2})
+    flag_open_m: float = field(default=3.0, metadata=POS)
+    flag_side_m: float = field(default=1.8, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError unless the flag's dwell follows its still count."""
+        if self.flag_dwell_n <= self.flag_still_n:
+            raise ValueError("flag_dwell_n must exceed flag_still_n")
+
+
+@dataclass(frozen=True)
+class TunnelSegment(SegmentBase):
+    """``lfd segment``: route actions from the commanded speeds."""
+
+    method: str = field(default="commands", metadata={"choices": ("commands",)})
+    lsp_mps: float = field(default=0.3, metadata=POS)
+    asp_dps: float = field(default=3.0, metadata=POS)
+    min_segment_s: float = field(default=1.0, metadata=NONNEG)
+    uturn_deg: float = field(default=135.0, metadata=POS)
+
+
+@dataclass(frozen=True)
+class TunnelFit(FitBase):
+    """``lfd fit``: the GMM over [flag, fd, ld, rd, lsp, asp] and the action classifier."""
+
+    k: int = field(default=0, metadata={"ge": 0, "le": 64})
+    k_range: tuple[int, int] = field(default=(4, 14), metadata={"ge": 1, "le": 64})
+    classifier_k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
+    classifier_reg_covar: float = field(default=2e-3, metadata=POS)
+
+
+@dataclass(frozen=True)
+class TunnelReproduce(Section):
+    """``lfd reproduce`` (tunnel): the closed-loop policy, its reflexes, scenes, success."""
+
+    decision_hz: float = field(default=1.0, metadata=POS)
+    hold_fraction: float = field(default=0.3, metadata={"ge": 0.0, "le": 1.0})
+    forward_from_gmr: bool = False
+    forward_min_mps: float = field(default=0.5, metadata=NONNEG)
+    limiter_slow_m: float = field(default=2.5, metadata=NONNEG)
+    limiter_stop_m: float = field(default=0.8, metadata=NONNEG)
+    lane_gain_dps_per_m: float = field(default=8.0, metadata=NONNEG)
+    lane_damping_s: float = field(default=2.0, metadata=NONNEG)
+    lane_max_dps: float = field(default=6.0, metadata=NONNEG)
+    lane_side_max_m: float = field(default=2.5, metadata=POS)
+    junction_open_m: float = field(default=2.0, metadata=NONNEG)
+    junction_offset_m: float = 0.75
+    junction_window_m: float = field(default=4.0, metadata=POS)
+    junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
+    junction_arc_deg: float = field(default=45.0, metadata={"gt": 0.0, "le": 90.0})
+    max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0})
+    stop_zone_m: float = field(default=3.5, metadata=POS)
+    home_tolerance_m: float = field(default=2.5, metadata=POS)
+    training_scenes: int = field(default=0, metadata={"ge": 0})
+    generalisation_scenes: int = field(default=4, metadata={"ge": 0, "le": 100})
+    generalisation_seed: int = field(default=500, metadata=NONNEG)
+    main_length_range_m: tuple[float, float] = (14.0, 26.0)
+    branch_length_range_m: tuple[float, float] = (10.0, 22.0)
+    width_range_m: tuple[float, float] = (2.85, 3.15)
+    ablation: bool = True
+
+
+@dataclass(frozen=True)
+class TunnelImprove(ImproveBase):
+    """``lfd improve``: the scenes of a round and when the supervisor takes over."""
+
+    scenes: int = field(default=0, metadata={"ge": 0})
+    generalisation_scenes: int = field(default=0, metadata={"ge": 0, "le": 100})
+    takeover_after_s: float = field(default=0.3, metadata=NONNEG)
+    takeover_late_s: float = field(default=2.0, metadata=NONNEG)
+    correction_s: float = field(default=40.0, metadata=POS)
+    takeover_distance_m: float = field(default=0.5, metadata=POS)
+
+
+@dataclass(frozen=True)
+class TunnelConfig(Config):
+    """A tunnel run configuration: the generic one with the tunnel's sections."""
+
+    ingest: TunnelIngest
+    scene: TunnelScene
+    operator: TunnelOperator
+    extract: TunnelExtract
+    segment: TunnelSegment
+    fit: TunnelFit
+    reproduce: TunnelReproduce
+    improve: TunnelImprove

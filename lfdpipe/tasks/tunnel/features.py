@@ -1,0 +1,110 @@
+"""Tunnel features (paper §II.B, §III): 1 Hz decisions from the sonar ring.
+
+Decisions at ``rate_hz`` (1 Hz) from the mean of the last ``sonar_window`` (10) sonar
+scans; ``fd, ld, rd`` per sector and the causal ``flag`` (:mod:`lfdpipe.signal.tunnel_ie`,
+the same online code the closed loop runs); ``lsp, asp`` = the command in force at the
+decision (previous value); the odometry pose (linear interpolation, for plots);
+``truth`` = the annotated action (previous value), for scoring only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.episode import annotation_labels
+from lfdpipe.signal.resample import check_gaps, hold_previous
+from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
+from lfdpipe.tasks.tunnel.config import TunnelConfig
+
+__all__ = ["tunnel_features", "flag_params"]
+
+
+def flag_params(cfg: TunnelConfig) -> FlagParams:
+    """Return the flag thresholds of a config (shared with the online policy)."""
+    return FlagParams.from_config(cfg.extract)
+
+
+def tunnel_features(
+    sonar: pd.DataFrame,
+    cmd: pd.DataFrame,
+    pose: pd.DataFrame | None,
+    note: pd.DataFrame | None,
+    cfg: TunnelConfig,
+    episode: str,
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Decision rows of one tunnel episode (pure: tables in, table out).
+
+    Raises
+    ------
+    InputError
+        When the episode has fewer scans than the averaging window or a sonar gap
+        longer than ``max_gap_s``.
+    """
+    e = cfg.extract
+    ring = sonar.pivot_table(index="t_ns", columns="sensor_index", values="range_m", dropna=False)
+    n_tr = len(cfg.scene.sonar_angles_deg)
+    ring = ring.reindex(columns=range(n_tr))
+    t_scan = ring.index.to_numpy(dtype=np.int64)
+    ranges = ring.to_numpy(dtype=np.float64)
+    if len(t_scan) < e.sonar_window:
+        raise InputError(
+            f"episode {episode}: {len(t_scan)} sonar scans, the decision window needs "
+            f"{e.sonar_window}"
+        )
+    n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {episode}: sonar")
+    period = round(1e9 / e.rate_hz)
+    start = t_scan[e.sonar_window - 1]
+    t_dec = np.arange(start, t_scan[-1] + 1, period, dtype=np.int64)
+    masks = sector_masks(
+        cfg.scene.sonar_angles_deg,
+        {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg},
+    )
+    # the online feature code, scan by scan: what the robot computes in closed loop
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg))
+    idx = np.searchsorted(t_scan, t_dec, side="right")
+    dist = np.empty((len(t_dec), 3))
+    flags = np.empty(len(t_dec), dtype=np.int64)
+    pushed = 0
+    for j, k in enumerate(idx):
+        while pushed < k:
+            ie.push(ranges[pushed])
+            pushed += 1
+        fd, ld, rd, flags[j] = ie.decide()
+        dist[j] = (fd, ld, rd)
+    t_cmd = cmd["t_ns"].to_numpy()
+    lsp = hold_previous(t_cmd, cmd["linear.x"].to_numpy(), t_dec, 0.0)
+    asp = hold_previous(t_cmd, cmd["angular.z"].to_numpy(), t_dec, 0.0)
+    ox = oy = oyaw = np.full(len(t_dec), np.nan)
+    if pose is not None and len(pose) > 1:
+        tp = pose["t_ns"].to_numpy()
+        ox = np.interp(t_dec, tp, pose["pose.position.x"].to_numpy())
+        oy = np.interp(t_dec, tp, pose["pose.position.y"].to_numpy())
+        yaw = 2 * np.arctan2(
+            pose["pose.orientation.z"].to_numpy(), pose["pose.orientation.w"].to_numpy()
+        )
+        oyaw = np.arctan2(np.interp(t_dec, tp, np.sin(yaw)), np.interp(t_dec, tp, np.cos(yaw)))
+    t_note, labels = annotation_labels(note, "action")
+    truth = hold_previous(t_note, labels, t_dec, None) if len(t_note) else np.full(len(t_dec), None)
+    t0 = int(t_scan[0])
+    df = pd.DataFrame(
+        {
+            "frame_index": np.arange(len(t_dec), dtype=np.int64),
+            "timestamp": (t_dec - t0) / 1e9,
+            "t_ns": t_dec,
+            "fd": dist[:, 0],
+            "ld": dist[:, 1],
+            "rd": dist[:, 2],
+            "flag": flags,
+            "lsp": lsp.astype(np.float64),
+            "asp": asp.astype(np.float64),
+            "odom_x": ox,
+            "odom_y": oy,
+            "odom_yaw": oyaw,
+            "truth": truth,
+        }
+    )
+    return df, {"gaps": n_gaps, "longest_gap_s": round(longest, 4), "decisions": len(df)}

@@ -1,0 +1,269 @@
+"""Tunnel supervisor loop: drive every scene, correct where the robot goes wrong, update.
+
+Each round every scene (the training scenes of ``lfd reproduce``) is driven by the
+current model and judged (:func:`~lfdpipe.tasks.tunnel.reproduce.judge_run`). For up to
+``corrections_per_round`` failed scenes the run is repeated - identically, same seed -
+with the simulated supervisor of ``lfd synth`` watching
+(:class:`~lfdpipe.sim.teleop_tunnel.Supervisor`). It follows the route in its head from
+the true pose and notes where the robot's action differs from its own
+(:func:`takeover_time`: at the route step the robot got wrong, or later, once it lasts
+``takeover_after_s``; before it, ``takeover_late_s``). The run is repeated once more,
+identically, and the supervisor takes over where that disagreement began and drives for
+``correction_s`` (to its next action change). The whole run is written as a raw ROSARIA
+MCAP log - the robot's part (only actions the supervisor agreed with) and the
+supervisor's, marked in ``/teleop/annotation`` (``mode``, ``takeover``) - so the flag is
+computed from the start of the route. Without ``--model`` the loop starts from a model
+fitted on ``improve.initial_input`` only - the paper's "610 samples to initialise".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import load_model, parse_ref
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.schemas import read_table
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
+from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
+from lfdpipe.stages.fit import fit
+from lfdpipe.stages.improve import (
+    STAGE_DIR,
+    prepare_round,
+    round_dir,
+    round_entry,
+    rounds_doc,
+    update_model,
+    write_json,
+)
+from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
+from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
+from lfdpipe.tasks.tunnel.reproduce import judge_run, start_pose, tunnel_scenes
+
+__all__ = ["improve_tunnel", "takeover_time"]
+
+#: (name, kind, tunnel, seed) of one scene of a round.
+_Scene = tuple[str, str, TunnelScene, int]
+
+
+@dataclass(frozen=True)
+class _Round:
+    """What every round of one loop drives with: scenes, route, time limit, folders."""
+
+    cfg: TunnelConfig
+    scenes: list[_Scene]
+    longest: float
+    route: list[str]
+    root: Path
+    models: Path
+
+
+def takeover_time(
+    disagreements: list[dict[str, Any]],
+    end_s: float,
+    wrong_step: int | None,
+    after_s: float,
+    late_s: float,
+) -> float | None:
+    """When the supervisor takes over: the start of the first disagreement that matters.
+
+    A disagreement at the route step the robot got wrong (or later) matters once it
+    lasts ``after_s``; one before it only once it lasts ``late_s`` (the robot's timing
+    differs from the supervisor's by up to a decision or two without harm). Taking over
+    at its start keeps every robot action in the log one the supervisor agreed with.
+    """
+    for d in disagreements:
+        dur = (d["end_s"] if d["end_s"] is not None else end_s) - d["start_s"]
+        at_fault = wrong_step is None or d["step"] >= wrong_step
+        if dur >= (after_s if at_fault else late_s) - 1e-9:
+            return float(d["start_s"])
+    return None
+
+
+def _first_wrong(acts: list[str], route: list[str]) -> int:
+    for i, (a, b) in enumerate(zip(acts, route, strict=False)):
+        if a != b:
+            return i
+    return min(len(acts), len(route) - 1)
+
+
+def _drive_scene(
+    cfg: TunnelConfig,
+    scene: TunnelScene,
+    seed: int,
+    policy: TunnelPolicy,
+    meta: dict[str, Any],
+    longest: float,
+    supervisor: Supervisor | None = None,
+    takeover_at: float | None = None,
+    log_path: Path | None = None,
+    log_rng: np.random.Generator | None = None,
+    t0_ns: int = EPOCH_NS,
+) -> tuple[DriveResult, tuple[float, float, float]]:
+    """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start).
+
+    Returns the :class:`~lfdpipe.sim.tunnel_drive.DriveResult` and the start pose.
+    """
+    imp, rep = cfg.improve, cfg.reproduce
+    rng = np.random.default_rng(seed)
+    start = start_pose(scene, rng, cfg)
+    args = (
+        policy, cfg.extract, rep, meta["route"][-1], int(meta["route_end_flag"]),
+        rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
+    )  # fmt: skip
+    with bullet_client() as cid:
+        world = TunnelWorld(cid, scene)
+        if log_path is None:
+            res = drive(world, *args, supervisor=supervisor)
+        else:
+            if log_rng is None:
+                raise InputError(f"{log_path}: a logged run needs log_rng")
+            tmp = log_path.with_name(f".{log_path.name}.tmp")
+            with Ros2McapWriter(tmp) as out:
+                log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
+                res = drive(
+                    world, *args, supervisor=supervisor, takeover_at=takeover_at,
+                    correction_s=imp.correction_s, log=log,
+                )  # fmt: skip
+            tmp.replace(log_path)
+    return res, start
+
+
+def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[dict[str, Any]]:
+    """Drive every scene with the policy; return each one's outcome."""
+    outcomes: list[dict[str, Any]] = []
+    for sname_, _kind, scene, seed in rd.scenes:
+        res, start = _drive_scene(rd.cfg, scene, seed, policy, meta, rd.longest)
+        acts, _, _, ok, why = judge_run(res.rows, res.ended, scene, rd.route, start, rd.cfg)
+        step = _first_wrong(acts, rd.route)
+        outcomes.append(
+            {
+                "scene": sname_,
+                "seed": seed,
+                "success": ok,
+                "failure": why,
+                "wrong_step": None if ok else step,
+                "ended_at": None
+                if ok
+                else {
+                    "x": round(res.rows["x"][-1], 3),
+                    "y": round(res.rows["y"][-1], 3),
+                    "t_s": res.duration_s,
+                },
+            }
+        )
+    return outcomes
+
+
+def _correct(
+    rd: _Round, o: dict[str, Any], r: int, k: int, policy: TunnelPolicy, meta: dict[str, Any]
+) -> tuple[dict[str, Any], Path | None]:
+    """Record the supervisor's correction of one failed scene: its record and the log written."""
+    cfg, imp = rd.cfg, rd.cfg.improve
+    scene = next(s for n_, _k, s, _seed in rd.scenes if n_ == o["scene"])
+    path = rd.root / "corrections" / f"round_{r:02d}_{o['scene']}.mcap"
+    sup_seed = imp.seed * 1000 + r * 10 + k
+    t0_ns = EPOCH_NS + (imp.seed * 100 + r * 10 + k) * 3_600_000_000_000
+    # 1. the same run, the supervisor watching: where does the robot go wrong?
+    shadow, _ = _drive_scene(
+        cfg, scene, o["seed"], policy, meta, rd.longest,
+        supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
+    )  # fmt: skip
+    t_d = takeover_time(
+        shadow.disagreements, shadow.duration_s, o["wrong_step"], imp.takeover_after_s,
+        imp.takeover_late_s,
+    )  # fmt: skip
+    res = None
+    if t_d is not None:
+        # 2. again, identically, and the supervisor takes over where it began
+        res, _ = _drive_scene(
+            cfg, scene, o["seed"], policy, meta, rd.longest,
+            supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
+            takeover_at=t_d, log_path=path,
+            log_rng=np.random.default_rng(sup_seed + 1), t0_ns=t0_ns,
+        )  # fmt: skip
+    if res is None or res.takeover is None:
+        path.unlink(missing_ok=True)
+        return {"scene": o["scene"], "episode": None, "note": "no takeover"}, None
+    t_to, x_to, y_to, _ = res.takeover
+    return {
+        "scene": o["scene"],
+        "episode": f"{STAGE_DIR}/{path.relative_to(rd.root)}",
+        "takeover": {"t_s": t_to, "x": round(x_to, 3), "y": round(y_to, 3)},
+        "supervised_s": round(res.duration_s - t_to, 2),
+    }, path
+
+
+def _start(
+    cfg_i: TunnelConfig, ctx: ImproveContext, initial: list[Path]
+) -> tuple[str, pd.DataFrame, dict[str, Any]]:
+    """Round 0: the initial data prepared and the starting model (given or fitted)."""
+    models = ctx.run_dir / "models"
+    r0 = round_dir(ctx.out / "rounds" / "round_00", models)
+    feats0 = read_table(prepare_round(cfg_i, r0, initial)).to_pandas()
+    if ctx.model:
+        sname, sver = parse_ref(ctx.model)
+        _, meta = load_model(models, sname, sver)
+        return f"{sname}@{meta['version']}", feats0, meta
+    doc = fit(cfg_i, r0)
+    _, meta = load_model(models, cfg_i.fit.name, doc["version"])
+    return f"{cfg_i.fit.name}@{doc['version']}", feats0, meta
+
+
+def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
+    """Run the rounds, built in ``ctx.out``; return the ``rounds.json`` document."""
+    imp = cfg.improve
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+    models = ctx.run_dir / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
+    if not initial:
+        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
+    version_ref, feats0, meta = _start(cfg_i, ctx, initial)
+    X0 = feats0[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+    ll0 = mean_log_likelihood(load_model(models, *parse_ref(version_ref))[0], X0)
+    scenes = tunnel_scenes(
+        replace(
+            cfg, reproduce=replace(cfg.reproduce, generalisation_scenes=imp.generalisation_scenes)
+        ),
+        imp.scenes or len(initial),
+    )
+    longest = float(feats0.groupby("episode_index")["timestamp"].max().max())
+    rd = _Round(cfg, scenes, longest, list(meta["route"]), ctx.out, models)
+    corrections: list[Path] = []
+    rounds: list[dict[str, Any]] = []
+    success = False
+    for r in range(1, ctx.max_rounds + 1):
+        arrays, meta = load_model(models, *parse_ref(version_ref))
+        policy = TunnelPolicy.from_model(arrays, meta)
+        entry = round_entry(r, version_ref, _judge_scenes(rd, policy, meta), ctx.progress)
+        if entry["success"]:
+            rounds.append(entry)
+            success = True
+            break
+        failed = [o for o in entry["outcomes"] if not o["success"]][: imp.corrections_per_round]
+        for k, o in enumerate(failed):
+            record, path = _correct(rd, o, r, k, policy, meta)
+            entry["corrections"].append(record)
+            if path is not None:
+                corrections.append(path)
+        if not any(c.get("episode") for c in entry["corrections"]):
+            rounds.append(entry | {"note": "no correction could be recorded"})
+            break
+        # the update: the demonstrations and every correction so far
+        version_ref, fields = update_model(
+            cfg_i, ctx.out / "rounds" / f"round_{r:02d}", models, initial + corrections,
+            version_ref, len(X0), ll0, lambda a, m: mean_log_likelihood(a, X0),
+        )  # fmt: skip
+        entry |= fields
+        rounds.append(entry)
+        write_json(ctx.out / "rounds.json", rounds_doc(cfg, rounds, ll0, len(X0), success))
+    return rounds_doc(cfg, rounds, ll0, len(X0), success)

@@ -1,0 +1,120 @@
+"""A task from a user's own package, found through the ``lfdpipe.tasks`` entry point."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT
+
+PLUGINS = ROOT / "tests" / "plugins"
+
+CONFIG = """\
+task = "tiny"
+run_dir = "runs"
+
+[ingest]
+input = "logs"
+required = ["table"]
+
+[ingest.csv]
+time = "t"
+[ingest.csv.signals]
+range = "range_m"
+speed = "speed_mps"
+
+[extract]
+rate_hz = 10.0
+max_gap_s = 1.0
+
+[fit]
+name = "tiny-gmm"
+k = 2
+"""
+
+
+@pytest.fixture(scope="module")
+def plugin(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, str]]:
+    """An installed-looking distribution whose entry point names the tiny task."""
+    root = tmp_path_factory.mktemp("plugin")
+    dist = root / "site" / "tinytask-0.1.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: tinytask\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text('[lfdpipe.tasks]\ntiny = "tinytask:TinyTask"\n')
+    rng = np.random.default_rng(3)
+    (root / "logs").mkdir()
+    for e in range(3):
+        t = np.arange(0, 20, 0.05)
+        speed = np.where((t > 5) & (t < 14), 1.2, 0.2) + rng.normal(0, 0.02, t.size)
+        rng_m = 4.0 - 0.15 * t + rng.normal(0, 0.01, t.size)
+        lines = ["t,range_m,speed_mps"] + [
+            f"{a:.3f},{b:.4f},{c:.4f}" for a, b, c in zip(t, rng_m, speed, strict=True)
+        ]
+        (root / "logs" / f"ep_{e}.csv").write_text("\n".join(lines) + "\n")
+    (root / "tiny.toml").write_text(CONFIG)
+    path = os.pathsep.join([str(root / "site"), str(PLUGINS), os.environ.get("PYTHONPATH", "")])
+    env = os.environ | {"PYTHONPATH": path}
+    return root, env
+
+
+def lfd(env: dict[str, str], *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lfdpipe", *args], env=env, capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+
+
+def test_the_entry_point_registers_the_task(plugin: tuple[Path, dict[str, str]]) -> None:
+    _, env = plugin
+    res = lfd(env, "tasks", "--json")
+    assert res.returncode == 0, res.stderr
+    tasks = {t["task"]: t for t in json.loads(res.stdout)}
+    assert list(tasks)[:2] == ["tunnel", "skim"]
+    assert tasks["tiny"]["plugin"] == "tinytask:TinyTask"
+    assert tasks["tiny"]["stages"] == ["ingest", "extract", "segment", "fit", "report"]
+
+
+def test_lfd_run_runs_the_plugin_task(plugin: tuple[Path, dict[str, str]]) -> None:
+    root, env = plugin
+    cfg = str(root / "tiny.toml")
+    res = lfd(env, "run", cfg, "--json")
+    assert res.returncode == 0, res.stderr
+    stages = json.loads(res.stdout)["stages"]
+    assert [s["stage"] for s in stages] == ["ingest", "extract", "segment", "fit", "report"]
+    assert all(s["ran"] for s in stages)
+    run = root / "runs"
+    segs = json.loads((run / "03_segment" / "_manifest.json").read_text())
+    assert segs["outputs"][0]["rows"] == 9  # slow, fast, slow in each of the 3 episodes
+    model = json.loads((run / "models" / "tiny-gmm" / "v0001" / "model.json").read_text())
+    assert model["kind"] == "gmm" and model["training"]["samples"] == 3 * 200
+    report = json.loads((run / "06_report" / "metrics.json").read_text())
+    assert report["headline"][0] == {
+        "quantity": "training samples", "ours": "600", "seed": "-",
+        "comment": "every sample of every episode",
+    }  # fmt: skip
+    # status: everything up to date, the stages without a simulator n/a
+    res = lfd(env, "status", cfg, "--json", "--check")
+    assert res.returncode == 0, res.stdout
+    states = {s["stage"]: s["state"] for s in json.loads(res.stdout)}
+    assert states == {
+        "ingest": "up to date", "extract": "up to date", "segment": "up to date",
+        "fit": "up to date", "reproduce": "n/a", "improve": "n/a", "report": "up to date",
+    }  # fmt: skip
+
+
+def test_an_unknown_task_lists_the_registered_ones(plugin: tuple[Path, dict[str, str]]) -> None:
+    root, env = plugin
+    bad = root / "bad.toml"
+    bad.write_text('task = "tinyy"\n')
+    res = lfd(env, "ingest", str(bad))
+    assert res.returncode == 1
+    assert res.stderr.strip() == (
+        f"lfd: error: {bad}: key 'task' must be one of the registered tasks tunnel, skim, "
+        "tiny, got 'tinyy'"
+    )
