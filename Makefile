@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup test pipeline pipeline-tunnel pipeline-skim bench lint datasets clean
+.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -21,6 +21,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# The suite without the long end-to-end runs (marked slow): for the edit-test loop.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
 # to date). The two tasks are independent and run side by side, one core each; each

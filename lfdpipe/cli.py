@@ -587,7 +587,7 @@ def status(
                 s.stage, s.state, "; ".join(s.reasons[:4]) + (" ..." if len(s.reasons) > 4 else "")
             )
         Console(highlight=False).print(table)
-    if check and any(s.state != "up to date" for s in states):
+    if check and any(s.state not in ("up to date", "n/a") for s in states):
         raise typer.Exit(EXIT_FAILURE)
 
 

@@ -5,9 +5,9 @@ from pathlib import Path
 import pytest
 
 from lfdpipe.config import load_config
+from lfdpipe.errors import ConfigError
 from lfdpipe.tasks.skim.config import SkimScene
 from lfdpipe.tasks.tunnel.config import TunnelScene
-from lfdpipe.errors import ConfigError
 from tests.conftest import CONFIGS, ROOT
 
 
@@ -67,7 +67,10 @@ def test_bad_choice(tmp_path: Path) -> None:
 
 def test_bad_task(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "dance"\n')
-    with pytest.raises(ConfigError, match="key 'task' must be one of the registered tasks tunnel, skim, got 'dance'"):
+    with pytest.raises(
+        ConfigError,
+        match="key 'task' must be one of the registered tasks tunnel, skim, got 'dance'",
+    ):
         load_config(p)
 
 
@@ -141,3 +144,35 @@ def test_every_key_documented() -> None:
             if in_signal_map or in_topic_map:
                 continue
             assert "#" in s or above.startswith("#"), f"{name}.toml:{i} key without a comment: {s}"
+
+
+@pytest.mark.parametrize(
+    ("task", "section", "key"),
+    [
+        ("skim", "fit", "k_range"),  # the tunnel's BIC range
+        ("skim", "ingest", "sonar_angle_tolerance_deg"),
+        ("skim", "extract", "flag_close_m"),
+        ("tunnel", "fit", "k_subtask"),  # the skim's TP-GMM sizes
+        ("tunnel", "extract", "smoother"),
+        ("tunnel", "reproduce", "speed_factor"),
+    ],
+)
+def test_a_key_of_another_task_is_refused(
+    tmp_path: Path, task: str, section: str, key: str
+) -> None:
+    p = write(tmp_path, f'task = "{task}"\n[{section}]\n{key} = 1\n')
+    with pytest.raises(ConfigError, match=rf"unknown key '{section}\.{key}'"):
+        load_config(p)
+
+
+def test_each_task_gets_its_own_config_class() -> None:
+    from lfdpipe.tasks import get_task
+
+    for name in ("tunnel", "skim"):
+        cfg = load_config(CONFIGS / f"{name}.toml")
+        task = get_task(name)
+        assert type(cfg) is task.config_class
+        assert task.config(cfg) is cfg
+    other = load_config(CONFIGS / "skim.toml")
+    with pytest.raises(ConfigError, match="task 'tunnel' got a config of task 'skim'"):
+        get_task("tunnel").config(other)

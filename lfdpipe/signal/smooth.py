@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal as sps
 
 __all__ = ["SMOOTHERS", "smooth", "check_window", "min_samples"]
 
@@ -48,6 +47,9 @@ def _average(x: Array, causal: bool, window: int = 10, **_: Any) -> Array:
 
 
 def _savgol(x: Array, causal: bool, window: int = 11, order: int = 3, **_: Any) -> Array:
+    # scipy.signal takes about a second to import: only a smoother that uses it loads it
+    from scipy import signal as sps
+
     if not causal:
         return np.asarray(sps.savgol_filter(x, window, order, axis=0, mode="interp"))
     # the fit over the trailing window evaluated at its newest sample
@@ -64,6 +66,8 @@ def _savgol(x: Array, causal: bool, window: int = 11, order: int = 3, **_: Any) 
 def _butter(
     x: Array, causal: bool, cutoff_hz: float = 2.0, order: int = 4, rate_hz: float = 100.0, **_: Any
 ) -> Array:
+    from scipy import signal as sps
+
     sos = sps.butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
     if causal:
         zi = sps.sosfilt_zi(sos)[:, :, None] * x[0][None, None, :]

@@ -21,7 +21,6 @@ import pandas as pd
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model
-from lfdpipe.report import figures as F
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import MANIFEST, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
@@ -48,7 +47,7 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
 
 def _segmentation_row(metrics: dict[str, Any]) -> list[HeadlineRow]:
     seg = metrics.get("segment", {}).get("summary", {})
-    if not seg:
+    if seg.get("agreement_min") is None:  # no annotation to score against
         return []
     return [
         (
@@ -96,6 +95,8 @@ def _inputs(cfg: Config, run_dir: Path, metrics: dict[str, Any]) -> ReportInputs
 
 
 def _figures(cfg: Config, run_dir: Path, metrics: dict[str, Any], figdir: Path) -> list[Figure]:
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
     out = get_task(cfg.task).figures(cfg, _inputs(cfg, run_dir, metrics), figdir)
     if "improve" in metrics:
         out.append(

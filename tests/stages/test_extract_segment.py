@@ -17,19 +17,13 @@ from lfdpipe.cli import app
 from lfdpipe.config import load_config
 from lfdpipe.errors import InputError
 from lfdpipe.stages.extract import extract
-from lfdpipe.stages.ingest import ingest
 from tests.conftest import CONFIGS
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    out = {}
-    for task in ("tunnel", "skim"):
-        run = tmp_path_factory.mktemp(task)
-        cfg = load_config(CONFIGS / f"{task}.toml")
-        ingest(cfg, run)
-        out[task] = run
-    return out
+def runs(tunnel_run: Path, skim_fitted: Path) -> dict[str, Path]:
+    """The session's sample runs (read only here: extract and segment are up to date)."""
+    return {"tunnel": tunnel_run, "skim": skim_fitted}
 
 
 def invoke(runner: CliRunner, *args: str) -> dict:

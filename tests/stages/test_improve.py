@@ -22,9 +22,9 @@ from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
-from lfdpipe.tasks.tunnel.improve import takeover_time
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks.tunnel.improve import takeover_time
 from tests.conftest import CONFIGS, DATASETS
 
 CFG = str(CONFIGS / "tunnel.toml")
@@ -154,6 +154,7 @@ def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> No
     assert takeover_time([d(10.0, 10.5, 1)], 100.0, None, 0.3, 2.0) == 10.0  # any step
 
 
+@pytest.mark.slow
 def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
     """Trained where the bucket never moved, T3 still ends over moved buckets: in TP3's
     frame every demonstration's T3 ends at the origin, in TP2's it moves with TP2, so
@@ -170,6 +171,7 @@ def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
     assert max(o["miss_m"] for o in first["outcomes"]) < 0.06
 
 
+@pytest.mark.slow
 def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Path) -> None:
     # every frame fixed, yaw included: in both frames T3 always ends at the same point, so
     # TP-GMM cannot tell which one the bucket is and misses moved buckets

@@ -10,17 +10,21 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, copy_run
 
 
-def test_tunnel_report(runner: CliRunner, tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> None:
     cfg = str(CONFIGS / "tunnel.toml")
-    res = runner.invoke(app, ["run", cfg, "--run-dir", str(tmp_path)])
+    run = copy_run(tunnel_run, tmp_path / "run")
+    res = runner.invoke(app, ["run", cfg, "--run-dir", str(run)])
     assert res.exit_code == 0, res.output
-    out = tmp_path / "06_report"
+    assert "report up to date" in res.output  # the session's run is the whole pipeline
+    out = run / "06_report"
     page = (out / "report.html").read_text()
     # no external resource: no http(s) links, no src/href outside data URIs
     assert not re.search(r"(?:src|href)\s*=\s*['\"](?!data:)", page)
@@ -53,8 +57,8 @@ def test_tunnel_report(runner: CliRunner, tmp_path: Path) -> None:
     assert heads["the same, model fitted without the flag"]["ours"].startswith("0%")
     # rerun: up to date; forced: the same bytes
     before = {f.name: f.read_bytes() for f in figures}
-    res = runner.invoke(app, ["report", cfg, "--run-dir", str(tmp_path), "--json"])
+    res = runner.invoke(app, ["report", cfg, "--run-dir", str(run), "--json"])
     assert json.loads(res.stdout)["up_to_date"] is True
-    res = runner.invoke(app, ["report", cfg, "--run-dir", str(tmp_path), "--force"])
+    res = runner.invoke(app, ["report", cfg, "--run-dir", str(run), "--force"])
     assert res.exit_code == 0
     assert {f.name: f.read_bytes() for f in sorted((out / "figures").glob("*.png"))} == before

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.tasks.skim.scoring import disturbance, efficiency, subtask_times
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, copy_run
 
 
 def test_metrics_of_a_hand_built_rollout() -> None:
@@ -28,17 +28,17 @@ def test_metrics_of_a_hand_built_rollout() -> None:
     assert efficiency(21, 1, 100 / 30, 2.0) == pytest.approx(68.0, abs=0.01)
 
 
-def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_reduced_reproduction_on_the_sample_datasets(
+    runner: CliRunner, skim_fitted: Path, tmp_path: Path
+) -> None:
     cfg = str(CONFIGS / "skim.toml")
-    run = str(tmp_path)
+    run = str(copy_run(skim_fitted, tmp_path / "run"))
     reduced = [
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
-        "--set", "improve.max_rounds=1",
     ]  # fmt: skip
-    res = runner.invoke(app, ["run", cfg, "--run-dir", run, *reduced])  # up to fit + reproduce
-    assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", "--force", *reduced])
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert res.exit_code == 0, res.output
     m = json.loads(res.stdout)
     assert m.pop("up_to_date") is False
@@ -55,7 +55,7 @@ def test_reduced_reproduction_on_the_sample_datasets(runner: CliRunner, tmp_path
         < (m["summary"]["training_manual"]["time_s_mean"]["total"])
     )
     assert all(s["distance_to_demo_m"] < 0.1 for s in auto if s["kind"] == "training")
-    out = tmp_path / "05_reproduce"
+    out = tmp_path / "run" / "05_reproduce"
     roll = pd.read_parquet(out / "rollouts.parquet")
     expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
     assert expected <= set(roll.columns)

@@ -20,13 +20,9 @@ from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive, junction_creep
-from lfdpipe.stages.extract import extract
 from lfdpipe.tasks.tunnel.features import flag_params
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.ingest import ingest
 from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose
-from lfdpipe.stages.segment import segment
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, copy_run
 
 ROUTE = [
     "forward", "turn_left", "forward", "stop", "u_turn", "forward", "turn_right", "forward",
@@ -35,14 +31,9 @@ ROUTE = [
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("tunnel-repro")
-    cfg = load_config(CONFIGS / "tunnel.toml")
-    ingest(cfg, out)
-    extract(cfg, out)
-    segment(cfg, out)
-    fit(cfg, out)
-    return out
+def run(tunnel_run: Path) -> Path:
+    """The session's tunnel run (read only here)."""
+    return tunnel_run
 
 
 def test_online_features_equal_the_offline_ones_bit_for_bit(run: Path) -> None:
@@ -125,8 +116,12 @@ def test_path_distance_to_a_polyline() -> None:
     assert np.allclose(path_distance(pts, line), [1.0, 2.0, 5.0, 0.0])
 
 
-def test_reduced_tunnel_reproduction_on_the_sample_datasets(runner: CliRunner, run: Path) -> None:
+@pytest.mark.slow
+def test_reduced_tunnel_reproduction_on_the_sample_datasets(
+    runner: CliRunner, run: Path, tmp_path: Path
+) -> None:
     cfg = str(CONFIGS / "tunnel.toml")
+    run = copy_run(run, tmp_path / "run")
     reduced = ["--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1"]
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--json", *reduced])
     assert res.exit_code == 0, res.output

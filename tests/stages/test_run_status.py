@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, copy_run
 
 CFG = str(CONFIGS / "tunnel.toml")
 #: a reduced closed loop (one training scene, no ablation) keeps the test short
@@ -31,6 +32,7 @@ def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
     return {s["stage"]: s["ran"] for s in json.loads(res.stdout)["stages"]}
 
 
+@pytest.mark.slow
 def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Path) -> None:
     run = tmp_path / "run"
     assert set(states(runner, run).values()) == {"missing"}
@@ -81,9 +83,9 @@ def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Pa
     }
 
 
-def test_changed_input_file_is_named(runner: CliRunner, tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    run_json(runner, run)
+def test_changed_input_file_is_named(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> None:
+    run = copy_run(tunnel_run, tmp_path / "run")
+    assert states(runner, run)["extract"] == "up to date"
     cmd = run / "01_ingest" / "initial__loop_001" / "cmd_vel.parquet"
     cmd.write_bytes(cmd.read_bytes())  # same bytes: still up to date
     assert states(runner, run)["extract"] == "up to date"

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from tests.conftest import ROOT
@@ -46,7 +47,7 @@ def plugin(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, st
     dist = root / "site" / "tinytask-0.1.dist-info"
     dist.mkdir(parents=True)
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: tinytask\nVersion: 0.1\n")
-    (dist / "entry_points.txt").write_text('[lfdpipe.tasks]\ntiny = "tinytask:TinyTask"\n')
+    (dist / "entry_points.txt").write_text("[lfdpipe.tasks]\ntiny = tinytask:TinyTask\n")
     rng = np.random.default_rng(3)
     (root / "logs").mkdir()
     for e in range(3):
@@ -89,8 +90,11 @@ def test_lfd_run_runs_the_plugin_task(plugin: tuple[Path, dict[str, str]]) -> No
     assert [s["stage"] for s in stages] == ["ingest", "extract", "segment", "fit", "report"]
     assert all(s["ran"] for s in stages)
     run = root / "runs"
-    segs = json.loads((run / "03_segment" / "_manifest.json").read_text())
-    assert segs["outputs"][0]["rows"] == 9  # slow, fast, slow in each of the 3 episodes
+    segs = pd.read_parquet(run / "03_segment" / "segments.parquet")
+    for _, g in segs.groupby("episode_index"):  # slow, fast, slow; fast from 5 s to 14 s
+        assert list(g["label"]) == ["slow", "fast", "slow"]
+        assert g["start_s"].iloc[1] == pytest.approx(5.0, abs=0.11)
+        assert g["start_s"].iloc[2] == pytest.approx(14.0, abs=0.11)
     model = json.loads((run / "models" / "tiny-gmm" / "v0001" / "model.json").read_text())
     assert model["kind"] == "gmm" and model["training"]["samples"] == 3 * 200
     report = json.loads((run / "06_report" / "metrics.json").read_text())

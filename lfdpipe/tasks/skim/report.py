@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.report import figures as F
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.skim.config import SkimConfig
@@ -102,6 +101,8 @@ def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
 
 def _model_figures(data: ReportInputs, feats: pd.DataFrame, figdir: Path) -> list[Figure]:
     """Frame relevance, T2's components per frame, and the reproduction of scene 0."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
     if data.model is None:
         return []
     arrays, meta = data.model
@@ -134,6 +135,8 @@ def _model_figures(data: ReportInputs, feats: pd.DataFrame, figdir: Path) -> lis
 
 def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Raking height, time per sub-task, dross over the budget, every scene from above."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
     if data.rollouts is None or data.reproduce is None:
         return []
     roll, rep = data.rollouts, data.reproduce
@@ -163,6 +166,8 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
 
 def skim_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Segmentation, the TP-GMM and its reproduction, and the rollouts' figures."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
     feats = data.features
     if feats is None:
         return []

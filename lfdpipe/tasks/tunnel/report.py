@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 
-from lfdpipe.report import figures as F
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
@@ -124,6 +123,8 @@ def tunnel_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
 
 def tunnel_figures(cfg: TunnelConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Draw the flag's effect, the demonstrated and driven routes, segmentation, the GMM."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
     feats = data.features
     out: list[Figure] = []
     if feats is None:
