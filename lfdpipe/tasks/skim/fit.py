@@ -24,6 +24,27 @@ from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_dat
 __all__ = ["fit_skim", "skim_log_likelihood"]
 
 
+def _reproduction_errors(
+    model: TPGMM, feats: pd.DataFrame, frames: pd.DataFrame, label: str, prefixes: list[str],
+    input_col: str, tilt: bool,
+) -> list[float]:  # fmt: skip
+    """Reproduce every demonstration of a sub-task for its own frames.
+
+    Returns the mean distance (m) of each reproduction to its demonstration.
+    """
+    errs = []
+    for e in np.unique(feats.loc[feats["segment"] == label, "episode_index"]):
+        A, b = frame_transforms(
+            frame_poses(frames[frames["episode_index"] == e]), prefixes, int(tilt)
+        )
+        demo = feats[(feats["episode_index"] == e) & (feats["segment"] == label)]
+        mean, _ = model.reproduce(A, b, demo[input_col].to_numpy())
+        errs.append(
+            float(np.mean(np.linalg.norm(mean[:, :3] - demo[["x", "y", "z"]].to_numpy(), axis=1)))
+        )
+    return errs
+
+
 def fit_skim(
     cfg: SkimConfig, feats: pd.DataFrame, frames: pd.DataFrame, parent: dict[str, Any] | None
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -42,7 +63,7 @@ def fit_skim(
     )
     for label in sorted(f.k_subtask):
         prefixes = [p.strip() for p in f.frames_subtask[label].split(",")]
-        X, ep = subtask_data(feats, label, prefixes, input_col, f.tilt)
+        X, _ = subtask_data(feats, label, prefixes, input_col, f.tilt)
         if len(X) == 0:
             raise InputError(f"no samples of sub-task {label} in the segmented features")
         model = TPGMM(f.k_subtask[label], f.reg_covar, f.max_iter, f.tol, f.tp_init, f.seed)
@@ -53,19 +74,7 @@ def fit_skim(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             model.fit(X, warm_start=warm)
-        # reproduce every demonstration for its own frames; distance to the demonstration
-        errs = []
-        for e in np.unique(ep):
-            A, b = frame_transforms(
-                frame_poses(frames[frames["episode_index"] == e]), prefixes, int(f.tilt)
-            )
-            demo = feats[(feats["episode_index"] == e) & (feats["segment"] == label)]
-            mean, _ = model.reproduce(A, b, demo[input_col].to_numpy())
-            errs.append(
-                float(
-                    np.mean(np.linalg.norm(mean[:, :3] - demo[["x", "y", "z"]].to_numpy(), axis=1))
-                )
-            )
+        errs = _reproduction_errors(model, feats, frames, label, prefixes, input_col, f.tilt)
         rel = frame_relevance(model, grid)
         arrays[f"{label}.weights"] = model.weights_
         arrays[f"{label}.means"] = model.means_

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 
@@ -176,18 +176,57 @@ def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[tuple[str, str, Tunne
     return out
 
 
-def reproduce_tunnel(
-    cfg: TunnelConfig, ctx: ReproduceContext
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Drive and score every scene; write the tables into ``ctx.out``.
+@dataclass
+class _Runs:
+    """What driving the scenes produced: records, rollout tables, events, time spent."""
 
-    Returns ``metrics.json`` and the extra manifest fields (the real-time factor).
-    """
-    rep = cfg.reproduce
-    arrays, meta, feats, gui = ctx.arrays, ctx.meta, ctx.features, ctx.gui
-    route = list(meta["route"])
-    episodes = sorted(int(e) for e in feats["episode_index"].unique())
-    n_train = rep.training_scenes or len(episodes)
+    records: list[dict[str, Any]] = field(default_factory=list)
+    rows: list[pd.DataFrame] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+
+def _record(
+    sname: str, kind: str, abl: str, scene: TunnelScene, res: DriveResult,
+    judged: tuple[list[str], float | None, float, bool, str | None], route: list[str],
+    demo_paths: list[np.ndarray],
+) -> dict[str, Any]:  # fmt: skip
+    """Return one autonomous run's scenario record."""
+    acts, gap, home, ok, why = judged
+    xy = np.column_stack([res.rows["x"], res.rows["y"]])
+    rec: dict[str, Any] = {
+        "name": sname,
+        "kind": kind,
+        "mode": "autonomous",
+        **({"ablation": abl} if abl else {}),
+        "success": ok,
+        "failure": why,
+        "ended": res.ended,
+        "collisions": int(res.collided),
+        "deviation_warnings": 0,
+        "time_s": {"total": res.duration_s},
+        "actions": acts,
+        "expected_actions": route,
+        "stop_gap_m": gap,
+        "home_error_m": round(home, 4),
+        "centreline_error_m": round(float(path_distance(xy, centreline(scene)).mean()), 4),
+        "scene": {
+            "main_length_m": scene.main_length_m,
+            "branch_length_m": scene.branch_length_m,
+            "width_m": scene.width_m,
+        },
+    }
+    if kind == "training":
+        d = np.array([path_distance(xy, p) for p in demo_paths]).min(axis=0)
+        rec["path_error_m"] = round(float(d.mean()), 4)
+    return rec
+
+
+def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], out: _Runs) -> None:
+    """Drive every scene with the model (and, with ``ablation``, the no-flag model)."""
+    rep, arrays, meta, feats = cfg.reproduce, ctx.arrays, ctx.meta, ctx.features
+    n_train = rep.training_scenes or feats["episode_index"].nunique()
     demo_paths = [
         g[["odom_x", "odom_y"]].to_numpy(dtype=np.float64)
         for _, g in feats.groupby("episode_index", sort=True)
@@ -196,64 +235,39 @@ def reproduce_tunnel(
     policies = [("", TunnelPolicy.from_model(arrays, meta))]
     if rep.ablation and "no_flag.weights" in arrays:
         policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag")))
-    half_len = cfg.scene.robot_size_m[0] / 2
-    records: list[dict[str, Any]] = []
-    rows: list[pd.DataFrame] = []
-    events: list[dict[str, Any]] = []
-    wall = {"sim_s": 0.0, "wall_s": 0.0}
     for sname, kind, scene, seed in tunnel_scenes(cfg, n_train):
         for abl, policy in policies:
             rng = np.random.default_rng(seed)
             start = start_pose(scene, rng, cfg)
             t0 = time.perf_counter()
-            with bullet_client(gui) as cid:
+            with bullet_client(ctx.gui) as cid:
                 world = TunnelWorld(cid, scene)
                 res = drive(
                     world, policy, cfg.extract, rep, route[-1], int(meta["route_end_flag"]),
-                    rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip, gui,
+                    rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
+                    ctx.gui,
                 )  # fmt: skip
-            wall["wall_s"] += time.perf_counter() - t0
-            wall["sim_s"] += res.duration_s
-            df = pd.DataFrame(res.rows)
-            xy = df[["x", "y"]].to_numpy()
-            acts, gap, home, ok, why = judge_run(res.rows, res.ended, scene, route, start, cfg)
-            rec: dict[str, Any] = {
-                "name": sname,
-                "kind": kind,
-                "mode": "autonomous",
-                **({"ablation": abl} if abl else {}),
-                "success": ok,
-                "failure": why,
-                "ended": res.ended,
-                "collisions": int(res.collided),
-                "deviation_warnings": 0,
-                "time_s": {"total": res.duration_s},
-                "actions": acts,
-                "expected_actions": route,
-                "stop_gap_m": gap,
-                "home_error_m": round(home, 4),
-                "centreline_error_m": round(float(path_distance(xy, centreline(scene)).mean()), 4),
-                "scene": {
-                    "main_length_m": scene.main_length_m,
-                    "branch_length_m": scene.branch_length_m,
-                    "width_m": scene.width_m,
-                },
-            }
-            if kind == "training":
-                d = np.array([path_distance(xy, p) for p in demo_paths]).min(axis=0)
-                rec["path_error_m"] = round(float(d.mean()), 4)
-            records.append(rec)
+            out.wall_s += time.perf_counter() - t0
+            out.sim_s += res.duration_s
+            judged = judge_run(res.rows, res.ended, scene, route, start, cfg)
+            out.records.append(_record(sname, kind, abl, scene, res, judged, route, demo_paths))
             mode = "autonomous" + (f"_{abl}" if abl else "")
+            df = pd.DataFrame(res.rows)
             df.insert(0, "scenario", sname)
             df.insert(1, "mode", mode)
-            rows.append(df)
-            events += [
+            out.rows.append(df)
+            out.events += [
                 {"scenario": sname, "mode": mode, "ablation": abl, "mahalanobis": math.nan, **e}
                 for e in res.events
             ]
-    # the manual baseline: the demonstrations, scored by the same code
+
+
+def _manual(cfg: TunnelConfig, feats: pd.DataFrame, route: list[str], out: _Runs) -> None:
+    """Score the manual baseline: the demonstrations, by the same code."""
+    rep, scene = cfg.reproduce, cfg.scene
+    half_len = scene.robot_size_m[0] / 2
     with bullet_client() as cid:
-        world = TunnelWorld(cid, cfg.scene)
+        world = TunnelWorld(cid, scene)
         for i, (_, g) in enumerate(feats.groupby("episode_index", sort=True)):
             xy = g[["odom_x", "odom_y"]].to_numpy(dtype=np.float64)
             yaw = g["odom_yaw"].to_numpy(dtype=np.float64)
@@ -264,14 +278,13 @@ def reproduce_tunnel(
                 world.in_collision(float(a), float(b), float(c))
                 for (a, b), c in zip(xy, yaw, strict=True)
             )
-            gap = stop_gap(xy[:, 0], xy[:, 1], g["lsp"].to_numpy(), cfg.scene, half_len)
-            x0 = cfg.scene.start_offset_m
-            home = float(np.hypot(xy[-1, 0] - x0, xy[-1, 1]))
+            gap = stop_gap(xy[:, 0], xy[:, 1], g["lsp"].to_numpy(), scene, half_len)
+            home = float(np.hypot(xy[-1, 0] - scene.start_offset_m, xy[-1, 1]))
             dur = float(g["timestamp"].max() - g["timestamp"].min())
             ok, why = judge_route(
                 acts, route, "done", gap, home, rep.stop_zone_m, rep.home_tolerance_m
             )
-            records.append(
+            out.records.append(
                 {
                     "name": f"training_{i:02d}",
                     "kind": "training",
@@ -288,40 +301,57 @@ def reproduce_tunnel(
                     "stop_gap_m": gap,
                     "home_error_m": round(home, 4),
                     "centreline_error_m": round(
-                        float(path_distance(xy, centreline(cfg.scene)).mean()), 4
+                        float(path_distance(xy, centreline(scene)).mean()), 4
                     ),
                 }
             )
-            rows.append(
-                pd.DataFrame(
-                    {
-                        "scenario": f"training_{i:02d}",
-                        "mode": "manual",
-                        "t_s": g["timestamp"].to_numpy() - float(g["timestamp"].min()),
-                        "x": xy[:, 0],
-                        "y": xy[:, 1],
-                        "yaw": yaw,
-                        "lsp_cmd": g["lsp"].to_numpy(),
-                        "asp_cmd": g["asp"].to_numpy(),
-                        "action": lab.astype(str),
-                        "flag": g["flag"].to_numpy(),
-                        "fd": g["fd"].to_numpy(),
-                        "ld": g["ld"].to_numpy(),
-                        "rd": g["rd"].to_numpy(),
-                    }
-                )
-            )
+            out.rows.append(_demo_rows(f"training_{i:02d}", g, xy, yaw, lab))
+
+
+def _demo_rows(
+    name: str, g: pd.DataFrame, xy: np.ndarray, yaw: np.ndarray, lab: np.ndarray
+) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "scenario": name,
+            "mode": "manual",
+            "t_s": g["timestamp"].to_numpy() - float(g["timestamp"].min()),
+            "x": xy[:, 0],
+            "y": xy[:, 1],
+            "yaw": yaw,
+            "lsp_cmd": g["lsp"].to_numpy(),
+            "asp_cmd": g["asp"].to_numpy(),
+            "action": lab.astype(str),
+            "flag": g["flag"].to_numpy(),
+            "fd": g["fd"].to_numpy(),
+            "ld": g["ld"].to_numpy(),
+            "rd": g["rd"].to_numpy(),
+        }
+    )
+
+
+def reproduce_tunnel(
+    cfg: TunnelConfig, ctx: ReproduceContext
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Drive and score every scene; write the tables into ``ctx.out``.
+
+    Returns ``metrics.json`` and the extra manifest fields (the real-time factor).
+    """
+    route = list(ctx.meta["route"])
+    runs = _Runs()
+    _drive_scenes(cfg, ctx, route, runs)
+    _manual(cfg, ctx.features, route, runs)
     metrics = {
         "task": cfg.task,
-        "model": {"name": ctx.model_name, "version": meta["version"]},
+        "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
         "route": route,
-        "scenarios": records,
-        "summary": _summary(records),
+        "scenarios": runs.records,
+        "summary": _summary(runs.records),
     }
-    all_rows = pd.concat(rows, ignore_index=True)
-    write_tables(ctx.out, all_rows, pd.DataFrame(events, columns=EVENT_COLUMNS), metrics)
+    all_rows = pd.concat(runs.rows, ignore_index=True)
+    write_tables(ctx.out, all_rows, pd.DataFrame(runs.events, columns=EVENT_COLUMNS), metrics)
     write_tunnel_mcap(ctx.out / "repro.mcap", all_rows, EPOCH_NS)
-    speed = wall["sim_s"] / wall["wall_s"] if wall["wall_s"] > 0 else math.nan
+    speed = runs.sim_s / runs.wall_s if runs.wall_s > 0 else math.nan
     return metrics, {"model": metrics["model"], "realtime_factor": round(speed, 1)}
 
 

@@ -1,0 +1,181 @@
+"""One raw log (MCAP, rosbag2, ROS 1 bag, CSV/Parquet table) into one episode's signal tables.
+
+Each channel is decoded with the definition its log carries; an undecodable channel is
+reported and skipped. ``[ingest.topics]`` maps topics to signals; an episode missing a
+``required`` signal, an empty or unreadable log is an error naming the file. A
+truncated log (recorder crash) yields every message before the break, with a warning.
+Each signal streams to its Parquet file in row groups of ``row_group_rows`` rows, so
+memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from lfdpipe.config import IngestConfig
+from lfdpipe.errors import InputError
+from lfdpipe.io.parquet import SignalWriter
+from lfdpipe.io.signals import flattener_for
+from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
+from lfdpipe.io.tables import iter_table_chunks
+
+__all__ = ["EpisodeJob", "ingest_episode", "SCHEMA_VERSION"]
+
+SCHEMA_VERSION = "1"
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One log to ingest: the settings, the task's decoding context and where to write.
+
+    ``context`` is what the task's signal flatteners need (the tunnel's sonar geometry),
+    or None.
+    """
+
+    ingest: IngestConfig
+    task: str
+    context: Any
+    path: Path
+    sha: str
+    index: int
+    episode_id: str
+    ep_dir: Path
+
+
+def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
+    return {
+        "lfdpipe.schema_version": SCHEMA_VERSION,
+        "lfdpipe.source": str(path),
+        "lfdpipe.source_sha256": sha,
+        "lfdpipe.topic": topic,
+        "lfdpipe.msgtype": msgtype,
+        "lfdpipe.quaternion_order": "wxyz",
+    }
+
+
+def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict[str, SignalWriter]:
+    rows = ing.row_group_rows
+    writers: dict[str, SignalWriter] = {}
+    for table, note in iter_table_chunks(path, ing.csv, rows):
+        for signal, cols in (("table", table), ("annotation", note)):
+            if cols is None:
+                continue
+            w = writers.get(signal)
+            if w is None:
+                w = writers[signal] = SignalWriter(
+                    ep_dir / f"{signal}.parquet", _meta(path, sha, "", "table"), rows
+                )
+            w.buffer.data, w.buffer.rows = dict(cols), len(cols["t_ns"])
+            w.flush()
+    if not writers:
+        raise InputError(f"{path}: empty table (no rows)")
+    return writers
+
+
+def _ingest_log(
+    ing: IngestConfig, context: Any, path: Path, sha: str, ep_dir: Path, warnings: list[str]
+) -> tuple[dict[str, SignalWriter], dict[str, int], dict[str, int]]:
+    src = open_source(path)
+    by_topic = {topic: signal for signal, topic in ing.topics.items()}
+    writers: dict[str, SignalWriter] = {}
+    flat_of: dict[str, Any] = {}
+    counts: dict[str, int] = {}
+    for topic, msgtype, t, msg in src.messages(set(by_topic)):
+        signal = by_topic[topic]
+        w = writers.get(signal)
+        if w is None:
+            flat = flattener_for(msgtype, generic=src.kind == "mcap" and isinstance(msg, dict))
+            if flat is None:
+                if topic not in flat_of:
+                    warnings.append(
+                        f"{path}: topic {topic}: message type {msgtype} is not supported; skipped"
+                    )
+                    flat_of[topic] = None
+                continue
+            flat_of[topic] = flat
+            w = writers[signal] = SignalWriter(
+                ep_dir / f"{signal}.parquet",
+                _meta(path, sha, topic, msgtype),
+                ing.row_group_rows,
+            )
+        flat_of[topic](msg, t, w.buffer, context)
+        w.maybe_flush()
+        counts[signal] = counts.get(signal, 0) + 1
+    warnings += src.warnings
+    if src.truncated:
+        warnings.append(
+            f"{path}: truncated log ({src.error}); recovered {src.n_messages} messages "
+            "before the break"
+        )
+    if src.kind == "rosbag2":
+        expected = rosbag2_expected_count(path)
+        if expected and src.n_messages != expected:
+            warnings.append(
+                f"{path}: read {src.n_messages} messages, metadata.yaml announces {expected}"
+            )
+    if src.n_messages == 0:
+        raise InputError(f"{path}: empty log (no messages)")
+    missing = [s for s in ing.required if s not in counts]
+    if missing:
+        want = ", ".join(f"{s} on {ing.topics.get(s, '?')}" for s in missing)
+        raise InputError(f"{path}: missing required signal {want}")
+    dups = {by_topic[t]: n for t, n in src.duplicates.items() if t in by_topic}
+    return writers, counts, dups
+
+
+def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
+    """Ingest one log into ``job.ep_dir``; return its episodes row, outputs and counts.
+
+    Raises
+    ------
+    InputError
+        For a log that cannot be read or lacks a required signal; ``ep_dir`` is removed.
+    """
+    ing, path, sha, ep_dir = job.ingest, job.path, job.sha, job.ep_dir
+    ep_dir.mkdir(parents=True)
+    warnings: list[str] = []
+    writers: dict[str, SignalWriter] = {}
+    try:
+        if log_kind(path) == "table":
+            writers = _ingest_table(ing, path, sha, ep_dir)
+            counts = {s: w.rows + w.buffer.rows for s, w in writers.items()}
+            dups: dict[str, int] = {}
+        else:
+            writers, counts, dups = _ingest_log(ing, job.context, path, sha, ep_dir, warnings)
+        row: dict[str, Any] = {
+            "episode_index": job.index,
+            "episode_id": job.episode_id,
+            "task": job.task,
+            "source": str(path),
+            "source_sha256": sha,
+        }
+        reordered: dict[str, int] = {}
+        spans = []
+        for signal in sorted(writers):
+            w = writers[signal]
+            rows, back, dropped = w.close()
+            reordered[signal] = back
+            dups[signal] = dups.get(signal, 0) + dropped
+            spans.append(w.span)
+            n = counts.get(signal, rows)
+            span_s = (w.span[1] - w.span[0]) / 1e9
+            row[f"{signal}_messages"] = n
+            row[f"{signal}_rows"] = rows
+            row[f"{signal}_rate_hz"] = (n - 1) / span_s if n > 1 and span_s > 0 else 0.0
+        row["start_ns"] = min(s[0] for s in spans)
+        row["end_ns"] = max(s[1] for s in spans)
+        row["duration_s"] = (row["end_ns"] - row["start_ns"]) / 1e9
+    except BaseException:
+        for w in writers.values():
+            w.abort()
+        shutil.rmtree(ep_dir, ignore_errors=True)
+        raise
+    return {
+        "row": row,
+        "warnings": warnings,
+        "reordered": {f"{job.episode_id}/{k}": v for k, v in reordered.items()},
+        "duplicates": {f"{job.episode_id}/{k}": v for k, v in dups.items()},
+    }
