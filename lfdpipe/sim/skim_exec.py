@@ -73,6 +73,98 @@ def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
     return int(inside.sum()), int((fallen & ~inside).sum())
 
 
+class _JointTargets:
+    """Joint targets per tick: IK every ``every`` ticks, linear in joint space between.
+
+    Each key frame is solved from the arm's current state when the run reaches it.
+    """
+
+    def __init__(self, world: SkimWorld, traj: Trajectory, every: int) -> None:
+        self.world, self.traj, self.every = world, traj, max(1, every)
+        self.key_a = self.key_b = 0
+        self.q_a = self.q_b = np.asarray(self._ik(0))
+
+    def _ik(self, i: int) -> list[float]:
+        t = self.traj
+        q: list[float] = self.world.joint_targets(t.pos[i], t.yaw[i], t.tilt[i])
+        return q
+
+    def at(self, i: int) -> list[float]:
+        """Return the joint targets of tick ``i`` (ticks are visited in order)."""
+        if self.every == 1:
+            return self._ik(i)
+        n = len(self.traj.pos)
+        if i >= self.key_b:  # the next key frame, solved from the current state
+            self.key_a, self.q_a = self.key_b, self.q_b
+            self.key_b = min(self.key_a + self.every, n - 1)
+            if self.key_b > self.key_a:
+                self.q_b = np.asarray(self._ik(self.key_b))
+        u = (i - self.key_a) / (self.key_b - self.key_a) if self.key_b > self.key_a else 1.0
+        return list((1.0 - u) * self.q_a + u * self.q_b)
+
+
+def _deviation(
+    out: Rollout, traj: Trajectory, i: int, tcp: Array, dt_tick: float, limit: float,
+    min_m: float, deviating: bool,
+) -> bool:  # fmt: skip
+    """Score tick ``i`` against the GMR envelope; warn when a deviation starts.
+
+    Returns whether the tool is off now (beyond ``limit`` Mahalanobis and ``min_m``).
+    """
+    if traj.cov is None:
+        return deviating
+    ref = traj.pos if traj.mean is None else traj.mean
+    d = tcp - ref[i]
+    m = float(np.sqrt(d @ np.linalg.solve(traj.cov[i], d)))
+    out.mahalanobis[i] = m
+    off = m > limit and float(np.linalg.norm(d)) > min_m
+    if off and not deviating:
+        out.events.append(
+            {
+                "t_s": round(i * dt_tick, 3),
+                "kind": "deviation_warning",
+                "subtask": traj.label[i],
+                "mahalanobis": round(m, 2),
+                "distance_m": round(float(np.linalg.norm(d)), 4),
+            }
+        )
+    return off
+
+
+def _monitor(
+    world: SkimWorld, out: Rollout, traj: Trajectory, i: int, dt_tick: float, margin_m: float,
+    reach_m: float,
+) -> int:  # fmt: skip
+    """Run the safety monitor at tick ``i``: stop on a (predicted) collision.
+
+    Returns the next tick to check: with ``reach_m > 0`` the ticks in which no contact
+    is possible (everything farther than that many ticks at :data:`MAX_TOOL_SPEED_MPS`
+    beyond the margin) are skipped.
+    """
+    reach = max(margin_m, 0.0) + max(reach_m, 1e-4)
+    hits = world.contacts(margin=reach)
+    close = [(k, dist) for k, dist in hits if dist <= margin_m]
+    next_check = 0
+    if reach_m > 0:
+        clearance = min((dist for _, dist in hits), default=reach)
+        free_ticks = int((clearance - margin_m) / (MAX_TOOL_SPEED_MPS * dt_tick))
+        next_check = i + max(1, free_ticks)
+    if close:
+        kind, dist = min(close, key=lambda c: c[1])
+        out.events.append(
+            {
+                "t_s": round(i * dt_tick, 3),
+                "kind": "collision_stop",
+                "subtask": traj.label[i],
+                "obstacle": kind,
+                "distance_m": round(dist, 4),
+                "note": "autonomous execution stopped; handed back to the operator",
+            }
+        )
+        out.stopped = True
+    return next_check
+
+
 def execute(
     scene: SkimScene,
     frames: TaskFrames,
@@ -104,10 +196,11 @@ def execute(
     dt_tick = 1.0 / rate_hz
     steps = max(1, round(dt_tick / scene.time_step_s))
     executed = np.full((n, 3), np.nan)
-    maha = np.full(n, np.nan)
     out = Rollout(
-        np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label), maha
-    )
+        np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label),
+        np.full(n, np.nan),
+    )  # fmt: skip
+    dross_every = max(1, round(dross_every_s * rate_hz))
     with bullet_client(gui) as cid:
         world = SkimWorld(cid, scene, frames, rng, balls=balls, carry=True)
         world.reset_joints(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
@@ -115,72 +208,22 @@ def execute(
             world.step()
         deviating = False
         next_check = 0
-        e = max(1, ik_every)
-        key_a = key_b = 0
-        q_a = q_b = np.asarray(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
+        targets = _JointTargets(world, traj, ik_every)
         for i in range(n):
-            if e == 1:
-                q = world.joint_targets(traj.pos[i], traj.yaw[i], traj.tilt[i])
-            else:
-                if i >= key_b:  # the next key frame, solved from the current state
-                    key_a, q_a = key_b, q_b
-                    key_b = min(key_a + e, n - 1)
-                    if key_b > key_a:
-                        q_b = np.asarray(
-                            world.joint_targets(traj.pos[key_b], traj.yaw[key_b], traj.tilt[key_b])
-                        )
-                u = (i - key_a) / (key_b - key_a) if key_b > key_a else 1.0
-                q = list((1.0 - u) * q_a + u * q_b)
-            world.command_joints(q)
+            world.command_joints(targets.at(i))
             for _ in range(steps):
                 world.step()
             tcp, _ = world.tcp_pose()
             executed[i] = tcp
-            if (
-                dross_every_s > 0
-                and world.balls
-                and i % max(1, round(dross_every_s * rate_hz)) == 0
-            ):
+            if dross_every_s > 0 and world.balls and i % dross_every == 0:
                 out.dross.append((i * dt_tick, *_dross_count(world, scene)))
-            if traj.cov is not None:
-                ref = traj.pos if traj.mean is None else traj.mean
-                d = tcp - ref[i]
-                m = float(np.sqrt(d @ np.linalg.solve(traj.cov[i], d)))
-                maha[i] = m
-                off = m > deviation_limit and float(np.linalg.norm(d)) > min_deviation_m
-                if off and not deviating:
-                    out.events.append(
-                        {
-                            "t_s": round(i * dt_tick, 3),
-                            "kind": "deviation_warning",
-                            "subtask": traj.label[i],
-                            "mahalanobis": round(m, 2),
-                            "distance_m": round(float(np.linalg.norm(d)), 4),
-                        }
-                    )
-                deviating = off
+            deviating = _deviation(
+                out, traj, i, tcp, dt_tick, deviation_limit, min_deviation_m, deviating
+            )
             if i < next_check:
                 continue
-            reach = max(margin_m, 0.0) + max(monitor_reach_m, 1e-4)
-            hits = world.contacts(margin=reach)
-            close = [(k, dist) for k, dist in hits if dist <= margin_m]
-            if monitor_reach_m > 0:
-                clearance = min((dist for _, dist in hits), default=reach)
-                free_ticks = int((clearance - margin_m) / (MAX_TOOL_SPEED_MPS * dt_tick))
-                next_check = i + max(1, free_ticks)
-            if close:
-                kind, dist = min(close, key=lambda c: c[1])
-                out.events.append(
-                    {
-                        "t_s": round(i * dt_tick, 3),
-                        "kind": "collision_stop",
-                        "subtask": traj.label[i],
-                        "obstacle": kind,
-                        "distance_m": round(dist, 4),
-                        "note": "autonomous execution stopped; handed back to the operator",
-                    }
-                )
-                out.stopped = True
+            next_check = _monitor(world, out, traj, i, dt_tick, margin_m, monitor_reach_m)
+            if out.stopped:
                 break
         if world.balls:
             out.balls_in_bucket, out.balls_spilled = _dross_count(world, scene)
@@ -190,5 +233,5 @@ def execute(
     if math.isnan(executed[-1, 0]):
         last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
         out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]
-        out.label, out.mahalanobis = out.label[:last], maha[:last]
+        out.label, out.mahalanobis = out.label[:last], out.mahalanobis[:last]
     return out

@@ -36,6 +36,7 @@ import numpy.typing as npt
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames
+from lfdpipe.sim.skim_exec import Trajectory
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS
 from lfdpipe.sim.teleop_tunnel import stamp_msg as _stamp
 from lfdpipe.tasks.skim.config import SkimOperator, SkimScene
@@ -152,6 +153,152 @@ def _quat_msg(q_xyzw: tuple[float, float, float, float] | list[float]) -> dict[s
     return {"x": q_xyzw[0], "y": q_xyzw[1], "z": q_xyzw[2], "w": q_xyzw[3]}
 
 
+class _Recorder:
+    """One demonstration being recorded: the simulated arm, the log writer, the clock.
+
+    Every message gets a header stamp with the operator's jitter and a log time a little
+    after it, both drawn from the demonstration's ``rng`` in message order.
+    """
+
+    def __init__(
+        self, world: SkimWorld, out: Ros2McapWriter, scene: SkimScene, op: SkimOperator,
+        rng: np.random.Generator, seed: int, stats: SkimDemoStats,
+    ) -> None:  # fmt: skip
+        self.world, self.out, self.scene, self.op, self.rng = world, out, scene, op, rng
+        self.seed, self.stats = seed, stats
+        self.t0_ns = EPOCH_NS + seed * 3_600_000_000_000
+        self.dt = scene.time_step_s
+        self.pose_every = max(1, round(1.0 / (scene.pose_rate_hz * self.dt)))
+        self.joint_every = max(1, round(1.0 / (scene.joint_rate_hz * self.dt)))
+        self.ik_every = max(1, round(0.01 / self.dt))
+        self.counts: dict[str, int] = {}
+        self.step = 0
+        self.label = ""
+        self.subtask_start = 0.0
+
+    def emit(self, topic: str, typename: str, msg: dict[str, Any], t: float, **kw: Any) -> None:
+        """Write one message stamped at ``t`` (s from the demonstration's start)."""
+        stamp = self.t0_ns + int(round((t + self.rng.normal(0.0, self.op.stamp_jitter_s)) * 1e9))
+        log_ns = stamp + int(self.rng.uniform(2e5, 1.5e6))
+        if "header" in msg:
+            msg["header"]["stamp"] = _stamp(stamp)
+        for tf in msg.get("transforms", ()):
+            tf["header"]["stamp"] = _stamp(stamp)
+        self.out.write(topic, typename, msg, log_ns, **kw)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def note(self, t: float, fields: dict[str, Any]) -> None:
+        """Write an annotation: the sub-task (and who drives), for scoring only."""
+        data = json.dumps({"subtask": self.label, "demo": self.seed} | fields)
+        self.emit("/teleop/annotation", "std_msgs/msg/String", {"data": data}, t)
+
+    def frames(self, frames: TaskFrames) -> None:
+        """Write the task frames on ``/tf_static`` (latched)."""
+        tfs = [
+            {
+                "header": {"frame_id": "world"},
+                "child_frame_id": name,
+                "transform": {
+                    "translation": {"x": p[0], "y": p[1], "z": p[2]},
+                    "rotation": _quat_msg((0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))),
+                },
+            }
+            for name, (p, yaw) in frames.as_dict().items()
+        ]
+        self.emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
+
+    def sensors(self, t: float) -> npt.NDArray[np.float64] | None:
+        """Write this physics step's sensor messages; return the tool position if a pose went."""
+        tcp = None
+        if self.step % self.pose_every == 0:
+            tcp, tq = self.world.tcp_pose()
+            pose = {
+                "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
+                "orientation": _quat_msg(tq),
+            }
+            msg = {"header": {"frame_id": "world"}, "pose": pose}
+            self.emit("/ee_pose", "geometry_msgs/msg/PoseStamped", msg, t)
+        if self.step % self.joint_every == 0:
+            qpos, qvel = self.world.joint_state()
+            msg = {
+                "header": {"frame_id": ""}, "name": self.world.joint_names,
+                "position": qpos, "velocity": qvel,
+            }  # fmt: skip
+            self.emit("/joint_states", "sensor_msgs/msg/JointState", msg, t)
+        return tcp
+
+    def robot(self, prefix: Trajectory) -> None:
+        """Drive the robot's part of a correction: it follows ``prefix``, one pose per 10 ms."""
+        world, per_s = self.world, round(1.0 / self.dt)
+        for k in range(len(prefix.pos)):
+            world.command_joints(world.joint_targets(prefix.pos[k], prefix.yaw[k], prefix.tilt[k]))
+            for _ in range(self.ik_every):
+                t = self.step * self.dt
+                lab = prefix.label[k]
+                if lab != self.label or self.step % per_s == 0:
+                    self.label = lab
+                    self.note(t, {"mode": "robot"})
+                world.step()
+                self.sensors(t)
+                self.step += 1
+        self.label = ""  # the supervisor's first note says it took over
+
+    def stroke(self, stroke: Stroke, hand: _Hand, mode: dict[str, Any], corrected: bool) -> None:
+        """Move the operator's hand along one stroke (min-jerk), with tremor and drift."""
+        world, dt, stats = self.world, self.dt, self.stats
+        n = max(1, round(stroke.duration_s / dt))
+        a, b = np.asarray(stroke.start), np.asarray(stroke.end)
+        moving = bool(np.any(a != b))
+        for i in range(n):
+            t = self.step * dt
+            if stroke.label != self.label:
+                took_over = corrected and not self.label
+                if self.label:
+                    stats.subtask_s[self.label] = t - self.subtask_start
+                self.label, self.subtask_start = stroke.label, t
+                self.note(t, mode | ({"takeover": True} if took_over else {}))
+            elif self.step % round(1.0 / dt) == 0:
+                self.note(t, mode)
+            if self.step % self.ik_every == 0:
+                pose = a + (b - a) * _min_jerk((i + 1) / n)
+                target = pose[:3] + hand.tremor(t)
+                if self.label == "T2" and moving:
+                    # the level wanders while raking; it fades in and out with the stroke,
+                    # so holding still at TP1/TP2 is still
+                    target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
+                world.command_joints(world.joint_targets(target, pose[3], pose[4]))
+            world.step()
+            tcp = self.sensors(t)
+            if tcp is not None and self.label == "T2":
+                stats.t2_height_dev_m.append(float(tcp[2] - self.scene.zinc_level_m))
+            if self.step % 12 == 0:
+                self._clearance()
+            self.step += 1
+
+    def _clearance(self) -> None:
+        cs = self.world.contacts(margin=0.05)
+        if cs:
+            stats = self.stats
+            dmin = min(d for _, d in cs)
+            stats.min_clearance_m = min(stats.min_clearance_m, dmin)
+            stats.collisions += int(dmin <= 0.0)
+            if dmin <= 0.0:
+                stats.contact_kinds.add(min(cs, key=lambda c: c[1])[0] + f"@{self.label}")
+
+    def finish(self) -> None:
+        """Close the log: the last sub-task's time, the ``end`` note, duration, dross."""
+        t = self.step * self.dt
+        self.stats.subtask_s[self.label] = t - self.subtask_start
+        data = json.dumps({"subtask": "end", "demo": self.seed})
+        self.emit("/teleop/annotation", "std_msgs/msg/String", {"data": data}, t)
+        self.stats.duration_s = t
+        if self.world.balls:
+            self.stats.balls_in_bucket = int(
+                self.world.in_bucket(self.world.ball_positions()).sum()
+            )
+        self.stats.messages = self.counts
+
+
 def record_skim_demo(
     scene: SkimScene,
     op: SkimOperator,
@@ -159,7 +306,7 @@ def record_skim_demo(
     path: Path,
     frames: TaskFrames | None = None,
     balls: bool = True,
-    prefix: Any = None,
+    prefix: Trajectory | None = None,
 ) -> SkimDemoStats:
     """Perform one skimming cycle and write it to ``path`` as a ROS 2 MCAP log.
 
@@ -194,145 +341,21 @@ def record_skim_demo(
         first_t2 = min(i for i, s in enumerate(strokes) if s.label == "T2")
         strokes = strokes[first_t2:]
     stats = SkimDemoStats(frames=frames)
-    t0_ns = EPOCH_NS + seed * 3_600_000_000_000
-    dt = scene.time_step_s
-    pose_every = max(1, round(1.0 / (scene.pose_rate_hz * dt)))
-    joint_every = max(1, round(1.0 / (scene.joint_rate_hz * dt)))
-    counts: dict[str, int] = {}
     with bullet_client() as cid, Ros2McapWriter(path) as out:
         world = SkimWorld(cid, scene, frames, rng, balls=balls)
-
-        def emit(topic: str, typename: str, msg: dict[str, Any], t: float, **kw: Any) -> None:
-            stamp = t0_ns + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
-            log_ns = stamp + int(rng.uniform(2e5, 1.5e6))
-            if "header" in msg:
-                msg["header"]["stamp"] = _stamp(stamp)
-            for tf in msg.get("transforms", ()):
-                tf["header"]["stamp"] = _stamp(stamp)
-            out.write(topic, typename, msg, log_ns, **kw)
-            counts[topic] = counts.get(topic, 0) + 1
-
-        tfs = [
-            {
-                "header": {"frame_id": "world"},
-                "child_frame_id": name,
-                "transform": {
-                    "translation": {"x": p[0], "y": p[1], "z": p[2]},
-                    "rotation": _quat_msg((0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))),
-                },
-            }
-            for name, (p, yaw) in frames.as_dict().items()
-        ]
-        emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
-
-        def emit_pose(t: float) -> npt.NDArray[np.float64]:
-            tcp, tq = world.tcp_pose()
-            emit(
-                "/ee_pose",
-                "geometry_msgs/msg/PoseStamped",
-                {
-                    "header": {"frame_id": "world"},
-                    "pose": {
-                        "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
-                        "orientation": _quat_msg(tq),
-                    },
-                },
-                t,
-            )
-            return tcp
-
-        def emit_joints(t: float) -> None:
-            qpos, qvel = world.joint_state()
-            emit(
-                "/joint_states",
-                "sensor_msgs/msg/JointState",
-                {
-                    "header": {"frame_id": ""},
-                    "name": world.joint_names,
-                    "position": qpos,
-                    "velocity": qvel,
-                },
-                t,
-            )
-
+        rec = _Recorder(world, out, scene, op, rng, seed, stats)
+        rec.frames(frames)
         first = strokes[0].start
         if prefix is not None:
             first = (*prefix.pos[0], prefix.yaw[0], prefix.tilt[0])
         world.reset_joints(world.joint_targets(first[:3], first[3], first[4]))
         # let the balls settle on the zinc before the operator starts
-        for _ in range(round(0.5 / dt)):
+        for _ in range(round(0.5 / scene.time_step_s)):
             world.step()
-        step = 0
-        label = ""
-        subtask_start = 0.0
-        ik_every = max(1, round(0.01 / dt))
         mode = {} if prefix is None else {"mode": "supervisor"}
         if prefix is not None:
-            for k in range(len(prefix.pos)):
-                world.command_joints(
-                    world.joint_targets(prefix.pos[k], prefix.yaw[k], prefix.tilt[k])
-                )
-                for _ in range(ik_every):
-                    t = step * dt
-                    lab = prefix.label[k]
-                    if lab != label or step % round(1.0 / dt) == 0:
-                        note = json.dumps({"subtask": lab, "demo": seed, "mode": "robot"})
-                        emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
-                        label = lab
-                    world.step()
-                    if step % pose_every == 0:
-                        emit_pose(t)
-                    if step % joint_every == 0:
-                        emit_joints(t)
-                    step += 1
-            label = ""  # the supervisor's first note says it took over
+            rec.robot(prefix)
         for stroke in strokes:
-            n = max(1, round(stroke.duration_s / dt))
-            a, b = np.asarray(stroke.start), np.asarray(stroke.end)
-            moving = bool(np.any(a != b))
-            for i in range(n):
-                t = step * dt
-                if stroke.label != label:
-                    took_over = prefix is not None and not label
-                    if label:
-                        stats.subtask_s[label] = t - subtask_start
-                    label, subtask_start = stroke.label, t
-                    extra = mode | ({"takeover": True} if took_over else {})
-                    note = json.dumps({"subtask": label, "demo": seed} | extra)
-                    emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
-                elif step % round(1.0 / dt) == 0:
-                    note = json.dumps({"subtask": label, "demo": seed} | mode)
-                    emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
-                if step % ik_every == 0:
-                    pose = a + (b - a) * _min_jerk((i + 1) / n)
-                    target = pose[:3] + hand.tremor(t)
-                    if label == "T2" and moving:
-                        # the level wanders while raking; it fades in and out with the
-                        # stroke, so holding still at TP1/TP2 is still
-                        target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
-                    world.command_joints(world.joint_targets(target, pose[3], pose[4]))
-                world.step()
-                if step % pose_every == 0:
-                    tcp = emit_pose(t)
-                    if label == "T2":
-                        stats.t2_height_dev_m.append(float(tcp[2] - scene.zinc_level_m))
-                if step % joint_every == 0:
-                    emit_joints(t)
-                if step % 12 == 0:
-                    cs = world.contacts(margin=0.05)
-                    if cs:
-                        dmin = min(d for _, d in cs)
-                        stats.min_clearance_m = min(stats.min_clearance_m, dmin)
-                        stats.collisions += int(dmin <= 0.0)
-                        if dmin <= 0.0:
-                            stats.contact_kinds.add(min(cs, key=lambda c: c[1])[0] + f"@{label}")
-                step += 1
-        t = step * dt
-        stats.subtask_s[label] = t - subtask_start
-        note = json.dumps({"subtask": "end", "demo": seed})
-        emit("/teleop/annotation", "std_msgs/msg/String", {"data": note}, t)
-        stats.duration_s = t
-        if world.balls:
-            stats.balls_in_bucket = int(world.in_bucket(world.ball_positions()).sum())
-    stats.messages = counts
+            rec.stroke(stroke, hand, mode, prefix is not None)
+        rec.finish()
     return stats

@@ -301,6 +301,51 @@ class Supervisor:
         return self._op.command(t, x, y, yaw_total)
 
 
+@dataclass
+class _Base:
+    """The robot's true pose, its odometry estimate and its wheel speeds."""
+
+    x: float
+    y: float
+    yaw: float
+    yaw_total: float  # unwrapped heading, for the operator's sense of "turned enough"
+    ox: float
+    oy: float
+    oyaw: float
+    v: float = 0.0
+    w: float = 0.0
+
+    def move(self, lsp: float, asp: float, slip_v: float, slip_w: float) -> None:
+        """Acceleration-limited tracking of the command, slip on the true pose."""
+        self.v = _approach(self.v, lsp, _ACC)
+        self.w = _approach(self.w, asp, _ANG_ACC)
+        self.x += self.v * slip_v * math.cos(self.yaw) * _DT
+        self.y += self.v * slip_v * math.sin(self.yaw) * _DT
+        self.yaw_total += self.w * slip_w * _DT
+        self.yaw = _wrap(self.yaw_total)
+        self.ox += self.v * math.cos(self.oyaw) * _DT
+        self.oy += self.v * math.sin(self.oyaw) * _DT
+        self.oyaw = _wrap(self.oyaw + self.w * _DT)
+
+
+def _annotate(
+    log: TunnelLog, stats: TunnelDemoStats, oper: _Operator, base: _Base, t: float,
+    last_action: int, every_5th: bool, loop_index: int,
+) -> int:  # fmt: skip
+    """Annotate the true action at a command tick (on a change, every 5th tick); return it."""
+    idx, name = oper.action
+    if idx != last_action or every_5th:
+        if idx != last_action:
+            stats.actions.append(idx)
+        note = {
+            "action": name, "action_index": idx, "loop": loop_index,
+            "x": round(base.x, 4), "y": round(base.y, 4), "yaw": round(base.yaw, 5),
+        }  # fmt: skip
+        log.note(t, note)
+        return int(idx)
+    return last_action
+
+
 def record_tunnel_demo(
     scene: TunnelScene,
     op: TunnelOperator,
@@ -330,70 +375,41 @@ def record_tunnel_demo(
     """
     rng = np.random.default_rng(seed)
     stats = TunnelDemoStats()
-    t0_ns = EPOCH_NS + seed * 3_600_000_000_000
     with bullet_client() as cid, Ros2McapWriter(path) as out:
         world = TunnelWorld(cid, scene)
         x, y, yaw = world.start_pose
         yaw += math.radians(float(rng.normal(0.0, op.start_heading_error_deg)))
-        ox, oy, oyaw = x, y, yaw  # odometry estimate
+        base = _Base(x, y, yaw, yaw, x, y, yaw)
         oper = _Operator(scene, op, rng)
-        yaw_total = yaw  # unwrapped heading, for the operator's sense of "turned enough"
-        oper.start(0.0, yaw_total)
-        v = w = 0.0
+        oper.start(0.0, base.yaw_total)
         lsp = asp = 0.0
         slip_v = slip_w = 1.0
         cmd_every = round(1.0 / (op.cmd_rate_hz * _DT))
         sonar_every = round(1.0 / (scene.sonar_rate_hz * _DT))
         pose_every = round(1.0 / (scene.pose_rate_hz * _DT))
-        sonar_phase = sonar_every // 2
         last_action = -1
         step = 0
-        log = TunnelLog(out, rng, t0_ns, op.stamp_jitter_s)
-
+        log = TunnelLog(out, rng, EPOCH_NS + seed * 3_600_000_000_000, op.stamp_jitter_s)
         while True:
             t = step * _DT
             if step % cmd_every == 0:
-                lsp, asp = oper.command(t, x, y, yaw_total)
+                lsp, asp = oper.command(t, base.x, base.y, base.yaw_total)
                 slip_v = 1.0 + float(rng.normal(0.0, op.wheel_slip))
                 slip_w = 1.0 + float(rng.normal(0.0, op.wheel_slip))
                 if oper.done_at is None or t - oper.done_at < 0.5:
                     log.cmd(t, lsp, asp)
-                idx, name = oper.action
-                if idx != last_action or step % (cmd_every * 5) == 0:
-                    if idx != last_action:
-                        stats.actions.append(idx)
-                    last_action = idx
-                    note = {
-                        "action": name,
-                        "action_index": idx,
-                        "loop": loop_index,
-                        "x": round(x, 4),
-                        "y": round(y, 4),
-                        "yaw": round(yaw, 5),
-                    }
-                    log.note(t, note)
-            if oper.done_at is not None and t - oper.done_at >= 0.5:
+                fifth = step % (cmd_every * 5) == 0
+                last_action = _annotate(log, stats, oper, base, t, last_action, fifth, loop_index)
+            if (oper.done_at is not None and t - oper.done_at >= 0.5) or t > max_duration_s:
                 break
-            if t > max_duration_s:
-                break
-            # the robot: acceleration-limited tracking of the command, slip on the true pose
-            v = _approach(v, lsp, _ACC)
-            w = _approach(w, asp, _ANG_ACC)
-            x += v * slip_v * math.cos(yaw) * _DT
-            y += v * slip_v * math.sin(yaw) * _DT
-            yaw_total += w * slip_w * _DT
-            yaw = _wrap(yaw_total)
-            ox += v * math.cos(oyaw) * _DT
-            oy += v * math.sin(oyaw) * _DT
-            oyaw = _wrap(oyaw + w * _DT)
-            if step % sonar_every == sonar_phase:
-                scan = world.sonar(x, y, yaw, rng)
-                log.sonar(t, scan)
-                clear = world.clearance(x, y, yaw)
+            base.move(lsp, asp, slip_v, slip_w)
+            if step % sonar_every == sonar_every // 2:
+                log.sonar(t, world.sonar(base.x, base.y, base.yaw, rng))
+                clear = world.clearance(base.x, base.y, base.yaw)
                 stats.min_clearance_m = min(stats.min_clearance_m, clear)
                 stats.collisions += int(clear <= 0.0)
             if step % pose_every == 0:
-                log.pose(t, ox, oy, oyaw, v, w)
+                log.pose(t, base.ox, base.oy, base.oyaw, base.v, base.w)
             step += 1
         stats.duration_s = step * _DT
         stats.messages = log.counts

@@ -51,108 +51,20 @@ policy leaves it, in the flag state the demonstrations end in), on a collision, 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
-from lfdpipe.models.gmr import GMR
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
+from lfdpipe.sim.tunnel_policy import TunnelPolicy
 
 __all__ = ["TunnelPolicy", "DriveResult", "drive", "junction_creep", "ACC_MPS2", "ANG_ACC_RADPS2"]
 
 ACC_MPS2 = 1.5  # the robot's acceleration limit (as in the teleoperation scene)
 ANG_ACC_RADPS2 = math.radians(60.0)
 _DT = 0.01
-
-
-@dataclass(frozen=True)
-class TunnelPolicy:
-    """State -> (action, speeds) from a fitted tunnel model (with or without the flag)."""
-
-    gmr: GMR
-    classifier: GMR
-    component_action: npt.NDArray[np.int64]
-    actions: tuple[str, ...]
-    command: npt.NDArray[np.float64]  # (A, 2): the command of each action
-    angle: npt.NDArray[np.float64]  # (A,): the angle a turning action sweeps (rad), else 0
-    allowed_next: npt.NDArray[np.bool_]  # (A, A): demonstrated transitions (and staying)
-    allowed_first: npt.NDArray[np.bool_]  # (A,): demonstrated first actions
-    min_s: npt.NDArray[np.float64]  # (A,): the shortest demonstrated segment of each action
-    use_flag: bool = True
-
-    @classmethod
-    def from_model(
-        cls, arrays: dict[str, np.ndarray], meta: dict[str, Any], ablation: str | None = None
-    ) -> TunnelPolicy:
-        """Build the policy of a stored ``gmm-gmr`` model (``ablation="no_flag"``: the ablation)."""
-        pre = "" if ablation is None else f"{ablation}."
-        n_in = 4 if ablation is None else 3
-        gmr = GMR.from_gmm(
-            arrays[f"{pre}weights"],
-            arrays[f"{pre}means"],
-            arrays[f"{pre}covariances"],
-            np.arange(n_in),
-            np.array([n_in, n_in + 1]),
-        )
-        c = f"{pre}classifier."
-        n_c = arrays[f"{c}means"].shape[1]
-        # a GMR over the state alone only to reuse its responsibilities (eq. 16)
-        classifier = GMR.from_gmm(
-            arrays[f"{c}weights"],
-            np.hstack([arrays[f"{c}means"], np.zeros((len(arrays[f"{c}weights"]), 1))]),
-            _pad(arrays[f"{c}covariances"]),
-            np.arange(n_c),
-            np.array([n_c]),
-        )
-        return cls(
-            gmr,
-            classifier,
-            np.asarray(arrays[f"{c}component_action"], dtype=np.int64),
-            tuple(meta["actions"]),
-            np.asarray(arrays["action_command"], dtype=np.float64),
-            np.asarray(arrays["action_angle"], dtype=np.float64),
-            np.asarray(arrays["action_next"], dtype=bool),
-            np.asarray(arrays["action_first"], dtype=bool),
-            np.asarray(arrays["action_min_s"], dtype=np.float64),
-            ablation is None,
-        )
-
-    def decide(
-        self,
-        fd: float,
-        ld: float,
-        rd: float,
-        flag: int,
-        current: int = -1,
-        finished: bool = False,
-    ) -> tuple[int, float, np.ndarray, np.ndarray]:
-        """Return (action index, its probability, GMR speeds (2,), their covariance (2, 2)).
-
-        The choice is the most probable action among those the demonstrations show
-        after ``current`` (-1: at the start); ``finished`` (a committed turn just ended)
-        excludes going on with ``current``. Probabilities are renormalised over them.
-        """
-        q = np.array([[flag, fd, ld, rd]] if self.use_flag else [[fd, ld, rd]], dtype=np.float64)
-        mean, cov = self.gmr.predict(q)
-        resp = self.classifier.responsibilities(q)[0]
-        p = np.bincount(self.component_action, weights=resp, minlength=len(self.actions))
-        ok = self.allowed_first.copy() if current < 0 else self.allowed_next[current].copy()
-        if finished and current >= 0 and ok.sum() > 1:
-            ok[current] = False
-        p = np.where(ok, p, 0.0)
-        a = int(np.argmax(p)) if p.sum() > 0 else int(np.argmax(ok))
-        return a, float(p[a] / p.sum()) if p.sum() > 0 else 0.0, mean[0], cov[0]
-
-
-def _pad(cov: np.ndarray) -> np.ndarray:
-    """Append a unit, independent dummy output dimension to covariances (K, D, D)."""
-    K, D, _ = cov.shape
-    out = np.zeros((K, D + 1, D + 1))
-    out[:, :D, :D] = cov
-    out[:, D, D] = 1.0
-    return out
 
 
 @dataclass
@@ -203,7 +115,7 @@ def drive(
         Scene with the robot.
     policy : TunnelPolicy
         The learned decision maker.
-    extract : ExtractConfig
+    extract : TunnelExtract
         The feature settings the model was trained with (window, sectors, flag rule).
     rep : TunnelReproduce
         Decision rate, reflex and limits.
@@ -214,10 +126,8 @@ def drive(
         Timeout.
     rng : numpy.random.Generator
         Sensor noise and wheel slip.
-    start : (x, y, yaw), optional
-        Start pose; the scene's start pose by default.
-    wheel_slip : float
-        Std of the multiplicative wheel-speed error per command.
+    start, wheel_slip : (x, y, yaw), float
+        Start pose (the scene's by default); std of the multiplicative wheel-speed error.
     gui : bool
         Pace the run in real time (for a person watching the PyBullet window).
     supervisor : Supervisor, optional
@@ -230,267 +140,347 @@ def drive(
         Write the run as a raw ROSARIA log (sonar, odometry, commands, /tf and an
         annotation saying who drives).
     """
-    import time as _time
-
-    sc = world.scene
-    e = extract
-    masks = sector_masks(
-        sc.sonar_angles_deg, {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg}
-    )
-    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, FlagParams.from_config(e))
-    side_l, side_r = masks["left"], masks["right"]
-    x, y, yaw = start if start is not None else world.start_pose
-    yaw_total = yaw
-    v = w = 0.0
-    out = DriveResult()
-    scan_every = round(1.0 / (sc.sonar_rate_hz * _DT))
-    decide_every = round(1.0 / (rep.decision_hz * _DT))
-    flag_every = max(1, round(rep.decision_hz / e.rate_hz))
-    decision_k = 0
-    action = -1
-    cmd = np.zeros(2)
-    speeds = np.full(2, np.nan)
-    cov = np.full((2, 2), np.nan)
-    p_act = math.nan
-    fd = ld = rd = math.nan
-    flag = 0
-    offsets: list[float] = []
-    fd_now = math.inf
-    last_scan: Any = None
-    slip_v = slip_w = 1.0
-    seen_last = False
-    turn_left_rad = turn_from = 0.0
-    turn_done = False
-    hold_until = 0.0
-    odo = 0.0  # the robot's odometer: wheel speed integrated (m)
-    sides = {1: _Opening(), -1: _Opening()}  # the left (1) and right (-1) side
-    i_last = policy.actions.index(last_action)
-    next_check = 0
-    in_control = False  # the supervisor drives
-    phase_at_limit = -1
-    t_takeover = 0.0
-    differ_since: float | None = None
-    cmd_every = scan_every  # commands and annotations at the sonar rate (10 Hz)
+    run = _Drive(world, policy, extract, rep, rng, start, wheel_slip)
+    run.i_last, run.final_flag = policy.actions.index(last_action), final_flag
+    shadow = _Shadow(supervisor, takeover_at, correction_s) if supervisor is not None else None
     n_steps = int(round(max_duration_s / _DT))
     step = 0
     while step < n_steps:
         t = step * _DT
-        if step % scan_every == scan_every // 2:
-            scan = world.sonar(x, y, yaw, rng)
-            last_scan = scan
-            r = np.full(len(sc.sonar_angles_deg), np.nan)
-            r[scan.index] = scan.range_m
-            ie.push(r)
-            # the lane-keeping reflex's side offset, from this scan's side echoes
-            left = r[side_l]
-            right = r[side_r]
-            if np.isfinite(left).any() and np.isfinite(right).any():
-                lv, rv = float(np.nanmin(left)), float(np.nanmin(right))
-                offsets.append((lv - rv) / 2 if max(lv, rv) < rep.lane_side_max_m else math.nan)
-            else:
-                offsets.append(math.nan)
-            del offsets[:-10]
-            front = r[masks["front"]]
-            fd_now = float(np.nanmin(front)) if np.isfinite(front).any() else math.inf
-            for sgn, vals in ((1, left), (-1, right)):
-                near = float(np.nanmin(vals)) if np.isfinite(vals).any() else math.inf
-                sides[sgn].scan(near > rep.junction_open_m > 0, odo)
-        just_done = False
+        sonar_tick = step % run.scan_every == run.scan_every // 2
+        if sonar_tick:
+            run.sonar()
+        just_done = run.turn_progress()
+        if shadow is not None and step % run.scan_every == 0 and shadow.step(run, t):
+            break
+        tick = step % run.decide_every == run.decide_every - 1
+        in_control = shadow is not None and shadow.in_control
+        asks = tick or (just_done and t >= run.hold_until)
+        if not in_control and run.ie.ready and asks and run.decide(t, tick):
+            break
+        lsp, asp = run.command(in_control)
+        if log is not None:
+            _log_step(log, run, shadow, step, t, lsp, asp)
+        if sonar_tick:
+            run.record(t, lsp, asp)
+        if step >= run.next_check and run.monitor(step, t):
+            break
+        run.move(lsp, asp)
+        if gui:
+            time.sleep(_DT)
+        step += 1
+    return run.finish(step, max_duration_s)
+
+
+class _Drive:
+    """The robot in one closed-loop run: sonar front end, policy, kinematics, monitor.
+
+    Every attribute is state the run carries from one 10 ms step to the next.
+    """
+
+    def __init__(
+        self, world: Any, policy: TunnelPolicy, e: Any, rep: Any, rng: np.random.Generator,
+        start: tuple[float, float, float] | None, wheel_slip: float,
+    ) -> None:  # fmt: skip
+        sc = world.scene
+        self.world, self.policy, self.rep, self.rng, self.wheel_slip = (
+            world, policy, rep, rng, wheel_slip,
+        )  # fmt: skip
+        self.n_sonar = len(sc.sonar_angles_deg)
+        self.sonar_rate_hz = sc.sonar_rate_hz
+        self.masks = sector_masks(
+            sc.sonar_angles_deg, {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg}
+        )
+        self.ie = OnlineIE(
+            e.sonar_window, e.sonar_max_range_m, self.masks, FlagParams.from_config(e)
+        )
+        pose: tuple[float, float, float] = start if start is not None else world.start_pose
+        self.x, self.y, self.yaw = pose
+        self.yaw_total = self.yaw
+        self.v = self.w = 0.0
+        self.out = DriveResult()
+        self.scan_every = round(1.0 / (sc.sonar_rate_hz * _DT))
+        self.decide_every = round(1.0 / (rep.decision_hz * _DT))
+        self.flag_every = max(1, round(rep.decision_hz / e.rate_hz))
+        self.decision_k = 0
+        self.action = -1
+        self.cmd = np.zeros(2)
+        self.speeds = np.full(2, np.nan)
+        self.cov = np.full((2, 2), np.nan)
+        self.p_act = math.nan
+        self.fd = self.ld = self.rd = math.nan
+        self.flag = 0
+        self.offsets: list[float] = []
+        self.fd_now = math.inf
+        self.last_scan: Any = None
+        self.slip_v = self.slip_w = 1.0
+        self.seen_last = False
+        self.turn_left_rad = self.turn_from = 0.0
+        self.turn_done = False
+        self.hold_until = 0.0
+        self.odo = 0.0  # the robot's odometer: wheel speed integrated (m)
+        self.sides = {1: _Opening(), -1: _Opening()}  # the left (1) and right (-1) side
+        self.i_last = -1
+        self.final_flag = 0
+        self.next_check = 0
+
+    def action_name(self) -> str:
+        """Return the action the robot is in ("" before its first decision)."""
+        return self.policy.actions[self.action] if self.action >= 0 else ""
+
+    def sonar(self) -> None:
+        """One sonar scan into the feature code, the reflex's offsets and the openings."""
+        rep = self.rep
+        scan = self.world.sonar(self.x, self.y, self.yaw, self.rng)
+        self.last_scan = scan
+        r = np.full(self.n_sonar, np.nan)
+        r[scan.index] = scan.range_m
+        self.ie.push(r)
+        # the lane-keeping reflex's side offset, from this scan's side echoes
+        left = r[self.masks["left"]]
+        right = r[self.masks["right"]]
+        if np.isfinite(left).any() and np.isfinite(right).any():
+            lv, rv = float(np.nanmin(left)), float(np.nanmin(right))
+            self.offsets.append((lv - rv) / 2 if max(lv, rv) < rep.lane_side_max_m else math.nan)
+        else:
+            self.offsets.append(math.nan)
+        del self.offsets[:-10]
+        front = r[self.masks["front"]]
+        self.fd_now = float(np.nanmin(front)) if np.isfinite(front).any() else math.inf
+        for sgn, vals in ((1, left), (-1, right)):
+            near = float(np.nanmin(vals)) if np.isfinite(vals).any() else math.inf
+            self.sides[sgn].scan(near > rep.junction_open_m > 0, self.odo)
+
+    def turn_progress(self) -> bool:
+        """End the junction creep and a committed turn in time; True when a turn just ended."""
+        swept = abs(self.yaw_total - self.turn_from)
         # the creep that moves a junction turn's pivot lasts its first junction_arc_deg
         if (
-            turn_left_rad > 0.0
-            and cmd[0] != 0.0
-            and abs(yaw_total - turn_from) >= math.radians(rep.junction_arc_deg)
+            self.turn_left_rad > 0.0
+            and self.cmd[0] != 0.0
+            and swept >= math.radians(self.rep.junction_arc_deg)
         ):
-            cmd[0] = 0.0
-        if turn_left_rad > 0.0:
+            self.cmd[0] = 0.0
+        if self.turn_left_rad > 0.0:
             # a committed turn ends once the rest of it is what braking still sweeps
-            brake = w * w / (2 * ANG_ACC_RADPS2)
-            if abs(yaw_total - turn_from) >= turn_left_rad - brake:
-                turn_left_rad = 0.0
-                turn_done = just_done = True
-                cmd = np.zeros(2)
-        if supervisor is not None and step % cmd_every == 0:
-            s_cmd = supervisor.command(t, x, y, yaw_total)
-            mine = policy.actions[action] if action >= 0 else ""
-            if in_control:
-                cmd = np.asarray(s_cmd, dtype=np.float64)
-                # the stretch ends at the first action change after correction_s, so the
-                # log holds whole actions
-                if t - t_takeover >= correction_s and phase_at_limit < 0:
-                    phase_at_limit = supervisor.phase
-                if supervisor.done or 0 <= phase_at_limit != supervisor.phase:
-                    out.ended = "corrected"
-                    break
-            else:
-                # shadowing: where the robot does something else than the supervisor would
-                differs = bool(mine) and mine != supervisor.action_name
-                if differs and differ_since is None:
-                    differ_since = t
-                    out.disagreements.append(
-                        {"start_s": round(t, 3), "end_s": None, "step": supervisor.phase,
-                         "robot": mine, "supervisor": supervisor.action_name}
-                    )  # fmt: skip
-                elif not differs and differ_since is not None:
-                    out.disagreements[-1]["end_s"] = round(t, 3)
-                    differ_since = None
-                if takeover_at is not None and t >= takeover_at - 1e-9:
-                    in_control, t_takeover = True, t
-                    cmd = np.asarray(s_cmd, dtype=np.float64)
-                    turn_left_rad = 0.0
-                    out.takeover = (round(t, 3), x, y, yaw)
-                    out.events.append(
-                        {
-                            "t_s": round(t, 3),
-                            "kind": "intervention",
-                            "subtask": mine,
-                            "obstacle": "",
-                            "distance_m": math.nan,
-                            "note": f"supervisor took over: robot {mine or 'waiting'}, "
-                            f"supervisor {supervisor.action_name} "
-                            f"(route step {supervisor.phase + 1})",
-                        }
-                    )
-        tick = step % decide_every == decide_every - 1
-        if not in_control and ie.ready and (tick or (just_done and t >= hold_until)):
-            # the features and the flag advance every decision tick, committed or not; the
-            # flag at the rate it was learned at (its counters are in decisions). The end
-            # of a turn asks for a decision at once (distances only; the flag waits).
-            if tick and decision_k % flag_every == 0:
-                fd, ld, rd, flag = ie.decide()
-            else:
-                fd, ld, rd = ie.distances()
-            decision_k += int(tick)
-            committed = turn_left_rad > 0.0 or t < hold_until
-            # the route's last action is under way in the state the demonstrations end in
-            seen_last = seen_last or (action == i_last and flag == final_flag)
-            a, p_act, speeds, cov = policy.decide(fd, ld, rd, flag, action, turn_done)
-            if not committed:
-                if seen_last and a != i_last:
-                    out.ended = "done"
-                    break
-                if a != action:
-                    hold_until = t + rep.hold_fraction * float(policy.min_s[a])
-                action = a
-                turn_done = False
-                cmd = policy.command[a].copy()
-                if policy.actions[a] == "forward" and rep.forward_from_gmr:
-                    # the learned speed: the demonstrations slow down where they turn or stop
-                    cmd[0] = min(cmd[0], max(rep.forward_min_mps, float(speeds[0])))
-                if policy.angle[a] > 0.0:
-                    turn_left_rad, turn_from = float(policy.angle[a]), yaw_total
-                    opened = {sgn: side.at for sgn, side in sides.items()}
-                    cmd[0] = junction_creep(policy, a, rep, odo, v, opened)
-                slip_v = 1.0 + float(rng.normal(0.0, wheel_slip))
-                slip_w = 1.0 + float(rng.normal(0.0, wheel_slip))
-            out.decisions.append(
+            brake = self.w * self.w / (2 * ANG_ACC_RADPS2)
+            if swept >= self.turn_left_rad - brake:
+                self.turn_left_rad = 0.0
+                self.turn_done = True
+                self.cmd = np.zeros(2)
+                return True
+        return False
+
+    def decide(self, t: float, tick: bool) -> bool:
+        """One policy decision (acted on unless a turn or hold is under way); True: done.
+
+        The features and the flag advance every decision tick, committed or not; the
+        flag at the rate it was learned at (its counters are in decisions). The end of a
+        turn asks for a decision at once (distances only; the flag waits).
+        """
+        policy = self.policy
+        if tick and self.decision_k % self.flag_every == 0:
+            self.fd, self.ld, self.rd, self.flag = self.ie.decide()
+        else:
+            self.fd, self.ld, self.rd = self.ie.distances()
+        self.decision_k += int(tick)
+        committed = self.turn_left_rad > 0.0 or t < self.hold_until
+        # the route's last action is under way in the state the demonstrations end in
+        self.seen_last = self.seen_last or (
+            self.action == self.i_last and self.flag == self.final_flag
+        )
+        a, self.p_act, self.speeds, self.cov = policy.decide(
+            self.fd, self.ld, self.rd, self.flag, self.action, self.turn_done
+        )
+        if not committed:
+            if self.seen_last and a != self.i_last:
+                self.out.ended = "done"
+                return True
+            self._act(t, a)
+        self.out.decisions.append(
+            {
+                "t_s": round(t, 3), "fd": self.fd, "ld": self.ld, "rd": self.rd,
+                "flag": self.flag, "action": policy.actions[a], "p_action": self.p_act,
+                "acted": not committed, "x": self.x, "y": self.y, "yaw": self.yaw,
+            }
+        )  # fmt: skip
+        return False
+
+    def _act(self, t: float, a: int) -> None:
+        """Start action ``a``: its command, its hold, a turn's angle and creep, new slip."""
+        policy, rep = self.policy, self.rep
+        if a != self.action:
+            self.hold_until = t + rep.hold_fraction * float(policy.min_s[a])
+        self.action = a
+        self.turn_done = False
+        self.cmd = policy.command[a].copy()
+        if policy.actions[a] == "forward" and rep.forward_from_gmr:
+            # the learned speed: the demonstrations slow down where they turn or stop
+            self.cmd[0] = min(self.cmd[0], max(rep.forward_min_mps, float(self.speeds[0])))
+        if policy.angle[a] > 0.0:
+            self.turn_left_rad, self.turn_from = float(policy.angle[a]), self.yaw_total
+            opened = {sgn: side.at for sgn, side in self.sides.items()}
+            self.cmd[0] = junction_creep(policy, a, rep, self.odo, self.v, opened)
+        self.slip_v = 1.0 + float(self.rng.normal(0.0, self.wheel_slip))
+        self.slip_w = 1.0 + float(self.rng.normal(0.0, self.wheel_slip))
+
+    def command(self, in_control: bool) -> tuple[float, float]:
+        """Return the wheel command now: the action's, with the lane reflex and limiter."""
+        rep = self.rep
+        lsp, asp = float(self.cmd[0]), float(self.cmd[1])
+        if not in_control and self.action_name() == "forward":
+            if rep.lane_gain_dps_per_m > 0:
+                asp += _reflex(self.offsets, rep, self.sonar_rate_hz)
+            if rep.limiter_slow_m > rep.limiter_stop_m:
+                ramp = (self.fd_now - rep.limiter_stop_m) / (
+                    rep.limiter_slow_m - rep.limiter_stop_m
+                )
+                lsp *= min(1.0, max(0.0, ramp))
+        return lsp, asp
+
+    def record(self, t: float, lsp: float, asp: float) -> None:
+        """One rollout row (at the sonar rate)."""
+        self.out.add(
+            t_s=round(t, 3), x=self.x, y=self.y, yaw=self.yaw, lsp_cmd=lsp, asp_cmd=asp,
+            v=self.v, w=self.w, action=self.action_name(), flag=self.flag, fd=self.fd,
+            ld=self.ld, rd=self.rd, p_action=self.p_act, gmr_lsp=float(self.speeds[0]),
+            gmr_asp=float(self.speeds[1]), gmr_var_lsp=float(self.cov[0, 0]),
+            gmr_var_asp=float(self.cov[1, 1]),
+        )  # fmt: skip
+
+    def monitor(self, step: int, t: float) -> bool:
+        """Check the clearance; True (a collision stop) when the body touches the walls."""
+        clear = self.world.clearance(self.x, self.y, self.yaw, horizon=0.5)
+        if clear <= 0.0:
+            self.out.collided = True
+            self.out.ended = "collision"
+            self.out.events.append(
                 {
                     "t_s": round(t, 3),
-                    "fd": fd,
-                    "ld": ld,
-                    "rd": rd,
-                    "flag": flag,
-                    "action": policy.actions[a],
-                    "p_action": p_act,
-                    "acted": not committed,
-                    "x": x,
-                    "y": y,
-                    "yaw": yaw,
+                    "kind": "collision_stop",
+                    "subtask": self.action_name(),
+                    "obstacle": "wall",
+                    "distance_m": round(clear, 4),
+                    "note": "stopped; handed back to the operator",
                 }
             )
-        lsp, asp = float(cmd[0]), float(cmd[1])
-        if not in_control and action >= 0 and policy.actions[action] == "forward":
-            if rep.lane_gain_dps_per_m > 0:
-                asp += _reflex(offsets, rep, sc.sonar_rate_hz)
-            if rep.limiter_slow_m > rep.limiter_stop_m:
-                ramp = (fd_now - rep.limiter_stop_m) / (rep.limiter_slow_m - rep.limiter_stop_m)
-                lsp *= min(1.0, max(0.0, ramp))
-        if log is not None:
-            if step % cmd_every == 0:
-                log.cmd(t, lsp, asp)
-                who = "supervisor" if in_control else "robot"
-                doing = (
-                    supervisor.action_name
-                    if in_control
-                    else (policy.actions[action] if action >= 0 else "stop")
-                )
-                if step % (cmd_every * 5) == 0 or (in_control and t == t_takeover):
-                    log.note(
-                        t,
-                        {
-                            "action": doing,
-                            "mode": who,
-                            "takeover": bool(in_control and t == t_takeover),
-                            "x": round(x, 4),
-                            "y": round(y, 4),
-                            "yaw": round(yaw, 5),
-                        },
-                    )
-                log.pose(t, x, y, yaw, v, w)
-            if last_scan is not None:
-                log.sonar(t, last_scan)
-                last_scan = None
-        if step % scan_every == scan_every // 2:
-            out.add(
-                t_s=round(t, 3),
-                x=x,
-                y=y,
-                yaw=yaw,
-                lsp_cmd=lsp,
-                asp_cmd=asp,
-                v=v,
-                w=w,
-                action=policy.actions[action] if action >= 0 else "",
-                flag=flag,
-                fd=fd,
-                ld=ld,
-                rd=rd,
-                p_action=p_act,
-                gmr_lsp=float(speeds[0]),
-                gmr_asp=float(speeds[1]),
-                gmr_var_lsp=float(cov[0, 0]),
-                gmr_var_asp=float(cov[1, 1]),
+            return True
+        self.next_check = step + (1 if clear < 0.3 else 5)
+        return False
+
+    def finish(self, step: int, max_duration_s: float) -> DriveResult:
+        """Close the run after ``step`` steps (a ``timeout`` event if nothing ended it)."""
+        out = self.out
+        out.duration_s = round(step * _DT, 3)
+        if out.ended == "timeout":
+            out.events.append(
+                {
+                    "t_s": out.duration_s,
+                    "kind": "timeout",
+                    "subtask": self.action_name(),
+                    "obstacle": "",
+                    "distance_m": math.nan,
+                    "note": f"route not finished within {max_duration_s:.0f} s",
+                }
             )
-        if step >= next_check:
-            clear = world.clearance(x, y, yaw, horizon=0.5)
-            if clear <= 0.0:
-                out.collided = True
-                out.ended = "collision"
-                out.events.append(
-                    {
-                        "t_s": round(t, 3),
-                        "kind": "collision_stop",
-                        "subtask": policy.actions[action] if action >= 0 else "",
-                        "obstacle": "wall",
-                        "distance_m": round(clear, 4),
-                        "note": "stopped; handed back to the operator",
-                    }
-                )
-                break
-            next_check = step + (1 if clear < 0.3 else 5)
-        v = _approach(v, lsp, ACC_MPS2 * _DT)
-        w = _approach(w, asp, ANG_ACC_RADPS2 * _DT)
-        odo += v * _DT
-        x += v * slip_v * math.cos(yaw) * _DT
-        y += v * slip_v * math.sin(yaw) * _DT
-        yaw_total += w * slip_w * _DT
-        yaw = (yaw_total + math.pi) % (2 * math.pi) - math.pi
-        if gui:
-            _time.sleep(_DT)
-        step += 1
-    out.duration_s = round(step * _DT, 3)
-    if out.ended == "timeout":
-        out.events.append(
-            {
-                "t_s": out.duration_s,
-                "kind": "timeout",
-                "subtask": policy.actions[action] if action >= 0 else "",
-                "obstacle": "",
-                "distance_m": math.nan,
-                "note": f"route not finished within {max_duration_s:.0f} s",
-            }
-        )
-    return out
+        return out
+
+    def move(self, lsp: float, asp: float) -> None:
+        """Kinematics: follow the command within the acceleration limits, with wheel slip."""
+        self.v = _approach(self.v, lsp, ACC_MPS2 * _DT)
+        self.w = _approach(self.w, asp, ANG_ACC_RADPS2 * _DT)
+        self.odo += self.v * _DT
+        self.x += self.v * self.slip_v * math.cos(self.yaw) * _DT
+        self.y += self.v * self.slip_v * math.sin(self.yaw) * _DT
+        self.yaw_total += self.w * self.slip_w * _DT
+        self.yaw = (self.yaw_total + math.pi) % (2 * math.pi) - math.pi
+
+
+class _Shadow:
+    """The supervisor watching a run: its disagreements, its takeover and its stretch."""
+
+    def __init__(self, supervisor: Any, takeover_at: float | None, correction_s: float) -> None:
+        self.sup = supervisor
+        self.takeover_at = takeover_at
+        self.correction_s = correction_s
+        self.in_control = False  # the supervisor drives
+        self.phase_at_limit = -1
+        self.t_takeover = 0.0
+        self.differ_since: float | None = None
+
+    def step(self, run: _Drive, t: float) -> bool:
+        """Watch (or drive) at one command tick; True when the correction is over."""
+        sup, out = self.sup, run.out
+        s_cmd = sup.command(t, run.x, run.y, run.yaw_total)
+        mine = run.action_name()
+        if self.in_control:
+            run.cmd = np.asarray(s_cmd, dtype=np.float64)
+            # the stretch ends at the first action change after correction_s, so the log
+            # holds whole actions
+            if t - self.t_takeover >= self.correction_s and self.phase_at_limit < 0:
+                self.phase_at_limit = sup.phase
+            if sup.done or 0 <= self.phase_at_limit != sup.phase:
+                out.ended = "corrected"
+                return True
+            return False
+        # shadowing: where the robot does something else than the supervisor would
+        differs = bool(mine) and mine != sup.action_name
+        if differs and self.differ_since is None:
+            self.differ_since = t
+            out.disagreements.append(
+                {"start_s": round(t, 3), "end_s": None, "step": sup.phase,
+                 "robot": mine, "supervisor": sup.action_name}
+            )  # fmt: skip
+        elif not differs and self.differ_since is not None:
+            out.disagreements[-1]["end_s"] = round(t, 3)
+            self.differ_since = None
+        if self.takeover_at is not None and t >= self.takeover_at - 1e-9:
+            self.in_control, self.t_takeover = True, t
+            run.cmd = np.asarray(s_cmd, dtype=np.float64)
+            run.turn_left_rad = 0.0
+            out.takeover = (round(t, 3), run.x, run.y, run.yaw)
+            out.events.append(
+                {
+                    "t_s": round(t, 3),
+                    "kind": "intervention",
+                    "subtask": mine,
+                    "obstacle": "",
+                    "distance_m": math.nan,
+                    "note": f"supervisor took over: robot {mine or 'waiting'}, "
+                    f"supervisor {sup.action_name} (route step {sup.phase + 1})",
+                }
+            )
+        return False
+
+
+def _log_step(
+    log: Any, run: _Drive, shadow: _Shadow | None, step: int, t: float, lsp: float, asp: float
+) -> None:
+    """Write one step of the run as the robot's raw log would hold it."""
+    if step % run.scan_every == 0:
+        log.cmd(t, lsp, asp)
+        in_control = shadow is not None and shadow.in_control
+        taking_over = shadow is not None and in_control and t == shadow.t_takeover
+        if in_control and shadow is not None:
+            doing = shadow.sup.action_name
+        else:
+            doing = run.action_name() or "stop"
+        if step % (run.scan_every * 5) == 0 or taking_over:
+            log.note(
+                t,
+                {
+                    "action": doing,
+                    "mode": "supervisor" if in_control else "robot",
+                    "takeover": bool(taking_over),
+                    "x": round(run.x, 4),
+                    "y": round(run.y, 4),
+                    "yaw": round(run.yaw, 5),
+                },
+            )
+        log.pose(t, run.x, run.y, run.yaw, run.v, run.w)
+    if run.last_scan is not None:
+        log.sonar(t, run.last_scan)
+        run.last_scan = None
 
 
 @dataclass

@@ -1,0 +1,106 @@
+"""The learned tunnel policy: the fitted model conditioned on the sonar state.
+
+GMR gives the speeds (lsp, asp) with their covariance, the classifier the most probable
+of the demonstrated actions (paper §III step 3), restricted to the actions the
+demonstrations show after the current one (a learned transition table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from lfdpipe.models.gmr import GMR
+
+__all__ = ["TunnelPolicy"]
+
+
+@dataclass(frozen=True)
+class TunnelPolicy:
+    """State -> (action, speeds) from a fitted tunnel model (with or without the flag)."""
+
+    gmr: GMR
+    classifier: GMR
+    component_action: npt.NDArray[np.int64]
+    actions: tuple[str, ...]
+    command: npt.NDArray[np.float64]  # (A, 2): the command of each action
+    angle: npt.NDArray[np.float64]  # (A,): the angle a turning action sweeps (rad), else 0
+    allowed_next: npt.NDArray[np.bool_]  # (A, A): demonstrated transitions (and staying)
+    allowed_first: npt.NDArray[np.bool_]  # (A,): demonstrated first actions
+    min_s: npt.NDArray[np.float64]  # (A,): the shortest demonstrated segment of each action
+    use_flag: bool = True
+
+    @classmethod
+    def from_model(
+        cls, arrays: dict[str, np.ndarray], meta: dict[str, Any], ablation: str | None = None
+    ) -> TunnelPolicy:
+        """Build the policy of a stored ``gmm-gmr`` model (``ablation="no_flag"``: the ablation)."""
+        pre = "" if ablation is None else f"{ablation}."
+        n_in = 4 if ablation is None else 3
+        gmr = GMR.from_gmm(
+            arrays[f"{pre}weights"],
+            arrays[f"{pre}means"],
+            arrays[f"{pre}covariances"],
+            np.arange(n_in),
+            np.array([n_in, n_in + 1]),
+        )
+        c = f"{pre}classifier."
+        n_c = arrays[f"{c}means"].shape[1]
+        # a GMR over the state alone only to reuse its responsibilities (eq. 16)
+        classifier = GMR.from_gmm(
+            arrays[f"{c}weights"],
+            np.hstack([arrays[f"{c}means"], np.zeros((len(arrays[f"{c}weights"]), 1))]),
+            _pad(arrays[f"{c}covariances"]),
+            np.arange(n_c),
+            np.array([n_c]),
+        )
+        return cls(
+            gmr,
+            classifier,
+            np.asarray(arrays[f"{c}component_action"], dtype=np.int64),
+            tuple(meta["actions"]),
+            np.asarray(arrays["action_command"], dtype=np.float64),
+            np.asarray(arrays["action_angle"], dtype=np.float64),
+            np.asarray(arrays["action_next"], dtype=bool),
+            np.asarray(arrays["action_first"], dtype=bool),
+            np.asarray(arrays["action_min_s"], dtype=np.float64),
+            ablation is None,
+        )
+
+    def decide(
+        self,
+        fd: float,
+        ld: float,
+        rd: float,
+        flag: int,
+        current: int = -1,
+        finished: bool = False,
+    ) -> tuple[int, float, np.ndarray, np.ndarray]:
+        """Return (action index, its probability, GMR speeds (2,), their covariance (2, 2)).
+
+        The choice is the most probable action among those the demonstrations show
+        after ``current`` (-1: at the start); ``finished`` (a committed turn just ended)
+        excludes going on with ``current``. Probabilities are renormalised over them.
+        """
+        q = np.array([[flag, fd, ld, rd]] if self.use_flag else [[fd, ld, rd]], dtype=np.float64)
+        mean, cov = self.gmr.predict(q)
+        resp = self.classifier.responsibilities(q)[0]
+        p = np.bincount(self.component_action, weights=resp, minlength=len(self.actions))
+        ok = self.allowed_first.copy() if current < 0 else self.allowed_next[current].copy()
+        if finished and current >= 0 and ok.sum() > 1:
+            ok[current] = False
+        p = np.where(ok, p, 0.0)
+        a = int(np.argmax(p)) if p.sum() > 0 else int(np.argmax(ok))
+        return a, float(p[a] / p.sum()) if p.sum() > 0 else 0.0, mean[0], cov[0]
+
+
+def _pad(cov: np.ndarray) -> np.ndarray:
+    """Append a unit, independent dummy output dimension to covariances (K, D, D)."""
+    K, D, _ = cov.shape
+    out = np.zeros((K, D + 1, D + 1))
+    out[:, :D, :D] = cov
+    out[:, D, D] = 1.0
+    return out
