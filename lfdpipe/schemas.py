@@ -4,7 +4,9 @@ Version history
 ---------------
 1. First contracts: ingest signals (open columns, versioned by file metadata),
    ``02_extract/features.parquet`` (tunnel and skim), ``02_extract/frames.parquet``,
-   ``03_segment/segments.parquet``.
+   ``03_segment/segments.parquet``; the columns every ``01_ingest/episodes.parquet``,
+   ``03_segment/features.parquet``, ``05_reproduce/rollouts.parquet`` and
+   ``events.parquet`` has (checked on the written file by the stage runner).
 
 Writing casts to the contract and refuses missing or mistyped columns (extra columns
 are allowed only where the contract says so, e.g. the per-frame local coordinates);
@@ -14,6 +16,7 @@ column.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
@@ -28,6 +31,12 @@ __all__ = [
     "FEATURES_SKIM",
     "FRAMES",
     "SEGMENTS",
+    "EPISODES",
+    "SEGMENTED",
+    "ROLLOUTS",
+    "EVENTS",
+    "OutputSchema",
+    "check_file",
     "write_table",
     "read_table",
 ]
@@ -93,6 +102,87 @@ SEGMENTS = pa.schema(
         ("method", pa.string()),
     ]
 )
+
+
+#: ``01_ingest/episodes.parquet``: these columns, then per signal ``<signal>_messages``,
+#: ``<signal>_rows`` and ``<signal>_rate_hz``.
+EPISODES = pa.schema(
+    [
+        ("episode_index", pa.int64()),
+        ("episode_id", pa.string()),
+        ("task", pa.string()),
+        ("source", pa.string()),
+        ("source_sha256", pa.string()),
+        ("start_ns", pa.int64()),
+        ("end_ns", pa.int64()),
+        ("duration_s", pa.float64()),
+    ]
+)
+
+#: ``03_segment/features.parquet``: the extract table with each row's segment.
+SEGMENTED = pa.schema([*FEATURES_COMMON, ("segment", pa.string()), ("action_index", pa.int64())])
+
+#: ``05_reproduce/rollouts.parquet``: one row per tick of every run, then task columns.
+ROLLOUTS = pa.schema([("scenario", pa.string()), ("mode", pa.string()), ("t_s", pa.float64())])
+
+#: ``05_reproduce/events.parquet``: collision stops, deviation warnings, interventions.
+EVENTS = pa.schema(
+    [
+        ("scenario", pa.string()),
+        ("mode", pa.string()),
+        ("t_s", pa.float64()),
+        ("kind", pa.string()),
+        ("subtask", pa.string()),
+        ("distance_m", pa.float64()),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class OutputSchema:
+    """The contract of one stage output file: its columns, and whether more may follow."""
+
+    schema: pa.Schema
+    allow_extra: bool = True
+    optional: bool = False
+
+
+def _compatible(have: pa.DataType, want: pa.DataType) -> bool:
+    """Equal types, or both strings (pandas writes large_string), or no values at all."""
+    strings = (pa.string(), pa.large_string())
+    return have == want or have == pa.null() or (have in strings and want in strings)
+
+
+def check_file(path: Path, contract: OutputSchema) -> None:
+    """Check a written Parquet file's columns and types against its contract.
+
+    Columns that hold no value at all (type null, e.g. an empty events table) pass, and
+    ``large_string`` counts as ``string``.
+
+    Raises
+    ------
+    SchemaError
+        Naming the file and every missing, mistyped or unexpected column.
+    """
+    if not path.exists():
+        if contract.optional:
+            return
+        raise SchemaError(f"{path}: missing output")
+    try:
+        have = pq.read_schema(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise SchemaError(f"{path}: cannot read table ({exc})") from None
+    problems = []
+    for f in contract.schema:
+        if f.name not in have.names:
+            problems.append(f"missing column '{f.name}'")
+        elif not _compatible(have.field(f.name).type, f.type):
+            problems.append(f"column '{f.name}' is {have.field(f.name).type}, expected {f.type}")
+    extra = [c for c in have.names if c not in contract.schema.names]
+    if extra and not contract.allow_extra:
+        problems.append(f"unexpected column '{extra[0]}'")
+    if problems:
+        raise SchemaError(f"{path}: " + "; ".join(problems))
 
 
 def _check(table: pa.Table, schema: pa.Schema, where: str, allow_extra: bool) -> pa.Table:

@@ -18,7 +18,7 @@ from typing import Any
 from lfdpipe.config import IngestConfig
 from lfdpipe.errors import InputError
 from lfdpipe.io.parquet import SignalWriter
-from lfdpipe.io.signals import flattener_for
+from lfdpipe.io.signals import SonarGeometry, flattener_for
 from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
 from lfdpipe.io.tables import iter_table_chunks
 
@@ -37,7 +37,7 @@ class EpisodeJob:
 
     ingest: IngestConfig
     task: str
-    context: Any
+    context: SonarGeometry | None
     path: Path
     sha: str
     index: int
@@ -76,7 +76,12 @@ def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict
 
 
 def _ingest_log(
-    ing: IngestConfig, context: Any, path: Path, sha: str, ep_dir: Path, warnings: list[str]
+    ing: IngestConfig,
+    context: SonarGeometry | None,
+    path: Path,
+    sha: str,
+    ep_dir: Path,
+    warnings: list[str],
 ) -> tuple[dict[str, SignalWriter], dict[str, int], dict[str, int]]:
     src = open_source(path)
     by_topic = {topic: signal for signal, topic in ing.topics.items()}

@@ -32,7 +32,7 @@ later value). The rule never reads time, commands or annotations, and
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -51,6 +51,23 @@ __all__ = [
 Array = npt.NDArray[np.float64]
 
 
+class FlagSettings(Protocol):
+    """What a config section must hold to set the flag rule (the tunnel's ``[extract]``)."""
+
+    @property
+    def flag_close_m(self) -> float: ...  # noqa: D102
+    @property
+    def flag_steady_m(self) -> float: ...  # noqa: D102
+    @property
+    def flag_still_n(self) -> int: ...  # noqa: D102
+    @property
+    def flag_dwell_n(self) -> int: ...  # noqa: D102
+    @property
+    def flag_open_m(self) -> float: ...  # noqa: D102
+    @property
+    def flag_side_m(self) -> float: ...  # noqa: D102
+
+
 @dataclass(frozen=True)
 class FlagParams:
     """Thresholds of the flag rule (metres; ``still_n``, ``dwell_n`` in decisions)."""
@@ -63,7 +80,7 @@ class FlagParams:
     side_m: float = 1.8
 
     @classmethod
-    def from_config(cls, e: Any) -> FlagParams:
+    def from_config(cls, e: FlagSettings) -> FlagParams:
         """Build the thresholds from an ``[extract]`` section (``flag_close_m`` ...)."""
         return cls(
             e.flag_close_m, e.flag_steady_m, e.flag_still_n, e.flag_dwell_n, e.flag_open_m,

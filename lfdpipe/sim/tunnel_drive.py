@@ -58,7 +58,10 @@ from typing import Any
 import numpy as np
 
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
+from lfdpipe.sim.teleop_tunnel import Supervisor, TunnelLog
+from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
 from lfdpipe.sim.tunnel_policy import TunnelPolicy
+from lfdpipe.tasks.tunnel.config import TunnelExtract, TunnelReproduce
 
 __all__ = ["TunnelPolicy", "DriveResult", "drive", "junction_creep", "ACC_MPS2", "ANG_ACC_RADPS2"]
 
@@ -91,10 +94,10 @@ def _approach(v: float, target: float, step: float) -> float:
 
 
 def drive(
-    world: Any,
+    world: TunnelWorld,
     policy: TunnelPolicy,
-    extract: Any,
-    rep: Any,
+    extract: TunnelExtract,
+    rep: TunnelReproduce,
     last_action: str,
     final_flag: int,
     max_duration_s: float,
@@ -102,10 +105,10 @@ def drive(
     start: tuple[float, float, float] | None = None,
     wheel_slip: float = 0.0,
     gui: bool = False,
-    supervisor: Any = None,
+    supervisor: Supervisor | None = None,
     takeover_at: float | None = None,
     correction_s: float = 40.0,
-    log: Any = None,
+    log: TunnelLog | None = None,
 ) -> DriveResult:
     """Drive ``policy`` in ``world`` (a :class:`~lfdpipe.sim.tunnel.TunnelWorld`).
 
@@ -179,7 +182,8 @@ class _Drive:
     """
 
     def __init__(
-        self, world: Any, policy: TunnelPolicy, e: Any, rep: Any, rng: np.random.Generator,
+        self, world: TunnelWorld, policy: TunnelPolicy, e: TunnelExtract, rep: TunnelReproduce,
+        rng: np.random.Generator,
         start: tuple[float, float, float] | None, wheel_slip: float,
     ) -> None:  # fmt: skip
         sc = world.scene
@@ -212,7 +216,7 @@ class _Drive:
         self.flag = 0
         self.offsets: list[float] = []
         self.fd_now = math.inf
-        self.last_scan: Any = None
+        self.last_scan: SonarReading | None = None
         self.slip_v = self.slip_w = 1.0
         self.seen_last = False
         self.turn_left_rad = self.turn_from = 0.0
@@ -399,7 +403,9 @@ class _Drive:
 class _Shadow:
     """The supervisor watching a run: its disagreements, its takeover and its stretch."""
 
-    def __init__(self, supervisor: Any, takeover_at: float | None, correction_s: float) -> None:
+    def __init__(
+        self, supervisor: Supervisor, takeover_at: float | None, correction_s: float
+    ) -> None:
         self.sup = supervisor
         self.takeover_at = takeover_at
         self.correction_s = correction_s
@@ -454,7 +460,13 @@ class _Shadow:
 
 
 def _log_step(
-    log: Any, run: _Drive, shadow: _Shadow | None, step: int, t: float, lsp: float, asp: float
+    log: TunnelLog,
+    run: _Drive,
+    shadow: _Shadow | None,
+    step: int,
+    t: float,
+    lsp: float,
+    asp: float,
 ) -> None:
     """Write one step of the run as the robot's raw log would hold it."""
     if step % run.scan_every == 0:
@@ -514,7 +526,12 @@ class _Opening:
 
 
 def junction_creep(
-    policy: TunnelPolicy, a: int, rep: Any, odo: float, v: float, opened: dict[int, float]
+    policy: TunnelPolicy,
+    a: int,
+    rep: TunnelReproduce,
+    odo: float,
+    v: float,
+    opened: dict[int, float],
 ) -> float:
     """Return the creep (m/s) that puts a junction turn's pivot where demonstrations pivot.
 
@@ -562,7 +579,7 @@ def junction_creep(
     return float(max(-rep.junction_creep_mps, min(rep.junction_creep_mps, creep)))
 
 
-def _reflex(offsets: list[float], rep: Any, rate_hz: float) -> float:
+def _reflex(offsets: list[float], rep: TunnelReproduce, rate_hz: float) -> float:
     """Lane-keeping correction (rad/s) from the recent side offsets (m)."""
     o = np.asarray(offsets[-10:], dtype=np.float64)
     if o.size < 6 or not np.isfinite(o).all():

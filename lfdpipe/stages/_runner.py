@@ -2,7 +2,8 @@
 
 A stage plans (:class:`StagePlan`: its folder, the input records and the config it
 depends on), then :func:`run_stage` either returns the stored result (up to date) or
-builds the outputs in a temporary folder, writes the manifest
+builds the outputs in a temporary folder, checks every declared output against its
+contract (:mod:`lfdpipe.schemas`), writes the manifest
 and swaps the folder into place, so an interrupted run leaves the previous results
 intact.
 """
@@ -12,11 +13,12 @@ from __future__ import annotations
 import json
 import shutil
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lfdpipe.schemas import OutputSchema, check_file
 from lfdpipe.stages._manifest import MANIFEST, finish_stage, is_up_to_date
 
 __all__ = ["StagePlan", "run_stage", "temp_folder"]
@@ -24,12 +26,17 @@ __all__ = ["StagePlan", "run_stage", "temp_folder"]
 
 @dataclass(frozen=True)
 class StagePlan:
-    """What a stage would run with: its output folder, input records and config."""
+    """What a stage would run with: its output folder, input records and config.
+
+    ``outputs`` names the Parquet files the stage writes (relative to its folder) and
+    their contracts; every one is checked before the folder is swapped in.
+    """
 
     stage: str
     folder: Path
     inputs: list[dict[str, Any]]
     config: dict[str, Any]
+    outputs: Mapping[str, OutputSchema] = field(default_factory=dict)
 
 
 def temp_folder(final: Path) -> Path:
@@ -77,6 +84,8 @@ def run_stage(
     tmp = temp_folder(plan.folder)
     try:
         fields = build(tmp)
+        for name, contract in plan.outputs.items():
+            check_file(tmp / name, contract)
         finish_stage(tmp, plan.folder, plan.stage, plan.config, plan.inputs, started, **fields)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

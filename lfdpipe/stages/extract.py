@@ -20,7 +20,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.schemas import FRAMES, read_table, write_table
+from lfdpipe.schemas import FRAMES, OutputSchema, read_table, write_table
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.tasks import get_task
@@ -37,8 +37,13 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     src = run_dir / INGEST_DIR
     inputs = [file_record(f, run_dir) for f in sorted(src.rglob("*.parquet"))]
     config: dict[str, Any] = {"task": cfg.task, "extract": to_plain(cfg.extract)}
-    config |= get_task(cfg.task).stage_config("extract", cfg)
-    return StagePlan("extract", run_dir / STAGE_DIR, inputs, config)
+    task = get_task(cfg.task)
+    config |= task.stage_config("extract", cfg)
+    outputs = {
+        "features.parquet": OutputSchema(task.features_schema, task.features_extra),
+        "frames.parquet": OutputSchema(FRAMES, allow_extra=False, optional=True),
+    }
+    return StagePlan("extract", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
 def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:

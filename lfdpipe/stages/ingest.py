@@ -37,6 +37,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
 from lfdpipe.io.sources import log_kind
+from lfdpipe.schemas import EPISODES, OutputSchema
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.tasks import get_task
@@ -114,7 +115,8 @@ def plan(cfg: Config, run_dir: Path, input_path: Path | None = None) -> StagePla
             inputs.append(file_record(p))
     config: dict[str, Any] = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
     config |= get_task(cfg.task).stage_config("ingest", cfg)
-    return StagePlan("ingest", run_dir / STAGE_DIR, inputs, config)
+    outputs = {"episodes.parquet": OutputSchema(EPISODES)}
+    return StagePlan("ingest", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
 def ingest(

@@ -17,7 +17,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, model_json, parse_ref
-from lfdpipe.schemas import read_table
+from lfdpipe.schemas import EVENTS, ROLLOUTS, OutputSchema, read_table
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.tasks import ReproduceContext, get_task
@@ -47,7 +47,8 @@ def plan(cfg: Config, run_dir: Path, model: str | None = None) -> StagePlan:
         "model": model,
     }
     config |= get_task(cfg.task).stage_config("reproduce", cfg)
-    return StagePlan("reproduce", run_dir / STAGE_DIR, inputs, config)
+    outputs = {"rollouts.parquet": OutputSchema(ROLLOUTS), "events.parquet": OutputSchema(EVENTS)}
+    return StagePlan("reproduce", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
 def reproduce(

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.schemas import SEGMENTS, read_table, write_table
+from lfdpipe.schemas import SEGMENTED, SEGMENTS, OutputSchema, read_table, write_table
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.tasks import get_task
@@ -40,7 +40,11 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     inputs += [file_record(f, run_dir) for f in task.extra_inputs("segment", run_dir)]
     config: dict[str, Any] = {"task": cfg.task, "segment": to_plain(cfg.segment)}
     config |= task.stage_config("segment", cfg)
-    return StagePlan("segment", run_dir / STAGE_DIR, inputs, config)
+    outputs = {
+        "segments.parquet": OutputSchema(SEGMENTS, allow_extra=False),
+        "features.parquet": OutputSchema(SEGMENTED),
+    }
+    return StagePlan("segment", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
 def _summary(cfg: Config, per_episode: dict[str, Any]) -> dict[str, Any]:

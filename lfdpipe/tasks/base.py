@@ -26,6 +26,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.signals import SonarGeometry
 
 __all__ = [
     "Task",
@@ -202,7 +203,7 @@ class Task(ABC, Generic[C]):
         return []
 
     # ingest ------------------------------------------------------------------------
-    def ingest_context(self, cfg: Config) -> Any:
+    def ingest_context(self, cfg: Config) -> SonarGeometry | None:
         """Return the extra context the signal flatteners need (sonar geometry), or None."""
         return None
 

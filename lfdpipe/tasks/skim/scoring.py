@@ -17,6 +17,7 @@ import numpy as np
 
 from lfdpipe.sim.skim_exec import Rollout
 from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.summary import Record, summarise
 
 __all__ = [
     "SUBTASKS",
@@ -131,32 +132,20 @@ def score_run(
     return rec
 
 
-def summary(records: list[dict[str, Any]]) -> dict[str, Any]:
+def summary(records: list[Record]) -> dict[str, Any]:
     """Return the per kind and mode means of the scenario records (``metrics.json``)."""
+    return summarise(records, _means)
 
-    def pick(kind: str, mode: str) -> list[dict[str, Any]]:
-        return [r for r in records if r["kind"] == kind and r["mode"] == mode]
 
-    out: dict[str, Any] = {}
-    for kind, mode in (
-        ("training", "autonomous"),
-        ("training", "manual"),
-        ("generalisation", "autonomous"),
-    ):
-        rs = pick(kind, mode)
-        if not rs:
-            continue
-        out[f"{kind}_{mode}"] = {
-            "scenes": len(rs),
-            "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
-            "collisions": sum(r["collisions"] for r in rs),
-            "deviation_warnings": sum(r["deviation_warnings"] for r in rs),
-            "time_s_mean": {
-                k: round(float(np.mean([r["time_s"][k] for r in rs])), 2)
-                for k in ("T1", "T2", "T3", "total")
-            },
-            "t2_height_std_m_mean": round(
-                float(np.nanmean([r["disturbance"]["std_m"] for r in rs])), 5
-            ),
-        }
-    return out
+def _means(rs: list[Record]) -> dict[str, Any]:
+    """Deviation warnings, time per sub-task and the raking disturbance of a group."""
+    return {
+        "deviation_warnings": sum(r["deviation_warnings"] for r in rs),
+        "time_s_mean": {
+            k: round(float(np.mean([r["time_s"][k] for r in rs])), 2)
+            for k in ("T1", "T2", "T3", "total")
+        },
+        "t2_height_std_m_mean": round(
+            float(np.nanmean([r["disturbance"]["std_m"] for r in rs])), 5
+        ),
+    }

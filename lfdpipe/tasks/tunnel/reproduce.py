@@ -35,6 +35,7 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.summary import Record, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 
 __all__ = [
@@ -403,36 +404,24 @@ def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None
                 )
 
 
-def _summary(records: list[dict[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for kind in ("training", "generalisation"):
-        for mode, abl in (("autonomous", None), ("autonomous", "no_flag"), ("manual", None)):
-            rs = [
-                r for r in records
-                if r["kind"] == kind and r["mode"] == mode and r.get("ablation") == abl
-            ]  # fmt: skip
-            if not rs:
-                continue
-            key = f"{kind}_{mode}" + (f"_{abl}" if abl else "")
-            pe = [r["path_error_m"] for r in rs if r.get("path_error_m") is not None]
-            out[key] = {
-                "scenes": len(rs),
-                "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
-                "collisions": sum(r["collisions"] for r in rs),
-                "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 2),
-                "centreline_error_m_mean": round(
-                    float(np.mean([r["centreline_error_m"] for r in rs])), 4
-                ),
-                **({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {}),
-                "failures": sorted({r["failure"] for r in rs if r["failure"]}),
-                # where failed runs first left the route (a timeout's failure hides it)
-                "deviations": sorted(
-                    {
-                        d
-                        for r in rs
-                        if not r["success"]
-                        and (d := first_deviation(r["actions"], r["expected_actions"]))
-                    }
-                ),
+def _summary(records: list[Record]) -> dict[str, Any]:
+    return summarise(records, _means)
+
+
+def _means(rs: list[Record]) -> dict[str, Any]:
+    """Time, distance to the centre line and the demonstrations, and how runs failed."""
+    pe = [r["path_error_m"] for r in rs if r.get("path_error_m") is not None]
+    return {
+        "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 2),
+        "centreline_error_m_mean": round(float(np.mean([r["centreline_error_m"] for r in rs])), 4),
+        **({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {}),
+        "failures": sorted({r["failure"] for r in rs if r["failure"]}),
+        # where failed runs first left the route (a timeout's failure hides it)
+        "deviations": sorted(
+            {
+                d
+                for r in rs
+                if not r["success"] and (d := first_deviation(r["actions"], r["expected_actions"]))
             }
-    return out
+        ),
+    }

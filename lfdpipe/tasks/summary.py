@@ -1,0 +1,53 @@
+"""One summary of scenario records for every task: per kind, mode and ablation.
+
+A scenario record (one run of ``lfd reproduce``, an entry of ``metrics.json``'s
+``scenarios``) holds at least ``name, kind ("training" | "generalisation"), mode
+("autonomous" | "manual"), success, collisions, deviation_warnings, time_s`` and, for an
+ablation run, ``ablation``. :func:`summarise` groups them - kind first, then mode, the
+run without ablation before the ablations - counts scenes, successes and collisions,
+and adds what the task's ``extra`` computes from each group.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["summarise", "Record"]
+
+#: A scenario record as written to ``metrics.json`` (JSON: keys vary by task).
+Record = dict[str, Any]
+
+_KINDS = ("training", "generalisation")
+_MODES = ("autonomous", "manual")
+
+
+def summarise(
+    records: list[Record], extra: Callable[[list[Record]], dict[str, Any]]
+) -> dict[str, dict[str, Any]]:
+    """Return ``{"<kind>_<mode>[_<ablation>]": {scenes, success_rate, collisions, ...}}``.
+
+    Parameters
+    ----------
+    records : list of dict
+        The scenario records.
+    extra : callable
+        ``extra(group)`` returns the task's own means of one group's records; they
+        follow the common fields.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for kind in _KINDS:
+        for mode in _MODES:
+            rs_mode = [r for r in records if r["kind"] == kind and r["mode"] == mode]
+            ablations = sorted({str(r["ablation"]) for r in rs_mode if r.get("ablation")})
+            for abl in [None, *ablations]:
+                rs = [r for r in rs_mode if r.get("ablation") == abl]
+                if not rs:
+                    continue
+                key = f"{kind}_{mode}" + (f"_{abl}" if abl else "")
+                out[key] = {
+                    "scenes": len(rs),
+                    "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
+                    "collisions": sum(r["collisions"] for r in rs),
+                } | extra(rs)
+    return out
