@@ -16,9 +16,8 @@ demonstrations show after the current one (a learned transition table: after a t
 comes forward, after the stop the U-turn or more stopping), so a finished turn is never
 "continued" by a second one; and a newly chosen action is held for ``hold_fraction`` of
 its shortest demonstrated segment (forward: ~3 s of a 9 s minimum), long enough for the
-averaged window to stop showing the turn just made. Without these, a 1 Hz policy has to
-recognise the end of a 13 s turn from one sample per demonstration, and it keeps
-turning (measured).
+averaged window to stop showing the turn just made (why each part is there, with the
+measurements: ``docs/tunnel-policy.md``).
 
 While driving forward a lane-keeping reflex steers towards the middle of the drift
 from the two side echoes, ``asp += gain (e + damping de/dt)`` with ``e = (ld - rd)/2``
@@ -28,17 +27,16 @@ decides nothing about the route (``lane_gain_dps_per_m = 0`` turns it off). A fo
 speed limiter, like ARIA's ``ArActionLimiterForwards`` on a real P3-DX, scales the
 forward speed down linearly from ``limiter_slow_m`` to zero at ``limiter_stop_m`` of
 the latest front echo: at 1.5 m/s a 1 Hz decision lands anywhere in 1.5 m, and the
-window-averaged fd lags the robot by ~0.75 m, so without it the policy's "stop" came
-0.4 m from the muck pile instead of the demonstrated 1.0-1.5 m (measured).
+window-averaged fd lags the robot by ~0.75 m.
 
 A junction turn pivots where the demonstrations pivoted: every scan the robot notes,
 on its odometer, where each side opened (the side echo beyond ``junction_open_m`` for two
 scans after a stretch of wall), and when the policy chooses a 90-degree turn towards an
 opening it creeps forward or back during the turn's first ``junction_arc_deg`` so the
 pivot lands ``junction_offset_m`` past that point (:func:`junction_creep`). Without it
-the 1 Hz decision decides where the robot turns: anywhere in 1.5 m of drift (measured:
-unseen tunnels 11 of 24 without, 22 of 24 with). The creep stays below the forward
-threshold, so the executed command still reads as the demonstrated turn.
+the 1 Hz decision decides where the robot turns: anywhere in 1.5 m of drift. The creep
+stays below the forward threshold, so the executed command still reads as the
+demonstrated turn.
 
 The robot follows commands with the teleoperation scene's acceleration limits and
 wheel slip; PyBullet casts the sonar rays and checks the body against the walls and
@@ -537,13 +535,11 @@ def junction_creep(
 
     That is ``junction_offset_m`` past the point where the turn's side opened.
     A 1 Hz decision lands anywhere in 1.5 m of drift, and turning in place wherever it
-    lands leaves the robot off the branch's centre line (measured on 24 unseen tunnels:
-    every run that pivoted more than 0.8 m past the junction centre failed, every one
-    within 0.6 m succeeded). Creeping at ``v_c`` while the heading sweeps its first
-    ``arc`` moves the pivot by ``(v_c / w) sin(arc)`` along the old heading and by
-    ``(v_c / w)(1 - cos(arc))`` sideways, so the creep that cancels the miss ``e``
-    (braking distance included) is ``-e w / sin(arc)``, the arc shortened by what the
-    braking sweeps, and at most ``junction_creep_mps`` either way.
+    lands leaves the robot off the branch's centre line. Creeping at ``v_c`` while the
+    heading sweeps its first ``arc`` moves the pivot by ``(v_c / w) sin(arc)`` along the
+    old heading and by ``(v_c / w)(1 - cos(arc))`` sideways, so the creep that cancels
+    the miss ``e`` (braking distance included) is ``-e w / sin(arc)``, the arc shortened
+    by what the braking sweeps, and at most ``junction_creep_mps`` either way.
 
     Parameters
     ----------

@@ -94,12 +94,10 @@ def _fit_classifier(
     the sum of the responsibilities of that action's components - the joint GMM's
     components are not used for this because, fitted for the speeds, a component spans
     several actions wherever their states overlap (the end of a turn, the approach to a
-    stop) and the majority action swallows the rest (measured: 0.86-0.96 training
-    accuracy, and a closed loop that turned at the muck pile).
+    stop) and the majority action swallows the rest (``docs/tunnel-policy.md``).
 
-    Its covariances get their own floor, ``classifier_reg_covar`` (2e-3 m^2, 4.5 cm):
-    fitted with the joint GMM's 1e-4, the forward component knew the training tunnel's
-    width to 9.5 mm (std of ld + rd), so a tunnel 0.1 m narrower read as another action.
+    Its covariances get their own floor, ``classifier_reg_covar``, so that a tunnel a
+    little wider or narrower than the demonstrated one is no new state.
 
     With ``warm`` (the parent's classifier arrays, ``fit --update``) each action's GMM
     is warm-started from the parent's components of that action, keeping their number:
