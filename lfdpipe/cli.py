@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from lfdpipe import __version__
+from lfdpipe.config import Config, load_config
 from lfdpipe.errors import LfdError
 
 __all__ = ["app", "main"]
@@ -137,6 +138,11 @@ SetOpt = Annotated[
 ]
 
 
+def load(config: Path, set_: list[str] | None) -> Config:
+    """Load the config every stage command takes, with its ``--set`` overrides."""
+    return load_config(config, list(set_ or []))
+
+
 def resolve_config(arg: str) -> Path:
     """Map a registered task's name (``tunnel``) to ``configs/<task>.toml``; else a path."""
     from lfdpipe.tasks import registered_tasks
@@ -170,7 +176,6 @@ def synth(
     """Record simulated teleoperation demonstrations as ROS 2 MCAP logs."""
     from rich.progress import Progress
 
-    from lfdpipe.config import load_config
     from lfdpipe.stages.synth import plan_jobs
     from lfdpipe.stages.synth import synth as run_synth
 
@@ -231,11 +236,10 @@ def ingest(
     """Ingest logs (MCAP, rosbag2, ROS 1 bag, CSV/Parquet) into Parquet under 01_ingest/."""
     from rich.progress import Progress
 
-    from lfdpipe.config import load_config
     from lfdpipe.stages.ingest import find_logs
     from lfdpipe.stages.ingest import ingest as run_ingest
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     src = input_path or cfg.ingest.input
     n = len(find_logs(src))
     with Progress(console=stderr, transient=True) as progress:
@@ -283,10 +287,9 @@ def extract(
     as_json: JsonOpt = False,
 ) -> None:
     """Smooth, resample to the task clock and extract features into 02_extract/."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.extract import extract as run_extract
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     with stderr.status("extract"):
         manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force)
     if as_json:
@@ -316,10 +319,9 @@ def segment(
     as_json: JsonOpt = False,
 ) -> None:
     """Split every episode into sub-tasks (skim T1-T3) or route actions (tunnel 1-9)."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.segment import segment as run_segment
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     with stderr.status("segment"):
         manifest = run_segment(cfg, run_dir or cfg.run_dir, force=force)
     if as_json:
@@ -351,10 +353,9 @@ def fit(
     as_json: JsonOpt = False,
 ) -> None:
     """Fit GMM/GMR (tunnel) or TP-GMM per sub-task (skim) into models/<name>/vNNNN/."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.fit import fit as run_fit
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     with stderr.status("fit"):
         doc = run_fit(cfg, run_dir or cfg.run_dir, update=update)
     if as_json:
@@ -432,10 +433,9 @@ def reproduce(
     Skim: TP-GMR trajectories on the arm. Tunnel: the sonar policy in closed loop,
     with the no-flag ablation.
     """
-    from lfdpipe.config import load_config
     from lfdpipe.stages.reproduce import reproduce as run_reproduce
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     with stderr.status("reproduce"):
         metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)
     if as_json:
@@ -468,10 +468,9 @@ def improve(
     as_json: JsonOpt = False,
 ) -> None:
     """Run the supervisor loop: drive, correct where it fails, update, repeat."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.improve import improve as run_improve
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     with stderr.status("improve") as status:
 
         def progress(msg: str) -> None:
@@ -501,10 +500,9 @@ def report(
     as_json: JsonOpt = False,
 ) -> None:
     """Write 06_report/: report.md, a self-contained report.html, figures, metrics.json."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.report import report as run_report
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     out = run_dir or cfg.run_dir
     with stderr.status("report"):
         metrics = run_report(cfg, out, force=force)
@@ -536,11 +534,10 @@ def run_all(
     """Run every stage in order, skipping those whose inputs, config and code are unchanged."""
     from rich.progress import Progress
 
-    from lfdpipe.config import load_config
     from lfdpipe.stages.run import STAGES
     from lfdpipe.stages.run import run as run_stages
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     out = run_dir or cfg.run_dir
     with Progress(console=stderr, transient=True) as progress:
         bar = progress.add_task(f"run {cfg.task}", total=len(STAGES))
@@ -573,10 +570,9 @@ def status(
     as_json: JsonOpt = False,
 ) -> None:
     """Show each stage as up to date, stale (and why) or missing."""
-    from lfdpipe.config import load_config
     from lfdpipe.stages.run import status as stage_status
 
-    cfg = load_config(config, list(set_ or []))
+    cfg = load(config, set_)
     states = stage_status(cfg, run_dir or cfg.run_dir, input_path)
     if as_json:
         print_json([s.to_dict() for s in states])

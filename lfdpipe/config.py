@@ -1,28 +1,38 @@
-"""The run configuration: frozen dataclasses per section, loaded from ``configs/*.toml``.
+"""The run configuration: a task's config class loaded from ``configs/*.toml``.
 
-The sections every task shares are defined here: ``synth``, ``ingest`` and the base
-classes of ``extract``, ``segment``, ``fit`` and ``improve`` (the keys the stage shells
-read, such as ``fit.name``). A task (:mod:`lfdpipe.tasks`) owns the rest: its
-:attr:`~lfdpipe.tasks.Task.config_class` is a subclass of :class:`Config` whose section
-fields are the task's own dataclasses, so a key of one task never appears in another's.
-
-The loader (:mod:`lfdpipe._configload`) refuses unknown keys, wrong types and
-out-of-range values with a :class:`~lfdpipe.errors.ConfigError` naming the key and the
-file; an unknown ``task`` is refused listing the registered ones. Paths are relative to
-the config file. ``--set section.key=value`` overrides any key before the dataclasses
-are built, so overrides are validated like the file itself.
+The ``task`` key picks the task (:mod:`lfdpipe.tasks`); its ``config_class`` says which
+sections the file may hold (:mod:`lfdpipe.sections` and the task's own). The loader
+(:mod:`lfdpipe._configload`) refuses unknown keys, wrong types and out-of-range values
+with a :class:`~lfdpipe.errors.ConfigError` naming the key and the file; an unknown
+``task`` is refused listing the registered ones. Paths are relative to the config file.
+``--set section.key=value`` overrides any key before the dataclasses are built, so
+overrides are validated like the file itself.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
 from lfdpipe._configload import apply_override, build, parse_override
 from lfdpipe.errors import ConfigError
+from lfdpipe.sections import (
+    NONNEG,
+    POS,
+    PROB,
+    Config,
+    CsvColumns,
+    ExtractBase,
+    FitBase,
+    ImproveBase,
+    IngestConfig,
+    Section,
+    SegmentBase,
+    SynthConfig,
+    section_names,
+)
+from lfdpipe.tasks import get_task
 
 __all__ = [
     "Config",
@@ -35,124 +45,11 @@ __all__ = [
     "FitBase",
     "ImproveBase",
     "load_config",
+    "section_names",
     "POS",
     "NONNEG",
     "PROB",
 ]
-
-POS = {"gt": 0.0}
-NONNEG = {"ge": 0.0}
-PROB = {"ge": 0.0, "le": 1.0}
-
-#: Top-level keys that are not sections.
-_TOP = ("task", "run_dir", "source")
-
-
-@dataclass(frozen=True)
-class Section:
-    """Base of a task's own config section (``[scene]``, ``[operator]``, ``[reproduce]``)."""
-
-
-@dataclass(frozen=True)
-class SynthConfig:
-    """``lfd synth``: how many simulated demonstrations to record, and where."""
-
-    out: Path = Path("datasets")
-    seed: int = field(default=0, metadata=NONNEG)
-    demos: int = field(default=4, metadata={"ge": 1, "le": 1000})
-    update_demos: int = field(default=0, metadata={"ge": 0, "le": 1000})
-    update_seed: int = field(default=1000, metadata=NONNEG)
-
-
-@dataclass(frozen=True)
-class CsvColumns:
-    """Column map for CSV/Parquet tables (a spreadsheet export of a robot log)."""
-
-    time: str = "time"
-    time_unit: str = field(default="s", metadata={"choices": ("s", "ms", "us", "ns")})
-    signals: dict[str, str] = field(default_factory=dict)
-    label: str = ""
-
-
-@dataclass(frozen=True)
-class IngestConfig:
-    """``lfd ingest``: which topics hold which signal, and how to read the raw logs."""
-
-    input: Path = Path("datasets")
-    topics: dict[str, str] = field(default_factory=dict)
-    required: tuple[str, ...] = ()
-    row_group_rows: int = field(default=65536, metadata={"ge": 1024})
-    workers: int = field(default=2, metadata={"ge": 1, "le": 64})
-    csv: CsvColumns = field(default_factory=CsvColumns)
-
-
-@dataclass(frozen=True)
-class ExtractBase(Section):
-    """``lfd extract``: the common clock and the gap limits every task has."""
-
-    rate_hz: float = field(default=1.0, metadata={"gt": 0.0, "le": 1000.0})
-    # gaps: longer than this between samples is reported; longer than max_gap_s fails
-    report_gap_s: float = field(default=0.05, metadata=POS)
-    max_gap_s: float = field(default=0.5, metadata=POS)
-
-
-@dataclass(frozen=True)
-class SegmentBase(Section):
-    """``lfd segment``: the segmenter's name and the tolerance it is scored with."""
-
-    method: str = ""
-    # acceptance of the rule against the annotation (recorded in the manifest)
-    boundary_tolerance_s: float = field(default=0.2, metadata=POS)
-
-
-@dataclass(frozen=True)
-class FitBase(Section):
-    """``lfd fit``: the model's name and the EM settings every mixture model has."""
-
-    name: str = "model"
-    reg_covar: float = field(default=1e-4, metadata=POS)
-    max_iter: int = field(default=500, metadata={"ge": 1})
-    tol: float = field(default=1e-4, metadata=POS)
-    seed: int = field(default=0, metadata=NONNEG)
-
-
-@dataclass(frozen=True)
-class ImproveBase(Section):
-    """``lfd improve``: the weak start, how far the loop may go, and how updates are made."""
-
-    initial_input: Path = Path("datasets")
-    max_rounds: int = field(default=5, metadata={"ge": 1, "le": 50})
-    corrections_per_round: int = field(default=2, metadata={"ge": 1, "le": 20})
-    ll_drop_max: float = field(default=0.5, metadata=NONNEG)
-    seed: int = field(default=7, metadata=NONNEG)
-    warm_start: bool = True
-
-
-@dataclass(frozen=True)
-class Config:
-    """A whole run configuration (one TOML file).
-
-    A task narrows the section types in its own subclass (``TunnelConfig.scene`` is a
-    ``TunnelScene``); the stage shells only read the fields declared here.
-    """
-
-    task: str
-    run_dir: Path
-    source: Path
-    synth: SynthConfig
-    ingest: IngestConfig
-    scene: Section
-    operator: Section
-    extract: ExtractBase
-    segment: SegmentBase
-    fit: FitBase
-    reproduce: Section
-    improve: ImproveBase
-
-
-def section_names(cls: type[Config]) -> list[str]:
-    """Return the section keys of a config class, in declaration order."""
-    return [f.name for f in dataclasses.fields(cls) if f.name not in _TOP]
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -190,8 +87,6 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
         When the file is missing, is not TOML, the task is not registered, or any key
         is unknown or invalid.
     """
-    from lfdpipe.tasks import get_task
-
     path = Path(path)
     where = str(path)
     data = _read_toml(path)

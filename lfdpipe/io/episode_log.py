@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lfdpipe.config import IngestConfig
 from lfdpipe.errors import InputError
 from lfdpipe.io.parquet import SignalWriter
 from lfdpipe.io.signals import SonarGeometry, flattener_for
 from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
 from lfdpipe.io.tables import iter_table_chunks
+from lfdpipe.sections import IngestConfig
 
 __all__ = ["EpisodeJob", "ingest_episode", "SCHEMA_VERSION"]
 

@@ -170,9 +170,9 @@ def _info_from_rosbags(path: Path, fmt: str) -> LogInfo:
 
 
 def _info_from_rosbag2(path: Path) -> LogInfo:
-    from lfdpipe.io.sources import _read_metadata
+    from lfdpipe.io.sources import read_metadata
 
-    storage, files, _ = _read_metadata(path)
+    storage, files, _ = read_metadata(path)
     if storage != "mcap":
         return _info_from_rosbags(path, "rosbag2")
     parts = [info_from_mcap(f) for f in files]

@@ -4,13 +4,30 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["EVENT_COLUMNS", "EPOCH_NS", "write_tables"]
+__all__ = ["EVENT_COLUMNS", "EPOCH_NS", "Event", "write_tables"]
+
+
+class Event(TypedDict, total=False):
+    """One safety or supervision event of a run (a row of ``events.parquet``).
+
+    ``kind`` is ``collision_stop``, ``deviation_warning``, ``intervention`` or
+    ``timeout``; ``t_s`` is seconds from the run's start.
+    """
+
+    t_s: float
+    kind: str
+    subtask: str
+    obstacle: str
+    distance_m: float
+    mahalanobis: float
+    note: str
+
 
 #: Log time of t = 0 in the MCAP files lfdpipe writes (2026-01-01T00:00:00Z).
 EPOCH_NS = 1_767_225_600_000_000_000

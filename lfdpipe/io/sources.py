@@ -28,7 +28,10 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.mcapstream import MCAP_MAGIC, McapStream
 from lfdpipe.io.ros2read import decoder_for
 
-__all__ = ["Source", "open_source", "is_log", "AttrDict", "log_kind", "rosbag2_expected_count"]
+__all__ = [
+    "Source", "open_source", "is_log", "AttrDict", "log_kind", "read_metadata",
+    "rosbag2_expected_count",
+]  # fmt: skip
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 
@@ -195,7 +198,8 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
     return run
 
 
-def _read_metadata(folder: Path) -> tuple[str, list[Path], int]:
+def read_metadata(folder: Path) -> tuple[str, list[Path], int]:
+    """Return a rosbag2 folder's storage, its files and the message count it announces."""
     from ruamel.yaml import YAML
 
     try:
@@ -223,7 +227,7 @@ def open_source(path: Path) -> Source:
         McapStream(path)  # checks the magic bytes now, with a clear error
         src._iter = _mcap_iter(src, [path])
     elif kind == "rosbag2":
-        storage, files, _ = _read_metadata(path)
+        storage, files, _ = read_metadata(path)
         missing = [f for f in files if not f.exists()]
         if missing:
             raise InputError(f"{path}: metadata.yaml lists {missing[0].name}, which is missing")
@@ -245,4 +249,4 @@ def open_source(path: Path) -> Source:
 
 def rosbag2_expected_count(path: Path) -> int:
     """Message count that a rosbag2 folder's ``metadata.yaml`` announces."""
-    return _read_metadata(path)[2]
+    return read_metadata(path)[2]

@@ -15,8 +15,8 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 
-from lfdpipe.config import CsvColumns
 from lfdpipe.errors import InputError
+from lfdpipe.sections import CsvColumns
 
 __all__ = ["iter_table_chunks", "TIME_FACTORS"]
 

@@ -19,11 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from lfdpipe.io.rollouts import Event
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
 from lfdpipe.tasks.skim.config import SkimScene
@@ -58,7 +58,7 @@ class Rollout:
     executed: Array
     label: list[str]
     mahalanobis: Array
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
     stopped: bool = False
     balls_in_bucket: int = 0
     balls_spilled: int = 0

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 
+from lfdpipe.io.rollouts import Event
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
 from lfdpipe.sim.teleop_tunnel import Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
@@ -74,7 +75,7 @@ class DriveResult:
 
     rows: dict[str, list[Any]] = field(default_factory=dict)
     decisions: list[dict[str, Any]] = field(default_factory=list)
-    events: list[dict[str, Any]] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
     ended: str = "timeout"  # "done", "collision", "timeout" or "corrected"
     duration_s: float = 0.0
     collided: bool = False

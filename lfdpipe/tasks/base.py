@@ -23,10 +23,10 @@ import pandas as pd
 import pyarrow as pa
 
 from lfdpipe._configload import to_plain
-from lfdpipe.config import Config
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.sections import Config
 
 __all__ = [
     "Task",

@@ -1,29 +1,43 @@
 """One summary of scenario records for every task: per kind, mode and ablation.
 
-A scenario record (one run of ``lfd reproduce``, an entry of ``metrics.json``'s
-``scenarios``) holds at least ``name, kind ("training" | "generalisation"), mode
-("autonomous" | "manual"), success, collisions, deviation_warnings, time_s`` and, for an
-ablation run, ``ablation``. :func:`summarise` groups them - kind first, then mode, the
+A scenario record (:class:`ScenarioRecord`: one run of ``lfd reproduce``, an entry of
+``metrics.json``'s ``scenarios``) holds at least ``name, kind ("training" |
+"generalisation"), mode ("autonomous" | "manual"), success, collisions,
+deviation_warnings, time_s`` and, for an ablation run, ``ablation``; a task's records
+add their own keys. :func:`summarise` groups them - kind first, then mode, the
 run without ablation before the ablations - counts scenes, successes and collisions,
 and adds what the task's ``extra`` computes from each group.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Sequence
+from typing import Any, NotRequired, TypedDict, TypeVar
 
-__all__ = ["summarise", "Record"]
+__all__ = ["summarise", "ScenarioRecord"]
 
-#: A scenario record as written to ``metrics.json`` (JSON: keys vary by task).
-Record = dict[str, Any]
+
+class ScenarioRecord(TypedDict):
+    """What every task's scenario record holds (DESIGN.md, ``metrics.json``)."""
+
+    name: str
+    kind: str
+    mode: str
+    success: bool
+    collisions: int
+    deviation_warnings: int
+    time_s: dict[str, float]
+    ablation: NotRequired[str]
+
+
+R = TypeVar("R", bound=ScenarioRecord)
 
 _KINDS = ("training", "generalisation")
 _MODES = ("autonomous", "manual")
 
 
 def summarise(
-    records: list[Record], extra: Callable[[list[Record]], dict[str, Any]]
+    records: Sequence[R], extra: Callable[[list[R]], dict[str, Any]]
 ) -> dict[str, dict[str, Any]]:
     """Return ``{"<kind>_<mode>[_<ablation>]": {scenes, success_rate, collisions, ...}}``.
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lfdpipe.config import (
+from lfdpipe.sections import (
     NONNEG,
     POS,
     PROB,

@@ -41,6 +41,7 @@ from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_model
 from lfdpipe.tasks.skim.scoring import (
     SUBTASKS,
+    SkimScenario,
     efficiency,
     operations,
     score_run,
@@ -240,7 +241,7 @@ def _rollout_table(name: str, mode: str, ro: Rollout) -> pd.DataFrame:
 class _Runs:
     """What driving the scenes produced: scenario records, rollout tables and events."""
 
-    records: list[dict[str, Any]]
+    records: list[SkimScenario]
     rows: list[pd.DataFrame]
     events: list[dict[str, Any]]
 
@@ -306,7 +307,7 @@ def _dross(ro: Rollout, cfg: SkimConfig) -> dict[str, Any]:
 
 def _budget(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
-    durations: dict[str, float], records: list[dict[str, Any]],
+    durations: dict[str, float], records: list[SkimScenario],
 ) -> None:  # fmt: skip
     """Dross removal: repeated cycles within the budget, autonomous and the manual replay."""
     r = cfg.reproduce

@@ -17,9 +17,10 @@ import numpy as np
 
 from lfdpipe.sim.skim_exec import Rollout
 from lfdpipe.tasks.skim.config import SkimConfig
-from lfdpipe.tasks.summary import Record, summarise
+from lfdpipe.tasks.summary import ScenarioRecord, summarise
 
 __all__ = [
+    "SkimScenario",
     "SUBTASKS",
     "subtask_times",
     "disturbance",
@@ -28,6 +29,16 @@ __all__ = [
     "score_run",
     "summary",
 ]
+
+
+class SkimScenario(ScenarioRecord, total=False):
+    """A skim scenario record: the common keys, the raking disturbance, the dross."""
+
+    disturbance: dict[str, float]
+    distance_to_demo_m: float | None
+    frames: dict[str, list[float]]
+    efficiency_pct: float
+    dross: dict[str, Any]
 
 
 SUBTASKS = ("T1", "T2", "T3")
@@ -98,12 +109,12 @@ def score_run(
     ro: Rollout,
     cfg: SkimConfig,
     demo: tuple[np.ndarray, np.ndarray] | None,
-) -> dict[str, Any]:
+) -> SkimScenario:
     """Return one run's scenario record; ``demo`` = (labels, positions) of its demonstration."""
     rate = cfg.reproduce.rate_hz
     labels = ro.label
     z = ro.executed[[i for i, s in enumerate(labels) if s == "T2"], 2] if labels else np.array([])
-    rec: dict[str, Any] = {
+    rec: SkimScenario = {
         "name": name,
         "kind": kind,
         "mode": mode,
@@ -132,12 +143,12 @@ def score_run(
     return rec
 
 
-def summary(records: list[Record]) -> dict[str, Any]:
+def summary(records: list[SkimScenario]) -> dict[str, Any]:
     """Return the per kind and mode means of the scenario records (``metrics.json``)."""
     return summarise(records, _means)
 
 
-def _means(rs: list[Record]) -> dict[str, Any]:
+def _means(rs: list[SkimScenario]) -> dict[str, Any]:
     """Deviation warnings, time per sub-task and the raking disturbance of a group."""
     return {
         "deviation_warnings": sum(r["deviation_warnings"] for r in rs),

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.config import Config
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.schemas import FEATURES_SKIM, read_table
+from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import (
     EpisodeFeatures,

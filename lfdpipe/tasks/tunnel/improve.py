@@ -46,12 +46,9 @@ from lfdpipe.stages.improve import (
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
-from lfdpipe.tasks.tunnel.reproduce import judge_run, start_pose, tunnel_scenes
+from lfdpipe.tasks.tunnel.reproduce import TunnelRun, judge_run, start_pose, tunnel_scenes
 
 __all__ = ["improve_tunnel", "takeover_time"]
-
-#: (name, kind, tunnel, seed) of one scene of a round.
-_Scene = tuple[str, str, TunnelScene, int]
 
 
 @dataclass(frozen=True)
@@ -59,7 +56,7 @@ class _Round:
     """What every round of one loop drives with: scenes, route, time limit, folders."""
 
     cfg: TunnelConfig
-    scenes: list[_Scene]
+    scenes: list[TunnelRun]
     longest: float
     route: list[str]
     root: Path
@@ -140,14 +137,14 @@ def _drive_scene(
 def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[dict[str, Any]]:
     """Drive every scene with the policy; return each one's outcome."""
     outcomes: list[dict[str, Any]] = []
-    for sname_, _kind, scene, seed in rd.scenes:
-        res, start = _drive_scene(rd.cfg, scene, seed, policy, meta, rd.longest)
-        acts, _, _, ok, why = judge_run(res.rows, res.ended, scene, rd.route, start, rd.cfg)
+    for sc in rd.scenes:
+        res, start = _drive_scene(rd.cfg, sc.tunnel, sc.seed, policy, meta, rd.longest)
+        acts, _, _, ok, why = judge_run(res.rows, res.ended, sc.tunnel, rd.route, start, rd.cfg)
         step = _first_wrong(acts, rd.route)
         outcomes.append(
             {
-                "scene": sname_,
-                "seed": seed,
+                "scene": sc.name,
+                "seed": sc.seed,
                 "success": ok,
                 "failure": why,
                 "wrong_step": None if ok else step,
@@ -168,7 +165,7 @@ def _correct(
 ) -> tuple[dict[str, Any], Path | None]:
     """Record the supervisor's correction of one failed scene: its record and the log written."""
     cfg, imp = rd.cfg, rd.cfg.improve
-    scene = next(s for n_, _k, s, _seed in rd.scenes if n_ == o["scene"])
+    scene = next(s.tunnel for s in rd.scenes if s.name == o["scene"])
     path = rd.root / "corrections" / f"round_{r:02d}_{o['scene']}.mcap"
     sup_seed = imp.seed * 1000 + r * 10 + k
     t0_ns = EPOCH_NS + (imp.seed * 100 + r * 10 + k) * 3_600_000_000_000

@@ -23,7 +23,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import pandas as pd
@@ -35,7 +35,7 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.summary import Record, summarise
+from lfdpipe.tasks.summary import ScenarioRecord, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 
 __all__ = [
@@ -46,6 +46,8 @@ __all__ = [
     "centreline",
     "stop_gap",
     "tunnel_scenes",
+    "TunnelRun",
+    "TunnelScenario",
     "start_pose",
     "judge_run",
 ]
@@ -161,10 +163,34 @@ def judge_run(
     return acts, gap, home, ok, why
 
 
-def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[tuple[str, str, TunnelScene, int]]:
-    """(name, kind, scene, seed) of the training scenes and the unseen tunnels."""
+class TunnelRun(NamedTuple):
+    """One scene to drive: its name, kind, the tunnel, and the seed of its noise."""
+
+    name: str
+    kind: str
+    tunnel: TunnelScene
+    seed: int
+
+
+class TunnelScenario(ScenarioRecord, total=False):
+    """A tunnel scenario record: the common keys and the route's judgement."""
+
+    failure: str | None
+    ended: str
+    actions: list[str]
+    expected_actions: list[str]
+    stop_gap_m: float | None
+    home_error_m: float
+    centreline_error_m: float
+    scene: dict[str, float]
+    path_error_m: float
+    episode_index: int
+
+
+def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[TunnelRun]:
+    """Return the training scenes and the unseen tunnels, in order."""
     rep = cfg.reproduce
-    out = [(f"training_{i:02d}", "training", cfg.scene, 1000 + i) for i in range(n_train)]
+    out = [TunnelRun(f"training_{i:02d}", "training", cfg.scene, 1000 + i) for i in range(n_train)]
     for k in range(rep.generalisation_scenes):
         g = np.random.default_rng(rep.generalisation_seed + k)
         sc = replace(
@@ -173,7 +199,7 @@ def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[tuple[str, str, Tunne
             branch_length_m=round(float(g.uniform(*rep.branch_length_range_m)), 2),
             width_m=round(float(g.uniform(*rep.width_range_m)), 2),
         )
-        out.append((f"generalisation_{k:02d}", "generalisation", sc, 2000 + k))
+        out.append(TunnelRun(f"generalisation_{k:02d}", "generalisation", sc, 2000 + k))
     return out
 
 
@@ -181,7 +207,7 @@ def tunnel_scenes(cfg: TunnelConfig, n_train: int) -> list[tuple[str, str, Tunne
 class _Runs:
     """What driving the scenes produced: records, rollout tables, events, time spent."""
 
-    records: list[dict[str, Any]] = field(default_factory=list)
+    records: list[TunnelScenario] = field(default_factory=list)
     rows: list[pd.DataFrame] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     sim_s: float = 0.0
@@ -192,32 +218,36 @@ def _record(
     sname: str, kind: str, abl: str, scene: TunnelScene, res: DriveResult,
     judged: tuple[list[str], float | None, float, bool, str | None], route: list[str],
     demo_paths: list[np.ndarray],
-) -> dict[str, Any]:  # fmt: skip
+) -> TunnelScenario:  # fmt: skip
     """Return one autonomous run's scenario record."""
     acts, gap, home, ok, why = judged
     xy = np.column_stack([res.rows["x"], res.rows["y"]])
-    rec: dict[str, Any] = {
-        "name": sname,
-        "kind": kind,
-        "mode": "autonomous",
-        **({"ablation": abl} if abl else {}),
-        "success": ok,
-        "failure": why,
-        "ended": res.ended,
-        "collisions": int(res.collided),
-        "deviation_warnings": 0,
-        "time_s": {"total": res.duration_s},
-        "actions": acts,
-        "expected_actions": route,
-        "stop_gap_m": gap,
-        "home_error_m": round(home, 4),
-        "centreline_error_m": round(float(path_distance(xy, centreline(scene)).mean()), 4),
-        "scene": {
-            "main_length_m": scene.main_length_m,
-            "branch_length_m": scene.branch_length_m,
-            "width_m": scene.width_m,
+    # a literal, so that ``ablation`` stays the fourth key of metrics.json
+    rec = cast(
+        TunnelScenario,
+        {
+            "name": sname,
+            "kind": kind,
+            "mode": "autonomous",
+            **({"ablation": abl} if abl else {}),
+            "success": ok,
+            "failure": why,
+            "ended": res.ended,
+            "collisions": int(res.collided),
+            "deviation_warnings": 0,
+            "time_s": {"total": res.duration_s},
+            "actions": acts,
+            "expected_actions": route,
+            "stop_gap_m": gap,
+            "home_error_m": round(home, 4),
+            "centreline_error_m": round(float(path_distance(xy, centreline(scene)).mean()), 4),
+            "scene": {
+                "main_length_m": scene.main_length_m,
+                "branch_length_m": scene.branch_length_m,
+                "width_m": scene.width_m,
+            },
         },
-    }
+    )
     if kind == "training":
         d = np.array([path_distance(xy, p) for p in demo_paths]).min(axis=0)
         rec["path_error_m"] = round(float(d.mean()), 4)
@@ -404,11 +434,11 @@ def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None
                 )
 
 
-def _summary(records: list[Record]) -> dict[str, Any]:
+def _summary(records: list[TunnelScenario]) -> dict[str, Any]:
     return summarise(records, _means)
 
 
-def _means(rs: list[Record]) -> dict[str, Any]:
+def _means(rs: list[TunnelScenario]) -> dict[str, Any]:
     """Time, distance to the centre line and the demonstrations, and how runs failed."""
     pe = [r["path_error_m"] for r in rs if r.get("path_error_m") is not None]
     return {

@@ -10,10 +10,10 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe._configload import to_plain
-from lfdpipe.config import Config
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.schemas import FEATURES_TUNNEL, read_table
+from lfdpipe.sections import Config
 from lfdpipe.signal.ambiguity import ambiguity_report
 from lfdpipe.sim.teleop_tunnel import record_tunnel_demo
 from lfdpipe.tasks.base import (
