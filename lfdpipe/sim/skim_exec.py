@@ -26,9 +26,9 @@ import numpy.typing as npt
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
-from lfdpipe.tasks.skim.config import SkimScene
+from lfdpipe.tasks.skim.config import SkimReproduce, SkimScene
 
-__all__ = ["Trajectory", "Rollout", "execute", "MAX_TOOL_SPEED_MPS"]
+__all__ = ["Trajectory", "Rollout", "Control", "execute", "MAX_TOOL_SPEED_MPS"]
 
 #: A bound on how fast any point of the arm or tool moves (m/s), for skipping monitor
 #: ticks in which no contact is possible (the demonstrations peak near 0.5 m/s).
@@ -165,33 +165,55 @@ def _monitor(
     return next_check
 
 
+@dataclass(frozen=True)
+class Control:
+    """The executor's control rate, IK schedule and safety monitor.
+
+    A deviation warning needs more than ``deviation_limit`` Mahalanobis distance from
+    the GMR mean and more than ``min_deviation_m`` as well, so a GMR covariance that
+    shrinks to millimetres at the frames does not flag IK tracking noise. ``ik_every``:
+    solve IK every that many ticks and interpolate the joint targets linearly in between
+    (the targets move a few millimetres per tick, so joint-space interpolation is exact
+    to well under the IK's own error; see ``tests/bench/bench_skim_rollout.py``).
+    ``reach_m > 0``: the monitor measures clearances up to that distance and, while
+    everything is farther than one tick of motion at :data:`MAX_TOOL_SPEED_MPS` beyond
+    ``margin_m``, skips the ticks in which no contact is possible.
+    """
+
+    rate_hz: float = 100.0
+    margin_m: float = 0.0
+    deviation_limit: float = 4.0
+    min_deviation_m: float = 0.01
+    ik_every: int = 1
+    reach_m: float = 0.0
+
+    @classmethod
+    def from_reproduce(cls, r: SkimReproduce) -> Control:
+        """Return the settings of a ``[reproduce]`` section."""
+        return cls(
+            r.rate_hz, r.collision_margin_m, r.deviation_limit, r.deviation_min_m, r.ik_every,
+            r.monitor_reach_m,
+        )  # fmt: skip
+
+
 def execute(
     scene: SkimScene,
     frames: TaskFrames,
     traj: Trajectory,
     rng: np.random.Generator,
-    rate_hz: float = 100.0,
-    margin_m: float = 0.0,
-    deviation_limit: float = 4.0,
+    control: Control | None = None,
     balls: bool = True,
-    min_deviation_m: float = 0.01,
     gui: bool = False,
-    ik_every: int = 1,
-    monitor_reach_m: float = 0.0,
     dross_every_s: float = 0.0,
 ) -> Rollout:
-    """Follow ``traj`` on the arm; stop at a (predicted) collision.
+    """Follow ``traj`` on the arm behind the safety monitor; stop at a (predicted) collision.
 
-    A deviation counts only beyond ``min_deviation_m`` as well, so a GMR covariance that
-    shrinks to millimetres at the frames does not flag IK tracking noise. ``ik_every``:
-    solve IK every that many ticks and interpolate the joint targets linearly in between
-    (the targets move a few millimetres per tick, so joint-space interpolation is exact
-    to well under the IK's own error; see ``tests/bench/bench_skim_rollout.py``).
-    ``monitor_reach_m > 0``: the monitor measures clearances up to that distance and,
-    while everything is farther than one tick of motion at :data:`MAX_TOOL_SPEED_MPS`
-    beyond the margin, skips the ticks in which no contact is possible.
-    ``dross_every_s > 0`` samples (t, balls in the bucket, balls spilled) that often.
+    ``control`` sets the rate, IK schedule and monitor (:class:`Control`, its defaults
+    when None); ``dross_every_s > 0`` samples (t, balls in the bucket, balls spilled)
+    that often.
     """
+    c = control or Control()
+    rate_hz = c.rate_hz
     n = len(traj.pos)
     dt_tick = 1.0 / rate_hz
     steps = max(1, round(dt_tick / scene.time_step_s))
@@ -208,7 +230,7 @@ def execute(
             world.step()
         deviating = False
         next_check = 0
-        targets = _JointTargets(world, traj, ik_every)
+        targets = _JointTargets(world, traj, c.ik_every)
         for i in range(n):
             world.command_joints(targets.at(i))
             for _ in range(steps):
@@ -218,11 +240,11 @@ def execute(
             if dross_every_s > 0 and world.balls and i % dross_every == 0:
                 out.dross.append((i * dt_tick, *_dross_count(world, scene)))
             deviating = _deviation(
-                out, traj, i, tcp, dt_tick, deviation_limit, min_deviation_m, deviating
+                out, traj, i, tcp, dt_tick, c.deviation_limit, c.min_deviation_m, deviating
             )
             if i < next_check:
                 continue
-            next_check = _monitor(world, out, traj, i, dt_tick, margin_m, monitor_reach_m)
+            next_check = _monitor(world, out, traj, i, dt_tick, c.margin_m, c.reach_m)
             if out.stopped:
                 break
         if world.balls:

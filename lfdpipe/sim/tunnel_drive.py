@@ -62,7 +62,16 @@ from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
 from lfdpipe.sim.tunnel_policy import TunnelPolicy
 from lfdpipe.tasks.tunnel.config import TunnelExtract, TunnelReproduce
 
-__all__ = ["TunnelPolicy", "DriveResult", "drive", "junction_creep", "ACC_MPS2", "ANG_ACC_RADPS2"]
+__all__ = [
+    "TunnelPolicy",
+    "DriveResult",
+    "RunSettings",
+    "Supervision",
+    "drive",
+    "junction_creep",
+    "ACC_MPS2",
+    "ANG_ACC_RADPS2",
+]
 
 ACC_MPS2 = 1.5  # the robot's acceleration limit (as in the teleoperation scene)
 ANG_ACC_RADPS2 = math.radians(60.0)
@@ -92,21 +101,45 @@ def _approach(v: float, target: float, step: float) -> float:
     return v + max(-step, min(step, target - v))
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """One closed-loop run: where the route ends, the time limit, the start, slip, GUI.
+
+    The run is done when the policy leaves ``last_action`` after choosing it in
+    ``final_flag`` (the flag the demonstrations end the route in).
+    """
+
+    last_action: str
+    final_flag: int
+    max_duration_s: float
+    start: tuple[float, float, float] | None = None  # (x, y, yaw); the scene's by default
+    wheel_slip: float = 0.0  # std of the multiplicative wheel-speed error per command
+    gui: bool = False  # pace the run in real time for a person watching
+
+
+@dataclass(frozen=True)
+class Supervision:
+    """The simulated supervisor of ``lfd improve`` shadowing a run.
+
+    It follows the route in its head from the true pose; every stretch in which the
+    robot's action differs from its own is recorded in ``disagreements``. At
+    ``takeover_at`` (s) it takes over (an ``intervention`` event) and drives for
+    ``correction_s``, up to its next action change.
+    """
+
+    supervisor: Supervisor
+    takeover_at: float | None = None
+    correction_s: float = 40.0
+
+
 def drive(
     world: TunnelWorld,
     policy: TunnelPolicy,
     extract: TunnelExtract,
     rep: TunnelReproduce,
-    last_action: str,
-    final_flag: int,
-    max_duration_s: float,
+    run_as: RunSettings,
     rng: np.random.Generator,
-    start: tuple[float, float, float] | None = None,
-    wheel_slip: float = 0.0,
-    gui: bool = False,
-    supervisor: Supervisor | None = None,
-    takeover_at: float | None = None,
-    correction_s: float = 40.0,
+    supervision: Supervision | None = None,
     log: TunnelLog | None = None,
 ) -> DriveResult:
     """Drive ``policy`` in ``world`` (a :class:`~lfdpipe.sim.tunnel.TunnelWorld`).
@@ -121,31 +154,20 @@ def drive(
         The feature settings the model was trained with (window, sectors, flag rule).
     rep : TunnelReproduce
         Decision rate, reflex and limits.
-    last_action, final_flag : str, int
-        The route's final action and the flag it is demonstrated in: the run is done
-        when the policy leaves that action after choosing it in that flag.
-    max_duration_s : float
-        Timeout.
+    run_as : RunSettings
+        The route's end, the timeout, the start pose, wheel slip, GUI pacing.
     rng : numpy.random.Generator
         Sensor noise and wheel slip.
-    start, wheel_slip : (x, y, yaw), float
-        Start pose (the scene's by default); std of the multiplicative wheel-speed error.
-    gui : bool
-        Pace the run in real time (for a person watching the PyBullet window).
-    supervisor : Supervisor, optional
-        A simulated supervisor shadowing the run (``lfd improve``): it follows the route
-        in its head from the true pose, and every stretch in which the robot's action
-        differs from its own is recorded in ``disagreements``. At ``takeover_at`` (s) it
-        takes over (an ``intervention`` event) and drives for ``correction_s``, up to
-        its next action change.
+    supervision : Supervision, optional
+        A supervisor shadowing the run, and where it takes over.
     log : TunnelLog, optional
         Write the run as a raw ROSARIA log (sonar, odometry, commands, /tf and an
         annotation saying who drives).
     """
-    run = _Drive(world, policy, extract, rep, rng, start, wheel_slip)
-    run.i_last, run.final_flag = policy.actions.index(last_action), final_flag
-    shadow = _Shadow(supervisor, takeover_at, correction_s) if supervisor is not None else None
-    n_steps = int(round(max_duration_s / _DT))
+    run = _Drive(world, policy, extract, rep, rng, run_as.start, run_as.wheel_slip)
+    run.i_last, run.final_flag = policy.actions.index(run_as.last_action), run_as.final_flag
+    shadow = _Shadow(supervision) if supervision is not None else None
+    n_steps = int(round(run_as.max_duration_s / _DT))
     step = 0
     while step < n_steps:
         t = step * _DT
@@ -168,10 +190,10 @@ def drive(
         if step >= run.next_check and run.monitor(step, t):
             break
         run.move(lsp, asp)
-        if gui:
+        if run_as.gui:
             time.sleep(_DT)
         step += 1
-    return run.finish(step, max_duration_s)
+    return run.finish(step, run_as.max_duration_s)
 
 
 class _Drive:
@@ -402,12 +424,10 @@ class _Drive:
 class _Shadow:
     """The supervisor watching a run: its disagreements, its takeover and its stretch."""
 
-    def __init__(
-        self, supervisor: Supervisor, takeover_at: float | None, correction_s: float
-    ) -> None:
-        self.sup = supervisor
-        self.takeover_at = takeover_at
-        self.correction_s = correction_s
+    def __init__(self, supervision: Supervision) -> None:
+        self.sup = supervision.supervisor
+        self.takeover_at = supervision.takeover_at
+        self.correction_s = supervision.correction_s
         self.in_control = False  # the supervisor drives
         self.phase_at_limit = -1
         self.t_takeover = 0.0

@@ -21,7 +21,7 @@ import numpy as np
 from _prepare import fitted  # the benchmarks run as scripts from their folder
 
 from lfdpipe.sim import skim as skim_mod
-from lfdpipe.sim.skim_exec import execute
+from lfdpipe.sim.skim_exec import Control, execute
 from lfdpipe.tasks.skim.reproduce import cycle_trajectory, scene_frames
 from lfdpipe.tasks.skim.scoring import disturbance
 
@@ -66,10 +66,11 @@ def main() -> int:
             starts.clear()
             finals.clear()
             t = time.perf_counter()
-            ro = execute(
-                scene, tf, traj, np.random.default_rng(1), r.rate_hz, r.collision_margin_m,
-                r.deviation_limit, True, r.deviation_min_m, False, ik_every, reach,
+            control = Control(
+                r.rate_hz, r.collision_margin_m, r.deviation_limit, r.deviation_min_m,
+                ik_every, reach,
             )  # fmt: skip
+            ro = execute(scene, tf, traj, np.random.default_rng(1), control, balls=True)
             wall = time.perf_counter() - t
             z = ro.executed[[i for i, s in enumerate(ro.label) if s == "T2"], 2]
             err = np.linalg.norm(ro.executed - ro.commanded, axis=1)

@@ -19,7 +19,7 @@ from _prepare import fitted  # the benchmarks run as scripts from their folder
 
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import RunSettings, TunnelPolicy, drive
 
 
 def main() -> int:
@@ -31,11 +31,11 @@ def main() -> int:
     with bullet_client() as cid:
         world = TunnelWorld(cid, cfg.scene)
         t = time.perf_counter()
-        res = drive(
-            world, policy, cfg.extract, cfg.reproduce, meta["route"][-1],
-            int(meta["route_end_flag"]), longest, rng, (cfg.scene.start_offset_m, 0.0, yaw0),
-            cfg.operator.wheel_slip,
+        run_as = RunSettings(
+            meta["route"][-1], int(meta["route_end_flag"]), longest,
+            (cfg.scene.start_offset_m, 0.0, yaw0), cfg.operator.wheel_slip,
         )  # fmt: skip
+        res = drive(world, policy, cfg.extract, cfg.reproduce, run_as, rng)
         wall = time.perf_counter() - t
         # the peer: the same sensing along the driven path, without the policy
         xs, ys, yaws = res.rows["x"], res.rows["y"], res.rows["yaw"]

@@ -19,7 +19,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
@@ -51,16 +51,13 @@ def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) ->
     policy = replace(learned, allowed_first=fwd, allowed_next=np.tile(fwd, (len(fwd), 1)))
     log_path = tmp_path / "correction.mcap"
     _, meta = load_model(run / "models", "tunnel-gmm")
-    args = (
-        policy, cfg.extract, cfg.reproduce, "u_turn", 4, 200.0,
-    )  # fmt: skip
+    args = (policy, cfg.extract, cfg.reproduce)
     # 1. the supervisor watches: the robot drives on where the route turns left
     with bullet_client() as cid:
         world = TunnelWorld(cid, cfg.scene)
-        shadow = drive(
-            world, *args, np.random.default_rng(3), world.start_pose, 0.0,
-            supervisor=Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)),
-        )  # fmt: skip
+        run_as = RunSettings("u_turn", 4, 200.0, world.start_pose, 0.0)
+        watch = Supervision(Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)))
+        shadow = drive(world, *args, run_as, np.random.default_rng(3), watch)
     first = shadow.disagreements[0]
     assert (first["robot"], first["supervisor"], first["step"]) == ("forward", "turn_left", 1)
     t_d = takeover_time(shadow.disagreements, shadow.duration_s, 1, 0.3, 2.0)
@@ -68,12 +65,11 @@ def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) ->
     # 2. the same run again: the supervisor takes over where the disagreement began
     with bullet_client() as cid, Ros2McapWriter(log_path) as out:
         world = TunnelWorld(cid, cfg.scene)
-        res = drive(
-            world, *args, np.random.default_rng(3), world.start_pose, 0.0,
-            supervisor=Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)),
-            takeover_at=t_d, correction_s=20.0,
-            log=TunnelLog(out, np.random.default_rng(5), EPOCH_NS, 0.002),
-        )  # fmt: skip
+        watch = Supervision(
+            Supervisor(cfg.scene, cfg.operator, np.random.default_rng(4)), t_d, 20.0
+        )
+        log = TunnelLog(out, np.random.default_rng(5), EPOCH_NS, 0.002)
+        res = drive(world, *args, run_as, np.random.default_rng(3), watch, log)
     assert res.ended == "corrected" and res.takeover is not None
     t_to, x_to, y_to, _ = res.takeover
     assert t_to == pytest.approx(t_d, abs=0.11)

@@ -19,7 +19,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import TunnelPolicy, drive, junction_creep
+from lfdpipe.sim.tunnel_drive import RunSettings, TunnelPolicy, drive, junction_creep
 from lfdpipe.tasks.tunnel.features import flag_params
 from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose
 from tests.conftest import CONFIGS, copy_run
@@ -77,10 +77,8 @@ def test_a_robot_driven_into_a_wall_stops_with_a_collision_event(run: Path) -> N
     with bullet_client() as cid:
         world = TunnelWorld(cid, cfg.scene)
         # facing the right wall at 60 deg, 1.5 m from it: forward drives into it
-        res = drive(
-            world, policy, cfg.extract, rep, "u_turn", 4, 60.0,
-            np.random.default_rng(0), (5.0, 0.0, -math.radians(60)),
-        )  # fmt: skip
+        run_as = RunSettings("u_turn", 4, 60.0, (5.0, 0.0, -math.radians(60)))
+        res = drive(world, policy, cfg.extract, rep, run_as, np.random.default_rng(0))
         assert res.ended == "collision" and res.collided
         stops = [e for e in res.events if e["kind"] == "collision_stop"]
         assert len(stops) == 1 and "handed back" in stops[0]["note"]
@@ -205,10 +203,10 @@ def test_an_unseen_tunnel_whose_decision_lands_past_the_junction(run: Path) -> N
         rng = np.random.default_rng(2000)
         start = start_pose(scene, rng, cfg)
         with bullet_client() as cid:
-            res = drive(
-                TunnelWorld(cid, scene), policy, cfg.extract, rep, route[-1],
-                int(meta["route_end_flag"]), 270.0, rng, start, cfg.operator.wheel_slip,
-            )  # fmt: skip
+            run_as = RunSettings(
+                route[-1], int(meta["route_end_flag"]), 270.0, start, cfg.operator.wheel_slip
+            )
+            res = drive(TunnelWorld(cid, scene), policy, cfg.extract, rep, run_as, rng)
         acts, _, _, ok, why = judge_run(res.rows, res.ended, scene, route, start, cfg)
         rows = pd.DataFrame(res.rows)
         # where the first left turn ended

@@ -25,7 +25,7 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
-from lfdpipe.sim.skim_exec import Trajectory, execute
+from lfdpipe.sim.skim_exec import Control, Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.improve import (
@@ -97,9 +97,8 @@ def _judge(
         traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)
         trajs[sc.name] = traj
         ro = execute(
-            physics, sc.frames, traj, np.random.default_rng(seed), r.rate_hz,
-            r.collision_margin_m, r.deviation_limit, False, r.deviation_min_m, False,
-            r.ik_every, r.monitor_reach_m,
+            physics, sc.frames, traj, np.random.default_rng(seed), Control.from_reproduce(r),
+            balls=False,
         )  # fmt: skip
         dump = np.asarray(sc.frames.tp3)
         miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))

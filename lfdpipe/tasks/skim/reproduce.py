@@ -35,7 +35,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import yaw_tilt
 from lfdpipe.sim.skim import TaskFrames, sample_frames
-from lfdpipe.sim.skim_exec import Rollout, Trajectory, execute
+from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_model
@@ -269,9 +269,8 @@ def _drive(
         for mode, traj in runs:
             rng_seed += 1
             ro = execute(
-                physics, sc.frames, traj, np.random.default_rng(rng_seed), r.rate_hz,
-                r.collision_margin_m, r.deviation_limit, r.balls, r.deviation_min_m, ctx.gui,
-                r.ik_every, r.monitor_reach_m,
+                physics, sc.frames, traj, np.random.default_rng(rng_seed),
+                Control.from_reproduce(r), r.balls, ctx.gui,
             )  # fmt: skip
             rec = score_run(sc.name, sc.kind, mode, ro, cfg, demo if mode == "autonomous" else None)
             rec["frames"] = {
@@ -320,9 +319,8 @@ def _budget(
         for mode, one in cycles_of.items():
             rep = budget_trajectory(one, r.budget_s, r.rate_hz)
             ro = execute(
-                physics, sc.frames, rep, np.random.default_rng(999), r.rate_hz,
-                r.collision_margin_m, r.deviation_limit, True, r.deviation_min_m, False,
-                r.ik_every, r.monitor_reach_m, dross_every_s=1.0,
+                physics, sc.frames, rep, np.random.default_rng(999), Control.from_reproduce(r),
+                balls=True, dross_every_s=1.0,
             )  # fmt: skip
             rec = next(x for x in records if x["name"] == sc.name and x["mode"] == mode)
             rec["efficiency_pct"] = efficiency(

@@ -32,7 +32,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.improve import (
     STAGE_DIR,
@@ -92,6 +92,15 @@ def _first_wrong(acts: list[str], route: list[str]) -> int:
     return min(len(acts), len(route) - 1)
 
 
+@dataclass(frozen=True)
+class _LogTo:
+    """Where a correction run is logged: the file, the stamps' noise, the log's t = 0."""
+
+    path: Path
+    rng: np.random.Generator
+    t0_ns: int = EPOCH_NS
+
+
 def _drive_scene(
     cfg: TunnelConfig,
     scene: TunnelScene,
@@ -99,38 +108,29 @@ def _drive_scene(
     policy: TunnelPolicy,
     meta: dict[str, Any],
     longest: float,
-    supervisor: Supervisor | None = None,
-    takeover_at: float | None = None,
-    log_path: Path | None = None,
-    log_rng: np.random.Generator | None = None,
-    t0_ns: int = EPOCH_NS,
+    watch: Supervision | None = None,
+    log_to: _LogTo | None = None,
 ) -> tuple[DriveResult, tuple[float, float, float]]:
     """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start).
 
     Returns the :class:`~lfdpipe.sim.tunnel_drive.DriveResult` and the start pose.
     """
-    imp, rep = cfg.improve, cfg.reproduce
+    rep = cfg.reproduce
     rng = np.random.default_rng(seed)
     start = start_pose(scene, rng, cfg)
-    args = (
-        policy, cfg.extract, rep, meta["route"][-1], int(meta["route_end_flag"]),
-        rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
+    run_as = RunSettings(
+        meta["route"][-1], int(meta["route_end_flag"]), rep.max_duration_factor * longest,
+        start, cfg.operator.wheel_slip,
     )  # fmt: skip
     with bullet_client() as cid:
         world = TunnelWorld(cid, scene)
-        if log_path is None:
-            res = drive(world, *args, supervisor=supervisor)
-        else:
-            if log_rng is None:
-                raise InputError(f"{log_path}: a logged run needs log_rng")
-            tmp = log_path.with_name(f".{log_path.name}.tmp")
-            with Ros2McapWriter(tmp) as out:
-                log = TunnelLog(out, log_rng, t0_ns, cfg.operator.stamp_jitter_s)
-                res = drive(
-                    world, *args, supervisor=supervisor, takeover_at=takeover_at,
-                    correction_s=imp.correction_s, log=log,
-                )  # fmt: skip
-            tmp.replace(log_path)
+        if log_to is None:
+            return drive(world, policy, cfg.extract, rep, run_as, rng, watch), start
+        tmp = log_to.path.with_name(f".{log_to.path.name}.tmp")
+        with Ros2McapWriter(tmp) as out:
+            log = TunnelLog(out, log_to.rng, log_to.t0_ns, cfg.operator.stamp_jitter_s)
+            res = drive(world, policy, cfg.extract, rep, run_as, rng, watch, log)
+        tmp.replace(log_to.path)
     return res, start
 
 
@@ -172,7 +172,7 @@ def _correct(
     # 1. the same run, the supervisor watching: where does the robot go wrong?
     shadow, _ = _drive_scene(
         cfg, scene, o["seed"], policy, meta, rd.longest,
-        supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
+        Supervision(Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed))),
     )  # fmt: skip
     t_d = takeover_time(
         shadow.disagreements, shadow.duration_s, o["wrong_step"], imp.takeover_after_s,
@@ -181,11 +181,11 @@ def _correct(
     res = None
     if t_d is not None:
         # 2. again, identically, and the supervisor takes over where it began
+        sup = Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed))
         res, _ = _drive_scene(
             cfg, scene, o["seed"], policy, meta, rd.longest,
-            supervisor=Supervisor(scene, cfg.operator, np.random.default_rng(sup_seed)),
-            takeover_at=t_d, log_path=path,
-            log_rng=np.random.default_rng(sup_seed + 1), t0_ns=t0_ns,
+            Supervision(sup, t_d, imp.correction_s),
+            _LogTo(path, np.random.default_rng(sup_seed + 1), t0_ns),
         )  # fmt: skip
     if res is None or res.takeover is None:
         path.unlink(missing_ok=True)

@@ -33,7 +33,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import DriveResult, TunnelPolicy, drive
+from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.summary import ScenarioRecord, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
@@ -273,11 +273,11 @@ def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], ou
             t0 = time.perf_counter()
             with bullet_client(ctx.gui) as cid:
                 world = TunnelWorld(cid, scene)
-                res = drive(
-                    world, policy, cfg.extract, rep, route[-1], int(meta["route_end_flag"]),
-                    rep.max_duration_factor * longest, rng, start, cfg.operator.wheel_slip,
-                    ctx.gui,
+                run_as = RunSettings(
+                    route[-1], int(meta["route_end_flag"]), rep.max_duration_factor * longest,
+                    start, cfg.operator.wheel_slip, ctx.gui,
                 )  # fmt: skip
+                res = drive(world, policy, cfg.extract, rep, run_as, rng)
             out.wall_s += time.perf_counter() - t0
             out.sim_s += res.duration_s
             judged = judge_run(res.rows, res.ended, scene, route, start, cfg)
