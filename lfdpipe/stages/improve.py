@@ -29,7 +29,7 @@ import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 
@@ -52,6 +52,9 @@ __all__ = [
     "round_dir",
     "round_entry",
     "update_model",
+    "RoundEntry",
+    "RoundUpdate",
+    "add_update",
     "rounds_doc",
     "write_json",
     "STAGE_DIR",
@@ -123,11 +126,55 @@ def write_json(path: Path, doc: Any) -> None:
     tmp.replace(path)
 
 
+class RoundUpdate(TypedDict):
+    """What a round's model update adds to its entry in ``rounds.json``."""
+
+    samples_added: int
+    samples: int
+    episodes: int
+    new_model: str
+    parent: dict[str, Any] | None
+    initial_data_ll: dict[str, float | bool]
+
+
+class RoundEntry(TypedDict):
+    """One round of ``rounds.json``: the model driven, every scene's outcome, corrections.
+
+    A round that led to an update also holds the :class:`RoundUpdate` fields; one that
+    could record no correction, a ``note``.
+    """
+
+    round: int
+    model: str
+    scenes: int
+    successes: int
+    success: bool
+    outcomes: list[dict[str, Any]]
+    corrections: list[dict[str, Any]]
+    samples_added: NotRequired[int]
+    samples: NotRequired[int]
+    episodes: NotRequired[int]
+    new_model: NotRequired[str]
+    parent: NotRequired[dict[str, Any] | None]
+    initial_data_ll: NotRequired[dict[str, float | bool]]
+    note: NotRequired[str]
+
+
+def add_update(entry: RoundEntry, update: RoundUpdate) -> None:
+    """Record a round's model update in its entry (after its other fields)."""
+    entry["samples_added"] = update["samples_added"]
+    entry["samples"] = update["samples"]
+    entry["episodes"] = update["episodes"]
+    entry["new_model"] = update["new_model"]
+    entry["parent"] = update["parent"]
+    entry["initial_data_ll"] = update["initial_data_ll"]
+
+
 def round_entry(
     r: int, model: str, outcomes: list[dict[str, Any]], progress: Progress | None
-) -> dict[str, Any]:
+) -> RoundEntry:
     """Return a round's record before its corrections, and report progress."""
-    entry: dict[str, Any] = {
+    entry: RoundEntry = {
         "round": r,
         "model": model,
         "scenes": len(outcomes),
@@ -150,7 +197,7 @@ def update_model(
     n0: int,
     ll0: float,
     ll_of: Callable[[dict[str, np.ndarray], dict[str, Any]], float],
-) -> tuple[str, dict[str, Any]]:
+) -> tuple[str, RoundUpdate]:
     """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
 
     ``ll_of(arrays, meta)`` is the initial data's mean log-likelihood under a model.
@@ -175,7 +222,7 @@ def update_model(
 
 
 def rounds_doc(
-    cfg: Config, rounds: list[dict[str, Any]], ll0: float, n0: int, success: bool
+    cfg: Config, rounds: list[RoundEntry], ll0: float, n0: int, success: bool
 ) -> dict[str, Any]:
     """Return the ``rounds.json`` document: the rounds, the learning curve, the start."""
     return {

@@ -30,6 +30,8 @@ from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.improve import (
     STAGE_DIR,
+    RoundEntry,
+    add_update,
     prepare_round,
     round_dir,
     round_entry,
@@ -176,7 +178,7 @@ def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
     ll0 = skim_log_likelihood(*load_model(models, *parse_ref(version_ref)), f0)
     su = _setup(cfg, r0)
     corrections: list[Path] = []
-    rounds: list[dict[str, Any]] = []
+    rounds: list[RoundEntry] = []
     success = False
     for rnd in range(1, ctx.max_rounds + 1):
         arrays, meta = load_model(models, *parse_ref(version_ref))
@@ -195,6 +197,6 @@ def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
             cfg_i, ctx.out / "rounds" / f"round_{rnd:02d}", models, initial + corrections,
             version_ref, n0, ll0, lambda a, m: skim_log_likelihood(a, m, f0),
         )  # fmt: skip
-        entry |= fields
+        add_update(entry, fields)
         rounds.append(entry)
     return rounds_doc(cfg, rounds, ll0, n0, success)

@@ -36,6 +36,8 @@ from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, Supervision, Tunn
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.improve import (
     STAGE_DIR,
+    RoundEntry,
+    add_update,
     prepare_round,
     round_dir,
     round_entry,
@@ -236,7 +238,7 @@ def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
     longest = float(feats0.groupby("episode_index")["timestamp"].max().max())
     rd = _Round(cfg, scenes, longest, list(meta["route"]), ctx.out, models)
     corrections: list[Path] = []
-    rounds: list[dict[str, Any]] = []
+    rounds: list[RoundEntry] = []
     success = False
     for r in range(1, ctx.max_rounds + 1):
         arrays, meta = load_model(models, *parse_ref(version_ref))
@@ -260,7 +262,7 @@ def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
             cfg_i, ctx.out / "rounds" / f"round_{r:02d}", models, initial + corrections,
             version_ref, len(X0), ll0, lambda a, m: mean_log_likelihood(a, X0),
         )  # fmt: skip
-        entry |= fields
+        add_update(entry, fields)
         rounds.append(entry)
         write_json(ctx.out / "rounds.json", rounds_doc(cfg, rounds, ll0, len(X0), success))
     return rounds_doc(cfg, rounds, ll0, len(X0), success)
