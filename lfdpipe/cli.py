@@ -603,10 +603,10 @@ def tasks(as_json: JsonOpt = False) -> None:
     if as_json:
         print_json(rows)
         return
-    table = Table("task", "plugin", "description", box=None)
+    # plain lines: a plugin's module path is never cut to a terminal's width
+    wide = max(len(r["task"]) for r in rows), max(len(r["plugin"]) for r in rows)
     for r in rows:
-        table.add_row(r["task"], r["plugin"], r["description"])
-    Console(highlight=False).print(table)
+        sys.stdout.write(f"{r['task']:<{wide[0]}}  {r['plugin']:<{wide[1]}}  {r['description']}\n")
 
 
 def main() -> None:
