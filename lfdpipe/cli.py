@@ -37,6 +37,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
 )
 
 stderr = Console(stderr=True, highlight=False)
@@ -367,7 +368,11 @@ def fit(
     )
 
 
-models_app = typer.Typer(help="List and inspect stored models.", no_args_is_help=True)
+models_app = typer.Typer(
+    help="List and inspect stored models.",
+    no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 app.add_typer(models_app, name="models")
 
 ModelsDirOpt = Annotated[Path, typer.Option("--run-dir", help="Run folder holding models/.")]
@@ -375,18 +380,27 @@ ModelsDirOpt = Annotated[Path, typer.Option("--run-dir", help="Run folder holdin
 
 @models_app.command("list")
 @handle_errors
-def models_list(run_dir: ModelsDirOpt = Path("runs"), as_json: JsonOpt = False) -> None:
-    """List every stored model version."""
+def models_list(
+    run_dir: Annotated[
+        Path | None,
+        typer.Option("--run-dir", help="Run folder holding models/ (default: every runs/*/)."),
+    ] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List every stored model version (of one run folder, or of every one under runs/)."""
     from lfdpipe.io.artefacts import list_models
 
-    rows = list_models(run_dir / "models")
+    roots = [run_dir] if run_dir else sorted(p.parent for p in Path("runs").glob("*/models"))
+    rows = [r | {"run": str(root)} for root in roots for r in list_models(root / "models")]
     if as_json:
         print_json(rows)
         return
-    table = Table("name", "version", "kind", "parent", "samples", box=None)
+    table = Table("run", "name", "version", "kind", "parent", "samples", box=None)
     for r in rows:
         parent = f"{r['parent']['name']}@v{r['parent']['version']:04d}" if r["parent"] else "-"
-        table.add_row(r["name"], f"v{r['version']:04d}", r["kind"], parent, str(r["samples"]))
+        table.add_row(
+            r["run"], r["name"], f"v{r['version']:04d}", r["kind"], parent, str(r["samples"])
+        )
     Console(highlight=False).print(table)
 
 
@@ -482,11 +496,14 @@ def improve(
         print_json(doc)
         return
     for row in doc["learning_curve"]:
-        stderr.print(
-            f"round {row['round']}: {row['model']} {row['successes']}/{row['scenes']} scenes, "
-            f"{row['interventions']} interventions, samples {row['samples']}",
-            markup=False,
+        n = row["interventions"]
+        line = (
+            f"round {row['round']}: {row['model']}, {row['successes']} of {row['scenes']} "
+            f"scenes succeeded, {n} intervention{'' if n == 1 else 's'}"
         )
+        if row["samples"] is not None:  # a round that updated the model
+            line += f", {row['samples']} samples after the update"
+        stderr.print(line, markup=False)
     stderr.print(f"improve: {'success' if doc['success'] else 'not yet successful'}", markup=False)
 
 
@@ -512,6 +529,15 @@ def report(
     stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
 
 
+def _stage_name(value: str | None) -> str | None:
+    """Check ``--from``: a usage error (exit 2) unless it names a stage."""
+    from lfdpipe.tasks import ALL_STAGES
+
+    if value is not None and value not in ALL_STAGES:
+        raise typer.BadParameter(f"{value!r} is no stage; expected one of {', '.join(ALL_STAGES)}")
+    return value
+
+
 @app.command("run")
 @handle_errors
 def run_all(
@@ -525,6 +551,7 @@ def run_all(
         str | None,
         typer.Option(
             "--from",
+            callback=_stage_name,
             help="Rerun from this stage on: ingest|extract|segment|fit|reproduce|improve|report.",
         ),
     ] = None,

@@ -43,3 +43,16 @@ def test_missing_file(runner: CliRunner, tmp_path: Path) -> None:
     res = runner.invoke(app, ["inspect", str(tmp_path / "gone.mcap")])
     assert res.exit_code == 1
     assert "no such file" in res.stderr
+
+
+def test_dash_h_is_help(runner: CliRunner) -> None:
+    for args in (["-h"], ["run", "-h"], ["models", "-h"]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0, args
+        assert "Usage:" in res.stdout
+
+
+def test_an_unknown_from_stage_is_a_usage_error(runner: CliRunner) -> None:
+    res = runner.invoke(app, ["run", "configs/tunnel.toml", "--from", "bogus"])
+    assert res.exit_code == 2
+    assert "'bogus' is no stage; expected one of ingest, extract" in res.output

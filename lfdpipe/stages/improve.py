@@ -66,7 +66,12 @@ STAGE_DIR = "07_improve"
 def plan(
     cfg: Config, run_dir: Path, model: str | None = None, max_rounds: int | None = None
 ) -> StagePlan:
-    """Return the stage folder, input records and config this stage would run with."""
+    """Return the stage folder, input records and config this stage would run with.
+
+    ``max_rounds`` equal to the config's changes nothing (it is recorded as None).
+    """
+    if max_rounds == cfg.improve.max_rounds:
+        max_rounds = None
     inputs = [file_record(p) for p in get_task(cfg.task).improve_inputs(cfg)]
     if model:
         found = model_json(run_dir / "models", *parse_ref(model))

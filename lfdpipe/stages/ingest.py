@@ -104,7 +104,8 @@ def _work(job: EpisodeJob) -> dict[str, Any]:
 
 def plan(cfg: Config, run_dir: Path, input_path: Path | None = None) -> StagePlan:
     """Return the stage folder, input records and config this stage would run with."""
-    src = input_path or cfg.ingest.input
+    # compared resolved: a relative and an absolute path to the same logs are one input
+    src = (input_path or cfg.ingest.input).resolve()
     logs = find_logs(src)
     inputs: list[dict[str, Any]] = []
     for p in logs:
@@ -134,7 +135,7 @@ def ingest(
     InputError
         For the first bad log (in path order), unless ``keep_going``.
     """
-    src = input_path or cfg.ingest.input
+    src = (input_path or cfg.ingest.input).resolve()
     logs = find_logs(src)
     the_plan = plan(cfg, run_dir, input_path)
 

@@ -98,3 +98,42 @@ def test_changed_input_file_is_named(runner: CliRunner, tunnel_run: Path, tmp_pa
         "input gone: 01_ingest/initial__loop_001/cmd_vel.parquet" in r
         for r in by["extract"]["reasons"]
     )
+
+
+def test_the_same_input_relative_or_absolute_is_one_input(
+    tunnel_run: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.ingest import plan
+
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    monkeypatch.chdir(CONFIGS.parent)
+    relative = plan(cfg, tunnel_run, Path("datasets/tunnel"))
+    absolute = plan(cfg, tunnel_run, (CONFIGS.parent / "datasets" / "tunnel").resolve())
+    assert relative.inputs == absolute.inputs and relative.config == absolute.config
+
+
+def test_max_rounds_equal_to_the_config_changes_nothing(tunnel_run: Path) -> None:
+    from lfdpipe.config import load_config
+    from lfdpipe.stages.improve import plan
+
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert (
+        plan(cfg, tunnel_run, None, cfg.improve.max_rounds).config == plan(cfg, tunnel_run).config
+    )
+    assert plan(cfg, tunnel_run, None, 2).config["max_rounds"] == 2
+
+
+def test_models_list_finds_every_run_folder(
+    runner: CliRunner, tunnel_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "tunnel").symlink_to(tunnel_run)
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["models", "list", "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert {(r["run"], r["name"]) for r in rows} >= {
+        ("runs/tunnel", "tunnel-gmm"), ("runs/tunnel", "tunnel-gmm-improve"),
+    }  # fmt: skip
+    assert all(r["version"] >= 1 for r in rows)
