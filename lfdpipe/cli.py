@@ -18,7 +18,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from lfdpipe import __version__
+from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, before numpy)
 from lfdpipe.config import Config, load_config
 from lfdpipe.errors import LfdError
 

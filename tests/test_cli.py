@@ -56,3 +56,23 @@ def test_an_unknown_from_stage_is_a_usage_error(runner: CliRunner) -> None:
     res = runner.invoke(app, ["run", "configs/tunnel.toml", "--from", "bogus"])
     assert res.exit_code == 2
     assert "'bogus' is no stage; expected one of ingest, extract" in res.output
+
+
+def test_the_cli_sets_one_blas_thread_from_any_shell() -> None:
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import os, lfdpipe.cli, numpy; from threadpoolctl import threadpool_info; "
+        "print(max(i['num_threads'] for i in threadpool_info()), os.environ['MKL_NUM_THREADS'])"
+    )
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    plain = {k: v for k, v in os.environ.items() if k not in names}
+    out = subprocess.run([sys.executable, "-c", probe], env=plain, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["1", "1"]
+    # a value the user chose is kept
+    mine = plain | {"MKL_NUM_THREADS": "3"}
+    out = subprocess.run([sys.executable, "-c", probe], env=mine, capture_output=True, text=True)
+    assert out.stdout.split()[1] == "3"

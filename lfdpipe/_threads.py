@@ -1,0 +1,18 @@
+"""The command line's thread policy: one BLAS/OpenMP thread, set before numpy loads.
+
+One thread is as fast as two for lfdpipe's array sizes and much faster on a busy machine
+(FIELD-NOTES: ``lfd fit`` took 98-110 s with the libraries' default threads, 11 s with
+one). Setting the variables before numpy is imported makes that hold from any shell, not
+only through ``make``, and in the worker processes; a value the user set is kept.
+"""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["THREAD_VARIABLES"]
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+for _name in THREAD_VARIABLES:
+    os.environ.setdefault(_name, "1")
