@@ -29,6 +29,7 @@ from lfdpipe.errors import ArtefactError
 __all__ = [
     "ARTEFACT_SCHEMA_VERSION",
     "save_model",
+    "find_version",
     "load_model",
     "list_models",
     "parse_ref",
@@ -71,6 +72,18 @@ def parse_ref(ref: str) -> tuple[str, int | None]:
     return name, int(digits)
 
 
+def find_version(models: Path, name: str, fingerprint: str) -> int | None:
+    """Return the stored version of ``name`` fitted with ``fingerprint``, or None."""
+    for v in _versions(models / name):
+        try:
+            old = json.loads((model_dir(models, name, v) / "model.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if old.get("fingerprint") == fingerprint:
+            return v
+    return None
+
+
 def save_model(
     models: Path,
     name: str,
@@ -84,13 +97,9 @@ def save_model(
     False).
     """
     root = models / name
-    for v in _versions(root):
-        try:
-            old = json.loads((model_dir(models, name, v) / "model.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if old.get("fingerprint") == fingerprint:
-            return v, model_dir(models, name, v), False
+    found = find_version(models, name, fingerprint)
+    if found is not None:
+        return found, model_dir(models, name, found), False
     buf = io.BytesIO()
     clean = {k: np.asarray(a) for k, a in arrays.items()}
     for k, a in clean.items():

@@ -24,7 +24,7 @@ from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model, parse_ref, save_model
+from lfdpipe.io.artefacts import find_version, load_model, model_dir, parse_ref, save_model
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
 from lfdpipe.tasks import get_task
@@ -75,6 +75,10 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
         if not warm:
             parent_ref["warm_start"] = False
     data_sha, config, fingerprint = fit_fingerprint(cfg, path, parent_ref)
+    found = find_version(models, cfg.fit.name, fingerprint)
+    if found is not None:  # these data, config, code and parent were fitted: no refit
+        done: dict[str, Any] = load_model(models, cfg.fit.name, found)[1]
+        return done | {"created": False, "path": str(model_dir(models, cfg.fit.name, found))}
     arrays, meta = get_task(cfg.task).fit(cfg, run_dir, feats, parent)
     meta |= {
         "task": cfg.task,

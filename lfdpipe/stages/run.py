@@ -22,6 +22,7 @@ from typing import Any
 
 from lfdpipe.config import Config
 from lfdpipe.errors import LfdError
+from lfdpipe.io.artefacts import find_version
 from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
 from lfdpipe.stages._runner import StagePlan
@@ -101,14 +102,10 @@ def _fit_status(cfg: Config, run_dir: Path, _input: Path | None) -> StageStatus:
     if not feats.exists():
         return StageStatus("fit", "missing", ["no segmented features"])
     _, _, fingerprint = fit_fingerprint(cfg, feats)
-    root = run_dir / "models" / cfg.fit.name
-    for mj in sorted(root.glob("v*/model.json")):
-        try:
-            if json.loads(mj.read_text()).get("fingerprint") == fingerprint:
-                return StageStatus("fit", "up to date", [f"model {cfg.fit.name}@{mj.parent.name}"])
-        except (OSError, ValueError):
-            continue
-    if not root.exists():
+    found = find_version(run_dir / "models", cfg.fit.name, fingerprint)
+    if found is not None:
+        return StageStatus("fit", "up to date", [f"model {cfg.fit.name}@v{found:04d}"])
+    if not (run_dir / "models" / cfg.fit.name).exists():
         return StageStatus("fit", "missing", [f"no model {cfg.fit.name}"])
     return StageStatus(
         "fit", "stale", ["no stored version was fitted on these features and config"]

@@ -60,7 +60,7 @@ def plugin(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, st
         (root / "logs" / f"ep_{e}.csv").write_text("\n".join(lines) + "\n")
     (root / "tiny.toml").write_text(CONFIG)
     path = os.pathsep.join([str(root / "site"), str(PLUGINS), os.environ.get("PYTHONPATH", "")])
-    env = os.environ | {"PYTHONPATH": path}
+    env = os.environ | {"PYTHONPATH": path, "TINYTASK_FIT_LOG": str(root / "fits.log")}
     return root, env
 
 
@@ -122,3 +122,20 @@ def test_an_unknown_task_lists_the_registered_ones(plugin: tuple[Path, dict[str,
         f"lfd: error: {bad}: key 'task' must be one of the registered tasks tunnel, skim, "
         "tiny, got 'tinyy'"
     )
+
+
+def test_fit_decides_from_the_fingerprint_before_fitting(
+    plugin: tuple[Path, dict[str, str]],
+) -> None:
+    root, env = plugin
+    cfg = str(root / "tiny.toml")
+    assert lfd(env, "run", cfg).returncode == 0
+    fits = (root / "fits.log").read_text().splitlines()
+    res = lfd(env, "fit", cfg, "--json")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["created"] is False and doc["version"] == 1
+    assert (root / "fits.log").read_text().splitlines() == fits  # no refit
+    res = lfd(env, "fit", cfg, "--json", "--set", "fit.k=3")
+    assert json.loads(res.stdout)["version"] == 2
+    assert (root / "fits.log").read_text().splitlines() == [*fits, "k=3"]

@@ -8,6 +8,7 @@ reproduce and improve are ``n/a``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,6 +109,9 @@ class TinyTask(Task[TinyConfig]):
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         c = self.config(cfg)
+        if os.environ.get("TINYTASK_FIT_LOG"):  # the tests count the fits this way
+            with open(os.environ["TINYTASK_FIT_LOG"], "a") as log:
+                log.write(f"k={c.fit.k}\n")
         X = features[["range", "speed"]].to_numpy(dtype=np.float64)
         gm = fit_gmm(X, c.fit.k, c.fit.seed, c.fit.reg_covar, c.fit.max_iter, c.fit.tol)
         arrays = {"weights": gm.weights, "means": gm.means, "covariances": gm.covariances}
