@@ -157,6 +157,11 @@ def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
             "source": str(path),
             "source_sha256": sha,
         }
+        if not writers:
+            raise InputError(
+                f"{path}: no signal of [ingest.topics] could be read (topics "
+                f"{', '.join(sorted(ing.topics.values())) or 'none'}; see the warnings)"
+            )
         reordered: dict[str, int] = {}
         spans = []
         for signal in sorted(writers):

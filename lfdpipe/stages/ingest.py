@@ -73,19 +73,25 @@ def find_logs(path: Path) -> list[Path]:
         raise InputError(f"{path}: no such file or folder")
     if path.is_file() or log_kind(path) == "rosbag2":
         return [path]
-    logs: list[Path] = []
-    for child in sorted(path.iterdir()):
-        if child.name.startswith("."):
-            continue
-        if child.is_dir():
-            logs += find_logs(child) if log_kind(child) != "rosbag2" else [child]
-        elif child.suffix.lower() in (".mcap", ".bag", ".csv", ".parquet"):
-            logs.append(child)
+    logs = _logs_below(path)
     if not logs:
         raise InputError(
             f"{path}: no logs in this folder (expected .mcap, .bag, .csv, .parquet files "
             "or rosbag2 folders)"
         )
+    return logs
+
+
+def _logs_below(folder: Path) -> list[Path]:
+    """Every log below ``folder``; a sub-folder without logs (notes, plots) is passed over."""
+    logs: list[Path] = []
+    for child in sorted(folder.iterdir()):
+        if child.name.startswith("."):
+            continue
+        if child.is_dir():
+            logs += [child] if log_kind(child) == "rosbag2" else _logs_below(child)
+        elif child.suffix.lower() in (".mcap", ".bag", ".csv", ".parquet"):
+            logs.append(child)
     return logs
 
 

@@ -289,3 +289,47 @@ def test_out_of_order_and_duplicate_messages_are_sorted_and_counted(tmp_path: Pa
     manifest = json.loads((res.out / "_manifest.json").read_text())
     assert manifest["timestamps"]["reordered"]["jitter/ee_pose"] == 1
     assert manifest["timestamps"]["duplicates"]["jitter/ee_pose"] == 1
+
+
+def test_a_sub_folder_without_logs_is_passed_over(tmp_path: Path) -> None:
+    from lfdpipe.errors import InputError
+    from lfdpipe.stages.ingest import find_logs
+
+    src = make_input(tmp_path, 1)
+    (src / "notes").mkdir()
+    (src / "notes" / "README.md").write_text("how the logs were made\n")
+    (src / "plots").mkdir()
+    assert [p.name for p in find_logs(src)] == ["loop_000.mcap"]
+    with pytest.raises(InputError, match="no logs in this folder"):
+        find_logs(src / "notes")
+
+
+def test_a_log_with_no_readable_mapped_signal_is_a_clear_error(
+    runner: CliRunner, tmp_path: Path
+) -> None:
+    from mcap.writer import Writer
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    with (logs / "a.mcap").open("wb") as f:
+        mw = Writer(f)
+        mw.start(profile="ros2", library="test")
+        pb_c = mw.register_channel(
+            "/joint_states", "protobuf", mw.register_schema("J", "protobuf", b"\x00")
+        )
+        for i in range(3):
+            t = 1_767_225_600_000_000_000 + i * 10**8
+            mw.add_message(pb_c, log_time=t, publish_time=t, data=b"\x01")
+        mw.finish()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        'task = "skim"\n[ingest]\nworkers = 1\nrequired = []\n'
+        '[ingest.topics]\njoint_states = "/joint_states"\n'
+    )
+    res = runner.invoke(
+        app, ["ingest", str(cfg), "--input", str(logs), "--run-dir", str(tmp_path / "r")]
+    )
+    assert res.exit_code == 1
+    assert "internal error" not in res.stderr
+    assert "a.mcap: no signal of [ingest.topics] could be read (topics /joint_states" in res.stderr
+    assert not (tmp_path / "r" / "01_ingest").exists()
