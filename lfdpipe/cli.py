@@ -181,18 +181,27 @@ def synth(
     from lfdpipe.stages.synth import synth as run_synth
 
     overrides = list(set_ or [])
+    options = []
     if demos is not None:
         overrides.append(f"synth.demos={demos}")
+        # --demos N records N demonstrations: no update batch unless asked for one
+        update_demos = 0 if update_demos is None else update_demos
+        options.append(f"--demos {demos}")
     if update_demos is not None:
         overrides.append(f"synth.update_demos={update_demos}")
+        options.append(f"--update-demos {update_demos}")
     if seed is not None:
         overrides.append(f"synth.seed={seed}")
+        options.append(f"--seed {seed}")
+    options += [f"--set {s}" for s in set_ or []]
     cfg = load_config(resolve_config(config), overrides)
     dest = out if out is not None else cfg.synth.out
     n = len(plan_jobs(cfg, dest))
     with Progress(console=stderr, transient=True) as progress:
         bar = progress.add_task(f"synth {cfg.task}", total=n)
-        results = run_synth(cfg, dest, workers, on_done=lambda r: progress.advance(bar))
+        results = run_synth(
+            cfg, dest, workers, on_done=lambda r: progress.advance(bar), options=options
+        )
     summary = [
         {
             "file": str(r.job.path),
@@ -449,6 +458,12 @@ def reproduce(
     """
     from lfdpipe.stages.reproduce import reproduce as run_reproduce
 
+    if (
+        gui
+        and sys.platform.startswith("linux")
+        and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    ):
+        raise fail("--gui needs a display, and DISPLAY is not set (run without --gui)")
     cfg = load(config, set_)
     with stderr.status("reproduce"):
         metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from lfdpipe import __version__
@@ -76,3 +77,15 @@ def test_the_cli_sets_one_blas_thread_from_any_shell() -> None:
     mine = plain | {"MKL_NUM_THREADS": "3"}
     out = subprocess.run([sys.executable, "-c", probe], env=mine, capture_output=True, text=True)
     assert out.stdout.split()[1] == "3"
+
+
+def test_gui_without_a_display_is_one_clean_error(
+    runner: CliRunner, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    res = runner.invoke(app, ["reproduce", "configs/tunnel.toml", "--gui"])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == (
+        "lfd: error: --gui needs a display, and DISPLAY is not set (run without --gui)"
+    )

@@ -9,6 +9,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
+from lfdpipe.errors import InputError
+
 
 def _import_quietly() -> Any:
     """Import pybullet with fd 2 silenced.
@@ -39,6 +41,8 @@ __all__ = ["pb", "bullet_client", "static_box"]
 def bullet_client(gui: bool = False) -> Iterator[int]:
     """Yield a fresh PyBullet physics client (DIRECT unless ``gui``) and disconnect it."""
     cid = pb.connect(pb.GUI if gui else pb.DIRECT)
+    if cid < 0:
+        raise InputError("PyBullet could not open its window (is there a display?)")
     try:
         pb.resetSimulation(physicsClientId=cid)
         yield cid

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lfdpipe.errors import InputError
 from lfdpipe.schemas import OutputSchema, check_file
 from lfdpipe.stages._manifest import MANIFEST, finish_stage, is_up_to_date
 
@@ -56,6 +57,26 @@ def _read(path: Path) -> dict[str, Any]:
     return doc
 
 
+def _check_owner(plan: StagePlan) -> None:
+    """Refuse to write a stage folder that holds another task's outputs.
+
+    Raises
+    ------
+    InputError
+        Naming the run folder and both tasks.
+    """
+    try:
+        other = _read(plan.folder / MANIFEST).get("config", {}).get("task")
+    except (OSError, ValueError):
+        return
+    mine = plan.config.get("task")
+    if other and mine and other != mine:
+        raise InputError(
+            f"{plan.folder.parent}: this run folder holds the outputs of task {other!r}, "
+            f"not {mine!r}; give this task its own --run-dir"
+        )
+
+
 def run_stage(
     plan: StagePlan,
     build: Callable[[Path], dict[str, Any]],
@@ -77,6 +98,7 @@ def run_stage(
         The JSON file in the stage folder returned as the result (the manifest,
         ``metrics.json``, ``rounds.json``), with ``up_to_date`` added.
     """
+    _check_owner(plan)
     if not force and is_up_to_date(plan.folder, plan.inputs, plan.config):
         return _read(plan.folder / result) | {"up_to_date": True}
     started = time.perf_counter()

@@ -93,8 +93,12 @@ def synth(
     out: Path,
     workers: int = 2,
     on_done: Callable[[SynthResult], None] | None = None,
+    options: list[str] | None = None,
 ) -> list[SynthResult]:
     """Record every demonstration of the config into ``out`` and write its README.
+
+    ``options`` are the command-line options that changed the config (``--demos 2``);
+    the README's command repeats them, so it reproduces the data.
 
     Raises
     ------
@@ -116,7 +120,7 @@ def synth(
                 results.append(res)
                 if on_done:
                     on_done(res)
-    _write_readme(cfg, out, results)
+    _write_readme(cfg, out, results, options or [])
     return results
 
 
@@ -127,7 +131,7 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
-def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
+def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: list[str]) -> None:
     """Describe the dataset: how it was made, topics, rates, counts (deterministic)."""
     cfg_name, out_name = _rel(cfg.source), _rel(out)
     lines = [
@@ -141,7 +145,7 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult]) -> None:
         "Regenerate byte-for-byte with `make datasets`, or:",
         "",
         "```sh",
-        f"lfd synth {cfg_name} --out {out_name}",
+        " ".join(["lfd synth", cfg_name, "--out", out_name, *options]),
         "```",
         "",
         f"Seeds: initial batch from {cfg.synth.seed}, update batch from "

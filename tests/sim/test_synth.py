@@ -182,8 +182,6 @@ def test_cli_synth_small_run(runner: CliRunner, tmp_path: Path) -> None:
             "tunnel",
             "--demos",
             "1",
-            "--update-demos",
-            "0",
             "--out",
             str(tmp_path),
             "--json",
@@ -193,9 +191,14 @@ def test_cli_synth_small_run(runner: CliRunner, tmp_path: Path) -> None:
     )
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
+    # --demos 1 is one demonstration: no update batch unless --update-demos asks for one
     assert len(doc["demonstrations"]) == 1
+    assert sorted(p.name for p in tmp_path.rglob("*.mcap")) == ["loop_000.mcap"]
     assert (tmp_path / "initial" / "loop_000.mcap").exists()
     assert not list(tmp_path.rglob("*.tmp*"))
+    # the README's command reproduces the data: it names the options used
+    readme = (tmp_path / "README.md").read_text()
+    assert f"--out {tmp_path} --demos 1 --update-demos 0" in readme
     res = runner.invoke(
         app, ["synth", "tunnel", "--set", "scene.width_m=0.1", "--out", str(tmp_path)]
     )

@@ -137,3 +137,17 @@ def test_models_list_finds_every_run_folder(
         ("runs/tunnel", "tunnel-gmm"), ("runs/tunnel", "tunnel-gmm-improve"),
     }  # fmt: skip
     assert all(r["version"] >= 1 for r in rows)
+
+
+def test_two_tasks_never_share_a_run_folder(
+    runner: CliRunner, skim_fitted: Path, tmp_path: Path
+) -> None:
+    run = copy_run(skim_fitted, tmp_path / "run")
+    before = (run / "01_ingest" / "_manifest.json").read_bytes()
+    res = runner.invoke(app, ["ingest", CFG, "--run-dir", str(run)])
+    assert res.exit_code == 1
+    assert (
+        f"lfd: error: {run}: this run folder holds the outputs of task 'skim', not 'tunnel'; "
+        "give this task its own --run-dir"
+    ) in res.stderr
+    assert (run / "01_ingest" / "_manifest.json").read_bytes() == before
