@@ -21,6 +21,7 @@ from rich.table import Table
 from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, before numpy)
 from lfdpipe.config import Config, load_config
 from lfdpipe.errors import LfdError
+from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
 
 __all__ = ["app", "main"]
 
@@ -146,8 +147,6 @@ def load(config: Path, set_: list[str] | None) -> Config:
 
 def resolve_config(arg: str) -> Path:
     """Map a registered task's name (``tunnel``) to ``configs/<task>.toml``; else a path."""
-    from lfdpipe.tasks import registered_tasks
-
     if arg in registered_tasks() and not Path(arg).exists():
         return Path("configs") / f"{arg}.toml"
     return Path(arg)
@@ -546,8 +545,6 @@ def report(
 
 def _stage_name(value: str | None) -> str | None:
     """Check ``--from``: a usage error (exit 2) unless it names a stage."""
-    from lfdpipe.tasks import ALL_STAGES
-
     if value is not None and value not in ALL_STAGES:
         raise typer.BadParameter(f"{value!r} is no stage; expected one of {', '.join(ALL_STAGES)}")
     return value
@@ -589,11 +586,20 @@ def run_all(
             progress.advance(bar, 0 if stage == STAGES[0] else 1)
 
         results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step)
+    improved = any(r["stage"] == "improve" for r in results)
+    source = get_task(cfg.task).improve_source(cfg) if improved else None
     if as_json:
-        print_json({"task": cfg.task, "run_dir": str(out), "stages": results})
+        doc = {"task": cfg.task, "run_dir": str(out), "stages": results}
+        print_json(doc | ({"improve_initial_data": source} if source else {}))
         return
     done = ", ".join(f"{r['stage']} {'ran' if r['ran'] else 'up to date'}" for r in results)
     stderr.print(f"run {cfg.task}: {done}", markup=False)
+    if input_path is not None and source:
+        # --input is the data of ingest; the supervisor loop has its own starting point
+        stderr.print(
+            f"lfd: note: --input feeds ingest only; improve started from {source}",
+            soft_wrap=True, markup=False,
+        )  # fmt: skip
     stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
 
 
@@ -633,8 +639,6 @@ def status(
 @handle_errors
 def tasks(as_json: JsonOpt = False) -> None:
     """List the registered tasks (built in and from the lfdpipe.tasks entry points)."""
-    from lfdpipe.tasks import get_task, registered_tasks
-
     rows: list[dict[str, Any]] = []
     for name, target in registered_tasks().items():
         task = get_task(name)

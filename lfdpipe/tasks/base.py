@@ -255,6 +255,10 @@ class Task(ABC, Generic[C]):
         """Return the raw logs the improve stage starts from (for its up-to-date check)."""
         return sorted(Path(cfg.improve.initial_input).rglob("*.mcap"))
 
+    def improve_source(self, cfg: Config) -> str:
+        """Say where the improve stage's initial data come from (for ``lfd run``)."""
+        return f"{cfg.improve.initial_input} (improve.initial_input)"
+
     def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
         """Run the supervisor loop in ``ctx.out``; return the ``rounds.json`` document."""
         raise InputError(f"task {self.name!r} has no improve stage")

@@ -151,3 +151,19 @@ def test_two_tasks_never_share_a_run_folder(
         "give this task its own --run-dir"
     ) in res.stderr
     assert (run / "01_ingest" / "_manifest.json").read_bytes() == before
+
+
+def test_run_says_which_data_improve_started_from(
+    runner: CliRunner, tunnel_run: Path, tmp_path: Path
+) -> None:
+    run = copy_run(tunnel_run, tmp_path / "run")
+    data = CONFIGS.parent / "datasets" / "tunnel"
+    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--input", str(data)])
+    assert res.exit_code == 0, res.output
+    initial = (CONFIGS.parent / "datasets" / "tunnel" / "initial").resolve()
+    assert (
+        f"lfd: note: --input feeds ingest only; improve started from {initial} "
+        "(improve.initial_input)"
+    ) in res.stderr
+    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json"])
+    assert json.loads(res.stdout)["improve_initial_data"].startswith(str(initial))

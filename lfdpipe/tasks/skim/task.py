@@ -87,6 +87,13 @@ class SkimTask(Task[SkimConfig]):
             return []
         return super().improve_inputs(cfg)
 
+    def improve_source(self, cfg: Config) -> str:
+        """Say where the weak start comes from: recorded by the loop, or a folder of logs."""
+        n = self.config(cfg).improve.fixed_bucket_demos
+        if n:
+            return f"{n} demonstrations it records itself (improve.fixed_bucket_demos)"
+        return super().improve_source(cfg)
+
     def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
         """Run the moved-bucket loop: the supervisor rakes and scoops where T3 misses."""
         return improve_skim(self.config(cfg), ctx)
