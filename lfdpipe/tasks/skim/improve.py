@@ -41,7 +41,13 @@ from lfdpipe.stages.improve import (
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.skim.config import SkimConfig
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
-from lfdpipe.tasks.skim.reproduce import Scene, cycle_trajectory, scene_frames
+from lfdpipe.tasks.skim.reproduce import (
+    Scene,
+    cycle_trajectory,
+    reproduction_physics,
+    scene_frames,
+    subtask_durations,
+)
 from lfdpipe.tasks.skim.synth import skim_fixed_bucket_demos
 
 __all__ = ["improve_skim"]
@@ -74,7 +80,7 @@ def _setup(cfg: SkimConfig, r0: Path) -> _Setup:
     imp = cfg.improve
     frames = read_table(r0 / "02_extract" / "frames.parquet").to_pandas()
     segs = read_table(r0 / "03_segment" / "segments.parquet").to_pandas()
-    durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
+    durations = subtask_durations(segs)
     episodes = sorted(frames["episode_index"].unique())
     scenes = []
     for i, move in enumerate(imp.bucket_moves_m):
@@ -93,7 +99,7 @@ def _judge(
 ) -> tuple[list[dict[str, Any]], dict[str, Trajectory]]:
     """Run every scene's learned cycle; return the outcomes and the trajectories."""
     cfg, r = su.cfg, su.cfg.reproduce
-    physics = replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
+    physics = reproduction_physics(cfg)
     outcomes, trajs = [], {}
     for sc, seed in su.scenes:
         traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)

@@ -56,6 +56,8 @@ __all__ = [
     "replay",
     "budget_trajectory",
     "write_repro_mcap",
+    "subtask_durations",
+    "reproduction_physics",
 ]
 
 
@@ -330,14 +332,28 @@ def _budget(
             rec["dross"] = _dross(ro, cfg)
 
 
+def subtask_durations(segs: pd.DataFrame) -> dict[str, float]:
+    """Return each sub-task's mean demonstrated duration (s) from ``segments.parquet``."""
+    means = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean()
+    return {str(k): float(v) for k, v in means.items()}
+
+
+def reproduction_physics(cfg: SkimConfig) -> SkimScene:
+    """Return the scene with the reproduction's physics settings (``[reproduce]``).
+
+    ``bench_skim_rollout`` shows what they keep of the demonstrations' physics.
+    """
+    r = cfg.reproduce
+    return replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
+
+
 def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, Any], dict[str, Any]]:
     """Reproduce and score every scene into ``ctx.out``; return metrics and manifest fields."""
     segs = read_table(ctx.run_dir / "03_segment" / "segments.parquet").to_pandas()
     frames = read_table(ctx.run_dir / "02_extract" / "frames.parquet").to_pandas()
-    durations = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).mean().to_dict()
+    durations = subtask_durations(segs)
     r = cfg.reproduce
-    # the reproduction's physics settings (bench_skim_rollout shows what they keep)
-    physics = replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
+    physics = reproduction_physics(cfg)
     scenes = _scenes(cfg, frames)
     runs = _drive(cfg, ctx, scenes, physics, durations)
     _budget(cfg, ctx, scenes, physics, durations, runs.records)
