@@ -57,12 +57,18 @@ class SynthConfig:
 
 @dataclass(frozen=True)
 class CsvColumns:
-    """Column map for CSV/Parquet tables (a spreadsheet export of a robot log)."""
+    """Column map for CSV/Parquet tables (a spreadsheet export of a robot log).
+
+    ``signals``: feature name -> numeric column (signal ``table``); ``label``: a text
+    column that becomes signal ``annotation``; ``labels``: signal name -> text column,
+    each its own signal (``data``), as a ``std_msgs/String`` topic would be.
+    """
 
     time: str = "time"
     time_unit: str = field(default="s", metadata={"choices": ("s", "ms", "us", "ns")})
     signals: dict[str, str] = field(default_factory=dict)
     label: str = ""
+    labels: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -59,10 +59,8 @@ def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
 def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict[str, SignalWriter]:
     rows = ing.row_group_rows
     writers: dict[str, SignalWriter] = {}
-    for table, note in iter_table_chunks(path, ing.csv, rows):
-        for signal, cols in (("table", table), ("annotation", note)):
-            if cols is None:
-                continue
+    for chunk in iter_table_chunks(path, ing.csv, rows):
+        for signal, cols in chunk.items():
             w = writers.get(signal)
             if w is None:
                 w = writers[signal] = SignalWriter(

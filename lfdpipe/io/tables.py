@@ -1,9 +1,10 @@
 """CSV and Parquet tables (a spreadsheet export of a robot log) as an episode's signals.
 
 ``[ingest.csv]`` says which column is time and in what unit, which columns hold which
-features (``signals``: feature name -> column) and, optionally, which holds a label.
+features (``signals``: feature name -> column) and, optionally, which hold labels.
 The table becomes signal ``table`` (``t_ns``, ``t_header_ns``, ``frame_id`` and one
-column per feature) and, with a label column, signal ``annotation`` (``data``).
+column per feature), with a ``label`` column signal ``annotation`` (``data``), and one
+signal per entry of ``labels`` (signal name -> text column, ``data``).
 """
 
 from __future__ import annotations
@@ -37,8 +38,8 @@ def _chunks(path: Path, rows: int) -> Iterator[pd.DataFrame]:
 
 def iter_table_chunks(
     path: Path, columns: CsvColumns, rows: int
-) -> Iterator[tuple[dict[str, list[object]], dict[str, list[object]] | None]]:
-    """Yield (table columns, annotation columns or None) per chunk of ``rows`` rows.
+) -> Iterator[dict[str, dict[str, list[object]]]]:
+    """Yield signal name -> columns per chunk of ``rows`` rows (``table``, label signals).
 
     Raises
     ------
@@ -46,7 +47,8 @@ def iter_table_chunks(
         When a mapped column is missing (naming it), or time is not numeric.
     """
     factor = TIME_FACTORS[columns.time_unit]
-    wanted = [columns.time, *columns.signals.values()] + ([columns.label] if columns.label else [])
+    text = ({"annotation": columns.label} if columns.label else {}) | dict(columns.labels)
+    wanted = [columns.time, *columns.signals.values(), *text.values()]
     first = True
     for df in _chunks(path, rows):
         if first:
@@ -75,12 +77,12 @@ def iter_table_chunks(
             table[feature] = (
                 pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64).tolist()
             )
-        note = None
-        if columns.label:
-            note = {
+        out: dict[str, dict[str, list[object]]] = {"table": table}
+        for signal, col in text.items():
+            out[signal] = {
                 "t_ns": t_ns,
                 "t_header_ns": t_ns,
                 "frame_id": [""] * len(t_ns),
-                "data": df[columns.label].astype(str).tolist(),
+                "data": list(df[col].astype(str)),
             }
-        yield table, note
+        yield out

@@ -50,6 +50,7 @@ def fit_fingerprint(
     """Training-data sha256, resolved config and the model fingerprint (data, config, code)."""
     data_sha = sha256_file(features)
     config = {"task": cfg.task, "fit": to_plain(cfg.fit)}
+    config |= get_task(cfg.task).stage_config("fit", cfg)
     payload = {"data": data_sha, "config": config, "code": code_fingerprint(), "parent": parent_ref}
     fingerprint = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
     return data_sha, config, fingerprint

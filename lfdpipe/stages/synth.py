@@ -137,7 +137,8 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: l
     lines = [
         f"# Sample dataset: {cfg.task}",
         "",
-        "Simulated teleoperation recorded by `lfd synth` in the PyBullet scene of "
+        "Simulated teleoperation recorded by `lfd synth` in the "
+        f"{get_task(cfg.task).synth_world} of "
         f"`{cfg_name}`, written as real robots write it: MCAP, ROS 2 profile, CDR "
         "messages with their `ros2msg` schemas embedded (from the rosbags type store, "
         "ROS 2 Humble definitions).",

@@ -273,6 +273,8 @@ class Task(ABC, Generic[C]):
         return []
 
     # synth -------------------------------------------------------------------------
+    #: What ``lfd synth`` simulates in, for the dataset README.
+    synth_world: ClassVar[str] = "PyBullet scene"
     #: Stem of the recorded log files (``loop_000.mcap``).
     synth_stem: ClassVar[str] = "demo"
     #: What a recorded log holds: (topic, type, rate, content) rows for its README.

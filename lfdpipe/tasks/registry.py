@@ -27,6 +27,7 @@ ENTRY_POINT_GROUP = "lfdpipe.tasks"
 _BUILTIN = {
     "tunnel": "lfdpipe.tasks.tunnel.task:TunnelTask",
     "skim": "lfdpipe.tasks.skim.task:SkimTask",
+    "reactive": "lfdpipe.tasks.reactive.task:ReactiveTask",
 }
 
 

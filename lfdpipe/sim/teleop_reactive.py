@@ -1,0 +1,231 @@
+"""A simulated operator driving a differential-drive robot by wall following, logged as ROS 2.
+
+The world is the reactive config's ``[scene]`` (:mod:`lfdpipe.sim.world2d`); the robot
+carries the ``[sensor]`` (a 2-D laser scanner: ``sensor_msgs/LaserScan``). Operator
+model (``[operator]``): at every scan it judges the scan it saw ``reaction_delay_s``
+ago - the nearest echo within ``front_deg`` of straight ahead, and the nearest within
+10 deg of its ``side`` - and picks one of four actions: turn away from the wall when the
+front is closer than ``turn_front_m``; else veer towards the wall or away from it when
+more than ``band_m`` off ``wall_distance_m``; else keep going. Each action drives its
+``[actions.commands]`` entry; the robot follows with a first-order lag and wheel slip.
+
+Topics: ``/scan`` (sensor_msgs/msg/LaserScan, ``inf`` = no echo, REP 117), ``/cmd_vel``
+(geometry_msgs/msg/Twist), ``/odom`` (nav_msgs/msg/Odometry, the true pose), ``/tf``,
+``/teleop/action`` (std_msgs/msg/String: the action the operator chose - the label to
+learn from) and ``/teleop/annotation`` (std_msgs/msg/String, JSON: the action the same
+rule picks from the true, undelayed scan - ground truth for scoring only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.rollouts import EPOCH_NS
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim.world2d import RouteProgress, World2D, segments_of
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+
+__all__ = ["Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "TOPICS"]
+
+#: (topic, type, rate, content) of a recorded log.
+TOPICS = (
+    ("/scan", "sensor_msgs/msg/LaserScan", "scan rate", "2-D laser scan, robot frame"),
+    ("/cmd_vel", "geometry_msgs/msg/Twist", "scan rate", "the operator's commands"),
+    ("/odom", "nav_msgs/msg/Odometry", "scan rate", "the robot's pose"),
+    ("/tf", "tf2_msgs/msg/TFMessage", "scan rate", "odom -> base_link"),
+    ("/teleop/action", "std_msgs/msg/String", "scan rate", "the action the operator chose"),
+    ("/teleop/annotation", "std_msgs/msg/String", "scan rate", "ground truth (JSON)"),
+)
+
+#: Time constant (s) of the robot's first-order response to a command.
+TAU_S = 0.2
+
+
+def world_of(cfg: ReactiveConfig) -> World2D:
+    """Return the 2-D world of a config's ``[scene]``."""
+    return World2D(segments_of(cfg.scene.walls, cfg.scene.boxes))
+
+
+@dataclass
+class Robot:
+    """A differential-drive robot: pose, velocities, and a first-order response."""
+
+    x: float
+    y: float
+    yaw: float
+    v: float = 0.0
+    w: float = 0.0
+
+    def step(self, v_cmd: float, w_cmd: float, dt: float, slip: tuple[float, float]) -> None:
+        """Advance ``dt`` seconds towards the command (m/s, rad/s) with wheel slip factors."""
+        a = 1.0 - math.exp(-dt / TAU_S)
+        self.v += a * (v_cmd * slip[0] - self.v)
+        self.w += a * (w_cmd * slip[1] - self.w)
+        self.yaw = (self.yaw + self.w * dt + math.pi) % (2 * math.pi) - math.pi
+        self.x += self.v * math.cos(self.yaw) * dt
+        self.y += self.v * math.sin(self.yaw) * dt
+
+
+@dataclass(frozen=True)
+class ReactiveDemoStats:
+    """What one recorded demonstration holds."""
+
+    duration_s: float
+    messages: dict[str, int]
+    collisions: int
+    actions: dict[str, int]
+    lap: bool
+
+
+def _quat(yaw: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _stamp(t_ns: int) -> dict[str, int]:
+    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+
+
+class _Rule:
+    """The operator's choice from one scan (ranges in m, NaN = no echo)."""
+
+    def __init__(self, cfg: ReactiveConfig, headings_deg: np.ndarray) -> None:
+        op = cfg.operator
+        self.op = op
+        side = -90.0 if op.side == "right" else 90.0
+        self.front = np.abs(headings_deg) <= op.front_deg
+        self.side = np.abs(headings_deg - side) <= 10.0
+        if not self.front.any() or not self.side.any():
+            raise InputError("[operator] the sensor has no beam ahead or to the side")
+        self.max_range = cfg.sensor.max_range_m
+
+    def __call__(self, r: np.ndarray) -> str:
+        full = np.where(np.isnan(r), self.max_range, r)
+        front, side = float(full[self.front].min()), float(full[self.side].min())
+        keep, toward, away, turn = self.op.actions
+        if front < self.op.turn_front_m:
+            return turn
+        if side > self.op.wall_distance_m + self.op.band_m:
+            return toward
+        if side < self.op.wall_distance_m - self.op.band_m:
+            return away
+        return keep
+
+
+def check_synth(cfg: ReactiveConfig) -> None:
+    """Raise InputError unless the config can be simulated (a laser, a scene, commands)."""
+    if cfg.sensor.kind != "laserscan":
+        raise InputError(
+            f"lfd synth simulates a laserscan sensor, [sensor] kind is {cfg.sensor.kind!r}"
+        )
+    if not cfg.scene.given:
+        raise InputError("lfd synth needs a [scene] with walls or boxes, starts and waypoints")
+    missing = [a for a in cfg.operator.actions if a not in cfg.actions.commands]
+    if missing:
+        raise InputError(f"[operator] action {missing[0]!r} has no [actions.commands] entry")
+
+
+def record_reactive_demo(
+    cfg: ReactiveConfig, seed: int, index: int, path: Path
+) -> ReactiveDemoStats:
+    """Drive one lap from start pose ``index`` (jittered) and write it to ``path``."""
+    check_synth(cfg)
+    sc, op, sen = cfg.scene, cfg.operator, cfg.sensor
+    rng = np.random.default_rng(seed)
+    world = world_of(cfg)
+    heads = np.asarray(sen.headings, dtype=np.float64)
+    rad = np.radians(heads)
+    rule = _Rule(cfg, heads)
+    x0, y0, yaw0 = sc.starts[index % len(sc.starts)]
+    robot = Robot(
+        x0 + rng.normal(0, op.start_jitter_m),
+        y0 + rng.normal(0, op.start_jitter_m),
+        math.radians(yaw0 + rng.normal(0, op.start_jitter_deg)),
+    )
+    route = RouteProgress(sc.waypoints, sc.close_loop, robot.x, robot.y)
+    dt = 1.0 / sc.scan_rate_hz
+    delay = int(round(rng.uniform(*op.reaction_delay_s) * sc.scan_rate_hz))
+    seen: list[np.ndarray] = []
+    counts: dict[str, int] = {}
+    actions: dict[str, int] = {}
+    collisions = 0
+    n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
+    with Ros2McapWriter(path) as out:
+
+        def emit(topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
+            stamp = EPOCH_NS + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
+            if "header" in msg:
+                msg["header"]["stamp"] = _stamp(stamp)
+            for tf in msg.get("transforms", ()):
+                tf["header"]["stamp"] = _stamp(stamp)
+            out.write(topic, typename, msg, stamp + int(rng.uniform(1e6, 4e6)))
+            counts[topic] = counts.get(topic, 0) + 1
+
+        step = 0
+        for step in range(n_steps):
+            t = step * dt
+            true = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
+            meas = true + rng.normal(0.0, sc.range_noise_m, true.shape)
+            seen.append(meas)
+            action = rule(seen[max(0, len(seen) - 1 - delay)])
+            truth = rule(true)
+            actions[action] = actions.get(action, 0) + 1
+            lin, ang_deg = cfg.actions.commands[action]
+            ang = math.radians(ang_deg)
+            scan = {
+                "header": {"frame_id": "base_laser"},
+                "angle_min": math.radians(sen.angle_min_deg),
+                "angle_max": math.radians(sen.angle_max_deg),
+                "angle_increment": math.radians(
+                    (sen.angle_max_deg - sen.angle_min_deg) / (sen.beams - 1)
+                ),
+                "scan_time": dt,
+                "range_min": 0.05,
+                "range_max": sen.max_range_m,
+                "ranges": np.where(np.isnan(meas), np.inf, meas).astype(np.float32),
+            }
+            emit("/scan", "sensor_msgs/msg/LaserScan", scan, t)
+            emit(
+                "/cmd_vel",
+                "geometry_msgs/msg/Twist",
+                {"linear": {"x": lin}, "angular": {"z": ang}},
+                t,
+            )
+            emit("/teleop/action", "std_msgs/msg/String", {"data": action}, t)
+            note = {"action": truth, "x": round(robot.x, 4), "y": round(robot.y, 4)}
+            emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
+            pose = {"position": {"x": robot.x, "y": robot.y}, "orientation": _quat(robot.yaw)}
+            emit(
+                "/odom",
+                "nav_msgs/msg/Odometry",
+                {
+                    "header": {"frame_id": "odom"},
+                    "child_frame_id": "base_link",
+                    "pose": {"pose": pose},
+                    "twist": {"twist": {"linear": {"x": robot.v}, "angular": {"z": robot.w}}},
+                },
+                t,
+            )
+            tf = {
+                "header": {"frame_id": "odom"},
+                "child_frame_id": "base_link",
+                "transform": {
+                    "translation": {"x": robot.x, "y": robot.y},
+                    "rotation": _quat(robot.yaw),
+                },
+            }
+            emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
+            slip = (1 + rng.normal(0, op.wheel_slip), 1 + rng.normal(0, op.wheel_slip))
+            robot.step(lin, ang, dt, slip)
+            if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
+                collisions += 1
+                break
+            if route.update(robot.x, robot.y):
+                break
+    return ReactiveDemoStats((step + 1) * dt, counts, collisions, actions, route.done)

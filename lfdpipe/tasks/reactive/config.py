@@ -1,0 +1,281 @@
+"""The reactive family's config sections: any range sensor, named sectors, any action set.
+
+A reactive task is a mobile robot whose policy maps what its range sensor sees now to
+one of a set of actions. Everything that differs between robots is a key here, so a
+user's own robot needs a config file, not Python: ``[sensor]`` (which kind of range
+sensor, how many beams at which headings), ``[extract.sectors]`` (the feature columns),
+``[actions]`` (where the demonstrated action comes from and its vocabulary), ``[scene]``
+(an optional 2-D world of walls and boxes for the closed loop) and ``[operator]`` (the
+simulated demonstrator of ``lfd synth``). ``configs/corridor.toml`` documents each key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lfdpipe.sections import (
+    NONNEG,
+    POS,
+    Config,
+    ExtractBase,
+    FitBase,
+    ImproveBase,
+    IngestConfig,
+    Section,
+    SegmentBase,
+)
+
+__all__ = [
+    "ReactiveConfig",
+    "Sensor",
+    "Sector",
+    "Actions",
+    "ReactiveScene",
+    "ReactiveOperator",
+    "ReactiveExtract",
+    "ReactiveSegment",
+    "ReactiveFit",
+    "ReactiveReproduce",
+    "SENSOR_KINDS",
+    "REDUCERS",
+    "FLAG_RULES",
+]
+
+#: Range sensors the family reads (``sensor.kind``).
+SENSOR_KINDS = ("laserscan", "pointcloud", "range", "table")
+#: How a sector's beams become one number.
+REDUCERS = ("min", "mean", "median", "percentile")
+#: Context-flag rules (``extract.flag``): none, or the tunnel's route state machine.
+FLAG_RULES = ("none", "route")
+
+
+@dataclass(frozen=True)
+class Sensor(Section):
+    """The robot's range sensor: its kind, the signal it arrives in, its beam layout.
+
+    ``laserscan``: one ``sensor_msgs/LaserScan`` signal; ``beams`` and the angle range
+    must match every scan. ``pointcloud``: a ROSARIA ``sensor_msgs/PointCloud`` ring;
+    one transducer per entry of ``headings_deg`` at ``positions_m``. ``range``: one
+    ``sensor_msgs/Range`` signal per transducer (``signals``, one per heading).
+    ``table``: distance columns of a CSV/Parquet table (``columns`` of signal ``table``,
+    one per heading).
+    """
+
+    kind: str = field(default="laserscan", metadata={"choices": SENSOR_KINDS})
+    signal: str = "scan"
+    beams: int = field(default=0, metadata={"ge": 0, "le": 100000})
+    angle_min_deg: float = -90.0
+    angle_max_deg: float = 90.0
+    headings_deg: tuple[float, ...] = ()
+    positions_m: tuple[tuple[float, float], ...] = ()
+    signals: tuple[str, ...] = ()
+    columns: tuple[str, ...] = ()
+    max_range_m: float = field(default=5.0, metadata=POS)
+    angle_tolerance_deg: float = field(default=6.0, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError unless the layout keys of ``kind`` are given and agree."""
+        n = len(self.headings_deg)
+        if self.kind == "laserscan":
+            if self.beams < 2:
+                raise ValueError("kind 'laserscan' needs beams >= 2 (the beam count of a scan)")
+            if self.angle_max_deg <= self.angle_min_deg:
+                raise ValueError("angle_max_deg must exceed angle_min_deg")
+            return
+        if n == 0:
+            raise ValueError(f"kind {self.kind!r} needs headings_deg (one per transducer)")
+        if any(abs(a) > 180.0 for a in self.headings_deg):
+            raise ValueError("headings_deg must lie in [-180, 180]")
+        need = {"pointcloud": "positions_m", "range": "signals", "table": "columns"}[self.kind]
+        have = len(getattr(self, need))
+        if have != n:
+            raise ValueError(f"{need} expected {n} entries (one per heading), got {have}")
+
+    @property
+    def headings(self) -> tuple[float, ...]:
+        """Beam headings in degrees, robot frame, left positive."""
+        if self.kind != "laserscan":
+            return self.headings_deg
+        step = (self.angle_max_deg - self.angle_min_deg) / (self.beams - 1)
+        return tuple(self.angle_min_deg + i * step for i in range(self.beams))
+
+
+@dataclass(frozen=True)
+class Sector(Section):
+    """One feature column: the beams whose heading lies in ``heading_deg``, reduced."""
+
+    heading_deg: tuple[float, float] = (-15.0, 15.0)
+    reducer: str = field(default="min", metadata={"choices": REDUCERS})
+    percentile: float = field(default=10.0, metadata={"ge": 0.0, "le": 100.0})
+
+
+@dataclass(frozen=True)
+class Actions(Section):
+    """Where the demonstrated action comes from, its vocabulary, and what each one drives.
+
+    ``source = "labels"``: the action the operator chose, a label signal (a
+    ``std_msgs/String`` topic, or a label column of a table) - may be learned from.
+    ``source = "commands"``: cut from the commanded velocities with ``lsp_mps`` /
+    ``asp_dps`` into ``forward``, ``turn_left``, ``turn_right`` and ``stop``.
+    ``truth`` names a signal that is ground truth for scoring only (never learned from).
+    ``commands``: action -> [linear m/s, angular deg/s] in the closed loop; an action
+    not listed drives the median command demonstrated with it.
+    """
+
+    source: str = field(default="labels", metadata={"choices": ("labels", "commands")})
+    signal: str = "action"
+    truth: str = ""
+    command_signal: str = "cmd_vel"
+    vocabulary: tuple[str, ...] = ()
+    lsp_mps: float = field(default=0.3, metadata=POS)
+    asp_dps: float = field(default=3.0, metadata=POS)
+    commands: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def check(self) -> None:
+        """Raise ValueError for a labels source without a vocabulary, or repeated actions."""
+        if self.source == "labels" and len(self.vocabulary) < 2:
+            raise ValueError("source 'labels' needs a vocabulary of at least 2 actions")
+        if len(set(self.vocabulary)) != len(self.vocabulary):
+            raise ValueError("vocabulary lists an action twice")
+        extra = sorted(set(self.commands) - set(self.actions))
+        if extra:
+            raise ValueError(f"commands names {extra[0]!r}, not in the vocabulary")
+
+    @property
+    def actions(self) -> tuple[str, ...]:
+        """The action vocabulary, in the config's order."""
+        if self.vocabulary:
+            return self.vocabulary
+        return ("forward", "turn_left", "turn_right", "stop")
+
+
+@dataclass(frozen=True)
+class ReactiveScene(Section):
+    """An optional 2-D world for the closed loop and ``lfd synth`` (all in m, world frame).
+
+    ``walls``: segments ``[x0, y0, x1, y1]``; ``boxes``: rectangles ``[cx, cy, w, h]``;
+    ``starts``: poses ``[x, y, yaw_deg]``; ``waypoints``: circles ``[x, y, r]`` passed in
+    order from the first one ahead of the start; with ``close_loop`` the run succeeds
+    when every waypoint was passed and the robot is back within the first's radius of
+    its start (a lap), otherwise when the last waypoint is reached (a goal region).
+    """
+
+    walls: tuple[tuple[float, float, float, float], ...] = ()
+    boxes: tuple[tuple[float, float, float, float], ...] = ()
+    starts: tuple[tuple[float, float, float], ...] = ()
+    waypoints: tuple[tuple[float, float, float], ...] = ()
+    close_loop: bool = True
+    robot_radius_m: float = field(default=0.2, metadata=POS)
+    time_limit_s: float = field(default=120.0, metadata=POS)
+    scan_rate_hz: float = field(default=10.0, metadata=POS)
+    range_noise_m: float = field(default=0.01, metadata=NONNEG)
+
+    @property
+    def given(self) -> bool:
+        """Whether the config describes a world to drive in."""
+        return bool(self.walls or self.boxes) and bool(self.starts) and bool(self.waypoints)
+
+
+@dataclass(frozen=True)
+class ReactiveOperator(Section):
+    """``lfd synth``: the simulated demonstrator, a wall follower with a reaction delay.
+
+    It keeps its ``side`` wall at ``wall_distance_m``: more than ``band_m`` off it it
+    veers towards the wall or away from it, and a front echo closer than
+    ``turn_front_m`` makes it turn away from the wall. ``actions`` names the four
+    choices in the vocabulary: [keep going, veer towards the wall, veer away, turn
+    away]; each drives its ``[actions.commands]`` entry. It judges the last scan it has
+    seen ``reaction_delay_s`` ago (uniform range, drawn per demonstration).
+    """
+
+    side: str = field(default="right", metadata={"choices": ("left", "right")})
+    actions: tuple[str, str, str, str] = ("forward", "veer_right", "veer_left", "turn_left")
+    wall_distance_m: float = field(default=1.0, metadata=POS)
+    band_m: float = field(default=0.15, metadata=POS)
+    turn_front_m: float = field(default=1.6, metadata=POS)
+    front_deg: float = field(default=20.0, metadata=POS)
+    reaction_delay_s: tuple[float, float] = field(default=(0.1, 0.3), metadata=NONNEG)
+    start_jitter_m: float = field(default=0.15, metadata=NONNEG)
+    start_jitter_deg: float = field(default=5.0, metadata=NONNEG)
+    wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
+    stamp_jitter_s: float = field(default=0.002, metadata=NONNEG)
+
+
+@dataclass(frozen=True)
+class ReactiveExtract(ExtractBase):
+    """``lfd extract``: decisions from the last ``window`` scans, reduced per sector.
+
+    Each beam is averaged over the window (no echo ignored; silent all window: the
+    sensor's max range), then each sector reduces its beams. ``flag = "route"`` adds the
+    tunnel's route state machine over the ``flag_sectors`` (front, left, right).
+    """
+
+    window: int = field(default=3, metadata={"ge": 1, "le": 100})
+    sectors: dict[str, Sector] = field(default_factory=dict)
+    flag: str = field(default="none", metadata={"choices": FLAG_RULES})
+    flag_sectors: tuple[str, str, str] = ("front", "left", "right")
+    flag_close_m: float = field(default=1.7, metadata=POS)
+    flag_steady_m: float = field(default=0.06, metadata=POS)
+    flag_still_n: int = field(default=2, metadata={"ge": 1})
+    flag_dwell_n: int = field(default=9, metadata={"ge": 2})
+    flag_open_m: float = field(default=3.0, metadata=POS)
+    flag_side_m: float = field(default=1.8, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError without sectors, or a route flag over sectors not defined."""
+        if not self.sectors:
+            raise ValueError("needs at least one sector ([extract.sectors.<name>])")
+        if self.flag == "route":
+            missing = [s for s in self.flag_sectors if s not in self.sectors]
+            if missing:
+                raise ValueError(f"flag_sectors names {missing[0]!r}, not a sector")
+            if self.flag_dwell_n <= self.flag_still_n:
+                raise ValueError("flag_dwell_n must exceed flag_still_n")
+
+
+@dataclass(frozen=True)
+class ReactiveSegment(SegmentBase):
+    """``lfd segment``: the demonstrated action of every decision, as runs of one action."""
+
+    method: str = field(default="actions", metadata={"choices": ("actions",)})
+    min_segment_s: float = field(default=0.0, metadata=NONNEG)
+
+
+@dataclass(frozen=True)
+class ReactiveFit(FitBase):
+    """``lfd fit``: one GMM per action over the features (the action classifier)."""
+
+    k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
+    reg_covar: float = field(default=1e-3, metadata=POS)
+
+
+@dataclass(frozen=True)
+class ReactiveReproduce(Section):
+    """``lfd reproduce``: evaluation without a simulator, and the closed loop with a scene.
+
+    Leave-one-episode-out accuracy of the policy next to scikit-learn baselines on the
+    same features and folds (k-NN with ``knn_k`` neighbours, a RandomForest of
+    ``forest_trees`` trees); with ``[scene]`` given, the fitted policy driven from every
+    start pose.
+    """
+
+    knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
+    forest_trees: int = field(default=100, metadata={"ge": 1, "le": 2000})
+    seed: int = field(default=0, metadata=NONNEG)
+    closed_loop: bool = True
+
+
+@dataclass(frozen=True)
+class ReactiveConfig(Config):
+    """A reactive-family run configuration: the generic one with the family's sections."""
+
+    ingest: IngestConfig
+    scene: ReactiveScene
+    operator: ReactiveOperator
+    extract: ReactiveExtract
+    segment: ReactiveSegment
+    fit: ReactiveFit
+    reproduce: ReactiveReproduce
+    improve: ImproveBase
+    sensor: Sensor
+    actions: Actions

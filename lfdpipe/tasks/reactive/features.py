@@ -1,0 +1,153 @@
+"""Reactive features: decisions at ``rate_hz`` from the last ``window`` scans of any sensor.
+
+Each decision row holds the sector features (and ``flag``) of :class:`OnlineSectors`;
+``action``, the demonstrated action in force (a label signal, previous value; or, with
+``actions.source = "commands"``, empty until ``lfd segment`` cuts the commands);
+``lsp, asp``, the command in force when one was logged; ``truth``, the scoring-only
+annotation; and the odometry pose for plots.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.episode import EpisodeSignals, annotation_labels
+from lfdpipe.signal.resample import check_gaps, hold_previous
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.sensing import OnlineSectors, scans_from_episode, source_of
+
+__all__ = ["reactive_features", "feature_names"]
+
+
+def feature_names(cfg: ReactiveConfig) -> list[str]:
+    """Return the policy's input columns: the sectors in config order, then ``flag`` if any."""
+    return list(cfg.extract.sectors) + (["flag"] if cfg.extract.flag == "route" else [])
+
+
+def _labels(
+    cfg: ReactiveConfig, episode: EpisodeSignals, signal: str, t_dec: np.ndarray, check: bool
+) -> np.ndarray:
+    """Return the label in force at each decision; with ``check`` every label must be known."""
+    note = episode.require(signal) if check else episode.get(signal)
+    t, labels = annotation_labels(note, "action")
+    if check and note is not None:
+        vocab = set(cfg.actions.actions)
+        bad = [i for i, v in enumerate(labels) if v not in vocab]
+        if bad:
+            i = bad[0]
+            raise InputError(
+                f"{source_of(episode, signal)}: signal {signal}, message {i} "
+                f"(t = {(t[i] - t[0]) / 1e9:.2f} s): action {labels[i]!r} is not in "
+                f"[actions] vocabulary {', '.join(cfg.actions.actions)}"
+            )
+    if not len(t):
+        return np.full(len(t_dec), None, dtype=object)
+    return hold_previous(t, labels, t_dec, None)
+
+
+def _commands(
+    cfg: ReactiveConfig, episode: EpisodeSignals, t_dec: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return the command in force (m/s, rad/s): a Twist signal, or ``lsp``/``asp`` columns."""
+    cmd = episode.get(cfg.actions.command_signal)
+    cols = ("linear.x", "angular.z")
+    if cmd is None or not set(cols) <= set(cmd.columns):
+        cmd, cols = episode.get("table"), ("lsp", "asp")
+    if cmd is None or not set(cols) <= set(cmd.columns):
+        if cfg.actions.source == "commands":
+            raise InputError(
+                f"episode {episode.episode_id}: actions.source = 'commands' needs a "
+                f"{cfg.actions.command_signal} signal (geometry_msgs/Twist) or lsp/asp columns"
+            )
+        nan = np.full(len(t_dec), np.nan)
+        return nan, nan
+    t = cmd["t_ns"].to_numpy()
+    lsp = hold_previous(t, cmd[cols[0]].to_numpy(dtype=np.float64), t_dec, 0.0)
+    asp = hold_previous(t, cmd[cols[1]].to_numpy(dtype=np.float64), t_dec, 0.0)
+    return lsp.astype(np.float64), asp.astype(np.float64)
+
+
+def _pose(episode: EpisodeSignals, t_dec: np.ndarray) -> tuple[np.ndarray, ...]:
+    pose = episode.get("pose")
+    nan = np.full(len(t_dec), np.nan)
+    if pose is None or len(pose) < 2 or "pose.position.x" not in pose.columns:
+        return nan, nan, nan
+    tp = pose["t_ns"].to_numpy()
+    x = np.interp(t_dec, tp, pose["pose.position.x"].to_numpy())
+    y = np.interp(t_dec, tp, pose["pose.position.y"].to_numpy())
+    yaw = 2 * np.arctan2(
+        pose["pose.orientation.z"].to_numpy(), pose["pose.orientation.w"].to_numpy()
+    )
+    yaw_i = np.arctan2(np.interp(t_dec, tp, np.sin(yaw)), np.interp(t_dec, tp, np.cos(yaw)))
+    return x, y, yaw_i
+
+
+def reactive_features(
+    cfg: ReactiveConfig, episode: EpisodeSignals
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Decision rows of one episode (pure but for reading its signal tables).
+
+    Raises
+    ------
+    InputError
+        When the sensor's layout disagrees with ``[sensor]``, a label is not in the
+        vocabulary, the episode has fewer scans than the window, or a scan gap is
+        longer than ``max_gap_s``.
+    """
+    e = cfg.extract
+    eid = episode.episode_id
+    t_scan, ranges = scans_from_episode(cfg.sensor, episode)
+    if len(t_scan) < e.window:
+        raise InputError(
+            f"episode {eid}: {len(t_scan)} scans, the decision window needs {e.window}"
+        )
+    n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {eid}: scan")
+    period = round(1e9 / e.rate_hz)
+    t_dec = np.arange(t_scan[e.window - 1], t_scan[-1] + 1, period, dtype=np.int64)
+    online = OnlineSectors(cfg.sensor, e)
+    idx = np.searchsorted(t_scan, t_dec, side="right")
+    feats = np.empty((len(t_dec), len(online.names)))
+    pushed = 0
+    for j, k in enumerate(idx):
+        while pushed < k:
+            online.push(ranges[pushed])
+            pushed += 1
+        feats[j] = online.decide()
+    lsp, asp = _commands(cfg, episode, t_dec)
+    from_labels = cfg.actions.source == "labels"
+    action = (
+        _labels(cfg, episode, cfg.actions.signal, t_dec, check=True)
+        if from_labels
+        else np.full(len(t_dec), None, dtype=object)
+    )
+    truth = (
+        _labels(cfg, episode, cfg.actions.truth, t_dec, check=False)
+        if cfg.actions.truth
+        else np.full(len(t_dec), None, dtype=object)
+    )
+    ox, oy, oyaw = _pose(episode, t_dec)
+    t0 = int(t_scan[0])
+    cols: dict[str, Any] = {
+        "frame_index": np.arange(len(t_dec), dtype=np.int64),
+        "timestamp": (t_dec - t0) / 1e9,
+        "t_ns": t_dec,
+    }
+    for i, name in enumerate(online.names):
+        cols[name] = feats[:, i] if name != "flag" else feats[:, i].astype(np.int64)
+    cols |= {"lsp": lsp, "asp": asp, "action": action, "truth": truth}
+    cols |= {"odom_x": ox, "odom_y": oy, "odom_yaw": oyaw}
+    df = pd.DataFrame(cols)
+    invalid = float(np.mean(np.isnan(ranges))) if ranges.size else 0.0
+    stats = {
+        "gaps": n_gaps,
+        "longest_gap_s": round(longest, 4),
+        "decisions": len(df),
+        "scans": len(t_scan),
+        "beams": int(ranges.shape[1]),
+        "no_echo_share": round(invalid, 5),
+    }
+    return df, stats

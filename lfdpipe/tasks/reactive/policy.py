@@ -1,0 +1,126 @@
+"""The reactive policy: one GMM per action over the features, the most probable action wins.
+
+The classifier step of the tunnel paper (§II.C) made general: each demonstrated action
+gets a full-covariance GMM over the feature vector (K up to ``k_max`` by BIC), weighted
+by the action's share of the samples; stored as one mixture whose components carry
+their action, P(action | x) is the summed responsibility of that action's components.
+Pure arrays in and out, so the fit, the leave-one-episode-out evaluation and the closed
+loop call the same functions.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from scipy.special import logsumexp
+
+from lfdpipe.models.gmm import fit_gmm
+from lfdpipe.models.gmr import log_gaussian
+
+__all__ = ["fit_classifier", "action_log_posterior", "predict_actions", "command_table"]
+
+Array = npt.NDArray[np.float64]
+
+
+def fit_classifier(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    n_actions: int,
+    k_max: int,
+    reg_covar: float,
+    seed: int = 0,
+    max_iter: int = 500,
+    tol: float = 1e-4,
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Fit the per-action GMMs.
+
+    Parameters
+    ----------
+    X : array-like of shape (n_samples, n_features)
+    y : array-like of shape (n_samples,)
+        Action index of every sample, in ``range(n_actions)``.
+    n_actions : int
+        Size of the vocabulary; an action without samples gets no component.
+    k_max : int
+        Most components per action (fewer when an action has few samples).
+
+    Returns
+    -------
+    arrays : dict
+        ``weights`` (K,), ``means`` (K, D), ``covariances`` (K, D, D) and
+        ``component_action`` (K,) of the stacked mixture.
+    n_components : dict of str to int
+        Components chosen per action index (as a string key).
+    """
+    x = np.asarray(X, dtype=np.float64)
+    lab = np.asarray(y, dtype=np.int64)
+    w, m, c, comp = [], [], [], []
+    ks: dict[str, int] = {}
+    for a in range(n_actions):
+        xa = x[lab == a]
+        if len(xa) == 0:
+            continue
+        hi = max(1, min(k_max, len(xa) // (4 * x.shape[1])))
+        gm = fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)
+        w.append(gm.weights * (len(xa) / len(x)))
+        m.append(gm.means)
+        c.append(gm.covariances)
+        comp.append(np.full(len(gm.weights), a, dtype=np.int64))
+        ks[str(a)] = len(gm.weights)
+    arrays = {
+        "weights": np.concatenate(w),
+        "means": np.concatenate(m),
+        "covariances": np.concatenate(c),
+        "component_action": np.concatenate(comp),
+    }
+    return arrays, ks
+
+
+def action_log_posterior(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> Array:
+    """Log P(action | x) for every row, shape (n_samples, n_actions); -inf for unseen actions."""
+    x = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    chol = np.linalg.cholesky(arrays["covariances"])
+    lp = log_gaussian(x, arrays["means"], chol) + np.log(arrays["weights"])[None, :]
+    comp = arrays["component_action"]
+    out = np.full((len(x), n_actions), -np.inf)
+    for a in range(n_actions):
+        own = comp == a
+        if own.any():
+            out[:, a] = logsumexp(lp[:, own], axis=1)
+    norm = logsumexp(out, axis=1, keepdims=True)
+    return np.asarray(out - norm, dtype=np.float64)
+
+
+def predict_actions(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> np.ndarray:
+    """Return the most probable action index of every row, shape (n_samples,)."""
+    return np.asarray(np.argmax(action_log_posterior(arrays, X, n_actions), axis=1))
+
+
+def command_table(
+    actions: tuple[str, ...],
+    configured: dict[str, tuple[float, float]],
+    labels: np.ndarray,
+    lsp: np.ndarray,
+    asp: np.ndarray,
+) -> tuple[Array, dict[str, Any]]:
+    """Each action's closed-loop command [m/s, rad/s] and where it came from.
+
+    A configured command ([linear m/s, angular deg/s]) wins; otherwise the median of
+    the commands demonstrated with the action; NaN when neither exists.
+    """
+    out = np.full((len(actions), 2), np.nan)
+    source: dict[str, Any] = {}
+    for i, a in enumerate(actions):
+        if a in configured:
+            out[i] = (configured[a][0], np.radians(configured[a][1]))
+            source[a] = "config"
+            continue
+        own = (labels == a) & np.isfinite(lsp) & np.isfinite(asp)
+        if own.any():
+            out[i] = (np.median(lsp[own]), np.median(asp[own]))
+            source[a] = f"median of {int(own.sum())} demonstrated commands"
+        else:
+            source[a] = "none"
+    return out, source

@@ -1,0 +1,222 @@
+"""Range scans of any sensor as one matrix, and the sector features computed from them.
+
+Every range sensor the family reads becomes the same thing: scan times ``t_ns`` of
+shape (n_scans,) and ranges of shape (n_scans, n_beams), NaN where a beam saw no echo,
+in the beam order of ``Sensor.headings``. :class:`OnlineSectors` then computes the
+features scan by scan - each beam averaged over the last ``window`` scans, each sector
+reducing its beams - and the optional context flag; ``lfd extract`` runs it over a
+logged episode and the closed loop over simulated scans, so offline and online features
+are one computation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+import pandas as pd
+import pyarrow.parquet as pq
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.signal.resample import hold_previous
+from lfdpipe.signal.tunnel_ie import FlagParams, FlagState, flag_step, ring_average
+from lfdpipe.tasks.reactive.config import ReactiveExtract, Sector, Sensor
+
+__all__ = ["scans_from_episode", "sector_masks", "OnlineSectors", "geometry", "source_of"]
+
+Array = npt.NDArray[np.float64]
+
+#: Two headings closer than this (deg) are the same beam when a scan's layout is checked.
+_ANGLE_SLACK_DEG = 0.5
+
+
+def source_of(episode: EpisodeSignals, signal: str) -> str:
+    """Return the raw log a signal of an episode was ingested from (for messages)."""
+    path = episode.folder / f"{signal}.parquet"
+    try:
+        meta = pq.read_schema(path).metadata or {}
+    except OSError:
+        return str(episode.folder)
+    return str(meta.get(b"lfdpipe.source", str(episode.folder).encode()).decode())
+
+
+def geometry(sensor: Sensor) -> SonarGeometry | None:
+    """Return the transducer geometry ingest matches PointCloud points with, or None."""
+    if sensor.kind != "pointcloud":
+        return None
+    return SonarGeometry(
+        tuple(p[0] for p in sensor.positions_m),
+        tuple(p[1] for p in sensor.positions_m),
+        tuple(math.radians(a) for a in sensor.headings_deg),
+        math.radians(sensor.angle_tolerance_deg),
+    )
+
+
+def _laserscan(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
+    t = df["t_ns"].to_numpy(dtype=np.int64)
+    starts = np.flatnonzero(np.r_[True, t[1:] != t[:-1]])
+    counts = np.diff(np.r_[starts, len(t)])
+    angles = np.degrees(df["angle_rad"].to_numpy(dtype=np.float64))
+    first, last = angles[starts], angles[starts + counts - 1]
+    bad = np.flatnonzero(
+        (counts != sensor.beams)
+        | (np.abs(first - sensor.angle_min_deg) > _ANGLE_SLACK_DEG)
+        | (np.abs(last - sensor.angle_max_deg) > _ANGLE_SLACK_DEG)
+    )
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(
+            f"{where}: scan {i} has {counts[i]} beams from {first[i]:.1f} to {last[i]:.1f} deg, "
+            f"[sensor] expects {sensor.beams} beams from {sensor.angle_min_deg:g} to "
+            f"{sensor.angle_max_deg:g} deg"
+        )
+    ranges = df["range_m"].to_numpy(dtype=np.float64).reshape(len(starts), sensor.beams)
+    return t[starts], ranges
+
+
+def _pointcloud(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
+    ring = df.pivot_table(index="t_ns", columns="sensor_index", values="range_m", dropna=False)
+    n = len(sensor.headings_deg)
+    if ring.shape[1] and int(ring.columns.max()) >= n:
+        raise InputError(
+            f"{where}: the ring has {int(ring.columns.max()) + 1} transducers, [sensor] "
+            f"headings_deg lists {n}"
+        )
+    ring = ring.reindex(columns=range(n))
+    return ring.index.to_numpy(dtype=np.int64), ring.to_numpy(dtype=np.float64)
+
+
+def _clean(r: Array, max_range: float) -> Array:
+    # REP 117: a reading that is not finite or not in (0, max_range] is no echo
+    return np.where(np.isfinite(r) & (r > 0) & (r <= max_range), r, np.nan)
+
+
+def scans_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Return the scan times (ns) and ranges (m) of an episode, NaN = no echo.
+
+    Returns
+    -------
+    t_ns : ndarray of shape (n_scans,)
+    ranges : ndarray of shape (n_scans, n_beams)
+
+    Raises
+    ------
+    InputError
+        Naming the log and what differs when its layout disagrees with ``[sensor]``, or
+        when a signal or column the sensor needs is missing.
+    """
+    if sensor.kind == "range":
+        return _ranges(sensor, episode)
+    signal = "table" if sensor.kind == "table" else sensor.signal
+    df = episode.require(signal)
+    where = f"{source_of(episode, signal)}: signal {signal}"
+    if sensor.kind == "table":
+        missing = [c for c in sensor.columns if c not in df.columns]
+        if missing:
+            raise InputError(
+                f"{where}: no column {missing[0]!r} ([sensor] columns names it; map it in "
+                "[ingest.csv.signals])"
+            )
+        t = df["t_ns"].to_numpy(dtype=np.int64)
+        r = df[list(sensor.columns)].to_numpy(dtype=np.float64)
+    elif sensor.kind == "laserscan":
+        for col in ("beam_index", "angle_rad", "range_m"):
+            if col not in df.columns:
+                raise InputError(f"{where}: not a LaserScan signal (no column {col!r})")
+        t, r = _laserscan(sensor, df, where)
+    else:
+        if "sensor_index" not in df.columns:
+            raise InputError(f"{where}: not a PointCloud ring matched to transducers")
+        t, r = _pointcloud(sensor, df, where)
+    return t, _clean(r, sensor.max_range_m)
+
+
+def _ranges(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """One Range signal per transducer, aligned on the first one's times (previous value)."""
+    tables = [episode.require(s) for s in sensor.signals]
+    t0 = tables[0]["t_ns"].to_numpy(dtype=np.int64)
+    cols = []
+    for s, df in zip(sensor.signals, tables, strict=True):
+        if "range_m" not in df.columns:
+            raise InputError(f"{source_of(episode, s)}: signal {s}: not a Range signal")
+        t = df["t_ns"].to_numpy(dtype=np.int64)
+        cols.append(hold_previous(t, df["range_m"].to_numpy(dtype=np.float64), t0, np.nan))
+    return t0, _clean(np.stack(cols, axis=1).astype(np.float64), sensor.max_range_m)
+
+
+_REDUCE: dict[str, Callable[[Array, Sector], float]] = {
+    "min": lambda v, s: float(v.min()),
+    "mean": lambda v, s: float(v.mean()),
+    "median": lambda v, s: float(np.median(v)),
+    "percentile": lambda v, s: float(np.percentile(v, s.percentile)),
+}
+
+
+def sector_masks(headings_deg: npt.ArrayLike, sectors: dict[str, Sector]) -> dict[str, np.ndarray]:
+    """Which beams (by heading, deg) fall in each named sector.
+
+    Raises
+    ------
+    ValueError
+        Naming a sector that holds no beam.
+    """
+    a = np.asarray(headings_deg, dtype=np.float64)
+    out = {}
+    for name, sec in sectors.items():
+        lo, hi = sec.heading_deg
+        m = (a >= lo) & (a <= hi)
+        if not m.any():
+            raise ValueError(f"sector {name!r} [{lo:g}, {hi:g}] deg holds no beam of the sensor")
+        out[name] = m
+    return out
+
+
+class OnlineSectors:
+    """The family's features computed scan by scan, as the robot does in closed loop.
+
+    :meth:`push` takes each scan as it arrives (shape (n_beams,), NaN = no echo);
+    :meth:`decide` averages each beam over the last ``window`` scans, reduces every
+    sector and, with the route flag, advances it by one decision.
+    """
+
+    def __init__(self, sensor: Sensor, extract: ReactiveExtract) -> None:
+        self.window = extract.window
+        self.max_range = sensor.max_range_m
+        self.sectors = dict(extract.sectors)
+        try:
+            self.masks = sector_masks(sensor.headings, self.sectors)
+        except ValueError as exc:
+            raise InputError(f"[extract.sectors] {exc}") from None
+        self.flag_rule = extract.flag
+        route = extract.flag == "route"
+        self.flag_idx = [list(self.sectors).index(s) for s in extract.flag_sectors] if route else []
+        self.params = FlagParams.from_config(extract) if route else None
+        self.state = FlagState()
+        self._scans: list[Array] = []
+
+    @property
+    def names(self) -> list[str]:
+        """The feature columns, in order: the sectors, then ``flag`` with a flag rule."""
+        return list(self.sectors) + (["flag"] if self.params is not None else [])
+
+    def push(self, ranges: npt.ArrayLike) -> None:
+        """Add one scan, shape (n_beams,)."""
+        self._scans.append(np.asarray(ranges, dtype=np.float64))
+        if len(self._scans) > self.window:
+            del self._scans[0]
+
+    def decide(self) -> Array:
+        """Return the feature vector for a decision now, shape (len(names),)."""
+        if not self._scans:
+            raise ValueError("no scan yet")
+        avg = ring_average(np.stack(self._scans), self.max_range)
+        vals = [_REDUCE[s.reducer](avg[self.masks[n]], s) for n, s in self.sectors.items()]
+        if self.params is not None:
+            fd, ld, rd = (vals[i] for i in self.flag_idx)
+            self.state = flag_step(self.state, fd, ld, rd, self.params)
+            vals.append(float(self.state.flag))
+        return np.asarray(vals, dtype=np.float64)

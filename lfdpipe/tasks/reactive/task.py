@@ -1,0 +1,134 @@
+"""The reactive family's hooks: any range sensor -> named sectors -> a per-action GMM policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe._configload import to_plain
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.schemas import FEATURES_COMMON
+from lfdpipe.sections import Config
+from lfdpipe.signal.ambiguity import conditional_entropy, knn_predict
+from lfdpipe.sim.teleop_reactive import TOPICS, record_reactive_demo
+from lfdpipe.tasks.base import (
+    EpisodeFeatures,
+    Figure,
+    HeadlineRow,
+    ReportInputs,
+    ReproduceContext,
+    Segmentation,
+    SynthRecord,
+    Task,
+)
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.features import reactive_features
+from lfdpipe.tasks.reactive.fit import fit_reactive
+from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline
+from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
+from lfdpipe.tasks.reactive.segment import segment_reactive
+from lfdpipe.tasks.reactive.sensing import geometry
+
+__all__ = ["ReactiveTask"]
+
+
+class ReactiveTask(Task[ReactiveConfig]):
+    """A mobile robot of any range sensor and action set, configured, not programmed."""
+
+    name = "reactive"
+    description = (
+        "reactive policy of a mobile robot: any range sensor, named sectors, any action "
+        "vocabulary (per-action GMM; evaluation against k-NN/RandomForest; 2-D closed loop)"
+    )
+    config_class = ReactiveConfig
+    stages = ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    depends = {
+        "extract": ("sensor", "actions"),
+        "segment": ("actions",),
+        "fit": ("actions",),
+        "reproduce": ("sensor", "extract", "actions", "operator"),
+    }
+    features_schema = FEATURES_COMMON
+    features_extra = True
+    synth_stem = "run"
+    synth_topics = TOPICS
+    synth_world = "2-D world (walls and boxes, kinematic robot)"
+
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+        """Ingest depends on the transducer geometry a PointCloud ring is matched with."""
+        c = self.config(cfg)
+        if stage == "ingest":
+            return {"sensor": to_plain(c.sensor)} if c.sensor.kind == "pointcloud" else {}
+        return super().stage_config(stage, cfg)
+
+    def ingest_context(self, cfg: Config) -> SonarGeometry | None:
+        """Return the ring geometry for a PointCloud sensor, else None."""
+        return geometry(self.config(cfg).sensor)
+
+    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
+        """Sector features at the decision rate, the demonstrated action, the command."""
+        table, stats = reactive_features(self.config(cfg), episode)
+        return EpisodeFeatures(table, stats)
+
+    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
+        """How ambiguous features -> action is, with and without the flag (labels only).
+
+        k-NN accuracy leave-one-episode-out (the flag as a context neighbours share) and
+        H(action | state bin) in bits, on the sectors alone and with the flag rule.
+        """
+        c = self.config(cfg)
+        rows = features[features["action"].notna()]
+        groups = rows["episode_index"].to_numpy()
+        if c.actions.source != "labels" or rows.empty or len(np.unique(groups)) < 2:
+            return {}
+        y = rows["action"].to_numpy(dtype=object)
+        sectors = list(c.extract.sectors)
+        sets: dict[str, tuple[list[str], tuple[int, ...]]] = {"sectors": (sectors, ())}
+        if c.extract.flag != "none":
+            sets["sectors_and_flag"] = (["flag", *sectors], (0,))
+        out: dict[str, Any] = {"samples": len(rows), "k": 5, "bin_m": 0.25}
+        for name, (cols, discrete) in sets.items():
+            X = rows[cols].to_numpy(dtype=np.float64)
+            ok = knn_predict(X, y, groups, 5, discrete) == y
+            out[name] = {
+                "features": cols,
+                "knn_accuracy": round(float(ok.mean()), 4),
+                "conditional_entropy_bits": round(conditional_entropy(X, y, 0.25, discrete), 4),
+            }
+        return {"ambiguity": out}
+
+    def segment(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
+    ) -> Segmentation:
+        """Cut runs of one demonstrated action."""
+        return segment_reactive(self.config(cfg), features, episode_ids)
+
+    def fit(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Fit the per-action GMM classifier and each action's command."""
+        return fit_reactive(self.config(cfg), features)
+
+    def reproduce(
+        self, cfg: Config, ctx: ReproduceContext
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Leave-one-episode-out evaluation; the closed loop when a scene is given."""
+        return reproduce_reactive(self.config(cfg), ctx)
+
+    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+        """Measured numbers: accuracy against the baselines, the closed loop."""
+        return reactive_headline(metrics)
+
+    def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
+        """Features by action, the evaluation, the driven paths."""
+        return reactive_figures(self.config(cfg), data, figdir)
+
+    def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
+        """One lap of the scene by the simulated wall-following operator."""
+        st = record_reactive_demo(self.config(cfg), seed, index, path)
+        detail = {"actions": st.actions, "lap": st.lap}
+        return SynthRecord(st.duration_s, st.messages, st.collisions, detail)
