@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim bench lint datasets clean
+.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim examples bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -36,6 +36,11 @@ pipeline: $(STAMP)
 pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
 	$(BIN)/lfd run configs/$*.toml
 
+# The examples of the general families (configs only, no learning code of their own).
+examples: $(STAMP)
+	$(BIN)/lfd run configs/corridor.toml
+	@echo "reports: runs/corridor/06_report/report.html"
+
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
@@ -48,6 +53,7 @@ lint: $(STAMP)
 datasets: $(STAMP)
 	$(BIN)/lfd synth configs/tunnel.toml
 	$(BIN)/lfd synth configs/skim.toml
+	$(BIN)/lfd synth configs/corridor.toml
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

@@ -54,3 +54,11 @@ def skim_fitted(tmp_path_factory: pytest.TempPathFactory) -> Path:
     segment(cfg, out)
     fit(cfg, out)
     return out
+
+
+@pytest.fixture(scope="session")
+def corridor_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Every stage of the reactive example ``configs/corridor.toml`` on its sample data."""
+    out = tmp_path_factory.mktemp("corridor-run") / "run"
+    run(load_config(CONFIGS / "corridor.toml"), out)
+    return out

@@ -526,19 +526,23 @@ def fig_reactive_paths(
         ax.plot([x0, x1], [y0, y1], color="black", lw=1.5)
     for x, y, r in waypoints:
         ax.add_patch(Circle((x, y), r, fill=False, ls=":", color="#8c8c8c"))
-    ok = {r["scenario"]: r["success"] for r in runs}
-    for name, g in rollouts.groupby("scenario", sort=True):
+    ok = {r["name"]: r["success"] for r in runs if r["mode"] == "autonomous"}
+    for (name, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
+        if mode != "autonomous":
+            ax.plot(g["x"], g["y"], color="#bbbbbb", lw=0.6, zorder=0)
+            continue
         colour = "#4c72b0" if ok.get(str(name)) else "#c44e52"
         ax.plot(g["x"], g["y"], color=colour, lw=0.8, alpha=0.8)
         ax.plot(g["x"].iloc[0], g["y"].iloc[0], "o", color=colour, ms=3)
     n_ok = sum(ok.values())
-    title = f"closed loop: {n_ok} of {len(runs)} runs complete (blue), failed (red)"
+    title = f"closed loop: {n_ok} of {len(ok)} runs complete (blue), failed (red)"
     ax.set(aspect="equal", xlabel="x (m)", ylabel="y (m)", title=title)
     fig.tight_layout()
     save(fig, path)
     return (
         "The fitted policy driving the scene from every start pose (dots), with the same "
-        "online feature code as lfd extract; dotted circles are the route's waypoints."
+        "online feature code as lfd extract; grey: the demonstrations' logged paths; "
+        "dotted circles are the route's waypoints."
     )
 
 

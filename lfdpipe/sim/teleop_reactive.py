@@ -170,6 +170,7 @@ def record_reactive_demo(
         step = 0
         for step in range(n_steps):
             t = step * dt
+            done = route.update(robot.x, robot.y)
             true = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
             meas = true + rng.normal(0.0, sc.range_noise_m, true.shape)
             seen.append(meas)
@@ -222,10 +223,10 @@ def record_reactive_demo(
             }
             emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
             slip = (1 + rng.normal(0, op.wheel_slip), 1 + rng.normal(0, op.wheel_slip))
+            if done:  # the lap's last pose is logged, then the operator stops
+                break
             robot.step(lin, ang, dt, slip)
             if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
                 collisions += 1
-                break
-            if route.update(robot.x, robot.y):
                 break
     return ReactiveDemoStats((step + 1) * dt, counts, collisions, actions, route.done)

@@ -20,7 +20,7 @@ from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import SEGMENTS, read_table
 from lfdpipe.stages.ingest import find_logs
-from lfdpipe.tasks import get_task, registered_tasks
+from lfdpipe.tasks import get_task
 from tests.conftest import CONFIGS
 
 #: The smallest settings that still run every stage of a task (one scene, one round).
@@ -35,9 +35,11 @@ TINY = {
         "improve.max_rounds=1", "improve.corrections_per_round=1",
         "improve.bucket_moves_m=[[-0.15, 0.0, 0.0]]",
     ],
+    "corridor": ["scene.starts=[[2, 0.8, 0]]"],
 }  # fmt: skip
 
-SHIPPED = [name for name in registered_tasks() if (CONFIGS / f"{name}.toml").exists()]
+#: Every shipped config (one per example of a task or family), by file stem.
+SHIPPED = sorted(p.stem for p in CONFIGS.glob("*.toml"))
 SCENARIO_KEYS = {"name", "kind", "mode", "success", "collisions", "deviation_warnings", "time_s"}
 
 
@@ -53,15 +55,16 @@ def _assert_finite(obj: object, where: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", SHIPPED)
-def test_every_stage_on_a_tiny_episode(runner: CliRunner, tmp_path: Path, name: str) -> None:
-    config = CONFIGS / f"{name}.toml"
+@pytest.mark.parametrize("stem", SHIPPED)
+def test_every_stage_on_a_tiny_episode(runner: CliRunner, tmp_path: Path, stem: str) -> None:
+    config = CONFIGS / f"{stem}.toml"
+    name = load_config(config).task
     task = get_task(name)
     log = find_logs(load_config(config).ingest.input)[0]
     data = tmp_path / "input"
     data.mkdir()
     (data / log.name).symlink_to(log)
-    sets = [*TINY.get(name, []), f"improve.initial_input='{data}'"]
+    sets = [*TINY.get(stem, []), f"improve.initial_input='{data}'"]
     args = ["--run-dir", str(tmp_path / "run"), *(a for s in sets for a in ("--set", s))]
     res = runner.invoke(app, ["run", str(config), "--input", str(data), "--json", *args])
     assert res.exit_code == 0, res.output

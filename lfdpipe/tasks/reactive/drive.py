@@ -10,7 +10,7 @@ command. A run ends when the route is done (a lap, or the goal region), at a col
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NotRequired
 
 import numpy as np
 import pandas as pd
@@ -21,13 +21,23 @@ from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
+from lfdpipe.tasks.summary import ScenarioRecord
 
-__all__ = ["drive_scenes"]
+__all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
+
+
+class ReactiveScenario(ScenarioRecord):
+    """A reactive run: the common record, how it ended, and what it passed."""
+
+    status: str
+    waypoints_passed: int
+    min_clearance_m: float
+    actions: NotRequired[dict[str, int]]
 
 
 def _drive_one(
     cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...], i: int
-) -> tuple[dict[str, Any], list[dict[str, Any]], list[Event]]:
+) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     sc, sen = cfg.scene, cfg.sensor
     world = world_of(cfg)
     rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (i + 1))
@@ -79,11 +89,15 @@ def _drive_one(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
                   note=f"{route.passed} of {len(sc.waypoints)} waypoints after {sc.time_limit_s} s")
         )  # fmt: skip
-    record = {
-        "scenario": f"start_{i:02d}",
+    record: ReactiveScenario = {
+        "name": f"start_{i:02d}",
+        "kind": "training",
+        "mode": "autonomous",
         "success": status == "done",
+        "collisions": int(status == "collision"),
+        "deviation_warnings": 0,
+        "time_s": {"total": round((step + 1) * dt, 3)},
         "status": status,
-        "time_s": round((step + 1) * dt, 3),
         "waypoints_passed": route.passed,
         "min_clearance_m": round(min_clear, 4),
         "actions": dict(sorted(used.items())),
@@ -91,14 +105,58 @@ def _drive_one(
     return record, rows, events
 
 
+def score_demonstrations(
+    cfg: ReactiveConfig, paths: dict[str, pd.DataFrame]
+) -> tuple[list[ReactiveScenario], pd.DataFrame]:
+    """Score every demonstration's logged path in the scene by the same rules (mode manual).
+
+    ``paths`` maps an episode to its path (``t_s, x, y, yaw``, the odometry). Success:
+    the route done from where the episode starts; a collision: clearance below the
+    robot's radius at a logged pose; time: until the route was done, else the episode.
+    """
+    sc = cfg.scene
+    world = world_of(cfg)
+    records: list[ReactiveScenario] = []
+    rows = []
+    for name, g in paths.items():
+        xs, ys = g["x"].to_numpy(dtype=np.float64), g["y"].to_numpy(dtype=np.float64)
+        route = RouteProgress(sc.waypoints, sc.close_loop, float(xs[0]), float(ys[0]))
+        t = g["t_s"].to_numpy(dtype=np.float64)
+        end = len(g) - 1
+        for j, (x, y) in enumerate(zip(xs, ys, strict=True)):
+            if route.update(float(x), float(y)):
+                end = j
+                break
+        part = g.iloc[: end + 1]
+        clear = np.array(
+            [world.clearance(float(x), float(y)) for x, y in zip(part["x"], part["y"], strict=True)]
+        )
+        records.append(
+            {"name": name, "kind": "training", "mode": "manual", "success": route.done,
+             "collisions": int((clear < sc.robot_radius_m).any()),
+             "deviation_warnings": 0, "time_s": {"total": round(float(t[end] - t[0]), 3)},
+             "status": "done" if route.done else "incomplete", "waypoints_passed": route.passed,
+             "min_clearance_m": round(float(clear.min()), 4)}
+        )  # fmt: skip
+        rows.append(
+            pd.DataFrame(
+                {"scenario": name, "mode": "manual", "t_s": part["t_s"] - t[0], "x": part["x"],
+                 "y": part["y"], "yaw": part["yaw"], "action": None, "clearance_m": clear}
+            )
+        )  # fmt: skip
+    return records, (pd.concat(rows, ignore_index=True) if rows else pd.DataFrame())
+
+
 def drive_scenes(
     cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...]
-) -> tuple[list[dict[str, Any]], pd.DataFrame, pd.DataFrame]:
+) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
     """Drive the policy from every start pose; return records, rollouts and events."""
-    records, rows, events = [], [], []
+    records: list[ReactiveScenario] = []
+    rows: list[dict[str, Any]] = []
+    events: list[dict[str, Any]] = []
     for i in range(len(cfg.scene.starts)):
         rec, r, ev = _drive_one(cfg, arrays, actions, i)
         records.append(rec)
-        rows += [{"scenario": rec["scenario"], "mode": "autonomous"} | x for x in r]
-        events += [{"scenario": rec["scenario"], "mode": "autonomous"} | dict(e) for e in ev]
+        rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]
+        events += [{"scenario": rec["name"], "mode": "autonomous"} | dict(e) for e in ev]
     return records, pd.DataFrame(rows), pd.DataFrame(events)

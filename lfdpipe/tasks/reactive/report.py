@@ -26,7 +26,7 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
             )
         )
     ev = metrics.get("reproduce", {}).get("evaluation")
-    if ev:
+    if ev and "policy" in ev:
         p, k, f = ev["policy"], ev["knn"], ev["random_forest"]
         rec = [
             f"{a} {v['recall']:.2f}" for a, v in p["per_action"].items() if v["recall"] is not None
@@ -49,17 +49,21 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                     "the annotation is never learned from",
                 )
             )
-    cl = metrics.get("reproduce", {}).get("closed_loop")
-    if cl:
-        t = cl["time_s_mean"]
-        demo = cl["demonstration_time_s_mean"]
+    summ = metrics.get("reproduce", {}).get("summary", {})
+    auto, man = summ.get("training_autonomous"), summ.get("training_manual")
+    if auto:
+        t, t_man = auto["time_s_mean"], (man or {}).get("time_s_mean")
+        times = f"time per route {t:.1f} s" if t is not None else "no route completed"
+        if t_man is not None:
+            times += (
+                f" (demonstrations {t_man:.1f} s, {man['success_rate']:.0%} of {man['scenes']})"
+            )
         rows.append(
             (
-                "closed loop: routes completed, collisions",
-                f"{cl['successes']} of {cl['scenes']}, {cl['collisions']}",
+                "closed loop: routes completed from the scene's start poses, collisions",
+                f"{auto['success_rate']:.0%} of {auto['scenes']}, {auto['collisions']}",
                 "-",
-                (f"mean time {t:.1f} s (demonstrations {demo:.1f} s); " if t and demo else "")
-                + f"closest approach to a wall {cl['min_clearance_m']:.2f} m",
+                f"{times}; closest approach to a wall {auto['min_clearance_m']:.2f} m",
             )
         )
     return rows
@@ -80,17 +84,17 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
                 (name, F.fig_reactive_features(data.features, inputs, actions, figdir / name))
             )
     rep = data.reproduce or {}
-    if "evaluation" in rep:
+    if "policy" in rep.get("evaluation", {}):
         name = "evaluation.png"
         out.append((name, F.fig_reactive_evaluation(rep["evaluation"], actions, figdir / name)))
-    if "closed_loop" in rep and data.rollouts is not None and len(data.rollouts):
+    if "scenarios" in rep and data.rollouts is not None and len(data.rollouts):
         name = "closed_loop.png"
         segs = segments_of(cfg.scene.walls, cfg.scene.boxes)
         cap = F.fig_reactive_paths(
             segs,
             list(cfg.scene.waypoints),
             data.rollouts,
-            rep["closed_loop"]["runs"],
+            rep["scenarios"],
             figdir / name,
         )
         out.append((name, cap))

@@ -1,42 +1,79 @@
 """Reactive reproduce: the leave-one-episode-out evaluation, and the closed loop with a scene.
 
 Writes ``metrics.json`` (``evaluation``: the policy against k-NN and a RandomForest on
-the same features and folds; ``closed_loop``: every start pose of ``[scene]`` driven by
-the fitted policy, when a scene is given), ``rollouts.parquet`` (every tick of every
-run) and ``events.parquet`` (collision stops and timeouts).
+the same features and folds; with a scene: ``scenarios``, every start pose of
+``[scene]`` driven by the fitted policy (mode ``autonomous``) and every demonstration's
+logged path scored by the same rules (mode ``manual``), and their ``summary``),
+``rollouts.parquet`` (every tick of every run, the demonstrations at the decision rate),
+``events.parquet`` (collision stops and timeouts) and ``repro.mcap`` (the paths, for
+Foxglove).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from lfdpipe.io.rollouts import EVENT_COLUMNS, write_tables
+from lfdpipe.io.path_mcap import write_path_mcap
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
+from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig
-from lfdpipe.tasks.reactive.drive import drive_scenes
+from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import training_arrays
+from lfdpipe.tasks.summary import summarise
 
 __all__ = ["reproduce_reactive"]
 
 _ROLLOUT_COLUMNS = ["scenario", "mode", "t_s", "x", "y", "yaw", "action", "clearance_m"]
 
 
-def _closed_loop(records: list[dict[str, Any]], demo_s: list[float]) -> dict[str, Any]:
-    ok = [r for r in records if r["success"]]
+def _means(rs: list[ReactiveScenario]) -> dict[str, Any]:
+    ok = [r["time_s"]["total"] for r in rs if r["success"]]
     return {
-        "scenes": len(records),
-        "successes": len(ok),
-        "success_rate": round(len(ok) / len(records), 4) if records else None,
-        "collisions": sum(r["status"] == "collision" for r in records),
-        "time_s_mean": round(float(np.mean([r["time_s"] for r in ok])), 3) if ok else None,
-        "demonstration_time_s_mean": round(float(np.mean(demo_s)), 3) if demo_s else None,
-        "min_clearance_m": min((r["min_clearance_m"] for r in records), default=None),
-        "runs": records,
+        "time_s_mean": round(float(np.mean(ok)), 3) if ok else None,
+        "min_clearance_m": min(r["min_clearance_m"] for r in rs),
+        "failures": sorted(r["name"] for r in rs if not r["success"]),
     }
+
+
+def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Each episode's logged path (``t_s, x, y, yaw``): its odometry at the logged rate.
+
+    From ``01_ingest/<episode>/pose.parquet`` (``[ingest.topics] pose``); an episode
+    without one falls back to the decision rows' ``odom_*``, and without either it has
+    no path.
+    """
+    eps_path = run_dir / "01_ingest" / "episodes.parquet"
+    eps = read_table(eps_path).to_pandas() if eps_path.exists() else pd.DataFrame()
+    ids = {
+        int(i): str(e)
+        for i, e in zip(eps.get("episode_index", []), eps.get("episode_id", []), strict=True)
+    }
+    out: dict[str, pd.DataFrame] = {}
+    for key, g in features.groupby("episode_index", sort=True):
+        name = ids.get(int(str(key)), str(key))
+        pose_path = run_dir / "01_ingest" / name / "pose.parquet"
+        if pose_path.exists():
+            p = read_table(pose_path).to_pandas()
+            if {"pose.position.x", "pose.orientation.w"} <= set(p.columns) and len(p) > 1:
+                q = p["pose.orientation.z"].to_numpy(), p["pose.orientation.w"].to_numpy()
+                out[name] = pd.DataFrame(
+                    {"t_s": (p["t_ns"] - p["t_ns"].iloc[0]) / 1e9, "x": p["pose.position.x"],
+                     "y": p["pose.position.y"], "yaw": 2 * np.arctan2(*q)}
+                )  # fmt: skip
+                continue
+        path = g[["timestamp", "odom_x", "odom_y", "odom_yaw"]].dropna()
+        if len(path) > 1:
+            out[name] = pd.DataFrame(
+                {"t_s": path["timestamp"], "x": path["odom_x"], "y": path["odom_y"],
+                 "yaw": path["odom_yaw"]}
+            ).reset_index(drop=True)  # fmt: skip
+    return out
 
 
 def reproduce_reactive(
@@ -47,19 +84,22 @@ def reproduce_reactive(
     X, y = training_arrays(cfg, feats)
     vocab = tuple(ctx.meta["actions"])
     f, r = cfg.fit, cfg.reproduce
-    ev = leave_one_episode_out(
-        X, y, feats["episode_index"].to_numpy(), vocab,
-        k_max=f.k_max, reg_covar=f.reg_covar, seed=f.seed,
-        knn_k=r.knn_k, forest_trees=r.forest_trees,
-    )  # fmt: skip
-    pred = ev.pop("predictions")
+    if feats["episode_index"].nunique() < 2:
+        ev: dict[str, Any] = {"note": "one episode: no leave-one-episode-out evaluation"}
+        pred = None
+    else:
+        ev = leave_one_episode_out(
+            X, y, feats["episode_index"].to_numpy(), vocab,
+            k_max=f.k_max, reg_covar=f.reg_covar, seed=f.seed,
+            knn_k=r.knn_k, forest_trees=r.forest_trees,
+        )  # fmt: skip
+        pred = ev.pop("predictions")
     truth = feats["truth"].to_numpy(dtype=object)
     has_truth = ~pd.isna(truth)
-    if has_truth.any():
+    if pred is not None and has_truth.any():
         names = np.array(vocab, dtype=object)[pred]
-        ev["policy"]["accuracy_vs_truth"] = round(
-            float(np.mean(names[has_truth] == truth[has_truth])), 4
-        )
+        agree = names[has_truth] == truth[has_truth]
+        ev["policy"]["accuracy_vs_truth"] = round(float(np.mean(agree)), 4)
     metrics: dict[str, Any] = {
         "task": cfg.task,
         "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
@@ -69,8 +109,11 @@ def reproduce_reactive(
     events = pd.DataFrame(columns=EVENT_COLUMNS)
     if cfg.scene.given and r.closed_loop:
         records, rollouts, ev_rows = drive_scenes(cfg, ctx.arrays, vocab)
-        demo_s = feats.groupby("episode_index")["timestamp"].max().tolist()
-        metrics["closed_loop"] = _closed_loop(records, demo_s)
+        manual, demo_rows = score_demonstrations(cfg, demonstrated_paths(ctx.run_dir, feats))
+        records += manual
+        rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
+        metrics["scenarios"] = records
+        metrics["summary"] = summarise(records, _means)
         if len(ev_rows):
             events = ev_rows.reindex(columns=EVENT_COLUMNS)
             for col in ("ablation", "subtask", "obstacle", "note"):
@@ -78,5 +121,7 @@ def reproduce_reactive(
         rollouts = rollouts.reindex(columns=_ROLLOUT_COLUMNS)
     rollouts = rollouts.astype({"scenario": str, "mode": str, "t_s": np.float64})
     write_tables(ctx.out, rollouts, events, metrics)
-    accuracy = {m: ev[m]["accuracy"] for m in ("policy", "knn", "random_forest")}
+    if len(rollouts):
+        write_path_mcap(ctx.out / "repro.mcap", rollouts, EPOCH_NS)
+    accuracy = {m: ev[m]["accuracy"] for m in ("policy", "knn", "random_forest") if m in ev}
     return metrics, {"model": metrics["model"], "loeo_accuracy": accuracy}

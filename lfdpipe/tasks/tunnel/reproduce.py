@@ -22,14 +22,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, NamedTuple, cast
 
 import numpy as np
 import pandas as pd
 
+from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
-from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
@@ -381,57 +380,9 @@ def reproduce_tunnel(
     }
     all_rows = pd.concat(runs.rows, ignore_index=True)
     write_tables(ctx.out, all_rows, pd.DataFrame(runs.events, columns=EVENT_COLUMNS), metrics)
-    write_tunnel_mcap(ctx.out / "repro.mcap", all_rows, EPOCH_NS)
+    write_path_mcap(ctx.out / "repro.mcap", all_rows, EPOCH_NS)
     speed = runs.sim_s / runs.wall_s if runs.wall_s > 0 else math.nan
     return metrics, {"model": metrics["model"], "realtime_factor": round(speed, 1)}
-
-
-def write_tunnel_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
-    """Driven and demonstrated routes for Foxglove / Rerun: one ROS 2 MCAP.
-
-    Per scenario and mode: ``/<scenario>/<mode>/path`` (nav_msgs/msg/Path of the whole
-    run), ``/<scenario>/<mode>/pose`` (geometry_msgs/msg/PoseStamped) and ``/tf``
-    (``world`` -> ``<scenario>/<mode>/base_link``), at the rows' rate (10 Hz driven,
-    1 Hz demonstrated).
-    """
-
-    def stamp(t: float) -> dict[str, int]:
-        ns = epoch_ns + int(round(t * 1e9))
-        return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
-
-    with Ros2McapWriter(path) as out:
-        for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
-            base = f"/{sname}/{mode}"
-            poses = []
-            for t, x, y, yaw in zip(g["t_s"], g["x"], g["y"], g["yaw"], strict=True):
-                q = {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-                msg = {
-                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
-                    "pose": {
-                        "position": {"x": float(x), "y": float(y), "z": 0.0},
-                        "orientation": q,
-                    },
-                }
-                ns = epoch_ns + round(float(t) * 1e9)
-                out.write(f"{base}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
-                tf = {
-                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
-                    "child_frame_id": f"{sname}/{mode}/base_link",
-                    "transform": {
-                        "translation": {"x": float(x), "y": float(y), "z": 0.0},
-                        "rotation": q,
-                    },
-                }
-                out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, ns)
-                poses.append(msg)
-            if poses:
-                t_end = float(g["t_s"].iloc[-1])
-                out.write(
-                    f"{base}/path",
-                    "nav_msgs/msg/Path",
-                    {"header": {"stamp": stamp(t_end), "frame_id": "world"}, "poses": poses},
-                    epoch_ns + round(t_end * 1e9),
-                )
 
 
 def _summary(records: list[TunnelScenario]) -> dict[str, Any]:

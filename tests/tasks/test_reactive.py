@@ -1,0 +1,323 @@
+"""The reactive family: a robot from a config file, on the corridor sample and as a CSV.
+
+Checks the issue's acceptance numbers on the shipped corridor example (policy against
+its baselines in the same run, laps in closed loop), the CSV path to the end, the
+tunnel's sonar features recomputed by the family, and one clean error for each kind of
+bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.errors import ConfigError
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.schemas import read_table
+from lfdpipe.stages.extract import extract
+from lfdpipe.stages.ingest import ingest
+from tests.conftest import CONFIGS, copy_run
+
+VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
+
+
+def _metrics(run: Path) -> dict:
+    return json.loads((run / "05_reproduce" / "metrics.json").read_text())
+
+
+@pytest.mark.slow
+def test_corridor_policy_matches_its_baselines_and_drives_the_loop(corridor_run: Path) -> None:
+    m = _metrics(corridor_run)
+    ev = m["evaluation"]
+    assert ev["folds"] == 8 and ev["samples"] > 2000
+    ours, knn, rf = (ev[k]["accuracy"] for k in ("policy", "knn", "random_forest"))
+    # the issue's bar: at least the k-NN baseline's, within 0.02 of RandomForest's
+    assert ours >= knn and ours >= rf - 0.02, (ours, knn, rf)
+    conf = np.array(ev["policy"]["confusion"])
+    assert conf.shape == (4, 4) and conf.sum() == ev["samples"]
+    assert math.isclose(np.trace(conf) / conf.sum(), ours, abs_tol=1e-4)
+    # two turn rates in the same direction are kept apart: each is recalled on its own
+    assert ev["policy"]["per_action"]["veer_left"]["recall"] > 0.5
+    assert ev["policy"]["per_action"]["turn_left"]["recall"] > 0.5
+    auto = m["summary"]["training_autonomous"]
+    assert auto["scenes"] == 10 and auto["success_rate"] >= 0.9 and auto["collisions"] == 0
+    assert m["summary"]["training_manual"]["success_rate"] == 1.0  # the demonstrations' laps
+    runs = [r for r in m["scenarios"] if r["mode"] == "autonomous"]
+    assert all(r["waypoints_passed"] >= 4 for r in runs if r["success"])
+    report = (corridor_run / "06_report" / "report.md").read_text()
+    assert f"{ours:.3f} vs {knn:.3f} vs {rf:.3f}" in report
+    for fig in ("evaluation.png", "closed_loop.png", "features_by_action.png"):
+        assert (corridor_run / "06_report" / "figures" / fig).stat().st_size > 0
+
+
+def _csv_config(tmp: Path, data: Path, extra: str = "") -> Path:
+    cfg = tmp / "mine.toml"
+    cfg.write_text(
+        f"""task = "reactive"
+run_dir = "{tmp / "run"}"
+[sensor]
+kind = "table"
+columns = ["front", "right"]
+headings_deg = [0.0, -90.0]
+max_range_m = 8.0
+[actions]
+source = "labels"
+signal = "action"
+vocabulary = {json.dumps(VOCAB)}
+[ingest]
+input = "{data}"
+required = ["table", "action"]
+[ingest.csv]
+time = "time"
+[ingest.csv.signals]
+front = "front"
+right = "right"
+[ingest.csv.labels]
+action = "action"
+[extract]
+rate_hz = 5.0
+window = 1
+max_gap_s = 1.0
+[extract.sectors.front]
+heading_deg = [-5.0, 5.0]
+[extract.sectors.right]
+heading_deg = [-95.0, -85.0]
+[fit]
+name = "mine"
+reg_covar = 1e-4
+{extra}"""
+    )
+    return cfg
+
+
+def _write_csvs(corridor_run: Path, out: Path) -> int:
+    feats = read_table(corridor_run / "03_segment" / "features.parquet").to_pandas()
+    out.mkdir()
+    for ei, g in feats.groupby("episode_index"):
+        pd.DataFrame(
+            {
+                "time": g["timestamp"],
+                "front": g["front"],
+                "right": g["right"],
+                "action": g["segment"],
+            }
+        ).to_csv(out / f"episode_{ei}.csv", index=False)
+    return int(feats["episode_index"].nunique())
+
+
+@pytest.mark.slow
+def test_a_csv_of_sector_distances_and_labels_runs_to_a_report(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    n = _write_csvs(corridor_run, tmp_path / "csv")
+    cfg = _csv_config(tmp_path, tmp_path / "csv")
+    res = runner.invoke(app, ["run", str(cfg), "--json"])
+    assert res.exit_code == 0, res.output
+    stages = {s["stage"]: s["ran"] for s in json.loads(res.stdout)["stages"]}
+    assert stages == dict.fromkeys(
+        ("ingest", "extract", "segment", "fit", "reproduce", "report"), True
+    )
+    run = tmp_path / "run"
+    assert (run / "models" / "mine" / "v0001" / "model.npz").exists()
+    mine, theirs = _metrics(run)["evaluation"], _metrics(corridor_run)["evaluation"]
+    # the same features and labels through a table: the same held-out decisions
+    assert mine["folds"] == n and mine["samples"] == theirs["samples"]
+    assert mine["policy"]["confusion"] == theirs["policy"]["confusion"]
+    assert mine["knn"]["accuracy"] == theirs["knn"]["accuracy"]
+    assert "scenarios" not in _metrics(run)  # no scene given: no closed loop
+    report = json.loads((run / "06_report" / "metrics.json").read_text())
+    assert any("leave-one-episode-out" in r["quantity"] for r in report["headline"])
+
+
+def test_a_label_outside_the_vocabulary_is_one_line_naming_file_and_label(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    data = tmp_path / "csv"
+    data.mkdir()
+    t = np.arange(20) * 0.2
+    acts = ["forward"] * 10 + ["jump"] + ["forward"] * 9
+    pd.DataFrame({"time": t, "front": 3.0, "right": 0.8, "action": acts}).to_csv(
+        data / "a.csv", index=False
+    )
+    cfg = _csv_config(tmp_path, data)
+    res = runner.invoke(app, ["run", str(cfg)])
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and "Traceback" not in line
+    assert str(data / "a.csv") in line and "'jump'" in line and "vocabulary" in line
+    assert not (tmp_path / "run" / "02_extract").exists()
+
+
+@pytest.mark.slow
+def test_a_scan_of_another_beam_count_is_refused_naming_both(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(corridor_run, tmp_path / "run")
+    args = ["extract", str(CONFIGS / "corridor.toml"), "--run-dir", str(run)]
+    res = runner.invoke(
+        app,
+        [
+            *args,
+            "--set",
+            "sensor.beams=181",
+            "--set",
+            "sensor.angle_min_deg=-90",
+            "--set",
+            "sensor.angle_max_deg=90",
+        ],
+    )
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and "run_000.mcap" in line
+    assert "has 121 beams from -120.0 to 120.0 deg" in line and "expects 181 beams from -90" in line
+    # the earlier extract output is intact
+    assert read_table(run / "02_extract" / "features.parquet").num_rows > 0
+
+
+def test_a_sector_without_beams_and_a_vocabulary_less_labels_source_are_config_errors(
+    tmp_path: Path,
+) -> None:
+    cfg = _csv_config(tmp_path, tmp_path)
+    text = cfg.read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        text.replace('vocabulary = ["forward"', 'xvocabulary = ["forward"').replace(
+            "xvocabulary", "# "
+        )
+    )
+    with pytest.raises(ConfigError, match=r"\[actions\] source 'labels' needs a vocabulary"):
+        load_config(bad)
+    bad.write_text(text.replace('columns = ["front", "right"]', 'columns = ["front"]'))
+    with pytest.raises(ConfigError, match="columns expected 2 entries"):
+        load_config(bad)
+
+
+def _range_log(path: Path, headings: list[float]) -> None:
+    """A real MCAP with one sensor_msgs/Range topic per transducer and a label topic."""
+    with Ros2McapWriter(path) as w:
+        for k in range(30):
+            t = 1_000_000_000 + k * 100_000_000
+            stamp = {"sec": t // 10**9, "nanosec": t % 10**9}
+            for i, _ in enumerate(headings):
+                r = 1.0 + 0.1 * i + 0.01 * k if i != 2 else math.inf  # transducer 2: no echo
+                msg = {"header": {"stamp": stamp, "frame_id": f"sonar_{i}"}, "range": r,
+                       "min_range": 0.05, "max_range": 4.0, "field_of_view": 0.3}  # fmt: skip
+                w.write(f"/range/{i}", "sensor_msgs/msg/Range", msg, t)
+            w.write("/label", "std_msgs/msg/String", {"data": "go" if k < 15 else "stop"}, t)
+
+
+def test_range_topics_one_per_transducer_become_sectors(tmp_path: Path) -> None:
+    heads = [30.0, 0.0, -30.0]
+    (tmp_path / "data").mkdir()
+    _range_log(tmp_path / "data" / "ep.mcap", heads)
+    topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
+    cfg = tmp_path / "r.toml"
+    cfg.write_text(
+        f"""task = "reactive"
+run_dir = "{tmp_path / "run"}"
+[sensor]
+kind = "range"
+signals = ["r0", "r1", "r2"]
+headings_deg = {heads}
+max_range_m = 4.0
+[actions]
+signal = "label"
+vocabulary = ["go", "stop"]
+[ingest]
+input = "{tmp_path / "data"}"
+[ingest.topics]
+{topics}
+label = "/label"
+[extract]
+rate_hz = 2.0
+window = 2
+[extract.sectors.ahead]
+heading_deg = [-40.0, 40.0]
+reducer = "mean"
+[extract.sectors.right]
+heading_deg = [-40.0, -20.0]
+reducer = "percentile"
+percentile = 50.0
+"""
+    )
+    c = load_config(cfg)
+    ingest(c, tmp_path / "run")
+    extract(c, tmp_path / "run")
+    f = read_table(tmp_path / "run" / "02_extract" / "features.parquet").to_pandas()
+    # decision j at scan 1 + 5 j: mean of scans k-1, k per transducer; no echo: max range
+    k = 1 + 5 * np.arange(len(f))
+    r0, r1 = 1.0 + 0.01 * (k - 0.5), 1.1 + 0.01 * (k - 0.5)
+    np.testing.assert_allclose(f["ahead"], (r0 + r1 + 4.0) / 3, atol=1e-9)
+    np.testing.assert_allclose(f["right"], 4.0, atol=1e-9)
+    assert list(f["action"]) == ["go"] * 3 + ["stop"] * 3
+
+
+@pytest.mark.slow
+def test_the_tunnel_is_an_instance_of_the_family(tunnel_run: Path, tmp_path: Path) -> None:
+    """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same features."""
+    t = load_config(CONFIGS / "tunnel.toml")
+    sc, e = t.scene, t.extract
+    pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]
+    flag = {
+        k: getattr(e, k) for k in ("flag_close_m", "flag_steady_m", "flag_open_m", "flag_side_m")
+    }
+    cfg = tmp_path / "t.toml"
+    cfg.write_text(
+        f"""task = "reactive"
+run_dir = "{tmp_path / "run"}"
+[sensor]
+kind = "pointcloud"
+signal = "sonar"
+headings_deg = {list(sc.sonar_angles_deg)}
+positions_m = {pos}
+max_range_m = {e.sonar_max_range_m}
+angle_tolerance_deg = {t.ingest.sonar_angle_tolerance_deg}
+[actions]
+source = "commands"
+[ingest]
+input = "{t.ingest.input / "initial" / "loop_000.mcap"}"
+[ingest.topics]
+sonar = "/RosAria/sonar"
+cmd_vel = "/RosAria/cmd_vel"
+[extract]
+rate_hz = {e.rate_hz}
+window = {e.sonar_window}
+max_gap_s = {e.max_gap_s}
+flag = "route"
+flag_still_n = {e.flag_still_n}
+flag_dwell_n = {e.flag_dwell_n}
+{chr(10).join(f"{k} = {v}" for k, v in flag.items())}
+[extract.sectors.front]
+heading_deg = {list(e.front_deg)}
+[extract.sectors.left]
+heading_deg = {list(e.left_deg)}
+[extract.sectors.right]
+heading_deg = {list(e.right_deg)}
+"""
+    )
+    c = load_config(cfg)
+    ingest(c, tmp_path / "run")
+    extract(c, tmp_path / "run")
+    mine = read_table(tmp_path / "run" / "02_extract" / "features.parquet").to_pandas()
+    theirs = read_table(tunnel_run / "02_extract" / "features.parquet").to_pandas()
+    eps = read_table(tunnel_run / "01_ingest" / "episodes.parquet").to_pandas()
+    ei = int(eps.loc[eps["episode_id"] == "initial__loop_000", "episode_index"].iloc[0])
+    theirs = theirs[theirs["episode_index"] == ei].reset_index(drop=True)
+    assert len(mine) == len(theirs)
+    for a, b in (
+        ("front", "fd"),
+        ("left", "ld"),
+        ("right", "rd"),
+        ("flag", "flag"),
+        ("lsp", "lsp"),
+        ("asp", "asp"),
+    ):
+        np.testing.assert_array_equal(mine[a].to_numpy(), theirs[b].to_numpy(), err_msg=a)
