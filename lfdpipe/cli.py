@@ -20,7 +20,7 @@ from rich.table import Table
 
 from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, before numpy)
 from lfdpipe.config import Config, load_config
-from lfdpipe.errors import LfdError
+from lfdpipe.errors import InputError, LfdError
 from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
 
 __all__ = ["app", "main"]
@@ -653,6 +653,44 @@ def tasks(as_json: JsonOpt = False) -> None:
     wide = max(len(r["task"]) for r in rows), max(len(r["plugin"]) for r in rows)
     for r in rows:
         sys.stdout.write(f"{r['task']:<{wide[0]}}  {r['plugin']:<{wide[1]}}  {r['description']}\n")
+
+
+@app.command()
+@handle_errors
+def init(
+    log: Annotated[
+        Path,
+        typer.Argument(
+            help="A log of your robot (.mcap, rosbag2 folder, .bag, .csv).", show_default=False
+        ),
+    ],
+    family: Annotated[
+        str,
+        typer.Option("--family", help="Task family of the config: reactive (a mobile robot)."),
+    ] = "reactive",
+    out: Annotated[
+        Path, typer.Option("--out", help="The config file to write (never overwritten).")
+    ] = Path("my-robot.toml"),
+) -> None:
+    """Write a commented starter config from what a log holds (topics by message type)."""
+    from lfdpipe.tasks.reactive.starter import starter_config
+
+    if family != "reactive":
+        raise typer.BadParameter(
+            f"unknown family {family!r}; known: reactive", param_hint="--family"
+        )
+    if out.exists():
+        raise InputError(f"{out}: exists; lfd init never overwrites a config (choose --out)")
+    text = starter_config(log, out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    try:
+        load_config(tmp)  # what is written must load
+    except LfdError:
+        tmp.unlink()
+        raise
+    tmp.replace(out)
+    sys.stderr.write(f"wrote {out}: check the lines marked CHECK, then lfd run {out}\n")
 
 
 def main() -> None:

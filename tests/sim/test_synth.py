@@ -31,8 +31,11 @@ def test_sample_datasets_present_and_small() -> None:
     assert len(list((DATASETS / "tunnel" / "initial").glob("*.mcap"))) >= 4
     assert len(list((DATASETS / "skim" / "initial").glob("*.mcap"))) >= 8
     assert list((DATASETS / "tunnel" / "update").glob("*.mcap"))
-    total = sum(p.stat().st_size for p in DATASETS.rglob("*") if p.is_file())
-    assert total < 10 * 1024 * 1024
+    assert len(list((DATASETS / "corridor" / "initial").glob("*.mcap"))) >= 8
+    # every clone carries them: about 5 MB a dataset at most
+    for name in ("tunnel", "skim", "corridor"):
+        size = sum(p.stat().st_size for p in (DATASETS / name).rglob("*") if p.is_file())
+        assert size < 6 * 1024 * 1024, name
 
 
 @pytest.mark.parametrize("path", [TUNNEL[0], SKIM[0]], ids=["tunnel", "skim"])

@@ -321,3 +321,54 @@ heading_deg = {list(e.right_deg)}
         ("asp", "asp"),
     ):
         np.testing.assert_array_equal(mine[a].to_numpy(), theirs[b].to_numpy(), err_msg=a)
+
+
+def test_lfd_init_writes_a_starter_config_that_runs(tmp_path: Path, runner: CliRunner) -> None:
+    logs = sorted((CONFIGS.parent / "datasets" / "corridor" / "initial").glob("*.mcap"))[:2]
+    data = tmp_path / "logs"
+    data.mkdir()
+    for p in logs:
+        (data / p.name).symlink_to(p)
+    out = tmp_path / "mine.toml"
+    res = runner.invoke(app, ["init", str(data / logs[0].name), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    cfg = load_config(out)
+    assert cfg.task == "reactive" and cfg.sensor.kind == "laserscan"
+    assert (cfg.sensor.beams, cfg.sensor.angle_min_deg, cfg.sensor.angle_max_deg) == (
+        121,
+        -120,
+        120,
+    )
+    assert set(cfg.actions.vocabulary) == set(VOCAB) and cfg.actions.signal == "action"
+    assert cfg.ingest.topics == {
+        "scan": "/scan", "action": "/teleop/action", "cmd_vel": "/cmd_vel", "pose": "/odom"
+    }  # fmt: skip
+    assert cfg.ingest.input == data and list(cfg.extract.sectors) == ["front", "left", "right"]
+    res = runner.invoke(app, ["run", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "runs" / "mine" / "06_report" / "report.md").exists()
+    assert _metrics(tmp_path / "runs" / "mine")["evaluation"]["folds"] == 2
+    # never overwritten
+    res = runner.invoke(app, ["init", str(data / logs[0].name), "--out", str(out)])
+    assert res.exit_code == 1 and "never overwrites" in res.stderr
+
+
+def test_lfd_init_from_a_csv_and_from_a_log_without_a_range_sensor(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    t = np.arange(50) * 0.1
+    pd.DataFrame(
+        {"time": t, "d_left": 2.0, "d_front": 3.0 - t / 10, "act": ["go"] * 25 + ["stop"] * 25}
+    ).to_csv(tmp_path / "a.csv", index=False)
+    out = tmp_path / "csv.toml"
+    res = runner.invoke(app, ["init", str(tmp_path / "a.csv"), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    cfg = load_config(out)
+    assert cfg.sensor.kind == "table" and cfg.sensor.columns == ("d_left", "d_front")
+    assert cfg.ingest.csv.labels == {"action": "act"} and cfg.actions.vocabulary == ("go", "stop")
+    assert list(cfg.extract.sectors) == ["beam_0", "beam_1"]
+    skim = sorted((CONFIGS.parent / "datasets" / "skim" / "initial").glob("*.mcap"))[0]
+    res = runner.invoke(app, ["init", str(skim), "--out", str(tmp_path / "s.toml")])
+    assert res.exit_code == 1 and not (tmp_path / "s.toml").exists()
+    line = res.stderr.strip()
+    assert "\n" not in line and str(skim) in line and "no range sensor topic" in line
