@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim examples bench lint datasets clean
+.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -38,8 +38,11 @@ pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
 
 # The examples of the general families (configs only, no learning code of their own).
 examples: $(STAMP)
-	$(BIN)/lfd run configs/corridor.toml
-	@echo "reports: runs/corridor/06_report/report.html"
+	@$(MAKE) --no-print-directory -j2 --output-sync=target example-corridor example-reach
+	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html"
+
+example-corridor example-reach: example-%: $(STAMP)
+	$(BIN)/lfd run configs/$*.toml
 
 bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
@@ -54,6 +57,7 @@ datasets: $(STAMP)
 	$(BIN)/lfd synth configs/tunnel.toml
 	$(BIN)/lfd synth configs/skim.toml
 	$(BIN)/lfd synth configs/corridor.toml
+	$(BIN)/lfd synth configs/reach.toml
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

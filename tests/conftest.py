@@ -62,3 +62,11 @@ def corridor_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("corridor-run") / "run"
     run(load_config(CONFIGS / "corridor.toml"), out)
     return out
+
+
+@pytest.fixture(scope="session")
+def reach_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Every stage of the frame-skill example ``configs/reach.toml`` on its sample data."""
+    out = tmp_path_factory.mktemp("reach-run") / "run"
+    run(load_config(CONFIGS / "reach.toml"), out)
+    return out

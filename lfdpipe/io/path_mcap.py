@@ -18,7 +18,8 @@ def write_path_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
     Per scenario and mode: ``/<scenario>/<mode>/path`` (nav_msgs/msg/Path of the whole
     run), ``/<scenario>/<mode>/pose`` (geometry_msgs/msg/PoseStamped) and ``/tf``
     (``world`` -> ``<scenario>/<mode>/base_link``), at the rows' rate. ``rollouts``
-    holds ``scenario, mode, t_s, x, y, yaw`` (m, rad, world frame).
+    holds ``scenario, mode, t_s, x, y`` and optionally ``z`` (default 0) and ``yaw``
+    (default 0) - m, rad, world frame.
     """
 
     def stamp(t: float) -> dict[str, int]:
@@ -29,12 +30,14 @@ def write_path_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
         for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
             base = f"/{sname}/{mode}"
             poses = []
-            for t, x, y, yaw in zip(g["t_s"], g["x"], g["y"], g["yaw"], strict=True):
+            zs = g["z"] if "z" in g.columns else [0.0] * len(g)
+            yaws = g["yaw"] if "yaw" in g.columns else [0.0] * len(g)
+            for t, x, y, z, yaw in zip(g["t_s"], g["x"], g["y"], zs, yaws, strict=True):
                 q = {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
                 msg = {
                     "header": {"stamp": stamp(float(t)), "frame_id": "world"},
                     "pose": {
-                        "position": {"x": float(x), "y": float(y), "z": 0.0},
+                        "position": {"x": float(x), "y": float(y), "z": float(z)},
                         "orientation": q,
                     },
                 }
@@ -44,7 +47,7 @@ def write_path_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
                     "header": {"stamp": stamp(float(t)), "frame_id": "world"},
                     "child_frame_id": f"{sname}/{mode}/base_link",
                     "transform": {
-                        "translation": {"x": float(x), "y": float(y), "z": 0.0},
+                        "translation": {"x": float(x), "y": float(y), "z": float(z)},
                         "rotation": q,
                     },
                 }

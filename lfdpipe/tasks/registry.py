@@ -28,6 +28,7 @@ _BUILTIN = {
     "tunnel": "lfdpipe.tasks.tunnel.task:TunnelTask",
     "skim": "lfdpipe.tasks.skim.task:SkimTask",
     "reactive": "lfdpipe.tasks.reactive.task:ReactiveTask",
+    "frameskill": "lfdpipe.tasks.frameskill.task:FrameSkillTask",
 }
 
 

@@ -33,7 +33,8 @@ def test_sample_datasets_present_and_small() -> None:
     assert list((DATASETS / "tunnel" / "update").glob("*.mcap"))
     assert len(list((DATASETS / "corridor" / "initial").glob("*.mcap"))) >= 8
     # every clone carries them: about 5 MB a dataset at most
-    for name in ("tunnel", "skim", "corridor"):
+    assert len(list((DATASETS / "reach" / "initial").glob("*.mcap"))) >= 8
+    for name in ("tunnel", "skim", "corridor", "reach"):
         size = sum(p.stat().st_size for p in (DATASETS / name).rglob("*") if p.is_file())
         assert size < 6 * 1024 * 1024, name
 

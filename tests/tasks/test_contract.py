@@ -36,6 +36,7 @@ TINY = {
         "improve.bucket_moves_m=[[-0.15, 0.0, 0.0]]",
     ],
     "corridor": ["scene.starts=[[2, 0.8, 0]]"],
+    "reach": ["reproduce.placements=1"],
 }  # fmt: skip
 
 #: Every shipped config (one per example of a task or family), by file stem.

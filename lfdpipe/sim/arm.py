@@ -1,0 +1,149 @@
+"""Any arm URDF, kinematically: its tool link, joint limits from the URDF, IK, contacts.
+
+For the frame-skill family: the arm is loaded with a fixed base at the world origin
+(a path, or a URDF shipped in ``pybullet_data``), its movable joints and their limits
+are read from the URDF, the tool link is found by name, and :meth:`Arm.move_to` puts
+the tool centre point at a position with a given orientation by PyBullet's damped IK
+(within the joint limits) and sets the joints there - a kinematic execution, as a
+position-controlled arm tracking slow trajectories is. :meth:`Arm.touches_table`
+reports a link other than the tool's own touching the table plane.
+
+Quaternions here are PyBullet's xyzw (converted to lfdpipe's wxyz by the callers).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from lfdpipe.errors import InputError
+from lfdpipe.sim._bullet import pb
+
+__all__ = ["Arm", "resolve_urdf"]
+
+Array = npt.NDArray[np.float64]
+
+
+def resolve_urdf(urdf: str, base: Path) -> Path:
+    """Return the URDF file: ``urdf`` relative to ``base``, else one in ``pybullet_data``.
+
+    Raises
+    ------
+    InputError
+        When neither exists.
+    """
+    import pybullet_data
+
+    for cand in (base / urdf, Path(pybullet_data.getDataPath()) / urdf):
+        if cand.is_file():
+            return cand
+    raise InputError(
+        f"[robot] urdf {urdf!r}: no such file (relative to {base}, or in pybullet_data)"
+    )
+
+
+class Arm:
+    """One arm in a PyBullet client, fixed at the world origin."""
+
+    def __init__(
+        self,
+        cid: int,
+        urdf: Path,
+        ee_link: str,
+        tcp_offset: Sequence[float] = (0.0, 0.0, 0.0),
+        home: Sequence[float] = (),
+        ik_iterations: int = 100,
+    ) -> None:
+        self.cid = cid
+        self.urdf = urdf
+        self.body = int(pb.loadURDF(str(urdf), (0, 0, 0), useFixedBase=True, physicsClientId=cid))
+        links: dict[str, int] = {}
+        self.joints: list[int] = []
+        lo, hi = [], []
+        for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
+            info = pb.getJointInfo(self.body, j, physicsClientId=cid)
+            links[info[12].decode()] = j
+            if info[2] in (pb.JOINT_REVOLUTE, pb.JOINT_PRISMATIC):
+                self.joints.append(j)
+                a, b = float(info[8]), float(info[9])
+                lo.append(a if a < b else -np.pi)
+                hi.append(b if a < b else np.pi)
+        if ee_link not in links:
+            raise InputError(
+                f"{urdf}: no link {ee_link!r} ([robot] ee_link); links: {', '.join(links)}"
+            )
+        self.ee = links[ee_link]
+        self.lower, self.upper = np.array(lo), np.array(hi)
+        self.tcp_offset = np.asarray(tcp_offset, dtype=np.float64)
+        self.ik_iterations = ik_iterations
+        # the tool's own links - everything distal to the last movable joint above the
+        # ee link (wrist flange, hand, fingers) - may touch what the tool grasps
+        root = self.ee
+        while root >= 0 and self._joint_type(root) == pb.JOINT_FIXED:
+            root = self._parent(root)
+        self.tool_links = {j for j in links.values() if self._is_below(j, root)}
+        mid = (self.lower + self.upper) / 2
+        self.home = np.asarray(home, dtype=np.float64) if len(home) else mid
+        if len(self.home) != len(self.joints):
+            raise InputError(
+                f"[robot] home_joints has {len(self.home)} values, {urdf.name} has "
+                f"{len(self.joints)} movable joints"
+            )
+        self.set_joints(self.home)
+
+    def _joint_type(self, j: int) -> int:
+        return int(pb.getJointInfo(self.body, j, physicsClientId=self.cid)[2])
+
+    def _parent(self, j: int) -> int:
+        return int(pb.getJointInfo(self.body, j, physicsClientId=self.cid)[16])
+
+    def _is_below(self, j: int, ancestor: int) -> bool:
+        while j >= 0:
+            if j == ancestor:
+                return True
+            j = self._parent(j)
+        return False
+
+    def set_joints(self, q: Sequence[float] | Array) -> None:
+        """Set the movable joints to ``q`` (rad or m), kinematically."""
+        for j, v in zip(self.joints, q, strict=True):
+            pb.resetJointState(self.body, j, float(v), physicsClientId=self.cid)
+
+    def joint_positions(self) -> Array:
+        """Return the movable joints' positions."""
+        st = pb.getJointStates(self.body, self.joints, physicsClientId=self.cid)
+        return np.array([s[0] for s in st], dtype=np.float64)
+
+    def tcp(self) -> tuple[Array, Array]:
+        """Return the tool centre point (m, world) and the tool orientation (xyzw)."""
+        ls = pb.getLinkState(
+            self.body, self.ee, computeForwardKinematics=True, physicsClientId=self.cid
+        )
+        rot = np.asarray(pb.getMatrixFromQuaternion(ls[5]), dtype=np.float64).reshape(3, 3)
+        return np.asarray(ls[4], dtype=np.float64) + rot @ self.tcp_offset, np.asarray(ls[5])
+
+    def move_to(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
+        """Put the TCP at ``pos`` with orientation ``quat_xyzw`` (IK); return where it is."""
+        rot = np.asarray(pb.getMatrixFromQuaternion(quat_xyzw), dtype=np.float64).reshape(3, 3)
+        flange = np.asarray(pos, dtype=np.float64) - rot @ self.tcp_offset
+        q = pb.calculateInverseKinematics(
+            self.body, self.ee, flange.tolist(), list(quat_xyzw),
+            lowerLimits=self.lower.tolist(), upperLimits=self.upper.tolist(),
+            jointRanges=(self.upper - self.lower).tolist(), restPoses=self.home.tolist(),
+            maxNumIterations=self.ik_iterations, residualThreshold=1e-5,
+            physicsClientId=self.cid,
+        )  # fmt: skip
+        self.set_joints(np.clip(np.asarray(q[: len(self.joints)]), self.lower, self.upper))
+        return self.tcp()[0]
+
+    def touches(self, other: int, margin: float = 0.0) -> bool:
+        """Whether a link is within ``margin`` of body ``other``.
+
+        The tool's own links (they touch what they grasp) and the base (it stands on the
+        table) do not count.
+        """
+        pts = pb.getClosestPoints(self.body, other, margin, physicsClientId=self.cid)
+        return any(p[3] not in self.tool_links and p[3] != -1 for p in pts)

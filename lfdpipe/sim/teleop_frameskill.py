@@ -1,0 +1,167 @@
+"""A simulated demonstrator moving an arm's tool through the sub-tasks' targets, as ROS 2.
+
+The scene is the frame-skill config's: the arm of ``[robot]`` on a table, the task frames
+placed at random within ``[scene.frames.<name>]`` (position box, yaw range). Each
+sub-task of ``[skill.subtasks]`` is a minimum-jerk move of its ``duration_s`` (scaled
+per demonstration) from where the tool is to the sub-task's target, through a via point
+lifted above the straight line (``[operator] lift_m``), then a rest; the arm follows by
+IK (kinematically), and what is logged is where its tool actually is.
+
+Topics: ``/ee_pose`` (geometry_msgs/msg/PoseStamped, the tool centre point, at
+``operator.rate_hz``), ``/joint_states`` (sensor_msgs/msg/JointState), ``/tf_static``
+(tf2_msgs/msg/TFMessage, latched: world -> each task frame) and ``/teleop/annotation``
+(std_msgs/msg/String, JSON ``{"subtask": ...}``: ground truth for scoring only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.rollouts import EPOCH_NS
+from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim._bullet import bullet_client, static_box
+from lfdpipe.sim.arm import Arm, resolve_urdf
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+
+__all__ = ["record_frameskill_demo", "sample_frame_poses", "arm_scene", "min_jerk", "TOPICS"]
+
+TOPICS = (
+    ("/ee_pose", "geometry_msgs/msg/PoseStamped", "operator.rate_hz", "tool centre point, world"),
+    ("/joint_states", "sensor_msgs/msg/JointState", "operator.rate_hz", "arm joints"),
+    ("/tf_static", "tf2_msgs/msg/TFMessage", "latched", "world -> each task frame"),
+    ("/teleop/annotation", "std_msgs/msg/String", "on change", "ground truth (JSON)"),
+)
+
+
+def sample_frame_poses(cfg: FrameSkillConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Draw every logged task frame within its ``[scene.frames]`` range (wxyz poses)."""
+    out = {WORLD: np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])}
+    for name in cfg.skill.frames:
+        r = cfg.scene.frames.get(name)
+        if r is None:
+            raise InputError(f"[scene.frames.{name}]: no placement range for frame {name!r}")
+        p = rng.uniform(r.low_m, r.high_m)
+        yaw = math.radians(rng.uniform(*r.yaw_deg))
+        out[name] = np.array([*p, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    return out
+
+
+def min_jerk(p0: np.ndarray, p1: np.ndarray, via: np.ndarray, n: int) -> np.ndarray:
+    """Positions (n, 3) from p0 to p1 through ``via`` at half time, minimum-jerk timing."""
+    s = np.linspace(0.0, 1.0, n)
+    tau = 10 * s**3 - 15 * s**4 + 6 * s**5
+    # a quadratic Bezier through p0, c, p1 with c chosen so that it passes ``via`` at 1/2
+    c = 2 * via - (p0 + p1) / 2
+    u = tau[:, None]
+    return np.asarray((1 - u) ** 2 * p0 + 2 * (1 - u) * u * c + u**2 * p1, dtype=np.float64)
+
+
+def arm_scene(cfg: FrameSkillConfig, cid: int) -> tuple[Arm, int]:
+    """Load the config's arm and a table whose top lies at ``scene.table_z_m``."""
+    urdf = resolve_urdf(cfg.robot.urdf, cfg.source.parent)
+    r = cfg.robot
+    arm = Arm(cid, urdf, r.ee_link, r.tcp_offset_m, r.home_joints, r.ik_iterations)
+    z = cfg.scene.table_z_m
+    table = static_box(cid, (0.5, 0.0, z - 0.025), (1.0, 1.0, 0.025))
+    return arm, table
+
+
+def _quat_xyzw(q_wxyz: np.ndarray) -> list[float]:
+    return [float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), float(q_wxyz[0])]
+
+
+@dataclass(frozen=True)
+class FrameSkillDemoStats:
+    """What one recorded demonstration holds."""
+
+    duration_s: float
+    messages: dict[str, int]
+    collisions: int
+    frames: dict[str, list[float]]
+
+
+def record_frameskill_demo(
+    cfg: FrameSkillConfig, seed: int, index: int, path: Path
+) -> FrameSkillDemoStats:
+    """Demonstrate every sub-task once for newly drawn frame poses and write the log."""
+    from lfdpipe.tasks.frameskill.segment import target_position
+
+    rng = np.random.default_rng(seed)
+    op = cfg.operator
+    poses = sample_frame_poses(cfg, rng)
+    counts: dict[str, int] = {}
+    collisions = 0
+    with bullet_client() as cid, Ros2McapWriter(path) as out:
+        arm, table = arm_scene(cfg, cid)
+        names = [arm_joint_name(arm, j) for j in arm.joints]
+        pos, q_xyzw = arm.tcp()
+        orient = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])  # held (wxyz)
+
+        def emit(
+            topic: str, typename: str, msg: dict[str, Any], t: float, latched: bool = False
+        ) -> None:
+            ns = EPOCH_NS + int(round(t * 1e9))
+            if "header" in msg:
+                msg["header"]["stamp"] = {"sec": ns // 10**9, "nanosec": ns % 10**9}
+            out.write(topic, typename, msg, ns, latched=latched)
+            counts[topic] = counts.get(topic, 0) + 1
+
+        tfs = []
+        for name, fp in poses.items():
+            if name == WORLD:
+                continue
+            tfs.append(
+                {"header": {"stamp": {"sec": EPOCH_NS // 10**9, "nanosec": 0}, "frame_id": WORLD},
+                 "child_frame_id": cfg.skill.frames[name].tf_child or name,
+                 "transform": {"translation": dict(zip("xyz", map(float, fp[:3]), strict=True)),
+                               "rotation": dict(zip("wxyz", map(float, fp[3:]), strict=True))}}
+            )  # fmt: skip
+        emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
+        dt = 1.0 / op.rate_hz
+        t = 0.0
+        plan: list[tuple[str, np.ndarray]] = []
+        cur = pos
+        for name, sub in cfg.skill.subtasks.items():
+            goal = target_position(poses[sub.target], sub.offset_m)
+            dur = sub.duration_s * rng.uniform(1 - op.speed_jitter, 1 + op.speed_jitter)
+            via = (cur + goal) / 2 + np.array([0.0, 0.0, rng.uniform(*op.lift_m)])
+            path_ = min_jerk(cur, goal, via, max(2, int(round(dur * op.rate_hz))))
+            rest = np.repeat(goal[None], int(round(op.rest_s * op.rate_hz)), axis=0)
+            plan += [(name, p) for p in path_] + [(name, p) for p in rest]
+            cur = goal
+        last = None
+        for name, target in plan:
+            noisy = target + rng.normal(0.0, op.position_noise_m, 3)
+            at = arm.move_to(noisy, _quat_xyzw(orient))
+            if arm.touches(table):
+                collisions += 1
+            tq = arm.tcp()[1]
+            msg = {"header": {"frame_id": WORLD},
+                   "pose": {"position": dict(zip("xyz", map(float, at), strict=True)),
+                            "orientation": {"x": float(tq[0]), "y": float(tq[1]), "z": float(tq[2]),
+                                            "w": float(tq[3])}}}  # fmt: skip
+            emit("/ee_pose", "geometry_msgs/msg/PoseStamped", msg, t)
+            emit("/joint_states", "sensor_msgs/msg/JointState",
+                 {"header": {"frame_id": ""}, "name": names,
+                  "position": arm.joint_positions().tolist()}, t)  # fmt: skip
+            if name != last:
+                emit("/teleop/annotation", "std_msgs/msg/String",
+                     {"data": json.dumps({"subtask": name})}, t)  # fmt: skip
+                last = name
+            t += dt
+    frames = {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD}
+    return FrameSkillDemoStats(t, counts, collisions, frames)
+
+
+def arm_joint_name(arm: Arm, j: int) -> str:
+    """Return a joint's name in the URDF."""
+    from lfdpipe.sim._bullet import pb
+
+    return str(pb.getJointInfo(arm.body, j, physicsClientId=arm.cid)[1].decode())

@@ -1,0 +1,6 @@
+"""The frame-skill family: an arm's sub-tasks learned relative to named task frames (TP-GMM).
+
+:class:`~lfdpipe.tasks.frameskill.task.FrameSkillTask` is registered as ``frameskill``;
+a robot of this family is a config file (``configs/reach.toml``), its sections are in
+:mod:`lfdpipe.tasks.frameskill.config`.
+"""

@@ -1,0 +1,197 @@
+"""The frame-skill family's config sections: any arm URDF, named task frames, sub-tasks.
+
+An arm whose skill is a sequence of sub-tasks, each moving the tool relative to some
+task frames (an object, a goal, a bucket), is a frame-skill task: ``[robot]`` (the URDF
+and its end-effector link), ``[skill.frames.<name>]`` (where each frame's pose is
+logged; the ``world`` frame - the robot base - is always there),
+``[skill.subtasks.<name>]`` in order (segmentation rule, target, relevant frames, K),
+``[scene]`` (ranges the frames are drawn from, for ``lfd synth`` and the unseen
+placements of ``lfd reproduce``) and
+``[operator]`` (the simulated demonstrator). ``configs/reach.toml`` documents each key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lfdpipe.sections import (
+    NONNEG,
+    POS,
+    Config,
+    ExtractBase,
+    FitBase,
+    ImproveBase,
+    IngestConfig,
+    Section,
+    SegmentBase,
+)
+
+__all__ = [
+    "FrameSkillConfig",
+    "Robot",
+    "FrameSource",
+    "Subtask",
+    "Skill",
+    "FrameRange",
+    "FrameSkillScene",
+    "FrameSkillOperator",
+    "FrameSkillExtract",
+    "FrameSkillSegment",
+    "FrameSkillFit",
+    "FrameSkillReproduce",
+    "WORLD",
+    "RULES",
+]
+
+#: The robot base frame, available to every sub-task without being logged.
+WORLD = "world"
+#: Registered segmentation rules (``subtasks.<name>.rule``).
+RULES = ("reach",)
+
+
+@dataclass(frozen=True)
+class Robot(Section):
+    """The arm: a URDF (a path, or one shipped in ``pybullet_data``) and its tool link."""
+
+    urdf: str = "franka_panda/panda.urdf"
+    ee_link: str = "panda_hand"
+    tcp_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    home_joints: tuple[float, ...] = ()
+    ik_iterations: int = field(default=100, metadata={"ge": 1, "le": 10000})
+
+
+@dataclass(frozen=True)
+class FrameSource(Section):
+    """Where one task frame's pose is logged: a ``/tf_static`` child frame or a pose signal."""
+
+    tf_child: str = ""
+    signal: str = ""
+
+    def check(self) -> None:
+        """Raise ValueError unless exactly one source is named."""
+        if bool(self.tf_child) == bool(self.signal):
+            raise ValueError("a frame needs exactly one of tf_child or signal")
+
+
+@dataclass(frozen=True)
+class Subtask(Section):
+    """One sub-task: how it is cut, where it ends, which frames it is learned in, K.
+
+    ``rule = "reach"``: the sub-task ends at the first sample after its start where the
+    tool is within ``distance_m`` of its target (the ``target`` frame's origin moved by
+    ``offset_m`` in that frame) and slower than ``rest_mps``.
+    """
+
+    rule: str = field(default="reach", metadata={"choices": RULES})
+    target: str = WORLD
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frames: tuple[str, ...] = (WORLD,)
+    k: int = field(default=4, metadata={"ge": 1, "le": 32})
+    distance_m: float = field(default=0.01, metadata=POS)
+    rest_mps: float = field(default=0.02, metadata=POS)
+    duration_s: float = field(default=2.0, metadata=POS)
+
+
+@dataclass(frozen=True)
+class Skill(Section):
+    """The task frames (``[skill.frames.<name>]``) and the sub-tasks in order."""
+
+    frames: dict[str, FrameSource] = field(default_factory=dict)
+    subtasks: dict[str, Subtask] = field(default_factory=dict)
+
+    def check(self) -> None:
+        """Raise ValueError for no sub-task, or a sub-task naming an undefined frame."""
+        if not self.subtasks:
+            raise ValueError("needs at least one sub-task ([skill.subtasks.<name>])")
+        if WORLD in self.frames:
+            raise ValueError(f"frame {WORLD!r} is the robot base; it is not logged")
+        known = {WORLD, *self.frames}
+        for name, sub in self.subtasks.items():
+            for f in (*sub.frames, sub.target):
+                if f not in known:
+                    names = ", ".join(sorted(known))
+                    raise ValueError(f"sub-task {name!r} names frame {f!r}, not one of {names}")
+
+
+@dataclass(frozen=True)
+class FrameRange(Section):
+    """Where a frame is placed in a scene: a box of positions and a yaw range (world)."""
+
+    low_m: tuple[float, float, float] = (0.4, -0.2, 0.0)
+    high_m: tuple[float, float, float] = (0.6, 0.2, 0.0)
+    yaw_deg: tuple[float, float] = (-30.0, 30.0)
+
+
+@dataclass(frozen=True)
+class FrameSkillScene(Section):
+    """Frame placements (``lfd synth``, unseen ``lfd reproduce`` placements) and the table."""
+
+    frames: dict[str, FrameRange] = field(default_factory=dict)
+    table_z_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class FrameSkillOperator(Section):
+    """``lfd synth``: a demonstrator moving the tool through the sub-tasks' targets.
+
+    Each sub-task is a minimum-jerk move of ``subtasks.<name>.duration_s`` (scaled per
+    demonstration by U(1 -/+ ``speed_jitter``)) to its target through a via point lifted
+    ``lift_m`` (uniform range) above the straight line, then a rest of ``rest_s``.
+    """
+
+    rate_hz: float = field(default=100.0, metadata=POS)
+    lift_m: tuple[float, float] = field(default=(0.05, 0.12), metadata=NONNEG)
+    speed_jitter: float = field(default=0.1, metadata={"ge": 0.0, "le": 0.5})
+    rest_s: float = field(default=0.3, metadata=NONNEG)
+    position_noise_m: float = field(default=0.0005, metadata=NONNEG)
+
+
+@dataclass(frozen=True)
+class FrameSkillExtract(ExtractBase):
+    """``lfd extract``: the tool pose on a common clock, seen from every task frame."""
+
+    rate_hz: float = field(default=50.0, metadata={"gt": 0.0, "le": 1000.0})
+    pose_signal: str = "ee_pose"
+    tf_signal: str = "tf_static"
+
+
+@dataclass(frozen=True)
+class FrameSkillSegment(SegmentBase):
+    """``lfd segment``: the sub-tasks in order, each cut by its rule."""
+
+    method: str = field(default="subtasks", metadata={"choices": ("subtasks",)})
+
+
+@dataclass(frozen=True)
+class FrameSkillFit(FitBase):
+    """``lfd fit``: one TP-GMM per sub-task over [phase, x, y, z] in its frames."""
+
+    reg_covar: float = field(default=1e-5, metadata=POS)
+    max_iter: int = field(default=200, metadata={"ge": 1})
+    tol: float = field(default=1e-5, metadata=POS)
+
+
+@dataclass(frozen=True)
+class FrameSkillReproduce(Section):
+    """``lfd reproduce``: unseen placements, the tolerance of success, the comparison."""
+
+    placements: int = field(default=10, metadata={"ge": 1, "le": 1000})
+    seed: int = field(default=900, metadata=NONNEG)
+    tolerance_m: float = field(default=0.01, metadata=POS)
+    world_baseline: bool = True
+
+
+@dataclass(frozen=True)
+class FrameSkillConfig(Config):
+    """A frame-skill run configuration: the generic one with the family's sections."""
+
+    ingest: IngestConfig
+    scene: FrameSkillScene
+    operator: FrameSkillOperator
+    extract: FrameSkillExtract
+    segment: FrameSkillSegment
+    fit: FrameSkillFit
+    reproduce: FrameSkillReproduce
+    improve: ImproveBase
+    robot: Robot
+    skill: Skill

@@ -1,0 +1,133 @@
+"""Frame-skill features: the tool pose on a common clock, and seen from every task frame.
+
+The tool position (``[extract] pose_signal``, a PoseStamped) is resampled to ``rate_hz``
+(linear; the orientation by slerp), with its speed. Each task frame's pose is read once
+per episode - the last ``/tf_static`` transform of its child frame, or the first message
+of its pose signal - and every sample gets the tool position in that frame
+(``<frame>.x/y/z``); ``world`` is the identity. Quaternions are wxyz.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.errors import InputError
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.signal.geometry import matrix_from_quaternion, slerp
+from lfdpipe.signal.resample import check_gaps
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.reactive.sensing import source_of
+
+__all__ = ["frameskill_features", "frame_pose_of", "IDENTITY"]
+
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> np.ndarray:
+    """Return a task frame's pose [x, y, z, qw, qx, qy, qz] (world) in one episode.
+
+    Raises
+    ------
+    InputError
+        Naming the log and the frame when the episode does not log it, or its pose is not
+        finite.
+    """
+    if name == WORLD:
+        return IDENTITY.copy()
+    src = cfg.skill.frames[name]
+    signal = cfg.extract.tf_signal if src.tf_child else src.signal
+    df = episode.get(signal)
+    where = source_of(episode, signal) if df is not None else str(episode.folder)
+    if src.tf_child:
+        rows = df[df["child_frame_id"] == src.tf_child] if df is not None else None
+        if rows is None or rows.empty:
+            raise InputError(
+                f"{where}: frame {name!r}: no {src.tf_child!r} transform on signal {signal} "
+                "([skill.frames] tf_child)"
+            )
+        r = rows.iloc[-1]
+        pose = [r[f"translation.{a}"] for a in "xyz"] + [r[f"rotation.{a}"] for a in "wxyz"]
+    else:
+        if df is None or df.empty:
+            raise InputError(
+                f"{where}: frame {name!r}: no pose on signal {signal} ([skill.frames])"
+            )
+        r = df.iloc[0]
+        pose = [r[f"pose.position.{a}"] for a in "xyz"] + [
+            r[f"pose.orientation.{a}"] for a in "wxyz"
+        ]
+    out = np.asarray(pose, dtype=np.float64)
+    if not np.isfinite(out).all():
+        raise InputError(f"{where}: frame {name!r}: pose is not finite ({out.tolist()})")
+    out[3:] /= np.linalg.norm(out[3:])
+    return out
+
+
+def frameskill_features(
+    cfg: FrameSkillConfig, episode: EpisodeSignals
+) -> tuple[pd.DataFrame, dict[str, Any], dict[str, np.ndarray]]:
+    """Return one episode's samples on the common clock, its stats and its frame poses.
+
+    Raises
+    ------
+    InputError
+        For a missing pose signal, a gap longer than ``max_gap_s``, or a frame a sub-task
+        names that the episode does not log.
+    """
+    e = cfg.extract
+    eid = episode.episode_id
+    pose = episode.require(e.pose_signal)
+    t = pose["t_ns"].to_numpy(dtype=np.int64)
+    p = pose[["pose.position.x", "pose.position.y", "pose.position.z"]].to_numpy(dtype=np.float64)
+    q = pose[[f"pose.orientation.{a}" for a in "wxyz"]].to_numpy(dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(np.hstack([p, q])).all(axis=1))
+    if bad.size:
+        raise InputError(
+            f"{source_of(episode, e.pose_signal)}: signal {e.pose_signal}, message {int(bad[0])}: "
+            "pose is not finite"
+        )
+    if len(t) < 2:
+        raise InputError(f"episode {eid}: {len(t)} poses on {e.pose_signal}, need at least 2")
+    n_gaps, longest = check_gaps(t, e.report_gap_s, e.max_gap_s, f"episode {eid}: {e.pose_signal}")
+    period = round(1e9 / e.rate_hz)
+    tt = np.arange(t[0], t[-1] + 1, period, dtype=np.int64)
+    ts = (tt - t[0]) / 1e9
+    src_s = (t - t[0]) / 1e9
+    xyz = np.column_stack([np.interp(ts, src_s, p[:, i]) for i in range(3)])
+    quat = slerp(src_s, q, ts)
+    # speed over 0.1 s (central difference): the hand's tremor does not read as motion
+    half = max(1, round(0.05 * e.rate_hz))
+    rows = np.arange(len(tt))
+    hi, lo = np.minimum(rows + half, len(tt) - 1), np.maximum(rows - half, 0)
+    span = np.maximum(ts[hi] - ts[lo], 1e-9)
+    speed = np.linalg.norm(xyz[hi] - xyz[lo], axis=1) / span
+    cols: dict[str, Any] = {
+        "frame_index": np.arange(len(tt), dtype=np.int64),
+        "timestamp": ts,
+        "t_ns": tt,
+        "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+        "qw": quat[:, 0], "qx": quat[:, 1], "qy": quat[:, 2], "qz": quat[:, 3],
+        "speed": speed,
+    }  # fmt: skip
+    frames: dict[str, np.ndarray] = {}
+    for name in (WORLD, *cfg.skill.frames):
+        fp = frame_pose_of(cfg, episode, name)
+        frames[name] = fp
+        R = matrix_from_quaternion(fp[3:][None])[0]
+        local = (xyz - fp[:3]) @ R  # R^T (p - o), row-wise
+        for i, a in enumerate("xyz"):
+            cols[f"{name}.{a}"] = local[:, i]
+    note = episode.get("annotation")
+    truth = np.full(len(tt), None, dtype=object)
+    if note is not None and len(note):
+        from lfdpipe.io.episode import annotation_labels
+        from lfdpipe.signal.resample import hold_previous
+
+        tn, labels = annotation_labels(note, "subtask")
+        truth = hold_previous(tn, labels, tt, None)
+    cols["truth"] = truth
+    stats = {"gaps": n_gaps, "longest_gap_s": round(longest, 4), "samples": len(tt)}
+    return pd.DataFrame(cols), stats, frames

@@ -1,0 +1,176 @@
+"""Frame-skill reproduce: TP-GMR for unseen frame placements, executed on the arm by IK.
+
+``reproduce.placements`` new placements are drawn from ``[scene.frames]`` (seed
+``reproduce.seed``, not a demonstration's). For each, every sub-task in order: the
+product of its TP-GMM over its frames' poses (Calinon's tutorial, eq. 3.12), GMR over
+the phase on a grid of its median demonstrated duration at the extract rate, and the
+tool moved there by IK holding the demonstrated orientation. Success: every sub-task
+ends within ``tolerance_m`` of its target and no arm link but the tool's touches the
+table (the collision stop ends the run). The same placements are run with the world-
+frame model (ablation ``world_frame``: plain GMR in robot coordinates), and the
+demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.io.path_mcap import write_path_mcap
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, write_tables
+from lfdpipe.models.tpgmm import TPGMM
+from lfdpipe.schemas import read_table
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.teleop_frameskill import arm_scene, sample_frame_poses
+from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.frameskill.segment import target_position
+from lfdpipe.tasks.skim.frames import frame_transforms
+from lfdpipe.tasks.summary import ScenarioRecord, summarise
+
+__all__ = ["reproduce_frameskill", "FrameSkillScenario"]
+
+
+class FrameSkillScenario(ScenarioRecord):
+    """A frame-skill run: the common record and each sub-task's end error (m)."""
+
+    end_error_m: dict[str, float]
+    frames: dict[str, list[float]]
+
+
+def _model(arrays: dict[str, np.ndarray], key: str) -> TPGMM:
+    return TPGMM.from_params(
+        arrays[f"{key}.weights"], arrays[f"{key}.means"], arrays[f"{key}.covariances"]
+    )
+
+
+def _run(
+    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], poses: dict[str, np.ndarray],
+    world_only: bool, name: str,
+) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:  # fmt: skip
+    rate = cfg.extract.rate_hz
+    q = arrays["orientation"]
+    q_xyzw = [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+    rows: list[dict[str, Any]] = []
+    events: list[Event] = []
+    errors: dict[str, float] = {}
+    collided = False
+    t0 = 0.0
+    with bullet_client() as cid:
+        arm, table = arm_scene(cfg, cid)
+        for j, (sub_name, sub) in enumerate(cfg.skill.subtasks.items()):
+            frames = (WORLD,) if world_only else sub.frames
+            key = f"{WORLD}:{sub_name}" if world_only else sub_name
+            A, b = frame_transforms(poses, list(frames))
+            n = max(2, int(round(float(arrays["durations"][j]) * rate)))
+            phase = np.linspace(0.0, 1.0, n)
+            mean, _ = _model(arrays, key).reproduce(A, b, phase)
+            at = arm.tcp()[0]
+            for i, p in enumerate(mean[:, :3]):
+                at = arm.move_to(p, q_xyzw)
+                t = t0 + i / rate
+                rows.append({"t_s": round(t, 6), "subtask": sub_name, "x": at[0], "y": at[1],
+                             "z": at[2], "gx": p[0], "gy": p[1], "gz": p[2]})  # fmt: skip
+                if arm.touches(table):
+                    collided = True
+                    note = "an arm link touches the table"
+                    events.append(Event(t_s=round(t, 6), kind="collision_stop", subtask=sub_name,
+                                        obstacle="table", note=note))  # fmt: skip
+                    break
+            goal = target_position(poses[sub.target], sub.offset_m)
+            errors[sub_name] = round(float(np.linalg.norm(at - goal)), 5)
+            t0 += n / rate
+            if collided:
+                break
+    ok = not collided and len(errors) == len(cfg.skill.subtasks)
+    ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
+    rec: FrameSkillScenario = {
+        "name": name, "kind": "generalisation", "mode": "autonomous", "success": ok,
+        "collisions": int(collided), "deviation_warnings": 0,
+        "time_s": {"total": round(t0, 3)}, "end_error_m": errors,
+        "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
+    }  # fmt: skip
+    if world_only:
+        rec["ablation"] = "world_frame"
+    return rec, rows, events
+
+
+def _manual(cfg: FrameSkillConfig, run_dir: Any, feats: pd.DataFrame) -> list[FrameSkillScenario]:
+    """Score the demonstrations' own sub-task ends by the same rule."""
+    fr = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+    out: list[FrameSkillScenario] = []
+    for ei, g in feats.groupby("episode_index", sort=True):
+        f = fr[fr["episode_index"] == ei].set_index("prefix")
+        cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+        poses = {str(p): f.loc[p, cols].to_numpy(dtype=np.float64) for p in f.index}
+        errors = {}
+        for name, sub in cfg.skill.subtasks.items():
+            last = g[g["segment"] == name]
+            rows = last[last["phase"] < 1.0 + 1e-12]
+            end = rows.iloc[-1] if len(rows) else last.iloc[-1]
+            at = end[["x", "y", "z"]].to_numpy(dtype=np.float64)
+            errors[name] = round(
+                float(np.linalg.norm(at - target_position(poses[sub.target], sub.offset_m))), 5
+            )
+        out.append(
+            {"name": f"demo_{int(str(ei)):03d}", "kind": "training", "mode": "manual",
+             "success": all(e <= cfg.reproduce.tolerance_m for e in errors.values()),
+             "collisions": 0, "deviation_warnings": 0,
+             "time_s": {"total": round(float(g["timestamp"].max() - g["timestamp"].min()), 3)},
+             "end_error_m": errors, "frames": {}}
+        )  # fmt: skip
+    return out
+
+
+def _means(rs: list[FrameSkillScenario]) -> dict[str, Any]:
+    names = list(rs[0]["end_error_m"]) if rs else []
+    return {
+        "end_error_m_mean": {
+            n: round(float(np.mean([r["end_error_m"][n] for r in rs if n in r["end_error_m"]])), 5)
+            for n in names
+        },
+        "end_error_m_max": round(
+            max((max(r["end_error_m"].values(), default=0.0) for r in rs), default=0.0), 5
+        ),
+        "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 3),
+    }
+
+
+def reproduce_frameskill(
+    cfg: FrameSkillConfig, ctx: ReproduceContext
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Reproduce every unseen placement with TP-GMM and with the world-frame model."""
+    rng = np.random.default_rng(cfg.reproduce.seed)
+    placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
+    records: list[FrameSkillScenario] = []
+    rows: list[dict[str, Any]] = []
+    events: list[dict[str, Any]] = []
+    modes = [False, True] if cfg.reproduce.world_baseline else [False]
+    for i, poses in enumerate(placements):
+        for world_only in modes:
+            name = f"unseen_{i:02d}"
+            rec, r, ev = _run(cfg, ctx.arrays, poses, world_only, name)
+            records.append(rec)
+            abl = "world_frame" if world_only else None
+            rows += [{"scenario": name, "mode": "autonomous", "ablation": abl} | x for x in r]
+            events += [
+                {"scenario": name, "mode": "autonomous", "ablation": abl} | dict(e) for e in ev
+            ]
+    records += _manual(cfg, ctx.run_dir, ctx.features)
+    metrics: dict[str, Any] = {
+        "task": cfg.task,
+        "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
+        "tolerance_m": cfg.reproduce.tolerance_m,
+        "summary": summarise(records, _means),
+        "scenarios": records,
+    }
+    ev_df = pd.DataFrame(events).reindex(columns=EVENT_COLUMNS)
+    for col in ("ablation", "subtask", "obstacle", "note"):
+        ev_df[col] = ev_df[col].astype(object).where(ev_df[col].notna(), None)
+    roll = pd.DataFrame(rows)
+    write_tables(ctx.out, roll, ev_df, metrics)
+    paths = roll.assign(mode=np.where(roll["ablation"].notna(), "world_frame", roll["mode"]))
+    write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS)
+    return metrics, {"model": metrics["model"]}

@@ -1,0 +1,95 @@
+"""The frame-skill family's hooks: any arm URDF, named frames, sub-tasks -> TP-GMM per sub-task."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.schemas import FEATURES_COMMON, read_table
+from lfdpipe.sections import Config
+from lfdpipe.sim.teleop_frameskill import TOPICS, record_frameskill_demo
+from lfdpipe.tasks.base import (
+    EpisodeFeatures,
+    Figure,
+    HeadlineRow,
+    ReportInputs,
+    ReproduceContext,
+    Segmentation,
+    SynthRecord,
+    Task,
+)
+from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.features import frameskill_features
+from lfdpipe.tasks.frameskill.fit import fit_frameskill
+from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
+from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
+from lfdpipe.tasks.frameskill.segment import segment_frameskill
+
+__all__ = ["FrameSkillTask"]
+
+
+class FrameSkillTask(Task[FrameSkillConfig]):
+    """An arm whose skill is sub-tasks relative to task frames, configured, not programmed."""
+
+    name = "frameskill"
+    description = (
+        "frame skill of an arm: any URDF, named task frames, sub-tasks in order "
+        "(TP-GMM per sub-task, IK execution, world-frame GMR for comparison)"
+    )
+    config_class = FrameSkillConfig
+    stages = ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    depends = {
+        "extract": ("skill",),
+        "segment": ("skill",),
+        "fit": ("skill",),
+        "reproduce": ("robot", "skill", "extract"),
+    }
+    features_schema = FEATURES_COMMON
+    features_extra = True
+    synth_stem = "demo"
+    synth_topics = TOPICS
+
+    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
+        """Return the tool pose on the common clock, seen from every task frame."""
+        table, stats, frames = frameskill_features(self.config(cfg), episode)
+        return EpisodeFeatures(table, stats, frames, {k: k for k in frames})
+
+    def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
+        """Reproduce scores the demonstrations against their frames."""
+        return [run_dir / "02_extract" / "frames.parquet"] if stage == "reproduce" else []
+
+    def segment(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
+    ) -> Segmentation:
+        """Cut the configured sub-tasks in order, each by its rule."""
+        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+        return segment_frameskill(self.config(cfg), features, frames, episode_ids)
+
+    def fit(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
+        return fit_frameskill(self.config(cfg), features)
+
+    def reproduce(
+        self, cfg: Config, ctx: ReproduceContext
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Run unseen placements on the arm with both models; score the demonstrations."""
+        return reproduce_frameskill(self.config(cfg), ctx)
+
+    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+        """Measured numbers: TP-GMM against the world frame, the demonstrations."""
+        return frameskill_headline(metrics)
+
+    def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
+        """Tool paths of unseen placements, end errors per sub-task."""
+        return frameskill_figures(self.config(cfg), data, figdir)
+
+    def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
+        """One demonstration of every sub-task for newly drawn frame poses."""
+        st = record_frameskill_demo(self.config(cfg), seed, index, path)
+        return SynthRecord(st.duration_s, st.messages, st.collisions, {"frames": st.frames})

@@ -1,0 +1,97 @@
+"""The frame-skill family: an arm from a config file, on the reach sample (Franka Panda).
+
+Checks the issue's acceptance numbers (unseen placements within 1 cm with TP-GMM, the
+world-frame GMR on the same placements clearly worse), the segmentation against the
+annotation, and one clean error each for a frame missing from the log and a URDF
+without the named link.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.errors import ConfigError
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.schemas import read_table
+from tests.conftest import CONFIGS, copy_run
+
+
+@pytest.mark.slow
+def test_tpgmm_places_within_a_centimetre_where_world_gmr_does_not(reach_run: Path) -> None:
+    m = json.loads((reach_run / "05_reproduce" / "metrics.json").read_text())
+    tp = [r for r in m["scenarios"] if r["kind"] == "generalisation" and "ablation" not in r]
+    world = [r for r in m["scenarios"] if r.get("ablation") == "world_frame"]
+    assert len(tp) == len(world) == 10
+    # every unseen placement: each sub-task ends within 1 cm of its target, no collision
+    for r in tp:
+        assert r["success"] and r["collisions"] == 0, r
+        assert set(r["end_error_m"]) == {"approach", "transport", "place"}
+        assert max(r["end_error_m"].values()) <= 0.01
+    # the same placements: the object and goal differ from the demonstrations', so a
+    # model in robot coordinates misses by centimetres
+    assert [r["frames"] for r in tp] == [r["frames"] for r in world]
+    s = m["summary"]
+    assert s["generalisation_autonomous_world_frame"]["success_rate"] <= 0.2
+    for sub, err in s["generalisation_autonomous_world_frame"]["end_error_m_mean"].items():
+        assert err > 5 * s["generalisation_autonomous"]["end_error_m_mean"][sub], sub
+    assert s["training_manual"]["success_rate"] == 1.0
+    report = (reach_run / "06_report" / "report.md").read_text()
+    assert "plain GMR in the world frame" in report
+    for fig in ("placements.png", "end_errors.png"):
+        assert (reach_run / "06_report" / "figures" / fig).stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_subtasks_are_cut_where_the_annotation_puts_them(reach_run: Path) -> None:
+    seg = json.loads((reach_run / "03_segment" / "_manifest.json").read_text())["metrics"]
+    assert seg["summary"]["agreement_min"] > 0.85
+    segs = read_table(reach_run / "03_segment" / "segments.parquet").to_pandas()
+    for _, g in segs.groupby("episode_index"):
+        assert list(g["label"]) == ["approach", "transport", "place"]
+    arrays, meta = load_model(reach_run / "models", "reach-tpgmm")
+    assert meta["subtasks"]["transport"]["frames"] == ["object", "goal"]
+    assert arrays["transport.means"].shape == (5, 2, 4)  # K, frames, [phase, x, y, z]
+    assert arrays["world:transport.means"].shape == (5, 1, 4)
+    assert np.isfinite(arrays["orientation"]).all()
+
+
+@pytest.mark.slow
+def test_a_frame_missing_from_the_log_is_one_line_naming_file_and_frame(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(reach_run, tmp_path / "run")
+    args = ["extract", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+    res = runner.invoke(app, [*args, "--set", "skill.frames.goal.tf_child=bin"])
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and "demo_000.mcap" in line and "frame 'goal'" in line
+    assert "'bin'" in line
+
+
+def test_a_urdf_without_the_named_link_is_one_line(tmp_path: Path, runner: CliRunner) -> None:
+    out = tmp_path / "data"
+    res = runner.invoke(
+        app, ["synth", str(CONFIGS / "reach.toml"), "--demos", "1", "--out", str(out),
+              "--set", "robot.ee_link=panda_gripper"],
+    )  # fmt: skip
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and "panda.urdf" in line and "no link 'panda_gripper'" in line
+    assert not list(out.rglob("*.mcap"))
+
+
+def test_a_subtask_naming_an_undefined_frame_is_a_config_error(tmp_path: Path) -> None:
+    text = (CONFIGS / "reach.toml").read_text().replace('frames = ["goal"]', 'frames = ["bin"]')
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        text.replace('"../datasets/reach"', f'"{CONFIGS.parent / "datasets" / "reach"}"')
+    )
+    with pytest.raises(ConfigError, match="sub-task 'place' names frame 'bin'"):
+        load_config(bad)
