@@ -666,22 +666,24 @@ def init(
     ],
     family: Annotated[
         str,
-        typer.Option("--family", help="Task family of the config: reactive (a mobile robot)."),
+        typer.Option(
+            "--family", help="Task family: reactive (a mobile robot) or frame-skill (an arm)."
+        ),
     ] = "reactive",
     out: Annotated[
         Path, typer.Option("--out", help="The config file to write (never overwritten).")
     ] = Path("my-robot.toml"),
 ) -> None:
     """Write a commented starter config from what a log holds (topics by message type)."""
-    from lfdpipe.tasks.reactive.starter import starter_config
+    from lfdpipe.tasks.frameskill import starter as frame_skill
+    from lfdpipe.tasks.reactive import starter as reactive
 
-    if family != "reactive":
-        raise typer.BadParameter(
-            f"unknown family {family!r}; known: reactive", param_hint="--family"
-        )
+    starters = {"reactive": reactive.starter_config, "frame-skill": frame_skill.starter_config}
+    if family not in starters:
+        raise fail(f"--family: unknown family {family!r}; known: {', '.join(starters)}", 2)
     if out.exists():
         raise InputError(f"{out}: exists; lfd init never overwrites a config (choose --out)")
-    text = starter_config(log, out)
+    text = starters[family](log, out)
     tmp = out.with_name(f".{out.name}.tmp")
     tmp.write_text(text, encoding="utf-8")
     try:

@@ -95,3 +95,34 @@ def test_a_subtask_naming_an_undefined_frame_is_a_config_error(tmp_path: Path) -
     )
     with pytest.raises(ConfigError, match="sub-task 'place' names frame 'bin'"):
         load_config(bad)
+
+
+def test_lfd_init_frame_skill_writes_a_config_that_runs(tmp_path: Path, runner: CliRunner) -> None:
+    logs = sorted((CONFIGS.parent / "datasets" / "reach" / "initial").glob("*.mcap"))[:3]
+    data = tmp_path / "logs"
+    data.mkdir()
+    for p in logs:
+        (data / p.name).symlink_to(p)
+    out = tmp_path / "arm.toml"
+    res = runner.invoke(
+        app, ["init", str(data / logs[0].name), "--family", "frame-skill", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    cfg = load_config(out)
+    assert cfg.task == "frameskill" and cfg.extract.pose_signal == "ee_pose"
+    assert (
+        cfg.ingest.topics["ee_pose"] == "/ee_pose"
+        and cfg.ingest.topics["tf_static"] == "/tf_static"
+    )
+    assert {k: v.tf_child for k, v in cfg.skill.frames.items()} == {
+        "object": "object",
+        "goal": "goal",
+    }
+    assert list(cfg.skill.subtasks) == ["to_object", "to_goal"]
+    assert cfg.skill.subtasks["to_goal"].frames == ("object", "goal")
+    res = runner.invoke(app, ["run", str(out), "--set", "reproduce.placements=2", "--json"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "runs" / "arm" / "05_reproduce" / "metrics.json").read_text())
+    assert m["summary"]["generalisation_autonomous"]["scenes"] == 2
+    res = runner.invoke(app, ["init", str(data / logs[0].name), "--family", "arm"])
+    assert res.exit_code == 2 and "unknown family 'arm'" in res.stderr

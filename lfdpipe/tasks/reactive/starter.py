@@ -24,7 +24,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.info import LogInfo, info_from_path
 from lfdpipe.io.sources import log_kind, open_source
 
-__all__ = ["starter_config"]
+__all__ = ["starter_config", "path_for"]
 
 _LABEL_HINTS = ("action", "label", "teleop", "command_name", "mode")
 #: At most this many messages of a label topic are read for the vocabulary.
@@ -211,7 +211,7 @@ def starter_config(log: Path, out: Path) -> str:
         *parts["actions"],
         "",
         "[ingest]",
-        f'input = "{_path_for(folder, out)}"  # a folder of logs, one episode each',
+        f'input = "{path_for(folder, out)}"  # a folder of logs, one episode each',
     ]
     if parts["csv"] is None:
         lines += ["", "[ingest.topics]              # signal name -> topic, by message type"]
@@ -243,7 +243,7 @@ def starter_config(log: Path, out: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _path_for(path: Path, config: Path) -> str:
+def path_for(path: Path, config: Path) -> str:
     """Return ``path`` relative to the config's folder when below it, else absolute."""
     p, base = path.resolve(), config.resolve().parent
     return os.path.relpath(p, base) if p.is_relative_to(base) else str(p)
