@@ -69,7 +69,8 @@ def test_bad_task(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "dance"\n')
     with pytest.raises(
         ConfigError,
-        match="key 'task' must be one of the registered tasks tunnel, skim, reactive, got 'dance'",
+        match="key 'task' must be one of the registered tasks tunnel, skim, reactive, frameskill, "
+        "got 'dance'",
     ):
         load_config(p)
 

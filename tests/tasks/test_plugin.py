@@ -120,7 +120,7 @@ def test_an_unknown_task_lists_the_registered_ones(plugin: tuple[Path, dict[str,
     assert res.returncode == 1
     assert res.stderr.strip() == (
         f"lfd: error: {bad}: key 'task' must be one of the registered tasks tunnel, skim, "
-        "reactive, tiny, got 'tinyy'"
+        "reactive, frameskill, tiny, got 'tinyy'"
     )
 
 
