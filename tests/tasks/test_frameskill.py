@@ -126,3 +126,45 @@ def test_lfd_init_frame_skill_writes_a_config_that_runs(tmp_path: Path, runner: 
     assert m["summary"]["generalisation_autonomous"]["scenes"] == 2
     res = runner.invoke(app, ["init", str(data / logs[0].name), "--family", "arm"])
     assert res.exit_code == 2 and "unknown family 'arm'" in res.stderr
+
+
+def test_the_segmentation_rules_fire_where_they_should() -> None:
+    from lfdpipe.tasks.frameskill.config import Subtask
+    from lfdpipe.tasks.frameskill.segment import RULE_FUNCTIONS, _Span
+
+    t = np.linspace(0.0, 3.0, 151)
+    # rest until 0.5 s, move up to 2.0 s (at the band from 1.0 s), rest afterwards
+    z = np.interp(t, [0.0, 0.5, 1.0, 1.5, 2.0, 3.0], [0.3, 0.3, 0.0, 0.0, 0.2, 0.2])
+    xyz = np.column_stack([t * 0, t * 0, z])
+    speed = np.abs(np.gradient(z, t))
+    span = _Span(xyz, speed, np.array([0.0, 0.0, 0.2]), z)
+    sub = Subtask(rule="rest", rest_mps=0.02, band_m=(-0.005, 0.005), distance_m=0.005)
+    assert t[RULE_FUNCTIONS["rest"](span, sub)] == pytest.approx(1.0, abs=0.03)
+    assert t[RULE_FUNCTIONS["height"](span, sub)] == pytest.approx(1.5, abs=0.03)
+    assert t[RULE_FUNCTIONS["reach"](span, sub)] == pytest.approx(2.0, abs=0.03)
+    far = _Span(xyz, speed, np.array([1.0, 0.0, 0.0]), z - 1.0)
+    assert RULE_FUNCTIONS["reach"](far, sub) is None and RULE_FUNCTIONS["height"](far, sub) is None
+
+
+@pytest.mark.slow
+def test_a_goal_out_of_reach_raises_deviation_warnings_and_fails(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(reach_run, tmp_path / "run")
+    sets = [
+        "reproduce.placements=2", "reproduce.world_baseline=false",
+        "scene.frames.goal.low_m=[1.3, 0.2, 0.03]", "scene.frames.goal.high_m=[1.4, 0.3, 0.03]",
+    ]  # fmt: skip
+    args = ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+    res = runner.invoke(app, [*args, *(a for s in sets for a in ("--set", s))])
+    assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    auto = [r for r in m["scenarios"] if r["mode"] == "autonomous"]
+    assert len(auto) == 2
+    for r in auto:  # the arm reaches about 0.85 m: IK cannot follow, the monitor says so
+        assert not r["success"] and r["deviation_warnings"] >= 1
+        assert r["end_error_m"]["place"] > 0.2
+    ev = read_table(run / "05_reproduce" / "events.parquet").to_pandas()
+    warn = ev[ev["kind"] == "deviation_warning"]
+    assert len(warn) == sum(r["deviation_warnings"] for r in auto)
+    assert (warn["mahalanobis"] > 3.0).all()

@@ -46,7 +46,7 @@ __all__ = [
 #: The robot base frame, available to every sub-task without being logged.
 WORLD = "world"
 #: Registered segmentation rules (``subtasks.<name>.rule``).
-RULES = ("reach",)
+RULES = ("reach", "rest", "height")
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,10 @@ class Subtask(Section):
 
     ``rule = "reach"``: the sub-task ends at the first sample after its start where the
     tool is within ``distance_m`` of its target (the ``target`` frame's origin moved by
-    ``offset_m`` in that frame) and slower than ``rest_mps``.
+    ``offset_m`` in that frame) and slower than ``rest_mps``. ``"rest"``: at the first
+    rest (slower than ``rest_mps``) after the tool moved (faster than twice that).
+    ``"height"``: where the tool's height in the ``target`` frame leaves ``band_m`` after
+    having been inside it (a stroke at a level, such as raking at the zinc surface).
     """
 
     rule: str = field(default="reach", metadata={"choices": RULES})
@@ -89,6 +92,7 @@ class Subtask(Section):
     k: int = field(default=4, metadata={"ge": 1, "le": 32})
     distance_m: float = field(default=0.01, metadata=POS)
     rest_mps: float = field(default=0.02, metadata=POS)
+    band_m: tuple[float, float] = (-0.01, 0.01)
     duration_s: float = field(default=2.0, metadata=POS)
 
 
@@ -178,6 +182,7 @@ class FrameSkillReproduce(Section):
     placements: int = field(default=10, metadata={"ge": 1, "le": 1000})
     seed: int = field(default=900, metadata=NONNEG)
     tolerance_m: float = field(default=0.01, metadata=POS)
+    deviation_limit: float = field(default=3.0, metadata=POS)
     world_baseline: bool = True
 
 

@@ -4,9 +4,12 @@
 ``reproduce.seed``, not a demonstration's). For each, every sub-task in order: the
 product of its TP-GMM over its frames' poses (Calinon's tutorial, eq. 3.12), GMR over
 the phase on a grid of its median demonstrated duration at the extract rate, and the
-tool moved there by IK holding the demonstrated orientation. Success: every sub-task
-ends within ``tolerance_m`` of its target and no arm link but the tool's touches the
-table (the collision stop ends the run). The same placements are run with the world-
+tool moved there by IK holding the demonstrated orientation, behind the safety monitor:
+an arm link other than the tool's touching the table stops the run (``collision_stop``);
+the executed position more than ``deviation_limit`` (Mahalanobis, GMR covariance) off
+the learned one raises a ``deviation_warning`` once per excursion (where IK cannot
+follow). Success: every sub-task ends within ``tolerance_m`` of its target, no
+collision. The same placements are run with the world-
 frame model (ablation ``world_frame``: plain GMR in robot coordinates), and the
 demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 """
@@ -57,6 +60,7 @@ def _run(
     events: list[Event] = []
     errors: dict[str, float] = {}
     collided = False
+    warnings, away, limit = 0, False, cfg.reproduce.deviation_limit
     t0 = 0.0
     with bullet_client() as cid:
         arm, table = arm_scene(cfg, cid)
@@ -66,13 +70,24 @@ def _run(
             A, b = frame_transforms(poses, list(frames))
             n = max(2, int(round(float(arrays["durations"][j]) * rate)))
             phase = np.linspace(0.0, 1.0, n)
-            mean, _ = _model(arrays, key).reproduce(A, b, phase)
+            mean, cov = _model(arrays, key).reproduce(A, b, phase)
+            prec = np.linalg.inv(cov[:, :3, :3])
             at = arm.tcp()[0]
             for i, p in enumerate(mean[:, :3]):
                 at = arm.move_to(p, q_xyzw)
                 t = t0 + i / rate
+                d = at - p
+                maha = float(np.sqrt(max(d @ prec[i] @ d, 0.0)))
+                if maha > limit and not away:
+                    warnings += 1
+                    events.append(Event(t_s=round(t, 6), kind="deviation_warning",
+                                        subtask=sub_name, mahalanobis=round(maha, 3),
+                                        distance_m=round(float(np.linalg.norm(d)), 5),
+                                        note="the tool is off the learned path"))  # fmt: skip
+                away = maha > limit
                 rows.append({"t_s": round(t, 6), "subtask": sub_name, "x": at[0], "y": at[1],
-                             "z": at[2], "gx": p[0], "gy": p[1], "gz": p[2]})  # fmt: skip
+                             "z": at[2], "gx": p[0], "gy": p[1], "gz": p[2],
+                             "mahalanobis": maha})  # fmt: skip
                 if arm.touches(table):
                     collided = True
                     note = "an arm link touches the table"
@@ -88,7 +103,7 @@ def _run(
     ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
     rec: FrameSkillScenario = {
         "name": name, "kind": "generalisation", "mode": "autonomous", "success": ok,
-        "collisions": int(collided), "deviation_warnings": 0,
+        "collisions": int(collided), "deviation_warnings": warnings,
         "time_s": {"total": round(t0, 3)}, "end_error_m": errors,
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip

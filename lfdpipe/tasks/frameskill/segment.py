@@ -1,8 +1,11 @@
 """Frame-skill segmentation: the sub-tasks in config order, each cut by its rule.
 
-``reach``: a sub-task ends at the first sample after its start where the tool is within
-``distance_m`` of its target (the target frame's origin moved by ``offset_m`` in that
-frame) and slower than ``rest_mps``; the next one starts there. The last sub-task runs
+Rules (a registry, :data:`RULE_FUNCTIONS`): ``reach`` - a sub-task ends at the first
+sample after its start where the tool is within ``distance_m`` of its target (the
+target frame's origin moved by ``offset_m`` in that frame) and slower than
+``rest_mps``; ``rest`` - at the first rest after moving; ``height`` - where the tool's
+height in the target frame leaves ``band_m`` after being inside it. The next sub-task
+starts there. The last sub-task runs
 to the end of the episode's motion (its last sample faster than ``rest_mps``, plus the
 rest that follows is cut off). ``phase`` is the time within the sub-task over its
 duration, in [0, 1]. The annotation is compared with the result, never used for it.
@@ -10,6 +13,8 @@ duration, in [0, 1]. The annotation is compared with the result, never used for 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,15 +24,58 @@ from lfdpipe.errors import InputError
 from lfdpipe.segment.agreement import agreement
 from lfdpipe.signal.geometry import matrix_from_quaternion
 from lfdpipe.tasks.base import Segmentation
-from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.config import FrameSkillConfig, Subtask
 
-__all__ = ["segment_frameskill", "target_position"]
+__all__ = ["segment_frameskill", "target_position", "RULE_FUNCTIONS"]
 
 
 def target_position(pose: np.ndarray, offset: tuple[float, float, float]) -> np.ndarray:
     """World position of a target: the frame's origin moved by ``offset`` in the frame."""
     R = matrix_from_quaternion(pose[3:][None])[0]
     return np.asarray(pose[:3] + R @ np.asarray(offset, dtype=np.float64), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class _Span:
+    """What a rule sees of one sub-task: the samples from its start on."""
+
+    xyz: np.ndarray  # (n, 3) tool position, world
+    speed: np.ndarray  # (n,)
+    target: np.ndarray  # (3,) the target's world position
+    height: np.ndarray  # (n,) the tool's height in the target frame
+
+
+def _reach(s: _Span, sub: Subtask) -> int | None:
+    d = np.linalg.norm(s.xyz - s.target, axis=1)
+    hit = np.flatnonzero((d <= sub.distance_m) & (s.speed < sub.rest_mps))
+    return int(hit[0]) if hit.size else None
+
+
+def _rest(s: _Span, sub: Subtask) -> int | None:
+    moving = np.flatnonzero(s.speed > 2 * sub.rest_mps)
+    if not moving.size:
+        return None
+    hit = np.flatnonzero(s.speed[moving[0] :] < sub.rest_mps)
+    return int(moving[0] + hit[0]) if hit.size else None
+
+
+def _height(s: _Span, sub: Subtask) -> int | None:
+    lo, hi = sub.band_m
+    inside = (s.height >= lo) & (s.height <= hi)
+    first = np.flatnonzero(inside)
+    if not first.size:
+        return None
+    out = np.flatnonzero(~inside[first[0] :])
+    return int(first[0] + out[0]) if out.size else None
+
+
+#: Segmentation rules by name (``subtasks.<name>.rule``): the end of a sub-task, relative
+#: to its start, or None when the rule never fires.
+RULE_FUNCTIONS: dict[str, Callable[[_Span, Subtask], int | None]] = {
+    "reach": _reach,
+    "rest": _rest,
+    "height": _height,
+}
 
 
 def _ends(
@@ -39,18 +87,18 @@ def _ends(
     ends = []
     for name, sub in cfg.skill.subtasks.items():
         goal = target_position(poses[sub.target], sub.offset_m)
-        d = np.linalg.norm(xyz[start:] - goal, axis=1)
-        hit = np.flatnonzero((d <= sub.distance_m) & (speed[start:] < sub.rest_mps))
-        if not hit.size:
+        span = _Span(xyz[start:], speed[start:], goal, g[f"{sub.target}.z"].to_numpy()[start:])
+        rel = RULE_FUNCTIONS[sub.rule](span, sub)
+        if rel is None:
+            d = np.linalg.norm(span.xyz - goal, axis=1)
             raise InputError(
-                f"episode {eid}: sub-task {name!r} never reaches {sub.target!r} within "
-                f"{sub.distance_m} m at rest (closest {d.min():.4f} m)"
+                f"episode {eid}: sub-task {name!r}: rule {sub.rule!r} never fires (target "
+                f"{sub.target!r}, closest {d.min():.4f} m)"
             )
-        end = start + int(hit[0])
-        if end <= start:  # already there: the sub-task has no motion of its own
-            raise InputError(f"episode {eid}: sub-task {name!r} starts at its target")
-        ends.append(end)
-        start = end
+        if rel == 0:  # already there: the sub-task has no motion of its own
+            raise InputError(f"episode {eid}: sub-task {name!r} ends where it starts")
+        ends.append(start + rel)
+        start += rel
     return ends
 
 
