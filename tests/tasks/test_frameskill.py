@@ -168,3 +168,48 @@ def test_a_goal_out_of_reach_raises_deviation_warnings_and_fails(
     warn = ev[ev["kind"] == "deviation_warning"]
     assert len(warn) == sum(r["deviation_warnings"] for r in auto)
     assert (warn["mahalanobis"] > 3.0).all()
+
+
+@pytest.mark.slow
+def test_a_csv_of_tool_poses_and_frame_columns_fits_the_same_model(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """The reach sample as tables: tool pose columns, object and goal pose columns."""
+    feats = read_table(reach_run / "02_extract" / "features.parquet").to_pandas()
+    frames = read_table(reach_run / "02_extract" / "frames.parquet").to_pandas()
+    pose = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+    data = tmp_path / "csv"
+    data.mkdir()
+    for ei, g in feats.groupby("episode_index"):
+        table = g[["timestamp", *pose]].rename(columns={"timestamp": "time"})
+        for f in ("object", "goal"):
+            row = frames[(frames["episode_index"] == ei) & (frames["prefix"] == f)].iloc[0]
+            for c in pose:
+                table[f"{f}_{c}"] = row[c]
+        table.to_csv(data / f"demo_{ei:03d}.csv", index=False)
+    text = (CONFIGS / "reach.toml").read_text()
+    head, _, rest = text.partition("[ingest]")
+    rest = rest[rest.index("[extract]") :]
+    signals = (
+        "\n".join(f'{c} = "{c}"' for c in pose)
+        + "\n"
+        + "\n".join(f'{f}_{c} = "{f}_{c}"' for f in ("object", "goal") for c in pose)
+    )
+    cfg = tmp_path / "csv.toml"
+    cfg.write_text(
+        head.replace('run_dir = "../runs/reach"', f'run_dir = "{tmp_path / "run"}"')
+        .replace('tf_child = "object"', f"columns = {[f'object_{c}' for c in pose]}")
+        .replace('tf_child = "goal"', f"columns = {[f'goal_{c}' for c in pose]}")
+        + f'[ingest]\ninput = "{data}"\nrequired = ["table"]\n[ingest.csv]\ntime = "time"\n'
+        + f"[ingest.csv.signals]\n{signals}\n\n"
+        + rest.replace('pose_signal = "ee_pose"', f'pose_signal = "table"\npose_columns = {pose}')
+    )
+    res = runner.invoke(app, ["run", str(cfg), "--json"])
+    assert res.exit_code == 0, res.output
+    mine, _ = load_model(tmp_path / "run" / "models", "reach-tpgmm")
+    theirs, _ = load_model(reach_run / "models", "reach-tpgmm")
+    assert mine.keys() == theirs.keys()
+    for k in theirs:
+        np.testing.assert_allclose(mine[k], theirs[k], rtol=1e-6, atol=1e-9, err_msg=k)
+    m = json.loads((tmp_path / "run" / "05_reproduce" / "metrics.json").read_text())
+    assert m["summary"]["generalisation_autonomous"]["success_rate"] == 1.0

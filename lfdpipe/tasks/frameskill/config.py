@@ -62,15 +62,22 @@ class Robot(Section):
 
 @dataclass(frozen=True)
 class FrameSource(Section):
-    """Where one task frame's pose is logged: a ``/tf_static`` child frame or a pose signal."""
+    """Where one task frame's pose is logged: a ``/tf_static`` child, a pose signal, columns.
+
+    ``columns``: columns of a table's signal ``table`` (its first row): 3 (x, y, z; no
+    rotation), 4 (x, y, z, yaw in deg) or 7 (x, y, z, qw, qx, qy, qz).
+    """
 
     tf_child: str = ""
     signal: str = ""
+    columns: tuple[str, ...] = ()
 
     def check(self) -> None:
-        """Raise ValueError unless exactly one source is named."""
-        if bool(self.tf_child) == bool(self.signal):
-            raise ValueError("a frame needs exactly one of tf_child or signal")
+        """Raise ValueError unless exactly one source is named, columns 3, 4 or 7."""
+        if sum(map(bool, (self.tf_child, self.signal, self.columns))) != 1:
+            raise ValueError("a frame needs exactly one of tf_child, signal or columns")
+        if self.columns and len(self.columns) not in (3, 4, 7):
+            raise ValueError(f"columns expected 3, 4 or 7 names, got {len(self.columns)}")
 
 
 @dataclass(frozen=True)
@@ -152,11 +159,21 @@ class FrameSkillOperator(Section):
 
 @dataclass(frozen=True)
 class FrameSkillExtract(ExtractBase):
-    """``lfd extract``: the tool pose on a common clock, seen from every task frame."""
+    """``lfd extract``: the tool pose on a common clock, seen from every task frame.
+
+    The pose comes from ``pose_signal``: a PoseStamped signal, or with ``pose_columns``
+    the named columns of a table (3: position only, 7: with the orientation, wxyz).
+    """
 
     rate_hz: float = field(default=50.0, metadata={"gt": 0.0, "le": 1000.0})
     pose_signal: str = "ee_pose"
+    pose_columns: tuple[str, ...] = ()
     tf_signal: str = "tf_static"
+
+    def check(self) -> None:
+        """Raise ValueError unless pose_columns names 3 or 7 columns (or none)."""
+        if self.pose_columns and len(self.pose_columns) not in (3, 7):
+            raise ValueError("pose_columns expected 3 (x, y, z) or 7 (x, y, z, qw, qx, qy, qz)")
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,26 @@ __all__ = ["frameskill_features", "frame_pose_of", "IDENTITY"]
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
 
+def _pose_from_columns(episode: EpisodeSignals, name: str, cols: tuple[str, ...]) -> np.ndarray:
+    df = episode.require("table")
+    where = source_of(episode, "table")
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise InputError(
+            f"{where}: frame {name!r}: no column {missing[0]!r} (map it in [ingest.csv.signals])"
+        )
+    v = np.array(df[list(cols)].iloc[0].to_numpy(dtype=np.float64))
+    if len(cols) == 3:
+        v = np.r_[v, 1.0, 0.0, 0.0, 0.0]
+    elif len(cols) == 4:
+        half = np.radians(v[3]) / 2
+        v = np.r_[v[:3], np.cos(half), 0.0, 0.0, np.sin(half)]
+    if not np.isfinite(v).all():
+        raise InputError(f"{where}: frame {name!r}: pose is not finite ({v.tolist()})")
+    v[3:] /= np.linalg.norm(v[3:])
+    return v
+
+
 def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> np.ndarray:
     """Return a task frame's pose [x, y, z, qw, qx, qy, qz] (world) in one episode.
 
@@ -38,6 +58,8 @@ def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> 
     if name == WORLD:
         return IDENTITY.copy()
     src = cfg.skill.frames[name]
+    if src.columns:
+        return _pose_from_columns(episode, name, src.columns)
     signal = cfg.extract.tf_signal if src.tf_child else src.signal
     df = episode.get(signal)
     where = source_of(episode, signal) if df is not None else str(episode.folder)
@@ -81,8 +103,21 @@ def frameskill_features(
     eid = episode.episode_id
     pose = episode.require(e.pose_signal)
     t = pose["t_ns"].to_numpy(dtype=np.int64)
-    p = pose[["pose.position.x", "pose.position.y", "pose.position.z"]].to_numpy(dtype=np.float64)
-    q = pose[[f"pose.orientation.{a}" for a in "wxyz"]].to_numpy(dtype=np.float64)
+    names = list(e.pose_columns) or [f"pose.position.{a}" for a in "xyz"] + [
+        f"pose.orientation.{a}" for a in "wxyz"
+    ]
+    missing = [c for c in names if c not in pose.columns]
+    if missing:
+        raise InputError(
+            f"{source_of(episode, e.pose_signal)}: signal {e.pose_signal}: no column "
+            f"{missing[0]!r} (a PoseStamped signal, or [extract] pose_columns of a table)"
+        )
+    p = pose[names[:3]].to_numpy(dtype=np.float64)
+    q = (
+        pose[names[3:]].to_numpy(dtype=np.float64)
+        if len(names) == 7
+        else np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
+    )
     bad = np.flatnonzero(~np.isfinite(np.hstack([p, q])).all(axis=1))
     if bad.size:
         raise InputError(
