@@ -419,7 +419,7 @@ def models_show(
     run_dir: ModelsDirOpt = Path("runs"),
     as_json: JsonOpt = False,
 ) -> None:
-    """Show one model version (its artefact is verified: sha256 and schema version)."""
+    """Show one model version (verified: the arrays' sha256, the digest, the schema)."""
     from lfdpipe.io.artefacts import load_model, parse_ref
 
     name, version = parse_ref(ref)
@@ -428,7 +428,8 @@ def models_show(
         print_json(meta | {"verified": True})
         return
     out = Console(highlight=False)
-    out.print(f"{meta['name']}@v{meta['version']:04d}  kind {meta['kind']}  (sha256 verified)")
+    kind = meta.get("kind", meta.get("family", "?"))
+    out.print(f"{meta['name']}@v{meta['version']:04d}  kind {kind}  (sha256 and digest verified)")
     out.print(f"features: {', '.join(meta.get('features', []))}")
     out.print(
         f"trained on {meta['training']['samples']} samples, episodes {meta['training']['episodes']}"

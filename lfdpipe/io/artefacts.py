@@ -1,9 +1,14 @@
 """Versioned, verifiable model artefacts: ``models/<name>/vNNNN/model.npz + model.json``.
 
 - ``model.npz`` holds arrays only and is read with ``allow_pickle=False``;
-- ``model.json`` holds everything else, including the sha256 of ``model.npz`` (checked
-  on load: a tampered artefact is refused) and ``schema_version`` (a newer one than this
-  code knows is refused);
+- ``model.json`` holds everything else, including the sha256 of ``model.npz``, the
+  ``digest`` - a sha256 over the whole document (canonical JSON, without the digest
+  itself), so the metadata that drives behaviour (a route, counts, commands) is covered
+  as the arrays are - and ``schema_version`` (a newer one than this code knows is
+  refused). :func:`verify_model` checks both on every load, and :func:`find_version`
+  passes over a version that fails it;
+- no array or metadata number may be non-finite: such a model is refused before it is
+  written, naming the array or key;
 - versions are immutable: a version folder is written under a temporary name and
   renamed, never rewritten; fitting again with the same ``fingerprint`` (training data,
   config, code) returns the existing version instead of a duplicate.
@@ -34,9 +39,12 @@ __all__ = [
     "list_models",
     "parse_ref",
     "model_dir",
+    "model_json",
+    "verify_model",
+    "damaged_versions",
 ]
 
-ARTEFACT_SCHEMA_VERSION = 1
+ARTEFACT_SCHEMA_VERSION = 2
 _VERSION_RE = re.compile(r"^v(\d{4})$")
 
 
@@ -72,16 +80,98 @@ def parse_ref(ref: str) -> tuple[str, int | None]:
     return name, int(digits)
 
 
+def _digest(doc: Mapping[str, Any]) -> str:
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def verify_model(folder: Path) -> str:
+    """Return why a stored version fails verification, or "" when it is intact.
+
+    Checks that ``model.json`` parses, its ``digest`` matches the document, and the
+    sha256 of ``model.npz`` matches the one it records.
+    """
+    try:
+        meta = json.loads((folder / "model.json").read_text())
+    except (OSError, ValueError) as exc:
+        return f"{folder / 'model.json'}: unreadable ({exc})"
+    if "digest" not in meta:
+        return f"{folder / 'model.json'}: no digest (written before artefact schema 2): refit"
+    try:
+        digest = _digest(meta)
+    except ValueError:
+        return f"{folder / 'model.json'}: holds a non-finite number"
+    if meta.get("digest") != digest:
+        return f"{folder / 'model.json'}: its digest does not match its content: modified"
+    try:
+        sha = sha256_bytes((folder / "model.npz").read_bytes())
+    except OSError as exc:
+        return f"{folder / 'model.npz'}: unreadable ({exc.strerror})"
+    if sha != meta.get("model_npz_sha256"):
+        return (
+            f"{folder / 'model.npz'}: sha256 {sha[:12]}... does not match model.json "
+            f"({str(meta.get('model_npz_sha256'))[:12]}...): modified"
+        )
+    return ""
+
+
+def sha256_bytes(data: bytes) -> str:
+    """Hex sha256 of a byte string."""
+    return hashlib.sha256(data).hexdigest()
+
+
 def find_version(models: Path, name: str, fingerprint: str) -> int | None:
-    """Return the stored version of ``name`` fitted with ``fingerprint``, or None."""
+    """Return the stored version of ``name`` fitted with ``fingerprint``, or None.
+
+    A version that fails :func:`verify_model` does not count: it is never used again,
+    and a fit makes a new version instead.
+    """
     for v in _versions(models / name):
+        folder = model_dir(models, name, v)
         try:
-            old = json.loads((model_dir(models, name, v) / "model.json").read_text())
+            old = json.loads((folder / "model.json").read_text())
         except (OSError, ValueError):
             continue
-        if old.get("fingerprint") == fingerprint:
+        if old.get("fingerprint") == fingerprint and not verify_model(folder):
             return v
     return None
+
+
+def damaged_versions(models: Path, name: str, fingerprint: str) -> list[str]:
+    """Return why each version of ``name`` fitted with ``fingerprint`` fails verification."""
+    out = []
+    for v in _versions(models / name):
+        folder = model_dir(models, name, v)
+        try:
+            old = json.loads((folder / "model.json").read_text())
+        except (OSError, ValueError):
+            continue
+        if old.get("fingerprint") == fingerprint and (why := verify_model(folder)):
+            out.append(why)
+    return out
+
+
+def _check_finite(name: str, arrays: Mapping[str, np.ndarray], meta: Any, key: str = "") -> None:
+    for k, a in arrays.items():
+        if a.dtype.kind in "fc" and not np.isfinite(a).all():
+            i = np.unravel_index(int(np.flatnonzero(~np.isfinite(a.ravel()))[0]), a.shape)
+            raise ArtefactError(
+                f"model {name}: array {k!r} holds a non-finite number at index "
+                f"{tuple(int(x) for x in i)}; no model is stored (check the training data)"
+            )
+    stack: list[tuple[str, Any]] = [(key, meta)]
+    while stack:
+        where, obj = stack.pop()
+        if isinstance(obj, dict):
+            stack += [(f"{where}.{k}" if where else str(k), v) for k, v in obj.items()]
+        elif isinstance(obj, list | tuple):
+            stack += [(f"{where}[{i}]", v) for i, v in enumerate(obj)]
+        elif isinstance(obj, float) and not np.isfinite(obj):
+            raise ArtefactError(
+                f"model {name}: metadata {where!r} is {obj}; no model is stored "
+                "(check the training data)"
+            )
 
 
 def save_model(
@@ -105,6 +195,7 @@ def save_model(
     for k, a in clean.items():
         if a.dtype == object:
             raise ArtefactError(f"model {name}: array {k!r} has dtype object; arrays only")
+    _check_finite(name, clean, meta)
     np.savez(buf, **clean)  # type: ignore[arg-type]
     data = buf.getvalue()
     version = (_versions(root) or [0])[-1] + 1
@@ -123,6 +214,7 @@ def save_model(
             "arrays": {k: list(a.shape) for k, a in clean.items()},
             **meta,
         }
+        doc["digest"] = _digest(doc)
         (tmp / "model.json").write_text(json.dumps(doc, indent=2, sort_keys=False) + "\n")
         os.rename(tmp, final)  # fails if the version appeared meanwhile: never overwrite
     finally:
@@ -139,7 +231,8 @@ def load_model(
     ------
     ArtefactError
         Missing model or version, unreadable json, future schema version, or a
-        ``model.npz`` whose sha256 differs from the one recorded.
+        ``model.npz`` whose sha256 differs from the one recorded, or a ``model.json``
+        whose digest does not match its content.
     """
     versions = _versions(models / name)
     if not versions:
@@ -159,16 +252,10 @@ def load_model(
             f"{folder / 'model.json'}: schema version {sv}, this lfdpipe reads up to "
             f"{ARTEFACT_SCHEMA_VERSION} (upgrade lfdpipe)"
         )
-    try:
-        data = (folder / "model.npz").read_bytes()
-    except OSError as exc:
-        raise ArtefactError(f"{folder / 'model.npz'}: unreadable ({exc.strerror})") from None
-    sha = hashlib.sha256(data).hexdigest()
-    if sha != meta.get("model_npz_sha256"):
-        raise ArtefactError(
-            f"{folder / 'model.npz'}: sha256 {sha[:12]}... does not match model.json "
-            f"({str(meta.get('model_npz_sha256'))[:12]}...): the artefact was modified; refused"
-        )
+    problem = verify_model(folder)
+    if problem:
+        raise ArtefactError(f"{problem}; refused")
+    data = (folder / "model.npz").read_bytes()
     with np.load(io.BytesIO(data), allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
     return arrays, meta

@@ -29,7 +29,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
 from lfdpipe.tasks import get_task
 
-__all__ = ["fit", "fit_fingerprint", "training_path"]
+__all__ = ["fit", "fit_fingerprint", "training_path", "config_model"]
 
 
 def training_path(run_dir: Path) -> Path:
@@ -54,6 +54,25 @@ def fit_fingerprint(
     payload = {"data": data_sha, "config": config, "code": code_fingerprint(), "parent": parent_ref}
     fingerprint = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
     return data_sha, config, fingerprint
+
+
+def config_model(cfg: Config, run_dir: Path, model: str | None = None) -> tuple[str, int | None]:
+    """Return the model (name, version) the downstream stages use.
+
+    ``model`` (``NAME[@V]``, ``--model``) as given; otherwise the version of
+    ``fit.name`` fitted on the current segmented features with the current config and
+    code - the one ``lfd fit`` reports as up to date - so a one-off fit with other
+    settings never leaks into a run that claims to follow the config. Without such a
+    version (fit is stale), the newest one, which ``lfd status`` reports as stale.
+    """
+    if model:
+        return parse_ref(model)
+    feats = training_path(run_dir)
+    if feats.exists():
+        found = find_version(run_dir / "models", cfg.fit.name, fit_fingerprint(cfg, feats)[2])
+        if found is not None:
+            return cfg.fit.name, found
+    return cfg.fit.name, None
 
 
 def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True) -> dict[str, Any]:

@@ -20,10 +20,11 @@ import pandas as pd
 
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model
+from lfdpipe.io.artefacts import load_model, model_json
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._manifest import MANIFEST, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
+from lfdpipe.stages.fit import config_model
 from lfdpipe.tasks import Figure, HeadlineRow, ReportInputs, get_task
 
 __all__ = ["report", "plan", "STAGE_DIR"]
@@ -39,7 +40,7 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
         for s in _SOURCES
         if (run_dir / s / MANIFEST).exists()
     ]
-    model = _newest_model(run_dir, cfg.fit.name)
+    model = _model_json(cfg, run_dir)
     if model is not None:
         inputs.append(file_record(model, run_dir))
     return StagePlan("report", run_dir / STAGE_DIR, inputs, {"task": cfg.task})
@@ -69,7 +70,7 @@ def _collect(cfg: Config, run_dir: Path) -> dict[str, Any]:
     ]
     metrics["extract"] = _manifest(run_dir, "02_extract").get("metrics", {})
     metrics["segment"] = _manifest(run_dir, "03_segment").get("metrics", {})
-    model = _newest_model(run_dir, cfg.fit.name)
+    model = _model_json(cfg, run_dir)
     if model is not None:
         mj = json.loads(model.read_text())
         metrics["model"] = {"name": mj["name"], "version": mj["version"]}
@@ -88,7 +89,8 @@ def _inputs(cfg: Config, run_dir: Path, metrics: dict[str, Any]) -> ReportInputs
     feats = read_table(seg_feats).to_pandas() if seg_feats.exists() else None
     model = None
     if "model" in metrics:
-        model = load_model(run_dir / "models", cfg.fit.name, metrics["model"]["version"])
+        m = metrics["model"]
+        model = load_model(run_dir / "models", m["name"], m["version"])
     rollouts = run_dir / "05_reproduce" / "rollouts.parquet"
     roll = pd.read_parquet(rollouts) if rollouts.exists() else None
     return ReportInputs(run_dir, feats, model, roll, metrics.get("reproduce"))
@@ -138,9 +140,14 @@ def _manifest(run_dir: Path, stage: str) -> dict[str, Any]:
     return doc
 
 
-def _newest_model(run_dir: Path, name: str) -> Path | None:
-    found = sorted((run_dir / "models" / name).glob("v*/model.json"))
-    return found[-1] if found else None
+def _model_json(cfg: Config, run_dir: Path) -> Path | None:
+    """Return the model.json the report describes: reproduce's model, else the config's."""
+    rp = run_dir / "05_reproduce" / "metrics.json"
+    try:
+        m = json.loads(rp.read_text())["model"]
+        return model_json(run_dir / "models", str(m["name"]), int(m["version"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return model_json(run_dir / "models", *config_model(cfg, run_dir))
 
 
 def _model_line(metrics: dict[str, Any]) -> str:

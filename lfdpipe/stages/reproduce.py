@@ -1,6 +1,7 @@
 """``lfd reproduce``: the learned skill run in PyBullet behind the safety monitor, scored.
 
-The shell finds the model (the config's ``fit.name``, newest version, or ``--model``),
+The shell finds the model (``--model``, or the version of the config's ``fit.name`` fitted
+on these features with this config - :func:`~lfdpipe.stages.fit.config_model`),
 loads it with the segmented features and hands both to the task's ``reproduce`` hook
 (skim: TP-GMR on the arm, :mod:`lfdpipe.tasks.skim.reproduce`; tunnel: the sonar policy
 in closed loop, :mod:`lfdpipe.tasks.tunnel.reproduce`), which writes
@@ -16,10 +17,11 @@ from typing import Any
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model, model_json, parse_ref
+from lfdpipe.io.artefacts import load_model, model_json
 from lfdpipe.schemas import EVENTS, ROLLOUTS, OutputSchema, read_table
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
+from lfdpipe.stages.fit import config_model
 from lfdpipe.tasks import ReproduceContext, get_task
 
 __all__ = ["reproduce", "plan", "STAGE_DIR"]
@@ -34,7 +36,7 @@ _INPUTS = (
 
 def plan(cfg: Config, run_dir: Path, model: str | None = None) -> StagePlan:
     """Return the stage folder, input records and config this stage would run with."""
-    name, version = parse_ref(model) if model else (cfg.fit.name, None)
+    name, version = config_model(cfg, run_dir, model)
     inputs = []
     found = model_json(run_dir / "models", name, version)
     if found is not None:
@@ -65,7 +67,7 @@ def reproduce(
     task = get_task(cfg.task)
 
     def build(tmp: Path) -> dict[str, Any]:
-        name, version = parse_ref(model) if model else (cfg.fit.name, None)
+        name, version = config_model(cfg, run_dir, model)
         arrays, meta = load_model(run_dir / "models", name, version)
         feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
         ctx = ReproduceContext(run_dir, tmp, name, arrays, meta, feats, gui)

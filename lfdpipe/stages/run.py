@@ -22,7 +22,7 @@ from typing import Any
 
 from lfdpipe.config import Config
 from lfdpipe.errors import LfdError
-from lfdpipe.io.artefacts import find_version
+from lfdpipe.io.artefacts import damaged_versions, find_version
 from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
 from lfdpipe.stages._runner import StagePlan
@@ -105,6 +105,9 @@ def _fit_status(cfg: Config, run_dir: Path, _input: Path | None) -> StageStatus:
     found = find_version(run_dir / "models", cfg.fit.name, fingerprint)
     if found is not None:
         return StageStatus("fit", "up to date", [f"model {cfg.fit.name}@v{found:04d}"])
+    broken = damaged_versions(run_dir / "models", cfg.fit.name, fingerprint)
+    if broken:
+        return StageStatus("fit", "stale", [*broken, "lfd run fits a new version"])
     if not (run_dir / "models" / cfg.fit.name).exists():
         return StageStatus("fit", "missing", [f"no model {cfg.fit.name}"])
     return StageStatus(

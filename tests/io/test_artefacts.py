@@ -36,7 +36,7 @@ def test_tampered_and_future_artefacts_are_refused(tmp_path: Path) -> None:
     doc = json.loads((folder2 / "model.json").read_text())
     doc["schema_version"] = 99
     (folder2 / "model.json").write_text(json.dumps(doc))
-    with pytest.raises(ArtefactError, match="schema version 99, this lfdpipe reads up to 1"):
+    with pytest.raises(ArtefactError, match="schema version 99, this lfdpipe reads up to 2"):
         load_model(tmp_path, "m", 2)
 
 

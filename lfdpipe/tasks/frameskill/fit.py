@@ -74,5 +74,10 @@ def fit_frameskill(
         subs[name]["duration_s"] = round(durations[-1], 4)
     arrays["durations"] = np.asarray(durations, dtype=np.float64)
     arrays["orientation"] = mean_quaternion(feats[["qw", "qx", "qy", "qz"]].to_numpy())
-    meta = {"family": "frame-skill", "subtasks": subs, "frames": [WORLD, *cfg.skill.frames]}
+    meta = {
+        "kind": "tpgmm-per-subtask",
+        "family": "frame-skill",
+        "subtasks": subs,
+        "frames": [WORLD, *cfg.skill.frames],
+    }
     return arrays, meta

@@ -15,6 +15,7 @@ from typing import Any, NotRequired
 import numpy as np
 import pandas as pd
 
+from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim.teleop_reactive import Robot, world_of
 from lfdpipe.sim.world2d import RouteProgress
@@ -49,6 +50,12 @@ def _drive_one(
     dt = 1.0 / sc.scan_rate_hz
     every = max(1, round(sc.scan_rate_hz / cfg.extract.rate_hz))
     commands = arrays["action_commands"]
+    missing = [a for a, ok in zip(actions, arrays["action_has_command"], strict=True) if not ok]
+    if missing:
+        raise InputError(
+            f"action {missing[0]!r} has no command for the closed loop: no command was logged "
+            "with it; give it one in [actions.commands]"
+        )
     act = 0
     rows: list[dict[str, Any]] = []
     events: list[Event] = []

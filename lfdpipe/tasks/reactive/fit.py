@@ -71,10 +71,14 @@ def fit_reactive(
         features["lsp"].to_numpy(dtype=np.float64),
         features["asp"].to_numpy(dtype=np.float64),
     )
-    arrays["action_commands"] = cmds
+    # an action without a command (labels only, no cmd_vel) drives nothing: 0 and a mask,
+    # so the artefact holds no NaN; the closed loop refuses such an action
+    arrays["action_has_command"] = np.asarray(np.isfinite(cmds).all(axis=1))
+    arrays["action_commands"] = np.where(np.isfinite(cmds), cmds, 0.0)
     pred = predict_actions(arrays, X, len(vocab))
     counts = {a: int(np.sum(y == i)) for i, a in enumerate(vocab)}
     meta = {
+        "kind": "gmm-action-classifier",
         "family": "reactive",
         "inputs": feature_names(cfg),
         "actions": list(vocab),

@@ -1,0 +1,89 @@
+"""Integrity: "up to date" is true, and a model is what it was when it was fitted.
+
+Runs on copies of the corridor sample run (the reactive family: seconds per stage).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lfdpipe.cli import app
+from lfdpipe.errors import ArtefactError
+from lfdpipe.io.artefacts import load_model, save_model
+from tests.conftest import CONFIGS, copy_run
+
+CORRIDOR = str(CONFIGS / "corridor.toml")
+
+
+def _stages(res_stdout: str) -> dict[str, bool]:
+    return {s["stage"]: s["ran"] for s in json.loads(res_stdout)["stages"]}
+
+
+@pytest.mark.slow
+def test_a_one_off_fit_never_leaks_into_the_configs_run(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(corridor_run, tmp_path / "run")
+    rd = ["--run-dir", str(run)]
+    res = runner.invoke(app, ["fit", CORRIDOR, *rd, "--set", "fit.k_max=1", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["version"] == 2
+    # the config still fits k_max = 4: its version is v0001, and so is what is evaluated
+    res = runner.invoke(app, ["run", CORRIDOR, *rd, "--json"])
+    assert res.exit_code == 0, res.output
+    assert not any(_stages(res.stdout).values())
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    assert m["model"] == {"name": "corridor-policy", "version": 1}
+    assert runner.invoke(app, ["status", CORRIDOR, *rd, "--check"]).exit_code == 0
+    # asked for by name, the other version is evaluated
+    res = runner.invoke(app, ["reproduce", CORRIDOR, *rd, "--model", "corridor-policy@2"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    assert m["model"]["version"] == 2
+
+
+@pytest.mark.slow
+def test_an_edited_model_json_is_refused_and_refitted(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(corridor_run, tmp_path / "run")
+    rd = ["--run-dir", str(run)]
+    mj = run / "models" / "corridor-policy" / "v0001" / "model.json"
+    doc = json.loads(mj.read_text())
+    doc["commands"]["forward"]["linear_mps"] = 2.0  # behaviour-driving metadata
+    mj.write_text(json.dumps(doc, indent=2))
+    res = runner.invoke(app, ["models", "show", "corridor-policy@1", *rd])
+    assert res.exit_code == 1 and "digest does not match" in res.stderr
+    res = runner.invoke(app, ["status", CORRIDOR, *rd, "--check", "--json"])
+    assert res.exit_code == 1
+    fit = next(s for s in json.loads(res.stdout) if s["stage"] == "fit")
+    assert fit["state"] == "stale" and "model.json" in fit["reasons"][0]
+    res = runner.invoke(app, ["run", CORRIDOR, *rd, "--json"])
+    assert res.exit_code == 0, res.output
+    ran = _stages(res.stdout)
+    assert ran["fit"] and ran["reproduce"] and ran["report"]
+    assert json.loads((run / "05_reproduce" / "metrics.json").read_text())["model"]["version"] == 2
+    # the refit is the model the tampered one was: same arrays
+    a1 = np.load(run / "models" / "corridor-policy" / "v0001" / "model.npz")
+    a2, _ = load_model(run / "models", "corridor-policy", 2)
+    for k in a2:
+        np.testing.assert_array_equal(a1[k], a2[k])
+
+
+def test_a_model_with_a_non_finite_number_is_never_written(tmp_path: Path) -> None:
+    bad = np.ones((2, 3))
+    bad[1, 2] = np.nan
+    with pytest.raises(
+        ArtefactError, match=r"array 'means' holds a non-finite number at index \(1, 2\)"
+    ):
+        save_model(tmp_path, "m", {"means": bad}, {}, "f")
+    with pytest.raises(ArtefactError, match=r"metadata 'metrics.ll' is inf"):
+        save_model(tmp_path, "m", {"means": np.ones(2)}, {"metrics": {"ll": float("inf")}}, "f")
+    assert not (tmp_path / "m").exists() or not list((tmp_path / "m").iterdir())
+    version, folder, created = save_model(tmp_path, "m", {"means": np.ones(2)}, {"k": 1}, "f")
+    assert created and json.loads((folder / "model.json").read_text())["digest"]
