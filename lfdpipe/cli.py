@@ -140,6 +140,15 @@ SetOpt = Annotated[
 ]
 
 
+VerifyOpt = Annotated[
+    bool,
+    typer.Option(
+        "--verify",
+        help="Hash every stage output (otherwise only those whose size or mtime changed).",
+    ),
+]
+
+
 def load(config: Path, set_: list[str] | None) -> Config:
     """Load the config every stage command takes, with its ``--set`` overrides."""
     return load_config(config, list(set_ or []))
@@ -569,14 +578,17 @@ def run_all(
         ),
     ] = None,
     set_: SetOpt = None,
+    verify: VerifyOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Run every stage in order, skipping those whose inputs, config and code are unchanged."""
     from rich.progress import Progress
 
+    from lfdpipe.stages._manifest import set_full_verify
     from lfdpipe.stages.run import STAGES
     from lfdpipe.stages.run import run as run_stages
 
+    set_full_verify(verify)
     cfg = load(config, set_)
     out = run_dir or cfg.run_dir
     with Progress(console=stderr, transient=True) as progress:
@@ -616,11 +628,14 @@ def status(
         bool, typer.Option("--check", help="Exit 1 when anything is stale or missing.")
     ] = False,
     set_: SetOpt = None,
+    verify: VerifyOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Show each stage as up to date, stale (and why) or missing."""
+    from lfdpipe.stages._manifest import set_full_verify
     from lfdpipe.stages.run import status as stage_status
 
+    set_full_verify(verify)
     cfg = load(config, set_)
     states = stage_status(cfg, run_dir or cfg.run_dir, input_path)
     if as_json:

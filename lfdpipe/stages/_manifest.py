@@ -2,9 +2,13 @@
 
 A stage writes its whole output folder under a temporary name and swaps it in at the
 end, so an interrupted run leaves the previous results intact. The manifest records
-the stage, the resolved config, sha256/size of every input and sha256/size/rows of
-every output, the lfdpipe version, the git commit when available and the wall time; a
-stage whose input hashes and config match its manifest is up to date.
+the stage, the resolved config, sha256/size of every input and sha256/size/mtime (and
+rows, for Parquet) of every output file, the lfdpipe version, the git commit when
+available and the wall time. A stage is up to date when its input hashes, config and
+code match its manifest *and* its outputs are the ones it wrote: a size that differs,
+or a modification time that differs and a sha256 that then differs too, makes it stale
+(:func:`output_problems`; :func:`set_full_verify` hashes every output regardless, for
+``--verify``).
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ __all__ = [
     "is_up_to_date",
     "swap_in",
     "finish_stage",
+    "output_problems",
+    "set_full_verify",
     "MANIFEST",
 ]
 
@@ -73,8 +79,45 @@ def code_fingerprint() -> str:
     return h.hexdigest()
 
 
+_FULL_VERIFY = [False]
+
+
+def set_full_verify(on: bool) -> None:
+    """Hash every output in the up-to-date checks of this process (``--verify``)."""
+    _FULL_VERIFY[0] = on
+
+
+def output_problems(folder: Path, outputs: list[dict[str, Any]]) -> list[str]:
+    """Return what differs between a stage's output files and its manifest's records.
+
+    Size first; a modification time that differs from the recorded one (or none
+    recorded, or ``--verify``) costs a sha256, and only a different hash counts - a
+    file touched but not changed is still the output.
+    """
+    out = []
+    for o in outputs:
+        path = folder / o["path"]
+        try:
+            st = path.stat()
+        except OSError:
+            out.append(f"output missing: {folder.name}/{o['path']}")
+            continue
+        if st.st_size != o.get("size"):
+            out.append(
+                f"output changed: {folder.name}/{o['path']} ({o.get('size')} -> {st.st_size} bytes)"
+            )
+        elif (_FULL_VERIFY[0] or st.st_mtime_ns != o.get("mtime_ns")) and sha256_file(
+            path
+        ) != o.get("sha256"):
+            out.append(f"output changed: {folder.name}/{o['path']} (sha256 differs)")
+    return out
+
+
 def is_up_to_date(folder: Path, inputs: list[dict[str, Any]], config: dict[str, Any]) -> bool:
-    """Whether ``folder`` holds a manifest for exactly these inputs, config and code."""
+    """Whether ``folder`` holds a manifest for exactly these inputs, config and code.
+
+    And whether its outputs are still the files it wrote (:func:`output_problems`).
+    """
     try:
         old = json.loads((folder / MANIFEST).read_text())
     except (OSError, ValueError):
@@ -83,7 +126,7 @@ def is_up_to_date(folder: Path, inputs: list[dict[str, Any]], config: dict[str, 
         return False
     if old.get("lfdpipe_version") != __version__ or old.get("code") != code_fingerprint():
         return False
-    return all((folder / o["path"]).is_file() for o in old.get("outputs", []))
+    return not output_problems(folder, old.get("outputs", []))
 
 
 def finish_stage(
@@ -97,15 +140,20 @@ def finish_stage(
 ) -> dict[str, Any]:
     """Write ``_manifest.json`` for the finished folder ``tmp`` and swap it in as ``final``.
 
-    Every Parquet file below ``tmp`` is recorded with its sha256, size and rows; extra
-    ``fields`` (metrics, episodes, ...) go into the manifest as given.
+    Every file below ``tmp`` (links aside) is recorded with its sha256, size and
+    modification time, Parquet files with their rows too; extra ``fields`` (metrics,
+    episodes, ...) go into the manifest as given.
     """
     import pyarrow.parquet as pq
 
-    outputs = [
-        file_record(f, tmp) | {"rows": int(pq.ParquetFile(f).metadata.num_rows)}
-        for f in sorted(tmp.rglob("*.parquet"))
-    ]
+    outputs = []
+    for f in sorted(p for p in tmp.rglob("*") if p.is_file() and not p.is_symlink()):
+        if f == tmp / MANIFEST:
+            continue
+        rec = file_record(f, tmp) | {"mtime_ns": f.stat().st_mtime_ns}
+        if f.suffix == ".parquet":
+            rec["rows"] = int(pq.ParquetFile(f).metadata.num_rows)
+        outputs.append(rec)
     manifest = {
         "stage": stage,
         "config": config,

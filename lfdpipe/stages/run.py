@@ -24,7 +24,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import LfdError
 from lfdpipe.io.artefacts import damaged_versions, find_version
 from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
-from lfdpipe.stages._manifest import MANIFEST, code_fingerprint
+from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, output_problems
 from lfdpipe.stages._runner import StagePlan
 from lfdpipe.stages.fit import fit, fit_fingerprint, training_path
 from lfdpipe.tasks import ALL_STAGES, get_task
@@ -92,8 +92,7 @@ def _diff(plan: StagePlan) -> StageStatus:
             reasons.append(f"config {k}: {a.get(k)!r} -> {b.get(k)!r}")
     if old.get("code") != code_fingerprint():
         reasons.append("lfdpipe code changed")
-    missing = [o["path"] for o in old.get("outputs", []) if not (folder / o["path"]).is_file()]
-    reasons += [f"output missing: {p}" for p in missing]
+    reasons += output_problems(folder, old.get("outputs", []))
     return StageStatus(stage, "stale" if reasons else "up to date", reasons)
 
 

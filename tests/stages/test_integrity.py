@@ -87,3 +87,67 @@ def test_a_model_with_a_non_finite_number_is_never_written(tmp_path: Path) -> No
     assert not (tmp_path / "m").exists() or not list((tmp_path / "m").iterdir())
     version, folder, created = save_model(tmp_path, "m", {"means": np.ones(2)}, {"k": 1}, "f")
     assert created and json.loads((folder / "model.json").read_text())["digest"]
+
+
+def _status(runner: CliRunner, run: Path, *extra: str) -> dict[str, dict]:
+    res = runner.invoke(app, ["status", CORRIDOR, "--run-dir", str(run), "--json", *extra])
+    assert res.exit_code == 0, res.output
+    return {s["stage"]: s for s in json.loads(res.stdout)}
+
+
+@pytest.mark.slow
+def test_an_edited_or_damaged_output_makes_its_stage_stale(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(corridor_run, tmp_path / "run")
+    assert all(s["state"] in ("up to date", "n/a") for s in _status(runner, run).values())
+    # a touched file that did not change is still the output
+    seg = run / "03_segment" / "features.parquet"
+    seg.touch()
+    assert _status(runner, run)["segment"]["state"] == "up to date"
+    # cut short: caught by its size
+    size = seg.stat().st_size
+    seg.write_bytes(seg.read_bytes()[:1000])
+    st = _status(runner, run)
+    assert st["segment"]["state"] == "stale"
+    assert (
+        f"output changed: 03_segment/features.parquet ({size} -> 1000 bytes)"
+        in st["segment"]["reasons"]
+    )
+    assert st["fit"]["state"] == "stale"  # downstream: its inputs are about to change
+    # one digit of the report changed, same size: caught by its hash
+    md = run / "06_report" / "report.md"
+    text = md.read_text()
+    i = text.index("0.8")
+    md.write_text(text[:i] + "0.9" + text[i + 3 :])
+    assert (
+        "output changed: 06_report/report.md (sha256 differs)"
+        in _status(runner, run)["report"]["reasons"]
+    )
+    res = runner.invoke(app, ["run", CORRIDOR, "--run-dir", str(run), "--json"])
+    assert res.exit_code == 0, res.output
+    ran = _stages(res.stdout)
+    assert ran["segment"] and ran["report"] and not ran["fit"]  # same features: same model
+    assert md.read_text() == text
+    assert all(s["state"] in ("up to date", "n/a") for s in _status(runner, run).values())
+
+
+@pytest.mark.slow
+def test_verify_hashes_outputs_whose_size_and_time_were_kept(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    import os
+
+    run = copy_run(corridor_run, tmp_path / "run")
+    png = run / "06_report" / "figures" / "evaluation.png"
+    st = png.stat()
+    data = bytearray(png.read_bytes())
+    data[-20] ^= 0xFF
+    png.write_bytes(bytes(data))
+    os.utime(png, ns=(st.st_atime_ns, st.st_mtime_ns))  # the edit hides its time
+    assert _status(runner, run)["report"]["state"] == "up to date"  # the fast check
+    rep = _status(runner, run, "--verify")["report"]
+    assert (
+        rep["state"] == "stale"
+        and "output changed: 06_report/figures/evaluation.png (sha256 differs)" in rep["reasons"]
+    )

@@ -93,7 +93,7 @@ def test_changed_input_file_is_named(runner: CliRunner, tunnel_run: Path, tmp_pa
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE])
     by = {s["stage"]: s for s in json.loads(res.stdout)}
     assert by["ingest"]["state"] == "stale"
-    assert "output missing: initial__loop_001/cmd_vel.parquet" in by["ingest"]["reasons"]
+    assert "output missing: 01_ingest/initial__loop_001/cmd_vel.parquet" in by["ingest"]["reasons"]
     assert any(
         "input gone: 01_ingest/initial__loop_001/cmd_vel.parquet" in r
         for r in by["extract"]["reasons"]
