@@ -119,9 +119,15 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
         if not isinstance(table, dict):
             raise ConfigError(f"{where}: key '{name}' expected a table, got {table!r}")
         sections[name] = build(hints[name], table, where, base, prefix=name)
+    run_dir = (base / run_dir_raw).resolve()
+    if run_dir == Path(run_dir.anchor) or run_dir == Path.home():
+        raise ConfigError(
+            f"{where}: key 'run_dir' is {run_dir}: a run folder of its own, not the "
+            "filesystem root or the home folder"
+        )
     return cls(
         task=task_name,
-        run_dir=(base / run_dir_raw).resolve(),
+        run_dir=run_dir,
         source=path.resolve(),
         **sections,
     )

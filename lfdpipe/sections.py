@@ -12,6 +12,7 @@ fields are the task's own dataclasses, so a key of one task never appears in ano
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,9 +30,15 @@ __all__ = [
     "POS",
     "NONNEG",
     "PROB",
+    "COVAR",
+    "NAME_RE",
 ]
 
 POS = {"gt": 0.0}
+#: A covariance floor (m^2 or the feature's unit squared): positive, at most 1.
+COVAR = {"gt": 0.0, "le": 1.0}
+#: A model name: a folder below models/, never a path.
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 NONNEG = {"ge": 0.0}
 PROB = {"ge": 0.0, "le": 1.0}
 
@@ -107,10 +114,18 @@ class FitBase(Section):
     """``lfd fit``: the model's name and the EM settings every mixture model has."""
 
     name: str = "model"
-    reg_covar: float = field(default=1e-4, metadata=POS)
-    max_iter: int = field(default=500, metadata={"ge": 1})
+    reg_covar: float = field(default=1e-4, metadata=COVAR)
+    max_iter: int = field(default=500, metadata={"ge": 1, "le": 100000})
     tol: float = field(default=1e-4, metadata=POS)
     seed: int = field(default=0, metadata=NONNEG)
+
+    def check(self) -> None:
+        """Raise ValueError unless ``name`` is a safe slug: it names a folder of models/."""
+        if not NAME_RE.fullmatch(self.name):
+            raise ValueError(
+                f"name {self.name!r} must be 1-64 letters, digits, '.', '_' or '-', starting "
+                "with a letter or digit (it names the folder models/<name>/)"
+            )
 
 
 @dataclass(frozen=True)

@@ -177,3 +177,38 @@ def test_each_task_gets_its_own_config_class() -> None:
     other = load_config(CONFIGS / "skim.toml")
     with pytest.raises(ConfigError, match="task 'tunnel' got a config of task 'skim'"):
         get_task("tunnel").config(other)
+
+
+@pytest.mark.parametrize(
+    ("config", "sets", "message"),
+    [
+        ("tunnel", ['fit.name="/elsewhere"'], r"\[fit\] name '/elsewhere' must be 1-64 letters"),
+        ("tunnel", ['fit.name="../../x"'], r"name '\.\./\.\./x' must be"),
+        ("tunnel", ['fit.name=""'], r"name '' must be"),
+        ("tunnel", ['fit.name="a/b"'], r"name 'a/b' must be"),
+        (
+            "tunnel",
+            ["extract.front_deg=[-1000, 1000]"],
+            r"front_deg \[-1000, 1000\] must be \[low, high\]",
+        ),
+        ("tunnel", ["extract.left_deg=[105, 75]"], r"left_deg \[105, 75\] must be"),
+        ("tunnel", ["fit.reg_covar=1e300"], r"'fit\.reg_covar' must be <= 1\.0"),
+        ("tunnel", ["reproduce.decision_hz=1e-9"], r"'reproduce\.decision_hz' must be >= 0\.1"),
+        ("tunnel", ["fit.k_range=[14, 4]"], r"k_range \[14, 4\] must be \[low, high\]"),
+        ("tunnel", ['run_dir="/"'], r"key 'run_dir' is /: a run folder of its own"),
+        ("skim", ["fit.k_subtask={}"], r"k_subtask must name T1, T2 and T3, got \[\]"),
+        ("skim", ["fit.k_subtask={T1 = 5}"], r"k_subtask must name T1, T2 and T3, got \['T1'\]"),
+        ("skim", ["fit.k_subtask={T1 = 100000, T2 = 5, T3 = 5}"], r"k_subtask values must be 1-64"),
+        (
+            "corridor",
+            ["extract.sectors.front.heading_deg=[15, -15]"],
+            r"heading_deg \[15, -15\] must be",
+        ),
+        ("reach", ["fit.reg_covar=2.0"], r"'fit\.reg_covar' must be <= 1\.0"),
+    ],
+)
+def test_nonsense_is_refused_at_load_naming_the_key(
+    config: str, sets: list[str], message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_config(CONFIGS / f"{config}.toml", sets)

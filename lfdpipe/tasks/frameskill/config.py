@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
+    COVAR,
     NONNEG,
     POS,
     Config,
@@ -187,7 +188,7 @@ class FrameSkillSegment(SegmentBase):
 class FrameSkillFit(FitBase):
     """``lfd fit``: one TP-GMM per sub-task over [phase, x, y, z] in its frames."""
 
-    reg_covar: float = field(default=1e-5, metadata=POS)
+    reg_covar: float = field(default=1e-5, metadata=COVAR)
     max_iter: int = field(default=200, metadata={"ge": 1})
     tol: float = field(default=1e-5, metadata=POS)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
+    COVAR,
     NONNEG,
     POS,
     Config,
@@ -107,6 +108,12 @@ class Sector(Section):
     heading_deg: tuple[float, float] = (-15.0, 15.0)
     reducer: str = field(default="min", metadata={"choices": REDUCERS})
     percentile: float = field(default=10.0, metadata={"ge": 0.0, "le": 100.0})
+
+    def check(self) -> None:
+        """Raise ValueError unless the heading range is [low, high] within [-180, 180]."""
+        lo, hi = self.heading_deg
+        if not -180.0 <= lo <= hi <= 180.0:
+            raise ValueError(f"heading_deg [{lo:g}, {hi:g}] must be [low, high] within [-180, 180]")
 
 
 @dataclass(frozen=True)
@@ -246,7 +253,7 @@ class ReactiveFit(FitBase):
     """``lfd fit``: one GMM per action over the features (the action classifier)."""
 
     k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
-    reg_covar: float = field(default=1e-3, metadata=POS)
+    reg_covar: float = field(default=1e-3, metadata=COVAR)
 
 
 @dataclass(frozen=True)

@@ -129,6 +129,17 @@ class SkimFit(FitBase):
     tilt: bool = False
     relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
 
+    def check(self) -> None:
+        """Raise ValueError unless every sub-task T1-T3 has K (1-64) and its frames."""
+        super().check()
+        for key in ("k_subtask", "frames_subtask"):
+            have = sorted(getattr(self, key))
+            if have != ["T1", "T2", "T3"]:
+                raise ValueError(f"{key} must name T1, T2 and T3, got {have}")
+        bad = {k: v for k, v in self.k_subtask.items() if not 1 <= v <= 64}
+        if bad:
+            raise ValueError(f"k_subtask values must be 1-64, got {bad}")
+
 
 @dataclass(frozen=True)
 class SkimReproduce(Section):

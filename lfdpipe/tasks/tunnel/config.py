@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
+    COVAR,
     NONNEG,
     POS,
     PROB,
@@ -128,6 +129,10 @@ class TunnelExtract(ExtractBase):
         """Raise ValueError unless the flag's dwell follows its still count."""
         if self.flag_dwell_n <= self.flag_still_n:
             raise ValueError("flag_dwell_n must exceed flag_still_n")
+        for key in ("front_deg", "left_deg", "right_deg"):
+            lo, hi = getattr(self, key)
+            if not -180.0 <= lo <= hi <= 180.0:
+                raise ValueError(f"{key} [{lo:g}, {hi:g}] must be [low, high] within [-180, 180]")
 
 
 @dataclass(frozen=True)
@@ -148,14 +153,20 @@ class TunnelFit(FitBase):
     k: int = field(default=0, metadata={"ge": 0, "le": 64})
     k_range: tuple[int, int] = field(default=(4, 14), metadata={"ge": 1, "le": 64})
     classifier_k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
-    classifier_reg_covar: float = field(default=2e-3, metadata=POS)
+    classifier_reg_covar: float = field(default=2e-3, metadata=COVAR)
+
+    def check(self) -> None:
+        """Raise ValueError for a bad name or a reversed ``k_range``."""
+        super().check()
+        if self.k_range[0] > self.k_range[1]:
+            raise ValueError(f"k_range {list(self.k_range)} must be [low, high]")
 
 
 @dataclass(frozen=True)
 class TunnelReproduce(Section):
     """``lfd reproduce`` (tunnel): the closed-loop policy, its reflexes, scenes, success."""
 
-    decision_hz: float = field(default=1.0, metadata=POS)
+    decision_hz: float = field(default=1.0, metadata={"ge": 0.1, "le": 100.0})
     hold_fraction: float = field(default=0.3, metadata={"ge": 0.0, "le": 1.0})
     forward_from_gmr: bool = False
     forward_min_mps: float = field(default=0.5, metadata=NONNEG)
