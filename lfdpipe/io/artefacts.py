@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from lfdpipe._procs import remove_stale
 from lfdpipe.errors import ArtefactError
 
 __all__ = [
@@ -198,6 +199,7 @@ def save_model(
     _check_finite(name, clean, meta)
     np.savez(buf, **clean)  # type: ignore[arg-type]
     data = buf.getvalue()
+    remove_stale(root, r"\.v\d{4}\.tmp(\d+)")  # left by a killed fit
     version = (_versions(root) or [0])[-1] + 1
     final = model_dir(models, name, version)
     tmp = root / f".v{version:04d}.tmp{os.getpid()}"

@@ -11,6 +11,7 @@ intact.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import time
 from collections.abc import Callable, Mapping
@@ -18,8 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from lfdpipe._procs import remove_stale
 from lfdpipe.errors import InputError
 from lfdpipe.schemas import OutputSchema, check_file
+from lfdpipe.stages._lock import run_folder_lock
 from lfdpipe.stages._manifest import MANIFEST, finish_stage, is_up_to_date
 
 __all__ = ["StagePlan", "run_stage", "temp_folder"]
@@ -48,6 +51,8 @@ def temp_folder(final: Path) -> Path:
     """
     tmp = final.with_name(f".{final.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
+    # an old folder a killed swap left behind (swap_in names it with its PID)
+    remove_stale(final.parent, rf"\.{re.escape(final.name)}\.old-(\d+)")
     tmp.mkdir(parents=True)
     return tmp
 
@@ -101,14 +106,14 @@ def run_stage(
     _check_owner(plan)
     if not force and is_up_to_date(plan.folder, plan.inputs, plan.config):
         return _read(plan.folder / result) | {"up_to_date": True}
-    started = time.perf_counter()
-    plan.folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_folder(plan.folder)
-    try:
-        fields = build(tmp)
-        for name, contract in plan.outputs.items():
-            check_file(tmp / name, contract)
-        finish_stage(tmp, plan.folder, plan.stage, plan.config, plan.inputs, started, **fields)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    with run_folder_lock(plan.folder.parent):
+        started = time.perf_counter()
+        tmp = temp_folder(plan.folder)
+        try:
+            fields = build(tmp)
+            for name, contract in plan.outputs.items():
+                check_file(tmp / name, contract)
+            finish_stage(tmp, plan.folder, plan.stage, plan.config, plan.inputs, started, **fields)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     return _read(plan.folder / result) | {"up_to_date": False}

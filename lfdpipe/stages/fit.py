@@ -26,6 +26,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import find_version, load_model, model_dir, parse_ref, save_model
 from lfdpipe.schemas import read_table
+from lfdpipe.stages._lock import run_folder_lock
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
 from lfdpipe.tasks import get_task
 
@@ -99,6 +100,17 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
     if found is not None:  # these data, config, code and parent were fitted: no refit
         done: dict[str, Any] = load_model(models, cfg.fit.name, found)[1]
         return done | {"created": False, "path": str(model_dir(models, cfg.fit.name, found))}
+    with run_folder_lock(run_dir):
+        return _fit_and_store(
+            cfg, run_dir, feats, parent, parent_ref, data_sha, config, fingerprint
+        )
+
+
+def _fit_and_store(
+    cfg: Config, run_dir: Path, feats: pd.DataFrame, parent: dict[str, Any] | None,
+    parent_ref: dict[str, Any] | None, data_sha: str, config: dict[str, Any], fingerprint: str,
+) -> dict[str, Any]:  # fmt: skip
+    models = run_dir / "models"
     arrays, meta = get_task(cfg.task).fit(cfg, run_dir, feats, parent)
     meta |= {
         "task": cfg.task,

@@ -33,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lfdpipe._configload import to_plain
+from lfdpipe._procs import die_with_parent
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
@@ -173,7 +174,7 @@ def _run_jobs(
     """Ingest every log, in parallel when ``workers`` > 1; results in path order."""
     results = []
     if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
             for job, res in zip(jobs, pool.map(_work, jobs), strict=True):
                 if on_file:
                     on_file(job.path)

@@ -24,6 +24,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import LfdError
 from lfdpipe.io.artefacts import damaged_versions, find_version
 from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
+from lfdpipe.stages._lock import run_folder_lock
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, output_problems
 from lfdpipe.stages._runner import StagePlan
 from lfdpipe.stages.fit import fit, fit_fingerprint, training_path
@@ -197,11 +198,12 @@ def run(
     task = get_task(cfg.task)
     start = STAGES.index(from_stage) if from_stage else len(STAGES)
     results: list[dict[str, Any]] = []
-    for i, node in enumerate(NODES):
-        if not task.supports(node.name):
-            continue
-        if on_stage:
-            on_stage(node.name)
-        ran = node.run(cfg, run_dir, input_path, force or i >= start)
-        results.append({"stage": node.name, "ran": ran})
+    with run_folder_lock(run_dir):  # one writer for the whole run, not stage by stage
+        for i, node in enumerate(NODES):
+            if not task.supports(node.name):
+                continue
+            if on_stage:
+                on_stage(node.name)
+            ran = node.run(cfg, run_dir, input_path, force or i >= start)
+            results.append({"stage": node.name, "ran": ran})
     return results

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from lfdpipe._procs import die_with_parent
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.tasks import get_task
@@ -115,7 +116,7 @@ def synth(
             if on_done:
                 on_done(results[-1])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
             for res in pool.map(_run_packed, [(cfg, j) for j in jobs]):
                 results.append(res)
                 if on_done:

@@ -6,6 +6,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
+from lfdpipe._procs import die_with_parent
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.skim.config import SkimConfig, SkimOperator, SkimScene
 
@@ -26,7 +27,9 @@ def skim_fixed_bucket_demos(
         scene = replace(scene, frame_jitter_m=(0.0, 0.0, 0.0), frame_yaw_jitter_deg=0.0)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"demo_{i:03d}.mcap" for i in range(n)]
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, n))) as pool:
+    with ProcessPoolExecutor(
+        max_workers=max(1, min(workers, n)), initializer=die_with_parent
+    ) as pool:
         list(
             pool.map(
                 _record_skim, [(scene, cfg.operator, seed + i, p) for i, p in enumerate(paths)]
