@@ -41,7 +41,7 @@ def test_a_stage_runs_once_then_is_up_to_date(tmp_path: Path) -> None:
     assert again["up_to_date"] is True and calls == [1]
     changed = run_stage(plan(tmp_path, {"k": 2}), writer(good, calls))
     assert changed["up_to_date"] is False and calls == [1, 1]
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["09_demo"]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".lock", "09_demo"]
 
 
 def test_an_output_that_breaks_its_contract_is_refused(tmp_path: Path) -> None:
@@ -53,7 +53,7 @@ def test_an_output_that_breaks_its_contract_is_refused(tmp_path: Path) -> None:
         run_stage(plan(tmp_path, {"k": 3}), writer(bad, []))
     # the earlier result is intact and no temporary folder is left
     assert (tmp_path / "run" / "09_demo" / "out.parquet").read_bytes() == before
-    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["09_demo"]
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == [".lock", "09_demo"]
     wrong = pa.table({"scenario": ["a"], "t_s": ["0.0"]})
     with pytest.raises(SchemaError, match="column 't_s' is string, expected double"):
         run_stage(plan(tmp_path, {"k": 4}), writer(wrong, []))
