@@ -88,6 +88,8 @@ class IngestConfig:
     row_group_rows: int = field(default=65536, metadata={"ge": 1024})
     workers: int = field(default=2, metadata={"ge": 1, "le": 64})
     csv: CsvColumns = field(default_factory=CsvColumns)
+    # log time may step back this much (reordered transport); more is a clock jump
+    max_time_back_s: float = field(default=1.0, metadata=POS)
 
 
 @dataclass(frozen=True)

@@ -162,8 +162,18 @@ def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
             )
         reordered: dict[str, int] = {}
         spans = []
+        for w in writers.values():
+            w.flush()  # every row seen: the clock check below covers the whole log
+        t0 = min((w.t_min for w in writers.values() if w.t_min is not None), default=0)
         for signal in sorted(writers):
             w = writers[signal]
+            if w.back_ns > ing.max_time_back_s * 1e9:
+                raise InputError(
+                    f"{path}: signal {signal}: log time jumps back {w.back_ns / 1e9:.2f} s at "
+                    f"t = {(w.back_at_ns - t0) / 1e9:.2f} s, more than ingest.max_time_back_s = "
+                    f"{ing.max_time_back_s:g}: a clock jump (fix the recorder's clock, or raise "
+                    "the tolerance)"
+                )
             rows, back, dropped = w.close()
             reordered[signal] = back
             dups[signal] = dups.get(signal, 0) + dropped

@@ -46,6 +46,9 @@ class SignalWriter:
         self.buffer = Columns()
         self.rows = 0
         self.reordered = 0
+        # the largest step back in log time, and the latest time seen before it (ns)
+        self.back_ns = 0
+        self.back_at_ns = 0
         self.t_min: int | None = None
         self.t_max: int | None = None
         self._writer: pq.ParquetWriter | None = None
@@ -73,6 +76,10 @@ class SignalWriter:
         self.reordered += int(np.count_nonzero(np.diff(t) < 0))
         if prev is not None and t[0] < prev:
             self.reordered += 1
+        latest = np.maximum.accumulate(np.r_[t[0] if prev is None else prev, t])[1:]
+        j = int(np.argmax(latest - t))
+        if latest[j] - t[j] > self.back_ns:
+            self.back_ns, self.back_at_ns = int(latest[j] - t[j]), int(latest[j])
         lo, hi = int(t.min()), int(t.max())
         self.t_min = lo if self.t_min is None else min(self.t_min, lo)
         self.t_max = hi if self.t_max is None else max(self.t_max, hi)

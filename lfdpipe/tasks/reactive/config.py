@@ -218,6 +218,8 @@ class ReactiveExtract(ExtractBase):
     """
 
     window: int = field(default=3, metadata={"ge": 1, "le": 100})
+    # no beam valid for longer than this: a dead or covered sensor (the episode fails)
+    max_blind_s: float = field(default=5.0, metadata=POS)
     sectors: dict[str, Sector] = field(default_factory=dict)
     flag: str = field(default="none", metadata={"choices": FLAG_RULES})
     flag_sectors: tuple[str, str, str] = ("front", "left", "right")

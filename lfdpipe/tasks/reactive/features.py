@@ -17,6 +17,7 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals, annotation_labels
 from lfdpipe.signal.resample import check_gaps, hold_previous
+from lfdpipe.signal.validity import invalid_stats
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.sensing import OnlineSectors, scans_from_episode, source_of
 
@@ -106,6 +107,16 @@ def reactive_features(
             f"episode {eid}: {len(t_scan)} scans, the decision window needs {e.window}"
         )
     n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {eid}: scan")
+    # the whole sensor blind: every beam without a valid reading in a scan
+    blind = np.isnan(ranges).all(axis=1, keepdims=True)
+    _, blind_s = invalid_stats(t_scan, np.where(blind, np.nan, 0.0))
+    if blind_s[0] > e.max_blind_s:
+        raise InputError(
+            f"{source_of(episode, cfg.sensor.signal if cfg.sensor.kind != 'table' else 'table')}: "
+            f"episode {eid}: no beam of the sensor gave a valid reading for {blind_s[0]:.1f} s "
+            f"(extract.max_blind_s = {e.max_blind_s:g}): a dead or covered sensor"
+        )
+    share, _ = invalid_stats(t_scan, ranges)
     period = round(1e9 / e.rate_hz)
     t_dec = np.arange(t_scan[e.window - 1], t_scan[-1] + 1, period, dtype=np.int64)
     online = OnlineSectors(cfg.sensor, e)
@@ -149,5 +160,7 @@ def reactive_features(
         "scans": len(t_scan),
         "beams": int(ranges.shape[1]),
         "no_echo_share": round(invalid, 5),
+        "blind_longest_s": round(float(blind_s[0]), 3),
+        "no_echo_share_max_beam": round(float(share.max()), 4) if share.size else 0.0,
     }
     return df, stats

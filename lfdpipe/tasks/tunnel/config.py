@@ -124,6 +124,9 @@ class TunnelExtract(ExtractBase):
     flag_dwell_n: int = field(default=9, metadata={"ge": 2})
     flag_open_m: float = field(default=3.0, metadata=POS)
     flag_side_m: float = field(default=1.8, metadata=POS)
+    # a transducer silent for more of the episode, or longer, is dead: the episode fails
+    max_invalid_fraction: float = field(default=0.5, metadata=PROB)
+    max_invalid_s: float = field(default=15.0, metadata=POS)
 
     def check(self) -> None:
         """Raise ValueError unless the flag's dwell follows its still count."""

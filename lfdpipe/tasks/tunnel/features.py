@@ -18,6 +18,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.episode import annotation_labels
 from lfdpipe.signal.resample import check_gaps, hold_previous
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
+from lfdpipe.signal.validity import invalid_stats
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
 __all__ = ["tunnel_features", "flag_params"]
@@ -56,6 +57,17 @@ def tunnel_features(
             f"{e.sonar_window}"
         )
     n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {episode}: sonar")
+    share, silent = invalid_stats(t_scan, ranges)
+    dead = np.flatnonzero((share > e.max_invalid_fraction) | (silent > e.max_invalid_s))
+    if dead.size:
+        k = int(dead[0])
+        raise InputError(
+            f"episode {episode}: sonar transducer {k} ({cfg.scene.sonar_angles_deg[k]:g} deg) "
+            f"gave no valid reading in {share[k]:.0%} of the scans, {silent[k]:.1f} s at most "
+            f"(extract.max_invalid_fraction = {e.max_invalid_fraction:g}, max_invalid_s = "
+            f"{e.max_invalid_s:g}): a dead sonar reads as open space"
+        )
+    dup_scans = int(sonar.duplicated(["t_ns", "sensor_index"]).sum())
     period = round(1e9 / e.rate_hz)
     start = t_scan[e.sonar_window - 1]
     t_dec = np.arange(start, t_scan[-1] + 1, period, dtype=np.int64)
@@ -107,4 +119,12 @@ def tunnel_features(
             "truth": truth,
         }
     )
-    return df, {"gaps": n_gaps, "longest_gap_s": round(longest, 4), "decisions": len(df)}
+    stats: dict[str, Any] = {
+        "gaps": n_gaps, "longest_gap_s": round(longest, 4), "decisions": len(df)
+    }  # fmt: skip
+    stats |= {
+        "invalid_fraction": [round(float(v), 4) for v in share],
+        "invalid_longest_s": round(float(silent.max()), 3),
+        "duplicate_scans": dup_scans,
+    }
+    return df, stats
