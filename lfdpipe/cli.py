@@ -579,6 +579,10 @@ def run_all(
     ] = None,
     set_: SetOpt = None,
     verify: VerifyOpt = False,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Stop with exit 1 at the first stage with warnings."),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Run every stage in order, skipping those whose inputs, config and code are unchanged."""
@@ -598,7 +602,10 @@ def run_all(
             progress.update(bar, description=f"{cfg.task}: {stage}")
             progress.advance(bar, 0 if stage == STAGES[0] else 1)
 
-        results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step)
+        results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step, strict=strict)
+    for r in results:
+        for w in r["warnings"]:
+            stderr.print(f"lfd: warning: {r['stage']}: {w}", soft_wrap=True, markup=False)
     improved = any(r["stage"] == "improve" for r in results)
     source = get_task(cfg.task).improve_source(cfg) if improved else None
     if as_json:

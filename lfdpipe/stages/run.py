@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from lfdpipe.config import Config
-from lfdpipe.errors import LfdError
+from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.artefacts import damaged_versions, find_version
 from lfdpipe.stages import extract, improve, ingest, report, reproduce, segment
 from lfdpipe.stages._lock import run_folder_lock
@@ -30,7 +30,7 @@ from lfdpipe.stages._runner import StagePlan
 from lfdpipe.stages.fit import fit, fit_fingerprint, training_path
 from lfdpipe.tasks import ALL_STAGES, get_task
 
-__all__ = ["STAGES", "NODES", "StageNode", "StageStatus", "status", "run"]
+__all__ = ["STAGES", "NODES", "StageNode", "StageStatus", "status", "run", "stage_warnings"]
 
 STAGES = ALL_STAGES
 
@@ -180,6 +180,25 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     return out
 
 
+#: The folder of each stage that has one (fit stores versions under models/).
+STAGE_DIRS = {
+    "ingest": "01_ingest", "extract": "02_extract", "segment": "03_segment",
+    "reproduce": "05_reproduce", "improve": "07_improve", "report": "06_report",
+}  # fmt: skip
+
+
+def stage_warnings(run_dir: Path, stage: str) -> list[str]:
+    """Return the warnings a stage's manifest records (a truncated log, a count mismatch)."""
+    folder = STAGE_DIRS.get(stage)
+    if folder is None:
+        return []
+    try:
+        doc = json.loads((run_dir / folder / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return []
+    return [str(w) for w in doc.get("warnings", [])]
+
+
 def run(
     cfg: Config,
     run_dir: Path,
@@ -187,11 +206,19 @@ def run(
     from_stage: str | None = None,
     input_path: Path | None = None,
     on_stage: Callable[[str], None] | None = None,
+    strict: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every stage the task supports, in order; each skips itself when up to date.
 
     ``from_stage`` forces that stage and every later one. Returns, per stage, whether
-    it ran or was up to date.
+    it ran or was up to date and the warnings its manifest records (also when it was up
+    to date: they still describe the data). With ``strict`` a stage with warnings stops
+    the run before the next stage.
+
+    Raises
+    ------
+    InputError
+        With ``strict``, naming the stage and its first warning.
     """
     if from_stage is not None and from_stage not in STAGES:
         raise LfdError(f"--from {from_stage!r}: expected one of {', '.join(STAGES)}")
@@ -205,5 +232,10 @@ def run(
             if on_stage:
                 on_stage(node.name)
             ran = node.run(cfg, run_dir, input_path, force or i >= start)
-            results.append({"stage": node.name, "ran": ran})
+            warnings = stage_warnings(run_dir, node.name)
+            results.append({"stage": node.name, "ran": ran, "warnings": warnings})
+            if strict and warnings:
+                raise InputError(
+                    f"{node.name}: {len(warnings)} warning(s) and --strict: {warnings[0]}"
+                )
     return results

@@ -151,3 +151,42 @@ def test_verify_hashes_outputs_whose_size_and_time_were_kept(
         rep["state"] == "stale"
         and "output changed: 06_report/figures/evaluation.png (sha256 differs)" in rep["reasons"]
     )
+
+
+def test_lfd_run_prints_every_stages_warnings_and_strict_stops(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    log = sorted((CONFIGS.parent / "datasets" / "corridor" / "initial").glob("*.mcap"))[0]
+    data = tmp_path / "logs"
+    data.mkdir()
+    # the sample log rewritten in 64 kB chunks, then cut: the chunks before the cut survive
+    small = tmp_path / "small.mcap"
+    with log.open("rb") as f, small.open("wb") as g:
+        w = Writer(g, chunk_size=1 << 16)
+        w.start(profile="ros2", library="test")
+        ids: dict[int, tuple[int, int]] = {}
+        for schema, channel, msg in make_reader(f).iter_messages():
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                cid = w.register_channel(
+                    channel.topic, channel.message_encoding, sid, channel.metadata
+                )
+                ids[channel.id] = (sid, cid)
+            w.add_message(
+                ids[channel.id][1], msg.log_time, msg.data, msg.publish_time, msg.sequence
+            )
+        w.finish()
+    (data / "cut.mcap").write_bytes(small.read_bytes()[: int(small.stat().st_size * 0.6)])
+    args = ["run", CORRIDOR, "--input", str(data), "--run-dir", str(tmp_path / "run")]
+    res = runner.invoke(app, [*args, "--strict"])
+    assert res.exit_code == 1
+    assert "ingest: 1 warning(s) and --strict:" in res.stderr and "truncated log" in res.stderr
+    assert not (tmp_path / "run" / "02_extract").exists()  # stopped before extract
+    res = runner.invoke(app, [*args, "--json", "--set", "scene.starts=[[2, 0.8, 0]]"])
+    assert res.exit_code == 0, res.output
+    assert "lfd: warning: ingest:" in res.stderr and "truncated log" in res.stderr
+    stages = json.loads(res.stdout)["stages"]
+    assert "truncated log" in stages[0]["warnings"][0] and stages[1]["warnings"] == []
