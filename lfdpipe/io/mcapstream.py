@@ -75,6 +75,9 @@ class McapStream:
         self.error = ""
         self.corrupt = False
         self.bytes_read = 0
+        #: messages read per channel id, and the counts the summary's Statistics announce
+        self.read_counts: dict[int, int] = {}
+        self.announced: dict[int, int] | None = None
 
     @property
     def truncated(self) -> bool:
@@ -95,6 +98,8 @@ class McapStream:
                 if isinstance(record, Message):
                     channel = self.channels.get(record.channel_id)
                     if channel is not None:
+                        cid = record.channel_id
+                        self.read_counts[cid] = self.read_counts.get(cid, 0) + 1
                         yield channel, record
                 elif isinstance(record, Channel):
                     self.channels[record.id] = record
@@ -103,6 +108,8 @@ class McapStream:
                 elif kind == "Header":
                     self.profile = getattr(record, "profile", "")
                     self.library = getattr(record, "library", "")
+                elif kind == "Statistics":
+                    self.announced = dict(getattr(record, "channel_message_counts", {}) or {})
                 elif kind == "Footer":
                     saw_footer = True
         except _BREAK_ERRORS as exc:
@@ -113,6 +120,21 @@ class McapStream:
         self.bytes_read = f.tell()
         if not saw_footer and not self.error:
             self.error = "file ends before the MCAP footer"
+
+    def count_mismatches(self) -> list[tuple[str, int, int]]:
+        """Return (topic, read, announced) of every channel whose count is not the summary's.
+
+        Empty without a Statistics record in the summary.
+        """
+        if self.announced is None:
+            return []
+        out = []
+        for cid in sorted(set(self.announced) | set(self.read_counts)):
+            got, want = self.read_counts.get(cid, 0), self.announced.get(cid, 0)
+            if got != want:
+                ch = self.channels.get(cid)
+                out.append((ch.topic if ch else f"channel {cid}", got, want))
+        return out
 
     def schema_of(self, channel: Channel) -> Schema | None:
         """Return the schema record of ``channel`` (None for schemaless channels)."""

@@ -162,6 +162,11 @@ def _mcap_iter(src: Source, files: list[Path]) -> Callable[[set[str]], Iterator[
             if stream.error:
                 src.error = f"{f}: {stream.error}"
                 return
+            for topic, got, want in stream.count_mismatches():
+                src.warnings.append(
+                    f"{f}: topic {topic}: read {got} messages, the MCAP summary announces "
+                    f"{want} ({got - want:+d}): damaged or duplicated data"
+                )
 
     return run
 

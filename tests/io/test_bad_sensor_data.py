@@ -34,7 +34,9 @@ def _labels(path: Path, times_s: list[float]) -> None:
 def _ingest(runner: CliRunner, data: Path, run: Path, *sets: str):
     args = ["ingest", str(CONFIGS / "corridor.toml"), "--input", str(data), "--run-dir", str(run)]
     base = ["ingest.required=[]", 'ingest.topics={action = "/teleop/action"}', *sets]
-    return runner.invoke(app, [*args, *(a for s in base for a in ("--set", s))])
+    flags = [a for a in sets if a.startswith("--")]
+    base = [s for s in base if not s.startswith("--")]
+    return runner.invoke(app, [*args, *flags, *(a for s in base for a in ("--set", s))])
 
 
 def test_a_clock_jump_is_an_error_naming_the_log_signal_and_time(
@@ -112,3 +114,48 @@ def test_a_blind_laser_fails_its_episode(
     line = res.stderr.strip()
     assert "\n" not in line and "run_003.mcap" in line and "episode initial__run_003" in line
     assert re.search(r"no beam of the sensor gave a valid reading for 6\.\d s", line)
+
+
+def _drop_messages(src: Path, dst: Path, drop: set[int]) -> int:
+    """Copy an unchunked MCAP, leaving out the message records numbered in ``drop``."""
+    import struct
+
+    data = src.read_bytes()
+    out, pos, k = bytearray(data[:8]), 8, 0
+    while pos < len(data) - 8:
+        op, n = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        rec = data[pos : pos + 9 + n]
+        pos += 9 + n
+        if op == 0x05:  # Message
+            k += 1
+            if k in drop:
+                continue
+        out += rec
+    out += data[pos:]
+    dst.write_bytes(bytes(out))
+    return k
+
+
+def test_messages_lost_inside_a_log_are_warned_with_the_counts(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    from mcap.writer import CompressionType, Writer
+
+    whole = tmp_path / "whole.mcap"
+    with whole.open("wb") as f:
+        w = Writer(f, use_chunking=False, compression=CompressionType.NONE, enable_crcs=False)
+        w.start(profile="", library="test")
+        sid = w.register_schema("std_msgs/msg/String", "jsonschema", b'{"type": "object"}')
+        cid = w.register_channel("/teleop/action", "json", sid)
+        for i in range(100):
+            w.add_message(cid, T0 + i * 100_000_000, b'{"data": "forward"}', T0 + i * 100_000_000)
+        w.finish()
+    data = tmp_path / "logs"
+    data.mkdir()
+    assert _drop_messages(whole, data / "damaged.mcap", {10, 11, 12, 50}) == 100
+    res = _ingest(runner, data, tmp_path / "run", "--json")
+    assert res.exit_code == 0, res.output
+    assert (
+        "damaged.mcap: topic /teleop/action: read 96 messages, the MCAP summary announces 100 (-4)"
+        in res.stderr
+    )
