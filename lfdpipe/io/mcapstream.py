@@ -34,6 +34,9 @@ _BREAK_ERRORS = (
     ValueError,
     RuntimeError,
     KeyError,
+    # a declared length larger than the file: refused at the read or the allocation
+    OverflowError,
+    MemoryError,
 )
 
 
