@@ -159,3 +159,26 @@ def test_messages_lost_inside_a_log_are_warned_with_the_counts(
         "damaged.mcap: topic /teleop/action: read 96 messages, the MCAP summary announces 100 (-4)"
         in res.stderr
     )
+
+
+@pytest.mark.slow
+def test_a_task_frame_with_a_nan_quaternion_is_refused(
+    skim_fitted: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    run = copy_run(skim_fitted, tmp_path / "run")
+    tf = next((run / "01_ingest").glob("*/tf_static.parquet"))
+    table = pq.read_table(tf)
+    df = table.to_pandas()
+    row = int(df.index[df["child_frame_id"] == "tp3_bucket"][0])
+    df.loc[row, "rotation.x"] = np.nan
+    pq.write_table(
+        pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(
+            table.schema.metadata
+        ),
+        tf,
+    )
+    res = runner.invoke(app, ["extract", str(CONFIGS / "skim.toml"), "--run-dir", str(run)])
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and f"episode {tf.parent.name}: signal tf_static, row {row}" in line
+    assert "task frame 'tp3_bucket' is not a pose" in line and "nan" in line

@@ -25,11 +25,20 @@ __all__ = ["skim_features"]
 
 def _frames_from_tf(tf: pd.DataFrame, cfg: SkimConfig, episode: str) -> dict[str, np.ndarray]:
     found: dict[str, np.ndarray] = {}
-    for _, row in tf.iterrows():
-        found[str(row["child_frame_id"])] = np.array(
+    wanted = set(cfg.extract.frames)
+    for i, (_, row) in enumerate(tf.iterrows()):
+        pose = np.array(
             [row[f"translation.{a}"] for a in "xyz"] + [row[f"rotation.{a}"] for a in "wxyz"],
             dtype=np.float64,
         )
+        child = str(row["child_frame_id"])
+        # a task frame must be a pose: finite, with a unit-length (non-zero) quaternion
+        if child in wanted and (not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-6):
+            raise InputError(
+                f"episode {episode}: signal tf_static, row {i}: task frame {child!r} is not a "
+                f"pose (translation {pose[:3].tolist()}, quaternion wxyz {pose[3:].tolist()})"
+            )
+        found[child] = pose
     for name in cfg.extract.frames:
         if name not in found:
             have = ", ".join(sorted(found)) or "none"
