@@ -63,6 +63,9 @@ def knn_predict(
     for c in discrete:
         arr[:, c] *= CONTEXT_SCALE
     labels = np.asarray(y, dtype=object)
+    # a fold trains on everything but one group: never ask for more neighbours than that
+    _, sizes = np.unique(np.asarray(groups), return_counts=True)
+    k = max(1, min(k, len(labels) - int(sizes.max())))
     model = KNeighborsClassifier(n_neighbors=k)
     pred: npt.NDArray[Any] = cross_val_predict(
         model, arr, labels, groups=np.asarray(groups), cv=LeaveOneGroupOut()

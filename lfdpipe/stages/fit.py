@@ -111,7 +111,15 @@ def _fit_and_store(
     parent_ref: dict[str, Any] | None, data_sha: str, config: dict[str, Any], fingerprint: str,
 ) -> dict[str, Any]:  # fmt: skip
     models = run_dir / "models"
-    arrays, meta = get_task(cfg.task).fit(cfg, run_dir, feats, parent)
+    try:
+        arrays, meta = get_task(cfg.task).fit(cfg, run_dir, feats, parent)
+    except ValueError as exc:  # the estimators' own complaint (too few samples, ...)
+        sizes = feats.groupby("episode_index").size()
+        short = int(str(sizes.idxmin())) if len(sizes) else -1
+        raise InputError(
+            f"fit {cfg.fit.name}: {exc} - on {len(feats)} samples from {len(sizes)} "
+            f"episode(s), the shortest episode {short} with {int(sizes.min()) if len(sizes) else 0}"
+        ) from None
     meta |= {
         "task": cfg.task,
         "parent": parent_ref,

@@ -190,3 +190,46 @@ def test_lfd_run_prints_every_stages_warnings_and_strict_stops(
     assert "lfd: warning: ingest:" in res.stderr and "truncated log" in res.stderr
     stages = json.loads(res.stdout)["stages"]
     assert "truncated log" in stages[0]["warnings"][0] and stages[1]["warnings"] == []
+
+
+def _first_seconds(src: Path, dst: Path, seconds: float) -> None:
+    """Write the first ``seconds`` of a log again, with the real mcap reader and writer."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with src.open("rb") as f, dst.open("wb") as g:
+        w = Writer(g)
+        w.start(profile="ros2", library="test")
+        ids: dict[int, int] = {}
+        t0 = None
+        for schema, channel, msg in make_reader(f).iter_messages(log_time_order=True):
+            t0 = msg.log_time if t0 is None else t0
+            if msg.log_time > t0 + seconds * 1e9:
+                break
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, sid, channel.metadata
+                )
+            w.add_message(ids[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+        w.finish()
+
+
+def test_too_little_data_for_the_model_names_the_episodes(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    data = tmp_path / "logs"
+    data.mkdir()
+    for log in sorted((CONFIGS.parent / "datasets" / "tunnel" / "initial").glob("*.mcap"))[:2]:
+        _first_seconds(log, data / log.name, 2.5)
+    cfg, rd = str(CONFIGS / "tunnel.toml"), ["--run-dir", str(tmp_path / "run")]
+    res = runner.invoke(app, ["ingest", cfg, "--input", str(data), *rd])
+    assert res.exit_code == 0, res.output
+    for stage in ("extract", "segment"):
+        res = runner.invoke(app, [stage, cfg, *rd])
+        assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["fit", cfg, *rd])
+    assert res.exit_code == 1
+    line = res.stderr.strip()
+    assert "\n" not in line and "internal error" not in line
+    assert "fit tunnel-gmm:" in line and "from 2 episode(s), the shortest episode" in line
