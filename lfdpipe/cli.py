@@ -125,8 +125,18 @@ def inspect(
     out.print(f"Start:         {info.start_ns / 1e9:.6f} s")
     out.print(f"End:           {info.end_ns / 1e9:.6f} s")
     out.print(f"Messages:      {info.messages}")
-    if info.truncated:
+    if info.damaged:
+        out.print(
+            f"[red]Damaged:       {info.error} (a complete file with a bad chunk: lfd ingest "
+            "refuses it; counts up to the damage)[/red]"
+        )
+    elif info.truncated:
         out.print(f"[yellow]Truncated:     {info.error} (messages up to the break)[/yellow]")
+    for topic, got, want in info.count_mismatches:
+        out.print(
+            f"[yellow]Counts:        {topic}: {got} messages read, the summary announces "
+            f"{want}[/yellow]"
+        )
     table = Table("topic", "type", "encoding", "count", "rate (Hz)", box=None)
     for t in info.topics:
         table.add_row(t.topic, t.msgtype, t.encoding, str(t.count), f"{t.rate_hz:.2f}")

@@ -46,6 +46,10 @@ class LogInfo:
     topics: list[TopicInfo] = field(default_factory=list)
     truncated: bool = False
     error: str = ""
+    #: the read broke inside a complete file (a damaged chunk), not at a recorder's cut
+    damaged: bool = False
+    #: (topic, read, announced) where the counts differ from the summary's Statistics
+    count_mismatches: list[tuple[str, int, int]] = field(default_factory=list)
 
     @property
     def messages(self) -> int:
@@ -76,8 +80,12 @@ class LogInfo:
             "format": self.format,
             "profile": self.profile,
             "library": self.library,
-            "truncated": self.truncated,
+            "truncated": self.truncated and not self.damaged,
+            "damaged": self.damaged,
             "error": self.error,
+            "count_mismatches": [
+                {"topic": t, "read": r, "announced": a} for t, r, a in self.count_mismatches
+            ],
             "messages": self.messages,
             "start_ns": self.start_ns,
             "end_ns": self.end_ns,
@@ -110,7 +118,9 @@ def info_from_mcap(path: Path) -> LogInfo:
     LogInfo
         Topics, types, counts and time span; ``truncated`` is set when the file ends
         before its footer (a recorder that crashed): the counts are then those of the
-        messages recovered before the break.
+        messages recovered before the break; ``damaged`` when the read broke inside a
+        complete file (a bad chunk: ingest refuses it); ``count_mismatches`` where the
+        counts differ from the summary's (a duplicated or damaged chunk).
 
     Raises
     ------
@@ -144,6 +154,8 @@ def info_from_mcap(path: Path) -> LogInfo:
         topics=sorted(topics.values(), key=lambda t: t.topic),
         truncated=stream.truncated,
         error=stream.error,
+        damaged=stream.corrupt,
+        count_mismatches=stream.count_mismatches(),
     )
 
 

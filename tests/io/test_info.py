@@ -78,3 +78,43 @@ def test_cli_inspect_json(runner: CliRunner, tmp_path: Path) -> None:
     res = runner.invoke(app, ["inspect", str(p)])
     assert res.exit_code == 0
     assert "/fast" in res.stdout and "100.00" in res.stdout
+
+
+def _records(data: bytes) -> list[tuple[int, int, int]]:
+    """(opcode, start, end) of every top-level record after the magic."""
+    import struct
+
+    out, pos = [], 8
+    while pos < len(data) - 8:
+        op, n = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        out.append((op, pos, pos + 9 + n))
+        pos += 9 + n
+    return out
+
+
+def test_inspect_flags_a_duplicated_chunk_and_calls_a_damaged_file_damaged(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    src = tmp_path / "a.mcap"
+    write_mcap(src, chunk=256)
+    data = src.read_bytes()
+    op, a, b = next(r for r in _records(data) if r[0] == 0x06)  # the first chunk
+    dup = tmp_path / "dup.mcap"
+    dup.write_bytes(data[:b] + data[a:b] + data[b:])
+    info = info_from_mcap(dup)
+    assert not info.damaged and info.count_mismatches
+    topic, got, want = info.count_mismatches[0]
+    assert got > want
+    res = runner.invoke(app, ["inspect", str(dup)])
+    assert (
+        f"Counts:        {topic}: {got} messages read, the summary announces {want}" in res.stdout
+    )
+    # a bit flipped inside a chunk of a complete file: damaged, not truncated
+    bad = bytearray(data)
+    bad[a + 60] ^= 0xFF
+    (tmp_path / "bad.mcap").write_bytes(bytes(bad))
+    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap"), "--json"])
+    doc = json.loads(res.stdout)
+    assert doc["damaged"] is True and doc["truncated"] is False
+    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap")])
+    assert "Damaged:" in res.stdout and "Truncated" not in res.stdout
