@@ -122,25 +122,11 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def find_version(models: Path, name: str, fingerprint: str) -> int | None:
-    """Return the stored version of ``name`` fitted with ``fingerprint``, or None.
+def _fitted_with(models: Path, name: str, fingerprint: str) -> list[tuple[int, str]]:
+    """Return (version, why it fails verification or "") fitted with ``fingerprint``.
 
-    A version that fails :func:`verify_model` does not count: it is never used again,
-    and a fit makes a new version instead.
+    Oldest first; see :func:`verify_model`.
     """
-    for v in _versions(models / name):
-        folder = model_dir(models, name, v)
-        try:
-            old = json.loads((folder / "model.json").read_text())
-        except (OSError, ValueError):
-            continue
-        if old.get("fingerprint") == fingerprint and not verify_model(folder):
-            return v
-    return None
-
-
-def damaged_versions(models: Path, name: str, fingerprint: str) -> list[str]:
-    """Return why each version of ``name`` fitted with ``fingerprint`` fails verification."""
     out = []
     for v in _versions(models / name):
         folder = model_dir(models, name, v)
@@ -148,9 +134,23 @@ def damaged_versions(models: Path, name: str, fingerprint: str) -> list[str]:
             old = json.loads((folder / "model.json").read_text())
         except (OSError, ValueError):
             continue
-        if old.get("fingerprint") == fingerprint and (why := verify_model(folder)):
-            out.append(why)
+        if old.get("fingerprint") == fingerprint:
+            out.append((v, verify_model(folder)))
     return out
+
+
+def find_version(models: Path, name: str, fingerprint: str) -> int | None:
+    """Return the stored version of ``name`` fitted with ``fingerprint``, or None.
+
+    A version that fails :func:`verify_model` does not count: it is never used again,
+    and a fit makes a new version instead.
+    """
+    return next((v for v, why in _fitted_with(models, name, fingerprint) if not why), None)
+
+
+def damaged_versions(models: Path, name: str, fingerprint: str) -> list[str]:
+    """Return why each version of ``name`` fitted with ``fingerprint`` fails verification."""
+    return [why for _, why in _fitted_with(models, name, fingerprint) if why]
 
 
 def _check_finite(name: str, arrays: Mapping[str, np.ndarray], meta: Any, key: str = "") -> None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from lfdpipe.errors import InputError
 
-__all__ = ["hold_previous", "check_gaps"]
+__all__ = ["hold_previous", "check_gaps", "planar_pose_at"]
 
 
 def hold_previous(
@@ -49,3 +49,23 @@ def check_gaps(t_ns: np.ndarray, report_s: float, max_s: float, what: str) -> tu
     if longest > max_s:
         raise InputError(f"{what} gap of {longest:.2f} s, longer than max_gap_s = {max_s}")
     return int(np.count_nonzero(d > report_s)), longest
+
+
+def planar_pose_at(
+    t_ns: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    qz: np.ndarray,
+    qw: np.ndarray,
+    t_dst: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return a mobile robot's (x, y, yaw) at ``t_dst``: positions linear, yaw on the circle.
+
+    The yaw of a quaternion rotating about z only is ``2 atan2(qz, qw)``; it is
+    interpolated through its sine and cosine, so it never sweeps the long way round.
+    """
+    yaw = 2 * np.arctan2(qz, qw)
+    ox = np.interp(t_dst, t_ns, x)
+    oy = np.interp(t_dst, t_ns, y)
+    oyaw = np.arctan2(np.interp(t_dst, t_ns, np.sin(yaw)), np.interp(t_dst, t_ns, np.cos(yaw)))
+    return ox, oy, oyaw

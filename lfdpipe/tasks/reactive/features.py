@@ -16,7 +16,7 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals, annotation_labels
-from lfdpipe.signal.resample import check_gaps, hold_previous
+from lfdpipe.signal.resample import check_gaps, hold_previous, planar_pose_at
 from lfdpipe.signal.validity import invalid_stats
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.sensing import OnlineSectors, scans_from_episode, source_of
@@ -77,14 +77,11 @@ def _pose(episode: EpisodeSignals, t_dec: np.ndarray) -> tuple[np.ndarray, ...]:
     nan = np.full(len(t_dec), np.nan)
     if pose is None or len(pose) < 2 or "pose.position.x" not in pose.columns:
         return nan, nan, nan
-    tp = pose["t_ns"].to_numpy()
-    x = np.interp(t_dec, tp, pose["pose.position.x"].to_numpy())
-    y = np.interp(t_dec, tp, pose["pose.position.y"].to_numpy())
-    yaw = 2 * np.arctan2(
-        pose["pose.orientation.z"].to_numpy(), pose["pose.orientation.w"].to_numpy()
-    )
-    yaw_i = np.arctan2(np.interp(t_dec, tp, np.sin(yaw)), np.interp(t_dec, tp, np.cos(yaw)))
-    return x, y, yaw_i
+    return planar_pose_at(
+        pose["t_ns"].to_numpy(), pose["pose.position.x"].to_numpy(),
+        pose["pose.position.y"].to_numpy(), pose["pose.orientation.z"].to_numpy(),
+        pose["pose.orientation.w"].to_numpy(), t_dec,
+    )  # fmt: skip
 
 
 def reactive_features(

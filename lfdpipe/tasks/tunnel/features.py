@@ -16,7 +16,7 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import annotation_labels
-from lfdpipe.signal.resample import check_gaps, hold_previous
+from lfdpipe.signal.resample import check_gaps, hold_previous, planar_pose_at
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
 from lfdpipe.signal.validity import invalid_stats
 from lfdpipe.tasks.tunnel.config import TunnelConfig
@@ -92,13 +92,11 @@ def tunnel_features(
     asp = hold_previous(t_cmd, cmd["angular.z"].to_numpy(), t_dec, 0.0)
     ox = oy = oyaw = np.full(len(t_dec), np.nan)
     if pose is not None and len(pose) > 1:
-        tp = pose["t_ns"].to_numpy()
-        ox = np.interp(t_dec, tp, pose["pose.position.x"].to_numpy())
-        oy = np.interp(t_dec, tp, pose["pose.position.y"].to_numpy())
-        yaw = 2 * np.arctan2(
-            pose["pose.orientation.z"].to_numpy(), pose["pose.orientation.w"].to_numpy()
-        )
-        oyaw = np.arctan2(np.interp(t_dec, tp, np.sin(yaw)), np.interp(t_dec, tp, np.cos(yaw)))
+        ox, oy, oyaw = planar_pose_at(
+            pose["t_ns"].to_numpy(), pose["pose.position.x"].to_numpy(),
+            pose["pose.position.y"].to_numpy(), pose["pose.orientation.z"].to_numpy(),
+            pose["pose.orientation.w"].to_numpy(), t_dec,
+        )  # fmt: skip
     t_note, labels = annotation_labels(note, "action")
     truth = hold_previous(t_note, labels, t_dec, None) if len(t_note) else np.full(len(t_dec), None)
     t0 = int(t_scan[0])
