@@ -311,6 +311,9 @@ def extract(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
+    keep_going: Annotated[
+        bool, typer.Option("--keep-going", help="Skip bad episodes, exit 3 listing them.")
+    ] = False,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -319,9 +322,15 @@ def extract(
 
     cfg = load(config, set_)
     with stderr.status("extract"):
-        manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force)
+        manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force, keep_going=keep_going)
+    skipped = manifest.get("skipped", [])
+    for s in skipped:
+        stderr.print(f"lfd: skipped: {s}", soft_wrap=True, markup=False)
     if as_json:
-        print_json({k: manifest[k] for k in ("stage", "outputs", "metrics", "up_to_date")})
+        keys = ("stage", "outputs", "metrics", "up_to_date")
+        print_json({k: manifest[k] for k in keys} | {"skipped": skipped})
+        if skipped:
+            raise typer.Exit(EXIT_PARTIAL)
         return
     state = "up to date" if manifest["up_to_date"] else "done"
     amb = manifest["metrics"].get("ambiguity", {})
@@ -335,6 +344,8 @@ def extract(
             markup=False,
         )
     stderr.print(f"extract: {state} -> {(run_dir or cfg.run_dir) / '02_extract'}", markup=False)
+    if skipped:
+        raise typer.Exit(EXIT_PARTIAL)
 
 
 @app.command()

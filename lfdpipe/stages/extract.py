@@ -32,11 +32,17 @@ INGEST_DIR = "01_ingest"
 _POSE_COLS = ("x", "y", "z", "qw", "qx", "qy", "qz")
 
 
-def plan(cfg: Config, run_dir: Path) -> StagePlan:
-    """Return the stage folder, input records and config this stage would run with."""
+def plan(cfg: Config, run_dir: Path, keep_going: bool = False) -> StagePlan:
+    """Return the stage folder, input records and config this stage would run with.
+
+    ``keep_going`` is part of the config: a run that skipped bad episodes is not the
+    result of one that refuses them.
+    """
     src = run_dir / INGEST_DIR
     inputs = [file_record(f, run_dir) for f in sorted(src.rglob("*.parquet"))]
     config: dict[str, Any] = {"task": cfg.task, "extract": to_plain(cfg.extract)}
+    if keep_going:
+        config["keep_going"] = True
     task = get_task(cfg.task)
     config |= task.stage_config("extract", cfg)
     outputs = {
@@ -46,10 +52,20 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     return StagePlan("extract", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
-def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
+def extract(
+    cfg: Config, run_dir: Path, force: bool = False, keep_going: bool = False
+) -> dict[str, Any]:
     """Run the extract stage on ``<run_dir>/01_ingest`` into ``<run_dir>/02_extract``.
 
-    Returns the stage manifest (with ``up_to_date`` set when nothing had to run).
+    An episode the task cannot use (a dead sensor, a label outside the vocabulary) fails
+    the stage, or with ``keep_going`` is skipped and listed in the manifest's
+    ``skipped``. Returns the stage manifest (with ``up_to_date`` set when nothing had to
+    run).
+
+    Raises
+    ------
+    InputError
+        For the first bad episode unless ``keep_going``; when every episode is bad.
     """
     src = run_dir / INGEST_DIR
     if not (src / "episodes.parquet").exists():
@@ -61,9 +77,16 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
         tables: list[pd.DataFrame] = []
         frame_rows: list[dict[str, Any]] = []
         per_episode: dict[str, Any] = {}
+        skipped: list[str] = []
         for row in episodes.itertuples():
             eid, ei = str(row.episode_id), int(row.episode_index)
-            ep = task.features(cfg, EpisodeSignals(eid, src / eid))
+            try:
+                ep = task.features(cfg, EpisodeSignals(eid, src / eid))
+            except InputError as exc:
+                if not keep_going:
+                    raise
+                skipped.append(str(exc))
+                continue
             for prefix, pose in ep.frames.items():
                 frame_rows.append(
                     {"episode_index": ei, "frame": ep.frame_names[prefix], "prefix": prefix}
@@ -72,6 +95,8 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             ep.table.insert(0, "episode_index", ei)
             tables.append(ep.table)
             per_episode[eid] = ep.stats
+        if not tables:
+            raise InputError(f"{src}: no usable episode ({len(skipped)} skipped: {skipped[0]})")
         features = pd.concat(tables, ignore_index=True)
         features.insert(3, "index", np.arange(len(features), dtype=np.int64))
         write_table(
@@ -84,6 +109,6 @@ def extract(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             write_table(pa.Table.from_pylist(frame_rows), FRAMES, tmp / "frames.parquet")
         metrics: dict[str, Any] = {"episodes": per_episode}
         metrics |= task.extract_metrics(cfg, features)
-        return {"metrics": metrics}
+        return {"metrics": metrics, "skipped": skipped}
 
-    return run_stage(plan(cfg, run_dir), build, force)
+    return run_stage(plan(cfg, run_dir, keep_going), build, force)

@@ -92,6 +92,17 @@ def test_a_dead_sonar_transducer_fails_its_episode(
     line = res.stderr.strip()
     assert "\n" not in line and "episode initial__loop_002: sonar transducer 7 (-90 deg)" in line
     assert re.search(r"3[01]\.\d s at most", line) and "max_invalid_s = 15" in line
+    # --keep-going skips the episode, lists it and exits 3
+    res = runner.invoke(
+        app, ["extract", str(CONFIGS / "tunnel.toml"), "--run-dir", str(run), "--keep-going"]
+    )
+    assert (
+        res.exit_code == 3
+        and "lfd: skipped: episode initial__loop_002: sonar transducer 7" in res.stderr
+    )
+    man = json.loads((run / "02_extract" / "_manifest.json").read_text())
+    assert len(man["skipped"]) == 1 and "initial__loop_002" not in man["metrics"]["episodes"]
+    assert len(man["metrics"]["episodes"]) == 9
     # the manifest of the intact run records the counts
     stats = json.loads((tunnel_run / "02_extract" / "_manifest.json").read_text())["metrics"][
         "episodes"
