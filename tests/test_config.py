@@ -212,3 +212,13 @@ def test_nonsense_is_refused_at_load_naming_the_key(
 ) -> None:
     with pytest.raises(ConfigError, match=message):
         load_config(CONFIGS / f"{config}.toml", sets)
+
+
+def test_the_package_declares_its_license_as_an_spdx_expression() -> None:
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    # the table form ({text = ...}) is deprecated: setuptools warns on every install
+    assert meta["project"]["license"] == "MIT"
+    req = next(r for r in meta["build-system"]["requires"] if r.startswith("setuptools"))
+    assert int(req.split(">=")[1].split(".")[0]) >= 77  # SPDX expressions need 77

@@ -85,12 +85,16 @@ def _ingest_log(
     by_topic = {topic: signal for signal, topic in ing.topics.items()}
     writers: dict[str, SignalWriter] = {}
     flat_of: dict[str, Any] = {}
+    types_of: dict[str, str] = {}
     counts: dict[str, int] = {}
     for topic, msgtype, t, msg in src.messages(set(by_topic)):
-        signal = by_topic[topic]
+        signal = by_topic.get(topic)
+        if signal is None:  # a reader that ignored the filter: not ours to read
+            continue
         w = writers.get(signal)
         if w is None:
             flat = flattener_for(msgtype, generic=src.kind == "mcap" and isinstance(msg, dict))
+            types_of[topic] = msgtype
             if flat is None:
                 if topic not in flat_of:
                     warnings.append(
@@ -123,6 +127,14 @@ def _ingest_log(
         raise InputError(f"{path}: empty log (no messages)")
     missing = [s for s in ing.required if s not in counts]
     if missing:
+        s = missing[0]
+        topic = ing.topics.get(s, "?")
+        if flat_of.get(topic, 0) is None:  # present, but of a type lfdpipe cannot read
+            raise InputError(
+                f"{path}: required signal {s}: topic {topic} is of type {types_of[topic]}, "
+                "which lfdpipe does not read (see lfd inspect; map another topic in "
+                "[ingest.topics])"
+            )
         want = ", ".join(f"{s} on {ing.topics.get(s, '?')}" for s in missing)
         raise InputError(f"{path}: missing required signal {want}")
     dups = {by_topic[t]: n for t, n in src.duplicates.items() if t in by_topic}

@@ -184,7 +184,8 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
         try:
             conns = [c for c in reader.connections if c.topic in topics]
             last: dict[str, tuple[int, bytes]] = {}
-            for conn, t, raw in reader.messages(connections=conns):
+            # rosbags reads every connection for an empty list: none wanted, none read
+            for conn, t, raw in reader.messages(connections=conns) if conns else ():
                 src.n_messages += 1
                 if _is_repeat(src, last, conn.topic, t, raw):
                     continue

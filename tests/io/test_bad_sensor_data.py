@@ -193,3 +193,37 @@ def test_a_task_frame_with_a_nan_quaternion_is_refused(
     line = res.stderr.strip()
     assert "\n" not in line and f"episode {tf.parent.name}: signal tf_static, row {row}" in line
     assert "task frame 'tp3_bucket' is not a pose" in line and "nan" in line
+
+
+def test_a_bag_with_none_of_the_topics_is_skipped_not_an_internal_error(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    data = tmp_path / "logs"
+    data.mkdir()
+    with Writer(data / "other_bag", version=8) as w:  # sqlite3 storage
+        conn = w.add_connection("/chatter", "std_msgs/msg/String", typestore=ts)
+        for i in range(5):
+            msg = ts.types["std_msgs/msg/String"](data=f"hello {i}")
+            w.write(conn, T0 + i * 10**8, ts.serialize_cdr(msg, "std_msgs/msg/String"))
+    _labels(data / "good.mcap", [i / 10 for i in range(30)])
+    res = _ingest(runner, data, tmp_path / "run", "--keep-going")
+    assert res.exit_code == 3, res.output
+    assert "other_bag: no signal of [ingest.topics] could be read" in res.stderr
+    assert "internal error" not in res.stderr and (tmp_path / "run" / "01_ingest" / "good").is_dir()
+
+
+def test_a_required_topic_of_an_unsupported_type_says_so(tmp_path: Path, runner: CliRunner) -> None:
+    data = tmp_path / "logs"
+    data.mkdir()
+    with Ros2McapWriter(data / "imu.mcap") as w:
+        for i in range(10):
+            w.write("/teleop/action", "sensor_msgs/msg/Imu", {"header": {}}, T0 + i * 10**8)
+    res = _ingest(runner, data, tmp_path / "run", 'ingest.required=["action"]')
+    assert res.exit_code == 1
+    line = res.stderr.strip().splitlines()[-1]
+    assert "required signal action: topic /teleop/action is of type sensor_msgs/msg/Imu" in line
+    assert "which lfdpipe does not read" in line
