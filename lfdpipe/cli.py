@@ -107,12 +107,16 @@ def inspect(
             help="A log: .mcap, rosbag2 folder, ROS 1 .bag, .csv or .parquet.", show_default=False
         ),
     ],
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", help="A config whose [ingest.csv] names a table's time column."),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Show what a log holds: topics, types, counts, rates, start, end, duration."""
     from lfdpipe.io.info import info_from_path
 
-    info = info_from_path(path)
+    info = info_from_path(path, load_config(config).ingest.csv if config else None)
     if as_json:
         print_json(info.to_dict())
         return
@@ -125,6 +129,8 @@ def inspect(
     out.print(f"Start:         {info.start_ns / 1e9:.6f} s")
     out.print(f"End:           {info.end_ns / 1e9:.6f} s")
     out.print(f"Messages:      {info.messages}")
+    if info.error and info.format in ("csv", "parquet"):
+        out.print(f"[yellow]Time:          {info.error}[/yellow]")
     if info.damaged:
         out.print(
             f"[red]Damaged:       {info.error} (a complete file with a bad chunk: lfd ingest "

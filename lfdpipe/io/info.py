@@ -13,6 +13,8 @@ from typing import Any
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.mcapstream import McapStream
+from lfdpipe.io.tables import TIME_FACTORS
+from lfdpipe.sections import CsvColumns
 
 __all__ = ["TopicInfo", "LogInfo", "info_from_mcap", "info_from_path"]
 
@@ -203,7 +205,7 @@ def _info_from_rosbag2(path: Path) -> LogInfo:
     return info
 
 
-def _info_from_table(path: Path) -> LogInfo:
+def _info_from_table(path: Path, time_col: str | None = None, time_factor: float = 1e9) -> LogInfo:
     import pandas as pd
 
     try:
@@ -213,15 +215,28 @@ def _info_from_table(path: Path) -> LogInfo:
     fmt = path.suffix.lower().lstrip(".")
     ti = TopicInfo("(table)", f"{len(df.columns)} columns: {', '.join(map(str, df.columns))}", fmt)
     ti.count = len(df)
-    time_col = next((c for c in df.columns if str(c).lower() in ("time", "t", "timestamp")), None)
-    if time_col is not None and len(df):
+    if time_col is None:
+        time_col = next(
+            (str(c) for c in df.columns if str(c).lower() in ("time", "t", "timestamp")), None
+        )
+    elif time_col not in df.columns:
+        raise InputError(f"{path}: no time column {time_col!r} (the config's [ingest.csv] time)")
+    error = ""
+    if time_col is None:
+        error = "no time column (named time, t or timestamp; --config uses [ingest.csv] time)"
+    elif len(df):
         t = pd.to_numeric(df[time_col], errors="coerce")
-        ti.start_ns, ti.end_ns = int(t.min() * 1e9), int(t.max() * 1e9)
-    return LogInfo(str(path), fmt, "", "", [ti])
+        ti.start_ns, ti.end_ns = int(t.min() * time_factor), int(t.max() * time_factor)
+    info = LogInfo(str(path), fmt, "", "", [ti])
+    info.error = error
+    return info
 
 
-def info_from_path(path: Path) -> LogInfo:
+def info_from_path(path: Path, csv: CsvColumns | None = None) -> LogInfo:
     """Summarise any log lfdpipe reads: MCAP, rosbag2 folder, ROS 1 bag, CSV/Parquet.
+
+    A table's time column is ``csv.time`` (a config's ``[ingest.csv]``) when given,
+    else the first column named time, t or timestamp.
 
     Raises
     ------
@@ -240,7 +255,9 @@ def info_from_path(path: Path) -> LogInfo:
     if kind == "ros1":
         return _info_from_rosbags(path, "ros1")
     if kind == "table":
-        return _info_from_table(path)
+        if csv is None:
+            return _info_from_table(path)
+        return _info_from_table(path, csv.time, TIME_FACTORS[csv.time_unit])
     if path.is_dir():
         raise InputError(f"{path}: not a log (a folder without metadata.yaml)")
     raise InputError(

@@ -118,3 +118,23 @@ def test_inspect_flags_a_duplicated_chunk_and_calls_a_damaged_file_damaged(
     assert doc["damaged"] is True and doc["truncated"] is False
     res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap")])
     assert "Damaged:" in res.stdout and "Truncated" not in res.stdout
+
+
+def test_inspect_a_csv_honours_the_configs_time_column(tmp_path: Path, runner: CliRunner) -> None:
+    csv = tmp_path / "log.csv"
+    csv.write_text("stamp_ms,front\n" + "".join(f"{i * 100},{3.0}\n" for i in range(51)))
+    res = runner.invoke(app, ["inspect", str(csv)])
+    assert (
+        res.exit_code == 0
+        and "Time:          no time column (named time, t or timestamp" in res.stdout
+    )
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        'task = "reactive"\n[sensor]\nkind = "table"\ncolumns = ["front"]\nheadings_deg = [0.0]\n'
+        '[actions]\nvocabulary = ["a", "b"]\n[ingest.csv]\ntime = "stamp_ms"\ntime_unit = "ms"\n'
+        "[extract.sectors.front]\nheading_deg = [-1.0, 1.0]\n"
+    )
+    res = runner.invoke(app, ["inspect", str(csv), "--config", str(cfg), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["duration_s"] == pytest.approx(5.0) and doc["messages"] == 51
