@@ -27,10 +27,11 @@ test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
-# to date). The two tasks are independent and run side by side, one core each; each
-# one's output is printed when it finishes.
+# to date). The two tasks are independent and run side by side, one core each; their
+# lines (each prefixed with its config's name) appear as they happen, and each run ends
+# with its report's headline numbers.
 pipeline: $(STAMP)
-	@$(MAKE) --no-print-directory -j2 --output-sync=target pipeline-tunnel pipeline-skim
+	@$(MAKE) --no-print-directory -j2 --output-sync=line pipeline-tunnel pipeline-skim
 	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
 
 pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
@@ -38,7 +39,7 @@ pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
 
 # The examples of the general families (configs only, no learning code of their own).
 examples: $(STAMP)
-	@$(MAKE) --no-print-directory -j2 --output-sync=target example-corridor example-reach
+	@$(MAKE) --no-print-directory -j2 --output-sync=line example-corridor example-reach
 	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html"
 
 example-corridor example-reach: example-%: $(STAMP)

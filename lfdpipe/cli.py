@@ -10,6 +10,7 @@ import functools
 import json
 import os
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, ParamSpec, TypeVar
@@ -622,12 +623,18 @@ def run_all(
     set_full_verify(verify)
     cfg = load(config, set_)
     out = run_dir or cfg.run_dir
-    with Progress(console=stderr, transient=True) as progress:
+    label = cfg.source.stem
+    started = time.perf_counter()
+    # outside a terminal a live bar draws nothing but a stray blank line: plain lines there
+    with Progress(console=stderr, transient=True, disable=not stderr.is_terminal) as progress:
         bar = progress.add_task(f"run {cfg.task}", total=len(STAGES))
 
         def step(stage: str) -> None:
-            progress.update(bar, description=f"{cfg.task}: {stage}")
+            progress.update(bar, description=f"{label}: {stage}")
             progress.advance(bar, 0 if stage == STAGES[0] else 1)
+            if not stderr.is_terminal:  # a log or make's output: one line per stage
+                at = time.perf_counter() - started
+                stderr.print(f"{label}: {stage} ... (at {at:.0f} s)", markup=False)
 
         results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step, strict=strict)
     for r in results:
@@ -640,14 +647,26 @@ def run_all(
         print_json(doc | ({"improve_initial_data": source} if source else {}))
         return
     done = ", ".join(f"{r['stage']} {'ran' if r['ran'] else 'up to date'}" for r in results)
-    stderr.print(f"run {cfg.task}: {done}", markup=False)
+    name = label if label == cfg.task else f"{label} ({cfg.task})"
+    stderr.print(f"run {name}: {done}", soft_wrap=True, markup=False)
     if input_path is not None and source:
         # --input is the data of ingest; the supervisor loop has its own starting point
         stderr.print(
             f"lfd: note: --input feeds ingest only; improve started from {source}",
             soft_wrap=True, markup=False,
         )  # fmt: skip
+    for row in _headline(out):
+        stderr.print(f"{label}: {row['quantity']}: {row['ours']}", soft_wrap=True, markup=False)
     stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
+
+
+def _headline(run_dir: Path) -> list[dict[str, str]]:
+    """Return the report's headline rows (what this run measured), or [] before a report."""
+    try:
+        doc = json.loads((run_dir / "06_report" / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return []
+    return [r for r in doc.get("headline", []) if isinstance(r, dict) and "ours" in r]
 
 
 @app.command()

@@ -89,3 +89,27 @@ def test_gui_without_a_display_is_one_clean_error(
     assert res.stderr.strip() == (
         "lfd: error: --gui needs a display, and DISPLAY is not set (run without --gui)"
     )
+
+
+def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
+    tmp_path: Path,
+) -> None:
+    """What make pipeline shows: a line per stage as it starts, the measured headline last."""
+    import json
+    import subprocess
+    import sys
+
+    from tests.conftest import CONFIGS
+
+    cmd = [sys.executable, "-m", "lfdpipe", "run", str(CONFIGS / "reach.toml"),
+           "--run-dir", str(tmp_path / "run"), "--set", "reproduce.placements=2"]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    lines = res.stderr.splitlines()
+    starts = [ln.split(" ... ")[0] for ln in lines if " ... (at " in ln]
+    assert starts == [
+        f"reach: {s}" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    ]
+    head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
+    tail = [ln for ln in lines if ln.startswith("reach: ") and " ... " not in ln]
+    assert tail == [f"reach: {r['quantity']}: {r['ours']}" for r in head] and len(head) >= 2
