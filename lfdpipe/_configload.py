@@ -9,19 +9,56 @@ the file, so a user knows exactly which line to fix.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
+import difflib
 import math
 import operator
 import tomllib
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 from lfdpipe.errors import ConfigError
 
-__all__ = ["build", "parse_override", "apply_override", "to_plain"]
+__all__ = [
+    "build", "parse_override", "apply_override", "to_plain", "overrides_in_force", "blame_for",
+]  # fmt: skip
+
+#: dotted key -> the ``--set`` text that gave it, while a config is being built
+_OVERRIDES: contextvars.ContextVar[dict[str, str] | None] = contextvars.ContextVar(
+    "lfdpipe_overrides", default=None
+)
+_SYNTAX = 'values are TOML: 3, 0.5, true, "text", [4, 8], {T1 = 5}'
+
+
+@contextlib.contextmanager
+def overrides_in_force(texts: list[str] | tuple[str, ...]) -> Iterator[None]:
+    """Blame errors on the ``--set`` argument that gave a key, not on the file."""
+    table = {".".join(parse_override(t)[0]): t for t in texts}
+    token = _OVERRIDES.set(table)
+    try:
+        yield
+    finally:
+        _OVERRIDES.reset(token)
+
+
+def blame_for(key: str, where: str) -> str:
+    """Return ``where``, or the ``--set`` argument when the key (or a parent) came from one."""
+    table = _OVERRIDES.get() or {}
+    k = key.split("[")[0]
+    below = [t for d, t in table.items() if d.startswith(f"{k}.")]
+    if below:  # an unknown table named by a --set key below it
+        return f"--set {below[0]} ({_SYNTAX})"
+    while k:
+        if k in table:
+            return f"--set {table[k]} ({_SYNTAX})"
+        k = k.rpartition(".")[0]
+    return where
+
 
 T = TypeVar("T")
 
@@ -47,7 +84,8 @@ def _convert(value: Any, tp: Any, key: str, where: str, base_dir: Path) -> Any:
         members = [a for a in get_args(tp) if a is not type(None)]
         return _convert(value, members[0], key, where, base_dir)
     bad = ConfigError(
-        f"{where}: key '{key}' expected {_type_name(tp)}, got {type(value).__name__} {value!r}"
+        f"{blame_for(key, where)}: key '{key}' expected {_type_name(tp)}, got "
+        f"{type(value).__name__} {value!r}"
     )
     if dataclasses.is_dataclass(tp) and isinstance(tp, type):
         if not isinstance(value, dict):
@@ -66,7 +104,7 @@ def _convert(value: Any, tp: Any, key: str, where: str, base_dir: Path) -> Any:
             raise bad
         out = float(value)
         if not math.isfinite(out):
-            raise ConfigError(f"{where}: key '{key}' must be finite, got {value!r}")
+            raise ConfigError(f"{blame_for(key, where)}: key '{key}' must be finite, got {value!r}")
         return out
     if tp is str:
         if not isinstance(value, str):
@@ -86,7 +124,10 @@ def _convert(value: Any, tp: Any, key: str, where: str, base_dir: Path) -> Any:
                 _convert(v, args[0], f"{key}[{i}]", where, base_dir) for i, v in enumerate(value)
             )
         if len(value) != len(args):
-            raise ConfigError(f"{where}: key '{key}' expected {len(args)} values, got {len(value)}")
+            raise ConfigError(
+                f"{blame_for(key, where)}: key '{key}' expected {len(args)} values, "
+                f"got {len(value)}"
+            )
         return tuple(
             _convert(v, a, f"{key}[{i}]", where, base_dir)
             for i, (v, a) in enumerate(zip(value, args, strict=True))
@@ -115,11 +156,14 @@ def _check_bounds(value: Any, meta: typing.Mapping[str, Any], key: str, where: s
         for name, word in (("ge", ">="), ("gt", ">"), ("le", "<="), ("lt", "<")):
             if name in meta and not _OPS[name](v, meta[name]):
                 raise ConfigError(
-                    f"{where}: key '{key}' must be {word} {meta[name]}, got {value!r}"
+                    f"{blame_for(key, where)}: key '{key}' must be {word} {meta[name]}, "
+                    f"got {value!r}"
                 )
     if "choices" in meta and value not in meta["choices"]:
         choices = ", ".join(repr(c) for c in meta["choices"])
-        raise ConfigError(f"{where}: key '{key}' must be one of {choices}, got {value!r}")
+        raise ConfigError(
+            f"{blame_for(key, where)}: key '{key}' must be one of {choices}, got {value!r}"
+        )
 
 
 def _build_dc(cls: type[T], data: dict[str, Any], prefix: str, where: str, base_dir: Path) -> T:
@@ -128,7 +172,13 @@ def _build_dc(cls: type[T], data: dict[str, Any], prefix: str, where: str, base_
     unknown = sorted(set(data) - set(fields))
     if unknown:
         dotted = ", ".join(f"'{prefix + '.' if prefix else ''}{k}'" for k in unknown)
-        raise ConfigError(f"{where}: unknown key {dotted}; known: {', '.join(sorted(fields))}")
+        near = difflib.get_close_matches(unknown[0], list(fields), n=1)
+        hint = f" (did you mean '{prefix + '.' if prefix else ''}{near[0]}'?)" if near else ""
+        first = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+        raise ConfigError(
+            f"{blame_for(first, where)}: unknown key {dotted}{hint}; "
+            f"known: {', '.join(sorted(fields))}"
+        )
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name

@@ -11,11 +11,18 @@ overrides are validated like the file itself.
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from lfdpipe._configload import apply_override, build, parse_override
+from lfdpipe._configload import (
+    apply_override,
+    blame_for,
+    build,
+    overrides_in_force,
+    parse_override,
+)
 from lfdpipe.errors import ConfigError
 from lfdpipe.sections import (
     NONNEG,
@@ -104,8 +111,12 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
     allowed = {"task", "run_dir", *names}
     unknown = sorted(set(data) - allowed)
     if unknown:
+        near = difflib.get_close_matches(unknown[0], sorted(allowed), n=1)
+        hint = f" (did you mean '{near[0]}'?)" if near else ""
+        with overrides_in_force(overrides):
+            blame = blame_for(unknown[0], where)
         raise ConfigError(
-            f"{where}: unknown key {', '.join(repr(k) for k in unknown)}; "
+            f"{blame}: unknown key {', '.join(repr(k) for k in unknown)}{hint}; "
             f"known: {', '.join(sorted(allowed))}"
         )
     base = path.resolve().parent
@@ -114,11 +125,12 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
         raise ConfigError(f"{where}: key 'run_dir' expected str, got {run_dir_raw!r}")
     hints = get_type_hints(cls)
     sections: dict[str, Any] = {}
-    for name in names:
-        table = data.get(name, {})
-        if not isinstance(table, dict):
-            raise ConfigError(f"{where}: key '{name}' expected a table, got {table!r}")
-        sections[name] = build(hints[name], table, where, base, prefix=name)
+    with overrides_in_force(overrides):
+        for name in names:
+            table = data.get(name, {})
+            if not isinstance(table, dict):
+                raise ConfigError(f"{where}: key '{name}' expected a table, got {table!r}")
+            sections[name] = build(hints[name], table, where, base, prefix=name)
     run_dir = (base / run_dir_raw).resolve()
     if run_dir == Path(run_dir.anchor) or run_dir == Path.home():
         raise ConfigError(

@@ -222,3 +222,33 @@ def test_the_package_declares_its_license_as_an_spdx_expression() -> None:
     assert meta["project"]["license"] == "MIT"
     req = next(r for r in meta["build-system"]["requires"] if r.startswith("setuptools"))
     assert int(req.split(">=")[1].split(".")[0]) >= 77  # SPDX expressions need 77
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (
+            ["fit.kk=3"],
+            r"^--set fit\.kk=3 \(values are TOML: .*\): "
+            r"unknown key 'fit\.kk' \(did you mean 'fit\.k'\?\)",
+        ),
+        (["fitt.k=3"], r"^--set fitt\.k=3 .*unknown key 'fitt' \(did you mean 'fit'\?\)"),
+        (
+            ["fit.k=abc"],
+            r"^--set fit\.k=abc \(values are TOML: 3, 0\.5, true, .*\): key 'fit\.k' expected int",
+        ),
+        (["fit.k_range=[4]"], r"^--set fit\.k_range=\[4\] .*key 'fit\.k_range' expected 2 values"),
+    ],
+)
+def test_set_errors_blame_the_set_argument_with_a_hint(sets: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_config(CONFIGS / "tunnel.toml", sets)
+
+
+def test_an_unknown_key_in_the_file_names_the_file_and_the_nearest_key(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[fit]\nreg_covr = 0.1\n')
+    with pytest.raises(
+        ConfigError,
+        match=r"c\.toml: unknown key 'fit\.reg_covr' \(did you mean 'fit\.reg_covar'\?\)",
+    ):
+        load_config(p)
