@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -150,8 +151,13 @@ def test_a_label_outside_the_vocabulary_is_one_line_naming_file_and_label(
     cfg = _csv_config(tmp_path, data)
     res = runner.invoke(app, ["run", str(cfg)])
     assert res.exit_code == 1
-    line = res.stderr.strip()
-    assert "\n" not in line and "Traceback" not in line
+    *progress, line = res.stderr.strip().splitlines()
+    # outside a terminal lfd run says which stage starts; the error is one line after it
+    assert [re.sub(r"\(at \d+ s\)", "", p) for p in progress] == [
+        "mine: ingest ... ",
+        "mine: extract ... ",
+    ]
+    assert "Traceback" not in res.stderr and line.startswith("lfd: error: ")
     assert str(data / "a.csv") in line and "'jump'" in line and "vocabulary" in line
     assert not (tmp_path / "run" / "02_extract").exists()
 
