@@ -364,7 +364,7 @@ def segment(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Split every episode into sub-tasks (skim T1-T3) or route actions (tunnel 1-9)."""
+    """Split every episode into sub-tasks or actions (skim T1-T3, tunnel 1-9, the families')."""
     from lfdpipe.stages.segment import segment as run_segment
 
     cfg = load(config, set_)
@@ -398,7 +398,7 @@ def fit(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Fit GMM/GMR (tunnel) or TP-GMM per sub-task (skim) into models/<name>/vNNNN/."""
+    """Fit the task's model (GMM/GMR, a per-action GMM, TP-GMMs) into models/<name>/vNNNN/."""
     from lfdpipe.stages.fit import fit as run_fit
 
     cfg = load(config, set_)
@@ -488,10 +488,11 @@ def reproduce(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Run the learned skill in PyBullet behind the safety monitor and score it.
+    """Run the learned skill in simulation behind the safety monitor and score it.
 
-    Skim: TP-GMR trajectories on the arm. Tunnel: the sonar policy in closed loop,
-    with the no-flag ablation.
+    Skim and frame-skill: TP-GMR trajectories on the arm (PyBullet). Tunnel: the sonar
+    policy in closed loop, with the no-flag ablation. Reactive: leave-one-episode-out
+    against k-NN and RandomForest, and the 2-D closed loop when a scene is given.
     """
     from lfdpipe.stages.reproduce import reproduce as run_reproduce
 
