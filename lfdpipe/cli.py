@@ -34,7 +34,7 @@ EXIT_PARTIAL = 3
 
 app = typer.Typer(
     name="lfd",
-    help="lfdpipe: robot demonstration logs -> learned skills, proven in PyBullet.",
+    help="lfdpipe: robot demonstration logs -> learned skills, proven in simulation.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
