@@ -29,8 +29,9 @@ import numpy as np
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim.rosout import StampedLog
 from lfdpipe.sim.world2d import RouteProgress, World2D, segments_of
-from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor
 
 __all__ = ["Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "TOPICS"]
 
@@ -84,12 +85,20 @@ class ReactiveDemoStats:
     lap: bool
 
 
-def _quat(yaw: float) -> dict[str, float]:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-
-
-def _stamp(t_ns: int) -> dict[str, int]:
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
+def _scan_msg(sensor: Sensor, ranges: np.ndarray, dt: float) -> dict[str, Any]:
+    """Build a LaserScan of ``ranges`` (NaN: no echo, sent as inf per REP 117)."""
+    return {
+        "header": {"frame_id": "base_laser"},
+        "angle_min": math.radians(sensor.angle_min_deg),
+        "angle_max": math.radians(sensor.angle_max_deg),
+        "angle_increment": math.radians(
+            (sensor.angle_max_deg - sensor.angle_min_deg) / (sensor.beams - 1)
+        ),
+        "scan_time": dt,
+        "range_min": 0.05,
+        "range_max": sensor.max_range_m,
+        "ranges": np.where(np.isnan(ranges), np.inf, ranges).astype(np.float32),
+    }
 
 
 class _Rule:
@@ -152,21 +161,11 @@ def record_reactive_demo(
     dt = 1.0 / sc.scan_rate_hz
     delay = int(round(rng.uniform(*op.reaction_delay_s) * sc.scan_rate_hz))
     seen: list[np.ndarray] = []
-    counts: dict[str, int] = {}
     actions: dict[str, int] = {}
     collisions = 0
     n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
     with Ros2McapWriter(path) as out:
-
-        def emit(topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
-            stamp = EPOCH_NS + int(round((t + rng.normal(0.0, op.stamp_jitter_s)) * 1e9))
-            if "header" in msg:
-                msg["header"]["stamp"] = _stamp(stamp)
-            for tf in msg.get("transforms", ()):
-                tf["header"]["stamp"] = _stamp(stamp)
-            out.write(topic, typename, msg, stamp + int(rng.uniform(1e6, 4e6)))
-            counts[topic] = counts.get(topic, 0) + 1
-
+        log = StampedLog(out, rng, EPOCH_NS, op.stamp_jitter_s)
         step = 0
         for step in range(n_steps):
             t = step * dt
@@ -179,49 +178,13 @@ def record_reactive_demo(
             actions[action] = actions.get(action, 0) + 1
             lin, ang_deg = cfg.actions.commands[action]
             ang = math.radians(ang_deg)
-            scan = {
-                "header": {"frame_id": "base_laser"},
-                "angle_min": math.radians(sen.angle_min_deg),
-                "angle_max": math.radians(sen.angle_max_deg),
-                "angle_increment": math.radians(
-                    (sen.angle_max_deg - sen.angle_min_deg) / (sen.beams - 1)
-                ),
-                "scan_time": dt,
-                "range_min": 0.05,
-                "range_max": sen.max_range_m,
-                "ranges": np.where(np.isnan(meas), np.inf, meas).astype(np.float32),
-            }
-            emit("/scan", "sensor_msgs/msg/LaserScan", scan, t)
-            emit(
-                "/cmd_vel",
-                "geometry_msgs/msg/Twist",
-                {"linear": {"x": lin}, "angular": {"z": ang}},
-                t,
-            )
-            emit("/teleop/action", "std_msgs/msg/String", {"data": action}, t)
+            log.emit("/scan", "sensor_msgs/msg/LaserScan", _scan_msg(sen, meas, dt), t)
+            twist = {"linear": {"x": lin}, "angular": {"z": ang}}
+            log.emit("/cmd_vel", "geometry_msgs/msg/Twist", twist, t)
+            log.emit("/teleop/action", "std_msgs/msg/String", {"data": action}, t)
             note = {"action": truth, "x": round(robot.x, 4), "y": round(robot.y, 4)}
-            emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
-            pose = {"position": {"x": robot.x, "y": robot.y}, "orientation": _quat(robot.yaw)}
-            emit(
-                "/odom",
-                "nav_msgs/msg/Odometry",
-                {
-                    "header": {"frame_id": "odom"},
-                    "child_frame_id": "base_link",
-                    "pose": {"pose": pose},
-                    "twist": {"twist": {"linear": {"x": robot.v}, "angular": {"z": robot.w}}},
-                },
-                t,
-            )
-            tf = {
-                "header": {"frame_id": "odom"},
-                "child_frame_id": "base_link",
-                "transform": {
-                    "translation": {"x": robot.x, "y": robot.y},
-                    "rotation": _quat(robot.yaw),
-                },
-            }
-            emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
+            log.emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
+            log.odometry("/odom", t, robot.x, robot.y, robot.yaw, robot.v, robot.w)
             slip = (1 + rng.normal(0, op.wheel_slip), 1 + rng.normal(0, op.wheel_slip))
             if done:  # the lap's last pose is logged, then the operator stops
                 break
@@ -229,4 +192,4 @@ def record_reactive_demo(
             if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
                 collisions += 1
                 break
-    return ReactiveDemoStats((step + 1) * dt, counts, collisions, actions, route.done)
+    return ReactiveDemoStats((step + 1) * dt, log.counts, collisions, actions, route.done)

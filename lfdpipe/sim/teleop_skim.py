@@ -35,10 +35,10 @@ import numpy.typing as npt
 
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.rosout import stamp_msg as _stamp
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Trajectory
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS
-from lfdpipe.sim.teleop_tunnel import stamp_msg as _stamp
 from lfdpipe.tasks.skim.config import SkimOperator, SkimScene
 
 __all__ = ["SkimDemoStats", "record_skim_demo", "plan_strokes", "Stroke", "ZINC_DEPTH_M"]

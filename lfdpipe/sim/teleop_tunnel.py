@@ -40,6 +40,7 @@ import numpy as np
 
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.rosout import StampedLog, stamp_msg
 from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
 from lfdpipe.tasks.tunnel.config import TunnelOperator, TunnelScene
 
@@ -91,39 +92,13 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _quat_xyzw(yaw: float) -> dict[str, float]:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-
-
-def stamp_msg(t_ns: int) -> dict[str, int]:
-    """Build a builtin_interfaces/msg/Time from nanoseconds."""
-    return {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000}
-
-
-class TunnelLog:
+class TunnelLog(StampedLog):
     """ROSARIA-style topics written to an MCAP log, with stamp jitter and transport delay.
 
     Used by the simulated teleoperation and by ``lfd improve``'s correction episodes, so
     both write the same topics and message layouts. ``rng`` draws the jitter and delay;
     ``t0_ns`` is the log time of t = 0.
     """
-
-    def __init__(
-        self, out: Ros2McapWriter, rng: np.random.Generator, t0_ns: int, jitter_s: float
-    ) -> None:
-        self.out, self.rng, self.t0_ns, self.jitter_s = out, rng, t0_ns, jitter_s
-        self.counts: dict[str, int] = {}
-
-    def emit(self, topic: str, typename: str, msg: dict[str, Any], t: float) -> None:
-        """Stamp (with jitter) and write one message at simulated time ``t``."""
-        stamp = self.t0_ns + int(round((t + self.rng.normal(0.0, self.jitter_s)) * 1e9))
-        log_ns = stamp + int(self.rng.uniform(1e6, 4e6))
-        if "header" in msg:
-            msg["header"]["stamp"] = stamp_msg(stamp)
-        for tf in msg.get("transforms", ()):
-            tf["header"]["stamp"] = stamp_msg(stamp)
-        self.out.write(topic, typename, msg, log_ns)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def cmd(self, t: float, lsp: float, asp: float) -> None:
         """Write a /RosAria/cmd_vel Twist."""
@@ -145,24 +120,7 @@ class TunnelLog:
 
     def pose(self, t: float, x: float, y: float, yaw: float, v: float, w: float) -> None:
         """Write /RosAria/pose (Odometry) and the odom -> base_link /tf."""
-        pose = {"position": {"x": x, "y": y}, "orientation": _quat_xyzw(yaw)}
-        self.emit(
-            "/RosAria/pose",
-            "nav_msgs/msg/Odometry",
-            {
-                "header": {"frame_id": "odom"},
-                "child_frame_id": "base_link",
-                "pose": {"pose": pose},
-                "twist": {"twist": {"linear": {"x": v}, "angular": {"z": w}}},
-            },
-            t,
-        )
-        tf = {
-            "header": {"frame_id": "odom"},
-            "child_frame_id": "base_link",
-            "transform": {"translation": {"x": x, "y": y}, "rotation": _quat_xyzw(yaw)},
-        }
-        self.emit("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, t)
+        self.odometry("/RosAria/pose", t, x, y, yaw, v, w)
 
 
 def _approach(v: float, target: float, rate: float) -> float:

@@ -29,6 +29,31 @@ def flag_params(cfg: TunnelConfig) -> FlagParams:
     return FlagParams.from_config(cfg.extract)
 
 
+def _check_transducers(
+    t_scan: np.ndarray, ranges: np.ndarray, cfg: TunnelConfig, episode: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return each transducer's invalid share and longest silence (s); refuse a dead one.
+
+    Raises
+    ------
+    InputError
+        Naming the episode and the transducer, past ``max_invalid_fraction`` or
+        ``max_invalid_s``: a dead sonar reads as open space.
+    """
+    e = cfg.extract
+    share, silent = invalid_stats(t_scan, ranges)
+    dead = np.flatnonzero((share > e.max_invalid_fraction) | (silent > e.max_invalid_s))
+    if dead.size:
+        k = int(dead[0])
+        raise InputError(
+            f"episode {episode}: sonar transducer {k} ({cfg.scene.sonar_angles_deg[k]:g} deg) "
+            f"gave no valid reading in {share[k]:.0%} of the scans, {silent[k]:.1f} s at most "
+            f"(extract.max_invalid_fraction = {e.max_invalid_fraction:g}, max_invalid_s = "
+            f"{e.max_invalid_s:g}): a dead sonar reads as open space"
+        )
+    return share, silent
+
+
 def tunnel_features(
     sonar: pd.DataFrame,
     cmd: pd.DataFrame,
@@ -57,16 +82,7 @@ def tunnel_features(
             f"{e.sonar_window}"
         )
     n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {episode}: sonar")
-    share, silent = invalid_stats(t_scan, ranges)
-    dead = np.flatnonzero((share > e.max_invalid_fraction) | (silent > e.max_invalid_s))
-    if dead.size:
-        k = int(dead[0])
-        raise InputError(
-            f"episode {episode}: sonar transducer {k} ({cfg.scene.sonar_angles_deg[k]:g} deg) "
-            f"gave no valid reading in {share[k]:.0%} of the scans, {silent[k]:.1f} s at most "
-            f"(extract.max_invalid_fraction = {e.max_invalid_fraction:g}, max_invalid_s = "
-            f"{e.max_invalid_s:g}): a dead sonar reads as open space"
-        )
+    share, silent = _check_transducers(t_scan, ranges, cfg, episode)
     dup_scans = int(sonar.duplicated(["t_ns", "sensor_index"]).sum())
     period = round(1e9 / e.rate_hz)
     start = t_scan[e.sonar_window - 1]
