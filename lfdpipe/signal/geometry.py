@@ -11,6 +11,7 @@ import numpy.typing as npt
 __all__ = [
     "yaw_tilt",
     "check_quaternions",
+    "bad_pose_rows",
     "matrix_from_quaternion",
     "quaternion_multiply",
     "quaternion_conjugate",
@@ -20,6 +21,18 @@ __all__ = [
 ]
 
 Array = npt.NDArray[np.float64]
+
+
+def bad_pose_rows(p: npt.ArrayLike, q: npt.ArrayLike) -> npt.NDArray[np.intp]:
+    """Return the rows of poses (positions ``p`` (n, 3), quaternions ``q`` (n, 4)) that are
+    not poses: a non-finite number, or a quaternion too short to be a rotation (norm < 1e-6).
+    """
+    pa = np.asarray(p, dtype=np.float64).reshape(-1, 3)
+    qa = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    finite = np.isfinite(pa).all(axis=1) & np.isfinite(qa).all(axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        short = ~(np.linalg.norm(np.where(np.isfinite(qa), qa, 0.0), axis=1) >= 1e-6)
+    return np.flatnonzero(~finite | short)
 
 
 def check_quaternions(q: npt.ArrayLike) -> Array:

@@ -4,6 +4,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lfdpipe.signal.geometry import (
+    bad_pose_rows,
     matrix_from_quaternion,
     quaternion_multiply,
     slerp,
@@ -66,3 +67,14 @@ def test_frame_transforms_leave_the_tilt_alone() -> None:
     assert A[0, 4, 4] == 1.0 and not A[0, 4, :4].any() and not A[0, :4, 4].any()
     assert b[0, 4] == 0.0 and np.allclose(b[0, 1:4], [0.3, -0.2, 0.1])
     assert np.allclose(A[0, 1:4, 1:4], Rotation.from_quat(q).as_matrix())
+
+
+def test_bad_pose_rows_finds_non_finite_numbers_and_zero_quaternions() -> None:
+    p = np.zeros((6, 3))
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (6, 1))
+    p[1, 2] = np.nan
+    q[3] = 0.0
+    q[4] = [np.inf, 0.0, 0.0, 0.0]
+    q[5] = [0.0, 0.0, 2e-6, 0.0]  # short, but a rotation once normalised
+    assert bad_pose_rows(p, q).tolist() == [1, 3, 4]
+    assert bad_pose_rows(p[0], q[0]).size == 0

@@ -142,14 +142,28 @@ def test_too_short_and_gaps_are_clear_errors(runs: dict[str, Path], tmp_path: Pa
         extract(load_config(CONFIGS / "tunnel.toml"), run)
 
 
-def test_nan_poses_are_a_clear_error(runs: dict[str, Path], tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("columns", "value", "what"),
+    [
+        (["pose.position.z"], np.nan, r"\[.*nan\]"),
+        ([f"pose.orientation.{a}" for a in "wxyz"], 0.0, r"quaternion wxyz \[0\.0, 0\.0, 0\.0, 0\.0\]"),
+    ],
+    ids=["nan-position", "zero-quaternion"],
+)
+def test_poses_that_are_not_poses_are_a_clear_error(
+    runs: dict[str, Path], tmp_path: Path, columns: list[str], value: float, what: str
+) -> None:
     run = copy_run(runs["skim"], tmp_path)
     pose = run / "01_ingest" / "demo_001" / "ee_pose.parquet"
     df = pd.read_parquet(pose)
-    df.loc[100:160, "pose.position.z"] = np.nan
+    df.loc[100:160, columns] = value
     table = pa.Table.from_pandas(df, preserve_index=False).replace_schema_metadata(
         pq.read_schema(pose).metadata
     )
     pq.write_table(table, pose)
-    with pytest.raises(InputError, match="episode demo_001: 61 end-effector poses are NaN"):
+    with pytest.raises(
+        InputError,
+        match=r"episode demo_001: signal ee_pose, row 100: 61 end-effector poses are not poses "
+        r"\(first at 1\.00 s: .*" + what,
+    ):
         extract(load_config(CONFIGS / "skim.toml"), run)

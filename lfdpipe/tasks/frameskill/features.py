@@ -16,7 +16,7 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.signal.geometry import matrix_from_quaternion, slerp
+from lfdpipe.signal.geometry import bad_pose_rows, matrix_from_quaternion, slerp
 from lfdpipe.signal.resample import check_gaps
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.reactive.sensing import source_of
@@ -40,8 +40,8 @@ def _pose_from_columns(episode: EpisodeSignals, name: str, cols: tuple[str, ...]
     elif len(cols) == 4:
         half = np.radians(v[3]) / 2
         v = np.r_[v[:3], np.cos(half), 0.0, 0.0, np.sin(half)]
-    if not np.isfinite(v).all():
-        raise InputError(f"{where}: frame {name!r}: pose is not finite ({v.tolist()})")
+    if bad_pose_rows(v[:3], v[3:]).size:
+        raise InputError(f"{where}: frame {name!r}: not a pose ({v.tolist()})")
     v[3:] /= np.linalg.norm(v[3:])
     return v
 
@@ -82,8 +82,11 @@ def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> 
             r[f"pose.orientation.{a}"] for a in "wxyz"
         ]
     out = np.asarray(pose, dtype=np.float64)
-    if not np.isfinite(out).all():
-        raise InputError(f"{where}: frame {name!r}: pose is not finite ({out.tolist()})")
+    if bad_pose_rows(out[:3], out[3:]).size:
+        raise InputError(
+            f"{where}: frame {name!r}: not a pose ({out.tolist()}; expected finite numbers "
+            "and a non-zero quaternion)"
+        )
     out[3:] /= np.linalg.norm(out[3:])
     return out
 
@@ -118,11 +121,12 @@ def frameskill_features(
         if len(names) == 7
         else np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
     )
-    bad = np.flatnonzero(~np.isfinite(np.hstack([p, q])).all(axis=1))
+    bad = bad_pose_rows(p, q)
     if bad.size:
         raise InputError(
             f"{source_of(episode, e.pose_signal)}: signal {e.pose_signal}, message {int(bad[0])}: "
-            "pose is not finite"
+            f"not a pose (position {p[bad[0]].tolist()}, quaternion wxyz {q[bad[0]].tolist()}; "
+            "expected finite numbers and a non-zero quaternion)"
         )
     if len(t) < 2:
         raise InputError(f"episode {eid}: {len(t)} poses on {e.pose_signal}, need at least 2")

@@ -15,7 +15,7 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import annotation_labels
-from lfdpipe.signal.geometry import angular_velocity, slerp, to_local
+from lfdpipe.signal.geometry import angular_velocity, bad_pose_rows, slerp, to_local
 from lfdpipe.signal.resample import check_gaps, hold_previous
 from lfdpipe.signal.smooth import min_samples, smooth
 from lfdpipe.tasks.skim.config import SkimConfig
@@ -33,7 +33,7 @@ def _frames_from_tf(tf: pd.DataFrame, cfg: SkimConfig, episode: str) -> dict[str
         )
         child = str(row["child_frame_id"])
         # a task frame must be a pose: finite, with a unit-length (non-zero) quaternion
-        if child in wanted and (not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-6):
+        if child in wanted and bad_pose_rows(pose[:3], pose[3:]).size:
             raise InputError(
                 f"episode {episode}: signal tf_static, row {i}: task frame {child!r} is not a "
                 f"pose (translation {pose[:3].tolist()}, quaternion wxyz {pose[3:].tolist()})"
@@ -67,11 +67,14 @@ def skim_features(
     t = pose["t_ns"].to_numpy(dtype=np.int64)
     p = pose[[f"pose.position.{a}" for a in "xyz"]].to_numpy(dtype=np.float64)
     q = pose[[f"pose.orientation.{a}" for a in "wxyz"]].to_numpy(dtype=np.float64)
-    bad = ~np.isfinite(p).all(axis=1) | ~np.isfinite(q).all(axis=1)
-    if bad.any():
+    bad = bad_pose_rows(p, q)
+    if bad.size:
+        first = int(bad[0])
         raise InputError(
-            f"episode {episode}: {int(bad.sum())} end-effector poses are NaN (first at "
-            f"{(t[np.argmax(bad)] - t[0]) / 1e9:.2f} s); expected finite poses"
+            f"episode {episode}: signal ee_pose, row {first}: {bad.size} end-effector poses are "
+            f"not poses (first at {(t[first] - t[0]) / 1e9:.2f} s: position {p[first].tolist()}, "
+            f"quaternion wxyz {q[first].tolist()}); expected finite positions and non-zero "
+            "quaternions"
         )
     n_gaps, longest = check_gaps(t, e.report_gap_s, e.max_gap_s, f"episode {episode}: pose")
     period = round(1e9 / e.rate_hz)
