@@ -195,7 +195,7 @@ def synth(
         int | None, typer.Option(min=0, help="Seed of the first demonstration.")
     ] = None,
     out: Annotated[Path | None, typer.Option(help="Output folder (default from config).")] = None,
-    workers: Annotated[int, typer.Option(min=1, help="Parallel simulations.")] = 2,
+    workers: Annotated[int, typer.Option(min=1, max=64, help="Parallel simulations.")] = 2,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:

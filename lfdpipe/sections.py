@@ -85,7 +85,7 @@ class IngestConfig:
     input: Path = Path("datasets")
     topics: dict[str, str] = field(default_factory=dict)
     required: tuple[str, ...] = ()
-    row_group_rows: int = field(default=65536, metadata={"ge": 1024})
+    row_group_rows: int = field(default=65536, metadata={"ge": 1024, "le": 16777216})
     workers: int = field(default=2, metadata={"ge": 1, "le": 64})
     csv: CsvColumns = field(default_factory=CsvColumns)
     # log time may step back this much (reordered transport); more is a clock jump

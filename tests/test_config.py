@@ -1,5 +1,9 @@
 from __future__ import annotations
 
+import dataclasses
+import re
+import typing
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -205,6 +209,9 @@ def test_each_task_gets_its_own_config_class() -> None:
             r"heading_deg \[15, -15\] must be",
         ),
         ("reach", ["fit.reg_covar=2.0"], r"'fit\.reg_covar' must be <= 1\.0"),
+        ("skim", ["reproduce.rate_hz=1e9"], r"'reproduce\.rate_hz' must be <= 1000\.0"),
+        ("tunnel", ["scene.main_length_m=1e7"], r"'scene\.main_length_m' must be <= 1000\.0"),
+        ("corridor", ["scene.time_limit_s=1e9"], r"'scene\.time_limit_s' must be <= 3600\.0"),
     ],
 )
 def test_nonsense_is_refused_at_load_naming_the_key(
@@ -252,3 +259,33 @@ def test_an_unknown_key_in_the_file_names_the_file_and_the_nearest_key(tmp_path:
         match=r"c\.toml: unknown key 'fit\.reg_covr' \(did you mean 'fit\.reg_covar'\?\)",
     ):
         load_config(p)
+
+
+#: numeric keys whose value multiplies into an array size or a loop count
+_SIZE_KEY = re.compile(
+    r"(rate_hz|decision_hz|scenes|iterations|max_iter|_n|window|rows|budget_s|time_limit_s|duration_s|length_m)$"
+)
+
+
+def _numeric_fields(cls: type, prefix: str = "") -> Iterator[tuple[str, dataclasses.Field]]:
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        args = typing.get_args(tp)
+        if dataclasses.is_dataclass(tp):
+            yield from _numeric_fields(tp, f"{prefix}{f.name}.")
+        elif typing.get_origin(tp) in (dict, tuple) and args and dataclasses.is_dataclass(args[-1]):
+            yield from _numeric_fields(args[-1], f"{prefix}{f.name}.*.")
+        elif tp in (int, float) or (args and args[0] in (int, float)):
+            yield f"{prefix}{f.name}", f
+
+
+@pytest.mark.parametrize("config", ["tunnel", "skim", "corridor", "reach"])
+def test_every_size_that_can_exhaust_memory_is_bounded_at_load(config: str) -> None:
+    cfg = load_config(CONFIGS / f"{config}.toml")
+    unbounded = [
+        key
+        for key, f in _numeric_fields(type(cfg))
+        if _SIZE_KEY.search(key) and not {"le", "lt"} & set(f.metadata)
+    ]
+    assert unbounded == []

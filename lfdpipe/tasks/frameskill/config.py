@@ -101,7 +101,7 @@ class Subtask(Section):
     distance_m: float = field(default=0.01, metadata=POS)
     rest_mps: float = field(default=0.02, metadata=POS)
     band_m: tuple[float, float] = (-0.01, 0.01)
-    duration_s: float = field(default=2.0, metadata=POS)
+    duration_s: float = field(default=2.0, metadata={"gt": 0.0, "le": 3600.0})
 
 
 @dataclass(frozen=True)
@@ -151,7 +151,7 @@ class FrameSkillOperator(Section):
     ``lift_m`` (uniform range) above the straight line, then a rest of ``rest_s``.
     """
 
-    rate_hz: float = field(default=100.0, metadata=POS)
+    rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
     lift_m: tuple[float, float] = field(default=(0.05, 0.12), metadata=NONNEG)
     speed_jitter: float = field(default=0.1, metadata={"ge": 0.0, "le": 0.5})
     rest_s: float = field(default=0.3, metadata=NONNEG)
@@ -189,7 +189,7 @@ class FrameSkillFit(FitBase):
     """``lfd fit``: one TP-GMM per sub-task over [phase, x, y, z] in its frames."""
 
     reg_covar: float = field(default=1e-5, metadata=COVAR)
-    max_iter: int = field(default=200, metadata={"ge": 1})
+    max_iter: int = field(default=200, metadata={"ge": 1, "le": 100000})
     tol: float = field(default=1e-5, metadata=POS)
 
 

@@ -173,8 +173,8 @@ class ReactiveScene(Section):
     waypoints: tuple[tuple[float, float, float], ...] = ()
     close_loop: bool = True
     robot_radius_m: float = field(default=0.2, metadata=POS)
-    time_limit_s: float = field(default=120.0, metadata=POS)
-    scan_rate_hz: float = field(default=10.0, metadata=POS)
+    time_limit_s: float = field(default=120.0, metadata={"gt": 0.0, "le": 3600.0})
+    scan_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
     range_noise_m: float = field(default=0.01, metadata=NONNEG)
 
     @property
@@ -225,8 +225,8 @@ class ReactiveExtract(ExtractBase):
     flag_sectors: tuple[str, str, str] = ("front", "left", "right")
     flag_close_m: float = field(default=1.7, metadata=POS)
     flag_steady_m: float = field(default=0.06, metadata=POS)
-    flag_still_n: int = field(default=2, metadata={"ge": 1})
-    flag_dwell_n: int = field(default=9, metadata={"ge": 2})
+    flag_still_n: int = field(default=2, metadata={"ge": 1, "le": 1000})
+    flag_dwell_n: int = field(default=9, metadata={"ge": 2, "le": 1000})
     flag_open_m: float = field(default=3.0, metadata=POS)
     flag_side_m: float = field(default=1.8, metadata=POS)
 

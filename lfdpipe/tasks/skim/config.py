@@ -66,10 +66,10 @@ class SkimScene(Section):
     tool_lip_m: float = field(default=0.025, metadata=POS)
     time_step_s: float = field(default=0.005, metadata={"gt": 0.0, "le": 0.05})
     solver_iterations: int = field(default=30, metadata={"ge": 1, "le": 500})
-    ik_iterations: int = field(default=100, metadata={"ge": 1})
+    ik_iterations: int = field(default=100, metadata={"ge": 1, "le": 10000})
     ik_threshold: float = field(default=1e-5, metadata=POS)
-    pose_rate_hz: float = field(default=100.0, metadata=POS)
-    joint_rate_hz: float = field(default=25.0, metadata=POS)
+    pose_rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
+    joint_rate_hz: float = field(default=25.0, metadata={"gt": 0.0, "le": 1000.0})
 
 
 @dataclass(frozen=True)
@@ -93,7 +93,7 @@ class SkimExtract(ExtractBase):
     """``lfd extract``: the position smoother and the task frames expected on /tf_static."""
 
     smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
-    smoother_window: int = field(default=11, metadata={"ge": 1})
+    smoother_window: int = field(default=11, metadata={"ge": 1, "le": 10001})
     smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
     smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
     frames: tuple[str, ...] = ("tp1_entry", "tp2_exit", "tp3_bucket")
@@ -146,7 +146,7 @@ class SkimReproduce(Section):
     """``lfd reproduce`` (skim): execution speed, safety limits, scenes, the dross budget."""
 
     speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
-    rate_hz: float = field(default=100.0, metadata=POS)
+    rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
     time_step_s: float = field(default=0.01, metadata={"gt": 0.0, "le": 0.05})
     solver_iterations: int = field(default=10, metadata={"ge": 1, "le": 500})
     ik_every: int = field(default=5, metadata={"ge": 1, "le": 100})
@@ -154,10 +154,10 @@ class SkimReproduce(Section):
     collision_margin_m: float = field(default=0.0, metadata=NONNEG)
     deviation_limit: float = field(default=4.0, metadata=POS)
     deviation_min_m: float = field(default=0.01, metadata=NONNEG)
-    training_scenes: int = field(default=0, metadata={"ge": 0})
+    training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=3, metadata={"ge": 0, "le": 100})
     generalisation_seed: int = field(default=500, metadata=NONNEG)
-    budget_s: float = field(default=100.0, metadata=POS)
+    budget_s: float = field(default=100.0, metadata={"gt": 0.0, "le": 3600.0})
     budget_scenes: int = field(default=1, metadata={"ge": 0, "le": 20})
     efficiency_per_ball_pct: float = field(default=100.0 / 30.0, metadata=POS)
     spill_penalty_pct: float = field(default=2.0, metadata=NONNEG)

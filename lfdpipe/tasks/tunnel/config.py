@@ -43,9 +43,9 @@ class TunnelScene(Section):
     a short stub, and a branch to the left (+y) that ends at the muck pile.
     """
 
-    main_length_m: float = field(default=20.0, metadata={"ge": 6.0})
-    branch_length_m: float = field(default=16.0, metadata={"ge": 6.0})
-    stub_length_m: float = field(default=3.0, metadata={"ge": 0.0})
+    main_length_m: float = field(default=20.0, metadata={"ge": 6.0, "le": 1000.0})
+    branch_length_m: float = field(default=16.0, metadata={"ge": 6.0, "le": 1000.0})
+    stub_length_m: float = field(default=3.0, metadata={"ge": 0.0, "le": 1000.0})
     width_m: float = field(default=3.0, metadata={"ge": 1.2, "le": 8.0})
     wall_height_m: float = field(default=2.5, metadata=POS)
     muck_pile_depth_m: float = field(default=2.5, metadata=POS)
@@ -69,8 +69,8 @@ class TunnelScene(Section):
     sonar_noise_m: float = field(default=0.01, metadata=NONNEG)
     sonar_noise_rel: float = field(default=0.01, metadata=NONNEG)
     sonar_dropout: float = field(default=0.02, metadata=PROB)
-    sonar_rate_hz: float = field(default=10.0, metadata=POS)
-    pose_rate_hz: float = field(default=10.0, metadata=POS)
+    sonar_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
+    pose_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
 
     def check(self) -> None:
         """Raise ValueError unless the sonar ring is 16 transducers with angles in [-180, 180]."""
@@ -91,14 +91,14 @@ class TunnelOperator(Section):
     speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
     reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
     stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
-    stop_duration_s: tuple[float, float] = field(default=(9.5, 10.5), metadata=POS)
+    stop_duration_s: tuple[float, float] = field(default=(9.5, 10.5), metadata={"gt": 0.0, "le": 600.0})
     turn_error_deg: float = field(default=3.0, metadata=NONNEG)
     steer_gain: float = field(default=0.6, metadata=NONNEG)
     steer_deadband_m: float = field(default=0.25, metadata=NONNEG)
     steer_rate_dps: float = field(default=2.0, metadata=NONNEG)
     start_heading_error_deg: float = field(default=2.0, metadata=NONNEG)
     wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
-    cmd_rate_hz: float = field(default=10.0, metadata=POS)
+    cmd_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
     stamp_jitter_s: float = field(default=0.002, metadata=NONNEG)
 
 
@@ -120,8 +120,8 @@ class TunnelExtract(ExtractBase):
     right_deg: tuple[float, float] = (-105.0, -75.0)
     flag_close_m: float = field(default=1.7, metadata=POS)
     flag_steady_m: float = field(default=0.06, metadata=POS)
-    flag_still_n: int = field(default=2, metadata={"ge": 1})
-    flag_dwell_n: int = field(default=9, metadata={"ge": 2})
+    flag_still_n: int = field(default=2, metadata={"ge": 1, "le": 1000})
+    flag_dwell_n: int = field(default=9, metadata={"ge": 2, "le": 1000})
     flag_open_m: float = field(default=3.0, metadata=POS)
     flag_side_m: float = field(default=1.8, metadata=POS)
     # a transducer silent for more of the episode, or longer, is dead: the episode fails
@@ -184,10 +184,10 @@ class TunnelReproduce(Section):
     junction_window_m: float = field(default=4.0, metadata=POS)
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
     junction_arc_deg: float = field(default=45.0, metadata={"gt": 0.0, "le": 90.0})
-    max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0})
+    max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0, "le": 100.0})
     stop_zone_m: float = field(default=3.5, metadata=POS)
     home_tolerance_m: float = field(default=2.5, metadata=POS)
-    training_scenes: int = field(default=0, metadata={"ge": 0})
+    training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=4, metadata={"ge": 0, "le": 100})
     generalisation_seed: int = field(default=500, metadata=NONNEG)
     main_length_range_m: tuple[float, float] = (14.0, 26.0)
@@ -200,7 +200,7 @@ class TunnelReproduce(Section):
 class TunnelImprove(ImproveBase):
     """``lfd improve``: the scenes of a round and when the supervisor takes over."""
 
-    scenes: int = field(default=0, metadata={"ge": 0})
+    scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=0, metadata={"ge": 0, "le": 100})
     takeover_after_s: float = field(default=0.3, metadata=NONNEG)
     takeover_late_s: float = field(default=2.0, metadata=NONNEG)
