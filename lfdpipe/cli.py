@@ -42,7 +42,15 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-stderr = Console(stderr=True, highlight=False)
+def console(to_stderr: bool = False) -> Console:
+    """A console: the terminal's width, or no wrapping (nor cut table cells) when piped."""
+    c = Console(stderr=to_stderr, highlight=False)
+    if not c.is_terminal:
+        c = Console(stderr=to_stderr, highlight=False, width=4096)
+    return c
+
+
+stderr = console(to_stderr=True)
 
 
 def fail(message: str, code: int = EXIT_FAILURE) -> typer.Exit:
@@ -121,7 +129,7 @@ def inspect(
     if as_json:
         print_json(info.to_dict())
         return
-    out = Console(highlight=False)
+    out = console()
     out.print(f"Files:         {info.path}")
     out.print(
         f"Format:        {info.format} (profile {info.profile or '-'}, {info.library or '-'})"
@@ -139,15 +147,23 @@ def inspect(
         )
     elif info.truncated:
         out.print(f"[yellow]Truncated:     {info.error} (messages up to the break)[/yellow]")
+    summary = "metadata.yaml" if info.format.startswith("rosbag2") else "the summary"
     for topic, got, want in info.count_mismatches:
         out.print(
-            f"[yellow]Counts:        {topic}: {got} messages read, the summary announces "
+            f"[yellow]Counts:        {topic}: {got} messages read, {summary} announces "
             f"{want}[/yellow]"
         )
-    table = Table("topic", "type", "encoding", "count", "rate (Hz)", box=None)
-    for t in info.topics:
-        table.add_row(t.topic, t.msgtype, t.encoding, str(t.count), f"{t.rate_hz:.2f}")
-    out.print(table)
+    for title, rows in (
+        ("topic", [t for t in info.topics if not t.is_service]),
+        ("service", [t for t in info.topics if t.is_service]),
+    ):
+        if not rows and title == "service":
+            continue
+        table = Table(title, "type", "encoding", "count", "rate (Hz)", box=None)
+        for t in rows:
+            name = t.topic.removesuffix("/_service_event") if title == "service" else t.topic
+            table.add_row(name, t.msgtype, t.encoding, str(t.count), f"{t.rate_hz:.2f}")
+        out.print(table)
 
 
 ConfigArg = Annotated[Path, typer.Argument(help="Config file.", show_default=False)]
@@ -446,7 +462,7 @@ def models_list(
         table.add_row(
             r["run"], r["name"], f"v{r['version']:04d}", r["kind"], parent, str(r["samples"])
         )
-    Console(highlight=False).print(table)
+    console().print(table)
 
 
 @models_app.command("show")
@@ -464,7 +480,7 @@ def models_show(
     if as_json:
         print_json(meta | {"verified": True})
         return
-    out = Console(highlight=False)
+    out = console()
     kind = meta.get("kind", meta.get("family", "?"))
     out.print(f"{meta['name']}@v{meta['version']:04d}  kind {kind}  (sha256 and digest verified)")
     out.print(f"features: {', '.join(meta.get('features', []))}")
@@ -700,7 +716,7 @@ def status(
             table.add_row(
                 s.stage, s.state, "; ".join(s.reasons[:4]) + (" ..." if len(s.reasons) > 4 else "")
             )
-        Console(highlight=False).print(table)
+        console().print(table)
     if check and any(s.state not in ("up to date", "n/a") for s in states):
         raise typer.Exit(EXIT_FAILURE)
 

@@ -18,7 +18,13 @@ from typing import Any
 from lfdpipe.errors import InputError
 from lfdpipe.io.parquet import SignalWriter
 from lfdpipe.io.signals import SonarGeometry, flattener_for
-from lfdpipe.io.sources import log_kind, open_source, rosbag2_expected_count
+from lfdpipe.io.sources import (
+    Source,
+    log_kind,
+    open_source,
+    rosbag2_expected_count,
+    rosbag2_topic_counts,
+)
 from lfdpipe.io.tables import iter_table_chunks
 from lfdpipe.sections import IngestConfig
 
@@ -73,6 +79,22 @@ def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict
     return writers
 
 
+def _metadata_count_warnings(path: Path, src: Source) -> list[str]:
+    """Counts read that differ from a rosbag2 folder's ``metadata.yaml``, per topic."""
+    announced = rosbag2_topic_counts(path)
+    if not announced:  # an old metadata.yaml without per-topic counts: the total only
+        expected = rosbag2_expected_count(path)
+        if expected and src.n_messages != expected:
+            return [f"{path}: read {src.n_messages} messages, metadata.yaml announces {expected}"]
+        return []
+    return [
+        f"{path}: topic {topic}: read {src.topic_counts.get(topic, 0)} messages, "
+        f"metadata.yaml announces {n}"
+        for topic, n in sorted(announced.items())
+        if src.topic_counts.get(topic, 0) != n
+    ]
+
+
 def _ingest_log(
     ing: IngestConfig,
     context: SonarGeometry | None,
@@ -117,12 +139,8 @@ def _ingest_log(
             f"{path}: truncated log ({src.error}); recovered {src.n_messages} messages "
             "before the break"
         )
-    if src.kind == "rosbag2":
-        expected = rosbag2_expected_count(path)
-        if expected and src.n_messages != expected:
-            warnings.append(
-                f"{path}: read {src.n_messages} messages, metadata.yaml announces {expected}"
-            )
+    if src.kind == "rosbag2" and not src.truncated:
+        warnings += _metadata_count_warnings(path, src)
     if src.n_messages == 0:
         raise InputError(f"{path}: empty log (no messages)")
     missing = [s for s in ing.required if s not in counts]

@@ -31,6 +31,11 @@ class TopicInfo:
     end_ns: int = 0
 
     @property
+    def is_service(self) -> bool:
+        """Whether this is a service's event topic (``ros2 bag info`` lists those apart)."""
+        return self.topic.endswith("/_service_event") and "/srv/" in self.msgtype
+
+    @property
     def rate_hz(self) -> float:
         """Mean message rate over the topic's own span (0 for fewer than 2 messages)."""
         span = (self.end_ns - self.start_ns) / 1e9
@@ -99,6 +104,7 @@ class LogInfo:
                     "encoding": t.encoding,
                     "count": t.count,
                     "rate_hz": round(t.rate_hz, 4),
+                    "service": t.is_service,
                     "start_ns": t.start_ns,
                     "end_ns": t.end_ns,
                 }
@@ -161,12 +167,12 @@ def info_from_mcap(path: Path) -> LogInfo:
     )
 
 
-def _info_from_rosbags(path: Path, fmt: str) -> LogInfo:
+def _info_from_rosbags(path: Path, fmt: str, paths: list[Path] | None = None) -> LogInfo:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     try:
-        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        with AnyReader(paths or [path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
             topics: dict[str, TopicInfo] = {}
             for c in reader.connections:
                 topics.setdefault(
@@ -184,11 +190,32 @@ def _info_from_rosbags(path: Path, fmt: str) -> LogInfo:
 
 
 def _info_from_rosbag2(path: Path) -> LogInfo:
-    from lfdpipe.io.sources import read_metadata
+    from lfdpipe.io.sources import read_metadata, rosbag2_read_paths
 
     storage, files, _ = read_metadata(path)
-    if storage != "mcap":
-        return _info_from_rosbags(path, "rosbag2")
+    info = (
+        _info_from_rosbags(path, "rosbag2", rosbag2_read_paths(path))
+        if storage != "mcap"
+        else _info_from_rosbag2_mcap(path, files)
+    )
+    info.count_mismatches += _metadata_mismatches(path, info)
+    return info
+
+
+def _metadata_mismatches(path: Path, info: LogInfo) -> list[tuple[str, int, int]]:
+    """(topic, read, announced) where a folder's ``metadata.yaml`` counts differ."""
+    from lfdpipe.io.sources import rosbag2_topic_counts
+
+    read = {t.topic: t.count for t in info.topics}
+    announced = rosbag2_topic_counts(path)
+    return [
+        (topic, read.get(topic, 0), n)
+        for topic, n in sorted(announced.items())
+        if read.get(topic, 0) != n and not info.truncated
+    ]
+
+
+def _info_from_rosbag2_mcap(path: Path, files: list[Path]) -> LogInfo:
     parts = [info_from_mcap(f) for f in files]
     merged: dict[str, TopicInfo] = {}
     for part in parts:

@@ -10,7 +10,10 @@ channel is reported in :attr:`Source.warnings` and skipped; the others are read.
 - rosbag2 folder (``metadata.yaml``): with MCAP storage its split files are read as
   above, in the order ``metadata.yaml`` lists them, and the message count is checked
   against ``metadata.yaml`` (rosbags' folder reader was seen to yield 0 messages from a
-  version-4 folder whose MCAP held 20); with sqlite3 storage, through rosbags.
+  version-4 folder whose MCAP held 20); with sqlite3 storage, through rosbags, one
+  ``.db3`` file at a time: the database's own topics table is the truth (rosbags' folder
+  reader skips a topic whose QoS text in ``metadata.yaml`` differs from the database's,
+  and reads 0 of its messages; rosbag2's own test bags do this).
 - ROS 1 ``.bag``: through rosbags, which parses the definitions stored in the bag.
 
 JSON messages decode to nested dicts, exposed with attribute access so the same
@@ -30,7 +33,7 @@ from lfdpipe.io.ros2read import decoder_for
 
 __all__ = [
     "Source", "open_source", "is_log", "AttrDict", "log_kind", "read_metadata",
-    "rosbag2_expected_count",
+    "rosbag2_expected_count", "rosbag2_read_paths", "rosbag2_topic_counts",
 ]  # fmt: skip
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -87,6 +90,8 @@ class Source:
     warnings: list[str] = field(default_factory=list)
     error: str = ""
     n_messages: int = 0
+    #: messages in the log per topic (read, or counted by the storage for topics not asked for)
+    topic_counts: dict[str, int] = field(default_factory=dict)
     duplicates: dict[str, int] = field(default_factory=dict)
     _iter: Callable[[set[str]], Iterator[tuple[str, str, int, Any]]] | None = None
 
@@ -126,6 +131,7 @@ def _mcap_iter(src: Source, files: list[Path]) -> Callable[[set[str]], Iterator[
             decoders: dict[int, Any] = {}
             for channel, message in stream.messages():
                 src.n_messages += 1
+                src.topic_counts[channel.topic] = src.topic_counts.get(channel.topic, 0) + 1
                 if channel.topic not in topics:
                     continue
                 if _is_repeat(src, last, channel.topic, message.log_time, message.data):
@@ -187,6 +193,7 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
             # rosbags reads every connection for an empty list: none wanted, none read
             for conn, t, raw in reader.messages(connections=conns) if conns else ():
                 src.n_messages += 1
+                src.topic_counts[conn.topic] = src.topic_counts.get(conn.topic, 0) + 1
                 if _is_repeat(src, last, conn.topic, t, raw):
                     continue
                 try:
@@ -197,7 +204,10 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
                     )
                     continue
                 yield conn.topic, conn.msgtype, int(t), msg
-            src.n_messages += sum(c.msgcount for c in reader.connections if c.topic not in topics)
+            for c in reader.connections:
+                if c.topic not in topics:
+                    src.n_messages += c.msgcount
+                    src.topic_counts[c.topic] = src.topic_counts.get(c.topic, 0) + c.msgcount
         finally:
             reader.close()
 
@@ -240,7 +250,7 @@ def open_source(path: Path) -> Source:
         if storage == "mcap":
             src._iter = _mcap_iter(src, files)
         else:
-            src._iter = _rosbags_iter(src, [path])
+            src._iter = _rosbags_iter(src, rosbag2_read_paths(path))
     elif kind == "ros1":
         with path.open("rb") as f:
             if not f.read(len(ROS1_MAGIC)) == ROS1_MAGIC:
@@ -251,6 +261,39 @@ def open_source(path: Path) -> Source:
             f"{path}: not a log (expected .mcap, a rosbag2 folder, a ROS 1 .bag, .csv or .parquet)"
         )
     return src
+
+
+def rosbag2_read_paths(folder: Path) -> list[Path]:
+    """Return what rosbags should open for a sqlite3 rosbag2 folder.
+
+    Its uncompressed ``.db3`` files, each opened as a database of its own (the topics in
+    the database, whatever QoS text ``metadata.yaml`` holds); the folder itself when its
+    files are compressed (rosbags' folder reader decompresses them).
+    """
+    from ruamel.yaml import YAML
+
+    _, files, _ = read_metadata(folder)
+    info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"
+    ]
+    compressed = str(info.get("compression_mode", "") or "").lower() not in ("", "none")
+    if files and not compressed and all(f.suffix == ".db3" for f in files):
+        return files
+    return [folder]
+
+
+def rosbag2_topic_counts(folder: Path) -> dict[str, int]:
+    """Message count per topic that a rosbag2 folder's ``metadata.yaml`` announces."""
+    from ruamel.yaml import YAML
+
+    info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())[
+        "rosbag2_bagfile_information"
+    ]
+    counts: dict[str, int] = {}
+    for t in info.get("topics_with_message_count") or []:
+        name = str(t["topic_metadata"]["name"])
+        counts[name] = counts.get(name, 0) + int(t.get("message_count", 0))
+    return counts
 
 
 def rosbag2_expected_count(path: Path) -> int:
