@@ -120,12 +120,24 @@ def inspect(
         Path | None,
         typer.Option("--config", help="A config whose [ingest.csv] names a table's time column."),
     ] = None,
+    verify: Annotated[
+        bool,
+        typer.Option(
+            "--verify",
+            help="Read every message and check its CRC instead of answering from an MCAP "
+            "file's summary section (finds damaged chunks and counts that differ).",
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Show what a log holds: topics, types, counts, rates, start, end, duration."""
+    """Show what a log holds: topics, types, counts, rates, start, end, duration.
+
+    An MCAP file with a summary section is answered from its index in milliseconds;
+    --verify reads every message.
+    """
     from lfdpipe.io.info import info_from_path
 
-    info = info_from_path(path, load_config(config).ingest.csv if config else None)
+    info = info_from_path(path, load_config(config).ingest.csv if config else None, verify)
     if as_json:
         print_json(info.to_dict())
         return
@@ -138,6 +150,8 @@ def inspect(
     out.print(f"Start:         {info.start_ns / 1e9:.6f} s")
     out.print(f"End:           {info.end_ns / 1e9:.6f} s")
     out.print(f"Messages:      {info.messages}")
+    if info.source == "summary":
+        out.print("Read from:     the summary section (--verify reads every message)")
     if info.error and info.format in ("csv", "parquet"):
         out.print(f"[yellow]Time:          {info.error}[/yellow]")
     if info.damaged:

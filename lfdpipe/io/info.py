@@ -1,8 +1,11 @@
 """What a log holds: topics, types, counts, rates and time span (``lfd inspect``).
 
-Counts and spans come from one sequential pass over the messages (the MCAP summary has
-no per-topic time span, and a truncated file has no summary at all), so a file cut by
-a crashing recorder is reported up to its break.
+An MCAP file with a complete summary section is answered from it: the counts from its
+Statistics, each topic's first and last log time from the message indexes of the chunks
+that can hold them (no chunk is decompressed). Without a summary (a truncated file, an
+unindexed writer), or when asked to verify, counts and spans come from one sequential
+pass over the messages with their CRCs checked, so a file cut by a crashing recorder is
+reported up to its break and a damaged one is called damaged.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from lfdpipe.io.mcapstream import McapStream
 from lfdpipe.io.tables import TIME_FACTORS
 from lfdpipe.sections import CsvColumns
 
-__all__ = ["TopicInfo", "LogInfo", "info_from_mcap", "info_from_path"]
+__all__ = ["TopicInfo", "LogInfo", "info_from_mcap", "info_from_mcap_summary", "info_from_path"]
 
 
 @dataclass
@@ -57,6 +60,8 @@ class LogInfo:
     damaged: bool = False
     #: (topic, read, announced) where the counts differ from the summary's Statistics
     count_mismatches: list[tuple[str, int, int]] = field(default_factory=list)
+    #: where the counts come from: "messages" (every one read) or "summary" (the index)
+    source: str = "messages"
 
     @property
     def messages(self) -> int:
@@ -90,6 +95,7 @@ class LogInfo:
             "truncated": self.truncated and not self.damaged,
             "damaged": self.damaged,
             "error": self.error,
+            "source": self.source,
             "count_mismatches": [
                 {"topic": t, "read": r, "announced": a} for t, r, a in self.count_mismatches
             ],
@@ -167,6 +173,86 @@ def info_from_mcap(path: Path) -> LogInfo:
     )
 
 
+def _index_times(f: Any, offset: int) -> list[int]:
+    """Log times in the MessageIndex record at ``offset`` (empty when it is not one)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import MessageIndex
+
+    f.seek(offset)
+    head = f.read(9)
+    if len(head) != 9 or head[0] != Opcode.MESSAGE_INDEX:
+        raise ValueError(f"no message index at {offset}")
+    return [t for t, _ in MessageIndex.read(ReadDataStream(f)).records]
+
+
+def _channel_span(f: Any, chunks: list[Any], cid: int, cache: dict) -> tuple[int, int]:
+    """First and last log time of channel ``cid``, reading as few indexes as can hold them."""
+
+    def times(i: int) -> list[int]:
+        if (i, cid) not in cache:
+            cache[i, cid] = _index_times(f, chunks[i].message_index_offsets[cid])
+        return cache[i, cid]
+
+    have = [i for i, c in enumerate(chunks) if cid in c.message_index_offsets]
+    first, last = None, None
+    for i in sorted(have, key=lambda i: chunks[i].message_start_time):
+        if first is not None and chunks[i].message_start_time >= first:
+            break
+        if ts := times(i):
+            first = min(ts) if first is None else min(first, min(ts))
+    for i in sorted(have, key=lambda i: -chunks[i].message_end_time):
+        if last is not None and chunks[i].message_end_time <= last:
+            break
+        if ts := times(i):
+            last = max(ts) if last is None else max(last, max(ts))
+    if first is None or last is None:
+        raise ValueError(f"channel {cid} has no indexed messages")
+    return first, last
+
+
+def info_from_mcap_summary(path: Path) -> LogInfo | None:
+    """Summarise an MCAP file from its summary section; None when it cannot answer.
+
+    It answers when the file has a footer, a summary with Statistics, and chunk indexes
+    with message indexes for every channel that has messages; anything else (a truncated
+    or unindexed file, an index that does not read) returns None, for the full pass.
+    """
+    from mcap.reader import make_reader
+
+    try:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            stats = summary.statistics if summary else None
+            if summary is None or stats is None:
+                return None
+            counts = stats.channel_message_counts
+            if sum(counts.values()) != stats.message_count:
+                return None
+            chunks = [c for c in summary.chunk_indexes if c.message_index_offsets]
+            cache: dict = {}
+            topics: list[TopicInfo] = []
+            for cid, channel in summary.channels.items():
+                sch = summary.schemas.get(channel.schema_id)
+                t = TopicInfo(channel.topic, sch.name if sch else "", channel.message_encoding)
+                t.count = int(counts.get(cid, 0))
+                if t.count:
+                    t.start_ns, t.end_ns = _channel_span(f, chunks, cid, cache)
+                topics.append(t)
+    except Exception:  # noqa: BLE001 - any summary we cannot use means: read the messages
+        return None
+    return LogInfo(
+        path=str(path),
+        format="mcap",
+        profile=header.profile,
+        library=header.library,
+        topics=sorted(topics, key=lambda t: t.topic),
+        source="summary",
+    )
+
+
 def _info_from_rosbags(path: Path, fmt: str, paths: list[Path] | None = None) -> LogInfo:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -189,14 +275,14 @@ def _info_from_rosbags(path: Path, fmt: str, paths: list[Path] | None = None) ->
     return LogInfo(str(path), fmt, "", "rosbags", sorted(topics.values(), key=lambda t: t.topic))
 
 
-def _info_from_rosbag2(path: Path) -> LogInfo:
+def _info_from_rosbag2(path: Path, verify: bool = False) -> LogInfo:
     from lfdpipe.io.sources import read_metadata, rosbag2_read_paths
 
     storage, files, _ = read_metadata(path)
     info = (
         _info_from_rosbags(path, "rosbag2", rosbag2_read_paths(path))
         if storage != "mcap"
-        else _info_from_rosbag2_mcap(path, files)
+        else _info_from_rosbag2_mcap(path, files, verify)
     )
     info.count_mismatches += _metadata_mismatches(path, info)
     return info
@@ -215,8 +301,8 @@ def _metadata_mismatches(path: Path, info: LogInfo) -> list[tuple[str, int, int]
     ]
 
 
-def _info_from_rosbag2_mcap(path: Path, files: list[Path]) -> LogInfo:
-    parts = [info_from_mcap(f) for f in files]
+def _info_from_rosbag2_mcap(path: Path, files: list[Path], verify: bool) -> LogInfo:
+    parts = [_mcap_info(f, verify) for f in files]
     merged: dict[str, TopicInfo] = {}
     for part in parts:
         for t in part.topics:
@@ -229,7 +315,12 @@ def _info_from_rosbag2_mcap(path: Path, files: list[Path]) -> LogInfo:
     info.topics = sorted(merged.values(), key=lambda t: t.topic)
     info.truncated = any(p.truncated for p in parts)
     info.error = "; ".join(p.error for p in parts if p.error)
+    info.source = "summary" if parts and all(p.source == "summary" for p in parts) else "messages"
     return info
+
+
+def _mcap_info(path: Path, verify: bool) -> LogInfo:
+    return (None if verify else info_from_mcap_summary(path)) or info_from_mcap(path)
 
 
 def _info_from_table(path: Path, time_col: str | None = None, time_factor: float = 1e9) -> LogInfo:
@@ -259,11 +350,12 @@ def _info_from_table(path: Path, time_col: str | None = None, time_factor: float
     return info
 
 
-def info_from_path(path: Path, csv: CsvColumns | None = None) -> LogInfo:
+def info_from_path(path: Path, csv: CsvColumns | None = None, verify: bool = False) -> LogInfo:
     """Summarise any log lfdpipe reads: MCAP, rosbag2 folder, ROS 1 bag, CSV/Parquet.
 
     A table's time column is ``csv.time`` (a config's ``[ingest.csv]``) when given,
-    else the first column named time, t or timestamp.
+    else the first column named time, t or timestamp. An MCAP file is answered from its
+    summary section when it has a usable one, unless ``verify`` (read every message).
 
     Raises
     ------
@@ -276,9 +368,9 @@ def info_from_path(path: Path, csv: CsvColumns | None = None) -> LogInfo:
         raise InputError(f"{path}: no such file or folder")
     kind = log_kind(path)
     if kind == "mcap":
-        return info_from_mcap(path)
+        return _mcap_info(path, verify)
     if kind == "rosbag2":
-        return _info_from_rosbag2(path)
+        return _info_from_rosbag2(path, verify)
     if kind == "ros1":
         return _info_from_rosbags(path, "ros1")
     if kind == "table":

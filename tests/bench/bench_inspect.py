@@ -3,8 +3,10 @@
 Writes a ROS 2 log (200 000 PoseStamped by default) with the project's writer, then
 times, in the same run, (a) mcap's SeekingReader.iter_messages(log_time_order=False)
 touching every message (the floor: no Python reader beats its per-message loop) and
-(b) info_from_mcap, which also validates chunk CRCs and survives truncation. Prints
-the ratio; target <= 1.5.
+(b) info_from_mcap, which also validates chunk CRCs and survives truncation (what
+``lfd inspect --verify`` runs); target ratio <= 1.5. Then (c) info_from_mcap_summary, the
+default answer from the summary section and message indexes, against (b); target: at
+least 10x faster, and the same answer.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from lfdpipe.io.info import info_from_mcap
+from lfdpipe.io.info import info_from_mcap, info_from_mcap_summary
 from lfdpipe.io.ros2write import Ros2McapWriter
 
 
@@ -63,8 +65,14 @@ def main() -> int:
         size = path.stat().st_size
         t_floor = best_of(floor, path)
         t_ours = best_of(info_from_mcap, path)
+        t_summary = best_of(info_from_mcap_summary, path)
+        fast = info_from_mcap_summary(path)
         assert info_from_mcap(path).messages == n
+        same = fast is not None and fast.to_dict() == info_from_mcap(path).to_dict() | {
+            "source": "summary"
+        }
     ratio = t_ours / t_floor
+    speedup = t_ours / t_summary
     print(
         json.dumps(
             {
@@ -77,6 +85,20 @@ def main() -> int:
                 "ratio": round(ratio, 2),
                 "target_ratio": 1.5,
                 "ok": ratio <= 1.5,
+            }
+        )
+    )
+    print(
+        json.dumps(
+            {
+                "benchmark": "inspect_summary_vs_full_pass",
+                "messages": n,
+                "full_pass_s": round(t_ours, 3),
+                "summary_s": round(t_summary, 5),
+                "speedup": round(speedup, 1),
+                "same_answer": same,
+                "target_speedup": 10,
+                "ok": same and speedup >= 10,
             }
         )
     )

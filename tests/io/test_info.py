@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.errors import InputError
-from lfdpipe.io.info import info_from_mcap
+from lfdpipe.io.info import info_from_mcap, info_from_mcap_summary
+from tests.conftest import DATASETS
 
 
 def write_mcap(path: Path, n_fast: int = 101, n_slow: int = 11, chunk: int = 1 << 20) -> None:
@@ -113,11 +114,45 @@ def test_inspect_flags_a_duplicated_chunk_and_calls_a_damaged_file_damaged(
     bad = bytearray(data)
     bad[a + 60] ^= 0xFF
     (tmp_path / "bad.mcap").write_bytes(bytes(bad))
-    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap"), "--json"])
+    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap"), "--json", "--verify"])
     doc = json.loads(res.stdout)
-    assert doc["damaged"] is True and doc["truncated"] is False
-    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap")])
+    assert doc["damaged"] is True and doc["truncated"] is False and doc["source"] == "messages"
+    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap"), "--verify"])
     assert "Damaged:" in res.stdout and "Truncated" not in res.stdout
+    # the intact summary answers without --verify, and says where its counts come from
+    res = runner.invoke(app, ["inspect", str(tmp_path / "bad.mcap")])
+    assert "Damaged:" not in res.stdout and "Read from:     the summary section" in res.stdout
+
+
+def _logs() -> list[Path]:
+    return sorted(DATASETS.glob("*/*/*.mcap"))[::7]
+
+
+@pytest.mark.parametrize("log", _logs(), ids=lambda p: f"{p.parent.parent.name}-{p.stem}")
+def test_the_summary_answers_as_the_full_pass_does(log: Path) -> None:
+    fast = info_from_mcap_summary(log)
+    assert fast is not None and fast.source == "summary"
+    full = info_from_mcap(log).to_dict()
+    assert fast.to_dict() == full | {"source": "summary"}
+
+
+@pytest.mark.parametrize("chunk", [256, 1 << 20], ids=["many-chunks", "one-chunk"])
+def test_per_topic_spans_from_the_message_indexes(tmp_path: Path, chunk: int) -> None:
+    p = tmp_path / "a.mcap"
+    write_mcap(p, chunk=chunk)
+    fast = info_from_mcap_summary(p)
+    assert fast is not None
+    assert fast.to_dict() == info_from_mcap(p).to_dict() | {"source": "summary"}
+    by = {t.topic: t for t in fast.topics}
+    assert by["/slow"].end_ns - by["/slow"].start_ns == 1_000_000_000 and by["/silent"].count == 0
+
+
+def test_a_truncated_file_is_read_message_by_message(tmp_path: Path) -> None:
+    p = tmp_path / "a.mcap"
+    write_mcap(p)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[:-200])
+    assert info_from_mcap_summary(cut) is None
 
 
 def test_inspect_a_csv_honours_the_configs_time_column(tmp_path: Path, runner: CliRunner) -> None:
