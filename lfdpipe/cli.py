@@ -42,8 +42,9 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
+
 def console(to_stderr: bool = False) -> Console:
-    """A console: the terminal's width, or no wrapping (nor cut table cells) when piped."""
+    """Return a console: the terminal's width, or no wrapping (nor cut cells) when piped."""
     c = Console(stderr=to_stderr, highlight=False)
     if not c.is_terminal:
         c = Console(stderr=to_stderr, highlight=False, width=4096)

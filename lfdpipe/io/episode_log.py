@@ -80,7 +80,7 @@ def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict
 
 
 def _metadata_count_warnings(path: Path, src: Source) -> list[str]:
-    """Counts read that differ from a rosbag2 folder's ``metadata.yaml``, per topic."""
+    """Return a warning per topic whose count read differs from ``metadata.yaml``'s."""
     announced = rosbag2_topic_counts(path)
     if not announced:  # an old metadata.yaml without per-topic counts: the total only
         expected = rosbag2_expected_count(path)

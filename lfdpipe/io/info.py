@@ -183,11 +183,13 @@ def _index_times(f: Any, offset: int) -> list[int]:
     head = f.read(9)
     if len(head) != 9 or head[0] != Opcode.MESSAGE_INDEX:
         raise ValueError(f"no message index at {offset}")
-    return [t for t, _ in MessageIndex.read(ReadDataStream(f)).records]
+    return [int(t) for t, _ in MessageIndex.read(ReadDataStream(f)).records]
 
 
-def _channel_span(f: Any, chunks: list[Any], cid: int, cache: dict) -> tuple[int, int]:
-    """First and last log time of channel ``cid``, reading as few indexes as can hold them."""
+def _channel_span(
+    f: Any, chunks: list[Any], cid: int, cache: dict[tuple[int, int], list[int]]
+) -> tuple[int, int]:
+    """Return channel ``cid``'s first and last log time, reading as few indexes as can."""
 
     def times(i: int) -> list[int]:
         if (i, cid) not in cache:
@@ -232,7 +234,7 @@ def info_from_mcap_summary(path: Path) -> LogInfo | None:
             if sum(counts.values()) != stats.message_count:
                 return None
             chunks = [c for c in summary.chunk_indexes if c.message_index_offsets]
-            cache: dict = {}
+            cache: dict[tuple[int, int], list[int]] = {}
             topics: list[TopicInfo] = []
             for cid, channel in summary.channels.items():
                 sch = summary.schemas.get(channel.schema_id)
@@ -258,7 +260,8 @@ def _info_from_rosbags(path: Path, fmt: str, paths: list[Path] | None = None) ->
     from rosbags.typesys import Stores, get_typestore
 
     try:
-        with AnyReader(paths or [path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        with AnyReader(paths or [path], default_typestore=store) as reader:
             topics: dict[str, TopicInfo] = {}
             for c in reader.connections:
                 topics.setdefault(

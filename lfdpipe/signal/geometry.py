@@ -24,8 +24,10 @@ Array = npt.NDArray[np.float64]
 
 
 def bad_pose_rows(p: npt.ArrayLike, q: npt.ArrayLike) -> npt.NDArray[np.intp]:
-    """Return the rows of poses (positions ``p`` (n, 3), quaternions ``q`` (n, 4)) that are
-    not poses: a non-finite number, or a quaternion too short to be a rotation (norm < 1e-6).
+    """Return the rows that are not poses (a non-finite number, or a quaternion too short).
+
+    ``p`` holds positions (n, 3), ``q`` quaternions (n, 4); a quaternion of norm below
+    1e-6 is no rotation.
     """
     pa = np.asarray(p, dtype=np.float64).reshape(-1, 3)
     qa = np.asarray(q, dtype=np.float64).reshape(-1, 4)

@@ -5,24 +5,27 @@ embedded as data URIs, no external resource), ``figures/*.png`` (byte-identical 
 rerun) and ``metrics.json`` (every number the report shows). The summary table puts our
 numbers next to the seed documents' headline figures (the task's ``headline`` hook);
 the figures are the task's (``figures`` hook) and the supervisor loop's learning curve;
-the report names the model version and the sha256 of every ingested log it describes.
+then every scene run, the safety events, the task's own tables (``tables`` hook) and
+the provenance: lfdpipe's version, commit and code fingerprint, the package versions,
+the config as resolved and the sha256 of every ingested log
+(:mod:`lfdpipe.report.document`).
 """
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, model_json
+from lfdpipe.report.document import Document, event_table, provenance, scene_table
 from lfdpipe.schemas import read_table
-from lfdpipe.stages._manifest import MANIFEST, file_record
+from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.stages.fit import config_model
 from lfdpipe.tasks import Figure, HeadlineRow, ReportInputs, get_task
@@ -125,8 +128,9 @@ def report(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             dict(zip(("quantity", "ours", "seed", "comment"), r, strict=True)) for r in rows
         ]
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
-        _write_md(tmp / "report.md", cfg, metrics, rows, figs)
-        _write_html(tmp / "report.html", tmp / "figures", cfg, metrics, rows, figs)
+        doc = _document(cfg, run_dir, metrics, rows, figs)
+        (tmp / "report.md").write_text(doc.markdown(), encoding="utf-8")
+        (tmp / "report.html").write_text(doc.html(tmp / "figures"), encoding="utf-8")
         return {"figures": [f for f, _ in figs]}
 
     return run_stage(the_plan, build, force, result="metrics.json")
@@ -155,58 +159,19 @@ def _model_line(metrics: dict[str, Any]) -> str:
     return f"{m['name']}@v{m['version']:04d}" if m else "no model yet"
 
 
-def _write_md(
-    path: Path,
-    cfg: Config,
-    metrics: dict[str, Any],
-    rows: list[HeadlineRow],
+def _document(
+    cfg: Config, run_dir: Path, metrics: dict[str, Any], rows: list[HeadlineRow],
     figs: list[Figure],
-) -> None:
-    lines = [f"# lfdpipe report: {cfg.task}", "", f"Model: `{_model_line(metrics)}`.", ""]
-    lines += ["| quantity | ours | seed document | comment |", "|---|---|---|---|"]
-    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
-    lines.append("")
-    for name, caption in figs:
-        lines += [f"![{name}](figures/{name})", "", caption, ""]
-    lines += ["## Data", ""]
-    lines += [f"- `{d['path']}` sha256 `{str(d['sha256'])[:16]}`" for d in metrics["datasets"]]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-
-
-def _write_html(
-    path: Path,
-    figdir: Path,
-    cfg: Config,
-    metrics: dict[str, Any],
-    rows: list[HeadlineRow],
-    figs: list[Figure],
-) -> None:
-    e = html.escape
-    parts = [
-        "<!doctype html><html><head><meta charset='utf-8'>",
-        f"<title>lfdpipe report: {e(cfg.task)}</title>",
-        "<style>body{font-family:sans-serif;max-width:1100px;margin:2em auto;}"
-        "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:4px 8px}"
-        "img{max-width:100%}figcaption{color:#444;margin-bottom:2em}</style></head><body>",
-        f"<h1>lfdpipe report: {e(cfg.task)}</h1>",
-        f"<p>Model: <code>{e(_model_line(metrics))}</code></p>",
-        "<table><tr><th>quantity</th><th>ours</th><th>seed document</th><th>comment</th></tr>",
-    ]
-    parts += [
-        f"<tr><td>{e(a)}</td><td>{e(b)}</td><td>{e(c)}</td><td>{e(d)}</td></tr>"
-        for a, b, c, d in rows
-    ]
-    parts.append("</table>")
-    for name, caption in figs:
-        data = base64.b64encode((figdir / name).read_bytes()).decode()
-        parts.append(
-            f"<figure><img alt='{e(name)}' src='data:image/png;base64,{data}'>"
-            f"<figcaption>{e(caption)}</figcaption></figure>"
-        )
-    parts.append("<h2>Data</h2><ul>")
-    parts += [
-        f"<li><code>{e(str(d['path']))}</code> sha256 <code>{e(str(d['sha256'])[:16])}</code></li>"
-        for d in metrics["datasets"]
-    ]
-    parts.append("</ul></body></html>")
-    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+) -> Document:  # fmt: skip
+    """Build the report: headline, figures, scenes, events, the task's tables, provenance."""
+    doc = Document(f"lfdpipe report: {cfg.task}", _model_line(metrics), rows, figs)
+    records = metrics.get("reproduce", {}).get("scenarios", [])
+    if records:
+        doc.tables.append(scene_table(records))
+        ev = run_dir / "05_reproduce" / "events.parquet"
+        doc.tables.append(event_table(pd.read_parquet(ev) if ev.exists() else None, len(records)))
+    doc.tables += get_task(cfg.task).tables(cfg, metrics)
+    doc.provenance = provenance(code_fingerprint())
+    doc.config = to_plain(cfg)
+    doc.inputs = [(str(d["path"]), str(d["sha256"])) for d in metrics["datasets"]]
+    return doc

@@ -26,6 +26,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.report.document import Table
 from lfdpipe.sections import Config
 
 __all__ = [
@@ -38,6 +39,7 @@ __all__ = [
     "SynthRecord",
     "HeadlineRow",
     "Figure",
+    "Table",
     "ALL_STAGES",
 ]
 
@@ -270,6 +272,10 @@ class Task(ABC, Generic[C]):
 
     def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
         """Draw the task's report figures into ``figdir``; return names and captions."""
+        return []
+
+    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+        """Return the task's own report tables (after the scenes and the safety events)."""
         return []
 
     # synth -------------------------------------------------------------------------

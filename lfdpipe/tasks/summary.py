@@ -5,8 +5,8 @@ A scenario record (:class:`ScenarioRecord`: one run of ``lfd reproduce``, an ent
 "generalisation"), mode ("autonomous" | "manual"), success, collisions,
 deviation_warnings, time_s`` and, for an ablation run, ``ablation``; a task's records
 add their own keys. :func:`summarise` groups them - kind first, then mode, the
-run without ablation before the ablations - counts scenes, successes and collisions,
-and adds what the task's ``extra`` computes from each group.
+run without ablation before the ablations - counts scenes, successes (and their rate)
+and collisions, and adds what the task's ``extra`` computes from each group.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, NotRequired, TypedDict, TypeVar
 
-__all__ = ["summarise", "ScenarioRecord"]
+__all__ = ["summarise", "ScenarioRecord", "first_deviation"]
 
 
 class ScenarioRecord(TypedDict):
@@ -61,7 +61,20 @@ def summarise(
                 key = f"{kind}_{mode}" + (f"_{abl}" if abl else "")
                 out[key] = {
                     "scenes": len(rs),
+                    "successes": sum(bool(r["success"]) for r in rs),
                     "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
                     "collisions": sum(r["collisions"] for r in rs),
                 } | extra(rs)
     return out
+
+
+def first_deviation(actions: list[str], expected: list[str]) -> str | None:
+    """Where an executed action sequence first leaves the route (``None``: it does not)."""
+    for i, (a, b) in enumerate(zip(actions, expected, strict=False)):
+        if a != b:
+            return f"action {i + 1}: expected {b}, got {a}"
+    if len(actions) < len(expected):
+        return f"missing actions from {len(actions) + 1}: {', '.join(expected[len(actions) :])}"
+    if len(actions) > len(expected):
+        return f"extra actions from {len(expected) + 1}: {', '.join(actions[len(expected) :])}"
+    return None

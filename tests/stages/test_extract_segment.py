@@ -146,7 +146,11 @@ def test_too_short_and_gaps_are_clear_errors(runs: dict[str, Path], tmp_path: Pa
     ("columns", "value", "what"),
     [
         (["pose.position.z"], np.nan, r"\[.*nan\]"),
-        ([f"pose.orientation.{a}" for a in "wxyz"], 0.0, r"quaternion wxyz \[0\.0, 0\.0, 0\.0, 0\.0\]"),
+        (
+            [f"pose.orientation.{a}" for a in "wxyz"],
+            0.0,
+            r"quaternion wxyz \[0\.0, 0\.0, 0\.0, 0\.0\]",
+        ),
     ],
     ids=["nan-position", "zero-quaternion"],
 )

@@ -10,10 +10,16 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from lfdpipe import __version__
+from lfdpipe._configload import to_plain
 from lfdpipe.cli import app
+from lfdpipe.config import load_config
+from lfdpipe.tasks.skim.report import skim_headline
+from lfdpipe.tasks.tunnel.report import tunnel_headline
 from tests.conftest import CONFIGS, copy_run
 
 
@@ -53,8 +59,25 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     assert "tunnel-gmm@v0001" in md
     heads = {h["quantity"]: h for h in metrics["headline"]}
     done = heads["route completed autonomously (training scenes), collisions"]["ours"]
-    assert done.startswith("100% of 10, 0")  # measured with the full settings
-    assert heads["the same, model fitted without the flag"]["ours"].startswith("0%")
+    assert done.startswith("10 of 10, 0")  # measured with the full settings
+    assert heads["the same, model fitted without the flag"]["ours"] == "0 of 10"
+    # every scene run and every event is in the report, and where the numbers came from
+    records = json.loads((run / "05_reproduce" / "metrics.json").read_text())["scenarios"]
+    scenes = md.split("## Scenes")[1].split("## Safety events")[0]
+    assert scenes.count("\n| ") - 1 == len(records)
+    done_runs = sum(r["success"] for r in records)
+    assert f"{done_runs} of {len(records)} runs succeeded." in scenes
+    events = pd.read_parquet(run / "05_reproduce" / "events.parquet")
+    table = md.split("## Safety events")[1].split("## ")[0]
+    assert table.count("\n| ") - 1 == len(events) and f"in {len(records)} runs." in table
+    assert "action 4: expected stop, got u_turn" in scenes  # the no-flag runs' first deviation
+    prov = md.split("## Provenance")[1]
+    assert f"- lfdpipe: {__version__}" in prov and re.search(
+        r"- commit: ([0-9a-f]{40}|not a)", prov
+    )
+    assert all(f"`{d['sha256']}`" in prov for d in metrics["datasets"])
+    config = json.loads(prov.split("```json")[1].split("```")[0])
+    assert config == json.loads(json.dumps(to_plain(load_config(CONFIGS / "tunnel.toml"))))
     # rerun: up to date; forced: the same bytes
     before = {f.name: f.read_bytes() for f in figures}
     res = runner.invoke(app, ["report", cfg, "--run-dir", str(run), "--json"])
@@ -62,3 +85,63 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     res = runner.invoke(app, ["report", cfg, "--run-dir", str(run), "--force"])
     assert res.exit_code == 0
     assert {f.name: f.read_bytes() for f in sorted((out / "figures").glob("*.png"))} == before
+
+
+def _comments(rows: list[tuple[str, str, str, str]]) -> dict[str, str]:
+    return {q: c for q, _, _, c in rows}
+
+
+@pytest.mark.slow
+def test_tunnel_comments_follow_the_numbers(tunnel_run: Path) -> None:
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    metrics = json.loads((tunnel_run / "06_report" / "metrics.json").read_text())
+    unseen = "unseen tunnels (other lengths and widths) completed"
+    assert _comments(tunnel_headline(cfg, metrics))[unseen].endswith("every one completed")
+    # the same report over other data: a wide tunnel failed, two interventions
+    gen = [r for r in metrics["reproduce"]["scenarios"] if r["kind"] == "generalisation"]
+    gen[0].update(success=False, failure="collision", scene=gen[0]["scene"] | {"width_m": 3.4})
+    metrics["improve"]["learning_curve"][0]["interventions"] = 2
+    rows = tunnel_headline(cfg, metrics)
+    comments = _comments(rows)
+    assert f"failed: {gen[0]['name']} (3.40 m wide: collision)" in comments[unseen]
+    assert "3.40 m" in comments[unseen] and "every one" not in comments[unseen]
+    loop = next(r for r in rows if r[0].startswith("supervisor loop"))
+    assert " interventions;" in loop[1]
+    metrics["extract"]["ambiguity"]["with_flag"]["knn_accuracy"] = 0.98
+    flag = _comments(tunnel_headline(cfg, metrics))
+    assert next(c for q, c in flag.items() if q.startswith("action accuracy")).startswith(
+        "target 0.97: met"
+    )
+
+
+def _skim_metrics(h_auto: float, collisions: int, warnings: int) -> dict:
+    group = {"scenes": 8, "successes": 8, "success_rate": 1.0, "collisions": collisions,
+             "deviation_warnings": warnings, "time_s_mean": {"total": 45.0}}  # fmt: skip
+    return {
+        "reproduce": {
+            "speed_factor": 1.2,
+            "summary": {
+                "training_autonomous": group | {"t2_height_std_m_mean": h_auto},
+                "training_manual": group
+                | {"time_s_mean": {"total": 54.0}, "t2_height_std_m_mean": 0.0015},  # fmt: skip
+            },
+            "scenarios": [],
+        }
+    }
+
+
+def test_skim_comments_follow_the_numbers() -> None:
+    disturbance = "bath disturbance in T2 (height std), autonomous vs manual"
+    rows = {q: (o, c) for q, o, _, c in skim_headline(_skim_metrics(0.0006, 0, 1))}
+    assert rows[disturbance][1] == "autonomous smoother, as in the thesis"
+    assert rows["collisions (training scenes), success"] == (
+        "0, 8 of 8",
+        "0 collision stops and 1 deviation warning in 8 scenes",
+    )
+    cycle = rows["time per cycle T1+T2+T3, autonomous vs manual"][1]
+    assert "speed_factor 1.2x" in cycle and "a setting" in cycle and "ratio 0.83" in cycle
+    rows = {q: (o, c) for q, o, _, c in skim_headline(_skim_metrics(0.002, 2, 3))}
+    assert rows[disturbance][1] == "autonomous not smoother: differs from the thesis"
+    assert rows["collisions (training scenes), success"][1] == (
+        "2 collision stops and 3 deviation warnings in 8 scenes"
+    )

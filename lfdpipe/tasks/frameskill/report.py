@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from lfdpipe.report.document import of
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
 
@@ -29,7 +30,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         rows.append(
             (
                 f"unseen placements: every sub-task within {tol * 100:g} cm, no collision (TP-GMM)",
-                f"{tp['success_rate']:.0%} of {tp['scenes']}, {tp['collisions']} collisions",
+                f"{of(tp)}, {tp['collisions']} collisions",
                 "-",
                 f"mean end error per sub-task (mm): {_errors(tp)}",
             )
@@ -38,8 +39,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         rows.append(
             (
                 "the same placements, plain GMR in the world frame",
-                f"{world['success_rate']:.0%} of {world['scenes']}, "
-                f"{world['collisions']} collisions",
+                f"{of(world)}, {world['collisions']} collisions",
                 "-",
                 f"mean end error per sub-task (mm): {_errors(world)}",
             )
@@ -49,7 +49,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         rows.append(
             (
                 "the demonstrations, scored by the same rule",
-                f"{man['success_rate']:.0%} of {man['scenes']}",
+                of(man),
                 "-",
                 f"mean end error per sub-task (mm): {_errors(man)}",
             )

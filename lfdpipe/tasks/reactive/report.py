@@ -5,10 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from lfdpipe.report.document import Table, of
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 
-__all__ = ["reactive_headline", "reactive_figures"]
+__all__ = ["reactive_headline", "reactive_figures", "reactive_tables"]
 
 
 def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
@@ -55,13 +56,11 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         t, t_man = auto["time_s_mean"], (man or {}).get("time_s_mean")
         times = f"time per route {t:.1f} s" if t is not None else "no route completed"
         if t_man is not None:
-            times += (
-                f" (demonstrations {t_man:.1f} s, {man['success_rate']:.0%} of {man['scenes']})"
-            )
+            times += f" (demonstrations {t_man:.1f} s, {of(man)})"
         rows.append(
             (
                 "closed loop: routes completed from the scene's start poses, collisions",
-                f"{auto['success_rate']:.0%} of {auto['scenes']}, {auto['collisions']}",
+                f"{of(auto)}, {auto['collisions']}",
                 "-",
                 f"{times}; closest approach to a wall {auto['min_clearance_m']:.2f} m",
             )
@@ -98,4 +97,28 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
             figdir / name,
         )
         out.append((name, cap))
+    return out
+
+
+def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
+    """Tabulate the held-out confusion matrix of the policy and of each baseline."""
+    ev = metrics.get("reproduce", {}).get("evaluation", {})
+    actions = list(cfg.actions.actions)
+    out = []
+    for key, title in (("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")):
+        m = ev.get(key, {}).get("confusion")
+        if not m:
+            continue
+        rows = [
+            (a, *(str(v) for v in row), f"{row[i] / max(sum(row), 1):.2f}")
+            for i, (a, row) in enumerate(zip(actions, m, strict=True))
+        ]
+        out.append(
+            Table(
+                f"Confusion matrix, {title} (leave one episode out)",
+                ("demonstrated \\ predicted", *actions, "recall"),
+                rows,
+                f"accuracy {ev[key]['accuracy']:.3f} over {sum(map(sum, m))} held-out decisions",
+            )
+        )
     return out

@@ -23,12 +23,13 @@ from lfdpipe.tasks.base import (
     ReproduceContext,
     Segmentation,
     SynthRecord,
+    Table,
     Task,
 )
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.fit import fit_reactive
-from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline
+from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, reactive_tables
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
@@ -126,6 +127,10 @@ class ReactiveTask(Task[ReactiveConfig]):
     def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
         """Features by action, the evaluation, the driven paths."""
         return reactive_figures(self.config(cfg), data, figdir)
+
+    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+        """Tabulate the held-out confusion matrices of the policy and its baselines."""
+        return reactive_tables(self.config(cfg), metrics)
 
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
         """One lap of the scene by the simulated wall-following operator."""

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe.report.document import of, plural
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.skim.config import SkimConfig
@@ -16,27 +17,39 @@ from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_mod
 __all__ = ["skim_headline", "skim_figures"]
 
 
-def _cycle_rows(auto: dict[str, Any], man: dict[str, Any]) -> list[HeadlineRow]:
+def _cycle_rows(
+    auto: dict[str, Any], man: dict[str, Any], speed_factor: float | None
+) -> list[HeadlineRow]:
+    t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
+    pace = (
+        f"executed at reproduce.speed_factor {speed_factor:g}x the demonstrations' mean "
+        "speed, a setting: the time follows from it"
+        if speed_factor is not None
+        else "time of the executed rollouts"
+    )
+    h_auto, h_man = auto["t2_height_std_m_mean"], man["t2_height_std_m_mean"]
+    n_dev = auto.get("deviation_warnings", 0)
     return [
         (
             "time per cycle T1+T2+T3, autonomous vs manual",
-            f"{auto['time_s_mean']['total']:.1f} s vs {man['time_s_mean']['total']:.1f} s",
+            f"{t_auto:.1f} s vs {t_man:.1f} s",
             "43 s vs 52 s (thesis §5.2.3)",
-            "ours runs at 1.2x the demonstrations' mean speed, as the thesis' operator "
-            "sets the execution velocity; the ratio matches",
+            f"{pace}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f})",
         ),
         (
             "bath disturbance in T2 (height std), autonomous vs manual",
-            f"{auto['t2_height_std_m_mean'] * 1000:.2f} mm vs "
-            f"{man['t2_height_std_m_mean'] * 1000:.2f} mm",
+            f"{h_auto * 1000:.2f} mm vs {h_man * 1000:.2f} mm",
             "autonomous smoother (thesis Fig. 5.2)",
-            "same direction: the learned stroke averages out the hand's tremor and drift",
+            "autonomous smoother, as in the thesis"
+            if h_auto < h_man
+            else "autonomous not smoother: differs from the thesis",
         ),
         (
             "collisions (training scenes), success",
-            f"{auto['collisions']}, {auto['success_rate']:.0%}",
+            f"{auto['collisions']}, {of(auto)}",
             "collision-free, stop on collision (thesis §5.2.5)",
-            "the monitor stops on contact; none happened",
+            f"{auto['collisions']} collision {plural(auto['collisions'], 'stop')} and "
+            f"{n_dev} deviation {plural(n_dev, 'warning')} in {auto['scenes']} scenes",
         ),
     ]
 
@@ -46,47 +59,62 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
     imp = metrics.get("improve")
     if imp and imp.get("learning_curve"):
         lc = imp["learning_curve"]
+        n = sum(r["interventions"] for r in lc)
         rows.append(
             (
                 "supervisor loop from demonstrations whose bucket never moved",
                 f"{'success' if imp['success'] else 'no success'} in round "
                 f"{lc[-1]['round']}: {lc[0]['successes']} -> {lc[-1]['successes']} of "
-                f"{lc[-1]['scenes']} moved-bucket scenes, "
-                f"{sum(r['interventions'] for r in lc)} interventions",
+                f"{lc[-1]['scenes']} moved-bucket scenes, {n} {plural(n, 'intervention')}",
                 "extra training where the robot fails (paper §III; thesis §5.4)",
-                "in TP3's frame the demonstrations' T3 always ends at 0, in TP2's it "
-                "moves with TP2: TP-GMM weights TP3 even while the bucket never moves",
+                f"{len(lc)} {plural(len(lc), 'round')}; each intervention's demonstration "
+                "is added to the training data and the TP-GMMs refitted",
             )
         )
     gen = s.get("generalisation_autonomous")
     if gen:
+        runs = [
+            r for r in metrics.get("reproduce", {}).get("scenarios", [])
+            if r["kind"] == "generalisation" and r["mode"] == "autonomous"
+        ]  # fmt: skip
+        failed = [r["name"] for r in runs if not r["success"]]
         rows.append(
             (
                 "unseen scenes completed",
-                f"{gen['success_rate']:.0%} of {gen['scenes']}",
+                of(gen),
                 "generalisation is what TP-GMM is for (thesis §3.2.4)",
-                "frames moved within the scene ranges",
+                ("failed: " + ", ".join(failed)) if failed else "every one completed",
             )
         )
     return rows
 
 
 def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
-    eff = [
-        r for r in metrics.get("reproduce", {}).get("scenarios", [])
-        if r.get("efficiency_pct") is not None
-    ]  # fmt: skip
+    records = metrics.get("reproduce", {}).get("scenarios", [])
+    eff = [r for r in records if r.get("efficiency_pct") is not None]
     if not eff:
         return []
-    d = eff[0]["dross"]
+    by_mode: dict[str, list[dict[str, Any]]] = {}
+    for r in eff:
+        by_mode.setdefault(r["mode"], []).append(r)
+    parts = []
+    for mode, rs in by_mode.items():
+        pct = np.array([r["efficiency_pct"] for r in rs])
+        balls = sum(r["dross"]["balls_in_bucket"] for r in rs)
+        spilled = sum(r["dross"]["balls_spilled"] for r in rs)
+        spread = f" ± {pct.std():.0f}" if len(rs) > 1 else ""
+        parts.append(
+            f"{mode} {pct.mean():.0f}{spread} % ({balls} in, {spilled} spilled; "
+            f"{len(rs)} {plural(len(rs), 'scene')})"
+        )
+    scored = sorted({r["name"] for r in eff})
     return [
         (
             "dross removal efficiency in 100 s (balls in the bucket, spilled)",
-            f"{eff[0]['efficiency_pct']:.0f} % ({d['balls_in_bucket']}, {d['balls_spilled']})",
+            "; ".join(parts),
             "68 % autonomous, 100 % manual (thesis §5.2.4)",
-            "the scoop carries a few balls per cycle, held level at TP2's yaw; turning "
-            "it to TP3's yaw as demonstrated, or learning the dump tilt (fit.tilt), "
-            "spills more (README)",
+            f"scored in {len(scored)} {plural(len(scored), 'scene')} ({', '.join(scored)}) "
+            "of the run's scenes; manual is the demonstration replayed open loop",
         )
     ]
 
@@ -95,7 +123,7 @@ def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     """(quantity, ours, seed document, comment) rows of the skim report."""
     s = metrics.get("reproduce", {}).get("summary", {})
     auto, man = s.get("training_autonomous"), s.get("training_manual")
-    rows = _cycle_rows(auto, man) if auto and man else []
+    rows = _cycle_rows(auto, man, metrics["reproduce"].get("speed_factor")) if auto and man else []
     return rows + _loop_rows(metrics, s) + _dross_rows(metrics)
 
 

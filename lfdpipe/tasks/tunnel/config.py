@@ -91,7 +91,9 @@ class TunnelOperator(Section):
     speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
     reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
     stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
-    stop_duration_s: tuple[float, float] = field(default=(9.5, 10.5), metadata={"gt": 0.0, "le": 600.0})
+    stop_duration_s: tuple[float, float] = field(
+        default=(9.5, 10.5), metadata={"gt": 0.0, "le": 600.0}
+    )
     turn_error_deg: float = field(default=3.0, metadata=NONNEG)
     steer_gain: float = field(default=0.6, metadata=NONNEG)
     steer_deadband_m: float = field(default=0.25, metadata=NONNEG)

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from lfdpipe.report.document import of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
@@ -18,34 +19,46 @@ def _flag_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
     rows: list[HeadlineRow] = []
     amb = metrics.get("extract", {}).get("ambiguity", {})
     if "with_flag" in amb:
+        acc = amb["with_flag"]["knn_accuracy"]
+        within = amb["with_flag"].get("knn_accuracy_within_action", math.nan)
+        hist = amb.get("with_flag_history", {}).get("knn_accuracy", math.nan)
+        comment = f"target 0.97: {'met' if acc >= 0.97 else 'not met'}"
+        if within > acc:
+            comment += (
+                f"; {within:.3f} away from the first decision after each action change, "
+                "whose sonar window still holds the previous action"
+            )
+        if not math.isnan(hist):
+            comment += f"; k-NN on the last 3 s of distances: {hist:.3f}"
         rows.append(
             (
                 "action accuracy from the state (k-NN), without vs with the flag",
-                f"{amb['without_flag']['knn_accuracy']:.3f} vs "
-                f"{amb['with_flag']['knn_accuracy']:.3f} "
-                f"({amb['with_flag'].get('knn_accuracy_within_action', math.nan):.3f} "
-                "away from action changes)",
+                f"{amb['without_flag']['knn_accuracy']:.3f} vs {acc:.3f} "
+                f"({within:.3f} away from action changes)",
                 "with IE a state leads to only one action (paper Figs. 2-3)",
-                "target 0.97; the first decision after a change blends two actions in its "
-                "1 s sonar window; k-NN on the last 3 s of distances reaches "
-                f"{amb.get('with_flag_history', {}).get('knn_accuracy', math.nan):.3f}",
+                comment,
             )
         )
     fit = metrics.get("fit", {})
     if fit:
+        folders: dict[str, int] = {}
+        for d in metrics.get("datasets", []):
+            name = Path(str(d.get("path", ""))).parent.name
+            folders[name] = folders.get(name, 0) + 1
+        n = len(fit.get("training", {}).get("episodes", []))
         rows.append(
             (
                 "training samples (1 Hz decisions)",
-                str(fit.get("training", {}).get("samples")),
+                str(fit.get("training", {}).get("samples", "-")),
                 "610 to initialise, 1271 to update (paper §III)",
-                f"{len(fit.get('training', {}).get('episodes', []))} loops of the route "
-                "(both sample batches)",
+                f"{n} {plural(n, 'loop')} of the route from "
+                + ", ".join(f"{k} ({v})" for k, v in folders.items()),
             )
         )
     return rows
 
 
-def _drive_rows(s: dict[str, Any]) -> list[HeadlineRow]:
+def _drive_rows(cfg: TunnelConfig, s: dict[str, Any]) -> list[HeadlineRow]:
     rows: list[HeadlineRow] = []
     auto, nf = s.get("training_autonomous"), s.get("training_autonomous_no_flag")
     man = s.get("training_manual")
@@ -53,23 +66,25 @@ def _drive_rows(s: dict[str, Any]) -> list[HeadlineRow]:
         rows.append(
             (
                 "route completed autonomously (training scenes), collisions",
-                f"{auto['success_rate']:.0%} of {auto['scenes']}, {auto['collisions']}",
+                f"{of(auto)}, {auto['collisions']}",
                 "the robot finished the task independently (paper Fig. 6)",
-                "1 Hz decisions from 10 averaged scans, as in the paper; turns run "
-                "through their learned angle and pivot where the demonstrations did",
+                f"{cfg.reproduce.decision_hz:g} Hz decisions from {cfg.extract.sonar_window} "
+                "averaged scans (settings)"
+                + (f"; failed: {'; '.join(auto['failures'][:3])}" if auto["failures"] else ""),
             )
         )
     if nf:
+        where = (nf.get("deviations") or nf["failures"])[:3]
         rows.append(
             (
                 "the same, model fitted without the flag",
-                f"{nf['success_rate']:.0%} of {nf['scenes']}",
+                of(nf),
                 "without IE similar states call for different actions (paper Figs. 1-2)",
-                "where the runs first leave the route: "
-                + "; ".join((nf.get("deviations") or nf["failures"])[:3]),
+                ("where the runs first leave the route: " + "; ".join(where))
+                if where else "every run completed the route",
             )
-        )
-    if auto and man:
+        )  # fmt: skip
+    if auto and man and auto.get("time_s_mean") is not None:
         rows.append(
             (
                 "time per loop, autonomous vs the demonstrations; path error",
@@ -82,6 +97,27 @@ def _drive_rows(s: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
+def _unseen_comment(records: list[dict[str, Any]]) -> str:
+    """Which unseen tunnels were driven, and where the failures were (from the records)."""
+    runs = [
+        r for r in records
+        if r["kind"] == "generalisation" and r["mode"] == "autonomous" and not r.get("ablation")
+    ]  # fmt: skip
+    if not runs:
+        return "-"
+    widths = [r["scene"]["width_m"] for r in runs]
+    text = f"widths {min(widths):.2f}-{max(widths):.2f} m"
+    failed = [r for r in runs if not r["success"]]
+    if failed:
+        text += "; failed: " + "; ".join(
+            f"{r['name']} ({r['scene']['width_m']:.2f} m wide: {r.get('failure') or r['ended']})"
+            for r in failed[:4]
+        )
+    else:
+        text += "; every one completed"
+    return text
+
+
 def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
     rows: list[HeadlineRow] = []
     imp = metrics.get("improve")
@@ -89,15 +125,16 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
         lc = imp["learning_curve"]
         last = imp["rounds"][-1]
         samples = [r["samples"] for r in lc if r.get("samples")]
+        n = sum(r["interventions"] for r in lc)
         rows.append(
             (
                 "supervisor loop from the initial batch: rounds, interventions, samples",
                 f"{'success' if imp['success'] else 'no success'} in round {last['round']}; "
-                f"{sum(r['interventions'] for r in lc)} interventions; samples "
+                f"{n} {plural(n, 'intervention')}; samples "
                 f"{imp.get('initial_samples', '-')} -> {samples[-1] if samples else '-'}",
                 "repeated until the robot finished independently; 610 -> 1271 samples (paper §III)",
-                "each correction is a raw log: the supervisor takes over where the robot "
-                "goes wrong",
+                f"{lc[0]['successes']} -> {lc[-1]['successes']} of {lc[-1]['scenes']} scenes; "
+                "each correction is a raw log from where the supervisor took over",
             )
         )
     gen = s.get("generalisation_autonomous")
@@ -105,20 +142,18 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
         rows.append(
             (
                 "unseen tunnels (other lengths and widths) completed",
-                f"{gen['success_rate']:.0%} of {gen['scenes']}",
+                of(gen),
                 "the kernel applies to similar domains (paper §IV)",
-                "a junction turn pivots where the demonstrations pivoted (junction creep); "
-                "tunnels 3.25 m wide and more still fail: the side distances encode "
-                "the one width all demonstrations come from",
+                _unseen_comment(metrics.get("reproduce", {}).get("scenarios", [])),
             )
         )
     return rows
 
 
-def tunnel_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
+def tunnel_headline(cfg: TunnelConfig, metrics: dict[str, Any]) -> list[HeadlineRow]:
     """(quantity, ours, seed document, comment) rows of the tunnel report."""
     s = metrics.get("reproduce", {}).get("summary", {})
-    return _flag_rows(metrics) + _drive_rows(s) + _loop_rows(metrics, s)
+    return _flag_rows(metrics) + _drive_rows(cfg, s) + _loop_rows(metrics, s)
 
 
 def tunnel_figures(cfg: TunnelConfig, data: ReportInputs, figdir: Path) -> list[Figure]:

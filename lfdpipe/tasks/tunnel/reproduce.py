@@ -34,7 +34,7 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.summary import ScenarioRecord, summarise
+from lfdpipe.tasks.summary import ScenarioRecord, first_deviation, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 
 __all__ = [
@@ -59,18 +59,6 @@ def executed_actions(
     s = cfg.segment
     segs = segment_commands(t_s, lsp, asp, s.lsp_mps, s.asp_dps, s.min_segment_s, s.uturn_deg)
     return [g.label for g in segs]
-
-
-def first_deviation(actions: list[str], expected: list[str]) -> str | None:
-    """Where an executed action sequence first leaves the route (``None``: it does not)."""
-    for i, (a, b) in enumerate(zip(actions, expected, strict=False)):
-        if a != b:
-            return f"action {i + 1}: expected {b}, got {a}"
-    if len(actions) < len(expected):
-        return f"missing actions from {len(actions) + 1}: {', '.join(expected[len(actions) :])}"
-    if len(actions) > len(expected):
-        return f"extra actions from {len(expected) + 1}: {', '.join(actions[len(expected) :])}"
-    return None
 
 
 def judge_route(

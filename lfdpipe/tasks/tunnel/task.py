@@ -123,7 +123,7 @@ class TunnelTask(Task[TunnelConfig]):
 
     def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
         """Return the paper's claims next to ours."""
-        return tunnel_headline(metrics)
+        return tunnel_headline(self.config(cfg), metrics)
 
     def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
         """Draw the flag's effect, routes, segmentation, the GMM, the driven routes."""
