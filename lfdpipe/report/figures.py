@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 __all__ = [
@@ -52,6 +53,17 @@ ACTION_COLOURS = {
     "T2": "#dd8452",
     "T3": "#c44e52",
 }
+
+
+#: the smallest font of any figure (small multiples included), points
+SMALL = 8
+#: one colour per task frame, the same in every panel and figure
+FRAME_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#8172b2", "#937860", "#da8bc3")
+
+
+def frame_colours(names: list[str]) -> dict[str, str]:
+    """Return a colour per frame name, fixed by the sorted names (the same in every panel)."""
+    return {n: FRAME_COLOURS[i % len(FRAME_COLOURS)] for i, n in enumerate(sorted(set(names)))}
 
 
 def save(fig: Any, path: Path) -> None:
@@ -158,23 +170,36 @@ def fig_tunnel_driven(
         ok = "route completed" if rec["success"] else f"failed: {rec['failure']}"
         nf = abl.get(name)
         nf_txt = "" if nf is None else ("; no flag: ok" if nf["success"] else "; no flag: fails")
-        ax.set_title(f"{name}\n{ok}{nf_txt}", fontsize=7)
+        ax.set_title(f"{name}\n{ok}{nf_txt}", fontsize=SMALL)
         ax.set_aspect("equal")
-        ax.tick_params(labelsize=6)
+        ax.tick_params(labelsize=SMALL)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
-    axes[-1, 0].set_xlabel("x (m)", fontsize=7)
-    axes[-1, 0].set_ylabel("y (m)", fontsize=7)
-    fig.tight_layout()
+    axes[-1, 0].set_xlabel("x (m)", fontsize=SMALL)
+    axes[-1, 0].set_ylabel("y (m)", fontsize=SMALL)
+    handles = [
+        Line2D([], [], color=c, marker="o", ls="", label=a)
+        for a, c in ACTION_COLOURS.items() if not a.startswith("T")
+    ] + [
+        Line2D([], [], color="#c44e52", ls="--", label="no flag"),
+        Line2D([], [], color="0.75", label="demonstration"),
+    ]  # fmt: skip
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=SMALL)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     save(fig, path)
-    return (
-        "Driven routes (top view, m) of every scene: the learned policy's path coloured by the "
-        "action in force (forward blue, left green, stop grey, U-turn red, right orange), the "
-        "model fitted without the flag dashed red, the demonstrations grey (training scenes). "
-        "Unseen tunnels have other lengths and widths. Without the flag the robot cannot tell "
-        "the stop from the U-turn at the muck pile or the left from the right turn at the "
-        "junction (paper Fig. 1)."
+    nf_runs = [abl[r["name"]] for r in scenes if r["name"] in abl]
+    done = sum(r["success"] for r in scenes)
+    text = (
+        f"Driven routes (top view, equal scale) of every scene: {done} of {n} completed by the "
+        "learned policy, its path coloured by the action in force, the demonstrations grey "
+        "(training scenes). Unseen tunnels have other lengths and widths."
     )
+    if nf_runs:
+        text += (
+            f" The model fitted without the flag (dashed red) completes "
+            f"{sum(r['success'] for r in nf_runs)} of {len(nf_runs)} (paper Fig. 1)."
+        )
+    return text
 
 
 def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
@@ -187,14 +212,14 @@ def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
     ax.axhline(lc[0]["scenes"], color="0.5", lw=0.8, ls=":")
     ax.set(xlabel="round", ylabel="count", title="task success and interventions per round")
     ax.set_xticks(r)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=SMALL)
     # the samples behind the model driven in each round: the initial batch, then each update
     used = [doc.get("initial_samples")] + [e.get("samples") for e in lc[:-1]]
     pts = [(e["round"], n, e["model"]) for e, n in zip(lc, used, strict=True) if n]
     if pts:
         bx.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="#4c72b0")
         for a, n, m in pts:
-            bx.annotate(m.split("@")[-1].join(("v", "")), (a, n), fontsize=7, xytext=(4, -10),
+            bx.annotate(m.split("@")[-1].join(("v", "")), (a, n), fontsize=SMALL, xytext=(4, -10),
                         textcoords="offset points")  # fmt: skip
     bx.set(xlabel="round", ylabel="training samples of the model driven",
            title="data and model versions")  # fmt: skip
@@ -233,7 +258,7 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
             "operations",
         )
         ax.title.set_fontsize(9)
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=SMALL, loc="upper left")
     axes[-1, 0].set_xlabel("time in the budget (s)")
     fig.tight_layout()
     save(fig, path)
@@ -261,25 +286,40 @@ def fig_skim_scenes(
         for sub_task in ("T1", "T2", "T3"):
             m = (g["subtask"] == sub_task).to_numpy()
             ax.plot(g["exe_x"][m], g["exe_y"][m], color=ACTION_COLOURS[sub_task], lw=1.2)
-        for k, v in enumerate(rec.get("frames", {}).values()):
-            ax.plot(v[0], v[1], "kx^s"[k + 1], ms=6, mfc="none")
-            ax.annotate(f"TP{k + 1}", (v[0], v[1]), fontsize=6, xytext=(3, 3),
+        frames = list(rec.get("frames", {}).items())
+        for k, (_, v) in enumerate(frames):
+            ax.plot(v[0], v[1], "x^s"[k % 3], color="k", ms=6, mfc="none")
+            ax.annotate(f"TP{k + 1}", (v[0], v[1]), fontsize=SMALL, xytext=(3, 3),
                         textcoords="offset points")  # fmt: skip
-        ok = "completed" if rec["success"] else "stopped"
-        ax.set_title(f"{rec['name']} ({rec['kind'][:5]}.): {ok}", fontsize=7)
+        ax.set_title(f"{rec['name']}\n{_skim_outcome(rec, g, frames)}", fontsize=SMALL)
         ax.set_aspect("equal")
-        ax.tick_params(labelsize=6)
+        ax.tick_params(labelsize=SMALL)
     for ax in axes.ravel()[len(auto) :]:
         ax.axis("off")
     axes[-1, 0].set(xlabel="x (m)", ylabel="y (m)")
-    fig.tight_layout()
+    handles = [Line2D([], [], color=ACTION_COLOURS[t], label=t) for t in ("T1", "T2", "T3")]
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=SMALL)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     save(fig, path)
+    done = sum(r["success"] for r in auto)
     return (
-        "Top view of every reproduction - training scenes (each demonstration's frames) and "
-        "unseen ones (frames drawn from the scene's ranges) - with T1 green, T2 orange, T3 red, "
-        "the task frames TP1 (entry), TP2 (exit), TP3 (bucket) and the bath outline: the "
-        "trajectory follows its frames wherever they are, which is what TP-GMM is for."
+        f"Top view (equal scale) of every autonomous reproduction, {done} of {len(auto)} "
+        "successful: training scenes (each demonstration's frames) and unseen ones (frames "
+        "drawn from the scene's ranges), T1 green, T2 orange, T3 red, the task frames TP1, "
+        "TP2, TP3 and the bath outline; each title gives how far the executed tool ended "
+        "from the last frame (the bucket)."
     )
+
+
+def _skim_outcome(rec: dict[str, Any], g: pd.DataFrame, frames: list[Any]) -> str:
+    """Return a panel title's outcome: stopped, or how far the tool ended from the bucket."""
+    if not rec["success"]:
+        return "stopped"
+    if not frames or g.empty:
+        return "completed"
+    end = g[["exe_x", "exe_y"]].to_numpy()[-1]
+    gap = float(np.hypot(*(end - np.asarray(frames[-1][1][:2], dtype=float))))
+    return f"ends {gap * 100:.0f} cm from TP{len(frames)}"
 
 
 def fig_bic(model_json: dict[str, Any], path: Path) -> str:
@@ -297,11 +337,13 @@ def fig_bic(model_json: dict[str, Any], path: Path) -> str:
     return f"BIC of the tunnel GMM for each K tried; the lowest (K = {best}) is kept."
 
 
-def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path, episodes: int = 3) -> str:
-    """Segments found from the signals against the annotation, per demonstration."""
-    fig, ax = plt.subplots(figsize=(10, 0.8 + 0.7 * episodes))
+def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
+    """Segments found from the signals against the annotation, every demonstration."""
+    groups = list(feats.groupby("episode_index"))
+    episodes = len(groups)
+    fig, ax = plt.subplots(figsize=(10, 1.2 + 0.7 * episodes))
     labels: dict[str, int] = {}
-    for row, (_, g) in enumerate(list(feats.groupby("episode_index"))[:episodes]):
+    for row, (_, g) in enumerate(groups):
         t = g[time_col].to_numpy()
         for off, col in ((0.18, "segment"), (-0.18, "truth")):
             vals = g[col].to_numpy(dtype=object)
@@ -316,7 +358,7 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path, episodes: i
                     start = i
     ax.set_yticks([r + d for r in range(episodes) for d in (-0.18, 0.18)])
     ax.set_yticklabels(
-        [f"ep {r} {w}" for r in range(episodes) for w in ("truth", "found")], fontsize=8
+        [f"ep {e} {w}" for e, _ in groups for w in ("truth", "found")], fontsize=SMALL
     )
     ax.set(
         xlabel="time (s)", title="segmentation from the signals (found) vs the annotation (truth)"
@@ -325,11 +367,15 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path, episodes: i
         Rectangle((0, 0), 1, 1, color=ACTION_COLOURS[k]) for k in labels if k in ACTION_COLOURS
     ]
     ax.legend(
-        handles, [k for k in labels if k in ACTION_COLOURS], fontsize=7, ncol=5, loc="upper right"
-    )
+        handles, [k for k in labels if k in ACTION_COLOURS], fontsize=SMALL, ncol=5,
+        loc="lower center", bbox_to_anchor=(0.5, 1.06),
+    )  # fmt: skip
     fig.tight_layout()
     save(fig, path)
-    return "Per demonstration, the segments found from the signals above the annotated ones."
+    return (
+        f"Every demonstration ({episodes}): the segments found from the signals above the "
+        "annotated ones."
+    )
 
 
 def fig_skim_reproduction(
@@ -395,11 +441,21 @@ def fig_raking_height(rollouts: pd.DataFrame, zinc: float, path: Path) -> str:
     ax.legend()
     fig.tight_layout()
     save(fig, path)
-    return (
+    spread = {}
+    for mode in ("manual", "autonomous"):
+        g = rollouts[(rollouts["mode"] == mode) & (rollouts["subtask"] == "T2")]
+        if len(g):
+            spread[mode] = float(g.groupby("scenario")["exe_z"].std().mean()) * 1000
+    text = (
         "Tool height relative to the zinc level during raking, every scene: replayed "
-        "demonstrations (grey) and autonomous TP-GMR (red). The autonomous stroke holds the "
-        "level more steadily (thesis Fig. 5.2)."
+        "demonstrations (grey) and autonomous TP-GMR (red)."
     )
+    if len(spread) == 2:
+        text += (
+            f" Height std per scene, mean: {spread['autonomous']:.2f} mm autonomous vs "
+            f"{spread['manual']:.2f} mm manual (thesis Fig. 5.2: autonomous smoother)."
+        )
+    return text
 
 
 def fig_subtask_times(summary: dict[str, Any], path: Path) -> str:
@@ -427,21 +483,29 @@ def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Pat
     """Frame relevance over phase per sub-task (thesis §4.2)."""
     grid = arrays["relevance_grid"]
     fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
+    colours = frame_colours([f for s in meta["subtasks"].values() for f in s["frames"]])
+    pinned = []
     for c, s in enumerate(("T1", "T2", "T3")):
         rel = arrays.get(f"{s}.relevance")
         if rel is None:
             continue
-        for j, name in enumerate(meta["subtasks"][s]["frames"]):
-            ax[c].plot(grid, rel[:, j], label=name)
+        names = list(meta["subtasks"][s]["frames"])
+        for j, name in enumerate(names):
+            ax[c].plot(grid, rel[:, j], label=name, color=colours[name])
         ax[c].set(title=s, xlabel="phase", ylim=(-0.02, 1.02))
-        ax[c].legend(fontsize=8)
+        ax[c].legend(fontsize=SMALL)
+        if len(names) > 1:
+            pinned.append(
+                f"{s} starts pinned to {names[int(np.argmax(rel[0]))]} and ends pinned to "
+                f"{names[int(np.argmax(rel[-1]))]}"
+            )
     ax[0].set_ylabel("relevance (normalised)")
     fig.tight_layout()
     save(fig, path)
     return (
         "Which frame constrains the movement, along each sub-task: the normalised "
-        "determinant of the GMR precision in each frame. Raking (T2) starts pinned to "
-        "TP1 and ends pinned to TP2."
+        "determinant of the GMR precision in each frame (one colour per frame in every "
+        "panel)." + (f" {'; '.join(pinned)}." if pinned else "")
     )
 
 
@@ -502,10 +566,10 @@ def fig_reactive_evaluation(evaluation: dict[str, Any], actions: list[str], path
     ax1.imshow(share, cmap="Blues", vmin=0, vmax=1)
     for i in range(len(actions)):
         for j in range(len(actions)):
-            ax1.text(j, i, str(int(conf[i, j])), ha="center", va="center", fontsize=7,
+            ax1.text(j, i, str(int(conf[i, j])), ha="center", va="center", fontsize=SMALL,
                      color="white" if share[i, j] > 0.5 else "black")  # fmt: skip
-    ax1.set_xticks(range(len(actions)), actions, rotation=30, ha="right", fontsize=7)
-    ax1.set_yticks(range(len(actions)), actions, fontsize=7)
+    ax1.set_xticks(range(len(actions)), actions, rotation=30, ha="right", fontsize=SMALL)
+    ax1.set_yticks(range(len(actions)), actions, fontsize=SMALL)
     ax1.set(xlabel="predicted", ylabel="demonstrated", title="policy confusion (counts)")
     fig.tight_layout()
     save(fig, path)
@@ -537,8 +601,15 @@ def fig_reactive_paths(
         ax.plot(g["x"], g["y"], color=colour, lw=0.8, alpha=0.8)
         ax.plot(g["x"].iloc[0], g["y"].iloc[0], "o", color=colour, ms=3)
     n_ok = sum(ok.values())
-    title = f"closed loop: {n_ok} of {len(ok)} runs complete (blue), failed (red)"
+    title = f"closed loop: {n_ok} of {len(ok)} runs complete"
     ax.set(aspect="equal", xlabel="x (m)", ylabel="y (m)", title=title)
+    handles = [
+        Line2D([], [], color="#4c72b0", label="completed"),
+        Line2D([], [], color="#c44e52", label="failed"),
+        Line2D([], [], color="#bbbbbb", label="demonstration"),
+        Line2D([], [], color="#8c8c8c", ls=":", label="waypoint"),
+    ]
+    ax.legend(handles=handles, fontsize=SMALL, loc="best")
     fig.tight_layout()
     save(fig, path)
     return (
@@ -560,7 +631,7 @@ def fig_reactive_features(
         if len(g):
             ax.scatter(g[a], g[b], s=4, color=colours[act], label=f"{act} ({len(g)})", alpha=0.6)
     ax.set(xlabel=f"{a} (m)", ylabel=f"{b} (m)", title="decisions by demonstrated action")
-    ax.legend(fontsize=7, markerscale=3)
+    ax.legend(fontsize=SMALL, markerscale=3)
     fig.tight_layout()
     save(fig, path)
     return f"Every decision's {a} and {b}, coloured by the action the operator demonstrated."
@@ -586,11 +657,12 @@ def fig_frameskill_paths(rollouts: pd.DataFrame, runs: list[dict[str, Any]], pat
         for fname, pose in rec["frames"].items():
             ax.plot(pose[0], pose[1], "k+", ms=9)
             ax.annotate(
-                fname, (pose[0], pose[1]), fontsize=7, xytext=(3, 3), textcoords="offset points"
-            )
+                fname, (pose[0], pose[1]), fontsize=SMALL, xytext=(3, 3),
+                textcoords="offset points",
+            )  # fmt: skip
         ax.set(aspect="equal", adjustable="box", title=name, xlabel="x (m)")
     axes[0].set_ylabel("y (m)")
-    axes[0].legend(fontsize=7)
+    axes[0].legend(fontsize=SMALL)
     fig.tight_layout()
     save(fig, path)
     return (
@@ -618,7 +690,7 @@ def fig_frameskill_errors(summary: dict[str, Any], tolerance: float, path: Path)
     )
     ax.set_xticks(np.arange(len(subs)) + width * (len(present) - 1) / 2, subs)
     ax.set(ylabel="distance to target at the end (mm)", yscale="log", title="sub-task end errors")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=SMALL)
     fig.tight_layout()
     save(fig, path)
     return "Mean distance of each sub-task's end to its target frame (log scale), per model."
