@@ -20,6 +20,7 @@ from rich.console import Console
 from rich.table import Table
 
 from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, before numpy)
+from lfdpipe._progress import listening
 from lfdpipe.config import Config, load_config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
@@ -52,6 +53,15 @@ def console(to_stderr: bool = False) -> Console:
 
 
 stderr = console(to_stderr=True)
+
+
+def _counts_to(show: Callable[[str], None], stage: str) -> Callable[[str, int, int], None]:
+    """Return a progress listener that shows ``stage done/total what``."""
+
+    def count(what: str, done: int, total: int) -> None:
+        show(f"{stage} {done}/{total} {what}")
+
+    return count
 
 
 def fail(message: str, code: int = EXIT_FAILURE) -> typer.Exit:
@@ -534,7 +544,7 @@ def reproduce(
     ):
         raise fail("--gui needs a display, and DISPLAY is not set (run without --gui)")
     cfg = load(config, set_)
-    with stderr.status("reproduce"):
+    with stderr.status("reproduce") as status, listening(_counts_to(status.update, "reproduce")):
         metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)
     if as_json:
         print_json(metrics)
@@ -661,14 +671,30 @@ def run_all(
     with Progress(console=stderr, transient=True, disable=not stderr.is_terminal) as progress:
         bar = progress.add_task(f"run {cfg.task}", total=len(STAGES))
 
+        now = {"stage": STAGES[0]}
+        last_line = [0.0]
+
         def step(stage: str) -> None:
+            now["stage"] = stage
             progress.update(bar, description=f"{label}: {stage}")
             progress.advance(bar, 0 if stage == STAGES[0] else 1)
             if not stderr.is_terminal:  # a log or make's output: one line per stage
                 at = time.perf_counter() - started
                 stderr.print(f"{label}: {stage} ... (at {at:.0f} s)", markup=False)
 
-        results = run_stages(cfg, out, force, from_stage, input_path, on_stage=step, strict=strict)
+        def count(what: str, done: int, total: int) -> None:
+            text = f"{label}: {now['stage']} {done}/{total} {what}"
+            progress.update(bar, description=text)
+            at = time.perf_counter() - started
+            # in a log: a line at most every 10 s, and when the count is complete
+            if not stderr.is_terminal and done and (done == total or at - last_line[0] >= 10):
+                last_line[0] = at
+                stderr.print(f"{text} (at {at:.0f} s)", markup=False)
+
+        with listening(count):
+            results = run_stages(
+                cfg, out, force, from_stage, input_path, on_stage=step, strict=strict
+            )
     for r in results:
         for w in r["warnings"]:
             stderr.print(f"lfd: warning: {r['stage']}: {w}", soft_wrap=True, markup=False)

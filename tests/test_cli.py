@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -110,6 +111,14 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     assert starts == [
         f"reach: {s}" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
     ]
+    # work counts as they happen: logs, episodes, placements
+    counts = [ln.split(" (at ")[0] for ln in lines if re.search(r" \d+/\d+ \w+ \(at \d+ s\)$", ln)]
+    assert counts == [
+        "reach: ingest 8/8 logs", "reach: extract 8/8 episodes", "reach: reproduce 2/2 placements"
+    ]  # fmt: skip
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
-    tail = [ln for ln in lines if ln.startswith("reach: ") and " ... " not in ln]
+    tail = [
+        ln for ln in lines if ln.startswith("reach: ") and " ... " not in ln and ln not in counts
+        and " (at " not in ln
+    ]  # fmt: skip
     assert tail == [f"reach: {r['quantity']}: {r['ours']}" for r in head] and len(head) >= 2

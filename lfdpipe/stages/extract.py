@@ -17,6 +17,7 @@ import pandas as pd
 import pyarrow as pa
 
 from lfdpipe._configload import to_plain
+from lfdpipe._progress import counted
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
@@ -78,7 +79,7 @@ def extract(
         frame_rows: list[dict[str, Any]] = []
         per_episode: dict[str, Any] = {}
         skipped: list[str] = []
-        for row in episodes.itertuples():
+        for row in counted(list(episodes.itertuples()), "episodes"):
             eid, ei = str(row.episode_id), int(row.episode_index)
             try:
                 ep = task.features(cfg, EpisodeSignals(eid, src / eid))

@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 
 from lfdpipe._configload import to_plain
 from lfdpipe._procs import die_with_parent
+from lfdpipe._progress import counted
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
@@ -175,15 +176,16 @@ def _run_jobs(
     results = []
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
-            for job, res in zip(jobs, pool.map(_work, jobs), strict=True):
+            done = zip(jobs, pool.map(_work, jobs), strict=True)
+            for job, res in counted(done, "logs", len(jobs)):
                 if on_file:
                     on_file(job.path)
                 results.append(res)
         return results
-    for job in jobs:
+    for job in counted(jobs, "logs"):
+        results.append(_work(job))
         if on_file:
             on_file(job.path)
-        results.append(_work(job))
     return results
 
 

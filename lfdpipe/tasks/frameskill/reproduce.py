@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, write_tables
 from lfdpipe.models.tpgmm import TPGMM
@@ -163,7 +164,7 @@ def reproduce_frameskill(
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
-    for i, poses in enumerate(placements):
+    for i, poses in enumerate(counted(placements, "placements")):
         for world_only in modes:
             name = f"unseen_{i:02d}"
             rec, r, ev = _run(cfg, ctx.arrays, poses, world_only, name)

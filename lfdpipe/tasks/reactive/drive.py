@@ -15,6 +15,7 @@ from typing import Any, NotRequired
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim.teleop_reactive import Robot, world_of
@@ -161,7 +162,7 @@ def drive_scenes(
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    for i in range(len(cfg.scene.starts)):
+    for i in counted(range(len(cfg.scene.starts)), "start poses"):
         rec, r, ev = _drive_one(cfg, arrays, actions, i)
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]

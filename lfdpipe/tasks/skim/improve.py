@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
@@ -101,7 +102,7 @@ def _judge(
     cfg, r = su.cfg, su.cfg.reproduce
     physics = reproduction_physics(cfg)
     outcomes, trajs = [], {}
-    for sc, seed in su.scenes:
+    for sc, seed in counted(su.scenes, "scenes"):
         traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)
         trajs[sc.name] = traj
         ro = execute(

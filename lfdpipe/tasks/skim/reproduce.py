@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
@@ -256,7 +257,7 @@ def _drive(
     r, feats = cfg.reproduce, ctx.features
     out = _Runs([], [], [])
     rng_seed = 0
-    for sc in scenes:
+    for sc in counted(scenes, "scenes"):
         runs = [
             (
                 "autonomous",

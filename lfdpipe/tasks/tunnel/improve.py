@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.io.ros2write import Ros2McapWriter
@@ -139,7 +140,7 @@ def _drive_scene(
 def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[dict[str, Any]]:
     """Drive every scene with the policy; return each one's outcome."""
     outcomes: list[dict[str, Any]] = []
-    for sc in rd.scenes:
+    for sc in counted(rd.scenes, "scenes"):
         res, start = _drive_scene(rd.cfg, sc.tunnel, sc.seed, policy, meta, rd.longest)
         acts, _, _, ok, why = judge_run(res.rows, res.ended, sc.tunnel, rd.route, start, rd.cfg)
         step = _first_wrong(acts, rd.route)

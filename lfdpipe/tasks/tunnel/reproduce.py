@@ -27,6 +27,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import counted
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.segment.rules import segment_commands
@@ -253,7 +254,7 @@ def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], ou
     policies = [("", TunnelPolicy.from_model(arrays, meta))]
     if rep.ablation and "no_flag.weights" in arrays:
         policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag")))
-    for sname, kind, scene, seed in tunnel_scenes(cfg, n_train):
+    for sname, kind, scene, seed in counted(tunnel_scenes(cfg, n_train), "scenes"):
         for abl, policy in policies:
             rng = np.random.default_rng(seed)
             start = start_pose(scene, rng, cfg)
