@@ -124,12 +124,18 @@ def inspect(
     path: Annotated[
         Path,
         typer.Argument(
-            help="A log: .mcap, rosbag2 folder, ROS 1 .bag, .csv or .parquet.", show_default=False
+            help="A log: .mcap, rosbag2 folder, ROS 1 .bag, .csv or .parquet.",
+            show_default=False,
+            resolve_path=True,
         ),
     ],
     config: Annotated[
         Path | None,
-        typer.Option("--config", help="A config whose [ingest.csv] names a table's time column."),
+        typer.Option(
+            "--config",
+            help="A config whose [ingest.csv] names a table's time column.",
+            resolve_path=True,
+        ),
     ] = None,
     verify: Annotated[
         bool,
@@ -191,7 +197,10 @@ def inspect(
         out.print(table)
 
 
-ConfigArg = Annotated[Path, typer.Argument(help="Config file.", show_default=False)]
+#: paths given on the command line are made absolute, so every message names files alike
+ConfigArg = Annotated[
+    Path, typer.Argument(help="Config file.", show_default=False, resolve_path=True)
+]
 SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a config key: section.key=value (repeatable)."),
@@ -235,7 +244,9 @@ def synth(
     seed: Annotated[
         int | None, typer.Option(min=0, help="Seed of the first demonstration.")
     ] = None,
-    out: Annotated[Path | None, typer.Option(help="Output folder (default from config).")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default from config).", resolve_path=True)
+    ] = None,
     workers: Annotated[int, typer.Option(min=1, max=64, help="Parallel simulations.")] = 2,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
@@ -290,7 +301,10 @@ def synth(
 
 
 RunDirOpt = Annotated[
-    Path | None, typer.Option("--run-dir", help="Output root (default: the config's run_dir).")
+    Path | None,
+    typer.Option(
+        "--run-dir", help="Output root (default: the config's run_dir).", resolve_path=True
+    ),
 ]
 
 
@@ -299,7 +313,10 @@ RunDirOpt = Annotated[
 def ingest(
     config: ConfigArg,
     input_path: Annotated[
-        Path | None, typer.Option("--input", help="Log file or folder (default from config).")
+        Path | None,
+        typer.Option(
+            "--input", help="Log file or folder (default from config).", resolve_path=True
+        ),
     ] = None,
     run_dir: RunDirOpt = None,
     force: Annotated[bool, typer.Option("--force", help="Rerun even if up to date.")] = False,
@@ -461,7 +478,9 @@ models_app = typer.Typer(
 )
 app.add_typer(models_app, name="models")
 
-ModelsDirOpt = Annotated[Path, typer.Option("--run-dir", help="Run folder holding models/.")]
+ModelsDirOpt = Annotated[
+    Path, typer.Option("--run-dir", help="Run folder holding models/.", resolve_path=True)
+]
 
 
 @models_app.command("list")
@@ -469,7 +488,11 @@ ModelsDirOpt = Annotated[Path, typer.Option("--run-dir", help="Run folder holdin
 def models_list(
     run_dir: Annotated[
         Path | None,
-        typer.Option("--run-dir", help="Run folder holding models/ (default: every runs/*/)."),
+        typer.Option(
+            "--run-dir",
+            help="Run folder holding models/ (default: every runs/*/).",
+            resolve_path=True,
+        ),
     ] = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -636,7 +659,8 @@ def run_all(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
     input_path: Annotated[
-        Path | None, typer.Option("--input", help="Raw logs (default from config).")
+        Path | None,
+        typer.Option("--input", help="Raw logs (default from config).", resolve_path=True),
     ] = None,
     force: ForceOpt = False,
     from_stage: Annotated[
@@ -733,7 +757,8 @@ def status(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
     input_path: Annotated[
-        Path | None, typer.Option("--input", help="Raw logs (default from config).")
+        Path | None,
+        typer.Option("--input", help="Raw logs (default from config).", resolve_path=True),
     ] = None,
     check: Annotated[
         bool, typer.Option("--check", help="Exit 1 when anything is stale or missing.")
@@ -788,7 +813,9 @@ def init(
     log: Annotated[
         Path,
         typer.Argument(
-            help="A log of your robot (.mcap, rosbag2 folder, .bag, .csv).", show_default=False
+            help="A log of your robot (.mcap, rosbag2 folder, .bag, .csv).",
+            show_default=False,
+            resolve_path=True,
         ),
     ],
     family: Annotated[
@@ -798,7 +825,10 @@ def init(
         ),
     ] = "reactive",
     out: Annotated[
-        Path, typer.Option("--out", help="The config file to write (never overwritten).")
+        Path,
+        typer.Option(
+            "--out", help="The config file to write (never overwritten).", resolve_path=True
+        ),
     ] = Path("my-robot.toml"),
 ) -> None:
     """Write a commented starter config from what a log holds (topics by message type)."""

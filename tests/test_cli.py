@@ -122,3 +122,17 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
         and " (at " not in ln
     ]  # fmt: skip
     assert tail == [f"reach: {r['quantity']}: {r['ours']}" for r in head] and len(head) >= 2
+
+
+def test_paths_in_messages_are_absolute_whatever_was_typed(
+    tmp_path: Path, runner: CliRunner, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from tests.conftest import CONFIGS
+
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["inspect", "missing.mcap"])
+    assert res.exit_code == 1
+    assert res.stderr.strip() == f"lfd: error: {tmp_path / 'missing.mcap'}: no such file or folder"
+    args = ["ingest", str(CONFIGS / "corridor.toml"), "--input", "logs", "--run-dir", "run"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 1 and f"{tmp_path / 'logs'}: no such file or folder" in res.stderr
