@@ -90,6 +90,9 @@ class IngestConfig:
     csv: CsvColumns = field(default_factory=CsvColumns)
     # log time may step back this much (reordered transport); more is a clock jump
     max_time_back_s: float = field(default=1.0, metadata=POS)
+    # decode PoseStamped, Twist, Odometry and PointCloud payloads of MCAP logs in bulk
+    # with numpy (the same columns as message by message, several times faster)
+    bulk_decode: bool = True
 
 
 @dataclass(frozen=True)

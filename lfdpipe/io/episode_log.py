@@ -11,11 +11,12 @@ memory stays bounded.
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from lfdpipe.errors import InputError
+from lfdpipe.io.cdr_bulk import BULK_TYPES, BulkError, RawCdr, decode_bulk
 from lfdpipe.io.parquet import SignalWriter
 from lfdpipe.io.signals import SonarGeometry, flattener_for
 from lfdpipe.io.sources import (
@@ -79,6 +80,40 @@ def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict
     return writers
 
 
+#: messages decoded per bulk batch (bounds the payloads held, a few MB)
+BULK_BATCH = 2048
+
+
+@dataclass
+class _Batch:
+    """One topic's undecoded CDR payloads, decoded together (:mod:`lfdpipe.io.cdr_bulk`)."""
+
+    msgtype: str
+    flat: Any
+    writer: SignalWriter
+    payloads: list[RawCdr] = field(default_factory=list)
+    times: list[int] = field(default_factory=list)
+
+    def add(self, msg: RawCdr, t: int, context: SonarGeometry | None) -> None:
+        self.payloads.append(msg)
+        self.times.append(t)
+        if len(self.payloads) >= BULK_BATCH:
+            self.flush(context)
+
+    def flush(self, context: SonarGeometry | None) -> None:
+        if not self.payloads:
+            return
+        try:
+            cols = decode_bulk(self.msgtype, [m.data for m in self.payloads], self.times, context)
+        except BulkError:  # not plain little-endian CDR: message by message
+            for m, t in zip(self.payloads, self.times, strict=True):
+                self.flat(m.decode(m.data), t, self.writer.buffer, context)
+                self.writer.maybe_flush()
+        else:
+            self.writer.write_columns(cols)
+        self.payloads, self.times = [], []
+
+
 def _metadata_count_warnings(path: Path, src: Source) -> list[str]:
     """Return a warning per topic whose count read differs from ``metadata.yaml``'s."""
     announced = rosbag2_topic_counts(path)
@@ -104,11 +139,13 @@ def _ingest_log(
     warnings: list[str],
 ) -> tuple[dict[str, SignalWriter], dict[str, int], dict[str, int]]:
     src = open_source(path)
+    src.raw_types = frozenset(BULK_TYPES) if ing.bulk_decode else frozenset()
     by_topic = {topic: signal for signal, topic in ing.topics.items()}
     writers: dict[str, SignalWriter] = {}
     flat_of: dict[str, Any] = {}
     types_of: dict[str, str] = {}
     counts: dict[str, int] = {}
+    batches: dict[str, _Batch] = {}
     for topic, msgtype, t, msg in src.messages(set(by_topic)):
         signal = by_topic.get(topic)
         if signal is None:  # a reader that ignored the filter: not ours to read
@@ -130,9 +167,15 @@ def _ingest_log(
                 _meta(path, sha, topic, msgtype),
                 ing.row_group_rows,
             )
+        counts[signal] = counts.get(signal, 0) + 1
+        if isinstance(msg, RawCdr):
+            batch = batches.setdefault(topic, _Batch(msgtype, flat_of[topic], w))
+            batch.add(msg, t, context)
+            continue
         flat_of[topic](msg, t, w.buffer, context)
         w.maybe_flush()
-        counts[signal] = counts.get(signal, 0) + 1
+    for batch in batches.values():
+        batch.flush(context)
     warnings += src.warnings
     if src.truncated:
         warnings.append(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -71,6 +72,18 @@ class SignalWriter:
             return
         table = pa.table(self.buffer.data)
         self.buffer = Columns()
+        self._write(table)
+
+    def write_columns(self, columns: dict[str, Any]) -> None:
+        """Write whole columns (arrays or lists, one length) after what is buffered."""
+        self.flush()
+        table = pa.table(columns)
+        for start in range(0, table.num_rows, self.row_group_rows):
+            self._write(table.slice(start, self.row_group_rows))
+
+    def _write(self, table: pa.Table) -> None:
+        if table.num_rows == 0:
+            return
         t = np.asarray(table.column("t_ns"), dtype=np.int64)
         prev = self.t_max
         self.reordered += int(np.count_nonzero(np.diff(t) < 0))

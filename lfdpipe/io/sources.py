@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from lfdpipe.errors import InputError
+from lfdpipe.io.cdr_bulk import RawCdr, standard_layout
 from lfdpipe.io.mcapstream import MCAP_MAGIC, McapStream
 from lfdpipe.io.ros2read import decoder_for
 
@@ -92,6 +93,8 @@ class Source:
     n_messages: int = 0
     #: messages in the log per topic (read, or counted by the storage for topics not asked for)
     topic_counts: dict[str, int] = field(default_factory=dict)
+    #: message types an MCAP source yields undecoded (:class:`RawCdr`) for bulk decoding
+    raw_types: frozenset[str] = frozenset()
     duplicates: dict[str, int] = field(default_factory=dict)
     _iter: Callable[[set[str]], Iterator[tuple[str, str, int, Any]]] | None = None
 
@@ -145,9 +148,20 @@ def _mcap_iter(src: Source, files: list[Path]) -> Callable[[set[str]], Iterator[
                     except InputError as exc:
                         src.warnings.append(f"{exc}; channel skipped")
                         dec = None
-                    entry = decoders[channel.id] = (dec, msgtype, channel.message_encoding)
-                dec, msgtype, enc = entry
+                    raw = (
+                        dec is not None
+                        and msgtype in src.raw_types
+                        and channel.message_encoding == "cdr"
+                        and schema is not None
+                        and standard_layout(msgtype, schema.data.decode(errors="replace"))
+                    )
+                    entry = decoders[channel.id] = (dec, msgtype, channel.message_encoding, raw)
+                dec, msgtype, enc, raw = entry
                 if dec is None:
+                    continue
+                if raw:  # decoded with its channel's others, in bulk
+                    data = bytes(message.data)
+                    yield channel.topic, msgtype, int(message.log_time), RawCdr(data, dec)
                     continue
                 try:
                     msg = dec(message.data)

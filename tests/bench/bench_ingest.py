@@ -3,11 +3,14 @@
 Generates a >= 50 MB ROS 2 MCAP log (sonar PointClouds, odometry and commands, as a
 P3-DX records them) with the project's writer, then measures in the same run:
 
-- floor: mcap's reader with mcap-ros2-support's DecoderFactory decoding every message;
+- floor: mcap's reader with mcap-ros2-support's DecoderFactory decoding every message
+  (and, for scale, mcap's reader iterating the raw messages without decoding);
 - ingest: `lfd ingest` of that file (one worker), in a fresh process, with its peak
-  resident memory (ru_maxrss of the child).
+  resident memory (VmHWM of the child): with bulk CDR decoding (the default) and with
+  ``ingest.bulk_decode=false`` (one decoded object per message).
 
-Targets: ingest <= 2x the floor, peak memory < 300 MB.
+Targets (issue 20): bulk at least 5x faster than per message, faster than the floor,
+peak memory < 300 MB.
 """
 
 from __future__ import annotations
@@ -101,6 +104,27 @@ def floor(path: Path) -> int:
     return count
 
 
+def _ingest(log: Path, run: str, *sets: str) -> tuple[float, float]:
+    """Time ``lfd ingest`` of ``log`` in a fresh process; return (seconds, peak RSS MB)."""
+    args = ["ingest", str(ROOT / "configs" / "tunnel.toml"), "--input", str(log.parent),
+            "--run-dir", run, "--set", "ingest.workers=1", "--json", "--force"]  # fmt: skip
+    for s in sets:
+        args += ["--set", s]
+    t = time.perf_counter()
+    # the child reports its own peak RSS (RUSAGE_CHILDREN would include this large
+    # parent's pages at fork time)
+    proc = subprocess.run([sys.executable, "-c", CHILD, *args], capture_output=True, text=True)
+    elapsed = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+    return elapsed, float(proc.stderr.strip().splitlines()[-1].split()[-1])
+
+
+def raw_floor(path: Path) -> int:
+    with path.open("rb") as f:
+        return sum(1 for _ in make_reader(f).iter_messages(log_time_order=False))
+
+
 def main() -> int:
     target = float(sys.argv[1]) if len(sys.argv) > 1 else 50.0
     with tempfile.TemporaryDirectory() as d:
@@ -112,33 +136,12 @@ def main() -> int:
         assert floor(log) == n
         t_floor = time.perf_counter() - t
         t = time.perf_counter()
-        # the child reports its own peak RSS (RUSAGE_CHILDREN would include this large
-        # parent's pages at fork time)
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "-c",
-                CHILD,
-                "ingest",
-                str(ROOT / "configs" / "tunnel.toml"),
-                "--input",
-                str(log.parent),
-                "--run-dir",
-                f"{d}/run",
-                "--set",
-                "ingest.workers=1",
-                "--json",
-                "--force",
-            ],  # fmt: skip
-            capture_output=True,
-            text=True,
-        )
-        t_ingest = time.perf_counter() - t
-        if proc.returncode != 0:
-            print(proc.stderr)
-            return 1
-        peak_mb = float(proc.stderr.strip().splitlines()[-1].split()[-1])
-    ratio = t_ingest / t_floor
+        assert raw_floor(log) == n
+        t_raw = time.perf_counter() - t
+        t_bulk, peak_bulk = _ingest(log, f"{d}/run-bulk")
+        t_each, peak_each = _ingest(log, f"{d}/run-each", "ingest.bulk_decode=false")
+    speedup = t_each / t_bulk
+    ratio = t_bulk / t_floor
     print(
         json.dumps(
             {
@@ -147,13 +150,19 @@ def main() -> int:
                 "messages": n,
                 "floor_s": round(t_floor, 2),
                 "floor_msg_per_s": round(n / t_floor),
-                "ingest_s": round(t_ingest, 2),
-                "ingest_msg_per_s": round(n / t_ingest),
-                "ratio": round(ratio, 2),
-                "target_ratio": 2.0,
-                "peak_rss_mb": round(peak_mb, 1),
+                "raw_iter_messages_s": round(t_raw, 2),
+                "ingest_bulk_s": round(t_bulk, 2),
+                "ingest_bulk_msg_per_s": round(n / t_bulk),
+                "ingest_per_message_s": round(t_each, 2),
+                "ingest_per_message_msg_per_s": round(n / t_each),
+                "bulk_speedup": round(speedup, 2),
+                "target_bulk_speedup": 5.0,
+                "ratio_bulk_to_floor": round(ratio, 2),
+                "target_ratio": 1.0,
+                "peak_rss_mb_bulk": round(peak_bulk, 1),
+                "peak_rss_mb_per_message": round(peak_each, 1),
                 "target_peak_mb": 300,
-                "ok": ratio <= 2.0 and peak_mb < 300,
+                "ok": speedup >= 5.0 and ratio < 1.0 and peak_bulk < 300,
             }
         )
     )
