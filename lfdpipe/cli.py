@@ -55,6 +55,11 @@ def console(to_stderr: bool = False) -> Console:
 stderr = console(to_stderr=True)
 
 
+def _absolute(path: Path | None) -> Path | None:
+    """Make a path typed on the command line absolute (symlinks kept, ``..`` folded)."""
+    return None if path is None else Path(os.path.abspath(path))
+
+
 def _counts_to(show: Callable[[str], None], stage: str) -> Callable[[str, int, int], None]:
     """Return a progress listener that shows ``stage done/total what``."""
 
@@ -126,7 +131,7 @@ def inspect(
         typer.Argument(
             help="A log: .mcap, rosbag2 folder, ROS 1 .bag, .csv or .parquet.",
             show_default=False,
-            resolve_path=True,
+            callback=_absolute,
         ),
     ],
     config: Annotated[
@@ -134,7 +139,7 @@ def inspect(
         typer.Option(
             "--config",
             help="A config whose [ingest.csv] names a table's time column.",
-            resolve_path=True,
+            callback=_absolute,
         ),
     ] = None,
     verify: Annotated[
@@ -199,7 +204,7 @@ def inspect(
 
 #: paths given on the command line are made absolute, so every message names files alike
 ConfigArg = Annotated[
-    Path, typer.Argument(help="Config file.", show_default=False, resolve_path=True)
+    Path, typer.Argument(help="Config file.", show_default=False, callback=_absolute)
 ]
 SetOpt = Annotated[
     list[str] | None,
@@ -245,7 +250,7 @@ def synth(
         int | None, typer.Option(min=0, help="Seed of the first demonstration.")
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default from config).", resolve_path=True)
+        Path | None, typer.Option(help="Output folder (default from config).", callback=_absolute)
     ] = None,
     workers: Annotated[int, typer.Option(min=1, max=64, help="Parallel simulations.")] = 2,
     set_: SetOpt = None,
@@ -303,7 +308,7 @@ def synth(
 RunDirOpt = Annotated[
     Path | None,
     typer.Option(
-        "--run-dir", help="Output root (default: the config's run_dir).", resolve_path=True
+        "--run-dir", help="Output root (default: the config's run_dir).", callback=_absolute
     ),
 ]
 
@@ -315,7 +320,7 @@ def ingest(
     input_path: Annotated[
         Path | None,
         typer.Option(
-            "--input", help="Log file or folder (default from config).", resolve_path=True
+            "--input", help="Log file or folder (default from config).", callback=_absolute
         ),
     ] = None,
     run_dir: RunDirOpt = None,
@@ -479,7 +484,7 @@ models_app = typer.Typer(
 app.add_typer(models_app, name="models")
 
 ModelsDirOpt = Annotated[
-    Path, typer.Option("--run-dir", help="Run folder holding models/.", resolve_path=True)
+    Path, typer.Option("--run-dir", help="Run folder holding models/.", callback=_absolute)
 ]
 
 
@@ -491,7 +496,7 @@ def models_list(
         typer.Option(
             "--run-dir",
             help="Run folder holding models/ (default: every runs/*/).",
-            resolve_path=True,
+            callback=_absolute,
         ),
     ] = None,
     as_json: JsonOpt = False,
@@ -660,7 +665,7 @@ def run_all(
     run_dir: RunDirOpt = None,
     input_path: Annotated[
         Path | None,
-        typer.Option("--input", help="Raw logs (default from config).", resolve_path=True),
+        typer.Option("--input", help="Raw logs (default from config).", callback=_absolute),
     ] = None,
     force: ForceOpt = False,
     from_stage: Annotated[
@@ -758,7 +763,7 @@ def status(
     run_dir: RunDirOpt = None,
     input_path: Annotated[
         Path | None,
-        typer.Option("--input", help="Raw logs (default from config).", resolve_path=True),
+        typer.Option("--input", help="Raw logs (default from config).", callback=_absolute),
     ] = None,
     check: Annotated[
         bool, typer.Option("--check", help="Exit 1 when anything is stale or missing.")
@@ -815,7 +820,7 @@ def init(
         typer.Argument(
             help="A log of your robot (.mcap, rosbag2 folder, .bag, .csv).",
             show_default=False,
-            resolve_path=True,
+            callback=_absolute,
         ),
     ],
     family: Annotated[
@@ -827,7 +832,7 @@ def init(
     out: Annotated[
         Path,
         typer.Option(
-            "--out", help="The config file to write (never overwritten).", resolve_path=True
+            "--out", help="The config file to write (never overwritten).", callback=_absolute
         ),
     ] = Path("my-robot.toml"),
 ) -> None:
