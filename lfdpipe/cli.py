@@ -208,7 +208,11 @@ ConfigArg = Annotated[
 ]
 SetOpt = Annotated[
     list[str] | None,
-    typer.Option("--set", help="Override a config key: section.key=value (repeatable)."),
+    typer.Option(
+        "--set",
+        metavar="KEY=VALUE",
+        help="Override a config key: section.key=value (repeatable).",
+    ),
 ]
 
 
@@ -241,18 +245,20 @@ def synth(
         typer.Argument(help="Config file, or a task name (see lfd tasks).", show_default=False),
     ],
     demos: Annotated[
-        int | None, typer.Option(min=1, help="Demonstrations in the initial batch.")
+        int | None, typer.Option(min=1, metavar="N", help="Demonstrations in the initial batch.")
     ] = None,
     update_demos: Annotated[
-        int | None, typer.Option(min=0, help="Demonstrations in the update batch.")
+        int | None, typer.Option(min=0, metavar="N", help="Demonstrations in the update batch.")
     ] = None,
     seed: Annotated[
-        int | None, typer.Option(min=0, help="Seed of the first demonstration.")
+        int | None, typer.Option(min=0, metavar="N", help="Seed of the first demonstration.")
     ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Output folder (default from config).", callback=_absolute)
     ] = None,
-    workers: Annotated[int, typer.Option(min=1, max=64, help="Parallel simulations.")] = 2,
+    workers: Annotated[
+        int, typer.Option(min=1, max=64, metavar="N", help="Parallel simulations.")
+    ] = 2,
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -455,7 +461,8 @@ def fit(
     update: Annotated[
         str | None,
         typer.Option(
-            help="Warm-start from this stored model, NAME[@VERSION] (incremental update)."
+            metavar="NAME[@V]",
+            help="Warm-start from this stored model, NAME[@VERSION] (incremental update).",
         ),
     ] = None,
     set_: SetOpt = None,
@@ -551,7 +558,12 @@ def models_show(
 def reproduce(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
-    model: Annotated[str | None, typer.Option(help="NAME[@VERSION] (default: the newest).")] = None,
+    model: Annotated[
+        str | None,
+        typer.Option(
+            metavar="NAME[@V]", help="The model version (default: the one the config fits)."
+        ),
+    ] = None,
     force: ForceOpt = False,
     gui: Annotated[bool, typer.Option("--gui", help="Open the PyBullet window to watch.")] = False,
     set_: SetOpt = None,
@@ -594,10 +606,16 @@ def improve(
     run_dir: RunDirOpt = None,
     model: Annotated[
         str | None,
-        typer.Option(help="Start from NAME[@VERSION] (default: fit on improve.initial_input)."),
+        typer.Option(
+            metavar="NAME[@V]",
+            help="Start from NAME[@VERSION] (default: fit on improve.initial_input).",
+        ),
     ] = None,
     max_rounds: Annotated[
-        int | None, typer.Option("--max-rounds", min=1, help="Rounds at most (improve.max_rounds).")
+        int | None,
+        typer.Option(
+            "--max-rounds", min=1, metavar="N", help="Rounds at most (improve.max_rounds)."
+        ),
     ] = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
@@ -672,6 +690,7 @@ def run_all(
         str | None,
         typer.Option(
             "--from",
+            metavar="STAGE",
             callback=_stage_name,
             help="Rerun from this stage on: ingest|extract|segment|fit|reproduce|improve|report.",
         ),

@@ -136,3 +136,10 @@ def test_paths_in_messages_are_absolute_whatever_was_typed(
     args = ["ingest", str(CONFIGS / "corridor.toml"), "--input", "logs", "--run-dir", "run"]
     res = runner.invoke(app, args)
     assert res.exit_code == 1 and f"{tmp_path / 'logs'}: no such file or folder" in res.stderr
+
+
+def test_usage_names_values_not_python_types(runner: CliRunner) -> None:
+    for command in (["run"], ["reproduce"], ["improve"], ["synth"], ["fit"], ["status"]):
+        text = runner.invoke(app, [*command, "--help"]).stdout
+        assert "list[str]" not in text and "int range" not in text, command
+    assert "--set KEY=VALUE" in runner.invoke(app, ["run", "--help"]).stdout
