@@ -3,6 +3,12 @@
 One pass, in file order, with chunk CRCs checked. A recorder that crashed leaves a file
 without footer or with a cut chunk: every message before the break is still yielded,
 and :attr:`McapStream.error` says what stopped the read.
+
+The mcap library's stream reader walks the file's records (and checks the data
+section's CRC); the records inside a chunk are walked here, after the chunk's CRC is
+checked: a Message record's fixed fields come from one ``struct`` unpack instead of the
+library's field-by-field reads, and message indexes are skipped unparsed (a sequential
+pass does not use them). Together that is the largest part of an ingest's time.
 """
 
 from __future__ import annotations
@@ -10,12 +16,15 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterator
+from io import BytesIO
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Schema
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from lfdpipe.errors import InputError
@@ -50,6 +59,66 @@ def check_mcap_magic(path: Path) -> None:
     if head != MCAP_MAGIC:
         what = "empty file" if not head else "not an MCAP file"
         raise InputError(f"{path}: {what} (expected the MCAP magic bytes)")
+
+
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
+
+
+class _Records(StreamReader):
+    """The library's stream reader, message indexes skipped instead of parsed."""
+
+    def _read_record(self, opcode: int, length: int) -> Any:
+        if opcode == Opcode.MESSAGE_INDEX:
+            self._stream.read(length)  # still counted in the data section's CRC
+            return None
+        return super()._read_record(opcode, length)
+
+
+def _chunk_data(chunk: Chunk) -> bytes:
+    """Return a chunk's records, decompressed and checked against its CRC."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        try:
+            import lz4.frame  # type: ignore[import-untyped]
+        except ImportError:
+            raise McapError("lz4-compressed chunk and the lz4 package is not installed") from None
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != chunk.uncompressed_size:
+        raise ValueError(
+            f"chunk decompresses to {len(data)} bytes, its record says {chunk.uncompressed_size}"
+        )
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError("crc validation failed in Chunk")
+    return data
+
+
+def _chunk_records(data: bytes) -> Iterator[Schema | Channel | Message]:
+    """Yield the Schema, Channel and Message records of a chunk's data, in order."""
+    pos, end = 0, len(data)
+    while pos < end:
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        body, stop = pos + 9, pos + 9 + length
+        if stop > end:
+            raise ValueError(f"record of {length} bytes runs past its chunk's end")
+        if opcode == Opcode.MESSAGE:
+            if length < _MESSAGE_HEAD.size:
+                raise ValueError(f"message record of {length} bytes")
+            cid, seq, log_time, pub_time = _MESSAGE_HEAD.unpack_from(data, body)
+            yield Message(
+                channel_id=cid, log_time=log_time, data=data[body + 22 : stop],
+                publish_time=pub_time, sequence=seq,
+            )  # fmt: skip
+        elif opcode == Opcode.CHANNEL:
+            yield Channel.read(ReadDataStream(BytesIO(data[body:stop])))
+        elif opcode == Opcode.SCHEMA:
+            yield Schema.read(ReadDataStream(BytesIO(data[body:stop])))
+        pos = stop
 
 
 class McapStream:
@@ -93,27 +162,13 @@ class McapStream:
             yield from self._records(f)
 
     def _records(self, f: BinaryIO) -> Iterator[tuple[Channel, Message]]:
-        reader = StreamReader(f, validate_crcs=True)
+        reader = _Records(f, validate_crcs=True, emit_chunks=True)
         saw_footer = False
         try:
-            for record in reader.records:
-                kind = type(record).__name__
-                if isinstance(record, Message):
-                    channel = self.channels.get(record.channel_id)
-                    if channel is not None:
-                        cid = record.channel_id
-                        self.read_counts[cid] = self.read_counts.get(cid, 0) + 1
-                        yield channel, record
-                elif isinstance(record, Channel):
-                    self.channels[record.id] = record
-                elif isinstance(record, Schema):
-                    self.schemas[record.id] = record
-                elif kind == "Header":
-                    self.profile = getattr(record, "profile", "")
-                    self.library = getattr(record, "library", "")
-                elif kind == "Statistics":
-                    self.announced = dict(getattr(record, "channel_message_counts", {}) or {})
-                elif kind == "Footer":
+            for outer in reader.records:
+                inner = _chunk_records(_chunk_data(outer)) if isinstance(outer, Chunk) else [outer]
+                yield from self._handle(inner)
+                if type(outer).__name__ == "Footer":
                     saw_footer = True
         except _BREAK_ERRORS as exc:
             self.error = f"stream breaks at byte {f.tell()} ({type(exc).__name__}: {exc})"
@@ -123,6 +178,25 @@ class McapStream:
         self.bytes_read = f.tell()
         if not saw_footer and not self.error:
             self.error = "file ends before the MCAP footer"
+
+    def _handle(self, records: Any) -> Iterator[tuple[Channel, Message]]:
+        for record in records:
+            kind = type(record).__name__
+            if isinstance(record, Message):
+                channel = self.channels.get(record.channel_id)
+                if channel is not None:
+                    cid = record.channel_id
+                    self.read_counts[cid] = self.read_counts.get(cid, 0) + 1
+                    yield channel, record
+            elif isinstance(record, Channel):
+                self.channels[record.id] = record
+            elif isinstance(record, Schema):
+                self.schemas[record.id] = record
+            elif kind == "Header":
+                self.profile = getattr(record, "profile", "")
+                self.library = getattr(record, "library", "")
+            elif kind == "Statistics":
+                self.announced = dict(getattr(record, "channel_message_counts", {}) or {})
 
     def count_mismatches(self) -> list[tuple[str, int, int]]:
         """Return (topic, read, announced) of every channel whose count is not the summary's.
