@@ -130,8 +130,8 @@ def flags_from_distances(d: npt.ArrayLike, p: FlagParams) -> npt.NDArray[np.int6
     return out
 
 
-def ring_average(window: npt.ArrayLike, max_range: float) -> Array:
-    """Mean range per transducer over a window of scans, NaN (no echo) ignored.
+def ring_average(window: npt.ArrayLike, max_range: float, no_echo: str = "skip") -> Array:
+    """Mean range per transducer over a window of scans.
 
     Parameters
     ----------
@@ -139,12 +139,18 @@ def ring_average(window: npt.ArrayLike, max_range: float) -> Array:
         Ranges in m, NaN where a transducer returned no echo.
     max_range : float
         Value of a transducer with no echo in the whole window.
+    no_echo : {"skip", "range_limit"}
+        A no-echo reading is left out of the mean (``skip``: near the range limit the
+        mean is then of the echoes that came back, biased low), or counted as
+        ``max_range`` (``range_limit``: nothing came back within the range).
 
     Returns
     -------
     ndarray of shape (n_transducers,)
     """
     w = np.asarray(window, dtype=np.float64)
+    if no_echo == "range_limit":
+        return np.asarray(np.where(np.isnan(w), max_range, w).mean(axis=0), dtype=np.float64)
     valid = ~np.isnan(w)
     n = valid.sum(axis=0)
     total = np.where(valid, w, 0.0).sum(axis=0)
@@ -185,9 +191,11 @@ class OnlineIE:
         max_range: float,
         masks: dict[str, npt.NDArray[np.bool_]],
         params: FlagParams,
+        no_echo: str = "skip",
     ) -> None:
         self.window = window
         self.max_range = max_range
+        self.no_echo = no_echo
         self.masks = masks
         self.params = params
         self._scans: list[Array] = []
@@ -208,7 +216,8 @@ class OnlineIE:
         """Return (fd, ld, rd) from the current window, leaving the flag as it is."""
         if not self._scans:
             raise ValueError("no sonar scan yet")
-        d = sector_distances(ring_average(np.stack(self._scans), self.max_range), self.masks)
+        avg = ring_average(np.stack(self._scans), self.max_range, self.no_echo)
+        d = sector_distances(avg, self.masks)
         fd, ld, rd = (float(v) for v in d)
         return fd, ld, rd
 

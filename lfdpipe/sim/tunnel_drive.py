@@ -217,7 +217,7 @@ class _Drive:
             sc.sonar_angles_deg, {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg}
         )
         self.ie = OnlineIE(
-            e.sonar_window, e.sonar_max_range_m, self.masks, FlagParams.from_config(e)
+            e.sonar_window, e.sonar_max_range_m, self.masks, FlagParams.from_config(e), e.no_echo
         )
         pose: tuple[float, float, float] = start if start is not None else world.start_pose
         self.x, self.y, self.yaw = pose

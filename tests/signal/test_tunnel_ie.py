@@ -19,6 +19,13 @@ def test_ring_average_ignores_missing_echoes() -> None:
     assert np.allclose(ring_average(w, 5.0), [2.0, 2.0, 5.0])
 
 
+def test_ring_average_can_count_no_echo_as_the_range_limit() -> None:
+    # near the 5 m limit some scans come back at 4.8 m, the others bring no echo
+    w = np.array([[4.8, np.nan, np.nan], [np.nan, 2.0, np.nan], [4.8, 2.0, np.nan]])
+    assert np.allclose(ring_average(w, 5.0, "skip"), [4.8, 2.0, 5.0])
+    assert np.allclose(ring_average(w, 5.0, "range_limit"), [14.6 / 3, 9.0 / 3, 5.0])
+
+
 def test_sectors() -> None:
     angles = [90, 50, 30, 10, -10, -30, -50, -90]
     masks = sector_masks(angles, {"front": (-15, 15), "left": (75, 105), "right": (-105, -75)})

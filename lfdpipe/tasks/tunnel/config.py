@@ -117,6 +117,8 @@ class TunnelExtract(ExtractBase):
 
     sonar_window: int = field(default=10, metadata={"ge": 1, "le": 100})
     sonar_max_range_m: float = field(default=5.0, metadata=POS)
+    # a no-echo reading in the window mean: left out ("skip"), or the range limit
+    no_echo: str = field(default="skip", metadata={"choices": ("skip", "range_limit")})
     front_deg: tuple[float, float] = (-15.0, 15.0)
     left_deg: tuple[float, float] = (75.0, 105.0)
     right_deg: tuple[float, float] = (-105.0, -75.0)

@@ -92,7 +92,7 @@ def tunnel_features(
         {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg},
     )
     # the online feature code, scan by scan: what the robot computes in closed loop
-    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg))
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg), e.no_echo)
     idx = np.searchsorted(t_scan, t_dec, side="right")
     dist = np.empty((len(t_dec), 3))
     flags = np.empty(len(t_dec), dtype=np.int64)
