@@ -34,8 +34,15 @@ pipeline: $(STAMP)
 	@$(MAKE) --no-print-directory -j2 --output-sync=line pipeline-tunnel pipeline-skim
 	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
 
-pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
-	$(BIN)/lfd run configs/$*.toml
+# The tunnel run also drives its policy variants (the paper's policy, and the shipped
+# one without each hand-built part) for the report's ablation table, ~100 s more.
+TUNNEL_VARIANTS := ["paper", "gmr_action", "no_committed_turns", "no_transition_table", "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep"]
+
+pipeline-tunnel: $(STAMP)
+	$(BIN)/lfd run configs/tunnel.toml --set 'reproduce.variants=$(TUNNEL_VARIANTS)'
+
+pipeline-skim: $(STAMP)
+	$(BIN)/lfd run configs/skim.toml
 
 # The examples of the general families (configs only, no learning code of their own).
 examples: $(STAMP)

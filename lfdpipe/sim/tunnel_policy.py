@@ -32,6 +32,9 @@ class TunnelPolicy:
     allowed_first: npt.NDArray[np.bool_]  # (A,): demonstrated first actions
     min_s: npt.NDArray[np.float64]  # (A,): the shortest demonstrated segment of each action
     use_flag: bool = True
+    #: "classifier": the most probable action; "gmr": the action whose command is nearest
+    #: to GMR's speeds (the paper's mapping), each speed scaled by its largest command
+    choose: str = "classifier"
 
     @classmethod
     def from_model(
@@ -87,8 +90,13 @@ class TunnelPolicy:
         """
         q = np.array([[flag, fd, ld, rd]] if self.use_flag else [[fd, ld, rd]], dtype=np.float64)
         mean, cov = self.gmr.predict(q)
-        resp = self.classifier.responsibilities(q)[0]
-        p = np.bincount(self.component_action, weights=resp, minlength=len(self.actions))
+        if self.choose == "gmr":
+            scale = np.maximum(np.abs(self.command).max(axis=0), 1e-9)
+            d2 = (((self.command - mean[0]) / scale) ** 2).sum(axis=1)
+            p = np.exp(-0.5 * (d2 - d2.min()))
+        else:
+            resp = self.classifier.responsibilities(q)[0]
+            p = np.bincount(self.component_action, weights=resp, minlength=len(self.actions))
         ok = self.allowed_first.copy() if current < 0 else self.allowed_next[current].copy()
         if finished and current >= 0 and ok.sum() > 1:
             ok[current] = False

@@ -220,3 +220,58 @@ def test_an_unseen_tunnel_whose_decision_lands_past_the_junction(run: Path) -> N
     ok, why, pivot = pivots["in_place"]
     assert not ok and why is not None and why.startswith("action 3")
     assert pivot > 0.8
+
+
+def test_the_paper_policy_takes_the_action_nearest_to_gmr_speeds(run: Path) -> None:
+    from lfdpipe.tasks.tunnel.variants import variant
+
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    arrays, meta = load_model(run / "models", "tunnel-gmm")
+    shipped = TunnelPolicy.from_model(arrays, meta)
+    paper, rep = variant("paper", shipped, cfg.reproduce)
+    assert paper.choose == "gmr" and not paper.angle.any() and paper.allowed_next.all()
+    assert (rep.hold_fraction, rep.lane_gain_dps_per_m, rep.junction_creep_mps) == (0, 0, 0)
+    assert rep.limiter_slow_m <= rep.limiter_stop_m  # the limiter never engages
+    feats = read_table(run / "03_segment" / "features.parquet").to_pandas()
+    scale = np.abs(paper.command).max(axis=0)
+    for row in feats.sample(40, random_state=0).itertuples():
+        a, _, speeds, _ = paper.decide(row.fd, row.ld, row.rd, int(row.flag), -1)
+        d = (((paper.command - speeds) / scale) ** 2).sum(axis=1)
+        assert a == int(np.argmin(d))  # every action allowed: the nearest command
+        b, *_ = shipped.decide(row.fd, row.ld, row.rd, int(row.flag), -1)
+        assert 0 <= b < len(shipped.actions)
+
+
+def test_policy_variants_drive_the_same_scenes_as_ablations(
+    runner: CliRunner, run: Path, tmp_path: Path
+) -> None:
+    cfg = str(CONFIGS / "tunnel.toml")
+    run = copy_run(run, tmp_path / "run")
+    sets = ["reproduce.training_scenes=1", "reproduce.generalisation_scenes=0",
+            'reproduce.variants=["paper", "no_transition_table"]']  # fmt: skip
+    args = ["reproduce", cfg, "--run-dir", str(run), "--json"]
+    res = runner.invoke(app, [*args, *(a for s in sets for a in ("--set", s))])
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)
+    by = {s.get("ablation", ""): s for s in m["scenarios"] if s["mode"] == "autonomous"}
+    assert set(by) == {"", "no_flag", "paper", "no_transition_table"}
+    # measured with every scene: the shipped policy and no_transition_table 10 of 10,
+    # the paper's policy alone 0 of 10 (docs/tunnel-policy.md)
+    assert by[""]["success"] and by["no_transition_table"]["success"]
+    assert not by["paper"]["success"]
+    assert "training_autonomous_paper" in m["summary"]
+    roll = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
+    assert {"autonomous_paper", "autonomous_no_transition_table"} <= set(roll["mode"])
+    res = runner.invoke(app, ["report", cfg, "--run-dir", str(run),
+                              *(a for s in sets for a in ("--set", s))])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    md = (run / "06_report" / "report.md").read_text()
+    table = md.split("## Policy ablation (closed loop)")[1].split("## ")[0]
+    assert "| paper | the paper's policy" in table and "| no_transition_table |" in table
+
+
+def test_an_unknown_variant_is_refused_naming_it() -> None:
+    from lfdpipe.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="no variant 'no_wheels'"):
+        load_config(CONFIGS / "tunnel.toml", ['reproduce.variants=["no_wheels"]'])

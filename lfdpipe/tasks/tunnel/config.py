@@ -198,6 +198,19 @@ class TunnelReproduce(Section):
     branch_length_range_m: tuple[float, float] = (10.0, 22.0)
     width_range_m: tuple[float, float] = (2.85, 3.15)
     ablation: bool = True
+    # policy variants driven in every scene too (lfdpipe/tasks/tunnel/variants.py):
+    # "paper" (GMR speeds -> the nearest action, nothing hand-built), or the shipped
+    # policy without one part: "gmr_action", "no_committed_turns", "no_transition_table",
+    # "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep"
+    variants: tuple[str, ...] = ()
+
+    def check(self) -> None:
+        """Raise ValueError for a variant that does not exist."""
+        from lfdpipe.tasks.tunnel.variants import VARIANTS
+
+        bad = [v for v in self.variants if v not in VARIANTS]
+        if bad:
+            raise ValueError(f"variants: no variant {bad[0]!r} (one of {', '.join(VARIANTS)})")
 
 
 @dataclass(frozen=True)

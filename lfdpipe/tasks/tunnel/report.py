@@ -8,11 +8,26 @@ from typing import Any
 
 import numpy as np
 
-from lfdpipe.report.document import of, plural
+from lfdpipe.report.document import Table, of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
-__all__ = ["tunnel_headline", "tunnel_figures"]
+__all__ = ["tunnel_headline", "tunnel_figures", "tunnel_tables"]
+
+#: what each policy variant of the ablation is, for the report's table
+_VARIANT_TEXT = {
+    "": "shipped policy (classifier, committed turns, transition table, holds, lane keeping, "
+    "limiter, junction creep)",
+    "no_flag": "shipped policy, model fitted without the flag",
+    "paper": "the paper's policy: GMR speeds from [flag, fd, ld, rd] -> the nearest action",
+    "gmr_action": "shipped, but the action nearest to GMR's speeds instead of the classifier's",
+    "no_committed_turns": "shipped without committed turns (a turn ends when the policy says)",
+    "no_transition_table": "shipped without the learned transition table",
+    "no_hold": "shipped without hold times",
+    "no_lane_keeping": "shipped without lane keeping",
+    "no_limiter": "shipped without the forward speed limiter",
+    "no_junction_creep": "shipped without the junction creep (turns pivot where they start)",
+}
 
 
 def _flag_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
@@ -150,10 +165,67 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
+def _paper_row(s: dict[str, Any]) -> list[HeadlineRow]:
+    train, unseen = s.get("training_autonomous_paper"), s.get("generalisation_autonomous_paper")
+    if not train:
+        return []
+    where = (train.get("deviations") or train["failures"])[:2]
+    return [
+        (
+            "the paper's policy alone (GMR speeds -> nearest action), closed loop",
+            f"{of(train)} training, {of(unseen) if unseen else '-'} unseen; "
+            f"{train['collisions'] + (unseen or {}).get('collisions', 0)} collisions",
+            "the robot finished the task independently (paper Fig. 6)",
+            ("first off the route: " + "; ".join(where)) if where else "every run completed",
+        )
+    ]
+
+
 def tunnel_headline(cfg: TunnelConfig, metrics: dict[str, Any]) -> list[HeadlineRow]:
     """(quantity, ours, seed document, comment) rows of the tunnel report."""
     s = metrics.get("reproduce", {}).get("summary", {})
-    return _flag_rows(metrics) + _drive_rows(cfg, s) + _loop_rows(metrics, s)
+    return _flag_rows(metrics) + _drive_rows(cfg, s) + _paper_row(s) + _loop_rows(metrics, s)
+
+
+def tunnel_tables(metrics: dict[str, Any]) -> list[Table]:
+    """Tabulate the closed-loop ablation: each policy variant, training and unseen scenes."""
+    s = metrics.get("reproduce", {}).get("summary", {})
+    names = [""] + [v for v in _VARIANT_TEXT if v and f"training_autonomous_{v}" in s]
+    if len(names) < 3:  # only the shipped policy and the no-flag model: in the headline
+        return []
+    rows = []
+    for v in names:
+        key = "autonomous" + (f"_{v}" if v else "")
+        train, unseen = s.get(f"training_{key}"), s.get(f"generalisation_{key}")
+        if not train:
+            continue
+        where = (train.get("deviations") or train["failures"])[:1]
+        rows.append(
+            (
+                v or "shipped",
+                _VARIANT_TEXT[v],
+                of(train),
+                of(unseen) if unseen else "-",
+                str(train["collisions"] + (unseen or {}).get("collisions", 0)),
+                where[0] if where else "-",
+            )
+        )
+    return [
+        Table(
+            "Policy ablation (closed loop)",
+            (
+                "variant",
+                "what it is",
+                "training",
+                "unseen",
+                "collisions",
+                "where training runs first leave the route",
+            ),
+            rows,
+            "Every variant drives the same scenes from the same start poses "
+            "(reproduce.variants); the shipped policy is the default.",
+        )  # fmt: skip
+    ]
 
 
 def tunnel_figures(cfg: TunnelConfig, data: ReportInputs, figdir: Path) -> list[Figure]:

@@ -37,6 +37,7 @@ from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, TunnelPolicy, dri
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.summary import ScenarioRecord, first_deviation, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
+from lfdpipe.tasks.tunnel.variants import variant
 
 __all__ = [
     "reproduce_tunnel",
@@ -243,7 +244,7 @@ def _record(
 
 
 def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], out: _Runs) -> None:
-    """Drive every scene with the model (and, with ``ablation``, the no-flag model)."""
+    """Drive every scene with the model, the no-flag model (``ablation``) and ``variants``."""
     rep, arrays, meta, feats = cfg.reproduce, ctx.arrays, ctx.meta, ctx.features
     n_train = rep.training_scenes or feats["episode_index"].nunique()
     demo_paths = [
@@ -251,21 +252,23 @@ def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], ou
         for _, g in feats.groupby("episode_index", sort=True)
     ]
     longest = float(feats.groupby("episode_index")["timestamp"].max().max())
-    policies = [("", TunnelPolicy.from_model(arrays, meta))]
+    shipped = TunnelPolicy.from_model(arrays, meta)
+    policies = [("", shipped, rep)]
     if rep.ablation and "no_flag.weights" in arrays:
-        policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag")))
+        policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag"), rep))
+    policies += [(v, *variant(v, shipped, rep)) for v in rep.variants]
     for sname, kind, scene, seed in counted(tunnel_scenes(cfg, n_train), "scenes"):
-        for abl, policy in policies:
+        for abl, policy, settings in policies:
             rng = np.random.default_rng(seed)
             start = start_pose(scene, rng, cfg)
             t0 = time.perf_counter()
             with bullet_client(ctx.gui) as cid:
                 world = TunnelWorld(cid, scene)
                 run_as = RunSettings(
-                    route[-1], int(meta["route_end_flag"]), rep.max_duration_factor * longest,
+                    route[-1], int(meta["route_end_flag"]), settings.max_duration_factor * longest,
                     start, cfg.operator.wheel_slip, ctx.gui,
                 )  # fmt: skip
-                res = drive(world, policy, cfg.extract, rep, run_as, rng)
+                res = drive(world, policy, cfg.extract, settings, run_as, rng)
             out.wall_s += time.perf_counter() - t0
             out.sim_s += res.duration_s
             judged = judge_run(res.rows, res.ended, scene, route, start, cfg)

@@ -25,13 +25,14 @@ from lfdpipe.tasks.base import (
     ReproduceContext,
     Segmentation,
     SynthRecord,
+    Table,
     Task,
 )
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.features import tunnel_features
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
 from lfdpipe.tasks.tunnel.improve import improve_tunnel
-from lfdpipe.tasks.tunnel.report import tunnel_figures, tunnel_headline
+from lfdpipe.tasks.tunnel.report import tunnel_figures, tunnel_headline, tunnel_tables
 from lfdpipe.tasks.tunnel.reproduce import reproduce_tunnel
 from lfdpipe.tasks.tunnel.segment import segment_tunnel
 
@@ -128,6 +129,10 @@ class TunnelTask(Task[TunnelConfig]):
     def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
         """Draw the flag's effect, routes, segmentation, the GMM, the driven routes."""
         return tunnel_figures(self.config(cfg), data, figdir)
+
+    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+        """Tabulate the closed-loop ablation of the policy's parts (reproduce.variants)."""
+        return tunnel_tables(metrics)
 
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
         """One loop of the route driven by the simulated operator."""
