@@ -23,6 +23,7 @@ from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, bef
 from lfdpipe._progress import listening
 from lfdpipe.config import Config, load_config
 from lfdpipe.errors import InputError, LfdError
+from lfdpipe.report.document import of
 from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
 
 __all__ = ["app", "main"]
@@ -593,7 +594,7 @@ def reproduce(
         t = s["time_s_mean"]
         warn = f"warnings {s['deviation_warnings']}, " if "deviation_warnings" in s else ""
         stderr.print(
-            f"{key}: success {s['success_rate']:.2f}, collisions {s['collisions']}, "
+            f"{key}: {of(s)} succeeded, collisions {s['collisions']}, "
             f"{warn}time {t['total'] if isinstance(t, dict) else t} s",
             markup=False,
         )
