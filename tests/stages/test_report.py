@@ -71,6 +71,11 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     table = md.split("## Safety events")[1].split("## ")[0]
     assert table.count("\n| ") - 1 == len(events) and f"in {len(records)} runs." in table
     assert "action 4: expected stop, got u_turn" in scenes  # the no-flag runs' first deviation
+    clf = metrics["fit"]["metrics"]["classifier"]
+    confusion = np.array(clf["confusion_train"])
+    assert confusion.sum() == metrics["fit"]["training"]["samples"]
+    assert np.trace(confusion) / confusion.sum() == pytest.approx(clf["accuracy_train"], abs=1e-4)
+    assert "## Action classifier: confusion matrix (training decisions)" in md
     prov = md.split("## Provenance")[1]
     assert f"- lfdpipe: {__version__}" in prov and re.search(
         r"- commit: ([0-9a-f]{40}|not a)", prov

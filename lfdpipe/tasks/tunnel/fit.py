@@ -138,9 +138,15 @@ def _fit_classifier(
     for i in range(len(actions)):
         score[:, i] = np.logaddexp.reduce(ll[:, arrays["component_action"] == i], axis=1)
     pred = np.array(actions, dtype=object)[np.argmax(score, axis=1)]
+    index = {a: i for i, a in enumerate(actions)}
+    confusion = np.zeros((len(actions), len(actions)), dtype=np.int64)
+    np.add.at(confusion, ([index[a] for a in labels], [index[a] for a in pred]), 1)
     return arrays, {
         "components_per_action": ks,
         "accuracy_train": round(float(np.mean(pred == labels)), 4),
+        # rows: the demonstrated action, columns: the classifier's, in ``actions`` order
+        "actions": list(actions),
+        "confusion_train": confusion.tolist(),
     }
 
 

@@ -187,8 +187,34 @@ def tunnel_headline(cfg: TunnelConfig, metrics: dict[str, Any]) -> list[Headline
     return _flag_rows(metrics) + _drive_rows(cfg, s) + _paper_row(s) + _loop_rows(metrics, s)
 
 
+def _confusion_table(metrics: dict[str, Any]) -> list[Table]:
+    clf = metrics.get("fit", {}).get("metrics", {}).get("classifier", {})
+    m, actions = clf.get("confusion_train"), clf.get("actions")
+    if not m or not actions:
+        return []
+    rows = [
+        (a, *(str(v) for v in row), f"{row[i] / max(sum(row), 1):.2f}")
+        for i, (a, row) in enumerate(zip(actions, m, strict=True))
+    ]
+    total = sum(map(sum, m))
+    right = sum(m[i][i] for i in range(len(m)))
+    return [
+        Table(
+            "Action classifier: confusion matrix (training decisions)",
+            ("demonstrated \\ classified", *actions, "recall"),
+            rows,
+            f"{right} of {total} training decisions classified as demonstrated (in sample: "
+            "the closed loop above is the held-out test)",
+        )
+    ]
+
+
 def tunnel_tables(metrics: dict[str, Any]) -> list[Table]:
-    """Tabulate the closed-loop ablation: each policy variant, training and unseen scenes."""
+    """Tabulate the classifier's confusion and the closed-loop ablation of the policy."""
+    return _confusion_table(metrics) + _ablation_table(metrics)
+
+
+def _ablation_table(metrics: dict[str, Any]) -> list[Table]:
     s = metrics.get("reproduce", {}).get("summary", {})
     names = [""] + [v for v in _VARIANT_TEXT if v and f"training_autonomous_{v}" in s]
     if len(names) < 3:  # only the shipped policy and the no-flag model: in the headline
