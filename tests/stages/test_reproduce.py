@@ -59,6 +59,13 @@ def test_reduced_reproduction_on_the_sample_datasets(
     roll = pd.read_parquet(out / "rollouts.parquet")
     expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
     assert expected <= set(roll.columns)
+    # the commanded cycle has no jump where one sub-task hands over to the next: no step
+    # there is larger than the largest step inside a sub-task (unblended: 11-29 mm)
+    for _, g in roll[roll["mode"] == "autonomous"].groupby("scenario"):
+        step = np.linalg.norm(np.diff(g[["cmd_x", "cmd_y", "cmd_z"]].to_numpy(), axis=0), axis=1)
+        lab = g["subtask"].to_numpy()
+        at = np.flatnonzero(lab[1:] != lab[:-1])
+        assert len(at) == 2 and step[at].max() <= np.delete(step, at).max() < 0.003
     assert json.loads((out / "metrics.json").read_text()) == m
     from lfdpipe.io.info import info_from_mcap
 
@@ -87,3 +94,19 @@ def test_the_budget_is_enforced_and_operations_counted() -> None:
     assert [o["kind"] for o in ops] == ["raking", "scooping", "raking", "scooping", "raking"]
     assert ops[0] == {"kind": "raking", "start_s": 10.0, "end_s": 25.0}
     assert ops[-1] == {"kind": "raking", "start_s": 94.0, "end_s": 100.0}  # cut by the budget
+
+
+def test_blended_parts_join_without_a_jump_and_end_where_they_did() -> None:
+    from lfdpipe.tasks.skim.reproduce import blend_parts
+
+    # moves that slow down where they end and start, as the demonstrations' sub-tasks do
+    u = np.linspace(0.0, 1.0, 400)[:, None]
+    t = u * u * (3 - 2 * u)
+    a = np.hstack([0.2 * t, 0 * t, 0 * t])
+    b = np.hstack([0.2 + 0.2 * t, 0.02 + 0 * t, 0.01 + 0 * t])  # starts 22 mm off
+    out = blend_parts([a, b])
+    steps = np.linalg.norm(np.diff(np.vstack(out), axis=0), axis=1)
+    inside = np.linalg.norm(np.diff(b, axis=0), axis=1).max()
+    assert steps.max() <= inside + 1e-12  # as slow as the parts' own steps
+    assert np.allclose(out[1][0], a[-1]) and np.allclose(out[1][-1], b[-1])
+    assert np.array_equal(out[0], a)

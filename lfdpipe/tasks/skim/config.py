@@ -162,6 +162,9 @@ class SkimReproduce(Section):
     efficiency_per_ball_pct: float = field(default=100.0 / 30.0, metadata=POS)
     spill_penalty_pct: float = field(default=2.0, metadata=NONNEG)
     balls: bool = True
+    # join the sub-tasks' reproductions without a jump: the next one starts where the last
+    # ended and its offset fades out (smoothstep) as slowly as the cycle's own steps allow
+    blend: bool = True
 
 
 @dataclass(frozen=True)

@@ -128,8 +128,38 @@ def cycle_trajectory(
         tilt.append(mean[:, 3] if extra else np.zeros(n))
         yaw.append(np.linspace(*yaws[s], n))
         labels += [s] * n
+    if r.blend:
+        parts_p = blend_parts(parts_p)
     pos = np.vstack(parts_p)
     return Trajectory(pos, np.concatenate(yaw), np.concatenate(tilt), labels, np.vstack(parts_c))
+
+
+def blend_parts(parts: list[np.ndarray]) -> list[np.ndarray]:
+    """Join consecutive position parts (n_k, 3) without a jump at their boundaries.
+
+    Each part after the first starts where the one before ended: the gap is added to its
+    first samples and fades out with a smoothstep over ``m`` samples, ``m`` the smallest
+    (doubling from 8, at most the part's length) for which no step of the blended part is
+    larger than the largest step inside any part - the cycle's own speed.
+    """
+    steps = [np.linalg.norm(np.diff(p, axis=0), axis=1) for p in parts if len(p) > 1]
+    limit = max((float(s.max()) for s in steps if s.size), default=0.0)
+    out = [parts[0]]
+    for part in parts[1:]:
+        gap = out[-1][-1] - part[0]
+        m = 8
+        while True:
+            m_eff = min(m, len(part))
+            u = np.clip(np.arange(len(part)) / max(m_eff - 1, 1), 0.0, 1.0)
+            fade = 1.0 - u * u * (3.0 - 2.0 * u)
+            blended = part + fade[:, None] * gap[None, :]
+            joined = np.vstack([out[-1][-1:], blended])
+            worst = float(np.linalg.norm(np.diff(joined, axis=0), axis=1).max())
+            if worst <= limit or m_eff == len(part):
+                break
+            m *= 2
+        out.append(blended)
+    return out
 
 
 def replay(feats: pd.DataFrame, episode: int) -> Trajectory:
