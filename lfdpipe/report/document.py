@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -129,7 +130,7 @@ def _html_table(header: tuple[str, ...], rows: Sequence[tuple[str, ...]]) -> str
 
 def _alt(caption: str) -> str:
     """Alt text: the caption's first sentence (what the figure shows)."""
-    first = caption.split(". ")[0].strip()
+    first = re.split(r"\.\s+(?=[A-Z])", caption, maxsplit=1)[0].strip()
     return first if first.endswith(".") else f"{first}."
 
 

@@ -234,39 +234,68 @@ def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
     )
 
 
+def _dross_timeline(ax: Any, rec: dict[str, Any], per_ball: float, penalty: float) -> None:
+    d = rec["dross"]
+    tl = d["timeline"]
+    eff = np.array(tl["in_bucket"]) * per_ball - np.array(tl["spilled"]) * penalty
+    for op in d["operations"]:
+        colour = ACTION_COLOURS["T2" if op["kind"] == "raking" else "T3"]
+        ax.axvspan(op["start_s"], op["end_s"], color=colour, alpha=0.15, lw=0)
+    ax.step(tl["t_s"], eff, where="post", color="k", lw=1.4, label="efficiency (%)")
+    ax.step(tl["t_s"], tl["in_bucket"], where="post", color="#4c72b0", lw=0.9,
+            label="balls in the bucket")  # fmt: skip
+    ax.step(tl["t_s"], tl["spilled"], where="post", color="#c44e52", lw=0.9,
+            label="balls spilled")  # fmt: skip
+    ax.set(
+        xlim=(0, d["budget_s"]),
+        xlabel="time in the budget (s)",
+        ylabel="efficiency (%), balls",
+        title=f"{rec['name']} {rec['mode']}: {rec['efficiency_pct']:.0f} %, "
+        f"{d['raking_operations']} raking and {d['scooping_operations']} scooping "
+        "operations",
+    )
+    ax.title.set_fontsize(9)
+    ax.legend(fontsize=SMALL, loc="upper left")
+
+
 def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, path: Path) -> str:
-    """Thesis Figs. 5.4-5.5: dross removed over the 100 s budget, with the operations."""
+    """Thesis Figs. 5.4-5.5: dross removed in the 100 s budget, every scene and one timeline."""
     runs = [r for r in records if r.get("dross", {}).get("timeline")]
-    fig, axes = plt.subplots(len(runs), 1, figsize=(8, 2.6 * len(runs)), squeeze=False)
-    for ax, rec in zip(axes[:, 0], runs, strict=True):
-        d = rec["dross"]
-        tl = d["timeline"]
-        eff = np.array(tl["in_bucket"]) * per_ball - np.array(tl["spilled"]) * penalty
-        for op in d["operations"]:
-            colour = ACTION_COLOURS["T2" if op["kind"] == "raking" else "T3"]
-            ax.axvspan(op["start_s"], op["end_s"], color=colour, alpha=0.15, lw=0)
-        ax.step(tl["t_s"], eff, where="post", color="k", lw=1.4, label="efficiency (%)")
-        ax.step(tl["t_s"], tl["in_bucket"], where="post", color="#4c72b0", lw=0.9,
-                label="balls in the bucket")  # fmt: skip
-        ax.step(tl["t_s"], tl["spilled"], where="post", color="#c44e52", lw=0.9,
-                label="balls spilled")  # fmt: skip
-        ax.set(
-            xlim=(0, d["budget_s"]),
-            ylabel="% / balls",
-            title=f"{rec['name']} {rec['mode']}: {rec['efficiency_pct']:.0f} %, "
-            f"{d['raking_operations']} raking and {d['scooping_operations']} scooping "
-            "operations",
-        )
-        ax.title.set_fontsize(9)
-        ax.legend(fontsize=SMALL, loc="upper left")
-    axes[-1, 0].set_xlabel("time in the budget (s)")
+    first = runs[0]["name"]
+    shown = [r for r in runs if r["name"] == first]
+    fig = plt.figure(figsize=(11, 2.8 + 2.4 * len(shown)))
+    grid = fig.add_gridspec(len(shown), 2, width_ratios=(1.1, 1.0))
+    bars = fig.add_subplot(grid[:, 0])
+    names = sorted({r["name"] for r in runs})
+    modes = [m for m in ("autonomous", "manual") if any(r["mode"] == m for r in runs)]
+    width = 0.8 / len(modes)
+    colours = {"autonomous": "#c44e52", "manual": "0.55"}
+    for i, mode in enumerate(modes):
+        val = {r["name"]: r["efficiency_pct"] for r in runs if r["mode"] == mode}
+        ys = [val.get(n, np.nan) for n in names]
+        mean = float(np.nanmean(ys))
+        bars.barh(np.arange(len(names)) + i * width, ys, width, color=colours[mode],
+                  label=f"{mode} (mean {mean:.0f} %)")  # fmt: skip
+    for x, label in ((68.0, "thesis autonomous 68 %"), (100.0, "thesis manual 100 %")):
+        bars.axvline(x, color="k", ls=":", lw=1)
+        bars.text(x, 0.3, label, transform=bars.get_xaxis_transform(), fontsize=SMALL,
+                  ha="right", va="bottom", rotation=90)  # fmt: skip
+    bars.axvline(0, color="k", lw=0.6)
+    bars.set_yticks(np.arange(len(names)) + width * (len(modes) - 1) / 2, names, fontsize=SMALL)
+    bars.invert_yaxis()
+    bars.set(xlabel="dross removal efficiency in the budget (%)", title="every scene")
+    bars.legend(fontsize=SMALL, loc="lower right")
+    for k, rec in enumerate(shown):
+        _dross_timeline(fig.add_subplot(grid[k, 1]), rec, per_ball, penalty)
     fig.tight_layout()
     save(fig, path)
     return (
-        "Dross removal over the 100 s budget of repeated T1-T3 cycles (thesis Figs. 5.4-5.5): "
-        "the efficiency (3.333 % per ball in the bucket, -2 % per spilled ball, black), the "
-        "balls in the bucket and spilled, with the raking (T2, orange) and scooping (T3, red) "
-        "operations shaded; the learned cycle and the demonstration replayed in the same scene."
+        f"Dross removal over the 100 s budget of repeated T1-T3 cycles (thesis Figs. "
+        f"5.4-5.5), left in each of the {len(names)} scored scenes (the learned cycle, and "
+        "the demonstration replayed open loop where the scene has one), right over time in "
+        f"{first}: the efficiency ({per_ball:.3f} % per ball in the bucket, -{penalty:g} % "
+        "per spilled ball, black), the balls in the bucket and spilled, with the raking (T2, "
+        "orange) and scooping (T3, red) operations shaded."
     )
 
 

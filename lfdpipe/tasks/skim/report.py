@@ -108,13 +108,19 @@ def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
             f"{len(rs)} {plural(len(rs), 'scene')})"
         )
     scored = sorted({r["name"] for r in eff})
+    every = {r["name"] for r in records}
+    where = (
+        f"every one of the {len(every)} scenes"
+        if set(scored) == every
+        else f"{len(scored)} of {len(every)} scenes ({', '.join(scored)})"
+    )
     return [
         (
             "dross removal efficiency in 100 s (balls in the bucket, spilled)",
             "; ".join(parts),
             "68 % autonomous, 100 % manual (thesis §5.2.4)",
-            f"scored in {len(scored)} {plural(len(scored), 'scene')} ({', '.join(scored)}) "
-            "of the run's scenes; manual is the demonstration replayed open loop",
+            f"scored in {where}; mean ± std over the scenes; manual is the demonstration "
+            "replayed open loop",
         )
     ]
 
