@@ -708,7 +708,6 @@ def run_all(
     from rich.progress import Progress
 
     from lfdpipe.stages._manifest import set_full_verify
-    from lfdpipe.stages.run import STAGES
     from lfdpipe.stages.run import run as run_stages
 
     set_full_verify(verify)
@@ -718,31 +717,10 @@ def run_all(
     started = time.perf_counter()
     # outside a terminal a live bar draws nothing but a stray blank line: plain lines there
     with Progress(console=stderr, transient=True, disable=not stderr.is_terminal) as progress:
-        bar = progress.add_task(f"run {cfg.task}", total=len(STAGES))
-
-        now = {"stage": STAGES[0]}
-        last_line = [0.0]
-
-        def step(stage: str) -> None:
-            now["stage"] = stage
-            progress.update(bar, description=f"{label}: {stage}")
-            progress.advance(bar, 0 if stage == STAGES[0] else 1)
-            if not stderr.is_terminal:  # a log or make's output: one line per stage
-                at = time.perf_counter() - started
-                stderr.print(f"{label}: {stage} ... (at {at:.0f} s)", markup=False)
-
-        def count(what: str, done: int, total: int) -> None:
-            text = f"{label}: {now['stage']} {done}/{total} {what}"
-            progress.update(bar, description=text)
-            at = time.perf_counter() - started
-            # in a log: a line at most every 10 s, and when the count is complete
-            if not stderr.is_terminal and done and (done == total or at - last_line[0] >= 10):
-                last_line[0] = at
-                stderr.print(f"{text} (at {at:.0f} s)", markup=False)
-
-        with listening(count):
+        shown = _RunProgress(progress, label, cfg.task, started)
+        with listening(shown.count):
             results = run_stages(
-                cfg, out, force, from_stage, input_path, on_stage=step, strict=strict
+                cfg, out, force, from_stage, input_path, on_stage=shown.step, strict=strict
             )
     for r in results:
         for w in r["warnings"]:
@@ -765,6 +743,40 @@ def run_all(
     for row in _headline(out):
         stderr.print(f"{label}: {row['quantity']}: {row['ours']}", soft_wrap=True, markup=False)
     stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
+
+
+class _RunProgress:
+    """``lfd run``'s progress: a bar in a terminal; in a log, a line per stage and counts.
+
+    In a log (make's output) a count is printed at most every 10 s, and when complete.
+    """
+
+    def __init__(self, progress: Any, label: str, task: str, started: float) -> None:
+        from lfdpipe.stages.run import STAGES
+
+        self.progress, self.label, self.started = progress, label, started
+        self.first = STAGES[0]
+        self.stage = self.first
+        self.last_line = 0.0
+        self.bar = progress.add_task(f"run {task}", total=len(STAGES))
+
+    def step(self, stage: str) -> None:
+        """Show that ``stage`` starts."""
+        self.stage = stage
+        self.progress.update(self.bar, description=f"{self.label}: {stage}")
+        self.progress.advance(self.bar, 0 if stage == self.first else 1)
+        if not stderr.is_terminal:  # a log or make's output: one line per stage
+            at = time.perf_counter() - self.started
+            stderr.print(f"{self.label}: {stage} ... (at {at:.0f} s)", markup=False)
+
+    def count(self, what: str, done: int, total: int) -> None:
+        """Show that ``done`` of ``total`` items of the current stage are finished."""
+        text = f"{self.label}: {self.stage} {done}/{total} {what}"
+        self.progress.update(self.bar, description=text)
+        at = time.perf_counter() - self.started
+        if not stderr.is_terminal and done and (done == total or at - self.last_line >= 10):
+            self.last_line = at
+            stderr.print(f"{text} (at {at:.0f} s)", markup=False)
 
 
 def _headline(run_dir: Path) -> list[dict[str, str]]:

@@ -180,29 +180,9 @@ def _point_cloud(c: _Cursor, t: np.ndarray, geo: SonarGeometry | None) -> Cols:
             "x_m": xs,
             "y_m": ys,
         }
-    sx, sy, dx, dy, sa = geo.arrays
-    n = sx.size
-    rng = np.full((len(t), n), np.nan)
-    px = np.full((len(t), n), np.nan)
-    py = np.full((len(t), n), np.nan)
-    if xs.size:
-        # as the per-message flattener: the transducer whose axis the point lies on
-        ex = xs[:, None] - sx[None, :]
-        ey = ys[:, None] - sy[None, :]
-        along = ex * dx + ey * dy
-        perp = np.abs(ex * dy - ey * dx)
-        bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
-        k = np.argmin(bearing, axis=1)
-        i = np.arange(xs.size)
-        ok = bearing[i, k] <= geo.tolerance_rad
-        # one echo per transducer and scan: the first point matched
-        key = scan[ok] * n + k[ok]
-        _, first = np.unique(key, return_index=True)
-        src = i[ok][first]
-        rows, ks = scan[src], k[src]
-        rng[rows, ks] = along[src, ks]
-        px[rows, ks] = xs[src]
-        py[rows, ks] = ys[src]
+    sa = geo.arrays[4]
+    n = sa.size
+    rng, px, py = geo.echoes(xs, ys, scan, len(t))  # as the per-message flattener
     m = len(t)
     return {
         "t_ns": np.repeat(t, n),

@@ -35,6 +35,39 @@ class SonarGeometry:
     angle: tuple[float, ...]
     tolerance_rad: float
 
+    def echoes(
+        self, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64],
+        scan: npt.NDArray[np.int64], n_scans: int,
+    ) -> tuple[npt.NDArray[np.float64], ...]:  # fmt: skip
+        """Match sonar points to transducers; return (range, x, y), each (n_scans, n).
+
+        ``xs, ys`` are the points (robot frame) and ``scan`` the scan each belongs to. A
+        point belongs to the transducer whose axis it lies on, within ``tolerance_rad``;
+        a transducer reports at most one echo per scan, the first point matched; one
+        without a point is NaN.
+        """
+        sx, sy, dx, dy, _ = self.arrays
+        n = sx.size
+        rng = np.full((n_scans, n), np.nan)
+        px = np.full((n_scans, n), np.nan)
+        py = np.full((n_scans, n), np.nan)
+        if xs.size:
+            ex = xs[:, None] - sx[None, :]  # (n_points, n_transducers)
+            ey = ys[:, None] - sy[None, :]
+            along = ex * dx + ey * dy
+            perp = np.abs(ex * dy - ey * dx)
+            bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
+            k = np.argmin(bearing, axis=1)
+            i = np.arange(xs.size)
+            ok = bearing[i, k] <= self.tolerance_rad
+            _, first = np.unique(scan[ok] * n + k[ok], return_index=True)
+            src = i[ok][first]
+            rows, ks = scan[src], k[src]
+            rng[rows, ks] = along[src, ks]
+            px[rows, ks] = xs[src]
+            py[rows, ks] = ys[src]
+        return rng, px, py
+
     @cached_property
     def arrays(self) -> tuple[npt.NDArray[np.float64], ...]:
         """(x, y, cos angle, sin angle, angle) as arrays, computed once."""
@@ -180,26 +213,9 @@ def _point_cloud(msg: Any, t: int, out: Columns, geo: SonarGeometry | None) -> N
             base, {"point_index": list(range(len(pts))), "x_m": xs.tolist(), "y_m": ys.tolist()}
         )
         return
-    sx, sy, dx, dy, sa = geo.arrays
-    n = sx.size
-    rng = np.full(n, np.nan)
-    px = np.full(n, np.nan)
-    py = np.full(n, np.nan)
-    if xs.size:
-        ex = xs[:, None] - sx[None, :]  # (n_points, n_transducers)
-        ey = ys[:, None] - sy[None, :]
-        along = ex * dx + ey * dy
-        perp = np.abs(ex * dy - ey * dx)
-        bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
-        k = np.argmin(bearing, axis=1)
-        i = np.arange(xs.size)
-        ok = bearing[i, k] <= geo.tolerance_rad
-        # a transducer reports at most one echo per scan: keep the first point matched
-        ks, first = np.unique(k[ok], return_index=True)
-        src = i[ok][first]
-        rng[ks] = along[src, ks]
-        px[ks] = xs[src]
-        py[ks] = ys[src]
+    sa = geo.arrays[4]
+    n = sa.size
+    rng, px, py = (a[0] for a in geo.echoes(xs, ys, np.zeros(xs.size, dtype=np.int64), 1))
     out.extend(
         base,
         {

@@ -228,13 +228,23 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
     return run
 
 
-def read_metadata(folder: Path) -> tuple[str, list[Path], int]:
-    """Return a rosbag2 folder's storage, its files and the message count it announces."""
+def _bag_info(folder: Path) -> dict[str, Any]:
+    """Return the ``rosbag2_bagfile_information`` table of a folder's ``metadata.yaml``."""
     from ruamel.yaml import YAML
 
     try:
-        meta = YAML(typ="safe").load((folder / "metadata.yaml").read_text())
-        info = meta["rosbag2_bagfile_information"]
+        info: dict[str, Any] = YAML(typ="safe").load((folder / "metadata.yaml").read_text())[
+            "rosbag2_bagfile_information"
+        ]
+    except Exception as exc:
+        raise InputError(f"{folder}/metadata.yaml: not a rosbag2 metadata file ({exc})") from None
+    return info
+
+
+def read_metadata(folder: Path) -> tuple[str, list[Path], int]:
+    """Return a rosbag2 folder's storage, its files and the message count it announces."""
+    info = _bag_info(folder)
+    try:
         storage = str(info.get("storage_identifier", ""))
         files = [folder / p for p in info.get("relative_file_paths", [])]
         count = int(info.get("message_count", 0))
@@ -284,12 +294,8 @@ def rosbag2_read_paths(folder: Path) -> list[Path]:
     the database, whatever QoS text ``metadata.yaml`` holds); the folder itself when its
     files are compressed (rosbags' folder reader decompresses them).
     """
-    from ruamel.yaml import YAML
-
     _, files, _ = read_metadata(folder)
-    info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())[
-        "rosbag2_bagfile_information"
-    ]
+    info = _bag_info(folder)
     compressed = str(info.get("compression_mode", "") or "").lower() not in ("", "none")
     if files and not compressed and all(f.suffix == ".db3" for f in files):
         return files
@@ -298,11 +304,7 @@ def rosbag2_read_paths(folder: Path) -> list[Path]:
 
 def rosbag2_topic_counts(folder: Path) -> dict[str, int]:
     """Message count per topic that a rosbag2 folder's ``metadata.yaml`` announces."""
-    from ruamel.yaml import YAML
-
-    info = YAML(typ="safe").load((folder / "metadata.yaml").read_text())[
-        "rosbag2_bagfile_information"
-    ]
+    info = _bag_info(folder)
     counts: dict[str, int] = {}
     for t in info.get("topics_with_message_count") or []:
         name = str(t["topic_metadata"]["name"])

@@ -25,7 +25,10 @@ import pandas as pd
 
 from lfdpipe import __version__
 
-__all__ = ["Table", "Document", "scene_table", "event_table", "provenance", "of", "plural"]
+__all__ = [
+    "Table", "Document", "scene_table", "event_table", "confusion_table", "provenance", "of",
+    "plural",
+]  # fmt: skip
 
 #: packages whose versions decide the numbers (the provenance block lists them)
 _PACKAGES = ("numpy", "scipy", "scikit-learn", "pandas", "pyarrow", "pybullet", "mcap")
@@ -266,6 +269,17 @@ def event_table(events: pd.DataFrame | None, runs: int) -> Table:
         rows,
         f"{note} in {runs} runs.",
     )
+
+
+def confusion_table(
+    title: str, actions: list[str], matrix: list[list[int]], note: str, head: str
+) -> Table:
+    """Tabulate a confusion matrix (rows: the truth, as ``head`` names it) with each recall."""
+    rows = [
+        (a, *(str(v) for v in row), f"{row[i] / max(sum(row), 1):.2f}")
+        for i, (a, row) in enumerate(zip(actions, matrix, strict=True))
+    ]
+    return Table(title, (head, *actions, "recall"), rows, note)
 
 
 # provenance ----------------------------------------------------------------------------

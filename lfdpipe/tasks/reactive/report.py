@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from lfdpipe.report.document import Table, of
+from lfdpipe.report.document import Table, confusion_table, of
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 
@@ -109,16 +109,11 @@ def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]
         m = ev.get(key, {}).get("confusion")
         if not m:
             continue
-        rows = [
-            (a, *(str(v) for v in row), f"{row[i] / max(sum(row), 1):.2f}")
-            for i, (a, row) in enumerate(zip(actions, m, strict=True))
-        ]
         out.append(
-            Table(
-                f"Confusion matrix, {title} (leave one episode out)",
-                ("demonstrated \\ predicted", *actions, "recall"),
-                rows,
+            confusion_table(
+                f"Confusion matrix, {title} (leave one episode out)", actions, m,
                 f"accuracy {ev[key]['accuracy']:.3f} over {sum(map(sum, m))} held-out decisions",
+                "demonstrated \\ predicted",
             )
-        )
+        )  # fmt: skip
     return out

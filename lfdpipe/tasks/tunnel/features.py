@@ -54,6 +54,32 @@ def _check_transducers(
     return share, silent
 
 
+def _decisions(
+    t_scan: np.ndarray, ranges: np.ndarray, t_dec: np.ndarray, cfg: TunnelConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (fd, ld, rd) (n, 3) and the flag (n,) at each decision time ``t_dec``.
+
+    The online feature code, scan by scan: what the robot computes in closed loop.
+    """
+    e = cfg.extract
+    masks = sector_masks(
+        cfg.scene.sonar_angles_deg,
+        {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg},
+    )
+    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg), e.no_echo)
+    idx = np.searchsorted(t_scan, t_dec, side="right")
+    dist = np.empty((len(t_dec), 3))
+    flags = np.empty(len(t_dec), dtype=np.int64)
+    pushed = 0
+    for j, k in enumerate(idx):
+        while pushed < k:
+            ie.push(ranges[pushed])
+            pushed += 1
+        fd, ld, rd, flags[j] = ie.decide()
+        dist[j] = (fd, ld, rd)
+    return dist, flags
+
+
 def tunnel_features(
     sonar: pd.DataFrame,
     cmd: pd.DataFrame,
@@ -87,22 +113,7 @@ def tunnel_features(
     period = round(1e9 / e.rate_hz)
     start = t_scan[e.sonar_window - 1]
     t_dec = np.arange(start, t_scan[-1] + 1, period, dtype=np.int64)
-    masks = sector_masks(
-        cfg.scene.sonar_angles_deg,
-        {"front": e.front_deg, "left": e.left_deg, "right": e.right_deg},
-    )
-    # the online feature code, scan by scan: what the robot computes in closed loop
-    ie = OnlineIE(e.sonar_window, e.sonar_max_range_m, masks, flag_params(cfg), e.no_echo)
-    idx = np.searchsorted(t_scan, t_dec, side="right")
-    dist = np.empty((len(t_dec), 3))
-    flags = np.empty(len(t_dec), dtype=np.int64)
-    pushed = 0
-    for j, k in enumerate(idx):
-        while pushed < k:
-            ie.push(ranges[pushed])
-            pushed += 1
-        fd, ld, rd, flags[j] = ie.decide()
-        dist[j] = (fd, ld, rd)
+    dist, flags = _decisions(t_scan, ranges, t_dec, cfg)
     t_cmd = cmd["t_ns"].to_numpy()
     lsp = hold_previous(t_cmd, cmd["linear.x"].to_numpy(), t_dec, 0.0)
     asp = hold_previous(t_cmd, cmd["angular.z"].to_numpy(), t_dec, 0.0)

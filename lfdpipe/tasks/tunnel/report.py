@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from lfdpipe.report.document import Table, of, plural
+from lfdpipe.report.document import Table, confusion_table, of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
@@ -192,21 +192,16 @@ def _confusion_table(metrics: dict[str, Any]) -> list[Table]:
     m, actions = clf.get("confusion_train"), clf.get("actions")
     if not m or not actions:
         return []
-    rows = [
-        (a, *(str(v) for v in row), f"{row[i] / max(sum(row), 1):.2f}")
-        for i, (a, row) in enumerate(zip(actions, m, strict=True))
-    ]
     total = sum(map(sum, m))
     right = sum(m[i][i] for i in range(len(m)))
     return [
-        Table(
-            "Action classifier: confusion matrix (training decisions)",
-            ("demonstrated \\ classified", *actions, "recall"),
-            rows,
+        confusion_table(
+            "Action classifier: confusion matrix (training decisions)", actions, m,
             f"{right} of {total} training decisions classified as demonstrated (in sample: "
             "the closed loop above is the held-out test)",
+            "demonstrated \\ classified",
         )
-    ]
+    ]  # fmt: skip
 
 
 def tunnel_tables(metrics: dict[str, Any]) -> list[Table]:
