@@ -8,19 +8,39 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach bench lint datasets clean
+.PHONY: setup lock test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach bench lint datasets clean
 
 setup: $(STAMP)
 
-# Reinstall only when pyproject.toml changed.
-$(STAMP): pyproject.toml
+# Exact versions from requirements/dev.lock (hashes checked), installed by uv: two fresh
+# machines get the same environment. uv itself comes from the package index, at the
+# version the lock names. Reinstall only when the lock or pyproject.toml changed.
+UV_VERSION = $(shell sed -n 's/^uv==\([^ ]*\).*/\1/p' requirements/dev.lock)
+$(STAMP): pyproject.toml requirements/dev.lock
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check 'uv==$(UV_VERSION)'
+	$(BIN)/uv pip sync --quiet --python $(BIN)/python --require-hashes requirements/dev.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	touch $(STAMP)
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q
+# The real lerobot package, in its own environment (numpy < 2.3, torch: see
+# requirements/lerobot.in), for the test that loads `lfd export lerobot`'s datasets.
+LEROBOT := $(VENV)/lerobot
+$(LEROBOT)/.installed: requirements/lerobot.lock $(STAMP)
+	$(BIN)/uv venv --quiet --allow-existing --python $(BIN)/python $(LEROBOT)
+	$(BIN)/uv pip sync --quiet --python $(LEROBOT)/bin/python --require-hashes requirements/lerobot.lock
+	touch $@
+
+# Refresh the locks: the newest versions pyproject.toml's bounds allow.
+lock: $(STAMP)
+	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra dev --extra viewer \
+	  --python-version 3.11 --generate-hashes --custom-compile-command "make lock" \
+	  -o requirements/dev.lock
+	$(BIN)/uv pip compile --quiet --upgrade requirements/lerobot.in --python-version 3.11 \
+	  --generate-hashes --custom-compile-command "make lock" -o requirements/lerobot.lock
+
+test: $(STAMP) $(LEROBOT)/.installed
+	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q
 
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)
