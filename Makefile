@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup lock test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach bench lint datasets clean
+.PHONY: setup lock test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -64,12 +64,13 @@ pipeline-tunnel: $(STAMP)
 pipeline-skim: $(STAMP)
 	$(BIN)/lfd run configs/skim.toml
 
-# The examples of the general families (configs only, no learning code of their own).
+# The examples of the general families (configs only, no learning code of their own);
+# reach-lerobot learns the reach task from a LeRobot v3 dataset instead of ROS logs.
 examples: $(STAMP)
-	@$(MAKE) --no-print-directory -j2 --output-sync=line example-corridor example-reach
-	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html"
+	@$(MAKE) --no-print-directory -j2 --output-sync=line example-corridor example-reach example-reach-lerobot
+	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html runs/reach-lerobot/06_report/report.html"
 
-example-corridor example-reach: example-%: $(STAMP)
+example-corridor example-reach example-reach-lerobot: example-%: $(STAMP)
 	$(BIN)/lfd run configs/$*.toml
 
 bench: $(STAMP)
@@ -86,6 +87,10 @@ datasets: $(STAMP)
 	$(BIN)/lfd synth configs/skim.toml
 	$(BIN)/lfd synth configs/corridor.toml
 	$(BIN)/lfd synth configs/reach.toml
+	@# the LeRobot sample: the reach run's segmented demonstrations, exported
+	$(BIN)/lfd run configs/reach.toml
+	rm -rf datasets/reach-lerobot
+	$(BIN)/lfd export lerobot configs/reach.toml --out datasets/reach-lerobot
 
 clean:
 	rm -rf runs .pytest_cache .mypy_cache .ruff_cache build *.egg-info

@@ -23,7 +23,7 @@ from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, bef
 from lfdpipe._progress import listening
 from lfdpipe.config import Config, load_config
 from lfdpipe.errors import InputError, LfdError
-from lfdpipe.report.document import of
+from lfdpipe.report.document import of, plural
 from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
 
 __all__ = ["app", "main"]
@@ -552,6 +552,52 @@ def models_show(
         out.print(f"parent: {meta['parent']['name']}@v{meta['parent']['version']:04d}")
     out.print("metrics: " + json.dumps(meta.get("metrics", {})))
     out.print("arrays: " + ", ".join(f"{k} {list(v.shape)}" for k, v in arrays.items()))
+
+
+export_app = typer.Typer(
+    help="Write a run's segmented demonstrations in another tool's format.",
+    no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+app.add_typer(export_app, name="export")
+
+
+@export_app.command("lerobot")
+@handle_errors
+def export_lerobot(
+    config: ConfigArg,
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="The dataset folder to create (never overwritten).",
+            callback=_absolute,
+            show_default=False,
+        ),
+    ],
+    run_dir: RunDirOpt = None,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Write 03_segment's demonstrations as a LeRobot v3 dataset (labels as tasks)."""
+    from lfdpipe.stages.export import export_lerobot as run_export
+
+    cfg = load(config, set_)
+    with stderr.status("export lerobot"):
+        info = run_export(cfg, run_dir or cfg.run_dir, out)
+    if as_json:
+        print_json({"out": str(out)} | info)
+        return
+    feats = info["features"]
+    shapes = ", ".join(
+        f"{k} {feats[k]['shape'][0]}" for k in feats if k.startswith(("observation", "action"))
+    )
+    n_ep, n_fr, n_tasks = info["total_episodes"], info["total_frames"], info["total_tasks"]
+    stderr.print(
+        f"export: {n_ep} {plural(n_ep, 'episode')}, {n_fr} {plural(n_fr, 'frame')} at "
+        f"{info['fps']} fps, {n_tasks} {plural(n_tasks, 'task')}; {shapes} -> {out}",
+        markup=False,
+    )
 
 
 @app.command()

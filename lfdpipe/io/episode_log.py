@@ -26,7 +26,7 @@ from lfdpipe.io.sources import (
     rosbag2_expected_count,
     rosbag2_topic_counts,
 )
-from lfdpipe.io.tables import iter_table_chunks
+from lfdpipe.io.tables import iter_lerobot_chunks, iter_table_chunks
 from lfdpipe.sections import IngestConfig
 
 __all__ = ["EpisodeJob", "ingest_episode", "SCHEMA_VERSION"]
@@ -39,7 +39,8 @@ class EpisodeJob:
     """One log to ingest: the settings, the task's decoding context and where to write.
 
     ``context`` is what the task's signal flatteners need (the tunnel's sonar geometry),
-    or None.
+    or None. ``part`` is the ``episode_index`` of a LeRobot dataset's episode (one
+    dataset holds many), -1 for a log that is one episode.
     """
 
     ingest: IngestConfig
@@ -50,6 +51,7 @@ class EpisodeJob:
     index: int
     episode_id: str
     ep_dir: Path
+    part: int = -1
 
 
 def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
@@ -63,15 +65,22 @@ def _meta(path: Path, sha: str, topic: str, msgtype: str) -> dict[str, str]:
     }
 
 
-def _ingest_table(ing: IngestConfig, path: Path, sha: str, ep_dir: Path) -> dict[str, SignalWriter]:
+def _ingest_table(
+    ing: IngestConfig, path: Path, sha: str, ep_dir: Path, part: int
+) -> dict[str, SignalWriter]:
     rows = ing.row_group_rows
     writers: dict[str, SignalWriter] = {}
-    for chunk in iter_table_chunks(path, ing.csv, rows):
+    if part >= 0:  # one episode of a LeRobot dataset
+        chunks = iter_lerobot_chunks(path, part, ing.csv, rows)
+        topic, kind = f"episode_index={part}", "lerobot"
+    else:
+        chunks, topic, kind = iter_table_chunks(path, ing.csv, rows), "", "table"
+    for chunk in chunks:
         for signal, cols in chunk.items():
             w = writers.get(signal)
             if w is None:
                 w = writers[signal] = SignalWriter(
-                    ep_dir / f"{signal}.parquet", _meta(path, sha, "", "table"), rows
+                    ep_dir / f"{signal}.parquet", _meta(path, sha, topic, kind), rows
                 )
             w.buffer.data, w.buffer.rows = dict(cols), len(cols["t_ns"])
             w.flush()
@@ -215,8 +224,8 @@ def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
     warnings: list[str] = []
     writers: dict[str, SignalWriter] = {}
     try:
-        if log_kind(path) == "table":
-            writers = _ingest_table(ing, path, sha, ep_dir)
+        if job.part >= 0 or log_kind(path) == "table":
+            writers = _ingest_table(ing, path, sha, ep_dir, job.part)
             counts = {s: w.rows + w.buffer.rows for s, w in writers.items()}
             dups: dict[str, int] = {}
         else:

@@ -353,8 +353,33 @@ def _info_from_table(path: Path, time_col: str | None = None, time_factor: float
     return info
 
 
+def _info_from_lerobot(path: Path) -> LogInfo:
+    """Summarise a LeRobot dataset: a topic per feature, with the columns ingest maps."""
+    import json
+
+    from lfdpipe.io.lerobot import INDEX_FEATURES, dataset_episodes, flat_columns
+
+    episodes = dataset_episodes(path)  # checks the version
+    info = json.loads((path / "meta" / "info.json").read_text())
+    frames = int(info.get("total_frames", 0))
+    out = LogInfo(
+        str(path), f"lerobot {info['codebase_version']}",
+        f"{len(episodes)} episodes at {info['fps']} fps", str(info.get("robot_type") or ""),
+    )  # fmt: skip
+    for key, feature in info["features"].items():
+        if key in INDEX_FEATURES:
+            continue
+        cols = flat_columns(key, feature)
+        shown = ", ".join(cols) if cols else "not read (not a numeric vector)"
+        ti = TopicInfo(key, f"{feature.get('dtype')} {feature.get('shape')}: {shown}", "lerobot")
+        ti.count = frames
+        ti.end_ns = round(frames / float(info["fps"]) * 1e9)  # the episodes' recorded time
+        out.topics.append(ti)
+    return out
+
+
 def info_from_path(path: Path, csv: CsvColumns | None = None, verify: bool = False) -> LogInfo:
-    """Summarise any log lfdpipe reads: MCAP, rosbag2 folder, ROS 1 bag, CSV/Parquet.
+    """Summarise any log lfdpipe reads: MCAP, rosbag2, ROS 1 bag, CSV/Parquet, LeRobot.
 
     A table's time column is ``csv.time`` (a config's ``[ingest.csv]``) when given,
     else the first column named time, t or timestamp. An MCAP file is answered from its
@@ -376,12 +401,16 @@ def info_from_path(path: Path, csv: CsvColumns | None = None, verify: bool = Fal
         return _info_from_rosbag2(path, verify)
     if kind == "ros1":
         return _info_from_rosbags(path, "ros1")
+    if kind == "lerobot":
+        return _info_from_lerobot(path)
     if kind == "table":
         if csv is None:
             return _info_from_table(path)
         return _info_from_table(path, csv.time, TIME_FACTORS[csv.time_unit])
     if path.is_dir():
-        raise InputError(f"{path}: not a log (a folder without metadata.yaml)")
+        raise InputError(
+            f"{path}: not a log (a folder without metadata.yaml or LeRobot's meta/info.json)"
+        )
     raise InputError(
         f"{path}: not a log (expected .mcap, a rosbag2 folder, a ROS 1 .bag, .csv or .parquet)"
     )

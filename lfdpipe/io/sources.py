@@ -59,8 +59,10 @@ def _attrs(obj: Any) -> Any:
 
 
 def log_kind(path: Path) -> str:
-    """Classify a path: ``mcap``, ``rosbag2``, ``ros1``, ``table`` or ``""`` (not a log)."""
+    """Classify a path: ``mcap``, ``rosbag2``, ``ros1``, ``table``, ``lerobot`` or ``""``."""
     if path.is_dir():
+        if (path / "meta" / "info.json").is_file():
+            return "lerobot"
         return "rosbag2" if (path / "metadata.yaml").is_file() else ""
     suffix = path.suffix.lower()
     if suffix in (".csv", ".parquet"):

@@ -1,4 +1,4 @@
-"""CSV and Parquet tables (a spreadsheet export of a robot log) as an episode's signals.
+"""CSV and Parquet tables (a spreadsheet export of a robot log), and LeRobot episodes, as signals.
 
 ``[ingest.csv]`` says which column is time and in what unit, which columns hold which
 features (``signals``: feature name -> column) and, optionally, which hold labels.
@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 from lfdpipe.errors import InputError
 from lfdpipe.sections import CsvColumns
 
-__all__ = ["iter_table_chunks", "TIME_FACTORS"]
+__all__ = ["iter_table_chunks", "iter_lerobot_chunks", "TIME_FACTORS"]
 
 TIME_FACTORS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
 
@@ -46,43 +46,72 @@ def iter_table_chunks(
     InputError
         When a mapped column is missing (naming it), or time is not numeric.
     """
+    first = True
+    for df in _chunks(path, rows):
+        # rows are named as a spreadsheet numbers them: the header is line 1
+        yield _signals(df, columns, str(path), first, row_base=2)
+        first = False
+
+
+def iter_lerobot_chunks(
+    path: Path, episode: int, columns: CsvColumns, rows: int
+) -> Iterator[dict[str, dict[str, list[object]]]]:
+    """Yield one LeRobot episode's signals, its features flattened into columns.
+
+    The columns ``[ingest.csv]`` maps are ``<feature>.<name>`` (``observation.state.x``),
+    ``timestamp``, ``frame_index`` and ``task`` (each frame's task text); see
+    :func:`lfdpipe.io.lerobot.read_episode`.
+
+    Raises
+    ------
+    InputError
+        Naming the dataset and episode, for a mapped column it lacks.
+    """
+    from lfdpipe.io.lerobot import read_episode
+
+    df = read_episode(path, episode)
+    where = f"{path}: episode_index {episode}"
+    for start in range(0, len(df), rows):
+        yield _signals(df.iloc[start : start + rows], columns, where, start == 0, row_base=0)
+
+
+def _signals(
+    df: pd.DataFrame, columns: CsvColumns, where: str, first: bool, row_base: int
+) -> dict[str, dict[str, list[object]]]:
+    """Return signal name -> columns of one chunk of a table."""
     factor = TIME_FACTORS[columns.time_unit]
     text = ({"annotation": columns.label} if columns.label else {}) | dict(columns.labels)
     wanted = [columns.time, *columns.signals.values(), *text.values()]
-    first = True
-    for df in _chunks(path, rows):
-        if first:
-            missing = [c for c in wanted if c not in df.columns]
-            if missing:
-                raise InputError(
-                    f"{path}: missing column {missing[0]!r} (expected columns "
-                    f"{', '.join(repr(c) for c in wanted)}; see [ingest.csv])"
-                )
-            first = False
-        t = pd.to_numeric(df[columns.time], errors="coerce").to_numpy(dtype=np.float64)
-        bad = np.flatnonzero(~np.isfinite(t))
-        if bad.size:
-            row = int(df.index[bad[0]]) + 2  # header line + 1-based rows
+    if first:
+        missing = [c for c in wanted if c not in df.columns]
+        if missing:
+            shown = ", ".join(repr(c) for c in list(df.columns)[:40])
             raise InputError(
-                f"{path}: row {row}: column {columns.time!r} expected a number, got "
-                f"{df[columns.time].iloc[bad[0]]!r}"
+                f"{where}: missing column {missing[0]!r} (expected columns "
+                f"{', '.join(repr(c) for c in wanted)}; see [ingest.csv]; it has {shown})"
             )
-        t_ns = np.round(t * factor).astype(np.int64).tolist()
-        table: dict[str, list[object]] = {
+    t = pd.to_numeric(df[columns.time], errors="coerce").to_numpy(dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        row = int(df.index[bad[0]]) + row_base
+        raise InputError(
+            f"{where}: row {row}: column {columns.time!r} expected a number, got "
+            f"{df[columns.time].iloc[bad[0]]!r}"
+        )
+    t_ns = np.round(t * factor).astype(np.int64).tolist()
+    table: dict[str, list[object]] = {
+        "t_ns": t_ns,
+        "t_header_ns": t_ns,
+        "frame_id": [""] * len(t_ns),
+    }
+    for feature, col in columns.signals.items():
+        table[feature] = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64).tolist()
+    out: dict[str, dict[str, list[object]]] = {"table": table}
+    for signal, col in text.items():
+        out[signal] = {
             "t_ns": t_ns,
             "t_header_ns": t_ns,
             "frame_id": [""] * len(t_ns),
+            "data": list(df[col].astype(str)),
         }
-        for feature, col in columns.signals.items():
-            table[feature] = (
-                pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64).tolist()
-            )
-        out: dict[str, dict[str, list[object]]] = {"table": table}
-        for signal, col in text.items():
-            out[signal] = {
-                "t_ns": t_ns,
-                "t_header_ns": t_ns,
-                "frame_id": [""] * len(t_ns),
-                "data": list(df[col].astype(str)),
-            }
-        yield out
+    return out

@@ -2,9 +2,11 @@
 
 Inputs: a log or a folder of logs, one episode each, in sorted path order - MCAP (ROS 2
 CDR with embedded ``ros2msg`` schemas, or JSON), rosbag2 folders (MCAP or sqlite3
-storage), ROS 1 bags, and CSV/Parquet tables with the ``[ingest.csv]`` column map. Each
-log becomes one episode (:mod:`lfdpipe.io.episode_log`); a bad log is an error naming
-the file, or with ``keep_going`` it is skipped and the CLI exits 3.
+storage), ROS 1 bags, and CSV/Parquet tables with the ``[ingest.csv]`` column map; a
+LeRobot v3 dataset folder is one episode per ``episode_index``, its features flattened
+into columns for the same map (:mod:`lfdpipe.io.lerobot`). Each log becomes one episode
+(:mod:`lfdpipe.io.episode_log`); a bad log is an error naming the file, or with
+``keep_going`` it is skipped and the CLI exits 3.
 
 Timestamps: log time (``t_ns``) and header stamp (``t_header_ns``) are both kept; a
 message repeated with the same log time and bytes is dropped, a signal whose log times
@@ -38,6 +40,7 @@ from lfdpipe._progress import counted
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
+from lfdpipe.io.lerobot import dataset_episodes
 from lfdpipe.io.sources import log_kind
 from lfdpipe.schemas import EPISODES, OutputSchema
 from lfdpipe.stages._manifest import file_record
@@ -63,8 +66,9 @@ class IngestResult:
 def find_logs(path: Path) -> list[Path]:
     """List the episodes of an input: a log itself, or every log below a folder.
 
-    A folder holding ``metadata.yaml`` is one rosbag2 episode; other files (READMEs,
-    notes) are ignored.
+    A folder holding ``metadata.yaml`` is one rosbag2 episode, one holding
+    ``meta/info.json`` a LeRobot dataset (an episode per ``episode_index``); other files
+    (READMEs, notes) are ignored.
 
     Raises
     ------
@@ -73,13 +77,13 @@ def find_logs(path: Path) -> list[Path]:
     """
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
-    if path.is_file() or log_kind(path) == "rosbag2":
+    if path.is_file() or log_kind(path) in ("rosbag2", "lerobot"):
         return [path]
     logs = _logs_below(path)
     if not logs:
         raise InputError(
             f"{path}: no logs in this folder (expected .mcap, .bag, .csv, .parquet files "
-            "or rosbag2 folders)"
+            "rosbag2 folders or LeRobot datasets)"
         )
     return logs
 
@@ -91,7 +95,8 @@ def _logs_below(folder: Path) -> list[Path]:
         if child.name.startswith("."):
             continue
         if child.is_dir():
-            logs += [child] if log_kind(child) == "rosbag2" else _logs_below(child)
+            whole = log_kind(child) in ("rosbag2", "lerobot")
+            logs += [child] if whole else _logs_below(child)
         elif child.suffix.lower() in (".mcap", ".bag", ".csv", ".parquet"):
             logs.append(child)
     return logs
@@ -101,6 +106,14 @@ def _episode_id(path: Path, root: Path) -> str:
     rel = Path(path.name) if path == root else path.relative_to(root)
     stem = rel.with_suffix("") if rel.suffix else rel
     return str(stem).replace("/", "__")
+
+
+def _episodes_of(path: Path, root: Path) -> list[tuple[str, int]]:
+    """Return (episode id, part) of each episode a log holds: one, or a LeRobot dataset's."""
+    if log_kind(path) != "lerobot":
+        return [(_episode_id(path, root), -1)]
+    base = "" if path == root else _episode_id(path, root) + "__"
+    return [(f"{base}episode_{e:06d}", e) for e in dataset_episodes(path)]
 
 
 def _work(job: EpisodeJob) -> dict[str, Any]:
@@ -149,11 +162,13 @@ def ingest(
 
     def build(tmp: Path) -> dict[str, Any]:
         context = get_task(cfg.task).ingest_context(cfg)
-        jobs = []
-        for i, (p, rec) in enumerate(zip(logs, the_plan.inputs, strict=True)):
-            sha = rec.get("sha256") or json.dumps(rec["files"], sort_keys=True)
-            eid = _episode_id(p, src)
-            jobs.append(EpisodeJob(cfg.ingest, cfg.task, context, p, str(sha), i, eid, tmp / eid))
+        jobs: list[EpisodeJob] = []
+        for p, rec in zip(logs, the_plan.inputs, strict=True):
+            sha = str(rec.get("sha256") or json.dumps(rec["files"], sort_keys=True))
+            for eid, part in _episodes_of(p, src):
+                i = len(jobs)
+                job = EpisodeJob(cfg.ingest, cfg.task, context, p, sha, i, eid, tmp / eid, part)
+                jobs.append(job)
         fields = _collect(_run_jobs(jobs, cfg.ingest.workers, on_file), src, keep_going)
         ep_table = pa.Table.from_pylist(fields["episodes"]).replace_schema_metadata(
             {b"lfdpipe.schema_version": SCHEMA_VERSION.encode()}

@@ -25,6 +25,7 @@ import pyarrow as pa
 from lfdpipe._configload import to_plain
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.report.document import Table
 from lfdpipe.sections import Config
@@ -277,6 +278,27 @@ class Task(ABC, Generic[C]):
     def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
         """Return the task's own report tables (after the scenes and the safety events)."""
         return []
+
+    # export ------------------------------------------------------------------------
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures | None:
+        """Return what ``lfd export lerobot`` writes for this task, or None (no export)."""
+        return None
+
+    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
+        """Return the frames to export: the segmented features, one row per sample.
+
+        A task adds columns here that its :meth:`lerobot_features` names but the
+        segmented table lacks (the frame-skill family: each task frame's pose).
+
+        Raises
+        ------
+        SchemaError
+            When the segment stage has not run.
+        """
+        from lfdpipe.schemas import read_table
+
+        table: pd.DataFrame = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()
+        return table
 
     # synth -------------------------------------------------------------------------
     #: What ``lfd synth`` simulates in, for the dataset README.

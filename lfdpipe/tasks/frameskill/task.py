@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_frameskill import TOPICS, record_frameskill_demo
@@ -61,6 +62,33 @@ class FrameSkillTask(Task[FrameSkillConfig]):
     def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
         """Reproduce scores the demonstrations against their frames."""
         return [run_dir / "02_extract" / "frames.parquet"] if stage == "reproduce" else []
+
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
+        """Return the tool pose, the next sample's pose as the action, each frame's pose.
+
+        The frames' columns are ``frame.<name>.x`` ... ``frame.<name>.qz`` (the pose
+        ``[skill.frames.<name>] columns`` reads back), constant over an episode.
+        """
+        c = self.config(cfg)
+        frames = tuple(f"frame.{n}.{a}" for n in c.skill.frames for a in POSE)
+        action = tuple(f"next.{a}" for a in POSE)
+        robot = Path(c.robot.urdf).parent.name or Path(c.robot.urdf).stem
+        return LeRobotFeatures(robot, POSE, action, frames)
+
+    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
+        """Return the segmented features with the next pose and each frame's world pose."""
+        from lfdpipe.schemas import read_table
+
+        table = super().lerobot_table(cfg, run_dir)
+        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+        pose = list(POSE)
+        nxt = table.groupby("episode_index", sort=False)[pose].shift(-1)
+        table[[f"next.{a}" for a in pose]] = nxt.fillna(table[pose]).to_numpy()
+        for name in self.config(cfg).skill.frames:
+            rows = frames[frames["frame"] == name].set_index("episode_index")[pose]
+            at = rows.reindex(table["episode_index"]).to_numpy()
+            table[[f"frame.{name}.{a}" for a in pose]] = at
+        return table
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]

@@ -10,6 +10,7 @@ import pandas as pd
 
 from lfdpipe._configload import to_plain
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
@@ -101,6 +102,12 @@ class ReactiveTask(Task[ReactiveConfig]):
                 "conditional_entropy_bits": round(conditional_entropy(X, y, 0.25, discrete), 4),
             }
         return {"ambiguity": out}
+
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
+        """Return the sector distances (and route flag) the policy reads, the speeds."""
+        c = self.config(cfg)
+        state = tuple(c.extract.sectors) + (("flag",) if c.extract.flag == "route" else ())
+        return LeRobotFeatures(c.sensor.kind + "_robot", state, ("lsp", "asp"))
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]

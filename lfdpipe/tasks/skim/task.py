@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.schemas import FEATURES_SKIM, read_table
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
@@ -61,6 +62,14 @@ class SkimTask(Task[SkimConfig]):
         names = dict(zip(c.extract.frame_prefixes, c.extract.frames, strict=True))
         poses = {p: frames[n] for p, n in names.items()}
         return EpisodeFeatures(table, stats, poses, names)
+
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
+        """Return the tool pose, its velocity as the action, the frames as environment."""
+        c = self.config(cfg)
+        frames = tuple(f"{p}.{a}" for p in c.extract.frame_prefixes for a in POSE)
+        robot = Path(c.scene.arm_urdf).parent.name or Path(c.scene.arm_urdf).stem
+        velocity = ("vx", "vy", "vz", "wx", "wy", "wz")
+        return LeRobotFeatures(robot, POSE, velocity, frames)
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]

@@ -11,6 +11,7 @@ import pandas as pd
 
 from lfdpipe._configload import to_plain
 from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.schemas import FEATURES_TUNNEL, read_table
 from lfdpipe.sections import Config
@@ -97,6 +98,10 @@ class TunnelTask(Task[TunnelConfig]):
     def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
         """How ambiguous the state -> action mapping is with and without the flag."""
         return {"ambiguity": ambiguity_report(features)}
+
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
+        """Return the state the paper's GMR reads ([flag, fd, ld, rd]) and the speeds."""
+        return LeRobotFeatures("pioneer_3dx", ("flag", "fd", "ld", "rd"), ("lsp", "asp"))
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
