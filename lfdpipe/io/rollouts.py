@@ -6,11 +6,15 @@ import json
 from pathlib import Path
 from typing import Any, TypedDict
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["EVENT_COLUMNS", "EPOCH_NS", "Event", "write_tables"]
+__all__ = [
+    "EVENT_COLUMNS", "EPOCH_NS", "Event", "write_tables", "COVARIANCE_COLUMNS",
+    "covariance_columns",
+]  # fmt: skip
 
 
 class Event(TypedDict, total=False):
@@ -57,3 +61,23 @@ def write_tables(
         compression="zstd",
     )
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+
+
+#: The upper triangle of a 3x3 position covariance, as rollout columns.
+COVARIANCE_COLUMNS = ("cov_xx", "cov_xy", "cov_xz", "cov_yy", "cov_yz", "cov_zz")
+_TRIU = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def covariance_columns(cov: np.ndarray | None, n: int, scalar: bool = False) -> dict[str, Any]:
+    """Return the GMR position covariance of ``n`` ticks as ``cov_xx`` ... ``cov_zz``.
+
+    ``cov`` is (n, 3, 3), or None (a replay has no envelope: NaN). With ``scalar``, the
+    values of the one tick as floats (a row dict), else arrays.
+    """
+    if cov is None:
+        values = {c: np.full(n, np.nan) for c in COVARIANCE_COLUMNS}
+    else:
+        values = {c: cov[:n, i, j] for c, (i, j) in zip(COVARIANCE_COLUMNS, _TRIU, strict=True)}
+    if scalar:
+        return {c: float(v[0]) for c, v in values.items()}
+    return values

@@ -63,6 +63,8 @@ class Rollout:
     balls_in_bucket: int = 0
     balls_spilled: int = 0
     dross: list[tuple[float, int, int]] = field(default_factory=list)
+    #: (n, 3, 3) the GMR covariance at each executed tick (the envelope), or None
+    cov: Array | None = None
 
 
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
@@ -252,8 +254,10 @@ def execute(
             if dross_every_s > 0:
                 done = int(np.count_nonzero(~np.isnan(executed[:, 0])))
                 out.dross.append((done * dt_tick, out.balls_in_bucket, out.balls_spilled))
+    out.cov = traj.cov
     if math.isnan(executed[-1, 0]):
         last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
         out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]
         out.label, out.mahalanobis = out.label[:last], out.mahalanobis[:last]
+        out.cov = None if traj.cov is None else traj.cov[:last]
     return out

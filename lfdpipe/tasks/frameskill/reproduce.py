@@ -23,7 +23,7 @@ import pandas as pd
 
 from lfdpipe._progress import counted
 from lfdpipe.io.path_mcap import write_path_mcap
-from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, write_tables
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
 from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.schemas import read_table
 from lfdpipe.sim._bullet import bullet_client
@@ -88,7 +88,8 @@ def _run(
                 away = maha > limit
                 rows.append({"t_s": round(t, 6), "subtask": sub_name, "x": at[0], "y": at[1],
                              "z": at[2], "gx": p[0], "gy": p[1], "gz": p[2],
-                             "mahalanobis": maha})  # fmt: skip
+                             "mahalanobis": maha,
+                             **covariance_columns(cov[i : i + 1], 1, scalar=True)})  # fmt: skip
                 if arm.touches(table):
                     collided = True
                     note = "an arm link touches the table"

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe._progress import counted
-from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import yaw_tilt
@@ -266,6 +266,7 @@ def _rollout_table(name: str, mode: str, ro: Rollout) -> pd.DataFrame:
             **{f"cmd_{a}": ro.commanded[:, i] for i, a in enumerate("xyz")},
             **{f"exe_{a}": ro.executed[:, i] for i, a in enumerate("xyz")},
             "mahalanobis": ro.mahalanobis,
+            **covariance_columns(ro.cov, len(ro.t)),
         }
     )
 

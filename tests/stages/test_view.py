@@ -1,0 +1,134 @@
+"""``lfd view``: the run as a Rerun recording, read back with the SDK (headless)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lfdpipe.cli import app
+from lfdpipe.report.view import envelope, write_view
+
+rr = pytest.importorskip("rerun")  # the dev environment has it; lfd view names the extra
+from rerun.chunk import RrdReader  # noqa: E402
+
+
+def _read_back(path: Path) -> dict[str, dict]:
+    """Entity -> rows per timeline kind, and the record batches (arrow) logged to it."""
+    out: dict[str, dict] = {}
+    for chunk in RrdReader(path).stream():
+        e = out.setdefault(chunk.entity_path, {"timed": 0, "static": 0, "batches": []})
+        e["static" if chunk.is_static else "timed"] += chunk.num_rows
+        e["batches"].append(chunk.to_record_batch())
+    return out
+
+
+def _column(entity: dict, name: str) -> list:
+    values = []
+    for b in entity["batches"]:
+        if name in b.schema.names:
+            values += b.column(name).to_pylist()
+    return values
+
+
+@pytest.fixture(scope="module")
+def tunnel_view(tunnel_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("view") / "tunnel.rrd"
+    doc = write_view(tunnel_run, out)
+    return doc, _read_back(out)
+
+
+def test_tunnel_view_holds_demos_sonar_routes_envelopes_and_events(tunnel_run, tunnel_view):
+    doc, seen = tunnel_view
+    assert {e.lstrip("/") for e in seen} >= set(doc["entities"]) - {"/"}
+    feats = pd.read_parquet(tunnel_run / "03_segment" / "features.parquet")
+    eps = pd.read_parquet(tunnel_run / "01_ingest" / "episodes.parquet")
+    for e, eid in zip(eps["episode_index"], eps["episode_id"], strict=True):
+        n = int((feats["episode_index"] == e).sum())
+        assert seen[f"/demos/{eid}/tool"]["timed"] == n  # the robot at every decision
+        assert seen[f"/demos/{eid}/path"]["static"] == 1
+        assert seen[f"/demos/{eid}/features/fd"]["timed"] == n
+        scans = pd.read_parquet(tunnel_run / "01_ingest" / eid / "sonar.parquet")
+        valid = scans[scans["valid"]]
+        assert seen[f"/demos/{eid}/sonar"]["timed"] == valid["t_ns"].nunique()  # a row per scan
+    roll = pd.read_parquet(tunnel_run / "05_reproduce" / "rollouts.parquet")
+    one = roll[(roll["mode"] == "autonomous") & (roll["scenario"] == "training_00")]
+    base = "/reproduce/autonomous/training_00"
+    assert seen[f"{base}/tool"]["timed"] == len(one)
+    upper = np.array(_column(seen[f"{base}/gmr/lsp_upper"], "Scalars:scalars"), dtype=float)
+    want = (one["gmr_lsp"] + 2 * np.sqrt(one["gmr_var_lsp"])).dropna()  # before the first decision
+    np.testing.assert_allclose(upper.ravel(), want.to_numpy(), rtol=1e-6)
+    assert seen[f"{base}/sectors"]["timed"] > 0
+    events = pd.read_parquet(tunnel_run / "05_reproduce" / "events.parquet")
+    assert len(events)  # the no-flag ablation times out: there is something to show
+    for (mode, scene), part in events.groupby(["mode", "scenario"]):  # mode names the ablation
+        logged = seen[f"/reproduce/{mode}/{scene}/events"]
+        texts = [str(t[0] if isinstance(t, list) else t) for t in _column(logged, "TextLog:text")]
+        assert len(texts) == len(part)
+        assert all(t.startswith(k) for t, k in zip(texts, part["kind"], strict=True))
+
+
+def test_reach_view_has_frames_and_the_covariance_envelope(reach_run, tmp_path):
+    out = tmp_path / "reach.rrd"
+    write_view(reach_run, out)
+    seen = _read_back(out)
+    metrics = json.loads((reach_run / "05_reproduce" / "metrics.json").read_text())
+    scene = next(s for s in metrics["scenarios"] if s["mode"] == "autonomous")
+    base = f"/reproduce/autonomous/{scene['name']}"
+    xyz = _column(seen[f"{base}/frames/object"], "Transform3D:translation")
+    np.testing.assert_allclose(np.ravel(xyz[0]), scene["frames"]["object"][:3], atol=1e-6)
+    roll = pd.read_parquet(reach_run / "05_reproduce" / "rollouts.parquet")
+    one = roll[roll["ablation"].isna() & (roll["scenario"] == scene["name"])]
+    one = one[one["mode"] == "autonomous"]
+    cov0 = np.array([[one.iloc[0][f"cov_{a}{b}" if a <= b else f"cov_{b}{a}"] for b in "xyz"]
+                     for a in "xyz"])  # fmt: skip
+    half = np.array(_column(seen[f"{base}/envelope"], "Ellipsoids3D:half_sizes")[0])
+    np.testing.assert_allclose(np.sort(half[0]), np.sort(2 * np.sqrt(np.linalg.eigvalsh(cov0))))
+    centres = np.array(_column(seen[f"{base}/envelope"], "Ellipsoids3D:centers")[0])
+    np.testing.assert_allclose(centres[0], one.iloc[0][["gx", "gy", "gz"]].to_numpy(float))
+    # one ellipsoid per 0.25 s of the reproduction (12 ticks of 20 ms: 0.24 s)
+    assert len(centres) == -(-len(one) // 12)
+    # the world-frame baseline of the same placement is a run of its own
+    world = roll[(roll["ablation"] == "world_frame") & (roll["scenario"] == scene["name"])]
+    assert seen[f"/reproduce/autonomous_world_frame/{scene['name']}/tool"]["timed"] == len(world)
+    eps = pd.read_parquet(reach_run / "01_ingest" / "episodes.parquet")
+    assert f"/demos/{eps['episode_id'][0]}/frames/goal" in seen
+
+
+def _rotation(q_xyzw: list[float]) -> np.ndarray:
+    x, y, z, w = q_xyzw
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
+def test_envelope_ellipsoids_rebuild_the_covariance():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(20, 3, 3))
+    cov = A @ A.transpose(0, 2, 1) + 1e-3 * np.eye(3)
+    half, quats = envelope(cov)
+    for c, h, q in zip(cov, half, quats, strict=True):
+        R = _rotation(q)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R @ np.diag((h / 2) ** 2) @ R.T, c, rtol=1e-7, atol=1e-9)
+
+
+def test_lfd_view_cli_writes_the_recording_and_refuses_a_non_run(reach_run, tmp_path, runner):
+    out = tmp_path / "v.rrd"
+    res = runner.invoke(app, ["view", str(reach_run), "--out", str(out), "--no-open", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["task"] == "frameskill" and Path(doc["out"]) == out and out.stat().st_size > 0
+    res = runner.invoke(app, ["view", str(tmp_path), "--no-open"])
+    assert res.exit_code == 1
+    assert (
+        res.output.strip()
+        == f"lfd: error: {tmp_path}: not a run folder (no 01_ingest/_manifest.json)"
+    )
+    assert [p.name for p in tmp_path.iterdir()] == ["v.rrd"]  # nothing half-written
