@@ -18,6 +18,8 @@ from typer.testing import CliRunner
 from lfdpipe.cli import app
 from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
+from lfdpipe.io.lerobot import dataset_episodes
+from lfdpipe.io.sources import log_kind
 from lfdpipe.schemas import SEGMENTS, read_table
 from lfdpipe.stages.ingest import find_logs
 from lfdpipe.tasks import get_task
@@ -37,6 +39,7 @@ TINY = {
     ],
     "corridor": ["scene.starts=[[2, 0.8, 0]]"],
     "reach": ["reproduce.placements=1"],
+    "reach-lerobot": ["reproduce.placements=1"],
 }  # fmt: skip
 
 #: Every shipped config (one per example of a task or family), by file stem.
@@ -74,15 +77,20 @@ def test_every_stage_on_a_tiny_episode(runner: CliRunner, tmp_path: Path, stem: 
     run = tmp_path / "run"
     cfg = load_config(config, sets)
 
-    # ingest: one episode; extract: the task's schema, one clock per episode
+    # ingest: one episode (a LeRobot dataset: its episodes); extract: the task's schema,
+    # one clock per episode
     episodes = read_table(run / "01_ingest" / "episodes.parquet").to_pandas()
-    assert list(episodes["episode_index"]) == [0] and list(episodes["task"]) == [name]
+    n = len(dataset_episodes(log)) if log_kind(log) == "lerobot" else 1
+    assert list(episodes["episode_index"]) == list(range(n))
+    assert set(episodes["task"]) == {name}
     feats = read_table(run / "02_extract" / "features.parquet")
     want = task.features_schema
     assert feats.schema.names[: len(want)] == want.names
     assert task.features_extra or feats.schema.names == want.names
     f = feats.to_pandas()
-    assert (np.diff(f["timestamp"]) > 0).all() and list(f["index"]) == list(range(len(f)))
+    for _, g in f.groupby("episode_index"):
+        assert (np.diff(g["timestamp"]) > 0).all()
+    assert list(f["index"]) == list(range(len(f)))
 
     # segment: the segments tile every episode's samples; every row has its label
     segs = read_table(run / "03_segment" / "segments.parquet")
