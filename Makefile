@@ -33,7 +33,7 @@ $(LEROBOT)/.installed: requirements/lerobot.lock $(STAMP)
 
 # Refresh the locks: the newest versions pyproject.toml's bounds allow.
 lock: $(STAMP)
-	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra dev --extra viewer \
+	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra dev --extra viewer --extra dask \
 	  --python-version 3.11 --generate-hashes --custom-compile-command "make lock" \
 	  -o requirements/dev.lock
 	$(BIN)/uv pip compile --quiet --upgrade requirements/lerobot.in --python-version 3.11 \

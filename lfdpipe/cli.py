@@ -207,6 +207,34 @@ def inspect(
 ConfigArg = Annotated[
     Path, typer.Argument(help="Config file.", show_default=False, callback=_absolute)
 ]
+ExecutorOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--executor", metavar="local|dask",
+        help="Where per-episode work runs (default: [executor] kind, local).",
+    ),
+]  # fmt: skip
+SchedulerOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler", metavar="ADDRESS",
+        help="A running dask scheduler (tcp://host:8786); none: a LocalCluster.",
+    ),
+]  # fmt: skip
+
+
+def placement(set_: list[str] | None, executor: str | None, scheduler: str | None) -> list[str]:
+    """Return the --set overrides with --executor and --scheduler added."""
+    out = list(set_ or [])
+    if executor is not None:
+        out.append(f"executor.kind={json.dumps(executor)}")
+    if scheduler is not None:
+        out.append(f"executor.scheduler={json.dumps(scheduler)}")
+        if executor is None:
+            out.append('executor.kind="dask"')
+    return out
+
+
 SetOpt = Annotated[
     list[str] | None,
     typer.Option(
@@ -336,6 +364,8 @@ def ingest(
         bool, typer.Option("--keep-going", help="Skip bad files, exit 3 listing them.")
     ] = False,
     set_: SetOpt = None,
+    executor: ExecutorOpt = None,
+    scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Ingest logs (MCAP, rosbag2, ROS 1 bag, CSV/Parquet) into Parquet under 01_ingest/."""
@@ -344,19 +374,17 @@ def ingest(
     from lfdpipe.stages.ingest import find_logs
     from lfdpipe.stages.ingest import ingest as run_ingest
 
-    cfg = load(config, set_)
+    cfg = load(config, placement(set_, executor, scheduler))
     src = input_path or cfg.ingest.input
     n = len(find_logs(src))
     with Progress(console=stderr, transient=True) as progress:
         bar = progress.add_task("ingest", total=n)
-        res = run_ingest(
-            cfg,
-            run_dir or cfg.run_dir,
-            src,
-            force=force,
-            keep_going=keep_going,
-            on_file=lambda p: progress.advance(bar),
-        )
+
+        def count(what: str, done: int, total: int) -> None:
+            progress.update(bar, completed=done, total=total)
+
+        with listening(count):
+            res = run_ingest(cfg, run_dir or cfg.run_dir, src, force=force, keep_going=keep_going)
     for w in res.warnings:
         stderr.print(f"lfd: warning: {w}", soft_wrap=True, markup=False)
     if as_json:
@@ -392,12 +420,14 @@ def extract(
         bool, typer.Option("--keep-going", help="Skip bad episodes, exit 3 listing them.")
     ] = False,
     set_: SetOpt = None,
+    executor: ExecutorOpt = None,
+    scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Smooth, resample to the task clock and extract features into 02_extract/."""
     from lfdpipe.stages.extract import extract as run_extract
 
-    cfg = load(config, set_)
+    cfg = load(config, placement(set_, executor, scheduler))
     with stderr.status("extract"):
         manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force, keep_going=keep_going)
     skipped = manifest.get("skipped", [])
@@ -713,12 +743,14 @@ def improve(
     ] = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
+    executor: ExecutorOpt = None,
+    scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Run the supervisor loop: drive, correct where it fails, update, repeat."""
     from lfdpipe.stages.improve import improve as run_improve
 
-    cfg = load(config, set_)
+    cfg = load(config, placement(set_, executor, scheduler))
     with stderr.status("improve") as status:
 
         def progress(msg: str) -> None:
@@ -790,6 +822,8 @@ def run_all(
         ),
     ] = None,
     set_: SetOpt = None,
+    executor: ExecutorOpt = None,
+    scheduler: SchedulerOpt = None,
     verify: VerifyOpt = False,
     strict: Annotated[
         bool,
@@ -804,7 +838,7 @@ def run_all(
     from lfdpipe.stages.run import run as run_stages
 
     set_full_verify(verify)
-    cfg = load(config, set_)
+    cfg = load(config, placement(set_, executor, scheduler))
     out = run_dir or cfg.run_dir
     label = cfg.source.stem
     started = time.perf_counter()

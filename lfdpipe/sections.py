@@ -96,6 +96,25 @@ class IngestConfig:
 
 
 @dataclass(frozen=True)
+class ExecutorConfig:
+    """``[executor]``: where per-episode work runs (:mod:`lfdpipe.executor`).
+
+    Not part of any stage's result: switching it never makes a stage stale.
+    """
+
+    kind: str = field(default="local", metadata={"choices": ("local", "dask")})
+    # a running dask scheduler (tcp://host:8786); "" starts a LocalCluster of `workers`
+    scheduler: str = ""
+    # local pool processes (extract; ingest has its own ingest.workers), or LocalCluster
+    # workers of one thread each
+    workers: int = field(default=2, metadata={"ge": 1, "le": 64})
+
+
+#: Sections that say where work runs, not what it computes (left out of every record).
+PLACEMENT_SECTIONS = ("executor",)
+
+
+@dataclass(frozen=True)
 class ExtractBase(Section):
     """``lfd extract``: the common clock and the gap limits every task has."""
 
@@ -165,6 +184,7 @@ class Config:
     fit: FitBase
     reproduce: Section
     improve: ImproveBase
+    executor: ExecutorConfig
 
 
 def section_names(cls: type[Config]) -> list[str]:

@@ -220,6 +220,8 @@ def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
         For a log that cannot be read or lacks a required signal; ``ep_dir`` is removed.
     """
     ing, path, sha, ep_dir = job.ingest, job.path, job.sha, job.ep_dir
+    # a retried episode (its worker died mid-write) starts from nothing
+    shutil.rmtree(ep_dir, ignore_errors=True)
     ep_dir.mkdir(parents=True)
     warnings: list[str] = []
     writers: dict[str, SignalWriter] = {}

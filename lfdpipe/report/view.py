@@ -12,8 +12,9 @@ scene's start):
   did (``path``, ``tool``), what the learned model commanded (``commanded``), the GMR
   covariance envelope (``envelope``: 2-sigma ellipsoids every ``ENVELOPE_EVERY_S``; the
   tunnel's speed envelope as ``gmr/<speed>``, ``gmr/<speed>_upper``/``_lower`` plots),
-  the scene's task frames, the sector rays of a mobile robot (``sectors``), and the safety events as a text log
-  (``events``: collision stops as errors, deviation warnings as warnings).
+  the scene's task frames, the sector rays of a mobile robot (``sectors``), and the
+  safety events as a text log (``events``: collision stops as errors, deviation
+  warnings as warnings).
 
 Quaternions in lfdpipe are wxyz; Rerun takes xyzw. The recording is deterministic in
 content; its bytes differ between writes (Rerun's row ids are time-based).

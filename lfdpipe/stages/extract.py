@@ -1,14 +1,17 @@
 """``lfd extract``: ingested signals -> one row per sample on the task's clock, with features.
 
 The shell reads ``01_ingest/episodes.parquet``, hands each episode's signals to the
-task's ``features`` hook, numbers the rows (``episode_index``, ``index``), validates the
-table against the task's schema and writes ``02_extract/features.parquet``, the task
-frames (``frames.parquet``, for tasks that have them) and the manifest with every
-episode's statistics and the task's ``extract_metrics``.
+task's ``features`` hook (in parallel on the configured executor: a local pool of
+``executor.workers``, or a Dask cluster; results in episode order), numbers the rows
+(``episode_index``, ``index``), validates the table against the task's schema and
+writes ``02_extract/features.parquet``, the task frames (``frames.parquet``, for tasks
+that have them) and the manifest with every episode's statistics and the task's
+``extract_metrics``.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +20,15 @@ import pandas as pd
 import pyarrow as pa
 
 from lfdpipe._configload import to_plain
-from lfdpipe._progress import counted
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.schemas import FRAMES, OutputSchema, read_table, write_table
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.tasks import get_task
+from lfdpipe.tasks.base import EpisodeFeatures
 
 __all__ = ["extract", "plan", "STAGE_DIR"]
 
@@ -53,6 +57,26 @@ def plan(cfg: Config, run_dir: Path, keep_going: bool = False) -> StagePlan:
     return StagePlan("extract", run_dir / STAGE_DIR, inputs, config, outputs)
 
 
+@dataclass(frozen=True)
+class _EpisodeJob:
+    """One episode for the task's ``features`` hook (pickled to a pool or Dask worker)."""
+
+    cfg: Config
+    episode_id: str
+    index: int
+    src: Path
+
+
+def _features(job: _EpisodeJob) -> EpisodeFeatures | str:
+    """Return the episode's features, or the message of the InputError it raised."""
+    try:
+        return get_task(job.cfg.task).features(
+            job.cfg, EpisodeSignals(job.episode_id, job.src / job.episode_id)
+        )
+    except InputError as exc:
+        return str(exc)
+
+
 def extract(
     cfg: Config, run_dir: Path, force: bool = False, keep_going: bool = False
 ) -> dict[str, Any]:
@@ -79,23 +103,27 @@ def extract(
         frame_rows: list[dict[str, Any]] = []
         per_episode: dict[str, Any] = {}
         skipped: list[str] = []
-        for row in counted(list(episodes.itertuples()), "episodes"):
-            eid, ei = str(row.episode_id), int(row.episode_index)
-            try:
-                ep = task.features(cfg, EpisodeSignals(eid, src / eid))
-            except InputError as exc:
+        jobs = [
+            _EpisodeJob(cfg, str(row.episode_id), int(row.episode_index), src)
+            for row in episodes.itertuples()
+        ]
+        for job, res in zip(
+            jobs, map_ordered(_features, jobs, cfg.executor, "episodes"), strict=True
+        ):
+            if isinstance(res, str):
                 if not keep_going:
-                    raise
-                skipped.append(str(exc))
+                    raise InputError(res)
+                skipped.append(res)
                 continue
+            ep = res
             for prefix, pose in ep.frames.items():
                 frame_rows.append(
-                    {"episode_index": ei, "frame": ep.frame_names[prefix], "prefix": prefix}
+                    {"episode_index": job.index, "frame": ep.frame_names[prefix], "prefix": prefix}
                     | dict(zip(_POSE_COLS, map(float, pose), strict=True))
                 )
-            ep.table.insert(0, "episode_index", ei)
+            ep.table.insert(0, "episode_index", job.index)
             tables.append(ep.table)
-            per_episode[eid] = ep.stats
+            per_episode[job.episode_id] = ep.stats
         if not tables:
             raise InputError(f"{src}: no usable episode ({len(skipped)} skipped: {skipped[0]})")
         features = pd.concat(tables, ignore_index=True)

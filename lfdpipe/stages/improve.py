@@ -36,6 +36,7 @@ import numpy as np
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config, section_names
 from lfdpipe.io.artefacts import load_model, model_json, parse_ref
+from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.stages.extract import extract
@@ -77,8 +78,9 @@ def plan(
         found = model_json(run_dir / "models", *parse_ref(model))
         if found is not None:
             inputs.append(file_record(found, run_dir))
-    # the loop runs every stage: every section but synth
-    sections = [s for s in section_names(type(cfg)) if s != "synth"]
+    # the loop runs every stage: every section but synth (and where work runs)
+    skip = ("synth", *PLACEMENT_SECTIONS)
+    sections = [s for s in section_names(type(cfg)) if s not in skip]
     config = {
         "task": cfg.task,
         "model": model,

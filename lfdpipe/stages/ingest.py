@@ -13,8 +13,10 @@ message repeated with the same log time and bytes is dropped, a signal whose log
 go backwards is sorted; both are counted in the manifest.
 
 Memory stays bounded: each signal streams to its Parquet file in row groups of
-``row_group_rows`` rows. Files are processed in parallel (``workers``); each episode's
-outputs depend only on its own log, so the result does not depend on the order.
+``row_group_rows`` rows. Episodes are processed in parallel - a local pool of
+``ingest.workers``, or a Dask cluster (``[executor]``, :mod:`lfdpipe.executor`); each
+episode's outputs depend only on its own log, so the result does not depend on the
+order or on where it ran.
 
 Outputs: ``01_ingest/<episode>/<signal>.parquet`` (zstd; metadata: source path and
 sha256, topic, message type, schema version, quaternion order wxyz),
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,10 +36,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from lfdpipe._configload import to_plain
-from lfdpipe._procs import die_with_parent
-from lfdpipe._progress import counted
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
 from lfdpipe.io.lerobot import dataset_episodes
 from lfdpipe.io.sources import log_kind
@@ -135,7 +135,9 @@ def plan(cfg: Config, run_dir: Path, input_path: Path | None = None) -> StagePla
             inputs.append({"path": str(p), "files": [file_record(f, p) for f in files]})
         else:
             inputs.append(file_record(p))
-    config: dict[str, Any] = {"task": cfg.task, "ingest": to_plain(cfg.ingest)}
+    # how many processes read the logs is where the work runs, not what it makes
+    settings = {k: v for k, v in to_plain(cfg.ingest).items() if k != "workers"}
+    config: dict[str, Any] = {"task": cfg.task, "ingest": settings}
     config |= get_task(cfg.task).stage_config("ingest", cfg)
     outputs = {"episodes.parquet": OutputSchema(EPISODES)}
     return StagePlan("ingest", run_dir / STAGE_DIR, inputs, config, outputs)
@@ -169,7 +171,7 @@ def ingest(
                 i = len(jobs)
                 job = EpisodeJob(cfg.ingest, cfg.task, context, p, sha, i, eid, tmp / eid, part)
                 jobs.append(job)
-        fields = _collect(_run_jobs(jobs, cfg.ingest.workers, on_file), src, keep_going)
+        fields = _collect(_run_jobs(jobs, cfg, on_file), src, keep_going)
         ep_table = pa.Table.from_pylist(fields["episodes"]).replace_schema_metadata(
             {b"lfdpipe.schema_version": SCHEMA_VERSION.encode()}
         )
@@ -184,22 +186,13 @@ def ingest(
 
 def _run_jobs(
     jobs: list[EpisodeJob],
-    workers: int,
+    cfg: Config,
     on_file: Callable[[Path], None] | None,
 ) -> list[dict[str, Any]]:
-    """Ingest every log, in parallel when ``workers`` > 1; results in path order."""
-    results = []
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
-            done = zip(jobs, pool.map(_work, jobs), strict=True)
-            for job, res in counted(done, "logs", len(jobs)):
-                if on_file:
-                    on_file(job.path)
-                results.append(res)
-        return results
-    for job in counted(jobs, "logs"):
-        results.append(_work(job))
-        if on_file:
+    """Ingest every log on the configured executor; results in path order."""
+    results = map_ordered(_work, jobs, cfg.executor, "episodes", workers=cfg.ingest.workers)
+    if on_file:
+        for job in jobs:
             on_file(job.path)
     return results
 

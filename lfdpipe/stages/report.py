@@ -25,6 +25,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, model_json
 from lfdpipe.report.document import Document, event_table, provenance, scene_table
 from lfdpipe.schemas import read_table
+from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.stages.fit import config_model
@@ -172,6 +173,6 @@ def _document(
         doc.tables.append(event_table(pd.read_parquet(ev) if ev.exists() else None, len(records)))
     doc.tables += get_task(cfg.task).tables(cfg, metrics)
     doc.provenance = provenance(code_fingerprint())
-    doc.config = to_plain(cfg)
+    doc.config = {k: v for k, v in to_plain(cfg).items() if k not in PLACEMENT_SECTIONS}
     doc.inputs = [(str(d["path"]), str(d["sha256"])) for d in metrics["datasets"]]
     return doc
