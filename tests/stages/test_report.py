@@ -82,7 +82,9 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     )
     assert all(f"`{d['sha256']}`" in prov for d in metrics["datasets"])
     config = json.loads(prov.split("```json")[1].split("```")[0])
-    assert config == json.loads(json.dumps(to_plain(load_config(CONFIGS / "tunnel.toml"))))
+    want = to_plain(load_config(CONFIGS / "tunnel.toml"))
+    del want["executor"]  # where the work ran is no part of the result
+    assert config == json.loads(json.dumps(want))
     # rerun: up to date; forced: the same bytes
     before = {f.name: f.read_bytes() for f in figures}
     res = runner.invoke(app, ["report", cfg, "--run-dir", str(run), "--json"])
