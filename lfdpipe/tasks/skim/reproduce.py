@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
@@ -285,10 +285,9 @@ def _drive(
     durations: dict[str, float],
 ) -> _Runs:  # fmt: skip
     """Execute the learned cycle (and, in training scenes, the demonstration) per scene."""
-    r, feats = cfg.reproduce, ctx.features
-    out = _Runs([], [], [])
-    rng_seed = 0
-    for sc in counted(scenes, "scenes"):
+    feats = ctx.features
+    jobs: list[_SceneRun] = []
+    for sc in scenes:
         runs = [
             (
                 "autonomous",
@@ -301,20 +300,43 @@ def _drive(
             g = feats[feats["episode_index"] == sc.episode]
             demo = (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())
         for mode, traj in runs:
-            rng_seed += 1
-            ro = execute(
-                physics, sc.frames, traj, np.random.default_rng(rng_seed),
-                Control.from_reproduce(r), r.balls, ctx.gui,
-            )  # fmt: skip
-            rec = score_run(sc.name, sc.kind, mode, ro, cfg, demo if mode == "autonomous" else None)
-            rec["frames"] = {
-                k: [round(float(v), 4) for v in (*p, yaw)]
-                for k, (p, yaw) in sc.frames.as_dict().items()
-            }
-            out.records.append(rec)
-            out.events += [{"scenario": sc.name, "mode": mode, **e} for e in ro.events]
-            out.rows.append(_rollout_table(sc.name, mode, ro))
+            seed = len(jobs) + 1
+            jobs.append(_SceneRun(cfg, physics, sc, mode, traj, seed,
+                                  demo if mode == "autonomous" else None, ctx.gui))  # fmt: skip
+    out = _Runs([], [], [])
+    for job, (rec, ro) in zip(jobs, map_ordered(_run_one, jobs, cfg.executor, "runs"), strict=True):
+        out.records.append(rec)
+        out.events += [{"scenario": job.scene.name, "mode": job.mode, **e} for e in ro.events]
+        out.rows.append(_rollout_table(job.scene.name, job.mode, ro))
     return out
+
+
+@dataclass(frozen=True)
+class _SceneRun:
+    """One execution of a trajectory in a scene (pickled to a worker)."""
+
+    cfg: SkimConfig
+    physics: SkimScene
+    scene: Scene
+    mode: str
+    traj: Trajectory
+    seed: int
+    demo: Any
+    gui: bool
+
+
+def _run_one(job: _SceneRun) -> tuple[SkimScenario, Rollout]:
+    """Execute one trajectory behind the safety monitor; return its record and rollout."""
+    r, sc = job.cfg.reproduce, job.scene
+    ro = execute(
+        job.physics, sc.frames, job.traj, np.random.default_rng(job.seed),
+        Control.from_reproduce(r), r.balls, job.gui,
+    )  # fmt: skip
+    rec = score_run(sc.name, sc.kind, job.mode, ro, job.cfg, job.demo)
+    rec["frames"] = {
+        k: [round(float(v), 4) for v in (*p, yaw)] for k, (p, yaw) in sc.frames.as_dict().items()
+    }
+    return rec, ro
 
 
 def _dross(ro: Rollout, cfg: SkimConfig) -> dict[str, Any]:
@@ -344,6 +366,7 @@ def _budget(
 ) -> None:  # fmt: skip
     """Dross removal: repeated cycles within the budget, autonomous and the manual replay."""
     r = cfg.reproduce
+    jobs: list[_BudgetRun] = []
     for sc in scenes[: r.budget_scenes]:
         cycles_of = {
             "autonomous": cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg)
@@ -352,16 +375,35 @@ def _budget(
             cycles_of["manual"] = replay(ctx.features, sc.episode)
         for mode, one in cycles_of.items():
             rep = budget_trajectory(one, r.budget_s, r.rate_hz)
-            ro = execute(
-                physics, sc.frames, rep, np.random.default_rng(999), Control.from_reproduce(r),
-                balls=True, dross_every_s=1.0,
-            )  # fmt: skip
-            rec = next(x for x in records if x["name"] == sc.name and x["mode"] == mode)
-            rec["efficiency_pct"] = efficiency(
-                ro.balls_in_bucket, ro.balls_spilled, r.efficiency_per_ball_pct,
-                r.spill_penalty_pct,
-            )  # fmt: skip
-            rec["dross"] = _dross(ro, cfg)
+            jobs.append(_BudgetRun(cfg, physics, sc, mode, rep))
+    for job, ro in zip(
+        jobs, map_ordered(_budget_one, jobs, cfg.executor, "dross runs"), strict=True
+    ):
+        rec = next(x for x in records if x["name"] == job.scene.name and x["mode"] == job.mode)
+        rec["efficiency_pct"] = efficiency(
+            ro.balls_in_bucket, ro.balls_spilled, r.efficiency_per_ball_pct, r.spill_penalty_pct,
+        )  # fmt: skip
+        rec["dross"] = _dross(ro, cfg)
+
+
+@dataclass(frozen=True)
+class _BudgetRun:
+    """Repeated cycles within the dross budget in one scene (pickled to a worker)."""
+
+    cfg: SkimConfig
+    physics: SkimScene
+    scene: Scene
+    mode: str
+    traj: Trajectory
+
+
+def _budget_one(job: _BudgetRun) -> Rollout:
+    """Execute the budget's cycles with the dross; return the rollout (ball counts)."""
+    r = job.cfg.reproduce
+    return execute(
+        job.physics, job.scene.frames, job.traj, np.random.default_rng(999),
+        Control.from_reproduce(r), balls=True, dross_every_s=1.0,
+    )  # fmt: skip
 
 
 def subtask_durations(segs: pd.DataFrame) -> dict[str, float]:

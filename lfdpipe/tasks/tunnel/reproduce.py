@@ -27,7 +27,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.segment.rules import segment_commands
@@ -257,31 +257,68 @@ def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], ou
     if rep.ablation and "no_flag.weights" in arrays:
         policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag"), rep))
     policies += [(v, *variant(v, shipped, rep)) for v in rep.variants]
-    for sname, kind, scene, seed in counted(tunnel_scenes(cfg, n_train), "scenes"):
-        for abl, policy, settings in policies:
-            rng = np.random.default_rng(seed)
-            start = start_pose(scene, rng, cfg)
-            t0 = time.perf_counter()
-            with bullet_client(ctx.gui) as cid:
-                world = TunnelWorld(cid, scene)
-                run_as = RunSettings(
-                    route[-1], int(meta["route_end_flag"]), settings.max_duration_factor * longest,
-                    start, cfg.operator.wheel_slip, ctx.gui,
-                )  # fmt: skip
-                res = drive(world, policy, cfg.extract, settings, run_as, rng)
-            out.wall_s += time.perf_counter() - t0
-            out.sim_s += res.duration_s
-            judged = judge_run(res.rows, res.ended, scene, route, start, cfg)
-            out.records.append(_record(sname, kind, abl, scene, res, judged, route, demo_paths))
-            mode = "autonomous" + (f"_{abl}" if abl else "")
-            df = pd.DataFrame(res.rows)
-            df.insert(0, "scenario", sname)
-            df.insert(1, "mode", mode)
-            out.rows.append(df)
-            out.events += [
-                {"scenario": sname, "mode": mode, "ablation": abl, "mahalanobis": math.nan, **e}
-                for e in res.events
-            ]
+    end_flag = int(meta["route_end_flag"])
+    jobs = [
+        _SceneRun(cfg, sname, kind, scene, seed, abl, policy, settings, route, end_flag,
+                  settings.max_duration_factor * longest, ctx.gui)
+        for sname, kind, scene, seed in tunnel_scenes(cfg, n_train)
+        for abl, policy, settings in policies
+    ]  # fmt: skip
+    for job, (res, wall) in zip(
+        jobs, map_ordered(_drive_one, jobs, cfg.executor, "runs"), strict=True
+    ):
+        sname, abl, scene = job.name, job.ablation, job.scene
+        out.wall_s += wall
+        out.sim_s += res.duration_s
+        judged = judge_run(res.rows, res.ended, scene, route, job.start, cfg)
+        out.records.append(_record(sname, job.kind, abl, scene, res, judged, route, demo_paths))
+        mode = "autonomous" + (f"_{abl}" if abl else "")
+        df = pd.DataFrame(res.rows)
+        df.insert(0, "scenario", sname)
+        df.insert(1, "mode", mode)
+        out.rows.append(df)
+        out.events += [
+            {"scenario": sname, "mode": mode, "ablation": abl, "mahalanobis": math.nan, **e}
+            for e in res.events
+        ]
+
+
+@dataclass(frozen=True)
+class _SceneRun:
+    """One closed-loop drive: a scene, a policy, its settings (pickled to a worker)."""
+
+    cfg: TunnelConfig
+    name: str
+    kind: str
+    scene: Any
+    seed: int
+    ablation: str
+    policy: TunnelPolicy
+    settings: Any
+    route: list[str]
+    end_flag: int
+    max_duration_s: float
+    gui: bool
+
+    @property
+    def start(self) -> Any:
+        """The start pose this run's seed draws (the same in the worker and here)."""
+        return start_pose(self.scene, np.random.default_rng(self.seed), self.cfg)
+
+
+def _drive_one(job: _SceneRun) -> tuple[Any, float]:
+    """Drive one scene with one policy; return the result and the wall time it took."""
+    rng = np.random.default_rng(job.seed)
+    start = start_pose(job.scene, rng, job.cfg)
+    t0 = time.perf_counter()
+    with bullet_client(job.gui) as cid:
+        world = TunnelWorld(cid, job.scene)
+        run_as = RunSettings(
+            job.route[-1], job.end_flag, job.max_duration_s, start,
+            job.cfg.operator.wheel_slip, job.gui,
+        )  # fmt: skip
+        res = drive(world, job.policy, job.cfg.extract, job.settings, run_as, rng)
+    return res, time.perf_counter() - t0
 
 
 def _manual(cfg: TunnelConfig, feats: pd.DataFrame, route: list[str], out: _Runs) -> None:
