@@ -58,11 +58,12 @@ pipeline: $(STAMP)
 # one without each hand-built part) for the report's ablation table, ~100 s more.
 TUNNEL_VARIANTS := ["paper", "gmr_action", "no_committed_turns", "no_transition_table", "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep"]
 
+# One process each (executor.workers=1): the two tasks already fill the two cores.
 pipeline-tunnel: $(STAMP)
-	$(BIN)/lfd run configs/tunnel.toml --set 'reproduce.variants=$(TUNNEL_VARIANTS)'
+	$(BIN)/lfd run configs/tunnel.toml --set executor.workers=1 --set 'reproduce.variants=$(TUNNEL_VARIANTS)'
 
 pipeline-skim: $(STAMP)
-	$(BIN)/lfd run configs/skim.toml
+	$(BIN)/lfd run configs/skim.toml --set executor.workers=1
 
 # The examples of the general families (configs only, no learning code of their own);
 # reach-lerobot learns the reach task from a LeRobot v3 dataset instead of ROS logs.

@@ -48,6 +48,10 @@ __all__ = [
 CONTEXT_SCALE = 1000.0
 
 
+#: Held-out folds of the k-NN accuracy: one per episode up to this many episodes.
+MAX_FOLDS = 10
+
+
 def knn_predict(
     X: npt.ArrayLike,
     y: npt.ArrayLike,
@@ -55,21 +59,27 @@ def knn_predict(
     k: int = 5,
     discrete: tuple[int, ...] = (),
 ) -> npt.NDArray[Any]:
-    """Leave-one-group-out k-NN predictions (columns in ``discrete`` are contexts)."""
-    from sklearn.model_selection import LeaveOneGroupOut, cross_val_predict
+    """Held-out-group k-NN predictions (columns in ``discrete`` are contexts).
+
+    Up to :data:`MAX_FOLDS` groups (episodes) this is leave-one-group-out; beyond, the
+    groups are dealt into :data:`MAX_FOLDS` folds (``GroupKFold``), so the cost grows
+    with the samples, not with samples times episodes (a fleet of 200 episodes made
+    this k-NN the slowest part of extract).
+    """
+    from sklearn.model_selection import GroupKFold, cross_val_predict
     from sklearn.neighbors import KNeighborsClassifier
 
     arr = np.array(X, dtype=np.float64)
     for c in discrete:
         arr[:, c] *= CONTEXT_SCALE
     labels = np.asarray(y, dtype=object)
-    # a fold trains on everything but one group: never ask for more neighbours than that
-    _, sizes = np.unique(np.asarray(groups), return_counts=True)
-    k = max(1, min(k, len(labels) - int(sizes.max())))
+    g = np.asarray(groups)
+    cv = GroupKFold(n_splits=min(MAX_FOLDS, len(np.unique(g))))
+    # never ask for more neighbours than a fold trains on
+    largest = max(len(test) for _, test in cv.split(arr, labels, g))
+    k = max(1, min(k, len(labels) - largest))
     model = KNeighborsClassifier(n_neighbors=k)
-    pred: npt.NDArray[Any] = cross_val_predict(
-        model, arr, labels, groups=np.asarray(groups), cv=LeaveOneGroupOut()
-    )
+    pred: npt.NDArray[Any] = cross_val_predict(model, arr, labels, groups=g, cv=cv)
     return pred
 
 
