@@ -14,7 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["GMMFit", "fit_gmm", "update_gmm"]
+__all__ = ["GMMFit", "fit_gmm", "update_gmm", "SELECT_SAMPLES"]
+
+#: Above this many samples K is chosen by BIC on an evenly spaced subsample of this
+#: many, and only the chosen K is fitted on every sample (warm-started from its
+#: subsample fit): a fleet's 10^6 samples fit in minutes, not one EM per K at 10^6.
+SELECT_SAMPLES = 100_000
 
 Array = npt.NDArray[np.float64]
 
@@ -56,6 +61,7 @@ def fit_gmm(
 ) -> GMMFit:
     """Fit a full-covariance GMM; a (lo, hi) range picks K by BIC.
 
+    Over :data:`SELECT_SAMPLES` samples the BIC curve is the subsample's (see there).
     Non-convergence is a warning (scikit-learn's), not an error.
     """
     from sklearn.mixture import GaussianMixture
@@ -66,6 +72,8 @@ def fit_gmm(
         if isinstance(n_components, tuple)
         else [n_components]
     )
+    big = len(x) > SELECT_SAMPLES and len(ks) > 1
+    sel = x[np.linspace(0, len(x) - 1, SELECT_SAMPLES).round().astype(np.int64)] if big else x
     best = None
     curve: dict[int, float] = {}
     for k in ks:
@@ -77,12 +85,26 @@ def fit_gmm(
             max_iter=max_iter,
             tol=tol,
             random_state=seed,
-        ).fit(x)
-        curve[k] = float(gm.bic(x))
+        ).fit(sel)
+        curve[k] = float(gm.bic(sel))
         if best is None or curve[k] < curve[best[0]]:
             best = (k, gm)
     if best is None:
         raise ValueError("n_components range is empty")
+    if big:  # the chosen K on every sample, from where the subsample left it
+        k, sub = best
+        gm = GaussianMixture(
+            k,
+            covariance_type="full",
+            reg_covar=reg_covar,
+            max_iter=max_iter,
+            tol=tol,
+            random_state=seed,
+            weights_init=sub.weights_,
+            means_init=sub.means_,
+            precisions_init=sub.precisions_,
+        ).fit(x)
+        best = (k, gm)
     return _from_sklearn(best[1], x, curve)
 
 

@@ -102,8 +102,33 @@ def _fit_one(model: str, n: int, folder: Path) -> dict[str, float]:
             "floor_rss_mb": round(floor / 1024, 1)}  # fmt: skip
 
 
+def _rule_cost(n: int, folder: Path) -> dict[str, float]:
+    """The joint GMM at ``n`` samples: K by BIC on every sample against the subsample rule."""
+    from lfdpipe.config import load_config
+    from lfdpipe.models import gmm
+
+    f = load_config(ROOT / "configs" / "tunnel.toml").fit
+    X = _tile(np.load(folder / "tunnel_X.npy"), n)
+    warnings.simplefilter("ignore")
+    out: dict[str, float] = {"samples": n, "select_samples": gmm.SELECT_SAMPLES}
+    for name, limit in (("rule", gmm.SELECT_SAMPLES), ("every_sample", n)):
+        gmm.SELECT_SAMPLES = limit
+        t = time.perf_counter()
+        fit = gmm.fit_gmm(X, tuple(f.k_range), f.seed, f.reg_covar, f.max_iter, f.tol)
+        out[f"{name}_s"] = round(time.perf_counter() - t, 1)
+        out[f"{name}_k"] = len(fit.weights)
+        out[f"{name}_loglik_per_sample"] = round(fit.log_likelihood, 5)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
+    ap.add_argument(
+        "--rule-cost",
+        type=int,
+        metavar="N",
+        help="the joint GMM at N samples: the subsample rule against BIC on all",
+    )
     ap.add_argument("--one", nargs=3, metavar=("MODEL", "N", "FOLDER"))
     ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES))
     ap.add_argument("--models", nargs="+", default=["gmm", "classifier", "tpgmm"])
@@ -111,6 +136,11 @@ def main() -> int:
     if args.one:
         model, n, folder = args.one
         print(json.dumps(_fit_one(model, int(n), Path(folder))))
+        return 0
+    if args.rule_cost:
+        with tempfile.TemporaryDirectory() as tmp:
+            _prepare(Path(tmp))
+            print(json.dumps(_rule_cost(args.rule_cost, Path(tmp))))
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
