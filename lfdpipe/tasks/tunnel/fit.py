@@ -81,6 +81,10 @@ def _fit_gmm_gmr(
     return arrays, metrics
 
 
+#: Rows scored at a time for the classifier's training accuracy.
+_CHUNK_ROWS = 65536
+
+
 def _fit_classifier(
     cfg: TunnelConfig,
     X: np.ndarray,
@@ -128,16 +132,18 @@ def _fit_classifier(
         "covariances": np.vstack(c),
         "component_action": np.asarray(comp, dtype=np.int64),
     }
-    # training accuracy
+    # training accuracy, in chunks of rows: memory bounded at a fleet's 10^6 samples
     chol = np.linalg.cholesky(np.asarray(arrays["covariances"], dtype=np.float64))
-    ll = (
-        log_gaussian(X, np.asarray(arrays["means"], dtype=np.float64), chol)
-        + np.log(arrays["weights"])[None, :]
-    )
-    score = np.full((len(X), len(actions)), -np.inf)
-    for i in range(len(actions)):
-        score[:, i] = np.logaddexp.reduce(ll[:, arrays["component_action"] == i], axis=1)
-    pred = np.array(actions, dtype=object)[np.argmax(score, axis=1)]
+    means = np.asarray(arrays["means"], dtype=np.float64)
+    log_w = np.log(arrays["weights"])[None, :]
+    best = np.empty(len(X), dtype=np.int64)
+    for lo in range(0, len(X), _CHUNK_ROWS):
+        ll = log_gaussian(X[lo : lo + _CHUNK_ROWS], means, chol) + log_w
+        score = np.full((len(ll), len(actions)), -np.inf)
+        for i in range(len(actions)):
+            score[:, i] = np.logaddexp.reduce(ll[:, arrays["component_action"] == i], axis=1)
+        best[lo : lo + _CHUNK_ROWS] = np.argmax(score, axis=1)
+    pred = np.array(actions, dtype=object)[best]
     index = {a: i for i, a in enumerate(actions)}
     confusion = np.zeros((len(actions), len(actions)), dtype=np.int64)
     np.add.at(confusion, ([index[a] for a in labels], [index[a] for a in pred]), 1)
