@@ -368,7 +368,7 @@ def ingest(
     scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Ingest logs (MCAP, rosbag2, ROS 1 bag, CSV/Parquet) into Parquet under 01_ingest/."""
+    """Ingest logs (MCAP, rosbag2, ROS 1 bag, CSV/Parquet, LeRobot v3) into 01_ingest/."""
     from rich.progress import Progress
 
     from lfdpipe.stages.ingest import find_logs
@@ -632,53 +632,6 @@ def export_lerobot(
 
 @app.command()
 @handle_errors
-def view(
-    run_dir: Annotated[
-        Path,
-        typer.Argument(
-            help="Run folder (a config's run_dir).", show_default=False, callback=_absolute
-        ),
-    ],
-    out: Annotated[
-        Path | None,
-        typer.Option(
-            "--out", help="Recording to write (default: RUN_DIR/view.rrd).", callback=_absolute
-        ),
-    ] = None,
-    open_viewer: Annotated[
-        bool | None,
-        typer.Option(
-            "--open/--no-open", help="Open the Rerun viewer (default: when a display exists)."
-        ),
-    ] = None,
-    as_json: JsonOpt = False,
-) -> None:
-    """Write the run as a Rerun recording: demonstrations, reproductions, frames, events."""
-    from lfdpipe.report.view import write_view
-
-    target = out or run_dir / "view.rrd"
-    with stderr.status("view"):
-        doc = write_view(run_dir, target)
-    entities = doc["entities"]
-    if as_json:
-        print_json(doc)
-    else:
-        parts = sorted({e.split("/")[0] for e in entities} - {""})
-        stderr.print(
-            f"view: {len(entities)} entities ({', '.join(parts)}) -> {target}", markup=False
-        )
-    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-    if open_viewer if open_viewer is not None else display:
-        import subprocess
-
-        subprocess.Popen(  # the viewer outlives lfd
-            [sys.executable, "-m", "rerun", str(target)], start_new_session=True,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        )  # fmt: skip
-
-
-@app.command()
-@handle_errors
 def reproduce(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
@@ -793,6 +746,53 @@ def report(
         print_json(metrics)
         return
     stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
+
+
+@app.command()
+@handle_errors
+def view(
+    run_dir: Annotated[
+        Path,
+        typer.Argument(
+            help="Run folder (a config's run_dir).", show_default=False, callback=_absolute
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Recording to write (default: RUN_DIR/view.rrd).", callback=_absolute
+        ),
+    ] = None,
+    open_viewer: Annotated[
+        bool | None,
+        typer.Option(
+            "--open/--no-open", help="Open the Rerun viewer (default: when a display exists)."
+        ),
+    ] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Write the run as a Rerun recording: demonstrations, reproductions, frames, events."""
+    from lfdpipe.report.view import write_view
+
+    target = out or run_dir / "view.rrd"
+    with stderr.status("view"):
+        doc = write_view(run_dir, target)
+    entities = doc["entities"]
+    if as_json:
+        print_json(doc)
+    else:
+        parts = sorted({e.split("/")[0] for e in entities} - {""})
+        stderr.print(
+            f"view: {len(entities)} entities ({', '.join(parts)}) -> {target}", markup=False
+        )
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if open_viewer if open_viewer is not None else display:
+        import subprocess
+
+        subprocess.Popen(  # the viewer outlives lfd
+            [sys.executable, "-m", "rerun", str(target)], start_new_session=True,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
 
 
 def _stage_name(value: str | None) -> str | None:
