@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim_exec import Control, Trajectory, execute
@@ -40,7 +40,7 @@ from lfdpipe.stages.improve import (
     update_model,
 )
 from lfdpipe.tasks.base import ImproveContext
-from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
 from lfdpipe.tasks.skim.reproduce import (
     Scene,
@@ -99,32 +99,47 @@ def _judge(
     su: _Setup, arrays: dict[str, np.ndarray], meta: dict[str, Any]
 ) -> tuple[list[dict[str, Any]], dict[str, Trajectory]]:
     """Run every scene's learned cycle; return the outcomes and the trajectories."""
-    cfg, r = su.cfg, su.cfg.reproduce
+    cfg = su.cfg
     physics = reproduction_physics(cfg)
-    outcomes, trajs = [], {}
-    for sc, seed in counted(su.scenes, "scenes"):
+    trajs, jobs = {}, []
+    for sc, seed in su.scenes:
         traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)
         trajs[sc.name] = traj
-        ro = execute(
-            physics, sc.frames, traj, np.random.default_rng(seed), Control.from_reproduce(r),
-            balls=False,
-        )  # fmt: skip
-        dump = np.asarray(sc.frames.tp3)
-        miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))
-        done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
-        ok = done and miss <= su.reach
-        why = None if ok else ("collision" if ro.stopped else f"missed the bucket by {miss:.3f} m")
-        outcomes.append(
-            {
-                "scene": sc.name, "seed": seed, "success": ok, "failure": why,
-                "miss_m": round(miss, 4),
-                "ended_at": None if ok else {
-                    "x": round(float(ro.executed[-1, 0]), 3),
-                    "y": round(float(ro.executed[-1, 1]), 3),
-                },
-            }
-        )  # fmt: skip
-    return outcomes, trajs
+        jobs.append(_Judge(cfg, physics, sc, seed, traj, su.reach))
+    return map_ordered(_judge_one, jobs, cfg.executor, "scenes"), trajs
+
+
+@dataclass(frozen=True)
+class _Judge:
+    """One scene's learned cycle, executed (pickled to a worker)."""
+
+    cfg: SkimConfig
+    physics: SkimScene
+    scene: Scene
+    seed: int
+    traj: Trajectory
+    reach: float
+
+
+def _judge_one(job: _Judge) -> dict[str, Any]:
+    """Execute the cycle; return the outcome (success, the miss at the bucket, the end)."""
+    sc, ro = job.scene, execute(
+        job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
+        Control.from_reproduce(job.cfg.reproduce), balls=False,
+    )  # fmt: skip
+    dump = np.asarray(sc.frames.tp3)
+    miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))
+    done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
+    ok = done and miss <= job.reach
+    why = None if ok else ("collision" if ro.stopped else f"missed the bucket by {miss:.3f} m")
+    return {
+        "scene": sc.name, "seed": job.seed, "success": ok, "failure": why,
+        "miss_m": round(miss, 4),
+        "ended_at": None if ok else {
+            "x": round(float(ro.executed[-1, 0]), 3),
+            "y": round(float(ro.executed[-1, 1]), 3),
+        },
+    }  # fmt: skip
 
 
 def _correct(

@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
@@ -138,29 +138,45 @@ def _drive_scene(
 
 
 def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[dict[str, Any]]:
-    """Drive every scene with the policy; return each one's outcome."""
-    outcomes: list[dict[str, Any]] = []
-    for sc in counted(rd.scenes, "scenes"):
-        res, start = _drive_scene(rd.cfg, sc.tunnel, sc.seed, policy, meta, rd.longest)
-        acts, _, _, ok, why = judge_run(res.rows, res.ended, sc.tunnel, rd.route, start, rd.cfg)
-        step = _first_wrong(acts, rd.route)
-        outcomes.append(
-            {
-                "scene": sc.name,
-                "seed": sc.seed,
-                "success": ok,
-                "failure": why,
-                "wrong_step": None if ok else step,
-                "ended_at": None
-                if ok
-                else {
-                    "x": round(res.rows["x"][-1], 3),
-                    "y": round(res.rows["y"][-1], 3),
-                    "t_s": res.duration_s,
-                },
-            }
-        )
-    return outcomes
+    """Drive every scene with the policy (on the executor); return each one's outcome."""
+    jobs = [_Judge(rd.cfg, sc.name, sc.tunnel, sc.seed, policy, meta, rd.longest, rd.route)
+            for sc in rd.scenes]  # fmt: skip
+    return map_ordered(_judge_one, jobs, rd.cfg.executor, "scenes")
+
+
+@dataclass(frozen=True)
+class _Judge:
+    """One scene driven by the round's policy (pickled to a worker)."""
+
+    cfg: TunnelConfig
+    name: str
+    tunnel: TunnelScene
+    seed: int
+    policy: TunnelPolicy
+    meta: dict[str, Any]
+    longest: float
+    route: list[str]
+
+
+def _judge_one(job: _Judge) -> dict[str, Any]:
+    """Drive one scene; return its outcome (success, failure, the wrong step, the end)."""
+    res, start = _drive_scene(job.cfg, job.tunnel, job.seed, job.policy, job.meta, job.longest)
+    acts, _, _, ok, why = judge_run(res.rows, res.ended, job.tunnel, job.route, start, job.cfg)
+    step = _first_wrong(acts, job.route)
+    return {
+        "scene": job.name,
+        "seed": job.seed,
+        "success": ok,
+        "failure": why,
+        "wrong_step": None if ok else step,
+        "ended_at": None
+        if ok
+        else {
+            "x": round(res.rows["x"][-1], 3),
+            "y": round(res.rows["y"][-1], 3),
+            "t_s": res.duration_s,
+        },
+    }
 
 
 def _correct(
