@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -213,3 +214,32 @@ def test_a_csv_of_tool_poses_and_frame_columns_fits_the_same_model(
         np.testing.assert_allclose(mine[k], theirs[k], rtol=1e-6, atol=1e-9, err_msg=k)
     m = json.loads((tmp_path / "run" / "05_reproduce" / "metrics.json").read_text())
     assert m["summary"]["generalisation_autonomous"]["success_rate"] == 1.0
+
+
+def test_lfd_init_reads_a_lerobot_dataset_of_tool_and_frame_poses(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    from lfdpipe.stages.extract import extract
+    from lfdpipe.stages.ingest import ingest
+
+    dataset = CONFIGS.parent / "datasets" / "reach-lerobot"
+    out = tmp_path / "arm.toml"
+    res = runner.invoke(app, ["init", str(dataset), "--family", "frame-skill", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    cfg = load_config(out)
+    assert cfg.extract.pose_signal == "table" and cfg.extract.rate_hz == 50.0
+    assert cfg.extract.pose_columns == ("x", "y", "z", "qw", "qx", "qy", "qz")
+    assert cfg.ingest.csv.signals["qw"] == "observation.state.qw"
+    assert cfg.skill.frames["goal"].columns[0] == "goal.x"
+    assert cfg.ingest.csv.signals["goal.x"] == "observation.environment_state.frame.goal.x"
+    assert list(cfg.skill.subtasks) == ["to_object", "to_goal"] and cfg.ingest.csv.label == "task"
+    # the same data as configs/reach-lerobot.toml reads: the same poses and frames
+    ingest(cfg, tmp_path / "run")
+    extract(cfg, tmp_path / "run")
+    ref = load_config(CONFIGS / "reach-lerobot.toml")
+    ingest(ref, tmp_path / "ref")
+    extract(ref, tmp_path / "ref")
+    a = pd.read_parquet(tmp_path / "run" / "02_extract" / "features.parquet")
+    b = pd.read_parquet(tmp_path / "ref" / "02_extract" / "features.parquet")
+    cols = ["x", "y", "z", "qw", "object.x", "goal.y"]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
