@@ -173,7 +173,7 @@ def export_dataset(
     Raises
     ------
     InputError
-        When ``out`` exists, a column is missing or not numeric.
+        When ``out`` exists, a column is missing, not numeric or not finite.
     """
     if out.exists():
         raise InputError(f"{out}: exists (an export is never overwritten; choose another --out)")
@@ -193,6 +193,14 @@ def export_dataset(
             arrays[key] = table[list(cols)].to_numpy(dtype=np.float64)
         except (TypeError, ValueError):
             raise InputError(f"export: {key}: columns {list(cols)} are not all numeric") from None
+        bad = np.argwhere(~np.isfinite(arrays[key]))
+        if bad.size:  # a trainer would learn NaN: refuse, naming the first
+            i, j = (int(v) for v in bad[0])
+            raise InputError(
+                f"export: {key} column {cols[j]!r}: {len(bad)} non-finite values (first at "
+                f"episode_index {table['episode_index'].iloc[i]}, frame_index "
+                f"{table['frame_index'].iloc[i]}: {arrays[key][i, j]})"
+            )
     info_features = _feature_info(groups)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))

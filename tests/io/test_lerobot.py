@@ -174,6 +174,16 @@ def test_episodes_roll_over_data_files_and_read_back(tmp_path):
         assert got["task"].tolist() == want["segment"].tolist()
 
 
+def test_a_non_finite_value_is_refused_naming_column_episode_and_frame(tmp_path):
+    table = _table(2, 20)
+    table.loc[25, "b"] = np.nan
+    spec = LeRobotFeatures("test", ("a", "b"), ("u",))
+    with pytest.raises(InputError, match=r"observation.state column 'b': 1 non-finite values "
+                       r"\(first at episode_index 1, frame_index 5: nan\)"):  # fmt: skip
+        export_dataset(table, spec, 10, tmp_path / "ds")
+    assert list(tmp_path.iterdir()) == []  # nothing half-written
+
+
 def test_reach_round_trip_export_ingest_gives_the_same_features(
     reach_run, exports, runner, tmp_path
 ):
