@@ -355,12 +355,10 @@ def _info_from_table(path: Path, time_col: str | None = None, time_factor: float
 
 def _info_from_lerobot(path: Path) -> LogInfo:
     """Summarise a LeRobot dataset: a topic per feature, with the columns ingest maps."""
-    import json
+    from lfdpipe.io.lerobot import INDEX_FEATURES, dataset_episodes, dataset_info, flat_columns
 
-    from lfdpipe.io.lerobot import INDEX_FEATURES, dataset_episodes, flat_columns
-
-    episodes = dataset_episodes(path)  # checks the version
-    info = json.loads((path / "meta" / "info.json").read_text())
+    info = dataset_info(path)
+    episodes = dataset_episodes(path)
     frames = int(info.get("total_frames", 0))
     out = LogInfo(
         str(path), f"lerobot {info['codebase_version']}",

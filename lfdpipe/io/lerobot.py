@@ -51,6 +51,7 @@ __all__ = [
     "dataset_episodes",
     "read_episode",
     "flat_columns",
+    "dataset_info",
 ]
 
 CODEBASE_VERSION = "v3.0"
@@ -158,12 +159,13 @@ def export_dataset(
     file_size_mb: float = DATA_FILE_SIZE_MB,
     provenance: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write ``table`` (one row per frame, episodes in order) as a LeRobot v3 dataset.
+    """Write ``table`` (one row per frame) as a LeRobot v3 dataset.
 
     ``table`` has ``episode_index``, ``frame_index``, ``timestamp``, the columns ``spec``
-    names and its label column. ``provenance`` (what the frames came from) is written to
-    ``meta/lfdpipe.json``, a file LeRobot ignores. The dataset is built in a temporary folder beside
-    ``out`` and renamed, so ``out`` appears whole or not at all.
+    names and its label column; its episodes are written in ``episode_index`` order.
+    ``provenance`` (what the frames came from) is written to ``meta/lfdpipe.json``, a file
+    LeRobot ignores. The dataset is built in a temporary folder beside ``out`` and
+    renamed, so ``out`` appears whole or not at all.
 
     Returns
     -------
@@ -182,11 +184,50 @@ def export_dataset(
     missing = [c for c in wanted if c not in table.columns]
     if missing:
         raise InputError(f"export: the segmented table has no column {missing[0]!r}")
-    episodes = np.unique(table["episode_index"].to_numpy())
+    if not table["episode_index"].is_monotonic_increasing:
+        table = table.sort_values("episode_index", kind="stable", ignore_index=True)
     labels = table[spec.label].fillna("").astype(str).to_numpy()
     tasks = list(dict.fromkeys(labels))  # first appearance order
     lookup = {t: i for i, t in enumerate(tasks)}
     task_index = np.array([lookup[t] for t in labels], dtype=np.int64)
+    arrays = _arrays(table, groups)
+    info_features = _feature_info(groups)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        frame_cols, spans = _frame_columns(table, task_index)
+        ep_rows = _write_data(tmp, arrays, frame_cols, spans, info_features, file_size_mb)
+        for row, span in zip(ep_rows, spans, strict=True):
+            row["tasks"] = list(dict.fromkeys(labels[span]))
+            row |= _stat_columns(arrays, frame_cols, span, info_features)
+            row["meta/episodes/chunk_index"] = 0
+            row["meta/episodes/file_index"] = 0
+        ep_path = tmp / EPISODES_PATH.format(chunk_index=0, file_index=0)
+        ep_path.parent.mkdir(parents=True)
+        pq.write_table(pa.Table.from_pylist(ep_rows), ep_path, compression="snappy")
+        stats = {
+            key: _stats(values, info_features[key]["dtype"] == "int64")
+            for key, values in _all_values(arrays, frame_cols, slice(None)).items()
+        }
+        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
+        pd.DataFrame({"task_index": np.arange(len(tasks), dtype=np.int64)}, index=tasks).to_parquet(
+            tmp / "meta" / "tasks.parquet"
+        )
+        info = _info_json(spec, fps, len(spans), len(table), len(tasks), file_size_mb)
+        info["features"] = info_features
+        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+        if provenance is not None:
+            (tmp / "meta" / "lfdpipe.json").write_text(json.dumps(provenance, indent=2))
+        (tmp / "README.md").write_text(_card(info, tasks))
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return info
+
+
+def _arrays(table: pd.DataFrame, groups: dict[str, tuple[str, ...]]) -> dict[str, np.ndarray]:
+    """Return each feature's columns as a float array; refuse text and non-finite values."""
     arrays = {}
     for key, cols in groups.items():
         try:
@@ -201,57 +242,40 @@ def export_dataset(
                 f"episode_index {table['episode_index'].iloc[i]}, frame_index "
                 f"{table['frame_index'].iloc[i]}: {arrays[key][i, j]})"
             )
-    info_features = _feature_info(groups)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        frame_cols = _frame_columns(table, episodes, task_index)
-        ep_rows = _write_data(tmp, arrays, frame_cols, episodes, info_features, file_size_mb)
-        for row, ep in zip(ep_rows, episodes, strict=True):
-            sel = frame_cols["episode_index"] == ep
-            row["tasks"] = list(dict.fromkeys(labels[sel]))
-            for key, values in _all_values(arrays, frame_cols, sel).items():
-                integer = info_features[key]["dtype"] == "int64"
-                for stat, v in _stats(values, integer).items():
-                    row[f"stats/{key}/{stat}"] = v
-            row["meta/episodes/chunk_index"] = 0
-            row["meta/episodes/file_index"] = 0
-        ep_path = tmp / EPISODES_PATH.format(chunk_index=0, file_index=0)
-        ep_path.parent.mkdir(parents=True)
-        pq.write_table(pa.Table.from_pylist(ep_rows), ep_path, compression="snappy")
-        all_rows = np.ones(len(table), dtype=bool)
-        stats = {
-            key: _stats(values, info_features[key]["dtype"] == "int64")
-            for key, values in _all_values(arrays, frame_cols, all_rows).items()
-        }
-        (tmp / "meta" / "stats.json").write_text(json.dumps(stats, indent=4))
-        pd.DataFrame({"task_index": np.arange(len(tasks), dtype=np.int64)}, index=tasks).to_parquet(
-            tmp / "meta" / "tasks.parquet"
-        )
-        info = {
-            "codebase_version": CODEBASE_VERSION,
-            "robot_type": spec.robot_type,
-            "total_episodes": len(episodes),
-            "total_frames": len(table),
-            "total_tasks": len(tasks),
-            "chunks_size": CHUNKS_SIZE,
-            "data_files_size_in_mb": file_size_mb,
-            "video_files_size_in_mb": 200,
-            "fps": fps,
-            "splits": {"train": f"0:{len(episodes)}"},
-            "data_path": DATA_PATH,
-            "video_path": None,
-            "features": info_features,
-        }
-        (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-        if provenance is not None:
-            (tmp / "meta" / "lfdpipe.json").write_text(json.dumps(provenance, indent=2))
-        (tmp / "README.md").write_text(_card(info, tasks))
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return info
+    return arrays
+
+
+def _stat_columns(
+    arrays: dict[str, np.ndarray], frame_cols: dict[str, np.ndarray], span: slice,
+    info_features: dict[str, Any],
+) -> dict[str, list[Any]]:  # fmt: skip
+    """Return one episode's ``stats/<feature>/<stat>`` columns."""
+    out = {}
+    for key, values in _all_values(arrays, frame_cols, span).items():
+        integer = info_features[key]["dtype"] == "int64"
+        for stat, v in _stats(values, integer).items():
+            out[f"stats/{key}/{stat}"] = v
+    return out
+
+
+def _info_json(
+    spec: LeRobotFeatures, fps: int, episodes: int, frames: int, tasks: int, file_mb: float
+) -> dict[str, Any]:
+    """Return ``info.json`` up to its features (which follow, in LeRobot's key order)."""
+    return {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": spec.robot_type,
+        "total_episodes": episodes,
+        "total_frames": frames,
+        "total_tasks": tasks,
+        "chunks_size": CHUNKS_SIZE,
+        "data_files_size_in_mb": file_mb,
+        "video_files_size_in_mb": 200,
+        "fps": fps,
+        "splits": {"train": f"0:{episodes}"},
+        "data_path": DATA_PATH,
+        "video_path": None,
+    }
 
 
 def _card(info: dict[str, Any], tasks: list[str]) -> str:
@@ -286,24 +310,30 @@ def _card(info: dict[str, Any], tasks: list[str]) -> str:
 
 
 def _frame_columns(
-    table: pd.DataFrame, episodes: np.ndarray, task_index: np.ndarray
-) -> dict[str, np.ndarray]:
-    """Return the index columns, the episodes renumbered 0..n-1."""
+    table: pd.DataFrame, task_index: np.ndarray
+) -> tuple[dict[str, np.ndarray], list[slice]]:
+    """Return the index columns (episodes renumbered 0..n-1) and each episode's rows.
+
+    ``table`` is sorted by ``episode_index``: an episode is one run of rows.
+    """
     old = table["episode_index"].to_numpy()
-    new = np.searchsorted(episodes, old).astype(np.int64)
-    return {
+    _, starts, new = np.unique(old, return_index=True, return_inverse=True)
+    ends = np.r_[starts[1:], len(old)]
+    cols = {
         "timestamp": table["timestamp"].to_numpy(dtype=np.float64),
         "frame_index": table["frame_index"].to_numpy(dtype=np.int64),
-        "episode_index": new,
+        "episode_index": new.astype(np.int64),
         "index": np.arange(len(table), dtype=np.int64),
         "task_index": task_index.astype(np.int64),
     }
+    return cols, [slice(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
 
 
 def _all_values(
-    arrays: dict[str, np.ndarray], frame_cols: dict[str, np.ndarray], sel: np.ndarray
+    arrays: dict[str, np.ndarray], frame_cols: dict[str, np.ndarray], sel: slice
 ) -> dict[str, np.ndarray]:
-    out = {key: v[sel] for key, v in arrays.items()}
+    """Return every feature's rows ``sel`` (row-major: the statistics' summation order)."""
+    out = {key: np.ascontiguousarray(v[sel]) for key, v in arrays.items()}
     for key, v in frame_cols.items():
         out[key] = (v.astype(np.float32) if key == "timestamp" else v)[sel][:, None]
     return out
@@ -313,7 +343,7 @@ def _write_data(
     root: Path,
     arrays: dict[str, np.ndarray],
     frame_cols: dict[str, np.ndarray],
-    episodes: np.ndarray,
+    spans: list[slice],
     info_features: dict[str, Any],
     file_size_mb: float,
 ) -> list[dict[str, Any]]:
@@ -322,39 +352,38 @@ def _write_data(
     row_bytes = 4 * width + 4 + 8 * 4
     limit = file_size_mb * 1024 * 1024
     meta = {b"huggingface": _hf_features(info_features).encode()}
-    new_ep = frame_cols["episode_index"]
     rows: list[dict[str, Any]] = []
     chunk = file = 0
     size = 0.0
     writer: pq.ParquetWriter | None = None
     try:
-        for i in range(len(episodes)):
-            sel = np.flatnonzero(new_ep == i)
-            if writer is not None and size + row_bytes * sel.size > limit:
+        for i, span in enumerate(spans):
+            n = span.stop - span.start
+            if writer is not None and size + row_bytes * n > limit:
                 writer.close()
                 writer, size = None, 0.0
                 file += 1
                 if file >= CHUNKS_SIZE:
                     chunk, file = chunk + 1, 0
-            cols: dict[str, pa.Array] = {k: _vector(v[sel]) for k, v in arrays.items()}
-            cols["timestamp"] = pa.array(frame_cols["timestamp"][sel].astype(np.float32))
+            cols: dict[str, pa.Array] = {k: _vector(v[span]) for k, v in arrays.items()}
+            cols["timestamp"] = pa.array(frame_cols["timestamp"][span].astype(np.float32))
             for key in ("frame_index", "episode_index", "index", "task_index"):
-                cols[key] = pa.array(frame_cols[key][sel])
+                cols[key] = pa.array(frame_cols[key][span])
             batch = pa.table(cols).replace_schema_metadata(meta)
             if writer is None:
                 path = root / DATA_PATH.format(chunk_index=chunk, file_index=file)
                 path.parent.mkdir(parents=True, exist_ok=True)
                 writer = pq.ParquetWriter(path, batch.schema, compression="snappy")
             writer.write_table(batch)
-            size += row_bytes * sel.size
+            size += row_bytes * n
             rows.append({
                 "episode_index": i,
                 "tasks": [],
-                "length": int(sel.size),
+                "length": n,
                 "data/chunk_index": chunk,
                 "data/file_index": file,
-                "dataset_from_index": int(sel[0]) if sel.size else 0,
-                "dataset_to_index": int(sel[-1]) + 1 if sel.size else 0,
+                "dataset_from_index": span.start,
+                "dataset_to_index": span.stop,
             })  # fmt: skip
     finally:
         if writer is not None:
@@ -368,7 +397,14 @@ def is_dataset(path: Path) -> bool:
     return path.is_dir() and (path / "meta" / "info.json").is_file()
 
 
-def _info(path: Path) -> dict[str, Any]:
+def dataset_info(path: Path) -> dict[str, Any]:
+    """Return the dataset's ``meta/info.json``, checked: version v3, fps, features, paths.
+
+    Raises
+    ------
+    InputError
+        Naming the file, for another version or a missing key.
+    """
     f = path / "meta" / "info.json"
     try:
         info = json.loads(f.read_text())
@@ -386,14 +422,16 @@ def _info(path: Path) -> dict[str, Any]:
     return dict(info)
 
 
-def _episodes_table(path: Path) -> pa.Table:
+def _episodes_table(path: Path, episode: int | None = None) -> pa.Table:
+    """Return the episodes' metadata (index, data file, length); one episode's, given one."""
     files = sorted((path / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     if not files:
         where = path / "meta" / "episodes"
         raise InputError(f"{where}: no episode metadata (chunk-*/file-*.parquet)")
     cols = ["episode_index", "data/chunk_index", "data/file_index", "length"]
+    only = None if episode is None else [("episode_index", "=", episode)]
     try:
-        return pa.concat_tables(pq.read_table(f, columns=cols) for f in files)
+        return pa.concat_tables(pq.read_table(f, columns=cols, filters=only) for f in files)
     except (OSError, pa.ArrowException) as exc:
         raise InputError(f"{path / 'meta' / 'episodes'}: cannot read ({exc})") from None
 
@@ -406,7 +444,7 @@ def dataset_episodes(path: Path) -> list[int]:
     InputError
         For a dataset of another version, or without episode metadata.
     """
-    _info(path)
+    dataset_info(path)
     return sorted(int(e) for e in _episodes_table(path).column("episode_index").to_pylist())
 
 
@@ -437,9 +475,9 @@ def read_episode(path: Path, episode: int) -> pd.DataFrame:
     InputError
         Naming the file for a missing or unreadable data file, or an episode it lacks.
     """
-    info = _info(path)
-    eps = _episodes_table(path).to_pylist()
-    row = next((r for r in eps if r["episode_index"] == episode), None)
+    info = dataset_info(path)
+    rows = _episodes_table(path, episode).to_pylist()  # only this episode's row
+    row = rows[0] if rows else None
     if row is None:
         raise InputError(f"{path}: no episode_index {episode}")
     rel = str(info["data_path"]).format(

@@ -261,7 +261,7 @@ def _sonar(v: _View, ep_dir: Path, base: str, geom: dict[str, Any], t0_ns: float
 
     a, b = world(sx, sy), world(ex, ey)
     strips = np.stack([a, b], axis=1)
-    scans, starts, counts = np.unique(t, return_index=True, return_counts=True)
+    scans, counts = np.unique(t, return_counts=True)
     cols = v.rr.LineStrips3D.columns(strips=list(strips)).partition(lengths=counts)
     v.columns(f"{base}/sonar", (scans - t0_ns) / 1e9, cols)
 

@@ -66,12 +66,46 @@ def _lerobot_frames(names: list[str]) -> dict[str, list[str]]:
     return out
 
 
+def _head(title: list[str], name: str) -> list[str]:
+    """Return a starter's first lines: its title, the task, the run folder, the arm."""
+    return [
+        *title,
+        "",
+        'task = "frameskill"',
+        f'run_dir = "runs/{name}"',
+        "",
+        "[robot]",
+        'urdf = "franka_panda/panda.urdf"   # CHECK: your arm (a path, or one in pybullet_data)',
+        'ee_link = "panda_grasptarget"      # CHECK: the URDF link of the tool centre point',
+        "",
+    ]
+
+
+def _plan(frames: list[tuple[str, tuple[float, ...]]]) -> list[str]:
+    """Return one reach sub-task per frame, in order, and a 20 cm box around each frame."""
+    lines = ["", "# CHECK: the sub-tasks in order; one reach per frame is only a start"]
+    prev = "world"
+    for n, _ in frames:
+        lines += [
+            f"[skill.subtasks.to_{n}]", 'rule = "reach"', f'target = "{n}"',
+            f"frames = {json.dumps([prev, n])}", "k = 4", "distance_m = 0.01",
+        ]  # fmt: skip
+        prev = n
+    lines += ["", "[scene]                      # CHECK: where the frames may be placed"]
+    for n, xyz in frames:
+        lo = [round(v - 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
+        hi = [round(v + 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
+        lines += [f"[scene.frames.{n}]", f"low_m = {lo}", f"high_m = {hi}",
+                  "yaw_deg = [-30.0, 30.0]"]  # fmt: skip
+    return lines
+
+
 def _lerobot_starter(log: Path, out: Path) -> str:
     """Return a frame-skill config for a LeRobot dataset of tool poses and frame poses."""
-    from lfdpipe.io.lerobot import dataset_episodes, flat_columns, read_episode
+    from lfdpipe.io.lerobot import dataset_episodes, dataset_info, flat_columns, read_episode
 
+    info = dataset_info(log)
     first = dataset_episodes(log)[0]
-    info = json.loads((log / "meta" / "info.json").read_text())
     feats = info["features"]
     cols = {k: flat_columns(k, v) for k, v in feats.items()}
     state = cols.get("observation.state", [])
@@ -88,38 +122,17 @@ def _lerobot_starter(log: Path, out: Path) -> str:
         )
     row = read_episode(log, first).iloc[0]
     short = {c: c.rsplit(".", 1)[-1] for c in pose}
-    name = out.stem
-    lines = [
+    title = [
         f"# lfdpipe config for the LeRobot dataset {log.name}, written by lfd init",
         "# (frame-skill family). Check the lines marked CHECK; every key is documented in",
         "# configs/reach.toml, and configs/reach-lerobot.toml reads a LeRobot dataset too.",
-        "",
-        'task = "frameskill"',
-        f'run_dir = "runs/{name}"',
-        "",
-        "[robot]",
-        'urdf = "franka_panda/panda.urdf"   # CHECK: your arm (a path, or one in pybullet_data)',
-        'ee_link = "panda_grasptarget"      # CHECK: the URDF link of the tool centre point',
-        "",
     ]
+    name = out.stem
+    lines = _head(title, name)
     for n in frames:
         cols_n = [f"{n}.{c.rsplit('.', 1)[-1]}" for c in frames[n]]
         lines += [f"[skill.frames.{n}]", f"columns = {json.dumps(cols_n)}"]
-    lines += ["", "# CHECK: the sub-tasks in order; one reach per frame is only a start"]
-    prev = "world"
-    for n in frames:
-        lines += [
-            f"[skill.subtasks.to_{n}]", 'rule = "reach"', f'target = "{n}"',
-            f"frames = {json.dumps([prev, n])}", "k = 4", "distance_m = 0.01",
-        ]  # fmt: skip
-        prev = n
-    lines += ["", "[scene]                      # CHECK: where the frames may be placed"]
-    for n, fc in frames.items():
-        xyz = [float(row[c]) for c in fc[:3]]
-        lo = [round(v - 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
-        hi = [round(v + 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
-        lines += [f"[scene.frames.{n}]", f"low_m = {lo}", f"high_m = {hi}",
-                  "yaw_deg = [-30.0, 30.0]"]  # fmt: skip
+    lines += _plan([(n, tuple(float(row[c]) for c in fc[:3])) for n, fc in frames.items()])
     signals = [f'{short[c]} = "{c}"' for c in pose]
     for n, fc in frames.items():
         signals += [f'"{n}.{c.rsplit(".", 1)[-1]}" = "{c}"' for c in fc]
@@ -178,42 +191,14 @@ def starter_config(log: Path, out: Path) -> str:
     names = [n.replace("-", "_").replace("/", "_") for n, _ in frames]
     name = out.stem
     folder = log.parent
-    lines = [
+    title = [
         f"# lfdpipe config for {log.name}, written by lfd init (frame-skill family).",
         "# Check the lines marked CHECK; every key is documented in configs/reach.toml.",
-        "",
-        'task = "frameskill"',
-        f'run_dir = "runs/{name}"',
-        "",
-        "[robot]",
-        'urdf = "franka_panda/panda.urdf"   # CHECK: your arm (a path, or one in pybullet_data)',
-        'ee_link = "panda_grasptarget"      # CHECK: the URDF link of the tool centre point',
-        "",
     ]
+    lines = _head(title, name)
     for n, (child, _) in zip(names, frames, strict=True):
         lines += [f"[skill.frames.{n}]", f'tf_child = "{child}"']
-    lines += ["", "# CHECK: the sub-tasks in order; one reach per frame is only a start"]
-    prev = "world"
-    for n in names:
-        lines += [
-            f"[skill.subtasks.to_{n}]",
-            'rule = "reach"',
-            f'target = "{n}"',
-            f"frames = {json.dumps([prev, n])}",
-            "k = 4",
-            "distance_m = 0.01",
-        ]
-        prev = n
-    lines += ["", "[scene]                      # CHECK: where the frames may be placed"]
-    for n, (_, xyz) in zip(names, frames, strict=True):
-        lo = [round(v - 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
-        hi = [round(v + 0.1, 3) for v in xyz[:2]] + [round(xyz[2], 3)]
-        lines += [
-            f"[scene.frames.{n}]",
-            f"low_m = {lo}",
-            f"high_m = {hi}",
-            "yaw_deg = [-30.0, 30.0]",
-        ]
+    lines += _plan([(n, xyz) for n, (_, xyz) in zip(names, frames, strict=True)])
     strings = by_type.get("String", [])
     lines += [
         "",
