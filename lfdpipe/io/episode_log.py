@@ -11,7 +11,7 @@ memory stays bounded.
 from __future__ import annotations
 
 import shutil
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -89,38 +89,28 @@ def _ingest_table(
     return writers
 
 
-#: messages decoded per bulk batch (bounds the payloads held, a few MB)
-BULK_BATCH = 2048
+#: payload bytes decoded at once in bulk (a chunk's larger share is split; bounds the
+#: gathers, which take several times the payload)
+BULK_BYTES = 4 << 20
 
 
-@dataclass
-class _Batch:
-    """One topic's undecoded CDR payloads, decoded together (:mod:`lfdpipe.io.cdr_bulk`)."""
+def _write_bulk(
+    raw: RawCdr, msgtype: str, flat: Any, writer: SignalWriter, context: SonarGeometry | None
+) -> None:
+    """Decode one topic's payloads of a chunk in bulk (:mod:`lfdpipe.io.cdr_bulk`) and write them.
 
-    msgtype: str
-    flat: Any
-    writer: SignalWriter
-    payloads: list[RawCdr] = field(default_factory=list)
-    times: list[int] = field(default_factory=list)
-
-    def add(self, msg: RawCdr, t: int, context: SonarGeometry | None) -> None:
-        self.payloads.append(msg)
-        self.times.append(t)
-        if len(self.payloads) >= BULK_BATCH:
-            self.flush(context)
-
-    def flush(self, context: SonarGeometry | None) -> None:
-        if not self.payloads:
-            return
+    A part the bulk reader does not read (not plain little-endian CDR) is decoded
+    message by message, with the same result.
+    """
+    for part in raw.split(BULK_BYTES):
         try:
-            cols = decode_bulk(self.msgtype, [m.data for m in self.payloads], self.times, context)
-        except BulkError:  # not plain little-endian CDR: message by message
-            for m, t in zip(self.payloads, self.times, strict=True):
-                self.flat(m.decode(m.data), t, self.writer.buffer, context)
-                self.writer.maybe_flush()
+            cols = decode_bulk(msgtype, part, context)
+        except BulkError:
+            for data, t in zip(part.payloads(), part.log_ns.tolist(), strict=True):
+                flat(part.decode(data), t, writer.buffer, context)
+                writer.maybe_flush()
         else:
-            self.writer.write_columns(cols)
-        self.payloads, self.times = [], []
+            writer.write_columns(cols)
 
 
 def _metadata_count_warnings(path: Path, src: Source) -> list[str]:
@@ -154,7 +144,6 @@ def _ingest_log(
     flat_of: dict[str, Any] = {}
     types_of: dict[str, str] = {}
     counts: dict[str, int] = {}
-    batches: dict[str, _Batch] = {}
     for topic, msgtype, t, msg in src.messages(set(by_topic)):
         signal = by_topic.get(topic)
         if signal is None:  # a reader that ignored the filter: not ours to read
@@ -176,15 +165,13 @@ def _ingest_log(
                 _meta(path, sha, topic, msgtype),
                 ing.row_group_rows,
             )
-        counts[signal] = counts.get(signal, 0) + 1
-        if isinstance(msg, RawCdr):
-            batch = batches.setdefault(topic, _Batch(msgtype, flat_of[topic], w))
-            batch.add(msg, t, context)
+        if isinstance(msg, RawCdr):  # a chunk's messages of this topic, undecoded
+            counts[signal] = counts.get(signal, 0) + len(msg)
+            _write_bulk(msg, msgtype, flat_of[topic], w, context)
             continue
+        counts[signal] = counts.get(signal, 0) + 1
         flat_of[topic](msg, t, w.buffer, context)
         w.maybe_flush()
-    for batch in batches.values():
-        batch.flush(context)
     warnings += src.warnings
     if src.truncated:
         warnings.append(

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lfdpipe.errors import InputError
 from lfdpipe.io.mcapstream import McapStream
 from lfdpipe.io.tables import TIME_FACTORS
@@ -143,17 +145,26 @@ def info_from_mcap(path: Path) -> LogInfo:
     """
     stream = McapStream(path)
     topics: dict[int, TopicInfo] = {}
-    for channel, message in stream.messages():
-        t = topics.get(channel.id)
-        if t is None:
-            sch = stream.schema_of(channel)
-            t = topics[channel.id] = TopicInfo(
-                channel.topic, sch.name if sch else "", channel.message_encoding
-            )
-            t.start_ns = t.end_ns = message.log_time
-        t.start_ns = min(t.start_ns, message.log_time)
-        t.end_ns = max(t.end_ns, message.log_time)
-        t.count += 1
+    for block in stream.blocks():  # per chunk: each channel's count and time span at once
+        order = np.argsort(block.channel_id, kind="stable")
+        ids, first, counts = np.unique(
+            block.channel_id[order], return_index=True, return_counts=True
+        )
+        times = block.log_time[order]
+        lo, hi = np.minimum.reduceat(times, first), np.maximum.reduceat(times, first)
+        for j in np.argsort(order[first]).tolist():  # channels in order of appearance
+            cid, n, a, b = int(ids[j]), int(counts[j]), int(lo[j]), int(hi[j])
+            t = topics.get(cid)
+            if t is None:
+                channel = stream.channels[cid]
+                sch = stream.schema_of(channel)
+                t = topics[cid] = TopicInfo(
+                    channel.topic, sch.name if sch else "", channel.message_encoding
+                )
+                t.start_ns, t.end_ns = a, b
+            t.start_ns = min(t.start_ns, a)
+            t.end_ns = max(t.end_ns, b)
+            t.count += n
     for cid, channel in stream.channels.items():
         if cid not in topics:
             sch = stream.schema_of(channel)

@@ -6,9 +6,12 @@ and :attr:`McapStream.error` says what stopped the read.
 
 The mcap library's stream reader walks the file's records (and checks the data
 section's CRC); the records inside a chunk are walked here, after the chunk's CRC is
-checked: a Message record's fixed fields come from one ``struct`` unpack instead of the
-library's field-by-field reads, and message indexes are skipped unparsed (a sequential
-pass does not use them). Together that is the largest part of an ingest's time.
+checked: one tight loop finds the record offsets, and the fixed fields of every Message
+record (channel, sequence, times, payload bounds) are gathered with numpy, so a chunk
+comes out as one :class:`MessageBlock` of arrays over its bytes. Message indexes are
+skipped unparsed (a sequential pass does not use them). A bulk decoder reads the
+payloads straight from the block; :meth:`McapStream.messages` makes one ``Message`` per
+record from it for everything else.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Iterator
+from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
+import numpy.typing as npt
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
@@ -29,7 +35,7 @@ from mcap.stream_reader import StreamReader
 
 from lfdpipe.errors import InputError
 
-__all__ = ["MCAP_MAGIC", "McapStream", "check_mcap_magic"]
+__all__ = ["MCAP_MAGIC", "McapStream", "MessageBlock", "check_mcap_magic"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -98,27 +104,90 @@ def _chunk_data(chunk: Chunk) -> bytes:
     return data
 
 
-def _chunk_records(data: bytes) -> Iterator[Schema | Channel | Message]:
-    """Yield the Schema, Channel and Message records of a chunk's data, in order."""
+@dataclass(frozen=True)
+class MessageBlock:
+    """The messages of one chunk (or one message outside any chunk) as arrays.
+
+    Message ``i`` is on channel ``channel_id[i]``, logged at ``log_time[i]`` (uint64 as on
+    the wire), with its payload at ``data[start[i]:stop[i]]``; in file order. A bulk
+    reader takes the payloads from ``data`` without one object per message.
+    """
+
+    data: bytes
+    channel_id: npt.NDArray[np.int64]
+    log_time: npt.NDArray[np.uint64]
+    publish_time: npt.NDArray[np.uint64]
+    sequence: npt.NDArray[np.int64]
+    start: npt.NDArray[np.int64]
+    stop: npt.NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return int(self.start.size)
+
+    def payload(self, i: int) -> bytes:
+        """Return message ``i``'s payload."""
+        return self.data[int(self.start[i]) : int(self.stop[i])]
+
+    def take(self, index: npt.NDArray[np.int64]) -> MessageBlock:
+        """Return the block of the messages at ``index`` (same data)."""
+        return MessageBlock(
+            self.data, self.channel_id[index], self.log_time[index],
+            self.publish_time[index], self.sequence[index], self.start[index],
+            self.stop[index],
+        )  # fmt: skip
+
+
+def _field(buf: npt.NDArray[np.uint8], at: npt.NDArray[np.int64], dtype: str) -> np.ndarray:
+    """Gather one little-endian field at byte offsets ``at`` of ``buf``."""
+    size = np.dtype(dtype).itemsize
+    out: np.ndarray = buf[at[:, None] + np.arange(size)].view(dtype)[:, 0]
+    return out
+
+
+def _walk(data: bytes) -> tuple[list[int], list[int], Exception | None]:
+    """Return the offsets of a chunk's Message records and of its Channel/Schema records.
+
+    A record that runs past the chunk's end stops the walk: the records before it are
+    returned with the error.
+    """
+    messages: list[int] = []
+    others: list[int] = []
+    add_message, add_other = messages.append, others.append
+    unpack = _RECORD_HEAD.unpack_from
     pos, end = 0, len(data)
-    while pos < end:
-        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
-        body, stop = pos + 9, pos + 9 + length
-        if stop > end:
-            raise ValueError(f"record of {length} bytes runs past its chunk's end")
-        if opcode == Opcode.MESSAGE:
-            if length < _MESSAGE_HEAD.size:
-                raise ValueError(f"message record of {length} bytes")
-            cid, seq, log_time, pub_time = _MESSAGE_HEAD.unpack_from(data, body)
-            yield Message(
-                channel_id=cid, log_time=log_time, data=data[body + 22 : stop],
-                publish_time=pub_time, sequence=seq,
-            )  # fmt: skip
-        elif opcode == Opcode.CHANNEL:
-            yield Channel.read(ReadDataStream(BytesIO(data[body:stop])))
-        elif opcode == Opcode.SCHEMA:
-            yield Schema.read(ReadDataStream(BytesIO(data[body:stop])))
-        pos = stop
+    try:
+        while pos < end:
+            opcode, length = unpack(data, pos)
+            stop = pos + 9 + length
+            if stop > end:
+                raise ValueError(f"record of {length} bytes runs past its chunk's end")
+            if opcode == 5:  # Opcode.MESSAGE
+                add_message(pos)
+            elif opcode == 4 or opcode == 3:  # Opcode.CHANNEL, Opcode.SCHEMA
+                add_other(pos)
+            pos = stop
+    except (ValueError, struct.error) as exc:
+        return messages, others, exc
+    return messages, others, None
+
+
+def _message_arrays(data: bytes, offsets: list[int]) -> tuple[np.ndarray, ...]:
+    """Return (channel id, sequence, log time, publish time, payload start, stop)."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    at = np.asarray(offsets, dtype=np.int64)
+    length = _field(buf, at + 1, "<u8").astype(np.int64)
+    short = np.flatnonzero(length < _MESSAGE_HEAD.size)
+    if short.size:
+        raise ValueError(f"message record of {int(length[short[0]])} bytes")
+    body = at + 9
+    return (
+        _field(buf, body, "<u2").astype(np.int64),
+        _field(buf, body + 2, "<u4").astype(np.int64),
+        _field(buf, body + 6, "<u8"),
+        _field(buf, body + 14, "<u8"),
+        body + _MESSAGE_HEAD.size,
+        body + length,
+    )
 
 
 class McapStream:
@@ -158,18 +227,42 @@ class McapStream:
 
     def messages(self) -> Iterator[tuple[Channel, Message]]:
         """Yield ``(channel, message)`` for every message up to the end or the break."""
-        with self.path.open("rb") as f:
-            yield from self._records(f)
+        for block in self.blocks():
+            cols = (
+                block.channel_id.tolist(), block.log_time.tolist(), block.publish_time.tolist(),
+                block.sequence.tolist(), block.start.tolist(), block.stop.tolist(),
+            )  # fmt: skip
+            data, channels = block.data, self.channels
+            for cid, log_time, pub_time, seq, a, b in zip(*cols, strict=True):
+                yield channels[cid], Message(
+                    channel_id=cid, log_time=log_time, data=data[a:b],
+                    publish_time=pub_time, sequence=seq,
+                )  # fmt: skip
 
-    def _records(self, f: BinaryIO) -> Iterator[tuple[Channel, Message]]:
+    def blocks(self) -> Iterator[MessageBlock]:
+        """Yield the messages, one :class:`MessageBlock` per chunk, up to the end or the break.
+
+        Only messages on a channel known when they come are yielded (as the spec wants
+        a Channel record before its messages); they are counted in :attr:`read_counts`.
+        """
+        with self.path.open("rb") as f:
+            yield from self._blocks(f)
+
+    def _blocks(self, f: BinaryIO) -> Iterator[MessageBlock]:
         reader = _Records(f, validate_crcs=True, emit_chunks=True)
         saw_footer = False
         try:
             for outer in reader.records:
-                inner = _chunk_records(_chunk_data(outer)) if isinstance(outer, Chunk) else [outer]
-                yield from self._handle(inner)
-                if type(outer).__name__ == "Footer":
-                    saw_footer = True
+                if isinstance(outer, Chunk):
+                    yield from self._chunk_blocks(_chunk_data(outer))
+                elif isinstance(outer, Message):
+                    block = self._lone(outer)
+                    if block is not None:
+                        yield block
+                else:
+                    self._register(outer)
+                    if type(outer).__name__ == "Footer":
+                        saw_footer = True
         except _BREAK_ERRORS as exc:
             self.error = f"stream breaks at byte {f.tell()} ({type(exc).__name__}: {exc})"
             # a complete file ends with the magic: then the break is damage, not a cut
@@ -179,24 +272,62 @@ class McapStream:
         if not saw_footer and not self.error:
             self.error = "file ends before the MCAP footer"
 
-    def _handle(self, records: Any) -> Iterator[tuple[Channel, Message]]:
-        for record in records:
-            kind = type(record).__name__
-            if isinstance(record, Message):
-                channel = self.channels.get(record.channel_id)
-                if channel is not None:
-                    cid = record.channel_id
-                    self.read_counts[cid] = self.read_counts.get(cid, 0) + 1
-                    yield channel, record
-            elif isinstance(record, Channel):
-                self.channels[record.id] = record
-            elif isinstance(record, Schema):
-                self.schemas[record.id] = record
-            elif kind == "Header":
-                self.profile = getattr(record, "profile", "")
-                self.library = getattr(record, "library", "")
-            elif kind == "Statistics":
-                self.announced = dict(getattr(record, "channel_message_counts", {}) or {})
+    def _register(self, record: Any) -> None:
+        """Keep what a record outside any chunk tells: a channel, a schema, the header..."""
+        kind = type(record).__name__
+        if isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif kind == "Header":
+            self.profile = getattr(record, "profile", "")
+            self.library = getattr(record, "library", "")
+        elif kind == "Statistics":
+            self.announced = dict(getattr(record, "channel_message_counts", {}) or {})
+
+    def _lone(self, m: Message) -> MessageBlock | None:
+        """Return a message outside any chunk as a block of one (None: unknown channel)."""
+        if m.channel_id not in self.channels:
+            return None
+        self.read_counts[m.channel_id] = self.read_counts.get(m.channel_id, 0) + 1
+        data = bytes(m.data)
+        return MessageBlock(
+            data, np.array([m.channel_id]), np.array([m.log_time], dtype=np.uint64),
+            np.array([m.publish_time], dtype=np.uint64), np.array([m.sequence]),
+            np.array([0]), np.array([len(data)]),
+        )  # fmt: skip
+
+    def _chunk_blocks(self, data: bytes) -> Iterator[MessageBlock]:
+        offsets, others, error = _walk(data)
+        known = set(self.channels)
+        defined: dict[int, int] = {}  # channel id -> offset of its record in this chunk
+        for pos in others:
+            opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+            body = ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))
+            if opcode == Opcode.CHANNEL:
+                channel = Channel.read(body)
+                if channel.id not in known:
+                    defined.setdefault(channel.id, pos)
+                self.channels[channel.id] = channel
+            else:
+                schema = Schema.read(body)
+                self.schemas[schema.id] = schema
+        if offsets:
+            cid, seq, log_time, pub_time, start, stop = _message_arrays(data, offsets)
+            keep = np.isin(cid, list(known))
+            for c, pos in defined.items():  # defined in this chunk: known after its record
+                keep |= (cid == c) & (np.asarray(offsets) > pos)
+            if not keep.all():
+                idx = np.flatnonzero(keep)
+                cid, seq, log_time, pub_time = cid[idx], seq[idx], log_time[idx], pub_time[idx]
+                start, stop = start[idx], stop[idx]
+            if cid.size:
+                ids, n = np.unique(cid, return_counts=True)
+                for c, k in zip(ids.tolist(), n.tolist(), strict=True):
+                    self.read_counts[c] = self.read_counts.get(c, 0) + k
+                yield MessageBlock(data, cid, log_time, pub_time, seq, start, stop)
+        if error is not None:
+            raise error
 
     def count_mismatches(self) -> list[tuple[str, int, int]]:
         """Return (topic, read, announced) of every channel whose count is not the summary's.

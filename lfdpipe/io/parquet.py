@@ -1,16 +1,21 @@
 """Streaming Parquet output of one signal: bounded memory, row groups, provenance metadata.
 
 Rows accumulate in a small buffer that is written as one zstd row group every
-``row_group_rows`` rows, so memory does not grow with the log. The schema is fixed by
-the first row group; later groups are aligned to it (a column that disappears is filled
-with nulls, a new column is an error naming it). If log times ever go backwards the
-file is sorted (stable, by ``t_ns``) and exact duplicate rows dropped in one pass when
-it is closed; both counts are returned for the manifest.
+``row_group_rows`` rows, so memory does not grow with the log; whole columns from the
+bulk decoder join the same row groups. Row groups are compressed and written on a
+thread of the writer's own, at most two behind, while the next rows are decoded. The
+schema is fixed by the first row group; later groups are aligned to it (a column that
+disappears is filled with nulls, a new column is an error naming it). If log times ever
+go backwards the file is sorted (stable, by ``t_ns``) and exact duplicate rows dropped
+in one pass when it is closed; both counts are returned for the manifest.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +27,9 @@ from lfdpipe.errors import SchemaError
 from lfdpipe.io.signals import Columns
 
 __all__ = ["SignalWriter", "MAX_CELLS"]
+
+#: Row groups handed to the writing thread and not yet written, at most.
+_WRITES_AHEAD = 2
 
 #: Largest number of buffered values (rows x columns) before a row group is written.
 MAX_CELLS = 1 << 18
@@ -54,6 +62,13 @@ class SignalWriter:
         self.t_max: int | None = None
         self._writer: pq.ParquetWriter | None = None
         self._schema: pa.Schema | None = None
+        #: rows taken but not yet written (less than a row group, except before a flush)
+        self._pending: list[pa.Table] = []
+        self._pending_rows = 0
+        # row groups are encoded and compressed on a thread of their own (pyarrow
+        # releases the GIL), overlapping the decoding of what comes next; in order
+        self._thread: ThreadPoolExecutor | None = None
+        self._inflight: deque[Future[None]] = deque()
 
     def maybe_flush(self) -> None:
         """Write the buffer as a row group once it holds ``row_group_rows`` rows.
@@ -68,20 +83,26 @@ class SignalWriter:
 
     def flush(self) -> None:
         """Write whatever is buffered."""
-        if self.buffer.rows == 0:
-            return
-        table = pa.table(self.buffer.data)
-        self.buffer = Columns()
-        self._write(table)
+        if self.buffer.rows:
+            table = pa.table(self.buffer.data)
+            self.buffer = Columns()
+            self._push(table)
+        self._drain(final=True)
 
     def write_columns(self, columns: dict[str, Any]) -> None:
-        """Write whole columns (arrays or lists, one length) after what is buffered."""
-        self.flush()
-        table = pa.table(columns)
-        for start in range(0, table.num_rows, self.row_group_rows):
-            self._write(table.slice(start, self.row_group_rows))
+        """Append whole columns (arrays or lists, one length) after what is buffered.
 
-    def _write(self, table: pa.Table) -> None:
+        They are written in full row groups of ``row_group_rows``, whatever the sizes of
+        the calls; the rest waits for the next call or :meth:`flush`.
+        """
+        if self.buffer.rows:
+            self._push(pa.table(self.buffer.data))
+            self.buffer = Columns()
+        self._push(pa.table(columns))
+        self._drain(final=False)
+
+    def _push(self, table: pa.Table) -> None:
+        """Take rows in order: check their log times, align them, queue them for writing."""
         if table.num_rows == 0:
             return
         t = np.asarray(table.column("t_ns"), dtype=np.int64)
@@ -99,9 +120,45 @@ class SignalWriter:
         if self._writer is None:
             self._schema = table.schema.with_metadata(self.metadata)
             self._writer = pq.ParquetWriter(self.dest, self._schema, compression="zstd")
-        table = self._align(table)
-        self._writer.write_table(table, row_group_size=self.row_group_rows)
-        self.rows += table.num_rows
+        self._pending.append(self._align(table))
+        self._pending_rows += table.num_rows
+
+    def _drain(self, final: bool) -> None:
+        """Write the queued rows as full row groups (and, when ``final``, the rest)."""
+        size = self.row_group_rows
+        if self._writer is None or not self._pending_rows:
+            return
+        if self._pending_rows < size and not final:
+            return
+        table = pa.concat_tables(self._pending)
+        full = table.num_rows if final else table.num_rows - table.num_rows % size
+        for start in range(0, full, size):
+            self._write_group(table.slice(start, min(size, full - start)))
+        self.rows += full
+        rest = table.slice(full)
+        self._pending = [rest] if rest.num_rows else []
+        self._pending_rows = rest.num_rows
+
+    def _write_group(self, table: pa.Table) -> None:
+        """Hand one row group to the writing thread; at most two wait, bounding memory."""
+        writer = self._writer
+        assert writer is not None
+        if self._thread is None:
+            self._thread = ThreadPoolExecutor(1, thread_name_prefix="parquet")
+        self._inflight.append(self._thread.submit(writer.write_table, table, self.row_group_rows))
+        while len(self._inflight) > _WRITES_AHEAD:
+            self._inflight.popleft().result()
+
+    def _finish_writes(self) -> None:
+        """Wait for every row group handed over (raising the first error) and stop the thread."""
+        try:
+            while self._inflight:
+                self._inflight.popleft().result()
+        finally:
+            self._inflight.clear()
+            if self._thread is not None:
+                self._thread.shutdown()
+                self._thread = None
 
     def _align(self, table: pa.Table) -> pa.Table:
         schema = self._schema
@@ -135,6 +192,7 @@ class SignalWriter:
         self.flush()
         if self._writer is None:
             return 0, 0, 0
+        self._finish_writes()
         self._writer.close()
         duplicates = 0
         if self.reordered:
@@ -158,6 +216,8 @@ class SignalWriter:
 
     def abort(self) -> None:
         """Close and delete a partly written file."""
+        with contextlib.suppress(Exception):  # the file is deleted whatever failed
+            self._finish_writes()
         if self._writer is not None:
             self._writer.close()
         self.dest.unlink(missing_ok=True)

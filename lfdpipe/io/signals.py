@@ -26,6 +26,10 @@ import numpy.typing as npt
 __all__ = ["SonarGeometry", "Columns", "Flattener", "FLATTENERS", "flattener_for"]
 
 
+#: points matched to transducers at once (bounds the points x transducers arrays, ~1 MB each)
+_ECHO_SLICE = 8192
+
+
 @dataclass(frozen=True)
 class SonarGeometry:
     """Transducer positions (m, robot frame) and headings (rad), ARIA order."""
@@ -46,27 +50,51 @@ class SonarGeometry:
         a transducer reports at most one echo per scan, the first point matched; one
         without a point is NaN.
         """
-        sx, sy, dx, dy, _ = self.arrays
-        n = sx.size
+        n = self.arrays[0].size
         rng = np.full((n_scans, n), np.nan)
         px = np.full((n_scans, n), np.nan)
         py = np.full((n_scans, n), np.nan)
         if xs.size:
-            ex = xs[:, None] - sx[None, :]  # (n_points, n_transducers)
-            ey = ys[:, None] - sy[None, :]
-            along = ex * dx + ey * dy
-            perp = np.abs(ex * dy - ey * dx)
-            bearing = np.where(along > 0, np.arctan2(perp, np.maximum(along, 1e-9)), np.inf)
-            k = np.argmin(bearing, axis=1)
-            i = np.arange(xs.size)
-            ok = bearing[i, k] <= self.tolerance_rad
+            k = np.empty(xs.size, dtype=np.int64)
+            ok = np.empty(xs.size, dtype=bool)
+            a_k = np.empty(xs.size)
+            for lo in range(0, xs.size, _ECHO_SLICE):  # bounded (points x transducers) arrays
+                hi = min(lo + _ECHO_SLICE, xs.size)
+                k[lo:hi], ok[lo:hi], a_k[lo:hi] = self._nearest_axis(xs[lo:hi], ys[lo:hi])
             _, first = np.unique(scan[ok] * n + k[ok], return_index=True)
-            src = i[ok][first]
+            src = np.flatnonzero(ok)[first]
             rows, ks = scan[src], k[src]
-            rng[rows, ks] = along[src, ks]
+            rng[rows, ks] = a_k[src]
             px[rows, ks] = xs[src]
             py[rows, ks] = ys[src]
         return rng, px, py
+
+    def _nearest_axis(
+        self, xs: npt.NDArray[np.float64], ys: npt.NDArray[np.float64]
+    ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_], npt.NDArray[np.float64]]:
+        """Return each point's nearest transducer axis, within tolerance or not, and along.
+
+        ``along`` is the point's distance along that axis.
+        """
+        sx, sy, dx, dy, _ = self.arrays
+        ex = np.subtract.outer(xs, sx)  # (n_points, n_transducers)
+        ey = np.subtract.outer(ys, sy)
+        along = ex * dx
+        along += ey * dy
+        perp = ex * dy
+        perp -= ey * dx
+        np.abs(perp, out=perp)
+        # the nearest axis in bearing: for along > 0 the bearing arctan(perp / along) grows
+        # with perp / along, so the ratio is compared (no arctan per pair) and the bearing
+        # computed for the chosen transducer only
+        ratio = np.maximum(along, 1e-9)
+        np.divide(perp, ratio, out=ratio)
+        ratio[along <= 0] = np.inf
+        k = np.argmin(ratio, axis=1)
+        i = np.arange(xs.size)
+        a_k = along[i, k]
+        bearing = np.where(a_k > 0, np.arctan2(perp[i, k], np.maximum(a_k, 1e-9)), np.inf)
+        return k, bearing <= self.tolerance_rad, a_k
 
     @cached_property
     def arrays(self) -> tuple[npt.NDArray[np.float64], ...]:

@@ -27,9 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lfdpipe.errors import InputError
 from lfdpipe.io.cdr_bulk import RawCdr, standard_layout
-from lfdpipe.io.mcapstream import MCAP_MAGIC, McapStream
+from lfdpipe.io.mcapstream import MCAP_MAGIC, McapStream, MessageBlock
 from lfdpipe.io.ros2read import decoder_for
 
 __all__ = [
@@ -128,54 +130,72 @@ def _is_repeat(
     return False
 
 
+def _drop_repeats(
+    src: Source, last: dict[str, tuple[int, bytes]], topic: str, part: MessageBlock
+) -> MessageBlock:
+    """Return ``part`` (one topic's messages of a chunk) without :func:`_is_repeat`'s repeats.
+
+    Only a message logged at the same time as the one before it is compared byte for byte.
+    """
+    t = part.log_time
+    prev = last.get(topic)
+    same = np.zeros(len(part), dtype=bool)
+    same[1:] = t[1:] == t[:-1]
+    same[0] = prev is not None and prev[0] == int(t[0])
+    repeat = np.zeros(len(part), dtype=bool)
+    for i in np.flatnonzero(same).tolist():
+        before = part.payload(i - 1) if i else prev[1]  # type: ignore[index]
+        repeat[i] = part.payload(i) == before
+    last[topic] = (int(t[-1]), part.payload(len(part) - 1))
+    n = int(repeat.sum())
+    if not n:
+        return part
+    src.duplicates[topic] = src.duplicates.get(topic, 0) + n
+    return part.take(np.flatnonzero(~repeat))
+
+
+# a channel's decoder, message type, encoding and whether its payloads go to the bulk reader
+_Entry = tuple[Any, str, str, bool]
+
+
+def _channel_entry(src: Source, stream: McapStream, f: Path, channel: Any) -> _Entry:
+    schema = stream.schema_of(channel)
+    msgtype = schema.name if schema else ""
+    try:
+        dec = decoder_for(schema, channel, str(f))
+    except InputError as exc:
+        src.warnings.append(f"{exc}; channel skipped")
+        dec = None
+    raw = (
+        dec is not None
+        and msgtype in src.raw_types
+        and channel.message_encoding == "cdr"
+        and schema is not None
+        and standard_layout(msgtype, schema.data.decode(errors="replace"))
+    )
+    return dec, msgtype, channel.message_encoding, raw
+
+
+class _Entries(dict[int, _Entry]):
+    """Each channel's entry, made when its first message comes (and warned about once)."""
+
+    def __init__(self, src: Source, stream: McapStream, f: Path) -> None:
+        super().__init__()
+        self.src, self.stream, self.f = src, stream, f
+
+    def __missing__(self, cid: int) -> _Entry:
+        e = self[cid] = _channel_entry(self.src, self.stream, self.f, self.stream.channels[cid])
+        return e
+
+
 def _mcap_iter(src: Source, files: list[Path]) -> Callable[[set[str]], Iterator[Any]]:
-    def run(topics: set[str]) -> Iterator[tuple[str, str, int, Any]]:
+    def run(topics: set[str]) -> Iterator[tuple[str, str, Any, Any]]:
         last: dict[str, tuple[int, bytes]] = {}
         for f in files:
             stream = McapStream(f)
-            decoders: dict[int, Any] = {}
-            for channel, message in stream.messages():
-                src.n_messages += 1
-                src.topic_counts[channel.topic] = src.topic_counts.get(channel.topic, 0) + 1
-                if channel.topic not in topics:
-                    continue
-                if _is_repeat(src, last, channel.topic, message.log_time, message.data):
-                    continue
-                entry = decoders.get(channel.id)
-                if entry is None:
-                    schema = stream.schema_of(channel)
-                    msgtype = schema.name if schema else ""
-                    try:
-                        dec = decoder_for(schema, channel, str(f))
-                    except InputError as exc:
-                        src.warnings.append(f"{exc}; channel skipped")
-                        dec = None
-                    raw = (
-                        dec is not None
-                        and msgtype in src.raw_types
-                        and channel.message_encoding == "cdr"
-                        and schema is not None
-                        and standard_layout(msgtype, schema.data.decode(errors="replace"))
-                    )
-                    entry = decoders[channel.id] = (dec, msgtype, channel.message_encoding, raw)
-                dec, msgtype, enc, raw = entry
-                if dec is None:
-                    continue
-                if raw:  # decoded with its channel's others, in bulk
-                    data = bytes(message.data)
-                    yield channel.topic, msgtype, int(message.log_time), RawCdr(data, dec)
-                    continue
-                try:
-                    msg = dec(message.data)
-                except Exception as exc:  # a corrupt message: report it, keep reading
-                    src.warnings.append(
-                        f"{f}: topic {channel.topic}: undecodable message at "
-                        f"{message.log_time} ns ({type(exc).__name__})"
-                    )
-                    continue
-                if enc == "json":
-                    msg = _attrs(msg)
-                yield channel.topic, msgtype, int(message.log_time), msg
+            entries = _Entries(src, stream, f)
+            for block in stream.blocks():
+                yield from _block_messages(src, stream, f, block, topics, entries, last)
             if stream.corrupt:
                 raise InputError(
                     f"{f}: corrupt log: {stream.error}; refusing damaged data "
@@ -191,6 +211,60 @@ def _mcap_iter(src: Source, files: list[Path]) -> Callable[[set[str]], Iterator[
                 )
 
     return run
+
+
+def _block_messages(
+    src: Source,
+    stream: McapStream,
+    f: Path,
+    block: MessageBlock,
+    topics: set[str],
+    entries: _Entries,
+    last: dict[str, tuple[int, bytes]],
+) -> Iterator[tuple[str, str, Any, Any]]:
+    """Yield one chunk's messages of ``topics``, topic by topic, each topic in file order.
+
+    A topic on one channel whose type is read in bulk comes out as one :class:`RawCdr`
+    (its log times as an array); every other message is decoded here, one by one.
+    """
+    src.n_messages += len(block)
+    ids, first, inverse, counts = np.unique(
+        block.channel_id, return_index=True, return_inverse=True, return_counts=True
+    )
+    wanted: dict[str, list[int]] = {}  # topic -> its channels' places in ids
+    for j in np.argsort(first, kind="stable").tolist():  # topics in order of appearance
+        topic = stream.channels[int(ids[j])].topic
+        src.topic_counts[topic] = src.topic_counts.get(topic, 0) + int(counts[j])
+        if topic in topics:
+            wanted.setdefault(topic, []).append(j)
+    for topic, js in wanted.items():
+        part = _drop_repeats(src, last, topic, block.take(np.flatnonzero(np.isin(inverse, js))))
+        if not len(part):
+            continue
+        if len(js) == 1:
+            dec, msgtype, _, raw = entries[int(ids[js[0]])]
+            if dec is None:
+                continue
+            if raw and int(part.log_time.max()) < 1 << 63:  # decoded in bulk, as a whole
+                times = part.log_time.astype(np.int64)
+                yield topic, msgtype, times, RawCdr(part.data, part.start, part.stop, times, dec)
+                continue
+        times_ = part.log_time.tolist()
+        for i, cid in enumerate(part.channel_id.tolist()):
+            dec, msgtype, enc, _ = entries[cid]
+            if dec is None:
+                continue
+            try:
+                msg = dec(part.payload(i))
+            except Exception as exc:  # a corrupt message: report it, keep reading
+                src.warnings.append(
+                    f"{f}: topic {topic}: undecodable message at {times_[i]} ns "
+                    f"({type(exc).__name__})"
+                )
+                continue
+            if enc == "json":
+                msg = _attrs(msg)
+            yield topic, msgtype, int(times_[i]), msg
 
 
 def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterator[Any]]:
