@@ -39,8 +39,9 @@ lock: $(STAMP)
 	$(BIN)/uv pip compile --quiet --upgrade requirements/lerobot.in --python-version 3.11 \
 	  --generate-hashes --custom-compile-command "make lock" -o requirements/lerobot.lock
 
+# The slowest tests are listed at the end: the suite's time is a budget (6 minutes).
 test: $(STAMP) $(LEROBOT)/.installed
-	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q
+	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q --durations=12
 
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)

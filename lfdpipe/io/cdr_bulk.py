@@ -1,17 +1,20 @@
 """Bulk CDR decoding: a channel's payloads to columns with numpy, no object per message.
 
 The per-message path decodes each payload into a Python object (mcap-ros2-support) and
-flattens it (:mod:`lfdpipe.io.signals`); for the message types the tasks read at volume
-this module reads a batch of payloads at once. Every payload gets a cursor; a field is
-read for all of them in one gather (``buf[start + cursor + arange(size)]`` viewed as the
-field's dtype), with XCDR1 alignment relative to each payload's body, strings and
-sequences through their length prefixes. The columns are those the flatteners write,
-in their order, with the same values (tested cell by cell against the per-message path
-on every sample log).
+flattens it (:mod:`lfdpipe.io.signals`); for every message type the tasks read
+(:data:`BULK_TYPES`) this module reads one channel's payloads of a chunk at once,
+straight from the chunk's bytes (:class:`RawCdr`: offsets, no copy). Every payload gets
+a cursor; a field is read for all of them in one gather (``buf[body + cursor +
+arange(size)]`` viewed as the field's dtype), with XCDR1 alignment relative to each
+payload's body, strings and sequences through their length prefixes, sequences of
+structures (TFMessage's transforms) one element index at a time. The columns are those
+the flatteners write, in their order, with the same values (tested cell by cell against
+the per-message path on every sample log and on a log of every type's edge cases).
 
 Only little-endian plain CDR (encapsulation ``00 01``) is read in bulk; a batch with any
-other encapsulation, or a payload shorter than its fields, raises :class:`BulkError` and
-the caller decodes that batch message by message.
+other encapsulation, a payload shorter than its fields, a string that is not UTF-8 or
+joint names that differ between messages raises :class:`BulkError`, and the caller
+decodes that batch message by message.
 """
 
 from __future__ import annotations

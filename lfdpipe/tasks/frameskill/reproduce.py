@@ -16,12 +16,13 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
 from lfdpipe.models.tpgmm import TPGMM
@@ -155,6 +156,23 @@ def _means(rs: list[FrameSkillScenario]) -> dict[str, Any]:
     }
 
 
+@dataclass(frozen=True)
+class _PlacementRun:
+    """One reproduction of a placement, TP-GMM or world-frame (pickled to a worker)."""
+
+    cfg: FrameSkillConfig
+    arrays: dict[str, np.ndarray]
+    poses: dict[str, np.ndarray]
+    world_only: bool
+    name: str
+
+
+def _run_placement(
+    job: _PlacementRun,
+) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:
+    return _run(job.cfg, job.arrays, job.poses, job.world_only, job.name)
+
+
 def reproduce_frameskill(
     cfg: FrameSkillConfig, ctx: ReproduceContext
 ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -165,16 +183,19 @@ def reproduce_frameskill(
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
-    for i, poses in enumerate(counted(placements, "placements")):
-        for world_only in modes:
-            name = f"unseen_{i:02d}"
-            rec, r, ev = _run(cfg, ctx.arrays, poses, world_only, name)
-            records.append(rec)
-            abl = "world_frame" if world_only else None
-            rows += [{"scenario": name, "mode": "autonomous", "ablation": abl} | x for x in r]
-            events += [
-                {"scenario": name, "mode": "autonomous", "ablation": abl} | dict(e) for e in ev
-            ]
+    jobs = [
+        _PlacementRun(cfg, ctx.arrays, poses, world_only, f"unseen_{i:02d}")
+        for i, poses in enumerate(placements)
+        for world_only in modes
+    ]
+    for job, (rec, r, ev) in zip(
+        jobs, map_ordered(_run_placement, jobs, cfg.executor, "placements"), strict=True
+    ):
+        records.append(rec)
+        abl = "world_frame" if job.world_only else None
+        tag: dict[str, Any] = {"scenario": job.name, "mode": "autonomous", "ablation": abl}
+        rows += [tag | x for x in r]
+        events += [tag | dict(e) for e in ev]
     records += _manual(cfg, ctx.run_dir, ctx.features)
     metrics: dict[str, Any] = {
         "task": cfg.task,

@@ -10,13 +10,14 @@ command. A run ends when the route is done (a lap, or the goal region), at a col
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, NotRequired
 
 import numpy as np
 import pandas as pd
 
-from lfdpipe._progress import counted
 from lfdpipe.errors import InputError
+from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim.teleop_reactive import Robot, world_of
 from lfdpipe.sim.world2d import RouteProgress
@@ -155,6 +156,20 @@ def score_demonstrations(
     return records, (pd.concat(rows, ignore_index=True) if rows else pd.DataFrame())
 
 
+@dataclass(frozen=True)
+class _StartRun:
+    """One closed-loop drive from start pose ``index`` (pickled to a worker)."""
+
+    cfg: ReactiveConfig
+    arrays: dict[str, np.ndarray]
+    actions: tuple[str, ...]
+    index: int
+
+
+def _drive_start(job: _StartRun) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
+    return _drive_one(job.cfg, job.arrays, job.actions, job.index)
+
+
 def drive_scenes(
     cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...]
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
@@ -162,8 +177,8 @@ def drive_scenes(
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    for i in counted(range(len(cfg.scene.starts)), "start poses"):
-        rec, r, ev = _drive_one(cfg, arrays, actions, i)
+    jobs = [_StartRun(cfg, arrays, actions, i) for i in range(len(cfg.scene.starts))]
+    for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, "start poses"):
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]
         events += [{"scenario": rec["name"], "mode": "autonomous"} | dict(e) for e in ev]

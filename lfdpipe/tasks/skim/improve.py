@@ -142,6 +142,22 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
     }  # fmt: skip
 
 
+@dataclass(frozen=True)
+class _Correction:
+    """One failed scene to correct (pickled to a worker, which writes its log)."""
+
+    su: _Setup
+    root: Path
+    name: str
+    traj: Trajectory
+    round: int
+    k: int
+
+
+def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path]:
+    return _correct(job.su, job.root, job.name, job.traj, job.round, job.k)
+
+
 def _correct(
     su: _Setup, root: Path, name: str, traj: Trajectory, rnd: int, k: int
 ) -> tuple[dict[str, Any], Path]:
@@ -211,8 +227,11 @@ def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
             success = True
             break
         failed = [o for o in outcomes if not o["success"]][: imp.corrections_per_round]
-        for k, o in enumerate(failed):
-            record, path = _correct(su, ctx.out, o["scene"], trajs[o["scene"]], rnd, k)
+        jobs = [
+            _Correction(su, ctx.out, o["scene"], trajs[o["scene"]], rnd, k)
+            for k, o in enumerate(failed)
+        ]
+        for record, path in map_ordered(_correct_one, jobs, cfg.executor, "corrections"):
             corrections.append(path)
             entry["corrections"].append(record)
         version_ref, fields = update_model(

@@ -179,6 +179,22 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
     }
 
 
+@dataclass(frozen=True)
+class _Correction:
+    """One failed scene to correct (pickled to a worker, which writes its log)."""
+
+    rd: _Round
+    outcome: dict[str, Any]
+    round: int
+    k: int
+    policy: TunnelPolicy
+    meta: dict[str, Any]
+
+
+def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path | None]:
+    return _correct(job.rd, job.outcome, job.round, job.k, job.policy, job.meta)
+
+
 def _correct(
     rd: _Round, o: dict[str, Any], r: int, k: int, policy: TunnelPolicy, meta: dict[str, Any]
 ) -> tuple[dict[str, Any], Path | None]:
@@ -266,8 +282,8 @@ def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
             success = True
             break
         failed = [o for o in entry["outcomes"] if not o["success"]][: imp.corrections_per_round]
-        for k, o in enumerate(failed):
-            record, path = _correct(rd, o, r, k, policy, meta)
+        jobs = [_Correction(rd, o, r, k, policy, meta) for k, o in enumerate(failed)]
+        for record, path in map_ordered(_correct_one, jobs, cfg.executor, "corrections"):
             entry["corrections"].append(record)
             if path is not None:
                 corrections.append(path)
