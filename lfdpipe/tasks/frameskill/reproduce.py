@@ -189,7 +189,7 @@ def reproduce_frameskill(
         for world_only in modes
     ]
     for job, (rec, r, ev) in zip(
-        jobs, map_ordered(_run_placement, jobs, cfg.executor, "placements"), strict=True
+        jobs, map_ordered(_run_placement, jobs, cfg.executor, "runs"), strict=True
     ):
         records.append(rec)
         abl = "world_frame" if job.world_only else None
