@@ -192,7 +192,7 @@ class _Cursor:
         if np.any(at + nbytes > self.end):
             raise BulkError("sequence longer than its payload")
         total = int(nbytes.sum())
-        starts = np.repeat(at - np.concatenate([[0], np.cumsum(nbytes)[:-1]]), nbytes)
+        starts = np.repeat(at - _starts(nbytes), nbytes)
         idx = starts + np.arange(total)
         flat = self.buf[idx].view(np.dtype(dtype).newbyteorder("<")).reshape(-1, width)
         self.pos += nbytes
@@ -226,10 +226,9 @@ def _element_major(counts: np.ndarray, parts: list[Cols]) -> tuple[np.ndarray, C
 
     Payload 0's elements come first, in their order, then payload 1's...
     """
-    payload = np.concatenate(
-        [np.flatnonzero(counts > j) for j in range(len(parts))] or [np.zeros(0, np.int64)]
-    )
-    element = np.repeat(np.arange(len(parts)), [int((counts > j).sum()) for j in range(len(parts))])
+    rows = [np.flatnonzero(counts > j) for j in range(len(parts))]  # as elements read them
+    payload = np.concatenate(rows or [np.zeros(0, np.int64)])
+    element = np.repeat(np.arange(len(rows)), [r.size for r in rows])
     order = np.lexsort((element, payload))
     cols: Cols = {}
     for key in parts[0] if parts else ():
@@ -246,10 +245,25 @@ def _element_major(counts: np.ndarray, parts: list[Cols]) -> tuple[np.ndarray, C
     return payload[order], cols
 
 
-def _header(c: _Cursor, t: np.ndarray) -> Cols:
+def _stamp(c: _Cursor) -> Cols:
+    """Read a std_msgs/Header: its stamp (ns) and frame id."""
     sec = c.take(np.int32)[:, 0].astype(np.int64)
     nsec = c.take(np.uint32)[:, 0].astype(np.int64)
-    return {"t_ns": t, "t_header_ns": sec * 1_000_000_000 + nsec, "frame_id": c.string()}
+    return {"t_header_ns": sec * 1_000_000_000 + nsec, "frame_id": c.string()}
+
+
+def _header(c: _Cursor, t: np.ndarray) -> Cols:
+    return {"t_ns": t, **_stamp(c)}
+
+
+def _unstamped(t: np.ndarray) -> Cols:
+    """Return a headerless message's leading columns: the log time twice, no frame."""
+    return {"t_ns": t, "t_header_ns": t, "frame_id": Strings(np.zeros(len(t), np.int64), [""])}
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Return where each payload's elements begin in the elements of all of them."""
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
 
 
 def _stamped(cols: Cols) -> Cols:
@@ -276,10 +290,10 @@ def _pose_stamped(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
 
 
 def _twist(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
-    cols: Cols = {"t_ns": t, "t_header_ns": t, "frame_id": [""] * len(t)}
+    cols = _unstamped(t)
     _put(cols, "linear", c.take(np.float64, 3), "xyz")
     _put(cols, "angular", c.take(np.float64, 3), "xyz")
-    return cols
+    return _stamped(cols)
 
 
 def _odometry(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
@@ -298,7 +312,7 @@ def _point_cloud(c: _Cursor, t: np.ndarray, geo: SonarGeometry | None) -> Cols:
     xs, ys = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64)
     scan = np.repeat(np.arange(len(t)), counts)
     if geo is None:
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        first = _starts(counts)
         return {
             "t_ns": np.repeat(t, counts),
             "t_header_ns": np.repeat(head["t_header_ns"], counts),
@@ -325,13 +339,7 @@ def _point_cloud(c: _Cursor, t: np.ndarray, geo: SonarGeometry | None) -> Cols:
 
 
 def _string_msg(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
-    cols: Cols = {
-        "t_ns": t,
-        "t_header_ns": t,
-        "frame_id": Strings(np.zeros(len(t), np.int64), [""]),
-    }
-    cols["data"] = c.string()
-    return _stamped(cols)
+    return _stamped({**_unstamped(t), "data": c.string()})
 
 
 def _in_limits(r: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -359,13 +367,12 @@ def _laser_scan(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     n, ranges = c.sequence(np.float32, 1)
     m, intens = c.sequence(np.float32, 1)
     scan = np.repeat(np.arange(len(t)), n)
-    first = np.concatenate([[0], np.cumsum(n)[:-1]])
-    beam = np.arange(int(n.sum())) - np.repeat(first, n)
+    beam = np.arange(int(n.sum())) - np.repeat(_starts(n), n)
     r = ranges[:, 0].astype(np.float64)
     ok = _in_limits(r, lo[scan], hi[scan])
     # intensity i of a scan, where it has one
     has = beam < m[scan]
-    at = np.repeat(np.concatenate([[0], np.cumsum(m)[:-1]]), n) + beam
+    at = np.repeat(_starts(m), n) + beam
     intensity = np.full(r.size, np.nan)
     intensity[has] = intens[at[has], 0].astype(np.float64)
     return {
@@ -377,9 +384,7 @@ def _laser_scan(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
 
 
 def _transform_stamped(c: _Cursor) -> Cols:
-    sec = c.take(np.int32)[:, 0].astype(np.int64)
-    nsec = c.take(np.uint32)[:, 0].astype(np.int64)
-    cols: Cols = {"t_header_ns": sec * 1_000_000_000 + nsec, "frame_id": c.string()}
+    cols = _stamp(c)
     cols["child_frame_id"] = c.string()
     _put(cols, "translation", c.take(np.float64, 3), "xyz")
     _put(cols, "rotation", c.take(np.float64, 4)[:, [3, 0, 1, 2]], "wxyz")
@@ -406,7 +411,7 @@ def _joint_state(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     for _field in ("position", "velocity"):
         n, flat = c.sequence(np.float64, 1)
         v = np.full((len(t), k), np.nan)
-        first = np.concatenate([[0], np.cumsum(n)[:-1]])
+        first = _starts(n)
         for j in range(k):  # element j of each message that has it
             rows = np.flatnonzero(n > j)
             v[rows, j] = flat[first[rows] + j, 0]

@@ -171,10 +171,12 @@ def _walk(data: bytes) -> tuple[list[int], list[int], Exception | None]:
     return messages, others, None
 
 
-def _message_arrays(data: bytes, offsets: list[int]) -> tuple[np.ndarray, ...]:
-    """Return (channel id, sequence, log time, publish time, payload start, stop)."""
+def _message_arrays(data: bytes, at: npt.NDArray[np.int64]) -> tuple[np.ndarray, ...]:
+    """Return the fields of the Message records at offsets ``at``.
+
+    They are channel id, sequence, log time, publish time, payload start and stop.
+    """
     buf = np.frombuffer(data, dtype=np.uint8)
-    at = np.asarray(offsets, dtype=np.int64)
     length = _field(buf, at + 1, "<u8").astype(np.int64)
     short = np.flatnonzero(length < _MESSAGE_HEAD.size)
     if short.size:
@@ -313,10 +315,11 @@ class McapStream:
                 schema = Schema.read(body)
                 self.schemas[schema.id] = schema
         if offsets:
-            cid, seq, log_time, pub_time, start, stop = _message_arrays(data, offsets)
+            at = np.asarray(offsets, dtype=np.int64)
+            cid, seq, log_time, pub_time, start, stop = _message_arrays(data, at)
             keep = np.isin(cid, list(known))
             for c, pos in defined.items():  # defined in this chunk: known after its record
-                keep |= (cid == c) & (np.asarray(offsets) > pos)
+                keep |= (cid == c) & (at > pos)
             if not keep.all():
                 idx = np.flatnonzero(keep)
                 cid, seq, log_time, pub_time = cid[idx], seq[idx], log_time[idx], pub_time[idx]

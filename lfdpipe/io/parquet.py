@@ -83,10 +83,7 @@ class SignalWriter:
 
     def flush(self) -> None:
         """Write whatever is buffered."""
-        if self.buffer.rows:
-            table = pa.table(self.buffer.data)
-            self.buffer = Columns()
-            self._push(table)
+        self._push_buffer()
         self._drain(final=True)
 
     def write_columns(self, columns: dict[str, Any]) -> None:
@@ -95,11 +92,16 @@ class SignalWriter:
         They are written in full row groups of ``row_group_rows``, whatever the sizes of
         the calls; the rest waits for the next call or :meth:`flush`.
         """
-        if self.buffer.rows:
-            self._push(pa.table(self.buffer.data))
-            self.buffer = Columns()
+        self._push_buffer()
         self._push(pa.table(columns))
         self._drain(final=False)
+
+    def _push_buffer(self) -> None:
+        """Take the buffered rows (they come before whatever is pushed next)."""
+        if self.buffer.rows:
+            table = pa.table(self.buffer.data)
+            self.buffer = Columns()
+            self._push(table)
 
     def _push(self, table: pa.Table) -> None:
         """Take rows in order: check their log times, align them, queue them for writing."""
@@ -125,24 +127,22 @@ class SignalWriter:
 
     def _drain(self, final: bool) -> None:
         """Write the queued rows as full row groups (and, when ``final``, the rest)."""
-        size = self.row_group_rows
-        if self._writer is None or not self._pending_rows:
+        size, writer = self.row_group_rows, self._writer
+        if writer is None or not self._pending_rows:
             return
         if self._pending_rows < size and not final:
             return
         table = pa.concat_tables(self._pending)
         full = table.num_rows if final else table.num_rows - table.num_rows % size
         for start in range(0, full, size):
-            self._write_group(table.slice(start, min(size, full - start)))
+            self._write_group(writer, table.slice(start, min(size, full - start)))
         self.rows += full
         rest = table.slice(full)
         self._pending = [rest] if rest.num_rows else []
         self._pending_rows = rest.num_rows
 
-    def _write_group(self, table: pa.Table) -> None:
+    def _write_group(self, writer: pq.ParquetWriter, table: pa.Table) -> None:
         """Hand one row group to the writing thread; at most two wait, bounding memory."""
-        writer = self._writer
-        assert writer is not None
         if self._thread is None:
             self._thread = ThreadPoolExecutor(1, thread_name_prefix="parquet")
         self._inflight.append(self._thread.submit(writer.write_table, table, self.row_group_rows))
