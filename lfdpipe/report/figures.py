@@ -508,6 +508,42 @@ def fig_subtask_times(summary: dict[str, Any], path: Path) -> str:
     return "Mean time per sub-task and per cycle (thesis Fig. 5.3: 43 s autonomous, 52 s manual)."
 
 
+def fig_pace(pace: dict[str, Any], manual_s: float | None, path: Path) -> str:
+    """Cycle time and tracking against the pace of the sweep, the thesis' times marked."""
+    rows = pace["sweep"]
+    x = np.array([r["pace"] for r in rows])
+    t = np.array([r["time_s_mean"] for r in rows])
+    ok = np.array([r["passed"] for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(x, t, color="0.5", lw=1)
+    ax[0].scatter(x[ok], t[ok], color="tab:green", label="passed", zorder=3)
+    ax[0].scatter(x[~ok], t[~ok], color="tab:red", marker="x", label="failed", zorder=3)
+    ax[0].axhline(43.0, color="tab:blue", ls="--", lw=1, label="thesis autonomous 43 s")
+    ax[0].axhline(52.0, color="tab:orange", ls="--", lw=1, label="thesis manual 52 s")
+    if manual_s is not None:
+        ax[0].axhline(manual_s, color="tab:orange", lw=1, label=f"replayed demos {manual_s:.1f} s")
+    ax[0].axvline(pace["chosen"], color="k", lw=1, ls=":", label=f"chosen {pace['chosen']:g}x")
+    ax[0].set(xlabel="pace (x the demonstrated)", ylabel="cycle time (s)", title="cycle time")
+    ax[0].legend(fontsize=SMALL)
+    ax[1].plot(x, [r["tracking_max_m"] * 1000 for r in rows], "o-", label="tracking max (mm)")
+    ax[1].plot(
+        x, [r["joint_speed_use_max"] * 100 for r in rows], "s-", label="joint speed use max (%)"
+    )
+    ax[1].plot(x, [r["balls_spilled"] for r in rows], "^-", label="balls spilled (all scenes)")
+    ax[1].axhline(pace["tracking_max_m"] * 1000, color="tab:blue", ls="--", lw=1)
+    ax[1].set(xlabel="pace (x the demonstrated)", title="training scenes, one cycle each")
+    ax[1].legend(fontsize=SMALL)
+    fig.tight_layout()
+    save(fig, path)
+    chosen = next(r for r in rows if r["pace"] == pace["chosen"])
+    stop = pace.get("stopped_by")
+    why = f"; {stop['pace']:g}x failed on {', '.join(stop['failed_on'])}" if stop else ""
+    return (
+        f"The pace sweep over {len(chosen['scenes'])} training scenes: {pace['chosen']:g}x chosen "
+        f"({chosen['time_s_mean']:.1f} s per cycle){why}. Dashed: the thesis' 43 s and 52 s."
+    )
+
+
 def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Path) -> str:
     """Frame relevance over phase per sub-task (thesis §4.2)."""
     grid = arrays["relevance_grid"]

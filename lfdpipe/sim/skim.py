@@ -41,6 +41,9 @@ __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "STALK_M"]
 #: Flange to plate top along the flange's z axis.
 STALK_M = 0.17
 _ARM_REST = (0.0, 0.7, 0.0, -1.3, 0.0, 1.1, 0.0)
+#: the last joint's seeds (rad) of :meth:`SkimWorld.start_joints`, and its refining solves
+_START_WRIST_SEEDS = (0.0, 1.5, -1.5, 2.8, -2.8)
+_START_REFINE = 10
 
 
 @dataclass(frozen=True)
@@ -146,6 +149,8 @@ class SkimWorld:
         self.joint_names = [i[1].decode() for i in info]
         self._lo = [float(i[8]) for i in info]
         self._hi = [float(i[9]) for i in info]
+        #: the URDF's joint velocity limits (rad/s)
+        self.urdf_velocity = [float(i[11]) for i in info]
         for j, q in enumerate(_ARM_REST[: self.n_joints]):
             pb.resetJointState(self.arm, j, q, physicsClientId=cid)
         self._build_bath()
@@ -321,6 +326,34 @@ class SkimWorld:
             physicsClientId=self.cid,
         )
         return [float(v) for v in q[: self.n_joints]]
+
+    def start_joints(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
+        """Joint angles for a start pose: IK from several wrist seeds, the best kept.
+
+        One IK solve from the rest posture can settle in a posture with the last wrist
+        joint at its limit: it misses the pose by up to 3 cm there, and the posture is
+        kept as the trajectory goes on (up to 2.5 cm off at the bucket). Each seed - the
+        rest posture with the last joint at -2.8 ... 2.8 rad - is refined by repeated
+        solves; of the solutions within 1 mm of the most accurate one, the one farthest
+        from its joint limits is returned. The arm is left there (teleported).
+        """
+        target = np.asarray(tcp, dtype=np.float64)
+        lo, hi = np.asarray(self._lo), np.asarray(self._hi)
+        found: list[tuple[float, float, list[float]]] = []
+        for wrist in _START_WRIST_SEEDS:
+            seed = list(_ARM_REST[: self.n_joints])
+            seed[-1] = wrist
+            self.reset_joints(seed)
+            for _ in range(_START_REFINE):
+                self.reset_joints(self.joint_targets(tcp, yaw, tilt))
+            q = np.asarray(self.joint_state()[0])
+            margin = float(np.min(np.minimum(q - lo, hi - q)))
+            err = float(np.linalg.norm(self.tcp_pose()[0] - target))
+            found.append((err, margin, q.tolist()))
+        best_err = min(f[0] for f in found)
+        q_best = max((f for f in found if f[0] <= best_err + 1e-3), key=lambda f: f[1])[2]
+        self.reset_joints(q_best)
+        return q_best
 
     def command_joints(self, q: Sequence[float]) -> None:
         """Send position targets to the arm's joint motors."""

@@ -10,6 +10,10 @@ the scene already has, and accurate at this rate). Every control tick the monito
 - measures the closest points between the arm and tool and the bath walls, the strip,
   the bucket and the floor; a contact, or one predicted within ``margin_m``, stops the
   autonomous execution: event ``collision_stop`` ("handed back to the operator");
+- limits each joint's commanded step to its velocity limit times the tick (the URDF's,
+  or the ``[reproduce]`` setting) and measures the joints' peak speed against it: a
+  trajectory faster than the arm can follow lags behind, and its tracking error and
+  deviation warnings say so;
 - computes the Mahalanobis distance of the executed position from the GMR mean with
   the GMR covariance; beyond ``deviation_limit`` it records a ``deviation_warning``
   (once per excursion) and execution continues.
@@ -23,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
@@ -65,6 +70,10 @@ class Rollout:
     dross: list[tuple[float, int, int]] = field(default_factory=list)
     #: (n, 3, 3) the GMR covariance at each executed tick (the envelope), or None
     cov: Array | None = None
+    #: per joint: the peak measured |joint speed| over its velocity limit
+    joint_speed_use: list[float] = field(default_factory=list)
+    #: per joint: the velocity limit the commands were held to (rad/s)
+    joint_speed_limits: list[float] = field(default_factory=list)
 
 
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
@@ -188,14 +197,35 @@ class Control:
     min_deviation_m: float = 0.01
     ik_every: int = 1
     reach_m: float = 0.0
+    #: per joint velocity limits (rad/s); empty: the URDF's
+    joint_speed_limits: tuple[float, ...] = ()
 
     @classmethod
     def from_reproduce(cls, r: SkimReproduce) -> Control:
         """Return the settings of a ``[reproduce]`` section."""
         return cls(
             r.rate_hz, r.collision_margin_m, r.deviation_limit, r.deviation_min_m, r.ik_every,
-            r.monitor_reach_m,
+            r.monitor_reach_m, tuple(math.radians(v) for v in r.joint_speed_limits_dps),
         )  # fmt: skip
+
+
+def _speed_limits(world: SkimWorld, c: Control) -> Array:
+    """Return the joints' velocity limits (rad/s): the setting, else the URDF's.
+
+    Raises
+    ------
+    InputError
+        When the setting names another number of joints than the arm has, or a limit
+        is not positive.
+    """
+    limits = np.asarray(c.joint_speed_limits or world.urdf_velocity, dtype=np.float64)
+    if len(limits) != world.n_joints or not np.all(limits > 0):
+        raise InputError(
+            f"[reproduce] joint_speed_limits_dps: expected {world.n_joints} positive limits "
+            f"(one per joint of {world.scene.arm_urdf}), got {len(limits)}: "
+            f"{np.round(np.degrees(limits), 1).tolist()}"
+        )
+    return limits
 
 
 def execute(
@@ -227,16 +257,22 @@ def execute(
     dross_every = max(1, round(dross_every_s * rate_hz))
     with bullet_client(gui) as cid:
         world = SkimWorld(cid, scene, frames, rng, balls=balls, carry=True)
-        world.reset_joints(world.joint_targets(traj.pos[0], traj.yaw[0], traj.tilt[0]))
-        for _ in range(round(0.5 / scene.time_step_s)):  # the dross settles
+        limits = _speed_limits(world, c)
+        max_step = limits * dt_tick
+        q_cmd = np.asarray(world.start_joints(traj.pos[0], traj.yaw[0], traj.tilt[0]))
+        world.command_joints(q_cmd.tolist())  # held while the dross settles
+        for _ in range(round(0.5 / scene.time_step_s)):
             world.step()
         deviating = False
         next_check = 0
         targets = _JointTargets(world, traj, c.ik_every)
+        peak = np.zeros(world.n_joints)
         for i in range(n):
-            world.command_joints(targets.at(i))
+            q_cmd = q_cmd + np.clip(np.asarray(targets.at(i)) - q_cmd, -max_step, max_step)
+            world.command_joints(q_cmd.tolist())
             for _ in range(steps):
                 world.step()
+            peak = np.maximum(peak, np.abs(world.joint_state()[1]))
             tcp, _ = world.tcp_pose()
             executed[i] = tcp
             if dross_every_s > 0 and world.balls and i % dross_every == 0:
@@ -255,6 +291,8 @@ def execute(
                 done = int(np.count_nonzero(~np.isnan(executed[:, 0])))
                 out.dross.append((done * dt_tick, out.balls_in_bucket, out.balls_spilled))
     out.cov = traj.cov
+    out.joint_speed_use = [round(float(v), 4) for v in peak / limits]
+    out.joint_speed_limits = [round(float(v), 6) for v in limits]
     if math.isnan(executed[-1, 0]):
         last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
         out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]

@@ -1,12 +1,15 @@
-"""The skim safety monitor: a collision stops execution, a deviation warns and goes on."""
+"""The skim executor: a collision stops, a deviation warns, joints keep their speed limits."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from lfdpipe.config import load_config
-from lfdpipe.sim.skim import sample_frames
-from lfdpipe.sim.skim_exec import Trajectory, execute
+from lfdpipe.errors import InputError
+from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.skim import SkimWorld, sample_frames
+from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from tests.conftest import CONFIGS
 
 
@@ -63,3 +66,59 @@ def test_deviation_from_the_gmr_mean_warns_and_continues() -> None:
         balls=False,
     )
     assert calm.events == []
+
+
+KUKA_DPS = (85.0, 85.0, 100.0, 75.0, 130.0, 135.0, 135.0)
+
+
+def test_joints_are_held_to_their_velocity_limits() -> None:
+    cfg = load_config(CONFIGS / "skim.toml")
+    frames = sample_frames(cfg.scene, np.random.default_rng(0))
+    cx, cy = cfg.scene.bath_center
+    z = cfg.scene.zinc_level_m + 0.15
+    a, b = np.r_[cx, cy - 0.15, z], np.r_[cx, cy + 0.15, z]
+    # hold, then 0.3 m in 0.3 s (1 m/s: the demonstrations peak near 0.5 m/s), then hold
+    pos = np.vstack([line(a, a, 50), line(a, b, 30), line(b, b, 150)])
+    n = len(pos)
+    traj = Trajectory(pos, np.zeros(n), np.zeros(n), ["T2"] * n)
+
+    def run(dps: tuple[float, ...]) -> Rollout:
+        control = Control(joint_speed_limits=tuple(np.radians(dps)))
+        return execute(cfg.scene, frames, traj, np.random.default_rng(1), control, balls=False)
+
+    held = run(KUKA_DPS)
+    free = run(tuple(10 * v for v in KUKA_DPS))
+    # unlimited, the move needs more than the iiwa's joints give; held, they stay within
+    assert max(10 * u for u in free.joint_speed_use) > 1.2
+    assert max(held.joint_speed_use) <= 1.05
+    assert held.joint_speed_limits == [round(float(np.radians(v)), 6) for v in KUKA_DPS]
+    # so the held arm lags behind the command, and catches up once it holds still
+    lag = np.linalg.norm(held.executed - held.commanded, axis=1)
+    lag_free = np.linalg.norm(free.executed - free.commanded, axis=1)
+    assert lag[50:120].max() > lag_free[50:120].max() + 0.02
+    assert lag[-1] < 0.005 and lag_free[-1] < 0.005
+
+
+def test_a_limit_per_joint_is_checked() -> None:
+    cfg = load_config(CONFIGS / "skim.toml")
+    frames = sample_frames(cfg.scene, np.random.default_rng(0))
+    pos = np.tile(np.r_[0.5, 0.0, 0.4], (5, 1))
+    traj = Trajectory(pos, np.zeros(5), np.zeros(5), ["T1"] * 5)
+    with pytest.raises(InputError, match=r"joint_speed_limits_dps: expected 7 positive limits"):
+        one_limit = Control(joint_speed_limits=(1.0,))
+        execute(cfg.scene, frames, traj, np.random.default_rng(1), one_limit)
+
+
+def test_the_start_posture_keeps_the_wrist_off_its_limit() -> None:
+    cfg = load_config(CONFIGS / "skim.toml")
+    frames = sample_frames(cfg.scene, np.random.default_rng(502))
+    home = np.r_[0.295, -0.337, 0.552]  # where the learned T1 of that scene starts
+    with bullet_client(False) as cid:
+        world = SkimWorld(cid, cfg.scene, frames, np.random.default_rng(0), balls=False)
+        world.reset_joints(world.joint_targets(home, frames.yaw1))  # one solve from rest
+        one = float(np.linalg.norm(world.tcp_pose()[0] - home))
+        q = np.asarray(world.start_joints(home, frames.yaw1))
+        best = float(np.linalg.norm(world.tcp_pose()[0] - home))
+        margin = np.minimum(q - np.asarray(world._lo), np.asarray(world._hi) - q)
+    assert one > 0.01  # one solve from rest ends with the wrist at its limit, off the pose
+    assert best < 0.005 and np.degrees(margin.min()) > 10.0

@@ -89,6 +89,13 @@ def test_skim_tpgmm_per_subtask(runner: CliRunner, runs: dict[str, Path]) -> Non
     assert rel.shape == (100, 2) and np.allclose(rel.sum(axis=1), 1.0)
     # raking starts at TP1 and ends at TP2: the relevance says so
     assert rel[0, 0] > 0.5 and rel[-1, 1] > 0.5
+    # the yaw's demonstrated progress from the first to the last frame (of the demos that
+    # turn 5 deg or more: 3 in T2): T3 turns from TP2's yaw to TP3's while carrying
+    assert {s: v["yaw"]["demonstrations"] for s, v in sub.items()} == {"T1": 0, "T2": 3, "T3": 8}
+    t3 = arrays["T3.yaw_progress"]
+    assert t3.shape == (100,) and abs(t3[0]) < 0.02 and abs(t3[-1] - 1.0) < 0.02
+    assert t3[20] < 0.05 and t3[60] > 0.5 and t3[90] > 0.95
+    assert np.allclose(arrays["T1.yaw_progress"], np.linspace(0.0, 1.0, 100))
     assert meta["training"]["features_sha256"]
 
 

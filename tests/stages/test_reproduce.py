@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -37,6 +38,7 @@ def test_reduced_reproduction_on_the_sample_datasets(
     reduced = [
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
+        "--set", "reproduce.paces=[1.0, 2.0]",
     ]  # fmt: skip
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert res.exit_code == 0, res.output
@@ -49,11 +51,27 @@ def test_reduced_reproduction_on_the_sample_datasets(
     for s in auto:
         assert s["success"] and s["collisions"] == 0
         assert set(s["time_s"]) == {"T1", "T2", "T3", "total"}
-    # not slower than the manual demonstrations (thesis: 43 s vs 52 s)
-    assert (
-        m["summary"]["training_autonomous"]["time_s_mean"]["total"]
-        < (m["summary"]["training_manual"]["time_s_mean"]["total"])
-    )
+        # reachable and continuous: within 2 cm of the commanded path, joints within limits
+        assert s["tracking_m"]["max"] <= 0.02 and s["joint_speed_use"] <= 1.05
+        if s["kind"] == "training":
+            assert s["deviation_warnings"] == 0
+    # the pace: a reduced sweep (1.0x and 2.0x) in both training scenes, chosen by its rule
+    pace = m["pace"]
+    assert pace["source"] == "sweep" and [r["pace"] for r in pace["sweep"]] == [1.0, 2.0]
+    for r in pace["sweep"]:
+        assert [x["name"] for x in r["scenes"]] == ["training_00", "training_01"]
+        assert r["passed"] == (r["failed_on"] == [])
+    one, two = pace["sweep"]
+    assert pace["chosen"] == (2.0 if one["passed"] and two["passed"] else 1.0)
+    assert m["speed_factor"] == pace["chosen"]
+    # the sweep's times are the executed rollouts': twice the pace, half the time
+    assert abs(two["time_s_mean"] - one["time_s_mean"] / 2) < 0.05
+    assert two["joint_speed_use_max"] > one["joint_speed_use_max"]
+    # the runs use the chosen pace: their time is the sweep's at that pace
+    chosen = next(r for r in pace["sweep"] if r["pace"] == pace["chosen"])
+    t_auto = m["summary"]["training_autonomous"]["time_s_mean"]["total"]
+    assert t_auto == pytest.approx(chosen["time_s_mean"], abs=0.01)
+    assert t_auto <= m["summary"]["training_manual"]["time_s_mean"]["total"] + 0.05
     assert all(s["distance_to_demo_m"] < 0.1 for s in auto if s["kind"] == "training")
     out = tmp_path / "run" / "05_reproduce"
     roll = pd.read_parquet(out / "rollouts.parquet")
@@ -96,6 +114,30 @@ def test_the_budget_is_enforced_and_operations_counted() -> None:
     assert ops[-1] == {"kind": "raking", "start_s": 94.0, "end_s": 100.0}  # cut by the budget
 
 
+def test_repeated_cycles_start_where_the_last_ended() -> None:
+    from lfdpipe.sim.skim_exec import Trajectory
+    from lfdpipe.tasks.skim.reproduce import budget_trajectory
+
+    # a cycle from home over to the bucket, turning the scoop by 95 deg on the way
+    u = np.linspace(0.0, 1.0, 3000)
+    t = u * u * (3 - 2 * u)
+    home, bucket = np.r_[0.3, -0.34, 0.55], np.r_[0.24, 0.54, 0.47]
+    pos = home + t[:, None] * (bucket - home)
+    yaw, tilt = np.radians(-5 + 95 * t), np.zeros_like(t)
+    one = Trajectory(pos, yaw, tilt, ["T1"] * 1000 + ["T2"] * 1000 + ["T3"] * 1000)
+    rep = budget_trajectory(one, 100.0, 100.0)
+    step = np.linalg.norm(np.diff(rep.pos, axis=0), axis=1)
+    inside = np.linalg.norm(np.diff(pos, axis=0), axis=1).max()
+    assert step.max() <= inside + 1e-12  # no jump back to home (85 cm unjoined)
+    assert np.abs(np.diff(rep.yaw)).max() < np.radians(1.0)  # nor a 95 deg turn in a tick
+    for k in (3000, 6000, 9000):  # each cycle starts where the last ended ...
+        assert np.allclose(rep.pos[k], rep.pos[k - 1], atol=inside)
+        assert abs(rep.yaw[k] - rep.yaw[k - 1]) < np.radians(1.0)
+    # ... and ends where the cycle does
+    assert np.allclose(rep.pos[5999], bucket) and np.isclose(rep.yaw[5999], yaw[-1])
+    assert np.array_equal(rep.pos[:3000], pos)
+
+
 def test_blended_parts_join_without_a_jump_and_end_where_they_did() -> None:
     from lfdpipe.tasks.skim.reproduce import blend_parts
 
@@ -110,3 +152,34 @@ def test_blended_parts_join_without_a_jump_and_end_where_they_did() -> None:
     assert steps.max() <= inside + 1e-12  # as slow as the parts' own steps
     assert np.allclose(out[1][0], a[-1]) and np.allclose(out[1][-1], b[-1])
     assert np.array_equal(out[0], a)
+
+
+def _row(
+    pace: float, warnings: int = 0, spilled: int = 0, ok: int = 2, track: float = 0.01
+) -> dict[str, Any]:
+    scenes = [{"name": f"training_0{i}"} for i in range(2)]
+    return {
+        "pace": pace, "successes": ok, "deviation_warnings": warnings, "balls_spilled": spilled,
+        "tracking_max_m": track, "scenes": scenes,
+    }  # fmt: skip
+
+
+def test_the_pace_is_the_fastest_of_an_unbroken_run_of_passes_from_one() -> None:
+    from lfdpipe.tasks.skim.reproduce import choose_pace
+
+    rows = [_row(0.8), _row(1.0, 1, 2), _row(1.5, 1, 2), _row(2.0, 1, 3), _row(3.0, 0, 0)]
+    got = choose_pace(rows, 0.02)
+    # 2.0 spills more than 1.0 did, so 3.0 (which passes alone) is not reached
+    assert got["chosen"] == 1.5 and got["reference_passed"] is True
+    assert got["stopped_by"] == {"pace": 2.0, "failed_on": ["3 spilled"]}
+    assert [r["passed"] for r in got["sweep"]] == [True, True, True, False, True]
+    # more warnings, a failed scene, tracking beyond the limit: each fails a pace
+    got = choose_pace([_row(1.0), _row(1.2, warnings=1)], 0.02)
+    assert got["chosen"] == 1.0 and got["stopped_by"]["failed_on"] == ["1 deviation warning"]
+    got = choose_pace([_row(1.0), _row(1.2, ok=1), _row(1.5, track=0.03)], 0.02)
+    assert got["sweep"][1]["failed_on"] == ["1 unsuccessful"]
+    assert got["sweep"][2]["failed_on"] == ["tracking 30.0 mm"]
+    # the demonstrated pace failing itself: it stays, and the record says so
+    got = choose_pace([_row(1.0, ok=1), _row(2.0)], 0.02)
+    assert got["chosen"] == 1.0 and got["reference_passed"] is False
+    assert got["stopped_by"] is None

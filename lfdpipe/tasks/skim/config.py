@@ -165,6 +165,22 @@ class SkimReproduce(Section):
     # join the sub-tasks' reproductions without a jump: the next one starts where the last
     # ended and its offset fades out (smoothstep) as slowly as the cycle's own steps allow
     blend: bool = True
+    # per joint velocity limits (deg/s) the commands are held to; empty: the URDF's
+    joint_speed_limits_dps: tuple[float, ...] = ()
+    # the pace sweep: the learned cycle at each of these multiples of the demonstrated
+    # pace in every training scene; the autonomous pace is the fastest one that, and every
+    # pace between 1.0 and it, keeps each scene successful within pace_tracking_max_m
+    # with no more deviation warnings and spilled balls than at 1.0. Empty: speed_factor
+    paces: tuple[float, ...] = ()
+    pace_tracking_max_m: float = field(default=0.02, metadata=POS)
+
+    def check(self) -> None:
+        """Raise ValueError unless the sweep's paces are positive and include 1.0."""
+        if self.paces and (1.0 not in self.paces or min(self.paces) <= 0 or max(self.paces) > 5):
+            raise ValueError(
+                f"paces must lie in (0, 5] and include 1.0 (the demonstrated pace), got "
+                f"{list(self.paces)}"
+            )
 
 
 @dataclass(frozen=True)

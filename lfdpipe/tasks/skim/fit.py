@@ -19,7 +19,7 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.models.tpgmm import TPGMM, frame_relevance, tpgmm_log_likelihood
 from lfdpipe.tasks.skim.config import SkimConfig
-from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_data
+from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_data, yaw_progress
 
 __all__ = ["fit_skim", "skim_log_likelihood"]
 
@@ -76,6 +76,8 @@ def fit_skim(
             model.fit(X, warm_start=warm)
         errs = _reproduction_errors(model, feats, frames, label, prefixes, input_col, f.tilt)
         rel = frame_relevance(model, grid)
+        progress, turning = yaw_progress(feats, frames, label, prefixes, input_col, grid)
+        arrays[f"{label}.yaw_progress"] = progress
         arrays[f"{label}.weights"] = model.weights_
         arrays[f"{label}.means"] = model.means_
         arrays[f"{label}.covariances"] = model.covariances_
@@ -91,6 +93,7 @@ def fit_skim(
                 "mean": round(float(np.mean(errs)), 5),
                 "max": round(float(np.max(errs)), 5),
             },
+            "yaw": {"from": prefixes[0], "to": prefixes[-1], "demonstrations": turning},
             "mean_relevance": dict(
                 zip(prefixes, np.round(rel.mean(axis=0), 4).tolist(), strict=True)
             ),

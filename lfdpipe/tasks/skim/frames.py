@@ -12,7 +12,63 @@ import pandas as pd
 from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.signal.geometry import matrix_from_quaternion, yaw_tilt
 
-__all__ = ["frame_poses", "frame_transforms", "subtask_model", "subtask_data"]
+__all__ = [
+    "frame_poses",
+    "frame_transforms",
+    "subtask_model",
+    "subtask_data",
+    "frame_yaw",
+    "yaw_progress",
+    "MIN_TURN_RAD",
+]
+
+#: Demonstrations whose sub-task turns less than this between its first and last frame
+#: carry no measurable yaw progress (their ratio is noise over a small denominator).
+MIN_TURN_RAD = float(np.radians(5.0))
+
+
+def frame_yaw(pose: np.ndarray) -> float:
+    """Yaw (rad) of a frame pose [x, y, z, qw, qx, qy, qz] rotated about z."""
+    return float(yaw_tilt(pose[3:][None])[0][0])
+
+
+def _wrapped(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def yaw_progress(
+    feats: pd.DataFrame, frames: pd.DataFrame, label: str, prefixes: list[str],
+    input_col: str, grid: np.ndarray,
+) -> tuple[np.ndarray, int]:  # fmt: skip
+    """Return a sub-task's demonstrated yaw as progress from its first to its last frame.
+
+    For each demonstration the tool's yaw is measured against the first frame's yaw and
+    divided by the turn to the last frame's (both wrapped to +-pi), then taken at the
+    ``grid`` values of the model input (the mean where an input value repeats); the
+    median over the demonstrations turning at least :data:`MIN_TURN_RAD` is returned,
+    with their number. Sub-tasks of one frame, or no demonstration turning: the linear
+    progress (0 to 1 over the grid), 0.
+    """
+    lin = (grid - grid[0]) / max(float(grid[-1] - grid[0]), 1e-12)
+    if len(prefixes) < 2:
+        return lin, 0
+    rows = feats[feats["segment"] == label]
+    curves = []
+    for e, g in rows.groupby("episode_index", sort=True):
+        pose = frame_poses(frames[frames["episode_index"] == e])
+        y0 = frame_yaw(pose[prefixes[0]])
+        turn = _wrapped(frame_yaw(pose[prefixes[-1]]) - y0)
+        if abs(turn) < MIN_TURN_RAD or len(g) < 2:
+            continue
+        yaw = np.unwrap(yaw_tilt(g[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))[0])
+        rel = (yaw - y0 - 2 * np.pi * np.round((yaw[0] - y0) / (2 * np.pi))) / turn
+        x = g[input_col].to_numpy(dtype=np.float64)
+        xs, inv = np.unique(x, return_inverse=True)
+        mean = np.bincount(inv, weights=rel) / np.bincount(inv)
+        curves.append(np.interp(grid, xs, mean))
+    if not curves:
+        return lin, 0
+    return np.median(np.asarray(curves), axis=0), len(curves)
 
 
 def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:

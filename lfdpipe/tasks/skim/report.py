@@ -17,25 +17,53 @@ from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_mod
 __all__ = ["skim_headline", "skim_figures"]
 
 
-def _cycle_rows(
-    auto: dict[str, Any], man: dict[str, Any], speed_factor: float | None
-) -> list[HeadlineRow]:
-    t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
-    pace = (
-        f"executed at reproduce.speed_factor {speed_factor:g}x the demonstrations' mean "
-        "speed, a setting: the time follows from it"
-        if speed_factor is not None
-        else "time of the executed rollouts"
+def _pace_comment(pace: dict[str, Any] | None, speed_factor: float | None) -> str:
+    """Say where the pace came from: the sweep's choice and why it stopped, or a setting."""
+    if pace is None or pace.get("source") != "sweep":
+        sf = speed_factor if pace is None else pace["chosen"]
+        return (
+            f"executed at reproduce.speed_factor {sf:g}x the demonstrations' mean speed, a "
+            "setting: the time follows from it"
+            if sf is not None
+            else "time of the executed rollouts"
+        )
+    rows = pace["sweep"]
+    grid = ", ".join(f"{r['pace']:g}" for r in rows)
+    stop = pace.get("stopped_by")
+    why = f"; {stop['pace']:g}x failed on {', '.join(stop['failed_on'])}" if stop else ""
+    return (
+        f"pace {pace['chosen']:g}x chosen by the sweep ({grid}x in "
+        f"{len(rows[0]['scenes'])} training scenes){why}"
     )
+
+
+def _cycle_rows(
+    auto: dict[str, Any], man: dict[str, Any], pace: dict[str, Any] | None,
+    speed_factor: float | None,
+) -> list[HeadlineRow]:  # fmt: skip
+    t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
+    pace_note = _pace_comment(pace, speed_factor)
     h_auto, h_man = auto["t2_height_std_m_mean"], man["t2_height_std_m_mean"]
     n_dev = auto.get("deviation_warnings", 0)
-    return [
+    rows: list[HeadlineRow] = [
         (
             "time per cycle T1+T2+T3, autonomous vs manual",
             f"{t_auto:.1f} s vs {t_man:.1f} s",
             "43 s vs 52 s (thesis §5.2.3)",
-            f"{pace}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f})",
-        ),
+            f"{pace_note}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f})",
+        )
+    ]
+    if "tracking_max_m" in auto:
+        rows.append(
+            (
+                "tracking (training scenes): largest distance executed to commanded",
+                f"{auto['tracking_max_m'] * 1000:.1f} mm, {n_dev} deviation "
+                f"{plural(n_dev, 'warning')}",
+                "follows the learned path (thesis §5.2.5 warns on deviation)",
+                f"joints held to their velocity limits, peak use {auto['joint_speed_use_max']:.0%}",
+            )
+        )
+    return rows + [
         (
             "bath disturbance in T2 (height std), autonomous vs manual",
             f"{h_auto * 1000:.2f} mm vs {h_man * 1000:.2f} mm",
@@ -129,7 +157,8 @@ def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     """(quantity, ours, seed document, comment) rows of the skim report."""
     s = metrics.get("reproduce", {}).get("summary", {})
     auto, man = s.get("training_autonomous"), s.get("training_manual")
-    rows = _cycle_rows(auto, man, metrics["reproduce"].get("speed_factor")) if auto and man else []
+    rep = metrics["reproduce"]
+    rows = _cycle_rows(auto, man, rep.get("pace"), rep.get("speed_factor")) if auto and man else []
     return rows + _loop_rows(metrics, s) + _dross_rows(metrics)
 
 
@@ -181,6 +210,9 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
         ),
         ("subtask_times.png", F.fig_subtask_times(rep["summary"], figdir / "subtask_times.png")),
     ]
+    if rep.get("pace", {}).get("source") == "sweep":
+        man = rep["summary"].get("training_manual", {}).get("time_s_mean", {}).get("total")
+        out.append(("pace.png", F.fig_pace(rep["pace"], man, figdir / "pace.png")))
     if any(r.get("dross", {}).get("timeline") for r in rep["scenarios"]):
         r = cfg.reproduce
         out.append(

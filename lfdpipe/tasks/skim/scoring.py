@@ -25,6 +25,7 @@ __all__ = [
     "subtask_times",
     "disturbance",
     "efficiency",
+    "tracking",
     "operations",
     "score_run",
     "summary",
@@ -39,6 +40,8 @@ class SkimScenario(ScenarioRecord, total=False):
     frames: dict[str, list[float]]
     efficiency_pct: float
     dross: dict[str, Any]
+    tracking_m: dict[str, float]
+    joint_speed_use: float
 
 
 SUBTASKS = ("T1", "T2", "T3")
@@ -73,6 +76,15 @@ def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
         "peak_m": round(float(np.max(np.abs(dev))), 5),
         "oscillations_per_s": round(crossings / 2 / (wobble.size / rate_hz), 3),
     }
+
+
+def tracking(ro: Rollout) -> dict[str, float]:
+    """Distance (m) of the executed tool from the commanded one: max and mean over ticks."""
+    d = np.linalg.norm(ro.executed - ro.commanded, axis=1)
+    d = d[np.isfinite(d)]
+    if not d.size:
+        return {"max": math.nan, "mean": math.nan}
+    return {"max": round(float(d.max()), 5), "mean": round(float(d.mean()), 5)}
 
 
 def efficiency(in_bucket: int, spilled: int, per_ball: float, penalty: float) -> float:
@@ -123,6 +135,8 @@ def score_run(
         "deviation_warnings": sum(1 for e in ro.events if e["kind"] == "deviation_warning"),
         "time_s": subtask_times(labels, rate),
         "disturbance": disturbance(np.asarray(z), cfg.scene.zinc_level_m, rate),
+        "tracking_m": tracking(ro),
+        "joint_speed_use": max(ro.joint_speed_use, default=0.0),
     }
     if demo is not None and len(ro.executed):
         # at equal phase: both paths resampled to the same number of points per sub-task
@@ -149,9 +163,11 @@ def summary(records: list[SkimScenario]) -> dict[str, Any]:
 
 
 def _means(rs: list[SkimScenario]) -> dict[str, Any]:
-    """Deviation warnings, time per sub-task and the raking disturbance of a group."""
+    """Deviation warnings, tracking, time per sub-task and the raking disturbance of a group."""
     return {
         "deviation_warnings": sum(r["deviation_warnings"] for r in rs),
+        "tracking_max_m": round(max(r["tracking_m"]["max"] for r in rs), 5),
+        "joint_speed_use_max": round(max(r["joint_speed_use"] for r in rs), 4),
         "time_s_mean": {
             k: round(float(np.mean([r["time_s"][k] for r in rs])), 2)
             for k in ("T1", "T2", "T3", "total")
