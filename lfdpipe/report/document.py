@@ -157,7 +157,14 @@ def _num(v: Any, unit: str = "", digits: int = 3) -> str:
 
 
 def _tracking(r: dict[str, Any]) -> str:
-    """Return the scene's tracking or path error, whichever its task measures (m)."""
+    """Return the scene's tracking or path error, whichever its task measures (m).
+
+    The largest distance of the executed tool from the commanded one where measured
+    (skim), else the distance to the demonstration or the path error.
+    """
+    track = r.get("tracking_m")
+    if isinstance(track, dict) and isinstance(track.get("max"), int | float):
+        return _num(track["max"], " m", 4)
     for key in ("distance_to_demo_m", "path_error_m"):
         if isinstance(r.get(key), int | float):
             return _num(r[key], " m")

@@ -78,12 +78,13 @@ def test_reduced_reproduction_on_the_sample_datasets(
     expected = {"scenario", "mode", "t_s", "subtask", "cmd_x", "exe_z", "mahalanobis"}
     assert expected <= set(roll.columns)
     # the commanded cycle has no jump where one sub-task hands over to the next: no step
-    # there is larger than the largest step inside a sub-task (unblended: 11-29 mm)
+    # there is larger than the largest step inside a sub-task (unblended: 11-29 mm at 1.2x)
     for _, g in roll[roll["mode"] == "autonomous"].groupby("scenario"):
         step = np.linalg.norm(np.diff(g[["cmd_x", "cmd_y", "cmd_z"]].to_numpy(), axis=0), axis=1)
         lab = g["subtask"].to_numpy()
         at = np.flatnonzero(lab[1:] != lab[:-1])
-        assert len(at) == 2 and step[at].max() <= np.delete(step, at).max() < 0.003
+        bound = 0.0025 * m["speed_factor"]  # the cycle's speed: 3 mm per tick at 1.2x
+        assert len(at) == 2 and step[at].max() <= np.delete(step, at).max() < bound
     assert json.loads((out / "metrics.json").read_text()) == m
     from lfdpipe.io.info import info_from_mcap
 
@@ -114,7 +115,7 @@ def test_the_budget_is_enforced_and_operations_counted() -> None:
     assert ops[-1] == {"kind": "raking", "start_s": 94.0, "end_s": 100.0}  # cut by the budget
 
 
-def test_repeated_cycles_start_where_the_last_ended() -> None:
+def test_repeated_cycles_go_back_no_faster_than_the_cycle_moves() -> None:
     from lfdpipe.sim.skim_exec import Trajectory
     from lfdpipe.tasks.skim.reproduce import budget_trajectory
 
@@ -126,16 +127,17 @@ def test_repeated_cycles_start_where_the_last_ended() -> None:
     yaw, tilt = np.radians(-5 + 95 * t), np.zeros_like(t)
     one = Trajectory(pos, yaw, tilt, ["T1"] * 1000 + ["T2"] * 1000 + ["T3"] * 1000)
     rep = budget_trajectory(one, 100.0, 100.0)
+    assert len(rep.pos) == len(rep.label) == len(rep.yaw) == 10_000
     step = np.linalg.norm(np.diff(rep.pos, axis=0), axis=1)
     inside = np.linalg.norm(np.diff(pos, axis=0), axis=1).max()
     assert step.max() <= inside + 1e-12  # no jump back to home (85 cm unjoined)
     assert np.abs(np.diff(rep.yaw)).max() < np.radians(1.0)  # nor a 95 deg turn in a tick
-    for k in (3000, 6000, 9000):  # each cycle starts where the last ended ...
-        assert np.allclose(rep.pos[k], rep.pos[k - 1], atol=inside)
-        assert abs(rep.yaw[k] - rep.yaw[k - 1]) < np.radians(1.0)
-    # ... and ends where the cycle does
-    assert np.allclose(rep.pos[5999], bucket) and np.isclose(rep.yaw[5999], yaw[-1])
-    assert np.array_equal(rep.pos[:3000], pos)
+    # the way back (labelled T1) then the whole cycle again, from home
+    back = np.flatnonzero(np.array(rep.label[3000:]) == "T2")[0] - 1000
+    # minimum jerk peaks at 1.875x its mean speed: as long as the cycle's largest step needs
+    assert back == np.ceil(1.875 * np.linalg.norm(bucket - home) / inside)
+    assert np.array_equal(rep.pos[3000 + back : 6000 + back], pos)
+    assert rep.label[3000 : 3000 + back] == ["T1"] * back
 
 
 def test_blended_parts_join_without_a_jump_and_end_where_they_did() -> None:

@@ -83,31 +83,44 @@ class Scene:
     episode: int | None
 
 
+def _transit(one: Trajectory, end: tuple[np.ndarray, float, float], limit: float) -> Trajectory:
+    """Return the way back from ``end`` (position, yaw, tilt) to where ``one`` starts.
+
+    A minimum-jerk line, yaw and tilt along with it (the shorter turn), as long as it
+    takes for no step to be larger than ``limit`` (the cycle's own largest step); the
+    end points themselves are left out. Labelled T1: it is the way to the entry point.
+    """
+    pos, yaw, tilt = end
+    gap = one.pos[0] - pos
+    turn = float((one.yaw[0] - yaw + np.pi) % (2 * np.pi) - np.pi)
+    n = math.ceil(1.875 * float(np.linalg.norm(gap)) / limit) if limit > 0 else 0
+    u = np.linspace(0.0, 1.0, n + 2)[1:-1]
+    s = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+    return Trajectory(
+        pos + s[:, None] * gap[None, :], yaw + s * turn, tilt + s * (one.tilt[0] - tilt), ["T1"] * n
+    )
+
+
 def budget_trajectory(one: Trajectory, budget_s: float, rate_hz: float) -> Trajectory:
     """Repeat one T1-T3 cycle and cut it at ``budget_s`` (thesis: 100 s), cycles joined.
 
     A cycle ends over the bucket and the next starts where T1 does (the home pose): each
-    repetition after the first starts where the one before ended - position, yaw and
-    tilt - and fades into its own path as :func:`blend_parts` does, no step larger than
-    the cycle's own. Stacked unjoined, the arm swung 85 cm back in one tick at full joint
-    speed and flung the dross still on the scoop to the floor.
+    repetition after the first is preceded by the way back (:func:`_transit`), no step
+    larger than the cycle's own. Stacked unjoined, the arm swung 85 cm back in one tick
+    at full joint speed and flung the dross still on the scoop to the floor; faded into
+    T1 instead, the scoop dipped into the bath wall on the way.
     """
     n_budget = round(budget_s * rate_hz)
-    reps = -(-n_budget // len(one.pos))  # ceil
     limit = _largest_step([one.pos])
-    pos, yaw, tilt = [one.pos], [one.yaw], [one.tilt]
-    for _ in range(reps - 1):
-        m = _fade_length(pos[-1][-1], one.pos, limit)
-        fade = _fade(len(one.pos), m)
-        turn = float((yaw[-1][-1] - one.yaw[0] + np.pi) % (2 * np.pi) - np.pi)
-        pos.append(one.pos + fade[:, None] * (pos[-1][-1] - one.pos[0])[None, :])
-        yaw.append(one.yaw + fade * turn)
-        tilt.append(one.tilt + fade * (tilt[-1][-1] - one.tilt[0]))
+    parts = [one]
+    while sum(len(p.pos) for p in parts) < n_budget:
+        last = parts[-1]
+        parts += [_transit(one, (last.pos[-1], last.yaw[-1], last.tilt[-1]), limit), one]
     return Trajectory(
-        np.vstack(pos)[:n_budget],
-        np.concatenate(yaw)[:n_budget],
-        np.concatenate(tilt)[:n_budget],
-        (list(one.label) * reps)[:n_budget],
+        np.vstack([p.pos for p in parts])[:n_budget],
+        np.concatenate([p.yaw for p in parts])[:n_budget],
+        np.concatenate([p.tilt for p in parts])[:n_budget],
+        [x for p in parts for x in p.label][:n_budget],
     )
 
 
