@@ -38,7 +38,7 @@ def test_reduced_reproduction_on_the_sample_datasets(
     reduced = [
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
-        "--set", "reproduce.paces=[1.0, 2.0]",
+        "--set", "reproduce.paces=[1.0, 2.0]", "--set", "reproduce.pace_seeds=2",
     ]  # fmt: skip
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert res.exit_code == 0, res.output
@@ -55,11 +55,14 @@ def test_reduced_reproduction_on_the_sample_datasets(
         assert s["tracking_m"]["max"] <= 0.02 and s["joint_speed_use"] <= 1.05
         if s["kind"] == "training":
             assert s["deviation_warnings"] == 0
-    # the pace: a reduced sweep (1.0x and 2.0x) in both training scenes, chosen by its rule
+    # the pace: a reduced sweep (1.0x and 2.0x) in both training scenes, two dross
+    # layouts each (the first seeded as the scene's own autonomous run), chosen by its rule
     pace = m["pace"]
     assert pace["source"] == "sweep" and [r["pace"] for r in pace["sweep"]] == [1.0, 2.0]
     for r in pace["sweep"]:
-        assert [x["name"] for x in r["scenes"]] == ["training_00", "training_01"]
+        assert [(x["name"], x["seed"]) for x in r["scenes"]] == [
+            ("training_00", 1), ("training_00", 1001), ("training_01", 3), ("training_01", 1003)
+        ]  # fmt: skip
         assert r["passed"] == (r["failed_on"] == [])
     one, two = pace["sweep"]
     assert pace["chosen"] == (2.0 if one["passed"] and two["passed"] else 1.0)

@@ -173,6 +173,8 @@ class SkimReproduce(Section):
     # with no more deviation warnings and spilled balls than at 1.0. Empty: speed_factor
     paces: tuple[float, ...] = ()
     pace_tracking_max_m: float = field(default=0.02, metadata=POS)
+    # dross layouts (ball seeds) per training scene and pace in the sweep
+    pace_seeds: int = field(default=1, metadata={"ge": 1, "le": 20})
 
     def check(self) -> None:
         """Raise ValueError unless the sweep's paces are positive and include 1.0."""

@@ -397,8 +397,9 @@ def _pace_row(pace: float, runs: list[dict[str, Any]]) -> dict[str, Any]:
 def choose_pace(rows: list[dict[str, Any]], tracking_max_m: float) -> dict[str, Any]:
     """Mark each sweep row passed or not and choose the pace (the ``paces`` rule).
 
-    A pace passes when every training scene succeeds within ``tracking_max_m`` and the
-    scenes' deviation warnings and spilled balls add up to no more than at 1.0. The
+    A pace passes when every run (each training scene and dross layout) succeeds within
+    ``tracking_max_m`` and the runs' deviation warnings and spilled balls add up to no
+    more than at 1.0. The
     chosen pace is the fastest one that passes with every pace between 1.0 and it; 1.0
     when 1.0 itself does not pass (``reference_passed`` false). ``stopped_by``: the first
     pace above 1.0 that failed, and on what (None when the fastest passed).
@@ -433,19 +434,29 @@ def choose_pace(rows: list[dict[str, Any]], tracking_max_m: float) -> dict[str, 
     }
 
 
+#: Seed offset of a training scene's further dross layouts in the sweep (``pace_seeds``).
+_LAYOUT_SEED_STEP = 1000
+
+
 def _sweep(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
     durations: dict[str, float],
 ) -> dict[str, Any]:  # fmt: skip
     """Execute the learned cycle at every pace of ``reproduce.paces`` in every training scene.
 
-    Each scene's dross is seeded as its autonomous run in :func:`_drive` is, so every
-    pace meets the same balls. Returns the ``pace`` record of ``metrics.json``.
+    Each scene's first dross layout is seeded as its autonomous run in :func:`_drive` is,
+    and ``pace_seeds - 1`` more layouts follow, so every pace meets the same balls.
+    Returns the ``pace`` record of ``metrics.json``.
     """
     r = cfg.reproduce
     if not r.paces:
         return {"source": "setting", "chosen": r.speed_factor}
-    training = [(i, sc) for i, sc in enumerate(scenes) if sc.kind == "training"]
+    layouts = [
+        (sc, 2 * i + 1 + k * _LAYOUT_SEED_STEP)
+        for i, sc in enumerate(scenes)
+        if sc.kind == "training"
+        for k in range(r.pace_seeds)
+    ]
     jobs = [
         _SceneRun(
             cfg,
@@ -453,18 +464,22 @@ def _sweep(
             sc,
             "autonomous",
             cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, p),
-            2 * i + 1,
+            seed,
             None,
             False,
         )  # fmt: skip
         for p in r.paces
-        for i, sc in training
+        for sc, seed in layouts
     ]
     results = map_ordered(_run_one, jobs, cfg.executor, "pace runs")
     rows = []
     for k, p in enumerate(r.paces):
-        part = results[k * len(training) : (k + 1) * len(training)]
-        rows.append(_pace_row(float(p), [_pace_run(rec, ro) for rec, ro in part]))
+        part = results[k * len(layouts) : (k + 1) * len(layouts)]
+        runs = [
+            _pace_run(rec, ro) | {"seed": seed}
+            for (rec, ro), (_, seed) in zip(part, layouts, strict=True)
+        ]
+        rows.append(_pace_row(float(p), runs))
     return choose_pace(rows, r.pace_tracking_max_m)
 
 
