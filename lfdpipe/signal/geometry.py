@@ -10,6 +10,7 @@ import numpy.typing as npt
 
 __all__ = [
     "yaw_tilt",
+    "wrap_angle",
     "check_quaternions",
     "bad_pose_rows",
     "matrix_from_quaternion",
@@ -153,6 +154,11 @@ def to_local(
     local_p = (np.asarray(p, dtype=np.float64) - np.asarray(frame_p, dtype=np.float64)) @ A
     local_q = quaternion_multiply(quaternion_conjugate(np.asarray(frame_q, dtype=np.float64)), q)
     return np.asarray(local_p), check_quaternions(local_q)
+
+
+def wrap_angle(a: float) -> float:
+    """Return the angle ``a`` (rad) wrapped to [-pi, pi)."""
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def yaw_tilt(q: npt.ArrayLike) -> tuple[Array, Array]:

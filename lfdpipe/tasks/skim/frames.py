@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.models.tpgmm import TPGMM
-from lfdpipe.signal.geometry import matrix_from_quaternion, yaw_tilt
+from lfdpipe.signal.geometry import matrix_from_quaternion, wrap_angle, yaw_tilt
 
 __all__ = [
     "frame_poses",
@@ -30,10 +30,6 @@ MIN_TURN_RAD = float(np.radians(5.0))
 def frame_yaw(pose: np.ndarray) -> float:
     """Yaw (rad) of a frame pose [x, y, z, qw, qx, qy, qz] rotated about z."""
     return float(yaw_tilt(pose[3:][None])[0][0])
-
-
-def _wrapped(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 def yaw_progress(
@@ -57,7 +53,7 @@ def yaw_progress(
     for e, g in rows.groupby("episode_index", sort=True):
         pose = frame_poses(frames[frames["episode_index"] == e])
         y0 = frame_yaw(pose[prefixes[0]])
-        turn = _wrapped(frame_yaw(pose[prefixes[-1]]) - y0)
+        turn = wrap_angle(frame_yaw(pose[prefixes[-1]]) - y0)
         if abs(turn) < MIN_TURN_RAD or len(g) < 2:
             continue
         yaw = np.unwrap(yaw_tilt(g[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))[0])

@@ -43,7 +43,7 @@ from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, wri
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.report.document import plural
 from lfdpipe.schemas import read_table
-from lfdpipe.signal.geometry import yaw_tilt
+from lfdpipe.signal.geometry import wrap_angle, yaw_tilt
 from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from lfdpipe.tasks.base import ReproduceContext
@@ -92,7 +92,7 @@ def _transit(one: Trajectory, end: tuple[np.ndarray, float, float], limit: float
     """
     pos, yaw, tilt = end
     gap = one.pos[0] - pos
-    turn = float((one.yaw[0] - yaw + np.pi) % (2 * np.pi) - np.pi)
+    turn = wrap_angle(one.yaw[0] - yaw)
     n = math.ceil(1.875 * float(np.linalg.norm(gap)) / limit) if limit > 0 else 0
     u = np.linspace(0.0, 1.0, n + 2)[1:-1]
     s = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
@@ -191,7 +191,7 @@ def _yaw_path(
     ends up to 17 cm off the dump point.
     """
     y0 = frame_yaw(pose[names[0]])
-    turn = float((frame_yaw(pose[names[-1]]) - y0 + np.pi) % (2 * np.pi) - np.pi)
+    turn = wrap_angle(frame_yaw(pose[names[-1]]) - y0)
     key = f"{s}.yaw_progress"
     if key in arrays:
         u = np.interp(x, arrays["relevance_grid"], arrays[key])
@@ -399,10 +399,10 @@ def choose_pace(rows: list[dict[str, Any]], tracking_max_m: float) -> dict[str, 
 
     A pace passes when every run (each training scene and dross layout) succeeds within
     ``tracking_max_m`` and the runs' deviation warnings and spilled balls add up to no
-    more than at 1.0. The
-    chosen pace is the fastest one that passes with every pace between 1.0 and it; 1.0
-    when 1.0 itself does not pass (``reference_passed`` false). ``stopped_by``: the first
-    pace above 1.0 that failed, and on what (None when the fastest passed).
+    more than at 1.0. The chosen pace is the fastest one that passes with every pace
+    between 1.0 and it; 1.0 when 1.0 itself does not pass (``reference_passed`` false).
+    ``stopped_by``: the first pace above 1.0 that failed, and on what (None when the
+    fastest passed).
     """
     ref = next(r for r in rows if r["pace"] == 1.0)
     for r in rows:
@@ -467,7 +467,7 @@ def _sweep(
             seed,
             None,
             False,
-        )  # fmt: skip
+        )
         for p in r.paces
         for sc, seed in layouts
     ]
