@@ -57,7 +57,7 @@ pipeline: $(STAMP)
 
 # The tunnel run also drives its policy variants (the paper's policy, and the shipped
 # one without each hand-built part) for the report's ablation table, ~100 s more.
-TUNNEL_VARIANTS := ["paper", "gmr_action", "no_committed_turns", "no_transition_table", "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep"]
+TUNNEL_VARIANTS := ["paper", "gmr_action", "no_committed_turns", "no_transition_table", "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep", "no_width_adapt"]
 
 # One process each (executor.workers=1): the two tasks already fill the two cores.
 pipeline-tunnel: $(STAMP)

@@ -11,7 +11,9 @@ advances only on the event expected next, detected from the distances alone:
 
 - 0 -> 1 *stopped*: ``still_n`` consecutive *still* decisions - no distance moved by
   ``steady_m`` or more while an obstacle is close ahead (``fd < close_m``; a robot
-  driving down a straight drift sees steady sides too, but never a steady close front);
+  driving down a straight drift sees steady sides too, but never a steady close front)
+  and, where ``still_side_m`` is set, both sides are closer than that (a dead end: a
+  robot turning at a narrow junction can face its corner for two steady decisions);
 - 1 -> 2 *waited*: ``dwell_n`` consecutive still decisions (the inspection is over);
 - 2 -> 3 *turned back*: the front opens (``fd > open_m``) - the U-turn faces the drift;
 - 3 -> 4 *dead end again*: the front closes in with both sides close (``fd < close_m``,
@@ -31,6 +33,7 @@ later value). The rule never reads time, commands or annotations, and
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -78,13 +81,17 @@ class FlagParams:
     dwell_n: int = 9
     open_m: float = 3.0
     side_m: float = 1.8
+    still_side_m: float = math.inf
 
     @classmethod
     def from_config(cls, e: FlagSettings) -> FlagParams:
-        """Build the thresholds from an ``[extract]`` section (``flag_close_m`` ...)."""
+        """Build the thresholds from an ``[extract]`` section (``flag_close_m`` ...).
+
+        ``flag_still_side_m`` is optional (the reactive family's sections have none).
+        """
         return cls(
             e.flag_close_m, e.flag_steady_m, e.flag_still_n, e.flag_dwell_n, e.flag_open_m,
-            e.flag_side_m,
+            e.flag_side_m, float(getattr(e, "flag_still_side_m", math.inf)),
         )  # fmt: skip
 
 
@@ -100,7 +107,7 @@ class FlagState:
 def flag_step(state: FlagState, fd: float, ld: float, rd: float, p: FlagParams) -> FlagState:
     """Advance the flag rule by one decision with the new distances (m)."""
     run = 0
-    if state.last is not None and fd < p.close_m:
+    if state.last is not None and fd < p.close_m and max(ld, rd) < p.still_side_m:
         change = max(abs(fd - state.last[0]), abs(ld - state.last[1]), abs(rd - state.last[2]))
         if change < p.steady_m:
             run = state.still_run + 1
@@ -224,5 +231,9 @@ class OnlineIE:
     def decide(self) -> tuple[float, float, float, int]:
         """Return (fd, ld, rd, flag) for a decision now, advancing the flag by one step."""
         fd, ld, rd = self.distances()
+        return fd, ld, rd, self.step_flag(fd, ld, rd)
+
+    def step_flag(self, fd: float, ld: float, rd: float) -> int:
+        """Advance the flag by one decision with the given distances (m); return it."""
         self.state = flag_step(self.state, fd, ld, rd, self.params)
-        return fd, ld, rd, self.state.flag
+        return self.state.flag

@@ -29,6 +29,14 @@ forward speed down linearly from ``limiter_slow_m`` to zero at ``limiter_stop_m`
 the latest front echo: at 1.5 m/s a 1 Hz decision lands anywhere in 1.5 m, and the
 window-averaged fd lags the robot by ~0.75 m.
 
+The policy reads the side distances as the demonstrations' drift would give them: the
+robot measures the drift it is in (the median ld + rd of its last ``width_window``
+decisions driving forward between two walls) and moves ld and rd by half the difference from the
+demonstrations' (the model's ``drift_width``), which keeps its offset from the middle.
+The flag's rule reads the same adapted distances: its thresholds are in the
+demonstrations' metres. Every demonstration comes from one drift width, and without it
+the policy generalised within about 0.2 m of it (``docs/tunnel-policy.md``).
+
 A junction turn pivots where the demonstrations pivoted: every scan the robot notes,
 on its odometer, where each side opened (the side echo beyond ``junction_open_m`` for two
 scans after a stretch of wall), and when the policy chooses a 90-degree turn towards an
@@ -236,6 +244,9 @@ class _Drive:
         self.fd = self.ld = self.rd = math.nan
         self.flag = 0
         self.offsets: list[float] = []
+        self.side_sums: list[float] = []  # ld + rd of the last decisions between two walls
+        self.width_shift = 0.0  # what width_adapted adds to ld and rd (m)
+        self.max_range_m = e.sonar_max_range_m
         self.fd_now = math.inf
         self.last_scan: SonarReading | None = None
         self.slip_v = self.slip_w = 1.0
@@ -300,14 +311,16 @@ class _Drive:
         """One policy decision (acted on unless a turn or hold is under way); True: done.
 
         The features and the flag advance every decision tick, committed or not; the
-        flag at the rate it was learned at (its counters are in decisions). The end of a
-        turn asks for a decision at once (distances only; the flag waits).
+        flag at the rate it was learned at (its counters are in decisions), from the
+        width-adapted distances the policy reads. The end of a turn asks for a decision at
+        once (distances only; the flag waits).
         """
         policy = self.policy
+        self.fd, self.ld, self.rd = self.ie.distances()
+        fd, ld, rd = self.width_adapted(tick)
         if tick and self.decision_k % self.flag_every == 0:
-            self.fd, self.ld, self.rd, self.flag = self.ie.decide()
-        else:
-            self.fd, self.ld, self.rd = self.ie.distances()
+            # the flag's thresholds are in the demonstrations' metres too
+            self.flag = self.ie.step_flag(fd, ld, rd)
         self.decision_k += int(tick)
         committed = self.turn_left_rad > 0.0 or t < self.hold_until
         # the route's last action is under way in the state the demonstrations end in
@@ -315,7 +328,7 @@ class _Drive:
             self.action == self.i_last and self.flag == self.final_flag
         )
         a, self.p_act, self.speeds, self.cov = policy.decide(
-            self.fd, self.ld, self.rd, self.flag, self.action, self.turn_done
+            fd, ld, rd, self.flag, self.action, self.turn_done
         )
         if not committed:
             if self.seen_last and a != self.i_last:
@@ -325,11 +338,45 @@ class _Drive:
         self.out.decisions.append(
             {
                 "t_s": round(t, 3), "fd": self.fd, "ld": self.ld, "rd": self.rd,
-                "flag": self.flag, "action": policy.actions[a], "p_action": self.p_act,
+                "flag": self.flag, "width_shift_m": self.width_shift,
+                "action": policy.actions[a], "p_action": self.p_act,
                 "acted": not committed, "x": self.x, "y": self.y, "yaw": self.yaw,
             }
         )  # fmt: skip
         return False
+
+    def width_adapted(self, tick: bool) -> tuple[float, float, float]:
+        """Return fd, ld and rd as the demonstrations' drift would read them.
+
+        Each decision tick driving forward between two walls (both side echoes closer
+        than the model's ``side_walls_m``) adds ld + rd to the last ``width_window``;
+        their median is this drift's width as the sonars read it. Half its difference
+        from the demonstrations' (``side_sum_m``) moves both side distances, which keeps
+        the robot's offset from the middle. A front distance of ``width_front_m`` or more
+        is scaled by the ratio of the two: in a straight drift the front sonars' nearest
+        echo is a side wall at the edge of their beam, at a range in proportion to the
+        drift's width; nearer, it is a wall ahead, and stays as measured. A reading at the
+        range limit (no echo) stays there. Off with ``width_window = 0`` or a model
+        without ``drift_width``.
+        """
+        p, n = self.policy, self.rep.width_window
+        if n <= 0 or not math.isfinite(p.side_sum_m):
+            return self.fd, self.ld, self.rd
+        forward = self.action_name() == "forward" and self.turn_left_rad == 0.0
+        if tick and forward and self.ld < p.side_walls_m and self.rd < p.side_walls_m:
+            self.side_sums.append(self.ld + self.rd)
+            del self.side_sums[:-n]
+        if not self.side_sums:
+            return self.fd, self.ld, self.rd
+        here = float(np.median(self.side_sums))
+        self.width_shift = (p.side_sum_m - here) / 2
+        top, sh = self.max_range_m, self.width_shift
+        ld = min(self.ld + sh, top) if self.ld < top else self.ld
+        rd = min(self.rd + sh, top) if self.rd < top else self.rd
+        fd = self.fd
+        if self.rep.width_front_m <= fd < top:
+            fd = min(fd * p.side_sum_m / here, top)
+        return fd, ld, rd
 
     def _act(self, t: float, a: int) -> None:
         """Start action ``a``: its command, its hold, a turn's angle and creep, new slip."""

@@ -7,6 +7,7 @@ demonstrations show after the current one (a learned transition table).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -32,6 +33,10 @@ class TunnelPolicy:
     allowed_first: npt.NDArray[np.bool_]  # (A,): demonstrated first actions
     min_s: npt.NDArray[np.float64]  # (A,): the shortest demonstrated segment of each action
     use_flag: bool = True
+    #: the demonstrations' ld + rd between two walls (m; NaN: the model does not say) and
+    #: the rule that picks those decisions (both side echoes closer than this, m)
+    side_sum_m: float = math.nan
+    side_walls_m: float = math.nan
     #: "classifier": the most probable action; "gmr": the action whose command is nearest
     #: to GMR's speeds (the paper's mapping), each speed scaled by its largest command
     choose: str = "classifier"
@@ -50,6 +55,7 @@ class TunnelPolicy:
             np.arange(n_in),
             np.array([n_in, n_in + 1]),
         )
+        width = meta.get("drift_width", {})
         c = f"{pre}classifier."
         n_c = arrays[f"{c}means"].shape[1]
         # a GMR over the state alone only to reuse its responsibilities (eq. 16)
@@ -71,6 +77,8 @@ class TunnelPolicy:
             np.asarray(arrays["action_first"], dtype=bool),
             np.asarray(arrays["action_min_s"], dtype=np.float64),
             ablation is None,
+            _number(width.get("side_sum_m")),
+            _number(width.get("walls_within_m")),
         )
 
     def decide(
@@ -103,6 +111,11 @@ class TunnelPolicy:
         p = np.where(ok, p, 0.0)
         a = int(np.argmax(p)) if p.sum() > 0 else int(np.argmax(ok))
         return a, float(p[a] / p.sum()) if p.sum() > 0 else 0.0, mean[0], cov[0]
+
+
+def _number(v: Any) -> float:
+    """Return ``v`` as a float, NaN for None (a model without the value)."""
+    return math.nan if v is None else float(v)
 
 
 def _pad(cov: np.ndarray) -> np.ndarray:

@@ -75,3 +75,19 @@ def test_flag_is_causal_and_online_equals_offline() -> None:
         e = d.copy()
         e[k:] += 3.0
         assert np.array_equal(flags_from_distances(e, p)[:k], offline[:k])
+
+
+def test_a_still_front_between_open_sides_is_no_stop_with_still_side_m() -> None:
+    """Turning at a narrow junction the robot faced its corner: fd 1.6 m and steady for
+    two decisions, one side 2.1 m away (measured in a 2.7 m drift). A dead end has walls on
+    both sides; with ``still_side_m`` the corner is no stop, the muck pile still is."""
+    corner = np.array([[3.0, 2.1, 1.2]] * 2 + [[1.6, 2.1, 1.2]] * 4)
+    muck_pile = np.array([[3.0, 1.3, 1.3]] * 2 + [[1.6, 1.3, 1.3]] * 4)
+    plain = FlagParams()
+    walls = FlagParams(still_side_m=1.8)
+    assert flags_from_distances(corner, plain)[-1] == 1  # the old rule: "stopped"
+    assert flags_from_distances(corner, walls)[-1] == 0
+    assert flags_from_distances(muck_pile, walls)[-1] == 1
+    assert np.array_equal(
+        flags_from_distances(route(), walls), flags_from_distances(route(), plain)
+    )

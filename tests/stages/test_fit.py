@@ -50,6 +50,12 @@ def test_tunnel_fit_version_and_update(
     assert min(m["bic_curve"], key=lambda k: m["bic_curve"][k]) == str(m["n_components"])
     assert m["action_accuracy_train"] > 0.8
     assert set(doc["actions"]) == {"forward", "turn_left", "stop", "u_turn", "turn_right"}
+    # the drift width as the side sonars read it: the 3.0 m drift less the two side
+    # transducers' 0.136 m from the middle (measured 2.717 m: window means, lane offsets)
+    width = doc["drift_width"]
+    sc = load_config(CONFIGS / "tunnel.toml").scene
+    side_sum = sc.width_m - abs(sc.sonar_y_m[0]) - abs(sc.sonar_y_m[7])
+    assert abs(width["side_sum_m"] - side_sum) < 0.03 and width["decisions"] > 100
     # identical inputs: the existing version, not a duplicate
     again = fit_json(runner, "tunnel", runs["tunnel"])
     assert again["version"] == 1 and not again["created"]

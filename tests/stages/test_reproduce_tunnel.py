@@ -222,6 +222,39 @@ def test_an_unseen_tunnel_whose_decision_lands_past_the_junction(run: Path) -> N
     assert pivot > 0.8
 
 
+def test_a_wider_tunnel_reads_as_the_demonstrated_one(run: Path) -> None:
+    """A 3.4 m drift, 0.4 m wider than every demonstration's: the robot measures it and
+    moves ld and rd by half the difference, and the route completes; reading the side
+    distances as measured, the same run fails (unseen 3.25-3.5 m: 24 and 0 of 24)."""
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    arrays, meta = load_model(run / "models", "tunnel-gmm")
+    policy = TunnelPolicy.from_model(arrays, meta)
+    scene = replace(cfg.scene, main_length_m=20.8, branch_length_m=20.25, width_m=3.4)
+    route = list(meta["route"])
+    sc = cfg.scene
+    here = scene.width_m - abs(sc.sonar_y_m[0]) - abs(sc.sonar_y_m[7])
+    results = {}
+    for window in (cfg.reproduce.width_window, 0):
+        rng = np.random.default_rng(2000)
+        start = start_pose(scene, rng, cfg)
+        rep = replace(cfg.reproduce, width_window=window)
+        with bullet_client() as cid:
+            run_as = RunSettings(
+                route[-1], int(meta["route_end_flag"]), 270.0, start, cfg.operator.wheel_slip
+            )
+            res = drive(TunnelWorld(cid, scene), policy, cfg.extract, rep, run_as, rng)
+        results[window] = (judge_run(res.rows, res.ended, scene, route, start, cfg), res)
+    (_, _, _, ok, why), res = results[cfg.reproduce.width_window]
+    assert ok, why
+    shifts = np.array([d["width_shift_m"] for d in res.decisions])
+    # nothing to measure before the first forward decision, from the second on within
+    # 2 cm of the geometry's (the side distances' window means)
+    assert shifts[0] == 0.0
+    assert np.abs(shifts[1:] - (policy.side_sum_m - here) / 2).max() < 0.02
+    (_, _, _, ok, why), res = results[0]
+    assert not ok and all(d["width_shift_m"] == 0.0 for d in res.decisions)
+
+
 def test_the_paper_policy_takes_the_action_nearest_to_gmr_speeds(run: Path) -> None:
     from lfdpipe.tasks.tunnel.variants import variant
 

@@ -127,6 +127,7 @@ class TunnelExtract(ExtractBase):
     flag_still_n: int = field(default=2, metadata={"ge": 1, "le": 1000})
     flag_dwell_n: int = field(default=9, metadata={"ge": 2, "le": 1000})
     flag_open_m: float = field(default=3.0, metadata=POS)
+    flag_still_side_m: float = field(default=1.8, metadata=POS)
     flag_side_m: float = field(default=1.8, metadata=POS)
     # a transducer silent for more of the episode, or longer, is dead: the episode fails
     max_invalid_fraction: float = field(default=0.5, metadata=PROB)
@@ -161,6 +162,7 @@ class TunnelFit(FitBase):
     k_range: tuple[int, int] = field(default=(4, 14), metadata={"ge": 1, "le": 64})
     classifier_k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
     classifier_reg_covar: float = field(default=2e-3, metadata=COVAR)
+    drift_walls_m: float = field(default=2.5, metadata=POS)
 
     def check(self) -> None:
         """Raise ValueError for a bad name or a reversed ``k_range``."""
@@ -188,6 +190,8 @@ class TunnelReproduce(Section):
     junction_window_m: float = field(default=4.0, metadata=POS)
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
     junction_arc_deg: float = field(default=45.0, metadata={"gt": 0.0, "le": 90.0})
+    width_window: int = field(default=30, metadata={"ge": 0, "le": 1000})
+    width_front_m: float = field(default=2.0, metadata=POS)
     max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0, "le": 100.0})
     stop_zone_m: float = field(default=3.5, metadata=POS)
     home_tolerance_m: float = field(default=2.5, metadata=POS)
@@ -196,12 +200,12 @@ class TunnelReproduce(Section):
     generalisation_seed: int = field(default=500, metadata=NONNEG)
     main_length_range_m: tuple[float, float] = (14.0, 26.0)
     branch_length_range_m: tuple[float, float] = (10.0, 22.0)
-    width_range_m: tuple[float, float] = (2.85, 3.15)
+    width_range_m: tuple[float, float] = (2.5, 3.5)
     ablation: bool = True
     # policy variants driven in every scene too (lfdpipe/tasks/tunnel/variants.py):
     # "paper" (GMR speeds -> the nearest action, nothing hand-built), or the shipped
     # policy without one part: "gmr_action", "no_committed_turns", "no_transition_table",
-    # "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep"
+    # "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep", "no_width_adapt"
     variants: tuple[str, ...] = ()
 
     def check(self) -> None:

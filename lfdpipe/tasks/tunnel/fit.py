@@ -9,7 +9,9 @@ The same is fitted without the flag (arrays ``no_flag.*``: the paper's ablation)
 the closed loop the model also stores what the demonstrations show about the actions:
 the median command of each, the angle each turn sweeps, the shortest segment of each,
 which action follows which, the route and the flag it ends in - from the episodes that
-run the whole route (a correction of ``lfd improve`` covers a stretch of it).
+run the whole route (a correction of ``lfd improve`` covers a stretch of it) - and the
+drift width the side sonars read (``drift_width``: ld + rd driving between two walls), which the
+closed loop compares with the drift it is in.
 
 An update warm-starts EM from the parent: the joint GMM and each action's classifier
 GMM (keeping its number of components).
@@ -210,10 +212,29 @@ def fit_tunnel(
             whole.groupby("episode_index", sort=True)["flag"].last().mode().iloc[0]
         ),
         "route_episodes": len(complete),
+        "drift_width": _drift_width(feats, cfg.fit.drift_walls_m),
         "ablation": {"no_flag": {"inputs": TUNNEL_FEATURES[1:4], "arrays": "no_flag.*"}},
         "metrics": metrics,
     }
     return arrays, meta
+
+
+def _drift_width(feats: pd.DataFrame, walls_within_m: float) -> dict[str, Any]:
+    """Return the demonstrations' drift width as the side sonars read it (ld + rd, m).
+
+    The median over the decisions driving forward with both side echoes closer than
+    ``walls_within_m`` (a drift with a wall on either side, not a junction or a turn);
+    the closed loop measures the drift it drives in by the same rule
+    (``reproduce.width_window``).
+    """
+    ld, rd = feats["ld"].to_numpy(dtype=np.float64), feats["rd"].to_numpy(dtype=np.float64)
+    forward = feats["segment"].to_numpy() == "forward"
+    walls = (ld < walls_within_m) & (rd < walls_within_m) & forward
+    return {
+        "side_sum_m": round(float(np.median(ld[walls] + rd[walls])), 4) if walls.any() else None,
+        "walls_within_m": walls_within_m,
+        "decisions": int(walls.sum()),
+    }
 
 
 def _turn_angles(segs: pd.DataFrame | None, actions: list[str], nominal: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ __all__ = ["tunnel_headline", "tunnel_figures", "tunnel_tables"]
 #: what each policy variant of the ablation is, for the report's table
 _VARIANT_TEXT = {
     "": "shipped policy (classifier, committed turns, transition table, holds, lane keeping, "
-    "limiter, junction creep)",
+    "limiter, junction creep, width adaptation)",
     "no_flag": "shipped policy, model fitted without the flag",
     "paper": "the paper's policy: GMR speeds from [flag, fd, ld, rd] -> the nearest action",
     "gmr_action": "shipped, but the action nearest to GMR's speeds instead of the classifier's",
@@ -27,6 +27,7 @@ _VARIANT_TEXT = {
     "no_lane_keeping": "shipped without lane keeping",
     "no_limiter": "shipped without the forward speed limiter",
     "no_junction_creep": "shipped without the junction creep (turns pivot where they start)",
+    "no_width_adapt": "shipped without the width adaptation (fd, ld, rd as measured)",
 }
 
 

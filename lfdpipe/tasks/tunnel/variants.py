@@ -57,6 +57,10 @@ def _no_junction_creep(p: TunnelPolicy, r: TunnelReproduce) -> tuple[TunnelPolic
     return p, dataclasses.replace(r, junction_creep_mps=0.0)
 
 
+def _no_width_adapt(p: TunnelPolicy, r: TunnelReproduce) -> tuple[TunnelPolicy, TunnelReproduce]:
+    return p, dataclasses.replace(r, width_window=0)
+
+
 _PARTS: dict[str, Variant] = {
     "gmr_action": _gmr_action,
     "no_committed_turns": _no_committed_turns,
@@ -65,6 +69,7 @@ _PARTS: dict[str, Variant] = {
     "no_lane_keeping": _no_lane_keeping,
     "no_limiter": _no_limiter,
     "no_junction_creep": _no_junction_creep,
+    "no_width_adapt": _no_width_adapt,
 }
 
 
