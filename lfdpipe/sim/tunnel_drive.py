@@ -29,13 +29,15 @@ forward speed down linearly from ``limiter_slow_m`` to zero at ``limiter_stop_m`
 the latest front echo: at 1.5 m/s a 1 Hz decision lands anywhere in 1.5 m, and the
 window-averaged fd lags the robot by ~0.75 m.
 
-The policy reads the side distances as the demonstrations' drift would give them: the
-robot measures the drift it is in (the median ld + rd of its last ``width_window``
-decisions driving forward between two walls) and moves ld and rd by half the difference from the
-demonstrations' (the model's ``drift_width``), which keeps its offset from the middle.
-The flag's rule reads the same adapted distances: its thresholds are in the
-demonstrations' metres. Every demonstration comes from one drift width, and without it
-the policy generalised within about 0.2 m of it (``docs/tunnel-policy.md``).
+The policy reads the sonar state as the demonstrations' drift would give it: the robot
+measures the drift it is in (the median ld + rd of its last ``width_window`` decisions
+driving forward between two walls), moves ld and rd by half the difference from the
+demonstrations' (the model's ``drift_width``), which keeps its offset from the middle,
+and scales a far fd (``width_front_m`` or more: the side walls at the edge of the front
+beam) by the widths' ratio. The flag's rule reads the same adapted distances: its
+thresholds are in the demonstrations' metres. Every demonstration comes from one drift
+width, and without this the policy generalised within about 0.2 m of it
+(``docs/tunnel-policy.md``).
 
 A junction turn pivots where the demonstrations pivoted: every scan the robot notes,
 on its odometer, where each side opened (the side echo beyond ``junction_open_m`` for two
