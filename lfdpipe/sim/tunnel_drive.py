@@ -248,7 +248,6 @@ class _Drive:
         self.offsets: list[float] = []
         self.side_sums: list[float] = []  # ld + rd of the last decisions between two walls
         self.width_shift = 0.0  # what width_adapted adds to ld and rd (m)
-        self.max_range_m = e.sonar_max_range_m
         self.fd_now = math.inf
         self.last_scan: SonarReading | None = None
         self.slip_v = self.slip_w = 1.0
@@ -372,9 +371,8 @@ class _Drive:
             return self.fd, self.ld, self.rd
         here = float(np.median(self.side_sums))
         self.width_shift = (p.side_sum_m - here) / 2
-        top, sh = self.max_range_m, self.width_shift
-        ld = min(self.ld + sh, top) if self.ld < top else self.ld
-        rd = min(self.rd + sh, top) if self.rd < top else self.rd
+        top, sh = self.ie.max_range, self.width_shift
+        ld, rd = (min(v + sh, top) if v < top else v for v in (self.ld, self.rd))
         fd = self.fd
         if self.rep.width_front_m <= fd < top:
             fd = min(fd * p.side_sum_m / here, top)

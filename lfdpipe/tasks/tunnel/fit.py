@@ -10,8 +10,8 @@ the closed loop the model also stores what the demonstrations show about the act
 the median command of each, the angle each turn sweeps, the shortest segment of each,
 which action follows which, the route and the flag it ends in - from the episodes that
 run the whole route (a correction of ``lfd improve`` covers a stretch of it) - and the
-drift width the side sonars read (``drift_width``: ld + rd driving between two walls), which the
-closed loop compares with the drift it is in.
+drift width the side sonars read (``drift_width``: ld + rd driving between two walls),
+which the closed loop compares with the drift it is in.
 
 An update warm-starts EM from the parent: the joint GMM and each action's classifier
 GMM (keeping its number of components).
