@@ -198,6 +198,8 @@ def _outcome(r: dict[str, Any]) -> str:
             f"dross {r['efficiency_pct']:.0f} % ({d.get('balls_in_bucket', '-')} in, "
             f"{d.get('balls_spilled', '-')} spilled)"
         )
+        if isinstance(rep := r.get("replay"), dict):
+            extra.append(f"replayed open loop {rep['efficiency_pct']:.0f} %")
     if isinstance(r.get("min_clearance_m"), int | float):
         extra.append(f"closest wall {r['min_clearance_m']:.2f} m")
     return "; ".join([w for w in [str(why)] if w] + extra) or "-"

@@ -263,13 +263,14 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
     runs = [r for r in records if r.get("dross", {}).get("timeline")]
     first = runs[0]["name"]
     shown = [r for r in runs if r["name"] == first]
+    runs += [r["replay"] | {"name": r["name"], "mode": "replayed"} for r in runs if r.get("replay")]
     fig = plt.figure(figsize=(11, 2.8 + 2.4 * len(shown)))
     grid = fig.add_gridspec(len(shown), 2, width_ratios=(1.1, 1.0))
     bars = fig.add_subplot(grid[:, 0])
     names = sorted({r["name"] for r in runs})
-    modes = [m for m in ("autonomous", "manual") if any(r["mode"] == m for r in runs)]
+    modes = [m for m in ("autonomous", "manual", "replayed") if any(r["mode"] == m for r in runs)]
     width = 0.8 / len(modes)
-    colours = {"autonomous": "#c44e52", "manual": "0.55"}
+    colours = {"autonomous": "#c44e52", "manual": "0.35", "replayed": "0.75"}
     for i, mode in enumerate(modes):
         val = {r["name"]: r["efficiency_pct"] for r in runs if r["mode"] == mode}
         ys = [val.get(n, np.nan) for n in names]
@@ -291,8 +292,9 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
     save(fig, path)
     return (
         f"Dross removal over the 100 s budget of repeated T1-T3 cycles (thesis Figs. "
-        f"5.4-5.5), left in each of the {len(names)} scored scenes (the learned cycle, and "
-        "the demonstration replayed open loop where the scene has one), right over time in "
+        f"5.4-5.5), left in each of the {len(names)} scored scenes (the learned cycle "
+        "repeated; where the scene has a demonstration, the simulated operator in closed "
+        "loop - manual - and the demonstration repeated open loop), right over time in "
         f"{first}: the efficiency ({per_ball:.3f} % per ball in the bucket, -{penalty:g} % "
         "per spilled ball, black), the balls in the bucket and spilled, with the raking (T2, "
         "orange) and scooping (T3, red) operations shaded."

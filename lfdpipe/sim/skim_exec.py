@@ -22,6 +22,7 @@ the scene already has, and accurate at this rate). Every control tick the monito
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,7 +34,7 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
 from lfdpipe.tasks.skim.config import SkimReproduce, SkimScene
 
-__all__ = ["Trajectory", "Rollout", "Control", "execute", "MAX_TOOL_SPEED_MPS"]
+__all__ = ["Trajectory", "Rollout", "Control", "Observation", "execute", "MAX_TOOL_SPEED_MPS"]
 
 #: A bound on how fast any point of the arm or tool moves (m/s), for skipping monitor
 #: ticks in which no contact is possible (the demonstrations peak near 0.5 m/s).
@@ -74,6 +75,18 @@ class Rollout:
     joint_speed_use: list[float] = field(default_factory=list)
     #: per joint: the velocity limit the commands were held to (rad/s)
     joint_speed_limits: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What an operator working in closed loop sees when a trajectory has been executed."""
+
+    tick: int  # control ticks executed so far
+    tcp: Array  # (3,) the executed tool position
+    yaw: float  # the last commanded yaw and tilt (rad)
+    tilt: float
+    balls: Array  # (n_balls, 3) dross positions
+    in_bucket: npt.NDArray[np.bool_]  # (n_balls,) which of them lie in the bucket
 
 
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
@@ -228,6 +241,25 @@ def _speed_limits(world: SkimWorld, c: Control) -> Array:
     return limits
 
 
+def _observe(world: SkimWorld, traj: Trajectory, i: int, executed: Array) -> Observation:
+    """Return what the operator sees after ``i`` executed ticks."""
+    xyz = world.ball_positions() if world.balls else np.zeros((0, 3))
+    return Observation(
+        i, executed[i - 1].copy(), float(traj.yaw[i - 1]), float(traj.tilt[i - 1]), xyz,
+        world.in_bucket(xyz),
+    )  # fmt: skip
+
+
+def _joined(a: Trajectory, b: Trajectory) -> Trajectory:
+    """Return ``a`` then ``b`` (an operator's trajectory has no GMR envelope)."""
+    if a.cov is not None:
+        raise ValueError("an operator's trajectory cannot follow one with a GMR envelope")
+    return Trajectory(
+        np.vstack([a.pos, b.pos]), np.r_[a.yaw, b.yaw], np.r_[a.tilt, b.tilt],
+        [*a.label, *b.label],
+    )  # fmt: skip
+
+
 def execute(
     scene: SkimScene,
     frames: TaskFrames,
@@ -237,12 +269,15 @@ def execute(
     balls: bool = True,
     gui: bool = False,
     dross_every_s: float = 0.0,
+    more: Callable[[Observation], Trajectory | None] | None = None,
 ) -> Rollout:
     """Follow ``traj`` on the arm behind the safety monitor; stop at a (predicted) collision.
 
     ``control`` sets the rate, IK schedule and monitor (:class:`Control`, its defaults
     when None); ``dross_every_s > 0`` samples (t, balls in the bucket, balls spilled)
-    that often.
+    that often. ``more``, an operator in closed loop: called whenever the trajectory so
+    far has been executed, with what it sees then (:class:`Observation`); the trajectory
+    it returns is executed next (without a GMR envelope), None ends the run.
     """
     c = control or Control()
     rate_hz = c.rate_hz
@@ -267,7 +302,21 @@ def execute(
         next_check = 0
         targets = _JointTargets(world, traj, c.ik_every)
         peak = np.zeros(world.n_joints)
-        for i in range(n):
+        i = -1
+        while True:
+            i += 1
+            if i == n:
+                nxt = None if more is None else more(_observe(world, traj, i, executed))
+                if nxt is None or not len(nxt.pos):
+                    break
+                traj = _joined(traj, nxt)
+                targets.traj = traj
+                out.t = np.arange(len(traj.pos), dtype=np.float64) * dt_tick
+                out.commanded, out.label = traj.pos, list(traj.label)
+                executed = np.vstack([executed, np.full((len(nxt.pos), 3), np.nan)])
+                out.executed = executed
+                out.mahalanobis = np.r_[out.mahalanobis, np.full(len(nxt.pos), np.nan)]
+                n = len(traj.pos)
             q_cmd = q_cmd + np.clip(np.asarray(targets.at(i)) - q_cmd, -max_step, max_step)
             world.command_joints(q_cmd.tolist())
             for _ in range(steps):

@@ -2,7 +2,9 @@
 
 The operator performs one skimming cycle of the thesis (§4.2): T1 from the start pose
 to the entry point TP1, T2 raking at the zinc level from TP1 to the exit point TP2,
-T3 scooping - lifting at TP2 - and carrying the dross to the bucket TP3 to dump it.
+T3 scooping - lifting at TP2 - and carrying the dross to the bucket TP3 to dump it: the
+scoop is lowered to ``dump_drop_m`` below TP3 with its front edge over the bucket and
+tilted slowly (``dump_tilt_deg`` over ``dump_s``), so the dross rolls off into it.
 
 Operator model (parameters in ``[operator]``): the hand moves the tool along
 minimum-jerk strokes between the sub-task's via points at a per-sub-task speed
@@ -37,11 +39,21 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.rosout import stamp_msg as _stamp
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames
-from lfdpipe.sim.skim_exec import Trajectory
+from lfdpipe.sim.skim_exec import Observation, Trajectory
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS
 from lfdpipe.tasks.skim.config import SkimOperator, SkimScene
 
-__all__ = ["SkimDemoStats", "record_skim_demo", "plan_strokes", "Stroke", "ZINC_DEPTH_M"]
+__all__ = [
+    "SkimDemoStats",
+    "record_skim_demo",
+    "plan_strokes",
+    "dump_pose",
+    "rake_ends",
+    "Stroke",
+    "ZINC_DEPTH_M",
+    "ClosedLoopOperator",
+    "strokes_trajectory",
+]
 
 #: The operator holds the scoop plate this far below the zinc level while raking, so
 #: the floating dross passes over the plate.
@@ -84,21 +96,55 @@ def _move(
     return Stroke(a, b, max(min_s, dist / speed), label)
 
 
+#: A tool pose of the operator's hand: x, y, z (m), yaw and tilt (rad).
+Pose = tuple[float, float, float, float, float]
+
+
+def dump_pose(op: SkimOperator, frames: TaskFrames) -> Pose:
+    """Return the level pose (x, y, z, yaw, tilt) the scoop is tilted from over the bucket.
+
+    ``dump_drop_m`` below TP3 and ``dump_back_m`` behind it along the scoop's open front
+    (TP3's yaw), so that the front edge, where the dross rolls off, is over the bucket.
+    """
+    fx, fy = -math.sin(frames.yaw3), math.cos(frames.yaw3)  # the tool's +y in the world
+    x, y, z = frames.tp3
+    return (x - op.dump_back_m * fx, y - op.dump_back_m * fy, z - op.dump_drop_m, frames.yaw3, 0.0)
+
+
+def rake_ends(
+    frames: TaskFrames, offset_m: float = 0.0, reach_m: float = 0.0, start_m: float = 0.0
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Return the raking stroke's start and end (x, y): TP1 and TP2, or a lane beside them.
+
+    ``offset_m`` moves both sideways (to the left of TP1 -> TP2), ``reach_m`` takes the
+    end that much farther than TP2, ``start_m`` the start that much closer to it.
+    """
+    p1, p2 = np.asarray(frames.tp1[:2]), np.asarray(frames.tp2[:2])
+    u = (p2 - p1) / max(float(np.linalg.norm(p2 - p1)), 1e-9)
+    n = np.array([-u[1], u[0]])
+    return p1 + offset_m * n + start_m * u, p2 + offset_m * n + reach_m * u
+
+
 def plan_strokes(
-    scene: SkimScene, op: SkimOperator, frames: TaskFrames, rng: np.random.Generator
-) -> list[Stroke]:
-    """Plan the operator's intended strokes for one cycle, labelled with their sub-task."""
+    scene: SkimScene, op: SkimOperator, frames: TaskFrames, rng: np.random.Generator,
+    start: Pose | None = None, offset_m: float = 0.0, reach_m: float = 0.0,
+    start_m: float = 0.0,
+) -> list[Stroke]:  # fmt: skip
+    """Plan the operator's intended strokes for one cycle, labelled with their sub-task.
+
+    From ``start`` (default: the home pose), raking the lane of :func:`rake_ends`.
+    """
     factor = 1.0 + rng.uniform(-op.speed_jitter, op.speed_jitter)
     v1, v2, v3 = (s * factor for s in op.speed_mps)
     z_rake = scene.zinc_level_m - ZINC_DEPTH_M
-    home = (*scene.home, frames.yaw1, 0.0)
-    above1 = (frames.tp1[0], frames.tp1[1], scene.zinc_level_m + 0.07, frames.yaw1, 0.0)
-    at1 = (frames.tp1[0], frames.tp1[1], z_rake, frames.yaw1, 0.0)
-    at2 = (frames.tp2[0], frames.tp2[1], z_rake, frames.yaw2, 0.0)
-    lift = (frames.tp2[0], frames.tp2[1], scene.zinc_level_m + op.lift_height_m, frames.yaw2, 0.0)
-    above3 = (frames.tp3[0], frames.tp3[1], frames.tp3[2] + 0.06, frames.yaw3, 0.0)
-    tilt = math.radians(op.dump_tilt_deg)
-    dump = (above3[0], above3[1], above3[2], frames.yaw3, tilt)
+    home = start or (*scene.home, frames.yaw1, 0.0)
+    (x1, y1), (x2, y2) = rake_ends(frames, offset_m, reach_m, start_m)
+    above1 = (x1, y1, scene.zinc_level_m + 0.07, frames.yaw1, 0.0)
+    at1 = (x1, y1, z_rake, frames.yaw1, 0.0)
+    at2 = (x2, y2, z_rake, frames.yaw2, 0.0)
+    lift = (x2, y2, scene.zinc_level_m + op.lift_height_m, frames.yaw2, 0.0)
+    above3 = dump_pose(op, frames)
+    dump = (*above3[:4], math.radians(op.dump_tilt_deg))
 
     def overshoot(a: Any, b: Any, speed: float, label: str) -> list[Stroke]:
         k = rng.uniform(0.3, 1.0) * op.overshoot
@@ -116,7 +162,7 @@ def plan_strokes(
     strokes.append(Stroke(at2, at2, rng.uniform(*op.pause_s), "T2"))
     strokes.append(_move(at2, lift, v3 * 0.6, "T3"))
     strokes += overshoot(lift, above3, v3, "T3")
-    strokes.append(_move(above3, dump, v3, "T3", min_s=1.2))
+    strokes.append(_move(above3, dump, v3, "T3", min_s=op.dump_s))
     strokes.append(Stroke(dump, dump, 1.0, "T3"))
     strokes.append(_move(dump, above3, v3, "T3", min_s=1.0))
     return strokes
@@ -359,3 +405,167 @@ def record_skim_demo(
             rec.stroke(stroke, hand, mode, prefix is not None)
         rec.finish()
     return stats
+
+
+def strokes_trajectory(strokes: list[Stroke], hand: _Hand, t0: float, rate_hz: float) -> Trajectory:
+    """Return the hand's path along ``strokes`` at ``rate_hz``: min-jerk, tremor, drift.
+
+    As :meth:`_Recorder.stroke` moves the hand, at the control rate of reproduction;
+    ``t0`` is the hand's clock (s) at the first tick.
+    """
+    pos, yaw, tilt, label = [], [], [], []
+    t = t0
+    for st in strokes:
+        n = max(1, round(st.duration_s * rate_hz))
+        a, b = np.asarray(st.start), np.asarray(st.end)
+        raking = st.label == "T2" and bool(np.any(a != b))
+        for i in range(n):
+            pose = a + (b - a) * _min_jerk((i + 1) / n)
+            target = pose[:3] + hand.tremor(t)
+            if raking:
+                target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
+            pos.append(target)
+            yaw.append(pose[3])
+            tilt.append(pose[4])
+            label.append(st.label)
+            t += 1.0 / rate_hz
+    return Trajectory(np.array(pos).reshape(-1, 3), np.array(yaw), np.array(tilt), label)
+
+
+#: Extra tilt (deg) of a second dump when dross is still on the scoop after the first.
+_REDUMP_DEG = 15.0
+#: A ball this close to the tool (m) and not in the bucket is on the scoop.
+_ON_SCOOP_M = 0.1
+#: The scoop stays this far (m) inside the bath's walls when the operator moves the lane.
+_WALL_CLEARANCE_M = 0.015
+
+
+class ClosedLoopOperator:
+    """The simulated operator of ``lfd synth`` skimming in closed loop for a time budget.
+
+    The manual baseline of the dross removal: the thesis' operator watches the bath and
+    the scoop, and so does this one, with the demonstrations' hand (speeds, tremor,
+    drift, overshoot, pauses: :func:`plan_strokes`). Called by
+    :func:`~lfdpipe.sim.skim_exec.execute` whenever its last strokes are done:
+
+    - after a dump it looks at the scoop: dross still on it, it tilts
+      ``_REDUMP_DEG`` further once and holds;
+    - otherwise it looks at the dross still floating in the bath; none left, it stops.
+      It rakes again where the dross is: its lane moved sideways to the floating dross'
+      median offset from TP1 -> TP2, from just behind the nearest ball (not before TP1)
+      and on past TP2 until the scoop's front edge reaches the farthest ball, as far as
+      the scoop stays ``_WALL_CLEARANCE_M`` inside the bath's walls.
+
+    Every trajectory is cut at the end of the budget.
+    """
+
+    def __init__(
+        self, scene: SkimScene, op: SkimOperator, frames: TaskFrames, rate_hz: float,
+        budget_s: float, rng: np.random.Generator,
+    ) -> None:  # fmt: skip
+        self.scene, self.op, self.frames, self.rate_hz = scene, op, frames, rate_hz
+        self.budget_ticks = round(budget_s * rate_hz)
+        self.rng = rng
+        self.hand = _Hand(op, rng)
+        self.dumped = False  # the last trajectory ended with a dump
+        self.passes: list[dict[str, float]] = []
+
+    def first(self) -> Trajectory:
+        """Return the first cycle: from the home pose, raking TP1 -> TP2."""
+        return self._cycle(None, 0, 0.0, 0.0, 0.0)
+
+    def __call__(self, obs: Observation) -> Trajectory | None:
+        """Return what to do next, having seen ``obs``; None when done or out of time."""
+        if obs.tick >= self.budget_ticks:
+            return None
+        here: Pose = (float(obs.tcp[0]), float(obs.tcp[1]), float(obs.tcp[2]), obs.yaw, obs.tilt)
+        if self.dumped:
+            self.dumped = False
+            near = np.linalg.norm(obs.balls - obs.tcp, axis=1) < _ON_SCOOP_M
+            if np.any(near & ~obs.in_bucket):
+                return self._redump(here, obs.tick)
+        floating = self._floating(obs.balls)
+        if not len(floating):
+            return None
+        return self._cycle(here, obs.tick, *self._lane(floating))
+
+    # -- what it sees ------------------------------------------------------------------
+    def _floating(self, balls: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        sc = self.scene
+        (cx, cy), (sx, sy) = sc.bath_center, sc.bath_size
+        on = (
+            (np.abs(balls[:, 2] - sc.zinc_level_m) < 0.03)
+            & (np.abs(balls[:, 0] - cx) < sx / 2) & (np.abs(balls[:, 1] - cy) < sy / 2)
+        )  # fmt: skip
+        return balls[on]
+
+    def _lane(self, floating: npt.NDArray[np.float64]) -> tuple[float, float, float]:
+        """Return the lane towards the floating dross: offset, reach past TP2, start after TP1."""
+        f = self.frames
+        p1, p2 = np.asarray(f.tp1[:2]), np.asarray(f.tp2[:2])
+        length = float(np.linalg.norm(p2 - p1))
+        u = (p2 - p1) / length
+        n = np.array([-u[1], u[0]])
+        rel = floating[:, :2] - p1
+        depth = self.scene.tool_size[1]
+        along = rel @ u
+        r = self.scene.ball_radius_m
+        offset = float(np.median(rel @ n))
+        reach = max(0.0, float(along.max()) + r - length - depth / 2)
+        # the back lip a ball's width behind the nearest ball, never behind TP1 or past TP2
+        start = min(max(0.0, float(along.min()) - r - depth / 2 - 2 * r), length)
+        # as far as the scoop stays clear of the walls at both ends (2 mm steps): sideways,
+        # then past TP2 (where the end alone moves)
+        while offset != 0.0 and not all(self._clear(offset, reach, start)):
+            offset = math.copysign(max(0.0, abs(offset) - 0.002), offset)
+        while reach > 0.0 and not self._clear(offset, reach, start)[1]:
+            reach = max(0.0, reach - 0.002)
+        return offset, reach, start
+
+    def _clear(self, offset: float, reach: float, start: float) -> tuple[bool, bool]:
+        """Whether the scoop stays inside the bath by the clearance at the lane's two ends."""
+        sc, f = self.scene, self.frames
+        (cx, cy), (sx, sy) = sc.bath_center, sc.bath_size
+        w, d = sc.tool_size[0] / 2, sc.tool_size[1] / 2
+        out = []
+        for end, yaw in zip(rake_ends(f, offset, reach, start), (f.yaw1, f.yaw2), strict=True):
+            across = np.array([math.cos(yaw), math.sin(yaw)])  # the tool's x and y axes
+            front = np.array([-math.sin(yaw), math.cos(yaw)])
+            corners = [end + i * w * across + j * d * front for i in (-1, 1) for j in (-1, 1)]
+            out.append(
+                all(
+                    abs(c[0] - cx) <= sx / 2 - _WALL_CLEARANCE_M
+                    and abs(c[1] - cy) <= sy / 2 - _WALL_CLEARANCE_M
+                    for c in corners
+                )
+            )
+        return out[0], out[1]
+
+    # -- what it does ------------------------------------------------------------------
+    def _cut(self, traj: Trajectory, tick: int) -> Trajectory:
+        k = max(0, self.budget_ticks - tick)
+        return Trajectory(traj.pos[:k], traj.yaw[:k], traj.tilt[:k], traj.label[:k])
+
+    def _cycle(
+        self, here: Pose | None, tick: int, offset: float, reach: float, start: float
+    ) -> Trajectory:
+        strokes = plan_strokes(
+            self.scene, self.op, self.frames, self.rng, here, offset, reach, start
+        )
+        self.dumped = True
+        self.passes.append({"t_s": round(tick / self.rate_hz, 2), "offset_m": round(offset, 4),
+                            "reach_m": round(reach, 4), "start_m": round(start, 4)})  # fmt: skip
+        traj = strokes_trajectory(strokes, self.hand, tick / self.rate_hz, self.rate_hz)
+        return self._cut(traj, tick)
+
+    def _redump(self, here: Pose, tick: int) -> Trajectory:
+        tilt = math.radians(self.op.dump_tilt_deg + _REDUMP_DEG)
+        dump = (*here[:4], tilt)
+        level = (*here[:4], 0.0)
+        strokes = [
+            _move(here, dump, self.op.speed_mps[2], "T3", min_s=self.op.dump_s),
+            Stroke(dump, dump, 1.0, "T3"),
+            _move(dump, level, self.op.speed_mps[2], "T3", min_s=1.0),
+        ]
+        traj = strokes_trajectory(strokes, self.hand, tick / self.rate_hz, self.rate_hz)
+        return self._cut(traj, tick)

@@ -77,8 +77,8 @@ def test_joints_are_held_to_their_velocity_limits() -> None:
     cx, cy = cfg.scene.bath_center
     z = cfg.scene.zinc_level_m + 0.15
     a, b = np.r_[cx, cy - 0.15, z], np.r_[cx, cy + 0.15, z]
-    # hold, then 0.3 m in 0.3 s (1 m/s: the demonstrations peak near 0.5 m/s), then hold
-    pos = np.vstack([line(a, a, 50), line(a, b, 30), line(b, b, 150)])
+    # hold, then 0.3 m in 0.2 s (1.5 m/s: the demonstrations peak near 0.5 m/s), then hold
+    pos = np.vstack([line(a, a, 50), line(a, b, 20), line(b, b, 160)])
     n = len(pos)
     traj = Trajectory(pos, np.zeros(n), np.zeros(n), ["T2"] * n)
 

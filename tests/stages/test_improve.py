@@ -179,7 +179,9 @@ def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Pat
     rounds = doc["rounds"]
     first = rounds[0]
     misses = [o for o in first["outcomes"] if not o["success"]]
-    assert len(misses) >= 2 and all(o["failure"].startswith("missed the bucket") for o in misses)
+    # it misses the moved buckets, or dumps at the old one into the moved bucket's wall
+    assert len(misses) >= 2 and any(o["failure"].startswith("missed the bucket") for o in misses)
+    assert all(o["failure"].startswith(("missed the bucket", "collision")) for o in misses)
     assert len(first["corrections"]) == 2 and first["samples_added"] > 0
     # the supervisor's T2-T3 where it failed teach it: the refitted model (the paper's
     # "new training data added to the previous", retrained) ends over every moved bucket

@@ -3,18 +3,20 @@
 The weak start is ``fixed_bucket_demos`` demonstrations recorded with the bucket
 (``fixed_layout``: every frame) at its nominal pose; the scenes are the initial
 demonstrations' frames with the bucket (TP3) moved by each of ``improve.bucket_moves_m``.
-A scene succeeds when T1-T3 complete without a collision stop and the tool ends T3 over
-the bucket: horizontally within its inner half-width, less ``reach_margin_m``, of the
-dump point TP3. For a failed scene the robot's T1 is recorded as a raw log and the
-supervisor (the ``lfd synth`` operator) takes over at TP1 and rakes and scoops (T2, T3;
-``"mode"`` in ``/teleop/annotation``): the robot's own cycle does not come to rest at
-TP1/TP2 as the demonstrations do, so a log of its raking would not segment. Updates
+A scene succeeds when T1-T3 complete without a collision stop and T3 ends with the
+scoop's front edge, where the dross rolls off, over the bucket: horizontally within its
+inner half-width, less ``reach_margin_m``, of TP3. For a failed scene the robot's T1 is
+recorded as a raw log and the supervisor (the ``lfd synth`` operator) takes over at TP1
+and rakes and scoops (T2, T3; ``"mode"`` in ``/teleop/annotation``): the robot's own
+cycle does not come to rest at TP1/TP2 as the demonstrations do, so a log of its raking
+would not segment. Updates
 refit TP-GMM on all the data (``improve.warm_start = false``): warm-started EM kept a
 fixed cell's millimetre-tight components.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -127,11 +129,17 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
         job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
         Control.from_reproduce(job.cfg.reproduce), balls=False,
     )  # fmt: skip
-    dump = np.asarray(sc.frames.tp3)
-    miss = float(np.linalg.norm(ro.executed[-1, :2] - dump[:2]))
+    # where the dross leaves the scoop: the middle of its front edge, at the last yaw
+    yaw = float(job.traj.yaw[len(ro.executed) - 1])
+    front = ro.executed[-1, :2] + job.physics.tool_size[1] / 2 * np.array(
+        [-math.sin(yaw), math.cos(yaw)]
+    )
+    miss = float(np.linalg.norm(front - np.asarray(sc.frames.tp3[:2])))
     done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
     ok = done and miss <= job.reach
-    why = None if ok else ("collision" if ro.stopped else f"missed the bucket by {miss:.3f} m")
+    stop = next((e for e in ro.events if e["kind"] == "collision_stop"), None)
+    hit = f"collision with the {stop['obstacle']} in {stop['subtask']}" if stop else "collision"
+    why = None if ok else (hit if ro.stopped else f"missed the bucket by {miss:.3f} m")
     return {
         "scene": sc.name, "seed": job.seed, "success": ok, "failure": why,
         "miss_m": round(miss, 4),

@@ -125,6 +125,10 @@ def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
     by_mode: dict[str, list[dict[str, Any]]] = {}
     for r in eff:
         by_mode.setdefault(r["mode"], []).append(r)
+    # the demonstrations replayed open loop, kept with the manual (closed-loop) records
+    replayed = [r["replay"] | {"name": r["name"]} for r in eff if r.get("replay")]
+    if replayed:
+        by_mode["replayed"] = replayed
     parts = []
     for mode, rs in by_mode.items():
         pct = np.array([r["efficiency_pct"] for r in rs])
@@ -147,8 +151,9 @@ def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
             "dross removal efficiency in 100 s (balls in the bucket, spilled)",
             "; ".join(parts),
             "68 % autonomous, 100 % manual (thesis §5.2.4)",
-            f"scored in {where}; mean ± std over the scenes; manual is the demonstration "
-            "replayed open loop",
+            f"scored in {where}; mean ± std over the scenes; manual is the simulated "
+            "operator in closed loop (it sees the dross and the scoop), replayed the "
+            "demonstrations repeated open loop",
         )
     ]
 

@@ -14,9 +14,13 @@ keeps the sweep). Without ``paces`` the pace is the ``speed_factor`` setting.
 
 The demonstrations are replayed through the same executor in their own scenes: the
 manual baseline, scored by the same code (:mod:`lfdpipe.tasks.skim.scoring`). For
-``budget_scenes`` scenes the dross removal is measured over ``budget_s`` of repeated
-cycles: ``efficiency_per_ball_pct`` per ball in the bucket minus ``spill_penalty_pct``
-per spilled ball, with the number of raking and scooping operations (Figs. 5.4-5.5).
+``budget_scenes`` scenes the dross removal is measured over ``budget_s``:
+``efficiency_per_ball_pct`` per ball in the bucket minus ``spill_penalty_pct`` per
+spilled ball, with the number of raking and scooping operations (Figs. 5.4-5.5). The
+learned cycle is repeated; the manual baseline is the simulated operator working in
+closed loop in the same scene (it sees the dross and the scoop:
+:class:`~lfdpipe.sim.teleop_skim.ClosedLoopOperator`), and the demonstration repeated
+open loop is kept beside it (``replay``).
 
 ``repro.mcap`` holds the demonstrated (replayed) and reproduced tool paths of every
 scene as ``nav_msgs/msg/Path`` and ``geometry_msgs/msg/PoseStamped`` with the task frames
@@ -46,6 +50,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import wrap_angle, yaw_tilt
 from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
+from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, frame_yaw, subtask_model
@@ -567,47 +572,73 @@ def _budget(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
     durations: dict[str, float], records: list[SkimScenario], pace: float,
 ) -> None:  # fmt: skip
-    """Dross removal: repeated cycles within the budget, autonomous and the manual replay."""
+    """Dross removal within the budget: the learned cycle repeated, the operator in closed loop.
+
+    In every scored scene the learned cycle is repeated (autonomous); in the training
+    scenes the simulated operator works in closed loop (manual,
+    :class:`~lfdpipe.sim.teleop_skim.ClosedLoopOperator`) and the demonstration is
+    replayed open loop, repeated, too (the manual record's ``replay``).
+    """
     r = cfg.reproduce
     jobs: list[_BudgetRun] = []
-    for sc in scenes[: r.budget_scenes]:
-        cycles_of = {
-            "autonomous": cycle_trajectory(
-                ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, pace
-            )
-        }
+    for k, sc in enumerate(scenes[: r.budget_scenes]):
+        auto = cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, pace)
+        jobs.append(_BudgetRun(cfg, physics, sc, "autonomous", auto, 0))
         if sc.episode is not None:
-            cycles_of["manual"] = replay(ctx.features, sc.episode)
-        for mode, one in cycles_of.items():
-            rep = budget_trajectory(one, r.budget_s, r.rate_hz)
-            jobs.append(_BudgetRun(cfg, physics, sc, mode, rep))
+            jobs.append(_BudgetRun(cfg, physics, sc, "manual", None, _OPERATOR_SEED + k))
+            one = replay(ctx.features, sc.episode)
+            jobs.append(_BudgetRun(cfg, physics, sc, "replay", one, 0))
     for job, ro in zip(
         jobs, map_ordered(_budget_one, jobs, cfg.executor, "dross runs"), strict=True
     ):
-        rec = next(x for x in records if x["name"] == job.scene.name and x["mode"] == job.mode)
-        rec["efficiency_pct"] = efficiency(
+        mode = "manual" if job.mode == "replay" else job.mode
+        rec = next(x for x in records if x["name"] == job.scene.name and x["mode"] == mode)
+        eff = efficiency(
             ro.balls_in_bucket, ro.balls_spilled, r.efficiency_per_ball_pct, r.spill_penalty_pct,
         )  # fmt: skip
-        rec["dross"] = _dross(ro, cfg)
+        if job.mode == "replay":
+            rec["replay"] = {"efficiency_pct": eff, "dross": _dross(ro, cfg)}
+        else:
+            rec["efficiency_pct"], rec["dross"] = eff, _dross(ro, cfg)
+
+
+#: Seed of the closed-loop operator's hand in the first scored scene (+1 per scene).
+_OPERATOR_SEED = 4000
 
 
 @dataclass(frozen=True)
 class _BudgetRun:
-    """Repeated cycles within the dross budget in one scene (pickled to a worker)."""
+    """Work within the dross budget in one scene (pickled to a worker).
+
+    ``traj``: one cycle, repeated over the budget; None: the operator in closed loop,
+    its hand seeded with ``seed``.
+    """
 
     cfg: SkimConfig
     physics: SkimScene
     scene: Scene
     mode: str
-    traj: Trajectory
+    traj: Trajectory | None
+    seed: int
 
 
 def _budget_one(job: _BudgetRun) -> Rollout:
-    """Execute the budget's cycles with the dross; return the rollout (ball counts)."""
+    """Execute the budget's work with the dross; return the rollout (ball counts)."""
     r = job.cfg.reproduce
+    control = Control.from_reproduce(r)
+    if job.traj is not None:
+        rep = budget_trajectory(job.traj, r.budget_s, r.rate_hz)
+        return execute(
+            job.physics, job.scene.frames, rep, np.random.default_rng(999), control,
+            balls=True, dross_every_s=1.0,
+        )  # fmt: skip
+    op = ClosedLoopOperator(
+        job.physics, job.cfg.operator, job.scene.frames, r.rate_hz, r.budget_s,
+        np.random.default_rng(job.seed),
+    )  # fmt: skip
     return execute(
-        job.physics, job.scene.frames, job.traj, np.random.default_rng(999),
-        Control.from_reproduce(r), balls=True, dross_every_s=1.0,
+        job.physics, job.scene.frames, op.first(), np.random.default_rng(999), control,
+        balls=True, dross_every_s=1.0, more=op,
     )  # fmt: skip
 
 

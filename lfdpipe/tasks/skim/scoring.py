@@ -40,6 +40,8 @@ class SkimScenario(ScenarioRecord, total=False):
     frames: dict[str, list[float]]
     efficiency_pct: float
     dross: dict[str, Any]
+    #: manual records: the demonstration repeated open loop over the budget
+    replay: dict[str, Any]
     tracking_m: dict[str, float]
     joint_speed_use: float
 
