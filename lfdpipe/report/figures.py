@@ -277,15 +277,17 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
         mean = float(np.nanmean(ys))
         bars.barh(np.arange(len(names)) + i * width, ys, width, color=colours[mode],
                   label=f"{mode} (mean {mean:.0f} %)")  # fmt: skip
-    for x, label in ((68.0, "thesis autonomous 68 %"), (100.0, "thesis manual 100 %")):
-        bars.axvline(x, color="k", ls=":", lw=1)
+    marks = ((68.0, "thesis autonomous 68 %", ":"), (90.0, "target manual 90 %", "--"),
+             (100.0, "thesis manual 100 %", ":"))  # fmt: skip
+    for x, label, ls in marks:
+        bars.axvline(x, color="k", ls=ls, lw=1)
         bars.text(x, 0.3, label, transform=bars.get_xaxis_transform(), fontsize=SMALL,
                   ha="right", va="bottom", rotation=90)  # fmt: skip
     bars.axvline(0, color="k", lw=0.6)
     bars.set_yticks(np.arange(len(names)) + width * (len(modes) - 1) / 2, names, fontsize=SMALL)
     bars.invert_yaxis()
     bars.set(xlabel="dross removal efficiency in the budget (%)", title="every scene")
-    bars.legend(fontsize=SMALL, loc="lower right")
+    bars.legend(fontsize=SMALL, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3)
     for k, rec in enumerate(shown):
         _dross_timeline(fig.add_subplot(grid[k, 1]), rec, per_ball, penalty)
     fig.tight_layout()
@@ -294,7 +296,8 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
         f"Dross removal over the 100 s budget of repeated T1-T3 cycles (thesis Figs. "
         f"5.4-5.5), left in each of the {len(names)} scored scenes (the learned cycle "
         "repeated; where the scene has a demonstration, the simulated operator in closed "
-        "loop - manual - and the demonstration repeated open loop), right over time in "
+        "loop - manual - and the demonstration repeated open loop; dotted the thesis' 68 % "
+        "and 100 %, dashed the operator's 90 % target), right over time in "
         f"{first}: the efficiency ({per_ball:.3f} % per ball in the bucket, -{penalty:g} % "
         "per spilled ball, black), the balls in the bucket and spilled, with the raking (T2, "
         "orange) and scooping (T3, red) operations shaded."

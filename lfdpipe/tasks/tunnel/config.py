@@ -189,7 +189,7 @@ class TunnelReproduce(Section):
     junction_offset_m: float = 0.75
     junction_window_m: float = field(default=4.0, metadata=POS)
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
-    junction_arc_deg: float = field(default=45.0, metadata={"gt": 0.0, "le": 90.0})
+    junction_arc_deg: float = field(default=60.0, metadata={"gt": 0.0, "le": 90.0})
     width_window: int = field(default=30, metadata={"ge": 0, "le": 1000})
     width_front_m: float = field(default=2.0, metadata=POS)
     max_duration_factor: float = field(default=2.0, metadata={"gt": 1.0, "le": 100.0})
