@@ -154,7 +154,8 @@ def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> No
 def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
     """Trained where the bucket never moved, T3 still ends over moved buckets: in TP3's
     frame every demonstration's T3 ends at the origin, in TP2's it moves with TP2, so
-    TP-GMM trusts TP3 at the end (measured misses 0.3-4.6 cm, success within ~6 cm)."""
+    TP-GMM trusts TP3 at the end (measured: the scoop's front edge 0.6-1.1 cm from TP3,
+    success within 6 cm)."""
     cfg_path = str(CONFIGS / "skim.toml")
     res = CliRunner().invoke(
         app, ["improve", cfg_path, "--run-dir", str(tmp_path), "--max-rounds", "1", "--json"]
@@ -179,7 +180,7 @@ def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Pat
     rounds = doc["rounds"]
     first = rounds[0]
     misses = [o for o in first["outcomes"] if not o["success"]]
-    # it misses the moved buckets, or dumps at the old one into the moved bucket's wall
+    # it misses the moved buckets, or its T3 to the old bucket hits the bath wall
     assert len(misses) >= 2 and any(o["failure"].startswith("missed the bucket") for o in misses)
     assert all(o["failure"].startswith(("missed the bucket", "collision")) for o in misses)
     assert len(first["corrections"]) == 2 and first["samples_added"] > 0
