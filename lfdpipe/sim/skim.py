@@ -36,7 +36,7 @@ import numpy.typing as npt
 from lfdpipe.sim._bullet import pb, static_box
 from lfdpipe.tasks.skim.config import SkimScene
 
-__all__ = ["SkimWorld", "TaskFrames", "sample_frames", "STALK_M"]
+__all__ = ["SkimWorld", "TaskFrames", "sample_frames", "scoop_front", "STALK_M"]
 
 #: Flange to plate top along the flange's z axis.
 STALK_M = 0.17
@@ -89,6 +89,11 @@ def sample_frames(scene: SkimScene, rng: np.random.Generator) -> TaskFrames:
         yaw2=rake + float(rng.uniform(-yj, yj)),
         yaw3=math.radians(scene.tp3_yaw_deg) + float(rng.uniform(-yj, yj)),
     )
+
+
+def scoop_front(yaw: float) -> npt.NDArray[np.float64]:
+    """Return the direction (x, y) of the scoop's open front, the tool's +y, at ``yaw``."""
+    return np.array([-math.sin(yaw), math.cos(yaw)])
 
 
 def tool_quat_xyzw(yaw: float, tilt: float = 0.0) -> tuple[float, float, float, float]:

@@ -250,14 +250,33 @@ def _observe(world: SkimWorld, traj: Trajectory, i: int, executed: Array) -> Obs
     )  # fmt: skip
 
 
-def _joined(a: Trajectory, b: Trajectory) -> Trajectory:
-    """Return ``a`` then ``b`` (an operator's trajectory has no GMR envelope)."""
+def _append(out: Rollout, a: Trajectory, b: Trajectory, dt_tick: float) -> Trajectory:
+    """Return ``a`` then ``b``, the rollout's arrays grown to match (``b`` not yet run).
+
+    An operator's trajectory has no GMR envelope, so neither may the one it follows.
+    """
     if a.cov is not None:
         raise ValueError("an operator's trajectory cannot follow one with a GMR envelope")
-    return Trajectory(
+    traj = Trajectory(
         np.vstack([a.pos, b.pos]), np.r_[a.yaw, b.yaw], np.r_[a.tilt, b.tilt],
         [*a.label, *b.label],
     )  # fmt: skip
+    m = len(b.pos)
+    out.t = np.arange(len(traj.pos), dtype=np.float64) * dt_tick
+    out.commanded, out.label = traj.pos, list(traj.label)
+    out.executed = np.vstack([out.executed, np.full((m, 3), np.nan)])
+    out.mahalanobis = np.r_[out.mahalanobis, np.full(m, np.nan)]
+    return traj
+
+
+def _trim(out: Rollout, traj: Trajectory) -> None:
+    """Cut the rollout's arrays at the last executed tick (after a collision stop)."""
+    if not math.isnan(out.executed[-1, 0]):
+        return
+    last = int(np.flatnonzero(~np.isnan(out.executed[:, 0]))[-1]) + 1
+    out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], out.executed[:last]
+    out.label, out.mahalanobis = out.label[:last], out.mahalanobis[:last]
+    out.cov = None if traj.cov is None else traj.cov[:last]
 
 
 def execute(
@@ -309,14 +328,8 @@ def execute(
                 nxt = None if more is None else more(_observe(world, traj, i, executed))
                 if nxt is None or not len(nxt.pos):
                     break
-                traj = _joined(traj, nxt)
-                targets.traj = traj
-                out.t = np.arange(len(traj.pos), dtype=np.float64) * dt_tick
-                out.commanded, out.label = traj.pos, list(traj.label)
-                executed = np.vstack([executed, np.full((len(nxt.pos), 3), np.nan)])
-                out.executed = executed
-                out.mahalanobis = np.r_[out.mahalanobis, np.full(len(nxt.pos), np.nan)]
-                n = len(traj.pos)
+                traj = targets.traj = _append(out, traj, nxt, dt_tick)
+                executed, n = out.executed, len(traj.pos)
             q_cmd = q_cmd + np.clip(np.asarray(targets.at(i)) - q_cmd, -max_step, max_step)
             world.command_joints(q_cmd.tolist())
             for _ in range(steps):
@@ -342,9 +355,5 @@ def execute(
     out.cov = traj.cov
     out.joint_speed_use = [round(float(v), 4) for v in peak / limits]
     out.joint_speed_limits = [round(float(v), 6) for v in limits]
-    if math.isnan(executed[-1, 0]):
-        last = int(np.flatnonzero(~np.isnan(executed[:, 0]))[-1]) + 1
-        out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], executed[:last]
-        out.label, out.mahalanobis = out.label[:last], out.mahalanobis[:last]
-        out.cov = None if traj.cov is None else traj.cov[:last]
+    _trim(out, traj)
     return out

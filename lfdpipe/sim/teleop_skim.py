@@ -38,7 +38,7 @@ import numpy.typing as npt
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.rosout import stamp_msg as _stamp
-from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames
+from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames, scoop_front
 from lfdpipe.sim.skim_exec import Observation, Trajectory
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS
 from lfdpipe.tasks.skim.config import SkimOperator, SkimScene
@@ -106,7 +106,7 @@ def dump_pose(op: SkimOperator, frames: TaskFrames) -> Pose:
     ``dump_drop_m`` below TP3 and ``dump_back_m`` behind it along the scoop's open front
     (TP3's yaw), so that the front edge, where the dross rolls off, is over the bucket.
     """
-    fx, fy = -math.sin(frames.yaw3), math.cos(frames.yaw3)  # the tool's +y in the world
+    fx, fy = scoop_front(frames.yaw3)
     x, y, z = frames.tp3
     return (x - op.dump_back_m * fx, y - op.dump_back_m * fy, z - op.dump_drop_m, frames.yaw3, 0.0)
 
@@ -168,6 +168,11 @@ def plan_strokes(
     return strokes
 
 
+def _raking(stroke: Stroke) -> bool:
+    """Whether ``stroke`` moves the scoop in T2 (where the hand's height drifts)."""
+    return stroke.label == "T2" and stroke.start != stroke.end
+
+
 def _min_jerk(s: float) -> float:
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
 
@@ -187,6 +192,22 @@ class _Hand:
     def tremor(self, t: float) -> npt.NDArray[np.float64]:
         w = np.sin(2 * math.pi * self.freq * t + self.phase) * self.weight
         return np.asarray(self.amp * w.sum(axis=1) / self.weight.sum(axis=1), dtype=np.float64)
+
+    def along(
+        self, stroke: Stroke, i: int, n: int, t: float, raking: bool
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Return the hand's target position and intended pose at step ``i`` of ``n``.
+
+        Minimum jerk from the stroke's start to its end, the tremor at time ``t`` on the
+        position and, ``raking``, the height drift: the level wanders while raking,
+        fading in and out with the stroke, so holding still at TP1/TP2 is still.
+        """
+        a, b = np.asarray(stroke.start), np.asarray(stroke.end)
+        pose = a + (b - a) * _min_jerk((i + 1) / n)
+        target = pose[:3] + self.tremor(t)
+        if raking:
+            target[2] += self.height_drift(t) * math.sin(math.pi * (i + 1) / n)
+        return target, pose
 
     def height_drift(self, t: float) -> float:
         return float(
@@ -293,8 +314,7 @@ class _Recorder:
         """Move the operator's hand along one stroke (min-jerk), with tremor and drift."""
         world, dt, stats = self.world, self.dt, self.stats
         n = max(1, round(stroke.duration_s / dt))
-        a, b = np.asarray(stroke.start), np.asarray(stroke.end)
-        moving = bool(np.any(a != b))
+        raking = _raking(stroke)
         for i in range(n):
             t = self.step * dt
             if stroke.label != self.label:
@@ -306,13 +326,8 @@ class _Recorder:
             elif self.step % round(1.0 / dt) == 0:
                 self.note(t, mode)
             if self.step % self.ik_every == 0:
-                pose = a + (b - a) * _min_jerk((i + 1) / n)
-                target = pose[:3] + hand.tremor(t)
-                if self.label == "T2" and moving:
-                    # the level wanders while raking; it fades in and out with the stroke,
-                    # so holding still at TP1/TP2 is still
-                    target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
-                world.command_joints(world.joint_targets(target, pose[3], pose[4]))
+                target, pose = hand.along(stroke, i, n, t, raking)
+                world.command_joints(world.joint_targets(target.tolist(), pose[3], pose[4]))
             world.step()
             tcp = self.sensors(t)
             if tcp is not None and self.label == "T2":
@@ -417,13 +432,9 @@ def strokes_trajectory(strokes: list[Stroke], hand: _Hand, t0: float, rate_hz: f
     t = t0
     for st in strokes:
         n = max(1, round(st.duration_s * rate_hz))
-        a, b = np.asarray(st.start), np.asarray(st.end)
-        raking = st.label == "T2" and bool(np.any(a != b))
+        raking = _raking(st)
         for i in range(n):
-            pose = a + (b - a) * _min_jerk((i + 1) / n)
-            target = pose[:3] + hand.tremor(t)
-            if raking:
-                target[2] += hand.height_drift(t) * math.sin(math.pi * (i + 1) / n)
+            target, pose = hand.along(st, i, n, t, raking)
             pos.append(target)
             yaw.append(pose[3])
             tilt.append(pose[4])
@@ -529,8 +540,8 @@ class ClosedLoopOperator:
         w, d = sc.tool_size[0] / 2, sc.tool_size[1] / 2
         out = []
         for end, yaw in zip(rake_ends(f, offset, reach, start), (f.yaw1, f.yaw2), strict=True):
-            across = np.array([math.cos(yaw), math.sin(yaw)])  # the tool's x and y axes
-            front = np.array([-math.sin(yaw), math.cos(yaw)])
+            front = scoop_front(yaw)
+            across = np.array([front[1], -front[0]])  # the tool's x axis
             corners = [end + i * w * across + j * d * front for i in (-1, 1) for j in (-1, 1)]
             out.append(
                 all(

@@ -16,7 +16,6 @@ fixed cell's millimetre-tight components.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
+from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Control, Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.stages.fit import fit
@@ -131,9 +131,7 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
     )  # fmt: skip
     # where the dross leaves the scoop: the middle of its front edge, at the last yaw
     yaw = float(job.traj.yaw[len(ro.executed) - 1])
-    front = ro.executed[-1, :2] + job.physics.tool_size[1] / 2 * np.array(
-        [-math.sin(yaw), math.cos(yaw)]
-    )
+    front = ro.executed[-1, :2] + job.physics.tool_size[1] / 2 * scoop_front(yaw)
     miss = float(np.linalg.norm(front - np.asarray(sc.frames.tp3[:2])))
     done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
     ok = done and miss <= job.reach
