@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup lock test test-fast pipeline pipeline-tunnel pipeline-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
+.PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -19,9 +19,24 @@ UV_VERSION = $(shell sed -n 's/^uv==\([^ ]*\).*/\1/p' requirements/dev.lock)
 $(STAMP): pyproject.toml requirements/dev.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check 'uv==$(UV_VERSION)'
-	$(BIN)/uv pip sync --quiet --python $(BIN)/python --require-hashes requirements/dev.lock
+	$(BIN)/uv pip sync --quiet --compile-bytecode --python $(BIN)/python --require-hashes requirements/dev.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	touch $(STAMP)
+
+# Bytecode for lfdpipe and the tests, written before each run: with PYTHONDONTWRITEBYTECODE
+# set (these machines set it) Python compiles every module again in every process, and
+# the imports of one lfd process cost 7 CPU-s instead of 2.4 (site-packages are compiled
+# at install, --compile-bytecode). Only changed files are compiled again.
+BYTECODE = $(BIN)/python -m compileall -q lfdpipe tests
+
+# `lfd view`'s Rerun SDK (requirements/viewer.lock, the versions dev.lock pins for what they
+# share): 530 MB with its viewer binary, so it is installed on demand, not by make setup.
+# A new make setup (uv pip sync) removes it; the stamp is then older and this reinstalls.
+VIEWER := $(VENV)/.viewer
+setup-viewer: $(VIEWER)
+$(VIEWER): requirements/viewer.lock $(STAMP)
+	$(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python --require-hashes -r requirements/viewer.lock
+	touch $@
 
 # The real lerobot package, in its own environment (numpy < 2.3, torch: see
 # requirements/lerobot.in), for the test that loads `lfd export lerobot`'s datasets.
@@ -31,51 +46,80 @@ $(LEROBOT)/.installed: requirements/lerobot.lock $(STAMP)
 	$(BIN)/uv pip sync --quiet --python $(LEROBOT)/bin/python --require-hashes requirements/lerobot.lock
 	touch $@
 
-# Refresh the locks: the newest versions pyproject.toml's bounds allow.
+# Refresh the locks: the newest versions pyproject.toml's bounds allow (the viewer's lock
+# keeps dev.lock's versions of the packages both hold).
 lock: $(STAMP)
-	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra dev --extra viewer --extra dask \
+	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra dev --extra dask \
 	  --python-version 3.11 --generate-hashes --custom-compile-command "make lock" \
 	  -o requirements/dev.lock
+	$(BIN)/uv pip compile --quiet --upgrade pyproject.toml --extra viewer -c requirements/dev.lock \
+	  --no-emit-package lfdpipe --python-version 3.11 --generate-hashes \
+	  --custom-compile-command "make lock" -o requirements/viewer.lock
 	$(BIN)/uv pip compile --quiet --upgrade requirements/lerobot.in --python-version 3.11 \
 	  --generate-hashes --custom-compile-command "make lock" -o requirements/lerobot.lock
 
-# The slowest tests are listed at the end: the suite's time is a budget (6 minutes).
-test: $(STAMP) $(LEROBOT)/.installed
-	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q --durations=12
+# The suite on both cores (pytest-xdist, a module per worker at a time; the sample runs are built once);
+# the slowest tests are listed at the end: the suite's time is a budget (6 minutes). The
+# interop checks (markers lerobot, viewer) are not collected here: make test-interop.
+test: $(STAMP)
+	@$(BYTECODE)
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope --durations=15
+
+# The real lerobot loads lfd export lerobot's datasets (builds .venv/lerobot: torch, GB).
+test-lerobot: $(STAMP) $(LEROBOT)/.installed
+	@$(BYTECODE)
+	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q -m lerobot
+
+# lfd view's recordings read back with the Rerun SDK (installs it: make setup-viewer).
+test-viewer: $(STAMP) $(VIEWER)
+	@$(BYTECODE)
+	$(BIN)/python -m pytest -q -m viewer
+
+# The heavy interop checks, each in its own environment; .ci/run runs them after make test.
+test-interop: test-lerobot test-viewer
 
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)
+	@$(BYTECODE)
 	$(BIN)/python -m pytest -q -m "not slow"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
-# to date). The two tasks are independent and run side by side, one core each; their
-# lines (each prefixed with its config's name) appear as they happen, and each run ends
-# with its report's headline numbers.
+# to date), with each config's own evaluation: every headline row, on fewer scenes where
+# the full evaluation costs minutes (each report says how many it used). The two tasks
+# are independent and run side by side, one core each (executor.workers=1). No output
+# sync: make's works per recipe command (the whole lfd run), so each line of lfd run
+# (prefixed with its config's name, flushed as printed) reaches the terminal at once.
 pipeline: $(STAMP)
-	@$(MAKE) --no-print-directory -j2 --output-sync=line pipeline-tunnel pipeline-skim
+	@$(BYTECODE)
+	@$(MAKE) --no-print-directory -j2 pipeline-tunnel pipeline-skim
 	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
 
-# The tunnel run also drives its policy variants (the paper's policy, and the shipped
-# one without each hand-built part) for the report's ablation table, ~100 s more.
-TUNNEL_VARIANTS := ["paper", "gmr_action", "no_committed_turns", "no_transition_table", "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep", "no_width_adapt"]
+pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
+	@$(BIN)/lfd run configs/$*.toml --set executor.workers=1
 
-# One process each (executor.workers=1): the two tasks already fill the two cores.
-pipeline-tunnel: $(STAMP)
-	$(BIN)/lfd run configs/tunnel.toml --set executor.workers=1 --set 'reproduce.variants=$(TUNNEL_VARIANTS)'
+# The exhaustive evaluation: each config's [evaluate.full] (every policy variant on every
+# scene, the whole pace sweep, ...), on the executor's two workers, one task after the
+# other, into runs/<task>-full/ (the same report sections with all scenes).
+evaluate: $(STAMP)
+	@$(BYTECODE)
+	@$(MAKE) --no-print-directory evaluate-tunnel evaluate-skim
+	@echo "reports: runs/tunnel-full/06_report/report.html runs/skim-full/06_report/report.html"
 
-pipeline-skim: $(STAMP)
-	$(BIN)/lfd run configs/skim.toml --set executor.workers=1
+evaluate-tunnel evaluate-skim: evaluate-%: $(STAMP)
+	@$(BIN)/lfd run configs/$*.toml --evaluate full --run-dir runs/$*-full
 
 # The examples of the general families (configs only, no learning code of their own);
 # reach-lerobot learns the reach task from a LeRobot v3 dataset instead of ROS logs.
 examples: $(STAMP)
-	@$(MAKE) --no-print-directory -j2 --output-sync=line example-corridor example-reach example-reach-lerobot
+	@$(BYTECODE)
+	@$(MAKE) --no-print-directory -j2 example-corridor example-reach example-reach-lerobot
 	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html runs/reach-lerobot/06_report/report.html"
 
 example-corridor example-reach example-reach-lerobot: example-%: $(STAMP)
-	$(BIN)/lfd run configs/$*.toml
+	@$(BIN)/lfd run configs/$*.toml
 
 bench: $(STAMP)
+	@$(BYTECODE)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 lint: $(STAMP)

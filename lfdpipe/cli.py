@@ -254,9 +254,19 @@ VerifyOpt = Annotated[
 ]
 
 
-def load(config: Path, set_: list[str] | None) -> Config:
-    """Load the config every stage command takes, with its ``--set`` overrides."""
-    return load_config(config, list(set_ or []))
+EvaluateOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--evaluate",
+        metavar="NAME",
+        help="Evaluate with the config's [evaluate.NAME] profile (full: every scene).",
+    ),
+]
+
+
+def load(config: Path, set_: list[str] | None, evaluate: str | None = None) -> Config:
+    """Load the config every stage command takes, with its profile and ``--set`` overrides."""
+    return load_config(config, list(set_ or []), evaluate)
 
 
 def resolve_config(arg: str) -> Path:
@@ -299,10 +309,13 @@ def synth(
 
     overrides = list(set_ or [])
     options = []
+    batches: tuple[str, ...] | None = None  # every batch the task records
     if demos is not None:
         overrides.append(f"synth.demos={demos}")
-        # --demos N records N demonstrations: no update batch unless asked for one
+        # --demos N records N demonstrations: no update batch unless asked for one, and
+        # none of the task's other batches (the skim's weak start)
         update_demos = 0 if update_demos is None else update_demos
+        batches = ("initial", "update")
         options.append(f"--demos {demos}")
     if update_demos is not None:
         overrides.append(f"synth.update_demos={update_demos}")
@@ -313,12 +326,13 @@ def synth(
     options += [f"--set {s}" for s in set_ or []]
     cfg = load_config(resolve_config(config), overrides)
     dest = out if out is not None else cfg.synth.out
-    n = len(plan_jobs(cfg, dest))
+    n = len(plan_jobs(cfg, dest, batches))
     with Progress(console=stderr, transient=True) as progress:
         bar = progress.add_task(f"synth {cfg.task}", total=n)
         results = run_synth(
-            cfg, dest, workers, on_done=lambda r: progress.advance(bar), options=options
-        )
+            cfg, dest, workers, on_done=lambda r: progress.advance(bar), options=options,
+            batches=batches,
+        )  # fmt: skip
     summary = [
         {
             "file": str(r.job.path),
@@ -644,6 +658,7 @@ def reproduce(
     force: ForceOpt = False,
     gui: Annotated[bool, typer.Option("--gui", help="Open the PyBullet window to watch.")] = False,
     set_: SetOpt = None,
+    evaluate: EvaluateOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Run the learned skill in simulation behind the safety monitor and score it.
@@ -660,7 +675,7 @@ def reproduce(
         and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     ):
         raise fail("--gui needs a display, and DISPLAY is not set (run without --gui)")
-    cfg = load(config, set_)
+    cfg = load(config, set_, evaluate)
     with stderr.status("reproduce") as status, listening(_counts_to(status.update, "reproduce")):
         metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)
     if as_json:
@@ -696,6 +711,7 @@ def improve(
     ] = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
+    evaluate: EvaluateOpt = None,
     executor: ExecutorOpt = None,
     scheduler: SchedulerOpt = None,
     as_json: JsonOpt = False,
@@ -703,7 +719,7 @@ def improve(
     """Run the supervisor loop: drive, correct where it fails, update, repeat."""
     from lfdpipe.stages.improve import improve as run_improve
 
-    cfg = load(config, placement(set_, executor, scheduler))
+    cfg = load(config, placement(set_, executor, scheduler), evaluate)
     with stderr.status("improve") as status:
 
         def progress(msg: str) -> None:
@@ -733,12 +749,13 @@ def report(
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
     set_: SetOpt = None,
+    evaluate: EvaluateOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Write 06_report/: report.md, a self-contained report.html, figures, metrics.json."""
     from lfdpipe.stages.report import report as run_report
 
-    cfg = load(config, set_)
+    cfg = load(config, set_, evaluate)
     out = run_dir or cfg.run_dir
     with stderr.status("report"):
         metrics = run_report(cfg, out, force=force)
@@ -822,6 +839,7 @@ def run_all(
         ),
     ] = None,
     set_: SetOpt = None,
+    evaluate: EvaluateOpt = None,
     executor: ExecutorOpt = None,
     scheduler: SchedulerOpt = None,
     verify: VerifyOpt = False,
@@ -838,7 +856,7 @@ def run_all(
     from lfdpipe.stages.run import run as run_stages
 
     set_full_verify(verify)
-    cfg = load(config, placement(set_, executor, scheduler))
+    cfg = load(config, placement(set_, executor, scheduler), evaluate)
     out = run_dir or cfg.run_dir
     label = cfg.source.stem
     started = time.perf_counter()
@@ -849,9 +867,10 @@ def run_all(
             results = run_stages(
                 cfg, out, force, from_stage, input_path, on_stage=shown.step, strict=strict
             )
+    # every line starts with the config's name: make pipeline shows two runs' lines together
     for r in results:
         for w in r["warnings"]:
-            stderr.print(f"lfd: warning: {r['stage']}: {w}", soft_wrap=True, markup=False)
+            stderr.print(f"{label}: warning: {r['stage']}: {w}", soft_wrap=True, markup=False)
     improved = any(r["stage"] == "improve" for r in results)
     source = get_task(cfg.task).improve_source(cfg) if improved else None
     if as_json:
@@ -859,17 +878,17 @@ def run_all(
         print_json(doc | ({"improve_initial_data": source} if source else {}))
         return
     done = ", ".join(f"{r['stage']} {'ran' if r['ran'] else 'up to date'}" for r in results)
-    name = label if label == cfg.task else f"{label} ({cfg.task})"
-    stderr.print(f"run {name}: {done}", soft_wrap=True, markup=False)
+    task = "" if label == cfg.task else f" ({cfg.task})"
+    stderr.print(f"{label}: run{task}: {done}", soft_wrap=True, markup=False)
     if input_path is not None and source:
         # --input is the data of ingest; the supervisor loop has its own starting point
         stderr.print(
-            f"lfd: note: --input feeds ingest only; improve started from {source}",
+            f"{label}: note: --input feeds ingest only; improve started from {source}",
             soft_wrap=True, markup=False,
         )  # fmt: skip
     for row in _headline(out):
         stderr.print(f"{label}: {row['quantity']}: {row['ours']}", soft_wrap=True, markup=False)
-    stderr.print(f"report: {out / '06_report' / 'report.html'}", markup=False)
+    stderr.print(f"{label}: report: {out / '06_report' / 'report.html'}", markup=False)
 
 
 class _RunProgress:
@@ -928,6 +947,7 @@ def status(
         bool, typer.Option("--check", help="Exit 1 when anything is stale or missing.")
     ] = False,
     set_: SetOpt = None,
+    evaluate: EvaluateOpt = None,
     verify: VerifyOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -936,7 +956,7 @@ def status(
     from lfdpipe.stages.run import status as stage_status
 
     set_full_verify(verify)
-    cfg = load(config, set_)
+    cfg = load(config, set_, evaluate)
     states = stage_status(cfg, run_dir or cfg.run_dir, input_path)
     if as_json:
         print_json([s.to_dict() for s in states])

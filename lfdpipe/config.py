@@ -7,10 +7,18 @@ with a :class:`~lfdpipe.errors.ConfigError` naming the key and the file; an unkn
 ``task`` is refused listing the registered ones. Paths are relative to the config file.
 ``--set section.key=value`` overrides any key before the dataclasses are built, so
 overrides are validated like the file itself.
+
+Evaluation profiles: a table ``[evaluate.NAME]`` holds config tables of its own
+(``[evaluate.full.reproduce]``, ...) that ``--evaluate NAME`` lays over the file's
+before the ``--set`` overrides: the file's values are the everyday evaluation (``make
+pipeline``), a profile the exhaustive one (``make evaluate``: every variant on every
+scene). Every profile is validated whenever the file is loaded, its errors named
+``[evaluate.NAME]``.
 """
 
 from __future__ import annotations
 
+import copy
 import difflib
 import tomllib
 from pathlib import Path
@@ -72,7 +80,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
     return data
 
 
-def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+def load_config(
+    path: Path | str, overrides: list[str] | tuple[str, ...] = (), evaluate: str | None = None
+) -> Config:
     """Load and validate a config file.
 
     Parameters
@@ -81,6 +91,8 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
         The TOML file.
     overrides : list of str
         ``section.key=value`` strings applied before validation.
+    evaluate : str, optional
+        The evaluation profile ``[evaluate.NAME]`` laid over the file first.
 
     Returns
     -------
@@ -91,12 +103,70 @@ def load_config(path: Path | str, overrides: list[str] | tuple[str, ...] = ()) -
     Raises
     ------
     ConfigError
-        When the file is missing, is not TOML, the task is not registered, or any key
-        is unknown or invalid.
+        When the file is missing, is not TOML, the task is not registered, any key
+        is unknown or invalid (in the file or any evaluation profile), or ``evaluate``
+        names no profile of the file.
     """
     path = Path(path)
     where = str(path)
     data = _read_toml(path)
+    profiles = _profiles(data, where)
+    if evaluate is not None:
+        if evaluate not in profiles:
+            has = ", ".join(sorted(profiles)) or "none"
+            raise ConfigError(
+                f"{where}: --evaluate {evaluate}: no [evaluate.{evaluate}] table "
+                f"(the config's profiles: {has})"
+            )
+        _lay_over(data, profiles[evaluate])
+    for name, table in profiles.items():
+        if name != evaluate:  # the one in force is validated by the build below
+            _check_profile(path, copy.deepcopy(data), name, table)
+    return _build_config(path, data, overrides)
+
+
+def _profiles(data: dict[str, Any], where: str) -> dict[str, dict[str, Any]]:
+    """Take the ``[evaluate.NAME]`` tables out of ``data``; refuse a malformed one."""
+    raw = data.pop("evaluate", {})
+    if not isinstance(raw, dict) or not all(isinstance(v, dict) for v in raw.values()):
+        raise ConfigError(
+            f"{where}: key 'evaluate' expected tables [evaluate.NAME] of config sections, "
+            f"got {raw!r}"
+        )
+    for name, table in raw.items():
+        fixed = sorted({"task", "run_dir", "evaluate"} & set(table))
+        if fixed:
+            raise ConfigError(
+                f"{where}: [evaluate.{name}]: key '{fixed[0]}' cannot change with the "
+                "evaluation (a profile holds config sections)"
+            )
+    return raw
+
+
+def _lay_over(base: dict[str, Any], top: dict[str, Any]) -> None:
+    """Merge the tables of ``top`` into ``base``, key by key (values replace)."""
+    for key, value in top.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _lay_over(base[key], value)
+        else:
+            base[key] = copy.deepcopy(value)
+
+
+def _check_profile(path: Path, data: dict[str, Any], name: str, table: dict[str, Any]) -> None:
+    """Raise a ConfigError naming ``[evaluate.NAME]`` when the profile does not load."""
+    _lay_over(data, table)
+    try:
+        _build_config(path, data, ())
+    except ConfigError as exc:
+        msg = str(exc).removeprefix(f"{path}: ")
+        raise ConfigError(f"{path}: [evaluate.{name}]: {msg}") from None
+
+
+def _build_config(
+    path: Path, data: dict[str, Any], overrides: list[str] | tuple[str, ...]
+) -> Config:
+    """Apply ``overrides`` to the file's ``data`` and build the task's config class."""
+    where = str(path)
     for text in overrides:
         key_path, value = parse_override(text)
         apply_override(data, key_path, value)

@@ -1,13 +1,17 @@
 """Shared fixtures: repository paths, a CLI runner, and each task's sample run built once.
 
 The sample runs are session-scoped: every test module that needs the tunnel pipeline
-run on the sample data, or the skim demonstrations fitted, shares one build. A test
-that writes into a run works on a copy (:func:`copy_run`).
+run on the sample data, or the skim demonstrations fitted, shares one build - also
+across pytest-xdist's workers (``make test`` runs two): the first worker to need a run
+builds it under a file lock in the session's shared temporary folder, the others wait
+and read it. A test that writes into a run works on a copy (:func:`copy_run`).
 """
 
 from __future__ import annotations
 
+import fcntl
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -36,37 +40,65 @@ def copy_run(src: Path, dst: Path) -> Path:
     return dst
 
 
-@pytest.fixture(scope="session")
-def tunnel_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Every tunnel stage on the sample data with the shipped config (``make pipeline``)."""
-    out = tmp_path_factory.mktemp("tunnel-run") / "run"
-    run(load_config(CONFIGS / "tunnel.toml"), out)
+def shared_run(
+    tmp_path_factory: pytest.TempPathFactory, name: str, build: Callable[[Path], object]
+) -> Path:
+    """Return ``<shared tmp>/<name>/run``, built by ``build`` once for the whole session.
+
+    Under pytest-xdist each worker has its own base temporary folder inside the
+    session's; the run goes to that parent, and a file lock makes the first worker build
+    it while the others wait. A build that failed is tried again by the next worker
+    (and fails the same way), never read half-written.
+    """
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if base.name.startswith("popen-gw") else base
+    folder = root / f"shared-{name}"
+    folder.mkdir(exist_ok=True)
+    out, done = folder / "run", folder / "built"
+    with (folder / ".lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            if out.exists():  # a build that failed in another worker
+                shutil.rmtree(out)
+            build(out)
+            done.touch()
     return out
 
 
 @pytest.fixture(scope="session")
-def skim_fitted(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The skim sample demonstrations ingested, extracted, segmented and fitted."""
-    out = tmp_path_factory.mktemp("skim-fitted") / "run"
+def tunnel_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Every tunnel stage on the sample data with the shipped config (``make pipeline``)."""
+    return shared_run(
+        tmp_path_factory, "tunnel-run", lambda out: run(load_config(CONFIGS / "tunnel.toml"), out)
+    )
+
+
+def _fit_skim(out: Path) -> None:
     cfg = load_config(CONFIGS / "skim.toml")
     ingest(cfg, out)
     extract(cfg, out)
     segment(cfg, out)
     fit(cfg, out)
-    return out
+
+
+@pytest.fixture(scope="session")
+def skim_fitted(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The skim sample demonstrations ingested, extracted, segmented and fitted."""
+    return shared_run(tmp_path_factory, "skim-fitted", _fit_skim)
 
 
 @pytest.fixture(scope="session")
 def corridor_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Every stage of the reactive example ``configs/corridor.toml`` on its sample data."""
-    out = tmp_path_factory.mktemp("corridor-run") / "run"
-    run(load_config(CONFIGS / "corridor.toml"), out)
-    return out
+    return shared_run(
+        tmp_path_factory, "corridor-run",
+        lambda out: run(load_config(CONFIGS / "corridor.toml"), out),
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="session")
 def reach_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Every stage of the frame-skill example ``configs/reach.toml`` on its sample data."""
-    out = tmp_path_factory.mktemp("reach-run") / "run"
-    run(load_config(CONFIGS / "reach.toml"), out)
-    return out
+    return shared_run(
+        tmp_path_factory, "reach-run", lambda out: run(load_config(CONFIGS / "reach.toml"), out)
+    )

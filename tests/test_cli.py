@@ -118,11 +118,18 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
         "reach: reproduce 4/4 runs",
     ]  # fmt: skip
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
-    tail = [
-        ln for ln in lines if ln.startswith("reach: ") and " ... " not in ln and ln not in counts
-        and " (at " not in ln
-    ]  # fmt: skip
-    assert tail == [f"reach: {r['quantity']}: {r['ours']}" for r in head] and len(head) >= 2
+    # every line is the run's: make pipeline shows two runs side by side
+    assert lines and all(ln.startswith("reach: ") for ln in lines)
+    ran = ", ".join(
+        f"{s} ran" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    )
+    assert f"reach: run (frameskill): {ran}" in lines
+    start = lines.index(f"reach: run (frameskill): {ran}")
+    assert lines[start + 1 :] == [
+        *(f"reach: {r['quantity']}: {r['ours']}" for r in head),
+        f"reach: report: {tmp_path / 'run' / '06_report' / 'report.html'}",
+    ]
+    assert len(head) >= 2
 
 
 def test_paths_in_messages_are_absolute_whatever_was_typed(

@@ -289,3 +289,67 @@ def test_every_size_that_can_exhaust_memory_is_bounded_at_load(config: str) -> N
         if _SIZE_KEY.search(key) and not {"le", "lt"} & set(f.metadata)
     ]
     assert unbounded == []
+
+
+def test_an_evaluation_profile_lays_its_keys_over_the_file_and_set_wins(tmp_path: Path) -> None:
+    text = (
+        'task = "tunnel"\n[reproduce]\ngeneralisation_scenes = 1\nablation = true\n'
+        "[evaluate.full.reproduce]\ngeneralisation_scenes = 9\n"
+        '[evaluate.full.fit]\nname = "wide"\n'
+    )
+    p = write(tmp_path, text)
+    everyday, full = load_config(p), load_config(p, evaluate="full")
+    assert everyday.reproduce.generalisation_scenes == 1 and everyday.fit.name != "wide"
+    assert full.reproduce.generalisation_scenes == 9 and full.fit.name == "wide"
+    assert full.reproduce.ablation is True  # the keys the profile leaves keep the file's
+    over = load_config(p, ["reproduce.generalisation_scenes=4"], evaluate="full")
+    assert over.reproduce.generalisation_scenes == 4  # --set after the profile
+    assert dataclasses.replace(full, reproduce=everyday.reproduce, fit=everyday.fit) == everyday
+
+
+def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> None:
+    tunnel, tunnel_full = (load_config(CONFIGS / "tunnel.toml", evaluate=e) for e in (None, "full"))
+    assert tunnel.reproduce.variants == ("paper",)  # the paper's policy: a headline row
+    assert set(tunnel.reproduce.variants) < set(tunnel_full.reproduce.variants)
+    skim, skim_full = (load_config(CONFIGS / "skim.toml", evaluate=e) for e in (None, "full"))
+    # the same paces in every training scene: the quick search stops at the first failure
+    assert (skim.reproduce.pace_sweep, skim_full.reproduce.pace_sweep) == ("until_failure", "every")
+    assert skim.reproduce.paces == skim_full.reproduce.paces
+    assert skim.reproduce.pace_scenes == skim_full.reproduce.pace_scenes == 0
+    assert skim.reproduce.budget_scenes < skim_full.reproduce.budget_scenes
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            "[evaluate.full.reproduce]\ngeneralisation_scenez = 9\n",
+            r"c\.toml: \[evaluate\.full\]: unknown key 'reproduce\.generalisation_scenez' "
+            r"\(did you mean 'reproduce\.generalisation_scenes'\?\)",
+        ),
+        (
+            "[evaluate.full.reproduce]\ngeneralisation_scenes = -1\n",
+            r"c\.toml: \[evaluate\.full\]: key 'reproduce\.generalisation_scenes'",
+        ),
+        (
+            '[evaluate.full]\ntask = "skim"\n',
+            r"c\.toml: \[evaluate\.full\]: key 'task' cannot change with the evaluation",
+        ),
+        ("evaluate = 3\n", r"c\.toml: key 'evaluate' expected tables \[evaluate\.NAME\]"),
+    ],
+)
+def test_a_bad_profile_is_refused_at_any_load_naming_it(
+    tmp_path: Path, text: str, message: str
+) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n' + text)
+    with pytest.raises(ConfigError, match=message):
+        load_config(p)  # the profile is not in force: still checked
+
+
+def test_an_unknown_profile_names_the_ones_the_config_has(tmp_path: Path) -> None:
+    p = write(tmp_path, 'task = "tunnel"\n[evaluate.full.reproduce]\nablation = false\n')
+    with pytest.raises(
+        ConfigError, match=r"--evaluate quick: no \[evaluate\.quick\] table \(the config's "
+        r"profiles: full\)"
+    ):  # fmt: skip
+        load_config(p, evaluate="quick")

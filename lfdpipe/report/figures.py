@@ -543,8 +543,12 @@ def fig_pace(pace: dict[str, Any], manual_s: float | None, path: Path) -> str:
     chosen = next(r for r in rows if r["pace"] == pace["chosen"])
     stop = pace.get("stopped_by")
     why = f"; {stop['pace']:g}x failed on {', '.join(stop['failed_on'])}" if stop else ""
+    used = pace.get("scenes", {})
+    n = used.get("swept", len(chosen["scenes"]))
+    of_all = f" of {used['training']}" if n < used.get("training", 0) else ""
     return (
-        f"The pace sweep over {len(chosen['scenes'])} training scenes: {pace['chosen']:g}x chosen "
+        f"The pace sweep over {n}{of_all} training scenes: "
+        f"{pace['chosen']:g}x chosen "
         f"({chosen['time_s_mean']:.1f} s per cycle){why}. Dashed: the thesis' 43 s and 52 s."
     )
 

@@ -46,7 +46,10 @@ def _require_rerun() -> Any:
     try:
         import rerun as rr
     except ImportError:
-        raise InputError("lfd view needs rerun-sdk (pip install 'lfdpipe[viewer]')") from None
+        raise InputError(
+            "lfd view needs rerun-sdk (pip install 'lfdpipe[viewer]'; "
+            "in this repository: make setup-viewer)"
+        ) from None
     return rr
 
 

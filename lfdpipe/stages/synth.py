@@ -21,20 +21,19 @@ from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.tasks import get_task
 
-__all__ = ["SynthJob", "SynthResult", "plan_jobs", "run_job", "synth", "BATCHES"]
-
-BATCHES = ("initial", "update")
+__all__ = ["SynthJob", "SynthResult", "plan_jobs", "run_job", "synth"]
 
 
 @dataclass(frozen=True)
 class SynthJob:
-    """One demonstration to record."""
+    """One demonstration to record; ``cfg``: its batch's own config (None: the run's)."""
 
     task: str
     batch: str
     index: int
     seed: int
     path: Path
+    cfg: Config | None = None
 
 
 @dataclass(frozen=True)
@@ -50,17 +49,20 @@ class SynthResult:
     detail: dict[str, Any]
 
 
-def plan_jobs(cfg: Config, out: Path) -> list[SynthJob]:
-    """List the demonstrations of both batches, with their seeds and file names."""
-    stem = get_task(cfg.task).synth_stem
+def plan_jobs(cfg: Config, out: Path, batches: tuple[str, ...] | None = None) -> list[SynthJob]:
+    """List the demonstrations of every batch the task records (or of ``batches`` only).
+
+    Each with its seed and file name, ``<out>/<batch>/<stem>_NNN.mcap``.
+    """
+    task = get_task(cfg.task)
     jobs = []
-    for batch, n, seed0 in (
-        ("initial", cfg.synth.demos, cfg.synth.seed),
-        ("update", cfg.synth.update_demos, cfg.synth.update_seed),
-    ):
-        for i in range(n):
-            path = out / batch / f"{stem}_{i:03d}.mcap"
-            jobs.append(SynthJob(cfg.task, batch, i, seed0 + i, path))
+    for b in task.synth_batches(cfg):
+        if batches is not None and b.name not in batches:
+            continue
+        own = None if b.cfg is cfg else b.cfg
+        for i in range(b.demos):
+            path = out / b.name / f"{task.synth_stem}_{i:03d}.mcap"
+            jobs.append(SynthJob(cfg.task, b.name, i, b.seed + i, path, own))
     return jobs
 
 
@@ -69,7 +71,7 @@ def run_job(cfg: Config, job: SynthJob) -> SynthResult:
     tmp = job.path.with_name(f".{job.path.name}.tmp{os.getpid()}")
     job.path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        rec = get_task(cfg.task).record(cfg, job.seed, job.index, tmp)
+        rec = get_task(cfg.task).record(job.cfg or cfg, job.seed, job.index, tmp)
         os.replace(tmp, job.path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -95,11 +97,13 @@ def synth(
     workers: int = 2,
     on_done: Callable[[SynthResult], None] | None = None,
     options: list[str] | None = None,
+    batches: tuple[str, ...] | None = None,
 ) -> list[SynthResult]:
     """Record every demonstration of the config into ``out`` and write its README.
 
     ``options`` are the command-line options that changed the config (``--demos 2``);
-    the README's command repeats them, so it reproduces the data.
+    the README's command repeats them, so it reproduces the data. ``batches``: only
+    these folders (None: every batch the task records).
 
     Raises
     ------
@@ -108,7 +112,7 @@ def synth(
     """
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: --out must be a folder")
-    jobs = plan_jobs(cfg, out)
+    jobs = plan_jobs(cfg, out, batches)
     results: list[SynthResult] = []
     if workers <= 1 or len(jobs) == 1:
         for job in jobs:
@@ -132,6 +136,20 @@ def _rel(path: Path) -> str:
         return str(path)
 
 
+def _seeds_line(cfg: Config, results: list[SynthResult]) -> str:
+    """Say where each batch's seeds start, and what the batches beyond the two are for."""
+    text = (
+        f"Seeds: initial batch from {cfg.synth.seed}, update batch from "
+        f"{cfg.synth.update_seed}; demonstration i of a batch uses seed + i. The "
+        "update batch is kept apart for incremental updates (`lfd fit --update`)."
+    )
+    written = {r.job.batch for r in results}
+    for b in get_task(cfg.task).synth_batches(cfg):
+        if b.name not in ("initial", "update") and b.name in written:
+            text += f" The {b.name} batch (seeds from {b.seed}): {b.note}"
+    return text
+
+
 def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: list[str]) -> None:
     """Describe the dataset: how it was made, topics, rates, counts (deterministic)."""
     cfg_name, out_name = _rel(cfg.source), _rel(out)
@@ -150,9 +168,7 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: l
         " ".join(["lfd synth", cfg_name, "--out", out_name, *options]),
         "```",
         "",
-        f"Seeds: initial batch from {cfg.synth.seed}, update batch from "
-        f"{cfg.synth.update_seed}; demonstration i of a batch uses seed + i. The "
-        "update batch is kept apart for incremental updates (`lfd fit --update`).",
+        _seeds_line(cfg, results),
         "",
         "`/teleop/annotation` is ground truth for scoring only: no stage learns from it.",
         "",

@@ -38,6 +38,7 @@ __all__ = [
     "ImproveContext",
     "ReportInputs",
     "SynthRecord",
+    "SynthBatch",
     "HeadlineRow",
     "Figure",
     "Table",
@@ -140,6 +141,22 @@ class ReportInputs:
     model: tuple[dict[str, np.ndarray], dict[str, Any]] | None
     rollouts: pd.DataFrame | None
     reproduce: dict[str, Any] | None
+
+
+@dataclass(frozen=True)
+class SynthBatch:
+    """One folder of ``lfd synth``'s output: ``demos`` logs, seeds from ``seed``.
+
+    ``cfg`` is the config its demonstrations are recorded with (a scene of its own: the
+    skim's weak start keeps the bucket still); ``note`` says what the batch is for, in
+    the dataset's README.
+    """
+
+    name: str
+    demos: int
+    seed: int
+    cfg: Config
+    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -311,3 +328,11 @@ class Task(ABC, Generic[C]):
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
         """Record one simulated demonstration to ``path``."""
         raise InputError(f"task {self.name!r} has no simulator (lfd synth)")
+
+    def synth_batches(self, cfg: Config) -> list[SynthBatch]:
+        """Return the folders ``lfd synth`` records: the initial and the update batch."""
+        sy = cfg.synth
+        return [
+            SynthBatch("initial", sy.demos, sy.seed, cfg),
+            SynthBatch("update", sy.update_demos, sy.update_seed, cfg),
+        ]

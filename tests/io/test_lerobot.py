@@ -1,7 +1,8 @@
 """LeRobot v3 datasets: ``lfd export lerobot`` loads in the real lerobot, and reads back.
 
-The load test runs lerobot in its own environment (``.venv/lerobot``; ``make test``
-builds it and names its Python in ``LFD_LEROBOT_PYTHON``). The round trip ingests the
+The load test (marker ``lerobot``) runs lerobot in its own environment (``.venv/lerobot``:
+torch, gigabytes); ``make test-lerobot`` builds it and names its Python in
+``LFD_LEROBOT_PYTHON``, and ``make test`` does not collect it. The round trip ingests the
 reach sample run's export with ``configs/reach-lerobot.toml`` and compares the features
 with the run's own.
 """
@@ -35,8 +36,7 @@ def _lerobot_python() -> Path:
         assert path.is_file(), f"LFD_LEROBOT_PYTHON={named}: no such interpreter"
         return path
     default = ROOT / ".venv" / "lerobot" / "bin" / "python"
-    if not default.is_file():
-        pytest.skip("lerobot's environment is not built (make test builds .venv/lerobot)")
+    assert default.is_file(), f"{default}: no lerobot environment (make test-lerobot builds it)"
     return default
 
 
@@ -58,6 +58,7 @@ def exports(tunnel_run: Path, reach_run: Path, tmp_path_factory) -> dict[str, Pa
     return {"tunnel": root / "tunnel", "reach": root / "reach"}
 
 
+@pytest.mark.lerobot
 def test_the_real_lerobot_loads_the_exports(exports, tunnel_run, reach_run):
     py = _lerobot_python()
     cmd = [str(py), str(LOADER), str(exports["tunnel"]), str(exports["reach"])]

@@ -32,11 +32,13 @@ def test_sample_datasets_present_and_small() -> None:
     assert len(list((DATASETS / "skim" / "initial").glob("*.mcap"))) >= 8
     assert list((DATASETS / "tunnel" / "update").glob("*.mcap"))
     assert len(list((DATASETS / "corridor" / "initial").glob("*.mcap"))) >= 8
-    # every clone carries them: about 5 MB a dataset at most
     assert len(list((DATASETS / "reach" / "initial").glob("*.mcap"))) >= 8
+    # lfd improve's weak start ships with the data (recorded in every run, it cost 60 CPU-s)
+    assert len(list((DATASETS / "skim" / "weak_start").glob("*.mcap"))) == 5
+    # every clone carries them: about 5 MB a dataset at most, skim's three batches 9 MB
     for name in ("tunnel", "skim", "corridor", "reach"):
         size = sum(p.stat().st_size for p in (DATASETS / name).rglob("*") if p.is_file())
-        assert size < 6 * 1024 * 1024, name
+        assert size < (9 if name == "skim" else 6) * 1024 * 1024, name
 
 
 @pytest.mark.parametrize("path", [TUNNEL[0], SKIM[0]], ids=["tunnel", "skim"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,7 @@ def fit_json(runner: CliRunner, task: str, run: Path, *extra: str) -> dict:
 
 
 def test_tunnel_fit_version_and_update(
-    runner: CliRunner, runs: dict[str, Path], tmp_path: Path
+    runner: CliRunner, runs: dict[str, Path], tunnel_run: Path, tmp_path: Path
 ) -> None:
     doc = fit_json(runner, "tunnel", runs["tunnel"])
     assert doc["kind"] == "gmm-gmr" and doc["version"] == 1 and doc["created"]
@@ -59,12 +60,11 @@ def test_tunnel_fit_version_and_update(
     # identical inputs: the existing version, not a duplicate
     again = fit_json(runner, "tunnel", runs["tunnel"])
     assert again["version"] == 1 and not again["created"]
-    # the paper's update: warm-start from v1 with the initial and the update batch
+    # the paper's update: warm-start from v1 with the initial and the update batch (the
+    # sample run's segmented features: ingested from both batches, datasets/tunnel)
     upd_run = tmp_path / "upd"
-    cfg = load_config(CONFIGS / "tunnel.toml")
-    ingest(cfg, upd_run, DATASETS / "tunnel")
-    extract(cfg, upd_run)
-    segment(cfg, upd_run)
+    for stage in ("01_ingest", "02_extract", "03_segment"):
+        shutil.copytree(tunnel_run / stage, upd_run / stage)
     (upd_run / "models").symlink_to(runs["tunnel"] / "models", target_is_directory=True)
     up = fit_json(runner, "tunnel", upd_run, "--update", "tunnel-gmm@1")
     assert up["parent"] == {"name": "tunnel-gmm", "version": 1} and up["version"] == 2

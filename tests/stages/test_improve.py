@@ -1,4 +1,5 @@
-"""lfd improve: the supervisor takes over where the robot goes wrong, the loop converges."""
+"""lfd improve on the tunnel: the supervisor takes over where the robot goes wrong, the loop
+converges (the skim loop: test_improve_skim.py)."""
 
 from __future__ import annotations
 
@@ -25,17 +26,15 @@ from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks.tunnel.improve import takeover_time
-from tests.conftest import CONFIGS, DATASETS
+from tests.conftest import CONFIGS, DATASETS, copy_run
 
 CFG = str(CONFIGS / "tunnel.toml")
 
 
 @pytest.fixture(scope="module")
-def loop(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    run = tmp_path_factory.mktemp("improve")
-    res = CliRunner().invoke(app, ["improve", CFG, "--run-dir", str(run), "--max-rounds", "4"])
-    assert res.exit_code == 0, res.output
-    return run
+def loop(tunnel_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The sample run's supervisor loop (lfd improve as configured), a copy to work on."""
+    return copy_run(tunnel_run, tmp_path_factory.mktemp("improve") / "run")
 
 
 def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) -> None:
@@ -124,12 +123,10 @@ def test_the_loop_reaches_a_successful_run_with_lineage(loop: Path) -> None:
 
 def test_rounds_are_deterministic_and_skipped_when_up_to_date(loop: Path, tmp_path: Path) -> None:
     runner = CliRunner()
-    res = runner.invoke(
-        app, ["improve", CFG, "--run-dir", str(loop), "--max-rounds", "4", "--json"]
-    )
+    res = runner.invoke(app, ["improve", CFG, "--run-dir", str(loop), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["up_to_date"] is True
     again = tmp_path / "again"
-    res = runner.invoke(app, ["improve", CFG, "--run-dir", str(again), "--max-rounds", "4"])
+    res = runner.invoke(app, ["improve", CFG, "--run-dir", str(again)])
     assert res.exit_code == 0, res.output
     a, b = loop / "07_improve", again / "07_improve"
     assert (a / "rounds.json").read_bytes() == (b / "rounds.json").read_bytes()
@@ -148,64 +145,3 @@ def test_takeover_time_ignores_timing_differences_before_the_failed_step() -> No
     assert takeover_time([*timing, d(50.0, None, 4)], 100.0, 4, 0.3, 2.0) == 50.0  # to the end
     assert takeover_time([d(10.0, 13.0, 1), d(50.0, 51.0, 4)], 100.0, 4, 0.3, 2.0) == 10.0
     assert takeover_time([d(10.0, 10.5, 1)], 100.0, None, 0.3, 2.0) == 10.0  # any step
-
-
-@pytest.mark.slow
-def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
-    """Trained where the bucket never moved, T3 still ends over moved buckets: in TP3's
-    frame every demonstration's T3 ends at the origin, in TP2's it moves with TP2, so
-    TP-GMM trusts TP3 at the end (measured: the scoop's front edge 0.6-1.1 cm from TP3,
-    success within 6 cm)."""
-    cfg_path = str(CONFIGS / "skim.toml")
-    res = CliRunner().invoke(
-        app, ["improve", cfg_path, "--run-dir", str(tmp_path), "--max-rounds", "1", "--json"]
-    )
-    assert res.exit_code == 0, res.output
-    doc = json.loads(res.stdout)
-    (first,) = doc["rounds"]
-    assert doc["success"] and first["successes"] == first["scenes"] == 4
-    assert not first["corrections"]
-    assert max(o["miss_m"] for o in first["outcomes"]) < 0.06
-
-
-@pytest.mark.slow
-def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Path) -> None:
-    # every frame fixed, yaw included: in both frames T3 always ends at the same point, so
-    # TP-GMM cannot tell which one the bucket is and misses moved buckets
-    cfg_path = str(CONFIGS / "skim.toml")
-    args = ["--max-rounds", "3", "--set", "improve.fixed_layout=true", "--json"]
-    res = CliRunner().invoke(app, ["improve", cfg_path, "--run-dir", str(tmp_path), *args])
-    assert res.exit_code == 0, res.output
-    doc = json.loads(res.stdout)
-    rounds = doc["rounds"]
-    first = rounds[0]
-    misses = [o for o in first["outcomes"] if not o["success"]]
-    # it misses the moved buckets, or its T3 to the old bucket hits the bath wall
-    assert len(misses) >= 2 and any(o["failure"].startswith("missed the bucket") for o in misses)
-    assert all(o["failure"].startswith(("missed the bucket", "collision")) for o in misses)
-    assert len(first["corrections"]) == 2 and first["samples_added"] > 0
-    # the supervisor's T2-T3 where it failed teach it: the refitted model (the paper's
-    # "new training data added to the previous", retrained) ends over every moved bucket
-    assert doc["success"] and len(rounds) >= 2
-    assert all(o["miss_m"] < 0.03 for o in rounds[-1]["outcomes"])
-    assert rounds[1]["model"] == first["new_model"]
-    assert first["parent"] == {"name": "skim-tpgmm-improve", "version": 1, "warm_start": False}
-    # every correction is a raw log the pipeline reads: robot until TP1, then the supervisor
-    cfg = load_config(CONFIGS / "skim.toml")
-    for c in first["corrections"]:
-        log = tmp_path / c["episode"]
-        run = tmp_path / f"check_{log.stem}"
-        ingest(cfg, run, log)
-        ep = next((run / "01_ingest").glob("*/annotation.parquet")).parent
-        notes = pd.read_parquet(ep / "annotation.parquet")
-        parsed = [json.loads(d) for d in notes["data"]]
-        modes = [n.get("mode") for n in parsed]
-        assert modes[0] == "robot" and "supervisor" in modes
-        k = next(i for i, n in enumerate(parsed) if n.get("takeover"))
-        t_take = int(notes["t_ns"].iloc[k])
-        pose = pd.read_parquet(ep / "ee_pose.parquet")
-        at = pose.iloc[int(np.searchsorted(pose["t_ns"].to_numpy(), t_take))]
-        # the supervisor's first pose is where the robot handed over (the end of its T1)
-        got = np.array([at["pose.position.x"], at["pose.position.y"]])
-        want = np.array([c["takeover"]["x"], c["takeover"]["y"]])
-        assert np.linalg.norm(got - want) < 0.02

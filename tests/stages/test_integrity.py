@@ -187,7 +187,7 @@ def test_lfd_run_prints_every_stages_warnings_and_strict_stops(
     assert not (tmp_path / "run" / "02_extract").exists()  # stopped before extract
     res = runner.invoke(app, [*args, "--json", "--set", "scene.starts=[[2, 0.8, 0]]"])
     assert res.exit_code == 0, res.output
-    assert "lfd: warning: ingest:" in res.stderr and "truncated log" in res.stderr
+    assert "corridor: warning: ingest:" in res.stderr and "truncated log" in res.stderr
     stages = json.loads(res.stdout)["stages"]
     assert "truncated log" in stages[0]["warnings"][0] and stages[1]["warnings"] == []
 

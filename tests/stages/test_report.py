@@ -60,7 +60,11 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     heads = {h["quantity"]: h for h in metrics["headline"]}
     done = heads["route completed autonomously (training scenes), collisions"]["ours"]
     assert done.startswith("10 of 10, 0")  # measured with the full settings
-    assert heads["the same, model fitted without the flag"]["ours"] == "0 of 10"
+    nf = heads["the same, model fitted without the flag"]
+    assert nf["ours"] == "0 of 2"  # the first 2 training scenes (reproduce.comparison_scenes)
+    assert "driven in 2 of the 10 training scenes and 2 of the 4 unseen tunnels" in nf["comment"]
+    paper = heads["the paper's policy alone (GMR speeds -> nearest action), closed loop"]
+    assert paper["ours"].startswith("0 of 2 training, 0 of 2 unseen")
     # every scene run and every event is in the report, and where the numbers came from
     records = json.loads((run / "05_reproduce" / "metrics.json").read_text())["scenarios"]
     scenes = md.split("## Scenes")[1].split("## Safety events")[0]

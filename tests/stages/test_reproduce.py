@@ -9,6 +9,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
@@ -188,3 +190,51 @@ def test_the_pace_is_the_fastest_of_an_unbroken_run_of_passes_from_one() -> None
     got = choose_pace([_row(1.0, ok=1), _row(2.0)], 0.02)
     assert got["chosen"] == 1.0 and got["reference_passed"] is False
     assert got["stopped_by"] is None
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(
+        st.lists(
+            st.tuples(st.booleans(), st.integers(0, 2), st.integers(0, 2), st.booleans()),
+            min_size=4,
+            max_size=4,
+        ),  # fmt: skip
+        min_size=6,
+        max_size=6,
+    ),  # fmt: skip
+    st.integers(1, 3),
+)
+def test_the_search_until_a_failure_chooses_the_pace_of_the_whole_sweep(table, chunk) -> None:
+    """Any outcome of 4 runs at each of 6 paces: the same choice, from fewer runs."""
+    from lfdpipe.tasks.skim.reproduce import choose_pace, search_paces
+
+    paces = [0.8, 1.0, 1.2, 1.5, 2.0, 3.0]
+    ran: list[tuple[float, int]] = []
+
+    def measure(p: float, which: list[int]) -> list[dict]:
+        ran.extend((p, i) for i in which)
+        row = table[paces.index(p)]
+        return [
+            {"name": f"training_{i:02d}", "success": row[i][0], "deviation_warnings": row[i][1],
+             "balls_spilled": row[i][2], "tracking_max_m": 0.03 if row[i][3] else 0.01,
+             "time_s": 50.0 / p, "joint_speed_use": 0.3 * p, "balls_in_bucket": 5}
+            for i in which
+        ]  # fmt: skip
+
+    every = choose_pace(search_paces(paces, 4, measure, 0.02, "every"), 0.02)
+    assert len(ran) == 24
+    ran.clear()
+    rows = search_paces(paces, 4, measure, 0.02, "until_failure", chunk)
+    quick = choose_pace(rows, 0.02)
+    assert quick["chosen"] == every["chosen"]
+    assert quick["reference_passed"] == every["reference_passed"]
+    assert 4 <= len(ran) <= 24 - 4  # never the paces below 1.0
+    assert len(set(ran)) == len(ran)  # no run twice
+    # the rows measured in full are the whole sweep's rows
+    whole = {r["pace"]: r for r in every["sweep"]}
+    for r in quick["sweep"]:
+        if len(r["scenes"]) == 4:
+            assert r["passed"] == whole[r["pace"]]["passed"]
+        else:  # stopped at its first failing chunk: it fails over every run too
+            assert not r["passed"] and not whole[r["pace"]]["passed"]

@@ -120,15 +120,19 @@ def test_reduced_tunnel_reproduction_on_the_sample_datasets(
 ) -> None:
     cfg = str(CONFIGS / "tunnel.toml")
     run = copy_run(run, tmp_path / "run")
-    reduced = ["--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1"]
-    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--json", *reduced])
+    reduced = ["reproduce.training_scenes=2", "reproduce.generalisation_scenes=1",
+               "reproduce.variants=[]", "reproduce.comparison_scenes=1"]  # fmt: skip
+    args = [a for kv in reduced for a in ("--set", kv)]
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--json", *args])
     assert res.exit_code == 0, res.output
     m = json.loads(res.stdout)
     assert m.pop("up_to_date") is False and m["route"] == ROUTE
     auto = [s for s in m["scenarios"] if s["mode"] == "autonomous" and "ablation" not in s]
     ablation = [s for s in m["scenarios"] if s.get("ablation") == "no_flag"]
     manual = [s for s in m["scenarios"] if s["mode"] == "manual"]
-    assert len(auto) == 3 and len(ablation) == 3 and len(manual) == 10
+    assert len(auto) == 3 and len(manual) == 10
+    # the comparison drives the first scene of each kind only (reproduce.comparison_scenes)
+    assert [s["name"] for s in ablation] == ["training_00", "generalisation_00"]
     train = [s for s in auto if s["kind"] == "training"]
     # the first two training scenes complete the route (measured: 10 of 10 with full settings)
     assert all(s["success"] and s["collisions"] == 0 for s in train), train
@@ -150,11 +154,12 @@ def test_reduced_tunnel_reproduction_on_the_sample_datasets(
 
     topics = {t.topic: t for t in info_from_mcap(out / "repro.mcap").topics}
     paths = [t for name, t in topics.items() if name.endswith("/path")]
-    assert len(paths) == 3 + 3 + 10 and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
+    n = len(auto) + len(ablation) + len(manual)  # a path per run
+    assert len(paths) == n and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
     assert topics["/tf"].msgtype == "tf2_msgs/msg/TFMessage"
     # deterministic: a forced rerun writes the same metrics and rollouts
     before = (out / "metrics.json").read_bytes(), (out / "rollouts.parquet").read_bytes()
-    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--force", *reduced])
+    res = runner.invoke(app, ["reproduce", cfg, "--run-dir", str(run), "--force", *args])
     assert res.exit_code == 0, res.output
     assert ((out / "metrics.json").read_bytes(), (out / "rollouts.parquet").read_bytes()) == before
 

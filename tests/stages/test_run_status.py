@@ -162,7 +162,7 @@ def test_run_says_which_data_improve_started_from(
     assert res.exit_code == 0, res.output
     initial = (CONFIGS.parent / "datasets" / "tunnel" / "initial").resolve()
     assert (
-        f"lfd: note: --input feeds ingest only; improve started from {initial} "
+        f"tunnel: note: --input feeds ingest only; improve started from {initial} "
         "(improve.initial_input)"
     ) in res.stderr
     res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json"])

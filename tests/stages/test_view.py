@@ -1,8 +1,14 @@
-"""``lfd view``: the run as a Rerun recording, read back with the SDK (headless)."""
+"""``lfd view``: the run as a Rerun recording, read back with the SDK (headless).
+
+The recordings need the Rerun SDK, which ``make setup`` does not install (530 MB): those
+tests are marked ``viewer`` and run by ``make test-viewer``, which installs it; without
+it they fail. The envelope's maths and the missing-SDK message run in ``make test``.
+"""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +18,11 @@ import pytest
 from lfdpipe.cli import app
 from lfdpipe.report.view import envelope, write_view
 
-rr = pytest.importorskip("rerun")  # the dev environment has it; lfd view names the extra
-from rerun.chunk import RrdReader  # noqa: E402
-
 
 def _read_back(path: Path) -> dict[str, dict]:
     """Entity -> rows per timeline kind, and the record batches (arrow) logged to it."""
+    from rerun.chunk import RrdReader
+
     out: dict[str, dict] = {}
     for chunk in RrdReader(path).stream():
         e = out.setdefault(chunk.entity_path, {"timed": 0, "static": 0, "batches": []})
@@ -41,6 +46,7 @@ def tunnel_view(tunnel_run, tmp_path_factory):
     return doc, _read_back(out)
 
 
+@pytest.mark.viewer
 def test_tunnel_view_holds_demos_sonar_routes_envelopes_and_events(tunnel_run, tunnel_view):
     doc, seen = tunnel_view
     assert {e.lstrip("/") for e in seen} >= set(doc["entities"]) - {"/"}
@@ -71,6 +77,7 @@ def test_tunnel_view_holds_demos_sonar_routes_envelopes_and_events(tunnel_run, t
         assert all(t.startswith(k) for t, k in zip(texts, part["kind"], strict=True))
 
 
+@pytest.mark.viewer
 def test_reach_view_has_frames_and_the_covariance_envelope(reach_run, tmp_path):
     out = tmp_path / "reach.rrd"
     write_view(reach_run, out)
@@ -119,6 +126,7 @@ def test_envelope_ellipsoids_rebuild_the_covariance():
         np.testing.assert_allclose(R @ np.diag((h / 2) ** 2) @ R.T, c, rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.viewer
 def test_lfd_view_cli_writes_the_recording_and_refuses_a_non_run(reach_run, tmp_path, runner):
     out = tmp_path / "v.rrd"
     res = runner.invoke(app, ["view", str(reach_run), "--out", str(out), "--no-open", "--json"])
@@ -132,3 +140,15 @@ def test_lfd_view_cli_writes_the_recording_and_refuses_a_non_run(reach_run, tmp_
         == f"lfd: error: {tmp_path}: not a run folder (no 01_ingest/_manifest.json)"
     )
     assert [p.name for p in tmp_path.iterdir()] == ["v.rrd"]  # nothing half-written
+
+
+def test_without_the_sdk_lfd_view_names_the_extra(reach_run, tmp_path, runner, monkeypatch):
+    monkeypatch.setitem(sys.modules, "rerun", None)  # import rerun raises ImportError
+    out = tmp_path / "v.rrd"
+    res = runner.invoke(app, ["view", str(reach_run), "--out", str(out), "--no-open"])
+    assert res.exit_code == 1
+    assert res.output.strip() == (
+        "lfd: error: lfd view needs rerun-sdk (pip install 'lfdpipe[viewer]'; "
+        "in this repository: make setup-viewer)"
+    )
+    assert not out.exists()

@@ -18,10 +18,12 @@ from lfdpipe.sections import (
     ImproveBase,
     Section,
     SegmentBase,
+    SynthConfig,
 )
 
 __all__ = [
     "SkimConfig",
+    "SkimSynth",
     "SkimScene",
     "SkimOperator",
     "SkimExtract",
@@ -158,6 +160,9 @@ class SkimReproduce(Section):
     deviation_limit: float = field(default=4.0, metadata=POS)
     deviation_min_m: float = field(default=0.01, metadata=NONNEG)
     training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    # the demonstrations replayed as the manual baseline in the first this many training
+    # scenes (0: every one)
+    manual_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=3, metadata={"ge": 0, "le": 100})
     generalisation_seed: int = field(default=500, metadata=NONNEG)
     budget_s: float = field(default=100.0, metadata={"gt": 0.0, "le": 3600.0})
@@ -178,6 +183,12 @@ class SkimReproduce(Section):
     pace_tracking_max_m: float = field(default=0.02, metadata=POS)
     # dross layouts (ball seeds) per training scene and pace in the sweep
     pace_seeds: int = field(default=1, metadata={"ge": 1, "le": 20})
+    # the sweep runs in the first this many training scenes (0: every one); the report
+    # says how many of them it used
+    pace_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    # "every": every pace in every swept scene (the whole table); "until_failure": 1.0,
+    # then faster paces in ascending order up to the first that fails - the same choice
+    pace_sweep: str = field(default="every", metadata={"choices": ("every", "until_failure")})
 
     def check(self) -> None:
         """Raise ValueError unless the sweep's paces are positive and include 1.0."""
@@ -202,9 +213,23 @@ class SkimImprove(ImproveBase):
 
 
 @dataclass(frozen=True)
+class SkimSynth(SynthConfig):
+    """``lfd synth``: the two batches, and the supervisor loop's weak start.
+
+    ``weak_start_demos`` demonstrations whose bucket never moves go to
+    ``<out>/weak_start``, with the initial batch's seeds: what ``lfd improve`` starts
+    from (``improve.initial_input``), recorded once with the sample data instead of in
+    every run.
+    """
+
+    weak_start_demos: int = field(default=0, metadata={"ge": 0, "le": 1000})
+
+
+@dataclass(frozen=True)
 class SkimConfig(Config):
     """A skim run configuration: the generic one with the skim's sections."""
 
+    synth: SkimSynth
     scene: SkimScene
     operator: SkimOperator
     extract: SkimExtract

@@ -31,10 +31,18 @@ def _pace_comment(pace: dict[str, Any] | None, speed_factor: float | None) -> st
     grid = ", ".join(f"{r['pace']:g}" for r in rows)
     stop = pace.get("stopped_by")
     why = f"; {stop['pace']:g}x failed on {', '.join(stop['failed_on'])}" if stop else ""
-    return (
-        f"pace {pace['chosen']:g}x chosen by the sweep ({grid}x in "
-        f"{len(rows[0]['scenes'])} training scenes){why}"
-    )
+    used = pace.get("scenes")
+    if used is None:  # a sweep recorded before the count: one run per scene
+        where = f"{len(rows[0]['scenes'])} training scenes"
+    else:
+        swept, total = used["swept"], used["training"]
+        where = f"{swept} of {total}" if swept < total else f"{total}"
+        where += f" training {plural(total, 'scene')}"
+        if used["layouts"] > 1:
+            where += f", {used['layouts']} dross layouts each"
+    if pace.get("search") == "until_failure":
+        where += ", ascending from 1x up to the first failing pace"
+    return f"pace {pace['chosen']:g}x chosen by the sweep ({grid}x in {where}){why}"
 
 
 def _cycle_rows(
@@ -43,6 +51,13 @@ def _cycle_rows(
 ) -> list[HeadlineRow]:  # fmt: skip
     t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
     pace_note = _pace_comment(pace, speed_factor)
+    # the manual baseline replayed in fewer scenes (reproduce.manual_scenes): say so
+    fewer = (
+        f"; manual: the demonstrations of {man['scenes']} of the {auto['scenes']} training "
+        "scenes replayed (reproduce.manual_scenes)"
+        if man["scenes"] < auto["scenes"]
+        else ""
+    )
     h_auto, h_man = auto["t2_height_std_m_mean"], man["t2_height_std_m_mean"]
     n_dev = auto.get("deviation_warnings", 0)
     rows: list[HeadlineRow] = [
@@ -50,7 +65,7 @@ def _cycle_rows(
             "time per cycle T1+T2+T3, autonomous vs manual",
             f"{t_auto:.1f} s vs {t_man:.1f} s",
             "43 s vs 52 s (thesis §5.2.3)",
-            f"{pace_note}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f})",
+            f"{pace_note}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f}){fewer}",
         )
     ]
     if "tracking_max_m" in auto:
@@ -68,9 +83,12 @@ def _cycle_rows(
             "bath disturbance in T2 (height std), autonomous vs manual",
             f"{h_auto * 1000:.2f} mm vs {h_man * 1000:.2f} mm",
             "autonomous smoother (thesis Fig. 5.2)",
-            "autonomous smoother, as in the thesis"
-            if h_auto < h_man
-            else "autonomous not smoother: differs from the thesis",
+            (
+                "autonomous smoother, as in the thesis"
+                if h_auto < h_man
+                else "autonomous not smoother: differs from the thesis"
+            )
+            + fewer,
         ),
         (
             "collisions (training scenes), success",

@@ -35,6 +35,7 @@ can be learned with the positions as a frame-invariant output of each TP-GMM
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,7 @@ __all__ = [
     "subtask_durations",
     "reproduction_physics",
     "choose_pace",
+    "search_paces",
 ]
 
 
@@ -439,6 +441,40 @@ def choose_pace(rows: list[dict[str, Any]], tracking_max_m: float) -> dict[str, 
     }
 
 
+#: Measures one pace in some of the sweep's runs (by index): one _pace_run dict each.
+Measure = Callable[[float, list[int]], list[dict[str, Any]]]
+
+
+def search_paces(
+    paces: list[float], n: int, measure: Measure, tracking_max_m: float, mode: str,
+    chunk: int = 1,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Measure the sweep's rows: every pace in all ``n`` runs, or only until one fails.
+
+    ``mode = "every"``: every pace in every run, in one call (the whole table).
+    ``"until_failure"``: 1.0 in every run, then the faster paces in ascending order
+    while the fastest so far passes, each in ``chunk`` runs at a time, stopping at the
+    first chunk that fails it (its warnings and spills only add up). The pace
+    :func:`choose_pace` picks from the rows is the same in both modes: a pace is chosen
+    only when 1.0 and every pace from it up to that one pass.
+    """
+    if mode == "every":
+        runs = [measure(p, list(range(n))) for p in paces]
+        return [_pace_row(float(p), rs) for p, rs in zip(paces, runs, strict=True)]
+    rows = [_pace_row(1.0, measure(1.0, list(range(n))))]
+    for p in sorted(q for q in paces if q > 1.0):
+        if not choose_pace(rows, tracking_max_m)["sweep"][-1]["passed"]:
+            break  # the fastest pace so far failed: no faster one can be chosen
+        done: list[dict[str, Any]] = []
+        for k in range(0, n, chunk):
+            done += measure(p, list(range(k, min(n, k + chunk))))
+            trial = choose_pace([*rows, _pace_row(float(p), done)], tracking_max_m)
+            if not trial["sweep"][-1]["passed"]:
+                break
+        rows.append(_pace_row(float(p), done))
+    return rows
+
+
 #: Seed offset of a training scene's further dross layouts in the sweep (``pace_seeds``).
 _LAYOUT_SEED_STEP = 1000
 
@@ -446,56 +482,84 @@ _LAYOUT_SEED_STEP = 1000
 def _sweep(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
     durations: dict[str, float],
-) -> dict[str, Any]:  # fmt: skip
-    """Execute the learned cycle at every pace of ``reproduce.paces`` in every training scene.
+) -> tuple[dict[str, Any], dict[str, Rollout]]:  # fmt: skip
+    """Execute the learned cycle at the paces of ``reproduce.paces`` in the training scenes.
 
-    Each scene's first dross layout is seeded as its autonomous run in :func:`_drive` is,
+    The sweep runs in the first ``pace_scenes`` training scenes (0: every one). Each
+    scene's first dross layout is seeded as its autonomous run in :func:`_drive` is,
     and ``pace_seeds - 1`` more layouts follow, so every pace meets the same balls.
-    Returns the ``pace`` record of ``metrics.json``.
+    ``pace_sweep = "until_failure"`` measures 1.0, then the faster paces in ascending
+    order up to the first that fails, that one only until it has failed (a scene at a
+    time, or as many as the executor runs at once: its warnings and spills only add
+    up). The pace :func:`choose_pace` picks is the same as over every pace: a pace is
+    chosen only when every pace from 1.0 to it passes. Returns the ``pace`` record of
+    ``metrics.json`` and, by scene name, the first layout's rollout at the chosen pace
+    (the autonomous run of that scene: :func:`_drive` does not run it again).
     """
     r = cfg.reproduce
     if not r.paces:
-        return {"source": "setting", "chosen": r.speed_factor}
+        return {"source": "setting", "chosen": r.speed_factor}, {}
+    training = [(i, sc) for i, sc in enumerate(scenes) if sc.kind == "training"]
+    swept = training[: r.pace_scenes] if r.pace_scenes else training
     layouts = [
-        (sc, 2 * i + 1 + k * _LAYOUT_SEED_STEP)
-        for i, sc in enumerate(scenes)
-        if sc.kind == "training"
-        for k in range(r.pace_seeds)
+        (sc, 2 * i + 1 + k * _LAYOUT_SEED_STEP) for i, sc in swept for k in range(r.pace_seeds)
     ]
-    jobs = [
-        _SceneRun(
-            cfg,
-            physics,
-            sc,
-            "autonomous",
-            cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, p),
-            seed,
-            None,
-            False,
-        )
-        for p in r.paces
-        for sc, seed in layouts
-    ]
-    results = map_ordered(_run_one, jobs, cfg.executor, "pace runs")
-    rows = []
-    for k, p in enumerate(r.paces):
-        part = results[k * len(layouts) : (k + 1) * len(layouts)]
-        runs = [
-            _pace_run(rec, ro) | {"seed": seed}
-            for (rec, ro), (_, seed) in zip(part, layouts, strict=True)
+
+    rollouts: dict[float, list[Rollout]] = {}
+
+    def measure(p: float, which: list[int]) -> list[dict[str, Any]]:
+        todo = [layouts[i] for i in which]
+        jobs = [
+            _SceneRun(
+                cfg,
+                physics,
+                sc,
+                "autonomous",
+                cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, p),
+                seed,
+                None,
+                False,
+            )  # fmt: skip
+            for sc, seed in todo
         ]
-        rows.append(_pace_row(float(p), runs))
-    return choose_pace(rows, r.pace_tracking_max_m)
+        done = map_ordered(_run_one, jobs, cfg.executor, "pace runs")
+        rollouts.setdefault(float(p), []).extend(ro for _, ro in done)
+        return [
+            _pace_run(rec, ro) | {"seed": seed}
+            for (rec, ro), (_, seed) in zip(done, todo, strict=True)
+        ]
+
+    chunk = max(1, cfg.executor.workers)  # a pace's scenes: as many at once as run at once
+    rows = search_paces(
+        list(r.paces), len(layouts), measure, r.pace_tracking_max_m, r.pace_sweep, chunk
+    )
+    pace = choose_pace(rows, r.pace_tracking_max_m)
+    pace["scenes"] = {"swept": len(swept), "training": len(training), "layouts": r.pace_seeds}
+    pace["search"] = r.pace_sweep
+    chosen = rollouts.get(float(pace["chosen"]), [])
+    first = {
+        sc.name: ro
+        for (sc, seed), ro in zip(layouts, chosen, strict=True)
+        if seed < _LAYOUT_SEED_STEP  # the scene's first layout: its autonomous run's balls
+    }
+    return pace, first
 
 
 def _drive(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
-    durations: dict[str, float], pace: float,
+    durations: dict[str, float], pace: float, done: dict[str, Rollout],
 ) -> _Runs:  # fmt: skip
-    """Execute the learned cycle (and, in training scenes, the demonstration) per scene."""
-    feats = ctx.features
+    """Execute the learned cycle (and, in training scenes, the demonstration) per scene.
+
+    ``done``: autonomous runs the pace sweep already executed at ``pace`` (by scene
+    name), scored here as they are, not run again (not when watching: ``--gui``). The
+    demonstrations are replayed in the first ``manual_scenes`` training scenes (0: in
+    every one); each run keeps the seed it has when every scene replays its own.
+    """
+    feats, r = ctx.features, cfg.reproduce
     jobs: list[_SceneRun] = []
-    for sc in scenes:
+    seed = 0
+    for k, sc in enumerate(scenes):
         runs = [
             (
                 "autonomous",
@@ -508,11 +572,21 @@ def _drive(
             g = feats[feats["episode_index"] == sc.episode]
             demo = (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())
         for mode, traj in runs:
-            seed = len(jobs) + 1
+            seed += 1
+            if mode == "manual" and r.manual_scenes and k >= r.manual_scenes:
+                continue
             jobs.append(_SceneRun(cfg, physics, sc, mode, traj, seed,
                                   demo if mode == "autonomous" else None, ctx.gui))  # fmt: skip
+    reuse = {} if ctx.gui else done
+    todo = [j for j in jobs if not (j.mode == "autonomous" and j.scene.name in reuse)]
+    ran = iter(map_ordered(_run_one, todo, cfg.executor, "runs"))
     out = _Runs([], [], [])
-    for job, (rec, ro) in zip(jobs, map_ordered(_run_one, jobs, cfg.executor, "runs"), strict=True):
+    for job in jobs:
+        if job.mode == "autonomous" and job.scene.name in reuse:
+            ro = reuse[job.scene.name]
+            rec = _scored(job, ro)
+        else:
+            rec, ro = next(ran)
         out.records.append(rec)
         out.events += [{"scenario": job.scene.name, "mode": job.mode, **e} for e in ro.events]
         out.rows.append(_rollout_table(job.scene.name, job.mode, ro))
@@ -540,11 +614,17 @@ def _run_one(job: _SceneRun) -> tuple[SkimScenario, Rollout]:
         job.physics, sc.frames, job.traj, np.random.default_rng(job.seed),
         Control.from_reproduce(r), r.balls, job.gui,
     )  # fmt: skip
+    return _scored(job, ro), ro
+
+
+def _scored(job: _SceneRun, ro: Rollout) -> SkimScenario:
+    """Return the scenario record of one execution (its scene's frames included)."""
+    sc = job.scene
     rec = score_run(sc.name, sc.kind, job.mode, ro, job.cfg, job.demo)
     rec["frames"] = {
         k: [round(float(v), 4) for v in (*p, yaw)] for k, (p, yaw) in sc.frames.as_dict().items()
     }
-    return rec, ro
+    return rec
 
 
 def _dross(ro: Rollout, cfg: SkimConfig) -> dict[str, Any]:
@@ -575,16 +655,18 @@ def _budget(
     """Dross removal within the budget: the learned cycle repeated, the operator in closed loop.
 
     In every scored scene the learned cycle is repeated (autonomous); in the training
-    scenes the simulated operator works in closed loop (manual,
+    scenes with a manual record (``manual_scenes``) the simulated operator works in
+    closed loop (manual,
     :class:`~lfdpipe.sim.teleop_skim.ClosedLoopOperator`) and the demonstration is
     replayed open loop, repeated, too (the manual record's ``replay``).
     """
     r = cfg.reproduce
     jobs: list[_BudgetRun] = []
+    replayed = {x["name"] for x in records if x["mode"] == "manual"}
     for k, sc in enumerate(scenes[: r.budget_scenes]):
         auto = cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, pace)
         jobs.append(_BudgetRun(cfg, physics, sc, "autonomous", auto, 0))
-        if sc.episode is not None:
+        if sc.episode is not None and sc.name in replayed:  # a training scene, replayed
             jobs.append(_BudgetRun(cfg, physics, sc, "manual", None, _OPERATOR_SEED + k))
             one = replay(ctx.features, sc.episode)
             jobs.append(_BudgetRun(cfg, physics, sc, "replay", one, 0))
@@ -664,8 +746,8 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, An
     durations = subtask_durations(segs)
     physics = reproduction_physics(cfg)
     scenes = _scenes(cfg, frames)
-    pace = _sweep(cfg, ctx, scenes, physics, durations)
-    runs = _drive(cfg, ctx, scenes, physics, durations, pace["chosen"])
+    pace, swept = _sweep(cfg, ctx, scenes, physics, durations)
+    runs = _drive(cfg, ctx, scenes, physics, durations, pace["chosen"], swept)
     _budget(cfg, ctx, scenes, physics, durations, runs.records, pace["chosen"])
     metrics = {
         "task": cfg.task,

@@ -10,7 +10,15 @@ from lfdpipe._procs import die_with_parent
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.skim.config import SkimConfig, SkimOperator, SkimScene
 
-__all__ = ["skim_fixed_bucket_demos"]
+__all__ = ["skim_fixed_bucket_demos", "fixed_bucket_scene"]
+
+
+def fixed_bucket_scene(scene: SkimScene, layout: bool = False) -> SkimScene:
+    """Return ``scene`` with the bucket (TP3) never moved; ``layout``: no frame moves at all."""
+    out = replace(scene, bucket_jitter_m=(0.0, 0.0, 0.0))
+    if layout:
+        out = replace(out, frame_jitter_m=(0.0, 0.0, 0.0), frame_yaw_jitter_deg=0.0)
+    return out
 
 
 def skim_fixed_bucket_demos(
@@ -22,9 +30,7 @@ def skim_fixed_bucket_demos(
     ``layout`` every frame stays put, yaw included: one fixed cell. The same seeds and
     dross as ``lfd synth`` (``synth.seed + i``), in parallel. Returns the log paths.
     """
-    scene = replace(cfg.scene, bucket_jitter_m=(0.0, 0.0, 0.0))
-    if layout:
-        scene = replace(scene, frame_jitter_m=(0.0, 0.0, 0.0), frame_yaw_jitter_deg=0.0)
+    scene = fixed_bucket_scene(cfg.scene, layout)
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / f"demo_{i:03d}.mcap" for i in range(n)]
     with ProcessPoolExecutor(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SynthBatch,
     SynthRecord,
     Task,
 )
@@ -31,6 +33,7 @@ from lfdpipe.tasks.skim.improve import improve_skim
 from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
 from lfdpipe.tasks.skim.segment import segment_subtasks
+from lfdpipe.tasks.skim.synth import fixed_bucket_scene
 
 __all__ = ["SkimTask"]
 
@@ -125,3 +128,16 @@ class SkimTask(Task[SkimConfig]):
             "balls_in_bucket": sk.balls_in_bucket,
         }
         return SynthRecord(sk.duration_s, sk.messages, sk.collisions, detail)
+
+    def synth_batches(self, cfg: Config) -> list[SynthBatch]:
+        """Return the initial and update batches and the weak start (``weak_start_demos``)."""
+        c = self.config(cfg)
+        weak = replace(c, scene=fixed_bucket_scene(c.scene))
+        note = (
+            "lfd improve's weak start, demonstrations whose bucket never moves "
+            "(improve.initial_input)."
+        )
+        return [
+            *super().synth_batches(cfg),
+            SynthBatch("weak_start", c.synth.weak_start_demos, c.synth.seed, weak, note),
+        ]

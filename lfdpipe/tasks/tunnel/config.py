@@ -207,6 +207,9 @@ class TunnelReproduce(Section):
     # policy without one part: "gmr_action", "no_committed_turns", "no_transition_table",
     # "no_hold", "no_lane_keeping", "no_limiter", "no_junction_creep", "no_width_adapt"
     variants: tuple[str, ...] = ()
+    # the no-flag model and the variants drive the first this many training scenes and
+    # the first this many unseen tunnels (0: every scene, as the shipped policy does)
+    comparison_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
 
     def check(self) -> None:
         """Raise ValueError for a variant that does not exist."""

@@ -74,6 +74,30 @@ def _flag_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
+def _fewer(part: dict[str, Any] | None, whole: dict[str, Any] | None, kind: str) -> str:
+    """Say that a comparison drove fewer scenes than the shipped policy ("" when not)."""
+    if not part or not whole or part["scenes"] >= whole["scenes"]:
+        return ""
+    return f"{part['scenes']} of the {whole['scenes']} {kind}"
+
+
+def _compared_in(s: dict[str, Any], key: str) -> str:
+    """Say where a comparison drove fewer scenes ("; driven in 3 of the 10 ...") or ""."""
+    parts = [
+        _fewer(s.get(f"training_{key}"), s.get("training_autonomous"), "training scenes"),
+        _fewer(
+            s.get(f"generalisation_{key}"), s.get("generalisation_autonomous"), "unseen tunnels"
+        ),
+    ]
+    said = [p for p in parts if p]
+    if not said:
+        return ""
+    return (
+        f"; driven in {' and '.join(said)} (reproduce.comparison_scenes; "
+        "lfd run --evaluate full drives every one)"
+    )
+
+
 def _drive_rows(cfg: TunnelConfig, s: dict[str, Any]) -> list[HeadlineRow]:
     rows: list[HeadlineRow] = []
     auto, nf = s.get("training_autonomous"), s.get("training_autonomous_no_flag")
@@ -96,8 +120,9 @@ def _drive_rows(cfg: TunnelConfig, s: dict[str, Any]) -> list[HeadlineRow]:
                 "the same, model fitted without the flag",
                 of(nf),
                 "without IE similar states call for different actions (paper Figs. 1-2)",
-                ("where the runs first leave the route: " + "; ".join(where))
-                if where else "every run completed the route",
+                (("where the runs first leave the route: " + "; ".join(where))
+                 if where else "every run completed the route")
+                + _compared_in(s, "autonomous_no_flag"),
             )
         )  # fmt: skip
     if auto and man and auto.get("time_s_mean") is not None:
@@ -177,7 +202,8 @@ def _paper_row(s: dict[str, Any]) -> list[HeadlineRow]:
             f"{of(train)} training, {of(unseen) if unseen else '-'} unseen; "
             f"{train['collisions'] + (unseen or {}).get('collisions', 0)} collisions",
             "the robot finished the task independently (paper Fig. 6)",
-            ("first off the route: " + "; ".join(where)) if where else "every run completed",
+            (("first off the route: " + "; ".join(where)) if where else "every run completed")
+            + _compared_in(s, "autonomous_paper"),
         )
     ]
 
@@ -245,7 +271,8 @@ def _ablation_table(metrics: dict[str, Any]) -> list[Table]:
             ),
             rows,
             "Every variant drives the same scenes from the same start poses "
-            "(reproduce.variants); the shipped policy is the default.",
+            "(reproduce.variants); the shipped policy is the default."
+            + _compared_in(s, f"autonomous_{names[1]}").replace("; driven", " Variants driven"),
         )  # fmt: skip
     ]
 

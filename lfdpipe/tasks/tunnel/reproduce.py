@@ -244,7 +244,11 @@ def _record(
 
 
 def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], out: _Runs) -> None:
-    """Drive every scene with the model, the no-flag model (``ablation``) and ``variants``."""
+    """Drive every scene with the model, the no-flag model (``ablation``) and ``variants``.
+
+    The comparisons (the no-flag model, the variants) drive the first
+    ``comparison_scenes`` scenes of each kind only, when that is set.
+    """
     rep, arrays, meta, feats = cfg.reproduce, ctx.arrays, ctx.meta, ctx.features
     n_train = rep.training_scenes or feats["episode_index"].nunique()
     demo_paths = [
@@ -258,11 +262,15 @@ def _drive_scenes(cfg: TunnelConfig, ctx: ReproduceContext, route: list[str], ou
         policies.append(("no_flag", TunnelPolicy.from_model(arrays, meta, "no_flag"), rep))
     policies += [(v, *variant(v, shipped, rep)) for v in rep.variants]
     end_flag = int(meta["route_end_flag"])
+    scenes = tunnel_scenes(cfg, n_train)
+    # the k-th scene of its kind (training, generalisation): the comparisons drive the first
+    rank = [sum(o.kind == sc.kind for o in scenes[:i]) for i, sc in enumerate(scenes)]
     jobs = [
         _SceneRun(cfg, sname, kind, scene, seed, abl, policy, settings, route, end_flag,
                   settings.max_duration_factor * longest, ctx.gui)
-        for sname, kind, scene, seed in tunnel_scenes(cfg, n_train)
+        for (sname, kind, scene, seed), k in zip(scenes, rank, strict=True)
         for abl, policy, settings in policies
+        if not abl or not rep.comparison_scenes or k < rep.comparison_scenes
     ]  # fmt: skip
     for job, (res, wall) in zip(
         jobs, map_ordered(_drive_one, jobs, cfg.executor, "runs"), strict=True
