@@ -38,9 +38,9 @@ $(VIEWER): requirements/viewer.lock $(STAMP)
 	$(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python --require-hashes -r requirements/viewer.lock
 	touch $@
 
-# The real lerobot package, in its own environment (numpy < 2.3, torch: see
+# The real lerobot package, in its own environment beside .venv (numpy < 2.3, torch: see
 # requirements/lerobot.in), for the test that loads `lfd export lerobot`'s datasets.
-LEROBOT := $(VENV)/lerobot
+LEROBOT := .venv-lerobot
 $(LEROBOT)/.installed: requirements/lerobot.lock $(STAMP)
 	$(BIN)/uv venv --quiet --allow-existing --python $(BIN)/python $(LEROBOT)
 	$(BIN)/uv pip sync --quiet --python $(LEROBOT)/bin/python --require-hashes requirements/lerobot.lock
@@ -65,10 +65,10 @@ test: $(STAMP)
 	@$(BYTECODE)
 	$(BIN)/python -m pytest -q -n 2 --dist loadscope --durations=15
 
-# The real lerobot loads lfd export lerobot's datasets (builds .venv/lerobot: torch, GB).
+# The real lerobot loads lfd export lerobot's datasets (builds .venv-lerobot: torch, 8 GB, beside .venv).
 test-lerobot: $(STAMP) $(LEROBOT)/.installed
 	@$(BYTECODE)
-	LFD_LEROBOT_PYTHON=$(LEROBOT)/bin/python $(BIN)/python -m pytest -q -m lerobot
+	LFD_LEROBOT_PYTHON=$(CURDIR)/$(LEROBOT)/bin/python $(BIN)/python -m pytest -q -m lerobot
 
 # lfd view's recordings read back with the Rerun SDK (installs it: make setup-viewer).
 test-viewer: $(STAMP) $(VIEWER)
@@ -81,7 +81,7 @@ test-interop: test-lerobot test-viewer
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)
 	@$(BYTECODE)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope -m "not slow and not lerobot and not viewer"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
 # to date), with each config's own evaluation: every headline row, on fewer scenes where
@@ -94,8 +94,10 @@ pipeline: $(STAMP)
 	@$(MAKE) --no-print-directory -j2 pipeline-tunnel pipeline-skim
 	@echo "reports: runs/tunnel/06_report/report.html runs/skim/06_report/report.html"
 
+# lfd prints its progress on stderr; here it is the target's output (2>&1): make pipeline >
+# log keeps every line.
 pipeline-tunnel pipeline-skim: pipeline-%: $(STAMP)
-	@$(BIN)/lfd run configs/$*.toml --set executor.workers=1
+	@$(BIN)/lfd run configs/$*.toml --set executor.workers=1 2>&1
 
 # The exhaustive evaluation: each config's [evaluate.full] (every policy variant on every
 # scene, the whole pace sweep, ...), on the executor's two workers, one task after the
@@ -106,7 +108,7 @@ evaluate: $(STAMP)
 	@echo "reports: runs/tunnel-full/06_report/report.html runs/skim-full/06_report/report.html"
 
 evaluate-tunnel evaluate-skim: evaluate-%: $(STAMP)
-	@$(BIN)/lfd run configs/$*.toml --evaluate full --run-dir runs/$*-full
+	@$(BIN)/lfd run configs/$*.toml --evaluate full --run-dir runs/$*-full 2>&1
 
 # The examples of the general families (configs only, no learning code of their own);
 # reach-lerobot learns the reach task from a LeRobot v3 dataset instead of ROS logs.
@@ -116,7 +118,7 @@ examples: $(STAMP)
 	@echo "reports: runs/corridor/06_report/report.html runs/reach/06_report/report.html runs/reach-lerobot/06_report/report.html"
 
 example-corridor example-reach example-reach-lerobot: example-%: $(STAMP)
-	@$(BIN)/lfd run configs/$*.toml
+	@$(BIN)/lfd run configs/$*.toml 2>&1
 
 bench: $(STAMP)
 	@$(BYTECODE)

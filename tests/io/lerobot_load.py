@@ -1,7 +1,7 @@
 """Load LeRobot datasets with the real ``lerobot`` package; print what it sees as JSON.
 
-Run by tests/io/test_lerobot.py in lerobot's own environment (``.venv/lerobot``, made by
-``make test``): ``python lerobot_load.py ROOT [ROOT ...]``. For each dataset: episode
+Run by tests/io/test_lerobot.py in lerobot's own environment (``.venv-lerobot``, made by
+``make test-lerobot``): ``python lerobot_load.py ROOT [ROOT ...]``. For each dataset: episode
 and frame counts, fps, the features' shapes, and a few frames (by global index) with
 their state, action, episode, frame index, timestamp and task text.
 """

@@ -1,6 +1,6 @@
 """LeRobot v3 datasets: ``lfd export lerobot`` loads in the real lerobot, and reads back.
 
-The load test (marker ``lerobot``) runs lerobot in its own environment (``.venv/lerobot``:
+The load test (marker ``lerobot``) runs lerobot in its own environment (``.venv-lerobot``:
 torch, gigabytes); ``make test-lerobot`` builds it and names its Python in
 ``LFD_LEROBOT_PYTHON``, and ``make test`` does not collect it. The round trip ingests the
 reach sample run's export with ``configs/reach-lerobot.toml`` and compares the features
@@ -35,7 +35,7 @@ def _lerobot_python() -> Path:
         path = Path(named)
         assert path.is_file(), f"LFD_LEROBOT_PYTHON={named}: no such interpreter"
         return path
-    default = ROOT / ".venv" / "lerobot" / "bin" / "python"
+    default = ROOT / ".venv-lerobot" / "bin" / "python"
     assert default.is_file(), f"{default}: no lerobot environment (make test-lerobot builds it)"
     return default
 

@@ -41,6 +41,7 @@ def test_reduced_reproduction_on_the_sample_datasets(
         "--set", "reproduce.training_scenes=2", "--set", "reproduce.generalisation_scenes=1",
         "--set", "reproduce.budget_scenes=0", "--set", "reproduce.balls=false",
         "--set", "reproduce.paces=[1.0, 2.0]", "--set", "reproduce.pace_seeds=2",
+        "--set", "reproduce.manual_scenes=1", "--set", 'reproduce.pace_sweep="every"',
     ]  # fmt: skip
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert res.exit_code == 0, res.output
@@ -49,7 +50,8 @@ def test_reduced_reproduction_on_the_sample_datasets(
     assert m["model"] == {"name": "skim-tpgmm", "version": 1}
     auto = [s for s in m["scenarios"] if s["mode"] == "autonomous"]
     manual = [s for s in m["scenarios"] if s["mode"] == "manual"]
-    assert {s["kind"] for s in auto} == {"training", "generalisation"} and len(manual) == 2
+    assert {s["kind"] for s in auto} == {"training", "generalisation"} and len(auto) == 3
+    assert [s["name"] for s in manual] == ["training_00"]  # reproduce.manual_scenes
     for s in auto:
         assert s["success"] and s["collisions"] == 0
         assert set(s["time_s"]) == {"T1", "T2", "T3", "total"}
@@ -96,7 +98,7 @@ def test_reduced_reproduction_on_the_sample_datasets(
     topics = {t.topic: t for t in info_from_mcap(out / "repro.mcap").topics}
     assert topics["/tf_static"].count == 1
     paths = [t for name, t in topics.items() if name.endswith("/path")]
-    assert len(paths) == 5 and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
+    assert len(paths) == 4 and all(t.msgtype == "nav_msgs/msg/Path" for t in paths)
     # unchanged inputs, config and code: skipped
     res = runner.invoke(app, ["reproduce", cfg, "--run-dir", run, "--json", *reduced])
     assert json.loads(res.stdout)["up_to_date"] is True

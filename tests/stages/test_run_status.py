@@ -167,3 +167,22 @@ def test_run_says_which_data_improve_started_from(
     ) in res.stderr
     res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json"])
     assert json.loads(res.stdout)["improve_initial_data"].startswith(str(initial))
+
+
+def test_the_full_evaluation_makes_exactly_the_evaluation_stale(
+    runner: CliRunner, tunnel_run: Path
+) -> None:
+    args = ["status", CFG, "--run-dir", str(tunnel_run), "--json"]
+    res = runner.invoke(app, [*args, "--evaluate", "full"])
+    assert res.exit_code == 0, res.output
+    by = {s["stage"]: s for s in json.loads(res.stdout)}
+    assert [by[s]["state"] for s in ("ingest", "extract", "segment", "fit")] == ["up to date"] * 4
+    assert by["reproduce"]["state"] == "stale"  # every variant in every scene
+    reasons = " ".join(by["reproduce"]["reasons"])
+    assert "variants" in reasons and "comparison_scenes: 2 -> 0" in reasons
+    res = runner.invoke(app, [*args, "--evaluate", "quick"])
+    assert res.exit_code == 1
+    assert res.output.strip() == (
+        f"lfd: error: {CONFIGS / 'tunnel.toml'}: --evaluate quick: no [evaluate.quick] table "
+        "(the config's profiles: full)"
+    )
