@@ -102,3 +102,11 @@ def reach_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return shared_run(
         tmp_path_factory, "reach-run", lambda out: run(load_config(CONFIGS / "reach.toml"), out)
     )
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--update-golden",
+        action="store_true",
+        help="write tests/golden/*.json from this run instead of comparing (say why in the commit)",
+    )
