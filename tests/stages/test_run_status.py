@@ -33,15 +33,25 @@ def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
 
 
 @pytest.mark.slow
-def test_run_skips_and_reruns_exactly_downstream(runner: CliRunner, tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    assert set(states(runner, run).values()) == {"missing"}
-    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--check", *BASE])
+def test_run_skips_and_reruns_exactly_downstream(
+    runner: CliRunner, tunnel_run: Path, tmp_path: Path
+) -> None:
+    empty = tmp_path / "empty"
+    assert set(states(runner, empty).values()) == {"missing"}
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(empty), "--check", *BASE])
     assert res.exit_code == 1
     everything = dict.fromkeys(
         ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report"), True
     )
-    assert run_json(runner, run) == everything
+    # the session's sample run: every stage of the shipped config, by lfd run's loop
+    run = copy_run(tunnel_run, tmp_path / "run")
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", "--check"])
+    assert res.exit_code == 0 and {s["state"] for s in json.loads(res.stdout)} == {"up to date"}
+    # the reduced closed loop (BASE): exactly the stages that read those keys rerun
+    reduced = dict.fromkeys(("ingest", "extract", "segment", "fit"), False)
+    assert run_json(runner, run) == reduced | dict.fromkeys(
+        ("reproduce", "improve", "report"), True
+    )
     assert set(states(runner, run).values()) == {"up to date"}
     assert run_json(runner, run) == dict.fromkeys(everything, False)
     # one segment key changed: segment and fit are stale, and only they rerun
