@@ -546,10 +546,17 @@ def fig_pace(pace: dict[str, Any], manual_s: float | None, path: Path) -> str:
     used = pace.get("scenes", {})
     n = used.get("swept", len(chosen["scenes"]))
     of_all = f" of {used['training']}" if n < used.get("training", 0) else ""
+    full = max(len(r["scenes"]) for r in rows)
+    cut = [r for r in rows if len(r["scenes"]) < full]  # stopped at its first failure
+    part = "".join(
+        f" {r['pace']:g}x stopped where it first failed ({len(r['scenes'])} of {full} runs: its "
+        "points are over those)."
+        for r in cut
+    )
     return (
         f"The pace sweep over {n}{of_all} training scenes: "
         f"{pace['chosen']:g}x chosen "
-        f"({chosen['time_s_mean']:.1f} s per cycle){why}. Dashed: the thesis' 43 s and 52 s."
+        f"({chosen['time_s_mean']:.1f} s per cycle){why}.{part} Dashed: the thesis' 43 s and 52 s."
     )
 
 
