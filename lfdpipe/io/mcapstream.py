@@ -16,6 +16,7 @@ record from it for everything else.
 
 from __future__ import annotations
 
+import re
 import struct
 import zlib
 from collections.abc import Iterator
@@ -53,6 +54,42 @@ _BREAK_ERRORS = (
     OverflowError,
     MemoryError,
 )
+
+
+def break_reason(exc: BaseException) -> str:
+    """Say in the file's terms why reading stopped (``chunk CRC mismatch``), not Python's."""
+    text = str(exc)
+    kind = type(exc).__name__
+    if kind == "EndOfFile" or isinstance(exc, EOFError):
+        return "the file ends inside a record"
+    if kind == "RecordLengthLimitExceeded":
+        m = re.match(r"(.+?) record has length (\d+)", text)
+        what = m.group(1).lower().replace("_", " ") if m else "a"
+        size = f" of {m.group(2)} bytes" if m else ""
+        return f"{what} record declares a length{size}, more than the file holds"
+    if kind == "InvalidMagic":
+        return "a magic number is missing or damaged"
+    m = re.match(r"crc validation failed in (\w+)", text)
+    if m:
+        return f"{m.group(1).lower()} CRC mismatch"
+    if isinstance(exc, zstandard.ZstdError):
+        return "zstd-compressed chunk data corrupt"
+    if isinstance(exc, RuntimeError) and "LZ4" in text.upper():
+        return "lz4-compressed chunk data corrupt"
+    if isinstance(exc, zlib.error):
+        return "compressed data corrupt"
+    if isinstance(exc, UnicodeDecodeError):
+        return "a text field (a topic, schema or metadata string) is not UTF-8"
+    if isinstance(exc, struct.error):
+        m = re.search(r"buffer of (\d+) bytes", text)
+        return "a record is cut short" + (f" ({m.group(1)} bytes expected)" if m else "")
+    if isinstance(exc, MemoryError | OverflowError):
+        return "a record declares a length larger than can be read"
+    if isinstance(exc, KeyError):
+        return f"a record names an unknown id or compression ({text})"
+    if isinstance(exc, McapError):
+        return f"malformed record ({text})" if text else "malformed record"
+    return text or "malformed record"
 
 
 def check_mcap_magic(path: Path) -> None:
@@ -266,7 +303,7 @@ class McapStream:
                     if type(outer).__name__ == "Footer":
                         saw_footer = True
         except _BREAK_ERRORS as exc:
-            self.error = f"stream breaks at byte {f.tell()} ({type(exc).__name__}: {exc})"
+            self.error = f"stream breaks at byte {f.tell()}: {break_reason(exc)}"
             # a complete file ends with the magic: then the break is damage, not a cut
             f.seek(-len(MCAP_MAGIC), 2)
             self.corrupt = f.read(len(MCAP_MAGIC)) == MCAP_MAGIC

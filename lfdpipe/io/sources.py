@@ -256,10 +256,11 @@ def _block_messages(
                 continue
             try:
                 msg = dec(part.payload(i))
-            except Exception as exc:  # a corrupt message: report it, keep reading
+            except Exception:  # a corrupt message: report it, keep reading
+                n = len(part.payload(i))
                 src.warnings.append(
-                    f"{f}: topic {topic}: undecodable message at {times_[i]} ns "
-                    f"({type(exc).__name__})"
+                    f"{f}: topic {topic}: undecodable message at {times_[i]} ns (its {n} "
+                    f"bytes of {enc} do not parse as {msgtype})"
                 )
                 continue
             if enc == "json":
@@ -288,9 +289,10 @@ def _rosbags_iter(src: Source, paths: list[Path]) -> Callable[[set[str]], Iterat
                     continue
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:
+                except Exception:
                     src.warnings.append(
-                        f"{src.path}: topic {conn.topic}: undecodable message ({exc})"
+                        f"{src.path}: topic {conn.topic}: undecodable message at {t} ns (its "
+                        f"{len(raw)} bytes do not parse as {conn.msgtype})"
                     )
                     continue
                 yield conn.topic, conn.msgtype, int(t), msg

@@ -10,7 +10,9 @@ warning, the truncation) unless the damage renamed a topic itself.
 
 from __future__ import annotations
 
+import builtins
 import random
+import re
 import struct
 from collections import Counter
 from pathlib import Path
@@ -28,10 +30,11 @@ TOPICS = {"/teleop/action", "/cmd_vel"}
 N = 60
 
 
-def _log(path: Path) -> None:
+def _log(path: Path, compression: CompressionType = CompressionType.NONE) -> None:
     ts = typestore_for("humble")
+    crcs = compression != CompressionType.NONE  # compressed logs as recorders write them
     with path.open("wb") as f:
-        w = Writer(f, chunk_size=2048, compression=CompressionType.NONE, enable_crcs=False)
+        w = Writer(f, chunk_size=2048, compression=compression, enable_crcs=crcs)
         w.start(profile="ros2", library="test")
         ch = {}
         for topic, typename in (
@@ -72,10 +75,31 @@ def _mutate(data: bytes, rng: random.Random) -> tuple[str, bytes]:
     return kind, bytes(b)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_mutants_are_read_to_the_damage_or_refused(tmp_path: Path, seed: int) -> None:
+#: what a message names when it leaks Python instead of the file: an exception class
+_PYTHON = re.compile(
+    r"\b(\w+Error|\w+Exception|\w+Exceeded|EndOfFile|InvalidMagic|"
+    + "|".join(n for n in dir(builtins) if n[0].isupper() and not n.startswith("None"))
+    + r")\b"
+)
+
+
+def _in_file_terms(message: str, k: int, kind: str) -> None:
+    leak = _PYTHON.search(message)
+    assert leak is None, f"mutant {k} ({kind}) names {leak.group(0)}: {message}"
+
+
+@pytest.mark.parametrize(
+    ("seed", "compression"),
+    [(0, CompressionType.NONE), (1, CompressionType.NONE), (2, CompressionType.ZSTD),
+     (3, CompressionType.LZ4)],
+    ids=["plain-0", "plain-1", "zstd-crc", "lz4-crc"],
+)  # fmt: skip
+def test_mutants_are_read_to_the_damage_or_refused(
+    tmp_path: Path, seed: int, compression: CompressionType
+) -> None:
+    """Every mutant: read, read with its loss reported, or refused in the file's terms."""
     base = tmp_path / "base.mcap"
-    _log(base)
+    _log(base, compression)
     data = base.read_bytes()
     rng = random.Random(seed)
     outcome: Counter[str] = Counter()
@@ -86,11 +110,14 @@ def test_mutants_are_read_to_the_damage_or_refused(tmp_path: Path, seed: int) ->
         try:
             src = open_source(path)
             n = sum(1 for _ in src.messages(TOPICS))
-        except LfdError:
+        except LfdError as exc:
+            _in_file_terms(str(exc), k, kind)
             outcome["refused"] += 1
             continue
         except Exception as exc:  # an internal error: the property fails
             pytest.fail(f"mutant {k} ({kind}): {type(exc).__name__}: {exc}")
+        for said in [src.error or "", *src.warnings]:
+            _in_file_terms(said, k, kind)
         if n < 2 * N and not src.warnings and not src.truncated:
             stream = McapStream(path)
             for _ in stream.messages():
