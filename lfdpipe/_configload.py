@@ -194,7 +194,8 @@ def _build_dc(cls: type[T], data: dict[str, Any], prefix: str, where: str, base_
         try:
             check()
         except ValueError as exc:
-            raise ConfigError(f"{where}: [{prefix or 'top'}] {exc}") from None
+            blame = blame_for(prefix, where) if prefix else where
+            raise ConfigError(f"{blame}: [{prefix or 'top'}] {exc}") from None
     return obj
 
 

@@ -32,6 +32,7 @@ __all__ = [
     "PROB",
     "COVAR",
     "NAME_RE",
+    "LABEL_RE",
 ]
 
 POS = {"gt": 0.0}
@@ -39,6 +40,8 @@ POS = {"gt": 0.0}
 COVAR = {"gt": 0.0, "le": 1.0}
 #: A model name: a folder below models/, never a path.
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+#: A frame, sub-task or action name: it becomes columns (``object.x``), files and rows.
+LABEL_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 NONNEG = {"ge": 0.0}
 PROB = {"ge": 0.0, "le": 1.0}
 

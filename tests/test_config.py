@@ -353,3 +353,37 @@ def test_an_unknown_profile_names_the_ones_the_config_has(tmp_path: Path) -> Non
         r"profiles: full\)"
     ):  # fmt: skip
         load_config(p, evaluate="quick")
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["scene.frames.object.low_m=[0.6, -0.1, 0.03]",
+          "scene.frames.object.high_m=[0.35, -0.4, 0.03]"],
+         r"\[scene\.frames\.object\] low_m x 0\.6 exceeds high_m x 0\.35"),
+        (["scene.frames.goal.yaw_deg=[60.0, -60.0]"],
+         r"\[scene\.frames\.goal\] yaw_deg is reversed: \[60\.0, -60\.0\]"),
+        (["skill.subtasks.approach.band_m=[0.01, -0.01]"],
+         r"\[skill\.subtasks\.approach\] band_m is reversed"),
+        (['skill.subtasks.approach.frames=["world", "object", "object"]'],
+         r"\[skill\.subtasks\.approach\] frames lists 'object' twice"),
+    ],
+)  # fmt: skip
+def test_ranges_that_cannot_be_meant_are_refused_at_load(sets: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--set .*" + message):
+        load_config(CONFIGS / "reach.toml", sets)
+
+
+@pytest.mark.parametrize("name", ["../../evil", "", "a.b", "with space"])
+def test_a_sub_task_or_frame_name_must_be_a_plain_label(tmp_path: Path, name: str) -> None:
+    text = (
+        (CONFIGS / "reach.toml")
+        .read_text()
+        .replace("[skill.frames.goal]", f'[skill.frames."{name}"]')
+    )
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(
+        ConfigError, match=rf"\[skill\] frame name '{re.escape(name)}': expected letters"
+    ):
+        load_config(p)

@@ -59,7 +59,14 @@ class Arm:
     ) -> None:
         self.cid = cid
         self.urdf = urdf
-        self.body = int(pb.loadURDF(str(urdf), (0, 0, 0), useFixedBase=True, physicsClientId=cid))
+        try:
+            body = pb.loadURDF(str(urdf), (0, 0, 0), useFixedBase=True, physicsClientId=cid)
+        except pb.error:
+            raise InputError(
+                f"[robot] urdf {str(urdf)!r}: not a URDF PyBullet can load (an XML robot "
+                "description with its meshes beside it)"
+            ) from None
+        self.body = int(body)
         links: dict[str, int] = {}
         self.joints: list[int] = []
         lo, hi = [], []

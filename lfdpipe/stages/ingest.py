@@ -77,6 +77,8 @@ def find_logs(path: Path) -> list[Path]:
     """
     if not path.exists():
         raise InputError(f"{path}: no such file or folder")
+    if not path.is_file() and not path.is_dir():  # /dev/null, a pipe, a socket
+        raise InputError(f"{path}: not a log file or a folder of logs")
     if path.is_file() or log_kind(path) in ("rosbag2", "lerobot"):
         return [path]
     logs = _logs_below(path)

@@ -333,3 +333,14 @@ def test_a_log_with_no_readable_mapped_signal_is_a_clear_error(
     assert "internal error" not in res.stderr
     assert "a.mcap: no signal of [ingest.topics] could be read (topics /joint_states" in res.stderr
     assert not (tmp_path / "r" / "01_ingest").exists()
+
+
+def test_an_input_that_is_neither_a_log_nor_a_folder_is_named(runner, tmp_path) -> None:
+    from lfdpipe.cli import app
+    from tests.conftest import CONFIGS
+
+    args = ["ingest", str(CONFIGS / "corridor.toml"), "--run-dir", str(tmp_path / "run")]
+    res = runner.invoke(app, [*args, "--input", "/dev/null"])
+    assert res.exit_code == 1
+    assert res.output.strip() == "lfd: error: /dev/null: not a log file or a folder of logs"
+    assert not (tmp_path / "run" / "01_ingest").exists()

@@ -243,3 +243,17 @@ def test_lfd_init_reads_a_lerobot_dataset_of_tool_and_frame_poses(
     b = pd.read_parquet(tmp_path / "ref" / "02_extract" / "features.parquet")
     cols = ["x", "y", "z", "qw", "object.x", "goal.y"]
     pd.testing.assert_frame_equal(a[cols], b[cols])
+
+
+def test_a_urdf_pybullet_cannot_load_is_named(tmp_path: Path) -> None:
+    from lfdpipe.errors import InputError
+    from lfdpipe.sim._bullet import bullet_client
+    from lfdpipe.sim.arm import Arm
+
+    bad = tmp_path / "arm.urdf"
+    bad.write_text("not a robot description")
+    with (
+        bullet_client() as cid,
+        pytest.raises(InputError, match=r"arm\.urdf': not a URDF PyBullet can load"),
+    ):
+        Arm(cid, bad, "tool")

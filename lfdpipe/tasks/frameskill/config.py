@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
     COVAR,
+    LABEL_RE,
     NONNEG,
     POS,
     Config,
@@ -103,6 +104,14 @@ class Subtask(Section):
     band_m: tuple[float, float] = (-0.01, 0.01)
     duration_s: float = field(default=2.0, metadata={"gt": 0.0, "le": 3600.0})
 
+    def check(self) -> None:
+        """Raise ValueError for a reversed band or a frame listed twice."""
+        if self.band_m[0] > self.band_m[1]:
+            raise ValueError(f"band_m is reversed: {list(self.band_m)} (expected [low, high])")
+        twice = sorted({f for f in self.frames if self.frames.count(f) > 1})
+        if twice:
+            raise ValueError(f"frames lists {twice[0]!r} twice: {list(self.frames)}")
+
 
 @dataclass(frozen=True)
 class Skill(Section):
@@ -112,9 +121,16 @@ class Skill(Section):
     subtasks: dict[str, Subtask] = field(default_factory=dict)
 
     def check(self) -> None:
-        """Raise ValueError for no sub-task, or a sub-task naming an undefined frame."""
+        """Raise ValueError for no sub-task, a bad name, or a sub-task naming an unknown frame."""
         if not self.subtasks:
             raise ValueError("needs at least one sub-task ([skill.subtasks.<name>])")
+        for kind, table in (("frame", self.frames), ("sub-task", self.subtasks)):
+            for n in table:
+                if not LABEL_RE.fullmatch(n):
+                    raise ValueError(
+                        f"{kind} name {n!r}: expected letters, digits, '_' or '-' (it names "
+                        "columns, files and report rows)"
+                    )
         if WORLD in self.frames:
             raise ValueError(f"frame {WORLD!r} is the robot base; it is not logged")
         known = {WORLD, *self.frames}
@@ -132,6 +148,16 @@ class FrameRange(Section):
     low_m: tuple[float, float, float] = (0.4, -0.2, 0.0)
     high_m: tuple[float, float, float] = (0.6, 0.2, 0.0)
     yaw_deg: tuple[float, float] = (-30.0, 30.0)
+
+    def check(self) -> None:
+        """Raise ValueError unless the box and the yaw range run from low to high."""
+        for axis, lo, hi in zip("xyz", self.low_m, self.high_m, strict=True):
+            if lo > hi:
+                raise ValueError(
+                    f"low_m {axis} {lo} exceeds high_m {axis} {hi} (a box from low to high)"
+                )
+        if self.yaw_deg[0] > self.yaw_deg[1]:
+            raise ValueError(f"yaw_deg is reversed: {list(self.yaw_deg)} (expected [low, high])")
 
 
 @dataclass(frozen=True)
