@@ -44,13 +44,17 @@ def iter_table_chunks(
     Raises
     ------
     InputError
-        When a mapped column is missing (naming it), or time is not numeric.
+        When a mapped column is missing (naming it), time or a feature cell is not
+        numeric (naming the row), or the table has no rows.
     """
-    first = True
+    first, n = True, 0
     for df in _chunks(path, rows):
         # rows are named as a spreadsheet numbers them: the header is line 1
-        yield _signals(df, columns, str(path), first, row_base=2)
-        first = False
+        if len(df) or first:
+            yield _signals(df, columns, str(path), first, row_base=2)
+        first, n = False, n + len(df)
+    if n == 0:
+        raise InputError(f"{path}: the table has no rows (a header only, or an empty file)")
 
 
 def iter_lerobot_chunks(
@@ -105,13 +109,24 @@ def _signals(
         "frame_id": [""] * len(t_ns),
     }
     for feature, col in columns.signals.items():
-        table[feature] = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64).tolist()
+        values = pd.to_numeric(df[col], errors="coerce")
+        words = np.flatnonzero((df[col].notna() & values.isna()).to_numpy())
+        if words.size:  # a cell that is no number: an error of the table, not a missing value
+            row = int(df.index[words[0]]) + row_base
+            cells = "1 such cell" if words.size == 1 else f"{words.size} such cells"
+            raise InputError(
+                f"{where}: row {row}: column {col!r} expected a number, got "
+                f"{df[col].iloc[words[0]]!r} ({cells} in this chunk; an empty cell is a "
+                "missing value)"
+            )
+        table[feature] = values.to_numpy(dtype=np.float64).tolist()
     out: dict[str, dict[str, list[object]]] = {"table": table}
     for signal, col in text.items():
         out[signal] = {
             "t_ns": t_ns,
             "t_header_ns": t_ns,
             "frame_id": [""] * len(t_ns),
-            "data": list(df[col].astype(str)),
+            # an empty cell is an empty label (the task decides whether it may be)
+            "data": [str(v) for v in df[col].astype(object).where(df[col].notna(), "")],
         }
     return out

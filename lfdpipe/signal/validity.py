@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["invalid_stats"]
+__all__ = ["invalid_stats", "reading_counts", "constant_longest_s"]
 
 
 def invalid_stats(t_ns: npt.ArrayLike, ranges: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -41,3 +41,38 @@ def invalid_stats(t_ns: npt.ArrayLike, ranges: npt.ArrayLike) -> tuple[np.ndarra
         edges = np.r_[t[0], t[ok], t[-1]]
         longest[k] = float(np.diff(edges).max()) / 1e9
     return share, longest
+
+
+def reading_counts(raw: npt.ArrayLike, max_range: float) -> dict[str, np.ndarray]:
+    """Per beam, how many raw readings were negative, not finite (+-inf) or beyond the limit.
+
+    NaN (no reading at all) is none of them: the source's own "no echo".
+    """
+    r = np.asarray(raw, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return {
+            "negative": (r < 0).sum(axis=0),
+            "non_finite": np.isinf(r).sum(axis=0),
+            "beyond_limit": (np.isfinite(r) & (r > max_range)).sum(axis=0),
+        }
+
+
+def constant_longest_s(t_ns: npt.ArrayLike, ranges: npt.ArrayLike) -> np.ndarray:
+    """Per beam, the longest time (s) its valid readings stayed at exactly one value.
+
+    A real range sensor's noise moves every reading; one that repeats the same value for
+    long is stuck (a dead column in a table, a frozen driver).
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    r = np.asarray(ranges, dtype=np.float64)
+    out = np.zeros(r.shape[1])
+    for k in range(r.shape[1]):
+        ok = np.flatnonzero(~np.isnan(r[:, k]))
+        if ok.size < 2:
+            continue
+        v, tk = r[ok, k], t[ok]
+        change = np.flatnonzero(v[1:] != v[:-1]) + 1
+        starts = np.r_[0, change]
+        ends = np.r_[change - 1, len(v) - 1]
+        out[k] = float((tk[ends] - tk[starts]).max()) / 1e9
+    return out

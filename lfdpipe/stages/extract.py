@@ -103,6 +103,7 @@ def extract(
         frame_rows: list[dict[str, Any]] = []
         per_episode: dict[str, Any] = {}
         skipped: list[str] = []
+        warnings: list[str] = []
         jobs = [
             _EpisodeJob(cfg, str(row.episode_id), int(row.episode_index), src)
             for row in episodes.itertuples()
@@ -123,6 +124,8 @@ def extract(
                 )
             ep.table.insert(0, "episode_index", job.index)
             tables.append(ep.table)
+            said = ep.stats.pop("warnings", [])  # what the task did with bad data
+            warnings += [f"episode {job.episode_id}: {w}" for w in said]
             per_episode[job.episode_id] = ep.stats
         if not tables:
             raise InputError(f"{src}: no usable episode ({len(skipped)} skipped: {skipped[0]})")
@@ -138,6 +141,8 @@ def extract(
             write_table(pa.Table.from_pylist(frame_rows), FRAMES, tmp / "frames.parquet")
         metrics: dict[str, Any] = {"episodes": per_episode}
         metrics |= task.extract_metrics(cfg, features)
-        return {"metrics": metrics, "skipped": skipped}
+        return {"metrics": metrics, "skipped": skipped} | (
+            {"warnings": warnings} if warnings else {}
+        )
 
     return run_stage(plan(cfg, run_dir, keep_going), build, force)

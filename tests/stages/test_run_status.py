@@ -12,10 +12,11 @@ from lfdpipe.cli import app
 from tests.conftest import CONFIGS, copy_run
 
 CFG = str(CONFIGS / "tunnel.toml")
-#: a reduced closed loop (one training scene, no ablation) keeps the test short
+#: a reduced closed loop (one training scene, no ablation, no variant) keeps the test short
 BASE = [
     "--set", "reproduce.training_scenes=1", "--set", "reproduce.generalisation_scenes=0",
-    "--set", "reproduce.ablation=false", "--set", "improve.max_rounds=1",
+    "--set", "reproduce.ablation=false", "--set", "reproduce.variants=[]",
+    "--set", "improve.max_rounds=1",
     "--set", "improve.scenes=1",
 ]  # fmt: skip
 

@@ -380,3 +380,79 @@ def test_lfd_init_from_a_csv_and_from_a_log_without_a_range_sensor(
     assert res.exit_code == 1 and not (tmp_path / "s.toml").exists()
     line = res.stderr.strip()
     assert "\n" not in line and str(skim) in line and "no range sensor topic" in line
+
+
+def _range_table(case: str) -> pd.DataFrame:
+    """40 s of a two-column range table at 5 Hz, damaged as ``case`` says."""
+    rng = np.random.default_rng(0)
+    n = 200
+    df = pd.DataFrame({
+        "time": np.arange(n) * 0.2,
+        "front": (3.0 + rng.normal(0, 0.1, n)).astype(object),
+        "right": 0.8 + rng.normal(0, 0.05, n),
+        "action": (["forward"] * 50 + ["veer_right"] * 50) * 2,
+    })  # fmt: skip
+    if case == "negative":
+        df.loc[100:129, "right"] = -1.0
+    elif case == "inf":
+        df.loc[10:14, "front"] = np.inf
+    elif case == "huge":
+        df.loc[20:24, "front"] = 1e308
+    elif case == "text":
+        df.loc[7, "front"] = "abc"
+    elif case == "dead":
+        df["front"] = 0.0
+    elif case == "stuck":
+        df["right"] = 8.0  # the range limit, the whole file
+    elif case == "empty label":
+        df.loc[5, "action"] = None
+    elif case == "header only":
+        df = df.iloc[:0]
+    return df
+
+
+#: what each damaged table gives: a warning after "mine: warning: extract: episode e0: ",
+#: or the error line's text
+_WARNED = "warning: extract: episode e0: "
+
+
+@pytest.mark.parametrize(
+    ("case", "outcome"),
+    [
+        ("negative", _WARNED + "column 'right': 30 negative readings read as no echo"),
+        ("inf", _WARNED + "column 'front': 5 non-finite readings read as no echo"),
+        ("huge", _WARNED + "column 'front': 5 beyond-limit readings read as no echo"),
+        ("text", "e0.csv: row 9: column 'front' expected a number, got 'abc'"),
+        ("dead", "e0.csv: column 'front': no valid reading in 100% of 200 scans"),
+        ("stuck", "e0.csv: column 'right': the same reading for 39.8 s (extract.max_constant_s"),
+        ("empty label", "e0.csv: signal action, message 5 (t = 1.00 s): action '' is not in"),
+        ("header only", "e0.csv: the table has no rows (a header only, or an empty file)"),
+    ],
+)
+def test_every_bad_cell_of_a_range_table_is_counted_or_refused(
+    case: str, outcome: str, tmp_path: Path, runner: CliRunner
+) -> None:
+    data = tmp_path / "csv"
+    data.mkdir()
+    _range_table(case).to_csv(data / "e0.csv", index=False)
+    _range_table("good").to_csv(data / "e1.csv", index=False)
+    cfg = _csv_config(tmp_path, data)
+    res = runner.invoke(app, ["run", str(cfg), "--json"])
+    run = tmp_path / "run"
+    if outcome.startswith(_WARNED):
+        assert res.exit_code == 0, res.output
+        assert f"mine: {outcome}" in res.stderr.splitlines()
+        readings = json.loads((run / "02_extract" / "_manifest.json").read_text())["metrics"]
+        counts = readings["episodes"]["e0"]["readings"]
+        assert sum(counts.values()) == int(outcome.split(": ")[-1].split()[0])
+        assert readings["episodes"]["e1"]["readings"] == dict.fromkeys(counts, 0)
+        # the same data, refused when the config says so
+        strict = ["--set", 'extract.invalid_readings="refuse"']
+        res = runner.invoke(app, ["run", str(cfg), *strict, "--run-dir", str(tmp_path / "r2")])
+        assert res.exit_code == 1 and "(extract.invalid_readings = refuse)" in res.stderr
+    else:
+        assert res.exit_code == 1
+        line = res.stderr.strip().splitlines()[-1]
+        assert line.startswith("lfd: error: ") and outcome in line, line
+        assert "Error" not in line.split("lfd: error: ")[1]  # no Python exception named
+        assert not (run / "models").exists()  # never a model fitted on it

@@ -220,6 +220,17 @@ class ReactiveExtract(ExtractBase):
     window: int = field(default=3, metadata={"ge": 1, "le": 100})
     # no beam valid for longer than this: a dead or covered sensor (the episode fails)
     max_blind_s: float = field(default=5.0, metadata=POS)
+    # readings that cannot be ranges - negative, or in a table not finite or beyond [sensor]
+    # max_range_m: "no_echo" reads them as no echo, counted in the manifest and warned;
+    # "refuse" fails the episode naming the beam
+    invalid_readings: str = field(default="no_echo", metadata={"choices": ("no_echo", "refuse")})
+    # a beam without a valid reading in more than this share of the scans, and silent for
+    # longer than max_invalid_s at a stretch, is dead: the episode fails naming it (the
+    # corridor laser's worst beam: 15 %; a short clip of a sonar facing open space is not)
+    max_invalid_fraction: float = field(default=0.9, metadata={"gt": 0.0, "le": 1.0})
+    max_invalid_s: float = field(default=15.0, metadata=POS)
+    # a beam reading exactly one value for longer than this is stuck (0: not checked)
+    max_constant_s: float = field(default=30.0, metadata=NONNEG)
     sectors: dict[str, Sector] = field(default_factory=dict)
     flag: str = field(default="none", metadata={"choices": FLAG_RULES})
     flag_sectors: tuple[str, str, str] = ("front", "left", "right")

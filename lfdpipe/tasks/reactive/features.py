@@ -17,9 +17,15 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals, annotation_labels
 from lfdpipe.signal.resample import check_gaps, hold_previous, planar_pose_at
-from lfdpipe.signal.validity import invalid_stats
+from lfdpipe.signal.validity import constant_longest_s, invalid_stats, reading_counts
 from lfdpipe.tasks.reactive.config import ReactiveConfig
-from lfdpipe.tasks.reactive.sensing import OnlineSectors, scans_from_episode, source_of
+from lfdpipe.tasks.reactive.sensing import (
+    OnlineSectors,
+    beam_name,
+    clean_ranges,
+    readings_from_episode,
+    source_of,
+)
 
 __all__ = ["reactive_features", "feature_names"]
 
@@ -98,7 +104,9 @@ def reactive_features(
     """
     e = cfg.extract
     eid = episode.episode_id
-    t_scan, ranges = scans_from_episode(cfg.sensor, episode)
+    t_scan, raw = readings_from_episode(cfg.sensor, episode)
+    ranges = clean_ranges(raw, cfg.sensor.max_range_m)
+    readings, warnings = _check_readings(cfg, episode, t_scan, raw, ranges)
     if len(t_scan) < e.window:
         raise InputError(
             f"episode {eid}: {len(t_scan)} scans, the decision window needs {e.window}"
@@ -159,5 +167,62 @@ def reactive_features(
         "no_echo_share": round(invalid, 5),
         "blind_longest_s": round(float(blind_s[0]), 3),
         "no_echo_share_max_beam": round(float(share.max()), 4) if share.size else 0.0,
+        "readings": readings,
     }
+    if warnings:
+        stats["warnings"] = warnings
     return df, stats
+
+
+def _check_readings(
+    cfg: ReactiveConfig, episode: EpisodeSignals, t: np.ndarray, raw: np.ndarray,
+    ranges: np.ndarray,
+) -> tuple[dict[str, int], list[str]]:  # fmt: skip
+    """Count the readings that cannot be ranges; refuse a dead or stuck beam.
+
+    Returns the counts for the manifest and the warnings (``invalid_readings =
+    "no_echo"``: read as no echo). A table's non-finite and beyond-limit cells are
+    errors of the data; a LaserScan's or Range's are REP 117's "no echo" and only counted.
+
+    Raises
+    ------
+    InputError
+        Naming the log and the beam: with ``invalid_readings = "refuse"`` for a reading
+        that cannot be a range, and for a beam without a valid reading in more than
+        ``max_invalid_fraction`` of the scans and for longer than ``max_invalid_s``, or
+        stuck at one value longer than ``max_constant_s``.
+    """
+    e, sensor = cfg.extract, cfg.sensor
+    where = source_of(episode, sensor.signal if sensor.kind != "table" else "table")
+    counts = reading_counts(raw, sensor.max_range_m)
+    bad = counts["negative"].copy()
+    kinds = ["negative"]
+    if sensor.kind == "table":
+        bad += counts["non_finite"] + counts["beyond_limit"]
+        kinds += ["non_finite", "beyond_limit"]
+    warnings = []
+    for k in np.flatnonzero(bad):
+        what = ", ".join(
+            f"{int(counts[c][k])} {c.replace('_', '-')}" for c in kinds if counts[c][k]
+        )
+        if e.invalid_readings == "refuse":
+            raise InputError(
+                f"{where}: {beam_name(sensor, int(k))}: {what} readings (extract.invalid_readings "
+                "= refuse)"
+            )
+        warnings.append(f"{beam_name(sensor, int(k))}: {what} readings read as no echo")
+    share, silent = invalid_stats(t, ranges)
+    for k in np.flatnonzero((share > e.max_invalid_fraction) & (silent > e.max_invalid_s)):
+        raise InputError(
+            f"{where}: {beam_name(sensor, int(k))}: no valid reading in {share[k]:.0%} of "
+            f"{len(t)} scans, none for {silent[k]:.1f} s (extract.max_invalid_fraction = "
+            f"{e.max_invalid_fraction:g}, max_invalid_s = {e.max_invalid_s:g}): a dead sensor"
+        )
+    if e.max_constant_s > 0:
+        still = constant_longest_s(t, ranges)
+        for k in np.flatnonzero(still > e.max_constant_s):
+            raise InputError(
+                f"{where}: {beam_name(sensor, int(k))}: the same reading for {still[k]:.1f} s "
+                f"(extract.max_constant_s = {e.max_constant_s:g}): a stuck sensor"
+            )
+    return {c: int(v.sum()) for c, v in counts.items()}, warnings

@@ -26,7 +26,10 @@ from lfdpipe.signal.resample import hold_previous
 from lfdpipe.signal.tunnel_ie import FlagParams, FlagState, flag_step, ring_average
 from lfdpipe.tasks.reactive.config import ReactiveExtract, Sector, Sensor
 
-__all__ = ["scans_from_episode", "sector_masks", "OnlineSectors", "geometry", "source_of"]
+__all__ = [
+    "scans_from_episode", "readings_from_episode", "clean_ranges", "beam_name", "sector_masks",
+    "OnlineSectors", "geometry", "source_of",
+]  # fmt: skip
 
 Array = npt.NDArray[np.float64]
 
@@ -90,13 +93,33 @@ def _pointcloud(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarra
     return ring.index.to_numpy(dtype=np.int64), ring.to_numpy(dtype=np.float64)
 
 
-def _clean(r: Array, max_range: float) -> Array:
-    # REP 117: a reading that is not finite or not in (0, max_range] is no echo
+def clean_ranges(r: Array, max_range: float) -> Array:
+    """Return the ranges with every reading that is no echo as NaN.
+
+    REP 117: a reading that is not finite or not in (0, max_range] is no echo.
+    """
     return np.where(np.isfinite(r) & (r > 0) & (r <= max_range), r, np.nan)
 
 
+def beam_name(sensor: Sensor, k: int) -> str:
+    """Name beam ``k`` as the config does: its column, its signal, or its index and heading."""
+    if sensor.kind == "table":
+        return f"column {sensor.columns[k]!r}"
+    if sensor.kind == "range":
+        return f"signal {sensor.signals[k]!r}"
+    if k < len(sensor.headings_deg):
+        return f"beam {k} ({sensor.headings_deg[k]:g} deg)"
+    return f"beam {k}"
+
+
 def scans_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
-    """Return the scan times (ns) and ranges (m) of an episode, NaN = no echo.
+    """Return the scan times (ns) and ranges (m) of an episode, NaN = no echo."""
+    t, raw = readings_from_episode(sensor, episode)
+    return t, clean_ranges(raw, sensor.max_range_m)
+
+
+def readings_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Return the scan times (ns) and the readings as logged (m; NaN: none logged).
 
     Returns
     -------
@@ -132,7 +155,7 @@ def scans_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndar
         if "sensor_index" not in df.columns:
             raise InputError(f"{where}: not a PointCloud ring matched to transducers")
         t, r = _pointcloud(sensor, df, where)
-    return t, _clean(r, sensor.max_range_m)
+    return t, r
 
 
 def _ranges(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
@@ -145,7 +168,7 @@ def _ranges(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]
             raise InputError(f"{source_of(episode, s)}: signal {s}: not a Range signal")
         t = df["t_ns"].to_numpy(dtype=np.int64)
         cols.append(hold_previous(t, df["range_m"].to_numpy(dtype=np.float64), t0, np.nan))
-    return t0, _clean(np.stack(cols, axis=1).astype(np.float64), sensor.max_range_m)
+    return t0, np.stack(cols, axis=1).astype(np.float64)
 
 
 _REDUCE: dict[str, Callable[[Array, Sector], float]] = {
