@@ -125,6 +125,28 @@ def load_config(
     return _build_config(path, data, overrides)
 
 
+def _check_run_dir_apart(where: str, run_dir: Path, sections: dict[str, Any]) -> None:
+    """Refuse a run folder that is, or lies inside, a folder of logs the config reads.
+
+    ``lfd ingest`` searches its input recursively: a run inside it would ingest its own
+    outputs (``repro.mcap``, the supervisor's correction logs) on the next run.
+    """
+    logs = [
+        ("ingest.input", getattr(sections.get("ingest"), "input", None)),
+        ("improve.initial_input", getattr(sections.get("improve"), "initial_input", None)),
+        ("synth.out", getattr(sections.get("synth"), "out", None)),
+    ]
+    for key, folder in logs:
+        if not isinstance(folder, Path) or not folder.is_absolute():
+            continue  # a class default, not a folder the file names
+        folder = folder.resolve()
+        if run_dir == folder or folder in run_dir.parents:
+            raise ConfigError(
+                f"{where}: key 'run_dir' is {run_dir}: inside {key} {folder}; the run's "
+                "outputs would be read as logs (give the run a folder of its own)"
+            )
+
+
 def _profiles(data: dict[str, Any], where: str) -> dict[str, dict[str, Any]]:
     """Take the ``[evaluate.NAME]`` tables out of ``data``; refuse a malformed one."""
     raw = data.pop("evaluate", {})
@@ -201,12 +223,20 @@ def _build_config(
             if not isinstance(table, dict):
                 raise ConfigError(f"{where}: key '{name}' expected a table, got {table!r}")
             sections[name] = build(hints[name], table, where, base, prefix=name)
+    with overrides_in_force(overrides):
+        blame = blame_for("run_dir", where)
+    if not run_dir_raw.strip():
+        raise ConfigError(
+            f"{blame}: key 'run_dir' is empty: name the run's own folder (default "
+            f"../runs/{task_name})"
+        )
     run_dir = (base / run_dir_raw).resolve()
     if run_dir == Path(run_dir.anchor) or run_dir == Path.home():
         raise ConfigError(
             f"{where}: key 'run_dir' is {run_dir}: a run folder of its own, not the "
             "filesystem root or the home folder"
         )
+    _check_run_dir_apart(blame, run_dir, sections)
     return cls(
         task=task_name,
         run_dir=run_dir,

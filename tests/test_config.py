@@ -387,3 +387,16 @@ def test_a_sub_task_or_frame_name_must_be_a_plain_label(tmp_path: Path, name: st
         ConfigError, match=rf"\[skill\] frame name '{re.escape(name)}': expected letters"
     ):
         load_config(p)
+
+
+@pytest.mark.parametrize(
+    ("run_dir", "message"),
+    [
+        ('""', r"key 'run_dir' is empty"),
+        ('"../datasets/corridor"', r"datasets/corridor: inside ingest\.input .*/datasets/corridor"),
+        ('"../datasets/corridor/runs"', r"inside ingest\.input .*the run's outputs would be read"),
+    ],
+)
+def test_a_run_folder_inside_the_logs_it_reads_is_refused(run_dir: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--set run_dir=.*" + message):
+        load_config(CONFIGS / "corridor.toml", [f"run_dir={run_dir}"])

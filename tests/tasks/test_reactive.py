@@ -456,3 +456,17 @@ def test_every_bad_cell_of_a_range_table_is_counted_or_refused(
         assert line.startswith("lfd: error: ") and outcome in line, line
         assert "Error" not in line.split("lfd: error: ")[1]  # no Python exception named
         assert not (run / "models").exists()  # never a model fitted on it
+
+
+def test_a_starter_written_among_its_logs_runs_beside_them(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    log = sorted((CONFIGS.parent / "datasets" / "corridor" / "initial").glob("*.mcap"))[0]
+    data = tmp_path / "logs"
+    data.mkdir()
+    (data / log.name).symlink_to(log)
+    out = data / "mine.toml"  # in the logs' own folder: runs/ there would be read as logs
+    res = runner.invoke(app, ["init", str(data / log.name), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    cfg = load_config(out)
+    assert cfg.ingest.input == data and cfg.run_dir == tmp_path / "runs" / "mine"

@@ -21,7 +21,7 @@ from pathlib import Path
 from lfdpipe.errors import InputError
 from lfdpipe.io.info import info_from_path
 from lfdpipe.io.sources import open_source
-from lfdpipe.tasks.reactive.starter import path_for
+from lfdpipe.tasks.reactive.starter import path_for, run_dir_for
 
 __all__ = ["starter_config"]
 
@@ -66,13 +66,13 @@ def _lerobot_frames(names: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def _head(title: list[str], name: str) -> list[str]:
+def _head(title: list[str], run_dir: str) -> list[str]:
     """Return a starter's first lines: its title, the task, the run folder, the arm."""
     return [
         *title,
         "",
         'task = "frameskill"',
-        f'run_dir = "runs/{name}"',
+        f'run_dir = "{run_dir}"',
         "",
         "[robot]",
         'urdf = "franka_panda/panda.urdf"   # CHECK: your arm (a path, or one in pybullet_data)',
@@ -128,7 +128,7 @@ def _lerobot_starter(log: Path, out: Path) -> str:
         "# configs/reach.toml, and configs/reach-lerobot.toml reads a LeRobot dataset too.",
     ]
     name = out.stem
-    lines = _head(title, name)
+    lines = _head(title, run_dir_for(out, log))
     for n in frames:
         cols_n = [f"{n}.{c.rsplit('.', 1)[-1]}" for c in frames[n]]
         lines += [f"[skill.frames.{n}]", f"columns = {json.dumps(cols_n)}"]
@@ -195,7 +195,7 @@ def starter_config(log: Path, out: Path) -> str:
         f"# lfdpipe config for {log.name}, written by lfd init (frame-skill family).",
         "# Check the lines marked CHECK; every key is documented in configs/reach.toml.",
     ]
-    lines = _head(title, name)
+    lines = _head(title, run_dir_for(out, folder))
     for n, (child, _) in zip(names, frames, strict=True):
         lines += [f"[skill.frames.{n}]", f'tf_child = "{child}"']
     lines += _plan([(n, xyz) for n, (_, xyz) in zip(names, frames, strict=True)])

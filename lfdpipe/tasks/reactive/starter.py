@@ -202,7 +202,7 @@ def starter_config(log: Path, out: Path) -> str:
         "# Check the lines marked CHECK; every key is documented in configs/corridor.toml.",
         "",
         'task = "reactive"',
-        f'run_dir = "runs/{name}"     # stage outputs, below this file\'s folder',
+        f'run_dir = "{run_dir_for(out, folder)}"     # stage outputs, a folder of their own',
         "",
         "[sensor]                     # the range sensor found in the log",
         *parts["sensor"],
@@ -241,6 +241,18 @@ def starter_config(log: Path, out: Path) -> str:
         "",
     ]
     return "\n".join(lines) + "\n"
+
+
+def run_dir_for(config: Path, logs: Path) -> str:
+    """Return ``runs/<name>`` below the config's folder, or beside ``logs`` if that is in them.
+
+    A run folder inside the folder of logs it reads is refused at load (ingest would read
+    its outputs as logs): a config written into the logs' own folder runs beside them.
+    """
+    runs, logs = config.resolve().parent / "runs" / config.stem, logs.resolve()
+    if runs == logs or logs in runs.parents:
+        runs = logs.parent / "runs" / config.stem
+    return path_for(runs, config)
 
 
 def path_for(path: Path, config: Path) -> str:
