@@ -112,15 +112,7 @@ def reactive_features(
             f"episode {eid}: {len(t_scan)} scans, the decision window needs {e.window}"
         )
     n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {eid}: scan")
-    # the whole sensor blind: every beam without a valid reading in a scan
-    blind = np.isnan(ranges).all(axis=1, keepdims=True)
-    _, blind_s = invalid_stats(t_scan, np.where(blind, np.nan, 0.0))
-    if blind_s[0] > e.max_blind_s:
-        raise InputError(
-            f"{source_of(episode, cfg.sensor.signal if cfg.sensor.kind != 'table' else 'table')}: "
-            f"episode {eid}: no beam of the sensor gave a valid reading for {blind_s[0]:.1f} s "
-            f"(extract.max_blind_s = {e.max_blind_s:g}): a dead or covered sensor"
-        )
+    blind_s = _blind_s(cfg, episode, t_scan, ranges)
     share, _ = invalid_stats(t_scan, ranges)
     period = round(1e9 / e.rate_hz)
     t_dec = np.arange(t_scan[e.window - 1], t_scan[-1] + 1, period, dtype=np.int64)
@@ -165,13 +157,30 @@ def reactive_features(
         "scans": len(t_scan),
         "beams": int(ranges.shape[1]),
         "no_echo_share": round(invalid, 5),
-        "blind_longest_s": round(float(blind_s[0]), 3),
+        "blind_longest_s": round(blind_s, 3),
         "no_echo_share_max_beam": round(float(share.max()), 4) if share.size else 0.0,
         "readings": readings,
     }
     if warnings:
         stats["warnings"] = warnings
     return df, stats
+
+
+def _blind_s(
+    cfg: ReactiveConfig, episode: EpisodeSignals, t_scan: np.ndarray, ranges: np.ndarray
+) -> float:
+    """Return the longest time (s) no beam gave a valid reading; refuse a blind sensor."""
+    e = cfg.extract
+    blind = np.isnan(ranges).all(axis=1, keepdims=True)
+    _, blind_s = invalid_stats(t_scan, np.where(blind, np.nan, 0.0))
+    if blind_s[0] > e.max_blind_s:
+        raise InputError(
+            f"{source_of(episode, cfg.sensor.signal if cfg.sensor.kind != 'table' else 'table')}: "
+            f"episode {episode.episode_id}: no beam of the sensor gave a valid reading for "
+            f"{blind_s[0]:.1f} s (extract.max_blind_s = {e.max_blind_s:g}): a dead or covered "
+            "sensor"
+        )
+    return float(blind_s[0])
 
 
 def _check_readings(
