@@ -48,10 +48,13 @@ def iter_table_chunks(
         numeric (naming the row), or the table has no rows.
     """
     first, n = True, 0
+    last: tuple[int, int, list[object]] | None = None
     for df in _chunks(path, rows):
         # rows are named as a spreadsheet numbers them: the header is line 1
         if len(df) or first:
-            yield _signals(df, columns, str(path), first, row_base=2)
+            out = _signals(df, columns, str(path), first, row_base=2)
+            last = _check_time_order(out, str(path), n + 2, last)
+            yield out
         first, n = False, n + len(df)
     if n == 0:
         raise InputError(f"{path}: the table has no rows (a header only, or an empty file)")
@@ -75,8 +78,65 @@ def iter_lerobot_chunks(
 
     df = read_episode(path, episode)
     where = f"{path}: episode_index {episode}"
+    last: tuple[int, int, list[object]] | None = None
     for start in range(0, len(df), rows):
-        yield _signals(df.iloc[start : start + rows], columns, where, start == 0, row_base=0)
+        out = _signals(df.iloc[start : start + rows], columns, where, start == 0, row_base=0)
+        last = _check_time_order(out, where, start, last)
+        yield out
+
+
+def _same(a: object, b: object) -> bool:
+    """Equal, or both missing (NaN)."""
+    return a == b or (a != a and b != b)  # noqa: PLR0124 - NaN is the one value unequal to itself
+
+
+def _check_time_order(
+    chunk: dict[str, dict[str, list[object]]], where: str, first_row: int,
+    last: tuple[int, int, list[object]] | None,
+) -> tuple[int, int, list[object]] | None:  # fmt: skip
+    """Refuse rows whose time runs backwards, or repeats with other values; return the last.
+
+    A table is one clock: a row before its predecessor (two rows swapped), or two rows
+    at one time that disagree (another distance, another label), cannot both be true.
+    The same row twice is harmless and passes. ``last``: the previous chunk's last row
+    (its number, time and values).
+    """
+    names = [k for k in chunk["table"] if k not in ("t_ns", "t_header_ns", "frame_id")]
+    cols = [(f"column {k!r}", chunk["table"][k]) for k in names]
+    cols += [(f"label {sig!r}", c["data"]) for sig, c in chunk.items() if sig != "table"]
+    t = np.asarray(chunk["table"]["t_ns"], dtype=np.int64)
+    if not len(t):
+        return last
+
+    def row(i: int) -> tuple[int, int, list[object]]:
+        return first_row + i, int(t[i]), [c[i] for _, c in cols]
+
+    if last is not None:  # the previous chunk's last row, then this chunk's
+        _check_pair(where, cols, last, row(0))
+    dt = np.diff(t)
+    for i in np.flatnonzero(dt <= 0):  # backwards, or a repeated time: look closer
+        _check_pair(where, cols, row(int(i)), row(int(i) + 1))
+    return row(len(t) - 1)
+
+
+def _check_pair(
+    where: str, cols: list[tuple[str, list[object]]], a: tuple[int, int, list[object]],
+    b: tuple[int, int, list[object]],
+) -> None:  # fmt: skip
+    """Refuse row ``b`` before row ``a`` in time, or at its time with other values."""
+    (r0, t0, v0), (r1, t1, v1) = a, b
+    if t1 < t0:
+        raise InputError(
+            f"{where}: row {r1}: time {t1 / 1e9:.6f} s is before row {r0}'s "
+            f"{t0 / 1e9:.6f} s (a table's rows run forward in time)"
+        )
+    differ = [k for k, (x, y) in enumerate(zip(v0, v1, strict=True)) if not _same(x, y)]
+    if t1 == t0 and differ:
+        k = differ[0]
+        raise InputError(
+            f"{where}: rows {r0} and {r1} share the time {t1 / 1e9:.6f} s with other values "
+            f"({cols[k][0]}: {v0[k]!r} and {v1[k]!r})"
+        )
 
 
 def _signals(

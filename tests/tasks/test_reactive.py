@@ -408,6 +408,15 @@ def _range_table(case: str) -> pd.DataFrame:
         df.loc[5, "action"] = None
     elif case == "header only":
         df = df.iloc[:0]
+    elif case == "swapped":
+        df.loc[[40, 41], "time"] = df.loc[[41, 40], "time"].to_numpy()
+    elif case == "repeated time":  # 50 rows again at their times, other distances and label
+        again = df.iloc[60:110].copy()
+        again["right"] += 0.5
+        again["action"] = "veer_left"
+        df = pd.concat([df.iloc[:110], again, df.iloc[110:]]).sort_values("time", kind="stable")
+    elif case == "the same row twice":
+        df = pd.concat([df.iloc[:30], df.iloc[29:]])
     return df
 
 
@@ -427,6 +436,8 @@ _WARNED = "warning: extract: episode e0: "
         ("stuck", "e0.csv: column 'right': the same reading for 39.8 s (extract.max_constant_s"),
         ("empty label", "e0.csv: signal action, message 5 (t = 1.00 s): action '' is not in"),
         ("header only", "e0.csv: the table has no rows (a header only, or an empty file)"),
+        ("swapped", "e0.csv: row 43: time 8.000000 s is before row 42's 8.200000 s"),
+        ("repeated time", "e0.csv: rows 62 and 63 share the time 12.000000 s with other values"),
     ],
 )
 def test_every_bad_cell_of_a_range_table_is_counted_or_refused(
@@ -470,3 +481,14 @@ def test_a_starter_written_among_its_logs_runs_beside_them(
     assert res.exit_code == 0, res.output
     cfg = load_config(out)
     assert cfg.ingest.input == data and cfg.run_dir == tmp_path / "runs" / "mine"
+
+
+def test_the_same_row_twice_is_read_as_it_is(tmp_path: Path, runner: CliRunner) -> None:
+    data = tmp_path / "csv"
+    data.mkdir()
+    _range_table("the same row twice").to_csv(data / "e0.csv", index=False)
+    _range_table("good").to_csv(data / "e1.csv", index=False)
+    res = runner.invoke(app, ["ingest", str(_csv_config(tmp_path, data))])
+    assert res.exit_code == 0, res.output
+    table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "e0" / "table.parquet")
+    assert len(table) == 201 and table["t_ns"].is_monotonic_increasing
