@@ -400,3 +400,19 @@ def test_a_sub_task_or_frame_name_must_be_a_plain_label(tmp_path: Path, name: st
 def test_a_run_folder_inside_the_logs_it_reads_is_refused(run_dir: str, message: str) -> None:
     with pytest.raises(ConfigError, match=r"^--set run_dir=.*" + message):
         load_config(CONFIGS / "corridor.toml", [f"run_dir={run_dir}"])
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["scene.robot_radius_m=100"], r"key 'scene\.robot_radius_m' must be <= 3\.0"),
+        (["scene.range_noise_m=1e6"], r"key 'scene\.range_noise_m' must be <= 1\.0"),
+        (["scene.walls=[[0, 0, 12, 0], [3, 3, 3, 3]]"], r"\[scene\] walls\[1\] .* has no length"),
+        (["scene.waypoints=[[6, 1, -0.5]]"], r"\[scene\] waypoints\[0\]: radius must be positive"),
+        (["scene.starts=[[50, 1, 0]]"], r"\[scene\] starts\[0\] \(50\.0, 1\.0\) lies outside"),
+        (["scene.starts=[[2, 0.1, 0]]"], r"starts\[0\] \(2\.0, 0\.1\) is 0\.10 m from walls\[0\]"),
+    ],
+)
+def test_a_world_that_cannot_be_meant_is_refused_at_load(sets: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--set .*" + message):
+        load_config(CONFIGS / "corridor.toml", sets)

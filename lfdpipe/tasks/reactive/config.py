@@ -11,6 +11,7 @@ simulated demonstrator of ``lfd synth``). ``configs/corridor.toml`` documents ea
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
@@ -156,6 +157,13 @@ class Actions(Section):
         return ("forward", "turn_left", "turn_right", "stop")
 
 
+def _segment_distance(x: float, y: float, x0: float, y0: float, x1: float, y1: float) -> float:
+    """Distance from the point (x, y) to the segment (x0, y0)-(x1, y1)."""
+    dx, dy = x1 - x0, y1 - y0
+    u = max(0.0, min(1.0, ((x - x0) * dx + (y - y0) * dy) / (dx * dx + dy * dy)))
+    return math.hypot(x - (x0 + u * dx), y - (y0 + u * dy))
+
+
 @dataclass(frozen=True)
 class ReactiveScene(Section):
     """An optional 2-D world for the closed loop and ``lfd synth`` (all in m, world frame).
@@ -172,10 +180,46 @@ class ReactiveScene(Section):
     starts: tuple[tuple[float, float, float], ...] = ()
     waypoints: tuple[tuple[float, float, float], ...] = ()
     close_loop: bool = True
-    robot_radius_m: float = field(default=0.2, metadata=POS)
+    # a mobile robot's footprint: up to 3 m across its radius (a 100 m robot is a typo)
+    robot_radius_m: float = field(default=0.2, metadata={"gt": 0.0, "le": 3.0})
     time_limit_s: float = field(default=120.0, metadata={"gt": 0.0, "le": 3600.0})
     scan_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
-    range_noise_m: float = field(default=0.01, metadata=NONNEG)
+    range_noise_m: float = field(default=0.01, metadata={"ge": 0.0, "le": 1.0})
+
+    def check(self) -> None:
+        """Raise ValueError for a degenerate wall, box or waypoint, or a start off the floor.
+
+        A start must lie inside the walls' and boxes' bounds, at least the robot's radius
+        from every wall.
+        """
+        for i, (x0, y0, x1, y1) in enumerate(self.walls):
+            if (x0, y0) == (x1, y1):
+                raise ValueError(f"walls[{i}] {[x0, y0, x1, y1]} has no length (expected two ends)")
+        for i, (_, _, w, h) in enumerate(self.boxes):
+            if w <= 0 or h <= 0:
+                raise ValueError(f"boxes[{i}]: width and height must be positive, got {w}, {h}")
+        for i, (_, _, r) in enumerate(self.waypoints):
+            if r <= 0:
+                raise ValueError(f"waypoints[{i}]: radius must be positive, got {r}")
+        if not (self.walls or self.boxes):
+            return
+        xs = [v for w in self.walls for v in (w[0], w[2])]
+        xs += [v for b in self.boxes for v in (b[0] - b[2] / 2, b[0] + b[2] / 2)]
+        ys = [v for w in self.walls for v in (w[1], w[3])]
+        ys += [v for b in self.boxes for v in (b[1] - b[3] / 2, b[1] + b[3] / 2)]
+        for i, (x, y, _) in enumerate(self.starts):
+            if not (min(xs) < x < max(xs) and min(ys) < y < max(ys)):
+                raise ValueError(
+                    f"starts[{i}] ({x}, {y}) lies outside the walls and boxes "
+                    f"(x {min(xs)}..{max(xs)}, y {min(ys)}..{max(ys)})"
+                )
+            for k, (x0, y0, x1, y1) in enumerate(self.walls):
+                d = _segment_distance(x, y, x0, y0, x1, y1)
+                if d < self.robot_radius_m:
+                    raise ValueError(
+                        f"starts[{i}] ({x}, {y}) is {d:.2f} m from walls[{k}], inside the "
+                        f"robot's radius {self.robot_radius_m} m"
+                    )
 
     @property
     def given(self) -> bool:
