@@ -27,7 +27,7 @@ from lfdpipe.signal.tunnel_ie import FlagParams, FlagState, flag_step, ring_aver
 from lfdpipe.tasks.reactive.config import ReactiveExtract, Sector, Sensor
 
 __all__ = [
-    "scans_from_episode", "readings_from_episode", "clean_ranges", "beam_name", "sector_masks",
+    "readings_from_episode", "clean_ranges", "beam_name", "sector_masks",
     "OnlineSectors", "geometry", "source_of",
 ]  # fmt: skip
 
@@ -110,12 +110,6 @@ def beam_name(sensor: Sensor, k: int) -> str:
     if k < len(sensor.headings_deg):
         return f"beam {k} ({sensor.headings_deg[k]:g} deg)"
     return f"beam {k}"
-
-
-def scans_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
-    """Return the scan times (ns) and ranges (m) of an episode, NaN = no echo."""
-    t, raw = readings_from_episode(sensor, episode)
-    return t, clean_ranges(raw, sensor.max_range_m)
 
 
 def readings_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:

@@ -81,8 +81,8 @@ def _fewer(part: dict[str, Any] | None, whole: dict[str, Any] | None, kind: str)
     return f"{part['scenes']} of the {whole['scenes']} {kind}"
 
 
-def _compared_in(s: dict[str, Any], key: str) -> str:
-    """Say where a comparison drove fewer scenes ("; driven in 3 of the 10 ...") or ""."""
+def _compared_in(s: dict[str, Any], key: str, lead: str = "; driven") -> str:
+    """Say where a comparison drove fewer scenes ("<lead> in 3 of the 10 ...") or ""."""
     parts = [
         _fewer(s.get(f"training_{key}"), s.get("training_autonomous"), "training scenes"),
         _fewer(
@@ -93,7 +93,7 @@ def _compared_in(s: dict[str, Any], key: str) -> str:
     if not said:
         return ""
     return (
-        f"; driven in {' and '.join(said)} (reproduce.comparison_scenes; "
+        f"{lead} in {' and '.join(said)} (reproduce.comparison_scenes; "
         "lfd run --evaluate full drives every one)"
     )
 
@@ -272,7 +272,7 @@ def _ablation_table(metrics: dict[str, Any]) -> list[Table]:
             rows,
             "Every variant drives the same scenes from the same start poses "
             "(reproduce.variants); the shipped policy is the default."
-            + _compared_in(s, f"autonomous_{names[1]}").replace("; driven", " Variants driven"),
+            + _compared_in(s, f"autonomous_{names[1]}", " Variants driven"),
         )  # fmt: skip
     ]
 
