@@ -214,15 +214,17 @@ def test_the_search_until_a_failure_chooses_the_pace_of_the_whole_sweep(table, c
     paces = [0.8, 1.0, 1.2, 1.5, 2.0, 3.0]
     ran: list[tuple[float, int]] = []
 
-    def measure(p: float, which: list[int]) -> list[dict]:
-        ran.extend((p, i) for i in which)
-        row = table[paces.index(p)]
-        return [
-            {"name": f"training_{i:02d}", "success": row[i][0], "deviation_warnings": row[i][1],
-             "balls_spilled": row[i][2], "tracking_max_m": 0.03 if row[i][3] else 0.01,
-             "time_s": 50.0 / p, "joint_speed_use": 0.3 * p, "balls_in_bucket": 5}
-            for i in which
-        ]  # fmt: skip
+    def measure(todo: list[tuple[float, int]]) -> list[dict]:
+        ran.extend(todo)
+        out = []
+        for p, i in todo:
+            ok, warn, spill, far = table[paces.index(p)][i]
+            run = {"name": f"training_{i:02d}", "success": ok, "deviation_warnings": warn,
+                   "balls_spilled": spill, "tracking_max_m": 0.03 if far else 0.01,
+                   "time_s": 50.0 / p, "joint_speed_use": 0.3 * p,
+                   "balls_in_bucket": 5}  # fmt: skip
+            out.append(run)
+        return out
 
     every = choose_pace(search_paces(paces, 4, measure, 0.02, "every"), 0.02)
     assert len(ran) == 24

@@ -441,8 +441,9 @@ def choose_pace(rows: list[dict[str, Any]], tracking_max_m: float) -> dict[str, 
     }
 
 
-#: Measures one pace in some of the sweep's runs (by index): one _pace_run dict each.
-Measure = Callable[[float, list[int]], list[dict[str, Any]]]
+#: Measures the sweep's runs given as (pace, run index) pairs, all in one batch of work:
+#: one _pace_run dict each, in order.
+Measure = Callable[[list[tuple[float, int]]], list[dict[str, Any]]]
 
 
 def search_paces(
@@ -459,15 +460,15 @@ def search_paces(
     only when 1.0 and every pace from it up to that one pass.
     """
     if mode == "every":
-        runs = [measure(p, list(range(n))) for p in paces]
-        return [_pace_row(float(p), rs) for p, rs in zip(paces, runs, strict=True)]
-    rows = [_pace_row(1.0, measure(1.0, list(range(n))))]
+        runs = measure([(p, i) for p in paces for i in range(n)])  # one batch: the executor
+        return [_pace_row(float(p), runs[k * n : (k + 1) * n]) for k, p in enumerate(paces)]
+    rows = [_pace_row(1.0, measure([(1.0, i) for i in range(n)]))]
     for p in sorted(q for q in paces if q > 1.0):
         if not choose_pace(rows, tracking_max_m)["sweep"][-1]["passed"]:
             break  # the fastest pace so far failed: no faster one can be chosen
         done: list[dict[str, Any]] = []
         for k in range(0, n, chunk):
-            done += measure(p, list(range(k, min(n, k + chunk))))
+            done += measure([(p, i) for i in range(k, min(n, k + chunk))])
             trial = choose_pace([*rows, _pace_row(float(p), done)], tracking_max_m)
             if not trial["sweep"][-1]["passed"]:
                 break
@@ -507,26 +508,34 @@ def _sweep(
 
     rollouts: dict[float, list[Rollout]] = {}
 
-    def measure(p: float, which: list[int]) -> list[dict[str, Any]]:
-        todo = [layouts[i] for i in which]
+    def measure(todo: list[tuple[float, int]]) -> list[dict[str, Any]]:
         jobs = [
             _SceneRun(
                 cfg,
                 physics,
-                sc,
+                layouts[i][0],
                 "autonomous",
-                cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, p),
-                seed,
+                cycle_trajectory(
+                    ctx.arrays,
+                    ctx.meta,
+                    layouts[i][0].pose,
+                    layouts[i][0].frames,
+                    durations,
+                    cfg,
+                    p,
+                ),
+                layouts[i][1],
                 None,
                 False,
             )  # fmt: skip
-            for sc, seed in todo
+            for p, i in todo
         ]
         done = map_ordered(_run_one, jobs, cfg.executor, "pace runs")
-        rollouts.setdefault(float(p), []).extend(ro for _, ro in done)
+        for (p, _), (_, ro) in zip(todo, done, strict=True):
+            rollouts.setdefault(float(p), []).append(ro)
         return [
-            _pace_run(rec, ro) | {"seed": seed}
-            for (rec, ro), (_, seed) in zip(done, todo, strict=True)
+            _pace_run(rec, ro) | {"seed": layouts[i][1]}
+            for (rec, ro), (_, i) in zip(done, todo, strict=True)
         ]
 
     chunk = max(1, cfg.executor.workers)  # a pace's scenes: as many at once as run at once
