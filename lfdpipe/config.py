@@ -42,6 +42,7 @@ from lfdpipe.sections import (
     FitBase,
     ImproveBase,
     IngestConfig,
+    KeyCheck,
     Section,
     SegmentBase,
     SynthConfig,
@@ -237,9 +238,12 @@ def _build_config(
             "filesystem root or the home folder"
         )
     _check_run_dir_apart(blame, run_dir, sections)
-    return cls(
-        task=task_name,
-        run_dir=run_dir,
-        source=path.resolve(),
-        **sections,
-    )
+    cfg = cls(task=task_name, run_dir=run_dir, source=path.resolve(), **sections)
+    try:
+        cfg.check()
+    except KeyCheck as exc:
+        with overrides_in_force(overrides):
+            given = [b for k in (exc.key, *exc.others) if (b := blame_for(k, where)) != where]
+        blame = given[0] if given else where
+        raise ConfigError(f"{blame}: key '{exc.key}': {exc}") from None
+    return cfg

@@ -33,6 +33,7 @@ __all__ = [
     "COVAR",
     "NAME_RE",
     "LABEL_RE",
+    "KeyCheck",
 ]
 
 POS = {"gt": 0.0}
@@ -47,6 +48,20 @@ PROB = {"ge": 0.0, "le": 1.0}
 
 #: Top-level keys that are not sections.
 _TOP = ("task", "run_dir", "source")
+
+
+class KeyCheck(ValueError):
+    """A check across sections failed; ``key`` (``actions.commands.forward``) is to blame.
+
+    :meth:`Config.check` raises it; the loader turns it into a one-line ConfigError
+    naming the key, and the file or the ``--set`` that gave the key or one of the
+    ``others`` it was checked against (``scene.scan_rate_hz``).
+    """
+
+    def __init__(self, key: str, message: str, others: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.key = key
+        self.others = others
 
 
 @dataclass(frozen=True)
@@ -188,6 +203,14 @@ class Config:
     reproduce: Section
     improve: ImproveBase
     executor: ExecutorConfig
+
+    def check(self) -> None:
+        """Raise :class:`KeyCheck` when keys of different sections cannot go together.
+
+        Called once the sections are built and each passed its own check; a task's
+        config class overrides it (a speed against the sensor's range, home joints
+        against the URDF's limits).
+        """
 
 
 def section_names(cls: type[Config]) -> list[str]:

@@ -416,3 +416,58 @@ def test_a_run_folder_inside_the_logs_it_reads_is_refused(run_dir: str, message:
 def test_a_world_that_cannot_be_meant_is_refused_at_load(sets: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match=r"^--set .*" + message):
         load_config(CONFIGS / "corridor.toml", sets)
+
+
+@pytest.mark.parametrize(
+    ("config", "sets", "message"),
+    [
+        ("corridor", ["actions.commands.forward=[1e6, 0]"],
+         r"^--set actions\.commands\.forward=.*key 'actions\.commands\.forward': 1e\+06 m/s "
+         r"crosses the sensor's 8 m range"),
+        ("corridor", ["actions.commands.turn_left=[0.15, 1e9]"],
+         r"commands\.turn_left turns at 1e\+09 deg/s: a mobile base turns at most 360"),
+        ("corridor", ["actions.commands.forward=[3, 0]"],
+         r"key 'actions\.commands\.forward': 3 m/s moves the robot more than its radius"),
+        # the check is of two keys: the --set of either one is blamed
+        ("corridor", ["scene.scan_rate_hz=1"],
+         r"^--set scene\.scan_rate_hz=1 .*key 'actions\.commands\.forward': 0\.5 m/s moves"),
+        ("tunnel", ["operator.forward_speed_mps=9"],
+         r"key 'operator\.forward_speed_mps': 9 m/s crosses the sonar's 5 m range"),
+        ("tunnel", ["operator.turn_rate_dps=1000"],
+         r"key 'operator\.turn_rate_dps' must be <= 360"),
+    ],
+)  # fmt: skip
+def test_a_speed_the_sensor_or_scene_cannot_keep_up_with_is_refused(
+    config: str, sets: list[str], message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message) as err:
+        load_config(CONFIGS / f"{config}.toml", sets)
+    assert "\n" not in str(err.value)
+
+
+def test_the_shipped_speeds_pass_the_check_with_a_margin() -> None:
+    cfg = load_config(CONFIGS / "corridor.toml")
+    fastest = max(abs(v) for v, _ in cfg.actions.commands.values())  # type: ignore[attr-defined]
+    assert fastest <= cfg.scene.robot_radius_m * cfg.scene.scan_rate_hz / 2  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["robot.home_joints=[0, -0.3, 0, 100, 0, 2, 0.785, 0.04, 0.04]"],
+         r"key 'robot\.home_joints': value 3 is 100 rad: panda_joint4 moves within "
+         r"\[-3\.1416, 0\] rad \(franka_panda/panda\.urdf\)"),
+        (["robot.home_joints=[0, -0.3, 0, -2.2, 0, 2, 0.785, 0.04, 0.5]"],
+         r"value 8 is 0\.5 m: panda_finger_joint2 moves within \[0, 0\.04\] m"),
+        (["robot.home_joints=[0.0, 0.0]"],
+         r"key 'robot\.home_joints': 2 values, franka_panda/panda\.urdf has 9 movable joints "
+         r"\(panda_joint1, "),
+        (['robot.ee_link="hand"'], r"key 'robot\.ee_link': 'hand' is not a link of "),
+        (['robot.urdf="reach.toml"'], r"key 'robot\.urdf': .*reach\.toml: not a URDF \(not XML"),
+        (['robot.urdf="missing.urdf"'], r"key 'robot\.urdf': urdf 'missing\.urdf': no such file"),
+    ],
+)  # fmt: skip
+def test_the_robot_is_checked_against_its_urdf_at_load(sets: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--set robot\..*" + message) as err:
+        load_config(CONFIGS / "reach.toml", sets)
+    assert "\n" not in str(err.value)

@@ -22,27 +22,9 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import pb
 
-__all__ = ["Arm", "resolve_urdf"]
+__all__ = ["Arm"]
 
 Array = npt.NDArray[np.float64]
-
-
-def resolve_urdf(urdf: str, base: Path) -> Path:
-    """Return the URDF file: ``urdf`` relative to ``base``, else one in ``pybullet_data``.
-
-    Raises
-    ------
-    InputError
-        When neither exists.
-    """
-    import pybullet_data
-
-    for cand in (base / urdf, Path(pybullet_data.getDataPath()) / urdf):
-        if cand.is_file():
-            return cand
-    raise InputError(
-        f"[robot] urdf {urdf!r}: no such file (relative to {base}, or in pybullet_data)"
-    )
 
 
 class Arm:

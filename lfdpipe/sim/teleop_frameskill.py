@@ -26,8 +26,9 @@ import numpy as np
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.sim._bullet import bullet_client, static_box
-from lfdpipe.sim.arm import Arm, resolve_urdf
+from lfdpipe.sim.arm import Arm
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 
 __all__ = ["record_frameskill_demo", "sample_frame_poses", "arm_scene", "min_jerk", "TOPICS"]

@@ -84,8 +84,10 @@ def test_a_urdf_without_the_named_link_is_one_line(tmp_path: Path, runner: CliRu
     )  # fmt: skip
     assert res.exit_code == 1
     line = res.stderr.strip()
-    assert "\n" not in line and "panda.urdf" in line and "no link 'panda_gripper'" in line
-    assert not list(out.rglob("*.mcap"))
+    assert "\n" not in line and line.startswith("lfd: error: --set robot.ee_link=panda_gripper")
+    assert "'panda_gripper' is not a link of franka_panda/panda.urdf" in line
+    assert "panda_grasptarget" in line  # the links it has
+    assert not out.exists()  # refused at load: nothing written
 
 
 def test_a_subtask_naming_an_undefined_frame_is_a_config_error(tmp_path: Path) -> None:

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from lfdpipe.errors import InputError
+from lfdpipe.io.urdf import Urdf, read_urdf, resolve_urdf
 from lfdpipe.sections import (
     COVAR,
     LABEL_RE,
@@ -24,6 +26,7 @@ from lfdpipe.sections import (
     FitBase,
     ImproveBase,
     IngestConfig,
+    KeyCheck,
     Section,
     SegmentBase,
 )
@@ -244,3 +247,43 @@ class FrameSkillConfig(Config):
     improve: ImproveBase
     robot: Robot
     skill: Skill
+
+    def check(self) -> None:
+        """Raise KeyCheck unless ``[robot]`` fits its URDF (read as text, no simulator).
+
+        The URDF must exist and be one, ``ee_link`` must be one of its links, and
+        ``home_joints`` (when given) holds one value per movable joint, each within
+        that joint's limits.
+        """
+        try:
+            urdf = read_urdf(resolve_urdf(self.robot.urdf, self.source.parent))
+        except InputError as exc:
+            raise KeyCheck("robot.urdf", str(exc).removeprefix("[robot] ")) from None
+        if self.robot.ee_link not in urdf.links:
+            raise KeyCheck(
+                "robot.ee_link",
+                f"{self.robot.ee_link!r} is not a link of {self.robot.urdf} "
+                f"(links: {', '.join(urdf.links)})",
+                ("robot.urdf",),
+            )
+        self._check_home(urdf)
+
+    def _check_home(self, urdf: Urdf) -> None:
+        home, joints = self.robot.home_joints, urdf.joints
+        if not home:
+            return
+        if len(home) != len(joints):
+            raise KeyCheck(
+                "robot.home_joints",
+                f"{len(home)} values, {self.robot.urdf} has {len(joints)} movable joints "
+                f"({', '.join(j.name for j in joints)})",
+                ("robot.urdf",),
+            )
+        for i, (v, j) in enumerate(zip(home, joints, strict=True)):
+            if not j.lower - 1e-9 <= v <= j.upper + 1e-9:
+                raise KeyCheck(
+                    "robot.home_joints",
+                    f"value {i} is {v:g} {j.unit}: {j.name} moves within "
+                    f"[{j.lower:g}, {j.upper:g}] {j.unit} ({self.robot.urdf})",
+                    ("robot.urdf",),
+                )

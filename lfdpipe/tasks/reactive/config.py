@@ -23,6 +23,7 @@ from lfdpipe.sections import (
     FitBase,
     ImproveBase,
     IngestConfig,
+    KeyCheck,
     Section,
     SegmentBase,
 )
@@ -47,6 +48,8 @@ __all__ = [
 SENSOR_KINDS = ("laserscan", "pointcloud", "range", "table")
 #: How a sector's beams become one number.
 REDUCERS = ("min", "mean", "median", "percentile")
+#: The fastest turn a command may ask of a mobile base (deg/s): one turn a second.
+MAX_TURN_DPS = 360.0
 #: Context-flag rules (``extract.flag``): none, or the tunnel's route state machine.
 FLAG_RULES = ("none", "route")
 
@@ -148,6 +151,12 @@ class Actions(Section):
         extra = sorted(set(self.commands) - set(self.actions))
         if extra:
             raise ValueError(f"commands names {extra[0]!r}, not in the vocabulary")
+        for name, (_, turn) in self.commands.items():
+            if abs(turn) > MAX_TURN_DPS:
+                raise ValueError(
+                    f"commands.{name} turns at {turn:g} deg/s: a mobile base turns at most "
+                    f"{MAX_TURN_DPS:g} deg/s (one turn a second)"
+                )
 
     @property
     def actions(self) -> tuple[str, ...]:
@@ -343,3 +352,31 @@ class ReactiveConfig(Config):
     improve: ImproveBase
     sensor: Sensor
     actions: Actions
+
+    def check(self) -> None:
+        """Raise KeyCheck for a command faster than the sensor or the scene allow.
+
+        A robot must see what it drives into: no command crosses the sensor's whole
+        range in less than a second; and in a scene the robot moves less than its own
+        radius between two scans (else it could pass a wall between them unseen).
+        """
+        reach = self.sensor.max_range_m
+        step = self.scene.robot_radius_m * self.scene.scan_rate_hz
+        for name, (speed, _) in self.actions.commands.items():
+            key = f"actions.commands.{name}"
+            if abs(speed) > reach:
+                raise KeyCheck(
+                    key,
+                    f"{speed:g} m/s crosses the sensor's {reach:g} m range (sensor.max_range_m) "
+                    f"in under a second; expected at most {reach:g} m/s",
+                    ("sensor.max_range_m",),
+                )
+            if self.scene.given and abs(speed) > step:
+                raise KeyCheck(
+                    key,
+                    f"{speed:g} m/s moves the robot more than its radius "
+                    f"(scene.robot_radius_m {self.scene.robot_radius_m:g} m) between two scans "
+                    f"at scene.scan_rate_hz {self.scene.scan_rate_hz:g}; expected at most "
+                    f"{step:g} m/s",
+                    ("scene.robot_radius_m", "scene.scan_rate_hz"),
+                )

@@ -18,6 +18,7 @@ from lfdpipe.sections import (
     FitBase,
     ImproveBase,
     IngestConfig,
+    KeyCheck,
     Section,
     SegmentBase,
 )
@@ -87,7 +88,8 @@ class TunnelOperator(Section):
     """The simulated human teleoperator driving the P3-DX through the route."""
 
     forward_speed_mps: float = field(default=1.5, metadata=POS)
-    turn_rate_dps: float = field(default=7.0, metadata=POS)
+    # a mobile base turns at most one turn a second
+    turn_rate_dps: float = field(default=7.0, metadata={"gt": 0.0, "le": 360.0})
     speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
     reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
     stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
@@ -244,3 +246,14 @@ class TunnelConfig(Config):
     fit: TunnelFit
     reproduce: TunnelReproduce
     improve: TunnelImprove
+
+    def check(self) -> None:
+        """Raise KeyCheck for an operator faster than the sonar sees (its range a second)."""
+        speed, reach = self.operator.forward_speed_mps, self.scene.sonar_max_range_m
+        if speed > reach:
+            raise KeyCheck(
+                "operator.forward_speed_mps",
+                f"{speed:g} m/s crosses the sonar's {reach:g} m range "
+                f"(scene.sonar_max_range_m) in under a second; expected at most {reach:g} m/s",
+                ("scene.sonar_max_range_m",),
+            )
