@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
+.PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop test-mutants pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -78,10 +78,16 @@ test-viewer: $(STAMP) $(VIEWER)
 # The heavy interop checks, each in its own environment; .ci/run runs them after make test.
 test-interop: test-lerobot test-viewer
 
+# Every config mutant of corridor and reach that loads, driven through lfd run: it runs or
+# stops with a one-line error, never an internal one (tests/test_mutant_runs.py; minutes).
+test-mutants: $(STAMP)
+	@$(BYTECODE)
+	$(BIN)/python -m pytest -q -n 2 --dist load -m mutants --durations=5
+
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)
 	@$(BYTECODE)
-	$(BIN)/python -m pytest -q -n 2 --dist loadscope -m "not slow and not lerobot and not viewer"
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope -m "not slow and not lerobot and not viewer and not mutants"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
 # to date), with each config's own evaluation: every headline row, on fewer scenes where

@@ -15,6 +15,7 @@ import dataclasses
 import difflib
 import math
 import operator
+import re
 import tomllib
 import types
 import typing
@@ -140,6 +141,9 @@ def _convert(value: Any, tp: Any, key: str, where: str, base_dir: Path) -> Any:
     raise ConfigError(f"{where}: key '{key}' has an unsupported type {tp!r}")  # pragma: no cover
 
 
+#: ``metadata={"label": True}``: a signal name (``"optional"``: or empty); sections.LABEL_RE
+_LABEL = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
 _OPS: dict[str, Callable[[float, float], bool]] = {
     "ge": operator.ge,
     "gt": operator.gt,
@@ -159,6 +163,20 @@ def _check_bounds(value: Any, meta: typing.Mapping[str, Any], key: str, where: s
                     f"{blame_for(key, where)}: key '{key}' must be {word} {meta[name]}, "
                     f"got {value!r}"
                 )
+    label = meta.get("label")
+    names = [v for v in items if isinstance(v, str)] if label else []
+    for text in names:
+        if not (label == "optional" and text == "") and not _LABEL.fullmatch(text):
+            raise ConfigError(
+                f"{blame_for(key, where)}: key '{key}' names signal {text!r}: expected "
+                "letters, digits, '_' or '-' (a signal's name names its ingested files)"
+            )
+    pair = isinstance(value, tuple) and len(value) == 2
+    if meta.get("ordered") and pair and value[0] > value[1]:
+        raise ConfigError(
+            f"{blame_for(key, where)}: key '{key}' is reversed: {list(value)} "
+            "(expected [low, high])"
+        )
     if "choices" in meta and value not in meta["choices"]:
         choices = ", ".join(repr(c) for c in meta["choices"])
         raise ConfigError(

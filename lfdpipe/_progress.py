@@ -4,6 +4,10 @@ A stage or task wraps the items it works through in :func:`counted`; the command
 listens (:func:`listening`) and draws a bar on a terminal, or a line now and then in a
 log. Nobody listening costs nothing. The count is of items finished: the tick after an
 item comes when the loop asks for the next one.
+
+Before work that a setting made large, a stage says how large with :func:`announce`
+("extract: 8 episodes at 1000 Hz = 1.6 M samples"), so a slow run is explained at its
+start rather than discovered at its end.
 """
 
 from __future__ import annotations
@@ -13,25 +17,51 @@ import contextvars
 from collections.abc import Callable, Iterable, Iterator
 from typing import TypeVar
 
-__all__ = ["counted", "listening", "Sink"]
+__all__ = ["counted", "listening", "announce", "amount", "Sink", "Note"]
 
 T = TypeVar("T")
 #: what listens: (what is counted, done, total)
 Sink = Callable[[str, int, int], None]
 
+#: what hears an announcement: one line of text
+Note = Callable[[str], None]
+
 _SINK: contextvars.ContextVar[Sink | None] = contextvars.ContextVar(
     "lfdpipe_progress", default=None
+)
+_NOTE: contextvars.ContextVar[Note | None] = contextvars.ContextVar(
+    "lfdpipe_announce", default=None
 )
 
 
 @contextlib.contextmanager
-def listening(sink: Sink) -> Iterator[None]:
-    """Send the counts of every :func:`counted` loop inside the block to ``sink``."""
-    token = _SINK.set(sink)
+def listening(sink: Sink, note: Note | None = None) -> Iterator[None]:
+    """Send the counts of every :func:`counted` loop inside the block to ``sink``.
+
+    ``note`` hears every :func:`announce` inside the block.
+    """
+    token, note_token = _SINK.set(sink), _NOTE.set(note)
     try:
         yield
     finally:
         _SINK.reset(token)
+        _NOTE.reset(note_token)
+
+
+def announce(text: str) -> None:
+    """Tell the listener, if any, of the large work a stage is about to do."""
+    note = _NOTE.get()
+    if note is not None:
+        note(text)
+
+
+def amount(n: float) -> str:
+    """Return a count for a person: ``1.6 M``, ``130 k``, ``950``."""
+    if n >= 1e6:
+        return f"{n / 1e6:.1f} M"
+    if n >= 1e4:
+        return f"{n / 1e3:.0f} k"
+    return f"{n:.0f}"
 
 
 def counted(items: Iterable[T], what: str, total: int | None = None) -> Iterator[T]:

@@ -61,6 +61,15 @@ def _absolute(path: Path | None) -> Path | None:
     return None if path is None else Path(os.path.abspath(path))
 
 
+def _say(text: str) -> None:
+    """Print a stage's announcement of large work ahead on stderr."""
+    stderr.print(text, soft_wrap=True, markup=False)
+
+
+def _ignore(what: str, done: int, total: int) -> None:
+    """Listen to no counts (a stage whose spinner says enough)."""
+
+
 def _counts_to(show: Callable[[str], None], stage: str) -> Callable[[str, int, int], None]:
     """Return a progress listener that shows ``stage done/total what``."""
 
@@ -442,7 +451,7 @@ def extract(
     from lfdpipe.stages.extract import extract as run_extract
 
     cfg = load(config, placement(set_, executor, scheduler))
-    with stderr.status("extract"):
+    with stderr.status("extract"), listening(_ignore, _say):
         manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force, keep_going=keep_going)
     skipped = manifest.get("skipped", [])
     for s in skipped:
@@ -676,7 +685,10 @@ def reproduce(
     ):
         raise fail("--gui needs a display, and DISPLAY is not set (run without --gui)")
     cfg = load(config, set_, evaluate)
-    with stderr.status("reproduce") as status, listening(_counts_to(status.update, "reproduce")):
+    with (
+        stderr.status("reproduce") as status,
+        listening(_counts_to(status.update, "reproduce"), _say),
+    ):
         metrics = run_reproduce(cfg, run_dir or cfg.run_dir, model, force=force or gui, gui=gui)
     if as_json:
         print_json(metrics)
@@ -863,7 +875,7 @@ def run_all(
     # outside a terminal a live bar draws nothing but a stray blank line: plain lines there
     with Progress(console=stderr, transient=True, disable=not stderr.is_terminal) as progress:
         shown = _RunProgress(progress, label, cfg.task, started)
-        with listening(shown.count):
+        with listening(shown.count, shown.note):
             results = run_stages(
                 cfg, out, force, from_stage, input_path, on_stage=shown.step, strict=strict
             )
@@ -914,6 +926,10 @@ class _RunProgress:
         if not stderr.is_terminal:  # a log or make's output: one line per stage
             at = time.perf_counter() - self.started
             stderr.print(f"{self.label}: {stage} ... (at {at:.0f} s)", markup=False)
+
+    def note(self, text: str) -> None:
+        """Print a stage's announcement of large work ahead, with the config's name."""
+        self.progress.console.print(f"{self.label}: {text}", soft_wrap=True, markup=False)
 
     def count(self, what: str, done: int, total: int) -> None:
         """Show that ``done`` of ``total`` items of the current stage are finished."""

@@ -30,9 +30,15 @@ __all__ = [
     "POS",
     "NONNEG",
     "PROB",
+    "RANGE",
+    "NONNEG_RANGE",
+    "POS_RANGE",
+    "SIGNAL",
+    "SIGNAL_OR_NONE",
     "COVAR",
     "NAME_RE",
     "LABEL_RE",
+    "LABEL_RULE",
     "KeyCheck",
 ]
 
@@ -43,8 +49,18 @@ COVAR = {"gt": 0.0, "le": 1.0}
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 #: A frame, sub-task or action name: it becomes columns (``object.x``), files and rows.
 LABEL_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: What :data:`LABEL_RE` asks, for messages.
+LABEL_RULE = "expected letters, digits, '_' or '-' (1 to 64; it names columns, files, rows)"
 NONNEG = {"ge": 0.0}
 PROB = {"ge": 0.0, "le": 1.0}
+#: A ``[low, high]`` pair (a uniform range, an interval): low <= high, checked at load.
+RANGE: dict[str, object] = {"ordered": True}
+NONNEG_RANGE = {"ge": 0.0, "ordered": True}
+POS_RANGE = {"gt": 0.0, "ordered": True}
+#: A signal's name (a key of ``[ingest.topics]``): a label, as it names ingested files.
+SIGNAL: dict[str, object] = {"label": True}
+#: A signal's name or "" (none).
+SIGNAL_OR_NONE: dict[str, object] = {"label": "optional"}
 
 #: Top-level keys that are not sections.
 _TOP = ("task", "run_dir", "source")
@@ -95,6 +111,15 @@ class CsvColumns:
     label: str = ""
     labels: dict[str, str] = field(default_factory=dict)
 
+    def check(self) -> None:
+        """Raise ValueError for a column named by an empty string (a table has none)."""
+        named = {"time": self.time}
+        named |= {f"signals.{k}": v for k, v in self.signals.items()}
+        named |= {f"labels.{k}": v for k, v in self.labels.items()}
+        for key, column in named.items():
+            if not column.strip():
+                raise ValueError(f"{key} is empty: expected the name of a column of the table")
+
 
 @dataclass(frozen=True)
 class IngestConfig:
@@ -111,6 +136,21 @@ class IngestConfig:
     # decode PoseStamped, Twist, Odometry and PointCloud payloads of MCAP logs in bulk
     # with numpy (the same columns as message by message, several times faster)
     bulk_decode: bool = True
+
+    def check(self) -> None:
+        """Raise ValueError for an empty topic or one with blanks, or a signal required twice."""
+        for signal, topic in self.topics.items():
+            if not topic or topic != topic.strip() or any(c.isspace() for c in topic):
+                raise ValueError(
+                    f"topics.{signal} is {topic!r}: expected a topic name without blanks "
+                    "(such as /scan)"
+                )
+        for signal in (*self.topics, *self.required):
+            if not LABEL_RE.fullmatch(signal):
+                raise ValueError(f"signal name {signal!r}: {LABEL_RULE}")
+        twice = sorted({r for r in self.required if self.required.count(r) > 1})
+        if twice:
+            raise ValueError(f"required lists {twice[0]!r} twice: {list(self.required)}")
 
 
 @dataclass(frozen=True)
@@ -148,7 +188,7 @@ class SegmentBase(Section):
 
     method: str = ""
     # acceptance of the rule against the annotation (recorded in the manifest)
-    boundary_tolerance_s: float = field(default=0.2, metadata=POS)
+    boundary_tolerance_s: float = field(default=0.2, metadata={"gt": 0.0, "le": 60.0})
 
 
 @dataclass(frozen=True)
@@ -158,7 +198,7 @@ class FitBase(Section):
     name: str = "model"
     reg_covar: float = field(default=1e-4, metadata=COVAR)
     max_iter: int = field(default=500, metadata={"ge": 1, "le": 100000})
-    tol: float = field(default=1e-4, metadata=POS)
+    tol: float = field(default=1e-4, metadata={"gt": 0.0, "le": 1.0})
     seed: int = field(default=0, metadata=NONNEG)
 
     def check(self) -> None:

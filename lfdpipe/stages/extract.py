@@ -20,6 +20,7 @@ import pandas as pd
 import pyarrow as pa
 
 from lfdpipe._configload import to_plain
+from lfdpipe._progress import amount, announce
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
@@ -35,6 +36,8 @@ __all__ = ["extract", "plan", "STAGE_DIR"]
 STAGE_DIR = "02_extract"
 INGEST_DIR = "01_ingest"
 _POSE_COLS = ("x", "y", "z", "qw", "qx", "qy", "qz")
+#: samples on the common clock from which the stage says how many it will make
+LARGE_SAMPLES = 1e6
 
 
 def plan(cfg: Config, run_dir: Path, keep_going: bool = False) -> StagePlan:
@@ -108,6 +111,12 @@ def extract(
             _EpisodeJob(cfg, str(row.episode_id), int(row.episode_index), src)
             for row in episodes.itertuples()
         ]
+        samples = float(episodes["duration_s"].sum()) * cfg.extract.rate_hz
+        if samples >= LARGE_SAMPLES:
+            announce(
+                f"extract: {len(jobs)} episodes at {cfg.extract.rate_hz:g} Hz = "
+                f"{amount(samples)} samples (extract.rate_hz)"
+            )
         for job, res in zip(
             jobs, map_ordered(_features, jobs, cfg.executor, "episodes"), strict=True
         ):

@@ -259,3 +259,34 @@ def test_a_urdf_pybullet_cannot_load_is_named(tmp_path: Path) -> None:
         pytest.raises(InputError, match=r"arm\.urdf': not a URDF PyBullet can load"),
     ):
         Arm(cid, bad, "tool")
+
+
+def test_large_work_is_announced_before_it_starts(
+    reach_run: Path, tmp_path: Path, runner: CliRunner, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import lfdpipe.stages.extract as extract_stage
+    import lfdpipe.tasks.frameskill.reproduce as frameskill_reproduce
+    from lfdpipe._progress import amount
+
+    assert (amount(1.6e6), amount(128_400), amount(950)) == ("1.6 M", "128 k", "950")
+    run = copy_run(reach_run, tmp_path / "run")
+    episodes = read_table(run / "01_ingest" / "episodes.parquet").to_pandas()
+    seconds = float(episodes["duration_s"].sum())
+    # the shipped thresholds (1 M samples, 50 k IK steps) lowered below the sample data's
+    monkeypatch.setattr(extract_stage, "LARGE_SAMPLES", 1000.0)
+    res = runner.invoke(
+        app, ["extract", str(CONFIGS / "reach.toml"), "--run-dir", str(run), "--force"]
+    )
+    assert res.exit_code == 0, res.stderr
+    said = f"extract: 8 episodes at 50 Hz = {amount(seconds * 50)} samples (extract.rate_hz)"
+    assert said in res.stderr
+    monkeypatch.setattr(frameskill_reproduce, "LARGE_TICKS", 10**9)
+    res = runner.invoke(app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)])
+    assert res.exit_code == 0 and "IK steps" not in res.stderr  # below the threshold: silent
+    monkeypatch.setattr(frameskill_reproduce, "LARGE_TICKS", 1000)
+    res = runner.invoke(
+        app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run), "--force"]
+    )
+    assert res.exit_code == 0, res.stderr
+    assert "reproduce: 20 runs at 50 Hz (extract.rate_hz) = " in res.stderr
+    assert res.stderr.index("IK steps") < res.stderr.index("generalisation_autonomous")

@@ -19,8 +19,12 @@ from lfdpipe.io.urdf import Urdf, read_urdf, resolve_urdf
 from lfdpipe.sections import (
     COVAR,
     LABEL_RE,
+    LABEL_RULE,
     NONNEG,
+    NONNEG_RANGE,
     POS,
+    SIGNAL,
+    SIGNAL_OR_NONE,
     Config,
     ExtractBase,
     FitBase,
@@ -74,7 +78,7 @@ class FrameSource(Section):
     """
 
     tf_child: str = ""
-    signal: str = ""
+    signal: str = field(default="", metadata=SIGNAL_OR_NONE)
     columns: tuple[str, ...] = ()
 
     def check(self) -> None:
@@ -102,7 +106,8 @@ class Subtask(Section):
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     frames: tuple[str, ...] = (WORLD,)
     k: int = field(default=4, metadata={"ge": 1, "le": 32})
-    distance_m: float = field(default=0.01, metadata=POS)
+    # a sub-task's end is within centimetres of its target, never a metre off
+    distance_m: float = field(default=0.01, metadata={"gt": 0.0, "le": 1.0})
     rest_mps: float = field(default=0.02, metadata=POS)
     band_m: tuple[float, float] = (-0.01, 0.01)
     duration_s: float = field(default=2.0, metadata={"gt": 0.0, "le": 3600.0})
@@ -111,6 +116,8 @@ class Subtask(Section):
         """Raise ValueError for a reversed band or a frame listed twice."""
         if self.band_m[0] > self.band_m[1]:
             raise ValueError(f"band_m is reversed: {list(self.band_m)} (expected [low, high])")
+        if not self.frames:
+            raise ValueError("frames is empty: name the frames the sub-task is learned in")
         twice = sorted({f for f in self.frames if self.frames.count(f) > 1})
         if twice:
             raise ValueError(f"frames lists {twice[0]!r} twice: {list(self.frames)}")
@@ -130,18 +137,18 @@ class Skill(Section):
         for kind, table in (("frame", self.frames), ("sub-task", self.subtasks)):
             for n in table:
                 if not LABEL_RE.fullmatch(n):
-                    raise ValueError(
-                        f"{kind} name {n!r}: expected letters, digits, '_' or '-' (it names "
-                        "columns, files and report rows)"
-                    )
+                    raise ValueError(f"{kind} name {n!r}: {LABEL_RULE}")
         if WORLD in self.frames:
             raise ValueError(f"frame {WORLD!r} is the robot base; it is not logged")
         known = {WORLD, *self.frames}
         for name, sub in self.subtasks.items():
-            for f in (*sub.frames, sub.target):
+            for key, f in (*(("frames", f) for f in sub.frames), ("target", sub.target)):
                 if f not in known:
                     names = ", ".join(sorted(known))
-                    raise ValueError(f"sub-task {name!r} names frame {f!r}, not one of {names}")
+                    raise ValueError(
+                        f"sub-task {name!r} names frame {f!r} (subtasks.{name}.{key}), not one "
+                        f"of {names}"
+                    )
 
 
 @dataclass(frozen=True)
@@ -168,7 +175,8 @@ class FrameSkillScene(Section):
     """Frame placements (``lfd synth``, unseen ``lfd reproduce`` placements) and the table."""
 
     frames: dict[str, FrameRange] = field(default_factory=dict)
-    table_z_m: float = 0.0
+    # the table top the arm's base stands on (world z)
+    table_z_m: float = field(default=0.0, metadata={"ge": -2.0, "le": 2.0})
 
 
 @dataclass(frozen=True)
@@ -181,10 +189,11 @@ class FrameSkillOperator(Section):
     """
 
     rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
-    lift_m: tuple[float, float] = field(default=(0.05, 0.12), metadata=NONNEG)
+    lift_m: tuple[float, float] = field(default=(0.05, 0.12), metadata=NONNEG_RANGE)
     speed_jitter: float = field(default=0.1, metadata={"ge": 0.0, "le": 0.5})
-    rest_s: float = field(default=0.3, metadata=NONNEG)
-    position_noise_m: float = field(default=0.0005, metadata=NONNEG)
+    rest_s: float = field(default=0.3, metadata={"ge": 0.0, "le": 60.0})
+    # a hand's tremor is millimetres
+    position_noise_m: float = field(default=0.0005, metadata={"ge": 0.0, "le": 0.1})
 
 
 @dataclass(frozen=True)
@@ -196,9 +205,9 @@ class FrameSkillExtract(ExtractBase):
     """
 
     rate_hz: float = field(default=50.0, metadata={"gt": 0.0, "le": 1000.0})
-    pose_signal: str = "ee_pose"
+    pose_signal: str = field(default="ee_pose", metadata=SIGNAL)
     pose_columns: tuple[str, ...] = ()
-    tf_signal: str = "tf_static"
+    tf_signal: str = field(default="tf_static", metadata=SIGNAL)
 
     def check(self) -> None:
         """Raise ValueError unless pose_columns names 3 or 7 columns (or none)."""
@@ -219,7 +228,7 @@ class FrameSkillFit(FitBase):
 
     reg_covar: float = field(default=1e-5, metadata=COVAR)
     max_iter: int = field(default=200, metadata={"ge": 1, "le": 100000})
-    tol: float = field(default=1e-5, metadata=POS)
+    tol: float = field(default=1e-5, metadata={"gt": 0.0, "le": 1.0})
 
 
 @dataclass(frozen=True)
@@ -228,8 +237,8 @@ class FrameSkillReproduce(Section):
 
     placements: int = field(default=10, metadata={"ge": 1, "le": 1000})
     seed: int = field(default=900, metadata=NONNEG)
-    tolerance_m: float = field(default=0.01, metadata=POS)
-    deviation_limit: float = field(default=3.0, metadata=POS)
+    tolerance_m: float = field(default=0.01, metadata={"gt": 0.0, "le": 1.0})
+    deviation_limit: float = field(default=3.0, metadata={"gt": 0.0, "le": 100.0})
     world_baseline: bool = True
 
 
@@ -267,6 +276,21 @@ class FrameSkillConfig(Config):
                 ("robot.urdf",),
             )
         self._check_home(urdf)
+        unknown = sorted(set(self.scene.frames) - set(self.skill.frames))
+        if unknown:
+            raise KeyCheck(
+                f"scene.frames.{unknown[0]}",
+                f"places no frame of [skill.frames] ({', '.join(self.skill.frames) or 'none'})",
+                ("skill.frames",),
+            )
+        missing = [f for f in self.skill.frames if f not in self.scene.frames]
+        if missing:
+            raise KeyCheck(
+                f"skill.frames.{missing[0]}",
+                f"has no placement range [scene.frames.{missing[0]}] (lfd synth and the "
+                "unseen placements of lfd reproduce draw the frame from it)",
+                ("scene.frames",),
+            )
 
     def _check_home(self, urdf: Urdf) -> None:
         home, joints = self.robot.home_joints, urdf.joints

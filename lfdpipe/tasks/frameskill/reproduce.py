@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import amount, announce
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
@@ -36,6 +37,9 @@ from lfdpipe.tasks.skim.frames import frame_transforms
 from lfdpipe.tasks.summary import ScenarioRecord, summarise
 
 __all__ = ["reproduce_frameskill", "FrameSkillScenario"]
+
+#: control ticks (one IK solve each) from which reproduce says how many it will run
+LARGE_TICKS = 50_000
 
 
 class FrameSkillScenario(ScenarioRecord):
@@ -188,6 +192,12 @@ def reproduce_frameskill(
         for i, poses in enumerate(placements)
         for world_only in modes
     ]
+    ticks = len(jobs) * float(np.sum(ctx.arrays["durations"])) * cfg.extract.rate_hz
+    if ticks >= LARGE_TICKS:
+        announce(
+            f"reproduce: {len(jobs)} runs at {cfg.extract.rate_hz:g} Hz (extract.rate_hz) = "
+            f"{amount(ticks)} IK steps"
+        )
     for job, (rec, r, ev) in zip(
         jobs, map_ordered(_run_placement, jobs, cfg.executor, "runs"), strict=True
     ):

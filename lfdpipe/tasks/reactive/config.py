@@ -16,8 +16,13 @@ from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
     COVAR,
+    LABEL_RE,
+    LABEL_RULE,
     NONNEG,
+    NONNEG_RANGE,
     POS,
+    SIGNAL,
+    SIGNAL_OR_NONE,
     Config,
     ExtractBase,
     FitBase,
@@ -67,15 +72,16 @@ class Sensor(Section):
     """
 
     kind: str = field(default="laserscan", metadata={"choices": SENSOR_KINDS})
-    signal: str = "scan"
+    signal: str = field(default="scan", metadata=SIGNAL)
     beams: int = field(default=0, metadata={"ge": 0, "le": 100000})
     angle_min_deg: float = -90.0
     angle_max_deg: float = 90.0
     headings_deg: tuple[float, ...] = ()
     positions_m: tuple[tuple[float, float], ...] = ()
-    signals: tuple[str, ...] = ()
+    signals: tuple[str, ...] = field(default=(), metadata=SIGNAL)
     columns: tuple[str, ...] = ()
-    max_range_m: float = field(default=5.0, metadata=POS)
+    # the longest-range lidars see a few hundred metres
+    max_range_m: float = field(default=5.0, metadata={"gt": 0.0, "le": 1000.0})
     angle_tolerance_deg: float = field(default=6.0, metadata=POS)
 
     def check(self) -> None:
@@ -84,8 +90,11 @@ class Sensor(Section):
         if self.kind == "laserscan":
             if self.beams < 2:
                 raise ValueError("kind 'laserscan' needs beams >= 2 (the beam count of a scan)")
-            if self.angle_max_deg <= self.angle_min_deg:
-                raise ValueError("angle_max_deg must exceed angle_min_deg")
+            if not -180.0 <= self.angle_min_deg < self.angle_max_deg <= 180.0:
+                raise ValueError(
+                    f"angle_min_deg {self.angle_min_deg:g} and angle_max_deg "
+                    f"{self.angle_max_deg:g} must be [low, high] within [-180, 180]"
+                )
             return
         if n == 0:
             raise ValueError(f"kind {self.kind!r} needs headings_deg (one per transducer)")
@@ -134,9 +143,9 @@ class Actions(Section):
     """
 
     source: str = field(default="labels", metadata={"choices": ("labels", "commands")})
-    signal: str = "action"
-    truth: str = ""
-    command_signal: str = "cmd_vel"
+    signal: str = field(default="action", metadata=SIGNAL)
+    truth: str = field(default="", metadata=SIGNAL_OR_NONE)
+    command_signal: str = field(default="cmd_vel", metadata=SIGNAL)
     vocabulary: tuple[str, ...] = ()
     lsp_mps: float = field(default=0.3, metadata=POS)
     asp_dps: float = field(default=3.0, metadata=POS)
@@ -148,6 +157,9 @@ class Actions(Section):
             raise ValueError("source 'labels' needs a vocabulary of at least 2 actions")
         if len(set(self.vocabulary)) != len(self.vocabulary):
             raise ValueError("vocabulary lists an action twice")
+        for name in (*self.vocabulary, *self.commands):
+            if not LABEL_RE.fullmatch(name):
+                raise ValueError(f"action name {name!r}: {LABEL_RULE}")
         extra = sorted(set(self.commands) - set(self.actions))
         if extra:
             raise ValueError(f"commands names {extra[0]!r}, not in the vocabulary")
@@ -253,12 +265,12 @@ class ReactiveOperator(Section):
     wall_distance_m: float = field(default=1.0, metadata=POS)
     band_m: float = field(default=0.15, metadata=POS)
     turn_front_m: float = field(default=1.6, metadata=POS)
-    front_deg: float = field(default=20.0, metadata=POS)
-    reaction_delay_s: tuple[float, float] = field(default=(0.1, 0.3), metadata=NONNEG)
-    start_jitter_m: float = field(default=0.15, metadata=NONNEG)
-    start_jitter_deg: float = field(default=5.0, metadata=NONNEG)
+    front_deg: float = field(default=20.0, metadata={"gt": 0.0, "le": 180.0})
+    reaction_delay_s: tuple[float, float] = field(default=(0.1, 0.3), metadata=NONNEG_RANGE)
+    start_jitter_m: float = field(default=0.15, metadata={"ge": 0.0, "le": 10.0})
+    start_jitter_deg: float = field(default=5.0, metadata={"ge": 0.0, "le": 180.0})
     wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
-    stamp_jitter_s: float = field(default=0.002, metadata=NONNEG)
+    stamp_jitter_s: float = field(default=0.002, metadata={"ge": 0.0, "le": 1.0})
 
 
 @dataclass(frozen=True)
@@ -298,6 +310,9 @@ class ReactiveExtract(ExtractBase):
         """Raise ValueError without sectors, or a route flag over sectors not defined."""
         if not self.sectors:
             raise ValueError("needs at least one sector ([extract.sectors.<name>])")
+        for name in self.sectors:
+            if not LABEL_RE.fullmatch(name):
+                raise ValueError(f"sector name {name!r}: {LABEL_RULE}")
         if self.flag == "route":
             missing = [s for s in self.flag_sectors if s not in self.sectors]
             if missing:
@@ -353,6 +368,28 @@ class ReactiveConfig(Config):
     sensor: Sensor
     actions: Actions
 
+    def _check_operator(self, reach: float) -> None:
+        """Keep the simulated operator to distances its sensor sees, its band inside them."""
+        op = self.operator
+        for key, dist in (
+            ("wall_distance_m", op.wall_distance_m),
+            ("turn_front_m", op.turn_front_m),
+        ):
+            if dist >= reach:
+                raise KeyCheck(
+                    f"operator.{key}",
+                    f"{dist:g} m is beyond the sensor's {reach:g} m range (sensor.max_range_m): "
+                    "the operator would judge what it cannot see",
+                    ("sensor.max_range_m",),
+                )
+        if op.band_m >= op.wall_distance_m:
+            raise KeyCheck(
+                "operator.band_m",
+                f"{op.band_m:g} m: the band around the wall distance must be narrower than "
+                f"the distance itself (operator.wall_distance_m {op.wall_distance_m:g} m)",
+                ("operator.wall_distance_m",),
+            )
+
     def check(self) -> None:
         """Raise KeyCheck for a command faster than the sensor or the scene allow.
 
@@ -361,6 +398,7 @@ class ReactiveConfig(Config):
         radius between two scans (else it could pass a wall between them unseen).
         """
         reach = self.sensor.max_range_m
+        self._check_operator(reach)
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe._progress import amount, announce
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.schemas import read_table
@@ -29,6 +30,8 @@ from lfdpipe.tasks.summary import summarise
 
 __all__ = ["reproduce_reactive"]
 
+#: closed-loop steps (at most) from which reproduce says how many it may drive
+LARGE_STEPS = 1e6
 _ROLLOUT_COLUMNS = ["scenario", "mode", "t_s", "x", "y", "yaw", "action", "clearance_m"]
 
 
@@ -108,6 +111,14 @@ def reproduce_reactive(
     rollouts = pd.DataFrame(columns=_ROLLOUT_COLUMNS)
     events = pd.DataFrame(columns=EVENT_COLUMNS)
     if cfg.scene.given and r.closed_loop:
+        sc = cfg.scene
+        steps = len(sc.starts) * sc.time_limit_s * sc.scan_rate_hz
+        if steps >= LARGE_STEPS:
+            announce(
+                f"reproduce: {len(sc.starts)} starts of up to {sc.time_limit_s:g} s at "
+                f"{sc.scan_rate_hz:g} Hz = up to {amount(steps)} control steps "
+                "(scene.time_limit_s, scene.scan_rate_hz)"
+            )
         records, rollouts, ev_rows = drive_scenes(cfg, ctx.arrays, vocab)
         manual, demo_rows = score_demonstrations(cfg, demonstrated_paths(ctx.run_dir, feats))
         records += manual

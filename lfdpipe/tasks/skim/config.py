@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
     NONNEG,
+    NONNEG_RANGE,
     POS,
     PROB,
     Config,
@@ -84,7 +85,7 @@ class SkimOperator(Section):
     tremor_hz: float = field(default=6.0, metadata=POS)
     drift_m: float = field(default=0.004, metadata=NONNEG)
     overshoot: float = field(default=0.06, metadata={"ge": 0.0, "le": 0.5})
-    pause_s: tuple[float, float] = field(default=(0.4, 1.2), metadata=NONNEG)
+    pause_s: tuple[float, float] = field(default=(0.4, 1.2), metadata=NONNEG_RANGE)
     lift_height_m: float = field(default=0.12, metadata=POS)
     dump_tilt_deg: float = field(default=35.0, metadata={"ge": 0.0, "le": 150.0})
     dump_drop_m: float = field(default=0.05, metadata={"ge": -0.2, "le": 0.11})
@@ -174,7 +175,7 @@ class SkimReproduce(Section):
     # ended and its offset fades out (smoothstep) as slowly as the cycle's own steps allow
     blend: bool = True
     # per joint velocity limits (deg/s) the commands are held to; empty: the URDF's
-    joint_speed_limits_dps: tuple[float, ...] = ()
+    joint_speed_limits_dps: tuple[float, ...] = field(default=(), metadata=POS)
     # the pace sweep: the learned cycle at each of these multiples of the demonstrated
     # pace in every training scene; the autonomous pace is the fastest one that, and every
     # pace between 1.0 and it, keeps each scene successful within pace_tracking_max_m

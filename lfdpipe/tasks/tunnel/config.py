@@ -11,7 +11,9 @@ from dataclasses import dataclass, field
 from lfdpipe.sections import (
     COVAR,
     NONNEG,
+    NONNEG_RANGE,
     POS,
+    POS_RANGE,
     PROB,
     Config,
     ExtractBase,
@@ -91,10 +93,10 @@ class TunnelOperator(Section):
     # a mobile base turns at most one turn a second
     turn_rate_dps: float = field(default=7.0, metadata={"gt": 0.0, "le": 360.0})
     speed_jitter: float = field(default=0.05, metadata={"ge": 0.0, "le": 0.5})
-    reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG)
-    stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS)
+    reaction_delay_s: tuple[float, float] = field(default=(0.2, 0.8), metadata=NONNEG_RANGE)
+    stop_distance_m: tuple[float, float] = field(default=(1.3, 1.7), metadata=POS_RANGE)
     stop_duration_s: tuple[float, float] = field(
-        default=(9.5, 10.5), metadata={"gt": 0.0, "le": 600.0}
+        default=(9.5, 10.5), metadata={"gt": 0.0, "le": 600.0, "ordered": True}
     )
     turn_error_deg: float = field(default=3.0, metadata=NONNEG)
     steer_gain: float = field(default=0.6, metadata=NONNEG)
@@ -200,9 +202,9 @@ class TunnelReproduce(Section):
     training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=4, metadata={"ge": 0, "le": 100})
     generalisation_seed: int = field(default=500, metadata=NONNEG)
-    main_length_range_m: tuple[float, float] = (14.0, 26.0)
-    branch_length_range_m: tuple[float, float] = (10.0, 22.0)
-    width_range_m: tuple[float, float] = (2.5, 3.5)
+    main_length_range_m: tuple[float, float] = field(default=(14.0, 26.0), metadata=POS_RANGE)
+    branch_length_range_m: tuple[float, float] = field(default=(10.0, 22.0), metadata=POS_RANGE)
+    width_range_m: tuple[float, float] = field(default=(2.5, 3.5), metadata=POS_RANGE)
     ablation: bool = True
     # policy variants driven in every scene too (lfdpipe/tasks/tunnel/variants.py):
     # "paper" (GMR speeds -> the nearest action, nothing hand-built), or the shipped
