@@ -24,6 +24,7 @@ from typing import Any
 import pandas as pd
 
 from lfdpipe import __version__
+from lfdpipe.report.scenarios import first_deviation
 
 __all__ = [
     "Table", "Document", "scene_table", "event_table", "confusion_table", "provenance", "of",
@@ -182,11 +183,9 @@ def _outcome(r: dict[str, Any]) -> str:
     if not why and ended and ended != "done":
         why = str(ended)
     acts, expected = r.get("actions"), r.get("expected_actions")
-    if not r.get("success") and isinstance(acts, list) and isinstance(expected, list):
-        from lfdpipe.tasks.summary import first_deviation  # tasks import this module
-
-        if deviation := first_deviation(acts, expected):
-            why = f"{why}; {deviation}" if why else deviation
+    if isinstance(acts, list) and isinstance(expected, list) and not r.get("success"):
+        deviation = first_deviation(acts, expected)
+        why = f"{why}; {deviation}" if why and deviation else (deviation or why)
     ends = r.get("end_error_m")
     if not why and not r.get("success") and isinstance(ends, dict) and ends:
         sub, worst = max(ends.items(), key=lambda kv: kv[1])

@@ -96,6 +96,12 @@ class Arm:
             j = self._parent(j)
         return False
 
+    def joint_names(self) -> list[str]:
+        """Return the movable joints' names in the URDF, in :attr:`joints` order."""
+        return [
+            pb.getJointInfo(self.body, j, physicsClientId=self.cid)[1].decode() for j in self.joints
+        ]
+
     def set_joints(self, q: Sequence[float] | Array) -> None:
         """Set the movable joints to ``q`` (rad or m), kinematically."""
         for j, v in zip(self.joints, q, strict=True):

@@ -313,3 +313,10 @@ def test_an_unknown_variant_is_refused_naming_it() -> None:
 
     with pytest.raises(ConfigError, match="no variant 'no_wheels'"):
         load_config(CONFIGS / "tunnel.toml", ['reproduce.variants=["no_wheels"]'])
+
+
+def test_every_variant_the_config_accepts_is_built() -> None:
+    from lfdpipe.tasks.tunnel.config import VARIANT_NAMES
+    from lfdpipe.tasks.tunnel.variants import VARIANTS
+
+    assert tuple(VARIANTS) == VARIANT_NAMES

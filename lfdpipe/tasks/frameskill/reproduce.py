@@ -27,14 +27,14 @@ from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
 from lfdpipe.models.tpgmm import TPGMM
+from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.schemas import read_table
 from lfdpipe.sim._bullet import bullet_client
-from lfdpipe.sim.teleop_frameskill import arm_scene, sample_frame_poses
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.segment import target_position
+from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 from lfdpipe.tasks.skim.frames import frame_transforms
-from lfdpipe.tasks.summary import ScenarioRecord, summarise
 
 __all__ = ["reproduce_frameskill", "FrameSkillScenario"]
 

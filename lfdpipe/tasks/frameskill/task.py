@@ -12,7 +12,6 @@ from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
-from lfdpipe.sim.teleop_frameskill import TOPICS, record_frameskill_demo
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
@@ -29,6 +28,7 @@ from lfdpipe.tasks.frameskill.fit import fit_frameskill
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
+from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 
 __all__ = ["FrameSkillTask"]
 

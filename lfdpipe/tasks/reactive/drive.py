@@ -19,12 +19,12 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
-from lfdpipe.sim.teleop_reactive import Robot, world_of
+from lfdpipe.report.scenarios import ScenarioRecord
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
-from lfdpipe.tasks.summary import ScenarioRecord
+from lfdpipe.tasks.reactive.synth import Robot, world_of
 
 __all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
 

@@ -20,13 +20,13 @@ import pandas as pd
 from lfdpipe._progress import amount, announce
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
+from lfdpipe.report.scenarios import summarise
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import training_arrays
-from lfdpipe.tasks.summary import summarise
 
 __all__ = ["reproduce_reactive"]
 

@@ -15,7 +15,6 @@ from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.signal.ambiguity import conditional_entropy, knn_predict
-from lfdpipe.sim.teleop_reactive import TOPICS, record_reactive_demo
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
@@ -34,6 +33,7 @@ from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, r
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
+from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo
 
 __all__ = ["ReactiveTask"]
 

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.sim.skim_exec import Rollout
 from lfdpipe.tasks.skim.config import SkimConfig
-from lfdpipe.tasks.summary import ScenarioRecord, summarise
 
 __all__ = [
     "SkimScenario",

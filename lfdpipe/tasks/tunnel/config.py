@@ -175,6 +175,20 @@ class TunnelFit(FitBase):
             raise ValueError(f"k_range {list(self.k_range)} must be [low, high]")
 
 
+#: The policy variants of ``reproduce.variants`` (each built in variants.py).
+VARIANT_NAMES = (
+    "paper",
+    "gmr_action",
+    "no_committed_turns",
+    "no_transition_table",
+    "no_hold",
+    "no_lane_keeping",
+    "no_limiter",
+    "no_junction_creep",
+    "no_width_adapt",
+)
+
+
 @dataclass(frozen=True)
 class TunnelReproduce(Section):
     """``lfd reproduce`` (tunnel): the closed-loop policy, its reflexes, scenes, success."""
@@ -217,11 +231,9 @@ class TunnelReproduce(Section):
 
     def check(self) -> None:
         """Raise ValueError for a variant that does not exist."""
-        from lfdpipe.tasks.tunnel.variants import VARIANTS
-
-        bad = [v for v in self.variants if v not in VARIANTS]
+        bad = [v for v in self.variants if v not in VARIANT_NAMES]
         if bad:
-            raise ValueError(f"variants: no variant {bad[0]!r} (one of {', '.join(VARIANTS)})")
+            raise ValueError(f"variants: no variant {bad[0]!r} (one of {', '.join(VARIANT_NAMES)})")
 
 
 @dataclass(frozen=True)

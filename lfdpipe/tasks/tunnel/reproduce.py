@@ -30,12 +30,12 @@ import pandas as pd
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
+from lfdpipe.report.scenarios import ScenarioRecord, first_deviation, summarise
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.summary import ScenarioRecord, first_deviation, summarise
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.variants import variant
 

@@ -30,6 +30,7 @@ from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.sim._bullet import bullet_client, static_box
 from lfdpipe.sim.arm import Arm
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.frameskill.segment import target_position
 
 __all__ = ["record_frameskill_demo", "sample_frame_poses", "arm_scene", "min_jerk", "TOPICS"]
 
@@ -92,8 +93,6 @@ def record_frameskill_demo(
     cfg: FrameSkillConfig, seed: int, index: int, path: Path
 ) -> FrameSkillDemoStats:
     """Demonstrate every sub-task once for newly drawn frame poses and write the log."""
-    from lfdpipe.tasks.frameskill.segment import target_position
-
     rng = np.random.default_rng(seed)
     op = cfg.operator
     poses = sample_frame_poses(cfg, rng)
@@ -101,7 +100,7 @@ def record_frameskill_demo(
     collisions = 0
     with bullet_client() as cid, Ros2McapWriter(path) as out:
         arm, table = arm_scene(cfg, cid)
-        names = [arm_joint_name(arm, j) for j in arm.joints]
+        names = arm.joint_names()
         pos, q_xyzw = arm.tcp()
         orient = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])  # held (wxyz)
 
@@ -159,10 +158,3 @@ def record_frameskill_demo(
             t += dt
     frames = {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD}
     return FrameSkillDemoStats(t, counts, collisions, frames)
-
-
-def arm_joint_name(arm: Arm, j: int) -> str:
-    """Return a joint's name in the URDF."""
-    from lfdpipe.sim._bullet import pb
-
-    return str(pb.getJointInfo(arm.body, j, physicsClientId=arm.cid)[1].decode())
