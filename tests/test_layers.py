@@ -5,8 +5,8 @@ cli -> stages -> tasks/families (and config) -> sim, io, signal, models, segment
 layer or a lower one. Every import counts - at the top of a module or inside a
 function - and importing ``a.b.c`` imports the packages ``a`` and ``a.b`` first.
 
-The seed tasks' own simulation modules still import their task's config sections, and
-their supervisor loops the stage shells: issue 32 removes those. ``SEED_EDGES`` lists
+The seed tasks' own simulation modules still import their task's config sections:
+issue 32 removes those. ``SEED_EDGES`` lists
 them exactly, so a new upward import fails here, and so does a fixed one still listed.
 """
 
@@ -29,10 +29,6 @@ SEED_EDGES = {
     ("lfdpipe.sim.teleop_tunnel", "lfdpipe.tasks.tunnel.config"),
     ("lfdpipe.sim.tunnel", "lfdpipe.tasks.tunnel.config"),
     ("lfdpipe.sim.tunnel_drive", "lfdpipe.tasks.tunnel.config"),
-    ("lfdpipe.tasks.skim.improve", "lfdpipe.stages.fit"),
-    ("lfdpipe.tasks.skim.improve", "lfdpipe.stages.improve"),
-    ("lfdpipe.tasks.tunnel.improve", "lfdpipe.stages.fit"),
-    ("lfdpipe.tasks.tunnel.improve", "lfdpipe.stages.improve"),
 }
 
 

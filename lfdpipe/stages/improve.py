@@ -12,8 +12,11 @@ on all the data). Every update is checked against the starting data: the mean
 log-likelihood of the initial batch under the new model may drop by at most
 ``ll_drop_max`` nats per sample (recorded per round).
 
-This module is the shell and the round helpers every task's loop shares; the loops are
-the tasks' (:mod:`lfdpipe.tasks.tunnel.improve`, :mod:`lfdpipe.tasks.skim.improve`).
+This module is the shell; the loops are the tasks' (:mod:`lfdpipe.tasks.tunnel.improve`,
+:mod:`lfdpipe.tasks.skim.improve`), their round records and the model update
+:mod:`lfdpipe.tasks.rounds`. The shell hands a loop the stage work it needs
+(:func:`prepare_round`, :func:`lfdpipe.stages.fit.fit`) as a
+:class:`~lfdpipe.tasks.base.RoundStages`.
 
 Output: ``07_improve/rounds.json`` (one entry per round: model version, outcome per
 scene with the failure and where, the correction episodes written, samples, the new
@@ -23,19 +26,14 @@ update); the model versions in ``<run-dir>/models/<fit.name>-improve/``.
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import shutil
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NotRequired, TypedDict
-
-import numpy as np
+from typing import Any
 
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config, section_names
-from lfdpipe.io.artefacts import load_model, model_json, parse_ref
+from lfdpipe.io.artefacts import model_json, parse_ref
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
@@ -45,23 +43,11 @@ from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import ImproveContext, get_task
 from lfdpipe.tasks.base import Progress
+from lfdpipe.tasks.rounds import IMPROVE_DIR, RoundStages, write_json
 
-__all__ = [
-    "improve",
-    "plan",
-    "prepare_round",
-    "round_dir",
-    "round_entry",
-    "update_model",
-    "RoundEntry",
-    "RoundUpdate",
-    "add_update",
-    "rounds_doc",
-    "write_json",
-    "STAGE_DIR",
-]
+__all__ = ["improve", "plan", "prepare_round", "STAGE_DIR"]
 
-STAGE_DIR = "07_improve"
+STAGE_DIR = IMPROVE_DIR
 
 
 def plan(
@@ -104,7 +90,9 @@ def improve(
 
     def build(tmp: Path) -> dict[str, Any]:
         (tmp / "corrections").mkdir()
-        doc = task.improve(cfg, ImproveContext(run_dir, tmp, model, rounds_n, progress))
+        stages = RoundStages(prepare=prepare_round, fit=fit)
+        ctx = ImproveContext(run_dir, tmp, model, rounds_n, stages, progress)
+        doc = task.improve(cfg, ctx)
         write_json(tmp / "rounds.json", doc)
         return {"success": doc["success"], "rounds": len(doc["rounds"])}
 
@@ -124,136 +112,3 @@ def prepare_round(cfg: Config, run: Path, logs: list[Path]) -> Path:
     extract(cfg, run)
     segment(cfg, run)
     return run / "03_segment" / "features.parquet"
-
-
-def write_json(path: Path, doc: Any) -> None:
-    """Write ``doc`` as JSON to ``path`` atomically (temporary file, then rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(path)
-
-
-class RoundUpdate(TypedDict):
-    """What a round's model update adds to its entry in ``rounds.json``."""
-
-    samples_added: int
-    samples: int
-    episodes: int
-    new_model: str
-    parent: dict[str, Any] | None
-    initial_data_ll: dict[str, float | bool]
-
-
-class RoundEntry(TypedDict):
-    """One round of ``rounds.json``: the model driven, every scene's outcome, corrections.
-
-    A round that led to an update also holds the :class:`RoundUpdate` fields; one that
-    could record no correction, a ``note``.
-    """
-
-    round: int
-    model: str
-    scenes: int
-    successes: int
-    success: bool
-    outcomes: list[dict[str, Any]]
-    corrections: list[dict[str, Any]]
-    samples_added: NotRequired[int]
-    samples: NotRequired[int]
-    episodes: NotRequired[int]
-    new_model: NotRequired[str]
-    parent: NotRequired[dict[str, Any] | None]
-    initial_data_ll: NotRequired[dict[str, float | bool]]
-    note: NotRequired[str]
-
-
-def add_update(entry: RoundEntry, update: RoundUpdate) -> None:
-    """Record a round's model update in its entry (after its other fields)."""
-    entry["samples_added"] = update["samples_added"]
-    entry["samples"] = update["samples"]
-    entry["episodes"] = update["episodes"]
-    entry["new_model"] = update["new_model"]
-    entry["parent"] = update["parent"]
-    entry["initial_data_ll"] = update["initial_data_ll"]
-
-
-def round_entry(
-    r: int, model: str, outcomes: list[dict[str, Any]], progress: Progress | None
-) -> RoundEntry:
-    """Return a round's record before its corrections, and report progress."""
-    entry: RoundEntry = {
-        "round": r,
-        "model": model,
-        "scenes": len(outcomes),
-        "successes": sum(o["success"] for o in outcomes),
-        "success": all(o["success"] for o in outcomes),
-        "outcomes": outcomes,
-        "corrections": [],
-    }
-    if progress is not None:
-        progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {model}")
-    return entry
-
-
-def update_model(
-    cfg_i: Config,
-    rd: Path,
-    models: Path,
-    logs: list[Path],
-    version_ref: str,
-    n0: int,
-    ll0: float,
-    ll_of: Callable[[dict[str, np.ndarray], dict[str, Any]], float],
-) -> tuple[str, RoundUpdate]:
-    """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
-
-    ``ll_of(arrays, meta)`` is the initial data's mean log-likelihood under a model.
-    """
-    prepare_round(cfg_i, round_dir(rd, models), logs)
-    doc = fit(cfg_i, rd, update=version_ref, warm=cfg_i.improve.warm_start)
-    name = cfg_i.fit.name
-    new_arrays, new_meta = load_model(models, name, doc["version"])
-    ll_after = float(ll_of(new_arrays, new_meta))
-    return f"{name}@{doc['version']}", {
-        "samples_added": int(doc["training"]["samples"] - n0),
-        "samples": int(doc["training"]["samples"]),
-        "episodes": len(doc["training"]["episodes"]),
-        "new_model": f"{name}@{doc['version']}",
-        "parent": doc["parent"],
-        "initial_data_ll": {
-            "before": round(ll0, 4),
-            "after": round(ll_after, 4),
-            "ok": bool(ll_after >= ll0 - cfg_i.improve.ll_drop_max),
-        },
-    }
-
-
-def rounds_doc(
-    cfg: Config, rounds: list[RoundEntry], ll0: float, n0: int, success: bool
-) -> dict[str, Any]:
-    """Return the ``rounds.json`` document: the rounds, the learning curve, the start."""
-    return {
-        "task": cfg.task,
-        "success": success,
-        "rounds": rounds,
-        "learning_curve": [
-            {
-                "round": e["round"],
-                "model": e["model"],
-                "successes": e["successes"],
-                "scenes": e["scenes"],
-                "interventions": len([c for c in e["corrections"] if c.get("episode")]),
-                "samples": e.get("samples"),
-            }
-            for e in rounds
-        ],
-        "initial_data_ll": None if math.isnan(ll0) else round(ll0, 4),
-        "initial_samples": n0,
-    }
-
-
-def round_dir(folder: Path, models: Path) -> Path:
-    """Create a round's stage folder with the shared model store linked in."""
-    folder.mkdir(parents=True)
-    os.symlink(models.resolve(), folder / "models", target_is_directory=True)
-    return folder

@@ -16,7 +16,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Generic, TypeVar, cast
+from typing import Any, ClassVar, Generic, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -36,6 +36,8 @@ __all__ = [
     "Segmentation",
     "ReproduceContext",
     "ImproveContext",
+    "RoundStages",
+    "FitStage",
     "ReportInputs",
     "SynthRecord",
     "SynthBatch",
@@ -56,6 +58,16 @@ HeadlineRow = tuple[str, str, str, str]
 Figure = tuple[str, str]
 #: A progress callback: one short line of what is happening.
 Progress = Callable[[str], None]
+
+
+class FitStage(Protocol):
+    """``lfd fit`` as the improve stage hands it to a task (:class:`RoundStages`)."""
+
+    def __call__(
+        self, cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
+    ) -> dict[str, Any]:
+        """Fit (or with ``update`` update) the model on the run's segments; its document."""
+        ...
 
 
 @dataclass
@@ -122,6 +134,19 @@ class ReproduceContext:
 
 
 @dataclass(frozen=True)
+class RoundStages:
+    """The stage work a round needs, handed to the task by the ``improve`` stage.
+
+    ``prepare(cfg, run, logs)`` ingests, extracts and segments ``logs`` into ``run`` and
+    returns the segmented features' path; ``fit(cfg, run_dir, update=None, warm=True)``
+    is ``lfd fit`` (``update``: the version to update from) and returns its document.
+    """
+
+    prepare: Callable[[Config, Path, list[Path]], Path]
+    fit: FitStage
+
+
+@dataclass(frozen=True)
 class ImproveContext:
     """What the ``improve`` hook gets: the run, the folder it builds in, its limits."""
 
@@ -129,6 +154,7 @@ class ImproveContext:
     out: Path
     model: str | None
     max_rounds: int
+    stages: RoundStages
     progress: Progress | None = None
 
 

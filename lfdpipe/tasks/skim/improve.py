@@ -30,18 +30,16 @@ from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Control, Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.improve import (
-    STAGE_DIR,
+from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.rounds import (
+    IMPROVE_DIR,
     RoundEntry,
     add_update,
-    prepare_round,
     round_dir,
     round_entry,
     rounds_doc,
     update_model,
 )
-from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
 from lfdpipe.tasks.skim.reproduce import (
@@ -184,7 +182,7 @@ def _correct(
     end = prefix.pos[-1]
     return {
         "scene": name,
-        "episode": f"{STAGE_DIR}/{path.relative_to(root)}",
+        "episode": f"{IMPROVE_DIR}/{path.relative_to(root)}",
         "takeover": {
             "t_s": round(len(keep) / cfg.reproduce.rate_hz, 2),
             "x": round(float(end[0]), 3),
@@ -197,13 +195,13 @@ def _start(
     cfg_i: SkimConfig, ctx: ImproveContext, r0: Path, initial: list[Path]
 ) -> tuple[str, pd.DataFrame]:
     """Round 0: the initial data prepared and the starting model (given or fitted)."""
-    feats0 = prepare_round(cfg_i, r0, initial)
+    feats0 = ctx.stages.prepare(cfg_i, r0, initial)
     if ctx.model:
         sname, sver = parse_ref(ctx.model)
         _, meta = load_model(ctx.run_dir / "models", sname, sver)
         version_ref = f"{sname}@{meta['version']}"
     else:
-        version_ref = f"{cfg_i.fit.name}@{fit(cfg_i, r0)['version']}"
+        version_ref = f"{cfg_i.fit.name}@{ctx.stages.fit(cfg_i, r0)['version']}"
     return version_ref, read_table(feats0).to_pandas()
 
 
@@ -241,7 +239,8 @@ def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
             corrections.append(path)
             entry["corrections"].append(record)
         version_ref, fields = update_model(
-            cfg_i, ctx.out / "rounds" / f"round_{rnd:02d}", models, initial + corrections,
+            ctx.stages, cfg_i, ctx.out / "rounds" / f"round_{rnd:02d}", models,
+            initial + corrections,
             version_ref, n0, ll0, lambda a, m: skim_log_likelihood(a, m, f0),
         )  # fmt: skip
         add_update(entry, fields)

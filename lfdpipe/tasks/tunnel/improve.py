@@ -34,19 +34,17 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.improve import (
-    STAGE_DIR,
+from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.rounds import (
+    IMPROVE_DIR,
     RoundEntry,
     add_update,
-    prepare_round,
     round_dir,
     round_entry,
     rounds_doc,
     update_model,
     write_json,
 )
-from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
 from lfdpipe.tasks.tunnel.reproduce import TunnelRun, judge_run, start_pose, tunnel_scenes
@@ -228,7 +226,7 @@ def _correct(
     t_to, x_to, y_to, _ = res.takeover
     return {
         "scene": o["scene"],
-        "episode": f"{STAGE_DIR}/{path.relative_to(rd.root)}",
+        "episode": f"{IMPROVE_DIR}/{path.relative_to(rd.root)}",
         "takeover": {"t_s": t_to, "x": round(x_to, 3), "y": round(y_to, 3)},
         "supervised_s": round(res.duration_s - t_to, 2),
     }, path
@@ -240,12 +238,12 @@ def _start(
     """Round 0: the initial data prepared and the starting model (given or fitted)."""
     models = ctx.run_dir / "models"
     r0 = round_dir(ctx.out / "rounds" / "round_00", models)
-    feats0 = read_table(prepare_round(cfg_i, r0, initial)).to_pandas()
+    feats0 = read_table(ctx.stages.prepare(cfg_i, r0, initial)).to_pandas()
     if ctx.model:
         sname, sver = parse_ref(ctx.model)
         _, meta = load_model(models, sname, sver)
         return f"{sname}@{meta['version']}", feats0, meta
-    doc = fit(cfg_i, r0)
+    doc = ctx.stages.fit(cfg_i, r0)
     _, meta = load_model(models, cfg_i.fit.name, doc["version"])
     return f"{cfg_i.fit.name}@{doc['version']}", feats0, meta
 
@@ -292,7 +290,8 @@ def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
             break
         # the update: the demonstrations and every correction so far
         version_ref, fields = update_model(
-            cfg_i, ctx.out / "rounds" / f"round_{r:02d}", models, initial + corrections,
+            ctx.stages, cfg_i, ctx.out / "rounds" / f"round_{r:02d}", models,
+            initial + corrections,
             version_ref, len(X0), ll0, lambda a, m: mean_log_likelihood(a, X0),
         )  # fmt: skip
         add_update(entry, fields)
