@@ -4,10 +4,6 @@ cli -> stages -> tasks/families (and config) -> sim, io, signal, models, segment
 -> the base (errors, sections, schemas, executor, progress). A module may import its own
 layer or a lower one. Every import counts - at the top of a module or inside a
 function - and importing ``a.b.c`` imports the packages ``a`` and ``a.b`` first.
-
-The seed tasks' own simulation modules still import their task's config sections:
-issue 32 removes those. ``SEED_EDGES`` lists
-them exactly, so a new upward import fails here, and so does a fixed one still listed.
 """
 
 from __future__ import annotations
@@ -21,15 +17,6 @@ from tests.conftest import ROOT
 PACKAGE = ROOT / "lfdpipe"
 _LAYER = {"cli": 5, "__main__": 5, "stages": 4, "tasks": 3, "config": 3}
 _LAYER |= dict.fromkeys(("sim", "io", "signal", "models", "segment", "report"), 2)
-#: upward imports left for issue 32 (module -> the higher module it imports)
-SEED_EDGES = {
-    ("lfdpipe.sim.skim", "lfdpipe.tasks.skim.config"),
-    ("lfdpipe.sim.skim_exec", "lfdpipe.tasks.skim.config"),
-    ("lfdpipe.sim.teleop_skim", "lfdpipe.tasks.skim.config"),
-    ("lfdpipe.sim.teleop_tunnel", "lfdpipe.tasks.tunnel.config"),
-    ("lfdpipe.sim.tunnel", "lfdpipe.tasks.tunnel.config"),
-    ("lfdpipe.sim.tunnel_drive", "lfdpipe.tasks.tunnel.config"),
-}
 
 
 def _module(path: Path) -> str:
@@ -115,11 +102,10 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
-def test_no_module_imports_a_higher_layer_but_the_listed_seed_ones() -> None:
+def test_no_module_imports_a_higher_layer() -> None:
     edges = _imports()
     upward = {(m, t) for m, ts in edges.items() for t in ts if _layer(t) > _layer(m)}
-    assert upward - SEED_EDGES == set()  # a new upward import
-    assert SEED_EDGES - upward == set()  # fixed: take it off the list
+    assert upward == set()
 
 
 def test_no_import_cycle() -> None:

@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lfdpipe.sim._bullet import pb, static_box
-from lfdpipe.tasks.skim.config import SkimScene
+from lfdpipe.sim.skim_params import SkimScene
 
 __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "scoop_front", "STALK_M"]
 

@@ -32,7 +32,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import Event
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, TaskFrames
-from lfdpipe.tasks.skim.config import SkimReproduce, SkimScene
+from lfdpipe.sim.skim_params import SkimScene
 
 __all__ = ["Trajectory", "Rollout", "Control", "Observation", "execute", "MAX_TOOL_SPEED_MPS"]
 
@@ -212,14 +212,6 @@ class Control:
     reach_m: float = 0.0
     #: per joint velocity limits (rad/s); empty: the URDF's
     joint_speed_limits: tuple[float, ...] = ()
-
-    @classmethod
-    def from_reproduce(cls, r: SkimReproduce) -> Control:
-        """Return the settings of a ``[reproduce]`` section."""
-        return cls(
-            r.rate_hz, r.collision_margin_m, r.deviation_limit, r.deviation_min_m, r.ik_every,
-            r.monitor_reach_m, tuple(math.radians(v) for v in r.joint_speed_limits_dps),
-        )  # fmt: skip
 
 
 def _speed_limits(world: SkimWorld, c: Control) -> Array:

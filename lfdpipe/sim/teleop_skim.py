@@ -40,8 +40,8 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.rosout import stamp_msg as _stamp
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames, scoop_front
 from lfdpipe.sim.skim_exec import Observation, Trajectory
+from lfdpipe.sim.skim_params import SkimOperator, SkimScene
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS
-from lfdpipe.tasks.skim.config import SkimOperator, SkimScene
 
 __all__ = [
     "SkimDemoStats",

@@ -42,7 +42,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.rosout import StampedLog, stamp_msg
 from lfdpipe.sim.tunnel import TunnelWorld, heading_of_drift
-from lfdpipe.tasks.tunnel.config import TunnelOperator, TunnelScene
+from lfdpipe.sim.tunnel_params import TunnelOperator, TunnelScene
 
 __all__ = [
     "ROUTE",

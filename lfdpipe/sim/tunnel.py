@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lfdpipe.sim._bullet import pb, static_box
-from lfdpipe.tasks.tunnel.config import TunnelScene
+from lfdpipe.sim.tunnel_params import TunnelScene
 
 __all__ = ["TunnelWorld", "SonarReading", "heading_of_drift"]
 

@@ -19,7 +19,7 @@ from _prepare import fitted  # the benchmarks run as scripts from their folder
 
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import RunSettings, TunnelPolicy, drive
+from lfdpipe.tasks.tunnel.drive import RunSettings, TunnelPolicy, drive
 
 
 def main() -> int:

@@ -20,11 +20,11 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks.tunnel.drive import RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.improve import takeover_time
 from tests.conftest import CONFIGS, DATASETS, copy_run
 

@@ -19,7 +19,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import RunSettings, TunnelPolicy, drive, junction_creep
+from lfdpipe.tasks.tunnel.drive import RunSettings, TunnelPolicy, drive, junction_creep
 from lfdpipe.tasks.tunnel.features import flag_params
 from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose
 from tests.conftest import CONFIGS, copy_run

@@ -28,7 +28,7 @@ from lfdpipe.executor import map_ordered
 from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import scoop_front
-from lfdpipe.sim.skim_exec import Control, Trajectory, execute
+from lfdpipe.sim.skim_exec import Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.rounds import (
@@ -44,6 +44,7 @@ from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
 from lfdpipe.tasks.skim.reproduce import (
     Scene,
+    control_of,
     cycle_trajectory,
     reproduction_physics,
     scene_frames,
@@ -125,7 +126,7 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
     """Execute the cycle; return the outcome (success, the miss at the bucket, the end)."""
     sc, ro = job.scene, execute(
         job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
-        Control.from_reproduce(job.cfg.reproduce), balls=False,
+        control_of(job.cfg.reproduce), balls=False,
     )  # fmt: skip
     # where the dross leaves the scoop: the middle of its front edge, at the last yaw
     yaw = float(job.traj.yaw[len(ro.executed) - 1])

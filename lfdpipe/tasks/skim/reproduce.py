@@ -53,7 +53,7 @@ from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
+from lfdpipe.tasks.skim.config import SkimConfig, SkimReproduce, SkimScene
 from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, frame_yaw, subtask_model
 from lfdpipe.tasks.skim.scoring import (
     SUBTASKS,
@@ -65,6 +65,7 @@ from lfdpipe.tasks.skim.scoring import (
 )
 
 __all__ = [
+    "control_of",
     "reproduce_skim",
     "Scene",
     "scene_frames",
@@ -77,6 +78,14 @@ __all__ = [
     "choose_pace",
     "search_paces",
 ]
+
+
+def control_of(r: SkimReproduce) -> Control:
+    """Return the executor's settings of a ``[reproduce]`` section."""
+    return Control(
+        r.rate_hz, r.collision_margin_m, r.deviation_limit, r.deviation_min_m, r.ik_every,
+        r.monitor_reach_m, tuple(math.radians(v) for v in r.joint_speed_limits_dps),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -621,7 +630,7 @@ def _run_one(job: _SceneRun) -> tuple[SkimScenario, Rollout]:
     r, sc = job.cfg.reproduce, job.scene
     ro = execute(
         job.physics, sc.frames, job.traj, np.random.default_rng(job.seed),
-        Control.from_reproduce(r), r.balls, job.gui,
+        control_of(r), r.balls, job.gui,
     )  # fmt: skip
     return _scored(job, ro), ro
 
@@ -716,7 +725,7 @@ class _BudgetRun:
 def _budget_one(job: _BudgetRun) -> Rollout:
     """Execute the budget's work with the dross; return the rollout (ball counts)."""
     r = job.cfg.reproduce
-    control = Control.from_reproduce(r)
+    control = control_of(r)
     if job.traj is not None:
         rep = budget_trajectory(job.traj, r.budget_s, r.rate_hz)
         return execute(

@@ -33,7 +33,6 @@ from lfdpipe.schemas import read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.rounds import (
     IMPROVE_DIR,
@@ -46,6 +45,7 @@ from lfdpipe.tasks.rounds import (
     write_json,
 )
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
+from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
 from lfdpipe.tasks.tunnel.reproduce import TunnelRun, judge_run, start_pose, tunnel_scenes
 
@@ -114,7 +114,7 @@ def _drive_scene(
 ) -> tuple[DriveResult, tuple[float, float, float]]:
     """One run of a scene exactly as ``lfd reproduce`` drives it (same seed, same start).
 
-    Returns the :class:`~lfdpipe.sim.tunnel_drive.DriveResult` and the start pose.
+    Returns the :class:`~lfdpipe.tasks.tunnel.drive.DriveResult` and the start pose.
     """
     rep = cfg.reproduce
     rng = np.random.default_rng(seed)

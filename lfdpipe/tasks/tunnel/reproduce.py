@@ -3,7 +3,7 @@
 Scenes: one training scene per demonstration (the configured tunnel, its own sensor
 noise and start heading) and ``generalisation_scenes`` unseen tunnels of the same route
 shape with the main drift, the branch and the width drawn from the configured ranges.
-Each is driven by the fitted model (:mod:`lfdpipe.sim.tunnel_drive`) and, with
+Each is driven by the fitted model (:mod:`lfdpipe.tasks.tunnel.drive`) and, with
 ``ablation``, by the model fitted on the same data without the flag (the paper's Fig. 2
 vs Fig. 3 argument, run instead of plotted); those records carry ``"ablation":
 "no_flag"``. The demonstrations themselves are the manual baseline, scored by the same
@@ -34,9 +34,9 @@ from lfdpipe.report.scenarios import ScenarioRecord, first_deviation, summarise
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.sim.tunnel_drive import DriveResult, RunSettings, TunnelPolicy, drive
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
+from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.variants import variant
 
 __all__ = [
