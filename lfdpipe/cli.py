@@ -454,11 +454,14 @@ def extract(
     with stderr.status("extract"), listening(_ignore, _say):
         manifest = run_extract(cfg, run_dir or cfg.run_dir, force=force, keep_going=keep_going)
     skipped = manifest.get("skipped", [])
+    warnings = [str(w) for w in manifest.get("warnings", [])]  # what it did with bad data
+    for w in warnings:
+        stderr.print(f"lfd: warning: extract: {w}", soft_wrap=True, markup=False)
     for s in skipped:
         stderr.print(f"lfd: skipped: {s}", soft_wrap=True, markup=False)
     if as_json:
         keys = ("stage", "outputs", "metrics", "up_to_date")
-        print_json({k: manifest[k] for k in keys} | {"skipped": skipped})
+        print_json({k: manifest[k] for k in keys} | {"skipped": skipped, "warnings": warnings})
         if skipped:
             raise typer.Exit(EXIT_PARTIAL)
         return

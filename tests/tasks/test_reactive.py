@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -492,3 +495,63 @@ def test_the_same_row_twice_is_read_as_it_is(tmp_path: Path, runner: CliRunner) 
     assert res.exit_code == 0, res.output
     table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "e0" / "table.parquet")
     assert len(table) == 201 and table["t_ns"].is_monotonic_increasing
+
+
+def test_a_sensor_kind_from_a_users_package_reads_its_own_data(tmp_path: Path) -> None:
+    """A kind registered through the entry point runs like a built-in one."""
+    site = tmp_path / "site" / "cmtable-0.1.dist-info"
+    site.mkdir(parents=True)
+    (site / "METADATA").write_text("Metadata-Version: 2.1\nName: cmtable\nVersion: 0.1\n")
+    (site / "entry_points.txt").write_text(
+        "[lfdpipe.sensor_kinds]\ntable_cm = cmtable:KIND\nnot_it = cmtable:WRONG\n"
+        "missing = cmtable:NOTHING\n"
+    )
+    plugins = CONFIGS.parent / "tests" / "plugins"
+    path = os.pathsep.join([str(tmp_path / "site"), str(plugins), os.environ.get("PYTHONPATH", "")])
+    env = os.environ | {"PYTHONPATH": path}
+
+    def lfd(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "lfdpipe", *args], env=env, capture_output=True, text=True,
+            timeout=300,
+        )  # fmt: skip
+
+    runs = {}
+    for kind, scale in (("table", 1.0), ("table_cm", 100.0)):
+        home = tmp_path / kind
+        (home / "csv").mkdir(parents=True)
+        for e, case in enumerate(("negative", "good")):
+            df = _range_table(case)
+            df[["front", "right"]] = df[["front", "right"]].astype(float) * scale
+            df.to_csv(home / "csv" / f"e{e}.csv", index=False)
+        cfg = _csv_config(home, home / "csv")
+        text = cfg.read_text().replace('kind = "table"', f'kind = "{kind}"')
+        cfg.write_text(text.replace("max_range_m = 8.0", f"max_range_m = 8.0\n# {kind}"))
+        for stage in ("ingest", "extract"):
+            res = lfd(stage, str(cfg))
+            assert res.returncode == 0, res.stderr
+        runs[kind] = home / "run"
+        if kind == "table_cm":  # the kind names its own beams in the warnings
+            assert (
+                "lfd: warning: extract: episode e0: column 'right' (cm): 30 negative readings "
+                "read as no echo" in res.stderr.splitlines()
+            ), res.stderr
+    ours, builtin = (
+        read_table(runs[k] / "02_extract" / "features.parquet").to_pandas()
+        for k in ("table_cm", "table")
+    )
+    pd.testing.assert_frame_equal(ours, builtin, check_exact=False, rtol=1e-12, atol=1e-12)
+    assert len(ours) > 300
+    # every registered kind is listed; a registration that is not a kind of its name is refused
+    cfg = tmp_path / "table" / "mine.toml"
+    for kind, says in (
+        ("sonar", "is not a registered sensor kind (laserscan, pointcloud, range, table, missing, "
+         "not_it, table_cm)"),
+        ("not_it", "cmtable:WRONG is not a SensorKind named 'not_it'"),
+        ("missing", "cannot load cmtable:NOTHING"),
+    ):  # fmt: skip
+        res = lfd("ingest", str(cfg), "--set", f'sensor.kind="{kind}"')
+        assert res.returncode == 1
+        line = res.stderr.strip()
+        assert "\n" not in line and says in line, line
+        assert line.startswith(f'lfd: error: --set sensor.kind="{kind}" '), line

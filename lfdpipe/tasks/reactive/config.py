@@ -11,9 +11,17 @@ simulated demonstrator of ``lfd synth``). ``configs/corridor.toml`` documents ea
 
 from __future__ import annotations
 
+import functools
+import importlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 
+import numpy as np
+
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.sections import (
     COVAR,
     LABEL_RE,
@@ -45,18 +53,93 @@ __all__ = [
     "ReactiveFit",
     "ReactiveReproduce",
     "SENSOR_KINDS",
+    "SENSOR_KIND_GROUP",
+    "SensorKind",
+    "sensor_kind",
+    "registered_sensor_kinds",
     "REDUCERS",
     "FLAG_RULES",
 ]
 
-#: Range sensors the family reads (``sensor.kind``).
-SENSOR_KINDS = ("laserscan", "pointcloud", "range", "table")
+#: Sensor kinds built in (``sensor.kind``): name -> ``module:attribute`` of its SensorKind.
+_BUILTIN_KINDS = {
+    "laserscan": "lfdpipe.tasks.reactive.kinds:LASERSCAN",
+    "pointcloud": "lfdpipe.tasks.reactive.kinds:POINTCLOUD",
+    "range": "lfdpipe.tasks.reactive.kinds:RANGE",
+    "table": "lfdpipe.tasks.reactive.kinds:TABLE",
+}
+#: The entry-point group a package adds its own sensor kinds through.
+SENSOR_KIND_GROUP = "lfdpipe.sensor_kinds"
+#: The built-in range sensors the family reads.
+SENSOR_KINDS = tuple(_BUILTIN_KINDS)
 #: How a sector's beams become one number.
 REDUCERS = ("min", "mean", "median", "percentile")
 #: The fastest turn a command may ask of a mobile base (deg/s): one turn a second.
 MAX_TURN_DPS = 360.0
 #: Context-flag rules (``extract.flag``): none, or the tunnel's route state machine.
 FLAG_RULES = ("none", "route")
+
+
+@dataclass(frozen=True)
+class SensorKind:
+    """How the family reads one kind of range sensor: one module defines one.
+
+    ``read(sensor, episode)`` returns the scan times (ns, shape (n_scans,)) and the
+    readings as logged (m, shape (n_scans, n_beams), NaN where none was logged) in the
+    order of :attr:`Sensor.headings`, raising InputError naming the log when its layout
+    disagrees with ``[sensor]``. ``per_heading`` names the ``[sensor]`` key that lists
+    one entry per transducer of ``headings_deg`` (``positions_m``, ``signals``,
+    ``columns``); ``None`` for a scanner whose ``beams`` spread from ``angle_min_deg``
+    to ``angle_max_deg``. ``source(sensor)``: the signal that messages name;
+    ``beam(sensor, k)``: how a message names beam ``k``; ``cells_checked``: readings
+    that are not finite or beyond ``max_range_m`` are errors of the data (a table's
+    cells), not "no echo" (REP 117); ``geometry(sensor)``: what ``lfd ingest`` needs to
+    read the signal (a PointCloud ring's transducer layout), or None.
+
+    A package adds a kind through the ``lfdpipe.sensor_kinds`` entry-point group::
+
+        [project.entry-points."lfdpipe.sensor_kinds"]
+        sonar_array = "mypkg.sonar_array:KIND"
+    """
+
+    name: str
+    read: Callable[[Sensor, EpisodeSignals], tuple[np.ndarray, np.ndarray]]
+    source: Callable[[Sensor], str]
+    per_heading: str | None = None
+    beam: Callable[[Sensor, int], str] | None = None
+    cells_checked: bool = False
+    geometry: Callable[[Sensor], SonarGeometry] | None = None
+
+
+def registered_sensor_kinds() -> dict[str, str]:
+    """Return every sensor kind's name and the ``module:attribute`` it loads from."""
+    found = dict(_BUILTIN_KINDS)
+    for ep in sorted(entry_points(group=SENSOR_KIND_GROUP), key=lambda e: e.name):
+        found.setdefault(ep.name, ep.value)
+    return found
+
+
+@functools.cache
+def sensor_kind(name: str) -> SensorKind:
+    """Return the registered sensor kind ``name``.
+
+    Raises
+    ------
+    ValueError
+        When no kind of that name is registered (listing those that are), or its module
+        does not define a SensorKind of that name.
+    """
+    kinds = registered_sensor_kinds()
+    if name not in kinds:
+        raise ValueError(f"kind {name!r} is not a registered sensor kind ({', '.join(kinds)})")
+    module, _, attr = kinds[name].partition(":")
+    try:
+        kind = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"kind {name!r}: cannot load {kinds[name]} ({exc})") from None
+    if not isinstance(kind, SensorKind) or kind.name != name:
+        raise ValueError(f"kind {name!r}: {kinds[name]} is not a SensorKind named {name!r}")
+    return kind
 
 
 @dataclass(frozen=True)
@@ -71,7 +154,7 @@ class Sensor(Section):
     one per heading).
     """
 
-    kind: str = field(default="laserscan", metadata={"choices": SENSOR_KINDS})
+    kind: str = "laserscan"
     signal: str = field(default="scan", metadata=SIGNAL)
     beams: int = field(default=0, metadata={"ge": 0, "le": 100000})
     angle_min_deg: float = -90.0
@@ -85,11 +168,12 @@ class Sensor(Section):
     angle_tolerance_deg: float = field(default=6.0, metadata=POS)
 
     def check(self) -> None:
-        """Raise ValueError unless the layout keys of ``kind`` are given and agree."""
+        """Raise ValueError unless ``kind`` is registered and its layout keys agree."""
         n = len(self.headings_deg)
-        if self.kind == "laserscan":
+        need = sensor_kind(self.kind).per_heading
+        if need is None:
             if self.beams < 2:
-                raise ValueError("kind 'laserscan' needs beams >= 2 (the beam count of a scan)")
+                raise ValueError(f"kind {self.kind!r} needs beams >= 2 (the beam count of a scan)")
             if not -180.0 <= self.angle_min_deg < self.angle_max_deg <= 180.0:
                 raise ValueError(
                     f"angle_min_deg {self.angle_min_deg:g} and angle_max_deg "
@@ -100,7 +184,6 @@ class Sensor(Section):
             raise ValueError(f"kind {self.kind!r} needs headings_deg (one per transducer)")
         if any(abs(a) > 180.0 for a in self.headings_deg):
             raise ValueError("headings_deg must lie in [-180, 180]")
-        need = {"pointcloud": "positions_m", "range": "signals", "table": "columns"}[self.kind]
         have = len(getattr(self, need))
         if have != n:
             raise ValueError(f"{need} expected {n} entries (one per heading), got {have}")
@@ -108,7 +191,7 @@ class Sensor(Section):
     @property
     def headings(self) -> tuple[float, ...]:
         """Beam headings in degrees, robot frame, left positive."""
-        if self.kind != "laserscan":
+        if sensor_kind(self.kind).per_heading is not None:
             return self.headings_deg
         step = (self.angle_max_deg - self.angle_min_deg) / (self.beams - 1)
         return tuple(self.angle_min_deg + i * step for i in range(self.beams))

@@ -18,12 +18,13 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals, annotation_labels
 from lfdpipe.signal.resample import check_gaps, hold_previous, planar_pose_at
 from lfdpipe.signal.validity import constant_longest_s, invalid_stats, reading_counts
-from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.config import ReactiveConfig, sensor_kind
 from lfdpipe.tasks.reactive.sensing import (
     OnlineSectors,
     beam_name,
     clean_ranges,
     readings_from_episode,
+    sensor_source,
     source_of,
 )
 
@@ -175,7 +176,7 @@ def _blind_s(
     _, blind_s = invalid_stats(t_scan, np.where(blind, np.nan, 0.0))
     if blind_s[0] > e.max_blind_s:
         raise InputError(
-            f"{source_of(episode, cfg.sensor.signal if cfg.sensor.kind != 'table' else 'table')}: "
+            f"{source_of(episode, sensor_source(cfg.sensor))}: "
             f"episode {episode.episode_id}: no beam of the sensor gave a valid reading for "
             f"{blind_s[0]:.1f} s (extract.max_blind_s = {e.max_blind_s:g}): a dead or covered "
             "sensor"
@@ -202,11 +203,11 @@ def _check_readings(
         stuck at one value longer than ``max_constant_s``.
     """
     e, sensor = cfg.extract, cfg.sensor
-    where = source_of(episode, sensor.signal if sensor.kind != "table" else "table")
+    where = source_of(episode, sensor_source(sensor))
     counts = reading_counts(raw, sensor.max_range_m)
     bad = counts["negative"].copy()
     kinds = ["negative"]
-    if sensor.kind == "table":
+    if sensor_kind(sensor.kind).cells_checked:
         bad += counts["non_finite"] + counts["beyond_limit"]
         kinds += ["non_finite", "beyond_limit"]
     warnings = []

@@ -24,11 +24,12 @@ from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.signal.resample import hold_previous
 from lfdpipe.signal.tunnel_ie import FlagParams, FlagState, flag_step, ring_average
-from lfdpipe.tasks.reactive.config import ReactiveExtract, Sector, Sensor
+from lfdpipe.tasks.reactive.config import ReactiveExtract, Sector, Sensor, sensor_kind
 
 __all__ = [
     "readings_from_episode", "clean_ranges", "beam_name", "sector_masks",
-    "OnlineSectors", "geometry", "source_of",
+    "OnlineSectors", "geometry", "ring_geometry", "source_of", "sensor_source",
+    "read_laserscan", "read_pointcloud", "read_ranges", "read_table_columns",
 ]  # fmt: skip
 
 Array = npt.NDArray[np.float64]
@@ -48,9 +49,13 @@ def source_of(episode: EpisodeSignals, signal: str) -> str:
 
 
 def geometry(sensor: Sensor) -> SonarGeometry | None:
-    """Return the transducer geometry ingest matches PointCloud points with, or None."""
-    if sensor.kind != "pointcloud":
-        return None
+    """Return what ``lfd ingest`` needs to read the sensor's signal (its kind's), or None."""
+    build = sensor_kind(sensor.kind).geometry
+    return None if build is None else build(sensor)
+
+
+def ring_geometry(sensor: Sensor) -> SonarGeometry:
+    """Return the transducer geometry ingest matches a PointCloud ring's points with."""
     return SonarGeometry(
         tuple(p[0] for p in sensor.positions_m),
         tuple(p[1] for p in sensor.positions_m),
@@ -59,7 +64,7 @@ def geometry(sensor: Sensor) -> SonarGeometry | None:
     )
 
 
-def _laserscan(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
+def _scan_layout(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
     t = df["t_ns"].to_numpy(dtype=np.int64)
     starts = np.flatnonzero(np.r_[True, t[1:] != t[:-1]])
     counts = np.diff(np.r_[starts, len(t)])
@@ -81,7 +86,7 @@ def _laserscan(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray
     return t[starts], ranges
 
 
-def _pointcloud(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
+def _ring_layout(sensor: Sensor, df: pd.DataFrame, where: str) -> tuple[np.ndarray, Array]:
     ring = df.pivot_table(index="t_ns", columns="sensor_index", values="range_m", dropna=False)
     n = len(sensor.headings_deg)
     if ring.shape[1] and int(ring.columns.max()) >= n:
@@ -103,17 +108,23 @@ def clean_ranges(r: Array, max_range: float) -> Array:
 
 def beam_name(sensor: Sensor, k: int) -> str:
     """Name beam ``k`` as the config does: its column, its signal, or its index and heading."""
-    if sensor.kind == "table":
-        return f"column {sensor.columns[k]!r}"
-    if sensor.kind == "range":
-        return f"signal {sensor.signals[k]!r}"
+    name = sensor_kind(sensor.kind).beam
+    if name is not None:
+        return name(sensor, k)
     if k < len(sensor.headings_deg):
         return f"beam {k} ({sensor.headings_deg[k]:g} deg)"
     return f"beam {k}"
 
 
+def sensor_source(sensor: Sensor) -> str:
+    """Return the signal a message about the sensor names."""
+    return sensor_kind(sensor.kind).source(sensor)
+
+
 def readings_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
     """Return the scan times (ns) and the readings as logged (m; NaN: none logged).
+
+    The sensor's kind reads them (:class:`~lfdpipe.tasks.reactive.config.SensorKind`).
 
     Returns
     -------
@@ -126,34 +137,44 @@ def readings_from_episode(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.n
         Naming the log and what differs when its layout disagrees with ``[sensor]``, or
         when a signal or column the sensor needs is missing.
     """
-    if sensor.kind == "range":
-        return _ranges(sensor, episode)
-    signal = "table" if sensor.kind == "table" else sensor.signal
-    df = episode.require(signal)
-    where = f"{source_of(episode, signal)}: signal {signal}"
-    if sensor.kind == "table":
-        missing = [c for c in sensor.columns if c not in df.columns]
-        if missing:
-            raise InputError(
-                f"{where}: no column {missing[0]!r} ([sensor] columns names it; map it in "
-                "[ingest.csv.signals])"
-            )
-        t = df["t_ns"].to_numpy(dtype=np.int64)
-        r = df[list(sensor.columns)].to_numpy(dtype=np.float64)
-    elif sensor.kind == "laserscan":
-        for col in ("beam_index", "angle_rad", "range_m"):
-            if col not in df.columns:
-                raise InputError(f"{where}: not a LaserScan signal (no column {col!r})")
-        t, r = _laserscan(sensor, df, where)
-    else:
-        if "sensor_index" not in df.columns:
-            raise InputError(f"{where}: not a PointCloud ring matched to transducers")
-        t, r = _pointcloud(sensor, df, where)
-    return t, r
+    return sensor_kind(sensor.kind).read(sensor, episode)
 
 
-def _ranges(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
-    """One Range signal per transducer, aligned on the first one's times (previous value)."""
+def read_table_columns(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Read kind ``table``: the ``columns`` of signal ``table``, one per heading."""
+    df = episode.require("table")
+    missing = [c for c in sensor.columns if c not in df.columns]
+    if missing:
+        where = f"{source_of(episode, 'table')}: signal table"
+        raise InputError(
+            f"{where}: no column {missing[0]!r} ([sensor] columns names it; map it in "
+            "[ingest.csv.signals])"
+        )
+    t = df["t_ns"].to_numpy(dtype=np.int64)
+    return t, df[list(sensor.columns)].to_numpy(dtype=np.float64)
+
+
+def read_laserscan(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Read kind ``laserscan``: one LaserScan signal, every scan's layout checked."""
+    df = episode.require(sensor.signal)
+    where = f"{source_of(episode, sensor.signal)}: signal {sensor.signal}"
+    for col in ("beam_index", "angle_rad", "range_m"):
+        if col not in df.columns:
+            raise InputError(f"{where}: not a LaserScan signal (no column {col!r})")
+    return _scan_layout(sensor, df, where)
+
+
+def read_pointcloud(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Read kind ``pointcloud``: a ring matched to its transducers at ingest."""
+    df = episode.require(sensor.signal)
+    where = f"{source_of(episode, sensor.signal)}: signal {sensor.signal}"
+    if "sensor_index" not in df.columns:
+        raise InputError(f"{where}: not a PointCloud ring matched to transducers")
+    return _ring_layout(sensor, df, where)
+
+
+def read_ranges(sensor: Sensor, episode: EpisodeSignals) -> tuple[np.ndarray, Array]:
+    """Read kind ``range``: a Range signal per transducer, on the first one's times."""
     tables = [episode.require(s) for s in sensor.signals]
     t0 = tables[0]["t_ns"].to_numpy(dtype=np.int64)
     cols = []

@@ -26,7 +26,7 @@ from lfdpipe.tasks.base import (
     Table,
     Task,
 )
-from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.config import ReactiveConfig, sensor_kind
 from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, reactive_tables
@@ -61,10 +61,11 @@ class ReactiveTask(Task[ReactiveConfig]):
     synth_world = "2-D world (walls and boxes, kinematic robot)"
 
     def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
-        """Ingest depends on the transducer geometry a PointCloud ring is matched with."""
+        """Ingest depends on the sensor when its kind needs a geometry (a PointCloud ring)."""
         c = self.config(cfg)
         if stage == "ingest":
-            return {"sensor": to_plain(c.sensor)} if c.sensor.kind == "pointcloud" else {}
+            needs = sensor_kind(c.sensor.kind).geometry is not None
+            return {"sensor": to_plain(c.sensor)} if needs else {}
         return super().stage_config(stage, cfg)
 
     def ingest_context(self, cfg: Config) -> SonarGeometry | None:
