@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from types import TracebackType
 
 import numpy as np
 import numpy.typing as npt
@@ -86,6 +87,20 @@ class World2D:
         u = np.clip(np.einsum("sd,sd->s", p - self._a, self._e) / np.maximum(ee, 1e-12), 0, 1)
         q = self._a + u[:, None] * self._e
         return float(np.sqrt(((q - p) ** 2).sum(axis=1)).min())
+
+    def close(self) -> None:
+        """Nothing to release (the PyBullet world holds a client)."""
+
+    def __enter__(self) -> World2D:
+        return self
+
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
 
 
 class RouteProgress:

@@ -62,6 +62,35 @@ def test_corridor_policy_matches_its_baselines_and_drives_the_loop(corridor_run:
         assert (corridor_run / "06_report" / "figures" / fig).stat().st_size > 0
 
 
+@pytest.mark.slow
+def test_the_corridor_drives_in_pybullet_as_in_the_2d_world(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """[scene] simulator = "pybullet": the same policy, the same laps, in real PyBullet."""
+    run = copy_run(corridor_run, tmp_path / "run")
+    cfg = str(CONFIGS / "corridor.toml")
+    res = runner.invoke(
+        app, ["reproduce", cfg, "--run-dir", str(run), "--set", 'scene.simulator="pybullet"']
+    )
+    assert res.exit_code == 0, res.output
+    ours, theirs = _metrics(run), _metrics(corridor_run)
+    assert ours["evaluation"] == theirs["evaluation"]  # no simulator in the held-out decisions
+    auto = ours["summary"]["training_autonomous"]
+    assert auto["successes"] == 10 and auto["collisions"] == 0
+    base = theirs["summary"]["training_autonomous"]
+    assert auto["time_s_mean"] == pytest.approx(base["time_s_mean"], rel=0.03)
+    laps = [r for r in ours["scenarios"] if r["mode"] == "autonomous"]
+    same = [r for r in theirs["scenarios"] if r["mode"] == "autonomous"]
+    # the walls a beam meets a face 0.05 mm early: most laps are decision for decision the same
+    assert sum(a["time_s"] == b["time_s"] for a, b in zip(laps, same, strict=True)) >= 6
+    # the logged demonstrations, scored by the same rules in PyBullet's geometry
+    manual = ours["summary"]["training_manual"]
+    assert manual["successes"] == 8 and manual["collisions"] == 0
+    assert manual["min_clearance_m"] == pytest.approx(
+        theirs["summary"]["training_manual"]["min_clearance_m"], abs=1e-3
+    )
+
+
 def _csv_config(tmp: Path, data: Path, extra: str = "") -> Path:
     cfg = tmp / "mine.toml"
     cfg.write_text(

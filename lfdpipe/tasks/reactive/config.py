@@ -40,6 +40,7 @@ from lfdpipe.sections import (
     Section,
     SegmentBase,
 )
+from lfdpipe.sim.worlds import SIMULATORS
 
 __all__ = [
     "ReactiveConfig",
@@ -289,6 +290,9 @@ class ReactiveScene(Section):
     time_limit_s: float = field(default=120.0, metadata={"gt": 0.0, "le": 3600.0})
     scan_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
     range_noise_m: float = field(default=0.01, metadata={"ge": 0.0, "le": 1.0})
+    # the simulator: "world2d" (exact 2-D geometry in numpy, the fast one) or "pybullet"
+    # (walls and boxes as PyBullet bodies, beams by rayTestBatch, the robot a cylinder)
+    simulator: str = field(default="world2d", metadata={"choices": SIMULATORS})
 
     def check(self) -> None:
         """Raise ValueError for a degenerate wall, box or waypoint, or a start off the floor.

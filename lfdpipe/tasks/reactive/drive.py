@@ -1,10 +1,11 @@
 """The fitted reactive policy in closed loop in the config's 2-D scene, from every start pose.
 
-At the scan rate the simulated sensor (:mod:`lfdpipe.sim.world2d`, range noise of
-``[scene]``) feeds the same :class:`~.sensing.OnlineSectors` that ``lfd extract`` runs;
-at the decision rate the policy picks the most probable action and the robot drives its
-command. A run ends when the route is done (a lap, or the goal region), at a collision
-(the safety stop: clearance below the robot's radius) or at ``time_limit_s``.
+At the scan rate the simulated sensor (``[scene] simulator``, :mod:`lfdpipe.sim.worlds`;
+range noise of ``[scene]``) feeds the same :class:`~.sensing.OnlineSectors` that
+``lfd extract`` runs; at the decision rate the policy picks the most probable action and
+the robot drives its command. A run ends when the route is done (a lap, or the goal
+region), at a collision (the safety stop: clearance below the robot's radius) or at
+``time_limit_s``.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
 from lfdpipe.report.scenarios import ScenarioRecord
 from lfdpipe.sim.world2d import RouteProgress
+from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
@@ -41,8 +43,18 @@ class ReactiveScenario(ScenarioRecord):
 def _drive_one(
     cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...], i: int
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
+    with world_of(cfg) as world:
+        return _drive(world, cfg, arrays, actions, i)
+
+
+def _drive(
+    world: RangeWorld,
+    cfg: ReactiveConfig,
+    arrays: dict[str, np.ndarray],
+    actions: tuple[str, ...],
+    i: int,
+) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     sc, sen = cfg.scene, cfg.sensor
-    world = world_of(cfg)
     rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (i + 1))
     x0, y0, yaw0 = sc.starts[i]
     robot = Robot(x0, y0, math.radians(yaw0))
@@ -123,8 +135,14 @@ def score_demonstrations(
     the route done from where the episode starts; a collision: clearance below the
     robot's radius at a logged pose; time: until the route was done, else the episode.
     """
+    with world_of(cfg) as world:
+        return _score(world, cfg, paths)
+
+
+def _score(
+    world: RangeWorld, cfg: ReactiveConfig, paths: dict[str, pd.DataFrame]
+) -> tuple[list[ReactiveScenario], pd.DataFrame]:
     sc = cfg.scene
-    world = world_of(cfg)
     records: list[ReactiveScenario] = []
     rows = []
     for name, g in paths.items():

@@ -1,13 +1,14 @@
 """A simulated operator driving a differential-drive robot by wall following, logged as ROS 2.
 
-The world is the reactive config's ``[scene]`` (:mod:`lfdpipe.sim.world2d`); the robot
-carries the ``[sensor]`` (a 2-D laser scanner: ``sensor_msgs/LaserScan``). Operator
-model (``[operator]``): at every scan it judges the scan it saw ``reaction_delay_s``
-ago - the nearest echo within ``front_deg`` of straight ahead, and the nearest within
-10 deg of its ``side`` - and picks one of four actions: turn away from the wall when the
-front is closer than ``turn_front_m``; else veer towards the wall or away from it when
-more than ``band_m`` off ``wall_distance_m``; else keep going. Each action drives its
-``[actions.commands]`` entry; the robot follows with a first-order lag and wheel slip.
+The world is the reactive config's ``[scene]`` in its simulator
+(:mod:`lfdpipe.sim.worlds`); the robot carries the ``[sensor]`` (a 2-D laser scanner:
+``sensor_msgs/LaserScan``). Operator model (``[operator]``): at every scan it judges the
+scan it saw ``reaction_delay_s`` ago - the nearest echo within ``front_deg`` of straight
+ahead, and the nearest within 10 deg of its ``side`` - and picks one of four actions:
+turn away from the wall when the front is closer than ``turn_front_m``; else veer
+towards the wall or away from it when more than ``band_m`` off ``wall_distance_m``; else
+keep going. Each action drives its ``[actions.commands]`` entry; the robot follows with
+a first-order lag and wheel slip.
 
 Topics: ``/scan`` (sensor_msgs/msg/LaserScan, ``inf`` = no echo, REP 117), ``/cmd_vel``
 (geometry_msgs/msg/Twist), ``/odom`` (nav_msgs/msg/Odometry, the true pose), ``/tf``,
@@ -30,7 +31,8 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim.rosout import StampedLog
-from lfdpipe.sim.world2d import RouteProgress, World2D, segments_of
+from lfdpipe.sim.world2d import RouteProgress
+from lfdpipe.sim.worlds import RangeWorld, open_world
 from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor
 
 __all__ = ["Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "TOPICS"]
@@ -49,9 +51,10 @@ TOPICS = (
 TAU_S = 0.2
 
 
-def world_of(cfg: ReactiveConfig) -> World2D:
-    """Return the 2-D world of a config's ``[scene]``."""
-    return World2D(segments_of(cfg.scene.walls, cfg.scene.boxes))
+def world_of(cfg: ReactiveConfig) -> RangeWorld:
+    """Return the world of a config's ``[scene]`` in its simulator (close it when done)."""
+    sc = cfg.scene
+    return open_world(sc.simulator, sc.walls, sc.boxes, sc.robot_radius_m)
 
 
 @dataclass
@@ -145,9 +148,15 @@ def record_reactive_demo(
 ) -> ReactiveDemoStats:
     """Drive one lap from start pose ``index`` (jittered) and write it to ``path``."""
     check_synth(cfg)
+    with world_of(cfg) as world:
+        return _record(world, cfg, seed, index, path)
+
+
+def _record(
+    world: RangeWorld, cfg: ReactiveConfig, seed: int, index: int, path: Path
+) -> ReactiveDemoStats:
     sc, op, sen = cfg.scene, cfg.operator, cfg.sensor
     rng = np.random.default_rng(seed)
-    world = world_of(cfg)
     heads = np.asarray(sen.headings, dtype=np.float64)
     rad = np.radians(heads)
     rule = _Rule(cfg, heads)
