@@ -584,3 +584,31 @@ def test_a_sensor_kind_from_a_users_package_reads_its_own_data(tmp_path: Path) -
         line = res.stderr.strip()
         assert "\n" not in line and says in line, line
         assert line.startswith(f'lfd: error: --set sensor.kind="{kind}" '), line
+
+
+def test_an_update_refines_each_actions_components_where_the_new_samples_are() -> None:
+    from lfdpipe.tasks.reactive.policy import fit_classifier, predict_actions
+
+    rng = np.random.default_rng(5)
+    # action 0 around (0, 0), action 1 around (3, 0) and (0, 3): well apart
+    x0 = rng.normal([0.0, 0.0], 0.2, (300, 2))
+    x1 = np.vstack([rng.normal([3.0, 0.0], 0.2, (150, 2)), rng.normal([0.0, 3.0], 0.2, (150, 2))])
+    X, y = np.vstack([x0, x1]), np.r_[np.zeros(300, int), np.ones(300, int)]
+    first, ks = fit_classifier(X, y, 2, k_max=4, reg_covar=1e-4)
+    assert ks["1"] >= 2 and (predict_actions(first, X, 2) == y).mean() > 0.99
+    # new samples of action 0 a little to the right: warm-started, the same components
+    more = rng.normal([0.4, 0.0], 0.2, (300, 2))
+    X2, y2 = np.vstack([X, more]), np.r_[y, np.zeros(300, int)]
+    warm, ks2 = fit_classifier(X2, y2, 2, k_max=4, reg_covar=1e-4, warm=first)
+    assert ks2 == ks  # the number of components of each action is kept
+    own = warm["component_action"] == 0
+    mean0 = (warm["weights"][own, None] * warm["means"][own]).sum(0) / warm["weights"][own].sum()
+    assert mean0[0] == pytest.approx(0.2, abs=0.03)  # moved to the old and new samples' mean
+    assert warm["weights"].sum() == pytest.approx(1.0)
+    assert warm["weights"][own].sum() == pytest.approx(600 / 900)  # the action's share
+    # untouched action 1: its components stay where they were
+    np.testing.assert_allclose(
+        np.sort(warm["means"][~own][:, 0]),
+        np.sort(first["means"][first["component_action"] == 1][:, 0]),
+        atol=0.02,
+    )

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.special import logsumexp
 
-from lfdpipe.models.gmm import fit_gmm
+from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
 from lfdpipe.models.gmr import log_gaussian
 
 __all__ = ["fit_classifier", "action_log_posterior", "predict_actions", "command_table"]
@@ -33,6 +33,7 @@ def fit_classifier(
     seed: int = 0,
     max_iter: int = 500,
     tol: float = 1e-4,
+    warm: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, int]]:
     """Fit the per-action GMMs.
 
@@ -45,6 +46,10 @@ def fit_classifier(
         Size of the vocabulary; an action without samples gets no component.
     k_max : int
         Most components per action (fewer when an action has few samples).
+    warm : dict, optional
+        A stored classifier's arrays (``fit --update``): each action it has components
+        for is warm-started from them, keeping their number, so an update refines the
+        classifier where the new samples are instead of refitting it everywhere.
 
     Returns
     -------
@@ -62,8 +67,14 @@ def fit_classifier(
         xa = x[lab == a]
         if len(xa) == 0:
             continue
-        hi = max(1, min(k_max, len(xa) // (4 * x.shape[1])))
-        gm = fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)
+        if warm is not None and (warm["component_action"] == a).any():
+            own = warm["component_action"] == a
+            w0 = warm["weights"][own] / warm["weights"][own].sum()
+            prev = GMMFit(w0, warm["means"][own], warm["covariances"][own], 0.0, 0.0, 0, True)
+            gm = update_gmm(prev, xa, seed, reg_covar, max_iter, tol)
+        else:
+            hi = max(1, min(k_max, len(xa) // (4 * x.shape[1])))
+            gm = fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)
         w.append(gm.weights * (len(xa) / len(x)))
         m.append(gm.means)
         c.append(gm.covariances)
@@ -78,9 +89,19 @@ def fit_classifier(
     return arrays, ks
 
 
+#: Rows scored at a time: memory bounded at a fleet's 10^6 samples.
+_CHUNK_ROWS = 65536
+
+
 def action_log_posterior(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> Array:
     """Log P(action | x) for every row, shape (n_samples, n_actions); -inf for unseen actions."""
     x = np.atleast_2d(np.asarray(X, dtype=np.float64))
+    if len(x) > _CHUNK_ROWS:
+        parts = [
+            action_log_posterior(arrays, x[lo : lo + _CHUNK_ROWS], n_actions)
+            for lo in range(0, len(x), _CHUNK_ROWS)
+        ]
+        return np.concatenate(parts)
     chol = np.linalg.cholesky(arrays["covariances"])
     lp = log_gaussian(x, arrays["means"], chol) + np.log(arrays["weights"])[None, :]
     comp = arrays["component_action"]

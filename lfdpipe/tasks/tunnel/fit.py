@@ -26,6 +26,7 @@ import pandas as pd
 
 from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
 from lfdpipe.models.gmr import GMR, log_gaussian
+from lfdpipe.tasks.reactive.policy import fit_classifier, predict_actions
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 
 __all__ = ["fit_tunnel", "TUNNEL_FEATURES", "mean_log_likelihood"]
@@ -83,10 +84,6 @@ def _fit_gmm_gmr(
     return arrays, metrics
 
 
-#: Rows scored at a time for the classifier's training accuracy.
-_CHUNK_ROWS = 65536
-
-
 def _fit_classifier(
     cfg: TunnelConfig,
     X: np.ndarray,
@@ -94,7 +91,7 @@ def _fit_classifier(
     actions: list[str],
     warm: dict[str, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Fit the action classifier: one GMM per action over the state, weighted by its share.
+    """Fit the action classifier: the reactive family's, one GMM per action over the state.
 
     Stored as one mixture whose components carry their action, so P(action | state) is
     the sum of the responsibilities of that action's components - the joint GMM's
@@ -103,54 +100,23 @@ def _fit_classifier(
     stop) and the majority action swallows the rest (``docs/tunnel-policy.md``).
 
     Its covariances get their own floor, ``classifier_reg_covar``, so that a tunnel a
-    little wider or narrower than the demonstrated one is no new state.
-
-    With ``warm`` (the parent's classifier arrays, ``fit --update``) each action's GMM
-    is warm-started from the parent's components of that action, keeping their number:
-    an update refines the classifier where the new samples are instead of refitting it
-    everywhere.
+    little wider or narrower than the demonstrated one is no new state. With ``warm``
+    (the parent's classifier arrays, ``fit --update``) each action's GMM is warm-started
+    from the parent's components of that action (:func:`fit_classifier`).
     """
     f = cfg.fit
-    w, m, c, comp = [], [], [], []
-    ks = {}
-    for i, a in enumerate(actions):
-        Xa = X[labels == a]
-        if warm is not None and (warm["component_action"] == i).any():
-            own = warm["component_action"] == i
-            w0 = warm["weights"][own] / warm["weights"][own].sum()
-            prev = GMMFit(w0, warm["means"][own], warm["covariances"][own], 0.0, 0.0, 0, True)
-            gm = update_gmm(prev, Xa, f.seed, f.classifier_reg_covar, f.max_iter, f.tol)
-        else:
-            hi = max(1, min(f.classifier_k_max, len(Xa) // (4 * X.shape[1])))
-            gm = fit_gmm(Xa, (1, hi), f.seed, f.classifier_reg_covar, f.max_iter, f.tol)
-        w.append(gm.weights * (len(Xa) / len(X)))
-        m.append(gm.means)
-        c.append(gm.covariances)
-        comp += [i] * len(gm.weights)
-        ks[a] = len(gm.weights)
-    arrays = {
-        "weights": np.concatenate(w),
-        "means": np.vstack(m),
-        "covariances": np.vstack(c),
-        "component_action": np.asarray(comp, dtype=np.int64),
-    }
-    # training accuracy, in chunks of rows: memory bounded at a fleet's 10^6 samples
-    chol = np.linalg.cholesky(np.asarray(arrays["covariances"], dtype=np.float64))
-    means = np.asarray(arrays["means"], dtype=np.float64)
-    log_w = np.log(arrays["weights"])[None, :]
-    best = np.empty(len(X), dtype=np.int64)
-    for lo in range(0, len(X), _CHUNK_ROWS):
-        ll = log_gaussian(X[lo : lo + _CHUNK_ROWS], means, chol) + log_w
-        score = np.full((len(ll), len(actions)), -np.inf)
-        for i in range(len(actions)):
-            score[:, i] = np.logaddexp.reduce(ll[:, arrays["component_action"] == i], axis=1)
-        best[lo : lo + _CHUNK_ROWS] = np.argmax(score, axis=1)
-    pred = np.array(actions, dtype=object)[best]
     index = {a: i for i, a in enumerate(actions)}
+    y = np.array([index[a] for a in labels], dtype=np.int64)
+    arrays, ks = fit_classifier(
+        X, y, len(actions), f.classifier_k_max, f.classifier_reg_covar, f.seed, f.max_iter,
+        f.tol, warm,
+    )  # fmt: skip
+    best = predict_actions(arrays, X, len(actions))
+    pred = np.array(actions, dtype=object)[best]
     confusion = np.zeros((len(actions), len(actions)), dtype=np.int64)
-    np.add.at(confusion, ([index[a] for a in labels], [index[a] for a in pred]), 1)
+    np.add.at(confusion, (y, best), 1)
     return arrays, {
-        "components_per_action": ks,
+        "components_per_action": {actions[int(i)]: k for i, k in ks.items()},
         "accuracy_train": round(float(np.mean(pred == labels)), 4),
         # rows: the demonstrated action, columns: the classifier's, in ``actions`` order
         "actions": list(actions),
