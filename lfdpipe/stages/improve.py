@@ -12,11 +12,14 @@ on all the data). Every update is checked against the starting data: the mean
 log-likelihood of the initial batch under the new model may drop by at most
 ``ll_drop_max`` nats per sample (recorded per round).
 
-This module is the shell; the loops are the tasks' (:mod:`lfdpipe.tasks.tunnel.improve`,
-:mod:`lfdpipe.tasks.skim.improve`), their round records and the model update
-:mod:`lfdpipe.tasks.rounds`. The shell hands a loop the stage work it needs
-(:func:`prepare_round`, :func:`lfdpipe.stages.fit.fit`) as a
-:class:`~lfdpipe.tasks.base.RoundStages`.
+This module drives the rounds for every task (:func:`supervise`): round 0 (the initial
+logs prepared, the starting model given or fitted), then judge, correct, update until
+every scene succeeds, no correction could be recorded, or ``max_rounds``; it writes
+``rounds.json`` after every round. What differs per task - its scenes, how a run is
+judged, how the simulated supervisor corrects it - is the task's
+:class:`~lfdpipe.tasks.base.SupervisorLoop` (:meth:`~lfdpipe.tasks.Task.supervisor`:
+:mod:`lfdpipe.tasks.tunnel.improve`, :mod:`lfdpipe.tasks.skim.improve`); the round
+records are :mod:`lfdpipe.tasks.rounds`.
 
 Output: ``07_improve/rounds.json`` (one entry per round: model version, outcome per
 scene with the failure and where, the correction episodes written, samples, the new
@@ -28,12 +31,18 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config, section_names
-from lfdpipe.io.artefacts import model_json, parse_ref
+from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import load_model, model_json, parse_ref
+from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
@@ -41,11 +50,20 @@ from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
-from lfdpipe.tasks import ImproveContext, get_task
+from lfdpipe.tasks import ImproveContext, Task, get_task
 from lfdpipe.tasks.base import Progress
-from lfdpipe.tasks.rounds import IMPROVE_DIR, RoundStages, write_json
+from lfdpipe.tasks.rounds import (
+    IMPROVE_DIR,
+    RoundEntry,
+    RoundUpdate,
+    add_update,
+    round_dir,
+    round_entry,
+    rounds_doc,
+    write_json,
+)
 
-__all__ = ["improve", "plan", "prepare_round", "STAGE_DIR"]
+__all__ = ["improve", "plan", "prepare_round", "supervise", "update_model", "STAGE_DIR"]
 
 STAGE_DIR = IMPROVE_DIR
 
@@ -90,9 +108,7 @@ def improve(
 
     def build(tmp: Path) -> dict[str, Any]:
         (tmp / "corrections").mkdir()
-        stages = RoundStages(prepare=prepare_round, fit=fit)
-        ctx = ImproveContext(run_dir, tmp, model, rounds_n, stages, progress)
-        doc = task.improve(cfg, ctx)
+        doc = supervise(cfg, task, run_dir, tmp, model, rounds_n, progress)
         write_json(tmp / "rounds.json", doc)
         return {"success": doc["success"], "rounds": len(doc["rounds"])}
 
@@ -112,3 +128,113 @@ def prepare_round(cfg: Config, run: Path, logs: list[Path]) -> Path:
     extract(cfg, run)
     segment(cfg, run)
     return run / "03_segment" / "features.parquet"
+
+
+def _start(
+    cfg: Config, cfg_i: Config, task: Task[Any], run_dir: Path, out: Path, model: str | None,
+    progress: Progress | None,
+) -> tuple[str, ImproveContext]:  # fmt: skip
+    """Round 0: the initial logs prepared and the model the loop starts from."""
+    models = run_dir / "models"
+    models.mkdir(parents=True, exist_ok=True)
+    initial = task.improve_logs(cfg, out)
+    if not initial:
+        raise InputError(f"{cfg_i.improve.initial_input}: no .mcap logs for the initial model")
+    r0 = round_dir(out / "rounds" / "round_00", models)
+    feats0 = read_table(prepare_round(cfg_i, r0, initial)).to_pandas()
+    if model:
+        name, version = parse_ref(model)
+        _, meta = load_model(models, name, version)
+        version_ref = f"{name}@{meta['version']}"
+    else:
+        version_ref = f"{cfg_i.fit.name}@{fit(cfg_i, r0)['version']}"
+    arrays, meta = load_model(models, *parse_ref(version_ref))
+    return version_ref, ImproveContext(run_dir, out, r0, initial, feats0, arrays, meta, progress)
+
+
+def supervise(
+    cfg: Config,
+    task: Task[Any],
+    run_dir: Path,
+    out: Path,
+    model: str | None,
+    max_rounds: int,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
+    """Run the supervisor loop's rounds in ``out``; return the ``rounds.json`` document.
+
+    Round 0 prepares the task's initial logs (:meth:`~lfdpipe.tasks.Task.improve_logs`)
+    and starts from ``model`` or a model fitted on them (``<fit.name>-improve``). Each
+    round judges every scene with the current model; if one fails, the task corrects
+    up to ``improve.corrections_per_round`` of them and the model is updated on the
+    initial logs and every correction so far (:func:`update_model`). The loop ends when
+    every scene succeeds, when no correction could be recorded, or after
+    ``max_rounds``; ``rounds.json`` is written after every round.
+    """
+    imp = cfg.improve
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+    models = run_dir / "models"
+    version_ref, ctx = _start(cfg, cfg_i, task, run_dir, out, model, progress)
+    loop = task.supervisor(cfg, ctx)
+    ll0 = float(loop.log_likelihood(ctx.arrays, ctx.meta))
+    n0 = len(ctx.features)
+    corrections: list[Path] = []
+    rounds: list[RoundEntry] = []
+    success = False
+    for r in range(1, max_rounds + 1):
+        arrays, meta = load_model(models, *parse_ref(version_ref))
+        entry = round_entry(r, version_ref, loop.judge(arrays, meta), progress)
+        if entry["success"]:
+            rounds.append(entry)
+            success = True
+            break
+        failed = [o for o in entry["outcomes"] if not o["success"]][: imp.corrections_per_round]
+        for record, path in loop.correct(failed, r):
+            entry["corrections"].append(record)
+            if path is not None:
+                corrections.append(path)
+        if not any(c.get("episode") for c in entry["corrections"]):
+            rounds.append(entry | {"note": "no correction could be recorded"})
+            break
+        # the update: the initial logs and every correction so far
+        version_ref, fields = update_model(
+            cfg_i, out / "rounds" / f"round_{r:02d}", models, ctx.initial + corrections,
+            version_ref, n0, ll0, loop.log_likelihood,
+        )  # fmt: skip
+        add_update(entry, fields)
+        rounds.append(entry)
+        write_json(out / "rounds.json", rounds_doc(cfg, rounds, ll0, n0, success))
+    return rounds_doc(cfg, rounds, ll0, n0, success)
+
+
+def update_model(
+    cfg_i: Config,
+    rd: Path,
+    models: Path,
+    logs: list[Path],
+    version_ref: str,
+    n0: int,
+    ll0: float,
+    ll_of: Callable[[dict[str, np.ndarray], dict[str, Any]], float],
+) -> tuple[str, RoundUpdate]:
+    """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
+
+    ``ll_of(arrays, meta)`` is the initial data's mean log-likelihood under a model.
+    """
+    prepare_round(cfg_i, round_dir(rd, models), logs)
+    doc = fit(cfg_i, rd, update=version_ref, warm=cfg_i.improve.warm_start)
+    name = cfg_i.fit.name
+    new_arrays, new_meta = load_model(models, name, doc["version"])
+    ll_after = float(ll_of(new_arrays, new_meta))
+    return f"{name}@{doc['version']}", {
+        "samples_added": int(doc["training"]["samples"] - n0),
+        "samples": int(doc["training"]["samples"]),
+        "episodes": len(doc["training"]["episodes"]),
+        "new_model": f"{name}@{doc['version']}",
+        "parent": doc["parent"],
+        "initial_data_ll": {
+            "before": round(ll0, 4),
+            "after": round(ll_after, 4),
+            "ok": bool(ll_after >= ll0 - cfg_i.improve.ll_drop_max),
+        },
+    }

@@ -1,7 +1,8 @@
 """Tasks as plugins: the :class:`Task` contract and the registry that finds tasks by name.
 
-Built in: ``tunnel`` (:mod:`lfdpipe.tasks.tunnel`) and ``skim``
-(:mod:`lfdpipe.tasks.skim`); more through the ``lfdpipe.tasks`` entry-point group.
+Built in: the seed tasks ``tunnel`` (:mod:`lfdpipe.tasks.tunnel`) and ``skim``
+(:mod:`lfdpipe.tasks.skim`), the families ``reactive`` and ``frameskill``; more through
+the ``lfdpipe.tasks`` entry-point group.
 """
 
 from lfdpipe.tasks.base import (
@@ -13,6 +14,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SupervisorLoop,
     SynthRecord,
     Task,
 )
@@ -28,6 +30,7 @@ __all__ = [
     "ReportInputs",
     "ReproduceContext",
     "Segmentation",
+    "SupervisorLoop",
     "SynthRecord",
     "Task",
     "get_task",

@@ -36,8 +36,7 @@ __all__ = [
     "Segmentation",
     "ReproduceContext",
     "ImproveContext",
-    "RoundStages",
-    "FitStage",
+    "SupervisorLoop",
     "ReportInputs",
     "SynthRecord",
     "SynthBatch",
@@ -58,16 +57,6 @@ HeadlineRow = tuple[str, str, str, str]
 Figure = tuple[str, str]
 #: A progress callback: one short line of what is happening.
 Progress = Callable[[str], None]
-
-
-class FitStage(Protocol):
-    """``lfd fit`` as the improve stage hands it to a task (:class:`RoundStages`)."""
-
-    def __call__(
-        self, cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
-    ) -> dict[str, Any]:
-        """Fit (or with ``update`` update) the model on the run's segments; its document."""
-        ...
 
 
 @dataclass
@@ -134,28 +123,54 @@ class ReproduceContext:
 
 
 @dataclass(frozen=True)
-class RoundStages:
-    """The stage work a round needs, handed to the task by the ``improve`` stage.
-
-    ``prepare(cfg, run, logs)`` ingests, extracts and segments ``logs`` into ``run`` and
-    returns the segmented features' path; ``fit(cfg, run_dir, update=None, warm=True)``
-    is ``lfd fit`` (``update``: the version to update from) and returns its document.
-    """
-
-    prepare: Callable[[Config, Path, list[Path]], Path]
-    fit: FitStage
-
-
-@dataclass(frozen=True)
 class ImproveContext:
-    """What the ``improve`` hook gets: the run, the folder it builds in, its limits."""
+    """What the ``supervisor`` hook gets: the run, the loop's folder, and its round 0.
+
+    ``start`` is round 0's stage folder (the initial logs ingested, extracted and
+    segmented: ``02_extract/``, ``03_segment/``), ``initial`` those logs, ``features``
+    their segmented features and ``arrays``/``meta`` the model the loop starts from.
+    """
 
     run_dir: Path
     out: Path
-    model: str | None
-    max_rounds: int
-    stages: RoundStages
+    start: Path
+    initial: list[Path]
+    features: pd.DataFrame
+    arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
     progress: Progress | None = None
+
+
+class SupervisorLoop(Protocol):
+    """A task's part of the supervisor loop; the ``improve`` stage drives the rounds.
+
+    Each round the stage loads the current model and calls :meth:`judge`; when a scene
+    failed it calls :meth:`correct` for up to ``improve.corrections_per_round`` of them,
+    adds the correction logs to the data, updates the model and checks it with
+    :meth:`log_likelihood` (the initial data's mean log-likelihood per sample).
+    """
+
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+        """Return the initial data's mean log-likelihood per sample under a model."""
+        ...
+
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+        """Drive every scene with the model; return each one's outcome.
+
+        An outcome holds at least ``scene`` and ``success``, and for a failure what
+        went wrong and where.
+        """
+        ...
+
+    def correct(
+        self, failed: list[dict[str, Any]], round_index: int
+    ) -> list[tuple[dict[str, Any], Path | None]]:
+        """Record the supervisor's correction of each failed scene of the last judgement.
+
+        Returns per scene its record in ``rounds.json`` (``episode``: the log, None when
+        none could be recorded) and the raw log written (None when none).
+        """
+        ...
 
 
 @dataclass(frozen=True)
@@ -305,8 +320,16 @@ class Task(ABC, Generic[C]):
         """Say where the improve stage's initial data come from (for ``lfd run``)."""
         return f"{cfg.improve.initial_input} (improve.initial_input)"
 
-    def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
-        """Run the supervisor loop in ``ctx.out``; return the ``rounds.json`` document."""
+    def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
+        """Return the raw logs the supervisor loop starts from (it builds in ``out``).
+
+        The default: the ``.mcap`` logs of ``improve.initial_input``; a task may record
+        its own weak start into ``out`` here.
+        """
+        return self.improve_inputs(cfg)
+
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the task's part of the supervisor loop (:class:`SupervisorLoop`)."""
         raise InputError(f"task {self.name!r} has no improve stage")
 
     # report ------------------------------------------------------------------------

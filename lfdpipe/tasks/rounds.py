@@ -1,12 +1,10 @@
-"""The supervisor loop's rounds: their records, their folders, the model update.
+"""The supervisor loop's rounds: their records and their folders.
 
-What every task's ``improve`` hook (:meth:`lfdpipe.tasks.Task.improve`) shares: the
-``rounds.json`` records (:class:`RoundEntry`, :class:`RoundUpdate`), a round's stage
-folder with the model store linked in (:func:`round_dir`), the update of the model on
-the demonstrations and every correction so far (:func:`update_model`) and the document
-(:func:`rounds_doc`). Preparing a round's data and fitting are the stage shells' work:
-the ``improve`` stage hands them to the hook as :class:`RoundStages` in its context, so
-a task never imports a stage.
+What the ``improve`` stage's driver and every task's part of the loop
+(:class:`~lfdpipe.tasks.base.SupervisorLoop`) share: the ``rounds.json`` records
+(:class:`RoundEntry`, :class:`RoundUpdate`), a round's stage folder with the model store
+linked in (:func:`round_dir`) and the document (:func:`rounds_doc`). The rounds
+themselves - judge, correct, update - are driven by :mod:`lfdpipe.stages.improve`.
 """
 
 from __future__ import annotations
@@ -14,26 +12,20 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NotRequired, TypedDict
 
-import numpy as np
-
-from lfdpipe.io.artefacts import load_model
 from lfdpipe.sections import Config
-from lfdpipe.tasks.base import Progress, RoundStages
+from lfdpipe.tasks.base import Progress
 
 __all__ = [
     "IMPROVE_DIR",
-    "RoundStages",
     "RoundEntry",
     "RoundUpdate",
     "add_update",
     "round_entry",
     "round_dir",
     "rounds_doc",
-    "update_model",
     "write_json",
 ]
 
@@ -108,42 +100,6 @@ def round_entry(
     if progress is not None:
         progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {model}")
     return entry
-
-
-def update_model(
-    stages: RoundStages,
-    cfg_i: Config,
-    rd: Path,
-    models: Path,
-    logs: list[Path],
-    version_ref: str,
-    n0: int,
-    ll0: float,
-    ll_of: Callable[[dict[str, np.ndarray], dict[str, Any]], float],
-) -> tuple[str, RoundUpdate]:
-    """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
-
-    ``stages`` does the stage work (the context's :class:`RoundStages`).
-
-    ``ll_of(arrays, meta)`` is the initial data's mean log-likelihood under a model.
-    """
-    stages.prepare(cfg_i, round_dir(rd, models), logs)
-    doc = stages.fit(cfg_i, rd, update=version_ref, warm=cfg_i.improve.warm_start)
-    name = cfg_i.fit.name
-    new_arrays, new_meta = load_model(models, name, doc["version"])
-    ll_after = float(ll_of(new_arrays, new_meta))
-    return f"{name}@{doc['version']}", {
-        "samples_added": int(doc["training"]["samples"] - n0),
-        "samples": int(doc["training"]["samples"]),
-        "episodes": len(doc["training"]["episodes"]),
-        "new_model": f"{name}@{doc['version']}",
-        "parent": doc["parent"],
-        "initial_data_ll": {
-            "before": round(ll0, 4),
-            "after": round(ll_after, 4),
-            "ok": bool(ll_after >= ll0 - cfg_i.improve.ll_drop_max),
-        },
-    }
 
 
 def rounds_doc(

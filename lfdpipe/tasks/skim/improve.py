@@ -21,25 +21,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
-from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
-from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import ImproveContext
-from lfdpipe.tasks.rounds import (
-    IMPROVE_DIR,
-    RoundEntry,
-    add_update,
-    round_dir,
-    round_entry,
-    rounds_doc,
-    update_model,
-)
+from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
 from lfdpipe.tasks.skim.reproduce import (
@@ -52,7 +41,7 @@ from lfdpipe.tasks.skim.reproduce import (
 )
 from lfdpipe.tasks.skim.synth import skim_fixed_bucket_demos
 
-__all__ = ["improve_skim"]
+__all__ = ["SkimLoop", "skim_initial_logs"]
 
 
 @dataclass(frozen=True)
@@ -65,13 +54,14 @@ class _Setup:
     reach: float
 
 
-def _initial_logs(cfg: SkimConfig, ctx: ImproveContext) -> list[Path]:
+def skim_initial_logs(cfg: SkimConfig, out: Path) -> list[Path]:
+    """Return the loop's initial logs: the weak start recorded into ``out``, or given."""
     imp = cfg.improve
     if imp.fixed_bucket_demos > 0:
         # the weak start: demonstrations whose bucket never moves, recorded here and
         # kept with the run
         return skim_fixed_bucket_demos(
-            cfg, ctx.out / "initial", imp.fixed_bucket_demos, cfg.synth.seed,
+            cfg, out / "initial", imp.fixed_bucket_demos, cfg.synth.seed,
             cfg.ingest.workers, imp.fixed_layout,
         )  # fmt: skip
     return sorted(Path(imp.initial_input).rglob("*.mcap"))
@@ -159,7 +149,7 @@ class _Correction:
     k: int
 
 
-def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path]:
+def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path | None]:
     return _correct(job.su, job.root, job.name, job.traj, job.round, job.k)
 
 
@@ -192,58 +182,37 @@ def _correct(
     }, path
 
 
-def _start(
-    cfg_i: SkimConfig, ctx: ImproveContext, r0: Path, initial: list[Path]
-) -> tuple[str, pd.DataFrame]:
-    """Round 0: the initial data prepared and the starting model (given or fitted)."""
-    feats0 = ctx.stages.prepare(cfg_i, r0, initial)
-    if ctx.model:
-        sname, sver = parse_ref(ctx.model)
-        _, meta = load_model(ctx.run_dir / "models", sname, sver)
-        version_ref = f"{sname}@{meta['version']}"
-    else:
-        version_ref = f"{cfg_i.fit.name}@{ctx.stages.fit(cfg_i, r0)['version']}"
-    return version_ref, read_table(feats0).to_pandas()
+class SkimLoop:
+    """The skim's part of the supervisor loop (:class:`~lfdpipe.tasks.base.SupervisorLoop`).
 
+    The scenes are the initial demonstrations' frames with the bucket moved by each of
+    ``improve.bucket_moves_m``.
+    """
 
-def improve_skim(cfg: SkimConfig, ctx: ImproveContext) -> dict[str, Any]:
-    """Run the rounds, built in ``ctx.out``; return the ``rounds.json`` document."""
-    imp = cfg.improve
-    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
-    models = ctx.run_dir / "models"
-    models.mkdir(parents=True, exist_ok=True)
-    initial = _initial_logs(cfg, ctx)
-    if not initial:
-        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
-    r0 = round_dir(ctx.out / "rounds" / "round_00", models)
-    version_ref, f0 = _start(cfg_i, ctx, r0, initial)
-    n0 = len(f0)
-    ll0 = skim_log_likelihood(*load_model(models, *parse_ref(version_ref)), f0)
-    su = _setup(cfg, r0)
-    corrections: list[Path] = []
-    rounds: list[RoundEntry] = []
-    success = False
-    for rnd in range(1, ctx.max_rounds + 1):
-        arrays, meta = load_model(models, *parse_ref(version_ref))
-        outcomes, trajs = _judge(su, arrays, meta)
-        entry = round_entry(rnd, version_ref, outcomes, ctx.progress)
-        if entry["success"]:
-            rounds.append(entry)
-            success = True
-            break
-        failed = [o for o in outcomes if not o["success"]][: imp.corrections_per_round]
+    def __init__(self, cfg: SkimConfig, ctx: ImproveContext) -> None:
+        self.cfg = cfg
+        self.root = ctx.out
+        self.f0 = ctx.features
+        self.su = _setup(cfg, ctx.start)
+        self._trajs: dict[str, Trajectory] | None = None
+
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+        """Return the initial data's mean log-likelihood per sample under the sub-task models."""
+        return float(skim_log_likelihood(arrays, meta, self.f0))
+
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+        """Execute every scene's learned cycle; return the outcomes."""
+        outcomes, self._trajs = _judge(self.su, arrays, meta)
+        return outcomes
+
+    def correct(
+        self, failed: list[dict[str, Any]], round_index: int
+    ) -> list[tuple[dict[str, Any], Path | None]]:
+        """Record the robot's T1 and the supervisor's T2 and T3 for each failed scene."""
+        if self._trajs is None:
+            raise RuntimeError("correct() before judge()")
         jobs = [
-            _Correction(su, ctx.out, o["scene"], trajs[o["scene"]], rnd, k)
+            _Correction(self.su, self.root, o["scene"], self._trajs[o["scene"]], round_index, k)
             for k, o in enumerate(failed)
         ]
-        for record, path in map_ordered(_correct_one, jobs, cfg.executor, "corrections"):
-            corrections.append(path)
-            entry["corrections"].append(record)
-        version_ref, fields = update_model(
-            ctx.stages, cfg_i, ctx.out / "rounds" / f"round_{rnd:02d}", models,
-            initial + corrections,
-            version_ref, n0, ll0, lambda a, m: skim_log_likelihood(a, m, f0),
-        )  # fmt: skip
-        add_update(entry, fields)
-        rounds.append(entry)
-    return rounds_doc(cfg, rounds, ll0, n0, success)
+        return list(map_ordered(_correct_one, jobs, self.cfg.executor, "corrections"))

@@ -22,6 +22,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SupervisorLoop,
     SynthBatch,
     SynthRecord,
     Task,
@@ -29,7 +30,7 @@ from lfdpipe.tasks.base import (
 from lfdpipe.tasks.skim.config import SkimConfig
 from lfdpipe.tasks.skim.features import skim_features
 from lfdpipe.tasks.skim.fit import fit_skim
-from lfdpipe.tasks.skim.improve import improve_skim
+from lfdpipe.tasks.skim.improve import SkimLoop, skim_initial_logs
 from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
 from lfdpipe.tasks.skim.segment import segment_subtasks
@@ -106,9 +107,13 @@ class SkimTask(Task[SkimConfig]):
             return f"{n} demonstrations it records itself (improve.fixed_bucket_demos)"
         return super().improve_source(cfg)
 
-    def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
-        """Run the moved-bucket loop: the supervisor rakes and scoops where T3 misses."""
-        return improve_skim(self.config(cfg), ctx)
+    def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
+        """Return the weak start: fixed-bucket demonstrations recorded into ``out``, or given."""
+        return skim_initial_logs(self.config(cfg), out)
+
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the moved-bucket loop: the supervisor rakes and scoops where T3 misses."""
+        return SkimLoop(self.config(cfg), ctx)
 
     def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
         """Return the thesis' claims next to ours."""

@@ -13,7 +13,8 @@ identically, and the supervisor takes over where that disagreement began and dri
 MCAP log - the robot's part (only actions the supervisor agreed with) and the
 supervisor's, marked in ``/teleop/annotation`` (``mode``, ``takeover``) - so the flag is
 computed from the start of the route. Without ``--model`` the loop starts from a model
-fitted on ``improve.initial_input`` only - the paper's "610 samples to initialise".
+fitted on ``improve.initial_input`` only - the paper's "610 samples to initialise". The
+rounds are the ``improve`` stage's (:func:`lfdpipe.stages.improve.supervise`).
 """
 
 from __future__ import annotations
@@ -23,33 +24,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
-from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
-from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.io.ros2write import Ros2McapWriter
-from lfdpipe.schemas import read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks.base import ImproveContext
-from lfdpipe.tasks.rounds import (
-    IMPROVE_DIR,
-    RoundEntry,
-    add_update,
-    round_dir,
-    round_entry,
-    rounds_doc,
-    update_model,
-    write_json,
-)
+from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
 from lfdpipe.tasks.tunnel.reproduce import TunnelRun, judge_run, start_pose, tunnel_scenes
 
-__all__ = ["improve_tunnel", "takeover_time"]
+__all__ = ["TunnelLoop", "takeover_time"]
 
 
 @dataclass(frozen=True)
@@ -232,69 +220,46 @@ def _correct(
     }, path
 
 
-def _start(
-    cfg_i: TunnelConfig, ctx: ImproveContext, initial: list[Path]
-) -> tuple[str, pd.DataFrame, dict[str, Any]]:
-    """Round 0: the initial data prepared and the starting model (given or fitted)."""
-    models = ctx.run_dir / "models"
-    r0 = round_dir(ctx.out / "rounds" / "round_00", models)
-    feats0 = read_table(ctx.stages.prepare(cfg_i, r0, initial)).to_pandas()
-    if ctx.model:
-        sname, sver = parse_ref(ctx.model)
-        _, meta = load_model(models, sname, sver)
-        return f"{sname}@{meta['version']}", feats0, meta
-    doc = ctx.stages.fit(cfg_i, r0)
-    _, meta = load_model(models, cfg_i.fit.name, doc["version"])
-    return f"{cfg_i.fit.name}@{doc['version']}", feats0, meta
+class TunnelLoop:
+    """The tunnel's part of the supervisor loop (:class:`~lfdpipe.tasks.base.SupervisorLoop`).
 
+    The scenes are the training scenes of ``lfd reproduce`` (``improve.scenes``, or one
+    per initial log, and ``improve.generalisation_scenes``), the time limit from the
+    longest initial demonstration, the route the starting model's.
+    """
 
-def improve_tunnel(cfg: TunnelConfig, ctx: ImproveContext) -> dict[str, Any]:
-    """Run the rounds, built in ``ctx.out``; return the ``rounds.json`` document."""
-    imp = cfg.improve
-    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
-    models = ctx.run_dir / "models"
-    models.mkdir(parents=True, exist_ok=True)
-    initial = sorted(Path(imp.initial_input).rglob("*.mcap"))
-    if not initial:
-        raise InputError(f"{imp.initial_input}: no .mcap logs for the initial model")
-    version_ref, feats0, meta = _start(cfg_i, ctx, initial)
-    X0 = feats0[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
-    ll0 = mean_log_likelihood(load_model(models, *parse_ref(version_ref))[0], X0)
-    scenes = tunnel_scenes(
-        replace(
-            cfg, reproduce=replace(cfg.reproduce, generalisation_scenes=imp.generalisation_scenes)
-        ),
-        imp.scenes or len(initial),
-    )
-    longest = float(feats0.groupby("episode_index")["timestamp"].max().max())
-    rd = _Round(cfg, scenes, longest, list(meta["route"]), ctx.out, models)
-    corrections: list[Path] = []
-    rounds: list[RoundEntry] = []
-    success = False
-    for r in range(1, ctx.max_rounds + 1):
-        arrays, meta = load_model(models, *parse_ref(version_ref))
+    def __init__(self, cfg: TunnelConfig, ctx: ImproveContext) -> None:
+        imp = cfg.improve
+        self.cfg = cfg
+        self.X0 = ctx.features[TUNNEL_FEATURES].to_numpy(dtype=np.float64)
+        scenes = tunnel_scenes(
+            replace(
+                cfg,
+                reproduce=replace(cfg.reproduce, generalisation_scenes=imp.generalisation_scenes),
+            ),
+            imp.scenes or len(ctx.initial),
+        )
+        longest = float(ctx.features.groupby("episode_index")["timestamp"].max().max())
+        route = list(ctx.meta["route"])
+        self.rd = _Round(cfg, scenes, longest, route, ctx.out, ctx.run_dir / "models")
+        self._driven: tuple[TunnelPolicy, dict[str, Any]] | None = None
+
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+        """Return the initial data's mean log-likelihood per sample under the joint GMM."""
+        return float(mean_log_likelihood(arrays, self.X0))
+
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+        """Drive every scene with the model's policy; return the outcomes."""
         policy = TunnelPolicy.from_model(arrays, meta)
-        entry = round_entry(r, version_ref, _judge_scenes(rd, policy, meta), ctx.progress)
-        if entry["success"]:
-            rounds.append(entry)
-            success = True
-            break
-        failed = [o for o in entry["outcomes"] if not o["success"]][: imp.corrections_per_round]
-        jobs = [_Correction(rd, o, r, k, policy, meta) for k, o in enumerate(failed)]
-        for record, path in map_ordered(_correct_one, jobs, cfg.executor, "corrections"):
-            entry["corrections"].append(record)
-            if path is not None:
-                corrections.append(path)
-        if not any(c.get("episode") for c in entry["corrections"]):
-            rounds.append(entry | {"note": "no correction could be recorded"})
-            break
-        # the update: the demonstrations and every correction so far
-        version_ref, fields = update_model(
-            ctx.stages, cfg_i, ctx.out / "rounds" / f"round_{r:02d}", models,
-            initial + corrections,
-            version_ref, len(X0), ll0, lambda a, m: mean_log_likelihood(a, X0),
-        )  # fmt: skip
-        add_update(entry, fields)
-        rounds.append(entry)
-        write_json(ctx.out / "rounds.json", rounds_doc(cfg, rounds, ll0, len(X0), success))
-    return rounds_doc(cfg, rounds, ll0, len(X0), success)
+        self._driven = (policy, meta)
+        return _judge_scenes(self.rd, policy, meta)
+
+    def correct(
+        self, failed: list[dict[str, Any]], round_index: int
+    ) -> list[tuple[dict[str, Any], Path | None]]:
+        """Record the supervisor's takeover in each failed scene of the last judgement."""
+        if self._driven is None:
+            raise RuntimeError("correct() before judge()")
+        policy, meta = self._driven
+        jobs = [_Correction(self.rd, o, round_index, k, policy, meta) for k, o in enumerate(failed)]
+        return list(map_ordered(_correct_one, jobs, self.cfg.executor, "corrections"))

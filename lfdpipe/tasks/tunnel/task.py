@@ -25,6 +25,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SupervisorLoop,
     SynthRecord,
     Table,
     Task,
@@ -32,7 +33,7 @@ from lfdpipe.tasks.base import (
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.features import tunnel_features
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
-from lfdpipe.tasks.tunnel.improve import improve_tunnel
+from lfdpipe.tasks.tunnel.improve import TunnelLoop
 from lfdpipe.tasks.tunnel.report import tunnel_figures, tunnel_headline, tunnel_tables
 from lfdpipe.tasks.tunnel.reproduce import reproduce_tunnel
 from lfdpipe.tasks.tunnel.segment import segment_tunnel
@@ -123,9 +124,9 @@ class TunnelTask(Task[TunnelConfig]):
         """Drive the policy in closed loop in every scene, with the no-flag ablation."""
         return reproduce_tunnel(self.config(cfg), ctx)
 
-    def improve(self, cfg: Config, ctx: ImproveContext) -> dict[str, Any]:
-        """Run the supervisor loop: take over where the robot goes wrong, update the model."""
-        return improve_tunnel(self.config(cfg), ctx)
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the loop whose supervisor takes over where the robot goes wrong."""
+        return TunnelLoop(self.config(cfg), ctx)
 
     def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
         """Return the paper's claims next to ours."""
