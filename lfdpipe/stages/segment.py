@@ -37,7 +37,7 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     task = get_task(cfg.task)
     src = run_dir / "02_extract"
     inputs = [file_record(f, run_dir) for f in sorted(src.glob("*.parquet"))]
-    inputs += [file_record(f, run_dir) for f in task.extra_inputs("segment", run_dir)]
+    inputs += [file_record(f, run_dir) for f in task.extra_inputs(cfg, "segment", run_dir)]
     config: dict[str, Any] = {"task": cfg.task, "segment": to_plain(cfg.segment)}
     config |= task.stage_config("segment", cfg)
     outputs = {

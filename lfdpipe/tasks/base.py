@@ -259,8 +259,12 @@ class Task(ABC, Generic[C]):
         """
         return {s: to_plain(getattr(cfg, s)) for s in self.depends.get(stage, ())}
 
-    def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
-        """Return files beyond the stage's usual inputs whose change makes it stale."""
+    def extra_inputs(self, cfg: Config, stage: str, run_dir: Path) -> list[Path]:
+        """Return files beyond the stage's usual inputs whose change makes it stale.
+
+        Only ``segment`` asks (its usual inputs are ``02_extract``'s tables): a task
+        that segments signals of ``01_ingest`` names them here.
+        """
         return []
 
     # ingest ------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
+from lfdpipe.stages.segment import segment
 from tests.conftest import CONFIGS, copy_run
 
 VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
@@ -240,6 +241,19 @@ def test_a_sector_without_beams_and_a_vocabulary_less_labels_source_are_config_e
         load_config(bad)
 
 
+def test_cutting_the_command_stream_is_checked_against_the_actions() -> None:
+    corridor = CONFIGS / "corridor.toml"  # actions from labels, vocabulary without u_turn
+    with pytest.raises(ConfigError, match=r"segment\.method.*needs actions\.source = 'commands'"):
+        load_config(corridor, ["segment.method='commands'"])
+    with pytest.raises(ConfigError, match=r"segment\.uturn_deg.*only segment\.method = 'commands'"):
+        load_config(corridor, ["segment.uturn_deg=135"])
+    sets = ["segment.method='commands'", "actions.source='commands'", "segment.uturn_deg=135"]
+    with pytest.raises(ConfigError, match=r"segment\.uturn_deg.*'u_turn', which is not in"):
+        load_config(corridor, sets)
+    cfg = load_config(corridor, sets[:2])
+    assert cfg.segment.method == "commands" and cfg.segment.uturn_deg == 0
+
+
 def _range_log(path: Path, headings: list[float]) -> None:
     """A real MCAP with one sensor_msgs/Range topic per transducer and a label topic."""
     with Ros2McapWriter(path) as w:
@@ -302,7 +316,8 @@ percentile = 50.0
 
 @pytest.mark.slow
 def test_the_tunnel_is_an_instance_of_the_family(tunnel_run: Path, tmp_path: Path) -> None:
-    """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same features."""
+    """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same
+    features, and the command stream cut the same way (segment.method = "commands")."""
     t = load_config(CONFIGS / "tunnel.toml")
     sc, e = t.scene, t.extract
     pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]
@@ -322,11 +337,20 @@ max_range_m = {e.sonar_max_range_m}
 angle_tolerance_deg = {t.ingest.sonar_angle_tolerance_deg}
 [actions]
 source = "commands"
+truth = "annotation"
+vocabulary = ["forward", "stop", "turn_left", "turn_right", "u_turn"]
+lsp_mps = {t.segment.lsp_mps}
+asp_dps = {t.segment.asp_dps}
+[segment]
+method = "commands"
+min_segment_s = {t.segment.min_segment_s}
+uturn_deg = {t.segment.uturn_deg}
 [ingest]
 input = "{t.ingest.input / "initial" / "loop_000.mcap"}"
 [ingest.topics]
 sonar = "/RosAria/sonar"
 cmd_vel = "/RosAria/cmd_vel"
+annotation = "/teleop/annotation"
 [extract]
 rate_hz = {e.rate_hz}
 window = {e.sonar_window}
@@ -361,6 +385,22 @@ heading_deg = {list(e.right_deg)}
         ("asp", "asp"),
     ):
         np.testing.assert_array_equal(mine[a].to_numpy(), theirs[b].to_numpy(), err_msg=a)
+    # segments: the same cuts of the 10 Hz commands, U-turns and times included
+    segment(c, tmp_path / "run")
+    got = read_table(tmp_path / "run" / "03_segment" / "segments.parquet").to_pandas()
+    want = read_table(tunnel_run / "03_segment" / "segments.parquet").to_pandas()
+    want = want[want["episode_index"] == ei].assign(episode_index=0).reset_index(drop=True)
+    assert "u_turn" in set(got["label"])
+    pd.testing.assert_frame_equal(got, want)
+    rows = read_table(tmp_path / "run" / "03_segment" / "features.parquet").to_pandas()
+    theirs_rows = read_table(tunnel_run / "03_segment" / "features.parquet").to_pandas()
+    theirs_rows = theirs_rows[theirs_rows["episode_index"] == ei]
+    assert list(rows["segment"]) == list(theirs_rows["segment"])
+    score = json.loads((tmp_path / "run" / "03_segment" / "_manifest.json").read_text())
+    tunnel = json.loads((tunnel_run / "03_segment" / "_manifest.json").read_text())
+    eps = score["metrics"]["episodes"]
+    assert eps == {"loop_000": tunnel["metrics"]["episodes"]["initial__loop_000"]}
+    assert eps["loop_000"]["agreement"] > 0.99
 
 
 def test_lfd_init_writes_a_starter_config_that_runs(tmp_path: Path, runner: CliRunner) -> None:

@@ -59,10 +59,6 @@ class FrameSkillTask(Task[FrameSkillConfig]):
         table, stats, frames = frameskill_features(self.config(cfg), episode)
         return EpisodeFeatures(table, stats, frames, {k: k for k in frames})
 
-    def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
-        """Reproduce scores the demonstrations against their frames."""
-        return [run_dir / "02_extract" / "frames.parquet"] if stage == "reproduce" else []
-
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
         """Return the tool pose, the next sample's pose as the action, each frame's pose.
 

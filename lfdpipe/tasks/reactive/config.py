@@ -410,10 +410,18 @@ class ReactiveExtract(ExtractBase):
 
 @dataclass(frozen=True)
 class ReactiveSegment(SegmentBase):
-    """``lfd segment``: the demonstrated action of every decision, as runs of one action."""
+    """``lfd segment``: the demonstrated action of every decision, as runs of one action.
 
-    method: str = field(default="actions", metadata={"choices": ("actions",)})
+    ``method = "actions"``: runs of the decisions' own action; ``"commands"``: the
+    command stream cut at its own rate (``[actions] lsp_mps``/``asp_dps``; needs
+    ``actions.source = "commands"``), each decision taking the segment in force, a turn
+    sweeping more than ``uturn_deg`` (0 = never) a ``u_turn``. Runs shorter than
+    ``min_segment_s`` join the run before them.
+    """
+
+    method: str = field(default="actions", metadata={"choices": ("actions", "commands")})
     min_segment_s: float = field(default=0.0, metadata=NONNEG)
+    uturn_deg: float = field(default=0.0, metadata={"ge": 0.0, "le": 3600.0})
 
 
 @dataclass(frozen=True)
@@ -477,6 +485,33 @@ class ReactiveConfig(Config):
                 ("operator.wall_distance_m",),
             )
 
+    def _check_segment(self) -> None:
+        """Cut commands only from commands; a U-turn only into a vocabulary that has one."""
+        seg = self.segment
+        if seg.method != "commands":
+            if seg.uturn_deg > 0:
+                raise KeyCheck(
+                    "segment.uturn_deg",
+                    "only segment.method = 'commands' cuts U-turns (it measures the angle a "
+                    "turn sweeps); expected 0 with method 'actions'",
+                    ("segment.method",),
+                )
+            return
+        if self.actions.source != "commands":
+            raise KeyCheck(
+                "segment.method",
+                "'commands' cuts the commanded speeds: it needs actions.source = 'commands' "
+                f"(is {self.actions.source!r})",
+                ("actions.source",),
+            )
+        if seg.uturn_deg > 0 and "u_turn" not in self.actions.actions:
+            raise KeyCheck(
+                "segment.uturn_deg",
+                f"{seg.uturn_deg:g} deg cuts turns into 'u_turn', which is not in [actions] "
+                f"vocabulary {', '.join(self.actions.actions)}: add it, or set 0",
+                ("actions.vocabulary",),
+            )
+
     def check(self) -> None:
         """Raise KeyCheck for a command faster than the sensor or the scene allow.
 
@@ -486,6 +521,7 @@ class ReactiveConfig(Config):
         """
         reach = self.sensor.max_range_m
         self._check_operator(reach)
+        self._check_segment()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

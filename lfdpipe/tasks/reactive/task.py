@@ -110,11 +110,19 @@ class ReactiveTask(Task[ReactiveConfig]):
         state = tuple(c.extract.sectors) + (("flag",) if c.extract.flag == "route" else ())
         return LeRobotFeatures(c.sensor.kind + "_robot", state, ("lsp", "asp"))
 
+    def extra_inputs(self, cfg: Config, stage: str, run_dir: Path) -> list[Path]:
+        """``segment.method = "commands"`` cuts the command (and truth) signals of ``01_ingest``."""
+        c = self.config(cfg)
+        if stage != "segment" or c.segment.method != "commands":
+            return []
+        names = [c.actions.command_signal, "table", *([c.actions.truth] if c.actions.truth else [])]
+        return sorted(p for n in names for p in (run_dir / "01_ingest").glob(f"*/{n}.parquet"))
+
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
     ) -> Segmentation:
-        """Cut runs of one demonstrated action."""
-        return segment_reactive(self.config(cfg), features, episode_ids)
+        """Cut runs of one demonstrated action (or of the command stream)."""
+        return segment_reactive(self.config(cfg), run_dir, features, episode_ids)
 
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None

@@ -70,7 +70,7 @@ class TunnelTask(Task[TunnelConfig]):
             return {"sonar_angles_deg": list(c.scene.sonar_angles_deg)}
         return super().stage_config(stage, cfg)
 
-    def extra_inputs(self, stage: str, run_dir: Path) -> list[Path]:
+    def extra_inputs(self, cfg: Config, stage: str, run_dir: Path) -> list[Path]:
         """Segment cuts the 10 Hz commands of ``01_ingest``."""
         if stage == "segment":
             return sorted((run_dir / "01_ingest").glob("*/cmd_vel.parquet"))
