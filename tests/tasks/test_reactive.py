@@ -24,11 +24,17 @@ from typer.testing import CliRunner
 from lfdpipe.cli import app
 from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
+from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.models.gmr import GMR
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
+from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks.reactive.fit import fit_reactive
+from lfdpipe.tasks.reactive.policy import predict_actions
+from lfdpipe.tasks.tunnel.fit import fit_tunnel
 from tests.conftest import CONFIGS, copy_run
 
 VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
@@ -254,6 +260,35 @@ def test_cutting_the_command_stream_is_checked_against_the_actions() -> None:
     assert cfg.segment.method == "commands" and cfg.segment.uturn_deg == 0
 
 
+def test_the_width_between_walls_needs_a_left_and_a_right_sector() -> None:
+    corridor = CONFIGS / "corridor.toml"
+    with pytest.raises(ConfigError, match=r"fit\.width_sectors.*expected two sectors"):
+        load_config(corridor, ["fit.width_sectors=['front']"])
+    with pytest.raises(ConfigError, match=r"fit\.width_sectors.*'wall' is not a sector"):
+        load_config(corridor, ["fit.width_sectors=['front', 'wall']"])
+
+
+def test_an_update_warm_starts_every_action_from_its_parent(corridor_run: Path) -> None:
+    """fit --update keeps each action's components (refines them where the new data is)."""
+    cfg = load_config(CONFIGS / "corridor.toml")
+    arrays, meta = load_model(corridor_run / "models", cfg.fit.name)
+    feats = read_table(corridor_run / "03_segment" / "features.parquet").to_pandas()
+    segs = read_table(corridor_run / "03_segment" / "segments.parquet").to_pandas()
+    few = feats[feats["episode_index"] < 2].reset_index(drop=True)
+    one = load_config(CONFIGS / "corridor.toml", ["fit.k_max=1"])
+    _, cold = fit_reactive(one, few, segs, None)
+    assert set(cold["components_per_action"].values()) == {1}
+    new, warm = fit_reactive(one, few, segs, {"arrays": arrays, "meta": meta})
+    assert warm["components_per_action"] == meta["components_per_action"]
+    assert max(meta["components_per_action"].values()) > 1
+    assert new["means"].shape == arrays["means"].shape
+    np.testing.assert_array_equal(new["component_action"], arrays["component_action"])
+    # a parent over other inputs is no warm start
+    other = dict(meta, inputs=["front"])
+    _, again = fit_reactive(one, few, segs, {"arrays": arrays, "meta": other})
+    assert again["components_per_action"] == cold["components_per_action"]
+
+
 def _range_log(path: Path, headings: list[float]) -> None:
     """A real MCAP with one sensor_msgs/Range topic per transducer and a label topic."""
     with Ros2McapWriter(path) as w:
@@ -345,6 +380,15 @@ asp_dps = {t.segment.asp_dps}
 method = "commands"
 min_segment_s = {t.segment.min_segment_s}
 uturn_deg = {t.segment.uturn_deg}
+[fit]
+name = "as-reactive"
+k_max = {t.fit.classifier_k_max}
+reg_covar = {t.fit.classifier_reg_covar}
+speeds_gmr = true
+gmr_k_range = {list(t.fit.k_range)}
+gmr_reg_covar = {t.fit.reg_covar}
+width_sectors = ["left", "right"]
+walls_within_m = {t.fit.drift_walls_m}
 [ingest]
 input = "{t.ingest.input / "initial" / "loop_000.mcap"}"
 [ingest.topics]
@@ -401,6 +445,34 @@ heading_deg = {list(e.right_deg)}
     eps = score["metrics"]["episodes"]
     assert eps == {"loop_000": tunnel["metrics"]["episodes"]["initial__loop_000"]}
     assert eps["loop_000"]["agreement"] > 0.99
+    # fit: what the demonstrations show about the actions, as the tunnel's fit finds it on
+    # the same episode; the classifier and the speeds' GMR decide alike on every decision
+    # (the same EM on the same data, its columns in the family's order: sectors, flag)
+    fit(c, tmp_path / "run")
+    arrays, meta = load_model(tmp_path / "run" / "models", c.fit.name)
+    segs_ep = read_table(tunnel_run / "03_segment" / "segments.parquet").to_pandas()
+    segs_ep = segs_ep[segs_ep["episode_index"] == ei]
+    t_arrays, t_meta = fit_tunnel(t, theirs_rows.reset_index(drop=True), segs_ep, None)
+    assert meta["actions"] == t_meta["actions"] == sorted(set(rows["segment"]))
+    for k in ("action_angle", "action_min_s", "action_next", "action_first"):
+        np.testing.assert_array_equal(arrays[k], t_arrays[k], err_msg=k)
+    assert (meta["route"], meta["route_end_flag"]) == (t_meta["route"], t_meta["route_end_flag"])
+    assert {k: v for k, v in meta["side_width"].items() if k != "sectors"} == t_meta["drift_width"]
+    X = rows[["front", "left", "right", "flag"]].to_numpy(dtype=np.float64)
+    n = len(meta["actions"])
+    t_cls = {k[len("classifier.") :]: v for k, v in t_arrays.items() if k.startswith("classifier.")}
+    np.testing.assert_array_equal(
+        predict_actions(arrays, X, n), predict_actions(t_cls, X[:, [3, 0, 1, 2]], n)
+    )
+    gmr = {k[len("gmr.") :]: v for k, v in arrays.items() if k.startswith("gmr.")}
+    assert len(gmr["weights"]) == len(t_arrays["weights"])
+    i_in, i_out = np.arange(4), np.array([4, 5])
+    mine_v = GMR.from_gmm(gmr["weights"], gmr["means"], gmr["covariances"], i_in, i_out)
+    want_v = GMR.from_gmm(
+        t_arrays["weights"], t_arrays["means"], t_arrays["covariances"], i_in, i_out
+    )
+    mine_v, want_v = mine_v.predict_mean(X), want_v.predict_mean(X[:, [3, 0, 1, 2]])
+    np.testing.assert_allclose(mine_v, want_v, atol=1e-6)
 
 
 def test_lfd_init_writes_a_starter_config_that_runs(tmp_path: Path, runner: CliRunner) -> None:

@@ -426,10 +426,26 @@ class ReactiveSegment(SegmentBase):
 
 @dataclass(frozen=True)
 class ReactiveFit(FitBase):
-    """``lfd fit``: one GMM per action over the features (the action classifier)."""
+    """``lfd fit``: one GMM per action over the features (the action classifier).
+
+    ``speeds_gmr`` adds a joint GMM over [features, lsp, asp] with GMR to the two speeds
+    (``gmr_k`` components, 0 = by BIC over ``gmr_k_range``; ``gmr_reg_covar`` on its
+    covariances' diagonal): the speed the demonstrations drive with in a state.
+    ``width_sectors`` names the left and right sectors whose sum, driving forward with
+    both closer than ``walls_within_m``, is the width between the walls the
+    demonstrations drove in (a closed loop compares it with its own).
+    """
 
     k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
     reg_covar: float = field(default=1e-3, metadata=COVAR)
+    speeds_gmr: bool = False
+    gmr_k: int = field(default=0, metadata={"ge": 0, "le": 64})
+    gmr_k_range: tuple[int, int] = field(
+        default=(2, 12), metadata={"ge": 1, "le": 64, "ordered": True}
+    )
+    gmr_reg_covar: float = field(default=1e-4, metadata=COVAR)
+    width_sectors: tuple[str, ...] = ()
+    walls_within_m: float = field(default=2.5, metadata=POS)
 
 
 @dataclass(frozen=True)
@@ -485,6 +501,26 @@ class ReactiveConfig(Config):
                 ("operator.wall_distance_m",),
             )
 
+    def _check_fit(self) -> None:
+        """Raise KeyCheck unless the width's sectors are a left and a right sector."""
+        names = self.fit.width_sectors
+        if not names:
+            return
+        if len(names) != 2 or names[0] == names[1]:
+            raise KeyCheck(
+                "fit.width_sectors",
+                f"expected two sectors, the left and the right one (got {list(names)})",
+                (),
+            )
+        missing = [n for n in names if n not in self.extract.sectors]
+        if missing:
+            raise KeyCheck(
+                "fit.width_sectors",
+                f"{missing[0]!r} is not a sector of [extract.sectors] "
+                f"({', '.join(self.extract.sectors) or 'none'})",
+                ("extract.sectors",),
+            )
+
     def _check_segment(self) -> None:
         """Cut commands only from commands; a U-turn only into a vocabulary that has one."""
         seg = self.segment
@@ -522,6 +558,7 @@ class ReactiveConfig(Config):
         reach = self.sensor.max_range_m
         self._check_operator(reach)
         self._check_segment()
+        self._check_fit()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

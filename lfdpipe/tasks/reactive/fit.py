@@ -3,7 +3,13 @@
 Inputs are the feature columns of :func:`~.features.feature_names` (the sectors, then
 the flag); the labels are the segment of every decision (``lfd segment``: the operator's
 label or the cut commands - never ``truth``). The model also stores the command each
-action drives in closed loop (:func:`~.policy.command_table`).
+action drives in closed loop (:func:`~.policy.command_table`) and what the
+demonstrations show about the actions (:mod:`~.demonstrated`): the angle each turn
+sweeps, each action's shortest segment, which action follows which; with the route flag
+the route and the episodes that run all of it; optionally the width between the walls
+(``fit.width_sectors``) and a GMM/GMR to the speeds (``fit.speeds_gmr``, arrays
+``gmr.*``). ``lfd fit --update`` warm-starts each action's GMM (and the GMR's mixture)
+from the parent, keeping their number of components.
 """
 
 from __future__ import annotations
@@ -15,8 +21,18 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.demonstrated import (
+    route,
+    shortest_segments,
+    side_sum,
+    transitions,
+    turn_angles,
+)
 from lfdpipe.tasks.reactive.features import feature_names
 from lfdpipe.tasks.reactive.policy import command_table, fit_classifier, predict_actions
+from lfdpipe.tasks.reactive.speeds import fit_speeds_gmr
+
+_CLASSIFIER = ("weights", "means", "covariances", "component_action")
 
 __all__ = ["fit_reactive", "training_arrays"]
 
@@ -56,13 +72,39 @@ def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.nda
     return X, np.array([idx[a] for a in labels], dtype=np.int64)
 
 
+def _warm(
+    cfg: ReactiveConfig, parent: dict[str, Any] | None
+) -> tuple[dict[str, np.ndarray] | None, dict[str, np.ndarray] | None]:
+    """Return the parent's classifier and GMR arrays when they fit the same inputs."""
+    if parent is None:
+        return None, None
+    meta, arrays = parent["meta"], parent["arrays"]
+    same = list(meta.get("actions", [])) == list(cfg.actions.actions)
+    if not same or list(meta.get("inputs", [])) != feature_names(cfg):
+        return None, None
+    classifier = {k: arrays[k] for k in _CLASSIFIER if k in arrays}
+    gmr = {k[len("gmr.") :]: v for k, v in arrays.items() if k.startswith("gmr.")}
+    return (classifier if len(classifier) == len(_CLASSIFIER) else None), (gmr or None)
+
+
 def fit_reactive(
-    cfg: ReactiveConfig, features: pd.DataFrame
+    cfg: ReactiveConfig,
+    features: pd.DataFrame,
+    segments: pd.DataFrame | None = None,
+    parent: dict[str, Any] | None = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Fit the policy on the segmented features; return the model arrays and metadata."""
+    """Fit the policy on the segmented features; return the model arrays and metadata.
+
+    ``segments`` is ``segments.parquet`` (the durations behind the turn angles and the
+    shortest segments; None: both 0); ``parent`` (``{"arrays", "meta"}``) the stored
+    model an update warm-starts from.
+    """
     f, vocab = cfg.fit, cfg.actions.actions
     X, y = training_arrays(cfg, features)
-    arrays, ks = fit_classifier(X, y, len(vocab), f.k_max, f.reg_covar, f.seed, f.max_iter, f.tol)
+    warm, warm_gmr = _warm(cfg, parent)
+    arrays, ks = fit_classifier(
+        X, y, len(vocab), f.k_max, f.reg_covar, f.seed, f.max_iter, f.tol, warm
+    )
     labels = features["segment"].astype(str).to_numpy()
     cmds, sources = command_table(
         vocab,
@@ -75,8 +117,42 @@ def fit_reactive(
     # so the artefact holds no NaN; the closed loop refuses such an action
     arrays["action_has_command"] = np.asarray(np.isfinite(cmds).all(axis=1))
     arrays["action_commands"] = np.where(np.isfinite(cmds), cmds, 0.0)
+    # what the demonstrations show about the actions (for the closed loop's driver)
+    actions = list(vocab)
+    arrays["action_angle"] = turn_angles(segments, actions, np.where(np.isfinite(cmds), cmds, 0.0))
+    arrays["action_min_s"] = shortest_segments(segments, actions)
+    arrays["action_next"], arrays["action_first"] = transitions(features, actions)
     pred = predict_actions(arrays, X, len(vocab))
     counts = {a: int(np.sum(y == i)) for i, a in enumerate(vocab)}
+    extra: dict[str, Any] = {}
+    if cfg.extract.flag == "route":
+        sequence, complete = route(features)
+        ends = features[features["episode_index"].isin(complete)]
+        last = ends.groupby("episode_index", sort=True)["flag"].last()
+        extra |= {
+            "route": sequence,
+            "route_end_flag": int(last.mode().iloc[0]),
+            "route_episodes": len(complete),
+        }
+    if f.width_sectors:
+        left, right = f.width_sectors
+        extra["side_width"] = side_sum(features, left, right, f.walls_within_m) | {
+            "sectors": [left, right]
+        }
+    gmr_metrics: dict[str, Any] = {}
+    if f.speeds_gmr:
+        speeds = features[["lsp", "asp"]].to_numpy(dtype=np.float64)
+        if not np.isfinite(speeds).all():
+            raise InputError(
+                "fit.speeds_gmr needs the commanded speeds at every decision (lsp, asp): "
+                "some episode has no command signal"
+            )
+        k: int | tuple[int, int] = f.gmr_k if f.gmr_k > 0 else (f.gmr_k_range[0], f.gmr_k_range[1])
+        gmr, gmr_metrics = fit_speeds_gmr(
+            np.column_stack([X, speeds]), labels.astype(object), actions, X.shape[1], k,
+            f.seed, f.gmr_reg_covar, f.max_iter, f.tol, warm_gmr,
+        )  # fmt: skip
+        arrays |= {f"gmr.{name}": v for name, v in gmr.items()}
     meta = {
         "kind": "gmm-action-classifier",
         "family": "reactive",
@@ -92,10 +168,12 @@ def fit_reactive(
             }
             for i, a in enumerate(vocab)
         },  # fmt: skip
+        **extra,
         "metrics": {
             "samples_per_action": counts,
             "action_accuracy_train": round(float(np.mean(pred == y)), 4),
             "n_components": int(len(arrays["weights"])),
+            **({"gmr": gmr_metrics} if gmr_metrics else {}),
         },
     }
     return arrays, meta

@@ -12,7 +12,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
-from lfdpipe.schemas import FEATURES_COMMON
+from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
 from lfdpipe.signal.ambiguity import conditional_entropy, knn_predict
 from lfdpipe.tasks.base import (
@@ -127,8 +127,10 @@ class ReactiveTask(Task[ReactiveConfig]):
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Fit the per-action GMM classifier and each action's command."""
-        return fit_reactive(self.config(cfg), features)
+        """Fit the per-action GMM classifier, the actions' commands and what demonstrations show."""
+        segs_path = run_dir / "03_segment" / "segments.parquet"
+        segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
+        return fit_reactive(self.config(cfg), features, segs, parent)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext

@@ -31,10 +31,11 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
-from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES, mean_log_likelihood
+from lfdpipe.tasks.tunnel.fit import TUNNEL_FEATURES
 from lfdpipe.tasks.tunnel.reproduce import TunnelRun, judge_run, start_pose, tunnel_scenes
 
 __all__ = ["TunnelLoop", "takeover_time"]
