@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from lfdpipe.models.gmr import GMR
+from lfdpipe.sim.driving import choose_among
 
 __all__ = ["TunnelPolicy"]
 
@@ -105,12 +106,8 @@ class TunnelPolicy:
         else:
             resp = self.classifier.responsibilities(q)[0]
             p = np.bincount(self.component_action, weights=resp, minlength=len(self.actions))
-        ok = self.allowed_first.copy() if current < 0 else self.allowed_next[current].copy()
-        if finished and current >= 0 and ok.sum() > 1:
-            ok[current] = False
-        p = np.where(ok, p, 0.0)
-        a = int(np.argmax(p)) if p.sum() > 0 else int(np.argmax(ok))
-        return a, float(p[a] / p.sum()) if p.sum() > 0 else 0.0, mean[0], cov[0]
+        a, prob = choose_among(p, current, finished, self.allowed_next, self.allowed_first)
+        return a, prob, mean[0], cov[0]
 
 
 def _number(v: Any) -> float:

@@ -456,12 +456,38 @@ class ReactiveReproduce(Section):
     same features and folds (k-NN with ``knn_k`` neighbours, a RandomForest of
     ``forest_trees`` trees); with ``[scene]`` given, the fitted policy driven from every
     start pose.
+
+    The driver's options, for any mobile robot (each off unless set):
+    ``transitions`` - choose only among the actions the demonstrations show after the
+    current one (the model's ``action_next``); ``hold_fraction`` - hold a newly chosen
+    action this fraction of its shortest demonstrated segment; ``commit_turns`` - a
+    turning action runs through the angle its demonstrations swept before another
+    decision is acted on (decisions go on, logged; at its end the next is asked for at
+    once, and going on with the turn is excluded); while driving ``forward_action``, a
+    lane-keeping reflex towards the middle between ``lane_sectors`` ([left, right]:
+    ``lane_gain_dps_per_m`` x (offset + ``lane_damping_s`` x its rate), at most
+    ``lane_max_dps``, only with both walls within ``lane_side_max_m``) and a forward
+    speed limiter on the nearest echo of ``limiter_sector`` (full speed beyond
+    ``limiter_slow_m``, zero at ``limiter_stop_m``).
     """
 
     knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
     forest_trees: int = field(default=100, metadata={"ge": 1, "le": 2000})
     seed: int = field(default=0, metadata=NONNEG)
     closed_loop: bool = True
+    # the closed loop's driver: each option off unless set (lfdpipe/sim/driving.py)
+    transitions: bool = False
+    hold_fraction: float = field(default=0.0, metadata={"ge": 0.0, "le": 10.0})
+    commit_turns: bool = False
+    forward_action: str = "forward"
+    lane_sectors: tuple[str, ...] = ()
+    lane_gain_dps_per_m: float = field(default=8.0, metadata={"ge": 0.0, "le": 360.0})
+    lane_damping_s: float = field(default=2.0, metadata={"ge": 0.0, "le": 60.0})
+    lane_max_dps: float = field(default=6.0, metadata={"ge": 0.0, "le": 360.0})
+    lane_side_max_m: float = field(default=2.5, metadata=POS)
+    limiter_sector: str = ""
+    limiter_slow_m: float = field(default=2.5, metadata=POS)
+    limiter_stop_m: float = field(default=0.8, metadata=NONNEG)
 
 
 @dataclass(frozen=True)
@@ -499,6 +525,45 @@ class ReactiveConfig(Config):
                 f"{op.band_m:g} m: the band around the wall distance must be narrower than "
                 f"the distance itself (operator.wall_distance_m {op.wall_distance_m:g} m)",
                 ("operator.wall_distance_m",),
+            )
+
+    def _check_driver(self) -> None:
+        """Raise KeyCheck unless the driver's sectors are sectors, its action an action."""
+        rep = self.reproduce
+        lane = rep.lane_sectors
+        if lane and (len(lane) != 2 or lane[0] == lane[1]):
+            raise KeyCheck(
+                "reproduce.lane_sectors",
+                f"expected two sectors, the left and the right one (got {list(lane)})",
+                (),
+            )
+        for key, names in (
+            ("reproduce.lane_sectors", rep.lane_sectors),
+            ("reproduce.limiter_sector", (rep.limiter_sector,) if rep.limiter_sector else ()),
+        ):
+            missing = [n for n in names if n not in self.extract.sectors]
+            if missing:
+                raise KeyCheck(
+                    key,
+                    f"{missing[0]!r} is not a sector of [extract.sectors] "
+                    f"({', '.join(self.extract.sectors) or 'none'})",
+                    ("extract.sectors",),
+                )
+        if (
+            rep.lane_sectors or rep.limiter_sector
+        ) and rep.forward_action not in self.actions.actions:
+            raise KeyCheck(
+                "reproduce.forward_action",
+                f"{rep.forward_action!r} is not in [actions] vocabulary "
+                f"{', '.join(self.actions.actions)} (the lane reflex and the limiter act on it)",
+                ("actions.vocabulary",),
+            )
+        if rep.limiter_sector and rep.limiter_slow_m <= rep.limiter_stop_m:
+            raise KeyCheck(
+                "reproduce.limiter_slow_m",
+                f"{rep.limiter_slow_m:g} m: full speed must begin beyond the stop distance "
+                f"(reproduce.limiter_stop_m {rep.limiter_stop_m:g} m)",
+                ("reproduce.limiter_stop_m",),
             )
 
     def _check_fit(self) -> None:
@@ -559,6 +624,7 @@ class ReactiveConfig(Config):
         self._check_operator(reach)
         self._check_segment()
         self._check_fit()
+        self._check_driver()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

@@ -3,9 +3,12 @@
 At the scan rate the simulated sensor (``[scene] simulator``, :mod:`lfdpipe.sim.worlds`;
 range noise of ``[scene]``) feeds the same :class:`~.sensing.OnlineSectors` that
 ``lfd extract`` runs; at the decision rate the policy picks the most probable action and
-the robot drives its command. A run ends when the route is done (a lap, or the goal
-region), at a collision (the safety stop: clearance below the robot's radius) or at
-``time_limit_s``.
+the robot drives its command. The driver's options of ``[reproduce]`` (each off unless
+set; :mod:`lfdpipe.sim.driving`) restrict the choice to demonstrated transitions, hold a
+new action, commit a turn to its demonstrated angle, and add a lane-keeping reflex and a
+forward speed limiter while driving forward. A run ends when the route is done (a lap,
+or the goal region), at a collision (the safety stop: clearance below the robot's
+radius) or at ``time_limit_s``.
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
 from lfdpipe.report.scenarios import ScenarioRecord
+from lfdpipe.sim.driving import choose_among, lane_reflex, limiter_scale, side_offset
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
-from lfdpipe.tasks.reactive.config import ReactiveConfig
-from lfdpipe.tasks.reactive.policy import predict_actions
+from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce
+from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
 from lfdpipe.tasks.reactive.synth import Robot, world_of
 
@@ -45,6 +49,93 @@ def _drive_one(
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     with world_of(cfg) as world:
         return _drive(world, cfg, arrays, actions, i)
+
+
+_DRIVER_ARRAYS = ("action_angle", "action_min_s", "action_next", "action_first")
+
+
+def _uses_demonstrated(rep: ReactiveReproduce) -> bool:
+    return rep.transitions or rep.hold_fraction > 0 or rep.commit_turns
+
+
+class _Driver:
+    """The driver's options between the policy and the wheels (state of one run)."""
+
+    def __init__(self, cfg: ReactiveConfig, arrays: dict[str, np.ndarray], n: int) -> None:
+        self.rep = rep = cfg.reproduce
+        self.arrays, self.n = arrays, n
+        if _uses_demonstrated(rep):
+            missing = [k for k in _DRIVER_ARRAYS if k not in arrays]
+            if missing:
+                raise InputError(
+                    f"the model has no {missing[0]} (fitted before lfdpipe stored what the "
+                    "demonstrations show about the actions): run lfd fit again"
+                )
+        self.forward = (
+            cfg.actions.actions.index(rep.forward_action)
+            if rep.forward_action in cfg.actions.actions
+            else -1
+        )
+        self.rate_hz = cfg.scene.scan_rate_hz
+        self.act = -1
+        self.hold_until = 0.0
+        self.turn_left = 0.0  # the committed turn's angle (rad; 0: none under way)
+        self.yaw_total = 0.0  # the heading turned so far, unwrapped (rad)
+        self.turn_from = 0.0  # ... when the committed turn began
+        self.turn_done = False
+        self.offsets: list[float] = []
+        self.front = math.inf
+
+    def scan(self, online: OnlineSectors) -> None:
+        """Take the last scan's side offset and nearest echo ahead (reflex, limiter)."""
+        rep = self.rep
+        if rep.lane_sectors:
+            left, right = (online.nearest(s) for s in rep.lane_sectors)
+            self.offsets.append(side_offset(left, right, rep.lane_side_max_m))
+            del self.offsets[:-10]
+        if rep.limiter_sector:
+            self.front = online.nearest(rep.limiter_sector)
+
+    def turn_ended(self) -> bool:
+        """End a committed turn that has swept its angle; True when one just ended."""
+        if self.turn_left > 0.0 and abs(self.yaw_total - self.turn_from) >= self.turn_left:
+            self.turn_left = 0.0
+            self.turn_done = True
+            return True
+        return False
+
+    def decide(self, x: np.ndarray, t: float) -> int:
+        """One decision on features ``x``; act on it unless a turn or a hold is under way."""
+        rep = self.rep
+        if rep.transitions:
+            p = np.exp(action_log_posterior(self.arrays, x[None, :], self.n)[0])
+            nxt, first = self.arrays["action_next"], self.arrays["action_first"]
+            a, _ = choose_among(p, self.act, self.turn_done, nxt, first)
+        else:
+            a = int(predict_actions(self.arrays, x[None, :], self.n)[0])
+        if self.act >= 0 and (self.turn_left > 0.0 or t < self.hold_until):
+            return self.act
+        if a != self.act and rep.hold_fraction > 0:
+            self.hold_until = t + rep.hold_fraction * float(self.arrays["action_min_s"][a])
+        self.act, self.turn_done = a, False
+        if rep.commit_turns and float(self.arrays["action_angle"][a]) > 0.0:
+            self.turn_left = float(self.arrays["action_angle"][a])
+            self.turn_from = self.yaw_total
+        return a
+
+    def command(self, lin: float, ang: float) -> tuple[float, float]:
+        """Return the wheel command: the action's, with the reflex and the limiter forward."""
+        rep = self.rep
+        if self.act != self.forward or self.forward < 0:
+            return lin, ang
+        if rep.lane_sectors and rep.lane_gain_dps_per_m > 0:
+            ang += lane_reflex(
+                self.offsets, rep.lane_gain_dps_per_m, rep.lane_damping_s, rep.lane_max_dps,
+                self.rate_hz,
+            )  # fmt: skip
+        if rep.limiter_sector:
+            lin *= limiter_scale(self.front, rep.limiter_slow_m, rep.limiter_stop_m)
+        return lin, ang
 
 
 def _drive(
@@ -71,6 +162,7 @@ def _drive(
             "with it; give it one in [actions.commands]"
         )
     act = 0
+    driver = _Driver(cfg, arrays, len(actions))
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
     used: dict[str, int] = {}
@@ -81,19 +173,25 @@ def _drive(
     for step in range(n_steps):
         r = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
         online.push(r + rng.normal(0.0, sc.range_noise_m, r.shape))
+        driver.scan(online)
+        just_done = driver.turn_ended()
+        t = step * dt
         if step % every == every - 1 or step == 0:
-            x = online.decide()
-            act = int(predict_actions(arrays, x[None, :], len(actions))[0])
+            act = driver.decide(online.decide(), t)
+        elif just_done and t >= driver.hold_until:
+            act = driver.decide(online.peek(), t)  # the flag waits for its tick
         name = actions[act]
         used[name] = used.get(name, 0) + 1
-        lin, ang = (float(v) for v in commands[act])
+        lin, ang = driver.command(*(float(v) for v in commands[act]))
         clear = world.clearance(robot.x, robot.y)
         min_clear = min(min_clear, clear)
         rows.append(
             {"t_s": round(step * dt, 6), "x": robot.x, "y": robot.y, "yaw": robot.yaw,
              "action": name, "clearance_m": clear}
         )  # fmt: skip
+        yaw = robot.yaw
         robot.step(lin, ang, dt, (1.0, 1.0))
+        driver.yaw_total += (robot.yaw - yaw + math.pi) % (2 * math.pi) - math.pi
         if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
             status = "collision"
             events.append(

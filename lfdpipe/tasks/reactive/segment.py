@@ -199,6 +199,7 @@ def segment_reactive(
     action_index = np.zeros(n, dtype=np.int64)
     segments: list[dict[str, Any]] = []
     per_episode: dict[str, Any] = {}
+    period = 1.0 / cfg.extract.rate_hz
     for key, rows in features.groupby("episode_index", sort=True).indices.items():
         ei = int(str(key))
         eid = episode_ids.get(ei, str(ei))
@@ -230,7 +231,9 @@ def segment_reactive(
                     "start_frame": int(part["frame_index"].iloc[s]),
                     "end_frame": int(part["frame_index"].iloc[e - 1]) + 1,
                     "start_s": float(t_s[s]),
-                    "end_s": float(t_s[e - 1]),
+                    # exclusive, as end_frame: the next run's first decision (the last
+                    # run: one decision period after its last decision)
+                    "end_s": float(t_s[e]) if e < len(lab) else float(t_s[-1]) + period,
                     "method": f"actions:{a.source}",
                 }
             )

@@ -247,14 +247,37 @@ class OnlineSectors:
         if len(self._scans) > self.window:
             del self._scans[0]
 
-    def decide(self) -> Array:
-        """Return the feature vector for a decision now, shape (len(names),)."""
+    def _sectors(self) -> list[float]:
         if not self._scans:
             raise ValueError("no scan yet")
         avg = ring_average(np.stack(self._scans), self.max_range)
-        vals = [_REDUCE[s.reducer](avg[self.masks[n]], s) for n, s in self.sectors.items()]
+        return [_REDUCE[s.reducer](avg[self.masks[n]], s) for n, s in self.sectors.items()]
+
+    def decide(self) -> Array:
+        """Return the feature vector for a decision now, shape (len(names),)."""
+        vals = self._sectors()
         if self.params is not None:
             fd, ld, rd = (vals[i] for i in self.flag_idx)
             self.state = flag_step(self.state, fd, ld, rd, self.params)
             vals.append(float(self.state.flag))
         return np.asarray(vals, dtype=np.float64)
+
+    def peek(self) -> Array:
+        """Return the features now without advancing the flag (a decision between ticks).
+
+        The flag's counters are in decisions at the rate it was learned at; a driver
+        that asks for a decision between two ticks (a committed turn just ended) reads
+        the sectors now and the flag as the last tick left it.
+        """
+        vals = self._sectors()
+        if self.params is not None:
+            vals.append(float(self.state.flag))
+        return np.asarray(vals, dtype=np.float64)
+
+    def nearest(self, name: str) -> float:
+        """Return the nearest echo of the last scan in sector ``name`` (m; inf for none)."""
+        if not self._scans:
+            raise ValueError("no scan yet")
+        v = self._scans[-1][self.masks[name]]
+        v = v[np.isfinite(v)]
+        return float(v.min()) if v.size else math.inf

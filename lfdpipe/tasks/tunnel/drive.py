@@ -67,6 +67,7 @@ import numpy as np
 
 from lfdpipe.io.rollouts import Event
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
+from lfdpipe.sim.driving import lane_reflex, limiter_scale, side_offset
 from lfdpipe.sim.teleop_tunnel import Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
 from lfdpipe.sim.tunnel_policy import TunnelPolicy
@@ -276,11 +277,9 @@ class _Drive:
         # the lane-keeping reflex's side offset, from this scan's side echoes
         left = r[self.masks["left"]]
         right = r[self.masks["right"]]
-        if np.isfinite(left).any() and np.isfinite(right).any():
-            lv, rv = float(np.nanmin(left)), float(np.nanmin(right))
-            self.offsets.append((lv - rv) / 2 if max(lv, rv) < rep.lane_side_max_m else math.nan)
-        else:
-            self.offsets.append(math.nan)
+        lv = float(np.nanmin(left)) if np.isfinite(left).any() else math.inf
+        rv = float(np.nanmin(right)) if np.isfinite(right).any() else math.inf
+        self.offsets.append(side_offset(lv, rv, rep.lane_side_max_m))
         del self.offsets[:-10]
         front = r[self.masks["front"]]
         self.fd_now = float(np.nanmin(front)) if np.isfinite(front).any() else math.inf
@@ -402,12 +401,12 @@ class _Drive:
         lsp, asp = float(self.cmd[0]), float(self.cmd[1])
         if not in_control and self.action_name() == "forward":
             if rep.lane_gain_dps_per_m > 0:
-                asp += _reflex(self.offsets, rep, self.sonar_rate_hz)
+                asp += lane_reflex(
+                    self.offsets, rep.lane_gain_dps_per_m, rep.lane_damping_s, rep.lane_max_dps,
+                    self.sonar_rate_hz,
+                )  # fmt: skip
             if rep.limiter_slow_m > rep.limiter_stop_m:
-                ramp = (self.fd_now - rep.limiter_stop_m) / (
-                    rep.limiter_slow_m - rep.limiter_stop_m
-                )
-                lsp *= min(1.0, max(0.0, ramp))
+                lsp *= limiter_scale(self.fd_now, rep.limiter_slow_m, rep.limiter_stop_m)
         return lsp, asp
 
     def record(self, t: float, lsp: float, asp: float) -> None:
@@ -641,15 +640,3 @@ def junction_creep(
     arc = max(math.radians(10.0), math.radians(rep.junction_arc_deg) - w_cmd * v / ACC_MPS2)
     creep = -miss * w_cmd / math.sin(arc)
     return float(max(-rep.junction_creep_mps, min(rep.junction_creep_mps, creep)))
-
-
-def _reflex(offsets: list[float], rep: TunnelReproduce, rate_hz: float) -> float:
-    """Lane-keeping correction (rad/s) from the recent side offsets (m)."""
-    o = np.asarray(offsets[-10:], dtype=np.float64)
-    if o.size < 6 or not np.isfinite(o).all():
-        return 0.0
-    now, before = float(o[-5:].mean()), float(o[-10:-5].mean()) if o.size >= 10 else float(o[0])
-    rate = (now - before) / (min(5, o.size - 5) / rate_hz)
-    corr = math.radians(rep.lane_gain_dps_per_m) * (now + rep.lane_damping_s * rate)
-    lim = math.radians(rep.lane_max_dps)
-    return float(max(-lim, min(lim, corr)))

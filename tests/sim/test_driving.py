@@ -1,0 +1,118 @@
+"""The closed-loop driver's options (lfdpipe/sim/driving.py), alone and in the corridor.
+
+The pure pieces against hand-computed values; then each option of the reactive family's
+driver in a real closed-loop lap of ``configs/corridor.toml`` (world2d, one start pose),
+against the same lap without it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfdpipe.config import load_config
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.sim.driving import choose_among, lane_reflex, limiter_scale, side_offset
+from lfdpipe.tasks.reactive.drive import drive_scenes
+from tests.conftest import CONFIGS
+
+NEXT = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=bool)
+FIRST = np.array([0, 1, 0], dtype=bool)
+
+
+def test_the_choice_keeps_to_demonstrated_transitions() -> None:
+    p = np.array([0.1, 0.2, 0.7])
+    assert choose_among(p, -1, False, NEXT, FIRST) == (1, 1.0)  # only action 1 starts
+    a, prob = choose_among(p, 0, False, NEXT, FIRST)  # 0 -> 2 never demonstrated
+    assert a == 1 and math.isclose(prob, 0.2 / 0.3)
+    assert choose_among(p, 1, False, NEXT, FIRST)[0] == 2
+    # a committed action that just ended does not go on when another is allowed
+    assert choose_among(np.array([0.1, 0.8, 0.1]), 1, True, NEXT, FIRST)[0] == 2
+    # nothing allowed scores: the first allowed action, probability 0
+    assert choose_among(np.array([0.0, 0.0, 1.0]), 0, False, NEXT, FIRST) == (0, 0.0)
+
+
+def test_the_lane_reflex_steers_to_the_middle_within_its_limit() -> None:
+    assert side_offset(1.0, 2.0, 2.5) == -0.5  # nearer the left wall: steer right
+    assert math.isnan(side_offset(1.0, 3.0, 2.5))  # an opening on the right
+    assert math.isnan(side_offset(math.inf, 1.0, 2.5))
+    steady = [0.1] * 10  # 0.1 m left of the middle, not moving: gain x offset
+    assert math.isclose(lane_reflex(steady, 8.0, 2.0, 6.0, 10.0), math.radians(0.8))
+    # moving left at 0.1 m/s (the mean of the last 5 vs the 5 before, 0.5 s apart)
+    drift = [0.05 * i / 5 for i in range(10)]
+    now, rate = np.mean(drift[-5:]), (np.mean(drift[-5:]) - np.mean(drift[:5])) / 0.5
+    want = math.radians(8.0) * (now + 2.0 * rate)
+    assert math.isclose(lane_reflex(drift, 8.0, 2.0, 6.0, 10.0), want)
+    assert lane_reflex([5.0] * 10, 8.0, 2.0, 6.0, 10.0) == math.radians(6.0)  # limited
+    assert lane_reflex([0.1] * 5, 8.0, 2.0, 6.0, 10.0) == 0.0  # too few scans
+    assert lane_reflex([0.1] * 9 + [math.nan], 8.0, 2.0, 6.0, 10.0) == 0.0
+
+
+def test_the_limiter_ramps_from_full_speed_to_a_stop() -> None:
+    assert limiter_scale(3.0, 2.5, 0.8) == 1.0
+    assert limiter_scale(0.5, 2.5, 0.8) == 0.0
+    assert math.isclose(limiter_scale(1.65, 2.5, 0.8), 0.5)
+    assert limiter_scale(math.inf, 2.5, 0.8) == 1.0  # nothing ahead
+
+
+def _lap(corridor_run: Path, sets: list[str], arrays: dict[str, np.ndarray] | None = None):
+    cfg = load_config(CONFIGS / "corridor.toml", ["scene.starts=[[2, 0.8, 0]]", *sets])
+    model, _ = load_model(corridor_run / "models", cfg.fit.name)
+    records, rollouts, _ = drive_scenes(cfg, arrays or model, cfg.actions.actions)
+    return records[0], rollouts
+
+
+def _pairs(runs: list[tuple[str, int]]) -> set[tuple[str, str]]:
+    """The transitions of a rollout: (action, next action) of consecutive runs."""
+    return {(a[0], b[0]) for a, b in zip(runs[:-1], runs[1:], strict=True)}
+
+
+def _runs(actions: np.ndarray) -> list[tuple[str, int]]:
+    """(action, steps) of every run of one action in a rollout."""
+    cut = np.flatnonzero(np.r_[True, actions[1:] != actions[:-1], True])
+    return [(str(actions[a]), int(b - a)) for a, b in zip(cut[:-1], cut[1:], strict=True)]
+
+
+@pytest.mark.slow
+def test_each_driver_option_changes_the_corridor_lap_as_it_says(corridor_run: Path) -> None:
+    base, rows = _lap(corridor_run, [])
+    assert base["success"] and base["collisions"] == 0
+    model, _ = load_model(corridor_run / "models", "corridor-policy")
+    vocab = load_config(CONFIGS / "corridor.toml").actions.actions
+    runs = _runs(rows["action"].to_numpy(dtype=object))
+    assert ("forward", "veer_right") in _pairs(runs)
+    # transitions: forbid forward -> veer_right and the lap never makes it
+    arrays = dict(model)
+    arrays["action_next"] = model["action_next"].copy()
+    arrays["action_next"][vocab.index("forward"), vocab.index("veer_right")] = False
+    rec, rows = _lap(corridor_run, ["reproduce.transitions=true"], arrays)
+    runs = _runs(rows["action"].to_numpy(dtype=object))
+    assert ("forward", "veer_right") not in _pairs(runs)
+    # hold: every new action lasts at least hold_fraction x its shortest segment (2 s)
+    arrays = dict(model, action_min_s=np.full(len(vocab), 4.0))
+    rec, rows = _lap(corridor_run, ["reproduce.hold_fraction=0.5"], arrays)
+    steps = [n for _, n in _runs(rows["action"].to_numpy(dtype=object))[:-1]]
+    rate = load_config(CONFIGS / "corridor.toml").scene.scan_rate_hz
+    assert min(steps) >= 2.0 * rate
+    assert (
+        min(n for _, n in _runs(_lap(corridor_run, [])[1]["action"].to_numpy(object))) < 2.0 * rate
+    )
+    # commit_turns: a turn runs through its demonstrated angle before the next decision
+    arrays = dict(model, action_angle=np.where(model["action_angle"] > 0, math.radians(30), 0.0))
+    rec, rows = _lap(corridor_run, ["reproduce.commit_turns=true"], arrays)
+    yaw = np.unwrap(rows["yaw"].to_numpy(dtype=np.float64))
+    act = rows["action"].to_numpy(dtype=object)
+    cut = np.flatnonzero(np.r_[True, act[1:] != act[:-1], True])
+    turns = [
+        (a, b)
+        for a, b in zip(cut[:-1], cut[1:], strict=True)
+        if act[a] != "forward" and b < len(act)
+    ]
+    assert turns and all(abs(yaw[b] - yaw[a]) >= math.radians(29) for a, b in turns)
+    # the limiter: slower near a wall ahead, so the lap takes longer, still without contact
+    rec, rows = _lap(corridor_run, ["reproduce.limiter_sector='front'"])
+    assert rec["success"] and rec["collisions"] == 0
+    assert rec["time_s"]["total"] > base["time_s"]["total"] + 2.0
