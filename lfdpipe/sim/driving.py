@@ -10,18 +10,33 @@ Pure functions the reactive family's driver and the tunnel's call alike:
   last scans, limited, silent unless both walls are near;
 - :func:`limiter_scale` - a forward speed limiter (like ARIA's
   ``ArActionLimiterForwards``): full speed beyond ``slow_m`` of the nearest echo ahead,
-  falling linearly to zero at ``stop_m``.
+  falling linearly to zero at ``stop_m``;
+- :class:`WidthAdapter` - the side (and far front) distances read as the
+  demonstrations' drift would give them, in a wider or narrower one;
+- :class:`SideOpening` and :func:`junction_creep` - where a side opened on the
+  odometer, and the creep during a turn's first arc that puts its pivot where the
+  demonstrations pivoted past that opening.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["choose_among", "side_offset", "lane_reflex", "limiter_scale"]
+__all__ = [
+    "choose_among",
+    "side_offset",
+    "lane_reflex",
+    "limiter_scale",
+    "WidthAdapter",
+    "SideOpening",
+    "JunctionRule",
+    "junction_creep",
+]
 
 
 def choose_among(
@@ -81,3 +96,141 @@ def lane_reflex(
 def limiter_scale(front_m: float, slow_m: float, stop_m: float) -> float:
     """Return the forward speed's factor in [0, 1] for the nearest echo ahead (m)."""
     return min(1.0, max(0.0, (front_m - stop_m) / (slow_m - stop_m)))
+
+
+@dataclass
+class WidthAdapter:
+    """Distances as the demonstrations' drift would read them, in the drift the robot is in.
+
+    Each :meth:`read` that ``observe``-s (a decision tick driving forward) with both side
+    distances closer than ``walls_within_m`` adds their sum to the last ``window``; the
+    median is this drift's width as the sensor reads it. Half its difference from the
+    demonstrations' (``side_sum_m``, the model's) moves both side distances, which keeps
+    the robot's offset from the middle; a front distance of ``front_from_m`` or more
+    (the side walls at the edge of the front beams, at a range in proportion to the
+    width) is scaled by the widths' ratio. A reading at the range limit stays there.
+    Off with ``window = 0`` or a NaN ``side_sum_m`` (a model that does not say).
+    """
+
+    side_sum_m: float
+    walls_within_m: float
+    window: int
+    front_from_m: float
+    max_range_m: float
+    sums: list[float] = field(default_factory=list)
+    shift: float = 0.0  # what it adds to the side distances now (m)
+
+    @property
+    def on(self) -> bool:
+        """Whether it adapts at all."""
+        return self.window > 0 and math.isfinite(self.side_sum_m)
+
+    def read(
+        self, front: float, left: float, right: float, observe: bool
+    ) -> tuple[float, float, float]:
+        """Return (front, left, right) adapted; ``observe`` adds this reading's width."""
+        if not self.on:
+            return front, left, right
+        if observe and left < self.walls_within_m and right < self.walls_within_m:
+            self.sums.append(left + right)
+            del self.sums[: -self.window]
+        if not self.sums:
+            return front, left, right
+        here = float(np.median(self.sums))
+        self.shift = (self.side_sum_m - here) / 2
+        top, sh = self.max_range_m, self.shift
+        left, right = (min(v + sh, top) if v < top else v for v in (left, right))
+        if self.front_from_m <= front < top:
+            front = min(front * self.side_sum_m / here, top)
+        return front, left, right
+
+
+@dataclass
+class SideOpening:
+    """Where (odometer, m) one side of the robot last opened; NaN until it has.
+
+    An opening starts at the first open scan after a stretch of wall (5 scans) and counts
+    once the side has read open two scans in a row: a dropout or the flicker at a corner
+    neither starts nor ends one.
+    """
+
+    at: float = math.nan
+    candidate: float = math.nan
+    open_run: int = 0
+    closed_run: int = 0
+
+    def scan(self, is_open: bool, odo: float) -> None:
+        """Take one scan of this side: whether it read open, at odometer ``odo``."""
+        if is_open:
+            self.closed_run = 0
+            self.open_run += 1
+            if math.isnan(self.candidate):
+                self.candidate = odo
+            if self.open_run >= 2:
+                self.at = self.candidate
+        else:
+            self.open_run = 0
+            self.closed_run += 1
+            if self.closed_run >= 5:
+                self.candidate = math.nan
+
+
+@dataclass(frozen=True)
+class JunctionRule:
+    """Where the demonstrations pivot into a side opening, and how the robot may creep.
+
+    ``open_m``: a side distance beyond this marks an opening (0 = the rule is off);
+    ``window_m``: the opening must have begun at most this far back; ``offset_m``: the
+    pivot goes this far past it; ``arc_deg``: the creep lasts the turn's first arc;
+    ``creep_mps``: at most this fast either way; ``acc_mps2``: the robot's braking.
+    """
+
+    open_m: float
+    window_m: float
+    offset_m: float
+    arc_deg: float
+    creep_mps: float
+    acc_mps2: float
+
+
+def junction_creep(
+    angle: float, w_cmd: float, odo: float, v: float, opened: dict[int, float], rule: JunctionRule
+) -> float | None:
+    """Return the creep (m/s) that puts a turn's pivot ``offset_m`` past its side's opening.
+
+    A decision lands anywhere along the drift, and turning in place wherever it lands
+    leaves the robot off the branch's centre line. Creeping at ``v_c`` while the heading
+    sweeps its first ``arc`` moves the pivot by ``(v_c / w) sin(arc)`` along the old
+    heading and by ``(v_c / w)(1 - cos(arc))`` sideways, so the creep that cancels the
+    miss ``e`` (braking distance included) is ``-e w / sin(arc)``, the arc shortened by
+    what the braking sweeps, and at most ``creep_mps`` either way.
+
+    Parameters
+    ----------
+    angle, w_cmd : float
+        The turn's learned angle (rad) and its commanded turn rate (rad/s, left > 0).
+    odo, v : float
+        The odometer (m) and the forward speed (m/s) now.
+    opened : dict
+        Odometer where the left (1) and right (-1) side last opened (NaN: never).
+
+    Returns
+    -------
+    float or None
+        None (no creep applies) for U-turns (135 deg or more), with the rule off, or
+        when no opening on the turn's side began within ``window_m``.
+    """
+    side = 1 if w_cmd > 0 else -1
+    w = abs(w_cmd)
+    since = odo - opened[side]
+    if (
+        rule.open_m <= 0
+        or w <= 0
+        or angle >= math.radians(135.0)
+        or not 0.0 <= since <= rule.window_m
+    ):
+        return None
+    miss = odo + v * v / (2 * rule.acc_mps2) - (opened[side] + rule.offset_m)
+    arc = max(math.radians(10.0), math.radians(rule.arc_deg) - w * v / rule.acc_mps2)
+    creep = -miss * w / math.sin(arc)
+    return float(max(-rule.creep_mps, min(rule.creep_mps, creep)))

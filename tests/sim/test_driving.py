@@ -14,9 +14,21 @@ import numpy as np
 import pytest
 
 from lfdpipe.config import load_config
+from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.artefacts import load_model
-from lfdpipe.sim.driving import choose_among, lane_reflex, limiter_scale, side_offset
+from lfdpipe.schemas import read_table
+from lfdpipe.sim.driving import (
+    JunctionRule,
+    SideOpening,
+    WidthAdapter,
+    choose_among,
+    junction_creep,
+    lane_reflex,
+    limiter_scale,
+    side_offset,
+)
 from lfdpipe.tasks.reactive.drive import drive_scenes
+from lfdpipe.tasks.reactive.fit import fit_reactive
 from tests.conftest import CONFIGS
 
 NEXT = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=bool)
@@ -116,3 +128,63 @@ def test_each_driver_option_changes_the_corridor_lap_as_it_says(corridor_run: Pa
     rec, rows = _lap(corridor_run, ["reproduce.limiter_sector='front'"])
     assert rec["success"] and rec["collisions"] == 0
     assert rec["time_s"]["total"] > base["time_s"]["total"] + 2.0
+
+
+def test_the_width_adapter_reads_a_narrower_drift_as_the_demonstrated_one() -> None:
+    w = WidthAdapter(
+        side_sum_m=3.0, walls_within_m=2.5, window=3, front_from_m=2.0, max_range_m=5.0
+    )
+    assert w.read(4.0, 0.9, 1.1, observe=False) == (4.0, 0.9, 1.1)  # nothing measured yet
+    front, left, right = w.read(4.0, 0.9, 1.1, observe=True)  # a 2.0 m drift (sides' sum)
+    assert w.shift == 0.5 and (left, right) == (1.4, 1.6)  # the offset from the middle kept
+    assert front == 5.0  # 4.0 m x 3.0 / 2.0, capped at the sensor's range
+    assert w.read(1.5, 0.9, 5.0, observe=True) == (1.5, 1.4, 5.0)  # a wall ahead, no echo
+    assert w.sums == [2.0]  # the side without echo is no wall: not a width
+    off = WidthAdapter(math.nan, 2.5, 3, 2.0, 5.0)
+    assert not off.on and off.read(4.0, 0.9, 1.1, True) == (4.0, 0.9, 1.1)
+
+
+def test_a_side_opens_after_two_open_scans_and_a_turn_creeps_to_the_demonstrated_pivot() -> None:
+    side = SideOpening()
+    side.scan(True, 10.0)
+    assert math.isnan(side.at)  # one open scan is a flicker
+    side.scan(False, 10.1)
+    side.scan(True, 10.2)
+    side.scan(True, 10.3)
+    assert side.at == 10.0  # fewer than 5 wall scans between: the same opening
+    rule = JunctionRule(2.0, 4.0, 0.75, 60.0, 0.25, 1.5)
+    w = math.radians(7.0)
+    # standing 0.25 m short of the pivot (opened at 10.0, pivot at 10.75): creep forward
+    creep = junction_creep(math.pi / 2, w, 10.5, 0.0, {1: 10.0, -1: math.nan}, rule)
+    assert creep is not None and math.isclose(creep, 0.25 * w / math.sin(math.radians(60)))
+    assert junction_creep(math.pi / 2, w, 11.0, 0.0, {1: 10.0, -1: math.nan}, rule) < 0  # back
+    assert junction_creep(math.pi / 2, -w, 10.5, 0.0, {1: 10.0, -1: math.nan}, rule) is None
+    assert junction_creep(math.pi, w, 10.5, 0.0, {1: 10.0, -1: math.nan}, rule) is None  # U-turn
+    assert junction_creep(math.pi / 2, w, 15.0, 0.0, {1: 10.0, -1: math.nan}, rule) is None
+    quick = math.radians(45.0)  # 0.65 m short at 45 deg/s: 0.59 m/s, at most creep_mps
+    assert junction_creep(math.pi / 2, quick, 8.0, 0.0, {1: 7.9, -1: math.nan}, rule) == 0.25
+
+
+def test_the_driver_refuses_options_its_model_or_config_cannot_serve(corridor_run: Path) -> None:
+    corridor = CONFIGS / "corridor.toml"
+    with pytest.raises(ConfigError, match=r"reproduce\.width_window.*fit\.width_sectors"):
+        load_config(corridor, ["reproduce.width_window=30"])
+    with pytest.raises(ConfigError, match=r"reproduce\.junction_open_m.*commit_turns"):
+        load_config(corridor, ["reproduce.junction_open_m=2.0"])
+    with pytest.raises(ConfigError, match=r"reproduce\.width_front_sector.*'ahead' is not"):
+        load_config(corridor, ["reproduce.width_front_sector='ahead'"])
+    with pytest.raises(InputError, match=r"forward_from_gmr.*fit\.speeds_gmr = true"):
+        _lap(corridor_run, ["reproduce.forward_from_gmr=true"])
+
+
+@pytest.mark.slow
+def test_forward_at_the_learned_speed_slows_the_lap(corridor_run: Path) -> None:
+    base, _ = _lap(corridor_run, [])
+    cfg = load_config(CONFIGS / "corridor.toml", ["fit.speeds_gmr=true", "fit.gmr_k=4"])
+    feats = read_table(corridor_run / "03_segment" / "features.parquet").to_pandas()
+    arrays, meta = fit_reactive(cfg, feats)
+    assert meta["metrics"]["gmr"]["n_components"] == 4 and "gmr.means" in arrays
+    sets = ["reproduce.forward_from_gmr=true", "reproduce.forward_min_mps=0.2"]
+    rec, _ = _lap(corridor_run, sets, arrays)
+    # the demonstrations slow down before they veer or turn: so does the robot
+    assert rec["success"] and rec["time_s"]["total"] > base["time_s"]["total"] + 1.0

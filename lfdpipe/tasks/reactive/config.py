@@ -464,11 +464,20 @@ class ReactiveReproduce(Section):
     turning action runs through the angle its demonstrations swept before another
     decision is acted on (decisions go on, logged; at its end the next is asked for at
     once, and going on with the turn is excluded); while driving ``forward_action``, a
-    lane-keeping reflex towards the middle between ``lane_sectors`` ([left, right]:
+    lane-keeping reflex towards the middle between ``side_sectors`` ([left, right]:
     ``lane_gain_dps_per_m`` x (offset + ``lane_damping_s`` x its rate), at most
     ``lane_max_dps``, only with both walls within ``lane_side_max_m``) and a forward
     speed limiter on the nearest echo of ``limiter_sector`` (full speed beyond
-    ``limiter_slow_m``, zero at ``limiter_stop_m``).
+    ``limiter_slow_m``, zero at ``limiter_stop_m``); ``forward_from_gmr`` - forward at
+    the GMR speed for the state (``fit.speeds_gmr``), at most the action's own and at
+    least ``forward_min_mps``; ``width_window`` - the side sectors (and
+    ``width_front_sector`` from ``width_front_m`` on) read as the demonstrations' width
+    between the walls would give them (``fit.width_sectors``), from the median of the
+    last this many forward decisions between two walls; ``junction_open_m`` - a
+    committed turn towards a side of ``side_sectors`` that read beyond this (two scans,
+    after a wall) within the last ``junction_window_m`` creeps during its first
+    ``junction_arc_deg``, at most ``junction_creep_mps``, so that it pivots
+    ``junction_offset_m`` past the opening.
     """
 
     knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
@@ -480,7 +489,7 @@ class ReactiveReproduce(Section):
     hold_fraction: float = field(default=0.0, metadata={"ge": 0.0, "le": 10.0})
     commit_turns: bool = False
     forward_action: str = "forward"
-    lane_sectors: tuple[str, ...] = ()
+    side_sectors: tuple[str, ...] = ()
     lane_gain_dps_per_m: float = field(default=8.0, metadata={"ge": 0.0, "le": 360.0})
     lane_damping_s: float = field(default=2.0, metadata={"ge": 0.0, "le": 60.0})
     lane_max_dps: float = field(default=6.0, metadata={"ge": 0.0, "le": 360.0})
@@ -488,6 +497,16 @@ class ReactiveReproduce(Section):
     limiter_sector: str = ""
     limiter_slow_m: float = field(default=2.5, metadata=POS)
     limiter_stop_m: float = field(default=0.8, metadata=NONNEG)
+    forward_from_gmr: bool = False
+    forward_min_mps: float = field(default=0.5, metadata=NONNEG)
+    width_window: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    width_front_sector: str = ""
+    width_front_m: float = field(default=2.0, metadata=POS)
+    junction_open_m: float = field(default=0.0, metadata=NONNEG)
+    junction_offset_m: float = field(default=0.75, metadata={"ge": -10.0, "le": 10.0})
+    junction_window_m: float = field(default=4.0, metadata=POS)
+    junction_arc_deg: float = field(default=60.0, metadata={"gt": 0.0, "le": 180.0})
+    junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
 
 
 @dataclass(frozen=True)
@@ -530,15 +549,15 @@ class ReactiveConfig(Config):
     def _check_driver(self) -> None:
         """Raise KeyCheck unless the driver's sectors are sectors, its action an action."""
         rep = self.reproduce
-        lane = rep.lane_sectors
+        lane = rep.side_sectors
         if lane and (len(lane) != 2 or lane[0] == lane[1]):
             raise KeyCheck(
-                "reproduce.lane_sectors",
+                "reproduce.side_sectors",
                 f"expected two sectors, the left and the right one (got {list(lane)})",
                 (),
             )
         for key, names in (
-            ("reproduce.lane_sectors", rep.lane_sectors),
+            ("reproduce.side_sectors", rep.side_sectors),
             ("reproduce.limiter_sector", (rep.limiter_sector,) if rep.limiter_sector else ()),
         ):
             missing = [n for n in names if n not in self.extract.sectors]
@@ -550,13 +569,34 @@ class ReactiveConfig(Config):
                     ("extract.sectors",),
                 )
         if (
-            rep.lane_sectors or rep.limiter_sector
+            rep.side_sectors or rep.limiter_sector
         ) and rep.forward_action not in self.actions.actions:
             raise KeyCheck(
                 "reproduce.forward_action",
                 f"{rep.forward_action!r} is not in [actions] vocabulary "
                 f"{', '.join(self.actions.actions)} (the lane reflex and the limiter act on it)",
                 ("actions.vocabulary",),
+            )
+        if rep.width_front_sector and rep.width_front_sector not in self.extract.sectors:
+            raise KeyCheck(
+                "reproduce.width_front_sector",
+                f"{rep.width_front_sector!r} is not a sector of [extract.sectors] "
+                f"({', '.join(self.extract.sectors)})",
+                ("extract.sectors",),
+            )
+        if rep.width_window > 0 and not self.fit.width_sectors:
+            raise KeyCheck(
+                "reproduce.width_window",
+                "adapting to the width between the walls needs the demonstrations' width: "
+                "name the left and right sectors in fit.width_sectors",
+                ("fit.width_sectors",),
+            )
+        if rep.junction_open_m > 0 and not (rep.commit_turns and rep.side_sectors):
+            raise KeyCheck(
+                "reproduce.junction_open_m",
+                "the junction creep moves a committed turn's pivot: it needs "
+                "reproduce.commit_turns = true and the side_sectors that see the opening",
+                ("reproduce.commit_turns", "reproduce.side_sectors"),
             )
         if rep.limiter_sector and rep.limiter_slow_m <= rep.limiter_stop_m:
             raise KeyCheck(

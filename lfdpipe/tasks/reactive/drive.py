@@ -13,7 +13,9 @@ radius) or at ``time_limit_s``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NotRequired
 
@@ -23,14 +25,24 @@ import pandas as pd
 from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
+from lfdpipe.models.gmr import GMR
 from lfdpipe.report.scenarios import ScenarioRecord
-from lfdpipe.sim.driving import choose_among, lane_reflex, limiter_scale, side_offset
+from lfdpipe.sim.driving import (
+    JunctionRule,
+    SideOpening,
+    WidthAdapter,
+    choose_among,
+    junction_creep,
+    lane_reflex,
+    limiter_scale,
+    side_offset,
+)
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
-from lfdpipe.tasks.reactive.synth import Robot, world_of
+from lfdpipe.tasks.reactive.synth import TAU_S, Robot, world_of
 
 __all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
 
@@ -45,10 +57,14 @@ class ReactiveScenario(ScenarioRecord):
 
 
 def _drive_one(
-    cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...], i: int
+    cfg: ReactiveConfig,
+    arrays: dict[str, np.ndarray],
+    actions: tuple[str, ...],
+    i: int,
+    side_width: dict[str, Any] | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     with world_of(cfg) as world:
-        return _drive(world, cfg, arrays, actions, i)
+        return _drive(world, cfg, arrays, actions, i, side_width)
 
 
 _DRIVER_ARRAYS = ("action_angle", "action_min_s", "action_next", "action_first")
@@ -61,48 +77,103 @@ def _uses_demonstrated(rep: ReactiveReproduce) -> bool:
 class _Driver:
     """The driver's options between the policy and the wheels (state of one run)."""
 
-    def __init__(self, cfg: ReactiveConfig, arrays: dict[str, np.ndarray], n: int) -> None:
+    def __init__(
+        self,
+        cfg: ReactiveConfig,
+        arrays: dict[str, np.ndarray],
+        n: int,
+        side_width: dict[str, Any] | None,
+    ) -> None:
         self.rep = rep = cfg.reproduce
         self.arrays, self.n = arrays, n
-        if _uses_demonstrated(rep):
-            missing = [k for k in _DRIVER_ARRAYS if k not in arrays]
-            if missing:
-                raise InputError(
-                    f"the model has no {missing[0]} (fitted before lfdpipe stored what the "
-                    "demonstrations show about the actions): run lfd fit again"
-                )
-        self.forward = (
-            cfg.actions.actions.index(rep.forward_action)
-            if rep.forward_action in cfg.actions.actions
-            else -1
-        )
+        self.commands = arrays["action_commands"]
+        _check_model(rep, arrays, side_width)
+        vocab = cfg.actions.actions
+        self.forward = vocab.index(rep.forward_action) if rep.forward_action in vocab else -1
         self.rate_hz = cfg.scene.scan_rate_hz
         self.act = -1
+        self.cmd = np.zeros(2)
         self.hold_until = 0.0
         self.turn_left = 0.0  # the committed turn's angle (rad; 0: none under way)
         self.yaw_total = 0.0  # the heading turned so far, unwrapped (rad)
         self.turn_from = 0.0  # ... when the committed turn began
         self.turn_done = False
+        self.creeping = False  # a committed turn's junction creep is under way
         self.offsets: list[float] = []
         self.front = math.inf
+        self.odo = 0.0  # the odometer (m)
+        self.v = 0.0  # the robot's forward speed now (m/s)
+        self.sides = {1: SideOpening(), -1: SideOpening()}  # left (1), right (-1)
+        self.rule = JunctionRule(
+            rep.junction_open_m, rep.junction_window_m, rep.junction_offset_m,
+            rep.junction_arc_deg, rep.junction_creep_mps, 1.0,
+        )  # fmt: skip
+        names = list(cfg.extract.sectors)
+        self.width: WidthAdapter | None = None
+        if rep.width_window > 0 and side_width is not None:
+            left, right = side_width["sectors"]
+            self.i_width = (
+                names.index(rep.width_front_sector) if rep.width_front_sector else -1,
+                names.index(left),
+                names.index(right),
+            )
+            self.width = WidthAdapter(
+                _number(side_width.get("side_sum_m")), float(side_width["walls_within_m"]),
+                rep.width_window, rep.width_front_m, cfg.sensor.max_range_m,
+            )  # fmt: skip
+        self.gmr: GMR | None = None
+        if rep.forward_from_gmr:
+            d = arrays["gmr.means"].shape[1] - 2
+            self.gmr = GMR.from_gmm(
+                arrays["gmr.weights"], arrays["gmr.means"], arrays["gmr.covariances"],
+                np.arange(d), np.array([d, d + 1]),
+            )  # fmt: skip
 
     def scan(self, online: OnlineSectors) -> None:
-        """Take the last scan's side offset and nearest echo ahead (reflex, limiter)."""
+        """Take the last scan: the side offset, the openings, the nearest echo ahead."""
         rep = self.rep
-        if rep.lane_sectors:
-            left, right = (online.nearest(s) for s in rep.lane_sectors)
+        if rep.side_sectors:
+            left, right = (online.nearest(s) for s in rep.side_sectors)
             self.offsets.append(side_offset(left, right, rep.lane_side_max_m))
             del self.offsets[:-10]
+            for sgn, near in ((1, left), (-1, right)):
+                self.sides[sgn].scan(near > rep.junction_open_m > 0, self.odo)
         if rep.limiter_sector:
             self.front = online.nearest(rep.limiter_sector)
 
-    def turn_ended(self) -> bool:
-        """End a committed turn that has swept its angle; True when one just ended."""
-        if self.turn_left > 0.0 and abs(self.yaw_total - self.turn_from) >= self.turn_left:
+    def turn_progress(self) -> bool:
+        """End a junction creep after its arc and a committed turn after its angle.
+
+        Returns True when a committed turn just ended.
+        """
+        swept = abs(self.yaw_total - self.turn_from)
+        if self.creeping and swept >= math.radians(self.rep.junction_arc_deg):
+            self.creeping = False
+            self.cmd[0] = self.commands[self.act][0]
+        if self.turn_left > 0.0 and swept >= self.turn_left:
             self.turn_left = 0.0
             self.turn_done = True
             return True
         return False
+
+    def adapt(self, tick: bool) -> Callable[[list[float]], list[float]] | None:
+        """Return the width adaptation of the sector values (None: off)."""
+        width = self.width
+        if width is None:
+            return None
+        observe = tick and self.act == self.forward and self.turn_left == 0.0
+        i_front, i_left, i_right = self.i_width
+
+        def adapted(vals: list[float]) -> list[float]:
+            front = vals[i_front] if i_front >= 0 else math.nan
+            f, left, right = width.read(front, vals[i_left], vals[i_right], observe)
+            out = list(vals)
+            out[i_left], out[i_right] = left, right
+            if i_front >= 0:
+                out[i_front] = f
+            return out
+
+        return adapted
 
     def decide(self, x: np.ndarray, t: float) -> int:
         """One decision on features ``x``; act on it unless a turn or a hold is under way."""
@@ -117,18 +188,31 @@ class _Driver:
             return self.act
         if a != self.act and rep.hold_fraction > 0:
             self.hold_until = t + rep.hold_fraction * float(self.arrays["action_min_s"][a])
-        self.act, self.turn_done = a, False
-        if rep.commit_turns and float(self.arrays["action_angle"][a]) > 0.0:
-            self.turn_left = float(self.arrays["action_angle"][a])
-            self.turn_from = self.yaw_total
+        self.act, self.turn_done, self.creeping = a, False, False
+        self.cmd = np.array(self.commands[a], dtype=np.float64)
+        if a == self.forward and self.gmr is not None:
+            # the learned speed: the demonstrations slow down where they turn or stop
+            speed = float(self.gmr.predict_mean(x[None, :])[0, 0])
+            self.cmd[0] = min(self.cmd[0], max(rep.forward_min_mps, speed))
+        angle = float(self.arrays["action_angle"][a]) if rep.commit_turns else 0.0
+        if angle > 0.0:
+            self.turn_left, self.turn_from = angle, self.yaw_total
+            # a first-order robot (time constant TAU_S) stops from v within v TAU_S: the
+            # constant braking that stops as soon is v / (2 TAU_S)
+            rule = dataclasses.replace(self.rule, acc_mps2=max(self.v, 1e-3) / (2 * TAU_S))
+            opened = {sgn: side.at for sgn, side in self.sides.items()}
+            creep = junction_creep(angle, float(self.cmd[1]), self.odo, self.v, opened, rule)
+            if creep is not None:
+                self.cmd[0], self.creeping = creep, True
         return a
 
-    def command(self, lin: float, ang: float) -> tuple[float, float]:
+    def command(self) -> tuple[float, float]:
         """Return the wheel command: the action's, with the reflex and the limiter forward."""
         rep = self.rep
+        lin, ang = float(self.cmd[0]), float(self.cmd[1])
         if self.act != self.forward or self.forward < 0:
             return lin, ang
-        if rep.lane_sectors and rep.lane_gain_dps_per_m > 0:
+        if rep.side_sectors and rep.lane_gain_dps_per_m > 0:
             ang += lane_reflex(
                 self.offsets, rep.lane_gain_dps_per_m, rep.lane_damping_s, rep.lane_max_dps,
                 self.rate_hz,
@@ -137,6 +221,39 @@ class _Driver:
             lin *= limiter_scale(self.front, rep.limiter_slow_m, rep.limiter_stop_m)
         return lin, ang
 
+    def moved(self, dyaw: float, v: float, dt: float) -> None:
+        """Take the robot's step: heading turned (rad), forward speed (m/s), time (s)."""
+        self.yaw_total += dyaw
+        self.v = v
+        self.odo += v * dt
+
+
+def _number(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _check_model(
+    rep: ReactiveReproduce, arrays: dict[str, np.ndarray], side_width: dict[str, Any] | None
+) -> None:
+    """Raise InputError when the model lacks what the driver's options read."""
+    if _uses_demonstrated(rep):
+        missing = [k for k in _DRIVER_ARRAYS if k not in arrays]
+        if missing:
+            raise InputError(
+                f"the model has no {missing[0]} (fitted before lfdpipe stored what the "
+                "demonstrations show about the actions): run lfd fit again"
+            )
+    if rep.forward_from_gmr and "gmr.means" not in arrays:
+        raise InputError(
+            "reproduce.forward_from_gmr reads the speeds' GMR, which the model has not: "
+            "fit it with fit.speeds_gmr = true"
+        )
+    if rep.width_window > 0 and side_width is None:
+        raise InputError(
+            "reproduce.width_window reads the demonstrations' width between the walls, which "
+            "the model has not: fit it with fit.width_sectors"
+        )
+
 
 def _drive(
     world: RangeWorld,
@@ -144,6 +261,7 @@ def _drive(
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
     i: int,
+    side_width: dict[str, Any] | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     sc, sen = cfg.scene, cfg.sensor
     rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (i + 1))
@@ -154,7 +272,6 @@ def _drive(
     rad = np.radians(np.asarray(sen.headings, dtype=np.float64))
     dt = 1.0 / sc.scan_rate_hz
     every = max(1, round(sc.scan_rate_hz / cfg.extract.rate_hz))
-    commands = arrays["action_commands"]
     missing = [a for a, ok in zip(actions, arrays["action_has_command"], strict=True) if not ok]
     if missing:
         raise InputError(
@@ -162,7 +279,7 @@ def _drive(
             "with it; give it one in [actions.commands]"
         )
     act = 0
-    driver = _Driver(cfg, arrays, len(actions))
+    driver = _Driver(cfg, arrays, len(actions), side_width)
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
     used: dict[str, int] = {}
@@ -174,15 +291,16 @@ def _drive(
         r = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
         online.push(r + rng.normal(0.0, sc.range_noise_m, r.shape))
         driver.scan(online)
-        just_done = driver.turn_ended()
+        just_done = driver.turn_progress()
         t = step * dt
         if step % every == every - 1 or step == 0:
-            act = driver.decide(online.decide(), t)
+            act = driver.decide(online.decide(driver.adapt(True)), t)
         elif just_done and t >= driver.hold_until:
-            act = driver.decide(online.peek(), t)  # the flag waits for its tick
+            # the flag waits for its tick
+            act = driver.decide(online.peek(driver.adapt(False)), t)
         name = actions[act]
         used[name] = used.get(name, 0) + 1
-        lin, ang = driver.command(*(float(v) for v in commands[act]))
+        lin, ang = driver.command()
         clear = world.clearance(robot.x, robot.y)
         min_clear = min(min_clear, clear)
         rows.append(
@@ -191,7 +309,7 @@ def _drive(
         )  # fmt: skip
         yaw = robot.yaw
         robot.step(lin, ang, dt, (1.0, 1.0))
-        driver.yaw_total += (robot.yaw - yaw + math.pi) % (2 * math.pi) - math.pi
+        driver.moved((robot.yaw - yaw + math.pi) % (2 * math.pi) - math.pi, robot.v, dt)
         if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
             status = "collision"
             events.append(
@@ -280,20 +398,28 @@ class _StartRun:
     arrays: dict[str, np.ndarray]
     actions: tuple[str, ...]
     index: int
+    side_width: dict[str, Any] | None = None
 
 
 def _drive_start(job: _StartRun) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
-    return _drive_one(job.cfg, job.arrays, job.actions, job.index)
+    return _drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
 
 
 def drive_scenes(
-    cfg: ReactiveConfig, arrays: dict[str, np.ndarray], actions: tuple[str, ...]
+    cfg: ReactiveConfig,
+    arrays: dict[str, np.ndarray],
+    actions: tuple[str, ...],
+    side_width: dict[str, Any] | None = None,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
-    """Drive the policy from every start pose; return records, rollouts and events."""
+    """Drive the policy from every start pose; return records, rollouts and events.
+
+    ``side_width`` is the model's ``side_width`` (the demonstrations' width between the
+    walls, ``fit.width_sectors``), which ``reproduce.width_window`` adapts to.
+    """
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    jobs = [_StartRun(cfg, arrays, actions, i) for i in range(len(cfg.scene.starts))]
+    jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in range(len(cfg.scene.starts))]
     for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, "start poses"):
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]

@@ -119,7 +119,9 @@ def reproduce_reactive(
                 f"{sc.scan_rate_hz:g} Hz = up to {amount(steps)} control steps "
                 "(scene.time_limit_s, scene.scan_rate_hz)"
             )
-        records, rollouts, ev_rows = drive_scenes(cfg, ctx.arrays, vocab)
+        records, rollouts, ev_rows = drive_scenes(
+            cfg, ctx.arrays, vocab, ctx.meta.get("side_width")
+        )
         manual, demo_rows = score_demonstrations(cfg, demonstrated_paths(ctx.run_dir, feats))
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)

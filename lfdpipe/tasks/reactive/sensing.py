@@ -253,16 +253,22 @@ class OnlineSectors:
         avg = ring_average(np.stack(self._scans), self.max_range)
         return [_REDUCE[s.reducer](avg[self.masks[n]], s) for n, s in self.sectors.items()]
 
-    def decide(self) -> Array:
-        """Return the feature vector for a decision now, shape (len(names),)."""
+    def decide(self, adapt: Callable[[list[float]], list[float]] | None = None) -> Array:
+        """Return the feature vector for a decision now, shape (len(names),).
+
+        ``adapt`` maps the sector values before the flag reads them (a closed loop that
+        reads the sectors as the demonstrations' surroundings would give them).
+        """
         vals = self._sectors()
+        if adapt is not None:
+            vals = adapt(vals)
         if self.params is not None:
             fd, ld, rd = (vals[i] for i in self.flag_idx)
             self.state = flag_step(self.state, fd, ld, rd, self.params)
             vals.append(float(self.state.flag))
         return np.asarray(vals, dtype=np.float64)
 
-    def peek(self) -> Array:
+    def peek(self, adapt: Callable[[list[float]], list[float]] | None = None) -> Array:
         """Return the features now without advancing the flag (a decision between ticks).
 
         The flag's counters are in decisions at the rate it was learned at; a driver
@@ -270,6 +276,8 @@ class OnlineSectors:
         the sectors now and the flag as the last tick left it.
         """
         vals = self._sectors()
+        if adapt is not None:
+            vals = adapt(vals)
         if self.params is not None:
             vals.append(float(self.state.flag))
         return np.asarray(vals, dtype=np.float64)

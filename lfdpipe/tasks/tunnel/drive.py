@@ -67,7 +67,15 @@ import numpy as np
 
 from lfdpipe.io.rollouts import Event
 from lfdpipe.signal.tunnel_ie import FlagParams, OnlineIE, sector_masks
-from lfdpipe.sim.driving import lane_reflex, limiter_scale, side_offset
+from lfdpipe.sim.driving import (
+    JunctionRule,
+    SideOpening,
+    WidthAdapter,
+    lane_reflex,
+    limiter_scale,
+    side_offset,
+)
+from lfdpipe.sim.driving import junction_creep as generic_creep
 from lfdpipe.sim.teleop_tunnel import Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
 from lfdpipe.sim.tunnel_policy import TunnelPolicy
@@ -247,7 +255,10 @@ class _Drive:
         self.fd = self.ld = self.rd = math.nan
         self.flag = 0
         self.offsets: list[float] = []
-        self.side_sums: list[float] = []  # ld + rd of the last decisions between two walls
+        self.width = WidthAdapter(
+            policy.side_sum_m, policy.side_walls_m, rep.width_window, rep.width_front_m,
+            e.sonar_max_range_m,
+        )  # fmt: skip
         self.width_shift = 0.0  # what width_adapted adds to ld and rd (m)
         self.fd_now = math.inf
         self.last_scan: SonarReading | None = None
@@ -257,7 +268,7 @@ class _Drive:
         self.turn_done = False
         self.hold_until = 0.0
         self.odo = 0.0  # the robot's odometer: wheel speed integrated (m)
-        self.sides = {1: _Opening(), -1: _Opening()}  # the left (1) and right (-1) side
+        self.sides = {1: SideOpening(), -1: SideOpening()}  # the left (1) and right (-1) side
         self.i_last = -1
         self.final_flag = 0
         self.next_check = 0
@@ -348,34 +359,17 @@ class _Drive:
     def width_adapted(self, tick: bool) -> tuple[float, float, float]:
         """Return fd, ld and rd as the demonstrations' drift would read them.
 
-        Each decision tick driving forward between two walls (both side echoes closer
-        than the model's ``side_walls_m``) adds ld + rd to the last ``width_window``;
-        their median is this drift's width as the sonars read it. Half its difference
-        from the demonstrations' (``side_sum_m``) moves both side distances, which keeps
-        the robot's offset from the middle. A front distance of ``width_front_m`` or more
-        is scaled by the ratio of the two: in a straight drift the front sonars' nearest
-        echo is a side wall at the edge of their beam, at a range in proportion to the
-        drift's width; nearer, it is a wall ahead, and stays as measured. A reading at the
-        range limit (no echo) stays there. Off with ``width_window = 0`` or a model
-        without ``drift_width``.
+        The family's :class:`~lfdpipe.sim.driving.WidthAdapter` with the model's
+        ``drift_width``: each decision tick driving forward between two walls adds ld + rd
+        to the last ``width_window``, half the median's difference from the
+        demonstrations' moves both side distances, and a front distance of
+        ``width_front_m`` or more is scaled by the widths' ratio. Off with
+        ``width_window = 0`` or a model without ``drift_width``.
         """
-        p, n = self.policy, self.rep.width_window
-        if n <= 0 or not math.isfinite(p.side_sum_m):
-            return self.fd, self.ld, self.rd
         forward = self.action_name() == "forward" and self.turn_left_rad == 0.0
-        if tick and forward and self.ld < p.side_walls_m and self.rd < p.side_walls_m:
-            self.side_sums.append(self.ld + self.rd)
-            del self.side_sums[:-n]
-        if not self.side_sums:
-            return self.fd, self.ld, self.rd
-        here = float(np.median(self.side_sums))
-        self.width_shift = (p.side_sum_m - here) / 2
-        top, sh = self.ie.max_range, self.width_shift
-        ld, rd = (min(v + sh, top) if v < top else v for v in (self.ld, self.rd))
-        fd = self.fd
-        if self.rep.width_front_m <= fd < top:
-            fd = min(fd * p.side_sum_m / here, top)
-        return fd, ld, rd
+        out = self.width.read(self.fd, self.ld, self.rd, tick and forward)
+        self.width_shift = self.width.shift
+        return out
 
     def _act(self, t: float, a: int) -> None:
         """Start action ``a``: its command, its hold, a turn's angle and creep, new slip."""
@@ -560,36 +554,6 @@ def _log_step(
         run.last_scan = None
 
 
-@dataclass
-class _Opening:
-    """Where (odometer, m) one side of the robot last opened; NaN until it has.
-
-    An opening starts at the first open scan after a stretch of wall (5 scans) and counts
-    once the side has read open two scans in a row: a dropout or the flicker at a corner
-    neither starts nor ends one.
-    """
-
-    at: float = math.nan
-    candidate: float = math.nan
-    open_run: int = 0
-    closed_run: int = 0
-
-    def scan(self, is_open: bool, odo: float) -> None:
-        """Take one scan of this side: whether it read open, at odometer ``odo``."""
-        if is_open:
-            self.closed_run = 0
-            self.open_run += 1
-            if math.isnan(self.candidate):
-                self.candidate = odo
-            if self.open_run >= 2:
-                self.at = self.candidate
-        else:
-            self.open_run = 0
-            self.closed_run += 1
-            if self.closed_run >= 5:
-                self.candidate = math.nan
-
-
 def junction_creep(
     policy: TunnelPolicy,
     a: int,
@@ -625,18 +589,10 @@ def junction_creep(
         0 for U-turns (135 deg or more), with the rule off (``junction_open_m = 0``), or
         when no opening on the turn's side began within ``junction_window_m``.
     """
-    ang = float(policy.angle[a])
-    w_cmd = abs(float(policy.command[a][1]))
-    side = 1 if policy.command[a][1] > 0 else -1
-    since = odo - opened[side]
-    if (
-        rep.junction_open_m <= 0
-        or w_cmd <= 0
-        or ang >= math.radians(135.0)
-        or not 0.0 <= since <= rep.junction_window_m
-    ):
-        return 0.0
-    miss = odo + v * v / (2 * ACC_MPS2) - (opened[side] + rep.junction_offset_m)
-    arc = max(math.radians(10.0), math.radians(rep.junction_arc_deg) - w_cmd * v / ACC_MPS2)
-    creep = -miss * w_cmd / math.sin(arc)
-    return float(max(-rep.junction_creep_mps, min(rep.junction_creep_mps, creep)))
+    rule = JunctionRule(
+        rep.junction_open_m, rep.junction_window_m, rep.junction_offset_m, rep.junction_arc_deg,
+        rep.junction_creep_mps, ACC_MPS2,
+    )  # fmt: skip
+    w = float(policy.command[a][1])
+    creep = generic_creep(float(policy.angle[a]), w, odo, v, opened, rule)
+    return 0.0 if creep is None else creep
