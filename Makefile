@@ -8,7 +8,7 @@ export MPLBACKEND := Agg
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop test-mutants pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
+.PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop test-mutants test-loops pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
 
 setup: $(STAMP)
 
@@ -84,10 +84,17 @@ test-mutants: $(STAMP)
 	@$(BYTECODE)
 	$(BIN)/python -m pytest -q -n 2 --dist load -m mutants --durations=5
 
+# The supervisor loops run from their weak starts over several rounds, end to end (skim's
+# records its demonstrations and corrections in the dross physics; tests/stages/
+# test_improve_skim.py; minutes): beside make test, which runs one round of every loop.
+test-loops: $(STAMP)
+	@$(BYTECODE)
+	$(BIN)/python -m pytest -q -n 2 --dist load -m loops --durations=5
+
 # The suite without the long end-to-end runs (marked slow): for the edit-test loop.
 test-fast: $(STAMP)
 	@$(BYTECODE)
-	$(BIN)/python -m pytest -q -n 2 --dist loadscope -m "not slow and not lerobot and not viewer and not mutants"
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope -m "not slow and not lerobot and not viewer and not mutants and not loops"
 
 # The main job: every stage, on the sample datasets (lfd run skips the stages that are up
 # to date), with each config's own evaluation: every headline row, on fewer scenes where

@@ -15,7 +15,7 @@ from pathlib import Path
 from tests.conftest import ROOT
 
 PACKAGE = ROOT / "lfdpipe"
-_LAYER = {"cli": 5, "__main__": 5, "stages": 4, "tasks": 3, "config": 3}
+_LAYER = {"cli": 5, "__main__": 5, "testing": 5, "stages": 4, "tasks": 3, "config": 3}
 _LAYER |= dict.fromkeys(("sim", "io", "signal", "models", "segment", "report"), 2)
 
 

@@ -22,6 +22,7 @@ from tests.conftest import CONFIGS
 
 
 @pytest.mark.slow
+@pytest.mark.loops
 def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
     """Trained where the bucket never moved, T3 still ends over moved buckets: in TP3's
     frame every demonstration's T3 ends at the origin, in TP2's it moves with TP2, so
@@ -40,6 +41,7 @@ def test_skim_weak_start_still_ends_over_moved_buckets(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.loops
 def test_skim_supervisor_corrects_a_weak_start_from_one_fixed_cell(tmp_path: Path) -> None:
     # every frame fixed, yaw included: in both frames T3 always ends at the same point, so
     # TP-GMM cannot tell which one the bucket is and misses moved buckets

@@ -139,3 +139,32 @@ def test_fit_decides_from_the_fingerprint_before_fitting(
     res = lfd(env, "fit", cfg, "--json", "--set", "fit.k=3")
     assert json.loads(res.stdout)["version"] == 2
     assert (root / "fits.log").read_text().splitlines() == [*fits, "k=3"]
+
+
+def test_check_task_passes_the_plugin_and_catches_one_that_breaks_the_contract(
+    plugin: tuple[Path, dict[str, str]],
+) -> None:
+    """lfdpipe.testing.check_task as a plugin's own test suite calls it."""
+    root, env = plugin
+    env = env | {"TINYTASK_FIT_LOG": str(root / "check_fits.log")}
+    code = (
+        "import sys; from lfdpipe.testing import check_task; "
+        "r = check_task(sys.argv[1], sys.argv[2]); "
+        "print(r.task, r.episodes, r.samples, ','.join(r.stages))"
+    )
+    cfg = str(root / "tiny.toml")
+
+    def check(out: str, **extra: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-c", code, cfg, str(root / out)], env=env | extra,
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+
+    res = check("checked")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["tiny", "3", "600", "ingest,extract,segment,fit,report"]
+    res = check("broken", TINYTASK_BREAK="segment_times")
+    assert res.returncode != 0
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith("lfdpipe.testing.TaskCheckError: segment: ")
+    assert last.endswith("segments.parquet: expected end_s >= start_s in episode 0")

@@ -103,6 +103,9 @@ class TinyTask(Task[TinyConfig]):
                         "start_s": float(ts[a]), "end_s": float(ts[b - 1]), "method": "speed",
                     }
                 )  # fmt: skip
+        if os.environ.get("TINYTASK_BREAK") == "segment_times":  # check_task must catch it
+            for r in rows:
+                r["start_s"], r["end_s"] = r["end_s"] + 1.0, r["start_s"]
         return Segmentation(rows, labels, action)
 
     def fit(
