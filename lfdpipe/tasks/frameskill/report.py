@@ -59,14 +59,14 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
 
 def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Draw the unseen placements' tool paths (top view) for both models, and end errors."""
-    from lfdpipe.report import figures as F
+    from lfdpipe.tasks.frameskill import figures as TF
 
     out: list[Figure] = []
     rep = data.reproduce or {}
     if data.rollouts is not None and len(data.rollouts) and "scenarios" in rep:
         name = "placements.png"
-        out.append((name, F.fig_frameskill_paths(data.rollouts, rep["scenarios"], figdir / name)))
+        out.append((name, TF.fig_frameskill_paths(data.rollouts, rep["scenarios"], figdir / name)))
         name = "end_errors.png"
-        cap = F.fig_frameskill_errors(rep["summary"], rep["tolerance_m"], figdir / name)
+        cap = TF.fig_frameskill_errors(rep["summary"], rep["tolerance_m"], figdir / name)
         out.append((name, cap))
     return out

@@ -70,8 +70,8 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
 
 def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Draw the features by action, the evaluation and the driven paths."""
-    from lfdpipe.report import figures as F
     from lfdpipe.sim.world2d import segments_of
+    from lfdpipe.tasks.reactive import figures as TF
 
     out: list[Figure] = []
     actions = list(cfg.actions.actions)
@@ -80,16 +80,16 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
         if inputs:
             name = "features_by_action.png"
             out.append(
-                (name, F.fig_reactive_features(data.features, inputs, actions, figdir / name))
+                (name, TF.fig_reactive_features(data.features, inputs, actions, figdir / name))
             )
     rep = data.reproduce or {}
     if "policy" in rep.get("evaluation", {}):
         name = "evaluation.png"
-        out.append((name, F.fig_reactive_evaluation(rep["evaluation"], actions, figdir / name)))
+        out.append((name, TF.fig_reactive_evaluation(rep["evaluation"], actions, figdir / name)))
     if "scenarios" in rep and data.rollouts is not None and len(data.rollouts):
         name = "closed_loop.png"
         segs = segments_of(cfg.scene.walls, cfg.scene.boxes)
-        cap = F.fig_reactive_paths(
+        cap = TF.fig_reactive_paths(
             segs,
             list(cfg.scene.waypoints),
             data.rollouts,

@@ -188,6 +188,7 @@ def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
 def _model_figures(data: ReportInputs, feats: pd.DataFrame, figdir: Path) -> list[Figure]:
     """Frame relevance, T2's components per frame, and the reproduction of scene 0."""
     from lfdpipe.report import figures as F  # matplotlib loads only to draw
+    from lfdpipe.tasks.skim import figures as TF
 
     if data.model is None:
         return []
@@ -214,14 +215,14 @@ def _model_figures(data: ReportInputs, feats: pd.DataFrame, figdir: Path) -> lis
         for _, g in feats.groupby("episode_index")
     ]
     out.append(
-        ("reproduction.png", F.fig_skim_reproduction(demos, repro, figdir / "reproduction.png"))
+        ("reproduction.png", TF.fig_skim_reproduction(demos, repro, figdir / "reproduction.png"))
     )
     return out
 
 
 def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Raking height, time per sub-task, dross over the budget, every scene from above."""
-    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+    from lfdpipe.tasks.skim import figures as TF  # matplotlib loads only to draw
 
     if data.rollouts is None or data.reproduce is None:
         return []
@@ -229,26 +230,26 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
     out: list[Figure] = [
         (
             "raking_height.png",
-            F.fig_raking_height(roll, cfg.scene.zinc_level_m, figdir / "raking_height.png"),
+            TF.fig_raking_height(roll, cfg.scene.zinc_level_m, figdir / "raking_height.png"),
         ),
-        ("subtask_times.png", F.fig_subtask_times(rep["summary"], figdir / "subtask_times.png")),
+        ("subtask_times.png", TF.fig_subtask_times(rep["summary"], figdir / "subtask_times.png")),
     ]
     if rep.get("pace", {}).get("source") == "sweep":
         man = rep["summary"].get("training_manual", {}).get("time_s_mean", {}).get("total")
-        out.append(("pace.png", F.fig_pace(rep["pace"], man, figdir / "pace.png")))
+        out.append(("pace.png", TF.fig_pace(rep["pace"], man, figdir / "pace.png")))
     if any(r.get("dross", {}).get("timeline") for r in rep["scenarios"]):
         r = cfg.reproduce
         out.append(
             (
                 "dross.png",
-                F.fig_dross(
+                TF.fig_dross(
                     rep["scenarios"], r.efficiency_per_ball_pct, r.spill_penalty_pct,
                     figdir / "dross.png",
                 ),
             )
         )  # fmt: skip
     out.append(
-        ("scenes.png", F.fig_skim_scenes(roll, rep["scenarios"], cfg.scene, figdir / "scenes.png"))
+        ("scenes.png", TF.fig_skim_scenes(roll, rep["scenarios"], cfg.scene, figdir / "scenes.png"))
     )
     return out
 

@@ -280,13 +280,14 @@ def _ablation_table(metrics: dict[str, Any]) -> list[Table]:
 def tunnel_figures(cfg: TunnelConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Draw the flag's effect, the demonstrated and driven routes, segmentation, the GMM."""
     from lfdpipe.report import figures as F  # matplotlib loads only to draw
+    from lfdpipe.tasks.tunnel import figures as TF
 
     feats = data.features
     out: list[Figure] = []
     if feats is None:
         return out
-    out.append(("flag_ambiguity.png", F.fig_flag_ambiguity(feats, figdir / "flag_ambiguity.png")))
-    out.append(("routes.png", F.fig_tunnel_routes(feats, figdir / "routes.png")))
+    out.append(("flag_ambiguity.png", TF.fig_flag_ambiguity(feats, figdir / "flag_ambiguity.png")))
+    out.append(("routes.png", TF.fig_tunnel_routes(feats, figdir / "routes.png")))
     out.append(
         ("segmentation.png", F.fig_segmentation(feats, "timestamp", figdir / "segmentation.png"))
     )
@@ -306,7 +307,7 @@ def tunnel_figures(cfg: TunnelConfig, data: ReportInputs, figdir: Path) -> list[
         out.append(
             (
                 "driven_routes.png",
-                F.fig_tunnel_driven(
+                TF.fig_tunnel_driven(
                     data.rollouts, data.reproduce["scenarios"], cfg.scene.stub_length_m,
                     figdir / "driven_routes.png",
                 ),
