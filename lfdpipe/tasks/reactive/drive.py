@@ -175,6 +175,21 @@ class _Driver:
 
         return adapted
 
+    def tick(self, online: OnlineSectors, decision_tick: bool, t: float) -> int:
+        """Take one scan and decide when it is time; return the action in force.
+
+        A decision every decision tick; between ticks one when a committed turn just
+        ended (and no hold is under way), reading the sectors now and the flag as its
+        last tick left it.
+        """
+        self.scan(online)
+        just_done = self.turn_progress()
+        if decision_tick:
+            return self.decide(online.decide(self.adapt(True)), t)
+        if just_done and t >= self.hold_until:
+            return self.decide(online.peek(self.adapt(False)), t)
+        return self.act
+
     def decide(self, x: np.ndarray, t: float) -> int:
         """One decision on features ``x``; act on it unless a turn or a hold is under way."""
         rep = self.rep
@@ -228,6 +243,16 @@ class _Driver:
         self.odo += v * dt
 
 
+def _refuse_commandless(actions: tuple[str, ...], arrays: dict[str, np.ndarray]) -> None:
+    """Raise InputError for an action the closed loop cannot drive (no command)."""
+    missing = [a for a, ok in zip(actions, arrays["action_has_command"], strict=True) if not ok]
+    if missing:
+        raise InputError(
+            f"action {missing[0]!r} has no command for the closed loop: no command was logged "
+            "with it; give it one in [actions.commands]"
+        )
+
+
 def _number(v: Any) -> float:
     return math.nan if v is None else float(v)
 
@@ -272,12 +297,7 @@ def _drive(
     rad = np.radians(np.asarray(sen.headings, dtype=np.float64))
     dt = 1.0 / sc.scan_rate_hz
     every = max(1, round(sc.scan_rate_hz / cfg.extract.rate_hz))
-    missing = [a for a, ok in zip(actions, arrays["action_has_command"], strict=True) if not ok]
-    if missing:
-        raise InputError(
-            f"action {missing[0]!r} has no command for the closed loop: no command was logged "
-            "with it; give it one in [actions.commands]"
-        )
+    _refuse_commandless(actions, arrays)
     act = 0
     driver = _Driver(cfg, arrays, len(actions), side_width)
     rows: list[dict[str, Any]] = []
@@ -290,14 +310,7 @@ def _drive(
     for step in range(n_steps):
         r = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
         online.push(r + rng.normal(0.0, sc.range_noise_m, r.shape))
-        driver.scan(online)
-        just_done = driver.turn_progress()
-        t = step * dt
-        if step % every == every - 1 or step == 0:
-            act = driver.decide(online.decide(driver.adapt(True)), t)
-        elif just_done and t >= driver.hold_until:
-            # the flag waits for its tick
-            act = driver.decide(online.peek(driver.adapt(False)), t)
+        act = driver.tick(online, step % every == every - 1 or step == 0, step * dt)
         name = actions[act]
         used[name] = used.get(name, 0) + 1
         lin, ang = driver.command()

@@ -124,34 +124,10 @@ def fit_reactive(
     arrays["action_next"], arrays["action_first"] = transitions(features, actions)
     pred = predict_actions(arrays, X, len(vocab))
     counts = {a: int(np.sum(y == i)) for i, a in enumerate(vocab)}
-    extra: dict[str, Any] = {}
-    if cfg.extract.flag == "route":
-        sequence, complete = route(features)
-        ends = features[features["episode_index"].isin(complete)]
-        last = ends.groupby("episode_index", sort=True)["flag"].last()
-        extra |= {
-            "route": sequence,
-            "route_end_flag": int(last.mode().iloc[0]),
-            "route_episodes": len(complete),
-        }
-    if f.width_sectors:
-        left, right = f.width_sectors
-        extra["side_width"] = side_sum(features, left, right, f.walls_within_m) | {
-            "sectors": [left, right]
-        }
+    extra = _route_and_width(cfg, features)
     gmr_metrics: dict[str, Any] = {}
     if f.speeds_gmr:
-        speeds = features[["lsp", "asp"]].to_numpy(dtype=np.float64)
-        if not np.isfinite(speeds).all():
-            raise InputError(
-                "fit.speeds_gmr needs the commanded speeds at every decision (lsp, asp): "
-                "some episode has no command signal"
-            )
-        k: int | tuple[int, int] = f.gmr_k if f.gmr_k > 0 else (f.gmr_k_range[0], f.gmr_k_range[1])
-        gmr, gmr_metrics = fit_speeds_gmr(
-            np.column_stack([X, speeds]), labels.astype(object), actions, X.shape[1], k,
-            f.seed, f.gmr_reg_covar, f.max_iter, f.tol, warm_gmr,
-        )  # fmt: skip
+        gmr, gmr_metrics = _speeds_gmr(cfg, features, X, labels, warm_gmr)
         arrays |= {f"gmr.{name}": v for name, v in gmr.items()}
     meta = {
         "kind": "gmm-action-classifier",
@@ -177,6 +153,47 @@ def fit_reactive(
         },
     }
     return arrays, meta
+
+
+def _route_and_width(cfg: ReactiveConfig, features: pd.DataFrame) -> dict[str, Any]:
+    """Return the route (with the route flag) and the width between the walls."""
+    out: dict[str, Any] = {}
+    if cfg.extract.flag == "route":
+        sequence, complete = route(features)
+        ends = features[features["episode_index"].isin(complete)]
+        last = ends.groupby("episode_index", sort=True)["flag"].last()
+        out |= {
+            "route": sequence,
+            "route_end_flag": int(last.mode().iloc[0]),
+            "route_episodes": len(complete),
+        }
+    if cfg.fit.width_sectors:
+        left, right = cfg.fit.width_sectors
+        width = side_sum(features, left, right, cfg.fit.walls_within_m)
+        out["side_width"] = width | {"sectors": [left, right]}
+    return out
+
+
+def _speeds_gmr(
+    cfg: ReactiveConfig,
+    features: pd.DataFrame,
+    X: np.ndarray,
+    labels: np.ndarray,
+    warm: dict[str, np.ndarray] | None,
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Fit the GMM over [features, lsp, asp] with GMR to the speeds (``fit.speeds_gmr``)."""
+    f = cfg.fit
+    speeds = features[["lsp", "asp"]].to_numpy(dtype=np.float64)
+    if not np.isfinite(speeds).all():
+        raise InputError(
+            "fit.speeds_gmr needs the commanded speeds at every decision (lsp, asp): "
+            "some episode has no command signal"
+        )
+    k: int | tuple[int, int] = f.gmr_k if f.gmr_k > 0 else (f.gmr_k_range[0], f.gmr_k_range[1])
+    return fit_speeds_gmr(
+        np.column_stack([X, speeds]), labels.astype(object), list(cfg.actions.actions),
+        X.shape[1], k, f.seed, f.gmr_reg_covar, f.max_iter, f.tol, warm,
+    )  # fmt: skip
 
 
 def _num(v: float) -> float | None:
