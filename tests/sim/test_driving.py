@@ -7,12 +7,17 @@ against the same lap without it.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
+from lfdpipe.cli import app
 from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.artefacts import load_model
@@ -27,9 +32,10 @@ from lfdpipe.sim.driving import (
     limiter_scale,
     side_offset,
 )
+from lfdpipe.tasks.reactive.config import driver_variant
 from lfdpipe.tasks.reactive.drive import drive_scenes
 from lfdpipe.tasks.reactive.fit import fit_reactive
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, copy_run
 
 NEXT = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=bool)
 FIRST = np.array([0, 1, 0], dtype=bool)
@@ -188,3 +194,47 @@ def test_forward_at_the_learned_speed_slows_the_lap(corridor_run: Path) -> None:
     rec, _ = _lap(corridor_run, sets, arrays)
     # the demonstrations slow down before they veer or turn: so does the robot
     assert rec["success"] and rec["time_s"]["total"] > base["time_s"]["total"] + 1.0
+
+
+def test_a_variant_removes_one_part_and_refuses_one_that_is_off() -> None:
+    corridor = CONFIGS / "corridor.toml"
+    on = ["reproduce.commit_turns=true", "reproduce.limiter_sector='front'"]
+    rep = load_config(corridor, on).reproduce
+    assert driver_variant(rep, "no_limiter") == dataclasses.replace(rep, limiter_sector="")
+    bare = driver_variant(rep, "bare")
+    assert not bare.commit_turns and not bare.limiter_sector and bare.variants == ()
+    with pytest.raises(ConfigError, match=r"reproduce\.variants.*'no_hold' removes a driver part"):
+        load_config(corridor, [*on, "reproduce.variants=['no_hold']"])
+    with pytest.raises(ConfigError, match=r"reproduce\.variants.*'bare' removes every"):
+        load_config(corridor, ["reproduce.variants=['bare']"])
+    with pytest.raises(ConfigError, match=r"reproduce\.variants.*'no_brakes': expected one of"):
+        load_config(corridor, [*on, "reproduce.variants=['no_brakes']"])
+
+
+@pytest.mark.slow
+def test_the_driver_ablation_drives_each_variant_from_the_same_starts(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """Each variant drives the same starts with the same noise: 'bare' is the plain policy."""
+    run = copy_run(corridor_run, tmp_path / "run")
+    one = ["scene.starts=[[2, 0.8, 0]]"]
+    on = ["reproduce.commit_turns=true", "reproduce.limiter_sector='front'"]
+    sets = [*one, *on, "reproduce.variants=['no_limiter', 'bare']"]
+    args = [a for s in sets for a in ("--set", s)]
+    for stage in ("reproduce", "report"):
+        res = runner.invoke(
+            app, [stage, str(CONFIGS / "corridor.toml"), "--run-dir", str(run), *args]
+        )
+        assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    by = {r.get("ablation", ""): r for r in m["scenarios"] if r["mode"] == "autonomous"}
+    assert set(by) == {"", "no_limiter", "bare"}
+    plain, _ = _lap(corridor_run, [])
+    assert {k: v for k, v in by["bare"].items() if k != "ablation"} == plain
+    limited, _ = _lap(corridor_run, [on[1]])  # no_limiter leaves the committed turns only
+    committed, _ = _lap(corridor_run, [on[0]])
+    assert by["no_limiter"]["time_s"] == committed["time_s"] != limited["time_s"]
+    roll = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
+    assert set(roll["mode"]) == {"autonomous", "autonomous_no_limiter", "autonomous_bare", "manual"}
+    report = (run / "06_report" / "report.md").read_text()
+    assert "## Driver ablation" in report and "| bare | 1 of 1 |" in report

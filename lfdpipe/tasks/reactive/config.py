@@ -11,6 +11,7 @@ simulated demonstrator of ``lfd synth``). ``configs/corridor.toml`` documents ea
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import importlib
 import math
@@ -478,6 +479,10 @@ class ReactiveReproduce(Section):
     after a wall) within the last ``junction_window_m`` creeps during its first
     ``junction_arc_deg``, at most ``junction_creep_mps``, so that it pivots
     ``junction_offset_m`` past the opening.
+
+    ``variants`` drives every start pose again with one option removed (``no_<part>``,
+    :data:`DRIVER_VARIANTS`) or all of them (``bare``: the classifier alone), for the
+    report's driver ablation: what each part earns on this robot.
     """
 
     knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
@@ -507,6 +512,55 @@ class ReactiveReproduce(Section):
     junction_window_m: float = field(default=4.0, metadata=POS)
     junction_arc_deg: float = field(default=60.0, metadata={"gt": 0.0, "le": 180.0})
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
+    variants: tuple[str, ...] = ()
+
+
+#: The driver's parts a variant removes: name -> (whether the part is on, the settings
+#: without it).
+DRIVER_VARIANTS: dict[
+    str,
+    tuple[Callable[[ReactiveReproduce], bool], Callable[[ReactiveReproduce], ReactiveReproduce]],
+] = {
+    "no_transitions": (
+        lambda r: r.transitions,
+        lambda r: dataclasses.replace(r, transitions=False),
+    ),
+    "no_hold": (lambda r: r.hold_fraction > 0, lambda r: dataclasses.replace(r, hold_fraction=0.0)),
+    "no_committed_turns": (
+        lambda r: r.commit_turns,
+        lambda r: dataclasses.replace(r, commit_turns=False, junction_open_m=0.0),
+    ),
+    "no_lane_keeping": (
+        lambda r: bool(r.side_sectors) and r.lane_gain_dps_per_m > 0,
+        lambda r: dataclasses.replace(r, lane_gain_dps_per_m=0.0),
+    ),
+    "no_limiter": (
+        lambda r: bool(r.limiter_sector),
+        lambda r: dataclasses.replace(r, limiter_sector=""),
+    ),
+    "no_forward_gmr": (
+        lambda r: r.forward_from_gmr,
+        lambda r: dataclasses.replace(r, forward_from_gmr=False),
+    ),
+    "no_width_adapt": (
+        lambda r: r.width_window > 0,
+        lambda r: dataclasses.replace(r, width_window=0),
+    ),
+    "no_junction_creep": (
+        lambda r: r.junction_open_m > 0,
+        lambda r: dataclasses.replace(r, junction_open_m=0.0),
+    ),
+}
+
+
+def driver_variant(rep: ReactiveReproduce, name: str) -> ReactiveReproduce:
+    """Return ``rep`` without the driver part ``name`` removes (``bare``: without all)."""
+    if name == "bare":
+        out = rep
+        for _, remove in DRIVER_VARIANTS.values():
+            out = remove(out)
+        return dataclasses.replace(out, variants=())
+    return dataclasses.replace(DRIVER_VARIANTS[name][1](rep), variants=())
 
 
 @dataclass(frozen=True)
@@ -606,6 +660,32 @@ class ReactiveConfig(Config):
                 ("reproduce.limiter_stop_m",),
             )
 
+    def _check_variants(self) -> None:
+        """Raise KeyCheck for an unknown variant or one that removes a part that is off."""
+        rep = self.reproduce
+        if len(set(rep.variants)) != len(rep.variants):
+            raise KeyCheck("reproduce.variants", "lists a variant twice", ())
+        for name in rep.variants:
+            if name == "bare":
+                if not any(on(rep) for on, _ in DRIVER_VARIANTS.values()):
+                    raise KeyCheck(
+                        "reproduce.variants",
+                        "'bare' removes every driver part, and none is on: it would drive "
+                        "the shipped policy again",
+                        (),
+                    )
+                continue
+            if name not in DRIVER_VARIANTS:
+                known = ", ".join(["bare", *DRIVER_VARIANTS])
+                raise KeyCheck("reproduce.variants", f"{name!r}: expected one of {known}", ())
+            if not DRIVER_VARIANTS[name][0](rep):
+                raise KeyCheck(
+                    "reproduce.variants",
+                    f"{name!r} removes a driver part that is off: it would drive the "
+                    "shipped policy again",
+                    (),
+                )
+
     def _check_fit(self) -> None:
         """Raise KeyCheck unless the width's sectors are a left and a right sector."""
         names = self.fit.width_sectors
@@ -665,6 +745,7 @@ class ReactiveConfig(Config):
         self._check_segment()
         self._check_fit()
         self._check_driver()
+        self._check_variants()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

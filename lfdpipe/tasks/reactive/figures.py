@@ -70,7 +70,9 @@ def fig_reactive_paths(
         ax.plot([x0, x1], [y0, y1], color="black", lw=1.5)
     for x, y, r in waypoints:
         ax.add_patch(Circle((x, y), r, fill=False, ls=":", color="#8c8c8c"))
-    ok = {r["name"]: r["success"] for r in runs if r["mode"] == "autonomous"}
+    ok = {
+        r["name"]: r["success"] for r in runs if r["mode"] == "autonomous" and not r.get("ablation")
+    }
     for (name, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
         if mode != "autonomous":
             ax.plot(g["x"], g["y"], color="#bbbbbb", lw=0.6, zorder=0)

@@ -100,11 +100,42 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
     return out
 
 
+def _ablation_table(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
+    """Tabulate the driver ablation: the shipped driver and each variant, same starts."""
+    summ = metrics.get("reproduce", {}).get("summary", {})
+    base = summ.get("training_autonomous")
+    if not cfg.reproduce.variants or not base:
+        return []
+    rows = []
+    for name in ("", *cfg.reproduce.variants):
+        s = summ.get(f"training_autonomous_{name}" if name else "training_autonomous")
+        if not s:
+            continue
+        t = s["time_s_mean"]
+        rows.append(
+            (
+                name or "shipped",
+                of(s),
+                str(s["collisions"]),
+                f"{t:.1f}" if t is not None else "-",
+                f"{s['min_clearance_m']:.2f}",
+            )
+        )
+    return [
+        Table(
+            "Driver ablation: the shipped driver and each part removed (reproduce.variants)",
+            ("policy", "routes completed", "collisions", "time per route (s)", "closest (m)"),
+            rows,
+            "every variant from the same start poses with the same sensor noise",
+        )
+    ]
+
+
 def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
-    """Tabulate the held-out confusion matrix of the policy and of each baseline."""
+    """Tabulate the held-out confusion matrices and the driver ablation."""
     ev = metrics.get("reproduce", {}).get("evaluation", {})
     actions = list(cfg.actions.actions)
-    out = []
+    out = _ablation_table(cfg, metrics)
     for key, title in (("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")):
         m = ev.get(key, {}).get("confusion")
         if not m:

@@ -11,6 +11,7 @@ Foxglove).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.report.scenarios import summarise
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
 from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import training_arrays
@@ -79,6 +80,36 @@ def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.Da
     return out
 
 
+def _with_variants(
+    cfg: ReactiveConfig,
+    ctx: ReproduceContext,
+    vocab: tuple[str, ...],
+    records: list[ReactiveScenario],
+    rollouts: pd.DataFrame,
+    events: pd.DataFrame,
+) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
+    """Drive every start pose again with each ``reproduce.variants`` (the driver ablation).
+
+    A variant's records carry ``ablation`` (its name), its rollouts and events the mode
+    ``autonomous_<name>``; the same seeds, so a variant that removes a part the shipped
+    policy never used drives exactly the same runs.
+    """
+    out_r, out_roll, out_ev = list(records), [rollouts], [events]
+    for name in cfg.reproduce.variants:
+        vcfg = dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name))
+        recs, roll, ev = drive_scenes(vcfg, ctx.arrays, vocab, ctx.meta.get("side_width"))
+        for r in recs:
+            r["ablation"] = name
+        mode = f"autonomous_{name}"
+        out_r += recs
+        out_roll.append(roll.assign(mode=mode) if len(roll) else roll)
+        if len(ev):
+            out_ev.append(ev.assign(mode=mode, ablation=name))
+    kept = [e for e in out_ev if len(e)]
+    events_all = pd.concat(kept, ignore_index=True) if kept else events
+    return out_r, pd.concat(out_roll, ignore_index=True), events_all
+
+
 def reproduce_reactive(
     cfg: ReactiveConfig, ctx: ReproduceContext
 ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -122,6 +153,7 @@ def reproduce_reactive(
         records, rollouts, ev_rows = drive_scenes(
             cfg, ctx.arrays, vocab, ctx.meta.get("side_width")
         )
+        records, rollouts, ev_rows = _with_variants(cfg, ctx, vocab, records, rollouts, ev_rows)
         manual, demo_rows = score_demonstrations(cfg, demonstrated_paths(ctx.run_dir, feats))
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
