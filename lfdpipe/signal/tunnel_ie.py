@@ -69,6 +69,8 @@ class FlagSettings(Protocol):
     def flag_open_m(self) -> float: ...  # noqa: D102
     @property
     def flag_side_m(self) -> float: ...  # noqa: D102
+    @property
+    def flag_still_side_m(self) -> float: ...  # noqa: D102
 
 
 @dataclass(frozen=True)
@@ -87,11 +89,11 @@ class FlagParams:
     def from_config(cls, e: FlagSettings) -> FlagParams:
         """Build the thresholds from an ``[extract]`` section (``flag_close_m`` ...).
 
-        ``flag_still_side_m`` is optional (the reactive family's sections have none).
+        ``flag_still_side_m = 0`` leaves the sides out of a still decision.
         """
         return cls(
             e.flag_close_m, e.flag_steady_m, e.flag_still_n, e.flag_dwell_n, e.flag_open_m,
-            e.flag_side_m, float(getattr(e, "flag_still_side_m", math.inf)),
+            e.flag_side_m, e.flag_still_side_m or math.inf,
         )  # fmt: skip
 
 

@@ -291,6 +291,15 @@ class ReactiveScene(Section):
     time_limit_s: float = field(default=120.0, metadata={"gt": 0.0, "le": 3600.0})
     scan_rate_hz: float = field(default=10.0, metadata={"gt": 0.0, "le": 1000.0})
     range_noise_m: float = field(default=0.01, metadata={"ge": 0.0, "le": 1.0})
+    # ... plus this fraction of the range (std; a sonar's grows with the distance)
+    range_noise_rel: float = field(default=0.0, metadata={"ge": 0.0, "le": 0.5})
+    # each beam's cone, half-width (deg): the nearest echo anywhere in it counts (a sonar's;
+    # 0 = one ray, a laser's)
+    beam_cone_deg: float = field(default=0.0, metadata={"ge": 0.0, "le": 60.0})
+    # echoes nearer than this are lost (a sonar's ring-down; 0 = none)
+    min_range_m: float = field(default=0.0, metadata={"ge": 0.0, "le": 10.0})
+    # the probability that a beam misses a reading (0 = never)
+    dropout: float = field(default=0.0, metadata={"ge": 0.0, "le": 0.9})
     # the simulator: "world2d" (exact 2-D geometry in numpy, the fast one) or "pybullet"
     # (walls and boxes as PyBullet bodies, beams by rayTestBatch, the robot a cylinder)
     simulator: str = field(default="world2d", metadata={"choices": SIMULATORS})
@@ -393,6 +402,8 @@ class ReactiveExtract(ExtractBase):
     flag_dwell_n: int = field(default=9, metadata={"ge": 2, "le": 1000})
     flag_open_m: float = field(default=3.0, metadata=POS)
     flag_side_m: float = field(default=1.8, metadata=POS)
+    # a still decision also needs both sides closer than this (a dead end; 0 = not checked)
+    flag_still_side_m: float = field(default=0.0, metadata=NONNEG)
 
     def check(self) -> None:
         """Raise ValueError without sectors, or a route flag over sectors not defined."""
@@ -513,6 +524,10 @@ class ReactiveReproduce(Section):
     junction_arc_deg: float = field(default=60.0, metadata={"gt": 0.0, "le": 180.0})
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
     variants: tuple[str, ...] = ()
+    # the actions a run must drive, stretch by stretch, to succeed (empty: reaching the
+    # scene's waypoints is enough) - the tunnel's route, which a robot that skips its
+    # inspection stop still drives round by the waypoints
+    route: tuple[str, ...] = ()
 
 
 #: The driver's parts a variant removes: name -> (whether the part is on, the settings
@@ -629,6 +644,13 @@ class ReactiveConfig(Config):
                 "reproduce.forward_action",
                 f"{rep.forward_action!r} is not in [actions] vocabulary "
                 f"{', '.join(self.actions.actions)} (the lane reflex and the limiter act on it)",
+                ("actions.vocabulary",),
+            )
+        unknown = [a for a in rep.route if a not in self.actions.actions]
+        if unknown:
+            raise KeyCheck(
+                "reproduce.route",
+                f"{unknown[0]!r} is not in [actions] vocabulary {', '.join(self.actions.actions)}",
                 ("actions.vocabulary",),
             )
         if rep.width_front_sector and rep.width_front_sector not in self.extract.sectors:

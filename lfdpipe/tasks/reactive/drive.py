@@ -8,7 +8,9 @@ set; :mod:`lfdpipe.sim.driving`) restrict the choice to demonstrated transitions
 new action, commit a turn to its demonstrated angle, and add a lane-keeping reflex and a
 forward speed limiter while driving forward. A run ends when the route is done (a lap,
 or the goal region), at a collision (the safety stop: clearance below the robot's
-radius) or at ``time_limit_s``.
+radius) or at ``time_limit_s``; with ``reproduce.route`` a finished run succeeds only if
+the actions it drove, stretch by stretch, are that route (else ``off_route``, and the
+record's ``failure`` says where it left it).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
 from lfdpipe.models.gmr import GMR
-from lfdpipe.report.scenarios import ScenarioRecord
+from lfdpipe.report.scenarios import ScenarioRecord, first_deviation
 from lfdpipe.sim.driving import (
     JunctionRule,
     SideOpening,
@@ -42,7 +44,7 @@ from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
-from lfdpipe.tasks.reactive.synth import TAU_S, Robot, world_of
+from lfdpipe.tasks.reactive.synth import TAU_S, Robot, sensor_sim, world_of
 
 __all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
 
@@ -54,6 +56,7 @@ class ReactiveScenario(ScenarioRecord):
     waypoints_passed: int
     min_clearance_m: float
     actions: NotRequired[dict[str, int]]
+    failure: NotRequired[str]
 
 
 def _drive_one(
@@ -294,7 +297,7 @@ def _drive(
     robot = Robot(x0, y0, math.radians(yaw0))
     route = RouteProgress(sc.waypoints, sc.close_loop, x0, y0)
     online = OnlineSectors(sen, cfg.extract)
-    rad = np.radians(np.asarray(sen.headings, dtype=np.float64))
+    beams = sensor_sim(cfg)
     dt = 1.0 / sc.scan_rate_hz
     every = max(1, round(sc.scan_rate_hz / cfg.extract.rate_hz))
     _refuse_commandless(actions, arrays)
@@ -303,16 +306,18 @@ def _drive(
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
     used: dict[str, int] = {}
+    driven: list[str] = []  # the actions driven, one entry per stretch
     min_clear = math.inf
     status = "timeout"
     n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
     step = 0
     for step in range(n_steps):
-        r = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
-        online.push(r + rng.normal(0.0, sc.range_noise_m, r.shape))
+        online.push(beams.read(world, robot.x, robot.y, robot.yaw, rng))
         act = driver.tick(online, step % every == every - 1 or step == 0, step * dt)
         name = actions[act]
         used[name] = used.get(name, 0) + 1
+        if not driven or driven[-1] != name:
+            driven.append(name)
         lin, ang = driver.command()
         clear = world.clearance(robot.x, robot.y)
         min_clear = min(min_clear, clear)
@@ -339,6 +344,9 @@ def _drive(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
                   note=f"{route.passed} of {len(sc.waypoints)} waypoints after {sc.time_limit_s} s")
         )  # fmt: skip
+    deviation = first_deviation(driven, list(cfg.reproduce.route)) if cfg.reproduce.route else None
+    if status == "done" and deviation is not None:
+        status = "off_route"
     record: ReactiveScenario = {
         "name": f"start_{i:02d}",
         "kind": "training",
@@ -352,6 +360,8 @@ def _drive(
         "min_clearance_m": round(min_clear, 4),
         "actions": dict(sorted(used.items())),
     }
+    if deviation is not None:
+        record["failure"] = f"off the route: {deviation}"
     return record, rows, events
 
 

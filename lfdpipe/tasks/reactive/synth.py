@@ -30,12 +30,15 @@ import numpy as np
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim.rangesim import RangeSensorSim
 from lfdpipe.sim.rosout import StampedLog
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld, open_world
-from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor
+from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor, sensor_kind
 
-__all__ = ["Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "TOPICS"]
+__all__ = [
+    "Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "sensor_sim", "TOPICS",
+]  # fmt: skip
 
 #: (topic, type, rate, content) of a recorded log.
 TOPICS = (
@@ -55,6 +58,20 @@ def world_of(cfg: ReactiveConfig) -> RangeWorld:
     """Return the world of a config's ``[scene]`` in its simulator (close it when done)."""
     sc = cfg.scene
     return open_world(sc.simulator, sc.walls, sc.boxes, sc.robot_radius_m)
+
+
+def sensor_sim(cfg: ReactiveConfig) -> RangeSensorSim:
+    """Return the simulated ``[sensor]`` with the imperfections ``[scene]`` gives it.
+
+    Beams start at the sensor's ``positions_m`` when it lists them (a ring of
+    transducers), otherwise at the robot's centre.
+    """
+    sen, sc = cfg.sensor, cfg.scene
+    offsets = sen.positions_m if sensor_kind(sen.kind).per_heading == "positions_m" else ()
+    return RangeSensorSim(
+        sen.headings, sen.max_range_m, offsets, sc.beam_cone_deg, sc.min_range_m,
+        sc.range_noise_m, sc.range_noise_rel, sc.dropout,
+    )  # fmt: skip
 
 
 @dataclass
@@ -158,7 +175,7 @@ def _record(
     sc, op, sen = cfg.scene, cfg.operator, cfg.sensor
     rng = np.random.default_rng(seed)
     heads = np.asarray(sen.headings, dtype=np.float64)
-    rad = np.radians(heads)
+    beams = sensor_sim(cfg)
     rule = _Rule(cfg, heads)
     x0, y0, yaw0 = sc.starts[index % len(sc.starts)]
     robot = Robot(
@@ -179,8 +196,8 @@ def _record(
         for step in range(n_steps):
             t = step * dt
             done = route.update(robot.x, robot.y)
-            true = world.ranges(robot.x, robot.y, robot.yaw, rad, sen.max_range_m)
-            meas = true + rng.normal(0.0, sc.range_noise_m, true.shape)
+            true = beams.true_ranges(world, robot.x, robot.y, robot.yaw)
+            meas = beams.measure(true, rng)
             seen.append(meas)
             action = rule(seen[max(0, len(seen) - 1 - delay)])
             truth = rule(true)

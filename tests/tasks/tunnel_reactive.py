@@ -1,0 +1,152 @@
+"""The tunnel seed written as a config of the reactive family, from configs/tunnel.toml.
+
+Every value comes from the tunnel's config: its sonar ring (headings, transducer
+positions, cones, ring-down, noise, dropouts), its sectors and flag rule, its command
+cuts, its classifier and GMR settings and its driver. The scene is the tunnel of its
+``[scene]`` as wall segments and boxes (the drifts' inner faces, the muck pile and its
+two lumps), one start per training scene with the operator's start heading error drawn
+as the tunnel's reproduce draws it, and the route as waypoints: the junction, the
+muck pile, then back to the start; a run succeeds only if it drove the demonstrated
+route action by action (``reproduce.route``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lfdpipe.config import load_config
+from lfdpipe.tasks.tunnel.config import TunnelConfig
+from tests.conftest import CONFIGS
+
+__all__ = ["tunnel_as_reactive", "tunnel_walls", "DEMONSTRATED_ROUTE"]
+
+#: the route every demonstration drives, action by action
+DEMONSTRATED_ROUTE = [
+    "forward", "turn_left", "forward", "stop", "u_turn", "forward", "turn_right", "forward",
+]  # fmt: skip
+
+
+def tunnel_walls(t: TunnelConfig) -> tuple[list[list[float]], list[list[float]]]:
+    """Return the tunnel's walls (inner faces) and boxes (muck pile) as [scene] lists."""
+    sc = t.scene
+    L, B, W, S = sc.main_length_m, sc.branch_length_m, sc.width_m, sc.stub_length_m
+    w2 = W / 2
+    x_end, y_end, d = L + w2 + S, B + sc.muck_pile_depth_m, sc.muck_pile_depth_m
+    walls = [
+        [0.0, -w2, 0.0, w2], [0.0, -w2, x_end, -w2], [0.0, w2, L - w2, w2],
+        [x_end, -w2, x_end, w2], [L + w2, w2, x_end, w2],
+        [L - w2, w2, L - w2, y_end], [L + w2, w2, L + w2, y_end], [L - w2, y_end, L + w2, y_end],
+    ]  # fmt: skip
+    # the heap and its two lumps (sim/tunnel.py)
+    boxes = [[L, B + d / 2, W, d], [L - 0.6, B - 0.1, 1.0, 0.2], [L + 0.7, B - 0.05, 0.8, 0.1]]
+    return walls, boxes
+
+
+def tunnel_as_reactive(
+    tmp: Path, data: Path, *, simulator: str = "pybullet", starts: int = 10, flag: str = "route"
+) -> Path:
+    """Write the tunnel as a reactive config reading ``data``; return its path."""
+    t = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(t, TunnelConfig)
+    sc, e, r = t.scene, t.extract, t.reproduce
+    pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]
+    walls, boxes = tunnel_walls(t)
+    err = t.operator.start_heading_error_deg
+    yaws = [round(float(np.random.default_rng(1000 + i).normal(0, err)), 3) for i in range(starts)]
+    flags = {
+        k: getattr(e, k)
+        for k in (
+            "flag_close_m", "flag_steady_m", "flag_open_m", "flag_side_m", "flag_still_side_m",
+        )
+    }  # fmt: skip
+    driver = {
+        k: getattr(r, k)
+        for k in (
+            "hold_fraction", "lane_gain_dps_per_m", "lane_damping_s", "lane_max_dps",
+            "lane_side_max_m", "limiter_slow_m", "limiter_stop_m", "width_window",
+            "width_front_m", "junction_open_m", "junction_offset_m", "junction_window_m",
+            "junction_arc_deg", "junction_creep_mps",
+        )
+    }  # fmt: skip
+    cfg = tmp / "tunnel-reactive.toml"
+    cfg.write_text(
+        f"""task = "reactive"
+run_dir = "{tmp / "run"}"
+[sensor]
+kind = "pointcloud"
+signal = "sonar"
+headings_deg = {list(sc.sonar_angles_deg)}
+positions_m = {pos}
+max_range_m = {e.sonar_max_range_m}
+angle_tolerance_deg = {t.ingest.sonar_angle_tolerance_deg}
+[actions]
+source = "commands"
+truth = "annotation"
+vocabulary = ["forward", "stop", "turn_left", "turn_right", "u_turn"]
+lsp_mps = {t.segment.lsp_mps}
+asp_dps = {t.segment.asp_dps}
+[scene]
+walls = {walls}
+boxes = {boxes}
+starts = {[[sc.start_offset_m, 0.0, y] for y in yaws]}
+waypoints = [[{sc.main_length_m}, 0.0, 1.5], [{sc.main_length_m}, {sc.branch_length_m - 2.5}, 2.0]]
+close_loop = true
+robot_radius_m = 0.25
+time_limit_s = 300.0
+scan_rate_hz = {sc.sonar_rate_hz}
+range_noise_m = {sc.sonar_noise_m}
+range_noise_rel = {sc.sonar_noise_rel}
+beam_cone_deg = {sc.sonar_beam_deg}
+min_range_m = {sc.sonar_min_range_m}
+dropout = {sc.sonar_dropout}
+simulator = "{simulator}"
+[segment]
+method = "commands"
+min_segment_s = {t.segment.min_segment_s}
+uturn_deg = {t.segment.uturn_deg}
+boundary_tolerance_s = {t.segment.boundary_tolerance_s}
+[fit]
+name = "as-reactive"
+k_max = {t.fit.classifier_k_max}
+reg_covar = {t.fit.classifier_reg_covar}
+speeds_gmr = true
+gmr_k_range = {list(t.fit.k_range)}
+gmr_reg_covar = {t.fit.reg_covar}
+width_sectors = ["left", "right"]
+walls_within_m = {t.fit.drift_walls_m}
+[ingest]
+input = "{data}"
+required = ["sonar", "cmd_vel"]
+[ingest.topics]
+sonar = "/RosAria/sonar"
+cmd_vel = "/RosAria/cmd_vel"
+pose = "/RosAria/pose"
+annotation = "/teleop/annotation"
+[extract]
+rate_hz = {e.rate_hz}
+window = {e.sonar_window}
+max_gap_s = {e.max_gap_s}
+report_gap_s = {e.report_gap_s}
+flag = "{flag}"
+flag_still_n = {e.flag_still_n}
+flag_dwell_n = {e.flag_dwell_n}
+{chr(10).join(f"{k} = {v}" for k, v in flags.items())}
+[extract.sectors.front]
+heading_deg = {list(e.front_deg)}
+[extract.sectors.left]
+heading_deg = {list(e.left_deg)}
+[extract.sectors.right]
+heading_deg = {list(e.right_deg)}
+[reproduce]
+transitions = true
+commit_turns = true
+side_sectors = ["left", "right"]
+limiter_sector = "front"
+width_front_sector = "front"
+route = {DEMONSTRATED_ROUTE}
+{chr(10).join(f"{k} = {v}" for k, v in driver.items())}
+"""
+    )
+    return cfg
