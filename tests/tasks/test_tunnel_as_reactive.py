@@ -16,12 +16,16 @@ import pandas as pd
 import pytest
 
 from lfdpipe.config import load_config
+from lfdpipe.errors import ConfigError
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.reproduce import reproduce
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.layouts import lay_out
+from lfdpipe.tasks.tunnel.config import TunnelConfig
+from lfdpipe.tasks.tunnel.reproduce import tunnel_scenes
 from tests.conftest import CONFIGS
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
 
@@ -39,7 +43,7 @@ def _runs(rollouts: pd.DataFrame) -> dict[str, list[str]]:
 
 @pytest.mark.slow
 def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None:
-    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL, starts=3))
+    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL, starts=3, unseen=2))
     assert isinstance(cfg, ReactiveConfig)
     run = tmp_path / "run"
     for stage in (ingest, extract, segment, fit, reproduce):
@@ -49,14 +53,31 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     assert (auto["scenes"], auto["successes"], auto["collisions"]) == (3, 3, 0)
     # measured 107.1 s a route; the demonstrations, scored by the same rules: 104.2 s
     assert 95.0 < auto["time_s_mean"] < 120.0
+    # the unseen tunnels are the ones the tunnel's own reproduce draws, and driven
+    tunnel = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(tunnel, TunnelConfig)
+    theirs = [s.tunnel for s in tunnel_scenes(tunnel, 0)][:2]
+    unseen = [r for r in m["scenarios"] if r["kind"] == "generalisation"]
+    assert [r["scene"] for r in unseen] == [
+        {k: getattr(t, k) for k in ("main_length_m", "branch_length_m", "width_m")} for t in theirs
+    ]
+    assert m["summary"]["generalisation_autonomous"]["successes"] == 2
     rollouts = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
-    assert _runs(rollouts) == {f"start_{i:02d}": DEMONSTRATED_ROUTE for i in range(3)}
-    # the stop is made before the muck pile (face at y = 16 m), as the operator stopped
+    routes = {f"start_{i:02d}": DEMONSTRATED_ROUTE for i in range(3)}
+    assert _runs(rollouts) == routes | {
+        "unseen_00": DEMONSTRATED_ROUTE,
+        "unseen_01": DEMONSTRATED_ROUTE,
+    }
+    # the stop is made before the muck pile (its face at y = the branch's length, 16 m in
+    # the training tunnel), as the operator stopped
     # 1.3-1.7 m from it, front to face: well inside the tunnel's stop zone (3.5 m)
     auto_rows = rollouts[rollouts["mode"] == "autonomous"]
     stops = auto_rows[auto_rows["action"] == "stop"].groupby("scenario")["y"].max()
     half_length = 0.455 / 2
-    gaps = 16.0 - (stops + half_length)
+    face = pd.Series(
+        {r["name"]: r.get("scene", {}).get("branch_length_m", 16.0) for r in m["scenarios"]}
+    )
+    gaps = face[stops.index] - (stops + half_length)
     assert gaps.between(0.8, 2.5).all(), gaps.to_dict()
 
 
@@ -77,3 +98,49 @@ def test_without_the_flag_the_family_cannot_tell_the_dead_ends_apart(tmp_path: P
     assert all(r["failure"].startswith("off the route: ") for r in off)
     rollouts = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
     assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts).values())
+
+
+def test_the_tunnel_layout_is_the_tunnel_of_the_seed_scene() -> None:
+    g = lay_out("tunnel", {"main_length_m": 20.0, "width_m": 3.0})
+    # the junction at x = 20, the branch's walls 1.5 m either side of it up to the back
+    # wall behind the muck pile (16 + 2.5 m), the main drift's end 3 m past the junction
+    assert (18.5, 1.5, 18.5, 18.5) in g.walls and (21.5, 1.5, 21.5, 18.5) in g.walls
+    assert (24.5, -1.5, 24.5, 1.5) in g.walls
+    assert g.boxes[0] == (20.0, 17.25, 3.0, 2.5)  # the heap: its face at y = 16
+    assert g.starts == ((2.5, 0.0, 0.0),)
+    assert g.waypoints == ((20.0, 0.0, 1.5), (20.0, 13.5, 2.0))
+    with pytest.raises(ValueError, match="has no parameter 'length_m'"):
+        lay_out("tunnel", {"length_m": 3.0})
+    with pytest.raises(ValueError, match="width_m 1: a drift narrower than 1.2 m"):
+        lay_out("tunnel", {"width_m": 1.0})
+    with pytest.raises(ValueError, match="'maze' is not a registered scene layout"):
+        lay_out("maze", {})
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        ('walls = [[0, 0, 1, 0]]\nlayout = "tunnel"', "builds the walls, boxes and waypoints"),
+        ('layout = "tunnel"\nlayout_params = { width_m = 0.5 }', "a drift narrower than"),
+        ("layout_params = { width_m = 3.0 }", "layout_params without a layout"),
+    ],
+)
+def test_a_layout_is_checked_at_load(tmp_path: Path, edit: str, message: str) -> None:
+    text = tunnel_as_reactive(tmp_path, INITIAL).read_text()
+    head, _, rest = text.partition("[scene]\n")
+    rest = "\n".join(line for line in rest.splitlines() if not line.startswith("layout"))
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f"{head}[scene]\n{edit}\n{rest}\n")
+    with pytest.raises(ConfigError, match=message):
+        load_config(bad)
+
+
+def test_unseen_worlds_need_a_layout_and_ranges_that_build(tmp_path: Path) -> None:
+    text = tunnel_as_reactive(tmp_path, INITIAL, unseen=3).read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("width_m = [2.5, 3.5]", "width_m = [0.5, 0.9]"))
+    with pytest.raises(ConfigError, match=r"reproduce.unseen_ranges.*unseen world 0: width_m"):
+        load_config(bad)
+    bad.write_text(text.replace('layout = "tunnel"', 'layout = ""').replace("layout_params", "#"))
+    with pytest.raises(ConfigError, match="unseen worlds are drawn from a layout"):
+        load_config(bad)

@@ -2,11 +2,12 @@
 
 Every value comes from the tunnel's config: its sonar ring (headings, transducer
 positions, cones, ring-down, noise, dropouts), its sectors and flag rule, its command
-cuts, its classifier and GMR settings and its driver. The scene is the tunnel of its
-``[scene]`` as wall segments and boxes (the drifts' inner faces, the muck pile and its
-two lumps), one start per training scene with the operator's start heading error drawn
-as the tunnel's reproduce draws it, and the route as waypoints: the junction, the
-muck pile, then back to the start; a run succeeds only if it drove the demonstrated
+cuts, its classifier and GMR settings and its driver. The scene is the tunnel's layout
+(lfdpipe/tasks/tunnel/layout.py: the drifts' inner faces, the muck pile and its two
+lumps) with its ``[scene]`` sizes, one start per training scene with the operator's
+start heading error drawn as the tunnel's reproduce draws it, the route's waypoints
+the junction and the muck pile, then back to the start; the unseen tunnels are drawn
+from the tunnel's ranges with its seed; a run succeeds only if it drove the demonstrated
 route action by action (``reproduce.route``).
 """
 
@@ -20,7 +21,7 @@ from lfdpipe.config import load_config
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from tests.conftest import CONFIGS
 
-__all__ = ["tunnel_as_reactive", "tunnel_walls", "DEMONSTRATED_ROUTE"]
+__all__ = ["tunnel_as_reactive", "DEMONSTRATED_ROUTE"]
 
 #: the route every demonstration drives, action by action
 DEMONSTRATED_ROUTE = [
@@ -28,31 +29,27 @@ DEMONSTRATED_ROUTE = [
 ]  # fmt: skip
 
 
-def tunnel_walls(t: TunnelConfig) -> tuple[list[list[float]], list[list[float]]]:
-    """Return the tunnel's walls (inner faces) and boxes (muck pile) as [scene] lists."""
-    sc = t.scene
-    L, B, W, S = sc.main_length_m, sc.branch_length_m, sc.width_m, sc.stub_length_m
-    w2 = W / 2
-    x_end, y_end, d = L + w2 + S, B + sc.muck_pile_depth_m, sc.muck_pile_depth_m
-    walls = [
-        [0.0, -w2, 0.0, w2], [0.0, -w2, x_end, -w2], [0.0, w2, L - w2, w2],
-        [x_end, -w2, x_end, w2], [L + w2, w2, x_end, w2],
-        [L - w2, w2, L - w2, y_end], [L + w2, w2, L + w2, y_end], [L - w2, y_end, L + w2, y_end],
-    ]  # fmt: skip
-    # the heap and its two lumps (sim/tunnel.py)
-    boxes = [[L, B + d / 2, W, d], [L - 0.6, B - 0.1, 1.0, 0.2], [L + 0.7, B - 0.05, 0.8, 0.1]]
-    return walls, boxes
-
-
 def tunnel_as_reactive(
-    tmp: Path, data: Path, *, simulator: str = "pybullet", starts: int = 10, flag: str = "route"
+    tmp: Path,
+    data: Path,
+    *,
+    simulator: str = "pybullet",
+    starts: int = 10,
+    unseen: int = 0,
+    flag: str = "route",
 ) -> Path:
     """Write the tunnel as a reactive config reading ``data``; return its path."""
     t = load_config(CONFIGS / "tunnel.toml")
     assert isinstance(t, TunnelConfig)
     sc, e, r = t.scene, t.extract, t.reproduce
     pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]
-    walls, boxes = tunnel_walls(t)
+    layout = {
+        k: getattr(sc, k)
+        for k in (
+            "main_length_m", "branch_length_m", "stub_length_m", "width_m",
+            "muck_pile_depth_m", "start_offset_m",
+        )
+    }  # fmt: skip
     err = t.operator.start_heading_error_deg
     yaws = [round(float(np.random.default_rng(1000 + i).normal(0, err)), 3) for i in range(starts)]
     flags = {
@@ -88,10 +85,9 @@ vocabulary = ["forward", "stop", "turn_left", "turn_right", "u_turn"]
 lsp_mps = {t.segment.lsp_mps}
 asp_dps = {t.segment.asp_dps}
 [scene]
-walls = {walls}
-boxes = {boxes}
+layout = "tunnel"
+layout_params = {{ {", ".join(f"{k} = {v}" for k, v in layout.items())} }}
 starts = {[[sc.start_offset_m, 0.0, y] for y in yaws]}
-waypoints = [[{sc.main_length_m}, 0.0, 1.5], [{sc.main_length_m}, {sc.branch_length_m - 2.5}, 2.0]]
 close_loop = true
 robot_radius_m = 0.25
 time_limit_s = 300.0
@@ -145,8 +141,14 @@ commit_turns = true
 side_sectors = ["left", "right"]
 limiter_sector = "front"
 width_front_sector = "front"
-route = {DEMONSTRATED_ROUTE}
 {chr(10).join(f"{k} = {v}" for k, v in driver.items())}
+route = {DEMONSTRATED_ROUTE}
+unseen_scenes = {unseen}
+unseen_seed = {r.generalisation_seed}
+[reproduce.unseen_ranges]
+main_length_m = {list(r.main_length_range_m)}
+branch_length_m = {list(r.branch_length_range_m)}
+width_m = {list(r.width_range_m)}
 """
     )
     return cfg

@@ -42,6 +42,7 @@ from lfdpipe.sections import (
     SegmentBase,
 )
 from lfdpipe.sim.worlds import SIMULATORS
+from lfdpipe.tasks.reactive.layouts import LaidOut, lay_out
 
 __all__ = [
     "ReactiveConfig",
@@ -54,6 +55,7 @@ __all__ = [
     "ReactiveSegment",
     "ReactiveFit",
     "ReactiveReproduce",
+    "unseen_scene",
     "SENSOR_KINDS",
     "SENSOR_KIND_GROUP",
     "SensorKind",
@@ -285,6 +287,11 @@ class ReactiveScene(Section):
     boxes: tuple[tuple[float, float, float, float], ...] = ()
     starts: tuple[tuple[float, float, float], ...] = ()
     waypoints: tuple[tuple[float, float, float], ...] = ()
+    # a registered layout builds walls, boxes, starts and waypoints from a few numbers
+    # ("" = the lists above; lfdpipe.tasks.reactive.layouts) ...
+    layout: str = ""
+    # ... these of its parameters set (the rest keep its defaults)
+    layout_params: dict[str, float] = field(default_factory=dict)
     close_loop: bool = True
     # a mobile robot's footprint: up to 3 m across its radius (a 100 m robot is a typo)
     robot_radius_m: float = field(default=0.2, metadata={"gt": 0.0, "le": 3.0})
@@ -304,34 +311,57 @@ class ReactiveScene(Section):
     # (walls and boxes as PyBullet bodies, beams by rayTestBatch, the robot a cylinder)
     simulator: str = field(default="world2d", metadata={"choices": SIMULATORS})
 
+    @functools.cached_property
+    def geometry(self) -> LaidOut:
+        """The world driven: the layout's (``starts`` given override its), or the lists."""
+        if not self.layout:
+            return LaidOut(self.walls, self.boxes, self.starts, self.waypoints)
+        built = lay_out(self.layout, self.layout_params)
+        return built._replace(starts=self.starts) if self.starts else built
+
     def check(self) -> None:
         """Raise ValueError for a degenerate wall, box or waypoint, or a start off the floor.
 
         A start must lie inside the walls' and boxes' bounds, at least the robot's radius
-        from every wall.
+        from every wall. With a layout the walls, boxes and waypoints are its own.
         """
-        for i, (x0, y0, x1, y1) in enumerate(self.walls):
+        if self.layout and (self.walls or self.boxes or self.waypoints):
+            raise ValueError(
+                f"layout {self.layout!r} builds the walls, boxes and waypoints: list none of them"
+            )
+        if self.layout_params and not self.layout:
+            raise ValueError("layout_params without a layout")
+        self._check_geometry(*self.geometry)
+
+    def _check_geometry(
+        self,
+        walls: tuple[tuple[float, float, float, float], ...],
+        boxes: tuple[tuple[float, float, float, float], ...],
+        starts: tuple[tuple[float, float, float], ...],
+        waypoints: tuple[tuple[float, float, float], ...],
+    ) -> None:
+        for i, (x0, y0, x1, y1) in enumerate(walls):
             if (x0, y0) == (x1, y1):
                 raise ValueError(f"walls[{i}] {[x0, y0, x1, y1]} has no length (expected two ends)")
-        for i, (_, _, w, h) in enumerate(self.boxes):
+        for i, (_, _, w, h) in enumerate(boxes):
             if w <= 0 or h <= 0:
                 raise ValueError(f"boxes[{i}]: width and height must be positive, got {w}, {h}")
-        for i, (_, _, r) in enumerate(self.waypoints):
+        for i, (_, _, r) in enumerate(waypoints):
             if r <= 0:
                 raise ValueError(f"waypoints[{i}]: radius must be positive, got {r}")
-        if not (self.walls or self.boxes):
+        if not (walls or boxes):
             return
-        xs = [v for w in self.walls for v in (w[0], w[2])]
-        xs += [v for b in self.boxes for v in (b[0] - b[2] / 2, b[0] + b[2] / 2)]
-        ys = [v for w in self.walls for v in (w[1], w[3])]
-        ys += [v for b in self.boxes for v in (b[1] - b[3] / 2, b[1] + b[3] / 2)]
-        for i, (x, y, _) in enumerate(self.starts):
+        xs = [v for w in walls for v in (w[0], w[2])]
+        xs += [v for b in boxes for v in (b[0] - b[2] / 2, b[0] + b[2] / 2)]
+        ys = [v for w in walls for v in (w[1], w[3])]
+        ys += [v for b in boxes for v in (b[1] - b[3] / 2, b[1] + b[3] / 2)]
+        for i, (x, y, _) in enumerate(starts):
             if not (min(xs) < x < max(xs) and min(ys) < y < max(ys)):
                 raise ValueError(
                     f"starts[{i}] ({x}, {y}) lies outside the walls and boxes "
                     f"(x {min(xs)}..{max(xs)}, y {min(ys)}..{max(ys)})"
                 )
-            for k, (x0, y0, x1, y1) in enumerate(self.walls):
+            for k, (x0, y0, x1, y1) in enumerate(walls):
                 d = _segment_distance(x, y, x0, y0, x1, y1)
                 if d < self.robot_radius_m:
                     raise ValueError(
@@ -342,7 +372,8 @@ class ReactiveScene(Section):
     @property
     def given(self) -> bool:
         """Whether the config describes a world to drive in."""
-        return bool(self.walls or self.boxes) and bool(self.starts) and bool(self.waypoints)
+        g = self.geometry
+        return bool(g.walls or g.boxes) and bool(g.starts) and bool(g.waypoints)
 
 
 @dataclass(frozen=True)
@@ -528,6 +559,25 @@ class ReactiveReproduce(Section):
     # scene's waypoints is enough) - the tunnel's route, which a robot that skips its
     # inspection stop still drives round by the waypoints
     route: tuple[str, ...] = ()
+    # the generalisation test: this many worlds of the scene's layout with the parameters
+    # of unseen_ranges drawn uniformly (to the centimetre, in the order listed), each
+    # driven from the first start (0 = none; needs scene.layout) ...
+    unseen_scenes: int = field(default=0, metadata={"ge": 0, "le": 100})
+    unseen_seed: int = field(default=500, metadata={"ge": 0})
+    # ... layout parameter -> [low, high]
+    unseen_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+
+def unseen_scene(cfg: ReactiveConfig, k: int) -> ReactiveScene:
+    """Return the ``k``-th unseen world: the layout's parameters drawn from their ranges."""
+    rep, sc = cfg.reproduce, cfg.scene
+    g = np.random.default_rng(rep.unseen_seed + k)
+    drawn = {
+        name: round(float(g.uniform(lo, hi)), 2) for name, (lo, hi) in rep.unseen_ranges.items()
+    }
+    return dataclasses.replace(
+        sc, layout_params={**sc.layout_params, **drawn}, starts=sc.geometry.starts[:1]
+    )
 
 
 #: The driver's parts a variant removes: name -> (whether the part is on, the settings
@@ -615,6 +665,34 @@ class ReactiveConfig(Config):
                 ("operator.wall_distance_m",),
             )
 
+    def _check_unseen(self) -> None:
+        """Raise KeyCheck unless the unseen worlds are a layout's, each one buildable."""
+        rep = self.reproduce
+        if rep.unseen_scenes == 0:
+            return
+        if not self.scene.layout:
+            raise KeyCheck(
+                "reproduce.unseen_scenes",
+                "unseen worlds are drawn from a layout's parameters: set scene.layout",
+                ("scene.layout",),
+            )
+        if not rep.unseen_ranges:
+            raise KeyCheck(
+                "reproduce.unseen_ranges",
+                "name the layout parameters to draw and their [low, high] ranges",
+                (),
+            )
+        for name, (lo, hi) in rep.unseen_ranges.items():
+            if not lo <= hi:
+                raise KeyCheck(
+                    f"reproduce.unseen_ranges.{name}", f"[{lo:g}, {hi:g}] is not [low, high]", ()
+                )
+        for k in range(rep.unseen_scenes):
+            try:
+                unseen_scene(self, k).check()
+            except ValueError as exc:
+                raise KeyCheck("reproduce.unseen_ranges", f"unseen world {k}: {exc}", ()) from None
+
     def _check_driver(self) -> None:
         """Raise KeyCheck unless the driver's sectors are sectors, its action an action."""
         rep = self.reproduce
@@ -646,6 +724,7 @@ class ReactiveConfig(Config):
                 f"{', '.join(self.actions.actions)} (the lane reflex and the limiter act on it)",
                 ("actions.vocabulary",),
             )
+        self._check_unseen()
         unknown = [a for a in rep.route if a not in self.actions.actions]
         if unknown:
             raise KeyCheck(

@@ -41,7 +41,7 @@ from lfdpipe.sim.driving import (
 )
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
-from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce
+from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce, unseen_scene
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
 from lfdpipe.tasks.reactive.synth import TAU_S, Robot, sensor_sim, world_of
@@ -57,6 +57,7 @@ class ReactiveScenario(ScenarioRecord):
     min_clearance_m: float
     actions: NotRequired[dict[str, int]]
     failure: NotRequired[str]
+    scene: NotRequired[dict[str, float]]
 
 
 def _drive_one(
@@ -65,9 +66,10 @@ def _drive_one(
     actions: tuple[str, ...],
     i: int,
     side_width: dict[str, Any] | None = None,
+    noise_index: int | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     with world_of(cfg) as world:
-        return _drive(world, cfg, arrays, actions, i, side_width)
+        return _drive(world, cfg, arrays, actions, i, side_width, noise_index)
 
 
 _DRIVER_ARRAYS = ("action_angle", "action_min_s", "action_next", "action_first")
@@ -290,12 +292,15 @@ def _drive(
     actions: tuple[str, ...],
     i: int,
     side_width: dict[str, Any] | None = None,
+    noise_index: int | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
+    """Drive from start ``i``; the sensor noise is start ``noise_index``'s (default ``i``)."""
     sc, sen = cfg.scene, cfg.sensor
-    rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (i + 1))
-    x0, y0, yaw0 = sc.starts[i]
+    noise = i if noise_index is None else noise_index
+    rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (noise + 1))
+    x0, y0, yaw0 = sc.geometry.starts[i]
     robot = Robot(x0, y0, math.radians(yaw0))
-    route = RouteProgress(sc.waypoints, sc.close_loop, x0, y0)
+    route = RouteProgress(sc.geometry.waypoints, sc.close_loop, x0, y0)
     online = OnlineSectors(sen, cfg.extract)
     beams = sensor_sim(cfg)
     dt = 1.0 / sc.scan_rate_hz
@@ -342,7 +347,7 @@ def _drive(
     if status == "timeout":
         events.append(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
-                  note=f"{route.passed} of {len(sc.waypoints)} waypoints after {sc.time_limit_s} s")
+                  note=f"{route.passed} of {len(route.w)} waypoints after {sc.time_limit_s} s")
         )  # fmt: skip
     deviation = first_deviation(driven, list(cfg.reproduce.route)) if cfg.reproduce.route else None
     if status == "done" and deviation is not None:
@@ -386,7 +391,7 @@ def _score(
     rows = []
     for name, g in paths.items():
         xs, ys = g["x"].to_numpy(dtype=np.float64), g["y"].to_numpy(dtype=np.float64)
-        route = RouteProgress(sc.waypoints, sc.close_loop, float(xs[0]), float(ys[0]))
+        route = RouteProgress(sc.geometry.waypoints, sc.close_loop, float(xs[0]), float(ys[0]))
         t = g["t_s"].to_numpy(dtype=np.float64)
         end = len(g) - 1
         for j, (x, y) in enumerate(zip(xs, ys, strict=True)):
@@ -422,10 +427,20 @@ class _StartRun:
     actions: tuple[str, ...]
     index: int
     side_width: dict[str, Any] | None = None
+    unseen: int = -1  # >= 0: the unseen world of that index, from its first start
 
 
 def _drive_start(job: _StartRun) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
-    return _drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
+    if job.unseen < 0:
+        return _drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
+    scene = unseen_scene(job.cfg, job.unseen)
+    cfg = dataclasses.replace(job.cfg, scene=scene)
+    # its own sensor noise: that of a start after the scene's last
+    noise = len(job.cfg.scene.geometry.starts) + job.unseen
+    rec, rows, events = _drive_one(cfg, job.arrays, job.actions, 0, job.side_width, noise)
+    rec["name"], rec["kind"] = f"unseen_{job.unseen:02d}", "generalisation"
+    rec["scene"] = {k: scene.layout_params[k] for k in job.cfg.reproduce.unseen_ranges}
+    return rec, rows, events
 
 
 def drive_scenes(
@@ -434,7 +449,9 @@ def drive_scenes(
     actions: tuple[str, ...],
     side_width: dict[str, Any] | None = None,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
-    """Drive the policy from every start pose; return records, rollouts and events.
+    """Drive the policy from every start pose and in the unseen worlds.
+
+    Returns the records, rollouts and events.
 
     ``side_width`` is the model's ``side_width`` (the demonstrations' width between the
     walls, ``fit.width_sectors``), which ``reproduce.width_window`` adapts to.
@@ -442,7 +459,12 @@ def drive_scenes(
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in range(len(cfg.scene.starts))]
+    starts = range(len(cfg.scene.geometry.starts))
+    jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in starts]
+    jobs += [
+        _StartRun(cfg, arrays, actions, 0, side_width, k)
+        for k in range(cfg.reproduce.unseen_scenes)
+    ]
     for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, "start poses"):
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]

@@ -88,10 +88,10 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
         out.append((name, TF.fig_reactive_evaluation(rep["evaluation"], actions, figdir / name)))
     if "scenarios" in rep and data.rollouts is not None and len(data.rollouts):
         name = "closed_loop.png"
-        segs = segments_of(cfg.scene.walls, cfg.scene.boxes)
+        segs = segments_of(cfg.scene.geometry.walls, cfg.scene.geometry.boxes)
         cap = TF.fig_reactive_paths(
             segs,
-            list(cfg.scene.waypoints),
+            list(cfg.scene.geometry.waypoints),
             data.rollouts,
             rep["scenarios"],
             figdir / name,

@@ -143,10 +143,10 @@ def reproduce_reactive(
     events = pd.DataFrame(columns=EVENT_COLUMNS)
     if cfg.scene.given and r.closed_loop:
         sc = cfg.scene
-        steps = len(sc.starts) * sc.time_limit_s * sc.scan_rate_hz
+        steps = len(sc.geometry.starts) * sc.time_limit_s * sc.scan_rate_hz
         if steps >= LARGE_STEPS:
             announce(
-                f"reproduce: {len(sc.starts)} starts of up to {sc.time_limit_s:g} s at "
+                f"reproduce: {len(sc.geometry.starts)} starts of up to {sc.time_limit_s:g} s at "
                 f"{sc.scan_rate_hz:g} Hz = up to {amount(steps)} control steps "
                 "(scene.time_limit_s, scene.scan_rate_hz)"
             )

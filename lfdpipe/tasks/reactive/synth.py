@@ -57,7 +57,7 @@ TAU_S = 0.2
 def world_of(cfg: ReactiveConfig) -> RangeWorld:
     """Return the world of a config's ``[scene]`` in its simulator (close it when done)."""
     sc = cfg.scene
-    return open_world(sc.simulator, sc.walls, sc.boxes, sc.robot_radius_m)
+    return open_world(sc.simulator, sc.geometry.walls, sc.geometry.boxes, sc.robot_radius_m)
 
 
 def sensor_sim(cfg: ReactiveConfig) -> RangeSensorSim:
@@ -177,13 +177,13 @@ def _record(
     heads = np.asarray(sen.headings, dtype=np.float64)
     beams = sensor_sim(cfg)
     rule = _Rule(cfg, heads)
-    x0, y0, yaw0 = sc.starts[index % len(sc.starts)]
+    x0, y0, yaw0 = sc.geometry.starts[index % len(sc.geometry.starts)]
     robot = Robot(
         x0 + rng.normal(0, op.start_jitter_m),
         y0 + rng.normal(0, op.start_jitter_m),
         math.radians(yaw0 + rng.normal(0, op.start_jitter_deg)),
     )
-    route = RouteProgress(sc.waypoints, sc.close_loop, robot.x, robot.y)
+    route = RouteProgress(sc.geometry.waypoints, sc.close_loop, robot.x, robot.y)
     dt = 1.0 / sc.scan_rate_hz
     delay = int(round(rng.uniform(*op.reaction_delay_s) * sc.scan_rate_hz))
     seen: list[np.ndarray] = []
