@@ -1,7 +1,7 @@
 """The tunnel driven by the reactive family: its sonar ring, its policy, in PyBullet.
 
 The tunnel seed as a config of the family (tests/tasks/tunnel_reactive.py: every value
-from configs/tunnel.toml) learns from the tunnel's initial demonstrations and drives
+from configs/tunnel.toml) learns from the tunnel's demonstrations and drives
 the tunnel's route in the family's PyBullet world with the family's driver - the
 simulated sonar hearing the nearest echo in each transducer's cone, from the
 transducer's place on the body - and the route is the one the demonstrations drove.
@@ -29,13 +29,14 @@ from lfdpipe.tasks.tunnel.reproduce import tunnel_scenes
 from tests.conftest import CONFIGS
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
 
-INITIAL = CONFIGS.parent / "datasets" / "tunnel" / "initial"
+TUNNEL = CONFIGS.parent / "datasets" / "tunnel"  # both batches, as configs/tunnel.toml
+INITIAL = TUNNEL / "initial"
 
 
-def _runs(rollouts: pd.DataFrame) -> dict[str, list[str]]:
+def _runs(rollouts: pd.DataFrame, mode: str = "autonomous") -> dict[str, list[str]]:
     """Each run's actions, one entry per stretch of one action."""
     out = {}
-    for name, g in rollouts[rollouts["mode"] == "autonomous"].groupby("scenario"):
+    for name, g in rollouts[rollouts["mode"] == mode].groupby("scenario"):
         a = g["action"]
         out[str(name)] = list(a[a != a.shift()])
     return out
@@ -43,7 +44,7 @@ def _runs(rollouts: pd.DataFrame) -> dict[str, list[str]]:
 
 @pytest.mark.slow
 def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None:
-    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL, starts=3, unseen=2))
+    cfg = load_config(tunnel_as_reactive(tmp_path, TUNNEL, starts=3, unseen=2, no_flag=True))
     assert isinstance(cfg, ReactiveConfig)
     run = tmp_path / "run"
     for stage in (ingest, extract, segment, fit, reproduce):
@@ -51,13 +52,13 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
     assert (auto["scenes"], auto["successes"], auto["collisions"]) == (3, 3, 0)
-    # measured 107.1 s a route; the demonstrations, scored by the same rules: 104.2 s
+    # measured 105.0 s a route; the demonstrations, scored by the same rules: 104.2 s
     assert 95.0 < auto["time_s_mean"] < 120.0
     # the unseen tunnels are the ones the tunnel's own reproduce draws, and driven
     tunnel = load_config(CONFIGS / "tunnel.toml")
     assert isinstance(tunnel, TunnelConfig)
     theirs = [s.tunnel for s in tunnel_scenes(tunnel, 0)][:2]
-    unseen = [r for r in m["scenarios"] if r["kind"] == "generalisation"]
+    unseen = [r for r in m["scenarios"] if r["kind"] == "generalisation" and "ablation" not in r]
     assert [r["scene"] for r in unseen] == [
         {k: getattr(t, k) for k in ("main_length_m", "branch_length_m", "width_m")} for t in theirs
     ]
@@ -68,6 +69,14 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
         "unseen_00": DEMONSTRATED_ROUTE,
         "unseen_01": DEMONSTRATED_ROUTE,
     }
+    # the paper's argument run by the family: the same data and driver without the flag
+    # never stops to inspect the muck pile - the dead end looks like the junction
+    for kind, n in (("training", 3), ("generalisation", 2)):
+        s = m["summary"][f"{kind}_autonomous_no_flag"]
+        assert (s["scenes"], s["successes"]) == (n, 0)
+    blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
+    assert all(r["failure"].startswith("off the route: ") for r in blind)
+    assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts, "autonomous_no_flag").values())
     # the stop is made before the muck pile (its face at y = the branch's length, 16 m in
     # the training tunnel), as the operator stopped
     # 1.3-1.7 m from it, front to face: well inside the tunnel's stop zone (3.5 m)
@@ -79,25 +88,6 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     )
     gaps = face[stops.index] - (stops + half_length)
     assert gaps.between(0.8, 2.5).all(), gaps.to_dict()
-
-
-@pytest.mark.slow
-def test_without_the_flag_the_family_cannot_tell_the_dead_ends_apart(tmp_path: Path) -> None:
-    """The paper's argument run by the family: the same data and driver, flag = "none"."""
-    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL, starts=2, flag="none"))
-    run = tmp_path / "run"
-    for stage in (ingest, extract, segment, fit, reproduce):
-        stage(cfg, run)
-    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
-    assert m["summary"]["training_autonomous"]["successes"] == 0
-    # it drives round by the waypoints, but never stops to inspect the muck pile: the
-    # dead end looks like the junction (measured: 2 of 2 rounds, no stop)
-    auto = [r for r in m["scenarios"] if r["mode"] == "autonomous"]
-    assert {r["status"] for r in auto} <= {"off_route", "timeout", "collision"}
-    off = [r for r in auto if r["status"] == "off_route"]
-    assert all(r["failure"].startswith("off the route: ") for r in off)
-    rollouts = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
-    assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts).values())
 
 
 def test_the_tunnel_layout_is_the_tunnel_of_the_seed_scene() -> None:

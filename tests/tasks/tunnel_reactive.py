@@ -13,12 +13,14 @@ route action by action (``reproduce.route``).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from lfdpipe.config import load_config
 from lfdpipe.tasks.tunnel.config import TunnelConfig
+from lfdpipe.tasks.tunnel.drive import ACC_MPS2, ANG_ACC_RADPS2
 from tests.conftest import CONFIGS
 
 __all__ = ["tunnel_as_reactive", "DEMONSTRATED_ROUTE"]
@@ -37,6 +39,7 @@ def tunnel_as_reactive(
     starts: int = 10,
     unseen: int = 0,
     flag: str = "route",
+    no_flag: bool = False,
 ) -> Path:
     """Write the tunnel as a reactive config reading ``data``; return its path."""
     t = load_config(CONFIGS / "tunnel.toml")
@@ -89,7 +92,7 @@ layout = "tunnel"
 layout_params = {{ {", ".join(f"{k} = {v}" for k, v in layout.items())} }}
 starts = {[[sc.start_offset_m, 0.0, y] for y in yaws]}
 close_loop = true
-robot_radius_m = 0.25
+robot_radius_m = {round(math.hypot(*sc.robot_size_m[:2]) / 2, 3)}
 time_limit_s = 300.0
 scan_rate_hz = {sc.sonar_rate_hz}
 range_noise_m = {sc.sonar_noise_m}
@@ -97,6 +100,8 @@ range_noise_rel = {sc.sonar_noise_rel}
 beam_cone_deg = {sc.sonar_beam_deg}
 min_range_m = {sc.sonar_min_range_m}
 dropout = {sc.sonar_dropout}
+accel_mps2 = {ACC_MPS2}
+turn_accel_dps2 = {round(math.degrees(ANG_ACC_RADPS2), 6)}
 simulator = "{simulator}"
 [segment]
 method = "commands"
@@ -144,6 +149,7 @@ width_front_sector = "front"
 {chr(10).join(f"{k} = {v}" for k, v in driver.items())}
 route = {DEMONSTRATED_ROUTE}
 unseen_scenes = {unseen}
+no_flag = {str(no_flag).lower()}
 unseen_seed = {r.generalisation_seed}
 [reproduce.unseen_ranges]
 main_length_m = {list(r.main_length_range_m)}

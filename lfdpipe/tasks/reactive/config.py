@@ -293,6 +293,10 @@ class ReactiveScene(Section):
     # ... these of its parameters set (the rest keep its defaults)
     layout_params: dict[str, float] = field(default_factory=dict)
     close_loop: bool = True
+    # the robot follows commands within these acceleration limits (m/s^2, deg/s^2; a P3-DX:
+    # 1.5 and 60); 0 = a first-order lag of 0.2 s
+    accel_mps2: float = field(default=0.0, metadata={"ge": 0.0, "le": 50.0})
+    turn_accel_dps2: float = field(default=0.0, metadata={"ge": 0.0, "le": 3600.0})
     # a mobile robot's footprint: up to 3 m across its radius (a 100 m robot is a typo)
     robot_radius_m: float = field(default=0.2, metadata={"gt": 0.0, "le": 3.0})
     time_limit_s: float = field(default=120.0, metadata={"gt": 0.0, "le": 3600.0})
@@ -331,6 +335,11 @@ class ReactiveScene(Section):
             )
         if self.layout_params and not self.layout:
             raise ValueError("layout_params without a layout")
+        if (self.accel_mps2 > 0) != (self.turn_accel_dps2 > 0):
+            raise ValueError(
+                "accel_mps2 and turn_accel_dps2 limit the robot together: set both, or neither "
+                "(a first-order lag)"
+            )
         self._check_geometry(*self.geometry)
 
     def _check_geometry(
@@ -559,6 +568,9 @@ class ReactiveReproduce(Section):
     # scene's waypoints is enough) - the tunnel's route, which a robot that skips its
     # inspection stop still drives round by the waypoints
     route: tuple[str, ...] = ()
+    # also fit the policy on the same features without the context flag and drive it in
+    # the same starts and worlds (records with ablation "no_flag"): what the flag earns
+    no_flag: bool = False
     # the generalisation test: this many worlds of the scene's layout with the parameters
     # of unseen_ranges drawn uniformly (to the centimetre, in the order listed), each
     # driven from the first start (0 = none; needs scene.layout) ...
@@ -725,6 +737,12 @@ class ReactiveConfig(Config):
                 ("actions.vocabulary",),
             )
         self._check_unseen()
+        if rep.no_flag and self.extract.flag == "none":
+            raise KeyCheck(
+                "reproduce.no_flag",
+                "drives the policy without the context flag, and extract.flag is none already",
+                ("extract.flag",),
+            )
         unknown = [a for a in rep.route if a not in self.actions.actions]
         if unknown:
             raise KeyCheck(

@@ -44,7 +44,7 @@ from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce, unseen_scene
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
-from lfdpipe.tasks.reactive.synth import TAU_S, Robot, sensor_sim, world_of
+from lfdpipe.tasks.reactive.synth import robot_at, sensor_sim, world_of
 
 __all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
 
@@ -108,6 +108,7 @@ class _Driver:
         self.front = math.inf
         self.odo = 0.0  # the odometer (m)
         self.v = 0.0  # the robot's forward speed now (m/s)
+        self.brake: Callable[[], float] = lambda: 1.0  # the robot's braking now (m/s^2)
         self.sides = {1: SideOpening(), -1: SideOpening()}  # left (1), right (-1)
         self.rule = JunctionRule(
             rep.junction_open_m, rep.junction_window_m, rep.junction_offset_m,
@@ -217,9 +218,9 @@ class _Driver:
         angle = float(self.arrays["action_angle"][a]) if rep.commit_turns else 0.0
         if angle > 0.0:
             self.turn_left, self.turn_from = angle, self.yaw_total
-            # a first-order robot (time constant TAU_S) stops from v within v TAU_S: the
-            # constant braking that stops as soon is v / (2 TAU_S)
-            rule = dataclasses.replace(self.rule, acc_mps2=max(self.v, 1e-3) / (2 * TAU_S))
+            # the robot's braking: its acceleration limit, or for a first-order robot (time
+            # constant tau, stopping from v within v tau) the constant v / (2 tau)
+            rule = dataclasses.replace(self.rule, acc_mps2=self.brake())
             opened = {sgn: side.at for sgn, side in self.sides.items()}
             creep = junction_creep(angle, float(self.cmd[1]), self.odo, self.v, opened, rule)
             if creep is not None:
@@ -299,7 +300,7 @@ def _drive(
     noise = i if noise_index is None else noise_index
     rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (noise + 1))
     x0, y0, yaw0 = sc.geometry.starts[i]
-    robot = Robot(x0, y0, math.radians(yaw0))
+    robot = robot_at(cfg, x0, y0, math.radians(yaw0))
     route = RouteProgress(sc.geometry.waypoints, sc.close_loop, x0, y0)
     online = OnlineSectors(sen, cfg.extract)
     beams = sensor_sim(cfg)
@@ -308,6 +309,7 @@ def _drive(
     _refuse_commandless(actions, arrays)
     act = 0
     driver = _Driver(cfg, arrays, len(actions), side_width)
+    driver.brake = robot.brake_mps2
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
     used: dict[str, int] = {}

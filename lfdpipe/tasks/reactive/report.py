@@ -65,7 +65,20 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 f"{times}; closest approach to a wall {auto['min_clearance_m']:.2f} m",
             )
         )
+    for key, what in (
+        ("generalisation_autonomous", "closed loop: unseen worlds of the layout completed"),
+        ("training_autonomous_no_flag", "closed loop without the context flag: routes completed"),
+        ("generalisation_autonomous_no_flag", "... and unseen worlds, without the flag"),
+    ):
+        s = summ.get(key)
+        if s:
+            rows.append((what, f"{of(s)}, {s['collisions']} collisions", "-", _time(s)))
     return rows
+
+
+def _time(s: dict[str, Any]) -> str:
+    t = s["time_s_mean"]
+    return f"time per route {t:.1f} s" if t is not None else "no route completed"
 
 
 def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
@@ -104,31 +117,41 @@ def _ablation_table(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]
     """Tabulate the driver ablation: the shipped driver and each variant, same starts."""
     summ = metrics.get("reproduce", {}).get("summary", {})
     base = summ.get("training_autonomous")
-    if not cfg.reproduce.variants or not base:
+    rep = cfg.reproduce
+    names = (*rep.variants, *(("no_flag",) if rep.no_flag else ()))
+    if not names or not base:
         return []
+    unseen = rep.unseen_scenes > 0
     rows = []
-    for name in ("", *cfg.reproduce.variants):
-        s = summ.get(f"training_autonomous_{name}" if name else "training_autonomous")
+    for name in ("", *names):
+        suffix = f"_{name}" if name else ""
+        s = summ.get(f"training_autonomous{suffix}")
         if not s:
             continue
         t = s["time_s_mean"]
+        g = summ.get(f"generalisation_autonomous{suffix}")
         rows.append(
             (
                 name or "shipped",
                 of(s),
-                str(s["collisions"]),
+                *((of(g) if g else "-",) if unseen else ()),
+                str(s["collisions"] + (g["collisions"] if g else 0)),
                 f"{t:.1f}" if t is not None else "-",
                 f"{s['min_clearance_m']:.2f}",
             )
         )
     return [
         Table(
-            "Driver ablation: the shipped driver and each part removed (reproduce.variants)",
-            ("policy", "routes completed", "collisions", "time per route (s)", "closest (m)"),
+            "Driver ablation: the shipped driver, each part removed (reproduce.variants) and "
+            "the policy without the flag (reproduce.no_flag)",
+            (
+                "policy", "routes completed", *(("unseen worlds",) if unseen else ()),
+                "collisions", "time per route (s)", "closest (m)",
+            ),
             rows,
             "every variant from the same start poses with the same sensor noise",
         )
-    ]
+    ]  # fmt: skip
 
 
 def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:

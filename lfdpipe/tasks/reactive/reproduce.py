@@ -27,7 +27,7 @@ from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
 from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
-from lfdpipe.tasks.reactive.fit import training_arrays
+from lfdpipe.tasks.reactive.fit import fit_reactive, training_arrays
 
 __all__ = ["reproduce_reactive"]
 
@@ -88,16 +88,25 @@ def _with_variants(
     rollouts: pd.DataFrame,
     events: pd.DataFrame,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
-    """Drive every start pose again with each ``reproduce.variants`` (the driver ablation).
+    """Drive every start again with each driver variant and the policy without the flag.
 
-    A variant's records carry ``ablation`` (its name), its rollouts and events the mode
+    ``reproduce.variants`` is the driver ablation; ``reproduce.no_flag`` drives the
+    policy fitted on the same features without the context flag. Their records carry
+    ``ablation`` (the variant's name, or ``no_flag``), their rollouts and events the mode
     ``autonomous_<name>``; the same seeds, so a variant that removes a part the shipped
     policy never used drives exactly the same runs.
     """
     out_r, out_roll, out_ev = list(records), [rollouts], [events]
-    for name in cfg.reproduce.variants:
-        vcfg = dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name))
-        recs, roll, ev = drive_scenes(vcfg, ctx.arrays, vocab, ctx.meta.get("side_width"))
+    runs = [
+        (name, drive_scenes(
+            dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name)),
+            ctx.arrays, vocab, ctx.meta.get("side_width"),
+        ))
+        for name in cfg.reproduce.variants
+    ]  # fmt: skip
+    if cfg.reproduce.no_flag:
+        runs.append(("no_flag", _drive_without_flag(cfg, ctx, vocab)))
+    for name, (recs, roll, ev) in runs:
         for r in recs:
             r["ablation"] = name
         mode = f"autonomous_{name}"
@@ -108,6 +117,21 @@ def _with_variants(
     kept = [e for e in out_ev if len(e)]
     events_all = pd.concat(kept, ignore_index=True) if kept else events
     return out_r, pd.concat(out_roll, ignore_index=True), events_all
+
+
+def _drive_without_flag(
+    cfg: ReactiveConfig, ctx: ReproduceContext, vocab: tuple[str, ...]
+) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
+    """Fit the policy on the same features and segments without the flag; drive it."""
+    ncfg = dataclasses.replace(
+        cfg,
+        extract=dataclasses.replace(cfg.extract, flag="none"),
+        reproduce=dataclasses.replace(cfg.reproduce, variants=(), no_flag=False),
+    )
+    segs_path = ctx.run_dir / "03_segment" / "segments.parquet"
+    segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
+    arrays, meta = fit_reactive(ncfg, ctx.features, segs, None)
+    return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"))
 
 
 def reproduce_reactive(

@@ -30,6 +30,7 @@ import numpy as np
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.sim.diffdrive import DiffDrive
 from lfdpipe.sim.rangesim import RangeSensorSim
 from lfdpipe.sim.rosout import StampedLog
 from lfdpipe.sim.world2d import RouteProgress
@@ -37,7 +38,7 @@ from lfdpipe.sim.worlds import RangeWorld, open_world
 from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor, sensor_kind
 
 __all__ = [
-    "Robot", "record_reactive_demo", "ReactiveDemoStats", "world_of", "sensor_sim", "TOPICS",
+    "robot_at", "record_reactive_demo", "ReactiveDemoStats", "world_of", "sensor_sim", "TOPICS",
 ]  # fmt: skip
 
 #: (topic, type, rate, content) of a recorded log.
@@ -50,14 +51,17 @@ TOPICS = (
     ("/teleop/annotation", "std_msgs/msg/String", "scan rate", "ground truth (JSON)"),
 )
 
-#: Time constant (s) of the robot's first-order response to a command.
-TAU_S = 0.2
-
 
 def world_of(cfg: ReactiveConfig) -> RangeWorld:
     """Return the world of a config's ``[scene]`` in its simulator (close it when done)."""
     sc = cfg.scene
     return open_world(sc.simulator, sc.geometry.walls, sc.geometry.boxes, sc.robot_radius_m)
+
+
+def robot_at(cfg: ReactiveConfig, x: float, y: float, yaw: float) -> DiffDrive:
+    """Return the robot of ``[scene]`` at a pose (yaw in rad), standing still."""
+    sc = cfg.scene
+    return DiffDrive(x, y, yaw, acc_mps2=sc.accel_mps2, ang_acc_dps2=sc.turn_accel_dps2)
 
 
 def sensor_sim(cfg: ReactiveConfig) -> RangeSensorSim:
@@ -72,26 +76,6 @@ def sensor_sim(cfg: ReactiveConfig) -> RangeSensorSim:
         sen.headings, sen.max_range_m, offsets, sc.beam_cone_deg, sc.min_range_m,
         sc.range_noise_m, sc.range_noise_rel, sc.dropout,
     )  # fmt: skip
-
-
-@dataclass
-class Robot:
-    """A differential-drive robot: pose, velocities, and a first-order response."""
-
-    x: float
-    y: float
-    yaw: float
-    v: float = 0.0
-    w: float = 0.0
-
-    def step(self, v_cmd: float, w_cmd: float, dt: float, slip: tuple[float, float]) -> None:
-        """Advance ``dt`` seconds towards the command (m/s, rad/s) with wheel slip factors."""
-        a = 1.0 - math.exp(-dt / TAU_S)
-        self.v += a * (v_cmd * slip[0] - self.v)
-        self.w += a * (w_cmd * slip[1] - self.w)
-        self.yaw = (self.yaw + self.w * dt + math.pi) % (2 * math.pi) - math.pi
-        self.x += self.v * math.cos(self.yaw) * dt
-        self.y += self.v * math.sin(self.yaw) * dt
 
 
 @dataclass(frozen=True)
@@ -178,7 +162,8 @@ def _record(
     beams = sensor_sim(cfg)
     rule = _Rule(cfg, heads)
     x0, y0, yaw0 = sc.geometry.starts[index % len(sc.geometry.starts)]
-    robot = Robot(
+    robot = robot_at(
+        cfg,
         x0 + rng.normal(0, op.start_jitter_m),
         y0 + rng.normal(0, op.start_jitter_m),
         math.radians(yaw0 + rng.normal(0, op.start_jitter_deg)),

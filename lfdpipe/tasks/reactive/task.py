@@ -111,8 +111,14 @@ class ReactiveTask(Task[ReactiveConfig]):
         return LeRobotFeatures(c.sensor.kind + "_robot", state, ("lsp", "asp"))
 
     def extra_inputs(self, cfg: Config, stage: str, run_dir: Path) -> list[Path]:
-        """``segment.method = "commands"`` cuts the command (and truth) signals of ``01_ingest``."""
+        """Return the inputs a stage reads besides the previous stage's outputs.
+
+        ``segment.method = "commands"`` cuts the command (and truth) signals of
+        ``01_ingest``; ``reproduce.no_flag`` fits a policy on ``03_segment``'s segments.
+        """
         c = self.config(cfg)
+        if stage == "reproduce" and c.reproduce.no_flag:
+            return [run_dir / "03_segment" / "segments.parquet"]
         if stage != "segment" or c.segment.method != "commands":
             return []
         names = [c.actions.command_signal, "table", *([c.actions.truth] if c.actions.truth else [])]
