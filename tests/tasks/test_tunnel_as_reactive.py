@@ -52,8 +52,11 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
     assert (auto["scenes"], auto["successes"], auto["collisions"]) == (3, 3, 0)
-    # measured 105.0 s a route; the demonstrations, scored by the same rules: 104.2 s
+    # measured 105.0 s a route; the demonstrations, scored by the same rules: 104.2 s,
+    # every one the route up to its return (the logs go on: a U-turn at the start wall)
     assert 95.0 < auto["time_s_mean"] < 120.0
+    manual = m["summary"]["training_manual"]
+    assert (manual["scenes"], manual["successes"]) == (10, 10)
     # the unseen tunnels are the ones the tunnel's own reproduce draws, and driven
     tunnel = load_config(CONFIGS / "tunnel.toml")
     assert isinstance(tunnel, TunnelConfig)

@@ -373,20 +373,27 @@ def _drive(
 
 
 def score_demonstrations(
-    cfg: ReactiveConfig, paths: dict[str, pd.DataFrame]
+    cfg: ReactiveConfig,
+    paths: dict[str, pd.DataFrame],
+    driven: dict[str, list[tuple[str, float]]] | None = None,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame]:
     """Score every demonstration's logged path in the scene by the same rules (mode manual).
 
-    ``paths`` maps an episode to its path (``t_s, x, y, yaw``, the odometry). Success:
-    the route done from where the episode starts; a collision: clearance below the
-    robot's radius at a logged pose; time: until the route was done, else the episode.
+    ``paths`` maps an episode to its path (``t_s, x, y, yaw``, the odometry), ``driven``
+    to its segments (label, start s). Success: the route done from where the episode
+    starts (and with ``reproduce.route``, the segments begun by then that route); a
+    collision: clearance below the robot's radius at a logged pose; time: until the
+    route was done, else the episode.
     """
     with world_of(cfg) as world:
-        return _score(world, cfg, paths)
+        return _score(world, cfg, paths, driven or {})
 
 
 def _score(
-    world: RangeWorld, cfg: ReactiveConfig, paths: dict[str, pd.DataFrame]
+    world: RangeWorld,
+    cfg: ReactiveConfig,
+    paths: dict[str, pd.DataFrame],
+    driven: dict[str, list[tuple[str, float]]],
 ) -> tuple[list[ReactiveScenario], pd.DataFrame]:
     sc = cfg.scene
     records: list[ReactiveScenario] = []
@@ -404,13 +411,26 @@ def _score(
         clear = np.array(
             [world.clearance(float(x), float(y)) for x, y in zip(part["x"], part["y"], strict=True)]
         )
-        records.append(
-            {"name": name, "kind": "training", "mode": "manual", "success": route.done,
-             "collisions": int((clear < sc.robot_radius_m).any()),
-             "deviation_warnings": 0, "time_s": {"total": round(float(t[end] - t[0]), 3)},
-             "status": "done" if route.done else "incomplete", "waypoints_passed": route.passed,
-             "min_clearance_m": round(float(clear.min()), 4)}
-        )  # fmt: skip
+        want = list(cfg.reproduce.route)
+        deviation = None
+        if want and name in driven:
+            done_s = float(t[end] - t[0])
+            labels = [a for a, start in driven[name] if start <= done_s]
+            stretches = [a for i, a in enumerate(labels) if i == 0 or a != labels[i - 1]]
+            deviation = first_deviation(stretches, want)
+        status = "done" if route.done else "incomplete"
+        if route.done and deviation is not None:
+            status = "off_route"
+        rec: ReactiveScenario = {
+            "name": name, "kind": "training", "mode": "manual", "success": status == "done",
+            "collisions": int((clear < sc.robot_radius_m).any()),
+            "deviation_warnings": 0, "time_s": {"total": round(float(t[end] - t[0]), 3)},
+            "status": status, "waypoints_passed": route.passed,
+            "min_clearance_m": round(float(clear.min()), 4),
+        }  # fmt: skip
+        if deviation is not None:
+            rec["failure"] = f"off the route: {deviation}"
+        records.append(rec)
         rows.append(
             pd.DataFrame(
                 {"scenario": name, "mode": "manual", "t_s": part["t_s"] - t[0], "x": part["x"],

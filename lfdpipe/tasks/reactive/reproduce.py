@@ -45,6 +45,31 @@ def _means(rs: list[ReactiveScenario]) -> dict[str, Any]:
     }
 
 
+def _episode_names(run_dir: Path) -> dict[int, str]:
+    """Episode index -> episode id (its folder under ``01_ingest``)."""
+    eps_path = run_dir / "01_ingest" / "episodes.parquet"
+    eps = read_table(eps_path).to_pandas() if eps_path.exists() else pd.DataFrame()
+    return {
+        int(i): str(e)
+        for i, e in zip(eps.get("episode_index", []), eps.get("episode_id", []), strict=True)
+    }
+
+
+def demonstrated_actions(run_dir: Path) -> dict[str, list[tuple[str, float]]]:
+    """Each episode's segments in order, (label, start s), from ``03_segment``."""
+    path = run_dir / "03_segment" / "segments.parquet"
+    if not path.exists():
+        return {}
+    ids = _episode_names(run_dir)
+    segs = read_table(path).to_pandas().sort_values(["episode_index", "segment_index"])
+    return {
+        ids.get(int(str(key)), str(key)): list(
+            zip(g["label"].astype(str), g["start_s"].astype(float), strict=True)
+        )
+        for key, g in segs.groupby("episode_index", sort=True)
+    }
+
+
 def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """Each episode's logged path (``t_s, x, y, yaw``): its odometry at the logged rate.
 
@@ -52,12 +77,7 @@ def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.Da
     without one falls back to the decision rows' ``odom_*``, and without either it has
     no path.
     """
-    eps_path = run_dir / "01_ingest" / "episodes.parquet"
-    eps = read_table(eps_path).to_pandas() if eps_path.exists() else pd.DataFrame()
-    ids = {
-        int(i): str(e)
-        for i, e in zip(eps.get("episode_index", []), eps.get("episode_id", []), strict=True)
-    }
+    ids = _episode_names(run_dir)
     out: dict[str, pd.DataFrame] = {}
     for key, g in features.groupby("episode_index", sort=True):
         name = ids.get(int(str(key)), str(key))
@@ -178,7 +198,9 @@ def reproduce_reactive(
             cfg, ctx.arrays, vocab, ctx.meta.get("side_width")
         )
         records, rollouts, ev_rows = _with_variants(cfg, ctx, vocab, records, rollouts, ev_rows)
-        manual, demo_rows = score_demonstrations(cfg, demonstrated_paths(ctx.run_dir, feats))
+        manual, demo_rows = score_demonstrations(
+            cfg, demonstrated_paths(ctx.run_dir, feats), demonstrated_actions(ctx.run_dir)
+        )
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
         metrics["scenarios"] = records

@@ -114,10 +114,11 @@ class ReactiveTask(Task[ReactiveConfig]):
         """Return the inputs a stage reads besides the previous stage's outputs.
 
         ``segment.method = "commands"`` cuts the command (and truth) signals of
-        ``01_ingest``; ``reproduce.no_flag`` fits a policy on ``03_segment``'s segments.
+        ``01_ingest``; ``reproduce.no_flag`` fits a policy on ``03_segment``'s segments,
+        and ``reproduce.route`` checks the demonstrations' against it.
         """
         c = self.config(cfg)
-        if stage == "reproduce" and c.reproduce.no_flag:
+        if stage == "reproduce" and (c.reproduce.no_flag or c.reproduce.route):
             return [run_dir / "03_segment" / "segments.parquet"]
         if stage != "segment" or c.segment.method != "commands":
             return []
