@@ -20,6 +20,7 @@ from lfdpipe.errors import ConfigError
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
+from lfdpipe.stages.report import report
 from lfdpipe.stages.reproduce import reproduce
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks.reactive.config import ReactiveConfig
@@ -47,7 +48,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     cfg = load_config(tunnel_as_reactive(tmp_path, TUNNEL, starts=3, unseen=2, no_flag=True))
     assert isinstance(cfg, ReactiveConfig)
     run = tmp_path / "run"
-    for stage in (ingest, extract, segment, fit, reproduce):
+    for stage in (ingest, extract, segment, fit, reproduce, report):
         stage(cfg, run)
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
@@ -80,6 +81,11 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
     assert all(r["failure"].startswith("off the route: ") for r in blind)
     assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts, "autonomous_no_flag").values())
+    # the report says so, from this run's numbers
+    md = (run / "06_report" / "report.md").read_text()
+    assert "| closed loop: unseen worlds of the layout completed | 2 of 2, 0 collisions |" in md
+    assert "| closed loop without the context flag: routes completed | 0 of 3, 0 collisions |" in md
+    assert "| no_flag | 0 of 3 | 0 of 2 | 0 |" in md
     # the stop is made before the muck pile (its face at y = the branch's length, 16 m in
     # the training tunnel), as the operator stopped
     # 1.3-1.7 m from it, front to face: well inside the tunnel's stop zone (3.5 m)

@@ -64,18 +64,28 @@ def fig_reactive_paths(
     runs: list[dict[str, Any]],
     path: Path,
 ) -> str:
-    """Draw the scene's walls, its waypoints and every closed-loop run from its start pose."""
+    """Draw the scene's walls, its waypoints and every closed-loop run from its start pose.
+
+    The runs of ``reproduce.variants`` and ``no_flag``, and those in unseen worlds, are
+    left out: the figure is the shipped policy in this scene.
+    """
     fig, ax = plt.subplots(figsize=(7, 5.5))
     for x0, y0, x1, y1 in segments:
         ax.plot([x0, x1], [y0, y1], color="black", lw=1.5)
     for x, y, r in waypoints:
         ax.add_patch(Circle((x, y), r, fill=False, ls=":", color="#8c8c8c"))
+    # the shipped policy's runs in this scene: not the ablation's (drawn in their own
+    # modes), not the unseen worlds' (other walls)
     ok = {
-        r["name"]: r["success"] for r in runs if r["mode"] == "autonomous" and not r.get("ablation")
+        r["name"]: r["success"]
+        for r in runs
+        if r["mode"] == "autonomous" and not r.get("ablation") and r["kind"] == "training"
     }
     for (name, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
-        if mode != "autonomous":
+        if mode == "manual":
             ax.plot(g["x"], g["y"], color="#bbbbbb", lw=0.6, zorder=0)
+            continue
+        if mode != "autonomous" or str(name) not in ok:
             continue
         colour = "#4c72b0" if ok.get(str(name)) else "#c44e52"
         ax.plot(g["x"], g["y"], color=colour, lw=0.8, alpha=0.8)
