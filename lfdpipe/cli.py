@@ -167,6 +167,8 @@ def inspect(
     An MCAP file with a summary section is answered from its index in milliseconds;
     --verify reads every message.
     """
+    from rich.markup import escape
+
     from lfdpipe.io.info import info_from_path
 
     info = info_from_path(path, load_config(config).ingest.csv if config else None, verify)
@@ -185,14 +187,16 @@ def inspect(
     if info.source == "summary":
         out.print("Read from:     the summary section (--verify reads every message)")
     if info.error and info.format in ("csv", "parquet"):
-        out.print(f"[yellow]Time:          {info.error}[/yellow]")
+        out.print(f"[yellow]Time:          {escape(info.error)}[/yellow]")
     if info.damaged:
         out.print(
-            f"[red]Damaged:       {info.error} (a complete file with a bad chunk: lfd ingest "
-            "refuses it; counts up to the damage)[/red]"
+            f"[red]Damaged:       {escape(info.error)} (a complete file with a bad chunk: "
+            "lfd ingest refuses it; counts up to the damage)[/red]"
         )
     elif info.truncated:
-        out.print(f"[yellow]Truncated:     {info.error} (messages up to the break)[/yellow]")
+        out.print(
+            f"[yellow]Truncated:     {escape(info.error)} (messages up to the break)[/yellow]"
+        )
     summary = "metadata.yaml" if info.format.startswith("rosbag2") else "the summary"
     for topic, got, want in info.count_mismatches:
         out.print(
@@ -1033,6 +1037,15 @@ def init(
             "--out", help="The config file to write (never overwritten).", callback=_absolute
         ),
     ] = Path("my-robot.toml"),
+    time: Annotated[
+        str | None,
+        typer.Option(
+            "--time",
+            help="A table's time column (default: one named time, t, timestamp, t_s, time_s "
+            "or stamp, else the only column that increases row by row).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Write a commented starter config from what a log holds (topics by message type)."""
     from lfdpipe.tasks.frameskill import starter as frame_skill
@@ -1043,14 +1056,16 @@ def init(
         raise fail(f"--family: unknown family {family!r}; known: {', '.join(starters)}", 2)
     if out.exists():
         raise InputError(f"{out}: exists; lfd init never overwrites a config (choose --out)")
-    text = starters[family](log, out)
+    if time is not None and family != "reactive":
+        raise fail("--time: only the reactive family's starter reads a table's time column", 2)
+    text = reactive.starter_config(log, out, time) if time else starters[family](log, out)
     tmp = out.with_name(f".{out.name}.tmp")
     tmp.write_text(text, encoding="utf-8")
     try:
         load_config(tmp)  # what is written must load
-    except LfdError:
+    except LfdError as exc:
         tmp.unlink()
-        raise
+        raise type(exc)(f"{str(exc).replace(str(tmp), str(out))} (not written)") from None
     tmp.replace(out)
     sys.stderr.write(f"wrote {out}: check the lines marked CHECK, then lfd run {out}\n")
 

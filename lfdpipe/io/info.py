@@ -18,7 +18,7 @@ import numpy as np
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.mcapstream import McapStream
-from lfdpipe.io.tables import TIME_FACTORS
+from lfdpipe.io.tables import TIME_FACTORS, find_time_column, infer_time_unit
 from lfdpipe.sections import CsvColumns
 
 __all__ = ["TopicInfo", "LogInfo", "info_from_mcap", "info_from_mcap_summary", "info_from_path"]
@@ -347,16 +347,19 @@ def _info_from_table(path: Path, time_col: str | None = None, time_factor: float
     fmt = path.suffix.lower().lstrip(".")
     ti = TopicInfo("(table)", f"{len(df.columns)} columns: {', '.join(map(str, df.columns))}", fmt)
     ti.count = len(df)
-    if time_col is None:
-        time_col = next(
-            (str(c) for c in df.columns if str(c).lower() in ("time", "t", "timestamp")), None
-        )
-    elif time_col not in df.columns:
-        raise InputError(f"{path}: no time column {time_col!r} (the config's [ingest.csv] time)")
     error = ""
     if time_col is None:
-        error = "no time column (named time, t or timestamp; --config uses [ingest.csv] time)"
-    elif len(df):
+        try:
+            time_col = find_time_column(df, str(path))
+            rows = pd.to_numeric(df[time_col], errors="coerce").to_numpy(dtype=float)
+            where = f"{path}: time column {time_col!r}"
+            unit = infer_time_unit(rows, where)[0] if len(df) > 1 else "s"
+            time_factor = TIME_FACTORS[unit]
+        except InputError as exc:
+            error = str(exc).removeprefix(f"{path}: ")
+    elif time_col not in df.columns:
+        raise InputError(f"{path}: no time column {time_col!r} (the config's [ingest.csv] time)")
+    if time_col is not None and len(df):
         t = pd.to_numeric(df[time_col], errors="coerce")
         ti.start_ns, ti.end_ns = int(t.min() * time_factor), int(t.max() * time_factor)
     info = LogInfo(str(path), fmt, "", "", [ti])
@@ -391,8 +394,10 @@ def info_from_path(path: Path, csv: CsvColumns | None = None, verify: bool = Fal
     """Summarise any log lfdpipe reads: MCAP, rosbag2, ROS 1 bag, CSV/Parquet, LeRobot.
 
     A table's time column is ``csv.time`` (a config's ``[ingest.csv]``) when given,
-    else the first column named time, t or timestamp. An MCAP file is answered from its
-    summary section when it has a usable one, unless ``verify`` (read every message).
+    else the one :func:`~lfdpipe.io.tables.find_time_column` finds, in the unit its
+    rows' period gives (:func:`~lfdpipe.io.tables.infer_time_unit`). An MCAP file is
+    answered from its summary section when it has a usable one, unless ``verify`` (read
+    every message).
 
     Raises
     ------

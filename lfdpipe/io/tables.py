@@ -19,9 +19,81 @@ import pyarrow.parquet as pq
 from lfdpipe.errors import InputError
 from lfdpipe.sections import CsvColumns
 
-__all__ = ["iter_table_chunks", "iter_lerobot_chunks", "TIME_FACTORS"]
+__all__ = [
+    "iter_table_chunks",
+    "iter_lerobot_chunks",
+    "find_time_column",
+    "TIME_FACTORS",
+    "TIME_NAMES",
+]
 
 TIME_FACTORS = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
+#: Column names taken for time without asking (compared without case).
+TIME_NAMES = ("time", "t", "timestamp", "t_s", "time_s", "stamp")
+
+
+def infer_time_unit(t: np.ndarray, where: str) -> tuple[str, float]:
+    """Return a time column's unit and its median period between rows (s).
+
+    The unit is the first of s, ms, us, ns in which the median period between rows lies
+    within (0.1 ms, 60 s].
+
+    Raises
+    ------
+    InputError
+        Naming ``where``: the column does not increase, or its period fits no unit.
+    """
+    dt = np.diff(t[np.isfinite(t)])
+    dt = dt[dt > 0]
+    if not dt.size:
+        raise InputError(f"{where} does not increase (no period between rows)")
+    raw = float(np.median(dt))
+    for unit, factor in TIME_FACTORS.items():
+        if 1e-4 < raw * factor / 1e9 <= 60.0:
+            return unit, raw * factor / 1e9
+    raise InputError(f"{where}: rows {raw:g} apart is no period in s, ms, us or ns")
+
+
+def find_time_column(df: pd.DataFrame, where: str, name: str | None = None) -> str:
+    """Return a table's time column.
+
+    ``name`` when given; else the first column named as in :data:`TIME_NAMES`; else the
+    only numeric column that increases row by row.
+
+    Raises
+    ------
+    InputError
+        Naming ``where``: ``name`` is not a column, or no column (or more than one) could
+        be time - listing the candidates and how to name one (``--time``, or
+        ``[ingest.csv] time`` in a config).
+    """
+    cols = [str(c) for c in df.columns]
+    if name is not None:
+        if name not in cols:
+            raise InputError(f"{where}: no column {name!r} for time (columns: {', '.join(cols)})")
+        return name
+    named = [c for c in cols if c.lower() in TIME_NAMES]
+    if named:
+        return named[0]
+    rising = [
+        c
+        for c in cols
+        if pd.api.types.is_numeric_dtype(df[c])
+        and len(df) > 1
+        and bool((np.diff(df[c].to_numpy(dtype=np.float64)) > 0).all())
+    ]
+    if len(rising) == 1:
+        return rising[0]
+    if rising:
+        raise InputError(
+            f"{where}: which column is time? {', '.join(rising)} all increase row by row "
+            "(name it: lfd init --time NAME, or [ingest.csv] time)"
+        )
+    raise InputError(
+        f"{where}: no time column: none is named {', '.join(TIME_NAMES)} and no numeric column "
+        f"increases row by row (columns: {', '.join(cols)}; name it: lfd init --time NAME, or "
+        "[ingest.csv] time)"
+    )
 
 
 def _chunks(path: Path, rows: int) -> Iterator[pd.DataFrame]:

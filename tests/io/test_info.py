@@ -158,11 +158,13 @@ def test_a_truncated_file_is_read_message_by_message(tmp_path: Path) -> None:
 def test_inspect_a_csv_honours_the_configs_time_column(tmp_path: Path, runner: CliRunner) -> None:
     csv = tmp_path / "log.csv"
     csv.write_text("stamp_ms,front\n" + "".join(f"{i * 100},{3.0}\n" for i in range(51)))
+    # the only column that increases is time, in ms by its rows' period (100)
     res = runner.invoke(app, ["inspect", str(csv)])
-    assert (
-        res.exit_code == 0
-        and "Time:          no time column (named time, t or timestamp" in res.stdout
-    )
+    assert res.exit_code == 0 and "Duration:      5.000 s" in res.stdout, res.stdout
+    csv.write_text("a,b\n" + "".join(f"{i},{i}\n" for i in range(5)))
+    res = runner.invoke(app, ["inspect", str(csv)])
+    assert res.exit_code == 0 and "Time:          which column is time? a, b" in res.stdout
+    csv.write_text("stamp_ms,front\n" + "".join(f"{i * 100},{3.0}\n" for i in range(51)))
     cfg = tmp_path / "c.toml"
     cfg.write_text(
         'task = "reactive"\n[sensor]\nkind = "table"\ncolumns = ["front"]\nheadings_deg = [0.0]\n'

@@ -290,3 +290,37 @@ def test_large_work_is_announced_before_it_starts(
     assert res.exit_code == 0, res.stderr
     assert "reproduce: 20 runs at 50 Hz (extract.rate_hz) = " in res.stderr
     assert res.stderr.index("IK steps") < res.stderr.index("generalisation_autonomous")
+
+
+def test_a_reach_that_ends_the_recording_still_moving_ends_at_its_last_sample() -> None:
+    from lfdpipe.tasks.frameskill.config import Subtask
+    from lfdpipe.tasks.frameskill.segment import RULE_FUNCTIONS, _Span
+
+    # the tool comes to 0.4 mm of the target at 0.05 m/s, and the recording stops there
+    x = np.linspace(0.2, 0.0004, 50)
+    xyz = np.column_stack([x, np.zeros(50), np.zeros(50)])
+    span = _Span(xyz, np.full(50, 0.05), np.zeros(3), np.zeros(50))
+    reach = RULE_FUNCTIONS["reach"]
+    assert reach(span, Subtask(distance_m=0.001)) == 49
+    # not there at the end: the rule does not fire
+    assert reach(span, Subtask(distance_m=0.0002)) is None
+    # there and slow before the end: the first such sample, as before
+    slow = np.where(x < 0.01, 0.001, 0.05)
+    first = int(np.flatnonzero(x <= 0.01)[0])
+    assert reach(_Span(xyz, slow, np.zeros(3), np.zeros(50)), Subtask(distance_m=0.01)) == first
+
+
+def test_each_subtask_is_reproduced_as_long_as_its_demonstrations_last(reach_run: Path) -> None:
+    """The median segmented duration, the last sub-task's too (not the rest after it)."""
+    arrays, meta = load_model(reach_run / "models", "reach-tpgmm")
+    segs = read_table(reach_run / "03_segment" / "segments.parquet").to_pandas()
+    median = (segs["end_s"] - segs["start_s"]).groupby(segs["label"]).median()
+    names = list(meta["subtasks"])
+    np.testing.assert_allclose(arrays["durations"], median[names].to_numpy(), atol=1e-12)
+    rate = load_config(CONFIGS / "reach.toml").extract.rate_hz
+    rolls = read_table(reach_run / "05_reproduce" / "rollouts.parquet").to_pandas()
+    shipped = rolls[(rolls["mode"] == "autonomous") & rolls["ablation"].isna()]
+    rows = shipped.groupby(["scenario", "subtask"]).size()
+    for name in names:
+        got = rows.xs(name, level="subtask") / rate  # samples x period: until the next begins
+        assert (abs(got - median[name]) <= 1.0 / rate + 1e-9).all(), (name, got.tolist())

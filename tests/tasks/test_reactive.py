@@ -518,7 +518,9 @@ def test_lfd_init_from_a_csv_and_from_a_log_without_a_range_sensor(
     cfg = load_config(out)
     assert cfg.sensor.kind == "table" and cfg.sensor.columns == ("d_left", "d_front")
     assert cfg.ingest.csv.labels == {"action": "act"} and cfg.actions.vocabulary == ("go", "stop")
-    assert list(cfg.extract.sectors) == ["beam_0", "beam_1"]
+    # a sector per distance column, named after it; decisions at the table's 10 Hz
+    assert list(cfg.extract.sectors) == ["d_left", "d_front"]
+    assert (cfg.extract.rate_hz, cfg.extract.window) == (10.0, 1)
     skim = sorted((CONFIGS.parent / "datasets" / "skim" / "initial").glob("*.mcap"))[0]
     res = runner.invoke(app, ["init", str(skim), "--out", str(tmp_path / "s.toml")])
     assert res.exit_code == 1 and not (tmp_path / "s.toml").exists()
@@ -724,3 +726,82 @@ def test_an_update_refines_each_actions_components_where_the_new_samples_are() -
         np.sort(first["means"][first["component_action"] == 1][:, 0]),
         atol=0.02,
     )
+
+
+def _user_table(corridor_run: Path, out: Path) -> list[Path]:
+    """The corridor's laser as a user's table: time ``t_s``, 9 Hz, 4 distance columns."""
+    beams = {"front": 60, "front_left": 82, "front_right": 38, "right": 15}  # 0, 44, -44, -90 deg
+    out.mkdir()
+    written = []
+    for ep in sorted((corridor_run / "01_ingest").glob("initial__run_*")):
+        scan = read_table(ep / "scan.parquet").to_pandas()
+        wide = scan.pivot(index="t_ns", columns="beam_index", values="range_m")
+        wide = wide[list(beams.values())].fillna(8.0)  # no echo: the laser's range
+        t = wide.index.to_numpy(dtype=np.int64)
+        grid = t[0] + np.round(np.arange(0, (t[-1] - t[0]) / 1e9, 1 / 9.0) * 1e9).astype(np.int64)
+        rows = wide.iloc[np.searchsorted(t, grid).clip(0, len(t) - 1)]
+        act = read_table(ep / "action.parquet").to_pandas()[["t_ns", "data"]]
+        table = pd.DataFrame({"t_ns": grid, **{k: rows[b].to_numpy() for k, b in beams.items()}})
+        table = pd.merge_asof(table, act.sort_values("t_ns"), on="t_ns").dropna()
+        table.insert(0, "t_s", (table.pop("t_ns") - grid[0]) / 1e9)
+        path = out / f"{ep.name}.csv"
+        table.rename(columns={"data": "action"}).to_csv(path, index=False)
+        written.append(path)
+    return written
+
+
+@pytest.mark.slow
+def test_lfd_init_on_a_users_table_runs_as_written(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """A table nobody here named: time in ``t_s``, 9 Hz, 4 distance columns, 4 labels."""
+    tables = _user_table(corridor_run, tmp_path / "logs")
+    cfg = tmp_path / "mine.toml"
+    res = runner.invoke(app, ["init", str(tables[0]), "--out", str(cfg)])
+    assert res.exit_code == 0, res.output
+    c = load_config(cfg)
+    assert c.ingest.csv.time == "t_s" and c.ingest.csv.time_unit == "s"
+    assert list(c.extract.sectors) == ["front", "front_left", "front_right", "right"]
+    assert c.extract.rate_hz == pytest.approx(9.0, rel=1e-3) and c.extract.window == 1
+    assert c.actions.vocabulary == tuple(sorted(VOCAB))
+    res = runner.invoke(app, ["run", str(cfg)])
+    assert res.exit_code == 0, res.output
+    run = tmp_path / "runs" / "mine"
+    assert (run / "06_report" / "report.md").exists()
+    # the gap threshold fits the table's period: no row-to-row gap is reported
+    manifest = json.loads((run / "02_extract" / "_manifest.json").read_text())
+    episodes = manifest["metrics"]["episodes"]
+    assert len(episodes) == len(tables)
+    assert all(not e.get("gaps") for e in episodes.values()), episodes
+    ev = _metrics(run)["evaluation"]
+    assert ev["samples"] > 2000 and 0.0 < ev["policy"]["accuracy"] <= 1.0
+
+
+def test_a_tables_time_column_is_found_or_named(tmp_path: Path, runner: CliRunner) -> None:
+    t = np.arange(40) * 0.25
+    base = {"seq": np.arange(40), "stamp_ms": t * 1000 + 5e5, "d": 2.0}
+    base["act"] = ["go"] * 20 + ["stop"] * 20
+    pd.DataFrame(base).to_csv(tmp_path / "two.csv", index=False)
+    res = runner.invoke(app, ["init", str(tmp_path / "two.csv"), "--out", str(tmp_path / "a.toml")])
+    assert res.exit_code == 1 and not (tmp_path / "a.toml").exists()
+    line = res.stderr.strip()
+    assert "\n" not in line and "which column is time? seq, stamp_ms" in line and "--time" in line
+    # named: its unit from the rows' period (250 in ms: 4 Hz)
+    res = runner.invoke(
+        app,
+        [
+            "init",
+            str(tmp_path / "two.csv"),
+            "--time",
+            "stamp_ms",
+            "--out",
+            str(tmp_path / "b.toml"),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    c = load_config(tmp_path / "b.toml")
+    assert (c.ingest.csv.time, c.ingest.csv.time_unit, c.extract.rate_hz) == ("stamp_ms", "ms", 4)
+    res = runner.invoke(app, ["inspect", str(tmp_path / "two.csv")])
+    assert res.exit_code == 0
+    # the console keeps the brackets of the hint (it was read as markup)
+    assert "[ingest.csv] time" in res.stdout

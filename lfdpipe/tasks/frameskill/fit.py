@@ -47,9 +47,15 @@ def _fit_one(X: np.ndarray, k: int, cfg: FrameSkillConfig) -> TPGMM:
 
 
 def fit_frameskill(
-    cfg: FrameSkillConfig, feats: pd.DataFrame
+    cfg: FrameSkillConfig, feats: pd.DataFrame, segments: pd.DataFrame | None = None
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Fit every sub-task's TP-GMM and its world-frame comparison."""
+    """Fit every sub-task's TP-GMM and its world-frame comparison.
+
+    A sub-task's duration is the median over the episodes of its segment's (``segments``,
+    ``03_segment/segments.parquet``): the samples after the last sub-task's end, which
+    carry its label, are the arm at rest, no part of its motion. Without ``segments``,
+    the span of the rows labelled with it.
+    """
     arrays: dict[str, np.ndarray] = {}
     subs: dict[str, Any] = {}
     durations = []
@@ -69,7 +75,11 @@ def fit_frameskill(
                     "n_iter": int(model.n_iter_),
                     "log_likelihood": round(float(model.lower_bound_), 6),
                 }  # fmt: skip
-        per_ep = rows.groupby("episode_index")["timestamp"].agg(lambda s: s.max() - s.min())
+        if segments is not None and (segments["label"] == name).any():
+            seg = segments[segments["label"] == name]
+            per_ep = (seg["end_s"] - seg["start_s"]).groupby(seg["episode_index"]).sum()
+        else:
+            per_ep = rows.groupby("episode_index")["timestamp"].agg(lambda s: s.max() - s.min())
         durations.append(float(np.median(per_ep)))
         subs[name]["duration_s"] = round(durations[-1], 4)
     arrays["durations"] = np.asarray(durations, dtype=np.float64)

@@ -48,7 +48,11 @@ class _Span:
 def _reach(s: _Span, sub: Subtask) -> int | None:
     d = np.linalg.norm(s.xyz - s.target, axis=1)
     hit = np.flatnonzero((d <= sub.distance_m) & (s.speed < sub.rest_mps))
-    return int(hit[0]) if hit.size else None
+    if hit.size:
+        return int(hit[0])
+    # a recording that stops at the target while the tool still moves: its last sample
+    # is the end of the reach
+    return len(d) - 1 if len(d) and d[-1] <= sub.distance_m else None
 
 
 def _rest(s: _Span, sub: Subtask) -> int | None:
@@ -87,13 +91,19 @@ def _ends(
     ends = []
     for name, sub in cfg.skill.subtasks.items():
         goal = target_position(poses[sub.target], sub.offset_m)
+        if start >= len(g) - 1:
+            raise InputError(
+                f"episode {eid}: sub-task {name!r}: the episode ends before it begins (the "
+                "sub-tasks before it took every sample)"
+            )
         span = _Span(xyz[start:], speed[start:], goal, g[f"{sub.target}.z"].to_numpy()[start:])
         rel = RULE_FUNCTIONS[sub.rule](span, sub)
         if rel is None:
             d = np.linalg.norm(span.xyz - goal, axis=1)
             raise InputError(
                 f"episode {eid}: sub-task {name!r}: rule {sub.rule!r} never fires (target "
-                f"{sub.target!r}, closest {d.min():.4f} m)"
+                f"{sub.target!r}: closest {d.min():.6g} m, distance_m {sub.distance_m:g}, "
+                f"rest_mps {sub.rest_mps:g})"
             )
         if rel == 0:  # already there: the sub-task has no motion of its own
             raise InputError(f"episode {eid}: sub-task {name!r} ends where it starts")

@@ -97,7 +97,9 @@ class FrameSkillTask(Task[FrameSkillConfig]):
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
-        return fit_frameskill(self.config(cfg), features)
+        segs_path = run_dir / "03_segment" / "segments.parquet"
+        segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
+        return fit_frameskill(self.config(cfg), features, segs)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext

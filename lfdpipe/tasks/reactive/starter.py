@@ -23,6 +23,7 @@ import numpy as np
 from lfdpipe.errors import InputError
 from lfdpipe.io.info import LogInfo, info_from_path
 from lfdpipe.io.sources import log_kind, open_source
+from lfdpipe.io.tables import find_time_column, infer_time_unit
 
 __all__ = ["starter_config", "path_for"]
 
@@ -155,7 +156,43 @@ def _from_log(path: Path, info: LogInfo) -> dict[str, Any]:
     return {"sensor": sensor, "actions": actions, "topics": topics, "csv": None, "headings": heads}
 
 
-def _from_table(path: Path) -> dict[str, Any]:
+def _sector_name(column: str, taken: set[str]) -> str:
+    name = "".join(ch if ch.isalnum() or ch in "_-" else "_" for ch in column)[:60] or "column"
+    while name in taken:
+        name += "_"
+    taken.add(name)
+    return name
+
+
+#: At most this many tables of the folder are read for the largest reading.
+_TABLES_READ = 200
+
+
+def _largest(path: Path, columns: list[str]) -> float:
+    """Return the largest finite reading of ``columns`` in the tables beside ``path``.
+
+    ``lfd ingest`` reads the whole folder, and a reading beyond ``max_range_m`` is no
+    echo: the limit is what the folder's tables reach, not the first one's.
+    """
+    import pandas as pd
+
+    best = -math.inf
+    for f in sorted(path.parent.glob(f"*{path.suffix}"))[:_TABLES_READ]:
+        try:
+            df = pd.read_parquet(f) if f.suffix.lower() == ".parquet" else pd.read_csv(f)
+        except (OSError, ValueError):
+            continue  # lfd ingest names a table it cannot read
+        cols = [c for c in columns if c in df.columns]
+        vals = df[cols].apply(pd.to_numeric, errors="coerce").to_numpy(dtype=float)
+        vals = vals[np.isfinite(vals)]
+        if vals.size:
+            best = max(best, float(vals.max()))
+    if not math.isfinite(best) or best <= 0:
+        raise InputError(f"{path}: no positive distance in {', '.join(columns)}")
+    return best
+
+
+def _from_table(path: Path, time: str | None = None) -> dict[str, Any]:
     import pandas as pd
 
     df = (
@@ -163,38 +200,46 @@ def _from_table(path: Path) -> dict[str, Any]:
         if path.suffix.lower() == ".parquet"
         else pd.read_csv(path, nrows=20000)
     )
-    time_col = next((c for c in df.columns if str(c).lower() in ("time", "t", "timestamp")), None)
-    if time_col is None:
-        raise InputError(f"{path}: no time column (named time, t or timestamp)")
+    time_col = find_time_column(df, str(path), time)
     numeric = [str(c) for c in df.columns if c != time_col and pd.api.types.is_numeric_dtype(df[c])]
     text = [str(c) for c in df.columns if c != time_col and str(c) not in numeric]
     if not numeric:
         raise InputError(f"{path}: no numeric (distance) column")
+    if not text:
+        raise InputError(f"{path}: no text column with the demonstrated action")
+    t = pd.to_numeric(df[time_col], errors="coerce").to_numpy(dtype=np.float64)
+    unit, period = infer_time_unit(t, f"{path}: time column {time_col!r}")
+    heads = _spread(len(numeric))
     sensor = [
         'kind = "table"',
         f"columns = {json.dumps(numeric)}",
-        f"headings_deg = {_spread(len(numeric))}   # CHECK: each column's heading (deg, left +)",
-        f"max_range_m = {float(np.nanmax(df[numeric].to_numpy(dtype=float))):g}",
+        f"headings_deg = {heads}   # each column's heading (deg, left +): a closed loop's",
+        f"max_range_m = {_largest(path, numeric):g}   # the largest reading of the folder's tables",
     ]
-    if not text:
-        raise InputError(f"{path}: no text column with the demonstrated action")
     vocab = sorted(map(str, pd.unique(df[text[0]].astype(str))))[:50]
     actions = ['source = "labels"', 'signal = "action"', f"vocabulary = {json.dumps(vocab)}"]
-    csv = {"time": str(time_col), "signals": numeric, "label": text[0]}
-    heads = _spread(len(numeric))
-    return {"sensor": sensor, "actions": actions, "topics": {}, "csv": csv, "headings": heads}
+    taken: set[str] = set()
+    sectors = [(_sector_name(c, taken), h, h) for c, h in zip(numeric, heads, strict=True)]
+    csv = {"time": time_col, "unit": unit, "signals": numeric, "label": text[0]}
+    return {
+        "sensor": sensor, "actions": actions, "topics": {}, "csv": csv, "headings": heads,
+        "period_s": period, "sectors": sectors,
+    }  # fmt: skip
 
 
-def starter_config(log: Path, out: Path) -> str:
+def starter_config(log: Path, out: Path, time: str | None = None) -> str:
     """Return the text of a reactive-family config for ``log``, its paths relative to ``out``.
+
+    ``time`` names a table's time column (else it is found: a column named as time, or
+    the only one that increases row by row).
 
     Raises
     ------
     InputError
-        When the log holds no range sensor or no action source.
+        When the log holds no range sensor or no action source, or a table no time column.
     """
     info = info_from_path(log)
-    parts = _from_table(log) if log_kind(log) == "table" else _from_log(log, info)
+    parts = _from_table(log, time) if log_kind(log) == "table" else _from_log(log, info)
     folder = log if log.is_dir() and log_kind(log) != "rosbag2" else log.parent
     name = out.stem
     lines = [
@@ -218,18 +263,41 @@ def starter_config(log: Path, out: Path) -> str:
         lines += [f'{k} = "{v}"' for k, v in parts["topics"].items()]
     else:
         c = parts["csv"]
-        lines += ["", "[ingest.csv]", f'time = "{c["time"]}"', 'time_unit = "s"   # CHECK']
+        lines += [
+            "", "[ingest.csv]", f'time = "{c["time"]}"',
+            f'time_unit = "{c["unit"]}"            # from the period between rows',
+        ]  # fmt: skip
         lines += ["[ingest.csv.signals]"] + [f'{s} = "{s}"' for s in c["signals"]]
         lines += ["[ingest.csv.labels]", f'action = "{c["label"]}"']
-    lines += [
-        "",
-        "[extract]",
-        "rate_hz = 5.0                # decisions per second",
-        "window = 2                   # scans averaged per decision",
-        "max_gap_s = 1.0              # a longer gap between scans fails the episode",
-        "# sectors: the policy's inputs (CHECK: keep those that decide the action)",
-    ]
-    lines += _sectors(parts["headings"])
+    period = parts.get("period_s")
+    if period is None:
+        lines += [
+            "",
+            "[extract]",
+            "rate_hz = 5.0                # decisions per second",
+            "window = 2                   # scans averaged per decision",
+            "max_gap_s = 1.0              # a longer gap between scans fails the episode",
+            "# sectors: the policy's inputs (CHECK: keep those that decide the action)",
+        ]
+        lines += _sectors(parts["headings"])
+    else:
+        rate = 1.0 / period
+        lines += [
+            "",
+            "[extract]",
+            f"rate_hz = {rate:.4g}              # a decision per row: the table's rate "
+            f"(rows {period:.4g} s apart)",
+            "window = 1                   # each row is one reading of every column",
+            f"report_gap_s = {2.5 * period:.3g}           # gaps over 2.5 rows are reported",
+            f"max_gap_s = {max(1.0, 10.0 * period):.3g}              # a longer one fails it",
+            "# sectors: one per distance column (CHECK: keep those that decide the action)",
+        ]
+        for sector, lo, hi in parts["sectors"]:
+            lines += [
+                f"[extract.sectors.{sector}]",
+                f"heading_deg = [{lo}, {hi}]",
+                'reducer = "min"',
+            ]
     lines += [
         "",
         "[fit]",
