@@ -13,11 +13,10 @@ the entry point's name.
 from __future__ import annotations
 
 import functools
-import importlib
-from importlib.metadata import entry_points
 from typing import Any
 
 from lfdpipe.errors import ConfigError
+from lfdpipe.plugins import load_target, registered
 from lfdpipe.tasks.base import Task
 
 __all__ = ["get_task", "registered_tasks", "ENTRY_POINT_GROUP"]
@@ -37,16 +36,12 @@ def registered_tasks() -> dict[str, str]:
 
     Built-in tasks come first; an entry point may not shadow a built-in name.
     """
-    found = dict(_BUILTIN)
-    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-        found.setdefault(ep.name, ep.value)
-    return found
+    return registered(_BUILTIN, ENTRY_POINT_GROUP)
 
 
 def _load(name: str, target: str) -> Task[Any]:
-    module, _, attr = target.partition(":")
     try:
-        cls = getattr(importlib.import_module(module), attr)
+        cls = load_target(target)
     except (ImportError, AttributeError) as exc:
         raise ConfigError(f"task {name!r}: cannot load {target} ({exc})") from None
     if not (isinstance(cls, type) and issubclass(cls, Task)):

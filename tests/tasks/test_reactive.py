@@ -36,6 +36,7 @@ from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
 from tests.conftest import CONFIGS, copy_run
+from tests.tasks.tunnel_reactive import tunnel_as_reactive
 
 VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
 
@@ -354,63 +355,7 @@ def test_the_tunnel_is_an_instance_of_the_family(tunnel_run: Path, tmp_path: Pat
     """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same
     features, and the command stream cut the same way (segment.method = "commands")."""
     t = load_config(CONFIGS / "tunnel.toml")
-    sc, e = t.scene, t.extract
-    pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]
-    flag = {
-        k: getattr(e, k) for k in ("flag_close_m", "flag_steady_m", "flag_open_m", "flag_side_m")
-    }
-    cfg = tmp_path / "t.toml"
-    cfg.write_text(
-        f"""task = "reactive"
-run_dir = "{tmp_path / "run"}"
-[sensor]
-kind = "pointcloud"
-signal = "sonar"
-headings_deg = {list(sc.sonar_angles_deg)}
-positions_m = {pos}
-max_range_m = {e.sonar_max_range_m}
-angle_tolerance_deg = {t.ingest.sonar_angle_tolerance_deg}
-[actions]
-source = "commands"
-truth = "annotation"
-vocabulary = ["forward", "stop", "turn_left", "turn_right", "u_turn"]
-lsp_mps = {t.segment.lsp_mps}
-asp_dps = {t.segment.asp_dps}
-[segment]
-method = "commands"
-min_segment_s = {t.segment.min_segment_s}
-uturn_deg = {t.segment.uturn_deg}
-[fit]
-name = "as-reactive"
-k_max = {t.fit.classifier_k_max}
-reg_covar = {t.fit.classifier_reg_covar}
-speeds_gmr = true
-gmr_k_range = {list(t.fit.k_range)}
-gmr_reg_covar = {t.fit.reg_covar}
-width_sectors = ["left", "right"]
-walls_within_m = {t.fit.drift_walls_m}
-[ingest]
-input = "{t.ingest.input / "initial" / "loop_000.mcap"}"
-[ingest.topics]
-sonar = "/RosAria/sonar"
-cmd_vel = "/RosAria/cmd_vel"
-annotation = "/teleop/annotation"
-[extract]
-rate_hz = {e.rate_hz}
-window = {e.sonar_window}
-max_gap_s = {e.max_gap_s}
-flag = "route"
-flag_still_n = {e.flag_still_n}
-flag_dwell_n = {e.flag_dwell_n}
-{chr(10).join(f"{k} = {v}" for k, v in flag.items())}
-[extract.sectors.front]
-heading_deg = {list(e.front_deg)}
-[extract.sectors.left]
-heading_deg = {list(e.left_deg)}
-[extract.sectors.right]
-heading_deg = {list(e.right_deg)}
-"""
-    )
+    cfg = tunnel_as_reactive(tmp_path, t.ingest.input / "initial" / "loop_000.mcap")
     c = load_config(cfg)
     ingest(c, tmp_path / "run")
     extract(c, tmp_path / "run")

@@ -13,16 +13,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
 
 import numpy as np
 
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.plugins import load_target, registered
 from lfdpipe.sections import (
     COVAR,
     LABEL_RE,
@@ -117,10 +116,7 @@ class SensorKind:
 
 def registered_sensor_kinds() -> dict[str, str]:
     """Return every sensor kind's name and the ``module:attribute`` it loads from."""
-    found = dict(_BUILTIN_KINDS)
-    for ep in sorted(entry_points(group=SENSOR_KIND_GROUP), key=lambda e: e.name):
-        found.setdefault(ep.name, ep.value)
-    return found
+    return registered(_BUILTIN_KINDS, SENSOR_KIND_GROUP)
 
 
 @functools.cache
@@ -136,9 +132,8 @@ def sensor_kind(name: str) -> SensorKind:
     kinds = registered_sensor_kinds()
     if name not in kinds:
         raise ValueError(f"kind {name!r} is not a registered sensor kind ({', '.join(kinds)})")
-    module, _, attr = kinds[name].partition(":")
     try:
-        kind = getattr(importlib.import_module(module), attr)
+        kind = load_target(kinds[name])
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"kind {name!r}: cannot load {kinds[name]} ({exc})") from None
     if not isinstance(kind, SensorKind) or kind.name != name:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NotRequired
@@ -312,8 +313,6 @@ def _drive(
     driver.brake = robot.brake_mps2
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
-    used: dict[str, int] = {}
-    driven: list[str] = []  # the actions driven, one entry per stretch
     min_clear = math.inf
     status = "timeout"
     n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
@@ -322,9 +321,6 @@ def _drive(
         online.push(beams.read(world, robot.x, robot.y, robot.yaw, rng))
         act = driver.tick(online, step % every == every - 1 or step == 0, step * dt)
         name = actions[act]
-        used[name] = used.get(name, 0) + 1
-        if not driven or driven[-1] != name:
-            driven.append(name)
         lin, ang = driver.command()
         clear = world.clearance(robot.x, robot.y)
         min_clear = min(min_clear, clear)
@@ -351,25 +347,43 @@ def _drive(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
                   note=f"{route.passed} of {len(route.w)} waypoints after {sc.time_limit_s} s")
         )  # fmt: skip
-    deviation = first_deviation(driven, list(cfg.reproduce.route)) if cfg.reproduce.route else None
+    duration = round((step + 1) * dt, 3)
+    record = _judged(cfg, f"start_{i:02d}", status, duration, route, min_clear, rows)
+    return record, rows, events
+
+
+def _judged(
+    cfg: ReactiveConfig,
+    name: str,
+    status: str,
+    duration_s: float,
+    route: RouteProgress,
+    min_clear: float,
+    rows: list[dict[str, Any]],
+) -> ReactiveScenario:
+    """Return a closed-loop run's record; with ``reproduce.route``, judge its actions too."""
+    names = [r["action"] for r in rows]
+    driven = [a for k, a in enumerate(names) if k == 0 or a != names[k - 1]]
+    want = list(cfg.reproduce.route)
+    deviation = first_deviation(driven, want) if want else None
     if status == "done" and deviation is not None:
         status = "off_route"
     record: ReactiveScenario = {
-        "name": f"start_{i:02d}",
+        "name": name,
         "kind": "training",
         "mode": "autonomous",
         "success": status == "done",
         "collisions": int(status == "collision"),
         "deviation_warnings": 0,
-        "time_s": {"total": round((step + 1) * dt, 3)},
+        "time_s": {"total": duration_s},
         "status": status,
         "waypoints_passed": route.passed,
         "min_clearance_m": round(min_clear, 4),
-        "actions": dict(sorted(used.items())),
+        "actions": dict(sorted(Counter(names).items())),
     }
     if deviation is not None:
         record["failure"] = f"off the route: {deviation}"
-    return record, rows, events
+    return record
 
 
 def score_demonstrations(

@@ -12,11 +12,11 @@ way it adds a sensor kind: a :class:`SceneLayout` in one module, registered in t
 from __future__ import annotations
 
 import functools
-import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import NamedTuple
+
+from lfdpipe.plugins import load_target, registered
 
 __all__ = [
     "LaidOut", "SceneLayout", "LAYOUT_GROUP", "registered_layouts", "scene_layout", "lay_out",
@@ -53,10 +53,7 @@ class SceneLayout:
 
 def registered_layouts() -> dict[str, str]:
     """Return every layout's name and the ``module:attribute`` it loads from."""
-    found = dict(_BUILTIN_LAYOUTS)
-    for ep in sorted(entry_points(group=LAYOUT_GROUP), key=lambda e: e.name):
-        found.setdefault(ep.name, ep.value)
-    return found
+    return registered(_BUILTIN_LAYOUTS, LAYOUT_GROUP)
 
 
 @functools.cache
@@ -65,9 +62,8 @@ def scene_layout(name: str) -> SceneLayout:
     known = registered_layouts()
     if name not in known:
         raise ValueError(f"layout {name!r} is not a registered scene layout ({', '.join(known)})")
-    module, _, attr = known[name].partition(":")
     try:
-        layout = getattr(importlib.import_module(module), attr)
+        layout = load_target(known[name])
     except (ImportError, AttributeError) as exc:
         raise ValueError(f"layout {name!r}: cannot load {known[name]} ({exc})") from None
     if not isinstance(layout, SceneLayout) or layout.name != name:

@@ -269,35 +269,7 @@ def starter_config(log: Path, out: Path, time: str | None = None) -> str:
         ]  # fmt: skip
         lines += ["[ingest.csv.signals]"] + [f'{s} = "{s}"' for s in c["signals"]]
         lines += ["[ingest.csv.labels]", f'action = "{c["label"]}"']
-    period = parts.get("period_s")
-    if period is None:
-        lines += [
-            "",
-            "[extract]",
-            "rate_hz = 5.0                # decisions per second",
-            "window = 2                   # scans averaged per decision",
-            "max_gap_s = 1.0              # a longer gap between scans fails the episode",
-            "# sectors: the policy's inputs (CHECK: keep those that decide the action)",
-        ]
-        lines += _sectors(parts["headings"])
-    else:
-        rate = 1.0 / period
-        lines += [
-            "",
-            "[extract]",
-            f"rate_hz = {rate:.4g}              # a decision per row: the table's rate "
-            f"(rows {period:.4g} s apart)",
-            "window = 1                   # each row is one reading of every column",
-            f"report_gap_s = {2.5 * period:.3g}           # gaps over 2.5 rows are reported",
-            f"max_gap_s = {max(1.0, 10.0 * period):.3g}              # a longer one fails it",
-            "# sectors: one per distance column (CHECK: keep those that decide the action)",
-        ]
-        for sector, lo, hi in parts["sectors"]:
-            lines += [
-                f"[extract.sectors.{sector}]",
-                f"heading_deg = [{lo}, {hi}]",
-                'reducer = "min"',
-            ]
+    lines += _extract_lines(parts)
     lines += [
         "",
         "[fit]",
@@ -309,6 +281,41 @@ def starter_config(log: Path, out: Path, time: str | None = None) -> str:
         "",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _extract_lines(parts: dict[str, Any]) -> list[str]:
+    """Return the [extract] section: a table's at its own rate, a log's defaults."""
+    out: list[str] = []
+    period = parts.get("period_s")
+    if period is None:
+        out += [
+            "",
+            "[extract]",
+            "rate_hz = 5.0                # decisions per second",
+            "window = 2                   # scans averaged per decision",
+            "max_gap_s = 1.0              # a longer gap between scans fails the episode",
+            "# sectors: the policy's inputs (CHECK: keep those that decide the action)",
+        ]
+        out += _sectors(parts["headings"])
+    else:
+        rate = 1.0 / period
+        out += [
+            "",
+            "[extract]",
+            f"rate_hz = {rate:.4g}              # a decision per row: the table's rate "
+            f"(rows {period:.4g} s apart)",
+            "window = 1                   # each row is one reading of every column",
+            f"report_gap_s = {2.5 * period:.3g}           # gaps over 2.5 rows are reported",
+            f"max_gap_s = {max(1.0, 10.0 * period):.3g}              # a longer one fails it",
+            "# sectors: one per distance column (CHECK: keep those that decide the action)",
+        ]
+        for sector, lo, hi in parts["sectors"]:
+            out += [
+                f"[extract.sectors.{sector}]",
+                f"heading_deg = [{lo}, {hi}]",
+                'reducer = "min"',
+            ]
+    return out
 
 
 def run_dir_for(config: Path, logs: Path) -> str:
