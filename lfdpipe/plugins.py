@@ -11,8 +11,11 @@ from __future__ import annotations
 import importlib
 from collections.abc import Mapping
 from importlib.metadata import entry_points
+from typing import TypeVar
 
-__all__ = ["registered", "load_target"]
+__all__ = ["registered", "load_target", "load_named"]
+
+T = TypeVar("T")
 
 
 def registered(builtin: Mapping[str, str], group: str) -> dict[str, str]:
@@ -33,3 +36,23 @@ def load_target(target: str) -> object:
     """
     module, _, attr = target.partition(":")
     return getattr(importlib.import_module(module), attr)
+
+
+def load_named(name: str, known: Mapping[str, str], word: str, noun: str, cls: type[T]) -> T:
+    """Load the plugin ``name`` of table ``known``: an instance of ``cls`` of that name.
+
+    Raises
+    ------
+    ValueError
+        ``"<word> 'name' ..."``: not in the table (listing it), its target cannot be
+        imported, or it is no ``cls`` whose ``name`` is ``name``.
+    """
+    if name not in known:
+        raise ValueError(f"{word} {name!r} is not a registered {noun} ({', '.join(known)})")
+    try:
+        found = load_target(known[name])
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"{word} {name!r}: cannot load {known[name]} ({exc})") from None
+    if not isinstance(found, cls) or getattr(found, "name", None) != name:
+        raise ValueError(f"{word} {name!r}: {known[name]} is not a {cls.__name__} named {name!r}")
+    return found

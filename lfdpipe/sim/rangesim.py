@@ -20,6 +20,7 @@ sets none of them is driven as before, reading for reading.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -78,17 +79,24 @@ class RangeSensorSim:
             and self.dropout == 0.0
         )
 
-    def true_ranges(self, world: RangeWorld, x: float, y: float, yaw: float) -> Array:
-        """Return the noise-free reading of every beam (NaN: no echo within range)."""
+    @functools.cached_property
+    def _rays(self) -> tuple[Array, Array | None]:
+        """Every ray's heading (rad) and origin: a beam's one, or a cone's fan of five."""
         rad = np.radians(np.asarray(self.headings_deg, dtype=np.float64))
         offsets = np.asarray(self.offsets_m, dtype=np.float64) if self.offsets_m else None
         if self.cone_half_deg == 0.0:
-            return world.ranges(x, y, yaw, rad, self.max_range_m, offsets)
+            return rad, offsets
         spread = math.radians(self.cone_half_deg) * np.asarray(CONE_RAYS)
         fan = (rad[:, None] + spread[None, :]).ravel()
-        fan_offsets = None if offsets is None else np.repeat(offsets, len(CONE_RAYS), axis=0)
-        r = world.ranges(x, y, yaw, fan, self.max_range_m, fan_offsets)
-        r = r.reshape(len(rad), len(CONE_RAYS))
+        return fan, None if offsets is None else np.repeat(offsets, len(CONE_RAYS), axis=0)
+
+    def true_ranges(self, world: RangeWorld, x: float, y: float, yaw: float) -> Array:
+        """Return the noise-free reading of every beam (NaN: no echo within range)."""
+        heads, offsets = self._rays
+        r = world.ranges(x, y, yaw, heads, self.max_range_m, offsets)
+        if self.cone_half_deg == 0.0:
+            return r
+        r = r.reshape(len(self.headings_deg), len(CONE_RAYS))
         near = np.where(np.isnan(r), np.inf, r).min(axis=1)
         return np.where(np.isfinite(near), near, np.nan)
 

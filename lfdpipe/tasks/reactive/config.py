@@ -21,7 +21,7 @@ import numpy as np
 
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
-from lfdpipe.plugins import load_target, registered
+from lfdpipe.plugins import load_named, registered
 from lfdpipe.sections import (
     COVAR,
     LABEL_RE,
@@ -129,16 +129,7 @@ def sensor_kind(name: str) -> SensorKind:
         When no kind of that name is registered (listing those that are), or its module
         does not define a SensorKind of that name.
     """
-    kinds = registered_sensor_kinds()
-    if name not in kinds:
-        raise ValueError(f"kind {name!r} is not a registered sensor kind ({', '.join(kinds)})")
-    try:
-        kind = load_target(kinds[name])
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"kind {name!r}: cannot load {kinds[name]} ({exc})") from None
-    if not isinstance(kind, SensorKind) or kind.name != name:
-        raise ValueError(f"kind {name!r}: {kinds[name]} is not a SensorKind named {name!r}")
-    return kind
+    return load_named(name, registered_sensor_kinds(), "kind", "sensor kind", SensorKind)
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from lfdpipe.plugins import load_target, registered
+from lfdpipe.plugins import load_named, registered
 
 __all__ = [
     "LaidOut", "SceneLayout", "LAYOUT_GROUP", "registered_layouts", "scene_layout", "lay_out",
@@ -59,16 +59,7 @@ def registered_layouts() -> dict[str, str]:
 @functools.cache
 def scene_layout(name: str) -> SceneLayout:
     """Return the registered layout ``name`` (ValueError listing the known ones)."""
-    known = registered_layouts()
-    if name not in known:
-        raise ValueError(f"layout {name!r} is not a registered scene layout ({', '.join(known)})")
-    try:
-        layout = load_target(known[name])
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"layout {name!r}: cannot load {known[name]} ({exc})") from None
-    if not isinstance(layout, SceneLayout) or layout.name != name:
-        raise ValueError(f"layout {name!r}: {known[name]} is not a SceneLayout named {name!r}")
-    return layout
+    return load_named(name, registered_layouts(), "layout", "scene layout", SceneLayout)
 
 
 def lay_out(name: str, given: Mapping[str, float]) -> LaidOut:

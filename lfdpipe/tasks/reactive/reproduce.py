@@ -55,13 +55,20 @@ def _episode_names(run_dir: Path) -> dict[int, str]:
     }
 
 
-def demonstrated_actions(run_dir: Path) -> dict[str, list[tuple[str, float]]]:
-    """Each episode's segments in order, (label, start s), from ``03_segment``."""
+def _segments(run_dir: Path) -> pd.DataFrame | None:
+    """``03_segment/segments.parquet``, or None before lfd segment ran."""
     path = run_dir / "03_segment" / "segments.parquet"
-    if not path.exists():
+    return read_table(path).to_pandas() if path.exists() else None
+
+
+def demonstrated_actions(
+    run_dir: Path, segments: pd.DataFrame | None
+) -> dict[str, list[tuple[str, float]]]:
+    """Each episode's segments in order, (label, start s)."""
+    if segments is None:
         return {}
     ids = _episode_names(run_dir)
-    segs = read_table(path).to_pandas().sort_values(["episode_index", "segment_index"])
+    segs = segments.sort_values(["episode_index", "segment_index"])
     return {
         ids.get(int(str(key)), str(key)): list(
             zip(g["label"].astype(str), g["start_s"].astype(float), strict=True)
@@ -107,6 +114,7 @@ def _with_variants(
     records: list[ReactiveScenario],
     rollouts: pd.DataFrame,
     events: pd.DataFrame,
+    segments: pd.DataFrame | None,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
     """Drive every start again with each driver variant and the policy without the flag.
 
@@ -125,7 +133,7 @@ def _with_variants(
         for name in cfg.reproduce.variants
     ]  # fmt: skip
     if cfg.reproduce.no_flag:
-        runs.append(("no_flag", _drive_without_flag(cfg, ctx, vocab)))
+        runs.append(("no_flag", _drive_without_flag(cfg, ctx, vocab, segments)))
     for name, (recs, roll, ev) in runs:
         for r in recs:
             r["ablation"] = name
@@ -140,7 +148,10 @@ def _with_variants(
 
 
 def _drive_without_flag(
-    cfg: ReactiveConfig, ctx: ReproduceContext, vocab: tuple[str, ...]
+    cfg: ReactiveConfig,
+    ctx: ReproduceContext,
+    vocab: tuple[str, ...],
+    segments: pd.DataFrame | None,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
     """Fit the policy on the same features and segments without the flag; drive it."""
     ncfg = dataclasses.replace(
@@ -148,9 +159,7 @@ def _drive_without_flag(
         extract=dataclasses.replace(cfg.extract, flag="none"),
         reproduce=dataclasses.replace(cfg.reproduce, variants=(), no_flag=False),
     )
-    segs_path = ctx.run_dir / "03_segment" / "segments.parquet"
-    segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
-    arrays, meta = fit_reactive(ncfg, ctx.features, segs, None)
+    arrays, meta = fit_reactive(ncfg, ctx.features, segments, None)
     return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"))
 
 
@@ -197,9 +206,12 @@ def reproduce_reactive(
         records, rollouts, ev_rows = drive_scenes(
             cfg, ctx.arrays, vocab, ctx.meta.get("side_width")
         )
-        records, rollouts, ev_rows = _with_variants(cfg, ctx, vocab, records, rollouts, ev_rows)
+        segments = _segments(ctx.run_dir) if r.no_flag or r.route else None
+        records, rollouts, ev_rows = _with_variants(
+            cfg, ctx, vocab, records, rollouts, ev_rows, segments
+        )
         manual, demo_rows = score_demonstrations(
-            cfg, demonstrated_paths(ctx.run_dir, feats), demonstrated_actions(ctx.run_dir)
+            cfg, demonstrated_paths(ctx.run_dir, feats), demonstrated_actions(ctx.run_dir, segments)
         )
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
