@@ -185,6 +185,15 @@ def _check_bounds(value: Any, meta: typing.Mapping[str, Any], key: str, where: s
 
 
 def _build_dc(cls: type[T], data: dict[str, Any], prefix: str, where: str, base_dir: Path) -> T:
+    # a section whose keys depend on one of them (``[operator] kind``): its class picks
+    # the subclass to build with ``section_for(data)``
+    pick = getattr(cls, "section_for", None)
+    if callable(pick):
+        try:
+            cls = pick(data)
+        except ValueError as exc:
+            key = f"{prefix}.kind" if prefix else "kind"
+            raise ConfigError(f"{blame_for(key, where)}: key '{key}': {exc}") from None
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - set(fields))

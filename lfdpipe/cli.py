@@ -719,7 +719,7 @@ def improve(
         str | None,
         typer.Option(
             metavar="NAME[@V]",
-            help="Start from NAME[@VERSION] (default: fit on improve.initial_input).",
+            help="Start from NAME[@VERSION] (default: fit on the loop's initial data).",
         ),
     ] = None,
     max_rounds: Annotated[

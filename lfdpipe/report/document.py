@@ -279,6 +279,52 @@ def event_table(events: pd.DataFrame | None, runs: int) -> Table:
     )
 
 
+def _correction(c: dict[str, Any]) -> str:
+    """Say where a correction took over and how long the supervisor drove (when known)."""
+    text = str(c["scene"])
+    take = c.get("takeover") or {}
+    if "t_s" in take:
+        text += f" from {take['t_s']:g} s"
+    if "supervised_s" in c:
+        text += f" for {c['supervised_s']:g} s"
+    return text
+
+
+def rounds_table(doc: dict[str, Any]) -> Table:
+    """Tabulate the supervisor loop's rounds (``rounds.json``): model, scenes, corrections."""
+    rows = []
+    for r in doc["rounds"]:
+        failed = [o["scene"] for o in r["outcomes"] if not o["success"]]
+        corrected = [c for c in r["corrections"] if c.get("episode")]
+        rows.append(
+            (
+                str(r["round"]),
+                str(r["model"]),
+                f"{r['successes']} of {r['scenes']}",
+                ", ".join(failed[:6]) + (" ..." if len(failed) > 6 else "") or "-",
+                "; ".join(_correction(c) for c in corrected) or "-",
+                str(r.get("samples", "-")),
+                str(r.get("new_model", "-")),
+            )
+        )
+    last = doc["rounds"][-1] if doc["rounds"] else None
+    if last is None:
+        note = "No round was driven."
+    elif doc["success"]:
+        note = f"Every scene completed in round {last['round']}."
+    else:
+        note = f"Not every scene completed after {len(doc['rounds'])} rounds."
+    if doc.get("initial_samples") is not None:
+        note += f" The loop started from {doc['initial_samples']} samples."
+    return Table(
+        "Supervisor loop",
+        ("round", "model driven", "scenes completed", "failed", "corrections (takeover, driven)",
+         "samples after the update", "new model"),
+        rows,
+        note,
+    )  # fmt: skip
+
+
 def confusion_table(
     title: str, actions: list[str], matrix: list[list[int]], note: str, head: str
 ) -> Table:

@@ -139,7 +139,7 @@ def _start(
     models.mkdir(parents=True, exist_ok=True)
     initial = task.improve_logs(cfg, out)
     if not initial:
-        raise InputError(f"{cfg_i.improve.initial_input}: no .mcap logs for the initial model")
+        raise InputError(f"{task.improve_source(cfg)}: no .mcap logs for the initial model")
     r0 = round_dir(out / "rounds" / "round_00", models)
     feats0 = read_table(prepare_round(cfg_i, r0, initial)).to_pandas()
     if model:

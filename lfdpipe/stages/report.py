@@ -23,7 +23,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, model_json
-from lfdpipe.report.document import Document, event_table, provenance, scene_table
+from lfdpipe.report.document import Document, event_table, provenance, rounds_table, scene_table
 from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, file_record
@@ -172,6 +172,8 @@ def _document(
         ev = run_dir / "05_reproduce" / "events.parquet"
         doc.tables.append(event_table(pd.read_parquet(ev) if ev.exists() else None, len(records)))
     doc.tables += get_task(cfg.task).tables(cfg, metrics)
+    if metrics.get("improve", {}).get("rounds"):
+        doc.tables.append(rounds_table(metrics["improve"]))
     doc.provenance = provenance(code_fingerprint())
     doc.config = {k: v for k, v in to_plain(cfg).items() if k not in PLACEMENT_SECTIONS}
     doc.inputs = [(str(d["path"]), str(d["sha256"])) for d in metrics["datasets"]]

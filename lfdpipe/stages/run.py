@@ -166,7 +166,7 @@ def status(cfg: Config, run_dir: Path, input_path: Path | None = None) -> list[S
     task = get_task(cfg.task)
     out = [
         node.status(cfg, run_dir, input_path)
-        if task.supports(node.name)
+        if task.supports(node.name, cfg)
         else StageStatus(node.name, "n/a", [f"task {cfg.task} has no {node.name} stage"])
         for node in NODES
     ]
@@ -227,7 +227,7 @@ def run(
     results: list[dict[str, Any]] = []
     with run_folder_lock(run_dir):  # one writer for the whole run, not stage by stage
         for i, node in enumerate(NODES):
-            if not task.supports(node.name):
+            if not task.supports(node.name, cfg):
                 continue
             if on_stage:
                 on_stage(node.name)

@@ -247,8 +247,8 @@ class Task(ABC, Generic[C]):
             )
         return cast(C, cfg)
 
-    def supports(self, stage: str) -> bool:
-        """Whether the task has this stage."""
+    def supports(self, stage: str, cfg: Config | None = None) -> bool:
+        """Whether the task has this stage (with ``cfg``: whether that config runs it)."""
         return stage in self.stages
 
     def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:

@@ -40,6 +40,8 @@ def tunnel_as_reactive(
     unseen: int = 0,
     flag: str = "route",
     no_flag: bool = False,
+    improve_input: Path | None = None,
+    improve_unseen: int = 0,
 ) -> Path:
     """Write the tunnel as a reactive config reading ``data``; return its path."""
     t = load_config(CONFIGS / "tunnel.toml")
@@ -70,6 +72,20 @@ def tunnel_as_reactive(
             "junction_arc_deg", "junction_creep_mps",
         )
     }  # fmt: skip
+    op = t.operator
+    names = (
+        "forward_speed_mps", "turn_rate_dps", "speed_jitter", "turn_error_deg", "steer_gain",
+        "steer_deadband_m", "steer_rate_dps", "wheel_slip", "stamp_jitter_s",
+    )  # fmt: skip
+    operator = {k: getattr(op, k) for k in names}
+    ranges = ("reaction_delay_s", "stop_distance_m", "stop_duration_s")
+    operator |= {k: list(getattr(op, k)) for k in ranges}
+    imp = t.improve
+    keys = (
+        "max_rounds", "corrections_per_round", "takeover_after_s", "takeover_late_s",
+        "correction_s", "ll_drop_max", "seed", "scenes",
+    )  # fmt: skip
+    improve = {k: getattr(imp, k) for k in keys}
     cfg = tmp / "tunnel-reactive.toml"
     cfg.write_text(
         f"""task = "reactive"
@@ -103,6 +119,16 @@ dropout = {sc.sonar_dropout}
 accel_mps2 = {ACC_MPS2}
 turn_accel_dps2 = {round(math.degrees(ANG_ACC_RADPS2), 6)}
 simulator = "{simulator}"
+[operator]
+kind = "tunnel_route"
+start_jitter_deg = {op.start_heading_error_deg}
+robot_length_m = {sc.robot_size_m[0]}
+{chr(10).join(f"{k} = {v}" for k, v in operator.items())}
+[improve]
+initial_input = "{improve_input or data}"
+unseen_scenes = {improve_unseen}
+warm_start = {str(imp.warm_start).lower()}
+{chr(10).join(f"{k} = {v}" for k, v in improve.items())}
 [segment]
 method = "commands"
 min_segment_s = {t.segment.min_segment_s}

@@ -14,10 +14,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.signals import SonarGeometry
@@ -49,11 +52,19 @@ __all__ = [
     "Sector",
     "Actions",
     "ReactiveScene",
+    "OperatorBase",
     "ReactiveOperator",
+    "Act",
+    "DemoRun",
+    "Demonstrator",
+    "demonstrator",
+    "registered_demonstrators",
+    "DEMONSTRATOR_GROUP",
     "ReactiveExtract",
     "ReactiveSegment",
     "ReactiveFit",
     "ReactiveReproduce",
+    "ReactiveImprove",
     "unseen_scene",
     "SENSOR_KINDS",
     "SENSOR_KIND_GROUP",
@@ -73,8 +84,17 @@ _BUILTIN_KINDS = {
 }
 #: The entry-point group a package adds its own sensor kinds through.
 SENSOR_KIND_GROUP = "lfdpipe.sensor_kinds"
+#: Demonstrators built in (``operator.kind``): name -> ``module:attribute``.
+_BUILTIN_DEMONSTRATORS = {
+    "wall_follower": "lfdpipe.tasks.reactive.demonstrators:WALL_FOLLOWER",
+    "tunnel_route": "lfdpipe.tasks.tunnel.demonstrator:ROUTE_OPERATOR",
+}
+#: The entry-point group a package adds its own demonstrators through.
+DEMONSTRATOR_GROUP = "lfdpipe.demonstrators"
 #: The built-in range sensors the family reads.
 SENSOR_KINDS = tuple(_BUILTIN_KINDS)
+#: A reading of every beam (m, NaN: no echo).
+Array = npt.NDArray[np.float64]
 #: How a sector's beams become one number.
 REDUCERS = ("min", "mean", "median", "percentile")
 #: The fastest turn a command may ask of a mobile base (deg/s): one turn a second.
@@ -97,7 +117,10 @@ class SensorKind:
     ``beam(sensor, k)``: how a message names beam ``k``; ``cells_checked``: readings
     that are not finite or beyond ``max_range_m`` are errors of the data (a table's
     cells), not "no echo" (REP 117); ``geometry(sensor)``: what ``lfd ingest`` needs to
-    read the signal (a PointCloud ring's transducer layout), or None.
+    read the signal (a PointCloud ring's transducer layout), or None;
+    ``message(sensor, ranges, period_s)``: the message type and content of one
+    simulated reading (m, NaN: no echo) as the sensor publishes it, for ``lfd synth``
+    and the supervisor loop's logs (None: the kind cannot be simulated).
 
     A package adds a kind through the ``lfdpipe.sensor_kinds`` entry-point group::
 
@@ -112,6 +135,7 @@ class SensorKind:
     beam: Callable[[Sensor, int], str] | None = None
     cells_checked: bool = False
     geometry: Callable[[Sensor], SonarGeometry] | None = None
+    message: Callable[[Sensor, Array, float], tuple[str, dict[str, object]]] | None = None
 
 
 def registered_sensor_kinds() -> dict[str, str]:
@@ -371,16 +395,75 @@ class ReactiveScene(Section):
         return bool(g.walls or g.boxes) and bool(g.starts) and bool(g.waypoints)
 
 
+class Act(NamedTuple):
+    """What a demonstrator does at one scan: the action, its command, the rule's truth.
+
+    ``lin`` in m/s, ``ang`` in rad/s (left positive); ``truth``: the action its rule picks
+    from the true, undelayed reading (ground truth for scoring; None: the action itself).
+    """
+
+    action: str
+    lin: float
+    ang: float
+    truth: str | None = None
+
+
+class DemoRun(Protocol):
+    """One run of a simulated demonstrator: it drives, or watches the robot drive.
+
+    :meth:`act` is called at every scan with the robot's true pose (the operator sees
+    the robot) and the sensor's true and measured readings (m, NaN: no echo); it returns
+    what the demonstrator does now. Its random draws come from the generator it began
+    with, so watching a run never changes it.
+    """
+
+    def act(self, t: float, x: float, y: float, yaw: float, true: Array, seen: Array) -> Act:
+        """Return what the demonstrator does at time ``t`` (s) from this pose and reading."""
+        ...
+
+    @property
+    def done(self) -> bool:
+        """Whether its demonstration is over (a route it drives to its end)."""
+        ...
+
+
 @dataclass(frozen=True)
-class ReactiveOperator(Section):
-    """``lfd synth``: the simulated demonstrator, a wall follower with a reaction delay.
+class OperatorBase(Section):
+    """``[operator]``: the simulated demonstrator of ``lfd synth`` and of ``lfd improve``.
+
+    ``kind`` names a registered :class:`Demonstrator` (``wall_follower``, the family's
+    own; a package registers its own in the ``lfdpipe.demonstrators`` entry-point
+    group); the other keys are that demonstrator's. Every demonstrator has these: its
+    reaction delay (uniform range, drawn per demonstration), the start pose's jitter,
+    the wheel slip and the log's header-stamp jitter.
+    """
+
+    kind: str = "wall_follower"
+    reaction_delay_s: tuple[float, float] = field(default=(0.1, 0.3), metadata=NONNEG_RANGE)
+    start_jitter_m: float = field(default=0.15, metadata={"ge": 0.0, "le": 10.0})
+    start_jitter_deg: float = field(default=5.0, metadata={"ge": 0.0, "le": 180.0})
+    wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
+    stamp_jitter_s: float = field(default=0.002, metadata={"ge": 0.0, "le": 1.0})
+
+    @classmethod
+    def section_for(cls, data: Mapping[str, object]) -> type[OperatorBase]:
+        """Return the keys' class of the demonstrator ``data`` names (its ``kind``)."""
+        kind = data.get("kind", "wall_follower")
+        if not isinstance(kind, str):
+            raise ValueError(f"expected a demonstrator's name, got {kind!r}")
+        return demonstrator(kind).params
+
+
+@dataclass(frozen=True)
+class ReactiveOperator(OperatorBase):
+    """The wall follower (``kind = "wall_follower"``), with a reaction delay.
 
     It keeps its ``side`` wall at ``wall_distance_m``: more than ``band_m`` off it it
     veers towards the wall or away from it, and a front echo closer than
     ``turn_front_m`` makes it turn away from the wall. ``actions`` names the four
     choices in the vocabulary: [keep going, veer towards the wall, veer away, turn
     away]; each drives its ``[actions.commands]`` entry. It judges the last scan it has
-    seen ``reaction_delay_s`` ago (uniform range, drawn per demonstration).
+    seen ``reaction_delay_s`` ago.
     """
 
     side: str = field(default="right", metadata={"choices": ("left", "right")})
@@ -389,11 +472,42 @@ class ReactiveOperator(Section):
     band_m: float = field(default=0.15, metadata=POS)
     turn_front_m: float = field(default=1.6, metadata=POS)
     front_deg: float = field(default=20.0, metadata={"gt": 0.0, "le": 180.0})
-    reaction_delay_s: tuple[float, float] = field(default=(0.1, 0.3), metadata=NONNEG_RANGE)
-    start_jitter_m: float = field(default=0.15, metadata={"ge": 0.0, "le": 10.0})
-    start_jitter_deg: float = field(default=5.0, metadata={"ge": 0.0, "le": 180.0})
-    wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
-    stamp_jitter_s: float = field(default=0.002, metadata={"ge": 0.0, "le": 1.0})
+
+
+@dataclass(frozen=True)
+class Demonstrator:
+    """A simulated demonstrator of the family: its ``[operator]`` keys and how it begins.
+
+    ``begin(cfg, rng, index)`` draws the demonstration's start near start pose ``index``
+    of ``[scene]`` and its own settings (a reaction delay) from ``rng``, in that order,
+    and returns the start pose (x, y in m, yaw in rad) and the :class:`DemoRun`.
+    ``params`` is the class of its ``[operator]`` keys (an :class:`OperatorBase`).
+
+    A package adds one through the ``lfdpipe.demonstrators`` entry-point group::
+
+        [project.entry-points."lfdpipe.demonstrators"]
+        line_follower = "mypkg.line:DEMONSTRATOR"
+    """
+
+    name: str
+    params: type[OperatorBase]
+    begin: Callable[[ReactiveConfig, np.random.Generator, int], tuple[Pose, DemoRun]]
+    description: str = ""
+
+
+#: A planar pose: x, y (m), yaw (rad).
+Pose = tuple[float, float, float]
+
+
+def registered_demonstrators() -> dict[str, str]:
+    """Return every demonstrator's name and the ``module:attribute`` it loads from."""
+    return registered(_BUILTIN_DEMONSTRATORS, DEMONSTRATOR_GROUP)
+
+
+@functools.cache
+def demonstrator(name: str) -> Demonstrator:
+    """Return the registered demonstrator ``name`` (ValueError listing the known ones)."""
+    return load_named(name, registered_demonstrators(), "kind", "demonstrator", Demonstrator)
 
 
 @dataclass(frozen=True)
@@ -566,6 +680,33 @@ class ReactiveReproduce(Section):
     unseen_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class ReactiveImprove(ImproveBase):
+    """``lfd improve``: the scenes of a round and when the demonstrator takes over.
+
+    Each round drives the first ``scenes`` start poses of ``[scene]`` (0: every one)
+    and ``unseen_scenes`` unseen worlds of ``reproduce.unseen_ranges`` (the first ones
+    ``lfd reproduce`` drives). In a failed scene the ``[operator]`` demonstrator watches
+    the same run and takes over where the robot's action first differs from its own
+    for ``takeover_after_s`` (at or after the stretch of ``reproduce.route`` the robot
+    got wrong; before it, ``takeover_late_s``), and drives for ``correction_s``, up to
+    its next change of action.
+    """
+
+    # the demonstrations the loop starts from (default: those of [ingest] input) ...
+    initial_input: Path = Path()
+    # ... or this many the demonstrator records in the run (07_improve/initial), from start
+    # pose i with seed synth.seed + i ...
+    weak_start_demos: int = field(default=0, metadata={"ge": 0, "le": 100})
+    # ... each at most this long (0: the whole route)
+    weak_start_s: float = field(default=0.0, metadata={"ge": 0.0, "le": 3600.0})
+    scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    unseen_scenes: int = field(default=0, metadata={"ge": 0, "le": 100})
+    takeover_after_s: float = field(default=0.3, metadata=NONNEG)
+    takeover_late_s: float = field(default=2.0, metadata=NONNEG)
+    correction_s: float = field(default=20.0, metadata=POS)
+
+
 def unseen_scene(cfg: ReactiveConfig, k: int) -> ReactiveScene:
     """Return the ``k``-th unseen world: the layout's parameters drawn from their ranges."""
     rep, sc = cfg.reproduce, cfg.scene
@@ -632,18 +773,20 @@ class ReactiveConfig(Config):
 
     ingest: IngestConfig
     scene: ReactiveScene
-    operator: ReactiveOperator
+    operator: OperatorBase
     extract: ReactiveExtract
     segment: ReactiveSegment
     fit: ReactiveFit
     reproduce: ReactiveReproduce
-    improve: ImproveBase
+    improve: ReactiveImprove
     sensor: Sensor
     actions: Actions
 
     def _check_operator(self, reach: float) -> None:
-        """Keep the simulated operator to distances its sensor sees, its band inside them."""
+        """Keep the wall follower to distances its sensor sees, its band inside them."""
         op = self.operator
+        if not isinstance(op, ReactiveOperator):
+            return
         for key, dist in (
             ("wall_distance_m", op.wall_distance_m),
             ("turn_front_m", op.turn_front_m),
@@ -666,11 +809,13 @@ class ReactiveConfig(Config):
     def _check_unseen(self) -> None:
         """Raise KeyCheck unless the unseen worlds are a layout's, each one buildable."""
         rep = self.reproduce
-        if rep.unseen_scenes == 0:
+        n = max(rep.unseen_scenes, self.improve.unseen_scenes)
+        if n == 0:
             return
+        key = "reproduce.unseen_scenes" if rep.unseen_scenes else "improve.unseen_scenes"
         if not self.scene.layout:
             raise KeyCheck(
-                "reproduce.unseen_scenes",
+                key,
                 "unseen worlds are drawn from a layout's parameters: set scene.layout",
                 ("scene.layout",),
             )
@@ -685,7 +830,7 @@ class ReactiveConfig(Config):
                 raise KeyCheck(
                     f"reproduce.unseen_ranges.{name}", f"[{lo:g}, {hi:g}] is not [low, high]", ()
                 )
-        for k in range(rep.unseen_scenes):
+        for k in range(n):
             try:
                 unseen_scene(self, k).check()
             except ValueError as exc:

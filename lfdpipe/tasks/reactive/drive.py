@@ -42,12 +42,13 @@ from lfdpipe.sim.driving import (
 )
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
-from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveReproduce, unseen_scene
+from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, ReactiveReproduce, unseen_scene
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
 from lfdpipe.tasks.reactive.synth import robot_at, sensor_sim, world_of
+from lfdpipe.tasks.reactive.watch import Watch
 
-__all__ = ["drive_scenes", "score_demonstrations", "ReactiveScenario"]
+__all__ = ["drive_scenes", "drive_one", "score_demonstrations", "ReactiveScenario"]
 
 
 class ReactiveScenario(ScenarioRecord):
@@ -61,16 +62,22 @@ class ReactiveScenario(ScenarioRecord):
     scene: NotRequired[dict[str, float]]
 
 
-def _drive_one(
+def drive_one(
     cfg: ReactiveConfig,
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
     i: int,
     side_width: dict[str, Any] | None = None,
     noise_index: int | None = None,
+    watch: Watch | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
+    """Drive the policy from start ``i`` of ``cfg``'s scene (a demonstrator may ``watch``).
+
+    The sensor noise is that of start ``noise_index`` (default ``i``). Returns the run's
+    record, its rows (``t_s, x, y, yaw, action, clearance_m``) and events.
+    """
     with world_of(cfg) as world:
-        return _drive(world, cfg, arrays, actions, i, side_width, noise_index)
+        return _drive(world, cfg, arrays, actions, i, side_width, noise_index, watch)
 
 
 _DRIVER_ARRAYS = ("action_angle", "action_min_s", "action_next", "action_first")
@@ -295,6 +302,7 @@ def _drive(
     i: int,
     side_width: dict[str, Any] | None = None,
     noise_index: int | None = None,
+    watch: Watch | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     """Drive from start ``i``; the sensor noise is start ``noise_index``'s (default ``i``)."""
     sc, sen = cfg.scene, cfg.sensor
@@ -318,10 +326,23 @@ def _drive(
     n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
     step = 0
     for step in range(n_steps):
-        online.push(beams.read(world, robot.x, robot.y, robot.yaw, rng))
+        true = beams.true_ranges(world, robot.x, robot.y, robot.yaw)
+        seen = beams.measure(true, rng)
+        online.push(seen)
         act = driver.tick(online, step % every == every - 1 or step == 0, step * dt)
         name = actions[act]
         lin, ang = driver.command()
+        if watch is not None:
+            was = watch.in_control
+            sup = watch.step(step * dt, robot, true, seen, name)
+            if watch.over:
+                status = "corrected"
+                break
+            if watch.in_control:
+                name, lin, ang = sup.action, sup.lin, sup.ang
+            watch.write(
+                step * dt, seen, Act(name, lin, ang, sup.truth), robot, watch.in_control and not was
+            )
         clear = world.clearance(robot.x, robot.y)
         min_clear = min(min_clear, clear)
         rows.append(
@@ -342,6 +363,8 @@ def _drive(
         if route.update(robot.x, robot.y):
             status = "done"
             break
+    if watch is not None:
+        events += watch.events
     if status == "timeout":
         events.append(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
@@ -468,12 +491,12 @@ class _StartRun:
 
 def _drive_start(job: _StartRun) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     if job.unseen < 0:
-        return _drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
+        return drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
     scene = unseen_scene(job.cfg, job.unseen)
     cfg = dataclasses.replace(job.cfg, scene=scene)
     # its own sensor noise: that of a start after the scene's last
     noise = len(job.cfg.scene.geometry.starts) + job.unseen
-    rec, rows, events = _drive_one(cfg, job.arrays, job.actions, 0, job.side_width, noise)
+    rec, rows, events = drive_one(cfg, job.arrays, job.actions, 0, job.side_width, noise)
     rec["name"], rec["kind"] = f"unseen_{job.unseen:02d}", "generalisation"
     rec["scene"] = {k: scene.layout_params[k] for k in job.cfg.reproduce.unseen_ranges}
     return rec, rows, events

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from lfdpipe.report.document import Table, confusion_table, of
+from lfdpipe.report.document import Table, confusion_table, of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 
@@ -73,7 +73,26 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         s = summ.get(key)
         if s:
             rows.append((what, f"{of(s)}, {s['collisions']} collisions", "-", _time(s)))
-    return rows
+    return rows + _loop_row(metrics.get("improve"))
+
+
+def _loop_row(imp: dict[str, Any] | None) -> list[HeadlineRow]:
+    """Return the supervisor loop in one row: where it ended, its corrections, its data."""
+    if not imp or not imp.get("learning_curve"):
+        return []
+    lc = imp["learning_curve"]
+    n = sum(r["interventions"] for r in lc)
+    samples = [r["samples"] for r in lc if r.get("samples")]
+    ended = "success" if imp["success"] else "no success"
+    return [
+        (
+            "supervisor loop from its weak start: scenes completed per round",
+            " -> ".join(f"{r['successes']}" for r in lc) + f" of {lc[-1]['scenes']}",
+            "-",
+            f"{ended} in round {lc[-1]['round']}; {n} {plural(n, 'correction')}; samples "
+            f"{imp.get('initial_samples', '-')} -> {samples[-1] if samples else '-'}",
+        )
+    ]
 
 
 def _time(s: dict[str, Any]) -> str:

@@ -1,26 +1,26 @@
-"""A simulated operator driving a differential-drive robot by wall following, logged as ROS 2.
+"""A simulated demonstrator driving a differential-drive robot in the scene, logged as ROS 2.
 
 The world is the reactive config's ``[scene]`` in its simulator
-(:mod:`lfdpipe.sim.worlds`); the robot carries the ``[sensor]`` (a 2-D laser scanner:
-``sensor_msgs/LaserScan``). Operator model (``[operator]``): at every scan it judges the
-scan it saw ``reaction_delay_s`` ago - the nearest echo within ``front_deg`` of straight
-ahead, and the nearest within 10 deg of its ``side`` - and picks one of four actions:
-turn away from the wall when the front is closer than ``turn_front_m``; else veer
-towards the wall or away from it when more than ``band_m`` off ``wall_distance_m``; else
-keep going. Each action drives its ``[actions.commands]`` entry; the robot follows with
-a first-order lag and wheel slip.
+(:mod:`lfdpipe.sim.worlds`); the robot carries the ``[sensor]``, simulated with the
+imperfections of ``[scene]``. The demonstrator is ``[operator] kind``
+(:mod:`lfdpipe.tasks.reactive.demonstrators`: the family's wall follower; a plugin's
+own): at every scan it sees the robot's true pose and the reading and drives; the
+robot follows its commands with a first-order lag or acceleration limits and wheel
+slip. A run ends when the route of ``[scene]`` is done (or the demonstrator is), at a
+collision or at ``time_limit_s``.
 
-Topics: ``/scan`` (sensor_msgs/msg/LaserScan, ``inf`` = no echo, REP 117), ``/cmd_vel``
-(geometry_msgs/msg/Twist), ``/odom`` (nav_msgs/msg/Odometry, the true pose), ``/tf``,
-``/teleop/action`` (std_msgs/msg/String: the action the operator chose - the label to
-learn from) and ``/teleop/annotation`` (std_msgs/msg/String, JSON: the action the same
-rule picks from the true, undelayed scan - ground truth for scoring only).
+Topics (:class:`ReactiveLog`, names from ``[ingest.topics]``): the sensor's reading in
+its kind's message (a ``sensor_msgs/LaserScan`` on ``/scan``, ``inf`` = no echo, REP
+117; a ROSARIA ``sensor_msgs/PointCloud``), ``/cmd_vel`` (geometry_msgs/msg/Twist),
+``/odom`` (nav_msgs/msg/Odometry, the true pose), ``/tf``, ``/teleop/action``
+(std_msgs/msg/String: the action the demonstrator chose - the label to learn from) and
+``/teleop/annotation`` (std_msgs/msg/String, JSON: the action its rule picks from the
+true, undelayed reading - ground truth for scoring only).
 """
 
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,10 +35,11 @@ from lfdpipe.sim.rangesim import RangeSensorSim
 from lfdpipe.sim.rosout import StampedLog
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld, open_world
-from lfdpipe.tasks.reactive.config import ReactiveConfig, Sensor, sensor_kind
+from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, demonstrator, sensor_kind
 
 __all__ = [
-    "robot_at", "record_reactive_demo", "ReactiveDemoStats", "world_of", "sensor_sim", "TOPICS",
+    "robot_at", "record_reactive_demo", "ReactiveDemoStats", "ReactiveLog", "world_of",
+    "sensor_sim", "TOPICS",
 ]  # fmt: skip
 
 #: (topic, type, rate, content) of a recorded log.
@@ -89,59 +90,61 @@ class ReactiveDemoStats:
     lap: bool
 
 
-def _scan_msg(sensor: Sensor, ranges: np.ndarray, dt: float) -> dict[str, Any]:
-    """Build a LaserScan of ``ranges`` (NaN: no echo, sent as inf per REP 117)."""
-    return {
-        "header": {"frame_id": "base_laser"},
-        "angle_min": math.radians(sensor.angle_min_deg),
-        "angle_max": math.radians(sensor.angle_max_deg),
-        "angle_increment": math.radians(
-            (sensor.angle_max_deg - sensor.angle_min_deg) / (sensor.beams - 1)
-        ),
-        "scan_time": dt,
-        "range_min": 0.05,
-        "range_max": sensor.max_range_m,
-        "ranges": np.where(np.isnan(ranges), np.inf, ranges).astype(np.float32),
-    }
+class ReactiveLog(StampedLog):
+    """A run of the robot written as its raw log: the topics ``[ingest.topics]`` names.
 
+    Per scan: the sensor's reading in its kind's message (``[sensor] signal``), the
+    command (``actions.command_signal``), the action label (``actions.signal``, when
+    ``actions.source = "labels"``), the annotation (``actions.truth``, JSON) and the
+    pose as odometry (``pose``) with its ``/tf``. A signal without a topic is not
+    written. ``lfd synth``'s demonstrations and ``lfd improve``'s corrections are
+    written by it, so both hold what ingest reads.
+    """
 
-class _Rule:
-    """The operator's choice from one scan (ranges in m, NaN = no echo)."""
+    def __init__(
+        self, out: Ros2McapWriter, rng: np.random.Generator, t0_ns: int, cfg: ReactiveConfig
+    ) -> None:
+        super().__init__(out, rng, t0_ns, cfg.operator.stamp_jitter_s)
+        kind = sensor_kind(cfg.sensor.kind)
+        if kind.message is None:
+            raise InputError(f"a {cfg.sensor.kind} sensor cannot be simulated ([sensor] kind)")
+        self.message = kind.message
+        self.sensor = cfg.sensor
+        self.period_s = 1.0 / cfg.scene.scan_rate_hz
+        topics, act = cfg.ingest.topics, cfg.actions
+        self.topic = {
+            "sensor": topics.get(cfg.sensor.signal, "/scan"),
+            "cmd": topics.get(act.command_signal, "/cmd_vel"),
+            "label": topics.get(act.signal, "/teleop/action") if act.source == "labels" else "",
+            "note": topics.get(act.truth, "/teleop/annotation") if act.truth else "",
+            "pose": topics.get("pose", "/odom"),
+        }
 
-    def __init__(self, cfg: ReactiveConfig, headings_deg: np.ndarray) -> None:
-        op = cfg.operator
-        self.op = op
-        side = -90.0 if op.side == "right" else 90.0
-        self.front = np.abs(headings_deg) <= op.front_deg
-        self.side = np.abs(headings_deg - side) <= 10.0
-        if not self.front.any() or not self.side.any():
-            raise InputError("[operator] the sensor has no beam ahead or to the side")
-        self.max_range = cfg.sensor.max_range_m
-
-    def __call__(self, r: np.ndarray) -> str:
-        full = np.where(np.isnan(r), self.max_range, r)
-        front, side = float(full[self.front].min()), float(full[self.side].min())
-        keep, toward, away, turn = self.op.actions
-        if front < self.op.turn_front_m:
-            return turn
-        if side > self.op.wall_distance_m + self.op.band_m:
-            return toward
-        if side < self.op.wall_distance_m - self.op.band_m:
-            return away
-        return keep
+    def scan(
+        self, t: float, reading: np.ndarray, act: Act, note: dict[str, Any], robot: DiffDrive
+    ) -> None:
+        """Write one scan's messages: the reading, the command, the label, the note, the pose."""
+        typename, msg = self.message(self.sensor, reading, self.period_s)
+        self.emit(self.topic["sensor"], typename, msg, t)
+        twist = {"linear": {"x": act.lin}, "angular": {"z": act.ang}}
+        self.emit(self.topic["cmd"], "geometry_msgs/msg/Twist", twist, t)
+        if self.topic["label"]:
+            self.emit(self.topic["label"], "std_msgs/msg/String", {"data": act.action}, t)
+        if self.topic["note"]:
+            msg = {"data": json.dumps(note)}
+            self.emit(self.topic["note"], "std_msgs/msg/String", msg, t)
+        self.odometry(self.topic["pose"], t, robot.x, robot.y, robot.yaw, robot.v, robot.w)
 
 
 def check_synth(cfg: ReactiveConfig) -> None:
-    """Raise InputError unless the config can be simulated (a laser, a scene, commands)."""
-    if cfg.sensor.kind != "laserscan":
+    """Raise InputError unless the config can be simulated (a sensor kind, a scene)."""
+    if sensor_kind(cfg.sensor.kind).message is None:
         raise InputError(
-            f"lfd synth simulates a laserscan sensor, [sensor] kind is {cfg.sensor.kind!r}"
+            f"lfd synth cannot simulate a {cfg.sensor.kind} sensor ([sensor] kind): "
+            "laserscan and pointcloud can be"
         )
     if not cfg.scene.given:
         raise InputError("lfd synth needs a [scene] with walls or boxes, starts and waypoints")
-    missing = [a for a in cfg.operator.actions if a not in cfg.actions.commands]
-    if missing:
-        raise InputError(f"[operator] action {missing[0]!r} has no [actions.commands] entry")
 
 
 def record_reactive_demo(
@@ -156,50 +159,38 @@ def record_reactive_demo(
 def _record(
     world: RangeWorld, cfg: ReactiveConfig, seed: int, index: int, path: Path
 ) -> ReactiveDemoStats:
-    sc, op, sen = cfg.scene, cfg.operator, cfg.sensor
+    sc, op = cfg.scene, cfg.operator
     rng = np.random.default_rng(seed)
-    heads = np.asarray(sen.headings, dtype=np.float64)
     beams = sensor_sim(cfg)
-    rule = _Rule(cfg, heads)
-    x0, y0, yaw0 = sc.geometry.starts[index % len(sc.geometry.starts)]
-    robot = robot_at(
-        cfg,
-        x0 + rng.normal(0, op.start_jitter_m),
-        y0 + rng.normal(0, op.start_jitter_m),
-        math.radians(yaw0 + rng.normal(0, op.start_jitter_deg)),
-    )
+    (x0, y0, yaw0), run = demonstrator(op.kind).begin(cfg, rng, index)
+    robot = robot_at(cfg, x0, y0, yaw0)
     route = RouteProgress(sc.geometry.waypoints, sc.close_loop, robot.x, robot.y)
     dt = 1.0 / sc.scan_rate_hz
-    delay = int(round(rng.uniform(*op.reaction_delay_s) * sc.scan_rate_hz))
-    seen: list[np.ndarray] = []
     actions: dict[str, int] = {}
     collisions = 0
     n_steps = int(sc.time_limit_s * sc.scan_rate_hz)
     with Ros2McapWriter(path) as out:
-        log = StampedLog(out, rng, EPOCH_NS, op.stamp_jitter_s)
+        log = ReactiveLog(out, rng, EPOCH_NS, cfg)
         step = 0
         for step in range(n_steps):
             t = step * dt
             done = route.update(robot.x, robot.y)
             true = beams.true_ranges(world, robot.x, robot.y, robot.yaw)
             meas = beams.measure(true, rng)
-            seen.append(meas)
-            action = rule(seen[max(0, len(seen) - 1 - delay)])
-            truth = rule(true)
-            actions[action] = actions.get(action, 0) + 1
-            lin, ang_deg = cfg.actions.commands[action]
-            ang = math.radians(ang_deg)
-            log.emit("/scan", "sensor_msgs/msg/LaserScan", _scan_msg(sen, meas, dt), t)
-            twist = {"linear": {"x": lin}, "angular": {"z": ang}}
-            log.emit("/cmd_vel", "geometry_msgs/msg/Twist", twist, t)
-            log.emit("/teleop/action", "std_msgs/msg/String", {"data": action}, t)
-            note = {"action": truth, "x": round(robot.x, 4), "y": round(robot.y, 4)}
-            log.emit("/teleop/annotation", "std_msgs/msg/String", {"data": json.dumps(note)}, t)
-            log.odometry("/odom", t, robot.x, robot.y, robot.yaw, robot.v, robot.w)
+            act = run.act(t, robot.x, robot.y, robot.yaw, true, meas)
+            actions[act.action] = actions.get(act.action, 0) + 1
+            truth = act.truth if act.truth is not None else act.action
+            log.scan(
+                t,
+                meas,
+                act,
+                {"action": truth, "x": round(robot.x, 4), "y": round(robot.y, 4)},
+                robot,
+            )
             slip = (1 + rng.normal(0, op.wheel_slip), 1 + rng.normal(0, op.wheel_slip))
-            if done:  # the lap's last pose is logged, then the operator stops
+            if done or run.done:  # the lap's last pose is logged, then the operator stops
                 break
-            robot.step(lin, ang, dt, slip)
+            robot.step(act.lin, act.ang, dt, slip)
             if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
                 collisions += 1
                 break

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe._configload import to_plain
+from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
@@ -19,9 +21,11 @@ from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
     HeadlineRow,
+    ImproveContext,
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SupervisorLoop,
     SynthRecord,
     Table,
     Task,
@@ -29,6 +33,7 @@ from lfdpipe.tasks.base import (
 from lfdpipe.tasks.reactive.config import ReactiveConfig, sensor_kind
 from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.fit import fit_reactive
+from lfdpipe.tasks.reactive.improve import ReactiveLoop
 from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, reactive_tables
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
@@ -44,10 +49,11 @@ class ReactiveTask(Task[ReactiveConfig]):
     name = "reactive"
     description = (
         "reactive policy of a mobile robot: any range sensor, named sectors, any action "
-        "vocabulary (per-action GMM; evaluation against k-NN/RandomForest; 2-D closed loop)"
+        "vocabulary (per-action GMM; evaluation against k-NN/RandomForest; closed loop in 2-D "
+        "or PyBullet; the supervisor loop with a simulated demonstrator)"
     )
     config_class = ReactiveConfig
-    stages = ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    stages = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
     depends = {
         "extract": ("sensor", "actions"),
         "segment": ("actions",),
@@ -144,6 +150,66 @@ class ReactiveTask(Task[ReactiveConfig]):
     ) -> tuple[dict[str, Any], dict[str, Any]]:
         """Leave-one-episode-out evaluation; the closed loop when a scene is given."""
         return reproduce_reactive(self.config(cfg), ctx)
+
+    def supports(self, stage: str, cfg: Config | None = None) -> bool:
+        """Improve needs a scene to drive in and a sensor the simulator can log."""
+        if stage != "improve" or cfg is None:
+            return super().supports(stage, cfg)
+        c = self.config(cfg)
+        simulable = sensor_kind(c.sensor.kind).message is not None
+        return c.scene.given and c.reproduce.closed_loop and simulable
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the loop's initial logs: ``improve.initial_input``, else ``ingest.input``.
+
+        None when the loop records its weak start itself (``improve.weak_start_demos``).
+        """
+        c = self.config(cfg)
+        if c.improve.weak_start_demos:
+            return []
+        src = c.improve.initial_input if c.improve.initial_input.is_absolute() else c.ingest.input
+        return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+
+    def improve_source(self, cfg: Config) -> str:
+        """Say where the improve stage's initial data come from (for ``lfd run``)."""
+        imp = self.config(cfg).improve
+        if imp.weak_start_demos:
+            cut = f", {imp.weak_start_s:g} s each" if imp.weak_start_s else ""
+            n = imp.weak_start_demos
+            return f"{n} demonstrations it records itself{cut} (improve.weak_start_demos)"
+        if imp.initial_input.is_absolute():
+            return f"{imp.initial_input} (improve.initial_input)"
+        return f"{self.config(cfg).ingest.input} (ingest.input)"
+
+    def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
+        """Return the weak start: demonstrations recorded into ``out/initial``, or given."""
+        c = self.config(cfg)
+        imp = c.improve
+        if not imp.weak_start_demos:
+            return self.improve_inputs(cfg)
+        rec = c
+        if imp.weak_start_s:
+            rec = dataclasses.replace(
+                c, scene=dataclasses.replace(c.scene, time_limit_s=imp.weak_start_s)
+            )
+        (out / "initial").mkdir(parents=True, exist_ok=True)
+        logs = []
+        for i in range(imp.weak_start_demos):
+            path = out / "initial" / f"{self.synth_stem}_{i:03d}.mcap"
+            record_reactive_demo(rec, c.synth.seed + i, i, path)
+            logs.append(path)
+        return logs
+
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the loop in which the ``[operator]`` demonstrator corrects failed scenes."""
+        c = self.config(cfg)
+        if not self.supports("improve", cfg):
+            raise InputError(
+                "lfd improve drives the closed loop: it needs a [scene] (walls or a layout, "
+                "starts, waypoints), reproduce.closed_loop and a sensor kind that can be "
+                f"simulated (laserscan, pointcloud; [sensor] kind is {c.sensor.kind!r})"
+            )
+        return ReactiveLoop(c, ctx)
 
     def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
         """Measured numbers: accuracy against the baselines, the closed loop."""

@@ -79,6 +79,7 @@ from lfdpipe.sim.driving import junction_creep as generic_creep
 from lfdpipe.sim.teleop_tunnel import Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import SonarReading, TunnelWorld
 from lfdpipe.sim.tunnel_policy import TunnelPolicy
+from lfdpipe.tasks.reactive.watch import Disagreement
 from lfdpipe.tasks.tunnel.config import TunnelExtract, TunnelReproduce
 
 __all__ = [
@@ -108,7 +109,7 @@ class DriveResult:
     duration_s: float = 0.0
     collided: bool = False
     takeover: tuple[float, float, float, float] | None = None  # (t, x, y, yaw)
-    disagreements: list[dict[str, Any]] = field(default_factory=list)
+    disagreements: list[Disagreement] = field(default_factory=list)
 
     def add(self, **row: Any) -> None:
         """Append one row of named values."""

@@ -32,6 +32,7 @@ from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
+from lfdpipe.tasks.reactive.watch import takeover_time
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
@@ -51,28 +52,6 @@ class _Round:
     route: list[str]
     root: Path
     models: Path
-
-
-def takeover_time(
-    disagreements: list[dict[str, Any]],
-    end_s: float,
-    wrong_step: int | None,
-    after_s: float,
-    late_s: float,
-) -> float | None:
-    """When the supervisor takes over: the start of the first disagreement that matters.
-
-    A disagreement at the route step the robot got wrong (or later) matters once it
-    lasts ``after_s``; one before it only once it lasts ``late_s`` (the robot's timing
-    differs from the supervisor's by up to a decision or two without harm). Taking over
-    at its start keeps every robot action in the log one the supervisor agreed with.
-    """
-    for d in disagreements:
-        dur = (d["end_s"] if d["end_s"] is not None else end_s) - d["start_s"]
-        at_fault = wrong_step is None or d["step"] >= wrong_step
-        if dur >= (after_s if at_fault else late_s) - 1e-9:
-            return float(d["start_s"])
-    return None
 
 
 def _first_wrong(acts: list[str], route: list[str]) -> int:
