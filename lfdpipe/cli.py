@@ -21,10 +21,10 @@ from rich.table import Table
 
 from lfdpipe import __version__, _threads  # noqa: F401  (the thread policy, before numpy)
 from lfdpipe._progress import listening
-from lfdpipe.config import Config, load_config
+from lfdpipe.config import Config
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.report.document import of, plural
-from lfdpipe.tasks import ALL_STAGES, get_task, registered_tasks
+from lfdpipe.tasks import ALL_STAGES, get_task, load_config, registered_tasks
 
 __all__ = ["app", "main"]
 

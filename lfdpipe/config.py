@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import difflib
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, get_type_hints
 
@@ -48,7 +49,6 @@ from lfdpipe.sections import (
     SynthConfig,
     section_names,
 )
-from lfdpipe.tasks import get_task
 
 __all__ = [
     "Config",
@@ -81,10 +81,19 @@ def _read_toml(path: Path) -> dict[str, Any]:
     return data
 
 
+#: How the loader finds a config's class: the ``task`` key's value -> the task's class
+#: (:func:`lfdpipe.tasks.load_config` passes the task registry's).
+ClassOf = Callable[[str], type[Config]]
+
+
 def load_config(
-    path: Path | str, overrides: list[str] | tuple[str, ...] = (), evaluate: str | None = None
+    path: Path | str,
+    overrides: list[str] | tuple[str, ...] = (),
+    evaluate: str | None = None,
+    *,
+    config_class: ClassOf,
 ) -> Config:
-    """Load and validate a config file.
+    """Load and validate a config file as the class ``config_class`` names for its task.
 
     Parameters
     ----------
@@ -94,6 +103,8 @@ def load_config(
         ``section.key=value`` strings applied before validation.
     evaluate : str, optional
         The evaluation profile ``[evaluate.NAME]`` laid over the file first.
+    config_class : callable
+        The config class of a task name (raising ConfigError for an unknown one).
 
     Returns
     -------
@@ -122,8 +133,8 @@ def load_config(
         _lay_over(data, profiles[evaluate])
     for name, table in profiles.items():
         if name != evaluate:  # the one in force is validated by the build below
-            _check_profile(path, copy.deepcopy(data), name, table)
-    return _build_config(path, data, overrides)
+            _check_profile(path, copy.deepcopy(data), name, table, config_class)
+    return _build_config(path, data, overrides, config_class)
 
 
 def _check_run_dir_apart(where: str, run_dir: Path, sections: dict[str, Any]) -> None:
@@ -175,18 +186,20 @@ def _lay_over(base: dict[str, Any], top: dict[str, Any]) -> None:
             base[key] = copy.deepcopy(value)
 
 
-def _check_profile(path: Path, data: dict[str, Any], name: str, table: dict[str, Any]) -> None:
+def _check_profile(
+    path: Path, data: dict[str, Any], name: str, table: dict[str, Any], config_class: ClassOf
+) -> None:
     """Raise a ConfigError naming ``[evaluate.NAME]`` when the profile does not load."""
     _lay_over(data, table)
     try:
-        _build_config(path, data, ())
+        _build_config(path, data, (), config_class)
     except ConfigError as exc:
         msg = str(exc).removeprefix(f"{path}: ")
         raise ConfigError(f"{path}: [evaluate.{name}]: {msg}") from None
 
 
 def _build_config(
-    path: Path, data: dict[str, Any], overrides: list[str] | tuple[str, ...]
+    path: Path, data: dict[str, Any], overrides: list[str] | tuple[str, ...], config_class: ClassOf
 ) -> Config:
     """Apply ``overrides`` to the file's ``data`` and build the task's config class."""
     where = str(path)
@@ -197,7 +210,7 @@ def _build_config(
     if not isinstance(task_name, str):
         raise ConfigError(f"{where}: key 'task' expected the name of a task, got {task_name!r}")
     try:
-        cls = get_task(task_name).config_class
+        cls = config_class(task_name)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     names = section_names(cls)

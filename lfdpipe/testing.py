@@ -29,14 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.lerobot import dataset_episodes
 from lfdpipe.io.sources import log_kind
 from lfdpipe.schemas import SEGMENTS, read_table
 from lfdpipe.stages.ingest import find_logs
 from lfdpipe.stages.run import run, status
-from lfdpipe.tasks import get_task
+from lfdpipe.tasks import get_task, load_config
 
 __all__ = ["check_task", "TaskCheckError", "TaskCheck", "SCENARIO_KEYS"]
 

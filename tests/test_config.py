@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.config import SkimScene
 from lfdpipe.tasks.tunnel.config import TunnelScene
 from tests.conftest import CONFIGS, ROOT

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 from tests.mutants import SHIPPED, Mutant, mutants
 

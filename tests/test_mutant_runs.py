@@ -15,8 +15,8 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, copy_run
 from tests.mutants import Mutant, mutants
 from tests.test_config_mutants import KNOWN_VALID, write_mutant

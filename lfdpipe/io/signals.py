@@ -14,16 +14,23 @@ and ``valid = False``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["SonarGeometry", "Columns", "Flattener", "FLATTENERS", "flattener_for"]
+from lfdpipe.errors import InputError
+from lfdpipe.plugins import load_target, registered
+
+__all__ = [
+    "SonarGeometry", "Columns", "Flattener", "FLATTENERS", "FLATTENER_GROUP", "flattener_for",
+    "base_row",
+]  # fmt: skip
 
 
 #: points matched to transducers at once (bounds the points x transducers arrays, ~1 MB each)
@@ -167,9 +174,13 @@ def _stamp_ns(msg: Any, log_ns: int) -> tuple[int, str]:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec), str(header.frame_id)
 
 
-def _base(msg: Any, log_ns: int) -> dict[str, Any]:
+def base_row(msg: Any, log_ns: int) -> dict[str, Any]:
+    """Return the columns every row starts with: log time, header stamp, frame id."""
     t_h, frame = _stamp_ns(msg, log_ns)
     return {"t_ns": log_ns, "t_header_ns": t_h, "frame_id": frame}
+
+
+_base = base_row
 
 
 def _xyz(prefix: str, v: Any) -> dict[str, float]:
@@ -341,12 +352,37 @@ def _ros2_name(msgtype: str) -> str:
     return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else msgtype
 
 
+#: The entry-point group a package adds a message type's flattener through: the entry
+#: point's name is the ROS 2 type (``vendor_msgs/msg/SonarArray``), its value a
+#: :data:`Flattener` (``mypkg.sonar:flatten``).
+FLATTENER_GROUP = "lfdpipe.flatteners"
+
+
+@functools.cache
+def _plugin_flattener(name: str) -> Flattener | None:
+    """Return a package's flattener of ``name`` (None when none is registered)."""
+    target = registered({}, FLATTENER_GROUP).get(name)
+    if target is None:
+        return None
+    try:
+        found = load_target(target)
+    except (ImportError, AttributeError) as exc:
+        raise InputError(
+            f"message type {name}: cannot load its flattener {target} ({exc})"
+        ) from None
+    if not callable(found):
+        raise InputError(f"message type {name}: its flattener {target} is not a function")
+    return cast(Flattener, found)
+
+
 def flattener_for(msgtype: str, generic: bool = False) -> Flattener | None:
     """Return the flattener for a message type (ROS 1 or ROS 2 name).
 
-    With ``generic`` (JSON messages), an unknown type gets the dotted-leaf flattener.
+    Built in: :data:`FLATTENERS`; a package's through :data:`FLATTENER_GROUP`. With
+    ``generic`` (JSON messages), an unknown type gets the dotted-leaf flattener.
     """
-    flat = FLATTENERS.get(_ros2_name(msgtype))
+    name = _ros2_name(msgtype)
+    flat = FLATTENERS.get(name) or _plugin_flattener(name)
     if flat is None and generic:
         return _generic
     return flat

@@ -18,7 +18,7 @@ from lfdpipe.tasks.base import (
     SynthRecord,
     Task,
 )
-from lfdpipe.tasks.registry import ENTRY_POINT_GROUP, get_task, registered_tasks
+from lfdpipe.tasks.registry import ENTRY_POINT_GROUP, get_task, load_config, registered_tasks
 
 __all__ = [
     "ALL_STAGES",
@@ -34,5 +34,6 @@ __all__ = [
     "SynthRecord",
     "Task",
     "get_task",
+    "load_config",
     "registered_tasks",
 ]

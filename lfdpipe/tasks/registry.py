@@ -13,13 +13,15 @@ the entry point's name.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from typing import Any
 
+from lfdpipe import config as _config
 from lfdpipe.errors import ConfigError
 from lfdpipe.plugins import load_target, registered
 from lfdpipe.tasks.base import Task
 
-__all__ = ["get_task", "registered_tasks", "ENTRY_POINT_GROUP"]
+__all__ = ["get_task", "load_config", "registered_tasks", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "lfdpipe.tasks"
 
@@ -67,3 +69,25 @@ def get_task(name: str) -> Task[Any]:
             f"key 'task' must be one of the registered tasks {', '.join(tasks)}, got {name!r}"
         )
     return _load(name, tasks[name])
+
+
+def _config_class(name: str) -> type[_config.Config]:
+    return get_task(name).config_class
+
+
+def load_config(
+    path: Path | str, overrides: list[str] | tuple[str, ...] = (), evaluate: str | None = None
+) -> _config.Config:
+    """Load and validate a config file as its task's config class.
+
+    :func:`lfdpipe.config.load_config` with the registry's classes: ``overrides`` are
+    ``section.key=value`` strings applied before validation, ``evaluate`` names the
+    ``[evaluate.NAME]`` profile laid over the file first.
+
+    Raises
+    ------
+    ConfigError
+        When the file is missing, is not TOML, the task is not registered, any key is
+        unknown or invalid, or ``evaluate`` names no profile of the file.
+    """
+    return _config.load_config(path, overrides, evaluate, config_class=_config_class)

@@ -6,13 +6,14 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from lfdpipe.config import Config, load_config
+from lfdpipe.config import Config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -41,11 +41,11 @@ def _tile(X: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
 
 def _prepare(folder: Path) -> None:
     """Save the tunnel and skim training sets as .npy files (from the sample data)."""
-    from lfdpipe.config import load_config
     from lfdpipe.schemas import read_table
     from lfdpipe.stages.extract import extract
     from lfdpipe.stages.ingest import ingest
     from lfdpipe.stages.segment import segment
+    from lfdpipe.tasks import load_config
     from lfdpipe.tasks.skim.frames import subtask_data
 
     for task in ("tunnel", "skim"):
@@ -67,9 +67,9 @@ def _prepare(folder: Path) -> None:
 
 
 def _fit_one(model: str, n: int, folder: Path) -> dict[str, float]:
-    from lfdpipe.config import load_config
     from lfdpipe.models.gmm import fit_gmm
     from lfdpipe.models.tpgmm import TPGMM
+    from lfdpipe.tasks import load_config
     from lfdpipe.tasks.tunnel.fit import _fit_classifier
 
     floor = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -104,8 +104,8 @@ def _fit_one(model: str, n: int, folder: Path) -> dict[str, float]:
 
 def _rule_cost(n: int, folder: Path) -> dict[str, float]:
     """The joint GMM at ``n`` samples: K by BIC on every sample against the subsample rule."""
-    from lfdpipe.config import load_config
     from lfdpipe.models import gmm
+    from lfdpipe.tasks import load_config
 
     f = load_config(ROOT / "configs" / "tunnel.toml").fit
     X = _tile(np.load(folder / "tunnel_X.npy"), n)

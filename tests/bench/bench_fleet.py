@@ -59,7 +59,7 @@ def _one(kind: str, workers: int, logs: Path, run: Path) -> dict[str, float]:
     """Run ingest + extract in a child process; return its wall time and peak tree RSS."""
     sets = [f'executor.kind="{kind}"', f"executor.workers={workers}", f"ingest.workers={workers}"]
     code = (
-        "import sys; from pathlib import Path; from lfdpipe.config import load_config;"
+        "import sys; from pathlib import Path; from lfdpipe.tasks import load_config;"
         "from lfdpipe.stages.ingest import ingest; from lfdpipe.stages.extract import extract;"
         "cfg = load_config(sys.argv[1], sys.argv[4:]);"
         "ingest(cfg, Path(sys.argv[3]), Path(sys.argv[2])); extract(cfg, Path(sys.argv[3]))"

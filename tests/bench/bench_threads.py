@@ -19,10 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from lfdpipe.config import load_config
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 CFG = ROOT / "configs" / "tunnel.toml"

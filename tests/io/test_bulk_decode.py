@@ -15,9 +15,9 @@ import pyarrow.parquet as pq
 import pytest
 from mcap.writer import Writer
 
-from lfdpipe.config import load_config
 from lfdpipe.io.cdr_bulk import BulkError, RawCdr, decode_bulk
 from lfdpipe.stages.ingest import ingest
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS
 
 T0 = 1_767_225_600_000_000_000

@@ -22,10 +22,10 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from lfdpipe.config import load_config
 from lfdpipe.io.info import info_from_path
 from lfdpipe.io.ros2write import message_from_dict
 from lfdpipe.stages.ingest import ingest
+from lfdpipe.tasks import load_config
 
 T0 = 1_767_225_600_000_000_000
 N = 5

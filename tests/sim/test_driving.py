@@ -18,7 +18,6 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import read_table
@@ -32,6 +31,7 @@ from lfdpipe.sim.driving import (
     limiter_scale,
     side_offset,
 )
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import driver_variant
 from lfdpipe.tasks.reactive.drive import drive_scenes
 from lfdpipe.tasks.reactive.fit import fit_reactive

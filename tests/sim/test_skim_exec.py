@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.skim import SkimWorld, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
 

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from lfdpipe.config import load_config
 from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import sample_frames
 from lfdpipe.sim.skim_exec import Control, Observation, Trajectory, execute
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator, rake_ends
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.reproduce import (
     _scenes,
     budget_trajectory,

@@ -15,8 +15,8 @@ from rosbags.highlevel import AnyReader
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.stages.synth import SynthJob, plan_jobs, run_job
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS
 
 TUNNEL = sorted((DATASETS / "tunnel").glob("*/*.mcap"))

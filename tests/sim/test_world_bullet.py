@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.sim.world_bullet import BulletWorld
 from lfdpipe.sim.worlds import SIMULATORS, open_world
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
 

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.episode_log import EpisodeJob
 from lfdpipe.sections import ExecutorConfig
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import _work, find_logs, ingest
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
 pytest.importorskip("distributed")

@@ -14,9 +14,9 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.errors import InputError
 from lfdpipe.stages.extract import extract
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
 

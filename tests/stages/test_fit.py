@@ -11,11 +11,11 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS
 
 

@@ -14,7 +14,6 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
@@ -24,6 +23,7 @@ from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.drive import RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.improve import takeover_time
 from tests.conftest import CONFIGS, DATASETS, copy_run

@@ -16,8 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.stages.ingest import ingest
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
 

@@ -14,11 +14,11 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.io.info import info_from_mcap
 from lfdpipe.io.signals import Columns, SonarGeometry, flattener_for
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS
 
 ROWS_PER_MESSAGE = {"sonar": 16, "tf_static": 3}  # a ring of 16; TP1-TP3

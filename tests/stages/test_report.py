@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.report import skim_headline
 from lfdpipe.tasks.tunnel.report import tunnel_headline
 from tests.conftest import CONFIGS, copy_run

@@ -13,12 +13,12 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.tunnel_ie import OnlineIE, sector_masks
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.drive import RunSettings, TunnelPolicy, drive, junction_creep
 from lfdpipe.tasks.tunnel.features import flag_params
 from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose

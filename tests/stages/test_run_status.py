@@ -114,8 +114,8 @@ def test_changed_input_file_is_named(runner: CliRunner, tunnel_run: Path, tmp_pa
 def test_the_same_input_relative_or_absolute_is_one_input(
     tunnel_run: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from lfdpipe.config import load_config
     from lfdpipe.stages.ingest import plan
+    from lfdpipe.tasks import load_config
 
     cfg = load_config(CONFIGS / "tunnel.toml")
     monkeypatch.chdir(CONFIGS.parent)
@@ -125,8 +125,8 @@ def test_the_same_input_relative_or_absolute_is_one_input(
 
 
 def test_max_rounds_equal_to_the_config_changes_nothing(tunnel_run: Path) -> None:
-    from lfdpipe.config import load_config
     from lfdpipe.stages.improve import plan
+    from lfdpipe.tasks import load_config
 
     cfg = load_config(CONFIGS / "tunnel.toml")
     assert (

@@ -12,9 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.stages.ingest import find_logs
-from lfdpipe.tasks import get_task
+from lfdpipe.tasks import get_task, load_config
 from lfdpipe.testing import check_task
 from tests.conftest import CONFIGS
 

@@ -19,12 +19,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveOperator, sensor_kind
 from lfdpipe.tasks.reactive.synth import record_reactive_demo
 from lfdpipe.tasks.reactive.watch import Disagreement, takeover_time

@@ -17,10 +17,10 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import read_table
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, copy_run
 
 

@@ -22,12 +22,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS, ROOT
 
 GOLDEN = ROOT / "tests" / "golden"

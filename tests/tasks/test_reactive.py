@@ -22,7 +22,6 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.ros2write import Ros2McapWriter
@@ -32,6 +31,7 @@ from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
@@ -750,3 +750,79 @@ def test_a_tables_time_column_is_found_or_named(tmp_path: Path, runner: CliRunne
     assert res.exit_code == 0
     # the console keeps the brackets of the hint (it was read as markup)
     assert "[ingest.csv] time" in res.stdout
+
+
+def _range_array_log(path: Path, n: int) -> None:
+    """The readings of :func:`_range_log` as one vendor RangeArray message per scan."""
+    from mcap_ros2.writer import Writer
+
+    from tests.plugins.rangearray import MSGDEF
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        array = w.register_msgdef("vendor_msgs/msg/RangeArray", MSGDEF)
+        label = w.register_msgdef("std_msgs/msg/String", "string data\n")
+        for k in range(30):
+            t = 1_000_000_000 + k * 100_000_000
+            stamp = {"sec": t // 10**9, "nanosec": t % 10**9}
+            cm = [(1.0 + 0.1 * i + 0.01 * k) * 100 if i != 2 else 0.0 for i in range(n)]
+            msg = {"header": {"stamp": stamp, "frame_id": "sonar"}, "ranges_cm": cm}
+            w.write_message("/vendor/ranges", array, msg, log_time=t, publish_time=t)
+            w.write_message("/label", label, {"data": "go" if k < 15 else "stop"}, t, t)
+        w.finish()
+
+
+def test_a_message_type_and_sensor_kind_from_a_users_package(tmp_path: Path) -> None:
+    """A vendor's message: a flattener and a kind, each one module and an entry point."""
+    site = tmp_path / "site" / "rangearray-0.1.dist-info"
+    site.mkdir(parents=True)
+    (site / "METADATA").write_text("Metadata-Version: 2.1\nName: rangearray\nVersion: 0.1\n")
+    (site / "entry_points.txt").write_text(
+        "[lfdpipe.sensor_kinds]\nrangearray = rangearray:KIND\n"
+        "[lfdpipe.flatteners]\nvendor_msgs/msg/RangeArray = rangearray:flatten\n"
+    )
+    plugins = CONFIGS.parent / "tests" / "plugins"
+    path = os.pathsep.join([str(tmp_path / "site"), str(plugins), os.environ.get("PYTHONPATH", "")])
+    env = os.environ | {"PYTHONPATH": path}
+    heads = [30.0, 0.0, -30.0]
+    sectors = """[extract]
+rate_hz = 2.0
+window = 2
+[extract.sectors.ahead]
+heading_deg = [-40.0, 40.0]
+reducer = "mean"
+[extract.sectors.right]
+heading_deg = [-40.0, -20.0]
+reducer = "min"
+"""
+    runs = {}
+    for kind in ("range", "rangearray"):
+        home = tmp_path / kind
+        (home / "data").mkdir(parents=True)
+        if kind == "range":
+            _range_log(home / "data" / "ep.mcap", heads)
+            sensor = 'signals = ["r0", "r1", "r2"]'
+            topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
+        else:
+            _range_array_log(home / "data" / "ep.mcap", 3)
+            sensor = 'signal = "sonar"\npositions_m = [[0.1, 0.05], [0.12, 0.0], [0.1, -0.05]]'
+            topics = 'sonar = "/vendor/ranges"'
+        cfg = home / "r.toml"
+        cfg.write_text(
+            f'task = "reactive"\nrun_dir = "{home / "run"}"\n[sensor]\nkind = "{kind}"\n'
+            f"{sensor}\nheadings_deg = {heads}\nmax_range_m = 4.0\n"
+            '[actions]\nsignal = "label"\nvocabulary = ["go", "stop"]\n'
+            f'[ingest]\ninput = "{home / "data"}"\n[ingest.topics]\n{topics}\nlabel = "/label"\n'
+            + sectors
+        )
+        for stage in ("ingest", "extract"):
+            res = subprocess.run(
+                [sys.executable, "-m", "lfdpipe", stage, str(cfg)], env=env,
+                capture_output=True, text=True, timeout=300,
+            )  # fmt: skip
+            assert res.returncode == 0, res.stderr
+        runs[kind] = read_table(home / "run" / "02_extract" / "features.parquet").to_pandas()
+    ours, builtin = runs["rangearray"], runs["range"]
+    cols = ["timestamp", "ahead", "right", "action"]
+    pd.testing.assert_frame_equal(ours[cols], builtin[cols], check_exact=False, atol=1e-6)
+    assert len(ours) == 6 and ours["right"].notna().all()

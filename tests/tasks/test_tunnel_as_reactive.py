@@ -15,7 +15,6 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from lfdpipe.config import load_config
 from lfdpipe.errors import ConfigError
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
@@ -23,6 +22,7 @@ from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.report import report
 from lfdpipe.stages.reproduce import reproduce
 from lfdpipe.stages.segment import segment
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.layouts import lay_out
 from lfdpipe.tasks.tunnel.config import TunnelConfig

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lfdpipe.config import load_config
+from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.drive import ACC_MPS2, ANG_ACC_RADPS2
 from tests.conftest import CONFIGS
