@@ -18,9 +18,21 @@ from types import TracebackType
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["World2D", "RouteProgress", "segments_of"]
+__all__ = ["World2D", "RouteProgress", "segments_of", "path_distance"]
 
 Array = npt.NDArray[np.float64]
+
+
+def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Distance (m) from each 2-D point (n, 2) to the polyline ``path`` (m, 2)."""
+    p = np.asarray(points, dtype=np.float64)[:, None, :]
+    a = np.asarray(path[:-1], dtype=np.float64)[None, :, :]
+    b = np.asarray(path[1:], dtype=np.float64)[None, :, :]
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(axis=2), 1e-12)
+    u = np.clip(((p - a) * ab).sum(axis=2) / L2, 0.0, 1.0)
+    d = np.linalg.norm(p - (a + u[:, :, None] * ab), axis=2)
+    return np.asarray(d.min(axis=1))
 
 
 def segments_of(walls: Sequence[Sequence[float]], boxes: Sequence[Sequence[float]]) -> Array:

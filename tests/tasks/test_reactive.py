@@ -25,6 +25,7 @@ from lfdpipe.cli import app
 from lfdpipe.errors import ConfigError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.ros2write import Ros2McapWriter
+from lfdpipe.io.signals import _plugin_flattener
 from lfdpipe.models.gmr import GMR
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
@@ -32,6 +33,7 @@ from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
+from lfdpipe.tasks.reactive.config import sensor_kind
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
@@ -772,7 +774,9 @@ def _range_array_log(path: Path, n: int) -> None:
         w.finish()
 
 
-def test_a_message_type_and_sensor_kind_from_a_users_package(tmp_path: Path) -> None:
+def test_a_message_type_and_sensor_kind_from_a_users_package(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A vendor's message: a flattener and a kind, each one module and an entry point."""
     site = tmp_path / "site" / "rangearray-0.1.dist-info"
     site.mkdir(parents=True)
@@ -781,9 +785,11 @@ def test_a_message_type_and_sensor_kind_from_a_users_package(tmp_path: Path) -> 
         "[lfdpipe.sensor_kinds]\nrangearray = rangearray:KIND\n"
         "[lfdpipe.flatteners]\nvendor_msgs/msg/RangeArray = rangearray:flatten\n"
     )
-    plugins = CONFIGS.parent / "tests" / "plugins"
-    path = os.pathsep.join([str(tmp_path / "site"), str(plugins), os.environ.get("PYTHONPATH", "")])
-    env = os.environ | {"PYTHONPATH": path}
+    # the entry points as importlib.metadata finds an installed package's
+    monkeypatch.syspath_prepend(str(CONFIGS.parent / "tests" / "plugins"))
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    sensor_kind.cache_clear()
+    _plugin_flattener.cache_clear()
     heads = [30.0, 0.0, -30.0]
     sectors = """[extract]
 rate_hz = 2.0
@@ -796,32 +802,33 @@ heading_deg = [-40.0, -20.0]
 reducer = "min"
 """
     runs = {}
-    for kind in ("range", "rangearray"):
-        home = tmp_path / kind
-        (home / "data").mkdir(parents=True)
-        if kind == "range":
-            _range_log(home / "data" / "ep.mcap", heads)
-            sensor = 'signals = ["r0", "r1", "r2"]'
-            topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
-        else:
-            _range_array_log(home / "data" / "ep.mcap", 3)
-            sensor = 'signal = "sonar"\npositions_m = [[0.1, 0.05], [0.12, 0.0], [0.1, -0.05]]'
-            topics = 'sonar = "/vendor/ranges"'
-        cfg = home / "r.toml"
-        cfg.write_text(
-            f'task = "reactive"\nrun_dir = "{home / "run"}"\n[sensor]\nkind = "{kind}"\n'
-            f"{sensor}\nheadings_deg = {heads}\nmax_range_m = 4.0\n"
-            '[actions]\nsignal = "label"\nvocabulary = ["go", "stop"]\n'
-            f'[ingest]\ninput = "{home / "data"}"\n[ingest.topics]\n{topics}\nlabel = "/label"\n'
-            + sectors
-        )
-        for stage in ("ingest", "extract"):
-            res = subprocess.run(
-                [sys.executable, "-m", "lfdpipe", stage, str(cfg)], env=env,
-                capture_output=True, text=True, timeout=300,
-            )  # fmt: skip
-            assert res.returncode == 0, res.stderr
-        runs[kind] = read_table(home / "run" / "02_extract" / "features.parquet").to_pandas()
+    try:
+        for kind in ("range", "rangearray"):
+            home = tmp_path / kind
+            (home / "data").mkdir(parents=True)
+            if kind == "range":
+                _range_log(home / "data" / "ep.mcap", heads)
+                sensor = 'signals = ["r0", "r1", "r2"]'
+                topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
+            else:
+                _range_array_log(home / "data" / "ep.mcap", 3)
+                sensor = 'signal = "sonar"\npositions_m = [[0.1, 0.05], [0.12, 0.0], [0.1, -0.05]]'
+                topics = 'sonar = "/vendor/ranges"'
+            cfg = home / "r.toml"
+            cfg.write_text(
+                f'task = "reactive"\nrun_dir = "{home / "run"}"\n[sensor]\nkind = "{kind}"\n'
+                f"{sensor}\nheadings_deg = {heads}\nmax_range_m = 4.0\n"
+                '[actions]\nsignal = "label"\nvocabulary = ["go", "stop"]\n'
+                f'[ingest]\ninput = "{home / "data"}"\n[ingest.topics]\n{topics}\n'
+                'label = "/label"\n' + sectors
+            )
+            c = load_config(cfg)
+            ingest(c, home / "run")
+            extract(c, home / "run")
+            runs[kind] = read_table(home / "run" / "02_extract" / "features.parquet").to_pandas()
+    finally:  # the next test sees only the registered kinds and flatteners
+        sensor_kind.cache_clear()
+        _plugin_flattener.cache_clear()
     ours, builtin = runs["rangearray"], runs["range"]
     cols = ["timestamp", "ahead", "right", "action"]
     pd.testing.assert_frame_equal(ours[cols], builtin[cols], check_exact=False, atol=1e-6)

@@ -45,7 +45,9 @@ def _runs(rollouts: pd.DataFrame, mode: str = "autonomous") -> dict[str, list[st
 
 @pytest.mark.slow
 def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None:
-    cfg = load_config(tunnel_as_reactive(tmp_path, TUNNEL, starts=3, unseen=2, no_flag=True))
+    cfg = load_config(
+        tunnel_as_reactive(tmp_path, TUNNEL, starts=3, unseen=2, no_flag=True, variants=("paper",))
+    )
     assert isinstance(cfg, ReactiveConfig)
     run = tmp_path / "run"
     for stage in (ingest, extract, segment, fit, reproduce, report):
@@ -78,6 +80,12 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     for kind, n in (("training", 3), ("generalisation", 2)):
         s = m["summary"][f"{kind}_autonomous_no_flag"]
         assert (s["scenes"], s["successes"]) == (n, 0)
+    # the paper's own policy (GMR's speeds -> the nearest action, no driver part) fails
+    # as the tunnel's driver found (0 of 10, 0 of 4; measured here 0 of 3 and 0 of 2)
+    for kind in ("training", "generalisation"):
+        assert m["summary"][f"{kind}_autonomous_paper"]["successes"] == 0
+    # every training run's mean distance to the nearest demonstrated path (measured 0.02 m)
+    assert 0.0 < auto["path_error_m_mean"] < 0.1
     blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
     assert all(r["failure"].startswith("off the route: ") for r in blind)
     assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts, "autonomous_no_flag").values())
@@ -132,6 +140,23 @@ def test_a_layout_is_checked_at_load(tmp_path: Path, edit: str, message: str) ->
     bad.write_text(f"{head}[scene]\n{edit}\n{rest}\n")
     with pytest.raises(ConfigError, match=message):
         load_config(bad)
+
+
+def test_actions_from_gmr_need_the_speeds_gmr(tmp_path: Path) -> None:
+    text = tunnel_as_reactive(tmp_path, INITIAL).read_text()
+    bad = tmp_path / "bad.toml"
+    for edit, key in (
+        ("route = [", "reproduce.choose"),
+        ("variants = []", "reproduce.variants"),
+    ):
+        changed = text.replace("speeds_gmr = true", "speeds_gmr = false")
+        if key == "reproduce.choose":
+            changed = changed.replace(edit, 'choose = "gmr"\n' + edit, 1)
+        else:
+            changed = changed.replace(edit, 'variants = ["paper"]')
+        bad.write_text(changed)
+        with pytest.raises(ConfigError, match=rf"{key}.*fit.speeds_gmr = true"):
+            load_config(bad)
 
 
 def test_unseen_worlds_need_a_layout_and_ranges_that_build(tmp_path: Path) -> None:

@@ -40,6 +40,7 @@ def tunnel_as_reactive(
     unseen: int = 0,
     flag: str = "route",
     no_flag: bool = False,
+    variants: tuple[str, ...] = (),
     improve_input: Path | None = None,
     improve_unseen: int = 0,
 ) -> Path:
@@ -176,6 +177,7 @@ width_front_sector = "front"
 route = {DEMONSTRATED_ROUTE}
 unseen_scenes = {unseen}
 no_flag = {str(no_flag).lower()}
+variants = {list(variants)}
 unseen_seed = {r.generalisation_seed}
 [reproduce.unseen_ranges]
 main_length_m = {list(r.main_length_range_m)}

@@ -631,15 +631,23 @@ class ReactiveReproduce(Section):
     ``junction_arc_deg``, at most ``junction_creep_mps``, so that it pivots
     ``junction_offset_m`` past the opening.
 
+    ``choose`` picks the action: ``"classifier"`` the most probable one, ``"gmr"`` the
+    one whose command is nearest to the speeds GMR predicts for the state (the tunnel
+    paper's mapping; each speed scaled by its largest command; ``fit.speeds_gmr``).
+
     ``variants`` drives every start pose again with one option removed (``no_<part>``,
-    :data:`DRIVER_VARIANTS`) or all of them (``bare``: the classifier alone), for the
-    report's driver ablation: what each part earns on this robot.
+    :data:`DRIVER_VARIANTS`), all of them (``bare``: the classifier alone), the action
+    from GMR instead of the classifier (``gmr_action``) or the paper's policy (``paper``:
+    bare, the action from GMR), for the report's driver ablation: what each part earns
+    on this robot.
     """
 
     knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
     forest_trees: int = field(default=100, metadata={"ge": 1, "le": 2000})
     seed: int = field(default=0, metadata=NONNEG)
     closed_loop: bool = True
+    # the action: the classifier's most probable, or the one nearest to GMR's speeds
+    choose: str = field(default="classifier", metadata={"choices": ("classifier", "gmr")})
     # the closed loop's driver: each option off unless set (lfdpipe/sim/driving.py)
     transitions: bool = False
     hold_fraction: float = field(default=0.0, metadata={"ge": 0.0, "le": 10.0})
@@ -757,13 +765,25 @@ DRIVER_VARIANTS: dict[
 }
 
 
+#: Variants that drive another policy, not the driver without a part: name -> what they
+#: change.
+POLICY_VARIANTS = ("bare", "gmr_action", "paper")
+
+
 def driver_variant(rep: ReactiveReproduce, name: str) -> ReactiveReproduce:
-    """Return ``rep`` without the driver part ``name`` removes (``bare``: without all)."""
-    if name == "bare":
+    """Return ``rep`` as variant ``name`` drives (:data:`DRIVER_VARIANTS`, :data:`POLICY_VARIANTS`).
+
+    ``bare``: without every driver part; ``gmr_action``: the action from GMR's speeds;
+    ``paper``: both.
+    """
+    if name == "gmr_action":
+        return dataclasses.replace(rep, choose="gmr", variants=())
+    if name in ("bare", "paper"):
         out = rep
         for _, remove in DRIVER_VARIANTS.values():
             out = remove(out)
-        return dataclasses.replace(out, variants=())
+        choose = "gmr" if name == "paper" else out.choose
+        return dataclasses.replace(out, variants=(), choose=choose)
     return dataclasses.replace(DRIVER_VARIANTS[name][1](rep), variants=())
 
 
@@ -916,6 +936,21 @@ class ReactiveConfig(Config):
         if len(set(rep.variants)) != len(rep.variants):
             raise KeyCheck("reproduce.variants", "lists a variant twice", ())
         for name in rep.variants:
+            if name in ("gmr_action", "paper"):
+                if not self.fit.speeds_gmr:
+                    raise KeyCheck(
+                        "reproduce.variants",
+                        f"{name!r} picks the action from GMR's speeds: fit them with "
+                        "fit.speeds_gmr = true",
+                        ("fit.speeds_gmr",),
+                    )
+                if name == "gmr_action" and rep.choose == "gmr":
+                    raise KeyCheck(
+                        "reproduce.variants",
+                        "'gmr_action': reproduce.choose is \"gmr\" already",
+                        ("reproduce.choose",),
+                    )
+                continue
             if name == "bare":
                 if not any(on(rep) for on, _ in DRIVER_VARIANTS.values()):
                     raise KeyCheck(
@@ -926,7 +961,7 @@ class ReactiveConfig(Config):
                     )
                 continue
             if name not in DRIVER_VARIANTS:
-                known = ", ".join(["bare", *DRIVER_VARIANTS])
+                known = ", ".join([*POLICY_VARIANTS, *DRIVER_VARIANTS])
                 raise KeyCheck("reproduce.variants", f"{name!r}: expected one of {known}", ())
             if not DRIVER_VARIANTS[name][0](rep):
                 raise KeyCheck(
@@ -935,6 +970,16 @@ class ReactiveConfig(Config):
                     "shipped policy again",
                     (),
                 )
+
+    def _check_choose(self) -> None:
+        """Raise KeyCheck for actions from GMR without GMR."""
+        if self.reproduce.choose == "gmr" and not self.fit.speeds_gmr:
+            raise KeyCheck(
+                "reproduce.choose",
+                '"gmr" picks the action nearest to GMR\'s speeds: fit them with '
+                "fit.speeds_gmr = true",
+                ("fit.speeds_gmr",),
+            )
 
     def _check_fit(self) -> None:
         """Raise KeyCheck unless the width's sectors are a left and a right sector."""
@@ -996,6 +1041,7 @@ class ReactiveConfig(Config):
         self._check_fit()
         self._check_driver()
         self._check_variants()
+        self._check_choose()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
         for name, (speed, _) in self.actions.commands.items():
             key = f"actions.commands.{name}"

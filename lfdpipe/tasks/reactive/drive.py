@@ -60,6 +60,7 @@ class ReactiveScenario(ScenarioRecord):
     actions: NotRequired[dict[str, int]]
     failure: NotRequired[str]
     scene: NotRequired[dict[str, float]]
+    path_error_m: NotRequired[float]
 
 
 def drive_one(
@@ -136,7 +137,8 @@ class _Driver:
                 rep.width_window, rep.width_front_m, cfg.sensor.max_range_m,
             )  # fmt: skip
         self.gmr: GMR | None = None
-        if rep.forward_from_gmr:
+        self.scale = np.maximum(np.abs(self.commands).max(axis=0), 1e-9)
+        if rep.forward_from_gmr or rep.choose == "gmr":
             d = arrays["gmr.means"].shape[1] - 2
             self.gmr = GMR.from_gmm(
                 arrays["gmr.weights"], arrays["gmr.means"], arrays["gmr.covariances"],
@@ -207,12 +209,22 @@ class _Driver:
     def decide(self, x: np.ndarray, t: float) -> int:
         """One decision on features ``x``; act on it unless a turn or a hold is under way."""
         rep = self.rep
-        if rep.transitions:
+        if rep.choose == "gmr" and self.gmr is not None:
+            # the paper's mapping: the action whose command is nearest to GMR's speeds
+            speeds = self.gmr.predict_mean(x[None, :])[0]
+            d2 = (((self.commands - speeds) / self.scale) ** 2).sum(axis=1)
+            p = np.exp(-0.5 * (d2 - d2.min()))
+        elif rep.transitions:
             p = np.exp(action_log_posterior(self.arrays, x[None, :], self.n)[0])
+        else:
+            p = None
+        if p is None:
+            a = int(predict_actions(self.arrays, x[None, :], self.n)[0])
+        elif rep.transitions:
             nxt, first = self.arrays["action_next"], self.arrays["action_first"]
             a, _ = choose_among(p, self.act, self.turn_done, nxt, first)
         else:
-            a = int(predict_actions(self.arrays, x[None, :], self.n)[0])
+            a = int(np.argmax(p))
         if self.act >= 0 and (self.turn_left > 0.0 or t < self.hold_until):
             return self.act
         if a != self.act and rep.hold_fraction > 0:
@@ -282,11 +294,12 @@ def _check_model(
                 f"the model has no {missing[0]} (fitted before lfdpipe stored what the "
                 "demonstrations show about the actions): run lfd fit again"
             )
-    if rep.forward_from_gmr and "gmr.means" not in arrays:
-        raise InputError(
-            "reproduce.forward_from_gmr reads the speeds' GMR, which the model has not: "
-            "fit it with fit.speeds_gmr = true"
-        )
+    for on, key in ((rep.forward_from_gmr, "forward_from_gmr"), (rep.choose == "gmr", "choose")):
+        if on and "gmr.means" not in arrays:
+            raise InputError(
+                f"reproduce.{key} reads the speeds' GMR, which the model has not: "
+                "fit it with fit.speeds_gmr = true"
+            )
     if rep.width_window > 0 and side_width is None:
         raise InputError(
             "reproduce.width_window reads the demonstrations' width between the walls, which "

@@ -57,6 +57,11 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         times = f"time per route {t:.1f} s" if t is not None else "no route completed"
         if t_man is not None:
             times += f" (demonstrations {t_man:.1f} s, {of(man)})"
+        if auto.get("path_error_m_mean") is not None:
+            times += (
+                f"; {auto['path_error_m_mean']:.2f} m from the nearest demonstrated path "
+                "(mean)"
+            )
         rows.append(
             (
                 "closed loop: routes completed from the scene's start poses, collisions",

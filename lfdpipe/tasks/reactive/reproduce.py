@@ -23,6 +23,7 @@ from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.report.scenarios import summarise
 from lfdpipe.schemas import read_table
+from lfdpipe.sim.world2d import path_distance
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
 from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
@@ -38,11 +39,34 @@ _ROLLOUT_COLUMNS = ["scenario", "mode", "t_s", "x", "y", "yaw", "action", "clear
 
 def _means(rs: list[ReactiveScenario]) -> dict[str, Any]:
     ok = [r["time_s"]["total"] for r in rs if r["success"]]
+    pe = [r["path_error_m"] for r in rs if "path_error_m" in r]
     return {
         "time_s_mean": round(float(np.mean(ok)), 3) if ok else None,
         "min_clearance_m": min(r["min_clearance_m"] for r in rs),
         "failures": sorted(r["name"] for r in rs if not r["success"]),
-    }
+    } | ({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {})
+
+
+def _path_errors(
+    records: list[ReactiveScenario], rollouts: pd.DataFrame, paths: dict[str, pd.DataFrame]
+) -> None:
+    """Add each training run's ``path_error_m``: its mean distance to the nearest demonstration.
+
+    Per driven pose the distance (m) to the nearest demonstrated path (the odometry of
+    every episode), averaged over the run.
+    """
+    demos = [g[["x", "y"]].to_numpy(dtype=np.float64) for g in paths.values() if len(g) > 1]
+    if not demos or rollouts.empty:
+        return
+    for r in records:
+        if r["kind"] != "training" or r["mode"] != "autonomous":
+            continue
+        mode = "autonomous" + (f"_{r['ablation']}" if r.get("ablation") else "")
+        run = rollouts[(rollouts["scenario"] == r["name"]) & (rollouts["mode"] == mode)]
+        xy = run[["x", "y"]].to_numpy(dtype=np.float64)
+        if len(xy):
+            d = np.min([path_distance(xy, demo) for demo in demos], axis=0)
+            r["path_error_m"] = round(float(d.mean()), 4)
 
 
 def _episode_names(run_dir: Path) -> dict[int, str]:
@@ -210,8 +234,10 @@ def reproduce_reactive(
         records, rollouts, ev_rows = _with_variants(
             cfg, ctx, vocab, records, rollouts, ev_rows, segments
         )
+        paths = demonstrated_paths(ctx.run_dir, feats)
+        _path_errors(records, rollouts, paths)
         manual, demo_rows = score_demonstrations(
-            cfg, demonstrated_paths(ctx.run_dir, feats), demonstrated_actions(ctx.run_dir, segments)
+            cfg, paths, demonstrated_actions(ctx.run_dir, segments)
         )
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)

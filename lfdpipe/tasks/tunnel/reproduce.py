@@ -34,6 +34,7 @@ from lfdpipe.report.scenarios import ScenarioRecord, first_deviation, summarise
 from lfdpipe.segment.rules import segment_commands
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
+from lfdpipe.sim.world2d import path_distance
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, TunnelPolicy, drive
@@ -90,18 +91,6 @@ def judge_route(
     if home_error_m > home_tolerance_m:
         return False, f"ended {home_error_m:.2f} m from the start (tolerance {home_tolerance_m} m)"
     return True, None
-
-
-def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Distance (m) from each 2-D point (n, 2) to the polyline ``path`` (m, 2)."""
-    p = np.asarray(points, dtype=np.float64)[:, None, :]
-    a = np.asarray(path[:-1], dtype=np.float64)[None, :, :]
-    b = np.asarray(path[1:], dtype=np.float64)[None, :, :]
-    ab = b - a
-    L2 = np.maximum((ab**2).sum(axis=2), 1e-12)
-    u = np.clip(((p - a) * ab).sum(axis=2) / L2, 0.0, 1.0)
-    d = np.linalg.norm(p - (a + u[:, :, None] * ab), axis=2)
-    return np.asarray(d.min(axis=1))
 
 
 def centreline(scene: TunnelScene) -> np.ndarray:
