@@ -59,8 +59,7 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
             times += f" (demonstrations {t_man:.1f} s, {of(man)})"
         if auto.get("path_error_m_mean") is not None:
             times += (
-                f"; {auto['path_error_m_mean']:.2f} m from the nearest demonstrated path "
-                "(mean)"
+                f"; {auto['path_error_m_mean']:.2f} m from the nearest demonstrated path (mean)"
             )
         rows.append(
             (
