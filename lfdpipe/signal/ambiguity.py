@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -134,16 +135,26 @@ def conditional_entropy(
 
 
 def ambiguity_report(
-    features: pd.DataFrame, bin_m: float = 0.25, k: int = 5, history: int = 3
+    features: pd.DataFrame,
+    bin_m: float = 0.25,
+    k: int = 5,
+    history: int = 3,
+    sectors: Sequence[str] = ("fd", "ld", "rd"),
+    flag: str | None = "flag",
+    label: str = "truth",
 ) -> dict[str, Any]:
-    """Accuracy and entropy on [fd, ld, rd] versus [flag, fd, ld, rd] (rows with truth).
+    """Accuracy and entropy of ``label`` on the ``sectors`` versus [``flag``, sectors].
 
-    ``features`` holds decision rows in time order per ``episode_index``.
+    ``features`` holds decision rows in time order per ``episode_index``; rows without a
+    ``label`` are left out (the tunnel's: the annotation's truth; a family's labels: the
+    demonstrated action). Without a ``flag`` only ``without_flag`` (the sectors) is
+    measured; with one also ``with_flag`` and ``with_flag_history`` (the flag and the
+    sectors' last ``history`` decisions).
     """
-    rows = features[features["truth"].notna()]
+    rows = features[features[label].notna()] if label in features.columns else features[:0]
     if rows.empty:
         return {"note": "no ground truth in these logs"}
-    y = rows["truth"].to_numpy(dtype=object)
+    y = rows[label].to_numpy(dtype=object)
     g = rows["episode_index"].to_numpy()
     since = decisions_since_change(y, g)
     within = since > 0
@@ -155,20 +166,21 @@ def ambiguity_report(
     }
     if len(np.unique(g)) < 2:
         out["note"] = "one episode: no leave-one-episode-out accuracy"
-    dist = rows[["fd", "ld", "rd"]].to_numpy(dtype=np.float64)
-    flag = rows[["flag"]].to_numpy(dtype=np.float64)
-    sets = {
-        "without_flag": (["fd", "ld", "rd"], dist, ()),
-        "with_flag": (["flag", "fd", "ld", "rd"], np.hstack([flag, dist]), (0,)),
-        "with_flag_history": (
-            ["flag", "fd", "ld", "rd"] + [f"{c}[-{n}]" for n in range(1, history + 1)
-                                          for c in ("fd", "ld", "rd")],
-            np.hstack([flag, _history(dist, g, history)]),
+    cols = list(sectors)
+    dist = rows[cols].to_numpy(dtype=np.float64)
+    sets: dict[str, tuple[list[str], npt.NDArray[np.float64], tuple[int, ...]]] = {
+        "without_flag": (cols, dist, ())
+    }
+    if flag is not None:
+        fl = rows[[flag]].to_numpy(dtype=np.float64)
+        sets["with_flag"] = ([flag, *cols], np.hstack([fl, dist]), (0,))
+        sets["with_flag_history"] = (
+            [flag, *cols] + [f"{c}[-{n}]" for n in range(1, history + 1) for c in cols],
+            np.hstack([fl, _history(dist, g, history)]),
             (0,),
-        ),
-    }  # fmt: skip
-    for name, (cols, X, discrete) in sets.items():
-        entry: dict[str, Any] = {"features": cols}
+        )
+    for name, (names, X, discrete) in sets.items():
+        entry: dict[str, Any] = {"features": names}
         if len(np.unique(g)) >= 2:
             ok = knn_predict(X, y, g, k, discrete) == y
             errors = Counter(min(int(s), 2) for s in since[~ok])

@@ -52,6 +52,14 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     run = tmp_path / "run"
     for stage in (ingest, extract, segment, fit, reproduce, report):
         stage(cfg, run)
+    # how ambiguous the action is without and with the flag: the family measures on the
+    # annotation's truth what the tunnel measures (README: 0.803 and 0.957, 1306 decisions)
+    amb = json.loads((run / "02_extract" / "_manifest.json").read_text())["metrics"]["ambiguity"]
+    assert amb["samples"] == 1306
+    assert (amb["without_flag"]["knn_accuracy"], amb["with_flag"]["knn_accuracy"]) == (
+        0.8032,
+        0.9571,
+    )
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
     assert (auto["scenes"], auto["successes"], auto["collisions"]) == (3, 3, 0)

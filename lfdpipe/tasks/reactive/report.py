@@ -26,6 +26,19 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 f"{len(fit.get('training', {}).get('episodes', []))} episodes",
             )
         )
+    amb = metrics.get("extract", {}).get("ambiguity", {})
+    if "knn_accuracy" in amb.get("with_flag", {}):
+        w, wo = amb["with_flag"], amb["without_flag"]
+        rows.append(
+            (
+                "action accuracy from the state (k-NN), without vs with the flag",
+                f"{wo['knn_accuracy']:.3f} vs {w['knn_accuracy']:.3f} "
+                f"({w['knn_accuracy_within_action']:.3f} away from action changes)",
+                "-",
+                f"{amb['samples']} decisions, leave one episode out; with the sectors' last "
+                f"decisions too: {amb['with_flag_history']['knn_accuracy']:.3f}",
+            )
+        )
     ev = metrics.get("reproduce", {}).get("evaluation")
     if ev and "policy" in ev:
         p, k, f = ev["policy"], ev["knn"], ev["random_forest"]

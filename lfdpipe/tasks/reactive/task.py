@@ -16,7 +16,7 @@ from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SonarGeometry
 from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
-from lfdpipe.signal.ambiguity import conditional_entropy, knn_predict
+from lfdpipe.signal.ambiguity import ambiguity_report
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
@@ -84,31 +84,23 @@ class ReactiveTask(Task[ReactiveConfig]):
         return EpisodeFeatures(table, stats)
 
     def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
-        """How ambiguous features -> action is, with and without the flag (labels only).
+        """How ambiguous features -> action is, with and without the flag.
 
         k-NN accuracy leave-one-episode-out (the flag as a context neighbours share) and
-        H(action | state bin) in bits, on the sectors alone and with the flag rule.
+        H(action | state bin) in bits, on the sectors alone and with the flag rule; of
+        the demonstrated action (``actions.source = "labels"``), else of the
+        annotation's ground truth (``actions.truth``), never learned from.
         """
         c = self.config(cfg)
-        rows = features[features["action"].notna()]
-        groups = rows["episode_index"].to_numpy()
-        if c.actions.source != "labels" or rows.empty or len(np.unique(groups)) < 2:
+        label = "action" if c.actions.source == "labels" else "truth"
+        if features[label].isna().all() or features["episode_index"].nunique() < 2:
             return {}
-        y = rows["action"].to_numpy(dtype=object)
-        sectors = list(c.extract.sectors)
-        sets: dict[str, tuple[list[str], tuple[int, ...]]] = {"sectors": (sectors, ())}
-        if c.extract.flag != "none":
-            sets["sectors_and_flag"] = (["flag", *sectors], (0,))
-        out: dict[str, Any] = {"samples": len(rows), "k": 5, "bin_m": 0.25}
-        for name, (cols, discrete) in sets.items():
-            X = rows[cols].to_numpy(dtype=np.float64)
-            ok = knn_predict(X, y, groups, 5, discrete) == y
-            out[name] = {
-                "features": cols,
-                "knn_accuracy": round(float(ok.mean()), 4),
-                "conditional_entropy_bits": round(conditional_entropy(X, y, 0.25, discrete), 4),
-            }
-        return {"ambiguity": out}
+        flag = "flag" if c.extract.flag != "none" else None
+        return {
+            "ambiguity": ambiguity_report(
+                features, sectors=tuple(c.extract.sectors), flag=flag, label=label
+            )
+        }
 
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
         """Return the sector distances (and route flag) the policy reads, the speeds."""
