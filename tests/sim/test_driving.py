@@ -230,7 +230,9 @@ def test_the_driver_ablation_drives_each_variant_from_the_same_starts(
     by = {r.get("ablation", ""): r for r in m["scenarios"] if r["mode"] == "autonomous"}
     assert set(by) == {"", "no_limiter", "bare"}
     plain, _ = _lap(corridor_run, [])
-    assert {k: v for k, v in by["bare"].items() if k != "ablation"} == plain
+    # the same run (reproduce adds its distance to the demonstrated paths)
+    assert {k: v for k, v in by["bare"].items() if k not in ("ablation", "path_error_m")} == plain
+    assert 0.0 < by["bare"]["path_error_m"] < 0.2
     limited, _ = _lap(corridor_run, [on[1]])  # no_limiter leaves the committed turns only
     committed, _ = _lap(corridor_run, [on[0]])
     assert by["no_limiter"]["time_s"] == committed["time_s"] != limited["time_s"]
