@@ -94,6 +94,8 @@ class SynthConfig:
     demos: int = field(default=4, metadata={"ge": 1, "le": 1000})
     update_demos: int = field(default=0, metadata={"ge": 0, "le": 1000})
     update_seed: int = field(default=1000, metadata=NONNEG)
+    # the files' name: <out>/<batch>/<stem>_NNN.mcap ("" = the task's: run, loop, demo)
+    stem: str = field(default="", metadata={"label": "optional"})
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ the config as resolved and the sha256 of every ingested log
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +48,20 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     model = _model_json(cfg, run_dir)
     if model is not None:
         inputs.append(file_record(model, run_dir))
-    return StagePlan("report", run_dir / STAGE_DIR, inputs, {"task": cfg.task})
+    config = {"task": cfg.task, **get_task(cfg.task).stage_config("report", cfg)}
+    return StagePlan("report", run_dir / STAGE_DIR, inputs, config)
+
+
+def _with_claims(rows: list[HeadlineRow], claims: Mapping[str, str]) -> list[HeadlineRow]:
+    """Put each claim beside its row; a claim no row measured, as not measured."""
+    out = [(q, ours, claims.get(q, seed), note) for q, ours, seed, note in rows]
+    done = {q for q, _, _, _ in rows}
+    out += [
+        (q, "not measured", c, "no row of this run measures it ([report] claims)")
+        for q, c in claims.items()
+        if q not in done
+    ]
+    return out
 
 
 def _segmentation_row(metrics: dict[str, Any]) -> list[HeadlineRow]:
@@ -124,7 +138,10 @@ def report(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
         (tmp / "figures").mkdir()
         metrics = _collect(cfg, run_dir)
         figs = _figures(cfg, run_dir, metrics, tmp / "figures")
-        rows = get_task(cfg.task).headline(cfg, metrics) + _segmentation_row(metrics)
+        task = get_task(cfg.task)
+        rows = _with_claims(
+            task.headline(cfg, metrics) + _segmentation_row(metrics), task.claims(cfg)
+        )
         metrics["headline"] = [
             dict(zip(("quantity", "ours", "seed", "comment"), r, strict=True)) for r in rows
         ]

@@ -61,7 +61,7 @@ def plan_jobs(cfg: Config, out: Path, batches: tuple[str, ...] | None = None) ->
             continue
         own = None if b.cfg is cfg else b.cfg
         for i in range(b.demos):
-            path = out / b.name / f"{task.synth_stem}_{i:03d}.mcap"
+            path = out / b.name / f"{cfg.synth.stem or task.synth_stem}_{i:03d}.mcap"
             jobs.append(SynthJob(cfg.task, b.name, i, b.seed + i, path, own))
     return jobs
 

@@ -345,6 +345,10 @@ class Task(ABC, Generic[C]):
         """Draw the task's report figures into ``figdir``; return names and captions."""
         return []
 
+    def claims(self, cfg: Config) -> Mapping[str, str]:
+        """Return what a document claims per headline quantity (the seed column; none)."""
+        return {}
+
     def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
         """Return the task's own report tables (after the scenes and the safety events)."""
         return []

@@ -18,7 +18,9 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from typer.testing import CliRunner
 
+from lfdpipe.cli import app
 from lfdpipe.errors import ConfigError
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
@@ -116,6 +118,19 @@ def test_the_tunnel_route_operator_records_the_route_as_a_rosaria_log(tmp_path: 
     # centre line (less the transducers' offsets) while driving up the main drift
     fwd = feats[(feats["segment"] == "forward") & (feats["odom_x"] < 15.0)]
     assert np.median(fwd["left"] + fwd["right"]) == pytest.approx(3.0 - 2 * 0.136, abs=0.08)
+
+
+def test_lfd_synth_of_the_tunnel_as_a_family_config_records_the_seeds_logs(
+    tmp_path: Path,
+) -> None:
+    """The tunnel's teleoperator records in its own simulator: the shipped logs, bit for bit."""
+    path = tunnel_as_reactive(tmp_path, INITIAL)
+    data = CONFIGS.parent / "datasets" / "tunnel"
+    res = CliRunner().invoke(app, ["synth", str(path), "--demos", "1", "--update-demos", "1"])
+    assert res.exit_code == 0, res.output
+    for batch in ("initial", "update"):
+        got = (tmp_path / "synth" / batch / "loop_000.mcap").read_bytes()
+        assert got == (data / batch / "loop_000.mcap").read_bytes(), batch
 
 
 def test_a_pointcloud_message_holds_one_point_per_echo_at_its_transducer() -> None:

@@ -102,6 +102,10 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     assert "| closed loop: unseen worlds of the layout completed | 2 of 2, 0 collisions |" in md
     assert "| closed loop without the context flag: routes completed | 0 of 3, 0 collisions |" in md
     assert "| no_flag | 0 of 3 | 0 of 2 | 0 |" in md
+    # the paper's claims beside the numbers; the loop's, which this run did not drive, too
+    assert "| 2 of 2, 0 collisions | the kernel applies to similar domains (paper §IV) |" in md
+    loop = "| supervisor loop from its weak start: scenes completed per round | not measured |"
+    assert loop in md
     # the stop is made before the muck pile (its face at y = the branch's length, 16 m in
     # the training tunnel), as the operator stopped
     # 1.3-1.7 m from it, front to face: well inside the tunnel's stop zone (3.5 m)

@@ -23,7 +23,27 @@ from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.drive import ACC_MPS2, ANG_ACC_RADPS2
 from tests.conftest import CONFIGS
 
-__all__ = ["tunnel_as_reactive", "DEMONSTRATED_ROUTE"]
+__all__ = ["tunnel_as_reactive", "DEMONSTRATED_ROUTE", "PAPER_CLAIMS"]
+
+#: the seed paper's claims beside the family's headline rows (000_*.txt)
+PAPER_CLAIMS = {
+    "action accuracy from the state (k-NN), without vs with the flag": (
+        "with IE a state leads to only one action (paper Figs. 2-3)"
+    ),
+    "training decisions per action": "610 to initialise, 1271 to update (paper §III)",
+    "closed loop: routes completed from the scene's start poses, collisions": (
+        "the robot finished the task independently (paper Fig. 6)"
+    ),
+    "closed loop without the context flag: routes completed": (
+        "without IE similar states call for different actions (paper Figs. 1-2)"
+    ),
+    "closed loop: unseen worlds of the layout completed": (
+        "the kernel applies to similar domains (paper §IV)"
+    ),
+    "supervisor loop from its weak start: scenes completed per round": (
+        "repeated until the robot finished independently; 610 -> 1271 samples (paper §III)"
+    ),
+}
 
 #: the route every demonstration drives, action by action
 DEMONSTRATED_ROUTE = [
@@ -91,6 +111,13 @@ def tunnel_as_reactive(
     cfg.write_text(
         f"""task = "reactive"
 run_dir = "{tmp / "run"}"
+[synth]
+out = "{tmp / "synth"}"
+stem = "loop"
+seed = {t.synth.seed}
+demos = {t.synth.demos}
+update_demos = {t.synth.update_demos}
+update_seed = {t.synth.update_seed}
 [sensor]
 kind = "pointcloud"
 signal = "sonar"
@@ -123,7 +150,7 @@ simulator = "{simulator}"
 [operator]
 kind = "tunnel_route"
 start_jitter_deg = {op.start_heading_error_deg}
-robot_length_m = {sc.robot_size_m[0]}
+robot_size_m = {list(sc.robot_size_m)}
 {chr(10).join(f"{k} = {v}" for k, v in operator.items())}
 [improve]
 initial_input = "{improve_input or data}"
@@ -179,6 +206,8 @@ unseen_scenes = {unseen}
 no_flag = {str(no_flag).lower()}
 variants = {list(variants)}
 unseen_seed = {r.generalisation_seed}
+[report.claims]
+{chr(10).join(f'"{k}" = "{v}"' for k, v in PAPER_CLAIMS.items())}
 [reproduce.unseen_ranges]
 main_length_m = {list(r.main_length_range_m)}
 branch_length_m = {list(r.branch_length_range_m)}

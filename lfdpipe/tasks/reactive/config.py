@@ -57,6 +57,7 @@ __all__ = [
     "Act",
     "DemoRun",
     "Demonstrator",
+    "DemoRecord",
     "demonstrator",
     "registered_demonstrators",
     "DEMONSTRATOR_GROUP",
@@ -65,6 +66,7 @@ __all__ = [
     "ReactiveFit",
     "ReactiveReproduce",
     "ReactiveImprove",
+    "ReactiveReport",
     "unseen_scene",
     "SENSOR_KINDS",
     "SENSOR_KIND_GROUP",
@@ -482,6 +484,9 @@ class Demonstrator:
     of ``[scene]`` and its own settings (a reaction delay) from ``rng``, in that order,
     and returns the start pose (x, y in m, yaw in rad) and the :class:`DemoRun`.
     ``params`` is the class of its ``[operator]`` keys (an :class:`OperatorBase`).
+    ``record(cfg, seed, index, path)``, when given, records ``lfd synth``'s
+    demonstrations in the demonstrator's own simulator instead of the family's (the
+    tunnel's teleoperator: the logs of the seed paper's robot, byte for byte).
 
     A package adds one through the ``lfdpipe.demonstrators`` entry-point group::
 
@@ -493,6 +498,16 @@ class Demonstrator:
     params: type[OperatorBase]
     begin: Callable[[ReactiveConfig, np.random.Generator, int], tuple[Pose, DemoRun]]
     description: str = ""
+    record: Callable[[ReactiveConfig, int, int, Path], DemoRecord] | None = None
+
+
+class DemoRecord(NamedTuple):
+    """What a demonstrator that records in its own simulator says of one recording."""
+
+    duration_s: float
+    messages: dict[str, int]
+    collisions: int
+    detail: dict[str, object]
 
 
 #: A planar pose: x, y (m), yaw (rad).
@@ -689,6 +704,18 @@ class ReactiveReproduce(Section):
 
 
 @dataclass(frozen=True)
+class ReactiveReport(Section):
+    """``lfd report``: what a document claims of this robot, beside what the run measured.
+
+    ``claims`` maps a headline row's quantity (as the report words it) to the claim a
+    paper or a requirement makes of it, shown in the headline's seed-document column; a
+    claim whose row the run did not measure is listed as not measured.
+    """
+
+    claims: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class ReactiveImprove(ImproveBase):
     """``lfd improve``: the scenes of a round and when the demonstrator takes over.
 
@@ -799,6 +826,7 @@ class ReactiveConfig(Config):
     fit: ReactiveFit
     reproduce: ReactiveReproduce
     improve: ReactiveImprove
+    report: ReactiveReport
     sensor: Sensor
     actions: Actions
 

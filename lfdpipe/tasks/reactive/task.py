@@ -30,7 +30,7 @@ from lfdpipe.tasks.base import (
     Table,
     Task,
 )
-from lfdpipe.tasks.reactive.config import ReactiveConfig, sensor_kind
+from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, sensor_kind
 from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.improve import ReactiveLoop
@@ -59,6 +59,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         "segment": ("actions",),
         "fit": ("actions",),
         "reproduce": ("sensor", "extract", "actions", "operator"),
+        "report": ("report",),
     }
     features_schema = FEATURES_COMMON
     features_extra = True
@@ -203,6 +204,10 @@ class ReactiveTask(Task[ReactiveConfig]):
             )
         return ReactiveLoop(c, ctx)
 
+    def claims(self, cfg: Config) -> dict[str, str]:
+        """Return ``[report] claims``: a document's figure per headline quantity."""
+        return dict(self.config(cfg).report.claims)
+
     def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
         """Measured numbers: accuracy against the baselines, the closed loop."""
         return reactive_headline(metrics)
@@ -216,7 +221,12 @@ class ReactiveTask(Task[ReactiveConfig]):
         return reactive_tables(self.config(cfg), metrics)
 
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
-        """One lap of the scene by the simulated wall-following operator."""
-        st = record_reactive_demo(self.config(cfg), seed, index, path)
+        """One demonstration by the ``[operator]`` demonstrator (in its own simulator, if any)."""
+        c = self.config(cfg)
+        own = demonstrator(c.operator.kind).record
+        if own is not None:
+            r = own(c, seed, index, path)
+            return SynthRecord(r.duration_s, r.messages, r.collisions, dict(r.detail))
+        st = record_reactive_demo(c, seed, index, path)
         detail = {"actions": st.actions, "lap": st.lap}
         return SynthRecord(st.duration_s, st.messages, st.collisions, detail)
