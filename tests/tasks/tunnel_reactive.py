@@ -61,6 +61,7 @@ def tunnel_as_reactive(
     flag: str = "route",
     no_flag: bool = False,
     variants: tuple[str, ...] = (),
+    comparison_scenes: int = 0,
     improve_input: Path | None = None,
     improve_unseen: int = 0,
 ) -> Path:
@@ -205,6 +206,7 @@ route = {DEMONSTRATED_ROUTE}
 unseen_scenes = {unseen}
 no_flag = {str(no_flag).lower()}
 variants = {list(variants)}
+comparison_scenes = {comparison_scenes}
 unseen_seed = {r.generalisation_seed}
 [report.claims]
 {chr(10).join(f'"{k}" = "{v}"' for k, v in PAPER_CLAIMS.items())}

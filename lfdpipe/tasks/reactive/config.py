@@ -654,7 +654,9 @@ class ReactiveReproduce(Section):
     :data:`DRIVER_VARIANTS`), all of them (``bare``: the classifier alone), the action
     from GMR instead of the classifier (``gmr_action``) or the paper's policy (``paper``:
     bare, the action from GMR), for the report's driver ablation: what each part earns
-    on this robot.
+    on this robot; they and the no-flag policy drive the first ``comparison_scenes``
+    start poses and unseen worlds (0: every one), each with the sensor noise it has in
+    the shipped policy's runs.
     """
 
     knn_k: int = field(default=5, metadata={"ge": 1, "le": 100})
@@ -687,6 +689,9 @@ class ReactiveReproduce(Section):
     junction_arc_deg: float = field(default=60.0, metadata={"gt": 0.0, "le": 180.0})
     junction_creep_mps: float = field(default=0.25, metadata=NONNEG)
     variants: tuple[str, ...] = ()
+    # the variants and the no-flag policy drive the first this many start poses and unseen
+    # worlds (0: every one), so an everyday run compares where a full one drives them all
+    comparison_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     # the actions a run must drive, stretch by stretch, to succeed (empty: reaching the
     # scene's waypoints is enough) - the tunnel's route, which a robot that skips its
     # inspection stop still drives round by the waypoints

@@ -520,23 +520,25 @@ def drive_scenes(
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
     side_width: dict[str, Any] | None = None,
+    limit: int = 0,
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
     """Drive the policy from every start pose and in the unseen worlds.
 
     Returns the records, rollouts and events.
 
     ``side_width`` is the model's ``side_width`` (the demonstrations' width between the
-    walls, ``fit.width_sectors``), which ``reproduce.width_window`` adapts to.
+    walls, ``fit.width_sectors``), which ``reproduce.width_window`` adapts to. With
+    ``limit`` only the first that many start poses and unseen worlds, each with the
+    sensor noise it has among all of them.
     """
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    starts = range(len(cfg.scene.geometry.starts))
-    jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in starts]
-    jobs += [
-        _StartRun(cfg, arrays, actions, 0, side_width, k)
-        for k in range(cfg.reproduce.unseen_scenes)
-    ]
+    n_starts, n_unseen = len(cfg.scene.geometry.starts), cfg.reproduce.unseen_scenes
+    if limit:
+        n_starts, n_unseen = min(limit, n_starts), min(limit, n_unseen)
+    jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in range(n_starts)]
+    jobs += [_StartRun(cfg, arrays, actions, 0, side_width, k) for k in range(n_unseen)]
     for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, "start poses"):
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]

@@ -149,10 +149,11 @@ def _with_variants(
     policy never used drives exactly the same runs.
     """
     out_r, out_roll, out_ev = list(records), [rollouts], [events]
+    few = cfg.reproduce.comparison_scenes
     runs = [
         (name, drive_scenes(
             dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name)),
-            ctx.arrays, vocab, ctx.meta.get("side_width"),
+            ctx.arrays, vocab, ctx.meta.get("side_width"), few,
         ))
         for name in cfg.reproduce.variants
     ]  # fmt: skip
@@ -184,7 +185,8 @@ def _drive_without_flag(
         reproduce=dataclasses.replace(cfg.reproduce, variants=(), no_flag=False),
     )
     arrays, meta = fit_reactive(ncfg, ctx.features, segments, None)
-    return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"))
+    few = cfg.reproduce.comparison_scenes
+    return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"), few)
 
 
 def reproduce_reactive(
