@@ -82,8 +82,9 @@ def plan(
         found = model_json(run_dir / "models", *parse_ref(model))
         if found is not None:
             inputs.append(file_record(found, run_dir))
-    # the loop runs every stage: every section but synth (and where work runs)
-    skip = ("synth", *PLACEMENT_SECTIONS)
+    # the loop runs every stage, and a weak start it records itself is seeded by synth:
+    # every section but where the work runs
+    skip = PLACEMENT_SECTIONS
     sections = [s for s in section_names(type(cfg)) if s not in skip]
     config = {
         "task": cfg.task,

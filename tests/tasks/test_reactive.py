@@ -306,25 +306,21 @@ def _range_log(path: Path, headings: list[float]) -> None:
             w.write("/label", "std_msgs/msg/String", {"data": "go" if k < 15 else "stop"}, t)
 
 
-def test_range_topics_one_per_transducer_become_sectors(tmp_path: Path) -> None:
-    heads = [30.0, 0.0, -30.0]
-    (tmp_path / "data").mkdir()
-    _range_log(tmp_path / "data" / "ep.mcap", heads)
-    topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
-    cfg = tmp_path / "r.toml"
+def _range_config(home: Path, sensor: str, topics: str, right: str) -> Path:
+    """A config of :func:`_range_log`'s readings: ``sensor``'s keys, two sectors."""
+    cfg = home / "r.toml"
     cfg.write_text(
         f"""task = "reactive"
-run_dir = "{tmp_path / "run"}"
+run_dir = "{home / "run"}"
 [sensor]
-kind = "range"
-signals = ["r0", "r1", "r2"]
-headings_deg = {heads}
+{sensor}
+headings_deg = [30.0, 0.0, -30.0]
 max_range_m = 4.0
 [actions]
 signal = "label"
 vocabulary = ["go", "stop"]
 [ingest]
-input = "{tmp_path / "data"}"
+input = "{home / "data"}"
 [ingest.topics]
 {topics}
 label = "/label"
@@ -336,9 +332,22 @@ heading_deg = [-40.0, 40.0]
 reducer = "mean"
 [extract.sectors.right]
 heading_deg = [-40.0, -20.0]
-reducer = "percentile"
-percentile = 50.0
+{right}
 """
+    )
+    return cfg
+
+
+_RANGE_TOPICS = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
+
+
+def test_range_topics_one_per_transducer_become_sectors(tmp_path: Path) -> None:
+    heads = [30.0, 0.0, -30.0]
+    (tmp_path / "data").mkdir()
+    _range_log(tmp_path / "data" / "ep.mcap", heads)
+    sensor = 'kind = "range"\nsignals = ["r0", "r1", "r2"]'
+    cfg = _range_config(
+        tmp_path, sensor, _RANGE_TOPICS, 'reducer = "percentile"\npercentile = 50.0'
     )
     c = load_config(cfg)
     ingest(c, tmp_path / "run")
@@ -791,16 +800,6 @@ def test_a_message_type_and_sensor_kind_from_a_users_package(
     sensor_kind.cache_clear()
     _plugin_flattener.cache_clear()
     heads = [30.0, 0.0, -30.0]
-    sectors = """[extract]
-rate_hz = 2.0
-window = 2
-[extract.sectors.ahead]
-heading_deg = [-40.0, 40.0]
-reducer = "mean"
-[extract.sectors.right]
-heading_deg = [-40.0, -20.0]
-reducer = "min"
-"""
     runs = {}
     try:
         for kind in ("range", "rangearray"):
@@ -808,20 +807,14 @@ reducer = "min"
             (home / "data").mkdir(parents=True)
             if kind == "range":
                 _range_log(home / "data" / "ep.mcap", heads)
-                sensor = 'signals = ["r0", "r1", "r2"]'
-                topics = "\n".join(f'r{i} = "/range/{i}"' for i in range(3))
+                sensor = 'kind = "range"\nsignals = ["r0", "r1", "r2"]'
+                topics = _RANGE_TOPICS
             else:
                 _range_array_log(home / "data" / "ep.mcap", 3)
-                sensor = 'signal = "sonar"\npositions_m = [[0.1, 0.05], [0.12, 0.0], [0.1, -0.05]]'
+                sensor = 'kind = "rangearray"\nsignal = "sonar"\n'
+                sensor += "positions_m = [[0.1, 0.05], [0.12, 0.0], [0.1, -0.05]]"
                 topics = 'sonar = "/vendor/ranges"'
-            cfg = home / "r.toml"
-            cfg.write_text(
-                f'task = "reactive"\nrun_dir = "{home / "run"}"\n[sensor]\nkind = "{kind}"\n'
-                f"{sensor}\nheadings_deg = {heads}\nmax_range_m = 4.0\n"
-                '[actions]\nsignal = "label"\nvocabulary = ["go", "stop"]\n'
-                f'[ingest]\ninput = "{home / "data"}"\n[ingest.topics]\n{topics}\n'
-                'label = "/label"\n' + sectors
-            )
+            cfg = _range_config(home, sensor, topics, 'reducer = "min"')
             c = load_config(cfg)
             ingest(c, home / "run")
             extract(c, home / "run")
