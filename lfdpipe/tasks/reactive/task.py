@@ -189,7 +189,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         logs = []
         for i in range(imp.weak_start_demos):
             path = out / "initial" / f"{self.synth_stem}_{i:03d}.mcap"
-            record_reactive_demo(rec, c.synth.seed + i, i, path)
+            self.record(rec, c.synth.seed + i, i, path)
             logs.append(path)
         return logs
 
