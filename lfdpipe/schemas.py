@@ -25,6 +25,7 @@ import pyarrow.parquet as pq
 from lfdpipe.errors import SchemaError
 
 __all__ = [
+    "episode_names",
     "SCHEMA_VERSION",
     "FEATURES_COMMON",
     "FEATURES_TUNNEL",
@@ -247,3 +248,12 @@ def read_table(path: Path, schema: pa.Schema | None = None, allow_extra: bool = 
     if schema is not None:
         table = _check(table, schema, str(path), allow_extra)
     return table
+
+
+def episode_names(run_dir: Path) -> dict[int, str]:
+    """Return episode index -> episode id (its folder under ``01_ingest``) of a run."""
+    path = run_dir / "01_ingest" / "episodes.parquet"
+    if not path.exists():
+        return {}
+    eps = read_table(path).to_pydict()
+    return {int(i): str(e) for i, e in zip(eps["episode_index"], eps["episode_id"], strict=True)}

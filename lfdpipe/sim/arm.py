@@ -22,7 +22,7 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import pb
 
-__all__ = ["Arm"]
+__all__ = ["Arm", "Placement", "PlacedArm", "placed"]
 
 Array = npt.NDArray[np.float64]
 
@@ -142,3 +142,90 @@ class Arm:
         """
         pts = pb.getClosestPoints(self.body, other, margin, physicsClientId=self.cid)
         return any(p[3] not in self.tool_links and p[3] != -1 for p in pts)
+
+
+def _quat_mul(a: Sequence[float] | Array, b: Sequence[float] | Array) -> Array:
+    """Return the product ``a b`` of two xyzw quaternions."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+class Placement:
+    """Where a skill's frame lies in the arm's world: ``origin`` = x, y, z (m), yaw (deg)."""
+
+    def __init__(self, origin: Sequence[float]) -> None:
+        x, y, z, yaw_deg = (float(v) for v in origin)
+        c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+        self.rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self.t = np.array([x, y, z])
+        half = np.radians(yaw_deg) / 2
+        self.q = np.array([0.0, 0.0, np.sin(half), np.cos(half)])  # xyzw
+        self.q_inv = self.q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+    def to_world(self, p: npt.ArrayLike) -> Array:
+        """Return skill-frame positions (m; (3,) or (n, 3)) in the arm's world."""
+        return np.asarray(np.asarray(p, dtype=np.float64) @ self.rot.T + self.t)
+
+    def from_world(self, p: npt.ArrayLike) -> Array:
+        """Return positions of the arm's world (m; (3,) or (n, 3)) in the skill frame."""
+        return np.asarray((np.asarray(p, dtype=np.float64) - self.t) @ self.rot)
+
+
+class PlacedArm:
+    """An arm driven in a skill's frame that a :class:`Placement` puts in the arm's world.
+
+    Targets and readings are in the skill frame; the arm moves in its own. Demonstrations
+    recorded around another origin (a drawing table, a motion-capture room) are executed
+    in the arm's workspace this way.
+    """
+
+    def __init__(self, arm: Arm, origin: Sequence[float]) -> None:
+        self.arm = arm
+        self.at = Placement(origin)
+
+    def to_world(self, p: npt.ArrayLike) -> Array:
+        """Return a skill-frame position (m) in the arm's world."""
+        return self.at.to_world(p)
+
+    def from_world(self, p: npt.ArrayLike) -> Array:
+        """Return a position of the arm's world (m) in the skill frame."""
+        return self.at.from_world(p)
+
+    def tcp(self) -> tuple[Array, Array]:
+        """Return the tool centre point and orientation (xyzw) in the skill frame."""
+        p, q = self.arm.tcp()
+        return self.from_world(p), _quat_mul(self.at.q_inv, q)
+
+    def move_to(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
+        """Put the TCP at a skill-frame pose; return where it is, in the skill frame."""
+        at = self.arm.move_to(self.to_world(pos), _quat_mul(self.at.q, quat_xyzw).tolist())
+        return self.from_world(at)
+
+    def touches(self, other: int, margin: float = 0.0) -> bool:
+        """Whether a link is within ``margin`` of body ``other`` (as :meth:`Arm.touches`)."""
+        return self.arm.touches(other, margin)
+
+    def joint_names(self) -> list[str]:
+        """Return the movable joints' names."""
+        return self.arm.joint_names()
+
+    def set_joints(self, q: Sequence[float] | Array) -> None:
+        """Set the movable joints (as :meth:`Arm.set_joints`)."""
+        self.arm.set_joints(q)
+
+    def joint_positions(self) -> Array:
+        """Return the movable joints' positions."""
+        return self.arm.joint_positions()
+
+
+def placed(arm: Arm, origin: Sequence[float]) -> Arm | PlacedArm:
+    """Return ``arm`` placed at ``origin`` - the arm itself for the identity placement."""
+    return arm if not any(origin) else PlacedArm(arm, origin)

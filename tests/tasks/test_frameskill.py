@@ -324,3 +324,110 @@ def test_each_subtask_is_reproduced_as_long_as_its_demonstrations_last(reach_run
     for name in names:
         got = rows.xs(name, level="subtask") / rate  # samples x period: until the next begins
         assert (abs(got - median[name]) <= 1.0 / rate + 1e-9).all(), (name, got.tolist())
+
+
+def _circle_tables(folder: Path, demos: int = 4, radius: float = 0.1) -> None:
+    """Tables of tool poses drawing a circle round the origin: rest, a lap, rest (50 Hz)."""
+    folder.mkdir()
+    rng = np.random.default_rng(5)
+    for d in range(demos):
+        n_draw = int(round(50 * 3.0 * rng.uniform(0.95, 1.05)))
+        s = np.linspace(0.0, 1.0, n_draw)
+        angle = 2 * np.pi * (10 * s**3 - 15 * s**4 + 6 * s**5)  # minimum-jerk timing
+        xy = radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        xy = np.vstack([np.repeat(xy[:1], 25, axis=0), xy, np.repeat(xy[-1:], 25, axis=0)])
+        xy = xy + rng.normal(0.0, 0.0003, xy.shape)
+        n = len(xy)
+        table = pd.DataFrame({"time": np.arange(n) / 50.0, "x": xy[:, 0], "y": xy[:, 1]})
+        table["z"] = 0.0
+        table[["qw", "qx", "qy", "qz"]] = [0.0, 1.0, 0.0, 0.0]  # the tool pointing down
+        table.to_csv(folder / f"circle_{d}.csv", index=False)
+
+
+def _circle_config(home: Path, origin: str) -> Path:
+    pose = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+    cfg = home / "circle.toml"
+    cfg.write_text(
+        f"""task = "frameskill"
+run_dir = "{home / "run"}"
+[robot]
+urdf = "franka_panda/panda.urdf"
+ee_link = "panda_grasptarget"
+home_joints = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785, 0.04, 0.04]
+[skill]
+{origin}
+[skill.subtasks.draw]
+rule = "rest"
+offset_m = [0.1, 0.0, 0.0]
+frames = ["world"]
+k = 16
+[scene]
+table_z_m = 0.0
+[ingest]
+input = "{home / "csv"}"
+required = ["table"]
+[ingest.csv]
+time = "time"
+[ingest.csv.signals]
+{chr(10).join(f'{c} = "{c}"' for c in pose)}
+[extract]
+rate_hz = 50.0
+pose_signal = "table"
+pose_columns = {pose}
+[segment]
+method = "subtasks"
+[fit]
+name = "circle"
+reg_covar = 1e-6
+[reproduce]
+placements = 1
+world_baseline = false
+"""
+    )
+    return cfg
+
+
+def test_a_shape_drawn_round_the_origin_is_placed_in_the_arms_workspace(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    """skill.origin puts a table of poses recorded elsewhere where the arm reaches it."""
+    _circle_tables(tmp_path / "csv")
+    # as recorded: the circle round the arm's base, on the table top - refused, naming it
+    cfg = _circle_config(tmp_path, "")
+    res = runner.invoke(app, ["run", str(cfg)])
+    assert res.exit_code == 1
+    err = res.output.strip().splitlines()[-1]
+    assert err.startswith("lfd: error: episode circle_0, sample 0: the arm cannot reach "), err
+    assert "place the skill in the workspace with skill.origin (now [0.0, 0.0, 0.0, 0.0])" in err
+    assert not (tmp_path / "run" / "05_reproduce").exists()
+    # placed 0.5 m in front of the arm, 20 cm above the table, turned 30 deg
+    cfg = _circle_config(tmp_path, "origin = [0.5, 0.0, 0.2, 30.0]")
+    res = runner.invoke(app, ["run", str(cfg), "--json"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "run" / "05_reproduce" / "metrics.json").read_text())
+    (run,) = [r for r in m["scenarios"] if r["mode"] == "autonomous"]
+    assert run["success"] and run["collisions"] == 0 and run["deviation_warnings"] == 0
+    # the executed circle, in the skill's frame, against the demonstrations' mean circle
+    roll = pd.read_parquet(tmp_path / "run" / "05_reproduce" / "rollouts.parquet")
+    done = roll[roll["mode"] == "autonomous"][["x", "y", "z"]].to_numpy()
+    feats = read_table(tmp_path / "run" / "03_segment" / "features.parquet").to_pandas()
+    segs = read_table(tmp_path / "run" / "03_segment" / "segments.parquet").to_pandas()
+    draws = []
+    for ei, g in feats.groupby("episode_index"):
+        end = float(segs.loc[segs["episode_index"] == ei, "end_s"].iloc[0])
+        t = g["timestamp"] - g["timestamp"].iloc[0]
+        draws.append(g[t <= end + 1e-9][["x", "y", "z"]].to_numpy())
+    phase = np.linspace(0.0, 1.0, len(done))
+    mean = np.mean(
+        [
+            np.stack([np.interp(phase, np.linspace(0, 1, len(d)), d[:, c]) for c in range(3)], 1)
+            for d in draws
+        ],
+        axis=0,
+    )
+    rmse = float(np.sqrt(np.mean(np.sum((done - mean) ** 2, axis=1))))
+    # measured 1.4 mm (the arm tracks its GMR targets within 0.85 mm; K = 8 drew the
+    # circle 4.7 mm off)
+    assert rmse < 0.002, rmse  # the issue's 2 mm
+    radius = np.linalg.norm(done[:, :2], axis=1)
+    assert radius.max() == pytest.approx(0.1, abs=0.003) and np.ptp(done[:, 2]) < 0.003

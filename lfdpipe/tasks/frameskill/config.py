@@ -129,6 +129,10 @@ class Skill(Section):
 
     frames: dict[str, FrameSource] = field(default_factory=dict)
     subtasks: dict[str, Subtask] = field(default_factory=dict)
+    # where the skill's frame - every pose of the data and of [scene] - lies in the arm's
+    # world: x, y, z (m), yaw (deg); a table of poses recorded around another origin is
+    # executed in the arm's workspace this way
+    origin: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def check(self) -> None:
         """Raise ValueError for no sub-task, a bad name, or a sub-task naming an unknown frame."""

@@ -17,19 +17,22 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe._progress import amount, announce
+from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
 from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
-from lfdpipe.schemas import read_table
+from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.arm import Placement
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.segment import target_position
@@ -177,10 +180,53 @@ def _run_placement(
     return _run(job.cfg, job.arrays, job.poses, job.world_only, job.name)
 
 
+#: the rate (Hz) at which the reachability check follows each demonstration by IK
+_REACH_CHECK_HZ = 10.0
+
+
+def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np.ndarray) -> None:
+    """Raise InputError at the first demonstrated tool pose the arm cannot take.
+
+    The arm follows every demonstration by IK (the orientation ``q``, wxyz, that the
+    reproduction holds, at 10 Hz, from its home joints), the skill's frame placed in
+    the arm's world by ``skill.origin``: a pose the tool ends more than
+    ``reproduce.tolerance_m`` from, or one where an arm link touches the table, is out
+    of reach - before any run is driven.
+    """
+    names = episode_names(run_dir)
+    q_xyzw = [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
+    tol = cfg.reproduce.tolerance_m
+    every = max(1, int(round(cfg.extract.rate_hz / _REACH_CHECK_HZ)))
+    with bullet_client() as cid:
+        arm, table = arm_scene(cfg, cid)
+        home = arm.joint_positions()
+        for ei, g in feats.groupby("episode_index", sort=True):
+            arm.set_joints(home)
+            xyz = g[["x", "y", "z"]].to_numpy(dtype=np.float64)
+            for k in range(0, len(g), every):
+                at = arm.move_to(xyz[k], q_xyzw)
+                miss = float(np.linalg.norm(at - xyz[k]))
+                if miss <= tol and not arm.touches(table):
+                    continue
+                why = (
+                    f"the tool stays {miss:.3f} m from it (reproduce.tolerance_m {tol:g})"
+                    if miss > tol
+                    else "an arm link touches the table there"
+                )
+                at_w = Placement(cfg.skill.origin).to_world(xyz[k])
+                raise InputError(
+                    f"episode {names.get(int(str(ei)), ei)}, sample {k}: the arm cannot reach "
+                    f"the demonstrated pose at [{', '.join(f'{v:.3f}' for v in at_w)}] m of "
+                    f"its world - {why}; place the skill in the workspace with skill.origin "
+                    f"(now {list(cfg.skill.origin)})"
+                )
+
+
 def reproduce_frameskill(
     cfg: FrameSkillConfig, ctx: ReproduceContext
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Reproduce every unseen placement with TP-GMM and with the world-frame model."""
+    check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
     rng = np.random.default_rng(cfg.reproduce.seed)
     placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
     records: list[FrameSkillScenario] = []

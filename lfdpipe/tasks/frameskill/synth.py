@@ -28,7 +28,7 @@ from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.sim._bullet import bullet_client, static_box
-from lfdpipe.sim.arm import Arm
+from lfdpipe.sim.arm import Arm, PlacedArm, placed
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.segment import target_position
 
@@ -65,14 +65,18 @@ def min_jerk(p0: np.ndarray, p1: np.ndarray, via: np.ndarray, n: int) -> np.ndar
     return np.asarray((1 - u) ** 2 * p0 + 2 * (1 - u) * u * c + u**2 * p1, dtype=np.float64)
 
 
-def arm_scene(cfg: FrameSkillConfig, cid: int) -> tuple[Arm, int]:
-    """Load the config's arm and a table whose top lies at ``scene.table_z_m``."""
+def arm_scene(cfg: FrameSkillConfig, cid: int) -> tuple[Arm | PlacedArm, int]:
+    """Load the config's arm, driven in the skill's frame, and the table it stands on.
+
+    The table's top lies at ``scene.table_z_m`` of the arm's world; ``skill.origin``
+    places the skill's frame - every pose of the data and the config - in that world.
+    """
     urdf = resolve_urdf(cfg.robot.urdf, cfg.source.parent)
     r = cfg.robot
     arm = Arm(cid, urdf, r.ee_link, r.tcp_offset_m, r.home_joints, r.ik_iterations)
     z = cfg.scene.table_z_m
     table = static_box(cid, (0.5, 0.0, z - 0.025), (1.0, 1.0, 0.025))
-    return arm, table
+    return placed(arm, cfg.skill.origin), table
 
 
 def _quat_xyzw(q_wxyz: np.ndarray) -> list[float]:

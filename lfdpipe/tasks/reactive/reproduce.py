@@ -22,7 +22,7 @@ from lfdpipe._progress import amount, announce
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.report.scenarios import summarise
-from lfdpipe.schemas import read_table
+from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim.world2d import path_distance
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
@@ -69,16 +69,6 @@ def _path_errors(
             r["path_error_m"] = round(float(d.mean()), 4)
 
 
-def _episode_names(run_dir: Path) -> dict[int, str]:
-    """Episode index -> episode id (its folder under ``01_ingest``)."""
-    eps_path = run_dir / "01_ingest" / "episodes.parquet"
-    eps = read_table(eps_path).to_pandas() if eps_path.exists() else pd.DataFrame()
-    return {
-        int(i): str(e)
-        for i, e in zip(eps.get("episode_index", []), eps.get("episode_id", []), strict=True)
-    }
-
-
 def _segments(run_dir: Path) -> pd.DataFrame | None:
     """``03_segment/segments.parquet``, or None before lfd segment ran."""
     path = run_dir / "03_segment" / "segments.parquet"
@@ -91,7 +81,7 @@ def demonstrated_actions(
     """Each episode's segments in order, (label, start s)."""
     if segments is None:
         return {}
-    ids = _episode_names(run_dir)
+    ids = episode_names(run_dir)
     segs = segments.sort_values(["episode_index", "segment_index"])
     return {
         ids.get(int(str(key)), str(key)): list(
@@ -108,7 +98,7 @@ def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.Da
     without one falls back to the decision rows' ``odom_*``, and without either it has
     no path.
     """
-    ids = _episode_names(run_dir)
+    ids = episode_names(run_dir)
     out: dict[str, pd.DataFrame] = {}
     for key, g in features.groupby("episode_index", sort=True):
         name = ids.get(int(str(key)), str(key))
