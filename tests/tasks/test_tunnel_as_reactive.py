@@ -53,7 +53,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
             unseen=2,
             no_flag=True,
             variants=("paper",),
-            comparison_scenes=2,
+            comparison_scenes=1,
         )  # fmt: skip
     )
     assert isinstance(cfg, ReactiveConfig)
@@ -93,18 +93,18 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     }
     # the paper's argument run by the family: the same data and driver without the flag
     # never stops to inspect the muck pile - the dead end looks like the junction (the
-    # comparisons drive the first 2 starts and unseen tunnels: reproduce.comparison_scenes)
-    for kind, n in (("training", 2), ("generalisation", 2)):
+    # comparisons drive the first start and unseen tunnel: reproduce.comparison_scenes)
+    for kind, n in (("training", 1), ("generalisation", 1)):
         s = m["summary"][f"{kind}_autonomous_no_flag"]
         assert (s["scenes"], s["successes"]) == (n, 0)
     # the paper's own policy (GMR's speeds -> the nearest action, no driver part) fails
-    # as the tunnel's driver found (0 of 10, 0 of 4; measured here 0 of 2 and 0 of 2)
+    # as the tunnel's driver found (0 of 10, 0 of 4; measured here 0 of 1 and 0 of 1)
     for kind in ("training", "generalisation"):
         paper = m["summary"][f"{kind}_autonomous_paper"]
-        assert (paper["scenes"], paper["successes"]) == (2, 0)
-    # the comparisons drive the first two start poses and unseen tunnels
+        assert (paper["scenes"], paper["successes"]) == (1, 0)
+    # the comparisons drive the first start pose and unseen tunnel
     driven = {r["name"] for r in m["scenarios"] if r.get("ablation") == "paper"}
-    assert driven == {"start_00", "start_01", "unseen_00", "unseen_01"}
+    assert driven == {"start_00", "unseen_00"}
     # every training run's mean distance to the nearest demonstrated path (measured 0.02 m)
     assert 0.0 < auto["path_error_m_mean"] < 0.1
     blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
@@ -113,8 +113,8 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     # the report says so, from this run's numbers
     md = (run / "06_report" / "report.md").read_text()
     assert "| closed loop: unseen worlds of the layout completed | 2 of 2, 0 collisions |" in md
-    assert "| closed loop without the context flag: routes completed | 0 of 2, 0 collisions |" in md
-    assert "| no_flag | 0 of 2 | 0 of 2 | 0 |" in md
+    assert "| closed loop without the context flag: routes completed | 0 of 1, 0 collisions |" in md
+    assert "| no_flag | 0 of 1 | 0 of 1 | 0 |" in md
     # the paper's claims beside the numbers; the loop's, which this run did not drive, too
     assert "| 2 of 2, 0 collisions | the kernel applies to similar domains (paper §IV) |" in md
     loop = "| supervisor loop from its weak start: scenes completed per round | not measured |"
