@@ -431,3 +431,20 @@ def test_a_shape_drawn_round_the_origin_is_placed_in_the_arms_workspace(
     assert rmse < 0.002, rmse  # the 2 mm
     radius = np.linalg.norm(done[:, :2], axis=1)
     assert radius.max() == pytest.approx(0.1, abs=0.003) and np.ptp(done[:, 2]) < 0.003
+    # lfd init on one of the tables writes a config that places the skill itself and runs
+    starter = tmp_path / "starter" / "circle.toml"
+    starter.parent.mkdir()
+    res = runner.invoke(app, ["init", str(tmp_path / "csv" / "circle_0.csv"), "--family",
+                              "frame-skill", "--out", str(starter)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    text = starter.read_text()
+    assert (
+        "origin = [0.5, 0.0, 0.25, 0.0]   # CHECK: the data's centre (0.000, 0.000, 0.000)" in text
+    )
+    assert 'pose_columns = ["x", "y", "z", "qw", "qx", "qy", "qz"]' in text
+    res = runner.invoke(app, ["run", str(starter), "--json"])
+    assert res.exit_code == 0, res.output
+    run_dir = load_config(starter).run_dir
+    m = json.loads((run_dir / "05_reproduce" / "metrics.json").read_text())
+    assert m["summary"]["generalisation_autonomous"]["successes"] == 1
+    assert m["summary"]["training_manual"]["successes"] == 4

@@ -11,12 +11,21 @@ A LeRobot v3 dataset is read the same way from its features: the tool pose from 
 names of ``observation.state`` (x, y, z, qw, qx, qy, qz), the frames from
 ``observation.environment_state`` (``<frame>.x`` ...; ``lfd export lerobot`` writes
 ``frame.<name>.x``), each frame's task as the annotation.
+
+A CSV/Parquet table of poses: its time column (as the reactive starter finds it) and
+rate, the tool's pose columns (``x, y, z[, qw, qx, qy, qz]``, unprefixed or ``ee_`` /
+``tool_``) and each other prefix's as a frame. Without a frame the skill is one
+``rest`` stroke in the world frame. Data whose centre lies outside the default arm's
+workspace (recorded round another origin) get a ``skill.origin`` that puts their centre
+0.5 m in front of the arm and 0.25 m above the table, so the starter runs as written.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+
+import numpy as np
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.info import info_from_path
@@ -161,8 +170,127 @@ def _lerobot_starter(log: Path, out: Path) -> str:
     return "\n".join(lines)
 
 
+#: where a starter puts a skill recorded outside the default arm's workspace: its
+#: centre 0.5 m in front of the Panda's base, 0.25 m above the table (m)
+_WORKSPACE_CENTRE = (0.5, 0.0, 0.25)
+#: ... when its centre lies outside this box of the arm's world (m)
+_WORKSPACE_BOX = ((0.3, -0.4, 0.05), (0.7, 0.4, 0.6))
+
+
+def _table_groups(columns: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """Return the tool's pose columns and each frame's: ``x, y, z[, qw, qx, qy, qz]``.
+
+    The tool's are the unprefixed ones (``x``) or those of a prefix naming a tool
+    (``ee_x``, ``tool.x``); every other prefix (``object_x``, ``goal.qw``) is a frame.
+    """
+    groups: dict[str, list[str]] = {}
+    for c in columns:
+        for sep in (".", "_"):
+            head, _, axis = c.rpartition(sep)
+            if axis in _AXES:
+                groups.setdefault(head, []).append(c)
+                break
+        else:
+            if c in _AXES:
+                groups.setdefault("", []).append(c)
+    poses = {k: p for k, v in groups.items() if (p := _pose_columns(v))}
+    tool_key = next((k for k in poses if k == ""), None)
+    if tool_key is None:
+        tool_key = next((k for h in _POSE_HINTS for k in poses if h in k.lower()), None)
+    if tool_key is None:
+        return [], {}
+    frames = {k.replace(".", "_").replace("-", "_"): v for k, v in poses.items() if k != tool_key}
+    return poses[tool_key], frames
+
+
+def _placement(xyz: np.ndarray) -> tuple[list[float], str]:
+    """Return ``skill.origin`` for demonstrations at ``xyz`` (m), and why it is that one."""
+    centre = (xyz.min(axis=0) + xyz.max(axis=0)) / 2
+    lo, hi = (np.array(b) for b in _WORKSPACE_BOX)
+    if bool(np.all(centre >= lo) and np.all(centre <= hi)):
+        return [0.0, 0.0, 0.0, 0.0], "the data lie in the arm's workspace as recorded"
+    shift = np.array(_WORKSPACE_CENTRE) - centre
+    at = ", ".join(f"{round(float(v), 3) + 0.0:.3f}" for v in centre)
+    return [round(float(v), 3) for v in shift] + [0.0], (
+        f"CHECK: the data's centre ({at}) placed 0.5 m in front of the arm, 0.25 m up"
+    )
+
+
+def _table_starter(log: Path, out: Path) -> str:
+    """Return a frame-skill config for a folder of tables of tool (and frame) poses."""
+    import pandas as pd
+
+    from lfdpipe.io.tables import find_time_column, infer_time_unit
+
+    df = pd.read_parquet(log) if log.suffix.lower() == ".parquet" else pd.read_csv(log)
+    time_col = find_time_column(df, str(log))
+    numeric = [str(c) for c in df.columns if c != time_col and pd.api.types.is_numeric_dtype(df[c])]
+    tool, frames = _table_groups(numeric)
+    if not tool:
+        raise InputError(
+            f"{log}: no tool pose columns (x, y, z and optionally qw, qx, qy, qz, unprefixed "
+            f"or prefixed ee_/tool_); its numeric columns: {', '.join(numeric) or 'none'}"
+        )
+    t = pd.to_numeric(df[time_col], errors="coerce").to_numpy(dtype=np.float64)
+    unit, period = infer_time_unit(t, f"{log}: time column {time_col!r}")
+    xyz = df[tool[:3]].to_numpy(dtype=np.float64)
+    origin, why = _placement(xyz)
+    short = {c: c.rpartition(".")[2].rpartition("_")[2] if c not in _AXES else c for c in tool}
+    title = [
+        f"# lfdpipe config for {log.name}, written by lfd init (frame-skill family).",
+        "# Check the lines marked CHECK; every key is documented in configs/reach.toml.",
+    ]
+    lines = _head(title, run_dir_for(out, log.parent))
+    lines += ["[skill]", f"origin = {origin}   # {why}", ""]
+    for n, cols in frames.items():
+        lines += [f"[skill.frames.{n}]", f"columns = {json.dumps(cols)}"]
+    if frames:
+        first = df.iloc[0]
+        lines += _plan(
+            [(n, tuple(float(first[c]) for c in cols[:3])) for n, cols in frames.items()]
+        )
+    else:
+        end = [round(float(v), 4) for v in np.median(xyz[-max(1, len(xyz) // 50) :], axis=0)]
+        lines += [
+            "# CHECK: one sub-task, the whole stroke, learned in the world frame (no task frame)",
+            "[skill.subtasks.stroke]",
+            'rule = "rest"                # ends at the first rest after the tool moved',
+            f"offset_m = {end}   # where it ends (success: within reproduce.tolerance_m)",
+            'frames = ["world"]',
+            "k = 16",
+        ]
+    signals = [f'{short[c]} = "{c}"' for c in tool]
+    signals += [f'{c} = "{c}"' for cols in frames.values() for c in cols]
+    lines += [
+        "",
+        "[ingest]",
+        f'input = "{path_for(log.parent, out)}"  # a folder of tables, one episode each',
+        'required = ["table"]',
+        "",
+        "[ingest.csv]",
+        f'time = "{time_col}"',
+        f'time_unit = "{unit}"',
+        "[ingest.csv.signals]",
+        *signals,
+        "",
+        "[extract]",
+        f"rate_hz = {1.0 / period:.4g}              # the table's own rate",
+        'pose_signal = "table"',
+        f"pose_columns = {json.dumps([short[c] for c in tool])}",
+        "",
+        "[fit]",
+        f'name = "{out.stem}-tpgmm"',
+        "",
+        "[reproduce]",
+        *(["placements = 1             # no task frame: one reproduction of the stroke",
+           "world_baseline = false"] if not frames else []),
+        "",
+    ]  # fmt: skip
+    return "\n".join(lines)
+
+
 def starter_config(log: Path, out: Path) -> str:
-    """Return the text of a frame-skill config for ``log`` (a ROS log or a LeRobot dataset).
+    """Return the text of a frame-skill config for ``log`` (a ROS log, a LeRobot dataset, a table).
 
     Raises
     ------
@@ -175,6 +303,8 @@ def starter_config(log: Path, out: Path) -> str:
 
     if log_kind(log) == "lerobot":
         return _lerobot_starter(log, out)
+    if log_kind(log) == "table":
+        return _table_starter(log, out)
     info = info_from_path(log)
     by_type: dict[str, list[str]] = {}
     for t in info.topics:
