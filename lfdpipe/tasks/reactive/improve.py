@@ -35,7 +35,7 @@ from lfdpipe.tasks.reactive.drive import drive_one
 from lfdpipe.tasks.reactive.features import feature_names
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
 from lfdpipe.tasks.reactive.synth import ReactiveLog
-from lfdpipe.tasks.reactive.watch import Watch, takeover_time
+from lfdpipe.tasks.reactive.watch import Watch, first_wrong, takeover_time
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 
 __all__ = ["ReactiveLoop", "loop_scenes", "LoopScene"]
@@ -72,14 +72,6 @@ class _Policy:
     side_width: dict[str, Any] | None
 
 
-def _first_wrong(driven: list[str], route: list[str]) -> int:
-    """Index of the first stretch that leaves the route (or where the run stopped)."""
-    for i, (a, b) in enumerate(zip(driven, route, strict=False)):
-        if a != b:
-            return i
-    return min(len(driven), len(route) - 1)
-
-
 @dataclass(frozen=True)
 class _Judge:
     scene: LoopScene
@@ -100,7 +92,7 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
         "success": ok,
         "status": rec["status"],
         "failure": None if ok else rec.get("failure", rec["status"]),
-        "wrong_step": None if ok or not route else _first_wrong(driven, route),
+        "wrong_step": None if ok or not route else first_wrong(driven, route),
         "ended_at": None
         if ok
         else {"x": round(last["x"], 3), "y": round(last["y"], 3), "t_s": rec["time_s"]["total"]},

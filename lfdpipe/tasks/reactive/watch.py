@@ -23,7 +23,7 @@ from lfdpipe.sim.diffdrive import DiffDrive
 from lfdpipe.tasks.reactive.config import Act, Array, DemoRun
 from lfdpipe.tasks.reactive.synth import ReactiveLog
 
-__all__ = ["Watch", "Disagreement", "takeover_time"]
+__all__ = ["Watch", "Disagreement", "takeover_time", "first_wrong"]
 
 
 class Disagreement(TypedDict):
@@ -34,6 +34,14 @@ class Disagreement(TypedDict):
     step: int
     robot: str
     supervisor: str
+
+
+def first_wrong(driven: list[str], route: list[str]) -> int:
+    """Return the index of the first stretch that leaves the route (or where it stopped)."""
+    for i, (a, b) in enumerate(zip(driven, route, strict=False)):
+        if a != b:
+            return i
+    return min(len(driven), len(route) - 1)
 
 
 def takeover_time(

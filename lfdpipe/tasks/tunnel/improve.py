@@ -32,7 +32,7 @@ from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks.base import ImproveContext
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
-from lfdpipe.tasks.reactive.watch import takeover_time
+from lfdpipe.tasks.reactive.watch import first_wrong, takeover_time
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.tunnel.config import TunnelConfig, TunnelScene
 from lfdpipe.tasks.tunnel.drive import DriveResult, RunSettings, Supervision, TunnelPolicy, drive
@@ -52,13 +52,6 @@ class _Round:
     route: list[str]
     root: Path
     models: Path
-
-
-def _first_wrong(acts: list[str], route: list[str]) -> int:
-    for i, (a, b) in enumerate(zip(acts, route, strict=False)):
-        if a != b:
-            return i
-    return min(len(acts), len(route) - 1)
 
 
 @dataclass(frozen=True)
@@ -128,7 +121,7 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
     """Drive one scene; return its outcome (success, failure, the wrong step, the end)."""
     res, start = _drive_scene(job.cfg, job.tunnel, job.seed, job.policy, job.meta, job.longest)
     acts, _, _, ok, why = judge_run(res.rows, res.ended, job.tunnel, job.route, start, job.cfg)
-    step = _first_wrong(acts, job.route)
+    step = first_wrong(acts, job.route)
     return {
         "scene": job.name,
         "seed": job.seed,
