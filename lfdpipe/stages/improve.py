@@ -55,6 +55,7 @@ from lfdpipe.tasks.base import Progress
 from lfdpipe.tasks.rounds import (
     IMPROVE_DIR,
     RoundEntry,
+    RoundsDoc,
     RoundUpdate,
     add_update,
     round_dir,
@@ -161,7 +162,7 @@ def supervise(
     model: str | None,
     max_rounds: int,
     progress: Progress | None = None,
-) -> dict[str, Any]:
+) -> RoundsDoc:
     """Run the supervisor loop's rounds in ``out``; return the ``rounds.json`` document.
 
     Round 0 prepares the task's initial logs (:meth:`~lfdpipe.tasks.Task.improve_logs`)

@@ -16,7 +16,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Generic, Protocol, TypeVar, cast
+from typing import Any, ClassVar, Generic, NotRequired, Protocol, TypedDict, TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -141,6 +141,40 @@ class ImproveContext:
     progress: Progress | None = None
 
 
+class Outcome(TypedDict):
+    """One scene driven in a round of the supervisor loop, as ``rounds.json`` holds it.
+
+    ``failure`` says what went wrong (None on success); the rest is the task's: the
+    closed loop's ``status``, the run's ``seed``, the route stretch it got wrong
+    (``wrong_step``), where it ended (``ended_at``: x, y, t_s), a miss distance.
+    """
+
+    scene: str
+    success: bool
+    failure: NotRequired[str | None]
+    status: NotRequired[str]
+    seed: NotRequired[int]
+    wrong_step: NotRequired[int | None]
+    ended_at: NotRequired[dict[str, float] | None]
+    miss_m: NotRequired[float]
+
+
+class Correction(TypedDict):
+    """The supervisor's correction of one failed scene: the raw log it recorded.
+
+    ``episode`` is the log (under ``07_improve``; None when none could be recorded, with
+    a ``note``); ``takeover`` where the supervisor took over (t_s, x, y),
+    ``supervised_s`` how long it drove, ``ended`` how the corrected run ended.
+    """
+
+    scene: str
+    episode: str | None
+    takeover: NotRequired[dict[str, float]]
+    supervised_s: NotRequired[float]
+    ended: NotRequired[str]
+    note: NotRequired[str]
+
+
 class SupervisorLoop(Protocol):
     """A task's part of the supervisor loop; the ``improve`` stage drives the rounds.
 
@@ -154,7 +188,7 @@ class SupervisorLoop(Protocol):
         """Return the initial data's mean log-likelihood per sample under a model."""
         ...
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
         """Drive every scene with the model; return each one's outcome.
 
         An outcome holds at least ``scene`` and ``success``, and for a failure what
@@ -163,8 +197,8 @@ class SupervisorLoop(Protocol):
         ...
 
     def correct(
-        self, failed: list[dict[str, Any]], round_index: int
-    ) -> list[tuple[dict[str, Any], Path | None]]:
+        self, failed: list[Outcome], round_index: int
+    ) -> list[tuple[Correction, Path | None]]:
         """Record the supervisor's correction of each failed scene of the last judgement.
 
         Returns per scene its record in ``rounds.json`` (``episode``: the log, None when

@@ -16,11 +16,13 @@ from pathlib import Path
 from typing import Any, NotRequired, TypedDict
 
 from lfdpipe.sections import Config
-from lfdpipe.tasks.base import Progress
+from lfdpipe.tasks.base import Correction, Outcome, Progress
 
 __all__ = [
     "IMPROVE_DIR",
+    "LearningPoint",
     "RoundEntry",
+    "RoundsDoc",
     "RoundUpdate",
     "add_update",
     "round_entry",
@@ -63,8 +65,8 @@ class RoundEntry(TypedDict):
     scenes: int
     successes: int
     success: bool
-    outcomes: list[dict[str, Any]]
-    corrections: list[dict[str, Any]]
+    outcomes: list[Outcome]
+    corrections: list[Correction]
     samples_added: NotRequired[int]
     samples: NotRequired[int]
     episodes: NotRequired[int]
@@ -85,7 +87,7 @@ def add_update(entry: RoundEntry, update: RoundUpdate) -> None:
 
 
 def round_entry(
-    r: int, model: str, outcomes: list[dict[str, Any]], progress: Progress | None
+    r: int, model: str, outcomes: list[Outcome], progress: Progress | None
 ) -> RoundEntry:
     """Return a round's record before its corrections, and report progress."""
     entry: RoundEntry = {
@@ -102,9 +104,31 @@ def round_entry(
     return entry
 
 
+class LearningPoint(TypedDict):
+    """One round on the learning curve: the model, its successes, the data after it."""
+
+    round: int
+    model: str
+    successes: int
+    scenes: int
+    interventions: int
+    samples: int | None
+
+
+class RoundsDoc(TypedDict):
+    """``07_improve/rounds.json``: every round, the learning curve, where the loop began."""
+
+    task: str
+    success: bool
+    rounds: list[RoundEntry]
+    learning_curve: list[LearningPoint]
+    initial_data_ll: float | None
+    initial_samples: int
+
+
 def rounds_doc(
     cfg: Config, rounds: list[RoundEntry], ll0: float, n0: int, success: bool
-) -> dict[str, Any]:
+) -> RoundsDoc:
     """Return the ``rounds.json`` document: the rounds, the learning curve, the start."""
     return {
         "task": cfg.task,

@@ -29,7 +29,7 @@ import numpy as np
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
-from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, unseen_scene
 from lfdpipe.tasks.reactive.drive import drive_one
 from lfdpipe.tasks.reactive.features import feature_names
@@ -78,7 +78,7 @@ class _Judge:
     policy: _Policy
 
 
-def _judge_one(job: _Judge) -> dict[str, Any]:
+def _judge_one(job: _Judge) -> Outcome:
     """Drive one scene; return its outcome (success, failure, the wrong stretch, the end)."""
     sc, p = job.scene, job.policy
     rec, rows, _ = drive_one(sc.cfg, p.arrays, p.actions, sc.start, p.side_width, sc.noise)
@@ -103,13 +103,13 @@ def _judge_one(job: _Judge) -> dict[str, Any]:
 class _Correct:
     scene: LoopScene
     policy: _Policy
-    outcome: dict[str, Any]
+    outcome: Outcome
     round: int
     k: int
     root: Path
 
 
-def _correct_one(job: _Correct) -> tuple[dict[str, Any], Path | None]:
+def _correct_one(job: _Correct) -> tuple[Correction, Path | None]:
     """Record the demonstrator's correction of one failed scene: its record and its log."""
     sc, p, o = job.scene, job.policy, job.outcome
     cfg, imp = sc.cfg, sc.cfg.improve
@@ -125,7 +125,7 @@ def _correct_one(job: _Correct) -> tuple[dict[str, Any], Path | None]:
         shadow.disagreements, rec["time_s"]["total"], o["wrong_step"], imp.takeover_after_s,
         imp.takeover_late_s,
     )  # fmt: skip
-    none = {"scene": o["scene"], "episode": None, "note": "no takeover"}
+    none: Correction = {"scene": o["scene"], "episode": None, "note": "no takeover"}
     if t_d is None:
         return none, None
     # 2. again, identically, and the demonstrator takes over where it began, logged
@@ -166,15 +166,15 @@ class ReactiveLoop:
         """Return the initial data's mean log-likelihood per sample under the policy's GMM."""
         return float(mean_log_likelihood(arrays, self.X0))
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
         """Drive every scene with the model's policy; return the outcomes."""
         self._driven = _Policy(arrays, tuple(meta["actions"]), meta.get("side_width"))
         jobs = [_Judge(s, self._driven) for s in self.scenes]
         return list(map_ordered(_judge_one, jobs, self.cfg.executor, "scenes"))
 
     def correct(
-        self, failed: list[dict[str, Any]], round_index: int
-    ) -> list[tuple[dict[str, Any], Path | None]]:
+        self, failed: list[Outcome], round_index: int
+    ) -> list[tuple[Correction, Path | None]]:
         """Record the demonstrator's takeover in each failed scene of the last judgement."""
         if self._driven is None:
             raise RuntimeError("correct() before judge()")

@@ -27,7 +27,7 @@ from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
-from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.fit import skim_log_likelihood
@@ -88,7 +88,7 @@ def _setup(cfg: SkimConfig, r0: Path) -> _Setup:
 
 def _judge(
     su: _Setup, arrays: dict[str, np.ndarray], meta: dict[str, Any]
-) -> tuple[list[dict[str, Any]], dict[str, Trajectory]]:
+) -> tuple[list[Outcome], dict[str, Trajectory]]:
     """Run every scene's learned cycle; return the outcomes and the trajectories."""
     cfg = su.cfg
     physics = reproduction_physics(cfg)
@@ -112,7 +112,7 @@ class _Judge:
     reach: float
 
 
-def _judge_one(job: _Judge) -> dict[str, Any]:
+def _judge_one(job: _Judge) -> Outcome:
     """Execute the cycle; return the outcome (success, the miss at the bucket, the end)."""
     sc, ro = job.scene, execute(
         job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
@@ -149,13 +149,13 @@ class _Correction:
     k: int
 
 
-def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path | None]:
+def _correct_one(job: _Correction) -> tuple[Correction, Path | None]:
     return _correct(job.su, job.root, job.name, job.traj, job.round, job.k)
 
 
 def _correct(
     su: _Setup, root: Path, name: str, traj: Trajectory, rnd: int, k: int
-) -> tuple[dict[str, Any], Path]:
+) -> tuple[Correction, Path]:
     """Record the robot's T1, then the supervisor's T2 and T3, as one raw log."""
     cfg = su.cfg
     sc = next(s for s, _ in su.scenes if s.name == name)
@@ -200,14 +200,14 @@ class SkimLoop:
         """Return the initial data's mean log-likelihood per sample under the sub-task models."""
         return float(skim_log_likelihood(arrays, meta, self.f0))
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
         """Execute every scene's learned cycle; return the outcomes."""
         outcomes, self._trajs = _judge(self.su, arrays, meta)
         return outcomes
 
     def correct(
-        self, failed: list[dict[str, Any]], round_index: int
-    ) -> list[tuple[dict[str, Any], Path | None]]:
+        self, failed: list[Outcome], round_index: int
+    ) -> list[tuple[Correction, Path | None]]:
         """Record the robot's T1 and the supervisor's T2 and T3 for each failed scene."""
         if self._trajs is None:
             raise RuntimeError("correct() before judge()")

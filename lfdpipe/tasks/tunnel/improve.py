@@ -30,7 +30,7 @@ from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.teleop_tunnel import EPOCH_NS, Supervisor, TunnelLog
 from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.tasks.base import ImproveContext
+from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
 from lfdpipe.tasks.reactive.watch import first_wrong, takeover_time
 from lfdpipe.tasks.rounds import IMPROVE_DIR
@@ -96,7 +96,7 @@ def _drive_scene(
     return res, start
 
 
-def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[dict[str, Any]]:
+def _judge_scenes(rd: _Round, policy: TunnelPolicy, meta: dict[str, Any]) -> list[Outcome]:
     """Drive every scene with the policy (on the executor); return each one's outcome."""
     jobs = [_Judge(rd.cfg, sc.name, sc.tunnel, sc.seed, policy, meta, rd.longest, rd.route)
             for sc in rd.scenes]  # fmt: skip
@@ -117,7 +117,7 @@ class _Judge:
     route: list[str]
 
 
-def _judge_one(job: _Judge) -> dict[str, Any]:
+def _judge_one(job: _Judge) -> Outcome:
     """Drive one scene; return its outcome (success, failure, the wrong step, the end)."""
     res, start = _drive_scene(job.cfg, job.tunnel, job.seed, job.policy, job.meta, job.longest)
     acts, _, _, ok, why = judge_run(res.rows, res.ended, job.tunnel, job.route, start, job.cfg)
@@ -143,20 +143,20 @@ class _Correction:
     """One failed scene to correct (pickled to a worker, which writes its log)."""
 
     rd: _Round
-    outcome: dict[str, Any]
+    outcome: Outcome
     round: int
     k: int
     policy: TunnelPolicy
     meta: dict[str, Any]
 
 
-def _correct_one(job: _Correction) -> tuple[dict[str, Any], Path | None]:
+def _correct_one(job: _Correction) -> tuple[Correction, Path | None]:
     return _correct(job.rd, job.outcome, job.round, job.k, job.policy, job.meta)
 
 
 def _correct(
-    rd: _Round, o: dict[str, Any], r: int, k: int, policy: TunnelPolicy, meta: dict[str, Any]
-) -> tuple[dict[str, Any], Path | None]:
+    rd: _Round, o: Outcome, r: int, k: int, policy: TunnelPolicy, meta: dict[str, Any]
+) -> tuple[Correction, Path | None]:
     """Record the supervisor's correction of one failed scene: its record and the log written."""
     cfg, imp = rd.cfg, rd.cfg.improve
     scene = next(s.tunnel for s in rd.scenes if s.name == o["scene"])
@@ -221,15 +221,15 @@ class TunnelLoop:
         """Return the initial data's mean log-likelihood per sample under the joint GMM."""
         return float(mean_log_likelihood(arrays, self.X0))
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[dict[str, Any]]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
         """Drive every scene with the model's policy; return the outcomes."""
         policy = TunnelPolicy.from_model(arrays, meta)
         self._driven = (policy, meta)
         return _judge_scenes(self.rd, policy, meta)
 
     def correct(
-        self, failed: list[dict[str, Any]], round_index: int
-    ) -> list[tuple[dict[str, Any], Path | None]]:
+        self, failed: list[Outcome], round_index: int
+    ) -> list[tuple[Correction, Path | None]]:
         """Record the supervisor's takeover in each failed scene of the last judgement."""
         if self._driven is None:
             raise RuntimeError("correct() before judge()")
