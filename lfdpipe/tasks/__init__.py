@@ -7,10 +7,12 @@ the ``lfdpipe.tasks`` entry-point group.
 
 from lfdpipe.tasks.base import (
     ALL_STAGES,
+    Correction,
     EpisodeFeatures,
     Figure,
     HeadlineRow,
     ImproveContext,
+    Outcome,
     ReportInputs,
     ReproduceContext,
     Segmentation,
@@ -22,11 +24,13 @@ from lfdpipe.tasks.registry import ENTRY_POINT_GROUP, get_task, load_config, reg
 
 __all__ = [
     "ALL_STAGES",
+    "Correction",
     "ENTRY_POINT_GROUP",
     "EpisodeFeatures",
     "Figure",
     "HeadlineRow",
     "ImproveContext",
+    "Outcome",
     "ReportInputs",
     "ReproduceContext",
     "Segmentation",
