@@ -223,7 +223,7 @@ def ingest_episode(job: EpisodeJob) -> dict[str, Any]:
             "episode_index": job.index,
             "episode_id": job.episode_id,
             "task": job.task,
-            "source": str(path),
+            "source": str(path.resolve()),  # the log itself, not a link to it
             "source_sha256": sha,
         }
         if not writers:

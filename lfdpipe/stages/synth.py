@@ -175,7 +175,8 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: l
         "| topic | type | rate | content |",
         "|---|---|---|---|",
     ]
-    lines += [f"| `{t}` | `{ty}` | {r} | {c} |" for t, ty, r, c in get_task(cfg.task).synth_topics]
+    rows = get_task(cfg.task).synth_topic_rows(cfg)
+    lines += [f"| `{t}` | `{ty}` | {r} | {c} |" for t, ty, r, c in rows]
     lines += [
         "",
         "| file | seed | duration (s) | messages | size (bytes) | sha256 |",

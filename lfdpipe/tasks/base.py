@@ -416,6 +416,10 @@ class Task(ABC, Generic[C]):
     #: What a recorded log holds: (topic, type, rate, content) rows for its README.
     synth_topics: ClassVar[tuple[tuple[str, str, str, str], ...]] = ()
 
+    def synth_topic_rows(self, cfg: Config) -> tuple[tuple[str, str, str, str], ...]:
+        """Return what ``cfg``'s recorded logs hold (default: :attr:`synth_topics`)."""
+        return self.synth_topics
+
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
         """Record one simulated demonstration to ``path``."""
         raise InputError(f"task {self.name!r} has no simulator (lfd synth)")

@@ -136,6 +136,32 @@ class ReactiveLog(StampedLog):
         self.odometry(self.topic["pose"], t, robot.x, robot.y, robot.yaw, robot.v, robot.w)
 
 
+def topic_rows(cfg: ReactiveConfig) -> tuple[tuple[str, str, str, str], ...]:
+    """Return the (topic, type, rate, content) rows of the logs :class:`ReactiveLog` writes."""
+    kind = sensor_kind(cfg.sensor.kind)
+    if kind.message is None:
+        return TOPICS
+    n = len(cfg.sensor.headings)
+    typename = kind.message(cfg.sensor, np.full(n, np.nan), 1.0 / cfg.scene.scan_rate_hz)[0]
+    topics, act = cfg.ingest.topics, cfg.actions
+    what = "2-D laser scan" if cfg.sensor.kind == "laserscan" else f"{cfg.sensor.kind} readings"
+    rate = "scan rate"
+    rows = [
+        (topics.get(cfg.sensor.signal, "/scan"), typename, rate, f"{what}, robot frame"),
+        (topics.get(act.command_signal, "/cmd_vel"), "geometry_msgs/msg/Twist", rate,
+         "the operator's commands"),
+        (topics.get("pose", "/odom"), "nav_msgs/msg/Odometry", rate, "the robot's pose"),
+        ("/tf", "tf2_msgs/msg/TFMessage", rate, "odom -> base_link"),
+    ]  # fmt: skip
+    if act.source == "labels":
+        rows.append((topics.get(act.signal, "/teleop/action"), "std_msgs/msg/String", rate,
+                     "the action the operator chose"))  # fmt: skip
+    if act.truth:
+        rows.append((topics.get(act.truth, "/teleop/annotation"), "std_msgs/msg/String", rate,
+                     "ground truth (JSON)"))  # fmt: skip
+    return tuple(rows)
+
+
 def check_synth(cfg: ReactiveConfig) -> None:
     """Raise InputError unless the config can be simulated (a sensor kind, a scene)."""
     if sensor_kind(cfg.sensor.kind).message is None:

@@ -38,7 +38,7 @@ from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, r
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
-from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo
+from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo, topic_rows
 
 __all__ = ["ReactiveTask"]
 
@@ -219,6 +219,10 @@ class ReactiveTask(Task[ReactiveConfig]):
     def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
         """Tabulate the held-out confusion matrices of the policy and its baselines."""
         return reactive_tables(self.config(cfg), metrics)
+
+    def synth_topic_rows(self, cfg: Config) -> tuple[tuple[str, str, str, str], ...]:
+        """Return the topics of ``[ingest.topics]`` the config's logs are written on."""
+        return topic_rows(self.config(cfg))
 
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
         """One demonstration by the ``[operator]`` demonstrator (in its own simulator, if any)."""
