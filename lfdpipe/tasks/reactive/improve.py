@@ -115,7 +115,9 @@ def _correct_one(job: _Correct) -> tuple[Correction, Path | None]:
     cfg, imp = sc.cfg, sc.cfg.improve
     path = job.root / "corrections" / f"round_{job.round:02d}_{o['scene']}.mcap"
     sup_seed = imp.seed * 1000 + job.round * 10 + job.k
-    t0_ns = EPOCH_NS + (imp.seed * 100 + job.round * 10 + job.k) * 3_600_000_000_000
+    # each correction's log an hour after the one before it (any seed: the stamps' seconds
+    # stay a ROS time)
+    t0_ns = EPOCH_NS + (job.round * 10 + job.k) * 3_600_000_000_000
     demo = demonstrator(cfg.operator.kind)
     # 1. the same run, the demonstrator watching: where does the robot go wrong?
     _, run = demo.begin(cfg, np.random.default_rng(sup_seed), sc.start)
