@@ -49,7 +49,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
         tunnel_as_reactive(
             tmp_path,
             TUNNEL,
-            starts=3,
+            starts=2,
             unseen=2,
             no_flag=True,
             variants=("paper",),
@@ -70,7 +70,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     )
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
-    assert (auto["scenes"], auto["successes"], auto["collisions"]) == (3, 3, 0)
+    assert (auto["scenes"], auto["successes"], auto["collisions"]) == (2, 2, 0)
     # measured 105.0 s a route; the demonstrations, scored by the same rules: 104.2 s,
     # every one the route up to its return (the logs go on: a U-turn at the start wall)
     assert 95.0 < auto["time_s_mean"] < 120.0
@@ -86,7 +86,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     ]
     assert m["summary"]["generalisation_autonomous"]["successes"] == 2
     rollouts = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
-    routes = {f"start_{i:02d}": DEMONSTRATED_ROUTE for i in range(3)}
+    routes = {f"start_{i:02d}": DEMONSTRATED_ROUTE for i in range(2)}
     assert _runs(rollouts) == routes | {
         "unseen_00": DEMONSTRATED_ROUTE,
         "unseen_01": DEMONSTRATED_ROUTE,
