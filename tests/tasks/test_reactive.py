@@ -596,15 +596,21 @@ def test_the_same_row_twice_is_read_as_it_is(tmp_path: Path, runner: CliRunner) 
     assert len(table) == 201 and table["t_ns"].is_monotonic_increasing
 
 
+def _installed(site: Path, name: str, entry_points: str) -> None:
+    """Write ``site/<name>-0.1.dist-info``: a package importlib.metadata finds installed."""
+    info = site / f"{name}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(entry_points)
+
+
 def test_a_sensor_kind_from_a_users_package_reads_its_own_data(tmp_path: Path) -> None:
     """A kind registered through the entry point runs like a built-in one."""
-    site = tmp_path / "site" / "cmtable-0.1.dist-info"
-    site.mkdir(parents=True)
-    (site / "METADATA").write_text("Metadata-Version: 2.1\nName: cmtable\nVersion: 0.1\n")
-    (site / "entry_points.txt").write_text(
+    _installed(
+        tmp_path / "site", "cmtable",
         "[lfdpipe.sensor_kinds]\ntable_cm = cmtable:KIND\nnot_it = cmtable:WRONG\n"
-        "missing = cmtable:NOTHING\n"
-    )
+        "missing = cmtable:NOTHING\n",
+    )  # fmt: skip
     plugins = CONFIGS.parent / "tests" / "plugins"
     path = os.pathsep.join([str(tmp_path / "site"), str(plugins), os.environ.get("PYTHONPATH", "")])
     env = os.environ | {"PYTHONPATH": path}
@@ -787,13 +793,11 @@ def test_a_message_type_and_sensor_kind_from_a_users_package(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A vendor's message: a flattener and a kind, each one module and an entry point."""
-    site = tmp_path / "site" / "rangearray-0.1.dist-info"
-    site.mkdir(parents=True)
-    (site / "METADATA").write_text("Metadata-Version: 2.1\nName: rangearray\nVersion: 0.1\n")
-    (site / "entry_points.txt").write_text(
+    _installed(
+        tmp_path / "site", "rangearray",
         "[lfdpipe.sensor_kinds]\nrangearray = rangearray:KIND\n"
-        "[lfdpipe.flatteners]\nvendor_msgs/msg/RangeArray = rangearray:flatten\n"
-    )
+        "[lfdpipe.flatteners]\nvendor_msgs/msg/RangeArray = rangearray:flatten\n",
+    )  # fmt: skip
     # the entry points as importlib.metadata finds an installed package's
     monkeypatch.syspath_prepend(str(CONFIGS.parent / "tests" / "plugins"))
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
