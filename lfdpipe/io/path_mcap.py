@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -20,44 +21,45 @@ def write_path_mcap(path: Path, rollouts: pd.DataFrame, epoch_ns: int) -> None:
     (``world`` -> ``<scenario>/<mode>/base_link``), at the rows' rate. ``rollouts``
     holds ``scenario, mode, t_s, x, y`` and optionally ``z`` (default 0) and ``yaw``
     (default 0) - m, rad, world frame.
+
+    The messages are built as the type store's own objects (each pose once, shared by
+    its ``/pose`` message and the path): a run's tens of thousands of messages cost a
+    fifth of what building each from nested plain data does.
     """
-
-    def stamp(t: float) -> dict[str, int]:
-        ns = epoch_ns + int(round(t * 1e9))
-        return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
-
     with Ros2McapWriter(path) as out:
+        T = out.ts.types
+        Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+        Point, Vector3 = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Vector3"]
+        Quaternion, Pose = T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Pose"]
+        PoseStamped = T["geometry_msgs/msg/PoseStamped"]
+        Transform = T["geometry_msgs/msg/Transform"]
+        TransformStamped = T["geometry_msgs/msg/TransformStamped"]
+        TFMessage, PathMsg = T["tf2_msgs/msg/TFMessage"], T["nav_msgs/msg/Path"]
+
+        def header(t_s: float) -> Any:
+            ns = epoch_ns + int(round(t_s * 1e9))
+            return Header(Time(ns // 1_000_000_000, ns % 1_000_000_000), "world")
+
         for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
             base = f"/{sname}/{mode}"
+            child = f"{sname}/{mode}/base_link"
             poses = []
             zs = g["z"] if "z" in g.columns else [0.0] * len(g)
             yaws = g["yaw"] if "yaw" in g.columns else [0.0] * len(g)
-            for t, x, y, z, yaw in zip(g["t_s"], g["x"], g["y"], zs, yaws, strict=True):
-                q = {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
-                msg = {
-                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
-                    "pose": {
-                        "position": {"x": float(x), "y": float(y), "z": float(z)},
-                        "orientation": q,
-                    },
-                }
-                ns = epoch_ns + round(float(t) * 1e9)
-                out.write(f"{base}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
-                tf = {
-                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
-                    "child_frame_id": f"{sname}/{mode}/base_link",
-                    "transform": {
-                        "translation": {"x": float(x), "y": float(y), "z": float(z)},
-                        "rotation": q,
-                    },
-                }
-                out.write("/tf", "tf2_msgs/msg/TFMessage", {"transforms": [tf]}, ns)
+            for t_s, x, y, z, yaw in zip(g["t_s"], g["x"], g["y"], zs, yaws, strict=True):
+                t_s, x, y, z, yaw = float(t_s), float(x), float(y), float(z), float(yaw)
+                q = Quaternion(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+                msg = PoseStamped(header(t_s), Pose(Point(x, y, z), q))
+                ns = epoch_ns + round(t_s * 1e9)
+                out.write_message(f"{base}/pose", "geometry_msgs/msg/PoseStamped", msg, ns)
+                tf = TransformStamped(header(t_s), child, Transform(Vector3(x, y, z), q))
+                out.write_message("/tf", "tf2_msgs/msg/TFMessage", TFMessage([tf]), ns)
                 poses.append(msg)
             if poses:
                 t_end = float(g["t_s"].iloc[-1])
-                out.write(
+                out.write_message(
                     f"{base}/path",
                     "nav_msgs/msg/Path",
-                    {"header": {"stamp": stamp(t_end), "frame_id": "world"}, "poses": poses},
+                    PathMsg(header(t_end), poses),
                     epoch_ns + round(t_end * 1e9),
                 )

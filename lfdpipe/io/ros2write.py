@@ -133,8 +133,14 @@ class Ros2McapWriter:
         latched: bool = False,
     ) -> None:
         """Serialize ``data`` as ``typename`` and append it to ``topic`` at ``log_time_ns``."""
-        cid = self._channel(topic, typename, latched)
         msg = message_from_dict(self.ts, typename, data)
+        self.write_message(topic, typename, msg, log_time_ns, latched=latched)
+
+    def write_message(
+        self, topic: str, typename: str, msg: Any, log_time_ns: int, *, latched: bool = False
+    ) -> None:
+        """Append a message object of the type store (``self.ts.types[typename]``)."""
+        cid = self._channel(topic, typename, latched)
         raw = bytes(self.ts.serialize_cdr(msg, typename))
         seq = self._seq.get(topic, 0)
         self._seq[topic] = seq + 1

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["GMR", "gmr_predict", "log_gaussian"]
+__all__ = ["GMR", "gmr_predict", "log_gaussian", "logsumexp"]
 
 Array = npt.NDArray[np.float64]
 _LOG2PI = float(np.log(2 * np.pi))
@@ -46,6 +46,30 @@ def log_gaussian(X: Array, means: Array, chol: Array) -> Array:
     logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
     out = -0.5 * (np.einsum("nkd,nkd->nk", z, z) + logdet[None, :] + D * _LOG2PI)
     return np.asarray(out, dtype=np.float64)
+
+
+def logsumexp(a: Array, axis: int = -1, keepdims: bool = False) -> Array:
+    """log(sum(exp(a))) along ``axis`` of a real array: scipy.special.logsumexp's numbers.
+
+    The same operations in the same order as scipy's (the largest term taken out, the
+    rest summed by ``log1p``, the direct sum where that is not finite), so every value is
+    bit for bit scipy's, without its array-API dispatch: 0.2 ms a call there against
+    about 15 us here, and the reactive closed loop calls it five times a decision.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    if a.shape[axis] == 0:  # an empty sum: log 0
+        out = np.full_like(np.sum(a, axis=axis, keepdims=True), -np.inf)
+        return np.asarray(out if keepdims else np.squeeze(out, axis=axis), dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        out_inf = np.log(np.sum(np.exp(a), axis=axis, keepdims=True))
+        a_max = np.max(a, axis=axis, keepdims=True)
+        top = a == a_max
+        m = np.sum(top.astype(np.float64), axis=axis, keepdims=True)
+        s = np.sum(np.exp(np.where(top, -np.inf, a) - a_max), axis=axis, keepdims=True)
+        s = np.where(s == 0, s, s / m)
+        out = np.log1p(s) + np.log(m) + a_max
+    out = np.where(np.isfinite(out), out, out_inf)
+    return np.asarray(out if keepdims else np.squeeze(out, axis=axis), dtype=np.float64)
 
 
 def _cached(obj: object, name: str, make: Any) -> Array:

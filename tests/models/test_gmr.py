@@ -3,10 +3,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from gmr import GMM
+from scipy.special import logsumexp as scipy_logsumexp
 from scipy.stats import multivariate_normal
 
 from lfdpipe.models.gmm import fit_gmm, update_gmm
-from lfdpipe.models.gmr import GMR, log_gaussian
+from lfdpipe.models.gmr import GMR, log_gaussian, logsumexp
 
 
 def random_mixture(seed: int, k: int = 4, d: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -53,6 +54,31 @@ def test_densities_match_scipy() -> None:
     got = log_gaussian(X, mu, np.linalg.cholesky(cov))
     for k in range(4):
         assert np.allclose(got[:, k], multivariate_normal(mu[k], cov[k]).logpdf(X), atol=1e-10)
+
+
+def test_logsumexp_is_scipys_bit_for_bit() -> None:
+    """The policy's log-sum-exp gives scipy's numbers exactly: ties, -inf, +inf, NaN."""
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        a = rng.normal(0.0, 10 ** rng.uniform(-2, 3), (int(rng.integers(1, 6)), 8))
+        kind = rng.integers(5)
+        if kind == 1:
+            a[rng.random(a.shape) < 0.4] = -np.inf  # unseen actions, whole rows too
+        elif kind == 2:
+            a = np.round(a)  # ties for the largest term
+        elif kind == 3:
+            a[rng.random(a.shape) < 0.2] = np.inf
+        elif kind == 4:
+            a[rng.random(a.shape) < 0.2] = np.nan
+        for axis, keep in ((1, False), (1, True), (0, False)):
+            with np.errstate(all="ignore"):
+                want = scipy_logsumexp(a, axis=axis, keepdims=keep)
+            got = logsumexp(a, axis=axis, keepdims=keep)
+            assert got.shape == want.shape
+            assert np.array_equal(got.view(np.int64), want.view(np.int64)) or np.array_equal(
+                got, want, equal_nan=True
+            ), a
+    assert logsumexp(np.zeros((3, 0)), axis=1).tolist() == [-np.inf] * 3
 
 
 def test_paper_covariance_underestimates_where_components_overlap() -> None:

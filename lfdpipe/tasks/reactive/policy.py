@@ -14,10 +14,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import logsumexp
 
 from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
-from lfdpipe.models.gmr import log_gaussian
+from lfdpipe.models.gmr import log_gaussian, logsumexp
 
 __all__ = ["fit_classifier", "action_log_posterior", "predict_actions", "command_table"]
 
