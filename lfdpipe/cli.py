@@ -700,7 +700,15 @@ def reproduce(
     if as_json:
         print_json(metrics)
         return
-    for key, s in metrics["summary"].items():
+    ev = metrics.get("evaluation", {})
+    if "policy" in ev:  # the reactive family's offline evaluation
+        stderr.print(
+            "leave-one-episode-out action accuracy, policy vs k-NN vs RandomForest: "
+            f"{ev['policy']['accuracy']} vs {ev['knn']['accuracy']} vs "
+            f"{ev['random_forest']['accuracy']}",
+            markup=False,
+        )
+    for key, s in metrics.get("summary", {}).items():  # closed-loop runs, when driven
         t = s["time_s_mean"]
         warn = f"warnings {s['deviation_warnings']}, " if "deviation_warnings" in s else ""
         stderr.print(

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["GMMFit", "fit_gmm", "update_gmm", "SELECT_SAMPLES"]
+__all__ = ["GMMFit", "fit_gmm", "fit_gmm_ladder", "update_gmm", "SELECT_SAMPLES"]
 
 #: Above this many samples K is chosen by BIC on an evenly spaced subsample of this
 #: many, and only the chosen K is fitted on every sample (warm-started from its
@@ -106,6 +106,37 @@ def fit_gmm(
         ).fit(x)
         best = (k, gm)
     return _from_sklearn(best[1], x, curve)
+
+
+def fit_gmm_ladder(
+    X: npt.ArrayLike,
+    k_hi: int,
+    seed: int = 0,
+    reg_covar: float = 1e-6,
+    max_iter: int = 500,
+    tol: float = 1e-4,
+) -> list[GMMFit]:
+    """Every K from 1 to ``k_hi`` fitted on all of ``X`` (item K - 1), each with its BIC.
+
+    The fits :func:`fit_gmm` makes for a range (1, ``k_hi``) at up to
+    :data:`SELECT_SAMPLES` samples: its choice is the first of lowest BIC among them.
+    """
+    from sklearn.mixture import GaussianMixture
+
+    x = np.asarray(X, dtype=np.float64)
+    out = []
+    for k in range(1, k_hi + 1):
+        gm = GaussianMixture(
+            k,
+            covariance_type="full",
+            init_params="kmeans",
+            reg_covar=reg_covar,
+            max_iter=max_iter,
+            tol=tol,
+            random_state=seed,
+        ).fit(x)
+        out.append(_from_sklearn(gm, x, {}))
+    return out
 
 
 def update_gmm(

@@ -93,6 +93,7 @@ def _collect(cfg: Config, run_dir: Path) -> dict[str, Any]:
         mj = json.loads(model.read_text())
         metrics["model"] = {"name": mj["name"], "version": mj["version"]}
         metrics["fit"] = {"metrics": mj.get("metrics", {}), "training": mj.get("training", {})}
+        metrics["fit"] |= {k: mj[k] for k in ("settings", "selection") if k in mj}
     rp = run_dir / "05_reproduce" / "metrics.json"
     if rp.exists():
         metrics["reproduce"] = json.loads(rp.read_text())

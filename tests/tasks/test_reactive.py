@@ -690,12 +690,12 @@ def test_an_update_refines_each_actions_components_where_the_new_samples_are() -
     )
 
 
-def _user_table(corridor_run: Path, out: Path) -> list[Path]:
+def _user_table(corridor_run: Path, out: Path, laps: int = 8) -> list[Path]:
     """The corridor's laser as a user's table: time ``t_s``, 9 Hz, 4 distance columns."""
     beams = {"front": 60, "front_left": 82, "front_right": 38, "right": 15}  # 0, 44, -44, -90 deg
     out.mkdir()
     written = []
-    for ep in sorted((corridor_run / "01_ingest").glob("initial__run_*")):
+    for ep in sorted((corridor_run / "01_ingest").glob("initial__run_*"))[:laps]:
         scan = read_table(ep / "scan.parquet").to_pandas()
         wide = scan.pivot(index="t_ns", columns="beam_index", values="range_m")
         wide = wide[list(beams.values())].fillna(8.0)  # no echo: the laser's range
@@ -716,8 +716,12 @@ def _user_table(corridor_run: Path, out: Path) -> list[Path]:
 def test_lfd_init_on_a_users_table_runs_as_written(
     corridor_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:
-    """A table nobody here named: time in ``t_s``, 9 Hz, 4 distance columns, 4 labels."""
-    tables = _user_table(corridor_run, tmp_path / "logs")
+    """A table nobody here named: time in ``t_s``, 9 Hz, 4 distance columns, 4 labels.
+
+    Three laps of the corridor (the starter's settings selection scores nested, so eight
+    would cost minutes: measured 201 s for the whole run, README).
+    """
+    tables = _user_table(corridor_run, tmp_path / "logs", laps=3)
     cfg = tmp_path / "mine.toml"
     res = runner.invoke(app, ["init", str(tables[0]), "--out", str(cfg)])
     assert res.exit_code == 0, res.output
@@ -736,7 +740,11 @@ def test_lfd_init_on_a_users_table_runs_as_written(
     assert len(episodes) == len(tables)
     assert all(not e.get("gaps") for e in episodes.values()), episodes
     ev = _metrics(run)["evaluation"]
-    assert ev["samples"] > 2000 and 0.0 < ev["policy"]["accuracy"] <= 1.0
+    assert ev["samples"] > 1500 and 0.0 < ev["policy"]["accuracy"] <= 1.0
+    # the starter chose its own settings, and lfd reproduce chose again for each lap held out
+    model = json.loads(next((run / "models").glob("*/v0001/model.json")).read_text())
+    assert model["settings"]["source"] == "selection" and len(model["selection"]["grid"]) == 12
+    assert len(ev["policy"]["settings_per_fold"]) == 3
 
 
 def test_a_tables_time_column_is_found_or_named(tmp_path: Path, runner: CliRunner) -> None:

@@ -601,10 +601,17 @@ class ReactiveFit(FitBase):
     ``width_sectors`` names the left and right sectors whose sum, driving forward with
     both closer than ``walls_within_m``, is the width between the walls the
     demonstrations drove in (a closed loop compares it with its own).
+    ``select`` picks ``k_max`` and ``reg_covar`` itself: every pair of ``select_k_max``
+    and ``select_reg_covar`` is scored by leave-one-episode-out accuracy on the training
+    episodes and the best is fitted (``model.json`` ``selection``; lfd reproduce scores
+    it nested, choosing again without each held-out episode).
     """
 
     k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
     reg_covar: float = field(default=1e-3, metadata=COVAR)
+    select: bool = False
+    select_k_max: tuple[int, ...] = field(default=(1, 2, 4, 8), metadata={"ge": 1, "le": 32})
+    select_reg_covar: tuple[float, ...] = field(default=(1e-4, 1e-3, 1e-2), metadata=COVAR)
     speeds_gmr: bool = False
     gmr_k: int = field(default=0, metadata={"ge": 0, "le": 64})
     gmr_k_range: tuple[int, int] = field(
@@ -948,6 +955,12 @@ class ReactiveConfig(Config):
                 "name the left and right sectors in fit.width_sectors",
                 ("fit.width_sectors",),
             )
+        for key in ("select_k_max", "select_reg_covar"):
+            if self.fit.select and not getattr(self.fit, key):
+                raise KeyCheck(
+                    f"fit.{key}", "is empty: fit.select needs at least one value to try",
+                    ("fit.select",),
+                )  # fmt: skip
         if rep.junction_open_m > 0 and not (rep.commit_turns and rep.side_sectors):
             raise KeyCheck(
                 "reproduce.junction_open_m",

@@ -83,6 +83,7 @@ def leave_one_episode_out(
     seed: int,
     knn_k: int,
     forest_trees: int,
+    policy: tuple[np.ndarray, list[Any]] | None = None,
 ) -> dict[str, Any]:
     """Score the policy and the baselines, each fold holding out one episode.
 
@@ -93,6 +94,11 @@ def leave_one_episode_out(
         Demonstrated action index of every decision.
     episodes : array-like of shape (n_samples,)
         Episode of every decision (the folds).
+
+    policy : (predictions, chosen), optional
+        The policy's held-out predictions made elsewhere (with ``fit.select``: nested,
+        :func:`~.select.nested_predictions`) and the settings each fold chose: the policy
+        is then not fitted here with ``k_max`` and ``reg_covar``.
 
     Returns
     -------
@@ -115,10 +121,15 @@ def leave_one_episode_out(
     for f in folds:
         test = ep == f
         for name, run in methods.items():
-            pred[name][test] = run(x[~test], lab[~test], x[test])
+            if name == "policy" and policy is not None:
+                pred[name][test] = policy[0][test]
+            else:
+                pred[name][test] = run(x[~test], lab[~test], x[test])
             per_fold[name].append(round(float(np.mean(pred[name][test] == lab[test])), 4))
     out: dict[str, Any] = {"folds": len(folds), "samples": len(lab)}
     for name in methods:
         out[name] = scores(lab, pred[name], actions) | {"fold_accuracy": per_fold[name]}
+    if policy is not None:
+        out["policy"]["settings_per_fold"] = policy[1]
     out["predictions"] = pred["policy"]
     return out

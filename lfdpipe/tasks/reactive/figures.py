@@ -21,7 +21,12 @@ from lfdpipe.report.figures import (
     save,
 )
 
-__all__ = ["fig_reactive_evaluation", "fig_reactive_paths", "fig_reactive_features"]
+__all__ = [
+    "fig_reactive_evaluation",
+    "fig_reactive_paths",
+    "fig_reactive_features",
+    "fig_reactive_selection",
+]
 
 
 def _action_colours(actions: list[str]) -> dict[str, Any]:
@@ -54,6 +59,32 @@ def fig_reactive_evaluation(evaluation: dict[str, Any], actions: list[str], path
     return (
         "Left: accuracy on held-out episodes of the fitted policy and of two scikit-learn "
         "baselines on the same features and folds. Right: the policy's confusion matrix."
+    )
+
+
+def fig_reactive_selection(selection: dict[str, Any], path: Path) -> str:
+    """Draw ``fit.select``'s grid: held-out accuracy against k_max, one line per floor."""
+    grid = selection["grid"]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for reg in sorted({g["reg_covar"] for g in grid}):
+        pts = sorted((g["k_max"], g["accuracy"]) for g in grid if g["reg_covar"] == reg)
+        ax.plot(*zip(*pts, strict=True), marker="o", label=f"reg_covar {reg:g}")
+    best = selection["chosen"]
+    ax.plot(best["k_max"], best["accuracy"], marker="*", markersize=14, color="black",
+            linestyle="none", label="chosen")  # fmt: skip
+    ax.set_xscale("log", base=2)
+    ks = sorted({g["k_max"] for g in grid})
+    ax.set_xticks(ks, [str(k) for k in ks])
+    ax.set(xlabel="k_max (GMM components per action, at most)",
+           ylabel="accuracy (held-out episodes)",
+           title=f"settings by leave-one-episode-out, {selection['folds']} folds")  # fmt: skip
+    ax.legend(fontsize=SMALL)
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "The policy's settings (fit.select): accuracy on held-out episodes of every k_max "
+        f"and covariance floor tried; the star is the one fitted (k_max {best['k_max']}, "
+        f"reg_covar {best['reg_covar']:g})."
     )
 
 

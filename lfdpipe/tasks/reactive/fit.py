@@ -14,7 +14,7 @@ from the parent, keeping their number of components.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import pandas as pd
@@ -30,11 +30,12 @@ from lfdpipe.tasks.reactive.demonstrated import (
 )
 from lfdpipe.tasks.reactive.features import feature_names
 from lfdpipe.tasks.reactive.policy import command_table, fit_classifier, predict_actions
+from lfdpipe.tasks.reactive.select import Grid, Selection, grid_of, select_settings
 from lfdpipe.tasks.reactive.speeds import fit_speeds_gmr
 
 _CLASSIFIER = ("weights", "means", "covariances", "component_action")
 
-__all__ = ["fit_reactive", "training_arrays"]
+__all__ = ["Settings", "fit_reactive", "selection_grid", "training_arrays"]
 
 
 def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -102,9 +103,11 @@ def fit_reactive(
     f, vocab = cfg.fit, cfg.actions.actions
     X, y = training_arrays(cfg, features)
     warm, warm_gmr = _warm(cfg, parent)
+    settings, selection = _settings(cfg, X, y, features["episode_index"].to_numpy(), parent)
     arrays, ks = fit_classifier(
-        X, y, len(vocab), f.k_max, f.reg_covar, f.seed, f.max_iter, f.tol, warm
-    )
+        X, y, len(vocab), settings["k_max"], settings["reg_covar"], f.seed, f.max_iter, f.tol,
+        warm,
+    )  # fmt: skip
     labels = features["segment"].astype(str).to_numpy()
     cmds, sources = command_table(
         vocab,
@@ -136,6 +139,9 @@ def fit_reactive(
         "actions": list(vocab),
         "action_source": cfg.actions.source,
         "components_per_action": {vocab[int(k)]: v for k, v in ks.items()},
+        # with fit.select: the settings fitted, where from, and the grid tried
+        **({"settings": settings} if f.select else {}),
+        **({"selection": selection} if selection is not None else {}),
         "commands": {
             a: {
                 "linear_mps": _num(cmds[i, 0]),
@@ -153,6 +159,57 @@ def fit_reactive(
         },
     }
     return arrays, meta
+
+
+class Settings(TypedDict):
+    """The classifier's settings and where they come from (``model.json`` ``settings``)."""
+
+    k_max: int
+    reg_covar: float
+    source: str
+
+
+def _settings(
+    cfg: ReactiveConfig,
+    X: np.ndarray,
+    y: np.ndarray,
+    episodes: np.ndarray,
+    parent: dict[str, Any] | None,
+) -> tuple[Settings, Selection | None]:
+    """Return the config's ``k_max`` and ``reg_covar``, or with ``fit.select`` its grid's best.
+
+    An update keeps the settings its parent was fitted with (its components are
+    warm-started, not chosen again); one episode leaves nothing to hold out: the config's.
+    """
+    f = cfg.fit
+    if not f.select:
+        return {"k_max": f.k_max, "reg_covar": f.reg_covar, "source": "config"}, None
+    if parent is not None:
+        got = parent["meta"].get("settings")
+        if isinstance(got, dict) and {"k_max", "reg_covar"} <= set(got):
+            s: Settings = {
+                "k_max": int(got["k_max"]),
+                "reg_covar": float(got["reg_covar"]),
+                "source": "parent",
+            }
+            return s, None
+    if len(np.unique(episodes)) < 2:
+        return {
+            "k_max": f.k_max, "reg_covar": f.reg_covar,
+            "source": "config (one episode: none to hold out for fit.select)",
+        }, None  # fmt: skip
+    g = selection_grid(cfg)
+    sel = select_settings(X, y, episodes, g, cfg.executor)
+    best = sel["chosen"]
+    return {"k_max": best["k_max"], "reg_covar": best["reg_covar"], "source": "selection"}, sel
+
+
+def selection_grid(cfg: ReactiveConfig) -> Grid:
+    """Return ``fit.select_k_max`` x ``fit.select_reg_covar`` for :mod:`~.select`."""
+    f = cfg.fit
+    return grid_of(
+        f.select_k_max, f.select_reg_covar, len(cfg.actions.actions), f.seed, f.max_iter, f.tol
+    )
 
 
 def _route_and_width(cfg: ReactiveConfig, features: pd.DataFrame) -> dict[str, Any]:

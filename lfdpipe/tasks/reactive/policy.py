@@ -15,10 +15,16 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
+from lfdpipe.models.gmm import SELECT_SAMPLES, GMMFit, fit_gmm, fit_gmm_ladder, update_gmm
 from lfdpipe.models.gmr import log_gaussian, logsumexp
 
-__all__ = ["fit_classifier", "action_log_posterior", "predict_actions", "command_table"]
+__all__ = [
+    "fit_classifier",
+    "ladder_classifiers",
+    "action_log_posterior",
+    "predict_actions",
+    "command_table",
+]
 
 Array = npt.NDArray[np.float64]
 
@@ -58,34 +64,80 @@ def fit_classifier(
     n_components : dict of str to int
         Components chosen per action index (as a string key).
     """
+    if warm is None:
+        return ladder_classifiers(X, y, n_actions, (k_max,), reg_covar, seed, max_iter, tol)[k_max]
     x = np.asarray(X, dtype=np.float64)
     lab = np.asarray(y, dtype=np.int64)
-    w, m, c, comp = [], [], [], []
-    ks: dict[str, int] = {}
+    fits: list[tuple[int, int, GMMFit]] = []
     for a in range(n_actions):
         xa = x[lab == a]
         if len(xa) == 0:
             continue
-        if warm is not None and (warm["component_action"] == a).any():
+        if (warm["component_action"] == a).any():
             own = warm["component_action"] == a
             w0 = warm["weights"][own] / warm["weights"][own].sum()
             prev = GMMFit(w0, warm["means"][own], warm["covariances"][own], 0.0, 0.0, 0, True)
-            gm = update_gmm(prev, xa, seed, reg_covar, max_iter, tol)
+            fits.append((a, len(xa), update_gmm(prev, xa, seed, reg_covar, max_iter, tol)))
         else:
-            hi = max(1, min(k_max, len(xa) // (4 * x.shape[1])))
-            gm = fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)
-        w.append(gm.weights * (len(xa) / len(x)))
-        m.append(gm.means)
-        c.append(gm.covariances)
-        comp.append(np.full(len(gm.weights), a, dtype=np.int64))
-        ks[str(a)] = len(gm.weights)
+            hi = _k_hi(k_max, len(xa), x.shape[1])
+            fits.append((a, len(xa), fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)))
+    return _stacked(fits, len(x))
+
+
+def _k_hi(k_max: int, n: int, dim: int) -> int:
+    """Most components an action of ``n`` samples gets: ``k_max``, at least 4 D samples each."""
+    return max(1, min(k_max, n // (4 * dim)))
+
+
+def _stacked(
+    fits: list[tuple[int, int, GMMFit]], n: int
+) -> tuple[dict[str, np.ndarray], dict[str, int]]:
+    """Stack per-action mixtures ``(action, samples, fit)`` into one, weighted by samples."""
     arrays = {
-        "weights": np.concatenate(w),
-        "means": np.concatenate(m),
-        "covariances": np.concatenate(c),
-        "component_action": np.concatenate(comp),
+        "weights": np.concatenate([gm.weights * (na / n) for _, na, gm in fits]),
+        "means": np.concatenate([gm.means for *_, gm in fits]),
+        "covariances": np.concatenate([gm.covariances for *_, gm in fits]),
+        "component_action": np.concatenate(
+            [np.full(len(gm.weights), a, dtype=np.int64) for a, _, gm in fits]
+        ),
     }
-    return arrays, ks
+    return arrays, {str(a): len(gm.weights) for a, _, gm in fits}
+
+
+def ladder_classifiers(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    n_actions: int,
+    k_maxes: tuple[int, ...],
+    reg_covar: float,
+    seed: int = 0,
+    max_iter: int = 500,
+    tol: float = 1e-4,
+) -> dict[int, tuple[dict[str, np.ndarray], dict[str, int]]]:
+    """Return what :func:`fit_classifier` fits for each ``k_max`` of ``k_maxes``, at once.
+
+    Each action's mixtures are fitted once for every K up to the largest ``k_max`` (an EM
+    ladder); a ``k_max`` keeps the K of lowest BIC among those it allows, which is the
+    choice a fit with that ``k_max`` makes from the same fits - so a grid of ``k_max``
+    costs one fit with the largest, and every classifier is the one fitted alone.
+    """
+    x = np.asarray(X, dtype=np.float64)
+    lab = np.asarray(y, dtype=np.int64)
+    per: dict[int, list[tuple[int, int, GMMFit]]] = {k: [] for k in k_maxes}
+    for a in range(n_actions):
+        xa = x[lab == a]
+        if len(xa) == 0:
+            continue
+        his = {k: _k_hi(k, len(xa), x.shape[1]) for k in k_maxes}
+        if len(xa) > SELECT_SAMPLES:  # fit_gmm's subsample path: one fit per k_max
+            for k, hi in his.items():
+                per[k].append((a, len(xa), fit_gmm(xa, (1, hi), seed, reg_covar, max_iter, tol)))
+            continue
+        ladder = fit_gmm_ladder(xa, max(his.values()), seed, reg_covar, max_iter, tol)
+        for k, hi in his.items():
+            best = min(range(hi), key=lambda i: (ladder[i].bic, i))
+            per[k].append((a, len(xa), ladder[best]))
+    return {k: _stacked(fits, len(x)) for k, fits in per.items()}
 
 
 #: Rows scored at a time: memory bounded at a fleet's 10^6 samples.

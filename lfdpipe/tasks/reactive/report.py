@@ -131,6 +131,10 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
             out.append(
                 (name, TF.fig_reactive_features(data.features, inputs, actions, figdir / name))
             )
+    selection = data.model[1].get("selection") if data.model is not None else None
+    if selection:
+        name = "selection.png"
+        out.append((name, TF.fig_reactive_selection(selection, figdir / name)))
     rep = data.reproduce or {}
     if "policy" in rep.get("evaluation", {}):
         name = "evaluation.png"
@@ -190,11 +194,44 @@ def _ablation_table(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]
     ]  # fmt: skip
 
 
+def _selection_table(metrics: dict[str, Any]) -> list[Table]:
+    """Tabulate ``fit.select``'s grid: every setting's held-out accuracy, the one chosen."""
+    sel = metrics.get("fit", {}).get("selection")
+    if not sel:
+        return []
+    best = sel["chosen"]
+    rows = [
+        (
+            str(g["k_max"]), f"{g['reg_covar']:g}", f"{g['accuracy']:.4f}",
+            "chosen" if (g["k_max"], g["reg_covar"]) == (best["k_max"], best["reg_covar"]) else "",
+        )
+        for g in sel["grid"]
+    ]  # fmt: skip
+    per = metrics.get("reproduce", {}).get("evaluation", {}).get("policy", {})
+    nested = per.get("settings_per_fold")
+    note = f"{sel['folds']} folds, {sel['samples']} decisions; ties: fewer components, larger floor"
+    if nested:
+        chosen = sorted({(s["k_max"], s["reg_covar"]) for s in nested})
+        note += (
+            ". lfd reproduce chose again without each held-out episode (nested): "
+            + ", ".join(f"k_max {k} / {r:g}" for k, r in chosen)
+            + f"; its accuracy {per['accuracy']:.3f} is the policy's in the rows above"
+        )
+    return [
+        Table(
+            "Settings the policy chose (fit.select): leave-one-episode-out accuracy",
+            ("k_max", "reg_covar", "accuracy", ""),
+            rows,
+            note,
+        )
+    ]
+
+
 def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
     """Tabulate the held-out confusion matrices and the driver ablation."""
     ev = metrics.get("reproduce", {}).get("evaluation", {})
     actions = list(cfg.actions.actions)
-    out = _ablation_table(cfg, metrics)
+    out = _selection_table(metrics) + _ablation_table(cfg, metrics)
     for key, title in (("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")):
         m = ev.get(key, {}).get("confusion")
         if not m:

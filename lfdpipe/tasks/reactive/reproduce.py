@@ -28,7 +28,8 @@ from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
 from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
-from lfdpipe.tasks.reactive.fit import fit_reactive, training_arrays
+from lfdpipe.tasks.reactive.fit import fit_reactive, selection_grid, training_arrays
+from lfdpipe.tasks.reactive.select import nested_predictions
 
 __all__ = ["reproduce_reactive"]
 
@@ -191,10 +192,15 @@ def reproduce_reactive(
         ev: dict[str, Any] = {"note": "one episode: no leave-one-episode-out evaluation"}
         pred = None
     else:
+        episodes = feats["episode_index"].to_numpy()
+        nested = f.select and len(np.unique(episodes)) >= 3
+        settings = ctx.meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
         ev = leave_one_episode_out(
-            X, y, feats["episode_index"].to_numpy(), vocab,
-            k_max=f.k_max, reg_covar=f.reg_covar, seed=f.seed,
+            X, y, episodes, vocab,
+            k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
             knn_k=r.knn_k, forest_trees=r.forest_trees,
+            policy=nested_predictions(X, y, episodes, selection_grid(cfg), cfg.executor)
+            if nested else None,
         )  # fmt: skip
         pred = ev.pop("predictions")
     truth = feats["truth"].to_numpy(dtype=object)
