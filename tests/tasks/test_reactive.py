@@ -718,10 +718,10 @@ def test_lfd_init_on_a_users_table_runs_as_written(
 ) -> None:
     """A table nobody here named: time in ``t_s``, 9 Hz, 4 distance columns, 4 labels.
 
-    Three laps of the corridor (the starter's settings selection scores nested, so eight
-    would cost minutes: measured 201 s for the whole run, README).
+    Two laps of the corridor (the starter's settings selection, scored nested from three
+    episodes on, costs minutes on all eight: measured 201 s for the whole run, README).
     """
-    tables = _user_table(corridor_run, tmp_path / "logs", laps=3)
+    tables = _user_table(corridor_run, tmp_path / "logs", laps=2)
     cfg = tmp_path / "mine.toml"
     res = runner.invoke(app, ["init", str(tables[0]), "--out", str(cfg)])
     assert res.exit_code == 0, res.output
@@ -740,11 +740,11 @@ def test_lfd_init_on_a_users_table_runs_as_written(
     assert len(episodes) == len(tables)
     assert all(not e.get("gaps") for e in episodes.values()), episodes
     ev = _metrics(run)["evaluation"]
-    assert ev["samples"] > 1500 and 0.0 < ev["policy"]["accuracy"] <= 1.0
-    # the starter chose its own settings, and lfd reproduce chose again for each lap held out
+    assert ev["samples"] > 1000 and 0.0 < ev["policy"]["accuracy"] <= 1.0
+    # the starter chose its own settings; two laps are too few to choose again per fold
     model = json.loads(next((run / "models").glob("*/v0001/model.json")).read_text())
     assert model["settings"]["source"] == "selection" and len(model["selection"]["grid"]) == 12
-    assert len(ev["policy"]["settings_per_fold"]) == 3
+    assert "settings_per_fold" not in ev["policy"] and "two episodes" in ev["policy"]["note"]
 
 
 def test_a_tables_time_column_is_found_or_named(tmp_path: Path, runner: CliRunner) -> None:

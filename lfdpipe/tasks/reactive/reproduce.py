@@ -202,6 +202,11 @@ def reproduce_reactive(
             policy=nested_predictions(X, y, episodes, selection_grid(cfg), cfg.executor)
             if nested else None,
         )  # fmt: skip
+        if f.select and not nested:
+            ev["policy"]["note"] = (
+                "fit.select: two episodes leave none to choose on once one is held out; "
+                "scored with the fitted settings (chosen on both)"
+            )
         pred = ev.pop("predictions")
     truth = feats["truth"].to_numpy(dtype=object)
     has_truth = ~pd.isna(truth)
