@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
+from lfdpipe.models.gmm import fit_gmm
 from lfdpipe.sections import ExecutorConfig
 from lfdpipe.tasks.reactive.policy import fit_classifier, ladder_classifiers, predict_actions
 from lfdpipe.tasks.reactive.select import grid_of, nested_predictions, select_settings
@@ -38,15 +39,36 @@ def _rings(seed: int, episodes: int = 4, per: int = 120) -> tuple[np.ndarray, ..
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(eps)
 
 
+def _alone(
+    x: np.ndarray, y: np.ndarray, k_max: int, reg: float, seed: int
+) -> dict[str, np.ndarray]:
+    """The classifier as one BIC search per action (models.gmm.fit_gmm), stacked."""
+    w, m, c, comp = [], [], [], []
+    for a in np.unique(y):
+        xa = x[y == a]
+        gm = fit_gmm(xa, (1, max(1, min(k_max, len(xa) // (4 * x.shape[1])))), seed, reg)
+        w.append(gm.weights * len(xa) / len(x))
+        m.append(gm.means)
+        c.append(gm.covariances)
+        comp.append(np.full(len(gm.weights), a))
+    return {
+        "weights": np.concatenate(w), "means": np.concatenate(m),
+        "covariances": np.concatenate(c), "component_action": np.concatenate(comp),
+    }  # fmt: skip
+
+
 def test_one_em_ladder_gives_every_k_max_the_classifier_it_fits_alone() -> None:
     x, y, _ = _rings(0)
     ladder = ladder_classifiers(x, y, 3, (1, 2, 4), 1e-3, seed=3)
     for k in (1, 2, 4):
-        alone, ks = fit_classifier(x, y, 3, k, 1e-3, seed=3)
+        alone = _alone(x, y, k, 1e-3, 3)
         got, got_ks = ladder[k]
-        assert got_ks == ks and set(ks) == {"0", "1"}  # action 2 has no samples
+        assert set(got_ks) == {"0", "1"}  # action 2 has no samples
         for name in alone:
             np.testing.assert_array_equal(got[name], alone[name])
+        mine, _ = fit_classifier(x, y, 3, k, 1e-3, seed=3)
+        for name in alone:
+            np.testing.assert_array_equal(mine[name], alone[name])
 
 
 def test_the_selection_finds_the_components_the_data_need() -> None:
