@@ -155,6 +155,7 @@ def test_skim_demo_passes_tp1_tp2_tp3_with_the_tool_at_the_zinc_only_in_t2(path:
     assert np.min(np.linalg.norm(xyz[lab == "T3"] - frames["tp3_bucket"], axis=1)) < 0.1
 
 
+@pytest.mark.long
 def test_regeneration_is_byte_identical_and_seeds_matter(tmp_path: Path) -> None:
     """`make datasets` then `git status` shows no change: rerun one file of each."""
     for task, stem in (("tunnel", "loop"), ("skim", "demo")):

@@ -44,6 +44,7 @@ def _runs(rollouts: pd.DataFrame, mode: str = "autonomous") -> dict[str, list[st
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None:
     cfg = load_config(
         tunnel_as_reactive(
