@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -77,15 +78,7 @@ def fit_gmm(
     best = None
     curve: dict[int, float] = {}
     for k in ks:
-        gm = GaussianMixture(
-            k,
-            covariance_type="full",
-            init_params="kmeans",
-            reg_covar=reg_covar,
-            max_iter=max_iter,
-            tol=tol,
-            random_state=seed,
-        ).fit(sel)
+        gm = _kmeans_em(k, seed, reg_covar, max_iter, tol).fit(sel)
         curve[k] = float(gm.bic(sel))
         if best is None or curve[k] < curve[best[0]]:
             best = (k, gm)
@@ -121,22 +114,24 @@ def fit_gmm_ladder(
     The fits :func:`fit_gmm` makes for a range (1, ``k_hi``) at up to
     :data:`SELECT_SAMPLES` samples: its choice is the first of lowest BIC among them.
     """
+    x = np.asarray(X, dtype=np.float64)
+    fits = (_kmeans_em(k, seed, reg_covar, max_iter, tol).fit(x) for k in range(1, k_hi + 1))
+    return [_from_sklearn(gm, x, {}) for gm in fits]
+
+
+def _kmeans_em(k: int, seed: int, reg_covar: float, max_iter: int, tol: float) -> Any:
+    """Return an unfitted full-covariance ``GaussianMixture`` of ``k`` components (k-means init)."""
     from sklearn.mixture import GaussianMixture
 
-    x = np.asarray(X, dtype=np.float64)
-    out = []
-    for k in range(1, k_hi + 1):
-        gm = GaussianMixture(
-            k,
-            covariance_type="full",
-            init_params="kmeans",
-            reg_covar=reg_covar,
-            max_iter=max_iter,
-            tol=tol,
-            random_state=seed,
-        ).fit(x)
-        out.append(_from_sklearn(gm, x, {}))
-    return out
+    return GaussianMixture(
+        k,
+        covariance_type="full",
+        init_params="kmeans",
+        reg_covar=reg_covar,
+        max_iter=max_iter,
+        tol=tol,
+        random_state=seed,
+    )
 
 
 def update_gmm(
