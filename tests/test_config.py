@@ -10,27 +10,31 @@ import pytest
 
 from lfdpipe.errors import ConfigError
 from lfdpipe.tasks import load_config
+from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveScene
 from lfdpipe.tasks.skim.config import SkimScene
-from lfdpipe.tasks.tunnel.config import TunnelScene
-from tests.conftest import CONFIGS, ROOT
+from lfdpipe.tasks.tunnel.demonstrator import TunnelRouteOperator
+from tests.conftest import CONFIGS, ROOT, TUNNEL_TASK
 
 
-@pytest.mark.parametrize("name", ["tunnel", "skim"])
-def test_shipped_configs_load(name: str) -> None:
+@pytest.mark.parametrize(("name", "task"), [("tunnel", "reactive"), ("skim", "skim")])
+def test_shipped_configs_load(name: str, task: str) -> None:
     cfg = load_config(CONFIGS / f"{name}.toml")
-    assert cfg.task == name
+    assert cfg.task == task
     assert cfg.run_dir == (ROOT / "runs" / name).resolve()
     # tunnel: both batches (the paper's model after its update); skim: the initial batch
     want = ROOT / "datasets" / name / ("" if name == "tunnel" else "initial")
     assert cfg.ingest.input == want.resolve()
-    assert isinstance(cfg.scene, TunnelScene if name == "tunnel" else SkimScene)
+    assert isinstance(cfg.scene, ReactiveScene if name == "tunnel" else SkimScene)
 
 
 def test_paper_defaults_in_tunnel_config() -> None:
     cfg = load_config(CONFIGS / "tunnel.toml")
-    assert cfg.operator.forward_speed_mps == 1.5
-    assert cfg.operator.turn_rate_dps == 7.0
-    assert len(cfg.scene.sonar_angles_deg) == 16
+    assert isinstance(cfg, ReactiveConfig)
+    assert isinstance(cfg.operator, TunnelRouteOperator)
+    assert (cfg.operator.forward_speed_mps, cfg.operator.turn_rate_dps) == (1.5, 7.0)
+    assert len(cfg.sensor.headings_deg) == 16
+    assert (cfg.extract.rate_hz, cfg.extract.window) == (1.0, 10)  # 10 scans a 1 Hz decision
+    assert load_config(TUNNEL_TASK).scene.sonar_angles_deg == cfg.sensor.headings_deg
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -114,18 +118,18 @@ def test_paths_relative_to_config(tmp_path: Path) -> None:
 
 def test_set_overrides_and_is_validated() -> None:
     cfg = load_config(
-        CONFIGS / "tunnel.toml",
+        TUNNEL_TASK,
         ["synth.demos=7", "operator.reaction_delay_s=[0.1, 0.2]", "ingest.topics.sonar=/s"],
     )
     assert cfg.synth.demos == 7
     assert cfg.operator.reaction_delay_s == (0.1, 0.2)
     assert cfg.ingest.topics["sonar"] == "/s"
     with pytest.raises(ConfigError, match=r"'synth\.demos' must be >= 1"):
-        load_config(CONFIGS / "tunnel.toml", ["synth.demos=0"])
+        load_config(TUNNEL_TASK, ["synth.demos=0"])
     with pytest.raises(ConfigError, match="expected section.key=value"):
-        load_config(CONFIGS / "tunnel.toml", ["synth.demos"])
+        load_config(TUNNEL_TASK, ["synth.demos"])
     with pytest.raises(ConfigError, match=r"unknown key 'synth\.nope'"):
-        load_config(CONFIGS / "tunnel.toml", ["synth.nope=1"])
+        load_config(TUNNEL_TASK, ["synth.nope=1"])
 
 
 def test_string_override_without_quotes() -> None:
@@ -138,11 +142,14 @@ def test_every_key_documented() -> None:
     # documented"); a table header line is exempt.
     for name in ("tunnel", "skim"):
         lines = (CONFIGS / f"{name}.toml").read_text().splitlines()
+        table = ""
         for i, line in enumerate(lines, 1):
             s = line.strip()
             above = lines[i - 2].strip() if i > 1 else ""
-            if not s or s.startswith("#") or s.startswith("["):
-                continue
+            if s.startswith("["):
+                table = s.split("]")[0] + "]"
+            if not s or s.startswith("#") or s.startswith("[") or table == "[report.claims]":
+                continue  # a claim's key is the headline row it stands beside, its value the claim
             signal_keys = {"fd", "ld", "rd", "lsp", "asp", "x", "y", "z"}
             in_signal_map = s.split("=")[0].strip() in signal_keys
             in_topic_map = s.split("=")[1].strip().startswith('"/')
@@ -173,8 +180,8 @@ def test_a_key_of_another_task_is_refused(
 def test_each_task_gets_its_own_config_class() -> None:
     from lfdpipe.tasks import get_task
 
-    for name in ("tunnel", "skim"):
-        cfg = load_config(CONFIGS / f"{name}.toml")
+    for name, path in (("tunnel", TUNNEL_TASK), ("skim", CONFIGS / "skim.toml")):
+        cfg = load_config(path)
         task = get_task(name)
         assert type(cfg) is task.config_class
         assert task.config(cfg) is cfg
@@ -192,13 +199,12 @@ def test_each_task_gets_its_own_config_class() -> None:
         ("tunnel", ['fit.name="a/b"'], r"name 'a/b' must be"),
         (
             "tunnel",
-            ["extract.front_deg=[-1000, 1000]"],
-            r"front_deg \[-1000, 1000\] must be \[low, high\]",
+            ["extract.sectors.front.heading_deg=[-1000, 1000]"],
+            r"\[extract\.sectors\.front\] heading_deg \[-1000, 1000\] must be \[low, high\]",
         ),
-        ("tunnel", ["extract.left_deg=[105, 75]"], r"left_deg \[105, 75\] must be"),
+        ("tunnel", ["extract.sectors.left.heading_deg=[105, 75]"], r"\[105, 75\] must be"),
         ("tunnel", ["fit.reg_covar=1e300"], r"'fit\.reg_covar' must be <= 1\.0"),
-        ("tunnel", ["reproduce.decision_hz=1e-9"], r"'reproduce\.decision_hz' must be >= 0\.1"),
-        ("tunnel", ["fit.k_range=[14, 4]"], r"k_range \[14, 4\] must be \[low, high\]"),
+        ("tunnel", ["fit.gmr_k_range=[14, 4]"], r"'fit\.gmr_k_range' is reversed: \[14, 4\]"),
         ("tunnel", ['run_dir="/"'], r"key 'run_dir' is /: a run folder of its own"),
         ("skim", ["fit.k_subtask={}"], r"k_subtask must name T1, T2 and T3, got \[\]"),
         ("skim", ["fit.k_subtask={T1 = 5}"], r"k_subtask must name T1, T2 and T3, got \['T1'\]"),
@@ -210,7 +216,7 @@ def test_each_task_gets_its_own_config_class() -> None:
         ),
         ("reach", ["fit.reg_covar=2.0"], r"'fit\.reg_covar' must be <= 1\.0"),
         ("skim", ["reproduce.rate_hz=1e9"], r"'reproduce\.rate_hz' must be <= 1000\.0"),
-        ("tunnel", ["scene.main_length_m=1e7"], r"'scene\.main_length_m' must be <= 1000\.0"),
+        ("tunnel", ["scene.layout_params={main_length_m=1e7}"], r"a drift longer than 1000 m"),
         ("corridor", ["scene.time_limit_s=1e9"], r"'scene\.time_limit_s' must be <= 3600\.0"),
     ],
 )
@@ -249,7 +255,7 @@ def test_the_package_declares_its_license_as_an_spdx_expression() -> None:
 )
 def test_set_errors_blame_the_set_argument_with_a_hint(sets: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
-        load_config(CONFIGS / "tunnel.toml", sets)
+        load_config(TUNNEL_TASK, sets)
 
 
 def test_an_unknown_key_in_the_file_names_the_file_and_the_nearest_key(tmp_path: Path) -> None:
@@ -308,7 +314,7 @@ def test_an_evaluation_profile_lays_its_keys_over_the_file_and_set_wins(tmp_path
 
 
 def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> None:
-    tunnel, tunnel_full = (load_config(CONFIGS / "tunnel.toml", evaluate=e) for e in (None, "full"))
+    tunnel, tunnel_full = (load_config(TUNNEL_TASK, evaluate=e) for e in (None, "full"))
     assert tunnel.reproduce.variants == ("paper",)  # the paper's policy: a headline row
     assert set(tunnel.reproduce.variants) < set(tunnel_full.reproduce.variants)
     skim, skim_full = (load_config(CONFIGS / "skim.toml", evaluate=e) for e in (None, "full"))
@@ -431,8 +437,11 @@ def test_a_world_that_cannot_be_meant_is_refused_at_load(sets: list[str], messag
         # the check is of two keys: the --set of either one is blamed
         ("corridor", ["scene.scan_rate_hz=1"],
          r"^--set scene\.scan_rate_hz=1 .*key 'actions\.commands\.forward': 0\.5 m/s moves"),
+        # the demonstrator's own speed, at the top of its jitter (1.05 x)
         ("tunnel", ["operator.forward_speed_mps=9"],
-         r"key 'operator\.forward_speed_mps': 9 m/s crosses the sonar's 5 m range"),
+         r"key 'operator\.forward_speed_mps': 9\.45 m/s crosses the sensor's 5 m range"),
+        ("tunnel", ["operator.forward_speed_mps=2.9"],
+         r"'operator\.forward_speed_mps': 3\.045 m/s moves the robot more than its radius"),
         ("tunnel", ["operator.turn_rate_dps=1000"],
          r"key 'operator\.turn_rate_dps' must be <= 360"),
     ],

@@ -108,7 +108,8 @@ def test_each_mutant_is_refused_naming_its_key_or_loads(config: str, tmp_path: P
         ("reach:scene.frames.goal:bad_name_1",
          r"key 'scene\.frames\.\.\./\.\./evil': places no frame of \[skill\.frames\]"),
         ("reach:operator.lift_m:reversed", r"key 'operator\.lift_m' is reversed"),
-        ("tunnel:reproduce.width_range_m:reversed", r"key 'reproduce\.width_range_m' is reversed"),
+        ("tunnel:reproduce.unseen_ranges.width_m:reversed",
+         r"key 'reproduce\.unseen_ranges\.width_m': \[3\.5, 2\.5\] is not \[low, high\]"),
         ("skim:ingest.csv.time:empty", r"\[ingest\.csv\] time is empty"),
     ],
 )  # fmt: skip

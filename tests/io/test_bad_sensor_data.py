@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.io.ros2write import Ros2McapWriter
-from tests.conftest import CONFIGS, copy_run
+from tests.conftest import CONFIGS, TUNNEL_TASK, copy_run
 
 T0 = 1_767_225_600_000_000_000
 
@@ -87,15 +87,13 @@ def test_a_dead_sonar_transducer_fails_its_episode(
         "range_m",
         lambda d: (d["sensor_index"] == 7) & (d["t_ns"] > t0 + 30e9) & (d["t_ns"] < t0 + 60e9),
     )
-    res = runner.invoke(app, ["extract", str(CONFIGS / "tunnel.toml"), "--run-dir", str(run)])
+    res = runner.invoke(app, ["extract", str(TUNNEL_TASK), "--run-dir", str(run)])
     assert res.exit_code == 1
     line = res.stderr.strip()
     assert "\n" not in line and "episode initial__loop_002: sonar transducer 7 (-90 deg)" in line
     assert re.search(r"3[01]\.\d s at most", line) and "max_invalid_s = 15" in line
     # --keep-going skips the episode, lists it and exits 3
-    res = runner.invoke(
-        app, ["extract", str(CONFIGS / "tunnel.toml"), "--run-dir", str(run), "--keep-going"]
-    )
+    res = runner.invoke(app, ["extract", str(TUNNEL_TASK), "--run-dir", str(run), "--keep-going"])
     assert (
         res.exit_code == 3
         and "lfd: skipped: episode initial__loop_002: sonar transducer 7" in res.stderr

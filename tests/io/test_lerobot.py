@@ -24,7 +24,7 @@ import pytest
 from lfdpipe.cli import app
 from lfdpipe.errors import InputError
 from lfdpipe.io.lerobot import LeRobotFeatures, dataset_episodes, export_dataset, read_episode
-from tests.conftest import CONFIGS, DATASETS, ROOT
+from tests.conftest import CONFIGS, DATASETS, ROOT, TUNNEL_TASK, config_of
 
 LOADER = Path(__file__).with_name("lerobot_load.py")
 
@@ -41,7 +41,13 @@ def _lerobot_python() -> Path:
 
 
 def _export(runner, config: str, run: Path, out: Path) -> dict:
-    args = ["export", "lerobot", str(CONFIGS / config), "--run-dir", str(run)]
+    args = [
+        "export",
+        "lerobot",
+        str(config_of(config.removesuffix(".toml"))),
+        "--run-dir",
+        str(run),
+    ]
     res = runner.invoke(app, [*args, "--out", str(out), "--json"])
     assert res.exit_code == 0, res.output
     return json.loads(res.stdout)
@@ -130,7 +136,7 @@ def test_the_export_has_the_v3_layout(exports, tunnel_run):
 
 def test_an_export_is_never_overwritten(exports, tunnel_run, runner):
     before = {p: p.stat().st_mtime_ns for p in exports["tunnel"].rglob("*")}
-    args = ["export", "lerobot", str(CONFIGS / "tunnel.toml"), "--run-dir", str(tunnel_run)]
+    args = ["export", "lerobot", str(TUNNEL_TASK), "--run-dir", str(tunnel_run)]
     res = runner.invoke(app, [*args, "--out", str(exports["tunnel"])])
     assert res.exit_code == 1
     assert "exists" in res.output and "never overwritten" in res.output

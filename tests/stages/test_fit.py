@@ -16,7 +16,7 @@ from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
-from tests.conftest import CONFIGS, DATASETS
+from tests.conftest import DATASETS, TUNNEL_TASK, config_of
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
     for task in ("tunnel", "skim"):
         run = tmp_path_factory.mktemp(f"fit-{task}")
-        cfg = load_config(CONFIGS / f"{task}.toml")
+        cfg = load_config(config_of(task))
         # the initial batches only: the tunnel's update is tested below
         ingest(cfg, run, DATASETS / task / "initial")
         extract(cfg, run)
@@ -34,9 +34,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def fit_json(runner: CliRunner, task: str, run: Path, *extra: str) -> dict:
-    res = runner.invoke(
-        app, ["fit", str(CONFIGS / f"{task}.toml"), "--run-dir", str(run), "--json", *extra]
-    )
+    res = runner.invoke(app, ["fit", str(config_of(task)), "--run-dir", str(run), "--json", *extra])
     assert res.exit_code == 0, res.output
     return json.loads(res.stdout)
 
@@ -54,7 +52,7 @@ def test_tunnel_fit_version_and_update(
     # the drift width as the side sonars read it: the 3.0 m drift less the two side
     # transducers' 0.136 m from the middle (measured 2.717 m: window means, lane offsets)
     width = doc["drift_width"]
-    sc = load_config(CONFIGS / "tunnel.toml").scene
+    sc = load_config(TUNNEL_TASK).scene
     side_sum = sc.width_m - abs(sc.sonar_y_m[0]) - abs(sc.sonar_y_m[7])
     assert abs(width["side_sum_m"] - side_sum) < 0.03 and width["decisions"] > 100
     # identical inputs: the existing version, not a duplicate

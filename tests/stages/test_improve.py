@@ -26,9 +26,9 @@ from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.drive import RunSettings, Supervision, TunnelPolicy, drive
 from lfdpipe.tasks.tunnel.improve import takeover_time
-from tests.conftest import CONFIGS, DATASETS, copy_run
+from tests.conftest import DATASETS, TUNNEL_TASK, copy_run
 
-CFG = str(CONFIGS / "tunnel.toml")
+CFG = str(TUNNEL_TASK)
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def loop(tunnel_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_the_supervisor_takes_over_where_the_robot_goes_wrong(tmp_path: Path) -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     run = tmp_path / "fit"
     ingest(cfg, run, DATASETS / "tunnel" / "initial")
     extract(cfg, run)

@@ -19,7 +19,7 @@ from lfdpipe.io.signals import Columns, SonarGeometry, flattener_for
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks import load_config
-from tests.conftest import CONFIGS, DATASETS
+from tests.conftest import CONFIGS, DATASETS, TUNNEL_TASK
 
 ROWS_PER_MESSAGE = {"sonar": 16, "tf_static": 3}  # a ring of 16; TP1-TP3
 
@@ -68,7 +68,7 @@ def test_sample_dataset_rows_match_inspect(runner: CliRunner, tmp_path: Path, ta
 
 
 def test_sonar_points_matched_to_transducers_by_geometry() -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     sc = cfg.scene
     geo = SonarGeometry(
         sc.sonar_x_m,
@@ -108,7 +108,7 @@ def test_bad_file_fails_one_line_and_keeps_earlier_outputs(
     runner: CliRunner, tmp_path: Path
 ) -> None:
     src = make_input(tmp_path)
-    cfg = str(CONFIGS / "tunnel.toml")
+    cfg = str(TUNNEL_TASK)
     run = tmp_path / "run"
     assert (
         runner.invoke(app, ["ingest", cfg, "--input", str(src), "--run-dir", str(run)]).exit_code
@@ -133,7 +133,7 @@ def test_bad_file_fails_one_line_and_keeps_earlier_outputs(
 
 def test_missing_topic_and_empty_file(runner: CliRunner, tmp_path: Path) -> None:
     src = make_input(tmp_path, 1)
-    cfg = str(CONFIGS / "tunnel.toml")
+    cfg = str(TUNNEL_TASK)
     res = runner.invoke(
         app,
         [
@@ -169,7 +169,7 @@ def test_truncated_log_recovers_messages_before_the_break(
         app,
         [
             "ingest",
-            str(CONFIGS / "tunnel.toml"),
+            str(TUNNEL_TASK),
             "--input",
             str(cut),
             "--run-dir",
@@ -199,7 +199,7 @@ def test_crc_corrupted_chunk_is_refused(runner: CliRunner, tmp_path: Path) -> No
         app,
         [
             "ingest",
-            str(CONFIGS / "tunnel.toml"),
+            str(TUNNEL_TASK),
             "--input",
             str(src),
             "--run-dir",

@@ -20,12 +20,12 @@ from lfdpipe.cli import app
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.report import skim_headline
 from lfdpipe.tasks.tunnel.report import tunnel_headline
-from tests.conftest import CONFIGS, copy_run
+from tests.conftest import TUNNEL_TASK, copy_run
 
 
 @pytest.mark.slow
 def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> None:
-    cfg = str(CONFIGS / "tunnel.toml")
+    cfg = str(TUNNEL_TASK)
     run = copy_run(tunnel_run, tmp_path / "run")
     res = runner.invoke(app, ["run", cfg, "--run-dir", str(run)])
     assert res.exit_code == 0, res.output
@@ -86,7 +86,7 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     )
     assert all(f"`{d['sha256']}`" in prov for d in metrics["datasets"])
     config = json.loads(prov.split("```json")[1].split("```")[0])
-    want = to_plain(load_config(CONFIGS / "tunnel.toml"))
+    want = to_plain(load_config(TUNNEL_TASK))
     del want["executor"]  # where the work ran is no part of the result
     assert config == json.loads(json.dumps(want))
     # rerun: up to date; forced: the same bytes
@@ -104,7 +104,7 @@ def _comments(rows: list[tuple[str, str, str, str]]) -> dict[str, str]:
 
 @pytest.mark.slow
 def test_tunnel_comments_follow_the_numbers(tunnel_run: Path) -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     metrics = json.loads((tunnel_run / "06_report" / "metrics.json").read_text())
     unseen = "unseen tunnels (other lengths and widths) completed"
     assert _comments(tunnel_headline(cfg, metrics))[unseen].endswith("every one completed")

@@ -22,7 +22,7 @@ from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.drive import RunSettings, TunnelPolicy, drive, junction_creep
 from lfdpipe.tasks.tunnel.features import flag_params
 from lfdpipe.tasks.tunnel.reproduce import judge_route, judge_run, path_distance, start_pose
-from tests.conftest import CONFIGS, copy_run
+from tests.conftest import TUNNEL_TASK, copy_run
 
 ROUTE = [
     "forward", "turn_left", "forward", "stop", "u_turn", "forward", "turn_right", "forward",
@@ -37,7 +37,7 @@ def run(tunnel_run: Path) -> Path:
 
 
 def test_online_features_equal_the_offline_ones_bit_for_bit(run: Path) -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     e = cfg.extract
     feats = read_table(run / "02_extract" / "features.parquet").to_pandas()
     ep = sorted((run / "01_ingest").glob("*/sonar.parquet"))[0]
@@ -67,7 +67,7 @@ def test_online_features_equal_the_offline_ones_bit_for_bit(run: Path) -> None:
 
 
 def test_a_robot_driven_into_a_wall_stops_with_a_collision_event(run: Path) -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     arrays, meta = load_model(run / "models", "tunnel-gmm")
     learned = TunnelPolicy.from_model(arrays, meta)
     # a scripted driver: the learned model, allowed nothing but forward, no reflexes
@@ -118,7 +118,7 @@ def test_path_distance_to_a_polyline() -> None:
 def test_reduced_tunnel_reproduction_on_the_sample_datasets(
     runner: CliRunner, run: Path, tmp_path: Path
 ) -> None:
-    cfg = str(CONFIGS / "tunnel.toml")
+    cfg = str(TUNNEL_TASK)
     run = copy_run(run, tmp_path / "run")
     reduced = ["reproduce.training_scenes=2", "reproduce.generalisation_scenes=1",
                "reproduce.variants=[]", "reproduce.comparison_scenes=1"]  # fmt: skip
@@ -165,7 +165,7 @@ def test_reduced_tunnel_reproduction_on_the_sample_datasets(
 
 
 def test_junction_creep_moves_the_pivot_to_the_demonstrated_place(run: Path) -> None:
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     rep = cfg.reproduce
     arrays, meta = load_model(run / "models", "tunnel-gmm")
     policy = TunnelPolicy.from_model(arrays, meta)
@@ -195,7 +195,7 @@ def test_an_unseen_tunnel_whose_decision_lands_past_the_junction(run: Path) -> N
     """Main drift 20.8 m: the 1 Hz decision to turn comes 0.7 m past the junction centre
     (measured). Turning in place there fails the route; the junction creep pivots the
     robot back near the centre and the route completes."""
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     arrays, meta = load_model(run / "models", "tunnel-gmm")
     policy = TunnelPolicy.from_model(arrays, meta)
     scene = replace(cfg.scene, main_length_m=20.8, branch_length_m=20.25, width_m=3.04)
@@ -231,7 +231,7 @@ def test_a_wider_tunnel_reads_as_the_demonstrated_one(run: Path) -> None:
     """A 3.4 m drift, 0.4 m wider than every demonstration's: the robot measures it and
     moves ld and rd by half the difference, and the route completes; reading the side
     distances as measured, the same run fails (unseen 3.25-3.5 m: 24 and 0 of 24)."""
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     arrays, meta = load_model(run / "models", "tunnel-gmm")
     policy = TunnelPolicy.from_model(arrays, meta)
     scene = replace(cfg.scene, main_length_m=20.8, branch_length_m=20.25, width_m=3.4)
@@ -263,7 +263,7 @@ def test_a_wider_tunnel_reads_as_the_demonstrated_one(run: Path) -> None:
 def test_the_paper_policy_takes_the_action_nearest_to_gmr_speeds(run: Path) -> None:
     from lfdpipe.tasks.tunnel.variants import variant
 
-    cfg = load_config(CONFIGS / "tunnel.toml")
+    cfg = load_config(TUNNEL_TASK)
     arrays, meta = load_model(run / "models", "tunnel-gmm")
     shipped = TunnelPolicy.from_model(arrays, meta)
     paper, rep = variant("paper", shipped, cfg.reproduce)
@@ -283,7 +283,7 @@ def test_the_paper_policy_takes_the_action_nearest_to_gmr_speeds(run: Path) -> N
 def test_policy_variants_drive_the_same_scenes_as_ablations(
     runner: CliRunner, run: Path, tmp_path: Path
 ) -> None:
-    cfg = str(CONFIGS / "tunnel.toml")
+    cfg = str(TUNNEL_TASK)
     run = copy_run(run, tmp_path / "run")
     sets = ["reproduce.training_scenes=1", "reproduce.generalisation_scenes=0",
             'reproduce.variants=["paper", "no_transition_table"]']  # fmt: skip
@@ -312,7 +312,7 @@ def test_an_unknown_variant_is_refused_naming_it() -> None:
     from lfdpipe.errors import ConfigError
 
     with pytest.raises(ConfigError, match="no variant 'no_wheels'"):
-        load_config(CONFIGS / "tunnel.toml", ['reproduce.variants=["no_wheels"]'])
+        load_config(TUNNEL_TASK, ['reproduce.variants=["no_wheels"]'])
 
 
 def test_every_variant_the_config_accepts_is_built() -> None:

@@ -20,8 +20,8 @@ from tests.conftest import CONFIGS
 #: The smallest settings that still run every stage of a task (one scene, one round).
 TINY = {
     "tunnel": [
-        "reproduce.training_scenes=1", "reproduce.generalisation_scenes=0",
-        "reproduce.ablation=false", "improve.max_rounds=1", "improve.scenes=1",
+        "scene.starts=[[2.5, 0.0, -0.643]]", "reproduce.unseen_scenes=0",
+        "reproduce.no_flag=false", "reproduce.variants=[]", "improve.max_rounds=1",
     ],
     "skim": [
         "reproduce.training_scenes=1", "reproduce.generalisation_scenes=0",

@@ -32,7 +32,7 @@ from lfdpipe.tasks.reactive.synth import record_reactive_demo
 from lfdpipe.tasks.reactive.watch import Disagreement, takeover_time
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.demonstrator import TunnelRouteOperator
-from tests.conftest import CONFIGS
+from tests.conftest import CONFIGS, TUNNEL_TASK
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
 
 INITIAL = CONFIGS.parent / "datasets" / "tunnel" / "initial"
@@ -54,7 +54,7 @@ def test_the_operator_kind_picks_the_sections_keys(tmp_path: Path) -> None:
     assert type(corridor.operator) is ReactiveOperator
     assert corridor.operator.kind == "wall_follower"
     cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL))
-    tunnel = load_config(CONFIGS / "tunnel.toml")
+    tunnel = load_config(TUNNEL_TASK)
     assert isinstance(cfg, ReactiveConfig) and isinstance(tunnel, TunnelConfig)
     op = cfg.operator
     assert isinstance(op, TunnelRouteOperator)

@@ -37,7 +37,7 @@ from lfdpipe.tasks.reactive.config import sensor_kind
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.tunnel.fit import fit_tunnel
-from tests.conftest import CONFIGS, copy_run
+from tests.conftest import CONFIGS, TUNNEL_TASK, copy_run
 from tests.tasks.tunnel_reactive import tunnel_as_reactive
 
 VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
@@ -365,7 +365,7 @@ def test_range_topics_one_per_transducer_become_sectors(tmp_path: Path) -> None:
 def test_the_tunnel_is_an_instance_of_the_family(tunnel_run: Path, tmp_path: Path) -> None:
     """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same
     features, and the command stream cut the same way (segment.method = "commands")."""
-    t = load_config(CONFIGS / "tunnel.toml")
+    t = load_config(TUNNEL_TASK)
     cfg = tunnel_as_reactive(tmp_path, t.ingest.input / "initial" / "loop_000.mcap")
     c = load_config(cfg)
     ingest(c, tmp_path / "run")

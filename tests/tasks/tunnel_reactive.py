@@ -21,7 +21,7 @@ import numpy as np
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.drive import ACC_MPS2, ANG_ACC_RADPS2
-from tests.conftest import CONFIGS
+from tests.conftest import TUNNEL_TASK
 
 __all__ = ["tunnel_as_reactive", "DEMONSTRATED_ROUTE", "PAPER_CLAIMS"]
 
@@ -66,7 +66,7 @@ def tunnel_as_reactive(
     improve_unseen: int = 0,
 ) -> Path:
     """Write the tunnel as a reactive config reading ``data``; return its path."""
-    t = load_config(CONFIGS / "tunnel.toml")
+    t = load_config(TUNNEL_TASK)
     assert isinstance(t, TunnelConfig)
     sc, e, r = t.scene, t.extract, t.reproduce
     pos = [[x, y] for x, y in zip(sc.sonar_x_m, sc.sonar_y_m, strict=True)]

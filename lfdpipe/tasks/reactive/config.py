@@ -447,6 +447,14 @@ class OperatorBase(Section):
     wheel_slip: float = field(default=0.02, metadata={"ge": 0.0, "le": 0.5})
     stamp_jitter_s: float = field(default=0.002, metadata={"ge": 0.0, "le": 1.0})
 
+    def drive_speeds(self) -> dict[str, float]:
+        """Return the linear speeds (m/s) it drives with of its own, by key (none here).
+
+        A demonstrator whose keys set its speeds names them, so the config's check holds
+        them to what the sensor and the scene allow, as it does ``[actions.commands]``.
+        """
+        return {}
+
     @classmethod
     def section_for(cls, data: Mapping[str, object]) -> type[OperatorBase]:
         """Return the keys' class of the demonstrator ``data`` names (its ``kind``)."""
@@ -1089,8 +1097,10 @@ class ReactiveConfig(Config):
         self._check_variants()
         self._check_choose()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz
-        for name, (speed, _) in self.actions.commands.items():
-            key = f"actions.commands.{name}"
+        commands = self.actions.commands.items()
+        speeds = {f"actions.commands.{name}": lin for name, (lin, _) in commands}
+        speeds |= {f"operator.{k}": v for k, v in self.operator.drive_speeds().items()}
+        for key, speed in speeds.items():
             if abs(speed) > reach:
                 raise KeyCheck(
                     key,

@@ -66,6 +66,10 @@ class TunnelRouteOperator(OperatorBase):
     steer_rate_dps: float = field(default=2.0, metadata=NONNEG)
     robot_size_m: tuple[float, float, float] = field(default=(0.455, 0.381, 0.237), metadata=POS)
 
+    def drive_speeds(self) -> dict[str, float]:
+        """Return its forward speed at the top of its jitter, for the config's check."""
+        return {"forward_speed_mps": self.forward_speed_mps * (1.0 + self.speed_jitter)}
+
 
 def _operator(cfg: ReactiveConfig) -> TunnelRouteOperator:
     op = cfg.operator

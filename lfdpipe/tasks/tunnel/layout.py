@@ -20,11 +20,16 @@ __all__ = ["TUNNEL"]
 
 #: the narrowest drift a P3-DX can turn about in (m): its length and a margin
 _MIN_WIDTH_M = 1.2
+#: the longest drift a scene builds (m): longer is a typo, not a mine
+_MAX_LENGTH_M = 1000.0
 
 
 def _build(p: Mapping[str, float]) -> LaidOut:
     L, B, W = p["main_length_m"], p["branch_length_m"], p["width_m"]
     S, d, start = p["stub_length_m"], p["muck_pile_depth_m"], p["start_offset_m"]
+    for key in ("main_length_m", "branch_length_m", "stub_length_m"):
+        if p[key] > _MAX_LENGTH_M:
+            raise ValueError(f"{key} {p[key]:g}: a drift longer than {_MAX_LENGTH_M:g} m")
     if W < _MIN_WIDTH_M:
         raise ValueError(f"width_m {W:g}: a drift narrower than {_MIN_WIDTH_M} m")
     if not (W < L and W < B):
