@@ -283,9 +283,11 @@ def load(config: Path, set_: list[str] | None, evaluate: str | None = None) -> C
 
 
 def resolve_config(arg: str) -> Path:
-    """Map a registered task's name (``tunnel``) to ``configs/<task>.toml``; else a path."""
-    if arg in registered_tasks() and not Path(arg).exists():
-        return Path("configs") / f"{arg}.toml"
+    """Map a shipped config's or a task's name (``tunnel``) to ``configs/<name>.toml``."""
+    shipped = Path("configs") / f"{arg}.toml"
+    plain = "/" not in arg and not arg.endswith(".toml")
+    if plain and not Path(arg).exists() and (arg in registered_tasks() or shipped.exists()):
+        return shipped
     return Path(arg)
 
 
@@ -294,7 +296,10 @@ def resolve_config(arg: str) -> Path:
 def synth(
     config: Annotated[
         str,
-        typer.Argument(help="Config file, or a task name (see lfd tasks).", show_default=False),
+        typer.Argument(
+            help="Config file, or the name of one in configs/ (tunnel, skim, corridor, reach).",
+            show_default=False,
+        ),
     ],
     demos: Annotated[
         int | None, typer.Option(min=1, metavar="N", help="Demonstrations in the initial batch.")
@@ -494,7 +499,7 @@ def segment(
     set_: SetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Split every episode into sub-tasks or actions (skim T1-T3, tunnel 1-9, the families')."""
+    """Split every episode into sub-tasks or actions (skim T1-T3, the families' actions)."""
     from lfdpipe.stages.segment import segment as run_segment
 
     cfg = load(config, set_)

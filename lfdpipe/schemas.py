@@ -28,7 +28,6 @@ __all__ = [
     "episode_names",
     "SCHEMA_VERSION",
     "FEATURES_COMMON",
-    "FEATURES_TUNNEL",
     "FEATURES_SKIM",
     "FRAMES",
     "SEGMENTS",
@@ -52,22 +51,6 @@ FEATURES_COMMON = pa.schema(
         ("timestamp", pa.float64()),
         ("index", pa.int64()),
         ("t_ns", pa.int64()),
-    ]
-)
-
-FEATURES_TUNNEL = pa.schema(
-    [
-        *FEATURES_COMMON,
-        ("fd", pa.float64()),
-        ("ld", pa.float64()),
-        ("rd", pa.float64()),
-        ("flag", pa.int64()),
-        ("lsp", pa.float64()),
-        ("asp", pa.float64()),
-        ("odom_x", pa.float64()),
-        ("odom_y", pa.float64()),
-        ("odom_yaw", pa.float64()),
-        ("truth", pa.string()),
     ]
 )
 

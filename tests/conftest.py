@@ -27,14 +27,6 @@ from lfdpipe.tasks import load_config
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 DATASETS = ROOT / "datasets"
-#: the tunnel seed as its own task (configs/tunnel.toml is the reactive family's tunnel):
-#: the tests of lfdpipe/tasks/tunnel until it goes (issue 32)
-TUNNEL_TASK = ROOT / "tests" / "data" / "tunnel-task.toml"
-
-
-def config_of(name: str) -> Path:
-    """The config a test of sample ``name`` runs: ``configs/<name>.toml``, the tunnel's task's."""
-    return TUNNEL_TASK if name == "tunnel" else CONFIGS / f"{name}.toml"
 
 
 @pytest.fixture
@@ -75,9 +67,9 @@ def shared_run(
 
 @pytest.fixture(scope="session")
 def tunnel_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Every tunnel stage on the sample data with the shipped config (``make pipeline``)."""
+    """Every stage of the tunnel seed, a reactive config, on its sample data (``make pipeline``)."""
     return shared_run(
-        tmp_path_factory, "tunnel-run", lambda out: run(load_config(TUNNEL_TASK), out)
+        tmp_path_factory, "tunnel-run", lambda out: run(load_config(CONFIGS / "tunnel.toml"), out)
     )
 
 

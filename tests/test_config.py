@@ -13,7 +13,7 @@ from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveScene
 from lfdpipe.tasks.skim.config import SkimScene
 from lfdpipe.tasks.tunnel.demonstrator import TunnelRouteOperator
-from tests.conftest import CONFIGS, ROOT, TUNNEL_TASK
+from tests.conftest import CONFIGS, ROOT
 
 
 @pytest.mark.parametrize(("name", "task"), [("tunnel", "reactive"), ("skim", "skim")])
@@ -34,7 +34,14 @@ def test_paper_defaults_in_tunnel_config() -> None:
     assert (cfg.operator.forward_speed_mps, cfg.operator.turn_rate_dps) == (1.5, 7.0)
     assert len(cfg.sensor.headings_deg) == 16
     assert (cfg.extract.rate_hz, cfg.extract.window) == (1.0, 10)  # 10 scans a 1 Hz decision
-    assert load_config(TUNNEL_TASK).scene.sonar_angles_deg == cfg.sensor.headings_deg
+
+
+def reactive(text: str = "") -> str:
+    """``text`` in the smallest config of the reactive family: one sector of a scan."""
+    tables = (
+        '[sensor]\nbeams = 181\n[actions]\nvocabulary = ["go", "turn"]\n[extract.sectors.front]\n'
+    )
+    return f'task = "reactive"\n{text}\n{tables}'
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -44,13 +51,13 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def test_unknown_key_names_key_and_file(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[synth]\ndemoz = 3\n')
+    p = write(tmp_path, reactive("[synth]\ndemoz = 3\n"))
     with pytest.raises(ConfigError, match=r"c\.toml: unknown key 'synth\.demoz'"):
         load_config(p)
 
 
 def test_unknown_section(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[fitt]\nk = 3\n')
+    p = write(tmp_path, reactive("[fitt]\nk = 3\n"))
     with pytest.raises(ConfigError, match="unknown key 'fitt'"):
         load_config(p)
 
@@ -62,13 +69,13 @@ def test_wrong_type(tmp_path: Path) -> None:
 
 
 def test_out_of_range(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[scene]\nsonar_dropout = 1.5\n')
-    with pytest.raises(ConfigError, match=r"key 'scene\.sonar_dropout' must be <= 1\.0"):
+    p = write(tmp_path, reactive("[scene]\ndropout = 1.5\n"))
+    with pytest.raises(ConfigError, match=r"key 'scene\.dropout' must be <= 0\.9, got 1\.5"):
         load_config(p)
 
 
 def test_bad_choice(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[ingest.csv]\ntime_unit = "h"\n')
+    p = write(tmp_path, reactive('[ingest.csv]\ntime_unit = "h"\n'))
     with pytest.raises(ConfigError, match=r"'ingest\.csv\.time_unit' must be one of"):
         load_config(p)
 
@@ -77,7 +84,7 @@ def test_bad_task(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "dance"\n')
     with pytest.raises(
         ConfigError,
-        match="key 'task' must be one of the registered tasks tunnel, skim, reactive, frameskill, "
+        match="key 'task' must be one of the registered tasks skim, reactive, frameskill, "
         "got 'dance'",
     ):
         load_config(p)
@@ -101,8 +108,8 @@ def test_fixed_length_tuple(tmp_path: Path) -> None:
 
 
 def test_check_hook(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[scene]\nsonar_angles_deg = [0, 10]\n')
-    with pytest.raises(ConfigError, match="sonar_angles_deg expected 16 values"):
+    p = write(tmp_path, reactive('[extract.sectors."a b"]\n'))
+    with pytest.raises(ConfigError, match=r"\[extract\] sector name 'a b': "):
         load_config(p)
 
 
@@ -110,7 +117,7 @@ def test_paths_relative_to_config(tmp_path: Path) -> None:
     sub = tmp_path / "cfg"
     sub.mkdir()
     p = sub / "c.toml"
-    p.write_text('task = "tunnel"\nrun_dir = "out"\n[ingest]\ninput = "../logs"\n')
+    p.write_text(reactive('run_dir = "out"\n[ingest]\ninput = "../logs"\n'))
     cfg = load_config(p)
     assert cfg.run_dir == (sub / "out").resolve()
     assert cfg.ingest.input == (tmp_path / "logs").resolve()
@@ -118,18 +125,18 @@ def test_paths_relative_to_config(tmp_path: Path) -> None:
 
 def test_set_overrides_and_is_validated() -> None:
     cfg = load_config(
-        TUNNEL_TASK,
+        CONFIGS / "tunnel.toml",
         ["synth.demos=7", "operator.reaction_delay_s=[0.1, 0.2]", "ingest.topics.sonar=/s"],
     )
     assert cfg.synth.demos == 7
     assert cfg.operator.reaction_delay_s == (0.1, 0.2)
     assert cfg.ingest.topics["sonar"] == "/s"
     with pytest.raises(ConfigError, match=r"'synth\.demos' must be >= 1"):
-        load_config(TUNNEL_TASK, ["synth.demos=0"])
+        load_config(CONFIGS / "tunnel.toml", ["synth.demos=0"])
     with pytest.raises(ConfigError, match="expected section.key=value"):
-        load_config(TUNNEL_TASK, ["synth.demos"])
+        load_config(CONFIGS / "tunnel.toml", ["synth.demos"])
     with pytest.raises(ConfigError, match=r"unknown key 'synth\.nope'"):
-        load_config(TUNNEL_TASK, ["synth.nope=1"])
+        load_config(CONFIGS / "tunnel.toml", ["synth.nope=1"])
 
 
 def test_string_override_without_quotes() -> None:
@@ -161,18 +168,19 @@ def test_every_key_documented() -> None:
 @pytest.mark.parametrize(
     ("task", "section", "key"),
     [
-        ("skim", "fit", "k_range"),  # the tunnel's BIC range
-        ("skim", "ingest", "sonar_angle_tolerance_deg"),
+        ("skim", "fit", "gmr_k_range"),  # the reactive family's speeds GMR
         ("skim", "extract", "flag_close_m"),
-        ("tunnel", "fit", "k_subtask"),  # the skim's TP-GMM sizes
-        ("tunnel", "extract", "smoother"),
-        ("tunnel", "reproduce", "speed_factor"),
+        ("skim", "operator", "wall_distance_m"),
+        ("reactive", "fit", "k_subtask"),  # the skim's TP-GMM sizes
+        ("reactive", "extract", "smoother"),
+        ("reactive", "reproduce", "speed_factor"),
     ],
 )
 def test_a_key_of_another_task_is_refused(
     tmp_path: Path, task: str, section: str, key: str
 ) -> None:
-    p = write(tmp_path, f'task = "{task}"\n[{section}]\n{key} = 1\n')
+    body = f"[{section}]\n{key} = 1\n"
+    p = write(tmp_path, reactive(body) if task == "reactive" else f'task = "{task}"\n{body}')
     with pytest.raises(ConfigError, match=rf"unknown key '{section}\.{key}'"):
         load_config(p)
 
@@ -180,14 +188,14 @@ def test_a_key_of_another_task_is_refused(
 def test_each_task_gets_its_own_config_class() -> None:
     from lfdpipe.tasks import get_task
 
-    for name, path in (("tunnel", TUNNEL_TASK), ("skim", CONFIGS / "skim.toml")):
-        cfg = load_config(path)
-        task = get_task(name)
+    for name, task_name in (("tunnel", "reactive"), ("skim", "skim"), ("reach", "frameskill")):
+        cfg = load_config(CONFIGS / f"{name}.toml")
+        task = get_task(task_name)
         assert type(cfg) is task.config_class
         assert task.config(cfg) is cfg
     other = load_config(CONFIGS / "skim.toml")
-    with pytest.raises(ConfigError, match="task 'tunnel' got a config of task 'skim'"):
-        get_task("tunnel").config(other)
+    with pytest.raises(ConfigError, match="task 'reactive' got a config of task 'skim'"):
+        get_task("reactive").config(other)
 
 
 @pytest.mark.parametrize(
@@ -241,25 +249,29 @@ def test_the_package_declares_its_license_as_an_spdx_expression() -> None:
     ("sets", "message"),
     [
         (
-            ["fit.kk=3"],
-            r"^--set fit\.kk=3 \(values are TOML: .*\): "
-            r"unknown key 'fit\.kk' \(did you mean 'fit\.k'\?\)",
+            ["fit.k_mx=3"],
+            r"^--set fit\.k_mx=3 \(values are TOML: .*\): "
+            r"unknown key 'fit\.k_mx' \(did you mean 'fit\.k_max'\?\)",
         ),
-        (["fitt.k=3"], r"^--set fitt\.k=3 .*unknown key 'fitt' \(did you mean 'fit'\?\)"),
+        (["fitt.k_max=3"], r"^--set fitt\.k_max=3 .*unknown key 'fitt' \(did you mean 'fit'\?\)"),
         (
-            ["fit.k=abc"],
-            r"^--set fit\.k=abc \(values are TOML: 3, 0\.5, true, .*\): key 'fit\.k' expected int",
+            ["fit.k_max=abc"],
+            r"^--set fit\.k_max=abc \(values are TOML: 3, 0\.5, true, .*\): key 'fit\.k_max' "
+            "expected int",
         ),
-        (["fit.k_range=[4]"], r"^--set fit\.k_range=\[4\] .*key 'fit\.k_range' expected 2 values"),
+        (
+            ["fit.gmr_k_range=[4]"],
+            r"^--set fit\.gmr_k_range=\[4\] .*key 'fit\.gmr_k_range' expected 2 values",
+        ),
     ],
 )
 def test_set_errors_blame_the_set_argument_with_a_hint(sets: list[str], message: str) -> None:
     with pytest.raises(ConfigError, match=message):
-        load_config(TUNNEL_TASK, sets)
+        load_config(CONFIGS / "tunnel.toml", sets)
 
 
 def test_an_unknown_key_in_the_file_names_the_file_and_the_nearest_key(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[fit]\nreg_covr = 0.1\n')
+    p = write(tmp_path, reactive("[fit]\nreg_covr = 0.1\n"))
     with pytest.raises(
         ConfigError,
         match=r"c\.toml: unknown key 'fit\.reg_covr' \(did you mean 'fit\.reg_covar'\?\)",
@@ -299,24 +311,27 @@ def test_every_size_that_can_exhaust_memory_is_bounded_at_load(config: str) -> N
 
 def test_an_evaluation_profile_lays_its_keys_over_the_file_and_set_wins(tmp_path: Path) -> None:
     text = (
-        'task = "tunnel"\n[reproduce]\ngeneralisation_scenes = 1\nablation = true\n'
-        "[evaluate.full.reproduce]\ngeneralisation_scenes = 9\n"
+        "[reproduce]\ncomparison_scenes = 1\nknn_k = 7\n"
+        "[evaluate.full.reproduce]\ncomparison_scenes = 9\n"
         '[evaluate.full.fit]\nname = "wide"\n'
     )
+    text = reactive(text)
     p = write(tmp_path, text)
     everyday, full = load_config(p), load_config(p, evaluate="full")
-    assert everyday.reproduce.generalisation_scenes == 1 and everyday.fit.name != "wide"
-    assert full.reproduce.generalisation_scenes == 9 and full.fit.name == "wide"
-    assert full.reproduce.ablation is True  # the keys the profile leaves keep the file's
-    over = load_config(p, ["reproduce.generalisation_scenes=4"], evaluate="full")
-    assert over.reproduce.generalisation_scenes == 4  # --set after the profile
+    assert everyday.reproduce.comparison_scenes == 1 and everyday.fit.name != "wide"
+    assert full.reproduce.comparison_scenes == 9 and full.fit.name == "wide"
+    assert full.reproduce.knn_k == 7  # the keys the profile leaves keep the file's
+    over = load_config(p, ["reproduce.comparison_scenes=4"], evaluate="full")
+    assert over.reproduce.comparison_scenes == 4  # --set after the profile
     assert dataclasses.replace(full, reproduce=everyday.reproduce, fit=everyday.fit) == everyday
 
 
 def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> None:
-    tunnel, tunnel_full = (load_config(TUNNEL_TASK, evaluate=e) for e in (None, "full"))
+    tunnel, tunnel_full = (load_config(CONFIGS / "tunnel.toml", evaluate=e) for e in (None, "full"))
     assert tunnel.reproduce.variants == ("paper",)  # the paper's policy: a headline row
     assert set(tunnel.reproduce.variants) < set(tunnel_full.reproduce.variants)
+    # every comparison in every scene
+    assert (tunnel.reproduce.comparison_scenes, tunnel_full.reproduce.comparison_scenes) == (2, 0)
     skim, skim_full = (load_config(CONFIGS / "skim.toml", evaluate=e) for e in (None, "full"))
     # the same paces in every training scene: the quick search stops at the first failure
     assert (skim.reproduce.pace_sweep, skim_full.reproduce.pace_sweep) == ("until_failure", "every")
@@ -329,13 +344,13 @@ def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> Non
     ("text", "message"),
     [
         (
-            "[evaluate.full.reproduce]\ngeneralisation_scenez = 9\n",
-            r"c\.toml: \[evaluate\.full\]: unknown key 'reproduce\.generalisation_scenez' "
-            r"\(did you mean 'reproduce\.generalisation_scenes'\?\)",
+            "[evaluate.full.reproduce]\ncomparison_scenez = 9\n",
+            r"c\.toml: \[evaluate\.full\]: unknown key 'reproduce\.comparison_scenez' "
+            r"\(did you mean 'reproduce\.comparison_scenes'\?\)",
         ),
         (
-            "[evaluate.full.reproduce]\ngeneralisation_scenes = -1\n",
-            r"c\.toml: \[evaluate\.full\]: key 'reproduce\.generalisation_scenes'",
+            "[evaluate.full.reproduce]\ncomparison_scenes = -1\n",
+            r"c\.toml: \[evaluate\.full\]: key 'reproduce\.comparison_scenes'",
         ),
         (
             '[evaluate.full]\ntask = "skim"\n',
@@ -347,13 +362,13 @@ def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> Non
 def test_a_bad_profile_is_refused_at_any_load_naming_it(
     tmp_path: Path, text: str, message: str
 ) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n' + text)
+    p = write(tmp_path, reactive(text))
     with pytest.raises(ConfigError, match=message):
         load_config(p)  # the profile is not in force: still checked
 
 
 def test_an_unknown_profile_names_the_ones_the_config_has(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "tunnel"\n[evaluate.full.reproduce]\nablation = false\n')
+    p = write(tmp_path, reactive("[evaluate.full.reproduce]\nno_flag = false\n"))
     with pytest.raises(
         ConfigError, match=r"--evaluate quick: no \[evaluate\.quick\] table \(the config's "
         r"profiles: full\)"

@@ -94,19 +94,17 @@ def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
     )
 
 
-def fig_bic(model_json: dict[str, Any], path: Path) -> str:
-    """BIC against the number of GMM components."""
-    curve = model_json["metrics"]["bic_curve"]
+def fig_bic(curve: dict[str, float], best: int, what: str, path: Path) -> str:
+    """BIC against the number of GMM components (``curve``: K -> BIC), ``best`` marked."""
     ks = sorted(int(k) for k in curve)
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     ax.plot(ks, [curve[str(k)] for k in ks], "o-")
-    best = model_json["metrics"]["n_components"]
     ax.axvline(best, color="C3", ls="--", label=f"chosen K = {best}")
-    ax.set(xlabel="components K", ylabel="BIC (lower is better)", title="tunnel GMM: BIC vs K")
+    ax.set(xlabel="components K", ylabel="BIC (lower is better)", title=f"{what}: BIC vs K")
     ax.legend()
     fig.tight_layout()
     save(fig, path)
-    return f"BIC of the tunnel GMM for each K tried; the lowest (K = {best}) is kept."
+    return f"BIC of the {what} for each K tried; the lowest (K = {best}) is kept."
 
 
 def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
@@ -208,7 +206,7 @@ def fig_components(
     return (
         "Mixture components (2-sigma ellipses of their marginals) over the training data: "
         "for skim, the raking (T2) TP-GMM seen from TP1 and from TP2 - tight where a frame "
-        "pins the motion; for tunnel, the GMM in the (fd, asp) plane."
+        "pins the motion."
     )
 
 

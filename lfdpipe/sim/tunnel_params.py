@@ -1,8 +1,9 @@
 """The tunnel's simulation parameters: the tunnel, the P3-DX and its sonar ring, the operator.
 
-They belong to the simulation (:mod:`lfdpipe.sim.tunnel`, :mod:`lfdpipe.sim.teleop_tunnel`);
-the tunnel task's config composes them as its ``[scene]`` and ``[operator]`` sections
-(:mod:`lfdpipe.tasks.tunnel.config`), and ``configs/tunnel.toml`` documents each key.
+They belong to the tunnel's own simulation (:mod:`lfdpipe.sim.tunnel`,
+:mod:`lfdpipe.sim.teleop_tunnel`), in which the ``tunnel_route`` demonstrator records the
+seed's logs; :func:`lfdpipe.tasks.tunnel.demonstrator.tunnel_params` builds them from a
+reactive config of the tunnel (``configs/tunnel.toml`` documents each key).
 """
 
 from __future__ import annotations

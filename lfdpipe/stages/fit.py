@@ -2,8 +2,8 @@
 
 The shell finds the training data, the parent of an update and the fingerprint (data,
 config, code, parent) and stores what the task's ``fit`` hook returns as
-``models/<name>/vNNNN/`` (:mod:`lfdpipe.io.artefacts`); the task fits (tunnel: GMM/GMR
-and the action classifier; skim: one TP-GMM per sub-task).
+``models/<name>/vNNNN/`` (:mod:`lfdpipe.io.artefacts`); the task fits (reactive: the
+per-action GMM classifier and the speeds' GMR; skim: one TP-GMM per sub-task).
 
 ``update`` names the parent version: with ``warm`` (``lfd fit --update``) the task's EM
 starts from it; without it the model is refitted from scratch on all the data and the

@@ -1,7 +1,7 @@
 """``lfd segment``: every episode cut into labelled segments by the task's segmenter.
 
 The shell reads ``02_extract/features.parquet``, calls the task's ``segment`` hook
-(tunnel: route actions from the commands; skim: sub-tasks T1-T3 with a DTW phase),
+(reactive: actions from the labels or the commands; skim: sub-tasks T1-T3 with a DTW phase),
 and writes ``03_segment/segments.parquet`` (``episode_index, segment_index, label,
 action_index, start_frame, end_frame`` (exclusive), ``start_s, end_s, method``) and
 ``03_segment/features.parquet`` (the extract table plus ``segment``, ``action_index``

@@ -1,8 +1,9 @@
 """Tasks as plugins: the :class:`Task` contract and the registry that finds tasks by name.
 
-Built in: the seed tasks ``tunnel`` (:mod:`lfdpipe.tasks.tunnel`) and ``skim``
-(:mod:`lfdpipe.tasks.skim`), the families ``reactive`` and ``frameskill``; more through
-the ``lfdpipe.tasks`` entry-point group.
+Built in: the seed task ``skim`` (:mod:`lfdpipe.tasks.skim`) and the families
+``reactive`` and ``frameskill``; the tunnel seed is a config of the reactive family whose
+scene layout and demonstrator are :mod:`lfdpipe.tasks.tunnel`; more tasks through the
+``lfdpipe.tasks`` entry-point group.
 """
 
 from lfdpipe.tasks.base import (

@@ -26,7 +26,6 @@ __all__ = ["get_task", "load_config", "registered_tasks", "ENTRY_POINT_GROUP"]
 ENTRY_POINT_GROUP = "lfdpipe.tasks"
 
 _BUILTIN = {
-    "tunnel": "lfdpipe.tasks.tunnel.task:TunnelTask",
     "skim": "lfdpipe.tasks.skim.task:SkimTask",
     "reactive": "lfdpipe.tasks.reactive.task:ReactiveTask",
     "frameskill": "lfdpipe.tasks.frameskill.task:FrameSkillTask",

@@ -2,8 +2,9 @@
 
 The sample runs' training sets, tiled with a little noise to 10^3 ... 10^6 samples:
 
-- ``gmm``: the tunnel's joint GMM over [flag, fd, ld, rd, lsp, asp], K by BIC over the
-  config's range (scikit-learn's EM), as ``lfd fit`` does;
+- ``gmm``: the tunnel's joint GMM over [front, left, right, flag, lsp, asp] (the speeds'
+  GMR), K by BIC over the config's ``fit.gmr_k_range`` (scikit-learn's EM), as ``lfd fit``
+  does;
 - ``classifier``: the tunnel's action classifier, one GMM per action (K by BIC);
 - ``tpgmm``: the skim T2 TP-GMM (two frames, [phase, x, y, z] in each; ours).
 
@@ -56,7 +57,7 @@ def _prepare(folder: Path) -> None:
         segment(cfg, run)
         feats = read_table(run / "03_segment" / "features.parquet").to_pandas()
         if task == "tunnel":
-            cols = ["flag", "fd", "ld", "rd", "lsp", "asp"]
+            cols = ["front", "left", "right", "flag", "lsp", "asp"]
             np.save(folder / "tunnel_X.npy", feats[cols].to_numpy(float))
             np.save(folder / "tunnel_labels.npy", feats["segment"].astype(str).to_numpy())
         else:
@@ -70,7 +71,7 @@ def _fit_one(model: str, n: int, folder: Path) -> dict[str, float]:
     from lfdpipe.models.gmm import fit_gmm
     from lfdpipe.models.tpgmm import TPGMM
     from lfdpipe.tasks import load_config
-    from lfdpipe.tasks.tunnel.fit import _fit_classifier
+    from lfdpipe.tasks.reactive.policy import fit_classifier
 
     floor = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     cfg = load_config(ROOT / "configs" / ("skim.toml" if model == "tpgmm" else "tunnel.toml"))
@@ -86,16 +87,18 @@ def _fit_one(model: str, n: int, folder: Path) -> dict[str, float]:
         floor = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         t = time.perf_counter()
         f = cfg.fit
-        fit_gmm(X, tuple(f.k_range), f.seed, f.reg_covar, f.max_iter, f.tol)
+        fit_gmm(X, tuple(f.gmr_k_range), f.seed, f.gmr_reg_covar, f.max_iter, f.tol)
     else:
         base = np.load(folder / "tunnel_X.npy")
         labels = np.load(folder / "tunnel_labels.npy", allow_pickle=True)
         reps = -(-n // len(base))
         X = _tile(base, n)[:, :4]
-        y = np.tile(labels, reps)[:n]
+        names = list(dict.fromkeys(labels))
+        y = np.array([names.index(a) for a in np.tile(labels, reps)[:n]])
         floor = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         t = time.perf_counter()
-        _fit_classifier(cfg, X, y, list(dict.fromkeys(labels)))
+        f = cfg.fit
+        fit_classifier(X, y, len(names), f.k_max, f.reg_covar, f.seed, f.max_iter, f.tol)
     wall = time.perf_counter() - t
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"fit_s": round(wall, 2), "peak_rss_mb": round(peak / 1024, 1),
@@ -114,7 +117,7 @@ def _rule_cost(n: int, folder: Path) -> dict[str, float]:
     for name, limit in (("rule", gmm.SELECT_SAMPLES), ("every_sample", n)):
         gmm.SELECT_SAMPLES = limit
         t = time.perf_counter()
-        fit = gmm.fit_gmm(X, tuple(f.k_range), f.seed, f.reg_covar, f.max_iter, f.tol)
+        fit = gmm.fit_gmm(X, tuple(f.gmr_k_range), f.seed, f.gmr_reg_covar, f.max_iter, f.tol)
         out[f"{name}_s"] = round(time.perf_counter() - t, 1)
         out[f"{name}_k"] = len(fit.weights)
         out[f"{name}_loglik_per_sample"] = round(fit.log_likelihood, 5)

@@ -24,7 +24,7 @@ import pytest
 from lfdpipe.cli import app
 from lfdpipe.errors import InputError
 from lfdpipe.io.lerobot import LeRobotFeatures, dataset_episodes, export_dataset, read_episode
-from tests.conftest import CONFIGS, DATASETS, ROOT, TUNNEL_TASK, config_of
+from tests.conftest import CONFIGS, DATASETS, ROOT
 
 LOADER = Path(__file__).with_name("lerobot_load.py")
 
@@ -44,7 +44,7 @@ def _export(runner, config: str, run: Path, out: Path) -> dict:
     args = [
         "export",
         "lerobot",
-        str(config_of(config.removesuffix(".toml"))),
+        str(CONFIGS / config),
         "--run-dir",
         str(run),
     ]
@@ -123,8 +123,10 @@ def test_the_export_has_the_v3_layout(exports, tunnel_run):
     assert [r["dataset_from_index"] for r in rows] == ends[:-1]
     assert all(r["length"] == r["dataset_to_index"] - r["dataset_from_index"] for r in rows)
     seg = pd.read_parquet(tunnel_run / "03_segment" / "features.parquet")
-    fd = seg[seg["episode_index"] == 0]["fd"].to_numpy()
-    assert rows[0]["stats/observation.state/max"][1] == pytest.approx(fd.max(), rel=1e-6)
+    names = info["features"]["observation.state"]["names"]
+    assert names == ["front", "left", "right", "flag"]  # the sectors, then the flag
+    front = seg[seg["episode_index"] == 0]["front"].to_numpy()
+    assert rows[0]["stats/observation.state/max"][0] == pytest.approx(front.max(), rel=1e-6)
     stats = json.loads((root / "meta" / "stats.json").read_text())
     assert stats["action"]["count"] == [info["total_frames"]]
     assert set(stats["action"]) == {"min", "max", "mean", "std", "count",
@@ -136,7 +138,7 @@ def test_the_export_has_the_v3_layout(exports, tunnel_run):
 
 def test_an_export_is_never_overwritten(exports, tunnel_run, runner):
     before = {p: p.stat().st_mtime_ns for p in exports["tunnel"].rglob("*")}
-    args = ["export", "lerobot", str(TUNNEL_TASK), "--run-dir", str(tunnel_run)]
+    args = ["export", "lerobot", str(CONFIGS / "tunnel.toml"), "--run-dir", str(tunnel_run)]
     res = runner.invoke(app, [*args, "--out", str(exports["tunnel"])])
     assert res.exit_code == 1
     assert "exists" in res.output and "never overwritten" in res.output

@@ -322,6 +322,13 @@ def test_json_mcap_roundtrip(tmp_path: Path) -> None:
     assert list(cmd_t["linear.x"]) == [1.5 * (i % 2) for i in range(N)]
 
 
+#: a reactive config's sensor, actions and sector; ingest itself reads any task's topics
+_REACTIVE = (
+    'task = "reactive"\n[sensor]\nbeams = 181\n[actions]\nvocabulary = ["go", "turn"]\n'
+    "[extract.sectors.front]\n"
+)
+
+
 def test_jazzy_range_decodes_with_its_own_schema(tmp_path: Path) -> None:
     """Jazzy added Range.variance: the embedded schema, not a Humble store, decodes it."""
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -336,7 +343,7 @@ def test_jazzy_range_decodes_with_its_own_schema(tmp_path: Path) -> None:
             w.write_message("/sonar_0", sch, msg, log_time=T0 + i * 100_000_000)
         w.finish()
     p = tmp_path / "jz.toml"
-    p.write_text('task = "tunnel"\n[ingest]\nworkers = 1\n[ingest.topics]\nrange = "/sonar_0"\n')
+    p.write_text(_REACTIVE + '[ingest]\nworkers = 1\n[ingest.topics]\nrange = "/sonar_0"\n')
     ingest(load_config(p), tmp_path / "run", tmp_path / "logs")
     table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "jazzy" / "range.parquet")
     assert list(table["valid"]) == [True, False, False, False, True]
@@ -352,7 +359,7 @@ def test_csv_table(tmp_path: Path) -> None:
     ).to_csv(logs / "drive.csv", index=False)
     p = tmp_path / "c.toml"
     p.write_text(
-        'task = "tunnel"\n[ingest]\nworkers = 1\n'
+        _REACTIVE + "[ingest]\nworkers = 1\n"
         '[ingest.csv]\ntime = "time"\ntime_unit = "s"\nlabel = "act"\n'
         '[ingest.csv.signals]\nfd = "front"\nld = "left"\nrd = "right"\nlsp = "v"\nasp = "w"\n'
     )

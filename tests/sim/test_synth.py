@@ -17,7 +17,8 @@ from typer.testing import CliRunner
 from lfdpipe.cli import app
 from lfdpipe.stages.synth import SynthJob, plan_jobs, run_job
 from lfdpipe.tasks import load_config
-from tests.conftest import CONFIGS, DATASETS, TUNNEL_TASK
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+from tests.conftest import CONFIGS, DATASETS
 
 TUNNEL = sorted((DATASETS / "tunnel").glob("*/*.mcap"))
 SKIM = sorted((DATASETS / "skim").glob("*/*.mcap"))
@@ -108,7 +109,7 @@ def test_tunnel_loops_follow_the_route(path: Path) -> None:
 
 
 def test_tunnel_loop_never_touches_a_wall(tmp_path: Path) -> None:
-    cfg = load_config(TUNNEL_TASK)
+    cfg = load_config(CONFIGS / "tunnel.toml")
     res = run_job(cfg, SynthJob("tunnel", "initial", 0, 1, tmp_path / "l.mcap"))
     assert res.collisions == 0
     assert res.detail["min_clearance_m"] > 0.2
@@ -166,7 +167,7 @@ def test_regeneration_is_byte_identical_and_seeds_matter(tmp_path: Path) -> None
         assert res.sha256 == sha(shipped), f"{task}: regenerated log differs from {shipped}"
         if task == "skim":
             assert res.collisions == 0
-    cfg = load_config(TUNNEL_TASK)
+    cfg = load_config(CONFIGS / "tunnel.toml")
     other = run_job(cfg, SynthJob("tunnel", "initial", 1, 2, tmp_path / "s2.mcap"))
     assert other.sha256 != sha(DATASETS / "tunnel" / "initial" / "loop_000.mcap")
     assert other.sha256 == sha(DATASETS / "tunnel" / "initial" / "loop_001.mcap")
@@ -216,10 +217,12 @@ def test_cli_synth_small_run(runner: CliRunner, tmp_path: Path) -> None:
 def test_tunnel_collision_check_needs_contact() -> None:
     from lfdpipe.sim._bullet import bullet_client
     from lfdpipe.sim.tunnel import TunnelWorld
+    from lfdpipe.tasks.tunnel.demonstrator import tunnel_params
 
-    cfg = load_config(TUNNEL_TASK)
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(cfg, ReactiveConfig)
     with bullet_client() as cid:
-        world = TunnelWorld(cid, cfg.scene)
+        world = TunnelWorld(cid, tunnel_params(cfg)[0])
         x, y, yaw = world.start_pose
         assert not world.in_collision(x, y, yaw)  # free space is not a collision
         assert world.clearance(x, y, yaw) == pytest.approx(1.5 - 0.381 / 2, abs=0.01)

@@ -17,7 +17,7 @@ from lfdpipe.cli import app
 from lfdpipe.errors import InputError
 from lfdpipe.stages.extract import extract
 from lfdpipe.tasks import load_config
-from tests.conftest import CONFIGS, TUNNEL_TASK, config_of
+from tests.conftest import CONFIGS
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def invoke(runner: CliRunner, *args: str) -> dict:
 def test_segmentation_matches_the_annotation(
     runner: CliRunner, runs: dict[str, Path], task: str
 ) -> None:
-    cfg = str(config_of(task))
+    cfg = str(CONFIGS / f"{task}.toml")
     run = str(runs[task])
     invoke(runner, "extract", cfg, "--run-dir", run)
     doc = invoke(runner, "segment", cfg, "--run-dir", run)
@@ -69,7 +69,7 @@ def test_segmentation_matches_the_annotation(
 def test_flag_makes_the_tunnel_mapping_much_less_ambiguous(
     runner: CliRunner, runs: dict[str, Path]
 ) -> None:
-    doc = invoke(runner, "extract", str(TUNNEL_TASK), "--run-dir", str(runs["tunnel"]))
+    doc = invoke(runner, "extract", str(CONFIGS / "tunnel.toml"), "--run-dir", str(runs["tunnel"]))
     amb = doc["metrics"]["ambiguity"]
     without, with_ = amb["without_flag"], amb["with_flag"]
     assert with_["knn_accuracy"] >= without["knn_accuracy"] + 0.05
@@ -86,7 +86,7 @@ def test_flag_makes_the_tunnel_mapping_much_less_ambiguous(
     # the left turn (going out) and the right turn (coming back) never share a flag
     assert set(feats["flag"][truth == "turn_left"]) == {0}
     assert set(feats["flag"][truth == "turn_right"]) == {3}
-    assert {"fd", "ld", "rd", "lsp", "asp", "flag"} <= set(feats.columns)
+    assert {"front", "left", "right", "lsp", "asp", "flag"} <= set(feats.columns)
 
 
 def test_skim_features_and_frames(runs: dict[str, Path]) -> None:
@@ -130,16 +130,16 @@ def test_too_short_and_gaps_are_clear_errors(runs: dict[str, Path], tmp_path: Pa
     table = pq.read_table(sonar)
     pq.write_table(table.slice(0, 16 * 5), sonar)  # 5 scans, the window needs 10
     with pytest.raises(
-        InputError, match="episode initial__loop_002: 5 sonar scans, the decision window needs 10"
+        InputError, match="episode initial__loop_002: 5 scans, the decision window needs 10"
     ):
-        extract(load_config(TUNNEL_TASK), run)
+        extract(load_config(CONFIGS / "tunnel.toml"), run)
     t = table.column("t_ns").to_numpy()
     cut = (t < t[0] + 20 * 10**9) | (t > t[0] + 25 * 10**9)  # a 5 s hole
     pq.write_table(table.filter(pa.array(cut)), sonar)
     with pytest.raises(
-        InputError, match=r"episode initial__loop_002: sonar gap of 5\.\d+ s, longer than max_gap_s"
+        InputError, match=r"episode initial__loop_002: scan gap of 5\.\d+ s, longer than max_gap_s"
     ):
-        extract(load_config(TUNNEL_TASK), run)
+        extract(load_config(CONFIGS / "tunnel.toml"), run)
 
 
 @pytest.mark.parametrize(

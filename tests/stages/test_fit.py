@@ -16,7 +16,8 @@ from lfdpipe.stages.extract import extract
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
-from tests.conftest import DATASETS, TUNNEL_TASK, config_of
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+from tests.conftest import CONFIGS, DATASETS
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = {}
     for task in ("tunnel", "skim"):
         run = tmp_path_factory.mktemp(f"fit-{task}")
-        cfg = load_config(config_of(task))
+        cfg = load_config(CONFIGS / f"{task}.toml")
         # the initial batches only: the tunnel's update is tested below
         ingest(cfg, run, DATASETS / task / "initial")
         extract(cfg, run)
@@ -34,7 +35,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def fit_json(runner: CliRunner, task: str, run: Path, *extra: str) -> dict:
-    res = runner.invoke(app, ["fit", str(config_of(task)), "--run-dir", str(run), "--json", *extra])
+    res = runner.invoke(
+        app, ["fit", str(CONFIGS / f"{task}.toml"), "--run-dir", str(run), "--json", *extra]
+    )
     assert res.exit_code == 0, res.output
     return json.loads(res.stdout)
 
@@ -43,17 +46,20 @@ def test_tunnel_fit_version_and_update(
     runner: CliRunner, runs: dict[str, Path], tunnel_run: Path, tmp_path: Path
 ) -> None:
     doc = fit_json(runner, "tunnel", runs["tunnel"])
-    assert doc["kind"] == "gmm-gmr" and doc["version"] == 1 and doc["created"]
+    assert doc["kind"] == "gmm-action-classifier" and doc["version"] == 1 and doc["created"]
     m = doc["metrics"]
-    assert m["converged"] and m["n_components"] >= 5
-    assert min(m["bic_curve"], key=lambda k: m["bic_curve"][k]) == str(m["n_components"])
-    assert m["action_accuracy_train"] > 0.8
+    assert m["action_accuracy_train"] > 0.9
     assert set(doc["actions"]) == {"forward", "turn_left", "stop", "u_turn", "turn_right"}
+    # the paper's GMR over [sectors, flag, lsp, asp]: K by BIC, the lowest kept
+    gmr = m["gmr"]
+    assert min(gmr["bic_curve"], key=lambda k: gmr["bic_curve"][k]) == str(gmr["n_components"])
+    assert gmr["n_components"] >= 5
     # the drift width as the side sonars read it: the 3.0 m drift less the two side
     # transducers' 0.136 m from the middle (measured 2.717 m: window means, lane offsets)
-    width = doc["drift_width"]
-    sc = load_config(TUNNEL_TASK).scene
-    side_sum = sc.width_m - abs(sc.sonar_y_m[0]) - abs(sc.sonar_y_m[7])
+    width = doc["side_width"]
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(cfg, ReactiveConfig)
+    side_sum = cfg.scene.layout_params["width_m"] - 2 * abs(cfg.sensor.positions_m[0][1])
     assert abs(width["side_sum_m"] - side_sum) < 0.03 and width["decisions"] > 100
     # identical inputs: the existing version, not a duplicate
     again = fit_json(runner, "tunnel", runs["tunnel"])

@@ -19,7 +19,9 @@ from lfdpipe.io.signals import Columns, SonarGeometry, flattener_for
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks import load_config
-from tests.conftest import CONFIGS, DATASETS, TUNNEL_TASK
+from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.tunnel.demonstrator import tunnel_params
+from tests.conftest import CONFIGS, DATASETS
 
 ROWS_PER_MESSAGE = {"sonar": 16, "tf_static": 3}  # a ring of 16; TP1-TP3
 
@@ -68,8 +70,9 @@ def test_sample_dataset_rows_match_inspect(runner: CliRunner, tmp_path: Path, ta
 
 
 def test_sonar_points_matched_to_transducers_by_geometry() -> None:
-    cfg = load_config(TUNNEL_TASK)
-    sc = cfg.scene
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(cfg, ReactiveConfig)
+    sc, _ = tunnel_params(cfg)  # the tunnel's own simulator, which recorded the sample logs
     geo = SonarGeometry(
         sc.sonar_x_m,
         sc.sonar_y_m,
@@ -108,7 +111,7 @@ def test_bad_file_fails_one_line_and_keeps_earlier_outputs(
     runner: CliRunner, tmp_path: Path
 ) -> None:
     src = make_input(tmp_path)
-    cfg = str(TUNNEL_TASK)
+    cfg = str(CONFIGS / "tunnel.toml")
     run = tmp_path / "run"
     assert (
         runner.invoke(app, ["ingest", cfg, "--input", str(src), "--run-dir", str(run)]).exit_code
@@ -133,7 +136,7 @@ def test_bad_file_fails_one_line_and_keeps_earlier_outputs(
 
 def test_missing_topic_and_empty_file(runner: CliRunner, tmp_path: Path) -> None:
     src = make_input(tmp_path, 1)
-    cfg = str(TUNNEL_TASK)
+    cfg = str(CONFIGS / "tunnel.toml")
     res = runner.invoke(
         app,
         [
@@ -169,7 +172,7 @@ def test_truncated_log_recovers_messages_before_the_break(
         app,
         [
             "ingest",
-            str(TUNNEL_TASK),
+            str(CONFIGS / "tunnel.toml"),
             "--input",
             str(cut),
             "--run-dir",
@@ -199,7 +202,7 @@ def test_crc_corrupted_chunk_is_refused(runner: CliRunner, tmp_path: Path) -> No
         app,
         [
             "ingest",
-            str(TUNNEL_TASK),
+            str(CONFIGS / "tunnel.toml"),
             "--input",
             str(src),
             "--run-dir",

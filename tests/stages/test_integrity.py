@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from lfdpipe.cli import app
 from lfdpipe.errors import ArtefactError
 from lfdpipe.io.artefacts import load_model, save_model
-from tests.conftest import CONFIGS, TUNNEL_TASK, copy_run
+from tests.conftest import CONFIGS, copy_run
 
 CORRIDOR = str(CONFIGS / "corridor.toml")
 
@@ -222,7 +222,7 @@ def test_too_little_data_for_the_model_names_the_episodes(
     data.mkdir()
     for log in sorted((CONFIGS.parent / "datasets" / "tunnel" / "initial").glob("*.mcap"))[:2]:
         _first_seconds(log, data / log.name, 2.5)
-    cfg, rd = str(TUNNEL_TASK), ["--run-dir", str(tmp_path / "run")]
+    cfg, rd = str(CONFIGS / "tunnel.toml"), ["--run-dir", str(tmp_path / "run")]
     res = runner.invoke(app, ["ingest", cfg, "--input", str(data), *rd])
     assert res.exit_code == 0, res.output
     for stage in ("extract", "segment"):

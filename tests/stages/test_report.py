@@ -19,13 +19,12 @@ from lfdpipe._configload import to_plain
 from lfdpipe.cli import app
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.report import skim_headline
-from lfdpipe.tasks.tunnel.report import tunnel_headline
-from tests.conftest import TUNNEL_TASK, copy_run
+from tests.conftest import CONFIGS, copy_run
 
 
 @pytest.mark.slow
 def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> None:
-    cfg = str(TUNNEL_TASK)
+    cfg = str(CONFIGS / "tunnel.toml")
     run = copy_run(tunnel_run, tmp_path / "run")
     res = runner.invoke(app, ["run", cfg, "--run-dir", str(run)])
     assert res.exit_code == 0, res.output
@@ -37,11 +36,10 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     assert "http://" not in page and "https://" not in page
     figures = sorted((out / "figures").glob("*.png"))
     assert {f.name for f in figures} >= {
-        "flag_ambiguity.png",
-        "routes.png",
-        "bic.png",
-        "segmentation.png",
-        "driven_routes.png",
+        "features_by_action.png",
+        "evaluation.png",
+        "closed_loop.png",
+        "learning_curve.png",
     }
     embedded = re.findall(r"data:image/png;base64,([A-Za-z0-9+/=]+)", page)
     assert len(embedded) == len(figures)
@@ -58,13 +56,14 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     assert metrics["model"]["name"] == "tunnel-gmm" and metrics["datasets"]
     assert "tunnel-gmm@v0001" in md
     heads = {h["quantity"]: h for h in metrics["headline"]}
-    done = heads["route completed autonomously (training scenes), collisions"]["ours"]
-    assert done.startswith("10 of 10, 0")  # measured with the full settings
-    nf = heads["the same, model fitted without the flag"]
-    assert nf["ours"] == "0 of 2"  # the first 2 training scenes (reproduce.comparison_scenes)
-    assert "driven in 2 of the 10 training scenes and 2 of the 4 unseen tunnels" in nf["comment"]
-    paper = heads["the paper's policy alone (GMR speeds -> nearest action), closed loop"]
-    assert paper["ours"].startswith("0 of 2 training, 0 of 2 unseen")
+    done = heads["closed loop: routes completed from the scene's start poses, collisions"]
+    assert done["ours"] == "10 of 10, 0"  # measured with the full settings
+    assert done["seed"] == "the robot finished the task independently (paper Fig. 6)"
+    nf = heads["closed loop without the context flag: routes completed"]
+    assert nf["ours"] == "0 of 2, 0 collisions"  # the first 2 starts (reproduce.comparison_scenes)
+    assert heads["closed loop: unseen worlds of the layout completed"]["ours"] == (
+        "4 of 4, 0 collisions"
+    )
     # every scene run and every event is in the report, and where the numbers came from
     records = json.loads((run / "05_reproduce" / "metrics.json").read_text())["scenarios"]
     scenes = md.split("## Scenes")[1].split("## Safety events")[0]
@@ -74,19 +73,18 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     events = pd.read_parquet(run / "05_reproduce" / "events.parquet")
     table = md.split("## Safety events")[1].split("## ")[0]
     assert table.count("\n| ") - 1 == len(events) and f"in {len(records)} runs." in table
-    assert "action 4: expected stop, got u_turn" in scenes  # the no-flag runs' first deviation
-    clf = metrics["fit"]["metrics"]["classifier"]
-    confusion = np.array(clf["confusion_train"])
-    assert confusion.sum() == metrics["fit"]["training"]["samples"]
-    assert np.trace(confusion) / confusion.sum() == pytest.approx(clf["accuracy_train"], abs=1e-4)
-    assert "## Action classifier: confusion matrix (training decisions)" in md
+    # the paper's policy and the no-flag model beside the shipped driver, same scenes
+    ablation = md.split("## Driver ablation")[1].split("## ")[0]
+    assert "| shipped | 10 of 10 | 4 of 4 | 0 |" in ablation
+    assert "| paper | 0 of 2 | 0 of 2 |" in ablation and "| no_flag | 0 of 2 | 0 of 2 |" in ablation
+    assert "## Confusion matrix, policy (leave one episode out)" in md
     prov = md.split("## Provenance")[1]
     assert f"- lfdpipe: {__version__}" in prov and re.search(
         r"- commit: ([0-9a-f]{40}|not a)", prov
     )
     assert all(f"`{d['sha256']}`" in prov for d in metrics["datasets"])
     config = json.loads(prov.split("```json")[1].split("```")[0])
-    want = to_plain(load_config(TUNNEL_TASK))
+    want = to_plain(load_config(CONFIGS / "tunnel.toml"))
     del want["executor"]  # where the work ran is no part of the result
     assert config == json.loads(json.dumps(want))
     # rerun: up to date; forced: the same bytes
@@ -100,29 +98,6 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
 
 def _comments(rows: list[tuple[str, str, str, str]]) -> dict[str, str]:
     return {q: c for q, _, _, c in rows}
-
-
-@pytest.mark.slow
-def test_tunnel_comments_follow_the_numbers(tunnel_run: Path) -> None:
-    cfg = load_config(TUNNEL_TASK)
-    metrics = json.loads((tunnel_run / "06_report" / "metrics.json").read_text())
-    unseen = "unseen tunnels (other lengths and widths) completed"
-    assert _comments(tunnel_headline(cfg, metrics))[unseen].endswith("every one completed")
-    # the same report over other data: a wide tunnel failed, two interventions
-    gen = [r for r in metrics["reproduce"]["scenarios"] if r["kind"] == "generalisation"]
-    gen[0].update(success=False, failure="collision", scene=gen[0]["scene"] | {"width_m": 3.4})
-    metrics["improve"]["learning_curve"][0]["interventions"] = 2
-    rows = tunnel_headline(cfg, metrics)
-    comments = _comments(rows)
-    assert f"failed: {gen[0]['name']} (3.40 m wide: collision)" in comments[unseen]
-    assert "3.40 m" in comments[unseen] and "every one" not in comments[unseen]
-    loop = next(r for r in rows if r[0].startswith("supervisor loop"))
-    assert " interventions;" in loop[1]
-    metrics["extract"]["ambiguity"]["with_flag"]["knn_accuracy"] = 0.98
-    flag = _comments(tunnel_headline(cfg, metrics))
-    assert next(c for q, c in flag.items() if q.startswith("action accuracy")).startswith(
-        "target 0.97: met"
-    )
 
 
 def _skim_metrics(h_auto: float, collisions: int, warnings: int) -> dict:

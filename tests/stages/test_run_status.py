@@ -9,15 +9,14 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from tests.conftest import CONFIGS, TUNNEL_TASK, copy_run
+from tests.conftest import CONFIGS, copy_run
 
-CFG = str(TUNNEL_TASK)
-#: a reduced closed loop (one training scene, no ablation, no variant) keeps the test short
+CFG = str(CONFIGS / "tunnel.toml")
+#: a reduced closed loop (one start, no unseen tunnel, no comparison) keeps the test short
 BASE = [
-    "--set", "reproduce.training_scenes=1", "--set", "reproduce.generalisation_scenes=0",
-    "--set", "reproduce.ablation=false", "--set", "reproduce.variants=[]",
+    "--set", "scene.starts=[[2.5, 0.0, -0.643]]", "--set", "reproduce.unseen_scenes=0",
+    "--set", "reproduce.no_flag=false", "--set", "reproduce.variants=[]",
     "--set", "improve.max_rounds=1",
-    "--set", "improve.scenes=1",
 ]  # fmt: skip
 
 
@@ -117,7 +116,7 @@ def test_the_same_input_relative_or_absolute_is_one_input(
     from lfdpipe.stages.ingest import plan
     from lfdpipe.tasks import load_config
 
-    cfg = load_config(TUNNEL_TASK)
+    cfg = load_config(CONFIGS / "tunnel.toml")
     monkeypatch.chdir(CONFIGS.parent)
     relative = plan(cfg, tunnel_run, Path("datasets/tunnel"))
     absolute = plan(cfg, tunnel_run, (CONFIGS.parent / "datasets" / "tunnel").resolve())
@@ -128,7 +127,7 @@ def test_max_rounds_equal_to_the_config_changes_nothing(tunnel_run: Path) -> Non
     from lfdpipe.stages.improve import plan
     from lfdpipe.tasks import load_config
 
-    cfg = load_config(TUNNEL_TASK)
+    cfg = load_config(CONFIGS / "tunnel.toml")
     assert (
         plan(cfg, tunnel_run, None, cfg.improve.max_rounds).config == plan(cfg, tunnel_run).config
     )
@@ -158,7 +157,7 @@ def test_two_tasks_never_share_a_run_folder(
     res = runner.invoke(app, ["ingest", CFG, "--run-dir", str(run)])
     assert res.exit_code == 1
     assert (
-        f"lfd: error: {run}: this run folder holds the outputs of task 'skim', not 'tunnel'; "
+        f"lfd: error: {run}: this run folder holds the outputs of task 'skim', not 'reactive'; "
         "give this task its own --run-dir"
     ) in res.stderr
     assert (run / "01_ingest" / "_manifest.json").read_bytes() == before
@@ -173,7 +172,7 @@ def test_run_says_which_data_improve_started_from(
     assert res.exit_code == 0, res.output
     initial = (CONFIGS.parent / "datasets" / "tunnel" / "initial").resolve()
     assert (
-        f"tunnel-task: note: --input feeds ingest only; improve started from {initial} "
+        f"tunnel: note: --input feeds ingest only; improve started from {initial} "
         "(improve.initial_input)"
     ) in res.stderr
     res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json"])
@@ -194,6 +193,6 @@ def test_the_full_evaluation_makes_exactly_the_evaluation_stale(
     res = runner.invoke(app, [*args, "--evaluate", "quick"])
     assert res.exit_code == 1
     assert res.output.strip() == (
-        f"lfd: error: {TUNNEL_TASK}: --evaluate quick: no [evaluate.quick] table "
+        f"lfd: error: {CONFIGS / 'tunnel.toml'}: --evaluate quick: no [evaluate.quick] table "
         "(the config's profiles: full)"
     )

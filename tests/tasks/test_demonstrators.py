@@ -30,9 +30,8 @@ from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig, ReactiveOperator, sensor_kind
 from lfdpipe.tasks.reactive.synth import record_reactive_demo
 from lfdpipe.tasks.reactive.watch import Disagreement, takeover_time
-from lfdpipe.tasks.tunnel.config import TunnelConfig
 from lfdpipe.tasks.tunnel.demonstrator import TunnelRouteOperator
-from tests.conftest import CONFIGS, TUNNEL_TASK
+from tests.conftest import CONFIGS
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
 
 INITIAL = CONFIGS.parent / "datasets" / "tunnel" / "initial"
@@ -53,15 +52,12 @@ def test_the_operator_kind_picks_the_sections_keys(tmp_path: Path) -> None:
     assert isinstance(corridor, ReactiveConfig)
     assert type(corridor.operator) is ReactiveOperator
     assert corridor.operator.kind == "wall_follower"
-    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL))
-    tunnel = load_config(TUNNEL_TASK)
-    assert isinstance(cfg, ReactiveConfig) and isinstance(tunnel, TunnelConfig)
+    cfg = load_config(CONFIGS / "tunnel.toml")
+    assert isinstance(cfg, ReactiveConfig)
     op = cfg.operator
-    assert isinstance(op, TunnelRouteOperator)
-    assert (op.stop_duration_s, op.reaction_delay_s) == (
-        tunnel.operator.stop_duration_s,
-        tunnel.operator.reaction_delay_s,
-    )
+    assert isinstance(op, TunnelRouteOperator)  # the route operator's keys, the paper's values
+    assert (op.stop_duration_s, op.reaction_delay_s) == ((9.5, 10.5), (0.2, 0.8))
+    assert (op.forward_speed_mps, op.turn_rate_dps) == (1.5, 7.0)
 
 
 @pytest.mark.parametrize(

@@ -28,7 +28,7 @@ from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
-from tests.conftest import DATASETS, ROOT, config_of
+from tests.conftest import CONFIGS, DATASETS, ROOT
 
 GOLDEN = ROOT / "tests" / "golden"
 #: config -> the sample folder whose first two logs are pinned
@@ -69,7 +69,7 @@ def _table(path: Path) -> dict[str, Any]:
 
 def _pinned(name: str, tmp: Path) -> dict[str, Any]:
     """Run ingest, extract, segment and fit on the config's first two logs."""
-    cfg = load_config(config_of(name))
+    cfg = load_config(CONFIGS / f"{name}.toml")
     logs = tmp / "logs"
     logs.mkdir()
     for src in sorted(SAMPLES[name].glob("*.mcap"))[:2]:

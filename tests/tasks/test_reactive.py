@@ -1,9 +1,8 @@
 """The reactive family: a robot from a config file, on the corridor sample and as a CSV.
 
 Checks the issue's acceptance numbers on the shipped corridor example (policy against
-its baselines in the same run, laps in closed loop), the CSV path to the end, the
-tunnel's sonar features recomputed by the family, and one clean error for each kind of
-bad input.
+its baselines in the same run, laps in closed loop), the CSV path to the end, and one
+clean error for each kind of bad input.
 """
 
 from __future__ import annotations
@@ -26,19 +25,14 @@ from lfdpipe.errors import ConfigError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.io.signals import _plugin_flattener
-from lfdpipe.models.gmr import GMR
 from lfdpipe.schemas import read_table
 from lfdpipe.stages.extract import extract
-from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
-from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import sensor_kind
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.policy import predict_actions
-from lfdpipe.tasks.tunnel.fit import fit_tunnel
-from tests.conftest import CONFIGS, TUNNEL_TASK, copy_run
-from tests.tasks.tunnel_reactive import tunnel_as_reactive
+from tests.conftest import CONFIGS, copy_run
 
 VOCAB = ["forward", "veer_right", "veer_left", "turn_left"]
 
@@ -362,75 +356,6 @@ def test_range_topics_one_per_transducer_become_sectors(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_the_tunnel_is_an_instance_of_the_family(tunnel_run: Path, tmp_path: Path) -> None:
-    """The tunnel's sonar ring, sectors, flag and commands, as a reactive config: same
-    features, and the command stream cut the same way (segment.method = "commands")."""
-    t = load_config(TUNNEL_TASK)
-    cfg = tunnel_as_reactive(tmp_path, t.ingest.input / "initial" / "loop_000.mcap")
-    c = load_config(cfg)
-    ingest(c, tmp_path / "run")
-    extract(c, tmp_path / "run")
-    mine = read_table(tmp_path / "run" / "02_extract" / "features.parquet").to_pandas()
-    theirs = read_table(tunnel_run / "02_extract" / "features.parquet").to_pandas()
-    eps = read_table(tunnel_run / "01_ingest" / "episodes.parquet").to_pandas()
-    ei = int(eps.loc[eps["episode_id"] == "initial__loop_000", "episode_index"].iloc[0])
-    theirs = theirs[theirs["episode_index"] == ei].reset_index(drop=True)
-    assert len(mine) == len(theirs)
-    for a, b in (
-        ("front", "fd"),
-        ("left", "ld"),
-        ("right", "rd"),
-        ("flag", "flag"),
-        ("lsp", "lsp"),
-        ("asp", "asp"),
-    ):
-        np.testing.assert_array_equal(mine[a].to_numpy(), theirs[b].to_numpy(), err_msg=a)
-    # segments: the same cuts of the 10 Hz commands, U-turns and times included
-    segment(c, tmp_path / "run")
-    got = read_table(tmp_path / "run" / "03_segment" / "segments.parquet").to_pandas()
-    want = read_table(tunnel_run / "03_segment" / "segments.parquet").to_pandas()
-    want = want[want["episode_index"] == ei].assign(episode_index=0).reset_index(drop=True)
-    assert "u_turn" in set(got["label"])
-    pd.testing.assert_frame_equal(got, want)
-    rows = read_table(tmp_path / "run" / "03_segment" / "features.parquet").to_pandas()
-    theirs_rows = read_table(tunnel_run / "03_segment" / "features.parquet").to_pandas()
-    theirs_rows = theirs_rows[theirs_rows["episode_index"] == ei]
-    assert list(rows["segment"]) == list(theirs_rows["segment"])
-    score = json.loads((tmp_path / "run" / "03_segment" / "_manifest.json").read_text())
-    tunnel = json.loads((tunnel_run / "03_segment" / "_manifest.json").read_text())
-    eps = score["metrics"]["episodes"]
-    assert eps == {"loop_000": tunnel["metrics"]["episodes"]["initial__loop_000"]}
-    assert eps["loop_000"]["agreement"] > 0.99
-    # fit: what the demonstrations show about the actions, as the tunnel's fit finds it on
-    # the same episode; the classifier and the speeds' GMR decide alike on every decision
-    # (the same EM on the same data, its columns in the family's order: sectors, flag)
-    fit(c, tmp_path / "run")
-    arrays, meta = load_model(tmp_path / "run" / "models", c.fit.name)
-    segs_ep = read_table(tunnel_run / "03_segment" / "segments.parquet").to_pandas()
-    segs_ep = segs_ep[segs_ep["episode_index"] == ei]
-    t_arrays, t_meta = fit_tunnel(t, theirs_rows.reset_index(drop=True), segs_ep, None)
-    assert meta["actions"] == t_meta["actions"] == sorted(set(rows["segment"]))
-    for k in ("action_angle", "action_min_s", "action_next", "action_first"):
-        np.testing.assert_array_equal(arrays[k], t_arrays[k], err_msg=k)
-    assert (meta["route"], meta["route_end_flag"]) == (t_meta["route"], t_meta["route_end_flag"])
-    assert {k: v for k, v in meta["side_width"].items() if k != "sectors"} == t_meta["drift_width"]
-    X = rows[["front", "left", "right", "flag"]].to_numpy(dtype=np.float64)
-    n = len(meta["actions"])
-    t_cls = {k[len("classifier.") :]: v for k, v in t_arrays.items() if k.startswith("classifier.")}
-    np.testing.assert_array_equal(
-        predict_actions(arrays, X, n), predict_actions(t_cls, X[:, [3, 0, 1, 2]], n)
-    )
-    gmr = {k[len("gmr.") :]: v for k, v in arrays.items() if k.startswith("gmr.")}
-    assert len(gmr["weights"]) == len(t_arrays["weights"])
-    i_in, i_out = np.arange(4), np.array([4, 5])
-    mine_v = GMR.from_gmm(gmr["weights"], gmr["means"], gmr["covariances"], i_in, i_out)
-    want_v = GMR.from_gmm(
-        t_arrays["weights"], t_arrays["means"], t_arrays["covariances"], i_in, i_out
-    )
-    mine_v, want_v = mine_v.predict_mean(X), want_v.predict_mean(X[:, [3, 0, 1, 2]])
-    np.testing.assert_allclose(mine_v, want_v, atol=1e-6)
-
-
 def test_lfd_init_writes_a_starter_config_that_runs(tmp_path: Path, runner: CliRunner) -> None:
     logs = sorted((CONFIGS.parent / "datasets" / "corridor" / "initial").glob("*.mcap"))[:2]
     data = tmp_path / "logs"
@@ -663,7 +588,7 @@ def test_a_sensor_kind_from_a_users_package_reads_its_own_data(tmp_path: Path) -
 
 
 def test_an_update_refines_each_actions_components_where_the_new_samples_are() -> None:
-    from lfdpipe.tasks.reactive.policy import fit_classifier, predict_actions
+    from lfdpipe.tasks.reactive.policy import fit_classifier
 
     rng = np.random.default_rng(5)
     # action 0 around (0, 0), action 1 around (3, 0) and (0, 3): well apart

@@ -1,7 +1,7 @@
 """The tunnel driven by the reactive family: its sonar ring, its policy, in PyBullet.
 
-The tunnel seed as a config of the family (tests/tasks/tunnel_reactive.py: every value
-from configs/tunnel.toml) learns from the tunnel's demonstrations and drives
+The tunnel seed, a config of the family (configs/tunnel.toml, fewer scenes:
+tests/tasks/tunnel_reactive.py), learns from the tunnel's demonstrations and drives
 the tunnel's route in the family's PyBullet world with the family's driver - the
 simulated sonar hearing the nearest echo in each transducer's cone, from the
 transducer's place on the body - and the route is the one the demonstrations drove.
@@ -9,7 +9,6 @@ transducer's place on the body - and the route is the one the demonstrations dro
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -26,9 +25,7 @@ from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.layouts import lay_out
-from lfdpipe.tasks.tunnel.config import TunnelConfig
-from lfdpipe.tasks.tunnel.reproduce import tunnel_scenes
-from tests.conftest import CONFIGS, TUNNEL_TASK
+from tests.conftest import CONFIGS
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
 
 TUNNEL = CONFIGS.parent / "datasets" / "tunnel"  # both batches, as configs/tunnel.toml
@@ -78,13 +75,12 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     assert 95.0 < auto["time_s_mean"] < 120.0
     manual = m["summary"]["training_manual"]
     assert (manual["scenes"], manual["successes"]) == (10, 10)
-    # the unseen tunnels are the ones the tunnel's own reproduce draws, and driven
-    tunnel = load_config(TUNNEL_TASK)
-    assert isinstance(tunnel, TunnelConfig)
-    theirs = [s.tunnel for s in tunnel_scenes(tunnel, 0)][:2]
+    # the unseen tunnels: the layout's parameters drawn from their ranges with the seed's
+    # seed (the seed task's own reproduce drew these), and driven
     unseen = [r for r in m["scenarios"] if r["kind"] == "generalisation" and "ablation" not in r]
     assert [r["scene"] for r in unseen] == [
-        {k: getattr(t, k) for k in ("main_length_m", "branch_length_m", "width_m")} for t in theirs
+        {"main_length_m": 20.8, "branch_length_m": 20.25, "width_m": 3.15},
+        {"main_length_m": 25.96, "branch_length_m": 17.67, "width_m": 2.92},
     ]
     assert m["summary"]["generalisation_autonomous"]["successes"] == 2
     rollouts = pd.read_parquet(run / "05_reproduce" / "rollouts.parquet")
@@ -195,34 +191,3 @@ def test_unseen_worlds_need_a_layout_and_ranges_that_build(tmp_path: Path) -> No
     bad.write_text(text.replace('layout = "tunnel"', 'layout = ""').replace("layout_params", "#"))
     with pytest.raises(ConfigError, match="unseen worlds are drawn from a layout"):
         load_config(bad)
-
-
-def test_the_shipped_tunnel_config_is_the_seeds_values_as_a_reactive_config(
-    tmp_path: Path,
-) -> None:
-    # configs/tunnel.toml, written by hand, holds every value of the tunnel seed's own
-    # config (tests/data/tunnel-task.toml) as tunnel_as_reactive translates it
-    shipped = load_config(CONFIGS / "tunnel.toml")
-    made = load_config(
-        tunnel_as_reactive(
-            tmp_path,
-            TUNNEL,
-            starts=10,
-            unseen=4,
-            no_flag=True,
-            variants=("paper",),
-            comparison_scenes=2,
-            improve_input=INITIAL,
-        )  # fmt: skip
-    )
-    assert isinstance(shipped, ReactiveConfig) and isinstance(made, ReactiveConfig)
-    for section in ("sensor", "actions", "scene", "operator", "segment", "reproduce"):
-        assert getattr(shipped, section) == getattr(made, section), section
-    assert shipped.ingest.input == made.ingest.input
-    assert shipped.improve == dataclasses.replace(made.improve, unseen_scenes=0)
-    assert shipped.fit == dataclasses.replace(made.fit, name="tunnel-gmm")
-    assert shipped.report == made.report
-    # the transducer-health bounds are the seed's (the family's defaults are looser)
-    assert shipped.extract == dataclasses.replace(
-        made.extract, max_invalid_fraction=0.5, max_invalid_s=15.0
-    )

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from lfdpipe.report.document import Table, confusion_table, of, plural
+from lfdpipe.report.figures import fig_bic
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 
@@ -101,13 +102,14 @@ def _loop_row(imp: dict[str, Any] | None) -> list[HeadlineRow]:
     n = sum(r["interventions"] for r in lc)
     samples = [r["samples"] for r in lc if r.get("samples")]
     ended = "success" if imp["success"] else "no success"
+    first = imp.get("initial_samples", "-")
+    grew = f"{first} -> {samples[-1]}" if samples else f"{first} (no update)"
     return [
         (
             "supervisor loop from its weak start: scenes completed per round",
             " -> ".join(f"{r['successes']}" for r in lc) + f" of {lc[-1]['scenes']}",
             "-",
-            f"{ended} in round {lc[-1]['round']}; {n} {plural(n, 'correction')}; samples "
-            f"{imp.get('initial_samples', '-')} -> {samples[-1] if samples else '-'}",
+            f"{ended} in round {lc[-1]['round']}; {n} {plural(n, 'correction')}; samples {grew}",
         )
     ]
 
@@ -131,6 +133,11 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
             out.append(
                 (name, TF.fig_reactive_features(data.features, inputs, actions, figdir / name))
             )
+    gmr = data.model[1].get("metrics", {}).get("gmr") if data.model is not None else None
+    if gmr and gmr.get("bic_curve"):
+        name = "bic.png"
+        what = "speeds' GMM (GMR to lsp, asp)"
+        out.append((name, fig_bic(gmr["bic_curve"], gmr["n_components"], what, figdir / name)))
     selection = data.model[1].get("selection") if data.model is not None else None
     if selection:
         name = "selection.png"

@@ -1,5 +1,8 @@
-"""The tunnel task: a P3-DX inspecting a mining tunnel from sonar (the seed paper).
+"""The tunnel seed's plugins for the reactive family (``configs/tunnel.toml``).
 
-:class:`~lfdpipe.tasks.tunnel.task.TunnelTask` is registered as ``tunnel``; its config
-sections are in :mod:`lfdpipe.tasks.tunnel.config`.
+The seed paper's P3-DX inspecting a mining tunnel is a config of the reactive family;
+what is the tunnel's own is registered by name: the ``tunnel`` scene layout
+(:mod:`lfdpipe.tasks.tunnel.layout`) and the ``tunnel_route`` demonstrator, the
+paper's teleoperator (:mod:`lfdpipe.tasks.tunnel.demonstrator`), which records in the
+tunnel's own simulator (:mod:`lfdpipe.sim.teleop_tunnel`).
 """
