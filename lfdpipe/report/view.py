@@ -6,15 +6,14 @@ scene's start):
 - ``demos/<episode>/``: each demonstration's path (a static strip) and the tool or robot
   moving along it (``tool``), its feature columns as plots (``features/<column>``), its
   segment labels as a text log (``segment``), its task frames as transforms
-  (``frames/<name>``, with axes), and for a sonar task every scan's rays from the
-  transducers to their echoes (``sonar``);
+  (``frames/<name>``, with axes), and for a ring of range transducers (a reactive
+  ``pointcloud`` sensor with ``positions_m``) every scan's rays from the transducers to
+  their echoes (``sonar``);
 - ``reproduce/<run>/<scene>/`` (``<run>``: the mode, with its ablation): what the robot
   did (``path``, ``tool``), what the learned model commanded (``commanded``), the GMR
-  covariance envelope (``envelope``: 2-sigma ellipsoids every ``ENVELOPE_EVERY_S``; the
-  tunnel's speed envelope as ``gmr/<speed>``, ``gmr/<speed>_upper``/``_lower`` plots),
-  the scene's task frames, the sector rays of a mobile robot (``sectors``), and the
-  safety events as a text log (``events``: collision stops as errors, deviation
-  warnings as warnings).
+  covariance envelope (``envelope``: 2-sigma ellipsoids every ``ENVELOPE_EVERY_S``),
+  the scene's task frames, and the safety events as a text log (``events``: collision
+  stops as errors, deviation warnings as warnings).
 
 Quaternions in lfdpipe are wxyz; Rerun takes xyzw. The recording is deterministic in
 content; its bytes differ between writes (Rerun's row ids are time-based).
@@ -208,7 +207,9 @@ def _demos(v: _View, run_dir: Path, manifest: dict[str, Any], scale: float) -> N
     eps = _read(run_dir / "01_ingest" / "episodes.parquet")
     ids = dict(zip(eps["episode_index"], eps["episode_id"], strict=True)) if eps is not None else {}
     frames = _read(run_dir / "02_extract" / "frames.parquet")
-    sonar_cfg = manifest.get("config", {}).get("sonar")
+    sensor = manifest.get("config", {}).get("sensor") or {}
+    # a ring of transducers at their places on the body (a mobile robot's sonar)
+    ring = sensor.get("positions_m") if sensor.get("kind") == "pointcloud" else None
     for (e,), part in _groups(feats, ["episode_index"]):
         eid = str(ids.get(e, f"episode_{int(e):06d}"))
         base = f"demos/{eid}"
@@ -231,8 +232,10 @@ def _demos(v: _View, run_dir: Path, manifest: dict[str, Any], scale: float) -> N
                     continue
                 pose = [row[a] for a in ("x", "y", "z", "qw", "qx", "qy", "qz")]
                 v.frame(f"{base}/frames/{row['frame']}", pose, 0.1 * scale)
-        if sonar_cfg:
-            _sonar(v, run_dir / "01_ingest" / eid, base, sonar_cfg, float(part["t_ns"].iloc[0]))
+        if ring:
+            signal = str(sensor.get("signal", "sonar"))
+            t0 = float(part["t_ns"].iloc[0])
+            _sonar(v, run_dir / "01_ingest" / eid, base, signal, ring, t0)
 
 
 def _yaw(df: pd.DataFrame) -> np.ndarray:
@@ -241,9 +244,14 @@ def _yaw(df: pd.DataFrame) -> np.ndarray:
     return yaw
 
 
-def _sonar(v: _View, ep_dir: Path, base: str, geom: dict[str, Any], t0_ns: float) -> None:
-    """Every scan's rays, transducer to echo, in the world (the odometry pose at the scan)."""
-    sonar, pose = _read(ep_dir / "sonar.parquet"), _read(ep_dir / "pose.parquet")
+def _sonar(
+    v: _View, ep_dir: Path, base: str, signal: str, ring: list[list[float]], t0_ns: float
+) -> None:
+    """Every scan's rays, transducer to echo, in the world (the odometry pose at the scan).
+
+    ``ring``: each transducer's [x, y] on the body (m), in the order of ``sensor_index``.
+    """
+    sonar, pose = _read(ep_dir / f"{signal}.parquet"), _read(ep_dir / "pose.parquet")
     if sonar is None or pose is None or pose.empty:
         return
     sonar = sonar[sonar["valid"]]
@@ -255,7 +263,8 @@ def _sonar(v: _View, ep_dir: Path, base: str, geom: dict[str, Any], t0_ns: float
     py = np.interp(t, tp, pose["pose.position.y"].to_numpy(float))
     yaw = np.interp(t, tp, np.unwrap(_yaw(pose)))
     k = sonar["sensor_index"].to_numpy(int)
-    sx, sy = np.asarray(geom["sonar_x_m"])[k], np.asarray(geom["sonar_y_m"])[k]
+    at = np.asarray(ring, dtype=float)
+    sx, sy = at[k, 0], at[k, 1]
     ex, ey = sonar["x_m"].to_numpy(float), sonar["y_m"].to_numpy(float)
     c, s = np.cos(yaw), np.sin(yaw)
 
@@ -292,17 +301,8 @@ def _reproductions(v: _View, run_dir: Path, scale: float) -> None:
         cov = _covariances(part)
         if cov is not None and cmd is not None:
             _envelope(v, f"{base}/envelope", t, cmd, cov)
-        for speed in ("lsp", "asp"):
-            if f"gmr_{speed}" in part and f"gmr_var_{speed}" in part:
-                mean = part[f"gmr_{speed}"].to_numpy(float)
-                sd = np.sqrt(np.clip(part[f"gmr_var_{speed}"].to_numpy(float), 0.0, None))
-                v.scalars(f"{base}/gmr/{speed}", t, mean)
-                v.scalars(f"{base}/gmr/{speed}_upper", t, mean + 2 * sd)
-                v.scalars(f"{base}/gmr/{speed}_lower", t, mean - 2 * sd)
         if "mahalanobis" in part:
             v.scalars(f"{base}/mahalanobis", t, part["mahalanobis"].to_numpy(float))
-        if xyz is not None and {"fd", "ld", "rd", "yaw"} <= set(part.columns):
-            _sectors(v, f"{base}/sectors", part, t, xyz)
         for name, pose in (frames.get((mode, scene)) or {}).items():
             v.frame(f"{base}/frames/{name}", pose, 0.1 * scale)
     _events(v, run_dir)
@@ -326,27 +326,6 @@ def _envelope(v: _View, path: str, t: np.ndarray, centre: np.ndarray, cov: np.nd
         ),  # fmt: skip
         n=len(idx),
     )
-
-
-def _sectors(v: _View, path: str, part: pd.DataFrame, t: np.ndarray, xyz: np.ndarray) -> None:
-    """Front, left and right sector distances as rays from the robot (decision rate)."""
-    yaw = part["yaw"].to_numpy(float)
-    d = part[["fd", "ld", "rd"]].to_numpy(float)
-    keep = np.isfinite(d).all(axis=1) & np.isfinite(xyz).all(axis=1)
-    if "fd" in part and len(t) > 1:  # one set of rays per decision: where the reading changes
-        changed = np.r_[True, (np.abs(np.diff(d, axis=0)) > 0).any(axis=1)]
-        keep &= changed
-    idx = np.flatnonzero(keep)
-    if not idx.size:
-        return
-    strips = []
-    for i in idx:
-        o = xyz[i]
-        for dist, off in zip(d[i], (0.0, np.pi / 2, -np.pi / 2), strict=True):
-            a = yaw[i] + off
-            strips.append([o, o + dist * np.array([np.cos(a), np.sin(a), 0.0])])
-    cols = v.rr.LineStrips3D.columns(strips=strips).partition(lengths=[3] * idx.size)
-    v.columns(path, t[idx], cols)
 
 
 def _events(v: _View, run_dir: Path) -> None:

@@ -72,7 +72,7 @@ def test_the_real_lerobot_loads_the_exports(exports, tunnel_run, reach_run):
     assert res.returncode == 0, res.stderr[-3000:]
     seen = json.loads(res.stdout.strip().splitlines()[-1])
     cases = {
-        "tunnel": (tunnel_run, ["flag", "fd", "ld", "rd"], ["lsp", "asp"], 1),
+        "tunnel": (tunnel_run, ["front", "left", "right", "flag"], ["lsp", "asp"], 1),
         "reach": (reach_run, ["x", "y", "z", "qw", "qx", "qy", "qz"], None, 50),
     }
     for name, (run, state_cols, action_cols, fps) in cases.items():

@@ -47,7 +47,7 @@ def tunnel_view(tunnel_run, tmp_path_factory):
 
 
 @pytest.mark.viewer
-def test_tunnel_view_holds_demos_sonar_routes_envelopes_and_events(tunnel_run, tunnel_view):
+def test_tunnel_view_holds_demos_sonar_routes_and_events(tunnel_run, tunnel_view):
     doc, seen = tunnel_view
     assert {e.lstrip("/") for e in seen} >= set(doc["entities"]) - {"/"}
     feats = pd.read_parquet(tunnel_run / "03_segment" / "features.parquet")
@@ -56,18 +56,13 @@ def test_tunnel_view_holds_demos_sonar_routes_envelopes_and_events(tunnel_run, t
         n = int((feats["episode_index"] == e).sum())
         assert seen[f"/demos/{eid}/tool"]["timed"] == n  # the robot at every decision
         assert seen[f"/demos/{eid}/path"]["static"] == 1
-        assert seen[f"/demos/{eid}/features/fd"]["timed"] == n
+        assert seen[f"/demos/{eid}/features/front"]["timed"] == n
         scans = pd.read_parquet(tunnel_run / "01_ingest" / eid / "sonar.parquet")
         valid = scans[scans["valid"]]
         assert seen[f"/demos/{eid}/sonar"]["timed"] == valid["t_ns"].nunique()  # a row per scan
     roll = pd.read_parquet(tunnel_run / "05_reproduce" / "rollouts.parquet")
-    one = roll[(roll["mode"] == "autonomous") & (roll["scenario"] == "training_00")]
-    base = "/reproduce/autonomous/training_00"
-    assert seen[f"{base}/tool"]["timed"] == len(one)
-    upper = np.array(_column(seen[f"{base}/gmr/lsp_upper"], "Scalars:scalars"), dtype=float)
-    want = (one["gmr_lsp"] + 2 * np.sqrt(one["gmr_var_lsp"])).dropna()  # before the first decision
-    np.testing.assert_allclose(upper.ravel(), want.to_numpy(), rtol=1e-6)
-    assert seen[f"{base}/sectors"]["timed"] > 0
+    one = roll[(roll["mode"] == "autonomous") & (roll["scenario"] == "start_00")]
+    assert seen["/reproduce/autonomous/start_00/tool"]["timed"] == len(one)
     events = pd.read_parquet(tunnel_run / "05_reproduce" / "events.parquet")
     assert len(events)  # the no-flag ablation times out: there is something to show
     for (mode, scene), part in events.groupby(["mode", "scenario"]):  # mode names the ablation
