@@ -18,7 +18,7 @@ from types import TracebackType
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["World2D", "RouteProgress", "segments_of", "path_distance"]
+__all__ = ["World2D", "RouteProgress", "segments_of", "path_distance", "PathIndex"]
 
 Array = npt.NDArray[np.float64]
 
@@ -33,6 +33,54 @@ def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     u = np.clip(((p - a) * ab).sum(axis=2) / L2, 0.0, 1.0)
     d = np.linalg.norm(p - (a + u[:, :, None] * ab), axis=2)
     return np.asarray(d.min(axis=1))
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from points ``p`` to segments ``a``-``b``, pairwise over a leading axis.
+
+    The arithmetic of :func:`path_distance` (each pair computed alike), so a minimum over
+    pairs is the minimum :func:`path_distance` finds, to the bit.
+    """
+    ab = b - a
+    L2 = np.maximum((ab**2).sum(axis=-1), 1e-12)
+    u = np.clip(((p - a) * ab).sum(axis=-1) / L2, 0.0, 1.0)
+    return np.asarray(np.linalg.norm(p - (a + u[..., None] * ab), axis=-1))
+
+
+class PathIndex:
+    """The distance from points to the nearest of several polylines, without trying every one.
+
+    ``nearest(points)`` equals ``min(path_distance(points, path) for path in paths)`` bit
+    for bit: a KD-tree over the segments' midpoints bounds each point's distance by its
+    nearest midpoint's (a midpoint lies on its segment), and only the segments whose
+    midpoint lies within that bound plus the longest half segment can be nearer.
+    """
+
+    def __init__(self, paths: Sequence[np.ndarray]) -> None:
+        from scipy.spatial import cKDTree
+
+        polylines = [np.asarray(q, dtype=np.float64) for q in paths if len(q) > 1]
+        empty = [np.empty((0, 2))]
+        self._a = np.concatenate([q[:-1] for q in polylines] + empty).reshape(-1, 2)
+        self._b = np.concatenate([q[1:] for q in polylines] + empty).reshape(-1, 2)
+        mid = (self._a + self._b) / 2
+        self._half = float(np.linalg.norm(self._b - self._a, axis=1).max()) / 2 if len(mid) else 0.0
+        self._tree = cKDTree(mid) if len(mid) else None
+
+    def nearest(self, points: npt.ArrayLike) -> np.ndarray:
+        """Distance (m) from each 2-D point (n, 2) to the nearest segment of any path."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if self._tree is None or not len(p):
+            return np.full(len(p), np.inf)
+        bound, _ = self._tree.query(p)
+        near = self._tree.query_ball_point(p, bound * (1 + 1e-9) + self._half + 1e-9)
+        counts = np.fromiter((len(c) for c in near), dtype=np.intp, count=len(p))
+        seg = np.concatenate([np.asarray(c, dtype=np.intp) for c in near])
+        pt = np.repeat(np.arange(len(p)), counts)
+        d = _segment_distance(p[pt], self._a[seg], self._b[seg])
+        out = np.full(len(p), np.inf)
+        np.minimum.at(out, pt, d)
+        return out
 
 
 def segments_of(walls: Sequence[Sequence[float]], boxes: Sequence[Sequence[float]]) -> Array:

@@ -23,7 +23,7 @@ from lfdpipe.stages.report import report
 from lfdpipe.stages.reproduce import reproduce
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
-from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.config import ReactiveConfig, unseen_scene
 from lfdpipe.tasks.reactive.layouts import lay_out
 from tests.conftest import CONFIGS
 from tests.tasks.tunnel_reactive import DEMONSTRATED_ROUTE, tunnel_as_reactive
@@ -53,6 +53,8 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
             no_flag=True,
             variants=("paper",),
             comparison_scenes=1,
+            sweep={"width_m": [2.5, 3.0, 3.5]},
+            sweep_scenes=1,
         )  # fmt: skip
     )
     assert isinstance(cfg, ReactiveConfig)
@@ -108,8 +110,18 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
     assert all(r["failure"].startswith("off the route: ") for r in blind)
     assert all(r != DEMONSTRATED_ROUTE for r in _runs(rollouts, "autonomous_no_flag").values())
+    # the band sweep: unseen world 0 again, its width drawn in each band, the rest as drawn
+    sweep = m["sweep"]
+    assert [(b["parameter"], b["band"], b["scenes"]) for b in sweep] == [
+        ("width_m", [2.5, 3.0], 1), ("width_m", [3.0, 3.5], 1),
+    ]  # fmt: skip
+    assert all(b["successes"] + len(b["failed"]) == 1 for b in sweep)
     # the report says so, from this run's numbers
     md = (run / "06_report" / "report.md").read_text()
+    table = md.split("## Unseen worlds per band (reproduce.sweep)")[1].split("## ")[0]
+    for b in sweep:
+        lo, hi = b["band"]
+        assert f"| width_m {lo:g}-{hi:g} | {b['successes']} of 1 | {b['collisions']} |" in table
     assert "| closed loop: unseen worlds of the layout completed | 2 of 2, 0 collisions |" in md
     assert "| closed loop without the context flag: routes completed | 0 of 1, 0 collisions |" in md
     assert "| no_flag | 0 of 1 | 0 of 1 | 0 |" in md
@@ -191,3 +203,44 @@ def test_unseen_worlds_need_a_layout_and_ranges_that_build(tmp_path: Path) -> No
     bad.write_text(text.replace('layout = "tunnel"', 'layout = ""').replace("layout_params", "#"))
     with pytest.raises(ConfigError, match="unseen worlds are drawn from a layout"):
         load_config(bad)
+
+
+def test_a_band_of_the_sweep_is_the_unseen_world_with_one_parameter_narrowed(
+    tmp_path: Path,
+) -> None:
+    cfg = load_config(tunnel_as_reactive(tmp_path, INITIAL, unseen=4))
+    assert isinstance(cfg, ReactiveConfig)
+    for k in range(4):
+        world = unseen_scene(cfg, k).layout_params
+        narrow = unseen_scene(cfg, k, {"width_m": (2.5, 2.75)}).layout_params
+        # the same lengths (the draws keep their order), the width within the band
+        assert {n: narrow[n] for n in ("main_length_m", "branch_length_m")} == {
+            n: world[n] for n in ("main_length_m", "branch_length_m")
+        }
+        assert 2.5 <= narrow["width_m"] <= 2.75
+    # a parameter the unseen worlds do not draw is drawn after the others
+    stub = unseen_scene(cfg, 0, {"stub_length_m": (1.0, 2.0)}).layout_params
+    assert 1.0 <= stub["stub_length_m"] <= 2.0
+    assert stub["width_m"] == unseen_scene(cfg, 0).layout_params["width_m"]
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["reproduce.sweep_scenes=2"], r"sweep_scenes': sweeps bands of a layout parameter"),
+        (["reproduce.sweep={width_m=[3.0, 2.5]}", "reproduce.sweep_scenes=2"],
+         r"sweep\.width_m': \[3\.0, 2\.5\]: expected 2-21 band edges, increasing"),
+        (["reproduce.sweep={length_m=[3.0, 3.5]}", "reproduce.sweep_scenes=2"],
+         r"sweep\.length_m': is no parameter of layout 'tunnel' \(main_length_m, "),
+        (["reproduce.sweep={width_m=[0.5, 1.0]}", "reproduce.sweep_scenes=2"],
+         r"sweep\.width_m': band \[0\.5, 1\], world 0: width_m 0\.\d+: a drift narrower"),
+    ],
+)  # fmt: skip
+def test_a_sweep_is_checked_at_load(sets: list[str], message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_config(CONFIGS / "tunnel.toml", sets)
+    full = load_config(CONFIGS / "tunnel.toml", evaluate="full")
+    assert isinstance(full, ReactiveConfig)
+    assert (full.reproduce.sweep_scenes, full.reproduce.sweep) == (
+        24, {"width_m": (2.5, 2.75, 3.0, 3.25, 3.5)},
+    )  # fmt: skip

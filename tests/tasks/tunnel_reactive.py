@@ -81,13 +81,16 @@ def tunnel_as_reactive(
     comparison_scenes: int = 0,
     improve_input: Path | None = None,
     improve_unseen: int = 0,
+    sweep: dict[str, list[float]] | None = None,
+    sweep_scenes: int = 0,
 ) -> Path:
     """Write configs/tunnel.toml reading ``data``, these scenes and comparisons; return its path.
 
     ``starts``: the first this many training starts; ``unseen``, ``no_flag``,
     ``variants``, ``comparison_scenes``: those keys of ``[reproduce]``;
     ``improve_input`` (default ``data``) and ``improve_unseen``: the supervisor loop's
-    weak start and unseen worlds. No full-evaluation profile.
+    weak start and unseen worlds; ``sweep``, ``sweep_scenes``: the band sweep. No
+    full-evaluation profile.
     """
     doc = json.loads(json.dumps(_SHIPPED))  # a deep copy
     doc["run_dir"] = str(tmp / "run")
@@ -99,6 +102,8 @@ def tunnel_as_reactive(
     rep = doc["reproduce"]
     rep |= {"unseen_scenes": unseen, "no_flag": no_flag, "variants": list(variants)}
     rep["comparison_scenes"] = comparison_scenes
+    if sweep:
+        rep |= {"sweep_scenes": sweep_scenes, "sweep": sweep}
     doc["improve"]["initial_input"] = str(improve_input or data)
     doc["improve"]["unseen_scenes"] = improve_unseen
     del doc["evaluate"]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -44,7 +45,7 @@ from lfdpipe.sections import (
     SegmentBase,
 )
 from lfdpipe.sim.worlds import SIMULATORS
-from lfdpipe.tasks.reactive.layouts import LaidOut, lay_out
+from lfdpipe.tasks.reactive.layouts import LaidOut, lay_out, scene_layout
 
 __all__ = [
     "ReactiveConfig",
@@ -721,6 +722,12 @@ class ReactiveReproduce(Section):
     unseen_seed: int = field(default=500, metadata={"ge": 0})
     # ... layout parameter -> [low, high]
     unseen_ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    # the band sweep: sweep_scenes unseen worlds in every band of each parameter of sweep
+    # (layout parameter -> band edges, low to high), that parameter drawn within its band
+    # and the others from unseen_ranges as the unseen worlds draw them (the same lengths
+    # in every band); 0 = none
+    sweep_scenes: int = field(default=0, metadata={"ge": 0, "le": 100})
+    sweep: dict[str, tuple[float, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -762,13 +769,18 @@ class ReactiveImprove(ImproveBase):
     correction_s: float = field(default=20.0, metadata=POS)
 
 
-def unseen_scene(cfg: ReactiveConfig, k: int) -> ReactiveScene:
-    """Return the ``k``-th unseen world: the layout's parameters drawn from their ranges."""
+def unseen_scene(
+    cfg: ReactiveConfig, k: int, band: Mapping[str, tuple[float, float]] | None = None
+) -> ReactiveScene:
+    """Return the ``k``-th unseen world: the layout's parameters drawn from their ranges.
+
+    ``band`` narrows some ranges (a band of the sweep); a parameter of ``unseen_ranges``
+    keeps its place in the order of the draws, so the others are drawn as without it.
+    """
     rep, sc = cfg.reproduce, cfg.scene
     g = np.random.default_rng(rep.unseen_seed + k)
-    drawn = {
-        name: round(float(g.uniform(lo, hi)), 2) for name, (lo, hi) in rep.unseen_ranges.items()
-    }
+    ranges = {**rep.unseen_ranges, **(band or {})}
+    drawn = {name: round(float(g.uniform(lo, hi)), 2) for name, (lo, hi) in ranges.items()}
     return dataclasses.replace(
         sc, layout_params={**sc.layout_params, **drawn}, starts=sc.geometry.starts[:1]
     )
@@ -904,6 +916,42 @@ class ReactiveConfig(Config):
             except ValueError as exc:
                 raise KeyCheck("reproduce.unseen_ranges", f"unseen world {k}: {exc}", ()) from None
 
+    def _check_sweep(self) -> None:
+        """Raise KeyCheck unless every band of the sweep is a range of layout worlds."""
+        rep = self.reproduce
+        if rep.sweep_scenes == 0:
+            return
+        if not rep.sweep:
+            raise KeyCheck(
+                "reproduce.sweep_scenes",
+                "sweeps bands of a layout parameter: name it and its band edges in "
+                "[reproduce.sweep] (width_m = [2.5, 3.0, 3.5])",
+                (),
+            )
+        if not self.scene.layout:
+            raise KeyCheck(
+                "reproduce.sweep",
+                "its worlds are drawn from a layout's parameters: set scene.layout",
+                ("scene.layout",),
+            )
+        params = scene_layout(self.scene.layout).params
+        for name, edges in rep.sweep.items():
+            key = f"reproduce.sweep.{name}"
+            if name not in params:
+                known = ", ".join(params)
+                layout = self.scene.layout
+                raise KeyCheck(key, f"is no parameter of layout {layout!r} ({known})", ())
+            if not 2 <= len(edges) <= 21 or any(b <= a for a, b in itertools.pairwise(edges)):
+                raise KeyCheck(key, f"{list(edges)}: expected 2-21 band edges, increasing", ())
+            for lo, hi in itertools.pairwise(edges):
+                for k in range(rep.sweep_scenes):
+                    try:
+                        unseen_scene(self, k, {name: (lo, hi)}).check()
+                    except ValueError as exc:
+                        raise KeyCheck(
+                            key, f"band [{lo:g}, {hi:g}], world {k}: {exc}", ()
+                        ) from None
+
     def _check_driver(self) -> None:
         """Raise KeyCheck unless the driver's sectors are sectors, its action an action."""
         rep = self.reproduce
@@ -936,6 +984,7 @@ class ReactiveConfig(Config):
                 ("actions.vocabulary",),
             )
         self._check_unseen()
+        self._check_sweep()
         if rep.no_flag and self.extract.flag == "none":
             raise KeyCheck(
                 "reproduce.no_flag",

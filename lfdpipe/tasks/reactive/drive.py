@@ -16,6 +16,7 @@ record's ``failure`` says where it left it).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -379,9 +380,14 @@ def _drive(
     if watch is not None:
         events += watch.events
     if status == "timeout":
+        n_way = len(route.w)
+        where = (
+            f"{route.passed} of {n_way} waypoints" if route.passed < n_way
+            else f"every waypoint passed ({route.passed} passes), not back at the start"
+        )  # fmt: skip
         events.append(
             Event(t_s=round(n_steps * dt, 6), kind="timeout",
-                  note=f"{route.passed} of {len(route.w)} waypoints after {sc.time_limit_s} s")
+                  note=f"{where} after {sc.time_limit_s} s")
         )  # fmt: skip
     duration = round((step + 1) * dt, 3)
     record = _judged(cfg, f"start_{i:02d}", status, duration, route, min_clear, rows)
@@ -500,19 +506,58 @@ class _StartRun:
     index: int
     side_width: dict[str, Any] | None = None
     unseen: int = -1  # >= 0: the unseen world of that index, from its first start
+    band: dict[str, tuple[float, float]] | None = None  # that world drawn in a sweep's band
 
 
 def _drive_start(job: _StartRun) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     if job.unseen < 0:
         return drive_one(job.cfg, job.arrays, job.actions, job.index, job.side_width)
-    scene = unseen_scene(job.cfg, job.unseen)
+    scene = unseen_scene(job.cfg, job.unseen, job.band)
     cfg = dataclasses.replace(job.cfg, scene=scene)
     # its own sensor noise: that of a start after the scene's last
     noise = len(job.cfg.scene.geometry.starts) + job.unseen
     rec, rows, events = drive_one(cfg, job.arrays, job.actions, 0, job.side_width, noise)
     rec["name"], rec["kind"] = f"unseen_{job.unseen:02d}", "generalisation"
-    rec["scene"] = {k: scene.layout_params[k] for k in job.cfg.reproduce.unseen_ranges}
+    drawn = {**job.cfg.reproduce.unseen_ranges, **(job.band or {})}
+    rec["scene"] = {k: scene.layout_params[k] for k in drawn}
     return rec, rows, events
+
+
+def drive_sweep(
+    cfg: ReactiveConfig,
+    arrays: dict[str, np.ndarray],
+    actions: tuple[str, ...],
+    side_width: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Drive ``reproduce.sweep_scenes`` unseen worlds in every band of ``reproduce.sweep``.
+
+    World ``k`` of a band is the ``k``-th unseen world with the band's parameter drawn
+    within the band (the other parameters, and the sensor noise, as unseen world ``k``
+    has them). Returns one entry per band: the parameter, the band, the worlds driven,
+    completed and collided, and each failed world's parameters and failure.
+    """
+    rep = cfg.reproduce
+    bands = [
+        (name, band) for name, edges in rep.sweep.items() for band in itertools.pairwise(edges)
+    ]  # fmt: skip
+    jobs = [
+        _StartRun(cfg, arrays, actions, 0, side_width, k, {name: band})
+        for name, band in bands for k in range(rep.sweep_scenes)
+    ]  # fmt: skip
+    done = list(map_ordered(_drive_start, jobs, cfg.executor, "sweep worlds"))
+    out = []
+    for j, (name, (lo, hi)) in enumerate(bands):
+        recs = [rec for rec, _, _ in done[j * rep.sweep_scenes : (j + 1) * rep.sweep_scenes]]
+        failed = [
+            {"world": k, "scene": r["scene"], "failure": r.get("failure") or r["status"]}
+            for k, r in enumerate(recs) if not r["success"]
+        ]  # fmt: skip
+        out.append({
+            "parameter": name, "band": [lo, hi], "scenes": len(recs),
+            "successes": sum(bool(r["success"]) for r in recs),
+            "collisions": sum(int(r["collisions"]) for r in recs), "failed": failed,
+        })  # fmt: skip
+    return out
 
 
 def drive_scenes(
@@ -521,6 +566,7 @@ def drive_scenes(
     actions: tuple[str, ...],
     side_width: dict[str, Any] | None = None,
     limit: int = 0,
+    label: str = "",
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:
     """Drive the policy from every start pose and in the unseen worlds.
 
@@ -529,7 +575,8 @@ def drive_scenes(
     ``side_width`` is the model's ``side_width`` (the demonstrations' width between the
     walls, ``fit.width_sectors``), which ``reproduce.width_window`` adapts to. With
     ``limit`` only the first that many start poses and unseen worlds, each with the
-    sensor noise it has among all of them.
+    sensor noise it has among all of them. ``label`` names the policy in the progress
+    lines (a variant's name).
     """
     records: list[ReactiveScenario] = []
     rows: list[dict[str, Any]] = []
@@ -539,7 +586,8 @@ def drive_scenes(
         n_starts, n_unseen = min(limit, n_starts), min(limit, n_unseen)
     jobs = [_StartRun(cfg, arrays, actions, i, side_width) for i in range(n_starts)]
     jobs += [_StartRun(cfg, arrays, actions, 0, side_width, k) for k in range(n_unseen)]
-    for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, "start poses"):
+    what = f"start poses ({label})" if label else "start poses"
+    for rec, r, ev in map_ordered(_drive_start, jobs, cfg.executor, what):
         records.append(rec)
         rows += [{"scenario": rec["name"], "mode": "autonomous"} | x for x in r]
         events += [{"scenario": rec["name"], "mode": "autonomous"} | dict(e) for e in ev]

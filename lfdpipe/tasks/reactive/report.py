@@ -234,11 +234,39 @@ def _selection_table(metrics: dict[str, Any]) -> list[Table]:
     ]
 
 
+def _sweep_table(metrics: dict[str, Any]) -> list[Table]:
+    """Tabulate the band sweep: worlds completed per band, and where each failure was."""
+    sweep = metrics.get("reproduce", {}).get("sweep")
+    if not sweep:
+        return []
+    rows = []
+    for b in sweep:
+        lo, hi = b["band"]
+        failed = "; ".join(
+            f"world {f['world']} ({', '.join(f'{k} {v:g}' for k, v in f['scene'].items())}): "
+            f"{f['failure']}"
+            for f in b["failed"]
+        )  # fmt: skip
+        band = f"{b['parameter']} {lo:g}-{hi:g}"
+        rows.append(
+            (band, f"{b['successes']} of {b['scenes']}", str(b["collisions"]), failed or "-")
+        )
+    return [
+        Table(
+            "Unseen worlds per band (reproduce.sweep)",
+            ("band", "completed", "collisions", "failed worlds"),
+            rows,
+            "each band's worlds: the unseen worlds' draws with the band's parameter drawn "
+            "within the band (the same other parameters in every band)",
+        )
+    ]
+
+
 def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
-    """Tabulate the held-out confusion matrices and the driver ablation."""
+    """Tabulate the selection, the driver ablation, the band sweep, the confusion matrices."""
     ev = metrics.get("reproduce", {}).get("evaluation", {})
     actions = list(cfg.actions.actions)
-    out = _selection_table(metrics) + _ablation_table(cfg, metrics)
+    out = _selection_table(metrics) + _ablation_table(cfg, metrics) + _sweep_table(metrics)
     for key, title in (("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")):
         m = ev.get(key, {}).get("confusion")
         if not m:

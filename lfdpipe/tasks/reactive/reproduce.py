@@ -23,10 +23,15 @@ from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
 from lfdpipe.report.scenarios import summarise
 from lfdpipe.schemas import episode_names, read_table
-from lfdpipe.sim.world2d import path_distance
+from lfdpipe.sim.world2d import PathIndex
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
-from lfdpipe.tasks.reactive.drive import ReactiveScenario, drive_scenes, score_demonstrations
+from lfdpipe.tasks.reactive.drive import (
+    ReactiveScenario,
+    drive_scenes,
+    drive_sweep,
+    score_demonstrations,
+)
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import fit_reactive, selection_grid, training_arrays
 from lfdpipe.tasks.reactive.select import nested_predictions
@@ -59,6 +64,7 @@ def _path_errors(
     demos = [g[["x", "y"]].to_numpy(dtype=np.float64) for g in paths.values() if len(g) > 1]
     if not demos or rollouts.empty:
         return
+    index = PathIndex(demos)
     for r in records:
         if r["kind"] != "training" or r["mode"] != "autonomous":
             continue
@@ -66,8 +72,7 @@ def _path_errors(
         run = rollouts[(rollouts["scenario"] == r["name"]) & (rollouts["mode"] == mode)]
         xy = run[["x", "y"]].to_numpy(dtype=np.float64)
         if len(xy):
-            d = np.min([path_distance(xy, demo) for demo in demos], axis=0)
-            r["path_error_m"] = round(float(d.mean()), 4)
+            r["path_error_m"] = round(float(index.nearest(xy).mean()), 4)
 
 
 def _segments(run_dir: Path) -> pd.DataFrame | None:
@@ -144,7 +149,7 @@ def _with_variants(
     runs = [
         (name, drive_scenes(
             dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name)),
-            ctx.arrays, vocab, ctx.meta.get("side_width"), few,
+            ctx.arrays, vocab, ctx.meta.get("side_width"), few, name,
         ))
         for name in cfg.reproduce.variants
     ]  # fmt: skip
@@ -177,7 +182,7 @@ def _drive_without_flag(
     )
     arrays, meta = fit_reactive(ncfg, ctx.features, segments, None)
     few = cfg.reproduce.comparison_scenes
-    return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"), few)
+    return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"), few, "no_flag")
 
 
 def reproduce_reactive(
@@ -246,6 +251,8 @@ def reproduce_reactive(
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
         metrics["scenarios"] = records
         metrics["summary"] = summarise(records, _means)
+        if r.sweep_scenes:
+            metrics["sweep"] = drive_sweep(cfg, ctx.arrays, vocab, ctx.meta.get("side_width"))
         if len(ev_rows):
             events = ev_rows.reindex(columns=EVENT_COLUMNS)
             for col in ("ablation", "subtask", "obstacle", "note"):
