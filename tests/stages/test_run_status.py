@@ -170,13 +170,16 @@ def test_run_says_which_data_improve_started_from(
     data = CONFIGS.parent / "datasets" / "tunnel"
     res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--input", str(data)])
     assert res.exit_code == 0, res.output
-    initial = (CONFIGS.parent / "datasets" / "tunnel" / "initial").resolve()
     assert (
-        f"tunnel: note: --input feeds ingest only; improve started from {initial} "
-        "(improve.initial_input)"
+        "tunnel: note: --input feeds ingest only; improve started from 2 demonstrations it "
+        "records itself (improve.weak_start_demos)"
     ) in res.stderr
-    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json"])
-    assert json.loads(res.stdout)["improve_initial_data"].startswith(str(initial))
+    initial = (CONFIGS.parent / "datasets" / "tunnel" / "initial").resolve()
+    given = ["--set", f"improve.initial_input='{initial}'", "--set", "improve.weak_start_demos=0"]
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *given])
+    assert {s["stage"]: s["state"] for s in json.loads(res.stdout)}["improve"] == "stale"
+    res = runner.invoke(app, ["run", CFG, "--run-dir", str(run), "--json", *BASE, *given])
+    assert json.loads(res.stdout)["improve_initial_data"] == f"{initial} (improve.initial_input)"
 
 
 def test_the_full_evaluation_makes_exactly_the_evaluation_stale(

@@ -22,6 +22,7 @@ TINY = {
     "tunnel": [
         "scene.starts=[[2.5, 0.0, -0.643]]", "reproduce.unseen_scenes=0",
         "reproduce.no_flag=false", "reproduce.variants=[]", "improve.max_rounds=1",
+        "improve.weak_start_demos=0",
     ],
     "skim": [
         "reproduce.training_scenes=1", "reproduce.generalisation_scenes=0",

@@ -88,9 +88,9 @@ def tunnel_as_reactive(
 
     ``starts``: the first this many training starts; ``unseen``, ``no_flag``,
     ``variants``, ``comparison_scenes``: those keys of ``[reproduce]``;
-    ``improve_input`` (default ``data``) and ``improve_unseen``: the supervisor loop's
-    weak start and unseen worlds; ``sweep``, ``sweep_scenes``: the band sweep. No
-    full-evaluation profile.
+    ``improve_input`` (default: the shipped weak start the loop records) and
+    ``improve_unseen``: the supervisor loop's start and unseen worlds; ``sweep``,
+    ``sweep_scenes``: the band sweep. No full-evaluation profile.
     """
     doc = json.loads(json.dumps(_SHIPPED))  # a deep copy
     doc["run_dir"] = str(tmp / "run")
@@ -104,7 +104,8 @@ def tunnel_as_reactive(
     rep["comparison_scenes"] = comparison_scenes
     if sweep:
         rep |= {"sweep_scenes": sweep_scenes, "sweep": sweep}
-    doc["improve"]["initial_input"] = str(improve_input or data)
+    if improve_input is not None:  # the loop starts from these logs, not its recorded weak start
+        doc["improve"] |= {"initial_input": str(improve_input), "weak_start_demos": 0}
     doc["improve"]["unseen_scenes"] = improve_unseen
     del doc["evaluate"]
     cfg = tmp / "tunnel-reactive.toml"
