@@ -61,6 +61,9 @@ def test_tunnel_report(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> N
     assert done["seed"] == "the robot finished the task independently (paper Fig. 6)"
     nf = heads["closed loop without the context flag: routes completed"]
     assert nf["ours"] == "0 of 2, 0 collisions"  # the first 2 starts (reproduce.comparison_scenes)
+    assert nf["comment"].endswith("the first 2 of the 10 starts (reproduce.comparison_scenes)")
+    paper = heads["closed loop, the paper's policy (GMR's speeds -> the nearest action): completed"]
+    assert paper["ours"] == "0 of 2 starts, 0 of 2 unseen worlds, 0 collisions"
     assert heads["closed loop: unseen worlds of the layout completed"]["ours"] == (
         "4 of 4, 0 collisions"
     )

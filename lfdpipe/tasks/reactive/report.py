@@ -90,8 +90,37 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     ):
         s = summ.get(key)
         if s:
-            rows.append((what, f"{of(s)}, {s['collisions']} collisions", "-", _time(s)))
+            rows.append(
+                (what, f"{of(s)}, {s['collisions']} collisions", "-", _time(s) + _few(summ, key))
+            )
+    train, unseen = (
+        summ.get("training_autonomous_paper"),
+        summ.get("generalisation_autonomous_paper"),
+    )
+    if train:
+        done = f"{of(train)} starts" + (f", {of(unseen)} unseen worlds" if unseen else "")
+        hits = train["collisions"] + (unseen["collisions"] if unseen else 0)
+        rows.append(
+            (
+                "closed loop, the paper's policy (GMR's speeds -> the nearest action): completed",
+                f"{done}, {hits} collisions",
+                "-",
+                _time(train) + _few(summ, "training_autonomous_paper"),
+            )
+        )
     return rows + _loop_row(metrics.get("improve"))
+
+
+def _few(summ: dict[str, Any], key: str) -> str:
+    """Say when a comparison drove fewer scenes than the shipped policy (comparison_scenes)."""
+    kind = key.split("_autonomous")[0]
+    s, base = summ.get(key), summ.get(f"{kind}_autonomous")
+    if not s or not base or s["scenes"] >= base["scenes"]:
+        return ""
+    where = "starts" if kind == "training" else "unseen worlds"
+    return (
+        f"; the first {s['scenes']} of the {base['scenes']} {where} (reproduce.comparison_scenes)"
+    )
 
 
 def _loop_row(imp: dict[str, Any] | None) -> list[HeadlineRow]:
