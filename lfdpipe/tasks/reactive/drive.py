@@ -380,18 +380,19 @@ def _drive(
     if watch is not None:
         events += watch.events
     if status == "timeout":
-        n_way = len(route.w)
-        where = (
-            f"{route.passed} of {n_way} waypoints" if route.passed < n_way
-            else f"every waypoint passed ({route.passed} passes), not back at the start"
-        )  # fmt: skip
-        events.append(
-            Event(t_s=round(n_steps * dt, 6), kind="timeout",
-                  note=f"{where} after {sc.time_limit_s} s")
-        )  # fmt: skip
+        events.append(Event(t_s=round(n_steps * dt, 6), kind="timeout",
+                            note=f"{_progress(route)} after {sc.time_limit_s} s"))  # fmt: skip
     duration = round((step + 1) * dt, 3)
     record = _judged(cfg, f"start_{i:02d}", status, duration, route, min_clear, rows)
     return record, rows, events
+
+
+def _progress(route: RouteProgress) -> str:
+    """How far a run that timed out got along the waypoints."""
+    n = len(route.w)
+    if route.passed < n:
+        return f"{route.passed} of {n} waypoints"
+    return f"every waypoint passed ({route.passed} passes), not back at the start"
 
 
 def _judged(

@@ -64,12 +64,18 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                     "the annotation is never learned from",
                 )
             )
-    summ = metrics.get("reproduce", {}).get("summary", {})
+    rows += _closed_loop_rows(metrics.get("reproduce", {}).get("summary", {}))
+    return rows + _loop_row(metrics.get("improve"))
+
+
+def _closed_loop_rows(summ: dict[str, Any]) -> list[HeadlineRow]:
+    """Return the closed loop's rows: the starts, unseen worlds, no-flag and paper policies."""
+    rows: list[HeadlineRow] = []
     auto, man = summ.get("training_autonomous"), summ.get("training_manual")
     if auto:
         t, t_man = auto["time_s_mean"], (man or {}).get("time_s_mean")
         times = f"time per route {t:.1f} s" if t is not None else "no route completed"
-        if t_man is not None:
+        if man and t_man is not None:
             times += f" (demonstrations {t_man:.1f} s, {of(man)})"
         if auto.get("path_error_m_mean") is not None:
             times += (
@@ -108,7 +114,7 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 _time(train) + _few(summ, "training_autonomous_paper"),
             )
         )
-    return rows + _loop_row(metrics.get("improve"))
+    return rows
 
 
 def _few(summ: dict[str, Any], key: str) -> str:
