@@ -28,18 +28,14 @@ def path_distance(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     p = np.asarray(points, dtype=np.float64)[:, None, :]
     a = np.asarray(path[:-1], dtype=np.float64)[None, :, :]
     b = np.asarray(path[1:], dtype=np.float64)[None, :, :]
-    ab = b - a
-    L2 = np.maximum((ab**2).sum(axis=2), 1e-12)
-    u = np.clip(((p - a) * ab).sum(axis=2) / L2, 0.0, 1.0)
-    d = np.linalg.norm(p - (a + u[:, :, None] * ab), axis=2)
-    return np.asarray(d.min(axis=1))
+    return np.asarray(_segment_distance(p, a, b).min(axis=1))
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from points ``p`` to segments ``a``-``b``, pairwise over a leading axis.
+    """Distance from points ``p`` to segments ``a``-``b``, broadcast over the leading axes.
 
-    The arithmetic of :func:`path_distance` (each pair computed alike), so a minimum over
-    pairs is the minimum :func:`path_distance` finds, to the bit.
+    :func:`path_distance` and :class:`PathIndex` both compute with it, each pair alike, so
+    a minimum over some pairs is the minimum over all of them, to the bit.
     """
     ab = b - a
     L2 = np.maximum((ab**2).sum(axis=-1), 1e-12)
