@@ -171,7 +171,7 @@ def test_every_key_documented() -> None:
         ("skim", "fit", "gmr_k_range"),  # the reactive family's speeds GMR
         ("skim", "extract", "flag_close_m"),
         ("skim", "operator", "wall_distance_m"),
-        ("reactive", "fit", "k_subtask"),  # the skim's TP-GMM sizes
+        ("reactive", "fit", "tp_init"),  # the skim's TP-GMM initialisation
         ("reactive", "extract", "smoother"),
         ("reactive", "reproduce", "speed_factor"),
     ],
@@ -214,9 +214,11 @@ def test_each_task_gets_its_own_config_class() -> None:
         ("tunnel", ["fit.reg_covar=1e300"], r"'fit\.reg_covar' must be <= 1\.0"),
         ("tunnel", ["fit.gmr_k_range=[14, 4]"], r"'fit\.gmr_k_range' is reversed: \[14, 4\]"),
         ("tunnel", ['run_dir="/"'], r"key 'run_dir' is /: a run folder of its own"),
-        ("skim", ["fit.k_subtask={}"], r"k_subtask must name T1, T2 and T3, got \[\]"),
-        ("skim", ["fit.k_subtask={T1 = 5}"], r"k_subtask must name T1, T2 and T3, got \['T1'\]"),
-        ("skim", ["fit.k_subtask={T1 = 100000, T2 = 5, T3 = 5}"], r"k_subtask values must be 1-64"),
+        ("skim", ["skill.subtasks.T1.k=100000"], r"'skill\.subtasks\.T1\.k' must be <= 32"),
+        ("skim", ['skill.subtasks.T2.rule="end"'], r"sub-task 'T2' has rule 'end'.*only the last"),
+        ("skim", ['skill.subtasks.T1.rule="grab"'], r"'skill\.subtasks\.T1\.rule' must be one of"),
+        ("skim", ["segment.cutoff_hz=-1"], r"'segment\.cutoff_hz' must be >= 0\.0"),
+        ("skim", ['skill.frames.tp3={signal = "bucket"}'], r"the skim logs its task frames on /tf_static"),
         (
             "corridor",
             ["extract.sectors.front.heading_deg=[15, -15]"],

@@ -6,25 +6,22 @@
   segment is named by the angle it sweeps (integral of asp): beyond ``uturn_deg`` a
   ``u_turn``, otherwise ``turn_left`` / ``turn_right`` by sign. Segments are numbered
   along the route (the paper's actions 1-9).
-- ``frames`` (skim): T2 (raking) starts when the tool, at the zinc level (within
-  ``zinc_band_m`` of TP1's height) and within ``near_m`` of TP1 horizontally, first
-  comes to rest (smoothed speed below ``still_mps``); T3 starts when the tool, still at
-  the zinc level near TP2, last rests before it is lifted; T1 is everything before T2.
+  (The frame-skill family's rules - reach, rest, height, arrive, leave, end - are
+  :mod:`lfdpipe.tasks.frameskill.segment`.)
 
-Each returns segments as (label, start, end) with ``end`` exclusive, in sample indices
+It returns segments as (label, start, end) with ``end`` exclusive, in sample indices
 of the signal it was given.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Segment", "segment_commands", "segment_skim", "SEGMENTERS"]
+__all__ = ["Segment", "segment_commands", "describe"]
 
 Array = npt.NDArray[np.float64]
 
@@ -87,58 +84,6 @@ def segment_commands(
             label = "turn_left" if angle > 0 else "turn_right"
         out.append(Segment(label, s, e, round(angle, 2)))
     return out
-
-
-def _lowpass(x: Array, rate_hz: float, cutoff_hz: float) -> Array:
-    from lfdpipe.signal.smooth import smooth
-
-    return smooth(x, "butter", cutoff_hz=cutoff_hz, order=4, rate_hz=rate_hz)
-
-
-def segment_skim(
-    t_s: npt.ArrayLike,
-    pos: npt.ArrayLike,
-    tp1: npt.ArrayLike,
-    tp2: npt.ArrayLike,
-    rate_hz: float = 100.0,
-    near_m: float = 0.04,
-    zinc_band_m: float = 0.015,
-    still_mps: float = 0.004,
-    cutoff_hz: float = 2.0,
-) -> list[Segment]:
-    """Segment one skimming cycle into T1, T2, T3 from the tool positions (m).
-
-    Raises
-    ------
-    ValueError
-        When the tool never rests at the zinc level near TP1, or near TP2 after that.
-    """
-    t = np.asarray(t_s, dtype=np.float64)
-    p = _lowpass(np.asarray(pos, dtype=np.float64), rate_hz, cutoff_hz)
-    v = np.linalg.norm(np.gradient(p, t, axis=0), axis=1)
-    a, b = np.asarray(tp1, dtype=np.float64), np.asarray(tp2, dtype=np.float64)
-    zinc = 0.5 * (a[2] + b[2])
-    at_zinc = np.abs(p[:, 2] - zinc) < zinc_band_m
-    still = v < still_mps
-    near1 = np.linalg.norm(p[:, :2] - a[:2], axis=1) < near_m
-    near2 = np.linalg.norm(p[:, :2] - b[:2], axis=1) < near_m
-    rest1 = np.flatnonzero(near1 & at_zinc & still)
-    if rest1.size == 0:
-        raise ValueError("the tool never rests at the zinc level near TP1 (no T2 start)")
-    t2 = int(rest1[0])
-    rest2 = np.flatnonzero(near2 & at_zinc & still)
-    rest2 = rest2[rest2 > t2]
-    if rest2.size == 0:
-        raise ValueError("the tool never rests at the zinc level near TP2 after TP1 (no T3)")
-    t3 = int(rest2[-1]) + 1
-    n = t.size
-    return [Segment("T1", 0, t2), Segment("T2", t2, t3), Segment("T3", t3, n)]
-
-
-SEGMENTERS: dict[str, Callable[..., list[Segment]]] = {
-    "commands": segment_commands,
-    "frames": segment_skim,
-}
 
 
 def describe(segments: list[Segment]) -> list[dict[str, Any]]:

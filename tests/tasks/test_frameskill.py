@@ -416,7 +416,7 @@ def test_a_shape_drawn_round_the_origin_is_placed_in_the_arms_workspace(
     for ei, g in feats.groupby("episode_index"):
         end = float(segs.loc[segs["episode_index"] == ei, "end_s"].iloc[0])
         t = g["timestamp"] - g["timestamp"].iloc[0]
-        draws.append(g[t <= end + 1e-9][["x", "y", "z"]].to_numpy())
+        draws.append(g[t < end - 1e-9][["x", "y", "z"]].to_numpy())
     phase = np.linspace(0.0, 1.0, len(done))
     mean = np.mean(
         [

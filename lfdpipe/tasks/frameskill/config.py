@@ -55,7 +55,7 @@ __all__ = [
 #: The robot base frame, available to every sub-task without being logged.
 WORLD = "world"
 #: Registered segmentation rules (``subtasks.<name>.rule``).
-RULES = ("reach", "rest", "height")
+RULES = ("reach", "rest", "height", "arrive", "leave", "end")
 
 
 @dataclass(frozen=True)
@@ -99,6 +99,13 @@ class Subtask(Section):
     rest (slower than ``rest_mps``) after the tool moved (faster than twice that).
     ``"height"``: where the tool's height in the ``target`` frame leaves ``band_m`` after
     having been inside it (a stroke at a level, such as raking at the zinc surface).
+    ``"arrive"``: just before the tool first rests *at* its target - horizontally within
+    ``distance_m`` of it, its height in the target frame strictly inside ``band_m``,
+    slower than ``rest_mps`` - so the rest starts the next sub-task (the skim's T1 ends
+    where the scoop settles at the entry point). ``"leave"``: at the tool's last rest at
+    its target (as for ``arrive``) in the rest of the episode, before it leaves for good
+    (T2 ends where the scoop last rests at the exit point, then lifts). ``"end"``: the
+    sub-task runs to the end of the episode (the last sub-task only).
     """
 
     rule: str = field(default="reach", metadata={"choices": RULES})
@@ -145,6 +152,12 @@ class Skill(Section):
         if WORLD in self.frames:
             raise ValueError(f"frame {WORLD!r} is the robot base; it is not logged")
         known = {WORLD, *self.frames}
+        ends = [n for n, sub in list(self.subtasks.items())[:-1] if sub.rule == "end"]
+        if ends:
+            raise ValueError(
+                f"sub-task {ends[0]!r} has rule 'end' (it runs to the end of the episode): "
+                "only the last sub-task can"
+            )
         for name, sub in self.subtasks.items():
             for key, f in (*(("frames", f) for f in sub.frames), ("target", sub.target)):
                 if f not in known:
@@ -221,9 +234,21 @@ class FrameSkillExtract(ExtractBase):
 
 @dataclass(frozen=True)
 class FrameSkillSegment(SegmentBase):
-    """``lfd segment``: the sub-tasks in order, each cut by its rule."""
+    """``lfd segment``: the sub-tasks in order, each cut by its rule, and their phase.
+
+    ``cutoff_hz`` > 0: the rules see the tool's positions low-passed at this cutoff
+    (zero-phase Butterworth, order 4) and the speed of those, so a hand's tremor does not
+    read as motion; 0: the extracted positions and speed. ``phase``: ``"time"`` - the time
+    within the sub-task over its duration; ``"dtw"`` - each demonstration's sub-task
+    aligned by DTW onto the one of median length, in the sub-task's first frame.
+    ``ignore_labels``: annotation labels that name no sub-task (a rest after the task),
+    left out of the agreement.
+    """
 
     method: str = field(default="subtasks", metadata={"choices": ("subtasks",)})
+    cutoff_hz: float = field(default=0.0, metadata={"ge": 0.0, "le": 500.0})
+    phase: str = field(default="time", metadata={"choices": ("time", "dtw")})
+    ignore_labels: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

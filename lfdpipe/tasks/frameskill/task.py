@@ -91,7 +91,8 @@ class FrameSkillTask(Task[FrameSkillConfig]):
     ) -> Segmentation:
         """Cut the configured sub-tasks in order, each by its rule."""
         frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
-        return segment_frameskill(self.config(cfg), features, frames, episode_ids)
+        c = self.config(cfg)
+        return segment_frameskill(c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids)
 
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None

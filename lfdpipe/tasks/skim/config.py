@@ -15,19 +15,25 @@ from lfdpipe.sections import (
     ExtractBase,
     FitBase,
     ImproveBase,
+    KeyCheck,
     Section,
-    SegmentBase,
     SynthConfig,
 )
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
+from lfdpipe.tasks.frameskill.config import FrameSkillSegment, Skill
+
+#: The skim cell's task frames and sub-tasks, by name (``[skill]``).
+SKIM_FRAMES = ("tp1", "tp2", "tp3")
+SKIM_SUBTASKS = ("T1", "T2", "T3")
 
 __all__ = [
+    "SKIM_FRAMES",
+    "SKIM_SUBTASKS",
     "SkimConfig",
     "SkimSynth",
     "SkimScene",
     "SkimOperator",
     "SkimExtract",
-    "SkimSegment",
     "SkimFit",
     "SkimReproduce",
     "SkimImprove",
@@ -36,55 +42,22 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SkimExtract(ExtractBase):
-    """``lfd extract``: the position smoother and the task frames expected on /tf_static."""
+    """``lfd extract``: the position smoother (the task frames: ``[skill.frames]``)."""
 
     smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
     smoother_window: int = field(default=11, metadata={"ge": 1, "le": 10001})
     smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
     smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
-    frames: tuple[str, ...] = ("tp1_entry", "tp2_exit", "tp3_bucket")
-    frame_prefixes: tuple[str, ...] = ("tp1", "tp2", "tp3")
-
-    def check(self) -> None:
-        """Raise ValueError when the frame names and prefixes do not pair up."""
-        if len(self.frames) != len(self.frame_prefixes):
-            raise ValueError("frames and frame_prefixes must have the same length")
-
-
-@dataclass(frozen=True)
-class SkimSegment(SegmentBase):
-    """``lfd segment``: T1-T3 from tool height, task frames and rest."""
-
-    method: str = field(default="frames", metadata={"choices": ("frames",)})
-    near_m: float = field(default=0.04, metadata=POS)
-    zinc_band_m: float = field(default=0.015, metadata=POS)
-    still_mps: float = field(default=0.0008, metadata=POS)
-    cutoff_hz: float = field(default=2.0, metadata=POS)
 
 
 @dataclass(frozen=True)
 class SkimFit(FitBase):
-    """``lfd fit``: one TP-GMM per sub-task with its relevant frames."""
+    """``lfd fit``: one TP-GMM per sub-task of ``[skill.subtasks]`` in its frames, its K."""
 
     input: str = field(default="phase", metadata={"choices": ("phase", "time")})
-    k_subtask: dict[str, int] = field(default_factory=lambda: {"T1": 5, "T2": 5, "T3": 5})
-    frames_subtask: dict[str, str] = field(
-        default_factory=lambda: {"T1": "tp1", "T2": "tp1,tp2", "T3": "tp2,tp3"}
-    )
     tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
     tilt: bool = False
     relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
-
-    def check(self) -> None:
-        """Raise ValueError unless every sub-task T1-T3 has K (1-64) and its frames."""
-        super().check()
-        for key in ("k_subtask", "frames_subtask"):
-            have = sorted(getattr(self, key))
-            if have != ["T1", "T2", "T3"]:
-                raise ValueError(f"{key} must name T1, T2 and T3, got {have}")
-        bad = {k: v for k, v in self.k_subtask.items() if not 1 <= v <= 64}
-        if bad:
-            raise ValueError(f"k_subtask values must be 1-64, got {bad}")
 
 
 @dataclass(frozen=True)
@@ -174,7 +147,26 @@ class SkimConfig(Config):
     scene: SkimScene
     operator: SkimOperator
     extract: SkimExtract
-    segment: SkimSegment
+    segment: FrameSkillSegment
     fit: SkimFit
     reproduce: SkimReproduce
     improve: SkimImprove
+    skill: Skill
+
+    def check(self) -> None:
+        """Raise KeyCheck unless ``[skill]`` is the cell's: TP1-TP3 on /tf_static, T1-T3.
+
+        The skim's scenes, operator and scoring place and drive these frames and
+        sub-tasks by name; the frame-skill family takes any.
+        """
+        frames, subtasks = list(self.skill.frames), list(self.skill.subtasks)
+        if frames != list(SKIM_FRAMES):
+            raise KeyCheck("skill.frames", f"must be {', '.join(SKIM_FRAMES)} in order, got "
+                           f"{', '.join(frames) or 'none'} (the skim cell's task frames)")  # fmt: skip
+        if subtasks != list(SKIM_SUBTASKS):
+            raise KeyCheck("skill.subtasks", f"must be {', '.join(SKIM_SUBTASKS)} in order, got "
+                           f"{', '.join(subtasks)} (the skim cycle's sub-tasks)")  # fmt: skip
+        for name, src in self.skill.frames.items():
+            if not src.tf_child:
+                raise KeyCheck(f"skill.frames.{name}", "the skim logs its task frames on "
+                               "/tf_static: name the child frame (tf_child)")  # fmt: skip

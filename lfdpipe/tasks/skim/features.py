@@ -25,7 +25,8 @@ __all__ = ["skim_features"]
 
 def _frames_from_tf(tf: pd.DataFrame, cfg: SkimConfig, episode: str) -> dict[str, np.ndarray]:
     found: dict[str, np.ndarray] = {}
-    wanted = set(cfg.extract.frames)
+    children = [src.tf_child for src in cfg.skill.frames.values()]
+    wanted = set(children)
     for i, (_, row) in enumerate(tf.iterrows()):
         pose = np.array(
             [row[f"translation.{a}"] for a in "xyz"] + [row[f"rotation.{a}"] for a in "wxyz"],
@@ -39,7 +40,7 @@ def _frames_from_tf(tf: pd.DataFrame, cfg: SkimConfig, episode: str) -> dict[str
                 f"pose (translation {pose[:3].tolist()}, quaternion wxyz {pose[3:].tolist()})"
             )
         found[child] = pose
-    for name in cfg.extract.frames:
+    for name in children:
         if name not in found:
             have = ", ".join(sorted(found)) or "none"
             raise InputError(
@@ -115,12 +116,12 @@ def skim_features(
     cols["truth"] = (
         hold_previous(t_note, labels, clock, None) if len(t_note) else [None] * len(clock)
     )
-    for name, prefix in zip(e.frames, e.frame_prefixes, strict=True):
-        fp = frames[name]
+    for prefix, src in cfg.skill.frames.items():
+        fp = frames[src.tf_child]
         lp, lq = to_local(pos, quat, fp[:3], fp[3:])
         for i, a in enumerate("xyz"):
             cols[f"{prefix}.{a}"] = lp[:, i]
         for i, a in enumerate("wxyz"):
             cols[f"{prefix}.q{a}"] = lq[:, i]
     stats = {"gaps": n_gaps, "longest_gap_s": round(longest, 4), "samples": len(clock)}
-    return pd.DataFrame(cols), {n: frames[n] for n in e.frames}, stats
+    return pd.DataFrame(cols), {s.tf_child: frames[s.tf_child] for s in cfg.skill.frames.values()}, stats

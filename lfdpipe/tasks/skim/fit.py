@@ -61,12 +61,12 @@ def fit_skim(
     grid = np.linspace(
         0.0, 1.0 if f.input == "phase" else float(feats[input_col].max()), f.relevance_points
     )
-    for label in sorted(f.k_subtask):
-        prefixes = [p.strip() for p in f.frames_subtask[label].split(",")]
+    for label, sub in cfg.skill.subtasks.items():
+        prefixes = list(sub.frames)
         X, _ = subtask_data(feats, label, prefixes, input_col, f.tilt)
         if len(X) == 0:
             raise InputError(f"no samples of sub-task {label} in the segmented features")
-        model = TPGMM(f.k_subtask[label], f.reg_covar, f.max_iter, f.tol, f.tp_init, f.seed)
+        model = TPGMM(sub.k, f.reg_covar, f.max_iter, f.tol, f.tp_init, f.seed)
         warm = None
         if parent is not None and f"{label}.weights" in parent["arrays"]:
             a = parent["arrays"]
@@ -84,7 +84,7 @@ def fit_skim(
         arrays[f"{label}.relevance"] = rel
         sub_meta[label] = {
             "frames": prefixes,
-            "n_components": f.k_subtask[label],
+            "n_components": sub.k,
             "samples": int(len(X)),
             "log_likelihood": round(float(model.lower_bound_), 6),
             "n_iter": int(model.n_iter_),

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.schemas import FEATURES_SKIM, read_table
@@ -27,13 +28,13 @@ from lfdpipe.tasks.base import (
     SynthRecord,
     Task,
 )
+from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.skim.config import SkimConfig
 from lfdpipe.tasks.skim.features import skim_features
 from lfdpipe.tasks.skim.fit import fit_skim
 from lfdpipe.tasks.skim.improve import SkimLoop, skim_initial_logs
 from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
-from lfdpipe.tasks.skim.segment import segment_subtasks
 from lfdpipe.tasks.skim.synth import fixed_bucket_scene
 
 __all__ = ["SkimTask"]
@@ -63,14 +64,14 @@ class SkimTask(Task[SkimConfig]):
             episode.require("ee_pose"), episode.require("tf_static"), note, c,
             episode.episode_id,
         )  # fmt: skip
-        names = dict(zip(c.extract.frame_prefixes, c.extract.frames, strict=True))
+        names = {p: src.tf_child for p, src in c.skill.frames.items()}
         poses = {p: frames[n] for p, n in names.items()}
         return EpisodeFeatures(table, stats, poses, names)
 
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
         """Return the tool pose, its velocity as the action, the frames as environment."""
         c = self.config(cfg)
-        frames = tuple(f"{p}.{a}" for p in c.extract.frame_prefixes for a in POSE)
+        frames = tuple(f"{p}.{a}" for p in c.skill.frames for a in POSE)
         robot = Path(c.scene.arm_urdf).parent.name or Path(c.scene.arm_urdf).stem
         velocity = ("vx", "vy", "vz", "wx", "wy", "wz")
         return LeRobotFeatures(robot, POSE, velocity, frames)
@@ -78,8 +79,13 @@ class SkimTask(Task[SkimConfig]):
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
     ) -> Segmentation:
-        """T1-T3 from height, frames and rest, and the DTW phase of each sub-task."""
-        return segment_subtasks(self.config(cfg), run_dir, features, episode_ids)
+        """T1-T3 by the family's rules (``[skill.subtasks]``), the DTW phase of each."""
+        c = self.config(cfg)
+        src = run_dir / "02_extract" / "frames.parquet"
+        if not src.exists():
+            raise InputError(f"{src.parent}: no frames.parquet (run lfd extract)")
+        frames = read_table(src).to_pandas()
+        return segment_frameskill(c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids)
 
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
