@@ -47,7 +47,7 @@ def _prepare(folder: Path) -> None:
     from lfdpipe.stages.ingest import ingest
     from lfdpipe.stages.segment import segment
     from lfdpipe.tasks import load_config
-    from lfdpipe.tasks.skim.frames import subtask_data
+    from lfdpipe.tasks.frameskill.frames import subtask_data
 
     for task in ("tunnel", "skim"):
         cfg = load_config(ROOT / "configs" / f"{task}.toml")

@@ -26,6 +26,7 @@ from lfdpipe.io.info import info_from_path
 from lfdpipe.io.ros2write import message_from_dict
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.tasks import load_config
+from tests.conftest import SKIM_SKILL
 
 T0 = 1_767_225_600_000_000_000
 N = 5
@@ -154,7 +155,7 @@ def config_for(tmp_path: Path, signals: list[str]) -> Path:
     topics = "\n".join(f'{s} = "{CASES[s][0]}"' for s in signals)
     text = (
         'task = "skim"\nrun_dir = "run"\n[ingest]\nworkers = 1\n'
-        f'[ingest.topics]\n{topics}\nscan = "/scan"\n'
+        f'[ingest.topics]\n{topics}\nscan = "/scan"\n' + SKIM_SKILL
     )
     p = tmp_path / "rt.toml"
     p.write_text(text)
@@ -309,7 +310,7 @@ def test_json_mcap_roundtrip(tmp_path: Path) -> None:
     p = tmp_path / "j.toml"
     p.write_text(
         'task = "skim"\n[ingest]\nworkers = 1\n'
-        '[ingest.topics]\nee_pose = "/ee_pose"\ncmd_vel = "/cmd_vel"\n'
+        '[ingest.topics]\nee_pose = "/ee_pose"\ncmd_vel = "/cmd_vel"\n' + SKIM_SKILL
     )
     cfg = load_config(p)
     ingest(cfg, tmp_path / "run", tmp_path / "logs")

@@ -58,7 +58,7 @@ def test_yaw_tilt_inverts_the_tool_convention() -> None:
 
 
 def test_frame_transforms_leave_the_tilt_alone() -> None:
-    from lfdpipe.tasks.skim.frames import frame_transforms
+    from lfdpipe.tasks.frameskill.frames import frame_transforms
 
     q = Rotation.from_euler("z", 40, degrees=True).as_quat()  # xyzw
     pose = {"tp1": np.r_[0.3, -0.2, 0.1, q[3], q[0], q[1], q[2]]}

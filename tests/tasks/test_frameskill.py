@@ -150,6 +150,32 @@ def test_the_segmentation_rules_fire_where_they_should() -> None:
 
 
 @pytest.mark.slow
+def test_arrive_and_leave_cut_at_the_first_and_the_last_rest_at_the_target() -> None:
+    from lfdpipe.tasks.frameskill.config import Subtask
+    from lfdpipe.tasks.frameskill.segment import RULE_FUNCTIONS, _Span
+
+    t = np.linspace(0.0, 6.0, 301)
+    # to the target (1 s), rest, creep 2 cm along it, rest, lift out of the band, rest
+    x = np.interp(t, [0.0, 1.0, 2.0, 3.0, 6.0], [-0.5, 0.0, 0.0, 0.02, 0.02])
+    z = np.interp(t, [0.0, 4.0, 5.0, 6.0], [0.0, 0.0, 0.1, 0.1])
+    xyz = np.column_stack([x, t * 0, z])
+    speed = np.linalg.norm(np.gradient(xyz, t, axis=0), axis=1)
+    span = _Span(xyz, speed, np.zeros(3), z)
+    sub = Subtask(rest_mps=0.001, band_m=(-0.01, 0.01), distance_m=0.04)
+    arrive = RULE_FUNCTIONS["arrive"](span, sub)
+    # the sample before the first rest at the target ends the sub-task; the rest is the next's
+    assert arrive is not None and speed[arrive] >= 0.001 and speed[arrive + 1] < 0.001
+    assert t[arrive + 1] == pytest.approx(1.0, abs=0.03)
+    # the last rest at the target, before the lift: the creep's rest, not the first one
+    leave = RULE_FUNCTIONS["leave"](span, sub)
+    assert leave is not None and t[leave] == pytest.approx(4.0, abs=0.03)
+    assert RULE_FUNCTIONS["end"](span, sub) == len(t) - 1
+    # never at the target's level: neither fires
+    high = _Span(xyz, speed, np.zeros(3), z + 1.0)
+    assert RULE_FUNCTIONS["arrive"](high, sub) is None
+    assert RULE_FUNCTIONS["leave"](high, sub) is None
+
+
 def test_a_goal_out_of_reach_raises_deviation_warnings_and_fails(
     reach_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:

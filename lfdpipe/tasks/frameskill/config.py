@@ -253,11 +253,26 @@ class FrameSkillSegment(SegmentBase):
 
 @dataclass(frozen=True)
 class FrameSkillFit(FitBase):
-    """``lfd fit``: one TP-GMM per sub-task over [phase, x, y, z] in its frames."""
+    """``lfd fit``: one TP-GMM per sub-task over [input, x, y, z(, tilt)] in its frames.
+
+    ``input``: the GMR input, the sub-task's ``phase`` (``[segment] phase``) or its time
+    (s). ``tp_init``: EM starts from equal bins along the input, or from k-means.
+    ``tilt``: also learn the tool's tilt about its own x axis (frame-invariant), for a
+    skill whose orientation matters (a scoop that dumps); without it the reproduction
+    holds the demonstrations' mean orientation. ``relevance_points``: input values at
+    which each frame's relevance is stored with the model. ``world_frame``: also fit each
+    sub-task in the ``world`` frame alone, the plain GMM/GMR ``reproduce.world_baseline``
+    compares with.
+    """
 
     reg_covar: float = field(default=1e-5, metadata=COVAR)
     max_iter: int = field(default=200, metadata={"ge": 1, "le": 100000})
     tol: float = field(default=1e-5, metadata={"gt": 0.0, "le": 1.0})
+    input: str = field(default="phase", metadata={"choices": ("phase", "time")})
+    tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
+    tilt: bool = False
+    relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
+    world_frame: bool = True
 
 
 @dataclass(frozen=True)
@@ -305,6 +320,12 @@ class FrameSkillConfig(Config):
                 ("robot.urdf",),
             )
         self._check_home(urdf)
+        if self.reproduce.world_baseline and not self.fit.world_frame:
+            raise KeyCheck(
+                "reproduce.world_baseline",
+                "compares with the world-frame models: fit them (fit.world_frame = true)",
+                ("fit.world_frame",),
+            )
         unknown = sorted(set(self.scene.frames) - set(self.skill.frames))
         if unknown:
             raise KeyCheck(

@@ -35,9 +35,9 @@ from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import Placement
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.frameskill.frames import frame_transforms
 from lfdpipe.tasks.frameskill.segment import target_position
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
-from lfdpipe.tasks.skim.frames import frame_transforms
 
 __all__ = ["reproduce_frameskill", "FrameSkillScenario"]
 

@@ -82,7 +82,7 @@ def _height(s: _Span, sub: Subtask) -> int | None:
 
 
 def _resting_at(s: _Span, sub: Subtask) -> np.ndarray:
-    """Indices where the tool rests at the target: near it horizontally, in the band, still."""
+    """Return where the tool rests at the target: near it horizontally, in the band, still."""
     lo, hi = sub.band_m
     near = np.linalg.norm(s.xyz[:, :2] - s.target[:2], axis=1) < sub.distance_m
     level = (s.height > lo) & (s.height < hi)
@@ -212,7 +212,7 @@ def segment_frameskill(
             phase[rows[start : end + 1]] = (t[start : end + 1] - t[start]) / span
             first = skill.subtasks[name].frames[0]
             local = g[[f"{first}.x", f"{first}.y", f"{first}.z"]].to_numpy()[start : end + 1]
-            parts.setdefault(name, []).append((rows[start : end + 1], local))
+            parts.setdefault(name, []).append((np.asarray(rows[start : end + 1]), local))
             segments.append(
                 {"episode_index": ei, "segment_index": j, "label": name, "action_index": j + 1,
                  "start_frame": int(g["frame_index"].iloc[start]),

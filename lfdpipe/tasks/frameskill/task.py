@@ -24,7 +24,7 @@ from lfdpipe.tasks.base import (
 )
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
 from lfdpipe.tasks.frameskill.features import frameskill_features
-from lfdpipe.tasks.frameskill.fit import fit_frameskill
+from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
@@ -92,15 +92,16 @@ class FrameSkillTask(Task[FrameSkillConfig]):
         """Cut the configured sub-tasks in order, each by its rule."""
         frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
         c = self.config(cfg)
-        return segment_frameskill(c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids)
+        return segment_frameskill(
+            c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
+        )
 
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
-        segs_path = run_dir / "03_segment" / "segments.parquet"
-        segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
-        return fit_frameskill(self.config(cfg), features, segs)
+        c = self.config(cfg)
+        return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext

@@ -13,14 +13,13 @@ from lfdpipe.sections import (
     POS,
     Config,
     ExtractBase,
-    FitBase,
     ImproveBase,
     KeyCheck,
     Section,
     SynthConfig,
 )
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
-from lfdpipe.tasks.frameskill.config import FrameSkillSegment, Skill
+from lfdpipe.tasks.frameskill.config import FrameSkillFit, FrameSkillSegment, Skill
 
 #: The skim cell's task frames and sub-tasks, by name (``[skill]``).
 SKIM_FRAMES = ("tp1", "tp2", "tp3")
@@ -34,7 +33,6 @@ __all__ = [
     "SkimScene",
     "SkimOperator",
     "SkimExtract",
-    "SkimFit",
     "SkimReproduce",
     "SkimImprove",
 ]
@@ -48,16 +46,6 @@ class SkimExtract(ExtractBase):
     smoother_window: int = field(default=11, metadata={"ge": 1, "le": 10001})
     smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
     smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
-
-
-@dataclass(frozen=True)
-class SkimFit(FitBase):
-    """``lfd fit``: one TP-GMM per sub-task of ``[skill.subtasks]`` in its frames, its K."""
-
-    input: str = field(default="phase", metadata={"choices": ("phase", "time")})
-    tp_init: str = field(default="time", metadata={"choices": ("time", "kmeans")})
-    tilt: bool = False
-    relevance_points: int = field(default=100, metadata={"ge": 2, "le": 10000})
 
 
 @dataclass(frozen=True)
@@ -148,7 +136,7 @@ class SkimConfig(Config):
     operator: SkimOperator
     extract: SkimExtract
     segment: FrameSkillSegment
-    fit: SkimFit
+    fit: FrameSkillFit
     reproduce: SkimReproduce
     improve: SkimImprove
     skill: Skill
@@ -159,14 +147,16 @@ class SkimConfig(Config):
         The skim's scenes, operator and scoring place and drive these frames and
         sub-tasks by name; the frame-skill family takes any.
         """
-        frames, subtasks = list(self.skill.frames), list(self.skill.subtasks)
-        if frames != list(SKIM_FRAMES):
-            raise KeyCheck("skill.frames", f"must be {', '.join(SKIM_FRAMES)} in order, got "
-                           f"{', '.join(frames) or 'none'} (the skim cell's task frames)")  # fmt: skip
-        if subtasks != list(SKIM_SUBTASKS):
-            raise KeyCheck("skill.subtasks", f"must be {', '.join(SKIM_SUBTASKS)} in order, got "
-                           f"{', '.join(subtasks)} (the skim cycle's sub-tasks)")  # fmt: skip
+        for key, have, want, what in (
+            ("skill.frames", list(self.skill.frames), SKIM_FRAMES, "the skim cell's task frames"),
+            ("skill.subtasks", list(self.skill.subtasks), SKIM_SUBTASKS, "the cycle's sub-tasks"),
+        ):
+            if have != list(want):
+                got = ", ".join(have) or "none"
+                raise KeyCheck(key, f"must be {', '.join(want)} in order, got {got} ({what})")
         for name, src in self.skill.frames.items():
             if not src.tf_child:
-                raise KeyCheck(f"skill.frames.{name}", "the skim logs its task frames on "
-                               "/tf_static: name the child frame (tf_child)")  # fmt: skip
+                raise KeyCheck(
+                    f"skill.frames.{name}",
+                    "the skim logs its task frames on /tf_static: name the child frame (tf_child)",
+                )

@@ -124,4 +124,8 @@ def skim_features(
         for i, a in enumerate("wxyz"):
             cols[f"{prefix}.q{a}"] = lq[:, i]
     stats = {"gaps": n_gaps, "longest_gap_s": round(longest, 4), "samples": len(clock)}
-    return pd.DataFrame(cols), {s.tf_child: frames[s.tf_child] for s in cfg.skill.frames.values()}, stats
+    return (
+        pd.DataFrame(cols),
+        {s.tf_child: frames[s.tf_child] for s in cfg.skill.frames.values()},
+        stats,
+    )

@@ -28,9 +28,9 @@ from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
+from lfdpipe.tasks.frameskill.fit import frameskill_log_likelihood
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
-from lfdpipe.tasks.skim.fit import skim_log_likelihood
 from lfdpipe.tasks.skim.reproduce import (
     Scene,
     control_of,
@@ -198,7 +198,7 @@ class SkimLoop:
 
     def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
         """Return the initial data's mean log-likelihood per sample under the sub-task models."""
-        return float(skim_log_likelihood(arrays, meta, self.f0))
+        return float(frameskill_log_likelihood(arrays, meta, self.f0))
 
     def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
         """Execute every scene's learned cycle; return the outcomes."""

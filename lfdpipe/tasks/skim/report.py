@@ -11,8 +11,8 @@ import pandas as pd
 from lfdpipe.report.document import of, plural
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
+from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, subtask_model
 from lfdpipe.tasks.skim.config import SkimConfig
-from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, subtask_model
 
 __all__ = ["skim_headline", "skim_figures"]
 

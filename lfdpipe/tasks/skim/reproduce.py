@@ -53,8 +53,8 @@ from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, frame_yaw, subtask_model
 from lfdpipe.tasks.skim.config import SkimConfig, SkimReproduce, SkimScene
-from lfdpipe.tasks.skim.frames import frame_poses, frame_transforms, frame_yaw, subtask_model
 from lfdpipe.tasks.skim.scoring import (
     SUBTASKS,
     SkimScenario,

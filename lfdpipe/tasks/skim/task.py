@@ -28,10 +28,10 @@ from lfdpipe.tasks.base import (
     SynthRecord,
     Task,
 )
+from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.skim.config import SkimConfig
 from lfdpipe.tasks.skim.features import skim_features
-from lfdpipe.tasks.skim.fit import fit_skim
 from lfdpipe.tasks.skim.improve import SkimLoop, skim_initial_logs
 from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
@@ -85,14 +85,16 @@ class SkimTask(Task[SkimConfig]):
         if not src.exists():
             raise InputError(f"{src.parent}: no frames.parquet (run lfd extract)")
         frames = read_table(src).to_pandas()
-        return segment_frameskill(c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids)
+        return segment_frameskill(
+            c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
+        )
 
     def fit(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """One TP-GMM per sub-task with its relevant frames."""
-        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
-        return fit_skim(self.config(cfg), features, frames, parent)
+        """Fit the frame-skill family's model: a TP-GMM per sub-task in its relevant frames."""
+        c = self.config(cfg)
+        return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext

@@ -1,7 +1,8 @@
 """Task frames for TP-GMM: frame poses from ``frames.parquet``, (A, b) per frame, sub-task data.
 
 Quaternions are wxyz. A frame's transform acts on [input, x, y, z, extra...]: the input
-and the frame-invariant extra outputs (the scoop's tilt) pass unchanged.
+and the frame-invariant extra outputs (the tool's tilt) pass unchanged. The ``world``
+frame (the robot base) is the identity, logged or not.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import pandas as pd
 
 from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.signal.geometry import matrix_from_quaternion, wrap_angle, yaw_tilt
+from lfdpipe.tasks.frameskill.config import WORLD
 
 __all__ = [
     "frame_poses",
@@ -71,7 +73,9 @@ def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:
     """Frame prefix -> [x, y, z, qw, qx, qy, qz] from the ``frames.parquet`` rows of a scene."""
     by = rows.set_index("prefix")
     cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
-    return {str(p): by.loc[p, cols].to_numpy(dtype=np.float64) for p in by.index}
+    out = {str(p): by.loc[p, cols].to_numpy(dtype=np.float64) for p in by.index}
+    out.setdefault(WORLD, np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    return out
 
 
 def frame_transforms(
@@ -105,17 +109,20 @@ def subtask_data(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Return one sub-task's samples as (n, P, 4 or 5) frame views, and their episodes.
 
-    With ``tilt`` the scoop's tilt (from the world orientation) is a fifth, frame-
-    invariant column.
+    With ``tilt`` the tool's tilt (from the world orientation) is a fifth, frame-
+    invariant column. The ``world`` view is the tool's own position columns.
     """
     rows = feats[feats["segment"] == label]
     extra = []
     if tilt:
         extra = [yaw_tilt(rows[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))[1]]
     views = [
-        np.column_stack(
-            [rows[input_col].to_numpy(), rows[[f"{p}.x", f"{p}.y", f"{p}.z"]].to_numpy(), *extra]
-        )
+        np.column_stack([rows[input_col].to_numpy(), rows[_position(p)].to_numpy(), *extra])
         for p in prefixes
     ]
     return np.stack(views, axis=1), rows["episode_index"].to_numpy()
+
+
+def _position(frame: str) -> list[str]:
+    """Return the feature columns of the tool's position seen from ``frame``."""
+    return ["x", "y", "z"] if frame == WORLD else [f"{frame}.x", f"{frame}.y", f"{frame}.z"]
