@@ -28,7 +28,6 @@ __all__ = [
     "episode_names",
     "SCHEMA_VERSION",
     "FEATURES_COMMON",
-    "FEATURES_SKIM",
     "FRAMES",
     "SEGMENTS",
     "EPISODES",
@@ -51,15 +50,6 @@ FEATURES_COMMON = pa.schema(
         ("timestamp", pa.float64()),
         ("index", pa.int64()),
         ("t_ns", pa.int64()),
-    ]
-)
-
-FEATURES_SKIM = pa.schema(
-    [
-        *FEATURES_COMMON,
-        *[(c, pa.float64()) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")],
-        *[(c, pa.float64()) for c in ("vx", "vy", "vz", "wx", "wy", "wz", "speed")],
-        ("truth", pa.string()),
     ]
 )
 

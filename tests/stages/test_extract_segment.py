@@ -94,7 +94,8 @@ def test_skim_features_and_frames(runs: dict[str, Path]) -> None:
     extract(cfg, runs["skim"])
     feats = pd.read_parquet(runs["skim"] / "02_extract" / "features.parquet")
     frames = pd.read_parquet(runs["skim"] / "02_extract" / "frames.parquet")
-    assert set(frames["frame"]) == {"tp1_entry", "tp2_exit", "tp3_bucket"}
+    # the task frames as logged, and the robot base (the family's world frame)
+    assert set(frames["frame"]) == {"tp1_entry", "tp2_exit", "tp3_bucket", "world"}
     g = feats[feats["episode_index"] == 0]
     assert np.allclose(np.diff(g["timestamp"]), 0.01)
     q = g[["qw", "qx", "qy", "qz"]].to_numpy()
@@ -118,7 +119,9 @@ def test_missing_task_frame_is_a_clear_error(runs: dict[str, Path], tmp_path: Pa
     keep = pa.compute.not_equal(table["child_frame_id"], "tp3_bucket")
     pq.write_table(table.filter(keep), tf)
     with pytest.raises(
-        InputError, match=r"episode demo_003: task frame 'tp3_bucket' missing on /tf_static"
+        InputError,
+        match=r"demo_003\.mcap: frame 'tp3': no 'tp3_bucket' transform on signal tf_static "
+        r"\(\[skill\.frames\] tf_child\)",
     ):
         extract(load_config(CONFIGS / "skim.toml"), run)
     assert not (run / "02_extract").exists()
@@ -167,7 +170,7 @@ def test_poses_that_are_not_poses_are_a_clear_error(
     pq.write_table(table, pose)
     with pytest.raises(
         InputError,
-        match=r"episode demo_001: signal ee_pose, row 100: 61 end-effector poses are not poses "
-        r"\(first at 1\.00 s: .*" + what,
+        match=r"demo_001\.mcap: signal ee_pose, message 100: 61 of 5159 poses are not poses "
+        r"\(the first at 1\.00 s: .*" + what,
     ):
         extract(load_config(CONFIGS / "skim.toml"), run)

@@ -219,12 +219,22 @@ class FrameSkillExtract(ExtractBase):
 
     The pose comes from ``pose_signal``: a PoseStamped signal, or with ``pose_columns``
     the named columns of a table (3: position only, 7: with the orientation, wxyz).
+    ``smoother``: the positions are smoothed on the common clock (a hand's tremor through
+    a haptic device: ``savgol``), before the speed and the frames' views.
     """
 
     rate_hz: float = field(default=50.0, metadata={"gt": 0.0, "le": 1000.0})
     pose_signal: str = field(default="ee_pose", metadata=SIGNAL)
     pose_columns: tuple[str, ...] = ()
     tf_signal: str = field(default="tf_static", metadata=SIGNAL)
+    # the positions' smoother on the common clock: none, average, savgol or butter
+    # (zero-phase), with its window (samples), order and cutoff
+    smoother: str = field(
+        default="none", metadata={"choices": ("none", "average", "savgol", "butter")}
+    )
+    smoother_window: int = field(default=11, metadata={"ge": 1, "le": 10001})
+    smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
+    smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
 
     def check(self) -> None:
         """Raise ValueError unless pose_columns names 3 or 7 columns (or none)."""

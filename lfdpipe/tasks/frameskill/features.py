@@ -1,7 +1,8 @@
 """Frame-skill features: the tool pose on a common clock, and seen from every task frame.
 
 The tool position (``[extract] pose_signal``, a PoseStamped) is resampled to ``rate_hz``
-(linear; the orientation by slerp), with its speed. Each task frame's pose is read once
+(linear in the time since the episode's first pose; the orientation by slerp), smoothed
+with ``[extract] smoother`` when one is named, with its speed. Each task frame's pose is read once
 per episode - the last ``/tf_static`` transform of its child frame, or the first message
 of its pose signal - and every sample gets the tool position in that frame
 (``<frame>.x/y/z``); ``world`` is the identity. Quaternions are wxyz.
@@ -18,7 +19,8 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.signal.geometry import bad_pose_rows, matrix_from_quaternion, slerp
 from lfdpipe.signal.resample import check_gaps
-from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.signal.smooth import min_samples, smooth
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillExtract, Skill
 from lfdpipe.tasks.reactive.sensing import source_of
 
 __all__ = ["frameskill_features", "frame_pose_of", "IDENTITY"]
@@ -46,7 +48,9 @@ def _pose_from_columns(episode: EpisodeSignals, name: str, cols: tuple[str, ...]
     return v
 
 
-def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> np.ndarray:
+def frame_pose_of(
+    e: FrameSkillExtract, skill: Skill, episode: EpisodeSignals, name: str
+) -> np.ndarray:
     """Return a task frame's pose [x, y, z, qw, qx, qy, qz] (world) in one episode.
 
     Raises
@@ -57,10 +61,10 @@ def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> 
     """
     if name == WORLD:
         return IDENTITY.copy()
-    src = cfg.skill.frames[name]
+    src = skill.frames[name]
     if src.columns:
         return _pose_from_columns(episode, name, src.columns)
-    signal = cfg.extract.tf_signal if src.tf_child else src.signal
+    signal = e.tf_signal if src.tf_child else src.signal
     df = episode.get(signal)
     where = source_of(episode, signal) if df is not None else str(episode.folder)
     if src.tf_child:
@@ -91,18 +95,33 @@ def frame_pose_of(cfg: FrameSkillConfig, episode: EpisodeSignals, name: str) -> 
     return out
 
 
+def _smoothed(e: FrameSkillExtract, xyz: np.ndarray, eid: str) -> np.ndarray:
+    """Return the positions smoothed by ``[extract] smoother`` (as they are with none)."""
+    if e.smoother == "none":
+        return xyz
+    params: dict[str, Any] = {
+        "window": e.smoother_window, "order": e.smoother_order,
+        "cutoff_hz": e.smoother_cutoff_hz, "rate_hz": e.rate_hz,
+    }  # fmt: skip
+    need = min_samples(e.smoother, params)
+    if len(xyz) < need:
+        raise InputError(
+            f"episode {eid}: {len(xyz)} samples, the {e.smoother} smoother needs {need}"
+        )
+    return smooth(xyz, e.smoother, **params)
+
+
 def frameskill_features(
-    cfg: FrameSkillConfig, episode: EpisodeSignals
+    e: FrameSkillExtract, skill: Skill, episode: EpisodeSignals
 ) -> tuple[pd.DataFrame, dict[str, Any], dict[str, np.ndarray]]:
     """Return one episode's samples on the common clock, its stats and its frame poses.
 
     Raises
     ------
     InputError
-        For a missing pose signal, a gap longer than ``max_gap_s``, or a frame a sub-task
-        names that the episode does not log.
+        For a missing pose signal, a gap longer than ``max_gap_s``, an episode too short
+        for the smoother, or a frame a sub-task names that the episode does not log.
     """
-    e = cfg.extract
     eid = episode.episode_id
     pose = episode.require(e.pose_signal)
     t = pose["t_ns"].to_numpy(dtype=np.int64)
@@ -123,10 +142,12 @@ def frameskill_features(
     )
     bad = bad_pose_rows(p, q)
     if bad.size:
+        i = int(bad[0])
         raise InputError(
-            f"{source_of(episode, e.pose_signal)}: signal {e.pose_signal}, message {int(bad[0])}: "
-            f"not a pose (position {p[bad[0]].tolist()}, quaternion wxyz {q[bad[0]].tolist()}; "
-            "expected finite numbers and a non-zero quaternion)"
+            f"{source_of(episode, e.pose_signal)}: signal {e.pose_signal}, message {i}: "
+            f"{bad.size} of {len(t)} poses are not poses (the first at {(t[i] - t[0]) / 1e9:.2f} "
+            f"s: position {p[i].tolist()}, quaternion wxyz {q[i].tolist()}; expected finite "
+            "numbers and a non-zero quaternion)"
         )
     if len(t) < 2:
         raise InputError(f"episode {eid}: {len(t)} poses on {e.pose_signal}, need at least 2")
@@ -135,7 +156,7 @@ def frameskill_features(
     tt = np.arange(t[0], t[-1] + 1, period, dtype=np.int64)
     ts = (tt - t[0]) / 1e9
     src_s = (t - t[0]) / 1e9
-    xyz = np.column_stack([np.interp(ts, src_s, p[:, i]) for i in range(3)])
+    xyz = _smoothed(e, np.column_stack([np.interp(ts, src_s, p[:, i]) for i in range(3)]), eid)
     quat = slerp(src_s, q, ts)
     # speed over 0.1 s (central difference): the hand's tremor does not read as motion
     half = max(1, round(0.05 * e.rate_hz))
@@ -152,8 +173,8 @@ def frameskill_features(
         "speed": speed,
     }  # fmt: skip
     frames: dict[str, np.ndarray] = {}
-    for name in (WORLD, *cfg.skill.frames):
-        fp = frame_pose_of(cfg, episode, name)
+    for name in (WORLD, *skill.frames):
+        fp = frame_pose_of(e, skill, episode, name)
         frames[name] = fp
         R = matrix_from_quaternion(fp[3:][None])[0]
         local = (xyz - fp[:3]) @ R  # R^T (p - o), row-wise

@@ -22,7 +22,7 @@ from lfdpipe.tasks.base import (
     SynthRecord,
     Task,
 )
-from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.config import FrameSkillConfig, FrameSkillExtract, Skill
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
@@ -30,7 +30,44 @@ from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 
-__all__ = ["FrameSkillTask"]
+__all__ = ["FrameSkillTask", "episode_features", "skill_lerobot_features", "with_next_and_frames"]
+
+
+def episode_features(
+    e: FrameSkillExtract, skill: Skill, episode: EpisodeSignals
+) -> EpisodeFeatures:
+    """Return an episode's tool pose on the common clock, seen from every task frame.
+
+    The frames are named in ``frames.parquet`` as logged (their ``/tf_static`` child).
+    """
+    table, stats, frames = frameskill_features(e, skill, episode)
+    names = {k: skill.frames[k].tf_child or k if k in skill.frames else k for k in frames}
+    return EpisodeFeatures(table, stats, frames, names)
+
+
+def skill_lerobot_features(skill: Skill, urdf: str) -> LeRobotFeatures:
+    """Return the tool pose, the next sample's pose as the action, each frame's pose.
+
+    The frames' columns are ``frame.<name>.x`` ... ``frame.<name>.qz`` (the pose
+    ``[skill.frames.<name>] columns`` reads back), constant over an episode.
+    """
+    frames = tuple(f"frame.{n}.{a}" for n in skill.frames for a in POSE)
+    action = tuple(f"next.{a}" for a in POSE)
+    robot = Path(urdf).parent.name or Path(urdf).stem
+    return LeRobotFeatures(robot, POSE, action, frames)
+
+
+def with_next_and_frames(table: pd.DataFrame, skill: Skill, run_dir: Path) -> pd.DataFrame:
+    """Return the segmented features with the next pose and each frame's world pose."""
+    frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+    pose = list(POSE)
+    nxt = table.groupby("episode_index", sort=False)[pose].shift(-1)
+    table[[f"next.{a}" for a in pose]] = nxt.fillna(table[pose]).to_numpy()
+    for name in skill.frames:
+        rows = frames[frames["prefix"] == name].set_index("episode_index")[pose]
+        at = rows.reindex(table["episode_index"]).to_numpy()
+        table[[f"frame.{name}.{a}" for a in pose]] = at
+    return table
 
 
 class FrameSkillTask(Task[FrameSkillConfig]):
@@ -56,35 +93,19 @@ class FrameSkillTask(Task[FrameSkillConfig]):
 
     def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
         """Return the tool pose on the common clock, seen from every task frame."""
-        table, stats, frames = frameskill_features(self.config(cfg), episode)
-        return EpisodeFeatures(table, stats, frames, {k: k for k in frames})
+        c = self.config(cfg)
+        return episode_features(c.extract, c.skill, episode)
 
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
-        """Return the tool pose, the next sample's pose as the action, each frame's pose.
-
-        The frames' columns are ``frame.<name>.x`` ... ``frame.<name>.qz`` (the pose
-        ``[skill.frames.<name>] columns`` reads back), constant over an episode.
-        """
+        """Return the tool pose, the next sample's pose as the action, each frame's pose."""
         c = self.config(cfg)
-        frames = tuple(f"frame.{n}.{a}" for n in c.skill.frames for a in POSE)
-        action = tuple(f"next.{a}" for a in POSE)
-        robot = Path(c.robot.urdf).parent.name or Path(c.robot.urdf).stem
-        return LeRobotFeatures(robot, POSE, action, frames)
+        return skill_lerobot_features(c.skill, c.robot.urdf)
 
     def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
         """Return the segmented features with the next pose and each frame's world pose."""
-        from lfdpipe.schemas import read_table
-
-        table = super().lerobot_table(cfg, run_dir)
-        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
-        pose = list(POSE)
-        nxt = table.groupby("episode_index", sort=False)[pose].shift(-1)
-        table[[f"next.{a}" for a in pose]] = nxt.fillna(table[pose]).to_numpy()
-        for name in self.config(cfg).skill.frames:
-            rows = frames[frames["frame"] == name].set_index("episode_index")[pose]
-            at = rows.reindex(table["episode_index"]).to_numpy()
-            table[[f"frame.{name}.{a}" for a in pose]] = at
-        return table
+        return with_next_and_frames(
+            super().lerobot_table(cfg, run_dir), self.config(cfg).skill, run_dir
+        )
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]

@@ -12,14 +12,18 @@ from lfdpipe.sections import (
     NONNEG,
     POS,
     Config,
-    ExtractBase,
     ImproveBase,
     KeyCheck,
     Section,
     SynthConfig,
 )
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
-from lfdpipe.tasks.frameskill.config import FrameSkillFit, FrameSkillSegment, Skill
+from lfdpipe.tasks.frameskill.config import (
+    FrameSkillExtract,
+    FrameSkillFit,
+    FrameSkillSegment,
+    Skill,
+)
 
 #: The skim cell's task frames and sub-tasks, by name (``[skill]``).
 SKIM_FRAMES = ("tp1", "tp2", "tp3")
@@ -32,20 +36,9 @@ __all__ = [
     "SkimSynth",
     "SkimScene",
     "SkimOperator",
-    "SkimExtract",
     "SkimReproduce",
     "SkimImprove",
 ]
-
-
-@dataclass(frozen=True)
-class SkimExtract(ExtractBase):
-    """``lfd extract``: the position smoother (the task frames: ``[skill.frames]``)."""
-
-    smoother: str = field(default="savgol", metadata={"choices": ("average", "savgol", "butter")})
-    smoother_window: int = field(default=11, metadata={"ge": 1, "le": 10001})
-    smoother_order: int = field(default=3, metadata={"ge": 0, "le": 10})
-    smoother_cutoff_hz: float = field(default=5.0, metadata=POS)
 
 
 @dataclass(frozen=True)
@@ -134,7 +127,7 @@ class SkimConfig(Config):
     synth: SkimSynth
     scene: SkimScene
     operator: SkimOperator
-    extract: SkimExtract
+    extract: FrameSkillExtract
     segment: FrameSkillSegment
     fit: FrameSkillFit
     reproduce: SkimReproduce

@@ -11,8 +11,8 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.io.lerobot import POSE, LeRobotFeatures
-from lfdpipe.schemas import FEATURES_SKIM, read_table
+from lfdpipe.io.lerobot import LeRobotFeatures
+from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import (
@@ -30,8 +30,12 @@ from lfdpipe.tasks.base import (
 )
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
+from lfdpipe.tasks.frameskill.task import (
+    episode_features,
+    skill_lerobot_features,
+    with_next_and_frames,
+)
 from lfdpipe.tasks.skim.config import SkimConfig
-from lfdpipe.tasks.skim.features import skim_features
 from lfdpipe.tasks.skim.improve import SkimLoop, skim_initial_logs
 from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
@@ -46,8 +50,8 @@ class SkimTask(Task[SkimConfig]):
     name = "skim"
     description = "arm skimming dross off a zinc bath (T1-T3, TP-GMM with frames TP1-TP3)"
     config_class = SkimConfig
-    features_schema = FEATURES_SKIM
-    features_extra = True  # the local coordinates tpj.* follow the schema's columns
+    features_schema = FEATURES_COMMON
+    features_extra = True  # the family's pose, speed and frame views follow
     synth_stem = "demo"
     synth_topics = (
         ("/ee_pose", "geometry_msgs/msg/PoseStamped", "100 Hz", "tool centre point, world"),
@@ -57,24 +61,20 @@ class SkimTask(Task[SkimConfig]):
     )
 
     def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
-        """Return the pose on the 100 Hz clock, its velocities, and the pose in every task frame."""
+        """Return the frame-skill family's: the tool pose on the 100 Hz clock, in every frame."""
         c = self.config(cfg)
-        note = episode.get("annotation")
-        table, frames, stats = skim_features(
-            episode.require("ee_pose"), episode.require("tf_static"), note, c,
-            episode.episode_id,
-        )  # fmt: skip
-        names = {p: src.tf_child for p, src in c.skill.frames.items()}
-        poses = {p: frames[n] for p, n in names.items()}
-        return EpisodeFeatures(table, stats, poses, names)
+        return episode_features(c.extract, c.skill, episode)
 
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
-        """Return the tool pose, its velocity as the action, the frames as environment."""
+        """Return the family's: the tool pose, the next pose as the action, the frames."""
         c = self.config(cfg)
-        frames = tuple(f"{p}.{a}" for p in c.skill.frames for a in POSE)
-        robot = Path(c.scene.arm_urdf).parent.name or Path(c.scene.arm_urdf).stem
-        velocity = ("vx", "vy", "vz", "wx", "wy", "wz")
-        return LeRobotFeatures(robot, POSE, velocity, frames)
+        return skill_lerobot_features(c.skill, c.scene.arm_urdf)
+
+    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
+        """Return the segmented features with the next pose and each frame's world pose."""
+        return with_next_and_frames(
+            super().lerobot_table(cfg, run_dir), self.config(cfg).skill, run_dir
+        )
 
     def segment(
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
