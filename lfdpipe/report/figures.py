@@ -28,7 +28,6 @@ __all__ = [
     "fig_learning_curve",
     "fig_bic",
     "fig_segmentation",
-    "fig_relevance",
     "fig_components",
 ]
 
@@ -113,6 +112,11 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
     episodes = len(groups)
     fig, ax = plt.subplots(figsize=(10, 1.2 + 0.7 * episodes))
     labels: dict[str, int] = {}
+    found = [v for v in dict.fromkeys(feats["segment"].tolist()) if isinstance(v, str)]
+    others = [v for v in found if v not in ACTION_COLOURS]  # a config's own sub-tasks
+    colours = ACTION_COLOURS | {
+        v: FRAME_COLOURS[i % len(FRAME_COLOURS)] for i, v in enumerate(others)
+    }
     for row, (_, g) in enumerate(groups):
         t = g[time_col].to_numpy()
         for off, col in ((0.18, "segment"), (-0.18, "truth")):
@@ -120,7 +124,7 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
             start = 0
             for i in range(1, len(vals) + 1):
                 if i == len(vals) or vals[i] != vals[start]:
-                    colour = ACTION_COLOURS.get(str(vals[start]), "white")
+                    colour = colours.get(str(vals[start]), "white")
                     labels.setdefault(str(vals[start]), 1)
                     ax.barh(
                         row + off, t[i - 1] - t[start], left=t[start], height=0.32, color=colour
@@ -133,11 +137,9 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
     ax.set(
         xlabel="time (s)", title="segmentation from the signals (found) vs the annotation (truth)"
     )
-    handles = [
-        Rectangle((0, 0), 1, 1, color=ACTION_COLOURS[k]) for k in labels if k in ACTION_COLOURS
-    ]
+    handles = [Rectangle((0, 0), 1, 1, color=colours[k]) for k in labels if k in colours]
     ax.legend(
-        handles, [k for k in labels if k in ACTION_COLOURS], fontsize=SMALL, ncol=5,
+        handles, [k for k in labels if k in colours], fontsize=SMALL, ncol=5,
         loc="lower center", bbox_to_anchor=(0.5, 1.06),
     )  # fmt: skip
     fig.tight_layout()
@@ -145,36 +147,6 @@ def fig_segmentation(feats: pd.DataFrame, time_col: str, path: Path) -> str:
     return (
         f"Every demonstration ({episodes}): the segments found from the signals above the "
         "annotated ones."
-    )
-
-
-def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Path) -> str:
-    """Frame relevance over phase per sub-task (thesis §4.2)."""
-    grid = arrays["relevance_grid"]
-    fig, ax = plt.subplots(1, 3, figsize=(11, 3.2), sharey=True)
-    colours = frame_colours([f for s in meta["subtasks"].values() for f in s["frames"]])
-    pinned = []
-    for c, s in enumerate(("T1", "T2", "T3")):
-        rel = arrays.get(f"{s}.relevance")
-        if rel is None:
-            continue
-        names = list(meta["subtasks"][s]["frames"])
-        for j, name in enumerate(names):
-            ax[c].plot(grid, rel[:, j], label=name, color=colours[name])
-        ax[c].set(title=s, xlabel="phase", ylim=(-0.02, 1.02))
-        ax[c].legend(fontsize=SMALL)
-        if len(names) > 1:
-            pinned.append(
-                f"{s} starts pinned to {names[int(np.argmax(rel[0]))]} and ends pinned to "
-                f"{names[int(np.argmax(rel[-1]))]}"
-            )
-    ax[0].set_ylabel("relevance (normalised)")
-    fig.tight_layout()
-    save(fig, path)
-    return (
-        "Which frame constrains the movement, along each sub-task: the normalised "
-        "determinant of the GMR precision in each frame (one colour per frame in every "
-        "panel)." + (f" {'; '.join(pinned)}." if pinned else "")
     )
 
 
@@ -189,11 +161,13 @@ def _ellipse(ax: Any, mean: np.ndarray, cov: np.ndarray, colour: str) -> None:
 
 
 def fig_components(
-    panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[str, str]]], path: Path
-) -> str:
+    panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, tuple[str, str]]], path: Path,
+    what: str,
+) -> str:  # fmt: skip
     """Mixture components as 2-sigma ellipses over the data, one panel per view.
 
-    ``panels``: (title, data (n, 2), means (K, 2), covariances (K, 2, 2), axis labels).
+    ``panels``: (title, data (n, 2), means (K, 2), covariances (K, 2, 2), axis labels);
+    ``what``: the model and its views, for the caption.
     """
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.0), squeeze=False)
     for ax, (title, data, means, covs, (xl, yl)) in zip(axes[0], panels, strict=True):
@@ -204,9 +178,8 @@ def fig_components(
     fig.tight_layout()
     save(fig, path)
     return (
-        "Mixture components (2-sigma ellipses of their marginals) over the training data: "
-        "for skim, the raking (T2) TP-GMM seen from TP1 and from TP2 - tight where a frame "
-        "pins the motion."
+        f"Mixture components (2-sigma ellipses of their marginals) over the training data: "
+        f"{what} - tight where a frame pins the motion."
     )
 
 

@@ -1,4 +1,4 @@
-"""The frame-skill family's report figures: the executed paths and the placement errors.
+"""The frame-skill family's report figures: frame relevance, the reproduction, paths, errors.
 
 Drawn with :mod:`lfdpipe.report.figures` (Agg, byte-identical PNGs); each returns its
 caption.
@@ -13,12 +13,97 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from lfdpipe.report.figures import (
-    SMALL,
-    save,
-)
+from lfdpipe.report.figures import ACTION_COLOURS, FRAME_COLOURS, SMALL, frame_colours, save
 
-__all__ = ["fig_frameskill_paths", "fig_frameskill_errors"]
+__all__ = [
+    "fig_frameskill_paths",
+    "fig_frameskill_errors",
+    "fig_relevance",
+    "fig_subtask_reproduction",
+    "subtask_colour",
+]
+
+
+def subtask_colour(name: str, index: int) -> str:
+    """Return a sub-task's colour: the seed's T1-T3 as in every figure, else by its place."""
+    return ACTION_COLOURS.get(name, FRAME_COLOURS[index % len(FRAME_COLOURS)])
+
+
+def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Path) -> str:
+    """Frame relevance over the input per sub-task (thesis §4.2), one panel each."""
+    grid = arrays["relevance_grid"]
+    subs = list(meta["subtasks"])
+    fig, axes = plt.subplots(1, len(subs), figsize=(11 / 3 * len(subs), 3.2), sharey=True,
+                             squeeze=False)  # fmt: skip
+    ax = axes[0]
+    colours = frame_colours([f for s in meta["subtasks"].values() for f in s["frames"]])
+    pinned = []
+    for c, s in enumerate(subs):
+        rel = arrays.get(f"{s}.relevance")
+        if rel is None:
+            continue
+        names = list(meta["subtasks"][s]["frames"])
+        for j, name in enumerate(names):
+            ax[c].plot(grid, rel[:, j], label=name, color=colours[name])
+        ax[c].set(title=s, xlabel=str(meta.get("input", "phase")), ylim=(-0.02, 1.02))
+        ax[c].legend(fontsize=SMALL)
+        if len(names) > 1:
+            pinned.append(
+                f"{s} starts pinned to {names[int(np.argmax(rel[0]))]} and ends pinned to "
+                f"{names[int(np.argmax(rel[-1]))]}"
+            )
+    ax[0].set_ylabel("relevance (normalised)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Which frame constrains the movement, along each sub-task: the normalised "
+        "determinant of the GMR precision in each frame (one colour per frame in every "
+        "panel)." + (f" {'; '.join(pinned)}." if pinned else "")
+    )
+
+
+def fig_subtask_reproduction(
+    demos: list[tuple[np.ndarray, np.ndarray]],
+    repro: dict[str, tuple[np.ndarray, np.ndarray]],
+    subtasks: list[str],
+    path: Path,
+) -> str:
+    """Thesis Fig. 5.1: demonstrations (thin) vs reproduction (bold) with the GMR envelope.
+
+    ``demos``: (labels (n,), positions (n, 3)) per demonstration, all in the same scene's
+    frame of reference; ``repro``: sub-task -> (mean (m, 3), std (m, 3)) at phase 0..1.
+    """
+    n = len(subtasks)
+    fig, ax = plt.subplots(3, n, figsize=(11 / 3 * n, 7), sharex=True, squeeze=False)
+    for c, s in enumerate(subtasks):
+        colour = subtask_colour(s, c)
+        for labels, pos in demos:
+            seg = pos[labels == s]
+            if len(seg) > 1:
+                u = np.linspace(0, 1, len(seg))
+                for r in range(3):
+                    ax[r, c].plot(u, seg[:, r], color="0.6", lw=0.6)
+        if s in repro:
+            mean, std = repro[s]
+            u = np.linspace(0, 1, len(mean))
+            for r in range(3):
+                ax[r, c].fill_between(
+                    u, mean[:, r] - 2 * std[:, r], mean[:, r] + 2 * std[:, r], color=colour,
+                    alpha=0.25,
+                )  # fmt: skip
+                ax[r, c].plot(u, mean[:, r], color=colour, lw=2.2)
+        ax[0, c].set_title(s)
+        ax[2, c].set_xlabel("phase")
+    for r, a in enumerate("xyz"):
+        ax[r, 0].set_ylabel(f"{a} (m)")
+    fig.tight_layout()
+    save(fig, path)
+    return (
+        "Tool position per axis and sub-task against phase: the demonstrations (thin grey) "
+        "and the TP-GMR reproduction for the first training scene (bold) with +/- 2 GMR "
+        "standard deviations; the demonstrations' frames differ, so their spread includes "
+        "the frame jitter (thesis Fig. 5.1)."
+    )
 
 
 def fig_frameskill_paths(rollouts: pd.DataFrame, runs: list[dict[str, Any]], path: Path) -> str:

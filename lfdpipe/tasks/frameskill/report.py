@@ -1,15 +1,20 @@
-"""The frame-skill report: TP-GMM against the world-frame model on unseen placements."""
+"""The frame-skill report: the model's figures, TP-GMM against the world frame on placements."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pandas as pd
+
 from lfdpipe.report.document import of
+from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, subtask_model
 
-__all__ = ["frameskill_headline", "frameskill_figures"]
+__all__ = ["frameskill_headline", "frameskill_figures", "model_figures"]
 
 
 def _errors(s: dict[str, Any]) -> str:
@@ -57,11 +62,68 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
-def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
-    """Draw the unseen placements' tool paths (top view) for both models, and end errors."""
+def _components(arrays: dict[str, np.ndarray], meta: dict[str, Any], feats: pd.DataFrame,
+                figdir: Path) -> Figure:  # fmt: skip
+    """Draw the components of the sub-task learned in the most frames, seen from each."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
+
+    subs = meta["subtasks"]
+    s = max(subs, key=lambda n: len(subs[n]["frames"]))  # the first of the most frames
+    rows = feats[feats["segment"] == s]
+    panels = []
+    for j, pre in enumerate(subs[s]["frames"]):
+        mu = arrays[f"{s}.means"][:, j, 1:3]
+        cv = arrays[f"{s}.covariances"][:, j, 1:3, 1:3]
+        data_ = rows[[f"{pre}.x", f"{pre}.y"]].to_numpy()
+        panels.append((f"{s} seen from {pre}", data_, mu, cv, (f"{pre} x (m)", f"{pre} y (m)")))
+    what = f"the {s} TP-GMM seen from {' and from '.join(subs[s]['frames'])}"
+    return ("components.png", F.fig_components(panels, figdir / "components.png", what))
+
+
+def model_figures(data: ReportInputs, figdir: Path) -> list[Figure]:
+    """Draw the segmentation, frame relevance, components, the first scene's reproduction."""
+    from lfdpipe.report import figures as F  # matplotlib loads only to draw
     from lfdpipe.tasks.frameskill import figures as TF
 
-    out: list[Figure] = []
+    feats = data.features
+    if feats is None:
+        return []
+    out: list[Figure] = [
+        ("segmentation.png", F.fig_segmentation(feats, "timestamp", figdir / "segmentation.png"))
+    ]
+    if data.model is None:
+        return out
+    arrays, meta = data.model
+    if "relevance_grid" in arrays:  # stored since the family's fit has frame relevance
+        out.append(("relevance.png", TF.fig_relevance(arrays, meta, figdir / "relevance.png")))
+    out.append(_components(arrays, meta, feats, figdir))
+    frames = read_table(data.run_dir / "02_extract" / "frames.parquet").to_pandas()
+    pose = frame_poses(frames[frames["episode_index"] == frames["episode_index"].min()])
+    repro = {}
+    for s, sub in meta["subtasks"].items():
+        A, b = frame_transforms(pose, sub["frames"], len(meta.get("extra", [])))
+        mean, cov = subtask_model(arrays, s).reproduce(A, b, np.linspace(0, 1, 200))
+        std = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+        repro[s] = (mean[:, :3], std[:, :3])
+    demos = [
+        (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())
+        for _, g in feats.groupby("episode_index")
+    ]
+    path = figdir / "reproduction.png"
+    out.append(
+        (
+            "reproduction.png",
+            TF.fig_subtask_reproduction(demos, repro, list(meta["subtasks"]), path),
+        )
+    )
+    return out
+
+
+def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
+    """Draw the model's figures, the placements' tool paths for both models, end errors."""
+    from lfdpipe.tasks.frameskill import figures as TF
+
+    out: list[Figure] = model_figures(data, figdir)
     rep = data.reproduce or {}
     if data.rollouts is not None and len(data.rollouts) and "scenarios" in rep:
         name = "placements.png"

@@ -1,4 +1,4 @@
-"""The skim's report figures: the reproduction, raking height, sub-task times, pace, dross, scenes.
+"""The skim's report figures: raking height, sub-task times, pace, dross, scenes.
 
 Drawn with :mod:`lfdpipe.report.figures` (Agg, byte-identical PNGs); each returns its
 caption.
@@ -25,7 +25,6 @@ from lfdpipe.report.figures import (
 __all__ = [
     "fig_dross",
     "fig_skim_scenes",
-    "fig_skim_reproduction",
     "fig_raking_height",
     "fig_subtask_times",
     "fig_pace",
@@ -152,50 +151,6 @@ def _skim_outcome(rec: dict[str, Any], g: pd.DataFrame, frames: list[Any]) -> st
     end = g[["exe_x", "exe_y"]].to_numpy()[-1]
     gap = float(np.hypot(*(end - np.asarray(frames[-1][1][:2], dtype=float))))
     return f"ends {gap * 100:.0f} cm from TP{len(frames)}"
-
-
-def fig_skim_reproduction(
-    demos: list[tuple[np.ndarray, np.ndarray]],
-    repro: dict[str, tuple[np.ndarray, np.ndarray]],
-    path: Path,
-) -> str:
-    """Thesis Fig. 5.1: demonstrations (thin) vs reproduction (bold) with the GMR envelope.
-
-    ``demos``: (labels (n,), positions (n, 3)) per demonstration, all in the same scene's
-    frame of reference; ``repro``: sub-task -> (mean (m, 3), std (m, 3)) at phase 0..1.
-    """
-    fig, ax = plt.subplots(3, 3, figsize=(11, 7), sharex=True)
-    for c, s in enumerate(("T1", "T2", "T3")):
-        for labels, pos in demos:
-            seg = pos[labels == s]
-            if len(seg) > 1:
-                u = np.linspace(0, 1, len(seg))
-                for r in range(3):
-                    ax[r, c].plot(u, seg[:, r], color="0.6", lw=0.6)
-        if s in repro:
-            mean, std = repro[s]
-            u = np.linspace(0, 1, len(mean))
-            for r in range(3):
-                ax[r, c].fill_between(
-                    u,
-                    mean[:, r] - 2 * std[:, r],
-                    mean[:, r] + 2 * std[:, r],
-                    color=ACTION_COLOURS[s],
-                    alpha=0.25,
-                )
-                ax[r, c].plot(u, mean[:, r], color=ACTION_COLOURS[s], lw=2.2)
-        ax[0, c].set_title(s)
-        ax[2, c].set_xlabel("phase")
-    for r, a in enumerate("xyz"):
-        ax[r, 0].set_ylabel(f"{a} (m)")
-    fig.tight_layout()
-    save(fig, path)
-    return (
-        "Tool position per axis and sub-task against phase: the demonstrations (thin grey) "
-        "and the TP-GMR reproduction for the first training scene (bold) with +/- 2 GMR "
-        "standard deviations; the demonstrations' frames differ, so their spread includes "
-        "the frame jitter (thesis Fig. 5.1)."
-    )
 
 
 def fig_raking_height(rollouts: pd.DataFrame, zinc: float, path: Path) -> str:

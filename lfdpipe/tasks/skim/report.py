@@ -6,12 +6,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from lfdpipe.report.document import of, plural
-from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
-from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, subtask_model
+from lfdpipe.tasks.frameskill.report import model_figures
 from lfdpipe.tasks.skim.config import SkimConfig
 
 __all__ = ["skim_headline", "skim_figures"]
@@ -185,41 +183,6 @@ def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     return rows + _loop_rows(metrics, s) + _dross_rows(metrics)
 
 
-def _model_figures(data: ReportInputs, feats: pd.DataFrame, figdir: Path) -> list[Figure]:
-    """Frame relevance, T2's components per frame, and the reproduction of scene 0."""
-    from lfdpipe.report import figures as F  # matplotlib loads only to draw
-    from lfdpipe.tasks.skim import figures as TF
-
-    if data.model is None:
-        return []
-    arrays, meta = data.model
-    out: list[Figure] = [("relevance.png", F.fig_relevance(arrays, meta, figdir / "relevance.png"))]
-    panels = []
-    t2 = feats[feats["segment"] == "T2"]
-    for j, pre in enumerate(meta["subtasks"]["T2"]["frames"]):
-        mu = arrays["T2.means"][:, j, 1:3]
-        cv = arrays["T2.covariances"][:, j, 1:3, 1:3]
-        data_ = t2[[f"{pre}.x", f"{pre}.y"]].to_numpy()
-        panels.append((f"T2 seen from {pre}", data_, mu, cv, (f"{pre} x (m)", f"{pre} y (m)")))
-    out.append(("components.png", F.fig_components(panels, figdir / "components.png")))
-    frames = read_table(data.run_dir / "02_extract" / "frames.parquet").to_pandas()
-    pose = frame_poses(frames[frames["episode_index"] == frames["episode_index"].min()])
-    repro = {}
-    for s in ("T1", "T2", "T3"):
-        A, b = frame_transforms(pose, meta["subtasks"][s]["frames"], len(meta.get("extra", [])))
-        mean, cov = subtask_model(arrays, s).reproduce(A, b, np.linspace(0, 1, 200))
-        std = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-        repro[s] = (mean[:, :3], std[:, :3])
-    demos = [
-        (g["segment"].to_numpy(dtype=object), g[["x", "y", "z"]].to_numpy())
-        for _, g in feats.groupby("episode_index")
-    ]
-    out.append(
-        ("reproduction.png", TF.fig_skim_reproduction(demos, repro, figdir / "reproduction.png"))
-    )
-    return out
-
-
 def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
     """Raking height, time per sub-task, dross over the budget, every scene from above."""
     from lfdpipe.tasks.skim import figures as TF  # matplotlib loads only to draw
@@ -255,13 +218,5 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
 
 
 def skim_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
-    """Segmentation, the TP-GMM and its reproduction, and the rollouts' figures."""
-    from lfdpipe.report import figures as F  # matplotlib loads only to draw
-
-    feats = data.features
-    if feats is None:
-        return []
-    out: list[Figure] = [
-        ("segmentation.png", F.fig_segmentation(feats, "timestamp", figdir / "segmentation.png"))
-    ]
-    return out + _model_figures(data, feats, figdir) + _rollout_figures(cfg, data, figdir)
+    """Draw the frame-skill family's model figures and the rollouts' figures."""
+    return model_figures(data, figdir) + _rollout_figures(cfg, data, figdir)
