@@ -17,7 +17,7 @@ from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.reactive.config import ReactiveConfig
-from tests.conftest import CONFIGS, DATASETS
+from tests.conftest import CONFIGS, DATASETS, copy_run
 
 
 @pytest.fixture(scope="module")
@@ -119,3 +119,22 @@ def test_tampered_model_is_refused_by_show(runner: CliRunner, runs: dict[str, Pa
         assert res.exit_code == 1 and "refused" in res.stderr
     finally:
         npz.write_bytes(original)
+
+
+def test_a_frame_skill_update_warm_starts_from_its_parent(
+    runner: CliRunner, reach_run: Path, tmp_path: Path
+) -> None:
+    """lfd fit --update on the frame-skill family starts every sub-task's EM from the parent."""
+    run = copy_run(reach_run, tmp_path / "run")
+    cfg = str(CONFIGS / "reach.toml")
+    args = ["fit", cfg, "--run-dir", str(run), "--json", "--update", "reach-tpgmm@1"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    up = json.loads(res.stdout)
+    assert up["version"] == 2 and up["parent"] == {"name": "reach-tpgmm", "version": 1}
+    _, parent = load_model(run / "models", "reach-tpgmm", 1)
+    for name, sub in up["subtasks"].items():
+        before = parent["subtasks"][name]
+        # the same data from the parent's optimum: EM stops at once, where the parent was
+        assert sub["n_iter"] <= 2 < before["n_iter"], (name, sub["n_iter"], before["n_iter"])
+        assert abs(sub["log_likelihood"] - before["log_likelihood"]) < 1e-4  # nats per sample
