@@ -30,6 +30,7 @@ from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillFit, Skill
 from lfdpipe.tasks.frameskill.frames import (
     frame_poses,
     frame_transforms,
+    read_frames,
     subtask_data,
     yaw_progress,
 )
@@ -129,11 +130,8 @@ def fit_tables(run_dir: Path) -> tuple[pd.DataFrame | None, pd.DataFrame]:
         When ``02_extract/frames.parquet`` is missing (``lfd extract`` writes it).
     """
     segs_path = run_dir / "03_segment" / "segments.parquet"
-    frames_path = run_dir / "02_extract" / "frames.parquet"
-    if not frames_path.exists():
-        raise InputError(f"{frames_path.parent}: no frames.parquet (run lfd extract)")
     segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
-    return segs, read_table(frames_path).to_pandas()
+    return segs, read_frames(run_dir)
 
 
 def fit_frameskill(

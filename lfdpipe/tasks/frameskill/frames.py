@@ -7,14 +7,19 @@ frame (the robot base) is the identity, logged or not.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 
+from lfdpipe.errors import InputError
 from lfdpipe.models.tpgmm import TPGMM
+from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import matrix_from_quaternion, wrap_angle, yaw_tilt
 from lfdpipe.tasks.frameskill.config import WORLD
 
 __all__ = [
+    "read_frames",
     "frame_poses",
     "frame_transforms",
     "subtask_model",
@@ -67,6 +72,21 @@ def yaw_progress(
     if not curves:
         return lin, 0
     return np.median(np.asarray(curves), axis=0), len(curves)
+
+
+def read_frames(run_dir: Path) -> pd.DataFrame:
+    """Return a run's task frame poses per episode (``02_extract/frames.parquet``).
+
+    Raises
+    ------
+    InputError
+        When the file is missing (``lfd extract`` writes it).
+    """
+    path = run_dir / "02_extract" / "frames.parquet"
+    if not path.exists():
+        raise InputError(f"{path.parent}: no frames.parquet (run lfd extract)")
+    frames: pd.DataFrame = read_table(path).to_pandas()
+    return frames
 
 
 def frame_poses(rows: pd.DataFrame) -> dict[str, np.ndarray]:

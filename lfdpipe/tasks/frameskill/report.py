@@ -9,10 +9,14 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.report.document import of
-from lfdpipe.schemas import read_table
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
-from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, subtask_model
+from lfdpipe.tasks.frameskill.frames import (
+    frame_poses,
+    frame_transforms,
+    read_frames,
+    subtask_model,
+)
 
 __all__ = ["frameskill_headline", "frameskill_figures", "model_figures"]
 
@@ -97,7 +101,7 @@ def model_figures(data: ReportInputs, figdir: Path) -> list[Figure]:
     if "relevance_grid" in arrays:  # stored since the family's fit has frame relevance
         out.append(("relevance.png", TF.fig_relevance(arrays, meta, figdir / "relevance.png")))
     out.append(_components(arrays, meta, feats, figdir))
-    frames = read_table(data.run_dir / "02_extract" / "frames.parquet").to_pandas()
+    frames = read_frames(data.run_dir)
     pose = frame_poses(frames[frames["episode_index"] == frames["episode_index"].min()])
     repro = {}
     for s, sub in meta["subtasks"].items():

@@ -10,7 +10,7 @@ import pandas as pd
 
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
-from lfdpipe.schemas import FEATURES_COMMON, read_table
+from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
@@ -25,6 +25,7 @@ from lfdpipe.tasks.base import (
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig, FrameSkillExtract, Skill
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
+from lfdpipe.tasks.frameskill.frames import read_frames
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
@@ -59,7 +60,7 @@ def skill_lerobot_features(skill: Skill, urdf: str) -> LeRobotFeatures:
 
 def with_next_and_frames(table: pd.DataFrame, skill: Skill, run_dir: Path) -> pd.DataFrame:
     """Return the segmented features with the next pose and each frame's world pose."""
-    frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+    frames = read_frames(run_dir)
     pose = list(POSE)
     nxt = table.groupby("episode_index", sort=False)[pose].shift(-1)
     table[[f"next.{a}" for a in pose]] = nxt.fillna(table[pose]).to_numpy()
@@ -111,7 +112,7 @@ class FrameSkillTask(Task[FrameSkillConfig]):
         self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
     ) -> Segmentation:
         """Cut the configured sub-tasks in order, each by its rule."""
-        frames = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+        frames = read_frames(run_dir)
         c = self.config(cfg)
         return segment_frameskill(
             c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids

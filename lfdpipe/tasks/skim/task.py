@@ -9,10 +9,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
-from lfdpipe.schemas import FEATURES_COMMON, read_table
+from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import (
@@ -29,6 +28,7 @@ from lfdpipe.tasks.base import (
     Task,
 )
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
+from lfdpipe.tasks.frameskill.frames import read_frames
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.task import (
     episode_features,
@@ -81,10 +81,7 @@ class SkimTask(Task[SkimConfig]):
     ) -> Segmentation:
         """T1-T3 by the family's rules (``[skill.subtasks]``), the DTW phase of each."""
         c = self.config(cfg)
-        src = run_dir / "02_extract" / "frames.parquet"
-        if not src.exists():
-            raise InputError(f"{src.parent}: no frames.parquet (run lfd extract)")
-        frames = read_table(src).to_pandas()
+        frames = read_frames(run_dir)
         return segment_frameskill(
             c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
         )
