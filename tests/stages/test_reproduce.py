@@ -148,7 +148,7 @@ def test_repeated_cycles_go_back_no_faster_than_the_cycle_moves() -> None:
 
 
 def test_blended_parts_join_without_a_jump_and_end_where_they_did() -> None:
-    from lfdpipe.tasks.skim.reproduce import blend_parts
+    from lfdpipe.tasks.frameskill.plan import blend_parts
 
     # moves that slow down where they end and start, as the demonstrations' sub-tasks do
     u = np.linspace(0.0, 1.0, 400)[:, None]

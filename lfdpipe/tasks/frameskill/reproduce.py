@@ -28,14 +28,13 @@ from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
-from lfdpipe.models.tpgmm import TPGMM
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import Placement
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
-from lfdpipe.tasks.frameskill.frames import frame_transforms
+from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.segment import target_position
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
@@ -52,17 +51,12 @@ class FrameSkillScenario(ScenarioRecord):
     frames: dict[str, list[float]]
 
 
-def _model(arrays: dict[str, np.ndarray], key: str) -> TPGMM:
-    return TPGMM.from_params(
-        arrays[f"{key}.weights"], arrays[f"{key}.means"], arrays[f"{key}.covariances"]
-    )
-
-
 def _run(
-    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], poses: dict[str, np.ndarray],
-    world_only: bool, name: str,
+    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: dict[str, Any],
+    poses: dict[str, np.ndarray], world_only: bool, name: str,
 ) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:  # fmt: skip
     rate = cfg.extract.rate_hz
+    plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
     q = arrays["orientation"]
     q_xyzw = [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
     rows: list[dict[str, Any]] = []
@@ -73,16 +67,13 @@ def _run(
     t0 = 0.0
     with bullet_client() as cid:
         arm, table = arm_scene(cfg, cid)
-        for j, (sub_name, sub) in enumerate(cfg.skill.subtasks.items()):
-            frames = (WORLD,) if world_only else sub.frames
-            key = f"{WORLD}:{sub_name}" if world_only else sub_name
-            A, b = frame_transforms(poses, list(frames))
-            n = max(2, int(round(float(arrays["durations"][j]) * rate)))
-            phase = np.linspace(0.0, 1.0, n)
-            mean, cov = _model(arrays, key).reproduce(A, b, phase)
-            prec = np.linalg.inv(cov[:, :3, :3])
+        first = 0
+        for (sub_name, sub), n in zip(cfg.skill.subtasks.items(), plan.ticks, strict=True):
+            mean, cov = plan.pos[first : first + n], plan.cov[first : first + n]
+            first += n
+            prec = np.linalg.inv(cov)
             at = arm.tcp()[0]
-            for i, p in enumerate(mean[:, :3]):
+            for i, p in enumerate(mean):
                 at = arm.move_to(p, q_xyzw)
                 t = t0 + i / rate
                 d = at - p
@@ -169,6 +160,7 @@ class _PlacementRun:
 
     cfg: FrameSkillConfig
     arrays: dict[str, np.ndarray]
+    meta: dict[str, Any]
     poses: dict[str, np.ndarray]
     world_only: bool
     name: str
@@ -177,7 +169,7 @@ class _PlacementRun:
 def _run_placement(
     job: _PlacementRun,
 ) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:
-    return _run(job.cfg, job.arrays, job.poses, job.world_only, job.name)
+    return _run(job.cfg, job.arrays, job.meta, job.poses, job.world_only, job.name)
 
 
 #: the rate (Hz) at which the reachability check follows each demonstration by IK
@@ -234,7 +226,7 @@ def reproduce_frameskill(
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
     jobs = [
-        _PlacementRun(cfg, ctx.arrays, poses, world_only, f"unseen_{i:02d}")
+        _PlacementRun(cfg, ctx.arrays, ctx.meta, poses, world_only, f"unseen_{i:02d}")
         for i, poses in enumerate(placements)
         for world_only in modes
     ]

@@ -53,10 +53,10 @@ from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
-from lfdpipe.tasks.frameskill.frames import frame_poses, frame_transforms, frame_yaw, subtask_model
+from lfdpipe.tasks.frameskill.frames import frame_poses
+from lfdpipe.tasks.frameskill.plan import largest_step, plan_skill
 from lfdpipe.tasks.skim.config import SkimConfig, SkimReproduce, SkimScene
 from lfdpipe.tasks.skim.scoring import (
-    SUBTASKS,
     SkimScenario,
     efficiency,
     operations,
@@ -127,7 +127,7 @@ def budget_trajectory(one: Trajectory, budget_s: float, rate_hz: float) -> Traje
     T1 instead, the scoop dipped into the bath wall on the way.
     """
     n_budget = round(budget_s * rate_hz)
-    limit = _largest_step([one.pos])
+    limit = largest_step([one.pos])
     parts = [one]
     while sum(len(p.pos) for p in parts) < n_budget:
         last = parts[-1]
@@ -163,103 +163,16 @@ def cycle_trajectory(
     cfg: SkimConfig,
     pace: float | None = None,
 ) -> Trajectory:
-    """TP-GMR T1 -> T2 -> T3 for one scene's frames, each sub-task its mean duration / pace.
+    """Return the family's plan of T1 -> T2 -> T3 for one scene's frames, at a pace.
 
-    ``pace`` scales the demonstrated time (default ``reproduce.speed_factor``).
+    Each sub-task lasts its mean demonstrated duration over ``pace`` (default
+    ``reproduce.speed_factor``); the tool held level where the model learned no tilt.
     """
     r = cfg.reproduce
     pace = r.speed_factor if pace is None else pace
-    parts_p, parts_c, yaw, tilt, labels = [], [], [], [], []
-    extra = len(meta.get("extra", []))
-    for s in SUBTASKS:
-        model = subtask_model(arrays, s)
-        n = max(2, round(durations[s] / pace * r.rate_hz))
-        names = meta["subtasks"][s]["frames"]
-        A, b = frame_transforms(pose, names, extra)
-        x = (
-            np.linspace(0.0, 1.0, n)
-            if meta["input"] == "phase"
-            else np.linspace(0, durations[s], n)
-        )
-        mean, cov = model.reproduce(A, b, x)
-        parts_p.append(mean[:, :3])
-        parts_c.append(cov[:, :3, :3])
-        # the learned tilt (frame-invariant), or the tool held level by a position-only model
-        tilt.append(mean[:, 3] if extra else np.zeros(n))
-        yaw.append(_yaw_path(arrays, s, pose, names, x))
-        labels += [s] * n
-    if r.blend:
-        parts_p = blend_parts(parts_p)
-    pos = np.vstack(parts_p)
-    return Trajectory(pos, np.concatenate(yaw), np.concatenate(tilt), labels, np.vstack(parts_c))
-
-
-def _yaw_path(
-    arrays: dict[str, np.ndarray], s: str, pose: dict[str, np.ndarray], names: list[str],
-    x: np.ndarray,
-) -> np.ndarray:  # fmt: skip
-    """Return the tool's yaw over a sub-task: from its first frame's yaw to its last's.
-
-    At the input values ``x`` it has turned the demonstrated fraction of the way (the
-    model's ``<sub-task>.yaw_progress`` over ``relevance_grid``; linear for a model
-    without it). T3 turns from TP2 to TP3 as the operator does, mostly while carrying:
-    held at TP2's yaw to the bucket, the iiwa's wrist runs into its limit and the tool
-    ends up to 17 cm off the dump point.
-    """
-    y0 = frame_yaw(pose[names[0]])
-    turn = wrap_angle(frame_yaw(pose[names[-1]]) - y0)
-    key = f"{s}.yaw_progress"
-    if key in arrays:
-        u = np.interp(x, arrays["relevance_grid"], arrays[key])
-    else:
-        u = (x - x[0]) / max(float(x[-1] - x[0]), 1e-12)
-    return np.asarray(y0 + u * turn)
-
-
-def _largest_step(parts: list[np.ndarray]) -> float:
-    """Return the largest step between consecutive positions inside any of ``parts``."""
-    steps = [np.linalg.norm(np.diff(p, axis=0), axis=1) for p in parts if len(p) > 1]
-    return max((float(s.max()) for s in steps if s.size), default=0.0)
-
-
-def _fade(n: int, m: int) -> np.ndarray:
-    """Return a smoothstep from 1 to 0 over the first ``m`` of ``n`` samples (then 0)."""
-    u = np.clip(np.arange(n) / max(m - 1, 1), 0.0, 1.0)
-    return np.asarray(1.0 - u * u * (3.0 - 2.0 * u))
-
-
-def _fade_length(start: np.ndarray, part: np.ndarray, limit: float) -> int:
-    """Return how many samples ``part``'s offset to ``start`` must fade over.
-
-    The smallest ``m`` (doubling from 8, at most the part's length) for which no step
-    from ``start`` through the faded part is larger than ``limit``.
-    """
-    gap = start - part[0]
-    m = 8
-    while True:
-        m_eff = min(m, len(part))
-        blended = part + _fade(len(part), m_eff)[:, None] * gap[None, :]
-        joined = np.vstack([start[None, :], blended])
-        worst = float(np.linalg.norm(np.diff(joined, axis=0), axis=1).max())
-        if worst <= limit or m_eff == len(part):
-            return m_eff
-        m *= 2
-
-
-def blend_parts(parts: list[np.ndarray]) -> list[np.ndarray]:
-    """Join consecutive position parts (n_k, 3) without a jump at their boundaries.
-
-    Each part after the first starts where the one before ended: the gap is added to its
-    first samples and fades out with a smoothstep over ``m`` samples, ``m`` the smallest
-    (doubling from 8, at most the part's length) for which no step of the blended part is
-    larger than the largest step inside any part - the cycle's own speed.
-    """
-    limit = _largest_step(parts)
-    out = [parts[0]]
-    for part in parts[1:]:
-        m = _fade_length(out[-1][-1], part, limit)
-        out.append(part + _fade(len(part), m)[:, None] * (out[-1][-1] - part[0])[None, :])
-    return out
+    times = [durations[s] for s in meta["subtasks"]]
+    plan = plan_skill(arrays, meta, pose, times, r.rate_hz, pace=pace, blend=r.blend)
+    return Trajectory(plan.pos, plan.yaw, plan.tilt, plan.labels, plan.cov)
 
 
 def replay(feats: pd.DataFrame, episode: int) -> Trajectory:
