@@ -114,7 +114,7 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     # work counts as they happen: logs, episodes, runs (2 placements, TP-GMM and world frame)
     counts = [ln.split(" (at ")[0] for ln in lines if re.search(r" \d+/\d+ \w+ \(at \d+ s\)$", ln)]
     assert counts == [
-        "reach: ingest 8/8 episodes", "reach: extract 8/8 episodes",
+        "reach: ingest 8/8 logs", "reach: extract 8/8 episodes",
         "reach: reproduce 4/4 runs",
     ]  # fmt: skip
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]

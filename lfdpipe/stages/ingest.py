@@ -192,7 +192,7 @@ def _run_jobs(
     on_file: Callable[[Path], None] | None,
 ) -> list[dict[str, Any]]:
     """Ingest every log on the configured executor; results in path order."""
-    results = map_ordered(_work, jobs, cfg.executor, "episodes", workers=cfg.ingest.workers)
+    results = map_ordered(_work, jobs, cfg.executor, "logs", workers=cfg.ingest.workers)
     if on_file:
         for job in jobs:
             on_file(job.path)

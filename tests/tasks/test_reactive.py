@@ -191,7 +191,7 @@ def test_a_label_outside_the_vocabulary_is_one_line_naming_file_and_label(
     # outside a terminal lfd run says which stage starts; the error is one line after it
     assert [re.sub(r"\(at \d+ s\)", "", p) for p in progress] == [
         "mine: ingest ... ",
-        "mine: ingest 1/1 episodes ",
+        "mine: ingest 1/1 logs ",
         "mine: extract ... ",
         "mine: extract 1/1 episodes ",  # worked through; its error follows
     ]
