@@ -32,7 +32,7 @@ def run_json(runner: CliRunner, run: Path, *extra: str) -> dict[str, bool]:
     return {s["stage"]: s["ran"] for s in json.loads(res.stdout)["stages"]}
 
 
-@pytest.mark.slow
+@pytest.mark.long  # four closed-loop runs of the tunnel in a row (a minute): make test-loops
 def test_run_skips_and_reruns_exactly_downstream(
     runner: CliRunner, tunnel_run: Path, tmp_path: Path
 ) -> None:
@@ -91,6 +91,24 @@ def test_run_skips_and_reruns_exactly_downstream(
         "improve": True,
         "report": True,
     }
+
+
+def test_a_changed_key_makes_its_stage_and_every_later_one_stale(
+    runner: CliRunner, tunnel_run: Path
+) -> None:
+    """lfd status, without running: a segment key stales segment and what follows."""
+    key = ["--set", "segment.min_segment_s=0.3"]
+    args = ["status", CFG, "--run-dir", str(tunnel_run), "--json", *key]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    by = {s["stage"]: s for s in json.loads(res.stdout)}
+    assert {k: v["state"] for k, v in by.items()} == dict.fromkeys(
+        ("ingest", "extract"), "up to date"
+    ) | dict.fromkeys(("segment", "fit", "reproduce", "improve", "report"), "stale")
+    assert by["segment"]["reasons"] == ["config segment.min_segment_s: 1.0 -> 0.3"]
+    assert by["fit"]["reasons"] == ["upstream segment is stale"]
+    res = runner.invoke(app, ["status", CFG, "--run-dir", str(tunnel_run), "--check", *key])
+    assert res.exit_code == 1
 
 
 def test_changed_input_file_is_named(runner: CliRunner, tunnel_run: Path, tmp_path: Path) -> None:
