@@ -17,11 +17,10 @@ import numpy as np
 
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.sim.skim_exec import Rollout
-from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
 __all__ = [
     "SkimScenario",
-    "SUBTASKS",
     "subtask_times",
     "disturbance",
     "efficiency",
@@ -46,12 +45,9 @@ class SkimScenario(ScenarioRecord, total=False):
     joint_speed_use: float
 
 
-SUBTASKS = ("T1", "T2", "T3")
-
-
 def subtask_times(labels: list[str], rate_hz: float) -> dict[str, float]:
     """Seconds spent in each sub-task and in all, from per-tick labels."""
-    out = {s: round(sum(1 for x in labels if x == s) / rate_hz, 3) for s in SUBTASKS}
+    out = {s: round(sum(1 for x in labels if x == s) / rate_hz, 3) for s in SKIM_SUBTASKS}
     out["total"] = round(len(labels) / rate_hz, 3)
     return out
 
@@ -132,7 +128,7 @@ def score_run(
         "name": name,
         "kind": kind,
         "mode": mode,
-        "success": (not ro.stopped) and all(s in labels for s in SUBTASKS),
+        "success": (not ro.stopped) and all(s in labels for s in SKIM_SUBTASKS),
         "collisions": sum(1 for e in ro.events if e["kind"] == "collision_stop"),
         "deviation_warnings": sum(1 for e in ro.events if e["kind"] == "deviation_warning"),
         "time_s": subtask_times(labels, rate),
@@ -143,7 +139,7 @@ def score_run(
     if demo is not None and len(ro.executed):
         # at equal phase: both paths resampled to the same number of points per sub-task
         d = []
-        for s in SUBTASKS:
+        for s in SKIM_SUBTASKS:
             a = ro.executed[[i for i, x in enumerate(labels) if x == s]]
             b = demo[1][demo[0] == s]
             if len(a) > 1 and len(b) > 1:
