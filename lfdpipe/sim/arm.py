@@ -5,7 +5,7 @@ For the frame-skill family: the arm is loaded with a fixed base at the world ori
 are read from the URDF, the tool link is found by name, and :meth:`Arm.move_to` puts
 the tool centre point at a position with a given orientation by PyBullet's damped IK
 (within the joint limits) and sets the joints there - a kinematic execution, as a
-position-controlled arm tracking slow trajectories is. :meth:`Arm.touches_table`
+position-controlled arm tracking slow trajectories is. :meth:`Arm.touches`
 reports a link other than the tool's own touching the table plane.
 
 Quaternions here are PyBullet's xyzw (converted to lfdpipe's wxyz by the callers).
@@ -22,7 +22,7 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import pb
 
-__all__ = ["Arm", "Placement", "PlacedArm", "placed"]
+__all__ = ["Arm", "Placement", "PlacedArm", "placed", "KinematicWorld"]
 
 Array = npt.NDArray[np.float64]
 
@@ -51,7 +51,7 @@ class Arm:
         self.body = int(body)
         links: dict[str, int] = {}
         self.joints: list[int] = []
-        lo, hi = [], []
+        lo, hi, speed = [], [], []
         for j in range(pb.getNumJoints(self.body, physicsClientId=cid)):
             info = pb.getJointInfo(self.body, j, physicsClientId=cid)
             links[info[12].decode()] = j
@@ -60,12 +60,15 @@ class Arm:
                 a, b = float(info[8]), float(info[9])
                 lo.append(a if a < b else -np.pi)
                 hi.append(b if a < b else np.pi)
+                speed.append(float(info[11]) if info[11] > 0 else np.inf)
         if ee_link not in links:
             raise InputError(
                 f"{urdf}: no link {ee_link!r} ([robot] ee_link); links: {', '.join(links)}"
             )
         self.ee = links[ee_link]
         self.lower, self.upper = np.array(lo), np.array(hi)
+        #: the URDF's joint velocity limits (rad/s or m/s; inf where it gives none)
+        self.velocity_limits = np.array(speed, dtype=np.float64)
         self.tcp_offset = np.asarray(tcp_offset, dtype=np.float64)
         self.ik_iterations = ik_iterations
         # the tool's own links - everything distal to the last movable joint above the
@@ -120,8 +123,8 @@ class Arm:
         rot = np.asarray(pb.getMatrixFromQuaternion(ls[5]), dtype=np.float64).reshape(3, 3)
         return np.asarray(ls[4], dtype=np.float64) + rot @ self.tcp_offset, np.asarray(ls[5])
 
-    def move_to(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
-        """Put the TCP at ``pos`` with orientation ``quat_xyzw`` (IK); return where it is."""
+    def ik(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
+        """Return joints (IK from the current ones, within the limits) for a TCP pose."""
         rot = np.asarray(pb.getMatrixFromQuaternion(quat_xyzw), dtype=np.float64).reshape(3, 3)
         flange = np.asarray(pos, dtype=np.float64) - rot @ self.tcp_offset
         q = pb.calculateInverseKinematics(
@@ -131,8 +134,21 @@ class Arm:
             maxNumIterations=self.ik_iterations, residualThreshold=1e-5,
             physicsClientId=self.cid,
         )  # fmt: skip
-        self.set_joints(np.clip(np.asarray(q[: len(self.joints)]), self.lower, self.upper))
+        return np.asarray(np.clip(q[: len(self.joints)], self.lower, self.upper), dtype=np.float64)
+
+    def move_to(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
+        """Put the TCP at ``pos`` with orientation ``quat_xyzw`` (IK); return where it is."""
+        self.set_joints(self.ik(pos, quat_xyzw))
         return self.tcp()[0]
+
+    def contacts(self, other: int, margin: float = 0.0) -> list[float]:
+        """Return the distances of the links within ``margin`` of body ``other``.
+
+        The tool's own links (they touch what they grasp) and the base (it stands on the
+        table) do not count.
+        """
+        pts = pb.getClosestPoints(self.body, other, margin, physicsClientId=self.cid)
+        return [float(p[8]) for p in pts if p[3] not in self.tool_links and p[3] != -1]
 
     def touches(self, other: int, margin: float = 0.0) -> bool:
         """Whether a link is within ``margin`` of body ``other``.
@@ -140,8 +156,7 @@ class Arm:
         The tool's own links (they touch what they grasp) and the base (it stands on the
         table) do not count.
         """
-        pts = pb.getClosestPoints(self.body, other, margin, physicsClientId=self.cid)
-        return any(p[3] not in self.tool_links and p[3] != -1 for p in pts)
+        return bool(self.contacts(other, margin))
 
 
 def _quat_mul(a: Sequence[float] | Array, b: Sequence[float] | Array) -> Array:
@@ -209,9 +224,17 @@ class PlacedArm:
         at = self.arm.move_to(self.to_world(pos), _quat_mul(self.at.q, quat_xyzw).tolist())
         return self.from_world(at)
 
+    def ik(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
+        """Return joints for a skill-frame TCP pose (as :meth:`Arm.ik`)."""
+        return self.arm.ik(self.to_world(pos), _quat_mul(self.at.q, quat_xyzw).tolist())
+
     def touches(self, other: int, margin: float = 0.0) -> bool:
         """Whether a link is within ``margin`` of body ``other`` (as :meth:`Arm.touches`)."""
         return self.arm.touches(other, margin)
+
+    def contacts(self, other: int, margin: float = 0.0) -> list[float]:
+        """Return the links' distances within ``margin`` of ``other`` (:meth:`Arm.contacts`)."""
+        return self.arm.contacts(other, margin)
 
     def joint_names(self) -> list[str]:
         """Return the movable joints' names."""
@@ -229,3 +252,60 @@ class PlacedArm:
 def placed(arm: Arm, origin: Sequence[float]) -> Arm | PlacedArm:
     """Return ``arm`` placed at ``origin`` - the arm itself for the identity placement."""
     return arm if not any(origin) else PlacedArm(arm, origin)
+
+
+class KinematicWorld:
+    """An arm set to its joint commands (no dynamics) among static bodies, for the executor.
+
+    The executor's :class:`~lfdpipe.sim.arm_exec.ArmWorld` of the frame-skill family: a
+    position-controlled arm tracking slow trajectories reaches each commanded joint
+    position within its tick, so the joints are set there; their speed is the step
+    over the tick. ``obstacles`` names the bodies the monitor watches (the table). The
+    arm is set at the trajectory's first pose (IK from its home joints), where a
+    robot's approach move would bring it; from there each joint moves at most its
+    velocity limit fast.
+    """
+
+    def __init__(self, arm: Arm | PlacedArm, obstacles: dict[str, int]) -> None:
+        base = arm if isinstance(arm, Arm) else arm.arm
+        self.arm, self.obstacles = arm, obstacles
+        self.n_joints = len(base.joints)
+        self.velocity_limits = base.velocity_limits
+        self.urdf = str(base.urdf)
+        self._q = arm.joint_positions()
+        self._speed = np.zeros(self.n_joints)
+
+    def start(self, pos: Array, quat: Array) -> Array:
+        """Set the arm at the first pose (IK from where it stands); return its joints."""
+        self.arm.set_joints(self.arm.ik(pos, quat.tolist()))
+        self._q = self.arm.joint_positions()
+        return self._q
+
+    def joint_targets(self, pos: Array, quat: Array) -> Array:
+        """Return IK from the arm's joints."""
+        return self.arm.ik(pos, quat.tolist())
+
+    def command(self, q: Array) -> None:
+        """Set the joints to ``q``."""
+        self.arm.set_joints(q)
+
+    def advance(self, dt: float) -> None:
+        """Measure the joints' speed over the tick (they are where they were commanded)."""
+        q = self.arm.joint_positions()
+        self._speed = (q - self._q) / dt
+        self._q = q
+
+    def joint_speeds(self) -> Array:
+        """Return the joints' speeds over the last tick."""
+        return self._speed
+
+    def tcp(self) -> Array:
+        """Return the tool centre point, in the skill's frame."""
+        return self.arm.tcp()[0]
+
+    def contacts(self, margin: float) -> list[tuple[str, float]]:
+        """Return the arm's links (not the tool's, nor the base) near each obstacle."""
+        return [
+            (name, d) for name, body in self.obstacles.items()
+            for d in self.arm.contacts(body, margin)
+        ]  # fmt: skip

@@ -38,6 +38,9 @@ from lfdpipe.sim.skim_params import SkimScene
 
 __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "scoop_front", "STALK_M"]
 
+#: A position or quaternion: a sequence of floats or an array.
+Vec = Sequence[float] | npt.NDArray[np.float64]
+
 #: Flange to plate top along the flange's z axis.
 STALK_M = 0.17
 _ARM_REST = (0.0, 0.7, 0.0, -1.3, 0.0, 1.1, 0.0)
@@ -107,7 +110,7 @@ def tool_quat_xyzw(yaw: float, tilt: float = 0.0) -> tuple[float, float, float, 
     return (cy * sx, sy * sx, sy * cx, cy * cx)
 
 
-def _qmul(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+def _qmul(a: Vec, b: Vec) -> tuple[float, float, float, float]:
     ax, ay, az, aw = a
     bx, by, bz, bw = b
     return (
@@ -312,7 +315,10 @@ class SkimWorld:
 
     def joint_targets(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
         """Joint angles (rad) that put the TCP at ``tcp`` with the given yaw and tilt (IK)."""
-        tq = tool_quat_xyzw(yaw, tilt)
+        return self.tool_targets(tcp, tool_quat_xyzw(yaw, tilt))
+
+    def tool_targets(self, tcp: Vec, tq: Vec) -> list[float]:
+        """Joint angles (rad) that put the TCP at ``tcp`` with orientation ``tq`` (xyzw, IK)."""
         rot = np.asarray(pb.getMatrixFromQuaternion(tq, physicsClientId=self.cid)).reshape(3, 3)
         flange = np.asarray(tcp) + rot @ self.stalk_offset
         fq = _qmul(tq, _FLIP)
@@ -333,7 +339,11 @@ class SkimWorld:
         return [float(v) for v in q[: self.n_joints]]
 
     def start_joints(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
-        """Joint angles for a start pose: IK from several wrist seeds, the best kept.
+        """Joint angles for a start pose at ``yaw`` and ``tilt`` (:meth:`start_tool`)."""
+        return self.start_tool(tcp, tool_quat_xyzw(yaw, tilt))
+
+    def start_tool(self, tcp: Vec, tq: Vec) -> list[float]:
+        """Joint angles for a start pose (orientation ``tq``, xyzw): the best of several IK seeds.
 
         One IK solve from the rest posture can settle in a posture with the last wrist
         joint at its limit: it misses the pose by up to 3 cm there, and the posture is
@@ -350,7 +360,7 @@ class SkimWorld:
             seed[-1] = wrist
             self.reset_joints(seed)
             for _ in range(_START_REFINE):
-                self.reset_joints(self.joint_targets(tcp, yaw, tilt))
+                self.reset_joints(self.tool_targets(tcp, tq))
             q = np.asarray(self.joint_state()[0])
             margin = float(np.min(np.minimum(q - lo, hi - q)))
             err = float(np.linalg.norm(self.tcp_pose()[0] - target))

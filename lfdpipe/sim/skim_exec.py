@@ -1,51 +1,44 @@
-"""Executing a tool trajectory on the arm in the skim scene, behind the safety monitor.
+"""The skim's arm in its scene for the executor: the iiwa and scoop over the dross bath.
 
-The trajectory (positions, yaw, tilt per control tick, with the sub-task of each tick
-and optionally the GMR covariance) is followed by IK and position control, as in the
+The arm follows the trajectory by IK and position control under physics, as in the
 synthetic demonstrations (PyBullet's damped, null-space IK with joint limits, 100
 iterations: 0.05 mm median error here, against FABRIK in the thesis - it is the solver
-the scene already has, and accurate at this rate). Every control tick the monitor
-(thesis §2.2, §5.2.5):
+the scene already has, and accurate at this rate), behind the monitor of
+:mod:`lfdpipe.sim.arm_exec`: the obstacles are the bath walls, the strip, the bucket and
+the floor. What the skim adds is the dross: the balls in the bucket and spilled at the
+end (and sampled over time with ``dross_every_s``), and what an operator working in
+closed loop sees (:class:`Observation`).
 
-- measures the closest points between the arm and tool and the bath walls, the strip,
-  the bucket and the floor; a contact, or one predicted within ``margin_m``, stops the
-  autonomous execution: event ``collision_stop`` ("handed back to the operator");
-- limits each joint's commanded step to its velocity limit times the tick (the URDF's,
-  or the ``[reproduce]`` setting) and measures the joints' peak speed against it: a
-  trajectory faster than the arm can follow lags behind, and its tracking error and
-  deviation warnings say so;
-- computes the Mahalanobis distance of the executed position from the GMR mean with
-  the GMR covariance; beyond ``deviation_limit`` it records a ``deviation_warning``
-  (once per excursion) and execution continues.
+The skim's trajectories give the scoop's orientation as a yaw about world z and a tilt
+about the tool's x axis (:func:`lfdpipe.sim.skim.tool_quat_xyzw`); :meth:`Trajectory.tool`
+is the executor's trajectory of it.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.errors import InputError
-from lfdpipe.io.rollouts import Event
+from lfdpipe.sim import arm_exec
 from lfdpipe.sim._bullet import bullet_client
-from lfdpipe.sim.skim import SkimWorld, TaskFrames
+from lfdpipe.sim.arm_exec import Control
+from lfdpipe.sim.skim import SkimWorld, TaskFrames, tool_quat_xyzw
 from lfdpipe.sim.skim_params import SkimScene
 
-__all__ = ["Trajectory", "Rollout", "Control", "Observation", "execute", "MAX_TOOL_SPEED_MPS"]
-
-#: A bound on how fast any point of the arm or tool moves (m/s), for skipping monitor
-#: ticks in which no contact is possible (the demonstrations peak near 0.5 m/s).
-MAX_TOOL_SPEED_MPS = 1.0
+__all__ = ["Trajectory", "SkimRollout", "Observation", "execute"]
 
 Array = npt.NDArray[np.float64]
+
+#: How long the arm is held at its start pose while the dross settles (s).
+_SETTLE_S = 0.5
 
 
 @dataclass
 class Trajectory:
-    """What to execute: one row per control tick."""
+    """What to execute in the skim scene: one row per control tick."""
 
     pos: Array  # (n, 3) commanded tool positions, world
     yaw: Array  # (n,)
@@ -54,27 +47,21 @@ class Trajectory:
     cov: Array | None = None  # (n, 3, 3) GMR covariance, for the deviation check
     mean: Array | None = None  # (n, 3) GMR mean the check refers to (default: pos)
 
+    def tool(self) -> arm_exec.Trajectory:
+        """Return the executor's trajectory: the scoop's orientation as quaternions."""
+        quat = np.array(
+            [tool_quat_xyzw(float(y), float(t)) for y, t in zip(self.yaw, self.tilt, strict=True)]
+        ).reshape(-1, 4)
+        return arm_exec.Trajectory(self.pos, quat, list(self.label), self.cov, self.mean)
+
 
 @dataclass
-class Rollout:
-    """What happened."""
+class SkimRollout(arm_exec.Rollout):
+    """What happened, with the dross: balls in the bucket and spilled, over time."""
 
-    t: Array
-    commanded: Array
-    executed: Array
-    label: list[str]
-    mahalanobis: Array
-    events: list[Event] = field(default_factory=list)
-    stopped: bool = False
     balls_in_bucket: int = 0
     balls_spilled: int = 0
     dross: list[tuple[float, int, int]] = field(default_factory=list)
-    #: (n, 3, 3) the GMR covariance at each executed tick (the envelope), or None
-    cov: Array | None = None
-    #: per joint: the peak measured |joint speed| over its velocity limit
-    joint_speed_use: list[float] = field(default_factory=list)
-    #: per joint: the velocity limit the commands were held to (rad/s)
-    joint_speed_limits: list[float] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -89,186 +76,56 @@ class Observation:
     in_bucket: npt.NDArray[np.bool_]  # (n_balls,) which of them lie in the bucket
 
 
+class _SkimArm:
+    """The skim world as the executor's :class:`~lfdpipe.sim.arm_exec.ArmWorld`."""
+
+    def __init__(self, world: SkimWorld) -> None:
+        self.world = world
+        self.n_joints = world.n_joints
+        self.velocity_limits = np.asarray(world.urdf_velocity, dtype=np.float64)
+        self.urdf = world.scene.arm_urdf
+        self.time_step_s = world.scene.time_step_s
+
+    def start(self, pos: Array, quat: Array) -> Array:
+        """Put the arm at the start pose and hold it there while the dross settles."""
+        q = np.asarray(self.world.start_tool(pos, quat))
+        self.world.command_joints(q.tolist())
+        for _ in range(round(_SETTLE_S / self.time_step_s)):
+            self.world.step()
+        return q
+
+    def joint_targets(self, pos: Array, quat: Array) -> Array:
+        """Return IK from the arm's state."""
+        return np.asarray(self.world.tool_targets(pos, quat))
+
+    def command(self, q: Array) -> None:
+        """Send position targets to the joint motors."""
+        self.world.command_joints(q.tolist())
+
+    def advance(self, dt: float) -> None:
+        """Step the physics for ``dt``."""
+        for _ in range(max(1, round(dt / self.time_step_s))):
+            self.world.step()
+
+    def joint_speeds(self) -> Array:
+        """Return the joints' measured speeds."""
+        return np.asarray(self.world.joint_state()[1])
+
+    def tcp(self) -> Array:
+        """Return the tool centre point, world."""
+        return self.world.tcp_pose()[0]
+
+    def contacts(self, margin: float) -> list[tuple[str, float]]:
+        """Return the arm and tool near the bath walls, strip, bucket and floor."""
+        return self.world.contacts(margin=margin)
+
+
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
     """Balls in the bucket, and balls spilled (fallen below the bath, not in the bucket)."""
     xyz = world.ball_positions()
     inside = world.in_bucket(xyz)
     fallen = xyz[:, 2] < scene.zinc_level_m - 0.1
     return int(inside.sum()), int((fallen & ~inside).sum())
-
-
-class _JointTargets:
-    """Joint targets per tick: IK every ``every`` ticks, linear in joint space between.
-
-    Each key frame is solved from the arm's current state when the run reaches it.
-    """
-
-    def __init__(self, world: SkimWorld, traj: Trajectory, every: int) -> None:
-        self.world, self.traj, self.every = world, traj, max(1, every)
-        self.key_a = self.key_b = 0
-        self.q_a = self.q_b = np.asarray(self._ik(0))
-
-    def _ik(self, i: int) -> list[float]:
-        t = self.traj
-        q: list[float] = self.world.joint_targets(t.pos[i], t.yaw[i], t.tilt[i])
-        return q
-
-    def at(self, i: int) -> list[float]:
-        """Return the joint targets of tick ``i`` (ticks are visited in order)."""
-        if self.every == 1:
-            return self._ik(i)
-        n = len(self.traj.pos)
-        if i >= self.key_b:  # the next key frame, solved from the current state
-            self.key_a, self.q_a = self.key_b, self.q_b
-            self.key_b = min(self.key_a + self.every, n - 1)
-            if self.key_b > self.key_a:
-                self.q_b = np.asarray(self._ik(self.key_b))
-        u = (i - self.key_a) / (self.key_b - self.key_a) if self.key_b > self.key_a else 1.0
-        return list((1.0 - u) * self.q_a + u * self.q_b)
-
-
-def _deviation(
-    out: Rollout, traj: Trajectory, i: int, tcp: Array, dt_tick: float, limit: float,
-    min_m: float, deviating: bool,
-) -> bool:  # fmt: skip
-    """Score tick ``i`` against the GMR envelope; warn when a deviation starts.
-
-    Returns whether the tool is off now (beyond ``limit`` Mahalanobis and ``min_m``).
-    """
-    if traj.cov is None:
-        return deviating
-    ref = traj.pos if traj.mean is None else traj.mean
-    d = tcp - ref[i]
-    m = float(np.sqrt(d @ np.linalg.solve(traj.cov[i], d)))
-    out.mahalanobis[i] = m
-    off = m > limit and float(np.linalg.norm(d)) > min_m
-    if off and not deviating:
-        out.events.append(
-            {
-                "t_s": round(i * dt_tick, 3),
-                "kind": "deviation_warning",
-                "subtask": traj.label[i],
-                "mahalanobis": round(m, 2),
-                "distance_m": round(float(np.linalg.norm(d)), 4),
-            }
-        )
-    return off
-
-
-def _monitor(
-    world: SkimWorld, out: Rollout, traj: Trajectory, i: int, dt_tick: float, margin_m: float,
-    reach_m: float,
-) -> int:  # fmt: skip
-    """Run the safety monitor at tick ``i``: stop on a (predicted) collision.
-
-    Returns the next tick to check: with ``reach_m > 0`` the ticks in which no contact
-    is possible (everything farther than that many ticks at :data:`MAX_TOOL_SPEED_MPS`
-    beyond the margin) are skipped.
-    """
-    reach = max(margin_m, 0.0) + max(reach_m, 1e-4)
-    hits = world.contacts(margin=reach)
-    close = [(k, dist) for k, dist in hits if dist <= margin_m]
-    next_check = 0
-    if reach_m > 0:
-        clearance = min((dist for _, dist in hits), default=reach)
-        free_ticks = int((clearance - margin_m) / (MAX_TOOL_SPEED_MPS * dt_tick))
-        next_check = i + max(1, free_ticks)
-    if close:
-        kind, dist = min(close, key=lambda c: c[1])
-        out.events.append(
-            {
-                "t_s": round(i * dt_tick, 3),
-                "kind": "collision_stop",
-                "subtask": traj.label[i],
-                "obstacle": kind,
-                "distance_m": round(dist, 4),
-                "note": "autonomous execution stopped; handed back to the operator",
-            }
-        )
-        out.stopped = True
-    return next_check
-
-
-@dataclass(frozen=True)
-class Control:
-    """The executor's control rate, IK schedule and safety monitor.
-
-    A deviation warning needs more than ``deviation_limit`` Mahalanobis distance from
-    the GMR mean and more than ``min_deviation_m`` as well, so a GMR covariance that
-    shrinks to millimetres at the frames does not flag IK tracking noise. ``ik_every``:
-    solve IK every that many ticks and interpolate the joint targets linearly in between
-    (the targets move a few millimetres per tick, so joint-space interpolation is exact
-    to well under the IK's own error; see ``tests/bench/bench_skim_rollout.py``).
-    ``reach_m > 0``: the monitor measures clearances up to that distance and, while
-    everything is farther than one tick of motion at :data:`MAX_TOOL_SPEED_MPS` beyond
-    ``margin_m``, skips the ticks in which no contact is possible.
-    """
-
-    rate_hz: float = 100.0
-    margin_m: float = 0.0
-    deviation_limit: float = 4.0
-    min_deviation_m: float = 0.01
-    ik_every: int = 1
-    reach_m: float = 0.0
-    #: per joint velocity limits (rad/s); empty: the URDF's
-    joint_speed_limits: tuple[float, ...] = ()
-
-
-def _speed_limits(world: SkimWorld, c: Control) -> Array:
-    """Return the joints' velocity limits (rad/s): the setting, else the URDF's.
-
-    Raises
-    ------
-    InputError
-        When the setting names another number of joints than the arm has, or a limit
-        is not positive.
-    """
-    limits = np.asarray(c.joint_speed_limits or world.urdf_velocity, dtype=np.float64)
-    if len(limits) != world.n_joints or not np.all(limits > 0):
-        raise InputError(
-            f"[reproduce] joint_speed_limits_dps: expected {world.n_joints} positive limits "
-            f"(one per joint of {world.scene.arm_urdf}), got {len(limits)}: "
-            f"{np.round(np.degrees(limits), 1).tolist()}"
-        )
-    return limits
-
-
-def _observe(world: SkimWorld, traj: Trajectory, i: int, executed: Array) -> Observation:
-    """Return what the operator sees after ``i`` executed ticks."""
-    xyz = world.ball_positions() if world.balls else np.zeros((0, 3))
-    return Observation(
-        i, executed[i - 1].copy(), float(traj.yaw[i - 1]), float(traj.tilt[i - 1]), xyz,
-        world.in_bucket(xyz),
-    )  # fmt: skip
-
-
-def _append(out: Rollout, a: Trajectory, b: Trajectory, dt_tick: float) -> Trajectory:
-    """Return ``a`` then ``b``, the rollout's arrays grown to match (``b`` not yet run).
-
-    An operator's trajectory has no GMR envelope, so neither may the one it follows.
-    """
-    if a.cov is not None:
-        raise ValueError("an operator's trajectory cannot follow one with a GMR envelope")
-    traj = Trajectory(
-        np.vstack([a.pos, b.pos]), np.r_[a.yaw, b.yaw], np.r_[a.tilt, b.tilt],
-        [*a.label, *b.label],
-    )  # fmt: skip
-    m = len(b.pos)
-    out.t = np.arange(len(traj.pos), dtype=np.float64) * dt_tick
-    out.commanded, out.label = traj.pos, list(traj.label)
-    out.executed = np.vstack([out.executed, np.full((m, 3), np.nan)])
-    out.mahalanobis = np.r_[out.mahalanobis, np.full(m, np.nan)]
-    return traj
-
-
-def _trim(out: Rollout, traj: Trajectory) -> None:
-    """Cut the rollout's arrays at the last executed tick (after a collision stop)."""
-    if not math.isnan(out.executed[-1, 0]):
-        return
-    last = int(np.flatnonzero(~np.isnan(out.executed[:, 0]))[-1]) + 1
-    out.t, out.commanded, out.executed = out.t[:last], traj.pos[:last], out.executed[:last]
-    out.label, out.mahalanobis = out.label[:last], out.mahalanobis[:last]
-    out.cov = None if traj.cov is None else traj.cov[:last]
 
 
 def execute(
@@ -281,8 +138,8 @@ def execute(
     gui: bool = False,
     dross_every_s: float = 0.0,
     more: Callable[[Observation], Trajectory | None] | None = None,
-) -> Rollout:
-    """Follow ``traj`` on the arm behind the safety monitor; stop at a (predicted) collision.
+) -> SkimRollout:
+    """Follow ``traj`` on the arm in the skim scene behind the safety monitor.
 
     ``control`` sets the rate, IK schedule and monitor (:class:`Control`, its defaults
     when None); ``dross_every_s > 0`` samples (t, balls in the bucket, balls spilled)
@@ -291,61 +148,37 @@ def execute(
     it returns is executed next (without a GMR envelope), None ends the run.
     """
     c = control or Control()
-    rate_hz = c.rate_hz
-    n = len(traj.pos)
-    dt_tick = 1.0 / rate_hz
-    steps = max(1, round(dt_tick / scene.time_step_s))
-    executed = np.full((n, 3), np.nan)
-    out = Rollout(
-        np.arange(n, dtype=np.float64) * dt_tick, traj.pos, executed, list(traj.label),
-        np.full(n, np.nan),
-    )  # fmt: skip
-    dross_every = max(1, round(dross_every_s * rate_hz))
+    dt_tick = 1.0 / c.rate_hz
+    dross: list[tuple[float, int, int]] = []
     with bullet_client(gui) as cid:
         world = SkimWorld(cid, scene, frames, rng, balls=balls, carry=True)
-        limits = _speed_limits(world, c)
-        max_step = limits * dt_tick
-        q_cmd = np.asarray(world.start_joints(traj.pos[0], traj.yaw[0], traj.tilt[0]))
-        world.command_joints(q_cmd.tolist())  # held while the dross settles
-        for _ in range(round(0.5 / scene.time_step_s)):
-            world.step()
-        deviating = False
-        next_check = 0
-        targets = _JointTargets(world, traj, c.ik_every)
-        peak = np.zeros(world.n_joints)
-        i = -1
-        while True:
-            i += 1
-            if i == n:
-                nxt = None if more is None else more(_observe(world, traj, i, executed))
-                if nxt is None or not len(nxt.pos):
-                    break
-                traj = targets.traj = _append(out, traj, nxt, dt_tick)
-                executed, n = out.executed, len(traj.pos)
-            q_cmd = q_cmd + np.clip(np.asarray(targets.at(i)) - q_cmd, -max_step, max_step)
-            world.command_joints(q_cmd.tolist())
-            for _ in range(steps):
-                world.step()
-            peak = np.maximum(peak, np.abs(world.joint_state()[1]))
-            tcp, _ = world.tcp_pose()
-            executed[i] = tcp
-            if dross_every_s > 0 and world.balls and i % dross_every == 0:
-                out.dross.append((i * dt_tick, *_dross_count(world, scene)))
-            deviating = _deviation(
-                out, traj, i, tcp, dt_tick, c.deviation_limit, c.min_deviation_m, deviating
-            )
-            if i < next_check:
-                continue
-            next_check = _monitor(world, out, traj, i, dt_tick, c.margin_m, c.reach_m)
-            if out.stopped:
-                break
+        last = [(float(traj.yaw[-1]), float(traj.tilt[-1]))]
+
+        def operator(tick: int, tcp: Array) -> arm_exec.Trajectory | None:
+            if more is None:
+                return None
+            xyz = world.ball_positions() if world.balls else np.zeros((0, 3))
+            nxt = more(Observation(tick, tcp, *last[0], xyz, world.in_bucket(xyz)))
+            if nxt is None or not len(nxt.pos):
+                return None
+            last[0] = (float(nxt.yaw[-1]), float(nxt.tilt[-1]))
+            return nxt.tool()
+
+        every = max(1, round(dross_every_s * c.rate_hz))
+
+        def sample(i: int) -> None:
+            if i % every == 0:
+                dross.append((i * dt_tick, *_dross_count(world, scene)))
+
+        sampling = dross_every_s > 0 and bool(world.balls)
+        ro = arm_exec.execute(
+            _SkimArm(world), traj.tool(), c, operator, sample if sampling else None
+        )
+        out = SkimRollout(**vars(ro))
         if world.balls:
             out.balls_in_bucket, out.balls_spilled = _dross_count(world, scene)
             if dross_every_s > 0:
-                done = int(np.count_nonzero(~np.isnan(executed[:, 0])))
-                out.dross.append((done * dt_tick, out.balls_in_bucket, out.balls_spilled))
-    out.cov = traj.cov
-    out.joint_speed_use = [round(float(v), 4) for v in peak / limits]
-    out.joint_speed_limits = [round(float(v), 6) for v in limits]
-    _trim(out, traj)
+                done = int(np.count_nonzero(~np.isnan(out.executed[:, 0])))
+                dross.append((done * dt_tick, out.balls_in_bucket, out.balls_spilled))
+    out.dross = dross
     return out

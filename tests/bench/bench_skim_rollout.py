@@ -21,7 +21,8 @@ import numpy as np
 from _prepare import fitted  # the benchmarks run as scripts from their folder
 
 from lfdpipe.sim import skim as skim_mod
-from lfdpipe.sim.skim_exec import Control, execute
+from lfdpipe.sim.arm_exec import Control
+from lfdpipe.sim.skim_exec import execute
 from lfdpipe.tasks.skim.reproduce import cycle_trajectory, scene_frames
 from lfdpipe.tasks.skim.scoring import disturbance
 

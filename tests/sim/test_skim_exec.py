@@ -7,8 +7,9 @@ import pytest
 
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.arm_exec import Control
 from lfdpipe.sim.skim import SkimWorld, sample_frames
-from lfdpipe.sim.skim_exec import Control, Rollout, Trajectory, execute
+from lfdpipe.sim.skim_exec import SkimRollout, Trajectory, execute
 from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS
 
@@ -82,7 +83,7 @@ def test_joints_are_held_to_their_velocity_limits() -> None:
     n = len(pos)
     traj = Trajectory(pos, np.zeros(n), np.zeros(n), ["T2"] * n)
 
-    def run(dps: tuple[float, ...]) -> Rollout:
+    def run(dps: tuple[float, ...]) -> SkimRollout:
         control = Control(joint_speed_limits=tuple(np.radians(dps)))
         return execute(cfg.scene, frames, traj, np.random.default_rng(1), control, balls=False)
 

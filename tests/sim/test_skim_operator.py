@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 
 from lfdpipe.schemas import read_table
+from lfdpipe.sim.arm_exec import Control
 from lfdpipe.sim.skim import sample_frames
-from lfdpipe.sim.skim_exec import Control, Observation, Trajectory, execute
+from lfdpipe.sim.skim_exec import Observation, Trajectory, execute
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator, rake_ends
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.skim.reproduce import (
     _scenes,
     budget_trajectory,
-    control_of,
     cycle_trajectory,
     reproduction_physics,
     subtask_durations,
@@ -89,7 +89,7 @@ def test_the_operator_in_closed_loop_removes_the_dross() -> None:
     frames = sample_frames(sc, np.random.default_rng(500))
     op = ClosedLoopOperator(sc, CFG.operator, frames, 100.0, 100.0, np.random.default_rng(4000))
     ro = execute(sc, frames, op.first(), np.random.default_rng(999),
-                 control_of(CFG.reproduce), balls=True, more=op)  # fmt: skip
+                 CFG.reproduce.control(CFG.reproduce.rate_hz), balls=True, more=op)  # fmt: skip
     assert not ro.stopped and len(ro.t) <= 10_000  # within the 100 s budget
     pct = efficiency(ro.balls_in_bucket, ro.balls_spilled, 100 / 30, 2.0)
     assert pct >= 85.0 and ro.balls_spilled <= 1, (ro.balls_in_bucket, ro.balls_spilled)
@@ -114,7 +114,7 @@ def test_the_learned_cycle_dumps_the_dross_into_the_bucket(skim_fitted: Path) ->
     assert 0.6 * CFG.operator.dump_tilt_deg <= peak <= CFG.operator.dump_tilt_deg + 1.0
     rep = budget_trajectory(one, 100.0, 100.0)
     ro = execute(reproduction_physics(CFG), scene.frames, rep, np.random.default_rng(999),
-                 control_of(CFG.reproduce), balls=True)  # fmt: skip
+                 CFG.reproduce.control(CFG.reproduce.rate_hz), balls=True)  # fmt: skip
     pct = efficiency(ro.balls_in_bucket, ro.balls_spilled, 100 / 30, 2.0)
     # thesis: 68 % autonomous; the level scoop of the first wave left -1 % here
     assert pct >= 68.0 and ro.balls_spilled <= 1, (ro.balls_in_bucket, ro.balls_spilled)

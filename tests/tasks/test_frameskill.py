@@ -192,11 +192,14 @@ def test_a_goal_out_of_reach_raises_deviation_warnings_and_fails(
     assert len(auto) == 2
     for r in auto:  # the arm reaches about 0.85 m: IK cannot follow, the monitor says so
         assert not r["success"] and r["deviation_warnings"] >= 1
-        assert r["end_error_m"]["place"] > 0.2
+        # the last sub-task it reached ends far off (stretched out, an arm may touch the table)
+        last = list(r["end_error_m"])[-1]
+        assert r["end_error_m"][last] > 0.2
+        assert last == "place" or r["collisions"] == 1
     ev = read_table(run / "05_reproduce" / "events.parquet").to_pandas()
     warn = ev[ev["kind"] == "deviation_warning"]
     assert len(warn) == sum(r["deviation_warnings"] for r in auto)
-    assert (warn["mahalanobis"] > 3.0).all()
+    assert (warn["mahalanobis"] >= 3.0).all()  # beyond the limit (events round to 0.01)
 
 
 @pytest.mark.slow

@@ -12,6 +12,7 @@ placements of ``lfd reproduce``) and
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from lfdpipe.errors import InputError
@@ -34,6 +35,7 @@ from lfdpipe.sections import (
     Section,
     SegmentBase,
 )
+from lfdpipe.sim.arm_exec import Control
 
 __all__ = [
     "FrameSkillConfig",
@@ -48,6 +50,7 @@ __all__ = [
     "FrameSkillSegment",
     "FrameSkillFit",
     "FrameSkillReproduce",
+    "ArmControl",
     "WORLD",
     "RULES",
 ]
@@ -286,13 +289,45 @@ class FrameSkillFit(FitBase):
 
 
 @dataclass(frozen=True)
-class FrameSkillReproduce(Section):
-    """``lfd reproduce``: unseen placements, the tolerance of success, the comparison."""
+class ArmControl(Section):
+    """How the arm executes a reproduction: joint speed limits and the safety monitor.
+
+    The executor (:mod:`lfdpipe.sim.arm_exec`) holds each joint's commanded step to its
+    velocity limit (``joint_speed_limits_dps``, one per movable joint; empty: the
+    URDF's), stops at a contact or one predicted within ``collision_margin_m``, and
+    warns where the tool is more than ``deviation_limit`` Mahalanobis distance (GMR
+    covariance) and ``deviation_min_m`` off the learned path. ``ik_every``: IK every
+    that many ticks, joint targets interpolated between; ``monitor_reach_m > 0``: the
+    monitor skips the ticks in which nothing can come within the margin.
+    """
+
+    joint_speed_limits_dps: tuple[float, ...] = field(default=(), metadata=POS)
+    collision_margin_m: float = field(default=0.0, metadata=NONNEG)
+    deviation_limit: float = field(default=3.0, metadata={"gt": 0.0, "le": 100.0})
+    deviation_min_m: float = field(default=0.0, metadata=NONNEG)
+    ik_every: int = field(default=1, metadata={"ge": 1, "le": 100})
+    monitor_reach_m: float = field(default=0.0, metadata=NONNEG)
+
+    def control(self, rate_hz: float) -> Control:
+        """Return the executor's settings at the control rate ``rate_hz``."""
+        return Control(
+            rate_hz, self.collision_margin_m, self.deviation_limit, self.deviation_min_m,
+            self.ik_every, self.monitor_reach_m,
+            tuple(math.radians(v) for v in self.joint_speed_limits_dps),
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FrameSkillReproduce(ArmControl):
+    """``lfd reproduce``: unseen placements, the tolerance of success, the comparison.
+
+    The arm runs at the extract rate, held to its joint speed limits, behind the safety
+    monitor (:class:`ArmControl`).
+    """
 
     placements: int = field(default=10, metadata={"ge": 1, "le": 1000})
     seed: int = field(default=900, metadata=NONNEG)
     tolerance_m: float = field(default=0.01, metadata={"gt": 0.0, "le": 1.0})
-    deviation_limit: float = field(default=3.0, metadata={"gt": 0.0, "le": 100.0})
     world_baseline: bool = True
 
 

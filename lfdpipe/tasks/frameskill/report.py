@@ -53,6 +53,21 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 f"mean end error per sub-task (mm): {_errors(world)}",
             )
         )
+    runs = [
+        r for r in rep.get("scenarios", [])
+        if r["mode"] == "autonomous" and "ablation" not in r and "joint_speed_use" in r
+    ]  # fmt: skip
+    if runs:
+        warned = sum(1 for r in runs if r["deviation_warnings"])
+        rows.append(
+            (
+                "the arm's joints against their velocity limits (TP-GMM runs)",
+                f"peak {max(r['joint_speed_use'] for r in runs) * 100:.0f} % of a limit",
+                "-",
+                f"runs with a deviation warning: {warned} of {len(runs)} (held to the limits, "
+                "the arm lags where the skill moves faster)",
+            )
+        )
     man = summ.get("training_manual")
     if man:
         rows.append(

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired
 
 import numpy as np
 import pandas as pd
@@ -31,7 +31,8 @@ from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_colum
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
-from lfdpipe.sim.arm import Placement
+from lfdpipe.sim.arm import KinematicWorld, Placement
+from lfdpipe.sim.arm_exec import Trajectory, execute
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.plan import plan_skill
@@ -49,68 +50,52 @@ class FrameSkillScenario(ScenarioRecord):
 
     end_error_m: dict[str, float]
     frames: dict[str, list[float]]
+    #: the peak joint speed over its velocity limit (autonomous runs; 0 with no limit)
+    joint_speed_use: NotRequired[float]
 
 
 def _run(
     cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: dict[str, Any],
     poses: dict[str, np.ndarray], world_only: bool, name: str,
-) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:  # fmt: skip
+) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
     rate = cfg.extract.rate_hz
     plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
     q = arrays["orientation"]
-    q_xyzw = [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
-    rows: list[dict[str, Any]] = []
-    events: list[Event] = []
-    errors: dict[str, float] = {}
-    collided = False
-    warnings, away, limit = 0, False, cfg.reproduce.deviation_limit
-    t0 = 0.0
+    q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
+    traj = Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
     with bullet_client() as cid:
         arm, table = arm_scene(cfg, cid)
-        first = 0
-        for (sub_name, sub), n in zip(cfg.skill.subtasks.items(), plan.ticks, strict=True):
-            mean, cov = plan.pos[first : first + n], plan.cov[first : first + n]
-            first += n
-            prec = np.linalg.inv(cov)
-            at = arm.tcp()[0]
-            for i, p in enumerate(mean):
-                at = arm.move_to(p, q_xyzw)
-                t = t0 + i / rate
-                d = at - p
-                maha = float(np.sqrt(max(d @ prec[i] @ d, 0.0)))
-                if maha > limit and not away:
-                    warnings += 1
-                    events.append(Event(t_s=round(t, 6), kind="deviation_warning",
-                                        subtask=sub_name, mahalanobis=round(maha, 3),
-                                        distance_m=round(float(np.linalg.norm(d)), 5),
-                                        note="the tool is off the learned path"))  # fmt: skip
-                away = maha > limit
-                rows.append({"t_s": round(t, 6), "subtask": sub_name, "x": at[0], "y": at[1],
-                             "z": at[2], "gx": p[0], "gy": p[1], "gz": p[2],
-                             "mahalanobis": maha,
-                             **covariance_columns(cov[i : i + 1], 1, scalar=True)})  # fmt: skip
-                if arm.touches(table):
-                    collided = True
-                    note = "an arm link touches the table"
-                    events.append(Event(t_s=round(t, 6), kind="collision_stop", subtask=sub_name,
-                                        obstacle="table", note=note))  # fmt: skip
-                    break
-            goal = target_position(poses[sub.target], sub.offset_m)
-            errors[sub_name] = round(float(np.linalg.norm(at - goal)), 5)
-            t0 += n / rate
-            if collided:
-                break
+        ro = execute(KinematicWorld(arm, {"table": table}), traj, cfg.reproduce.control(rate))
+    labels = np.asarray(ro.label, dtype=object)
+    errors: dict[str, float] = {}
+    for sub_name, sub in cfg.skill.subtasks.items():
+        ticks = np.flatnonzero(labels == sub_name)
+        if not len(ticks):
+            break  # stopped before it
+        goal = target_position(poses[sub.target], sub.offset_m)
+        errors[sub_name] = round(float(np.linalg.norm(ro.executed[ticks[-1]] - goal)), 5)
+    collided = ro.stopped
     ok = not collided and len(errors) == len(cfg.skill.subtasks)
     ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
     rec: FrameSkillScenario = {
         "name": name, "kind": "generalisation", "mode": "autonomous", "success": ok,
-        "collisions": int(collided), "deviation_warnings": warnings,
-        "time_s": {"total": round(t0, 3)}, "end_error_m": errors,
+        "collisions": int(collided),
+        "deviation_warnings": sum(e["kind"] == "deviation_warning" for e in ro.events),
+        "time_s": {"total": round(len(ro.t) / rate, 3)}, "end_error_m": errors,
+        "joint_speed_use": max(ro.joint_speed_use, default=0.0),
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip
     if world_only:
         rec["ablation"] = "world_frame"
-    return rec, rows, events
+    rows = pd.DataFrame(
+        {
+            "t_s": [round(float(t), 6) for t in ro.t], "subtask": ro.label,
+            **{a: ro.executed[:, i] for i, a in enumerate("xyz")},
+            **{f"g{a}": ro.commanded[:, i] for i, a in enumerate("xyz")},
+            "mahalanobis": ro.mahalanobis, **covariance_columns(ro.cov, len(ro.t)),
+        }
+    )  # fmt: skip
+    return rec, rows, ro.events
 
 
 def _manual(cfg: FrameSkillConfig, run_dir: Any, feats: pd.DataFrame) -> list[FrameSkillScenario]:
@@ -166,9 +151,7 @@ class _PlacementRun:
     name: str
 
 
-def _run_placement(
-    job: _PlacementRun,
-) -> tuple[FrameSkillScenario, list[dict[str, Any]], list[Event]]:
+def _run_placement(job: _PlacementRun) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:
     return _run(job.cfg, job.arrays, job.meta, job.poses, job.world_only, job.name)
 
 
@@ -222,7 +205,7 @@ def reproduce_frameskill(
     rng = np.random.default_rng(cfg.reproduce.seed)
     placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
     records: list[FrameSkillScenario] = []
-    rows: list[dict[str, Any]] = []
+    rows: list[pd.DataFrame] = []
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
     jobs = [
@@ -242,7 +225,7 @@ def reproduce_frameskill(
         records.append(rec)
         abl = "world_frame" if job.world_only else None
         tag: dict[str, Any] = {"scenario": job.name, "mode": "autonomous", "ablation": abl}
-        rows += [tag | x for x in r]
+        rows.append(r.assign(**tag)[[*tag, *r.columns]])
         events += [tag | dict(e) for e in ev]
     records += _manual(cfg, ctx.run_dir, ctx.features)
     metrics: dict[str, Any] = {
@@ -255,7 +238,7 @@ def reproduce_frameskill(
     ev_df = pd.DataFrame(events).reindex(columns=EVENT_COLUMNS)
     for col in ("ablation", "subtask", "obstacle", "note"):
         ev_df[col] = ev_df[col].astype(object).where(ev_df[col].notna(), None)
-    roll = pd.DataFrame(rows)
+    roll = pd.concat(rows, ignore_index=True)
     write_tables(ctx.out, roll, ev_df, metrics)
     paths = roll.assign(mode=np.where(roll["ablation"].notna(), "world_frame", roll["mode"]))
     write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS)

@@ -14,11 +14,11 @@ from lfdpipe.sections import (
     Config,
     ImproveBase,
     KeyCheck,
-    Section,
     SynthConfig,
 )
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
 from lfdpipe.tasks.frameskill.config import (
+    ArmControl,
     FrameSkillExtract,
     FrameSkillFit,
     FrameSkillSegment,
@@ -42,8 +42,12 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class SkimReproduce(Section):
-    """``lfd reproduce`` (skim): execution speed, safety limits, scenes, the dross budget."""
+class SkimReproduce(ArmControl):
+    """``lfd reproduce`` (skim): execution speed, safety limits, scenes, the dross budget.
+
+    The arm's control and monitor are the family's (:class:`ArmControl`), with the
+    skim's defaults: IK every 5 ticks, the monitor's reach 5 cm, deviations of 1 cm.
+    """
 
     speed_factor: float = field(default=1.2, metadata={"gt": 0.0, "le": 5.0})
     rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
@@ -51,7 +55,6 @@ class SkimReproduce(Section):
     solver_iterations: int = field(default=10, metadata={"ge": 1, "le": 500})
     ik_every: int = field(default=5, metadata={"ge": 1, "le": 100})
     monitor_reach_m: float = field(default=0.05, metadata=NONNEG)
-    collision_margin_m: float = field(default=0.0, metadata=NONNEG)
     deviation_limit: float = field(default=4.0, metadata=POS)
     deviation_min_m: float = field(default=0.01, metadata=NONNEG)
     training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
@@ -68,8 +71,6 @@ class SkimReproduce(Section):
     # join the sub-tasks' reproductions without a jump: the next one starts where the last
     # ended and its offset fades out (smoothstep) as slowly as the cycle's own steps allow
     blend: bool = True
-    # per joint velocity limits (deg/s) the commands are held to; empty: the URDF's
-    joint_speed_limits_dps: tuple[float, ...] = field(default=(), metadata=POS)
     # the pace sweep: the learned cycle at each of these multiples of the demonstrated
     # pace in every training scene; the autonomous pace is the fastest one that, and every
     # pace between 1.0 and it, keeps each scene successful within pace_tracking_max_m

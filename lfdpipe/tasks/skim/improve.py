@@ -33,7 +33,6 @@ from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.reproduce import (
     Scene,
-    control_of,
     cycle_trajectory,
     reproduction_physics,
     scene_frames,
@@ -116,7 +115,7 @@ def _judge_one(job: _Judge) -> Outcome:
     """Execute the cycle; return the outcome (success, the miss at the bucket, the end)."""
     sc, ro = job.scene, execute(
         job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
-        control_of(job.cfg.reproduce), balls=False,
+        job.cfg.reproduce.control(job.cfg.reproduce.rate_hz), balls=False,
     )  # fmt: skip
     # where the dross leaves the scoop: the middle of its front edge, at the last yaw
     yaw = float(job.traj.yaw[len(ro.executed) - 1])

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
-from lfdpipe.sim.skim_exec import Rollout
+from lfdpipe.sim.skim_exec import SkimRollout
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
 __all__ = [
@@ -76,7 +76,7 @@ def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
     }
 
 
-def tracking(ro: Rollout) -> dict[str, float]:
+def tracking(ro: SkimRollout) -> dict[str, float]:
     """Distance (m) of the executed tool from the commanded one: max and mean over ticks."""
     d = np.linalg.norm(ro.executed - ro.commanded, axis=1)
     d = d[np.isfinite(d)]
@@ -116,7 +116,7 @@ def score_run(
     name: str,
     kind: str,
     mode: str,
-    ro: Rollout,
+    ro: SkimRollout,
     cfg: SkimConfig,
     demo: tuple[np.ndarray, np.ndarray] | None,
 ) -> SkimScenario:
