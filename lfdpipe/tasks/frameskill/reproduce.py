@@ -241,5 +241,8 @@ def reproduce_frameskill(
     roll = pd.concat(rows, ignore_index=True)
     write_tables(ctx.out, roll, ev_df, metrics)
     paths = roll.assign(mode=np.where(roll["ablation"].notna(), "world_frame", roll["mode"]))
-    write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS)
+    frames = {
+        job.name: {k: p for k, p in job.poses.items() if k != WORLD} for job in jobs[:: len(modes)]
+    }
+    write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS, frames)
     return metrics, {"model": metrics["model"]}

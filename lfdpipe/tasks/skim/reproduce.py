@@ -24,8 +24,9 @@ closed loop in the same scene (it sees the dross and the scoop:
 open loop is kept beside it (``replay``).
 
 ``repro.mcap`` holds the demonstrated (replayed) and reproduced tool paths of every
-scene as ``nav_msgs/msg/Path`` and ``geometry_msgs/msg/PoseStamped`` with the task frames
-on ``/tf_static`` (Foxglove Studio and Rerun open it).
+scene at 10 Hz as ``nav_msgs/msg/Path`` and ``geometry_msgs/msg/PoseStamped`` with the
+task frames on ``/tf_static`` (:func:`~lfdpipe.io.path_mcap.write_path_mcap`, as every
+family's; Foxglove Studio and Rerun open it).
 
 Orientation: the yaw follows the frames (TP1 in T1, TP1 -> TP2 in T2, TP2 -> TP3 in
 T3) at the demonstrations' progress (``fit`` stores it per sub-task); the scoop's tilt
@@ -38,15 +39,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe.executor import map_ordered
+from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
-from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.report.document import plural
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import wrap_angle, yaw_tilt
@@ -72,7 +72,6 @@ __all__ = [
     "cycle_trajectory",
     "replay",
     "budget_trajectory",
-    "write_repro_mcap",
     "subtask_durations",
     "reproduction_physics",
     "choose_pace",
@@ -172,74 +171,6 @@ def replay(feats: pd.DataFrame, episode: int) -> Trajectory:
     g = feats[feats["episode_index"] == episode]
     yaw, tilt = yaw_tilt(g[["qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64))
     return Trajectory(g[["x", "y", "z"]].to_numpy(), yaw, tilt, [str(s) for s in g["segment"]])
-
-
-def write_repro_mcap(
-    path: Path, rollouts: pd.DataFrame, scenes: list[Scene], epoch_ns: int
-) -> None:
-    """Demonstrated and reproduced paths for Foxglove / Rerun: one ROS 2 MCAP.
-
-    Per scenario and mode: ``/<scenario>/<mode>/path`` (nav_msgs/msg/Path, executed
-    tool positions, decimated to 10 Hz) and ``/<scenario>/<mode>/tool``
-    (geometry_msgs/msg/PoseStamped at 10 Hz); the task frames on ``/tf_static``.
-    """
-
-    def stamp(t: float) -> dict[str, int]:
-        ns = epoch_ns + int(round(t * 1e9))
-        return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
-
-    with Ros2McapWriter(path) as out:
-        tfs = []
-        for sc in scenes:
-            for p, v in sc.pose.items():
-                tfs.append(
-                    {
-                        "header": {"stamp": stamp(0.0), "frame_id": "world"},
-                        "child_frame_id": f"{sc.name}/{p}",
-                        "transform": {
-                            "translation": dict(zip("xyz", map(float, v[:3]), strict=True)),
-                            "rotation": {
-                                "w": float(v[3]),
-                                "x": float(v[4]),
-                                "y": float(v[5]),
-                                "z": float(v[6]),
-                            },
-                        },
-                    }
-                )
-        out.write(
-            "/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, epoch_ns, latched=True
-        )
-        for (sname, mode), g in rollouts.groupby(["scenario", "mode"], sort=True):
-            g = g.iloc[::10]
-            stamps = [float(t) for t, x in zip(g["t_s"], g["exe_x"], strict=True) if np.isfinite(x)]
-            poses: list[dict[str, Any]] = [
-                {
-                    "header": {"stamp": stamp(float(t)), "frame_id": "world"},
-                    "pose": {
-                        "position": {"x": float(x), "y": float(y), "z": float(z)},
-                        "orientation": {"w": 1.0},
-                    },
-                }
-                for t, x, y, z in zip(g["t_s"], g["exe_x"], g["exe_y"], g["exe_z"], strict=True)
-                if np.isfinite(x)
-            ]
-            base = f"/{sname}/{mode}"
-            for t, msg in zip(stamps, poses, strict=True):
-                out.write(
-                    f"{base}/tool", "geometry_msgs/msg/PoseStamped", msg, epoch_ns + round(t * 1e9)
-                )
-            if poses:
-                path_msg = {
-                    "header": {"stamp": stamp(stamps[-1]), "frame_id": "world"},
-                    "poses": poses,
-                }
-                out.write(
-                    f"{base}/path",
-                    "nav_msgs/msg/Path",
-                    path_msg,
-                    epoch_ns + round(stamps[-1] * 1e9),
-                )
 
 
 def _scenes(cfg: SkimConfig, frames: pd.DataFrame) -> list[Scene]:
@@ -683,5 +614,7 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, An
     ev = pd.DataFrame(runs.events, columns=EVENT_COLUMNS[:2] + EVENT_COLUMNS[3:])
     rollouts = pd.concat(runs.rows, ignore_index=True)
     write_tables(ctx.out, rollouts, ev, metrics)
-    write_repro_mcap(ctx.out / "repro.mcap", rollouts, scenes, EPOCH_NS)
+    executed = rollouts.rename(columns={"exe_x": "x", "exe_y": "y", "exe_z": "z"})
+    frames = {sc.name: sc.pose for sc in scenes}
+    write_path_mcap(ctx.out / "repro.mcap", executed, EPOCH_NS, frames, every=10)
     return metrics, {"model": metrics["model"]}
