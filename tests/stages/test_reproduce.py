@@ -14,13 +14,16 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.tasks.skim.scoring import disturbance, efficiency, subtask_times
+from lfdpipe.tasks.frameskill.scoring import subtask_times
+from lfdpipe.tasks.skim.scoring import disturbance, efficiency
 from tests.conftest import CONFIGS, copy_run
 
 
 def test_metrics_of_a_hand_built_rollout() -> None:
     labels = ["T1"] * 150 + ["T2"] * 300 + ["T3"] * 50
-    assert subtask_times(labels, 100.0) == {"T1": 1.5, "T2": 3.0, "T3": 0.5, "total": 5.0}
+    assert subtask_times(labels, ("T1", "T2", "T3"), 100.0) == {
+        "T1": 1.5, "T2": 3.0, "T3": 0.5, "total": 5.0
+    }  # fmt: skip
     t = np.arange(400) / 100.0
     z = 0.22 + 0.002 * np.sin(2 * np.pi * 2.0 * t)  # 2 Hz wobble of 2 mm about the level
     d = disturbance(z, 0.22, 100.0)

@@ -36,6 +36,7 @@ from lfdpipe.sim.arm_exec import Trajectory, execute
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.plan import plan_skill
+from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
@@ -50,8 +51,10 @@ class FrameSkillScenario(ScenarioRecord):
 
     end_error_m: dict[str, float]
     frames: dict[str, list[float]]
-    #: the peak joint speed over its velocity limit (autonomous runs; 0 with no limit)
+    #: autonomous runs: the peak joint speed over its velocity limit (0 with no limit) and
+    #: the executed tool's distance from the commanded one (max, mean)
     joint_speed_use: NotRequired[float]
+    tracking_m: NotRequired[dict[str, float]]
 
 
 def _run(
@@ -74,15 +77,14 @@ def _run(
             break  # stopped before it
         goal = target_position(poses[sub.target], sub.offset_m)
         errors[sub_name] = round(float(np.linalg.norm(ro.executed[ticks[-1]] - goal)), 5)
-    collided = ro.stopped
-    ok = not collided and len(errors) == len(cfg.skill.subtasks)
+    ok = not ro.stopped and len(errors) == len(cfg.skill.subtasks)
     ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
+    score = run_score(ro, list(cfg.skill.subtasks), rate)
     rec: FrameSkillScenario = {
         "name": name, "kind": "generalisation", "mode": "autonomous", "success": ok,
-        "collisions": int(collided),
-        "deviation_warnings": sum(e["kind"] == "deviation_warning" for e in ro.events),
-        "time_s": {"total": round(len(ro.t) / rate, 3)}, "end_error_m": errors,
-        "joint_speed_use": max(ro.joint_speed_use, default=0.0),
+        "collisions": score["collisions"], "deviation_warnings": score["deviation_warnings"],
+        "time_s": score["time_s"], "end_error_m": errors,
+        "tracking_m": score["tracking_m"], "joint_speed_use": score["joint_speed_use"],
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip
     if world_only:
@@ -136,6 +138,11 @@ def _means(rs: list[FrameSkillScenario]) -> dict[str, Any]:
             max((max(r["end_error_m"].values(), default=0.0) for r in rs), default=0.0), 5
         ),
         "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 3),
+        **(
+            {"tracking_max_m": round(max(r["tracking_m"]["max"] for r in rs), 5)}
+            if all("tracking_m" in r for r in rs)
+            else {}
+        ),
     }
 
 

@@ -1,7 +1,8 @@
 """Skim scoring (thesis §5.1): time per sub-task, bath disturbance, dross efficiency, summary.
 
-A scenario record holds, per run: time per sub-task and in all (thesis Fig. 5.3),
-collisions and deviation warnings, success (all three sub-tasks without a collision
+A scenario record holds, per run, the family's scores (:mod:`lfdpipe.tasks.frameskill.scoring`:
+time per sub-task and in all - thesis Fig. 5.3 - tracking, collisions and deviation
+warnings, the peak joint speed), success (all three sub-tasks without a collision
 stop), the bath disturbance during T2 (tool height minus the zinc level: std, peak,
 oscillations = sign changes of the detrended height per second; Fig. 5.2) and, for
 training scenes, the mean distance to the scene's own demonstration at equal phase
@@ -17,14 +18,13 @@ import numpy as np
 
 from lfdpipe.report.scenarios import ScenarioRecord, summarise
 from lfdpipe.sim.skim_exec import SkimRollout
+from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
 __all__ = [
     "SkimScenario",
-    "subtask_times",
     "disturbance",
     "efficiency",
-    "tracking",
     "operations",
     "score_run",
     "summary",
@@ -43,13 +43,6 @@ class SkimScenario(ScenarioRecord, total=False):
     replay: dict[str, Any]
     tracking_m: dict[str, float]
     joint_speed_use: float
-
-
-def subtask_times(labels: list[str], rate_hz: float) -> dict[str, float]:
-    """Seconds spent in each sub-task and in all, from per-tick labels."""
-    out = {s: round(sum(1 for x in labels if x == s) / rate_hz, 3) for s in SKIM_SUBTASKS}
-    out["total"] = round(len(labels) / rate_hz, 3)
-    return out
 
 
 def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
@@ -74,15 +67,6 @@ def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
         "peak_m": round(float(np.max(np.abs(dev))), 5),
         "oscillations_per_s": round(crossings / 2 / (wobble.size / rate_hz), 3),
     }
-
-
-def tracking(ro: SkimRollout) -> dict[str, float]:
-    """Distance (m) of the executed tool from the commanded one: max and mean over ticks."""
-    d = np.linalg.norm(ro.executed - ro.commanded, axis=1)
-    d = d[np.isfinite(d)]
-    if not d.size:
-        return {"max": math.nan, "mean": math.nan}
-    return {"max": round(float(d.max()), 5), "mean": round(float(d.mean()), 5)}
 
 
 def efficiency(in_bucket: int, spilled: int, per_ball: float, penalty: float) -> float:
@@ -124,17 +108,18 @@ def score_run(
     rate = cfg.reproduce.rate_hz
     labels = ro.label
     z = ro.executed[[i for i, s in enumerate(labels) if s == "T2"], 2] if labels else np.array([])
+    score = run_score(ro, SKIM_SUBTASKS, rate)
     rec: SkimScenario = {
         "name": name,
         "kind": kind,
         "mode": mode,
         "success": (not ro.stopped) and all(s in labels for s in SKIM_SUBTASKS),
-        "collisions": sum(1 for e in ro.events if e["kind"] == "collision_stop"),
-        "deviation_warnings": sum(1 for e in ro.events if e["kind"] == "deviation_warning"),
-        "time_s": subtask_times(labels, rate),
+        "collisions": score["collisions"],
+        "deviation_warnings": score["deviation_warnings"],
+        "time_s": score["time_s"],
         "disturbance": disturbance(np.asarray(z), cfg.scene.zinc_level_m, rate),
-        "tracking_m": tracking(ro),
-        "joint_speed_use": max(ro.joint_speed_use, default=0.0),
+        "tracking_m": score["tracking_m"],
+        "joint_speed_use": score["joint_speed_use"],
     }
     if demo is not None and len(ro.executed):
         # at equal phase: both paths resampled to the same number of points per sub-task
