@@ -176,6 +176,43 @@ def test_arrive_and_leave_cut_at_the_first_and_the_last_rest_at_the_target() -> 
     assert RULE_FUNCTIONS["leave"](high, sub) is None
 
 
+def test_a_box_in_a_task_frame_moves_with_it_and_stops_every_run_that_touches_it(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """[scene.boxes]: an obstacle on the goal stops each placement's run, named; in the
+    skill's frame where the demonstrations pass, the reachability check refuses it."""
+    run = copy_run(reach_run, tmp_path / "run")
+    base = ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+    sets = ["reproduce.placements=3", "reproduce.world_baseline=false"]
+    post = "size_m = [0.08, 0.08, 0.1], frame = 'goal'"
+    args = [*base, *(a for s in sets for a in ("--set", s))]
+    res = runner.invoke(
+        app, [*args, "--set", f"scene.boxes.post={{center_m = [0, 0, 0.25], {post}}}"]
+    )
+    assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    auto = [r for r in m["scenarios"] if r["mode"] == "autonomous"]
+    assert [r["collisions"] for r in auto] == [1, 1, 1] and not any(r["success"] for r in auto)
+    ev = read_table(run / "05_reproduce" / "events.parquet").to_pandas()
+    stops = ev[ev["kind"] == "collision_stop"]
+    assert list(stops["obstacle"]) == ["post"] * 3 and set(stops["subtask"]) == {"transport"}
+    assert stops["t_s"].nunique() == 3  # each placement's goal, met at its own time
+    # the same post in the skill's frame, where a demonstration's arm passes: refused
+    goal = auto[0]["frames"]["goal"]
+    at = f"[{goal[0]}, {goal[1]}, {goal[2] + 0.25}]"
+    world = f"scene.boxes.post={{center_m = {at}, size_m = [0.08, 0.08, 0.1]}}"
+    res = runner.invoke(app, [*args, "--force", "--set", world])
+    assert res.exit_code == 1
+    err = res.output.strip().splitlines()[-1]
+    assert "the arm cannot reach the demonstrated pose" in err, err
+    assert "an arm link touches [scene.boxes.post] there; move the box, or the skill" in err
+    # a box in no frame of the skill, or called table: the key named
+    for bad, key in (("frame = 'shelf'", "scene.boxes.post.frame"), (None, "scene.boxes.table")):
+        box = "post" if bad else "table"
+        res = runner.invoke(app, [*args, "--set", f"scene.boxes.{box}={{{bad or 'yaw_deg = 0'}}}"])
+        assert res.exit_code == 1 and key in res.output, res.output
+
+
 def test_a_goal_out_of_reach_raises_deviation_warnings_and_fails(
     reach_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:

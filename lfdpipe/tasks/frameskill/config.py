@@ -45,6 +45,7 @@ __all__ = [
     "Skill",
     "FrameRange",
     "FrameSkillScene",
+    "SceneBox",
     "FrameSkillOperator",
     "FrameSkillExtract",
     "FrameSkillSegment",
@@ -191,12 +192,34 @@ class FrameRange(Section):
 
 
 @dataclass(frozen=True)
+class SceneBox(Section):
+    """An obstacle the arm must not touch: a box in the skill's frame or in a task frame's.
+
+    ``center_m`` and ``yaw_deg`` place it in ``frame`` (``world``: the skill's frame; a
+    task frame: it moves with that frame in every placement, as a fixture bolted to the
+    object would); ``size_m`` is its full extent along its own axes.
+    """
+
+    center_m: tuple[float, float, float] = (0.5, 0.0, 0.1)
+    size_m: tuple[float, float, float] = field(default=(0.1, 0.1, 0.1), metadata=POS)
+    yaw_deg: float = field(default=0.0, metadata={"ge": -360.0, "le": 360.0})
+    frame: str = WORLD
+
+
+@dataclass(frozen=True)
 class FrameSkillScene(Section):
-    """Frame placements (``lfd synth``, unseen ``lfd reproduce`` placements) and the table."""
+    """The arm's scene: frame placements, the table, obstacles the monitor watches.
+
+    ``frames`` are where ``lfd synth`` and the unseen ``lfd reproduce`` placements draw
+    the task frames from; ``boxes`` (``[scene.boxes.<name>]``) are obstacles: an arm link
+    touching one stops a reproduction (``collision_stop`` naming it) and counts as a
+    collision of a synthetic demonstration.
+    """
 
     frames: dict[str, FrameRange] = field(default_factory=dict)
     # the table top the arm's base stands on (world z)
     table_z_m: float = field(default=0.0, metadata={"ge": -2.0, "le": 2.0})
+    boxes: dict[str, SceneBox] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -378,6 +401,16 @@ class FrameSkillConfig(Config):
                 f"places no frame of [skill.frames] ({', '.join(self.skill.frames) or 'none'})",
                 ("skill.frames",),
             )
+        for name, box in self.scene.boxes.items():
+            if name == "table":
+                raise KeyCheck("scene.boxes.table", "is the table's name: call the box another")
+            if box.frame != WORLD and box.frame not in self.skill.frames:
+                raise KeyCheck(
+                    f"scene.boxes.{name}.frame",
+                    f"{box.frame!r} is not {WORLD!r} or a frame of [skill.frames] "
+                    f"({', '.join(self.skill.frames) or 'none'})",
+                    ("skill.frames",),
+                )
         missing = [f for f in self.skill.frames if f not in self.scene.frames]
         if missing:
             raise KeyCheck(

@@ -67,8 +67,8 @@ def _run(
     q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
     traj = Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
     with bullet_client() as cid:
-        arm, table = arm_scene(cfg, cid)
-        ro = execute(KinematicWorld(arm, {"table": table}), traj, cfg.reproduce.control(rate))
+        arm, obstacles = arm_scene(cfg, cid, poses)
+        ro = execute(KinematicWorld(arm, obstacles), traj, cfg.reproduce.control(rate))
     labels = np.asarray(ro.label, dtype=object)
     errors: dict[str, float] = {}
     for sub_name, sub in cfg.skill.subtasks.items():
@@ -172,15 +172,16 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
     The arm follows every demonstration by IK (the orientation ``q``, wxyz, that the
     reproduction holds, at 10 Hz, from its home joints), the skill's frame placed in
     the arm's world by ``skill.origin``: a pose the tool ends more than
-    ``reproduce.tolerance_m`` from, or one where an arm link touches the table, is out
-    of reach - before any run is driven.
+    ``reproduce.tolerance_m`` from, or one where an arm link touches the table or a
+    box of ``[scene.boxes]`` in the skill's frame, is out of reach - before any run is
+    driven.
     """
     names = episode_names(run_dir)
     q_xyzw = [float(q[1]), float(q[2]), float(q[3]), float(q[0])]
     tol = cfg.reproduce.tolerance_m
     every = max(1, int(round(cfg.extract.rate_hz / _REACH_CHECK_HZ)))
     with bullet_client() as cid:
-        arm, table = arm_scene(cfg, cid)
+        arm, obstacles = arm_scene(cfg, cid)
         home = arm.joint_positions()
         for ei, g in feats.groupby("episode_index", sort=True):
             arm.set_joints(home)
@@ -188,19 +189,26 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
             for k in range(0, len(g), every):
                 at = arm.move_to(xyz[k], q_xyzw)
                 miss = float(np.linalg.norm(at - xyz[k]))
-                if miss <= tol and not arm.touches(table):
+                hit = next((n for n, body in obstacles.items() if arm.touches(body)), None)
+                if miss <= tol and hit is None:
                     continue
-                why = (
-                    f"the tool stays {miss:.3f} m from it (reproduce.tolerance_m {tol:g})"
-                    if miss > tol
-                    else "an arm link touches the table there"
+                origin = f"skill.origin (now {list(cfg.skill.origin)})"
+                if miss > tol:
+                    why = f"the tool stays {miss:.3f} m from it (reproduce.tolerance_m {tol:g})"
+                elif hit == "table":
+                    why = "an arm link touches the table there"
+                else:
+                    why = f"an arm link touches [scene.boxes.{hit}] there"
+                advice = (
+                    f"move the box, or the skill with {origin}"
+                    if miss <= tol and hit != "table"
+                    else f"place the skill in the workspace with {origin}"
                 )
                 at_w = Placement(cfg.skill.origin).to_world(xyz[k])
                 raise InputError(
                     f"episode {names.get(int(str(ei)), ei)}, sample {k}: the arm cannot reach "
                     f"the demonstrated pose at [{', '.join(f'{v:.3f}' for v in at_w)}] m of "
-                    f"its world - {why}; place the skill in the workspace with skill.origin "
-                    f"(now {list(cfg.skill.origin)})"
+                    f"its world - {why}; {advice}"
                 )
 
 

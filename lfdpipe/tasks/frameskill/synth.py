@@ -27,12 +27,15 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.io.urdf import resolve_urdf
+from lfdpipe.signal.geometry import matrix_from_quaternion, quaternion_multiply
 from lfdpipe.sim._bullet import bullet_client, static_box
-from lfdpipe.sim.arm import Arm, PlacedArm, placed
-from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.sim.arm import Arm, PlacedArm, Placement, placed
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig, SceneBox
 from lfdpipe.tasks.frameskill.segment import target_position
 
-__all__ = ["record_frameskill_demo", "sample_frame_poses", "arm_scene", "min_jerk", "TOPICS"]
+__all__ = [
+    "record_frameskill_demo", "sample_frame_poses", "arm_scene", "box_pose", "min_jerk", "TOPICS",
+]  # fmt: skip
 
 TOPICS = (
     ("/ee_pose", "geometry_msgs/msg/PoseStamped", "operator.rate_hz", "tool centre point, world"),
@@ -65,18 +68,45 @@ def min_jerk(p0: np.ndarray, p1: np.ndarray, via: np.ndarray, n: int) -> np.ndar
     return np.asarray((1 - u) ** 2 * p0 + 2 * (1 - u) * u * c + u**2 * p1, dtype=np.float64)
 
 
-def arm_scene(cfg: FrameSkillConfig, cid: int) -> tuple[Arm | PlacedArm, int]:
-    """Load the config's arm, driven in the skill's frame, and the table it stands on.
+def box_pose(box: SceneBox, poses: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Return a box's centre (m) and orientation (wxyz) in the skill's frame.
+
+    A box in a task frame is placed by that frame's pose in ``poses`` (wxyz poses).
+    """
+    half = math.radians(box.yaw_deg) / 2
+    q = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
+    c = np.asarray(box.center_m, dtype=np.float64)
+    if box.frame == WORLD:
+        return c, q
+    f = poses[box.frame]
+    return f[:3] + matrix_from_quaternion(f[3:][None])[0] @ c, quaternion_multiply(f[3:], q)
+
+
+def arm_scene(
+    cfg: FrameSkillConfig, cid: int, poses: dict[str, np.ndarray] | None = None
+) -> tuple[Arm | PlacedArm, dict[str, int]]:
+    """Load the config's arm, driven in the skill's frame, and the obstacles around it.
 
     The table's top lies at ``scene.table_z_m`` of the arm's world; ``skill.origin``
     places the skill's frame - every pose of the data and the config - in that world.
+    The obstacles are the table and the ``[scene.boxes]``, by name: those in a task frame
+    only when the frames' ``poses`` are given.
     """
     urdf = resolve_urdf(cfg.robot.urdf, cfg.source.parent)
     r = cfg.robot
     arm = Arm(cid, urdf, r.ee_link, r.tcp_offset_m, r.home_joints, r.ik_iterations)
     z = cfg.scene.table_z_m
-    table = static_box(cid, (0.5, 0.0, z - 0.025), (1.0, 1.0, 0.025))
-    return placed(arm, cfg.skill.origin), table
+    obstacles = {"table": static_box(cid, (0.5, 0.0, z - 0.025), (1.0, 1.0, 0.025))}
+    at = Placement(cfg.skill.origin)
+    for name, box in cfg.scene.boxes.items():
+        if box.frame != WORLD and (poses is None or box.frame not in poses):
+            continue
+        c, q = box_pose(box, poses or {})
+        w, x, y, zq = quaternion_multiply(np.r_[at.q[3], at.q[:3]], q)
+        half = [v / 2 for v in box.size_m]
+        obstacles[name] = static_box(cid, at.to_world(c).tolist(), half, (0.8, 0.4, 0.2, 1.0),
+                                     (float(x), float(y), float(zq), float(w)))  # fmt: skip
+    return placed(arm, cfg.skill.origin), obstacles
 
 
 def _quat_xyzw(q_wxyz: np.ndarray) -> list[float]:
@@ -103,7 +133,7 @@ def record_frameskill_demo(
     counts: dict[str, int] = {}
     collisions = 0
     with bullet_client() as cid, Ros2McapWriter(path) as out:
-        arm, table = arm_scene(cfg, cid)
+        arm, obstacles = arm_scene(cfg, cid, poses)
         names = arm.joint_names()
         pos, q_xyzw = arm.tcp()
         orient = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])  # held (wxyz)
@@ -144,7 +174,7 @@ def record_frameskill_demo(
         for name, target in plan:
             noisy = target + rng.normal(0.0, op.position_noise_m, 3)
             at = arm.move_to(noisy, _quat_xyzw(orient))
-            if arm.touches(table):
+            if any(arm.touches(body) for body in obstacles.values()):
                 collisions += 1
             tq = arm.tcp()[1]
             msg = {"header": {"frame_id": WORLD},
