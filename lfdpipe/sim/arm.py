@@ -261,7 +261,7 @@ class KinematicWorld:
     position-controlled arm tracking slow trajectories reaches each commanded joint
     position within its tick, so the joints are set there; their speed is the step
     over the tick. ``obstacles`` names the bodies the monitor watches (the table). The
-    arm is set at the trajectory's first pose (IK from its home joints), where a
+    arm is set at the trajectory's first pose (IK from its home joints, each time), where a
     robot's approach move would bring it; from there each joint moves at most its
     velocity limit fast.
     """
@@ -272,11 +272,13 @@ class KinematicWorld:
         self.n_joints = len(base.joints)
         self.velocity_limits = base.velocity_limits
         self.urdf = str(base.urdf)
-        self._q = arm.joint_positions()
+        self._home = arm.joint_positions()
+        self._q = self._home
         self._speed = np.zeros(self.n_joints)
 
     def start(self, pos: Array, quat: Array) -> Array:
-        """Set the arm at the first pose (IK from where it stands); return its joints."""
+        """Set the arm at the first pose (IK from its home joints); return its joints."""
+        self.arm.set_joints(self._home)
         self.arm.set_joints(self.arm.ik(pos, quat.tolist()))
         self._q = self.arm.joint_positions()
         return self._q

@@ -43,8 +43,22 @@ def test_tpgmm_places_within_a_centimetre_where_world_gmr_does_not(reach_run: Pa
     for sub, err in s["generalisation_autonomous_world_frame"]["end_error_m_mean"].items():
         assert err > 5 * s["generalisation_autonomous"]["end_error_m_mean"][sub], sub
     assert s["training_manual"]["success_rate"] == 1.0
+    # retimed under the Panda's joint limits (timing = "time_optimal", 90 % of them): the
+    # arm follows the learned path within 5 mm, never at a limit, faster than the
+    # demonstrations and close to the time-optimal bound; each placement its own time
+    for r in tp:
+        assert r["deviation_warnings"] == 0 and r["tracking_m"]["max"] < 0.005, r
+        assert r["joint_speed_use"] < 1.0
+        for sub, t in r["timing"].items():
+            assert t["time_optimal_bound"] <= t["retimed"] < t["demonstrated"], (sub, t)
+            assert t["retimed"] <= 1.15 * t["time_optimal_bound"], (sub, t)
+        assert r["time_s"]["total"] == pytest.approx(
+            sum(t["retimed"] for t in r["timing"].values())
+        )
+    assert len({r["time_s"]["total"] for r in tp}) >= 8
     report = (reach_run / "06_report" / "report.md").read_text()
     assert "plain GMR in the world frame" in report
+    assert "retimed under the joint limits" in report
     for fig in ("placements.png", "end_errors.png"):
         assert (reach_run / "06_report" / "figures" / fig).stat().st_size > 0
 
@@ -384,12 +398,14 @@ def test_each_subtask_is_reproduced_as_long_as_its_demonstrations_last(reach_run
     names = list(meta["subtasks"])
     np.testing.assert_allclose(arrays["durations"], median[names].to_numpy(), atol=1e-12)
     rate = load_config(CONFIGS / "reach.toml").extract.rate_hz
-    rolls = read_table(reach_run / "05_reproduce" / "rollouts.parquet").to_pandas()
-    shipped = rolls[(rolls["mode"] == "autonomous") & rolls["ablation"].isna()]
-    rows = shipped.groupby(["scenario", "subtask"]).size()
+    # the plan at the demonstrated timing, before reach.toml's retiming (timing.demonstrated:
+    # its ticks x the period, until the next sub-task begins)
+    m = json.loads((reach_run / "05_reproduce" / "metrics.json").read_text())
+    runs = [r for r in m["scenarios"] if r["mode"] == "autonomous" and "ablation" not in r]
+    assert len(runs) == 10
     for name in names:
-        got = rows.xs(name, level="subtask") / rate  # samples x period: until the next begins
-        assert (abs(got - median[name]) <= 1.0 / rate + 1e-9).all(), (name, got.tolist())
+        got = [r["timing"][name]["demonstrated"] for r in runs]
+        assert all(abs(g - median[name]) <= 1.0 / rate + 1e-9 for g in got), (name, got)
 
 
 def _circle_tables(folder: Path, demos: int = 4, radius: float = 0.1) -> None:

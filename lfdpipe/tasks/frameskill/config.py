@@ -352,6 +352,16 @@ class FrameSkillReproduce(ArmControl):
     seed: int = field(default=900, metadata=NONNEG)
     tolerance_m: float = field(default=0.01, metadata={"gt": 0.0, "le": 1.0})
     world_baseline: bool = True
+    # "demonstrated": each sub-task lasts its demonstrations' median duration, at their
+    # pace along the phase; "time_optimal": the learned path retimed by TOPP-RA under the
+    # joints' velocity and acceleration limits (joint_accel_limits_dps2), at limit_fraction
+    # of each, every sub-task from rest to rest
+    timing: str = field(
+        default="demonstrated", metadata={"choices": ("demonstrated", "time_optimal")}
+    )
+    # per joint acceleration limits (deg/s^2; a URDF has none): the manufacturer's figures
+    joint_accel_limits_dps2: tuple[float, ...] = field(default=(), metadata=POS)
+    limit_fraction: float = field(default=0.9, metadata={"gt": 0.0, "le": 1.0})
 
 
 @dataclass(frozen=True)
@@ -388,6 +398,13 @@ class FrameSkillConfig(Config):
                 ("robot.urdf",),
             )
         self._check_home(urdf)
+        if self.reproduce.timing == "time_optimal" and not self.reproduce.joint_accel_limits_dps2:
+            raise KeyCheck(
+                "reproduce.joint_accel_limits_dps2",
+                "is empty: timing = 'time_optimal' needs the joints' acceleration limits "
+                "(deg/s^2, one per movable joint: the arm maker's figures; a URDF has none)",
+                ("reproduce.timing",),
+            )
         if self.reproduce.world_baseline and not self.fit.world_frame:
             raise KeyCheck(
                 "reproduce.world_baseline",

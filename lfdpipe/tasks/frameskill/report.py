@@ -57,6 +57,29 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         r for r in rep.get("scenarios", [])
         if r["mode"] == "autonomous" and "ablation" not in r and "joint_speed_use" in r
     ]  # fmt: skip
+    timed = [r["timing"] for r in runs if "timing" in r]
+    if timed:
+        subs = list(timed[0])
+
+        def mean(what: str) -> float:
+            return float(np.mean([sum(t[s][what] for s in subs) for t in timed]))
+
+        totals = [sum(t[s]["retimed"] for s in subs) for t in timed]
+        rows.append(
+            (
+                "cycle time, the learned path retimed under the joint limits (TP-GMM runs)",
+                f"{mean('retimed'):.2f} s mean ({min(totals):.2f}-{max(totals):.2f} s) against "
+                f"the demonstrations' {mean('demonstrated'):.2f} s",
+                "-",
+                f"time-optimal bound at the full limits {mean('time_optimal_bound'):.2f} s; per "
+                "sub-task (s, retimed/bound): "
+                + ", ".join(
+                    f"{s} {np.mean([t[s]['retimed'] for t in timed]):.2f}/"
+                    f"{np.mean([t[s]['time_optimal_bound'] for t in timed]):.2f}"
+                    for s in subs
+                ),
+            )
+        )
     if runs:
         warned = sum(1 for r in runs if r["deviation_warnings"])
         rows.append(

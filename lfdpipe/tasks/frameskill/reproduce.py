@@ -33,6 +33,7 @@ from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import KinematicWorld, Placement
 from lfdpipe.sim.arm_exec import Trajectory, execute
+from lfdpipe.sim.retime import Retimed, joint_path, retime
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.plan import plan_skill
@@ -55,6 +56,8 @@ class FrameSkillScenario(ScenarioRecord):
     #: the executed tool's distance from the commanded one (max, mean)
     joint_speed_use: NotRequired[float]
     tracking_m: NotRequired[dict[str, float]]
+    #: timing = "time_optimal": per sub-task, the demonstrated, retimed and bound times (s)
+    timing: NotRequired[dict[str, dict[str, float]]]
 
 
 def _run(
@@ -66,9 +69,14 @@ def _run(
     q = arrays["orientation"]
     q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
     traj = Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
+    timing: dict[str, dict[str, float]] = {}
     with bullet_client() as cid:
         arm, obstacles = arm_scene(cfg, cid, poses)
-        ro = execute(KinematicWorld(arm, obstacles), traj, cfg.reproduce.control(rate))
+        world = KinematicWorld(arm, obstacles)
+        if cfg.reproduce.timing == "time_optimal":
+            rt = _retimed(cfg, world, traj)
+            traj, timing = rt.traj, rt.times
+        ro = execute(world, traj, cfg.reproduce.control(rate))
     labels = np.asarray(ro.label, dtype=object)
     errors: dict[str, float] = {}
     for sub_name, sub in cfg.skill.subtasks.items():
@@ -87,6 +95,8 @@ def _run(
         "tracking_m": score["tracking_m"], "joint_speed_use": score["joint_speed_use"],
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip
+    if timing:
+        rec["timing"] = timing
     if world_only:
         rec["ablation"] = "world_frame"
     rows = pd.DataFrame(
@@ -98,6 +108,30 @@ def _run(
         }
     )  # fmt: skip
     return rec, rows, ro.events
+
+
+def _retimed(cfg: FrameSkillConfig, world: KinematicWorld, traj: Trajectory) -> Retimed:
+    """Return ``traj`` retimed by TOPP-RA under the joints' limits (``timing = "time_optimal"``).
+
+    ``joint_accel_limits_dps2`` gives the first joints' acceleration limits (URDF order);
+    a joint after them - a gripper's finger - must hold still along the path.
+    """
+    r = cfg.reproduce
+    q = joint_path(world, traj)
+    vel = (
+        np.radians(r.joint_speed_limits_dps) if r.joint_speed_limits_dps else world.velocity_limits
+    )
+    acc = np.radians(np.asarray(r.joint_accel_limits_dps2, dtype=np.float64))
+    n = len(acc)
+    moving = [j for j in range(n, q.shape[1]) if np.ptp(q[:, j]) > 1e-9]
+    if n > q.shape[1] or moving:
+        raise InputError(
+            f"[reproduce] joint_accel_limits_dps2: {n} limits for {world.urdf}'s "
+            f"{q.shape[1]} movable joints"
+            + (f", and joint {moving[0]} after them moves along the path" if moving else "")
+            + ": give one per joint that moves, in the URDF's order"
+        )
+    return retime(traj, q[:, :n], vel[:n], acc, r.limit_fraction, cfg.extract.rate_hz)
 
 
 def _manual(cfg: FrameSkillConfig, run_dir: Any, feats: pd.DataFrame) -> list[FrameSkillScenario]:
