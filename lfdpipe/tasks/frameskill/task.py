@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -22,7 +22,13 @@ from lfdpipe.tasks.base import (
     SynthRecord,
     Task,
 )
-from lfdpipe.tasks.frameskill.config import FrameSkillConfig, FrameSkillExtract, Skill
+from lfdpipe.tasks.frameskill.config import (
+    FrameSkillConfig,
+    FrameSkillExtract,
+    FrameSkillFit,
+    FrameSkillSegment,
+    Skill,
+)
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.frames import read_frames
@@ -31,7 +37,10 @@ from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 
-__all__ = ["FrameSkillTask", "episode_features", "skill_lerobot_features", "with_next_and_frames"]
+__all__ = [
+    "FrameSkillTask", "SkillHooks", "SkillParts", "episode_features", "skill_lerobot_features",
+    "with_next_and_frames",
+]  # fmt: skip
 
 
 def episode_features(
@@ -71,7 +80,63 @@ def with_next_and_frames(table: pd.DataFrame, skill: Skill, run_dir: Path) -> pd
     return table
 
 
-class FrameSkillTask(Task[FrameSkillConfig]):
+class SkillParts(Protocol):
+    """The sections the family's learning hooks read: any config that holds them."""
+
+    @property
+    def extract(self) -> FrameSkillExtract: ...  # noqa: D102
+    @property
+    def skill(self) -> Skill: ...  # noqa: D102
+    @property
+    def segment(self) -> FrameSkillSegment: ...  # noqa: D102
+    @property
+    def fit(self) -> FrameSkillFit: ...  # noqa: D102
+
+
+P = TypeVar("P", bound=Config)
+
+
+class SkillHooks(Task[P]):
+    """The family's learning hooks - features, segmentation, the TP-GMM fit, the export.
+
+    Shared by every task whose config holds the family's ``[extract]``, ``[skill]``,
+    ``[segment]`` and ``[fit]`` (:class:`SkillParts`): the family's own and the skim's.
+    """
+
+    def parts(self, cfg: Config) -> SkillParts:
+        """Return the family's sections of ``cfg`` (the task's config)."""
+        return cast(SkillParts, self.config(cfg))
+
+    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
+        """Return the tool pose on the common clock, seen from every task frame."""
+        c = self.parts(cfg)
+        return episode_features(c.extract, c.skill, episode)
+
+    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
+        """Return the segmented features with the next pose and each frame's world pose."""
+        return with_next_and_frames(
+            super().lerobot_table(cfg, run_dir), self.parts(cfg).skill, run_dir
+        )
+
+    def segment(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
+    ) -> Segmentation:
+        """Cut the configured sub-tasks in order, each by its rule."""
+        frames = read_frames(run_dir)
+        c = self.parts(cfg)
+        return segment_frameskill(
+            c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
+        )
+
+    def fit(
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
+        c = self.parts(cfg)
+        return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
+
+
+class FrameSkillTask(SkillHooks[FrameSkillConfig]):
     """An arm whose skill is sub-tasks relative to task frames, configured, not programmed."""
 
     name = "frameskill"
@@ -92,38 +157,10 @@ class FrameSkillTask(Task[FrameSkillConfig]):
     synth_stem = "demo"
     synth_topics = TOPICS
 
-    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
-        """Return the tool pose on the common clock, seen from every task frame."""
-        c = self.config(cfg)
-        return episode_features(c.extract, c.skill, episode)
-
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
         """Return the tool pose, the next sample's pose as the action, each frame's pose."""
         c = self.config(cfg)
         return skill_lerobot_features(c.skill, c.robot.urdf)
-
-    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
-        """Return the segmented features with the next pose and each frame's world pose."""
-        return with_next_and_frames(
-            super().lerobot_table(cfg, run_dir), self.config(cfg).skill, run_dir
-        )
-
-    def segment(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
-    ) -> Segmentation:
-        """Cut the configured sub-tasks in order, each by its rule."""
-        frames = read_frames(run_dir)
-        c = self.config(cfg)
-        return segment_frameskill(
-            c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
-        )
-
-    def fit(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
-        c = self.config(cfg)
-        return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext

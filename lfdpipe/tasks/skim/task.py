@@ -6,34 +6,23 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pandas as pd
-
-from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import (
-    EpisodeFeatures,
     Figure,
     HeadlineRow,
     ImproveContext,
     ReportInputs,
     ReproduceContext,
-    Segmentation,
     SupervisorLoop,
     SynthBatch,
     SynthRecord,
-    Task,
 )
-from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
-from lfdpipe.tasks.frameskill.frames import read_frames
-from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.task import (
-    episode_features,
+    SkillHooks,
     skill_lerobot_features,
-    with_next_and_frames,
 )
 from lfdpipe.tasks.skim.config import SkimConfig
 from lfdpipe.tasks.skim.improve import SkimLoop, skim_initial_logs
@@ -44,8 +33,12 @@ from lfdpipe.tasks.skim.synth import fixed_bucket_scene
 __all__ = ["SkimTask"]
 
 
-class SkimTask(Task[SkimConfig]):
-    """Dross skimming of a zinc bath: sub-tasks T1-T3, TP-GMM with frames TP1-TP3."""
+class SkimTask(SkillHooks[SkimConfig]):
+    """Dross skimming of a zinc bath: sub-tasks T1-T3, TP-GMM with frames TP1-TP3.
+
+    Its features, segmentation (``[skill.subtasks]`` T1-T3 by the family's rules, the
+    DTW phase), fit and LeRobot table are the frame-skill family's (:class:`SkillHooks`).
+    """
 
     name = "skim"
     description = "arm skimming dross off a zinc bath (T1-T3, TP-GMM with frames TP1-TP3)"
@@ -60,38 +53,10 @@ class SkimTask(Task[SkimConfig]):
         ("/teleop/annotation", "std_msgs/msg/String", "1 Hz + changes", "ground truth (JSON)"),
     )
 
-    def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
-        """Return the frame-skill family's: the tool pose on the 100 Hz clock, in every frame."""
-        c = self.config(cfg)
-        return episode_features(c.extract, c.skill, episode)
-
     def lerobot_features(self, cfg: Config) -> LeRobotFeatures:
         """Return the family's: the tool pose, the next pose as the action, the frames."""
         c = self.config(cfg)
         return skill_lerobot_features(c.skill, c.scene.arm_urdf)
-
-    def lerobot_table(self, cfg: Config, run_dir: Path) -> pd.DataFrame:
-        """Return the segmented features with the next pose and each frame's world pose."""
-        return with_next_and_frames(
-            super().lerobot_table(cfg, run_dir), self.config(cfg).skill, run_dir
-        )
-
-    def segment(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, episode_ids: dict[int, str]
-    ) -> Segmentation:
-        """T1-T3 by the family's rules (``[skill.subtasks]``), the DTW phase of each."""
-        c = self.config(cfg)
-        frames = read_frames(run_dir)
-        return segment_frameskill(
-            c.skill, c.segment, c.extract.rate_hz, features, frames, episode_ids
-        )
-
-    def fit(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Fit the frame-skill family's model: a TP-GMM per sub-task in its relevant frames."""
-        c = self.config(cfg)
-        return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
