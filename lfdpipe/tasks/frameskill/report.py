@@ -87,8 +87,12 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 "the arm's joints against their velocity limits (TP-GMM runs)",
                 f"peak {max(r['joint_speed_use'] for r in runs) * 100:.0f} % of a limit",
                 "-",
-                f"runs with a deviation warning: {warned} of {len(runs)} (held to the limits, "
-                "the arm lags where the skill moves faster)",
+                f"runs with a deviation warning: {warned} of {len(runs)}"
+                + (
+                    " (held to the limits, the arm lags where the skill moves faster)"
+                    if warned
+                    else ""
+                ),
             )
         )
     man = summ.get("training_manual")
