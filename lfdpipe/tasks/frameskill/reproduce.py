@@ -3,14 +3,17 @@
 ``reproduce.placements`` new placements are drawn from ``[scene.frames]`` (seed
 ``reproduce.seed``, not a demonstration's). For each, every sub-task in order: the
 product of its TP-GMM over its frames' poses (Calinon's tutorial, eq. 3.12), GMR over
-the phase on a grid of its median demonstrated duration at the extract rate, and the
-tool moved there by IK holding the demonstrated orientation, behind the safety monitor:
-an arm link other than the tool's touching the table stops the run (``collision_stop``);
-the executed position more than ``deviation_limit`` (Mahalanobis, GMR covariance) off
-the learned one raises a ``deviation_warning`` once per excursion (where IK cannot
-follow). Success: every sub-task ends within ``tolerance_m`` of its target, no
-collision. The same placements are run with the world-
-frame model (ablation ``world_frame``: plain GMR in robot coordinates), and the
+the phase on a grid of its median demonstrated duration at the extract rate - or, with
+``timing = "time_optimal"``, that path retimed by TOPP-RA under the joints' velocity and
+acceleration limits (:mod:`lfdpipe.sim.retime`) - and the tool moved along it by the one
+arm executor (:mod:`lfdpipe.sim.arm_exec`), holding the demonstrated orientation: each
+joint's step held to its velocity limit, behind the safety monitor. An arm link other
+than the tool's touching the table or a ``[scene.boxes]`` obstacle stops the run
+(``collision_stop``); the executed position more than ``deviation_limit`` (Mahalanobis,
+GMR covariance) off the learned one raises a ``deviation_warning`` once per excursion
+(where IK, or the joints' speed, cannot follow). Success: every sub-task ends within
+``tolerance_m`` of its target, no collision. The same placements are run with the
+world-frame model (ablation ``world_frame``: plain GMR in robot coordinates), and the
 demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 """
 
