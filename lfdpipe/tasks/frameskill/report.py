@@ -25,6 +25,50 @@ def _errors(s: dict[str, Any]) -> str:
     return ", ".join(f"{k} {v * 1000:.1f}" for k, v in s["end_error_m_mean"].items())
 
 
+def _timing_row(runs: list[dict[str, Any]]) -> list[HeadlineRow]:
+    """Return the retimed cycle against the demonstrated timing and the bound."""
+    timed = [r["timing"] for r in runs if "timing" in r]
+    if not timed:
+        return []
+    subs = list(timed[0])
+
+    def mean(what: str) -> float:
+        return float(np.mean([sum(t[s][what] for s in subs) for t in timed]))
+
+    totals = [sum(t[s]["retimed"] for s in subs) for t in timed]
+    per = ", ".join(
+        f"{s} {np.mean([t[s]['retimed'] for t in timed]):.2f}/"
+        f"{np.mean([t[s]['time_optimal_bound'] for t in timed]):.2f}"
+        for s in subs
+    )
+    return [
+        (
+            "cycle time, the learned path retimed under the joint limits (TP-GMM runs)",
+            f"{mean('retimed'):.2f} s mean ({min(totals):.2f}-{max(totals):.2f} s) against "
+            f"the demonstrations' {mean('demonstrated'):.2f} s",
+            "-",
+            f"time-optimal bound at the full limits {mean('time_optimal_bound'):.2f} s; per "
+            f"sub-task (s, retimed/bound): {per}",
+        )
+    ]
+
+
+def _joint_row(runs: list[dict[str, Any]]) -> list[HeadlineRow]:
+    """Return the peak joint speed against the limits, and how many runs warned."""
+    if not runs:
+        return []
+    warned = sum(1 for r in runs if r["deviation_warnings"])
+    lag = " (held to the limits, the arm lags where the skill moves faster)" if warned else ""
+    return [
+        (
+            "the arm's joints against their velocity limits (TP-GMM runs)",
+            f"peak {max(r['joint_speed_use'] for r in runs) * 100:.0f} % of a limit",
+            "-",
+            f"runs with a deviation warning: {warned} of {len(runs)}{lag}",
+        )
+    ]
+
+
 def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     """Rows of numbers this run measured."""
     rows: list[HeadlineRow] = []
@@ -57,44 +101,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         r for r in rep.get("scenarios", [])
         if r["mode"] == "autonomous" and "ablation" not in r and "joint_speed_use" in r
     ]  # fmt: skip
-    timed = [r["timing"] for r in runs if "timing" in r]
-    if timed:
-        subs = list(timed[0])
-
-        def mean(what: str) -> float:
-            return float(np.mean([sum(t[s][what] for s in subs) for t in timed]))
-
-        totals = [sum(t[s]["retimed"] for s in subs) for t in timed]
-        rows.append(
-            (
-                "cycle time, the learned path retimed under the joint limits (TP-GMM runs)",
-                f"{mean('retimed'):.2f} s mean ({min(totals):.2f}-{max(totals):.2f} s) against "
-                f"the demonstrations' {mean('demonstrated'):.2f} s",
-                "-",
-                f"time-optimal bound at the full limits {mean('time_optimal_bound'):.2f} s; per "
-                "sub-task (s, retimed/bound): "
-                + ", ".join(
-                    f"{s} {np.mean([t[s]['retimed'] for t in timed]):.2f}/"
-                    f"{np.mean([t[s]['time_optimal_bound'] for t in timed]):.2f}"
-                    for s in subs
-                ),
-            )
-        )
-    if runs:
-        warned = sum(1 for r in runs if r["deviation_warnings"])
-        rows.append(
-            (
-                "the arm's joints against their velocity limits (TP-GMM runs)",
-                f"peak {max(r['joint_speed_use'] for r in runs) * 100:.0f} % of a limit",
-                "-",
-                f"runs with a deviation warning: {warned} of {len(runs)}"
-                + (
-                    " (held to the limits, the arm lags where the skill moves faster)"
-                    if warned
-                    else ""
-                ),
-            )
-        )
+    rows += _timing_row(runs) + _joint_row(runs)
     man = summ.get("training_manual")
     if man:
         rows.append(
