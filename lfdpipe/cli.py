@@ -1010,13 +1010,17 @@ def status(
 @app.command()
 @handle_errors
 def tasks(as_json: JsonOpt = False) -> None:
-    """List the registered tasks (built in and from the lfdpipe.tasks entry points)."""
+    """List the registered tasks (built in and from the lfdpipe.tasks entry points).
+
+    Under each, the plugins its configs pick by name (the frame-skill family's cells,
+    the reactive family's sensor kinds, layouts and demonstrators).
+    """
     rows: list[dict[str, Any]] = []
     for name, target in registered_tasks().items():
         task = get_task(name)
         rows.append(
             {"task": name, "plugin": target, "stages": list(task.stages),
-             "description": task.description}
+             "description": task.description, "plugins": task.plugins()}
         )  # fmt: skip
     if as_json:
         print_json(rows)
@@ -1025,6 +1029,8 @@ def tasks(as_json: JsonOpt = False) -> None:
     wide = max(len(r["task"]) for r in rows), max(len(r["plugin"]) for r in rows)
     for r in rows:
         sys.stdout.write(f"{r['task']:<{wide[0]}}  {r['plugin']:<{wide[1]}}  {r['description']}\n")
+        for key, names in r["plugins"].items():
+            sys.stdout.write(f"{'':<{wide[0]}}  {key}: {', '.join(names)}\n")
 
 
 @app.command()

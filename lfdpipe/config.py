@@ -21,7 +21,7 @@ from __future__ import annotations
 import copy
 import difflib
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, get_type_hints
 
@@ -82,8 +82,9 @@ def _read_toml(path: Path) -> dict[str, Any]:
 
 
 #: How the loader finds a config's class: the ``task`` key's value -> the task's class
-#: (:func:`lfdpipe.tasks.load_config` passes the task registry's).
-ClassOf = Callable[[str], type[Config]]
+#: (:func:`lfdpipe.tasks.load_config` passes the task registry's), given the file's tables:
+#: a family may build a config as the class one of its keys names (``[scene] kind``).
+ClassOf = Callable[[str, Mapping[str, Any]], type[Config]]
 
 
 def load_config(
@@ -104,7 +105,8 @@ def load_config(
     evaluate : str, optional
         The evaluation profile ``[evaluate.NAME]`` laid over the file first.
     config_class : callable
-        The config class of a task name (raising ConfigError for an unknown one).
+        The config class of a task name and the file's tables (raising ConfigError for
+        an unknown task, KeyCheck for a key that names an unknown class).
 
     Returns
     -------
@@ -210,9 +212,13 @@ def _build_config(
     if not isinstance(task_name, str):
         raise ConfigError(f"{where}: key 'task' expected the name of a task, got {task_name!r}")
     try:
-        cls = config_class(task_name)
+        cls = config_class(task_name, data)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
+    except KeyCheck as exc:
+        with overrides_in_force(overrides):
+            blame = blame_for(exc.key, where)
+        raise ConfigError(f"{blame}: key '{exc.key}': {exc}") from None
     names = section_names(cls)
     allowed = {"task", "run_dir", *names}
     unknown = sorted(set(data) - allowed)

@@ -120,15 +120,16 @@ def check_task(
     inp = Path(input_path) if input_path is not None else None
     ran = run(cfg, out, input_path=inp)
     names = tuple(r["stage"] for r in ran)
-    _need(names == tuple(task.stages), "run", out, f"the stages {', '.join(task.stages)}")
+    runs = tuple(s for s in task.stages if task.supports(s, cfg))
+    _need(names == runs, "run", out, f"the stages {', '.join(runs)}")
     logs = find_logs(inp if inp is not None else cfg.ingest.input)
     episodes = _check_ingest(cfg.task, out, logs)
     samples = _check_extract(task, out)
     _check_segment(out)
     _check_fit(cfg.task, cfg.fit.name, out, samples)
-    if task.supports("reproduce"):
+    if task.supports("reproduce", cfg):
         _check_reproduce(cfg.task, cfg.fit.name, out)
-    if task.supports("improve"):
+    if task.supports("improve", cfg):
         _check_improve(out)
     _check_report(cfg.task, out)
     stale = [s for s in status(cfg, out, inp) if s.state not in ("up to date", "n/a")]

@@ -27,9 +27,10 @@ from lfdpipe.tasks import load_config
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 DATASETS = ROOT / "datasets"
-#: The skim cell's [skill] (its task frames and sub-tasks), for a minimal skim config.
+#: The skim's cell and [skill] (its task frames and sub-tasks), for a minimal skim config.
 SKIM_SKILL = "".join(
-    [f'[skill.frames.{p}]\ntf_child = "{p}_{n}"\n' for p, n in
+    ['[scene]\nkind = "dross_bath"\n']
+    + [f'[skill.frames.{p}]\ntf_child = "{p}_{n}"\n' for p, n in
      (("tp1", "entry"), ("tp2", "exit"), ("tp3", "bucket"))]
     + [f'[skill.subtasks.{s}]\nrule = "{r}"\ntarget = "{t}"\nframes = {f}\n' for s, r, t, f in
        (("T1", "arrive", "tp1", '["tp1"]'), ("T2", "leave", "tp2", '["tp1", "tp2"]'),

@@ -16,7 +16,7 @@ from lfdpipe.tasks.tunnel.demonstrator import TunnelRouteOperator
 from tests.conftest import CONFIGS, ROOT
 
 
-@pytest.mark.parametrize(("name", "task"), [("tunnel", "reactive"), ("skim", "skim")])
+@pytest.mark.parametrize(("name", "task"), [("tunnel", "reactive"), ("skim", "frameskill")])
 def test_shipped_configs_load(name: str, task: str) -> None:
     cfg = load_config(CONFIGS / f"{name}.toml")
     assert cfg.task == task
@@ -63,7 +63,7 @@ def test_unknown_section(tmp_path: Path) -> None:
 
 
 def test_wrong_type(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "skim"\n[synth]\ndemos = "eight"\n')
+    p = write(tmp_path, 'task = "frameskill"\n[synth]\ndemos = "eight"\n')
     with pytest.raises(ConfigError, match=r"key 'synth\.demos' expected int, got str"):
         load_config(p)
 
@@ -84,8 +84,7 @@ def test_bad_task(tmp_path: Path) -> None:
     p = write(tmp_path, 'task = "dance"\n')
     with pytest.raises(
         ConfigError,
-        match="key 'task' must be one of the registered tasks skim, reactive, frameskill, "
-        "got 'dance'",
+        match="key 'task' must be one of the registered tasks reactive, frameskill, got 'dance'",
     ):
         load_config(p)
 
@@ -102,7 +101,7 @@ def test_missing_file(tmp_path: Path) -> None:
 
 
 def test_fixed_length_tuple(tmp_path: Path) -> None:
-    p = write(tmp_path, 'task = "skim"\n[scene]\ntp1 = [0.1, 0.2]\n')
+    p = write(tmp_path, 'task = "frameskill"\n[scene]\nkind = "dross_bath"\ntp1 = [0.1, 0.2]\n')
     with pytest.raises(ConfigError, match=r"'scene\.tp1' expected 3 values, got 2"):
         load_config(p)
 
@@ -180,7 +179,8 @@ def test_a_key_of_another_task_is_refused(
     tmp_path: Path, task: str, section: str, key: str
 ) -> None:
     body = f"[{section}]\n{key} = 1\n"
-    p = write(tmp_path, reactive(body) if task == "reactive" else f'task = "{task}"\n{body}')
+    skim = 'task = "frameskill"\n[scene]\nkind = "dross_bath"\n'
+    p = write(tmp_path, reactive(body) if task == "reactive" else skim + body)
     with pytest.raises(ConfigError, match=rf"unknown key '{section}\.{key}'"):
         load_config(p)
 
@@ -188,14 +188,45 @@ def test_a_key_of_another_task_is_refused(
 def test_each_task_gets_its_own_config_class() -> None:
     from lfdpipe.tasks import get_task
 
-    for name, task_name in (("tunnel", "reactive"), ("skim", "skim"), ("reach", "frameskill")):
+    for name, task_name in (("tunnel", "reactive"), ("reach", "frameskill")):
         cfg = load_config(CONFIGS / f"{name}.toml")
         task = get_task(task_name)
         assert type(cfg) is task.config_class
         assert task.config(cfg) is cfg
     other = load_config(CONFIGS / "skim.toml")
-    with pytest.raises(ConfigError, match="task 'reactive' got a config of task 'skim'"):
+    with pytest.raises(ConfigError, match="task 'reactive' got a config of task 'frameskill'"):
         get_task("reactive").config(other)
+    with pytest.raises(ConfigError, match="task 'frameskill' got a config of task 'reactive'"):
+        get_task("frameskill").config(load_config(CONFIGS / "tunnel.toml"))
+
+
+def test_the_scene_kind_picks_the_frame_skill_cell(tmp_path: Path) -> None:
+    from lfdpipe.tasks import get_task
+    from lfdpipe.tasks.skim.config import SkimConfig
+
+    family = get_task("frameskill")
+    skim, reach = load_config(CONFIGS / "skim.toml"), load_config(CONFIGS / "reach.toml")
+    assert (skim.task, reach.task) == ("frameskill", "frameskill")
+    assert isinstance(skim, SkimConfig) and type(reach) is family.config_class
+    assert (family.cell(skim).name, family.cell(reach).name) == ("dross_bath", "tabletop")
+    assert family.config(skim) is skim
+    # only the bath's cell has a supervisor loop; the family lists every stage a cell runs
+    assert family.supports("improve", skim) and not family.supports("improve", reach)
+    assert "improve" in family.stages
+    p = write(tmp_path, 'task = "frameskill"\n[scene]\nkind = "kitchen"\n')
+    with pytest.raises(
+        ConfigError,
+        match=r"c\.toml: key 'scene\.kind': scene 'kitchen' is not a registered frame-skill "
+        r"cell \(tabletop, dross_bath\)",
+    ):
+        load_config(p)
+    # a key of the bath's [scene] in the family's own cell is unknown there
+    p = write(tmp_path, 'task = "frameskill"\n[scene]\ntp1 = [0.5, 0.0, 0.2]\n')
+    with pytest.raises(ConfigError, match=r"unknown key 'scene\.tp1'"):
+        load_config(p)
+    p = write(tmp_path, 'task = "frameskill"\n[scene]\nkind = 3\n')
+    with pytest.raises(ConfigError, match=r"key 'scene\.kind': expected the name of a frame"):
+        load_config(p)
 
 
 @pytest.mark.parametrize(
@@ -362,7 +393,7 @@ def test_the_shipped_full_evaluations_drive_more_than_the_everyday_ones() -> Non
             r"c\.toml: \[evaluate\.full\]: key 'reproduce\.comparison_scenes'",
         ),
         (
-            '[evaluate.full]\ntask = "skim"\n',
+            '[evaluate.full]\ntask = "reactive"\n',
             r"c\.toml: \[evaluate\.full\]: key 'task' cannot change with the evaluation",
         ),
         ("evaluate = 3\n", r"c\.toml: key 'evaluate' expected tables \[evaluate\.NAME\]"),

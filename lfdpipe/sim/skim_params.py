@@ -1,7 +1,7 @@
 """The skim cell's simulation parameters: the bath, strip, bucket, iiwa and scoop, the operator.
 
 They belong to the simulation (:mod:`lfdpipe.sim.skim`, :mod:`lfdpipe.sim.teleop_skim`);
-the skim task's config composes them as its ``[scene]`` and ``[operator]`` sections
+the skim cell's config composes them as its ``[scene]`` and ``[operator]`` sections
 (:mod:`lfdpipe.tasks.skim.config`), and ``configs/skim.toml`` documents each key.
 """
 

@@ -18,7 +18,7 @@ every scene succeeds, no correction could be recorded, or ``max_rounds``; it wri
 ``rounds.json`` after every round. What differs per task - its scenes, how a run is
 judged, how the simulated supervisor corrects it - is the task's
 :class:`~lfdpipe.tasks.base.SupervisorLoop` (:meth:`~lfdpipe.tasks.Task.supervisor`:
-:mod:`lfdpipe.tasks.reactive.improve`, :mod:`lfdpipe.tasks.skim.improve`); the round
+:mod:`lfdpipe.tasks.reactive.improve`, the skim cell's :mod:`lfdpipe.tasks.skim.improve`); the round
 records are :mod:`lfdpipe.tasks.rounds`.
 
 Output: ``07_improve/rounds.json`` (one entry per round: model version, outcome per

@@ -183,7 +183,9 @@ def _document(
     figs: list[Figure],
 ) -> Document:  # fmt: skip
     """Build the report: headline, figures, scenes, events, the task's tables, provenance."""
-    doc = Document(f"lfdpipe report: {cfg.task}", _model_line(metrics), rows, figs)
+    # the config's name says which robot; the task, which family learned it
+    title = f"lfdpipe report: {cfg.source.stem} ({cfg.task})"
+    doc = Document(title, _model_line(metrics), rows, figs)
     records = metrics.get("reproduce", {}).get("scenarios", [])
     if records:
         doc.tables.append(scene_table(records))

@@ -3,8 +3,9 @@
 The shell finds the model (``--model``, or the version of the config's ``fit.name`` fitted
 on these features with this config - :func:`~lfdpipe.stages.fit.config_model`),
 loads it with the segmented features and hands both to the task's ``reproduce`` hook
-(skim: TP-GMR on the arm, :mod:`lfdpipe.tasks.skim.reproduce`; reactive: the policy
-in closed loop, :mod:`lfdpipe.tasks.reactive.reproduce`), which writes
+(frame-skill: TP-GMR on the arm in the config's cell,
+:mod:`lfdpipe.tasks.frameskill.reproduce`, the skim's :mod:`lfdpipe.tasks.skim.reproduce`;
+reactive: the policy in closed loop, :mod:`lfdpipe.tasks.reactive.reproduce`), which writes
 ``rollouts.parquet``, ``events.parquet``, ``metrics.json`` and ``repro.mcap`` into the
 stage's temporary folder.
 """

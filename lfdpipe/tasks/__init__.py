@@ -1,9 +1,10 @@
 """Tasks as plugins: the :class:`Task` contract and the registry that finds tasks by name.
 
-Built in: the seed task ``skim`` (:mod:`lfdpipe.tasks.skim`) and the families
-``reactive`` and ``frameskill``; the tunnel seed is a config of the reactive family whose
-scene layout and demonstrator are :mod:`lfdpipe.tasks.tunnel`; more tasks through the
-``lfdpipe.tasks`` entry-point group.
+Built in: the families ``reactive`` and ``frameskill``. The two seeds are configs of
+them: the tunnel a reactive config whose scene layout and demonstrator are
+:mod:`lfdpipe.tasks.tunnel`, the skim a frame-skill config whose cell (the dross bath,
+its operator, scoring and supervisor) is :mod:`lfdpipe.tasks.skim`. More tasks come
+through the ``lfdpipe.tasks`` entry-point group.
 """
 
 from lfdpipe.tasks.base import (

@@ -281,6 +281,27 @@ class Task(ABC, Generic[C]):
             )
         return cast(C, cfg)
 
+    def config_class_for(self, data: Mapping[str, Any]) -> type[Config]:
+        """Return the class a config file of this task is built as, from its tables.
+
+        The default is :attr:`config_class`; a family whose sections depend on one of
+        its keys (the frame-skill family's ``[scene] kind``) picks the class here.
+
+        Raises
+        ------
+        KeyCheck
+            Naming the key, when it names no class the task knows.
+        """
+        return self.config_class
+
+    def plugins(self) -> dict[str, list[str]]:
+        """Return the registered plugins a config picks by name, per key (``lfd tasks``).
+
+        The reactive family's ``sensor.kind``, ``scene.layout`` and ``operator.kind``;
+        the frame-skill family's ``scene.kind`` (its cells). None by default.
+        """
+        return {}
+
     def supports(self, stage: str, cfg: Config | None = None) -> bool:
         """Whether the task has this stage (with ``cfg``: whether that config runs it)."""
         return stage in self.stages

@@ -13,6 +13,7 @@ the entry point's name.
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,6 @@ __all__ = ["get_task", "load_config", "registered_tasks", "ENTRY_POINT_GROUP"]
 ENTRY_POINT_GROUP = "lfdpipe.tasks"
 
 _BUILTIN = {
-    "skim": "lfdpipe.tasks.skim.task:SkimTask",
     "reactive": "lfdpipe.tasks.reactive.task:ReactiveTask",
     "frameskill": "lfdpipe.tasks.frameskill.task:FrameSkillTask",
 }
@@ -70,8 +70,8 @@ def get_task(name: str) -> Task[Any]:
     return _load(name, tasks[name])
 
 
-def _config_class(name: str) -> type[_config.Config]:
-    return get_task(name).config_class
+def _config_class(name: str, data: Mapping[str, Any]) -> type[_config.Config]:
+    return get_task(name).config_class_for(data)
 
 
 def load_config(

@@ -154,7 +154,7 @@ def scan_msg(i: int) -> dict[str, Any]:
 def config_for(tmp_path: Path, signals: list[str]) -> Path:
     topics = "\n".join(f'{s} = "{CASES[s][0]}"' for s in signals)
     text = (
-        'task = "skim"\nrun_dir = "run"\n[ingest]\nworkers = 1\n'
+        'task = "frameskill"\nrun_dir = "run"\n[ingest]\nworkers = 1\n'
         f'[ingest.topics]\n{topics}\nscan = "/scan"\n' + SKIM_SKILL
     )
     p = tmp_path / "rt.toml"
@@ -309,7 +309,7 @@ def test_json_mcap_roundtrip(tmp_path: Path) -> None:
         w.finish()
     p = tmp_path / "j.toml"
     p.write_text(
-        'task = "skim"\n[ingest]\nworkers = 1\n'
+        'task = "frameskill"\n[ingest]\nworkers = 1\n'
         '[ingest.topics]\nee_pose = "/ee_pose"\ncmd_vel = "/cmd_vel"\n' + SKIM_SKILL
     )
     cfg = load_config(p)

@@ -244,7 +244,7 @@ def test_unknown_encoding_channel_is_skipped_not_fatal(runner: CliRunner, tmp_pa
         mw.finish()
     cfg = tmp_path / "c.toml"
     cfg.write_text(
-        'task = "skim"\n[ingest]\nworkers = 1\nrequired = ["ee_pose"]\n'
+        'task = "frameskill"\n[ingest]\nworkers = 1\nrequired = ["ee_pose"]\n'
         '[ingest.topics]\nee_pose = "/ee_pose"\njoint_states = "/joint_states"\n' + SKIM_SKILL
     )
     res = runner.invoke(
@@ -284,7 +284,8 @@ def test_out_of_order_and_duplicate_messages_are_sorted_and_counted(tmp_path: Pa
         mw.finish()
     cfg_path = tmp_path / "c.toml"
     cfg_path.write_text(
-        'task = "skim"\n[ingest]\nworkers = 1\n[ingest.topics]\nee_pose = "/ee_pose"\n' + SKIM_SKILL
+        'task = "frameskill"\n[ingest]\nworkers = 1\n[ingest.topics]\nee_pose = "/ee_pose"\n'
+        + SKIM_SKILL
     )
     res = ingest(load_config(cfg_path), tmp_path / "run", logs)
     table = pd.read_parquet(tmp_path / "run" / "01_ingest" / "jitter" / "ee_pose.parquet")
@@ -326,7 +327,7 @@ def test_a_log_with_no_readable_mapped_signal_is_a_clear_error(
         mw.finish()
     cfg = tmp_path / "c.toml"
     cfg.write_text(
-        'task = "skim"\n[ingest]\nworkers = 1\nrequired = []\n'
+        'task = "frameskill"\n[ingest]\nworkers = 1\nrequired = []\n'
         '[ingest.topics]\njoint_states = "/joint_states"\n' + SKIM_SKILL
     )
     res = runner.invoke(

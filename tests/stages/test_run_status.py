@@ -175,8 +175,8 @@ def test_two_tasks_never_share_a_run_folder(
     res = runner.invoke(app, ["ingest", CFG, "--run-dir", str(run)])
     assert res.exit_code == 1
     assert (
-        f"lfd: error: {run}: this run folder holds the outputs of task 'skim', not 'reactive'; "
-        "give this task its own --run-dir"
+        f"lfd: error: {run}: this run folder holds the outputs of task 'frameskill', not "
+        "'reactive'; give this task its own --run-dir"
     ) in res.stderr
     assert (run / "01_ingest" / "_manifest.json").read_bytes() == before
 

@@ -51,7 +51,9 @@ def test_every_stage_on_a_tiny_episode(tmp_path: Path, stem: str) -> None:
     (data / log.name).symlink_to(log)
     sets = [*TINY.get(stem, []), f"improve.initial_input='{data}'"]
     done = check_task(config, tmp_path / "run", sets, data)
-    assert done.task == cfg.task and done.stages == get_task(cfg.task).stages
+    task = get_task(cfg.task)
+    assert done.task == cfg.task
+    assert done.stages == tuple(s for s in task.stages if task.supports(s, cfg))
     assert done.episodes >= 1 and done.samples > 0
     if "reproduce" in done.stages:  # every shipped config has a scene: both kinds of run
         m = json.loads((tmp_path / "run" / "05_reproduce" / "metrics.json").read_text())

@@ -76,7 +76,7 @@ def test_the_entry_point_registers_the_task(plugin: tuple[Path, dict[str, str]])
     res = lfd(env, "tasks", "--json")
     assert res.returncode == 0, res.stderr
     tasks = {t["task"]: t for t in json.loads(res.stdout)}
-    assert list(tasks)[:3] == ["skim", "reactive", "frameskill"]  # the built-in ones first
+    assert list(tasks)[:2] == ["reactive", "frameskill"]  # the built-in ones first
     assert tasks["tiny"]["plugin"] == "tinytask:TinyTask"
     assert tasks["tiny"]["stages"] == ["ingest", "extract", "segment", "fit", "report"]
 
@@ -119,8 +119,8 @@ def test_an_unknown_task_lists_the_registered_ones(plugin: tuple[Path, dict[str,
     res = lfd(env, "ingest", str(bad))
     assert res.returncode == 1
     assert res.stderr.strip() == (
-        f"lfd: error: {bad}: key 'task' must be one of the registered tasks skim, "
-        "reactive, frameskill, tiny, got 'tinyy'"
+        f"lfd: error: {bad}: key 'task' must be one of the registered tasks reactive, "
+        "frameskill, tiny, got 'tinyy'"
     )
 
 

@@ -218,6 +218,8 @@ class FrameSkillScene(Section):
     collision of a synthetic demonstration.
     """
 
+    # the cell (lfdpipe.tasks.frameskill.cells): the family's own, a table with boxes
+    kind: str = field(default="tabletop", metadata={"choices": ("tabletop",)})
     frames: dict[str, FrameRange] = field(default_factory=dict)
     # the table top the arm's base stands on (world z)
     table_z_m: float = field(default=0.0, metadata={"ge": -2.0, "le": 2.0})

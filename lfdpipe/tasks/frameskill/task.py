@@ -2,26 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
 
+from lfdpipe.errors import ConfigError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
+from lfdpipe.report.document import Table
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
     HeadlineRow,
+    ImproveContext,
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    SupervisorLoop,
+    SynthBatch,
     SynthRecord,
     Task,
 )
+from lfdpipe.tasks.frameskill.cells import cell_of, config_cell, registered_cells
 from lfdpipe.tasks.frameskill.config import (
     FrameSkillConfig,
     FrameSkillExtract,
@@ -38,8 +45,8 @@ from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 
 __all__ = [
-    "FrameSkillTask", "SkillHooks", "SkillParts", "episode_features", "skill_lerobot_features",
-    "with_next_and_frames",
+    "FrameSkillTask", "TabletopCell", "TABLETOP", "SkillHooks", "SkillParts", "episode_features",
+    "skill_lerobot_features", "with_next_and_frames",
 ]  # fmt: skip
 
 
@@ -136,13 +143,13 @@ class SkillHooks(Task[P]):
         return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
 
-class FrameSkillTask(SkillHooks[FrameSkillConfig]):
-    """An arm whose skill is sub-tasks relative to task frames, configured, not programmed."""
+class TabletopCell(SkillHooks[FrameSkillConfig]):
+    """The family's own cell: any arm URDF on a table, boxes as obstacles (``tabletop``)."""
 
-    name = "frameskill"
+    name = "tabletop"
     description = (
-        "frame skill of an arm: any URDF, named task frames, sub-tasks in order "
-        "(TP-GMM per sub-task, IK execution, world-frame GMR for comparison)"
+        "any URDF on a table, boxes as obstacles, frames drawn from [scene.frames]; success "
+        "when every sub-task ends within tolerance_m of its target"
     )
     config_class = FrameSkillConfig
     stages = ("ingest", "extract", "segment", "fit", "reproduce", "report")
@@ -180,3 +187,126 @@ class FrameSkillTask(SkillHooks[FrameSkillConfig]):
         """One demonstration of every sub-task for newly drawn frame poses."""
         st = record_frameskill_demo(self.config(cfg), seed, index, path)
         return SynthRecord(st.duration_s, st.messages, st.collisions, {"frames": st.frames})
+
+
+#: The family's own cell (``[scene] kind = "tabletop"``, the default).
+TABLETOP = TabletopCell()
+
+
+class FrameSkillTask(SkillHooks[Config]):
+    """An arm whose skill is sub-tasks relative to task frames, configured, not programmed.
+
+    The learning hooks are the family's (:class:`SkillHooks`) for every config; the
+    scene's - reproduce, the supervisor loop, the report's rows and figures, ``lfd
+    synth`` - are the cell's that ``[scene] kind`` names (:mod:`.cells`: the family's
+    ``tabletop``, the skim's ``dross_bath``, a package's own).
+    """
+
+    name = "frameskill"
+    description = (
+        "frame skill of an arm: any URDF, named task frames, sub-tasks in order "
+        "(TP-GMM per sub-task, IK execution behind the safety monitor; the cell an arm works "
+        "in is [scene] kind)"
+    )
+    config_class = FrameSkillConfig
+    stages = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
+    features_schema = FEATURES_COMMON
+    features_extra = True
+    synth_stem = "demo"
+    synth_topics = TOPICS
+
+    def config_class_for(self, data: Mapping[str, Any]) -> type[Config]:
+        """Return the config class of the cell ``[scene] kind`` names."""
+        return cell_of(data).config_class
+
+    def plugins(self) -> dict[str, list[str]]:
+        """Return the registered cells (``scene.kind``)."""
+        return {"scene.kind": list(registered_cells())}
+
+    def cell(self, cfg: Config) -> Task[Any]:
+        """Return the cell ``cfg`` works in (its ``[scene] kind``)."""
+        return config_cell(cfg)
+
+    def config(self, cfg: Config) -> Config:
+        """Return ``cfg`` when it is a config of the family (of its cell's class).
+
+        Raises
+        ------
+        ConfigError
+            When ``cfg`` belongs to another task.
+        """
+        want = self.cell(cfg).config_class if cfg.task == self.name else self.config_class
+        if not isinstance(cfg, want):
+            raise ConfigError(
+                f"task {self.name!r} got a config of task {cfg.task!r} "
+                f"({type(cfg).__name__}, expected {want.__name__})"
+            )
+        return cfg
+
+    def supports(self, stage: str, cfg: Config | None = None) -> bool:
+        """Whether the family has the stage (with ``cfg``: whether its cell runs it)."""
+        if cfg is None:
+            return stage in self.stages
+        return self.cell(self.config(cfg)).supports(stage, cfg)
+
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+        """Return what the cell's ``stage`` depends on beyond its own section."""
+        return self.cell(self.config(cfg)).stage_config(stage, cfg)
+
+    def extra_inputs(self, cfg: Config, stage: str, run_dir: Path) -> list[Path]:
+        """Return the cell's further inputs of ``stage``."""
+        return self.cell(self.config(cfg)).extra_inputs(cfg, stage, run_dir)
+
+    def lerobot_features(self, cfg: Config) -> LeRobotFeatures | None:
+        """Return the tool pose, the next sample's pose as the action, each frame's pose."""
+        return self.cell(self.config(cfg)).lerobot_features(cfg)
+
+    def reproduce(
+        self, cfg: Config, ctx: ReproduceContext
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Reproduce in the cell's scenes and judge the runs the cell's way."""
+        return self.cell(self.config(cfg)).reproduce(cfg, ctx)
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the raw logs the cell's supervisor loop starts from."""
+        return self.cell(self.config(cfg)).improve_inputs(cfg)
+
+    def improve_source(self, cfg: Config) -> str:
+        """Say where the cell's supervisor loop's weak start comes from."""
+        return self.cell(self.config(cfg)).improve_source(cfg)
+
+    def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
+        """Return (or record into ``out``) the cell's weak start."""
+        return self.cell(self.config(cfg)).improve_logs(cfg, out)
+
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the cell's part of the supervisor loop."""
+        return self.cell(self.config(cfg)).supervisor(cfg, ctx)
+
+    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+        """Return the cell's headline rows."""
+        return self.cell(self.config(cfg)).headline(cfg, metrics)
+
+    def figures(self, cfg: Config, data: ReportInputs, figdir: Path) -> list[Figure]:
+        """Draw the cell's figures (the family's model figures among them)."""
+        return self.cell(self.config(cfg)).figures(cfg, data, figdir)
+
+    def claims(self, cfg: Config) -> Mapping[str, str]:
+        """Return what the cell's document claims per headline quantity."""
+        return self.cell(self.config(cfg)).claims(cfg)
+
+    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+        """Return the cell's own report tables."""
+        return self.cell(self.config(cfg)).tables(cfg, metrics)
+
+    def synth_topic_rows(self, cfg: Config) -> tuple[tuple[str, str, str, str], ...]:
+        """Return what the cell's recorded logs hold."""
+        return self.cell(self.config(cfg)).synth_topic_rows(cfg)
+
+    def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
+        """Record one demonstration by the cell's demonstrator."""
+        return self.cell(self.config(cfg)).record(cfg, seed, index, path)
+
+    def synth_batches(self, cfg: Config) -> list[SynthBatch]:
+        """Return the folders ``lfd synth`` records in the cell."""
+        return self.cell(self.config(cfg)).synth_batches(cfg)

@@ -30,10 +30,17 @@ from lfdpipe.tasks.base import (
     Table,
     Task,
 )
-from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, sensor_kind
+from lfdpipe.tasks.reactive.config import (
+    ReactiveConfig,
+    demonstrator,
+    registered_demonstrators,
+    registered_sensor_kinds,
+    sensor_kind,
+)
 from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.fit import fit_reactive
 from lfdpipe.tasks.reactive.improve import ReactiveLoop
+from lfdpipe.tasks.reactive.layouts import registered_layouts
 from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, reactive_tables
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
@@ -66,6 +73,14 @@ class ReactiveTask(Task[ReactiveConfig]):
     synth_stem = "run"
     synth_topics = TOPICS
     synth_world = "2-D world (walls and boxes, kinematic robot)"
+
+    def plugins(self) -> dict[str, list[str]]:
+        """Return the registered sensor kinds, scene layouts and demonstrators."""
+        return {
+            "sensor.kind": list(registered_sensor_kinds()),
+            "scene.layout": list(registered_layouts()),
+            "operator.kind": list(registered_demonstrators()),
+        }
 
     def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
         """Ingest depends on the sensor when its kind needs a geometry (a PointCloud ring)."""

@@ -1,5 +1,6 @@
-"""The skim task: an arm skimming dross off a zinc bath with TP-GMM (the seed thesis).
+"""The skim seed's cell of the frame-skill family: the dross bath (the seed thesis).
 
-:class:`~lfdpipe.tasks.skim.task.SkimTask` is registered as ``skim``; its config
+``configs/skim.toml`` is a frame-skill config (``task = "frameskill"``); its ``[scene]
+kind = "dross_bath"`` names :data:`~lfdpipe.tasks.skim.task.DROSS_BATH`, whose config
 sections are in :mod:`lfdpipe.tasks.skim.config`.
 """

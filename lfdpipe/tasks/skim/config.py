@@ -1,7 +1,9 @@
-"""The skim task's config sections: the bath, the arm, the operator, TP-GMM and scoring.
+"""The dross bath's config sections: the bath, the operator, the scoring, the supervisor.
 
-Every section here is the skim's own: :class:`SkimConfig` narrows the generic
-:class:`~lfdpipe.config.Config` to them, and ``configs/skim.toml`` documents each key.
+A frame-skill config whose ``[scene] kind`` is ``dross_bath`` is a :class:`SkimConfig`:
+the family's ``[extract]``, ``[skill]``, ``[segment]`` and ``[fit]`` with the cell's
+``[scene]``, ``[operator]``, ``[reproduce]`` and ``[improve]``; ``configs/skim.toml``
+documents each key.
 """
 
 from __future__ import annotations
@@ -36,10 +38,18 @@ __all__ = [
     "SkimConfig",
     "SkimSynth",
     "SkimScene",
+    "DrossBathScene",
     "SkimOperator",
     "SkimReproduce",
     "SkimImprove",
 ]
+
+
+@dataclass(frozen=True)
+class DrossBathScene(SkimScene):
+    """``[scene]`` of the dross bath (``kind = "dross_bath"``): the bath, strip, bucket, iiwa."""
+
+    kind: str = field(default="dross_bath", metadata={"choices": ("dross_bath",)})
 
 
 @dataclass(frozen=True)
@@ -144,7 +154,7 @@ class SkimConfig(Config):
     """A skim run configuration: the generic one with the skim's sections."""
 
     synth: SkimSynth
-    scene: SkimScene
+    scene: DrossBathScene
     operator: SkimOperator
     extract: FrameSkillExtract
     segment: FrameSkillSegment

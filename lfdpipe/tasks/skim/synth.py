@@ -5,6 +5,7 @@ from __future__ import annotations
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
+from typing import TypeVar
 
 from lfdpipe._procs import die_with_parent
 from lfdpipe.sim.teleop_skim import record_skim_demo
@@ -12,8 +13,10 @@ from lfdpipe.tasks.skim.config import SkimConfig, SkimOperator, SkimScene
 
 __all__ = ["skim_fixed_bucket_demos", "fixed_bucket_scene"]
 
+S = TypeVar("S", bound=SkimScene)
 
-def fixed_bucket_scene(scene: SkimScene, layout: bool = False) -> SkimScene:
+
+def fixed_bucket_scene(scene: S, layout: bool = False) -> S:
     """Return ``scene`` with the bucket (TP3) never moved; ``layout``: no frame moves at all."""
     out = replace(scene, bucket_jitter_m=(0.0, 0.0, 0.0))
     if layout:

@@ -1,4 +1,12 @@
-"""The skim task's hooks: end-effector pose + task frames -> T1-T3 -> TP-GMM -> the arm."""
+"""The dross bath: the skim seed's cell of the frame-skill family (``[scene] kind = "dross_bath"``).
+
+``configs/skim.toml`` is a frame-skill config; what is the skim's own is this cell: the
+zinc bath with its dross balls (:mod:`lfdpipe.sim.skim`), the simulated haptic operator
+who records the demonstrations and works in closed loop as the manual baseline
+(:mod:`lfdpipe.sim.teleop_skim`), the reproduction scored like the thesis (dross removal
+within a budget, the limit sweep: :mod:`lfdpipe.tasks.skim.reproduce`), and the
+supervisor who moves the bucket (:mod:`lfdpipe.tasks.skim.improve`).
+"""
 
 from __future__ import annotations
 
@@ -30,18 +38,21 @@ from lfdpipe.tasks.skim.report import skim_figures, skim_headline
 from lfdpipe.tasks.skim.reproduce import reproduce_skim
 from lfdpipe.tasks.skim.synth import fixed_bucket_scene
 
-__all__ = ["SkimTask"]
+__all__ = ["DrossBathCell", "DROSS_BATH"]
 
 
-class SkimTask(SkillHooks[SkimConfig]):
+class DrossBathCell(SkillHooks[SkimConfig]):
     """Dross skimming of a zinc bath: sub-tasks T1-T3, TP-GMM with frames TP1-TP3.
 
     Its features, segmentation (``[skill.subtasks]`` T1-T3 by the family's rules, the
     DTW phase), fit and LeRobot table are the frame-skill family's (:class:`SkillHooks`).
     """
 
-    name = "skim"
-    description = "arm skimming dross off a zinc bath (T1-T3, TP-GMM with frames TP1-TP3)"
+    name = "dross_bath"
+    description = (
+        "the skim seed's zinc bath: dross balls, the haptic operator, dross removal within a "
+        "budget, the supervisor who moves the bucket (T1-T3, frames TP1-TP3)"
+    )
     config_class = SkimConfig
     features_schema = FEATURES_COMMON
     features_extra = True  # the family's pose, speed and frame views follow
@@ -116,3 +127,7 @@ class SkimTask(SkillHooks[SkimConfig]):
             *super().synth_batches(cfg),
             SynthBatch("weak_start", c.synth.weak_start_demos, c.synth.seed, weak, note),
         ]
+
+
+#: The skim's cell (``[scene] kind = "dross_bath"``).
+DROSS_BATH = DrossBathCell()
