@@ -196,7 +196,11 @@ def _row(
 
 
 def test_the_limit_is_the_largest_of_an_unbroken_run_of_passes_from_the_smallest() -> None:
-    from lfdpipe.tasks.skim.sweep import choose_limit
+    from lfdpipe.tasks.frameskill.sweep import choose_limit as choose
+    from lfdpipe.tasks.skim.reproduce import dross_watches
+
+    def choose_limit(rows: list[dict[str, Any]], track: float, height: float = 0.0) -> Any:
+        return choose(rows, track, dross_watches(height))
 
     rows = [_row(3.0, 0, 0), _row(0.5, 1, 2), _row(1.0, 1, 2), _row(2.0, 1, 3)]
     got = choose_limit(rows, 0.02)
@@ -244,8 +248,10 @@ def test_the_search_until_a_failure_chooses_the_limit_of_the_whole_sweep(
     table, chunk, height
 ) -> None:
     """Any outcome of 4 runs at each of 5 values: the same choice, from fewer runs."""
-    from lfdpipe.tasks.skim.sweep import choose_limit, search_limits
+    from lfdpipe.tasks.frameskill.sweep import choose_limit, search_limits
+    from lfdpipe.tasks.skim.reproduce import dross_watches
 
+    watches = dross_watches(height)
     values = [0.5, 1.0, 2.0, 4.0, 8.0]
     ran: list[tuple[float, int]] = []
 
@@ -261,11 +267,12 @@ def test_the_search_until_a_failure_chooses_the_limit_of_the_whole_sweep(
             out.append(run)
         return out
 
-    every = choose_limit(search_limits(values, 4, measure, 0.02, "every", 1, height), 0.02, height)
+    rows = search_limits(values, 4, measure, 0.02, "every", 1, watches)
+    every = choose_limit(rows, 0.02, watches)
     assert len(ran) == 20
     ran.clear()
-    rows = search_limits(values, 4, measure, 0.02, "until_failure", chunk, height)
-    quick = choose_limit(rows, 0.02, height)
+    rows = search_limits(values, 4, measure, 0.02, "until_failure", chunk, watches)
+    quick = choose_limit(rows, 0.02, watches)
     assert quick["chosen"] == every["chosen"]
     assert quick["reference_passed"] == every["reference_passed"]
     assert 4 <= len(ran) <= 20

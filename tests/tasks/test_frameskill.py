@@ -530,3 +530,39 @@ def test_a_shape_drawn_round_the_origin_is_placed_in_the_arms_workspace(
     m = json.loads((run_dir / "05_reproduce" / "metrics.json").read_text())
     assert m["summary"]["generalisation_autonomous"]["successes"] == 1
     assert m["summary"]["training_manual"]["successes"] == 4
+
+
+@pytest.mark.slow
+def test_the_limit_sweep_measures_a_tool_limit_for_any_arm(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """Reach's transport speed swept in two demonstrations' placements; the largest passes."""
+    run = copy_run(reach_run, tmp_path / "run")
+    sets = [
+        "reproduce.placements=2", "reproduce.world_baseline=false", "reproduce.sweep_scenes=2",
+        'reproduce.sweep_limit="transport.speed_mps"', "reproduce.sweep_values=[1.6, 0.1, 0.4]",
+    ]  # fmt: skip
+    args = ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+    res = runner.invoke(app, [*args, *(a for s in sets for a in ("--set", s))])
+    assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    sweep = m["timing"]["sweep"]
+    assert sweep["limit"] == "transport.speed_mps" and sweep["search"] == "every"
+    assert sweep["scenes"] == {"swept": 2, "training": 8, "layouts": 1}
+    rows = sweep["sweep"]
+    assert [r["value"] for r in rows] == [0.1, 0.4, 1.6]  # ascending, the reference first
+    assert all(r["passed"] and r["successes"] == 2 for r in rows)
+    assert [s["name"] for s in rows[0]["scenes"]] == ["demo_000", "demo_001"]
+    # a slower tool limit takes longer (measured: 8.6, 4.3, 4.0 s over the 8 scenes)
+    times = [r["time_s_mean"] for r in rows]
+    assert times[0] > times[1] >= times[2] and times[0] - times[2] > 2.0
+    assert sweep["chosen"] == 1.6 and sweep["stopped_by"] is None
+    assert m["timing"]["tool_limits"] == {"transport": {"speed_mps": 1.6}}
+    # the placements run at the chosen value: no faster than it in transport
+    roll = read_table(run / "05_reproduce" / "rollouts.parquet").to_pandas()
+    for _, g in roll[roll["subtask"] == "transport"].groupby("scenario"):
+        step = np.linalg.norm(np.diff(g[["gx", "gy", "gz"]].to_numpy(), axis=0), axis=1)
+        assert step.max() * 50.0 <= 1.6 * 1.01  # the extract rate, 50 Hz
+    # a limit that is not a sub-task's key is refused at load
+    res = runner.invoke(app, [*args, "--set", 'reproduce.sweep_limit="transport.pace"'])
+    assert res.exit_code == 1 and "reproduce.sweep_limit" in res.output

@@ -13,7 +13,7 @@ placements of ``lfd reproduce``) and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.urdf import Urdf, read_urdf, resolve_urdf
@@ -365,6 +365,20 @@ class ArmControl(Section):
     joint_accel_limits_dps2: tuple[float, ...] = field(default=(), metadata=POS)
     limit_fraction: float = field(default=0.9, metadata={"gt": 0.0, "le": 1.0})
     tool_limits: dict[str, SubtaskLimits] = field(default_factory=dict)
+    # the limit sweep (timing = "time_optimal"; lfdpipe.tasks.frameskill.sweep):
+    # "<sub-task>.<key>" of tool_limits, retimed at each of sweep_values in the scenes of
+    # the demonstrations (the first sweep_scenes; 0: every one); the largest value that,
+    # and every value from the smallest to it, keeps each run successful within
+    # sweep_tracking_max_m with no more deviation warnings than at the smallest (and
+    # whatever the cell watches) is the one used
+    sweep_limit: str = ""
+    sweep_values: tuple[float, ...] = field(default=(), metadata=POS)
+    sweep_tracking_max_m: float = field(default=0.02, metadata=POS)
+    sweep_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    # "every": every value in every swept scene (the whole table); "until_failure": the
+    # smallest, then larger values in ascending order up to the first that fails - the
+    # same choice
+    sweep_search: str = field(default="every", metadata={"choices": ("every", "until_failure")})
 
     def control(self, rate_hz: float) -> Control:
         """Return the executor's settings at the control rate ``rate_hz``."""
@@ -393,6 +407,29 @@ class ArmControl(Section):
                     f"reproduce.tool_limits.{name}",
                     f"names no sub-task of [skill.subtasks] ({', '.join(subtasks)})",
                 )
+        self._check_sweep(subtasks)
+
+    def _check_sweep(self, subtasks: list[str]) -> None:
+        """Raise KeyCheck unless the sweep names a tool limit of a sub-task, with values."""
+        if not self.sweep_limit:
+            return
+        sub, _, key = self.sweep_limit.partition(".")
+        keys = [f.name for f in fields(SubtaskLimits)]
+        if sub not in subtasks or key not in keys:
+            raise KeyCheck(
+                "reproduce.sweep_limit",
+                f"must be <sub-task>.<key>: a sub-task of [skill.subtasks] ({', '.join(subtasks)})"
+                f", a key of [reproduce.tool_limits.*] ({', '.join(keys)}); got "
+                f"'{self.sweep_limit}'",
+            )
+        if self.timing != "time_optimal":
+            raise KeyCheck(
+                "reproduce.sweep_limit",
+                "sweeps a limit of the retimed path: set timing = 'time_optimal'",
+                ("reproduce.timing",),
+            )
+        if len(self.sweep_values) < 1:
+            raise KeyCheck("reproduce.sweep_values", "is empty: give the values to sweep")
 
 
 @dataclass(frozen=True)

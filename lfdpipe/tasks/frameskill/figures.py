@@ -16,6 +16,7 @@ import pandas as pd
 from lfdpipe.report.figures import ACTION_COLOURS, FRAME_COLOURS, SMALL, frame_colours, save
 
 __all__ = [
+    "fig_sweep",
     "fig_retimed_speed",
     "fig_frameskill_paths",
     "fig_frameskill_errors",
@@ -211,4 +212,60 @@ def fig_retimed_speed(
         "each sub-task's tool limits dashed (speed) and dash-dotted (horizontal); the "
         "label over a sub-task names the constraint active the longest there (joint "
         "limits where no tool limit is drawn)."
+    )
+
+
+#: A horizontal line on the sweep's cycle-time panel: y (s), colour, line style, label.
+Mark = tuple[float, str, str, str]
+#: A further number per value on its second panel: row key, scale, format, label.
+Series = tuple[str, float, str, str]
+
+
+def fig_sweep(
+    sweep: dict[str, Any], path: Path, marks: list[Mark] | None = None,
+    series: list[Series] | None = None, note: str = "", layouts: str = "layouts",
+) -> str:  # fmt: skip
+    """Cycle time and tracking against the swept limit's value (a cell adds its ``series``).
+
+    ``marks``: reference times on the cycle-time panel; ``note`` ends the caption.
+    """
+    rows, limit = sweep["sweep"], sweep["limit"]
+    x = np.array([r["value"] for r in rows])
+    t = np.array([r["time_s_mean"] for r in rows])
+    ok = np.array([r["passed"] for r in rows])
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].plot(x, t, color="0.5", lw=1)
+    ax[0].scatter(x[ok], t[ok], color="tab:green", label="passed", zorder=3)
+    ax[0].scatter(x[~ok], t[~ok], color="tab:red", marker="x", label="failed", zorder=3)
+    for y, colour, ls, label in marks or []:
+        ax[0].axhline(y, color=colour, ls=ls, lw=1, label=label)
+    ax[0].axvline(sweep["chosen"], color="k", lw=1, ls=":", label=f"chosen {sweep['chosen']:g}")
+    ax[0].set(xlabel=limit, ylabel="cycle time (s)", title="cycle time", xscale="log")
+    ax[0].legend(fontsize=SMALL)
+    ax[1].plot(x, [r["tracking_max_m"] * 1000 for r in rows], "o-", label="tracking max (mm)")
+    for key, scale, fmt, label in series or []:
+        ax[1].plot(x, [r[key] * scale for r in rows], fmt, label=label)
+    ax[1].axhline(sweep["tracking_max_m"] * 1000, color="tab:blue", ls="--", lw=1)
+    ax[1].set(xlabel=limit, title="training scenes, one cycle each", xscale="log")
+    ax[1].legend(fontsize=SMALL)
+    fig.tight_layout()
+    save(fig, path)
+    chosen = next(r for r in rows if r["value"] == sweep["chosen"])
+    stop = sweep.get("stopped_by")
+    why = f"; {stop['value']:g} failed on {', '.join(stop['failed_on'])}" if stop else ""
+    used = sweep.get("scenes", {})
+    n = used.get("swept", len(chosen["scenes"]))
+    of_all = f" of {used['training']}" if n < used.get("training", 0) else ""
+    each = f", {used['layouts']} {layouts} each" if used.get("layouts", 1) > 1 else ""
+    full = max(len(r["scenes"]) for r in rows)
+    cut = [r for r in rows if len(r["scenes"]) < full]  # stopped at its first failure
+    part = "".join(
+        f" {r['value']:g} stopped where it first failed ({len(r['scenes'])} of {full} runs: its "
+        "points are over those)."
+        for r in cut
+    )
+    return (
+        f"The sweep of {limit} over {n}{of_all} training scenes{each}, the cycle retimed at "
+        f"each value: {sweep['chosen']:g} chosen ({chosen['time_s_mean']:.1f} s per cycle)"
+        f"{why}.{part}{note}"
     )

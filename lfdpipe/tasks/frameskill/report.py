@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.report.document import of
+from lfdpipe.report.document import of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
 from lfdpipe.tasks.frameskill.frames import (
@@ -18,7 +18,9 @@ from lfdpipe.tasks.frameskill.frames import (
     subtask_model,
 )
 
-__all__ = ["frameskill_headline", "frameskill_figures", "model_figures", "timing_rows"]
+__all__ = [
+    "frameskill_headline", "frameskill_figures", "model_figures", "timing_rows", "sweep_comment",
+]  # fmt: skip
 
 
 def _errors(s: dict[str, Any]) -> str:
@@ -69,6 +71,43 @@ def timing_rows(runs: list[dict[str, Any]], what: str = "the joint limits") -> l
     if all("active" in t[s] for t in timed for s in subs):
         rows.append(_bound_row(timed, subs))
     return rows
+
+
+def sweep_comment(sweep: dict[str, Any], layouts: str = "dross layouts") -> str:
+    """Say what the limit sweep chose, over which values and scenes, and what stopped it.
+
+    ``layouts``: what a scene's repetitions vary (``scenes.layouts`` > 1).
+    """
+    rows = sweep["sweep"]
+    grid = ", ".join(f"{r['value']:g}" for r in rows)
+    stop = sweep.get("stopped_by")
+    why = f"; {stop['value']:g} failed on {', '.join(stop['failed_on'])}" if stop else ""
+    used = sweep["scenes"]
+    swept, total = used["swept"], used["training"]
+    where = f"{swept} of {total}" if swept < total else f"{total}"
+    where += f" training {plural(total, 'scene')}"
+    if used["layouts"] > 1:
+        where += f", {used['layouts']} {layouts} each"
+    if sweep.get("search") == "until_failure":
+        where += ", ascending up to the first failing value"
+    chosen = f"{sweep['limit']} = {sweep['chosen']:g}"
+    return f"{chosen} chosen by the sweep ({grid} in {where}){why}"
+
+
+def _sweep_row(rep: dict[str, Any]) -> list[HeadlineRow]:
+    """Return the limit sweep's row: the value chosen, the cycle time at each value."""
+    sweep = (rep.get("timing") or {}).get("sweep")
+    if not sweep:
+        return []
+    times = ", ".join(f"{r['value']:g}: {r['time_s_mean']:.2f} s" for r in sweep["sweep"])
+    return [
+        (
+            f"the limit sweep of {sweep['limit']} (the demonstrations' placements)",
+            f"{sweep['chosen']:g} chosen",
+            "-",
+            f"{sweep_comment(sweep)}; mean time per value: {times}",
+        )
+    ]
 
 
 def _bound_row(timed: list[dict[str, Any]], subs: list[str]) -> HeadlineRow:
@@ -143,7 +182,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
         r for r in rep.get("scenarios", [])
         if r["mode"] == "autonomous" and "ablation" not in r and "joint_speed_use" in r
     ]  # fmt: skip
-    rows += timing_rows(runs) + _joint_row(runs)
+    rows += timing_rows(runs) + _sweep_row(rep) + _joint_row(runs)
     man = summ.get("training_manual")
     if man:
         rows.append(
@@ -226,4 +265,7 @@ def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) 
         name = "end_errors.png"
         cap = TF.fig_frameskill_errors(rep["summary"], rep["tolerance_m"], figdir / name)
         out.append((name, cap))
+    sweep = (rep.get("timing") or {}).get("sweep")
+    if sweep:
+        out.append(("sweep.png", TF.fig_sweep(sweep, figdir / "sweep.png")))
     return out

@@ -36,12 +36,19 @@ from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import KinematicWorld, Placement
 from lfdpipe.sim.arm_exec import Trajectory, execute
-from lfdpipe.sim.retime import Retimed, joint_path, retime
+from lfdpipe.sim.retime import Retimed, ToolLimits, joint_path, retime
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
+from lfdpipe.tasks.frameskill.sweep import (
+    choose_limit,
+    limits_record,
+    run_record,
+    search_limits,
+    with_limit,
+)
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
 __all__ = ["reproduce_frameskill", "FrameSkillScenario"]
@@ -66,6 +73,7 @@ class FrameSkillScenario(ScenarioRecord):
 def _run(
     cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: dict[str, Any],
     poses: dict[str, np.ndarray], world_only: bool, name: str,
+    limits: dict[str, ToolLimits] | None = None,
 ) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
     rate = cfg.extract.rate_hz
     plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
@@ -77,7 +85,7 @@ def _run(
         arm, obstacles = arm_scene(cfg, cid, poses)
         world = KinematicWorld(arm, obstacles)
         if cfg.reproduce.timing == "time_optimal":
-            rt = _retimed(cfg, world, traj)
+            rt = _retimed(cfg, world, traj, limits)
             traj, timing = rt.traj, rt.times
         ro = execute(world, traj, cfg.reproduce.control(rate))
     labels = np.asarray(ro.label, dtype=object)
@@ -113,11 +121,15 @@ def _run(
     return rec, rows, ro.events
 
 
-def _retimed(cfg: FrameSkillConfig, world: KinematicWorld, traj: Trajectory) -> Retimed:
+def _retimed(
+    cfg: FrameSkillConfig, world: KinematicWorld, traj: Trajectory,
+    limits: dict[str, ToolLimits] | None = None,
+) -> Retimed:  # fmt: skip
     """Return ``traj`` retimed by TOPP-RA under the joints' limits (``timing = "time_optimal"``).
 
     ``joint_accel_limits_dps2`` gives the first joints' acceleration limits (URDF order);
-    a joint after them - a gripper's finger - must hold still along the path.
+    a joint after them - a gripper's finger - must hold still along the path. The tool's
+    limits are ``limits`` (default: the config's ``tool_limits``).
     """
     r = cfg.reproduce
     q = joint_path(world, traj)
@@ -134,17 +146,27 @@ def _retimed(cfg: FrameSkillConfig, world: KinematicWorld, traj: Trajectory) -> 
             + (f", and joint {moving[0]} after them moves along the path" if moving else "")
             + ": give one per joint that moves, in the URDF's order"
         )
-    return retime(traj, q[:, :n], vel[:n], acc, r.limit_fraction, cfg.extract.rate_hz, r.tool())
+    tool = r.tool() if limits is None else limits
+    return retime(traj, q[:, :n], vel[:n], acc, r.limit_fraction, cfg.extract.rate_hz, tool)
+
+
+def _demo_poses(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
+    """Return each demonstration's frame poses (prefix -> x, y, z, qw, qx, qy, qz), by episode."""
+    fr = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+    cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
+    out = {}
+    for ei, f in fr.groupby("episode_index", sort=True):
+        f = f.set_index("prefix")
+        out[int(str(ei))] = {str(p): f.loc[p, cols].to_numpy(dtype=np.float64) for p in f.index}
+    return out
 
 
 def _manual(cfg: FrameSkillConfig, run_dir: Any, feats: pd.DataFrame) -> list[FrameSkillScenario]:
     """Score the demonstrations' own sub-task ends by the same rule."""
-    fr = read_table(run_dir / "02_extract" / "frames.parquet").to_pandas()
+    demos = _demo_poses(run_dir)
     out: list[FrameSkillScenario] = []
     for ei, g in feats.groupby("episode_index", sort=True):
-        f = fr[fr["episode_index"] == ei].set_index("prefix")
-        cols = ["x", "y", "z", "qw", "qx", "qy", "qz"]
-        poses = {str(p): f.loc[p, cols].to_numpy(dtype=np.float64) for p in f.index}
+        poses = demos[int(str(ei))]
         errors = {}
         for name, sub in cfg.skill.subtasks.items():
             last = g[g["segment"] == name]
@@ -193,10 +215,11 @@ class _PlacementRun:
     poses: dict[str, np.ndarray]
     world_only: bool
     name: str
+    limits: dict[str, ToolLimits] | None = None
 
 
 def _run_placement(job: _PlacementRun) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:
-    return _run(job.cfg, job.arrays, job.meta, job.poses, job.world_only, job.name)
+    return _run(job.cfg, job.arrays, job.meta, job.poses, job.world_only, job.name, job.limits)
 
 
 #: the rate (Hz) at which the reachability check follows each demonstration by IK
@@ -249,11 +272,60 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
                 )
 
 
+def _sweep(
+    cfg: FrameSkillConfig, ctx: ReproduceContext
+) -> tuple[dict[str, Any], dict[str, ToolLimits]]:
+    """Measure ``reproduce.sweep_limit`` over ``sweep_values`` in the demonstrations' placements.
+
+    The TP-GMM skill is retimed at each value and executed in the frames of each
+    demonstration (the first ``sweep_scenes``; 0: every one); the family's rule
+    (:mod:`lfdpipe.tasks.frameskill.sweep`) chooses the value. Returns the ``timing``
+    record of ``metrics.json`` (the limits used and the sweep's table) and the limits.
+    """
+    r = cfg.reproduce
+    demos = sorted(_demo_poses(ctx.run_dir).items())
+    swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
+    base = r.tool()
+
+    def measure(todo: list[tuple[float, int]]) -> list[dict[str, Any]]:
+        jobs = [
+            _PlacementRun(
+                cfg,
+                ctx.arrays,
+                ctx.meta,
+                swept[i][1],
+                False,
+                f"demo_{swept[i][0]:03d}",
+                with_limit(base, r.sweep_limit, v),
+            )  # fmt: skip
+            for v, i in todo
+        ]
+        done = map_ordered(_run_placement, jobs, cfg.executor, "sweep runs")
+        return [run_record(rec) for rec, _, _ in done]
+
+    chunk = max(1, cfg.executor.workers)
+    rows = search_limits(
+        list(r.sweep_values), len(swept), measure, r.sweep_tracking_max_m, r.sweep_search, chunk
+    )
+    sweep = choose_limit(rows, r.sweep_tracking_max_m)
+    sweep["limit"] = r.sweep_limit
+    sweep["scenes"] = {"swept": len(swept), "training": len(demos), "layouts": 1}
+    sweep["search"] = r.sweep_search
+    limits = with_limit(base, r.sweep_limit, sweep["chosen"])
+    return {"source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep}, limits
+
+
 def reproduce_frameskill(
     cfg: FrameSkillConfig, ctx: ReproduceContext
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Reproduce every unseen placement with TP-GMM and with the world-frame model."""
+    """Reproduce every unseen placement with TP-GMM and with the world-frame model.
+
+    With ``reproduce.sweep_limit`` the swept tool limit is measured first in the
+    demonstrations' placements (:func:`_sweep`) and the placements run at the value
+    chosen.
+    """
     check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
+    timing, limits = _sweep(cfg, ctx) if cfg.reproduce.sweep_limit else (None, None)
     rng = np.random.default_rng(cfg.reproduce.seed)
     placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
     records: list[FrameSkillScenario] = []
@@ -261,7 +333,7 @@ def reproduce_frameskill(
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
     jobs = [
-        _PlacementRun(cfg, ctx.arrays, ctx.meta, poses, world_only, f"unseen_{i:02d}")
+        _PlacementRun(cfg, ctx.arrays, ctx.meta, poses, world_only, f"unseen_{i:02d}", limits)
         for i, poses in enumerate(placements)
         for world_only in modes
     ]
@@ -287,6 +359,8 @@ def reproduce_frameskill(
         "summary": summarise(records, _means),
         "scenarios": records,
     }
+    if timing is not None:
+        metrics["timing"] = timing
     ev_df = pd.DataFrame(events).reindex(columns=EVENT_COLUMNS)
     for col in ("ablation", "subtask", "obstacle", "note"):
         ev_df[col] = ev_df[col].astype(object).where(ev_df[col].notna(), None)

@@ -8,7 +8,7 @@ documents each key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 from lfdpipe.sections import (
     NONNEG,
@@ -25,7 +25,6 @@ from lfdpipe.tasks.frameskill.config import (
     FrameSkillFit,
     FrameSkillSegment,
     Skill,
-    SubtaskLimits,
 )
 
 #: The skim cell's task frames and sub-tasks, by name (``[skill]``).
@@ -82,45 +81,11 @@ class SkimReproduce(ArmControl):
     # join the sub-tasks' reproductions without a jump: the next one starts where the last
     # ended and its offset fades out (smoothstep) as slowly as the cycle's own steps allow
     blend: bool = True
-    # the limit sweep (timing = "time_optimal"): "<sub-task>.<key>" of tool_limits, retimed
-    # at each of sweep_values in the training scenes; the largest value that, and every
-    # value from the smallest to it, keeps each run successful within sweep_tracking_max_m
-    # with no more deviation warnings and spilled balls than at the smallest, and the
-    # raking height's std within sweep_height_std_max_m (0: unbounded), is the one used
-    sweep_limit: str = ""
-    sweep_values: tuple[float, ...] = field(default=(), metadata=POS)
-    sweep_tracking_max_m: float = field(default=0.02, metadata=POS)
+    # the limit sweep's bounds in the bath (the family's sweep_* keys): the raking height's
+    # std (mean over the scenes) at most sweep_height_std_max_m (0: unbounded), with
+    # sweep_seeds dross layouts (ball seeds) per training scene and value
     sweep_height_std_max_m: float = field(default=0.0, metadata=NONNEG)
-    # dross layouts (ball seeds) per training scene and value
     sweep_seeds: int = field(default=1, metadata={"ge": 1, "le": 20})
-    # the sweep runs in the first this many training scenes (0: every one)
-    sweep_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
-    # "every": every value in every swept scene (the whole table); "until_failure": the
-    # smallest, then larger values in ascending order up to the first that fails - the
-    # same choice
-    sweep_search: str = field(default="every", metadata={"choices": ("every", "until_failure")})
-
-    def check_sweep(self, subtasks: list[str]) -> None:
-        """Raise KeyCheck unless the sweep names a tool limit of a sub-task, with values."""
-        if not self.sweep_limit:
-            return
-        sub, _, key = self.sweep_limit.partition(".")
-        keys = [f.name for f in fields(SubtaskLimits)]
-        if sub not in subtasks or key not in keys:
-            raise KeyCheck(
-                "reproduce.sweep_limit",
-                f"must be <sub-task>.<key>: a sub-task of [skill.subtasks] ({', '.join(subtasks)})"
-                f", a key of [reproduce.tool_limits.*] ({', '.join(keys)}); got "
-                f"'{self.sweep_limit}'",
-            )
-        if self.timing != "time_optimal":
-            raise KeyCheck(
-                "reproduce.sweep_limit",
-                "sweeps a limit of the retimed path: set timing = 'time_optimal'",
-                ("reproduce.timing",),
-            )
-        if len(self.sweep_values) < 1:
-            raise KeyCheck("reproduce.sweep_values", "is empty: give the values to sweep")
 
 
 @dataclass(frozen=True)
@@ -177,7 +142,6 @@ class SkimConfig(Config):
                 got = ", ".join(have) or "none"
                 raise KeyCheck(key, f"must be {', '.join(want)} in order, got {got} ({what})")
         self.reproduce.check_timing(list(self.skill.subtasks))
-        self.reproduce.check_sweep(list(self.skill.subtasks))
         for name, src in self.skill.frames.items():
             if not src.tf_child:
                 raise KeyCheck(

@@ -21,6 +21,7 @@ from lfdpipe.report.figures import (
     SMALL,
     save,
 )
+from lfdpipe.tasks.frameskill.figures import fig_sweep as family_sweep
 
 __all__ = [
     "fig_dross",
@@ -211,47 +212,17 @@ def fig_subtask_times(summary: dict[str, Any], path: Path) -> str:
 
 
 def fig_sweep(sweep: dict[str, Any], manual_s: float | None, path: Path) -> str:
-    """Cycle time, tracking and spills against the swept limit's value, the thesis' times marked."""
-    rows, limit = sweep["sweep"], sweep["limit"]
-    x = np.array([r["value"] for r in rows])
-    t = np.array([r["time_s_mean"] for r in rows])
-    ok = np.array([r["passed"] for r in rows])
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    ax[0].plot(x, t, color="0.5", lw=1)
-    ax[0].scatter(x[ok], t[ok], color="tab:green", label="passed", zorder=3)
-    ax[0].scatter(x[~ok], t[~ok], color="tab:red", marker="x", label="failed", zorder=3)
-    ax[0].axhline(43.0, color="tab:blue", ls="--", lw=1, label="thesis autonomous 43 s")
-    ax[0].axhline(52.0, color="tab:orange", ls="--", lw=1, label="thesis manual 52 s")
+    """Draw the family's sweep figure with the dross and the thesis' times marked."""
+    marks = [
+        (43.0, "tab:blue", "--", "thesis autonomous 43 s"),
+        (52.0, "tab:orange", "--", "thesis manual 52 s"),
+    ]
     if manual_s is not None:
-        ax[0].axhline(manual_s, color="tab:orange", lw=1, label=f"replayed demos {manual_s:.1f} s")
-    ax[0].axvline(sweep["chosen"], color="k", lw=1, ls=":", label=f"chosen {sweep['chosen']:g}")
-    ax[0].set(xlabel=limit, ylabel="cycle time (s)", title="cycle time", xscale="log")
-    ax[0].legend(fontsize=SMALL)
-    ax[1].plot(x, [r["tracking_max_m"] * 1000 for r in rows], "o-", label="tracking max (mm)")
-    ax[1].plot(x, [r["balls_spilled"] for r in rows], "^-", label="balls spilled (all scenes)")
-    ax[1].plot(
-        x, [r["t2_height_std_m_mean"] * 1000 for r in rows], "s-", label="T2 height std (mm)"
-    )
-    ax[1].axhline(sweep["tracking_max_m"] * 1000, color="tab:blue", ls="--", lw=1)
-    ax[1].set(xlabel=limit, title="training scenes, one cycle each", xscale="log")
-    ax[1].legend(fontsize=SMALL)
-    fig.tight_layout()
-    save(fig, path)
-    chosen = next(r for r in rows if r["value"] == sweep["chosen"])
-    stop = sweep.get("stopped_by")
-    why = f"; {stop['value']:g} failed on {', '.join(stop['failed_on'])}" if stop else ""
-    used = sweep.get("scenes", {})
-    n = used.get("swept", len(chosen["scenes"]))
-    of_all = f" of {used['training']}" if n < used.get("training", 0) else ""
-    full = max(len(r["scenes"]) for r in rows)
-    cut = [r for r in rows if len(r["scenes"]) < full]  # stopped at its first failure
-    part = "".join(
-        f" {r['value']:g} stopped where it first failed ({len(r['scenes'])} of {full} runs: its "
-        "points are over those)."
-        for r in cut
-    )
-    return (
-        f"The sweep of {limit} over {n}{of_all} training scenes, the cycle retimed at each "
-        f"value: {sweep['chosen']:g} chosen ({chosen['time_s_mean']:.1f} s per cycle){why}."
-        f"{part} Dashed: the thesis' 43 s and 52 s."
+        marks.append((manual_s, "tab:orange", "-", f"replayed demos {manual_s:.1f} s"))
+    series = [
+        ("balls_spilled", 1.0, "^-", "balls spilled (all scenes)"),
+        ("t2_height_std_m_mean", 1000.0, "s-", "T2 height std (mm)"),
+    ]
+    return family_sweep(
+        sweep, path, marks, series, " Dashed: the thesis' 43 s and 52 s.", "dross layouts"
     )

@@ -9,7 +9,7 @@ import numpy as np
 
 from lfdpipe.report.document import of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
-from lfdpipe.tasks.frameskill.report import model_figures, timing_rows
+from lfdpipe.tasks.frameskill.report import model_figures, sweep_comment, timing_rows
 from lfdpipe.tasks.skim.config import SkimConfig
 
 __all__ = ["skim_headline", "skim_figures"]
@@ -27,22 +27,7 @@ def _timing_comment(timing: dict[str, Any] | None, speed_factor: float | None) -
         )
     note = "the learned path retimed time-optimally (TOPP-RA) under the joint and tool limits"
     sweep = timing.get("sweep")
-    if not sweep:
-        return note
-    rows = sweep["sweep"]
-    grid = ", ".join(f"{r['value']:g}" for r in rows)
-    stop = sweep.get("stopped_by")
-    why = f"; {stop['value']:g} failed on {', '.join(stop['failed_on'])}" if stop else ""
-    used = sweep["scenes"]
-    swept, total = used["swept"], used["training"]
-    where = f"{swept} of {total}" if swept < total else f"{total}"
-    where += f" training {plural(total, 'scene')}"
-    if used["layouts"] > 1:
-        where += f", {used['layouts']} dross layouts each"
-    if sweep.get("search") == "until_failure":
-        where += ", ascending up to the first failing value"
-    chosen = f"{sweep['limit']} = {sweep['chosen']:g}"
-    return f"{note}; {chosen} chosen by the sweep ({grid} in {where}){why}"
+    return f"{note}; {sweep_comment(sweep)}" if sweep else note
 
 
 def _cycle_rows(

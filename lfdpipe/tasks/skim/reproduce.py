@@ -9,9 +9,9 @@ the joints held to their velocity limits (the family's executor,
 Timing (``reproduce.timing``): "time_optimal", the scene's learned path retimed by
 TOPP-RA along the arm's joint path in that scene under the joints' limits and each
 sub-task's limits on the tool (:mod:`lfdpipe.sim.retime`, :func:`scene_cycles`), one of
-them measured in every run by the limit sweep (``sweep_limit``,
-:mod:`lfdpipe.tasks.skim.sweep`); "demonstrated", each sub-task its demonstrated mean
-duration over ``speed_factor``.
+them measured in every run by the family's limit sweep (``sweep_limit``,
+:mod:`lfdpipe.tasks.frameskill.sweep`), watching the dross; "demonstrated", each
+sub-task its demonstrated mean duration over ``speed_factor``.
 
 The demonstrations are replayed through the same executor in their own scenes: the
 manual baseline, scored by the same code (:mod:`lfdpipe.tasks.skim.scoring`). For
@@ -56,6 +56,14 @@ from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.frames import frame_poses
 from lfdpipe.tasks.frameskill.plan import largest_step, plan_skill
+from lfdpipe.tasks.frameskill.sweep import (
+    Watch,
+    choose_limit,
+    limits_record,
+    run_record,
+    search_limits,
+    with_limit,
+)
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.scoring import (
     SkimScenario,
@@ -64,7 +72,6 @@ from lfdpipe.tasks.skim.scoring import (
     score_run,
     summary,
 )
-from lfdpipe.tasks.skim.sweep import choose_limit, run_record, search_limits
 
 __all__ = [
     "reproduce_skim",
@@ -77,6 +84,7 @@ __all__ = [
     "reproduction_physics",
     "Cycle",
     "scene_cycles",
+    "dross_watches",
 ]
 
 
@@ -221,18 +229,38 @@ class _Runs:
 _LAYOUT_SEED_STEP = 1000
 
 
-def _with_limit(limits: dict[str, ToolLimits], limit: str, value: float) -> dict[str, ToolLimits]:
-    """Return ``limits`` with ``limit`` (``<sub-task>.<key>``) set to ``value``."""
-    sub, key = limit.split(".")
-    return limits | {sub: replace(limits.get(sub, ToolLimits()), **{key: value})}
-
-
 @dataclass(frozen=True)
 class _SweepRun:
     """One run of the sweep: a scene's cycle retimed at one value, executed (to a worker)."""
 
     retime: _RetimeJob
     run: _SceneRun
+
+
+def dross_watches(height_std_max_m: float = 0.0) -> tuple[Watch, ...]:
+    """Return what the sweep watches in the bath: the balls, and the raking height's std.
+
+    A value fails when its runs spill more balls than at the reference, or (bounded:
+    ``height_std_max_m`` > 0) when T2's height std, mean over the runs, exceeds it.
+    """
+    return (
+        Watch("balls_spilled", "sum", "no_more", say=lambda n: f"{int(n)} spilled"),
+        Watch("balls_in_bucket", "sum"),
+        Watch(
+            "t2_height_std_m", "mean", "at_most", height_std_max_m, "height_std_max_m",
+            lambda v: f"T2 height std {v * 1000:.2f} mm",
+        ),
+    )  # fmt: skip
+
+
+def _sweep_record(rec: SkimScenario, ro: SkimRollout) -> dict[str, Any]:
+    """Return what the sweep keeps of one run in the bath: the family's, the dross."""
+    extra = {
+        "t2_height_std_m": rec["disturbance"]["std_m"],
+        "balls_in_bucket": ro.balls_in_bucket,
+        "balls_spilled": ro.balls_spilled,
+    }
+    return run_record(rec, extra)
 
 
 def _sweep_one(job: _SweepRun) -> tuple[SkimScenario, SkimRollout, Cycle]:
@@ -269,23 +297,24 @@ def _sweep(
         for v, i in todo:
             sc, seed = layouts[i]
             job = retimes[sc.name]
-            job = replace(job, limits=_with_limit(job.limits, r.sweep_limit, v))
+            job = replace(job, limits=with_limit(job.limits, r.sweep_limit, v))
             run = _SceneRun(cfg, physics, sc, "autonomous", job.plan, seed, None, False)
             jobs.append(_SweepRun(job, run))
         done = map_ordered(_sweep_one, jobs, cfg.executor, "sweep runs")
         for (v, _), (_, ro, cycle) in zip(todo, done, strict=True):
             results.setdefault(float(v), []).append((ro, cycle))
         return [
-            run_record(rec, ro) | {"seed": layouts[i][1]}
+            _sweep_record(rec, ro) | {"seed": layouts[i][1]}
             for (rec, ro, _), (_, i) in zip(done, todo, strict=True)
         ]
 
     chunk = max(1, cfg.executor.workers)  # a value's scenes: as many at once as run at once
+    watches = dross_watches(r.sweep_height_std_max_m)
     rows = search_limits(
         list(r.sweep_values), len(layouts), measure, r.sweep_tracking_max_m, r.sweep_search,
-        chunk, r.sweep_height_std_max_m,
+        chunk, watches,
     )  # fmt: skip
-    out = choose_limit(rows, r.sweep_tracking_max_m, r.sweep_height_std_max_m)
+    out = choose_limit(rows, r.sweep_tracking_max_m, watches)
     out["limit"] = r.sweep_limit
     out["scenes"] = {"swept": len(swept), "training": len(training), "layouts": r.sweep_seeds}
     out["search"] = r.sweep_search
@@ -569,15 +598,13 @@ def scene_cycles(
     swept: dict[str, tuple[SkimRollout, Cycle]] = {}
     if r.sweep_limit:
         sweep, swept = _sweep(cfg, scenes, physics, retimes)
-        limits = _with_limit(limits, r.sweep_limit, sweep["chosen"])
+        limits = with_limit(limits, r.sweep_limit, sweep["chosen"])
     todo = [replace(retimes[sc.name], limits=limits) for sc in scenes if sc.name not in swept]
     done = iter(map_ordered(_retime_one, todo, cfg.executor, "retiming"))
     cycles = {sc.name: swept[sc.name][1] if sc.name in swept else next(done) for sc in scenes}
     record = {
         "source": "time_optimal",
-        "tool_limits": {
-            s: {k: v for k, v in vars(lim).items() if math.isfinite(v)} for s, lim in limits.items()
-        },
+        "tool_limits": limits_record(limits),
         "sweep": sweep,
     }
     return cycles, record, {name: ro for name, (ro, _) in swept.items()}
