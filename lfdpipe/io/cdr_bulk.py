@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
-from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.io.signals import SONAR_RING, IngestContext, SonarGeometry
 
 __all__ = ["BULK_TYPES", "BulkError", "RawCdr", "decode_bulk", "standard_layout"]
 
@@ -283,20 +283,20 @@ def _pose(cols: Cols, c: _Cursor, prefix: str) -> None:
     _put(cols, f"{prefix}.orientation", q[:, [3, 0, 1, 2]], "wxyz")
 
 
-def _pose_stamped(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _pose_stamped(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     cols = _header(c, t)
     _pose(cols, c, "pose")
     return _stamped(cols)
 
 
-def _twist(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _twist(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     cols = _unstamped(t)
     _put(cols, "linear", c.take(np.float64, 3), "xyz")
     _put(cols, "angular", c.take(np.float64, 3), "xyz")
     return _stamped(cols)
 
 
-def _odometry(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _odometry(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     cols = _header(c, t)
     cols["child_frame_id"] = c.string()
     _pose(cols, c, "pose")
@@ -306,7 +306,8 @@ def _odometry(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     return _stamped(cols)
 
 
-def _point_cloud(c: _Cursor, t: np.ndarray, geo: SonarGeometry | None) -> Cols:
+def _point_cloud(c: _Cursor, t: np.ndarray, ctx: IngestContext) -> Cols:
+    geo = ctx.get(SONAR_RING, SonarGeometry)
     head = _header(c, t)
     counts, pts = c.sequence(np.float32, 3)  # the channels that follow are not read
     xs, ys = pts[:, 0].astype(np.float64), pts[:, 1].astype(np.float64)
@@ -338,7 +339,7 @@ def _point_cloud(c: _Cursor, t: np.ndarray, geo: SonarGeometry | None) -> Cols:
     }
 
 
-def _string_msg(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _string_msg(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     return _stamped({**_unstamped(t), "data": c.string()})
 
 
@@ -349,7 +350,7 @@ def _in_limits(r: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return ok
 
 
-def _range(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _range(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     cols = _header(c, t)
     kind = c.take(np.uint8)[:, 0].astype(np.int64)
     fov, lo, hi, r = (c.take(np.float32)[:, 0].astype(np.float64) for _ in range(4))
@@ -361,7 +362,7 @@ def _range(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     return _stamped(cols)
 
 
-def _laser_scan(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _laser_scan(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     head = _header(c, t)
     a0, _a1, da, _dt, _scan, lo, hi = c.take(np.float32, 7).astype(np.float64).T
     n, ranges = c.sequence(np.float32, 1)
@@ -391,7 +392,7 @@ def _transform_stamped(c: _Cursor) -> Cols:
     return cols
 
 
-def _tf(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _tf(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     counts, parts = c.elements(_transform_stamped)
     payload, cols = _element_major(counts, parts)
     if not parts:
@@ -399,7 +400,7 @@ def _tf(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     return _stamped({"t_ns": t[payload], **cols})
 
 
-def _joint_state(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
+def _joint_state(c: _Cursor, t: np.ndarray, _: IngestContext) -> Cols:
     cols = _header(c, t)
     counts, parts = c.elements(lambda sub: {"name": sub.string()})
     k = int(counts.max(initial=0))
@@ -423,7 +424,7 @@ def _joint_state(c: _Cursor, t: np.ndarray, _: SonarGeometry | None) -> Cols:
     return _stamped(cols)
 
 
-BulkDecoder = Callable[[_Cursor, np.ndarray, "SonarGeometry | None"], Cols]
+BulkDecoder = Callable[[_Cursor, np.ndarray, IngestContext], Cols]
 
 #: message types read in bulk, and their readers
 BULK_TYPES: dict[str, BulkDecoder] = {
@@ -439,7 +440,7 @@ BULK_TYPES: dict[str, BulkDecoder] = {
 }
 
 
-def decode_bulk(msgtype: str, raw: RawCdr, geo: SonarGeometry | None) -> Cols:
+def decode_bulk(msgtype: str, raw: RawCdr, ctx: IngestContext) -> Cols:
     """Return the flattened columns of a batch of CDR payloads of one type.
 
     Raises
@@ -447,4 +448,4 @@ def decode_bulk(msgtype: str, raw: RawCdr, geo: SonarGeometry | None) -> Cols:
     BulkError
         When a payload is not little-endian plain CDR or is shorter than its fields.
     """
-    return BULK_TYPES[msgtype](_Cursor(raw), raw.log_ns, geo)
+    return BULK_TYPES[msgtype](_Cursor(raw), raw.log_ns, ctx)

@@ -18,7 +18,7 @@ from typing import Any
 from lfdpipe.errors import InputError
 from lfdpipe.io.cdr_bulk import BULK_TYPES, BulkError, RawCdr, decode_bulk
 from lfdpipe.io.parquet import SignalWriter
-from lfdpipe.io.signals import SonarGeometry, flattener_for
+from lfdpipe.io.signals import IngestContext, flattener_for
 from lfdpipe.io.sources import (
     Source,
     log_kind,
@@ -38,14 +38,15 @@ SCHEMA_VERSION = "1"
 class EpisodeJob:
     """One log to ingest: the settings, the task's decoding context and where to write.
 
-    ``context`` is what the task's signal flatteners need (the tunnel's sonar geometry),
-    or None. ``part`` is the ``episode_index`` of a LeRobot dataset's episode (one
-    dataset holds many), -1 for a log that is one episode.
+    ``context`` is what the task's signal flatteners need
+    (:class:`~lfdpipe.io.signals.IngestContext`: a sonar ring's geometry). ``part`` is
+    the ``episode_index`` of a LeRobot dataset's episode (one dataset holds many), -1
+    for a log that is one episode.
     """
 
     ingest: IngestConfig
     task: str
-    context: SonarGeometry | None
+    context: IngestContext
     path: Path
     sha: str
     index: int
@@ -95,7 +96,7 @@ BULK_BYTES = 4 << 20
 
 
 def _write_bulk(
-    raw: RawCdr, msgtype: str, flat: Any, writer: SignalWriter, context: SonarGeometry | None
+    raw: RawCdr, msgtype: str, flat: Any, writer: SignalWriter, context: IngestContext
 ) -> None:
     """Decode one topic's payloads of a chunk in bulk (:mod:`lfdpipe.io.cdr_bulk`) and write them.
 
@@ -131,7 +132,7 @@ def _metadata_count_warnings(path: Path, src: Source) -> list[str]:
 
 def _ingest_log(
     ing: IngestConfig,
-    context: SonarGeometry | None,
+    context: IngestContext,
     path: Path,
     sha: str,
     ep_dir: Path,

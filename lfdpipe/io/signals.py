@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -28,13 +28,47 @@ from lfdpipe.errors import InputError
 from lfdpipe.plugins import load_target, registered
 
 __all__ = [
-    "SonarGeometry", "Columns", "Flattener", "FLATTENERS", "FLATTENER_GROUP", "flattener_for",
-    "base_row",
+    "SonarGeometry", "IngestContext", "SONAR_RING", "Columns", "Flattener", "FLATTENERS",
+    "FLATTENER_GROUP", "flattener_for", "base_row",
 ]  # fmt: skip
 
 
+T = TypeVar("T")
+
 #: points matched to transducers at once (bounds the points x transducers arrays, ~1 MB each)
 _ECHO_SLICE = 8192
+
+
+@dataclass(frozen=True)
+class IngestContext:
+    """What the signal flatteners need beyond the messages, by name (a task's ``ingest_context``).
+
+    Built in: ``sonar_ring``, the :class:`SonarGeometry` that matches a
+    ``sensor_msgs/PointCloud``'s echoes to transducers (the reactive family's
+    ``pointcloud`` sensor). A package's flattener reads an entry of its own, which its
+    task puts here.
+    """
+
+    values: Mapping[str, object] = field(default_factory=dict)
+
+    def get(self, name: str, kind: type[T]) -> T | None:
+        """Return entry ``name`` (None when absent).
+
+        Raises
+        ------
+        TypeError
+            When the entry is there but not a ``kind`` (a task gave the wrong object).
+        """
+        value = self.values.get(name)
+        if value is None:
+            return None
+        if not isinstance(value, kind):
+            raise TypeError(f"ingest context {name!r}: expected {kind.__name__}, got {value!r}")
+        return value
+
+
+#: The sonar ring's entry of an :class:`IngestContext`.
+SONAR_RING = "sonar_ring"
 
 
 @dataclass(frozen=True)
@@ -196,10 +230,10 @@ def _wxyz(prefix: str, q: Any) -> dict[str, float]:
     }
 
 
-Flattener = Callable[[Any, int, Columns, "SonarGeometry | None"], None]
+Flattener = Callable[[Any, int, Columns, IngestContext], None]
 
 
-def _pose_stamped(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _pose_stamped(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     row = _base(msg, t)
     row |= _xyz("pose.position", msg.pose.position) | _wxyz(
         "pose.orientation", msg.pose.orientation
@@ -207,7 +241,7 @@ def _pose_stamped(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> No
     out.add(row)
 
 
-def _odometry(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _odometry(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     row = _base(msg, t) | {"child_frame_id": str(msg.child_frame_id)}
     row |= _xyz("pose.position", msg.pose.pose.position)
     row |= _wxyz("pose.orientation", msg.pose.pose.orientation)
@@ -217,11 +251,11 @@ def _odometry(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
     out.add(row)
 
 
-def _twist(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _twist(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     out.add(_base(msg, t) | _xyz("linear", msg.linear) | _xyz("angular", msg.angular))
 
 
-def _tf(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _tf(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     for tf in msg.transforms:
         row = _base(tf, t) | {"child_frame_id": str(tf.child_frame_id)}
         row |= _xyz("translation", tf.transform.translation)
@@ -229,7 +263,7 @@ def _tf(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
         out.add(row)
 
 
-def _joint_state(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _joint_state(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     row = _base(msg, t)
     pos, vel = list(msg.position), list(msg.velocity)
     for i, name in enumerate(msg.name):
@@ -238,11 +272,12 @@ def _joint_state(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> Non
     out.add(row)
 
 
-def _string(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _string(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     out.add(_base(msg, t) | {"data": str(msg.data)})
 
 
-def _point_cloud(msg: Any, t: int, out: Columns, geo: SonarGeometry | None) -> None:
+def _point_cloud(msg: Any, t: int, out: Columns, ctx: IngestContext) -> None:
+    geo = ctx.get(SONAR_RING, SonarGeometry)
     base = _base(msg, t)
     pts = msg.points
     xs = np.fromiter((p.x for p in pts), dtype=np.float64, count=len(pts))
@@ -273,7 +308,7 @@ def _valid_range(r: float, lo: float, hi: float) -> bool:
     return math.isfinite(r) and lo <= r <= hi
 
 
-def _range(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _range(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     r, lo, hi = float(msg.range), float(msg.min_range), float(msg.max_range)
     ok = _valid_range(r, lo, hi)
     out.add(
@@ -290,7 +325,7 @@ def _range(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
     )
 
 
-def _laser_scan(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _laser_scan(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     base = _base(msg, t)
     a0, da = float(msg.angle_min), float(msg.angle_increment)
     lo, hi = float(msg.range_min), float(msg.range_max)
@@ -321,7 +356,7 @@ def _flatten_tree(prefix: str, obj: Any, row: dict[str, Any]) -> None:
         row[prefix] = obj
 
 
-def _generic(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def _generic(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     """Any JSON message: every scalar leaf becomes a dotted column."""
     row: dict[str, Any] = {"t_ns": t, "t_header_ns": t, "frame_id": ""}
     _flatten_tree("", msg, row)

@@ -26,7 +26,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
-from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.io.signals import IngestContext
 from lfdpipe.report.document import Table
 from lfdpipe.sections import Config
 
@@ -323,9 +323,9 @@ class Task(ABC, Generic[C]):
         return []
 
     # ingest ------------------------------------------------------------------------
-    def ingest_context(self, cfg: Config) -> SonarGeometry | None:
-        """Return the extra context the signal flatteners need (sonar geometry), or None."""
-        return None
+    def ingest_context(self, cfg: Config) -> IngestContext:
+        """Return what the signal flatteners need beyond the messages (default: nothing)."""
+        return IngestContext()
 
     # extract -----------------------------------------------------------------------
     @abstractmethod

@@ -16,6 +16,7 @@ import pytest
 from mcap.writer import Writer
 
 from lfdpipe.io.cdr_bulk import BulkError, RawCdr, decode_bulk
+from lfdpipe.io.signals import IngestContext
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.tasks import load_config
 from tests.conftest import CONFIGS, DATASETS
@@ -104,10 +105,10 @@ def test_a_payload_shorter_than_its_fields_is_not_read_in_bulk() -> None:
     name = "geometry_msgs/msg/Twist"
     v = ts.types["geometry_msgs/msg/Vector3"](x=1.0, y=2.0, z=3.0)
     raw = bytes(ts.serialize_cdr(ts.types[name](linear=v, angular=v), name))
-    cols = decode_bulk(name, RawCdr.of([raw, raw], [1, 2], bytes), None)
+    cols = decode_bulk(name, RawCdr.of([raw, raw], [1, 2], bytes), IngestContext())
     assert cols["angular.z"].tolist() == [3.0, 3.0]
     with pytest.raises(BulkError):
-        decode_bulk(name, RawCdr.of([raw, raw[:-8]], [1, 2], bytes), None)
+        decode_bulk(name, RawCdr.of([raw, raw[:-8]], [1, 2], bytes), IngestContext())
 
 
 def test_raw_payloads_split_by_bytes_in_order() -> None:

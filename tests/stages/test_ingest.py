@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.io.info import info_from_mcap
-from lfdpipe.io.signals import Columns, SonarGeometry, flattener_for
+from lfdpipe.io.signals import SONAR_RING, Columns, IngestContext, SonarGeometry, flattener_for
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.tunnel import TunnelWorld
 from lfdpipe.tasks import load_config
@@ -79,6 +79,7 @@ def test_sonar_points_matched_to_transducers_by_geometry() -> None:
         tuple(math.radians(a) for a in sc.sonar_angles_deg),
         math.radians(6),
     )
+    ring = IngestContext({SONAR_RING: geo})
     flat = flattener_for("sensor_msgs/msg/PointCloud")
     assert flat is not None
     rng = np.random.default_rng(3)
@@ -91,7 +92,7 @@ def test_sonar_points_matched_to_transducers_by_geometry() -> None:
                 SimpleNamespace(x=a, y=b, z=0.0) for a, b in zip(scan.x_m, scan.y_m, strict=True)
             ]
             cols = Columns()
-            flat(SimpleNamespace(header=header, points=pts), 1_000_000_000, cols, geo)
+            flat(SimpleNamespace(header=header, points=pts), 1_000_000_000, cols, ring)
             valid = np.array(cols.data["valid"])
             assert sorted(np.flatnonzero(valid)) == sorted(scan.index.tolist())
             got = np.array(cols.data["range_m"])[scan.index]

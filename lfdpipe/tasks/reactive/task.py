@@ -13,7 +13,7 @@ from lfdpipe._configload import to_plain
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
-from lfdpipe.io.signals import SonarGeometry
+from lfdpipe.io.signals import SONAR_RING, IngestContext
 from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
 from lfdpipe.signal.ambiguity import ambiguity_report
@@ -90,9 +90,10 @@ class ReactiveTask(Task[ReactiveConfig]):
             return {"sensor": to_plain(c.sensor)} if needs else {}
         return super().stage_config(stage, cfg)
 
-    def ingest_context(self, cfg: Config) -> SonarGeometry | None:
-        """Return the ring geometry for a PointCloud sensor, else None."""
-        return geometry(self.config(cfg).sensor)
+    def ingest_context(self, cfg: Config) -> IngestContext:
+        """Return the ring geometry for a PointCloud sensor (``sonar_ring``), else nothing."""
+        ring = geometry(self.config(cfg).sensor)
+        return IngestContext({SONAR_RING: ring} if ring is not None else {})
 
     def features(self, cfg: Config, episode: EpisodeSignals) -> EpisodeFeatures:
         """Sector features at the decision rate, the demonstrated action, the command."""

@@ -19,7 +19,7 @@ import numpy as np
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.io.signals import Columns, SonarGeometry, base_row
+from lfdpipe.io.signals import Columns, IngestContext, base_row
 from lfdpipe.tasks.reactive.config import Sensor, SensorKind
 
 #: the vendor's message definition, as the log carries it
@@ -40,7 +40,7 @@ MSGDEF = "\n".join(
 )
 
 
-def flatten(msg: Any, t: int, out: Columns, _: SonarGeometry | None) -> None:
+def flatten(msg: Any, t: int, out: Columns, _: IngestContext) -> None:
     """One row per message: every transducer's range in metres (NaN: no echo)."""
     row = base_row(msg, t)
     for k, r in enumerate(msg.ranges_cm):
