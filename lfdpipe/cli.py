@@ -609,12 +609,14 @@ def models_show(
     out = console()
     kind = meta.get("kind", meta.get("family", "?"))
     out.print(f"{meta['name']}@v{meta['version']:04d}  kind {kind}  (sha256 and digest verified)")
-    out.print(f"features: {', '.join(meta.get('features', []))}")
+    features = meta.get("features")
+    out.print(f"features: {', '.join(map(str, features)) if isinstance(features, list) else '-'}")
     out.print(
         f"trained on {meta['training']['samples']} samples, episodes {meta['training']['episodes']}"
     )
-    if meta.get("parent"):
-        out.print(f"parent: {meta['parent']['name']}@v{meta['parent']['version']:04d}")
+    parent = meta.get("parent")
+    if parent:
+        out.print(f"parent: {parent['name']}@v{parent['version']:04d}")
     out.print("metrics: " + json.dumps(meta.get("metrics", {})))
     out.print("arrays: " + ", ".join(f"{k} {list(v.shape)}" for k, v in arrays.items()))
 

@@ -24,7 +24,7 @@ import re
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -34,6 +34,10 @@ from lfdpipe.errors import ArtefactError
 
 __all__ = [
     "ARTEFACT_SCHEMA_VERSION",
+    "ModelMeta",
+    "ModelRef",
+    "Training",
+    "Parent",
     "save_model",
     "find_version",
     "load_model",
@@ -46,6 +50,58 @@ __all__ = [
 ]
 
 ARTEFACT_SCHEMA_VERSION = 2
+
+
+class ModelRef(TypedDict):
+    """A stored model by name and version (a model's ``parent``)."""
+
+    name: str
+    version: int
+    #: an update refitted on all the data instead of warm-starting from the parent
+    warm_start: NotRequired[bool]
+
+
+class Training(TypedDict):
+    """What a model was fitted on (``model.json`` ``training``)."""
+
+    features_sha256: str
+    samples: int
+    episodes: list[int]
+
+
+class ModelMeta(TypedDict, total=False):
+    """A model's ``model.json``: the keys every model has.
+
+    The family's fit describes its model (``kind``, ``family`` and its own keys: a
+    family reads the document as its TypedDict, a subclass of this one); the fit stage
+    adds what it was fitted on and by (``task`` ... ``git_commit``), the store its name,
+    version and digests.
+    """
+
+    kind: str
+    family: str
+    name: str
+    version: int
+    schema_version: int
+    fingerprint: str
+    model_npz_sha256: str
+    arrays: dict[str, list[int]]
+    task: str
+    parent: ModelRef | None
+    training: Training
+    config: dict[str, object]
+    lfdpipe_version: str
+    git_commit: str | None
+    digest: str
+
+
+class Parent(TypedDict):
+    """The stored model an update warm-starts from: its arrays and its metadata."""
+
+    arrays: dict[str, npt.NDArray[Any]]
+    meta: ModelMeta
+
+
 _VERSION_RE = re.compile(r"^v(\d{4})$")
 
 
@@ -179,7 +235,7 @@ def save_model(
     models: Path,
     name: str,
     arrays: Mapping[str, npt.ArrayLike],
-    meta: dict[str, Any],
+    meta: ModelMeta,
     fingerprint: str,
 ) -> tuple[int, Path, bool]:
     """Store a model; return (version, folder, created).
@@ -226,7 +282,7 @@ def save_model(
 
 def load_model(
     models: Path, name: str, version: int | None = None
-) -> tuple[dict[str, npt.NDArray[Any]], dict[str, Any]]:
+) -> tuple[dict[str, npt.NDArray[Any]], ModelMeta]:
     """Load and verify a model (the newest version when ``version`` is None).
 
     Raises
@@ -245,7 +301,7 @@ def load_model(
         have = ", ".join(f"v{x:04d}" for x in versions)
         raise ArtefactError(f"{folder}: no such version (have {have})")
     try:
-        meta = json.loads((folder / "model.json").read_text())
+        meta: ModelMeta = json.loads((folder / "model.json").read_text())
     except (OSError, ValueError) as exc:
         raise ArtefactError(f"{folder / 'model.json'}: unreadable ({exc})") from None
     sv = meta.get("schema_version")

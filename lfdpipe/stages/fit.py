@@ -24,7 +24,15 @@ from lfdpipe import __version__
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import find_version, load_model, model_dir, parse_ref, save_model
+from lfdpipe.io.artefacts import (
+    ModelRef,
+    Parent,
+    find_version,
+    load_model,
+    model_dir,
+    parse_ref,
+    save_model,
+)
 from lfdpipe.schemas import read_table
 from lfdpipe.stages._lock import run_folder_lock
 from lfdpipe.stages._manifest import code_fingerprint, git_commit, sha256_file
@@ -46,7 +54,7 @@ def _training(run_dir: Path) -> tuple[pd.DataFrame, Path]:
 
 
 def fit_fingerprint(
-    cfg: Config, features: Path, parent_ref: dict[str, Any] | None = None
+    cfg: Config, features: Path, parent_ref: ModelRef | None = None
 ) -> tuple[str, dict[str, Any], str]:
     """Training-data sha256, resolved config and the model fingerprint (data, config, code)."""
     data_sha = sha256_file(features)
@@ -86,8 +94,8 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
     """
     feats, path = _training(run_dir)
     models = run_dir / "models"
-    parent = None
-    parent_ref = None
+    parent: Parent | None = None
+    parent_ref: ModelRef | None = None
     if update:
         name, version = parse_ref(update)
         arrays, pmeta = load_model(models, name, version)
@@ -98,8 +106,8 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
     data_sha, config, fingerprint = fit_fingerprint(cfg, path, parent_ref)
     found = find_version(models, cfg.fit.name, fingerprint)
     if found is not None:  # these data, config, code and parent were fitted: no refit
-        done: dict[str, Any] = load_model(models, cfg.fit.name, found)[1]
-        return done | {"created": False, "path": str(model_dir(models, cfg.fit.name, found))}
+        done = load_model(models, cfg.fit.name, found)[1]
+        return {**done, "created": False, "path": str(model_dir(models, cfg.fit.name, found))}
     with run_folder_lock(run_dir):
         return _fit_and_store(
             cfg, run_dir, feats, parent, parent_ref, data_sha, config, fingerprint
@@ -107,8 +115,8 @@ def fit(cfg: Config, run_dir: Path, update: str | None = None, warm: bool = True
 
 
 def _fit_and_store(
-    cfg: Config, run_dir: Path, feats: pd.DataFrame, parent: dict[str, Any] | None,
-    parent_ref: dict[str, Any] | None, data_sha: str, config: dict[str, Any], fingerprint: str,
+    cfg: Config, run_dir: Path, feats: pd.DataFrame, parent: Parent | None,
+    parent_ref: ModelRef | None, data_sha: str, config: dict[str, Any], fingerprint: str,
 ) -> dict[str, Any]:  # fmt: skip
     models = run_dir / "models"
     try:

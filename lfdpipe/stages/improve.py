@@ -41,7 +41,7 @@ import numpy as np
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config, section_names
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import load_model, model_json, parse_ref
+from lfdpipe.io.artefacts import ModelMeta, load_model, model_json, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import file_record
@@ -217,7 +217,7 @@ def update_model(
     version_ref: str,
     n0: int,
     ll0: float,
-    ll_of: Callable[[dict[str, np.ndarray], dict[str, Any]], float],
+    ll_of: Callable[[dict[str, np.ndarray], ModelMeta], float],
 ) -> tuple[str, RoundUpdate]:
     """Prepare ``logs`` into ``rd``, ``fit --update`` from ``version_ref``; the round's fields.
 

@@ -24,6 +24,7 @@ import pyarrow as pa
 
 from lfdpipe._configload import to_plain
 from lfdpipe.errors import ConfigError, InputError
+from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import IngestContext
@@ -117,7 +118,7 @@ class ReproduceContext:
     out: Path
     model_name: str
     arrays: dict[str, np.ndarray]
-    meta: dict[str, Any]
+    meta: ModelMeta
     features: pd.DataFrame
     gui: bool = False
 
@@ -137,7 +138,7 @@ class ImproveContext:
     initial: list[Path]
     features: pd.DataFrame
     arrays: dict[str, np.ndarray]
-    meta: dict[str, Any]
+    meta: ModelMeta
     progress: Progress | None = None
 
 
@@ -184,11 +185,11 @@ class SupervisorLoop(Protocol):
     :meth:`log_likelihood` (the initial data's mean log-likelihood per sample).
     """
 
-    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> float:
         """Return the initial data's mean log-likelihood per sample under a model."""
         ...
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> list[Outcome]:
         """Drive every scene with the model; return each one's outcome.
 
         An outcome holds at least ``scene`` and ``success``, and for a failure what
@@ -213,7 +214,7 @@ class ReportInputs:
 
     run_dir: Path
     features: pd.DataFrame | None
-    model: tuple[dict[str, np.ndarray], dict[str, Any]] | None
+    model: tuple[dict[str, np.ndarray], ModelMeta] | None
     rollouts: pd.DataFrame | None
     reproduce: dict[str, Any] | None
 
@@ -352,12 +353,13 @@ class Task(ABC, Generic[C]):
     # fit ---------------------------------------------------------------------------
     @abstractmethod
     def fit(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: Parent | None
+    ) -> tuple[dict[str, np.ndarray], ModelMeta]:
         """Fit the model on the segmented features; return its arrays and metadata.
 
-        ``parent`` (``{"arrays", "meta"}``) is the stored model an update warm-starts
-        from, or None.
+        The metadata describes the model (``kind``, ``family`` and the task's own keys:
+        its TypedDict, a :class:`~lfdpipe.io.artefacts.ModelMeta`); ``parent`` is the
+        stored model an update warm-starts from, or None.
         """
 
     # reproduce, improve ------------------------------------------------------------

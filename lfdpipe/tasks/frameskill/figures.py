@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.report.figures import ACTION_COLOURS, FRAME_COLOURS, SMALL, frame_colours, save
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta
 
 __all__ = [
     "fig_sweep",
@@ -31,7 +32,7 @@ def subtask_colour(name: str, index: int) -> str:
     return ACTION_COLOURS.get(name, FRAME_COLOURS[index % len(FRAME_COLOURS)])
 
 
-def fig_relevance(arrays: dict[str, np.ndarray], meta: dict[str, Any], path: Path) -> str:
+def fig_relevance(arrays: dict[str, np.ndarray], meta: FrameSkillMeta, path: Path) -> str:
     """Frame relevance over the input per sub-task (thesis §4.2), one panel each."""
     grid = arrays["relevance_grid"]
     subs = list(meta["subtasks"])

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import TypedDict, cast
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.models.tpgmm import TPGMM, frame_relevance, tpgmm_log_likelihood
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillFit, Skill
@@ -36,12 +37,67 @@ from lfdpipe.tasks.frameskill.frames import (
 )
 
 __all__ = [
+    "FrameSkillMeta",
+    "SubtaskMeta",
     "fit_frameskill",
     "fit_tables",
     "frameskill_log_likelihood",
+    "frameskill_meta",
     "mean_quaternion",
     "input_column",
 ]
+
+#: How a sub-task's tool yaw is reproduced: from its first frame's to its last's, and how
+#: many demonstrations turned (``subtasks.<name>.yaw``).
+YawMeta = TypedDict("YawMeta", {"from": str, "to": str, "demonstrations": int})
+
+
+class SubtaskMeta(TypedDict):
+    """One sub-task of a frame-skill model (``model.json`` ``subtasks.<name>``)."""
+
+    frames: list[str]
+    target: str
+    offset_m: list[float]
+    n_components: int
+    samples: int
+    log_likelihood: float
+    n_iter: int
+    converged: bool
+    reproduction_error_m: dict[str, float]
+    yaw: YawMeta
+    mean_relevance: dict[str, float]
+    duration_s: float
+
+
+class FrameSkillMeta(ModelMeta):
+    """A frame-skill model's ``model.json``: the TP-GMM per sub-task and its inputs."""
+
+    features: list[str]
+    units: dict[str, str]
+    input: str
+    i_in: list[int]
+    i_out: list[int]
+    extra: list[str]
+    subtasks: dict[str, SubtaskMeta]
+    frames: list[str]
+    metrics: dict[str, dict[str, object]]
+
+
+def frameskill_meta(meta: ModelMeta) -> FrameSkillMeta:
+    """Return ``meta`` as a frame-skill model's.
+
+    Raises
+    ------
+    InputError
+        When the model is another family's (naming it).
+    """
+    if meta.get("family") != "frame-skill" or "subtasks" not in meta:
+        raise InputError(
+            f"model {meta.get('name', '?')} v{meta.get('version', 0):04d} is a "
+            f"{meta.get('family', 'unknown')} model ({meta.get('kind', '?')}), not a frame "
+            "skill's TP-GMM per sub-task"
+        )
+    return cast(FrameSkillMeta, meta)
 
 
 def input_column(input_: str) -> str:
@@ -99,7 +155,7 @@ def _fit_one(
     return model, bool(model.converged_) and not caught
 
 
-def _warm(parent: dict[str, Any] | None, key: str) -> tuple[np.ndarray, ...] | None:
+def _warm(parent: Parent | None, key: str) -> tuple[np.ndarray, ...] | None:
     if parent is None or f"{key}.weights" not in parent["arrays"]:
         return None
     a = parent["arrays"]
@@ -136,20 +192,20 @@ def fit_tables(run_dir: Path) -> tuple[pd.DataFrame | None, pd.DataFrame]:
 
 def fit_frameskill(
     skill: Skill, f: FrameSkillFit, feats: pd.DataFrame, segments: pd.DataFrame | None,
-    frames: pd.DataFrame, parent: dict[str, Any] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:  # fmt: skip
+    frames: pd.DataFrame, parent: Parent | None = None,
+) -> tuple[dict[str, np.ndarray], FrameSkillMeta]:  # fmt: skip
     """Fit every sub-task's TP-GMM and its world-frame comparison.
 
     ``segments`` (``03_segment/segments.parquet``) gives the sub-tasks' durations,
-    ``frames`` (``02_extract/frames.parquet``) each demonstration's frame poses, ``parent``
-    (``{"arrays", "meta"}``) the model an update warm-starts from.
+    ``frames`` (``02_extract/frames.parquet``) each demonstration's frame poses,
+    ``parent`` the model an update warm-starts from.
     """
     feats = _with_input(feats, f.input)
     col = input_column(f.input)
     top = 1.0 if f.input == "phase" else float(feats[col].max())
     grid = np.linspace(0.0, top, f.relevance_points)
     arrays: dict[str, np.ndarray] = {}
-    subs: dict[str, Any] = {}
+    subs: dict[str, SubtaskMeta] = {}
     durations = []
     for name, sub in skill.subtasks.items():
         prefixes = list(sub.frames)
@@ -191,11 +247,10 @@ def fit_frameskill(
     return arrays, _meta(skill, f, subs)
 
 
-def _meta(skill: Skill, f: FrameSkillFit, subs: dict[str, Any]) -> dict[str, Any]:
+def _meta(skill: Skill, f: FrameSkillFit, subs: dict[str, SubtaskMeta]) -> FrameSkillMeta:
     """Return the model's description: features, units, input, each sub-task's fit."""
     extra = ["tilt"] if f.tilt else []
     units = {"input": "1" if f.input == "phase" else "s", "x": "m", "y": "m", "z": "m"}
-    kept = ("log_likelihood", "n_iter", "converged", "reproduction_error_m")
     return {
         "kind": "tpgmm-per-subtask",
         "family": "frame-skill",
@@ -207,16 +262,25 @@ def _meta(skill: Skill, f: FrameSkillFit, subs: dict[str, Any]) -> dict[str, Any
         "extra": extra,
         "subtasks": subs,
         "frames": [WORLD, *skill.frames],
-        "metrics": {n: {k: v for k, v in m.items() if k in kept} for n, m in subs.items()},
+        "metrics": {n: _kept(m) for n, m in subs.items()},
     }
 
 
+def _kept(m: SubtaskMeta) -> dict[str, object]:
+    """Return what ``metrics`` keeps of a sub-task's fit."""
+    return {
+        "log_likelihood": m["log_likelihood"], "n_iter": m["n_iter"],
+        "converged": m["converged"], "reproduction_error_m": m["reproduction_error_m"],
+    }  # fmt: skip
+
+
 def frameskill_log_likelihood(
-    arrays: dict[str, np.ndarray], meta: dict[str, Any], feats: pd.DataFrame
+    arrays: dict[str, np.ndarray], model: ModelMeta, feats: pd.DataFrame
 ) -> float:
     """Mean log-likelihood (nats per sample) of segmented features under the TP-GMMs."""
-    feats = _with_input(feats, str(meta.get("input", "phase")))
-    col = input_column(str(meta.get("input", "phase")))
+    meta = frameskill_meta(model)
+    feats = _with_input(feats, meta.get("input", "phase"))
+    col = input_column(meta.get("input", "phase"))
     total, n = 0.0, 0
     for s, sub_meta in meta["subtasks"].items():
         X, _ = subtask_data(feats, s, sub_meta["frames"], col, bool(meta.get("extra")))

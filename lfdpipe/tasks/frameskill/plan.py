@@ -12,12 +12,12 @@ the one before ended, its offset fading out as slowly as the skill's own steps a
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from lfdpipe.signal.geometry import wrap_angle
 from lfdpipe.tasks.frameskill.config import WORLD
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta
 from lfdpipe.tasks.frameskill.frames import frame_transforms, frame_yaw, subtask_model
 
 __all__ = ["SkillPlan", "plan_skill", "blend_parts", "largest_step"]
@@ -58,7 +58,7 @@ def _yaw_path(
 
 
 def plan_skill(
-    arrays: dict[str, np.ndarray], meta: dict[str, Any], pose: dict[str, np.ndarray],
+    arrays: dict[str, np.ndarray], meta: FrameSkillMeta, pose: dict[str, np.ndarray],
     durations: list[float], rate_hz: float, *, pace: float = 1.0, world_only: bool = False,
     blend: bool = False,
 ) -> SkillPlan:  # fmt: skip

@@ -11,6 +11,7 @@ import pandas as pd
 from lfdpipe.report.document import of, plural
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.frames import (
     frame_poses,
     frame_transforms,
@@ -196,7 +197,7 @@ def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
-def _components(arrays: dict[str, np.ndarray], meta: dict[str, Any], feats: pd.DataFrame,
+def _components(arrays: dict[str, np.ndarray], meta: FrameSkillMeta, feats: pd.DataFrame,
                 figdir: Path) -> Figure:  # fmt: skip
     """Draw the components of the sub-task learned in the most frames, seen from each."""
     from lfdpipe.report import figures as F  # matplotlib loads only to draw
@@ -227,7 +228,7 @@ def model_figures(data: ReportInputs, figdir: Path) -> list[Figure]:
     ]
     if data.model is None:
         return out
-    arrays, meta = data.model
+    arrays, meta = data.model[0], frameskill_meta(data.model[1])
     if "relevance_grid" in arrays:  # stored since the family's fit has frame relevance
         out.append(("relevance.png", TF.fig_relevance(arrays, meta, figdir / "relevance.png")))
     out.append(_components(arrays, meta, feats, figdir))

@@ -39,6 +39,7 @@ from lfdpipe.sim.arm_exec import Trajectory, execute
 from lfdpipe.sim.retime import Retimed, ToolLimits, joint_path, retime
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
@@ -71,7 +72,7 @@ class FrameSkillScenario(ScenarioRecord):
 
 
 def _run(
-    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: dict[str, Any],
+    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
     poses: dict[str, np.ndarray], world_only: bool, name: str,
     limits: dict[str, ToolLimits] | None = None,
 ) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
@@ -211,7 +212,7 @@ class _PlacementRun:
 
     cfg: FrameSkillConfig
     arrays: dict[str, np.ndarray]
-    meta: dict[str, Any]
+    meta: FrameSkillMeta
     poses: dict[str, np.ndarray]
     world_only: bool
     name: str
@@ -282,7 +283,7 @@ def _sweep(
     (:mod:`lfdpipe.tasks.frameskill.sweep`) chooses the value. Returns the ``timing``
     record of ``metrics.json`` (the limits used and the sweep's table) and the limits.
     """
-    r = cfg.reproduce
+    r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
     demos = sorted(_demo_poses(ctx.run_dir).items())
     swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
     base = r.tool()
@@ -292,7 +293,7 @@ def _sweep(
             _PlacementRun(
                 cfg,
                 ctx.arrays,
-                ctx.meta,
+                meta,
                 swept[i][1],
                 False,
                 f"demo_{swept[i][0]:03d}",
@@ -325,6 +326,7 @@ def reproduce_frameskill(
     chosen.
     """
     check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
+    meta = frameskill_meta(ctx.meta)
     timing, limits = _sweep(cfg, ctx) if cfg.reproduce.sweep_limit else (None, None)
     rng = np.random.default_rng(cfg.reproduce.seed)
     placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
@@ -333,7 +335,7 @@ def reproduce_frameskill(
     events: list[dict[str, Any]] = []
     modes = [False, True] if cfg.reproduce.world_baseline else [False]
     jobs = [
-        _PlacementRun(cfg, ctx.arrays, ctx.meta, poses, world_only, f"unseen_{i:02d}", limits)
+        _PlacementRun(cfg, ctx.arrays, meta, poses, world_only, f"unseen_{i:02d}", limits)
         for i, poses in enumerate(placements)
         for world_only in modes
     ]
@@ -354,7 +356,7 @@ def reproduce_frameskill(
     records += _manual(cfg, ctx.run_dir, ctx.features)
     metrics: dict[str, Any] = {
         "task": cfg.task,
-        "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
+        "model": {"name": ctx.model_name, "version": meta["version"]},
         "tolerance_m": cfg.reproduce.tolerance_m,
         "summary": summarise(records, _means),
         "scenarios": records,

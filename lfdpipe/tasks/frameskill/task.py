@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import ConfigError
+from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.report.document import Table
@@ -136,8 +137,8 @@ class SkillHooks(Task[P]):
         )
 
     def fit(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: Parent | None
+    ) -> tuple[dict[str, np.ndarray], ModelMeta]:
         """Fit a TP-GMM per sub-task over its frames, and the world-frame comparison."""
         c = self.parts(cfg)
         return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)

@@ -20,6 +20,7 @@ from lfdpipe.report.figures import (
     SMALL,
     save,
 )
+from lfdpipe.tasks.reactive.select import Selection
 
 __all__ = [
     "fig_reactive_evaluation",
@@ -62,7 +63,7 @@ def fig_reactive_evaluation(evaluation: dict[str, Any], actions: list[str], path
     )
 
 
-def fig_reactive_selection(selection: dict[str, Any], path: Path) -> str:
+def fig_reactive_selection(selection: Selection, path: Path) -> str:
     """Draw ``fit.select``'s grid: held-out accuracy against k_max, one line per floor."""
     grid = selection["grid"]
     fig, ax = plt.subplots(figsize=(6, 3.6))

@@ -14,12 +14,13 @@ from the parent, keeping their number of components.
 
 from __future__ import annotations
 
-from typing import Any, TypedDict
+from typing import Any, NotRequired, TypedDict, cast
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.demonstrated import (
     route,
@@ -35,7 +36,58 @@ from lfdpipe.tasks.reactive.speeds import fit_speeds_gmr
 
 _CLASSIFIER = ("weights", "means", "covariances", "component_action")
 
-__all__ = ["Settings", "fit_reactive", "selection_grid", "training_arrays"]
+__all__ = [
+    "ReactiveMeta", "Settings", "fit_reactive", "reactive_meta", "selection_grid",
+    "training_arrays",
+]  # fmt: skip
+
+
+class Settings(TypedDict):
+    """The classifier's settings and where they come from (``model.json`` ``settings``)."""
+
+    k_max: int
+    reg_covar: float
+    source: str
+
+
+#: The command an action drives (``model.json`` ``commands.<action>``).
+CommandMeta = TypedDict(
+    "CommandMeta", {"linear_mps": float | None, "angular_dps": float | None, "from": str}
+)
+
+
+class ReactiveMeta(ModelMeta):
+    """A reactive model's ``model.json``: the per-action GMM classifier and its actions."""
+
+    inputs: list[str]
+    actions: list[str]
+    action_source: str
+    components_per_action: dict[str, int]
+    settings: NotRequired[Settings]
+    selection: NotRequired[Selection]
+    commands: dict[str, CommandMeta]
+    route: NotRequired[list[str]]
+    route_end_flag: NotRequired[int]
+    route_episodes: NotRequired[int]
+    side_width: NotRequired[dict[str, Any]]
+    metrics: dict[str, Any]
+
+
+def reactive_meta(meta: ModelMeta) -> ReactiveMeta:
+    """Return ``meta`` as a reactive model's.
+
+    Raises
+    ------
+    InputError
+        When the model is another family's (naming it).
+    """
+    if meta.get("family") != "reactive" or "actions" not in meta:
+        raise InputError(
+            f"model {meta.get('name', '?')} v{meta.get('version', 0):04d} is a "
+            f"{meta.get('family', 'unknown')} model ({meta.get('kind', '?')}), not a reactive "
+            "policy's per-action GMM"
+        )
+    return cast(ReactiveMeta, meta)
 
 
 def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -74,14 +126,14 @@ def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.nda
 
 
 def _warm(
-    cfg: ReactiveConfig, parent: dict[str, Any] | None
+    cfg: ReactiveConfig, parent: Parent | None
 ) -> tuple[dict[str, np.ndarray] | None, dict[str, np.ndarray] | None]:
     """Return the parent's classifier and GMR arrays when they fit the same inputs."""
     if parent is None:
         return None, None
     meta, arrays = parent["meta"], parent["arrays"]
-    same = list(meta.get("actions", [])) == list(cfg.actions.actions)
-    if not same or list(meta.get("inputs", [])) != feature_names(cfg):
+    same = meta.get("actions") == list(cfg.actions.actions)
+    if not same or meta.get("inputs") != feature_names(cfg):
         return None, None
     classifier = {k: arrays[k] for k in _CLASSIFIER if k in arrays}
     gmr = {k[len("gmr.") :]: v for k, v in arrays.items() if k.startswith("gmr.")}
@@ -92,13 +144,13 @@ def fit_reactive(
     cfg: ReactiveConfig,
     features: pd.DataFrame,
     segments: pd.DataFrame | None = None,
-    parent: dict[str, Any] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    parent: Parent | None = None,
+) -> tuple[dict[str, np.ndarray], ReactiveMeta]:
     """Fit the policy on the segmented features; return the model arrays and metadata.
 
     ``segments`` is ``segments.parquet`` (the durations behind the turn angles and the
-    shortest segments; None: both 0); ``parent`` (``{"arrays", "meta"}``) the stored
-    model an update warm-starts from.
+    shortest segments; None: both 0); ``parent`` the stored model an update
+    warm-starts from.
     """
     f, vocab = cfg.fit, cfg.actions.actions
     X, y = training_arrays(cfg, features)
@@ -132,7 +184,8 @@ def fit_reactive(
     if f.speeds_gmr:
         gmr, gmr_metrics = _speeds_gmr(cfg, features, X, labels, warm_gmr)
         arrays |= {f"gmr.{name}": v for name, v in gmr.items()}
-    meta = {
+    # built in model.json's key order, its optional keys in place: then typed
+    meta: dict[str, Any] = {
         "kind": "gmm-action-classifier",
         "family": "reactive",
         "inputs": feature_names(cfg),
@@ -158,15 +211,7 @@ def fit_reactive(
             **({"gmr": gmr_metrics} if gmr_metrics else {}),
         },
     }
-    return arrays, meta
-
-
-class Settings(TypedDict):
-    """The classifier's settings and where they come from (``model.json`` ``settings``)."""
-
-    k_max: int
-    reg_covar: float
-    source: str
+    return arrays, cast(ReactiveMeta, meta)
 
 
 def _settings(
@@ -174,7 +219,7 @@ def _settings(
     X: np.ndarray,
     y: np.ndarray,
     episodes: np.ndarray,
-    parent: dict[str, Any] | None,
+    parent: Parent | None,
 ) -> tuple[Settings, Selection | None]:
     """Return the config's ``k_max`` and ``reg_covar``, or with ``fit.select`` its grid's best.
 

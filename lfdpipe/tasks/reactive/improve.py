@@ -27,12 +27,14 @@ from typing import Any
 import numpy as np
 
 from lfdpipe.executor import map_ordered
+from lfdpipe.io.artefacts import ModelMeta
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, unseen_scene
 from lfdpipe.tasks.reactive.drive import drive_one
 from lfdpipe.tasks.reactive.features import feature_names
+from lfdpipe.tasks.reactive.fit import reactive_meta
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
 from lfdpipe.tasks.reactive.synth import ReactiveLog
 from lfdpipe.tasks.reactive.watch import Watch, first_wrong, takeover_time
@@ -164,13 +166,14 @@ class ReactiveLoop:
         self.X0 = ctx.features[feature_names(cfg)].to_numpy(dtype=np.float64)
         self._driven: _Policy | None = None
 
-    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> float:
         """Return the initial data's mean log-likelihood per sample under the policy's GMM."""
         return float(mean_log_likelihood(arrays, self.X0))
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> list[Outcome]:
         """Drive every scene with the model's policy; return the outcomes."""
-        self._driven = _Policy(arrays, tuple(meta["actions"]), meta.get("side_width"))
+        model = reactive_meta(meta)
+        self._driven = _Policy(arrays, tuple(model["actions"]), model.get("side_width"))
         jobs = [_Judge(s, self._driven) for s in self.scenes]
         return list(map_ordered(_judge_one, jobs, self.cfg.executor, "scenes"))
 

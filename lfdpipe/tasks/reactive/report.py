@@ -9,6 +9,7 @@ from lfdpipe.report.document import Table, confusion_table, of, plural
 from lfdpipe.report.figures import fig_bic
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
+from lfdpipe.tasks.reactive.fit import reactive_meta
 
 __all__ = ["reactive_headline", "reactive_figures", "reactive_tables"]
 
@@ -161,19 +162,20 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
 
     out: list[Figure] = []
     actions = list(cfg.actions.actions)
-    if data.features is not None and data.model is not None:
-        inputs = list(data.model[1].get("inputs", []))
+    model = reactive_meta(data.model[1]) if data.model is not None else None
+    if data.features is not None and model is not None:
+        inputs = list(model.get("inputs", []))
         if inputs:
             name = "features_by_action.png"
             out.append(
                 (name, TF.fig_reactive_features(data.features, inputs, actions, figdir / name))
             )
-    gmr = data.model[1].get("metrics", {}).get("gmr") if data.model is not None else None
+    gmr = model.get("metrics", {}).get("gmr") if model is not None else None
     if gmr and gmr.get("bic_curve"):
         name = "bic.png"
         what = "speeds' GMM (GMR to lsp, asp)"
         out.append((name, fig_bic(gmr["bic_curve"], gmr["n_components"], what, figdir / name)))
-    selection = data.model[1].get("selection") if data.model is not None else None
+    selection = model.get("selection") if model is not None else None
     if selection:
         name = "selection.png"
         out.append((name, TF.fig_reactive_selection(selection, figdir / name)))

@@ -33,7 +33,12 @@ from lfdpipe.tasks.reactive.drive import (
     score_demonstrations,
 )
 from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
-from lfdpipe.tasks.reactive.fit import fit_reactive, selection_grid, training_arrays
+from lfdpipe.tasks.reactive.fit import (
+    fit_reactive,
+    reactive_meta,
+    selection_grid,
+    training_arrays,
+)
 from lfdpipe.tasks.reactive.select import nested_predictions
 
 __all__ = ["reproduce_reactive"]
@@ -149,7 +154,7 @@ def _with_variants(
     runs = [
         (name, drive_scenes(
             dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name)),
-            ctx.arrays, vocab, ctx.meta.get("side_width"), few, name,
+            ctx.arrays, vocab, reactive_meta(ctx.meta).get("side_width"), few, name,
         ))
         for name in cfg.reproduce.variants
     ]  # fmt: skip
@@ -189,9 +194,9 @@ def reproduce_reactive(
     cfg: ReactiveConfig, ctx: ReproduceContext
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """Evaluate the policy offline and, with a scene, in closed loop; write the tables."""
-    feats = ctx.features
+    feats, meta = ctx.features, reactive_meta(ctx.meta)
     X, y = training_arrays(cfg, feats)
-    vocab = tuple(ctx.meta["actions"])
+    vocab = tuple(meta["actions"])
     f, r = cfg.fit, cfg.reproduce
     if feats["episode_index"].nunique() < 2:
         ev: dict[str, Any] = {"note": "one episode: no leave-one-episode-out evaluation"}
@@ -199,7 +204,7 @@ def reproduce_reactive(
     else:
         episodes = feats["episode_index"].to_numpy()
         nested = f.select and len(np.unique(episodes)) >= 3
-        settings = ctx.meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
+        settings = meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
         ev = leave_one_episode_out(
             X, y, episodes, vocab,
             k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
@@ -221,7 +226,7 @@ def reproduce_reactive(
         ev["policy"]["accuracy_vs_truth"] = round(float(np.mean(agree)), 4)
     metrics: dict[str, Any] = {
         "task": cfg.task,
-        "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
+        "model": {"name": ctx.model_name, "version": meta["version"]},
         "evaluation": ev,
     }
     rollouts = pd.DataFrame(columns=_ROLLOUT_COLUMNS)
@@ -235,9 +240,7 @@ def reproduce_reactive(
                 f"{sc.scan_rate_hz:g} Hz = up to {amount(steps)} control steps "
                 "(scene.time_limit_s, scene.scan_rate_hz)"
             )
-        records, rollouts, ev_rows = drive_scenes(
-            cfg, ctx.arrays, vocab, ctx.meta.get("side_width")
-        )
+        records, rollouts, ev_rows = drive_scenes(cfg, ctx.arrays, vocab, meta.get("side_width"))
         segments = _segments(ctx.run_dir) if r.no_flag or r.route else None
         records, rollouts, ev_rows = _with_variants(
             cfg, ctx, vocab, records, rollouts, ev_rows, segments
@@ -252,7 +255,7 @@ def reproduce_reactive(
         metrics["scenarios"] = records
         metrics["summary"] = summarise(records, _means)
         if r.sweep_scenes:
-            metrics["sweep"] = drive_sweep(cfg, ctx.arrays, vocab, ctx.meta.get("side_width"))
+            metrics["sweep"] = drive_sweep(cfg, ctx.arrays, vocab, meta.get("side_width"))
         if len(ev_rows):
             events = ev_rows.reindex(columns=EVENT_COLUMNS)
             for col in ("ablation", "subtask", "obstacle", "note"):

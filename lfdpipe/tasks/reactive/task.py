@@ -11,6 +11,7 @@ import pandas as pd
 
 from lfdpipe._configload import to_plain
 from lfdpipe.errors import InputError
+from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SONAR_RING, IngestContext
@@ -147,8 +148,8 @@ class ReactiveTask(Task[ReactiveConfig]):
         return segment_reactive(self.config(cfg), run_dir, features, episode_ids)
 
     def fit(
-        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: dict[str, Any] | None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        self, cfg: Config, run_dir: Path, features: pd.DataFrame, parent: Parent | None
+    ) -> tuple[dict[str, np.ndarray], ModelMeta]:
         """Fit the per-action GMM classifier, the actions' commands and what demonstrations show."""
         segs_path = run_dir / "03_segment" / "segments.parquet"
         segs = read_table(segs_path).to_pandas() if segs_path.exists() else None

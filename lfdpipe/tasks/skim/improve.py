@@ -18,17 +18,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from lfdpipe.executor import map_ordered
+from lfdpipe.io.artefacts import ModelMeta
 from lfdpipe.schemas import read_table
 from lfdpipe.sim.skim import scoop_front
 from lfdpipe.sim.skim_exec import Trajectory, execute
 from lfdpipe.sim.teleop_skim import record_skim_demo
 from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
-from lfdpipe.tasks.frameskill.fit import frameskill_log_likelihood
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_log_likelihood, frameskill_meta
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.reproduce import (
@@ -86,7 +86,7 @@ def _setup(cfg: SkimConfig, r0: Path) -> _Setup:
 
 
 def _judge(
-    su: _Setup, arrays: dict[str, np.ndarray], meta: dict[str, Any]
+    su: _Setup, arrays: dict[str, np.ndarray], meta: FrameSkillMeta
 ) -> tuple[list[Outcome], dict[str, Trajectory]]:
     """Run every scene's learned cycle; return the outcomes and the trajectories."""
     cfg = su.cfg
@@ -195,13 +195,13 @@ class SkimLoop:
         self.su = _setup(cfg, ctx.start)
         self._trajs: dict[str, Trajectory] | None = None
 
-    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> float:
+    def log_likelihood(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> float:
         """Return the initial data's mean log-likelihood per sample under the sub-task models."""
         return float(frameskill_log_likelihood(arrays, meta, self.f0))
 
-    def judge(self, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> list[Outcome]:
+    def judge(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> list[Outcome]:
         """Execute every scene's learned cycle; return the outcomes."""
-        outcomes, self._trajs = _judge(self.su, arrays, meta)
+        outcomes, self._trajs = _judge(self.su, arrays, frameskill_meta(meta))
         return outcomes
 
     def correct(

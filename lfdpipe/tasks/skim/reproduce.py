@@ -54,6 +54,7 @@ from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import SkimRollout, Trajectory, execute, scene_joint_path
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.frames import frame_poses
 from lfdpipe.tasks.frameskill.plan import largest_step, plan_skill
 from lfdpipe.tasks.frameskill.sweep import (
@@ -156,7 +157,7 @@ def scene_frames(rows: pd.DataFrame) -> tuple[dict[str, np.ndarray], TaskFrames]
 
 def cycle_trajectory(
     arrays: dict[str, np.ndarray],
-    meta: dict[str, Any],
+    meta: FrameSkillMeta,
     pose: dict[str, np.ndarray],
     tf: TaskFrames,
     durations: dict[str, float],
@@ -632,9 +633,10 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, An
     durations = subtask_durations(segs)
     physics = reproduction_physics(cfg)
     scenes = _scenes(cfg, frames)
+    meta = frameskill_meta(ctx.meta)
     at = 1.0 if cfg.reproduce.timing == "time_optimal" else cfg.reproduce.speed_factor
     plans = {
-        sc.name: cycle_trajectory(ctx.arrays, ctx.meta, sc.pose, sc.frames, durations, cfg, at)
+        sc.name: cycle_trajectory(ctx.arrays, meta, sc.pose, sc.frames, durations, cfg, at)
         for sc in scenes
     }
     cycles, timing, swept = scene_cycles(cfg, scenes, physics, plans)
@@ -642,7 +644,7 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, An
     _budget(cfg, ctx, scenes, physics, cycles, runs.records)
     metrics = {
         "task": cfg.task,
-        "model": {"name": ctx.model_name, "version": ctx.meta["version"]},
+        "model": {"name": ctx.model_name, "version": meta["version"]},
         "speed_factor": timing.get("speed_factor"),
         "timing": timing,
         "scenarios": runs.records,
