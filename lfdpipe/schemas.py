@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypedDict
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -30,6 +31,7 @@ __all__ = [
     "FEATURES_COMMON",
     "FRAMES",
     "SEGMENTS",
+    "SegmentRow",
     "EPISODES",
     "SEGMENTED",
     "ROLLOUTS",
@@ -61,6 +63,23 @@ FRAMES = pa.schema(
         *[(c, pa.float64()) for c in ("x", "y", "z", "qw", "qx", "qy", "qz")],
     ]
 )
+
+
+class SegmentRow(TypedDict):
+    """One row of ``segments.parquet`` (:data:`SEGMENTS`): a labelled stretch of an episode.
+
+    ``end_frame`` and ``end_s`` are exclusive: the next segment's first sample.
+    """
+
+    episode_index: int
+    segment_index: int
+    label: str
+    action_index: int
+    start_frame: int
+    end_frame: int
+    start_s: float
+    end_s: float
+    method: str
 
 
 SEGMENTS = pa.schema(

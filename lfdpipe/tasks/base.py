@@ -29,6 +29,7 @@ from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import IngestContext
 from lfdpipe.report.document import Table
+from lfdpipe.schemas import SegmentRow
 from lfdpipe.sections import Config
 
 __all__ = [
@@ -103,7 +104,7 @@ class Segmentation:
         Per-episode scores against the annotation, for the manifest.
     """
 
-    segments: list[dict[str, Any]]
+    segments: list[SegmentRow]
     labels: np.ndarray
     action_index: np.ndarray
     columns: dict[str, np.ndarray] = field(default_factory=dict)

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import InputError
+from lfdpipe.schemas import SegmentRow
 from lfdpipe.segment.agreement import agreement
 from lfdpipe.signal.dtw import aligned_phase
 from lfdpipe.signal.geometry import matrix_from_quaternion
@@ -187,7 +188,7 @@ def segment_frameskill(
     labels = np.full(n, None, dtype=object)
     action_index = np.zeros(n, dtype=np.int64)
     phase = np.full(n, np.nan)
-    segments: list[dict[str, Any]] = []
+    segments: list[SegmentRow] = []
     per_episode: dict[str, Any] = {}
     names = list(skill.subtasks)
     period = 1.0 / rate_hz

@@ -29,6 +29,7 @@ import pandas as pd
 
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals, annotation_labels
+from lfdpipe.schemas import SegmentRow
 from lfdpipe.segment.agreement import agreement
 from lfdpipe.segment.rules import Segment, segment_commands
 from lfdpipe.tasks.base import Segmentation
@@ -128,7 +129,7 @@ def segment_command_stream(
     InputError
         Naming the episode when it has no command stream.
     """
-    seg_rows: list[dict[str, Any]] = []
+    seg_rows: list[SegmentRow] = []
     labels = np.empty(len(features), dtype=object)
     action = np.zeros(len(features), dtype=np.int64)
     per_episode: dict[str, Any] = {}
@@ -197,7 +198,7 @@ def segment_reactive(
     n = len(features)
     labels = np.empty(n, dtype=object)
     action_index = np.zeros(n, dtype=np.int64)
-    segments: list[dict[str, Any]] = []
+    segments: list[SegmentRow] = []
     per_episode: dict[str, Any] = {}
     period = 1.0 / cfg.extract.rate_hz
     for key, rows in features.groupby("episode_index", sort=True).indices.items():
