@@ -38,6 +38,7 @@ __all__ = [
     "ModelRef",
     "Training",
     "Parent",
+    "check_family",
     "save_model",
     "find_version",
     "load_model",
@@ -93,6 +94,18 @@ class ModelMeta(TypedDict, total=False):
     lfdpipe_version: str
     git_commit: str | None
     digest: str
+
+
+def check_family(meta: ModelMeta, family: str, key: str, what: str) -> None:
+    """Raise ArtefactError unless ``meta`` is a model of ``family`` holding ``key``.
+
+    ``what`` names the family's model for the message (``a reactive policy's GMM``).
+    """
+    if meta.get("family") != family or key not in meta:
+        raise ArtefactError(
+            f"model {meta.get('name', '?')} v{meta.get('version', 0):04d} is a "
+            f"{meta.get('family', 'unknown')} model ({meta.get('kind', '?')}), not {what}"
+        )
 
 
 class Parent(TypedDict):

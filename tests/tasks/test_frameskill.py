@@ -566,3 +566,18 @@ def test_the_limit_sweep_measures_a_tool_limit_for_any_arm(
     # a limit that is not a sub-task's key is refused at load
     res = runner.invoke(app, [*args, "--set", 'reproduce.sweep_limit="transport.pace"'])
     assert res.exit_code == 1 and "reproduce.sweep_limit" in res.output
+
+
+def test_a_family_refuses_another_familys_model(reach_run: Path) -> None:
+    from lfdpipe.errors import ArtefactError
+    from lfdpipe.tasks.frameskill.fit import frameskill_meta
+    from lfdpipe.tasks.reactive.fit import reactive_meta
+
+    _, meta = load_model(reach_run / "models", "reach-tpgmm")
+    assert frameskill_meta(meta)["subtasks"]["approach"]["frames"] == ["world", "object"]
+    with pytest.raises(
+        ArtefactError,
+        match=r"model reach-tpgmm v0001 is a frame-skill model \(tpgmm-per-subtask\), not a "
+        r"reactive policy's per-action GMM",
+    ):
+        reactive_meta(meta)

@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import ModelMeta, Parent
+from lfdpipe.io.artefacts import ModelMeta, Parent, check_family
 from lfdpipe.models.tpgmm import TPGMM, frame_relevance, tpgmm_log_likelihood
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillFit, Skill
@@ -88,15 +88,10 @@ def frameskill_meta(meta: ModelMeta) -> FrameSkillMeta:
 
     Raises
     ------
-    InputError
+    ArtefactError
         When the model is another family's (naming it).
     """
-    if meta.get("family") != "frame-skill" or "subtasks" not in meta:
-        raise InputError(
-            f"model {meta.get('name', '?')} v{meta.get('version', 0):04d} is a "
-            f"{meta.get('family', 'unknown')} model ({meta.get('kind', '?')}), not a frame "
-            "skill's TP-GMM per sub-task"
-        )
+    check_family(meta, "frame-skill", "subtasks", "a frame skill's TP-GMM per sub-task")
     return cast(FrameSkillMeta, meta)
 
 

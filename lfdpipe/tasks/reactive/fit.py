@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.errors import InputError
-from lfdpipe.io.artefacts import ModelMeta, Parent
+from lfdpipe.io.artefacts import ModelMeta, Parent, check_family
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.demonstrated import (
     route,
@@ -78,15 +78,10 @@ def reactive_meta(meta: ModelMeta) -> ReactiveMeta:
 
     Raises
     ------
-    InputError
+    ArtefactError
         When the model is another family's (naming it).
     """
-    if meta.get("family") != "reactive" or "actions" not in meta:
-        raise InputError(
-            f"model {meta.get('name', '?')} v{meta.get('version', 0):04d} is a "
-            f"{meta.get('family', 'unknown')} model ({meta.get('kind', '?')}), not a reactive "
-            "policy's per-action GMM"
-        )
+    check_family(meta, "reactive", "actions", "a reactive policy's per-action GMM")
     return cast(ReactiveMeta, meta)
 
 
