@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypedDict
 
@@ -44,7 +45,7 @@ EVENT_COLUMNS = [
 
 
 def write_tables(
-    folder: Path, rollouts: pd.DataFrame, events: pd.DataFrame, metrics: dict[str, Any]
+    folder: Path, rollouts: pd.DataFrame, events: pd.DataFrame, metrics: Mapping[str, object]
 ) -> None:
     """Write ``rollouts.parquet``, ``events.parquet`` and ``metrics.json`` into ``folder``."""
     meta_v = {b"lfdpipe.schema_version": b"1"}

@@ -15,7 +15,7 @@ import json
 import re
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -24,7 +24,8 @@ from typing import Any
 import pandas as pd
 
 from lfdpipe import __version__
-from lfdpipe.report.scenarios import first_deviation
+from lfdpipe.report.metrics import Correction, RoundsDoc
+from lfdpipe.report.scenarios import GroupCounts, first_deviation
 
 __all__ = [
     "Table", "Document", "scene_table", "event_table", "confusion_table", "provenance", "of",
@@ -138,13 +139,9 @@ def _alt(caption: str) -> str:
     return first if first.endswith(".") else f"{first}."
 
 
-def of(group: dict[str, Any]) -> str:
+def of(group: GroupCounts) -> str:
     """``"22 of 24"`` from a summary group (successes of scenes)."""
-    n = int(group.get("scenes", 0))
-    k = group.get("successes")
-    if k is None:
-        k = round(float(group.get("success_rate", 0.0)) * n)
-    return f"{int(k)} of {n}"
+    return f"{group['successes']} of {group['scenes']}"
 
 
 def plural(n: int, word: str) -> str:
@@ -153,11 +150,21 @@ def plural(n: int, word: str) -> str:
 
 
 # scenes --------------------------------------------------------------------------------
-def _num(v: Any, unit: str = "", digits: int = 3) -> str:
+#: A scenario record of any task (:class:`~lfdpipe.report.scenarios.ScenarioRecord` and the
+#: task's own keys), read by name and checked by type
+Record = Mapping[str, object]
+
+
+def _get(d: object, key: str) -> object:
+    """``d[key]`` when ``d`` is a dict holding it, else None."""
+    return d.get(key) if isinstance(d, dict) else None
+
+
+def _num(v: object, unit: str = "", digits: int = 3) -> str:
     return f"{v:.{digits}f}{unit}" if isinstance(v, int | float) else "-"
 
 
-def _tracking(r: dict[str, Any]) -> str:
+def _tracking(r: Record) -> str:
     """Return the scene's tracking or path error, whichever its task measures (m).
 
     The largest distance of the executed tool from the commanded one where measured
@@ -176,7 +183,7 @@ def _tracking(r: dict[str, Any]) -> str:
     return "-"
 
 
-def _outcome(r: dict[str, Any]) -> str:
+def _outcome(r: Record) -> str:
     """Return why a run did not succeed (its first deviation) and what it measured besides."""
     why = r.get("failure") or ""
     ended = r.get("ended") or r.get("status")
@@ -192,10 +199,11 @@ def _outcome(r: dict[str, Any]) -> str:
         why = f"{sub} ended {worst * 1000:.1f} mm from its target"
     extra = []
     if isinstance(r.get("efficiency_pct"), int | float):
-        d = r.get("dross") or {}
+        d = r.get("dross")
+        inb, spilled = (_get(d, k) for k in ("balls_in_bucket", "balls_spilled"))
         extra.append(
-            f"dross {r['efficiency_pct']:.0f} % ({d.get('balls_in_bucket', '-')} in, "
-            f"{d.get('balls_spilled', '-')} spilled)"
+            f"dross {r['efficiency_pct']:.0f} % ({'-' if inb is None else inb} in, "
+            f"{'-' if spilled is None else spilled} spilled)"
         )
         if isinstance(rep := r.get("replay"), dict):
             extra.append(f"replayed open loop {rep['efficiency_pct']:.0f} %")
@@ -204,7 +212,7 @@ def _outcome(r: dict[str, Any]) -> str:
     return "; ".join([w for w in [str(why)] if w] + extra) or "-"
 
 
-def _params(r: dict[str, Any]) -> str:
+def _params(r: Record) -> str:
     """Return the scene's parameters: tunnel geometry, or the task frames' positions."""
     scene = r.get("scene")
     if isinstance(scene, dict) and scene:
@@ -219,18 +227,18 @@ def _params(r: dict[str, Any]) -> str:
     return "-"
 
 
-def scene_table(records: list[dict[str, Any]]) -> Table:
+def scene_table(records: Sequence[Record]) -> Table:
     """Tabulate every scene run: success, time, events, tracking error, outcome, parameters."""
     rows = []
     for r in records:
-        mode = r["mode"] + (f" ({r['ablation']})" if r.get("ablation") else "")
+        mode = str(r["mode"]) + (f" ({r['ablation']})" if r.get("ablation") else "")
         rows.append(
             (
                 str(r["name"]),
                 str(r["kind"]),
                 mode,
                 "yes" if r.get("success") else "no",
-                _num((r.get("time_s") or {}).get("total"), " s", 1),
+                _num(_get(r.get("time_s"), "total"), " s", 1),
                 str(r.get("collisions", 0)),
                 str(r.get("deviation_warnings", 0)),
                 _tracking(r),
@@ -279,7 +287,7 @@ def event_table(events: pd.DataFrame | None, runs: int) -> Table:
     )
 
 
-def _correction(c: dict[str, Any]) -> str:
+def _correction(c: Correction) -> str:
     """Say where a correction took over and how long the supervisor drove (when known)."""
     text = str(c["scene"])
     take = c.get("takeover") or {}
@@ -290,7 +298,7 @@ def _correction(c: dict[str, Any]) -> str:
     return text
 
 
-def rounds_table(doc: dict[str, Any]) -> Table:
+def rounds_table(doc: RoundsDoc) -> Table:
     """Tabulate the supervisor loop's rounds (``rounds.json``): model, scenes, corrections."""
     rows = []
     for r in doc["rounds"]:
@@ -314,7 +322,7 @@ def rounds_table(doc: dict[str, Any]) -> Table:
         note = f"Every scene completed in round {last['round']}."
     else:
         note = f"Not every scene completed after {len(doc['rounds'])} rounds."
-    if doc.get("initial_samples") is not None:
+    if doc["initial_samples"] is not None:
         note += f" The loop started from {doc['initial_samples']} samples."
     return Table(
         "Supervisor loop",

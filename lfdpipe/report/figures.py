@@ -23,6 +23,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
+from lfdpipe.report.metrics import RoundsDoc  # noqa: E402
+
 __all__ = [
     "save",
     "fig_learning_curve",
@@ -61,7 +63,7 @@ def save(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
-def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
+def fig_learning_curve(doc: RoundsDoc, path: Path) -> str:
     """Plot the supervisor loop: scenes completed, interventions and samples per round."""
     lc = doc["learning_curve"]
     r = np.array([e["round"] for e in lc])
@@ -73,7 +75,7 @@ def fig_learning_curve(doc: dict[str, Any], path: Path) -> str:
     ax.set_xticks(r)
     ax.legend(fontsize=SMALL)
     # the samples behind the model driven in each round: the initial batch, then each update
-    used = [doc.get("initial_samples")] + [e.get("samples") for e in lc[:-1]]
+    used = [doc["initial_samples"]] + [e["samples"] for e in lc[:-1]]
     pts = [(e["round"], n, e["model"]) for e, n in zip(lc, used, strict=True) if n]
     if pts:
         bx.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="#4c72b0")

@@ -12,9 +12,9 @@ and collisions, and adds what the task's ``extra`` computes from each group.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, NotRequired, TypedDict, TypeVar
+from typing import NotRequired, TypedDict, TypeVar
 
-__all__ = ["summarise", "ScenarioRecord", "first_deviation"]
+__all__ = ["summarise", "ScenarioRecord", "GroupCounts", "first_deviation"]
 
 
 class ScenarioRecord(TypedDict):
@@ -30,26 +30,34 @@ class ScenarioRecord(TypedDict):
     ablation: NotRequired[str]
 
 
+class GroupCounts(TypedDict):
+    """What every group of :func:`summarise` counts; a task's group adds its means."""
+
+    scenes: int
+    successes: int
+    success_rate: float
+    collisions: int
+
+
 R = TypeVar("R", bound=ScenarioRecord)
+G = TypeVar("G", bound=GroupCounts)
 
 _KINDS = ("training", "generalisation")
 _MODES = ("autonomous", "manual")
 
 
-def summarise(
-    records: Sequence[R], extra: Callable[[list[R]], dict[str, Any]]
-) -> dict[str, dict[str, Any]]:
+def summarise(records: Sequence[R], group: Callable[[GroupCounts, list[R]], G]) -> dict[str, G]:
     """Return ``{"<kind>_<mode>[_<ablation>]": {scenes, success_rate, collisions, ...}}``.
 
     Parameters
     ----------
     records : list of dict
         The scenario records.
-    extra : callable
-        ``extra(group)`` returns the task's own means of one group's records; they
-        follow the common fields.
+    group : callable
+        ``group(counts, records)`` returns one group's entry: the common counts, then the
+        task's own means of the group's records.
     """
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, G] = {}
     for kind in _KINDS:
         for mode in _MODES:
             rs_mode = [r for r in records if r["kind"] == kind and r["mode"] == mode]
@@ -59,12 +67,13 @@ def summarise(
                 if not rs:
                     continue
                 key = f"{kind}_{mode}" + (f"_{abl}" if abl else "")
-                out[key] = {
+                counts: GroupCounts = {
                     "scenes": len(rs),
                     "successes": sum(bool(r["success"]) for r in rs),
                     "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
                     "collisions": sum(r["collisions"] for r in rs),
-                } | extra(rs)
+                }
+                out[key] = group(counts, rs)
     return out
 
 

@@ -30,13 +30,15 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
 __all__ = [
+    "Ambiguity",
+    "FeatureSetScore",
     "knn_predict",
     "conditional_entropy",
     "decisions_since_change",
@@ -134,6 +136,34 @@ def conditional_entropy(
     return h
 
 
+#: the feature sets scored: the sectors, with the flag, with the flag and their history
+_Set = Literal["without_flag", "with_flag", "with_flag_history"]
+
+
+class FeatureSetScore(TypedDict, total=False):
+    """How well one feature set tells the label: k-NN accuracy held out, the entropy."""
+
+    features: list[str]
+    knn_accuracy: float
+    knn_accuracy_within_action: float
+    errors: int
+    errors_by_decisions_since_change: dict[str, int]
+    conditional_entropy_bits: float
+
+
+class Ambiguity(TypedDict, total=False):
+    """:func:`ambiguity_report`: the decisions scored and each feature set's score."""
+
+    note: str
+    samples: int
+    k: int
+    bin_m: float
+    decisions_within_action: int
+    without_flag: FeatureSetScore
+    with_flag: FeatureSetScore
+    with_flag_history: FeatureSetScore
+
+
 def ambiguity_report(
     features: pd.DataFrame,
     bin_m: float = 0.25,
@@ -142,7 +172,7 @@ def ambiguity_report(
     sectors: Sequence[str] = ("fd", "ld", "rd"),
     flag: str | None = "flag",
     label: str = "truth",
-) -> dict[str, Any]:
+) -> Ambiguity:
     """Accuracy and entropy of ``label`` on the ``sectors`` versus [``flag``, sectors].
 
     ``features`` holds decision rows in time order per ``episode_index``; rows without a
@@ -158,7 +188,7 @@ def ambiguity_report(
     g = rows["episode_index"].to_numpy()
     since = decisions_since_change(y, g)
     within = since > 0
-    out: dict[str, Any] = {
+    out: Ambiguity = {
         "samples": len(rows),
         "k": k,
         "bin_m": bin_m,
@@ -168,7 +198,7 @@ def ambiguity_report(
         out["note"] = "one episode: no leave-one-episode-out accuracy"
     cols = list(sectors)
     dist = rows[cols].to_numpy(dtype=np.float64)
-    sets: dict[str, tuple[list[str], npt.NDArray[np.float64], tuple[int, ...]]] = {
+    sets: dict[_Set, tuple[list[str], npt.NDArray[np.float64], tuple[int, ...]]] = {
         "without_flag": (cols, dist, ())
     }
     if flag is not None:
@@ -180,7 +210,7 @@ def ambiguity_report(
             (0,),
         )
     for name, (names, X, discrete) in sets.items():
-        entry: dict[str, Any] = {"features": names}
+        entry: FeatureSetScore = {"features": names}
         if len(np.unique(g)) >= 2:
             ok = knn_predict(X, y, g, k, discrete) == y
             errors = Counter(min(int(s), 2) for s in since[~ok])

@@ -32,6 +32,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -39,7 +40,7 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.sim.arm_exec import ArmWorld, Trajectory
 
-__all__ = ["ToolLimits", "joint_path", "Retimed", "retime", "CONSTRAINTS"]
+__all__ = ["ToolLimits", "joint_path", "Retimed", "SubtaskTiming", "retime", "CONSTRAINTS"]
 
 Array = npt.NDArray[np.float64]
 
@@ -306,16 +307,30 @@ def _waypoints(q: Array, a: int, b: int) -> list[int]:
     return keep
 
 
+class SubtaskTiming(TypedDict):
+    """One sub-task's times (s): demonstrated (the plan's), retimed, its bounds.
+
+    ``retimed`` at the fraction of the joint limits and the task's limits,
+    ``time_optimal_bound`` at the joints' full limits alone, ``bound_all`` with the
+    task's limits too; where the arm moves, the share of the retimed time each
+    constraint is active (``active``) and each one's peak use of its bound (``peak_use``).
+    """
+
+    demonstrated: float
+    retimed: float
+    time_optimal_bound: float
+    bound_all: float
+    active: NotRequired[dict[str, float]]
+    peak_use: NotRequired[dict[str, float]]
+
+
 @dataclass(frozen=True)
 class Retimed:
     """A retimed trajectory and, per sub-task, its times (s) and what bounds them."""
 
     traj: Trajectory
-    #: per sub-task: demonstrated (the plan's), retimed (at ``fraction`` of the joint
-    #: limits and the task's limits), the time-optimal bound at the joints' full limits
-    #: alone and with the task's limits (``bound_all``), the share of the retimed time
-    #: each constraint is active (``active``) and each one's peak use of its bound
-    times: dict[str, dict[str, object]]
+    #: per sub-task: its times and what bounds them
+    times: dict[str, SubtaskTiming]
     #: per tick of ``traj``: the retimed parameter's extra channels (``extra``), resampled
     extra: dict[str, Array]
 
@@ -335,16 +350,18 @@ def retime(
     starts = [0, *np.flatnonzero(labels[1:] != labels[:-1]) + 1, len(labels)]
     pos, quat, cov, names = [], [], [], []
     more: dict[str, list[Array]] = {k: [] for k in extra or {}}
-    times: dict[str, dict[str, object]] = {}
+    times: dict[str, SubtaskTiming] = {}
     for a, b in zip(starts[:-1], starts[1:], strict=True):
         name = str(labels[a])
         lim = (tool or {}).get(name, ToolLimits())
         keep = _waypoints(q, a, b)
-        rec: dict[str, object] = {"demonstrated": round((b - a) / rate_hz, 3)}
+        shown = round((b - a) / rate_hz, 3)
+        rec: SubtaskTiming
         if len(keep) < 2:  # the sub-task does not move the arm: one tick
             s_new = np.zeros(1)
             seg_pos = traj.pos[keep]
-            rec |= {"retimed": round(1 / rate_hz, 3), "time_optimal_bound": 0.0, "bound_all": 0.0}
+            rec = {"demonstrated": shown, "retimed": round(1 / rate_hz, 3),
+                   "time_optimal_bound": 0.0, "bound_all": 0.0}  # fmt: skip
         else:
             p = _Path.of(q[keep], traj.pos[keep], traj.quat[keep], np.asarray(keep, dtype=float))
             path, s, sd, t = _timing(p, *_limits(p, vel * fraction, acc * fraction, lim))
@@ -361,7 +378,8 @@ def retime(
             full = {"joint_speed": fraction, "joint_accel": fraction}
             peak = {c: float(np.max(u)) * full.get(c, 1.0) for c, u in uses.items()}
             peak["tool_accel"] = _peak_accel(path, p, s, sd, lim)
-            rec |= {
+            rec = {
+                "demonstrated": shown,
                 "retimed": round(len(s_new) / rate_hz, 3),
                 "time_optimal_bound": round(bound, 3),
                 "bound_all": round(bound_all, 3),

@@ -20,10 +20,11 @@ import os
 import shutil
 import subprocess
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from lfdpipe import __version__
+from lfdpipe.documents import FileRecord, InputRecord, Json, JsonObject, OutputRecord
 
 __all__ = [
     "sha256_file",
@@ -50,7 +51,7 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def file_record(path: Path, root: Path | None = None) -> dict[str, Any]:
+def file_record(path: Path, root: Path | None = None) -> FileRecord:
     """Path (relative to ``root`` when given), size and sha256 of a file."""
     name = str(path.relative_to(root)) if root else str(path)
     return {"path": name, "size": path.stat().st_size, "sha256": sha256_file(path)}
@@ -87,7 +88,7 @@ def set_full_verify(on: bool) -> None:
     _FULL_VERIFY[0] = on
 
 
-def output_problems(folder: Path, outputs: list[dict[str, Any]]) -> list[str]:
+def output_problems(folder: Path, outputs: list[OutputRecord]) -> list[str]:
     """Return what differs between a stage's output files and its manifest's records.
 
     Size first; a modification time that differs from the recorded one (or none
@@ -113,7 +114,7 @@ def output_problems(folder: Path, outputs: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-def is_up_to_date(folder: Path, inputs: list[dict[str, Any]], config: dict[str, Any]) -> bool:
+def is_up_to_date(folder: Path, inputs: Sequence[InputRecord], config: JsonObject) -> bool:
     """Whether ``folder`` holds a manifest for exactly these inputs, config and code.
 
     And whether its outputs are still the files it wrote (:func:`output_problems`).
@@ -133,11 +134,11 @@ def finish_stage(
     tmp: Path,
     final: Path,
     stage: str,
-    config: dict[str, Any],
-    inputs: list[dict[str, Any]],
+    config: JsonObject,
+    inputs: Sequence[InputRecord],
     started: float,
-    **fields: Any,
-) -> dict[str, Any]:
+    **fields: object,
+) -> None:
     """Write ``_manifest.json`` for the finished folder ``tmp`` and swap it in as ``final``.
 
     Every file below ``tmp`` (links aside) is recorded with its sha256, size and
@@ -146,11 +147,14 @@ def finish_stage(
     """
     import pyarrow.parquet as pq
 
-    outputs = []
+    outputs: list[OutputRecord] = []
     for f in sorted(p for p in tmp.rglob("*") if p.is_file() and not p.is_symlink()):
         if f == tmp / MANIFEST:
             continue
-        rec = file_record(f, tmp) | {"mtime_ns": f.stat().st_mtime_ns}
+        fr = file_record(f, tmp)
+        rec = OutputRecord(
+            path=fr["path"], size=fr["size"], sha256=fr["sha256"], mtime_ns=f.stat().st_mtime_ns
+        )
         if f.suffix == ".parquet":
             rec["rows"] = int(pq.ParquetFile(f).metadata.num_rows)
         outputs.append(rec)
@@ -167,10 +171,9 @@ def finish_stage(
     }
     (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, default=_json_default) + "\n")
     swap_in(tmp, final)
-    return manifest
 
 
-def _json_default(obj: Any) -> Any:
+def _json_default(obj: object) -> Json:
     import math
 
     import numpy as np

@@ -14,12 +14,13 @@ import json
 import re
 import shutil
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from lfdpipe._procs import remove_stale
+from lfdpipe.documents import InputRecord, JsonObject
 from lfdpipe.errors import InputError
 from lfdpipe.schemas import OutputSchema, check_file
 from lfdpipe.stages._lock import run_folder_lock
@@ -38,8 +39,8 @@ class StagePlan:
 
     stage: str
     folder: Path
-    inputs: list[dict[str, Any]]
-    config: dict[str, Any]
+    inputs: Sequence[InputRecord]
+    config: JsonObject
     outputs: Mapping[str, OutputSchema] = field(default_factory=dict)
 
 
@@ -84,7 +85,7 @@ def _check_owner(plan: StagePlan) -> None:
 
 def run_stage(
     plan: StagePlan,
-    build: Callable[[Path], dict[str, Any]],
+    build: Callable[[Path], Mapping[str, object]],
     force: bool = False,
     result: str = MANIFEST,
 ) -> dict[str, Any]:

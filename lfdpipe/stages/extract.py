@@ -22,6 +22,7 @@ import pyarrow as pa
 from lfdpipe._configload import to_plain
 from lfdpipe._progress import amount, announce
 from lfdpipe.config import Config
+from lfdpipe.documents import Json, as_list
 from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.episode import EpisodeSignals
@@ -48,7 +49,7 @@ def plan(cfg: Config, run_dir: Path, keep_going: bool = False) -> StagePlan:
     """
     src = run_dir / INGEST_DIR
     inputs = [file_record(f, run_dir) for f in sorted(src.rglob("*.parquet"))]
-    config: dict[str, Any] = {"task": cfg.task, "extract": to_plain(cfg.extract)}
+    config: dict[str, Json] = {"task": cfg.task, "extract": to_plain(cfg.extract)}
     if keep_going:
         config["keep_going"] = True
     task = get_task(cfg.task)
@@ -100,11 +101,11 @@ def extract(
         raise InputError(f"{src}: no ingested episodes (run lfd ingest first)")
     task = get_task(cfg.task)
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         episodes = read_table(src / "episodes.parquet").to_pandas()
         tables: list[pd.DataFrame] = []
         frame_rows: list[dict[str, Any]] = []
-        per_episode: dict[str, Any] = {}
+        per_episode: dict[str, Json] = {}
         skipped: list[str] = []
         warnings: list[str] = []
         jobs = [
@@ -134,7 +135,7 @@ def extract(
             ep.table.insert(0, "episode_index", job.index)
             tables.append(ep.table)
             said = ep.stats.pop("warnings", [])  # what the task did with bad data
-            warnings += [f"episode {job.episode_id}: {w}" for w in said]
+            warnings += [f"episode {job.episode_id}: {w}" for w in as_list(said)]
             per_episode[job.episode_id] = ep.stats
         if not tables:
             raise InputError(f"{src}: no usable episode ({len(skipped)} skipped: {skipped[0]})")
@@ -148,10 +149,9 @@ def extract(
         )
         if frame_rows:
             write_table(pa.Table.from_pylist(frame_rows), FRAMES, tmp / "frames.parquet")
-        metrics: dict[str, Any] = {"episodes": per_episode}
+        metrics: dict[str, object] = {"episodes": per_episode}
         metrics |= task.extract_metrics(cfg, features)
-        return {"metrics": metrics, "skipped": skipped} | (
-            {"warnings": warnings} if warnings else {}
-        )
+        fields: dict[str, object] = {"metrics": metrics, "skipped": skipped}
+        return fields | ({"warnings": warnings} if warnings else {})
 
     return run_stage(plan(cfg, run_dir, keep_going), build, force)

@@ -108,7 +108,7 @@ def improve(
     rounds_n = max_rounds if max_rounds is not None else cfg.improve.max_rounds
     task = get_task(cfg.task)
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         (tmp / "corrections").mkdir()
         doc = supervise(cfg, task, run_dir, tmp, model, rounds_n, progress)
         write_json(tmp / "rounds.json", doc)

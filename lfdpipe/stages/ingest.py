@@ -37,6 +37,7 @@ import pyarrow.parquet as pq
 
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
+from lfdpipe.documents import FolderRecord, InputRecord, Json
 from lfdpipe.errors import InputError, LfdError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.episode_log import SCHEMA_VERSION, EpisodeJob, ingest_episode
@@ -130,16 +131,16 @@ def plan(cfg: Config, run_dir: Path, input_path: Path | None = None) -> StagePla
     # compared resolved: a relative and an absolute path to the same logs are one input
     src = (input_path or cfg.ingest.input).resolve()
     logs = find_logs(src)
-    inputs: list[dict[str, Any]] = []
+    inputs: list[InputRecord] = []
     for p in logs:
         if p.is_dir():
             files = sorted(f for f in p.rglob("*") if f.is_file())
-            inputs.append({"path": str(p), "files": [file_record(f, p) for f in files]})
+            inputs.append(FolderRecord(path=str(p), files=[file_record(f, p) for f in files]))
         else:
             inputs.append(file_record(p))
     # how many processes read the logs is where the work runs, not what it makes
     settings = {k: v for k, v in to_plain(cfg.ingest).items() if k != "workers"}
-    config: dict[str, Any] = {"task": cfg.task, "ingest": settings}
+    config: dict[str, Json] = {"task": cfg.task, "ingest": settings}
     config |= get_task(cfg.task).stage_config("ingest", cfg)
     outputs = {"episodes.parquet": OutputSchema(EPISODES)}
     return StagePlan("ingest", run_dir / STAGE_DIR, inputs, config, outputs)
@@ -164,11 +165,11 @@ def ingest(
     logs = find_logs(src)
     the_plan = plan(cfg, run_dir, input_path)
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         context = get_task(cfg.task).ingest_context(cfg)
         jobs: list[EpisodeJob] = []
         for p, rec in zip(logs, the_plan.inputs, strict=True):
-            sha = str(rec.get("sha256") or json.dumps(rec["files"], sort_keys=True))
+            sha = rec["sha256"] if "sha256" in rec else json.dumps(rec["files"], sort_keys=True)
             for eid, part in _episodes_of(p, src):
                 i = len(jobs)
                 job = EpisodeJob(cfg.ingest, cfg.task, context, p, sha, i, eid, tmp / eid, part)

@@ -25,6 +25,7 @@ from lfdpipe.config import Config
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import load_model, model_json
 from lfdpipe.report.document import Document, event_table, provenance, rounds_table, scene_table
+from lfdpipe.report.metrics import FitDoc, RunMetrics
 from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, file_record
@@ -64,9 +65,9 @@ def _with_claims(rows: list[HeadlineRow], claims: Mapping[str, str]) -> list[Hea
     return out
 
 
-def _segmentation_row(metrics: dict[str, Any]) -> list[HeadlineRow]:
-    seg = metrics.get("segment", {}).get("summary", {})
-    if seg.get("agreement_min") is None:  # no annotation to score against
+def _segmentation_row(metrics: RunMetrics) -> list[HeadlineRow]:
+    seg = metrics.get("segment", {}).get("summary")
+    if seg is None or seg["agreement_min"] is None:  # no annotation to score against
         return []
     return [
         (
@@ -79,9 +80,9 @@ def _segmentation_row(metrics: dict[str, Any]) -> list[HeadlineRow]:
     ]
 
 
-def _collect(cfg: Config, run_dir: Path) -> dict[str, Any]:
+def _collect(cfg: Config, run_dir: Path) -> RunMetrics:
     """Every number the report shows, from the stages' manifests and results."""
-    metrics: dict[str, Any] = {"task": cfg.task}
+    metrics: RunMetrics = {"task": cfg.task}
     ing = _manifest(run_dir, "01_ingest")
     metrics["datasets"] = [
         {"path": r.get("path"), "sha256": r.get("sha256")} for r in ing.get("inputs", [])
@@ -92,8 +93,12 @@ def _collect(cfg: Config, run_dir: Path) -> dict[str, Any]:
     if model is not None:
         mj = json.loads(model.read_text())
         metrics["model"] = {"name": mj["name"], "version": mj["version"]}
-        metrics["fit"] = {"metrics": mj.get("metrics", {}), "training": mj.get("training", {})}
-        metrics["fit"] |= {k: mj[k] for k in ("settings", "selection") if k in mj}
+        fit: FitDoc = {"metrics": mj.get("metrics", {}), "training": mj.get("training", {})}
+        if "settings" in mj:
+            fit["settings"] = mj["settings"]
+        if "selection" in mj:
+            fit["selection"] = mj["selection"]
+        metrics["fit"] = fit
     rp = run_dir / "05_reproduce" / "metrics.json"
     if rp.exists():
         metrics["reproduce"] = json.loads(rp.read_text())
@@ -103,7 +108,7 @@ def _collect(cfg: Config, run_dir: Path) -> dict[str, Any]:
     return metrics
 
 
-def _inputs(cfg: Config, run_dir: Path, metrics: dict[str, Any]) -> ReportInputs:
+def _inputs(cfg: Config, run_dir: Path, metrics: RunMetrics) -> ReportInputs:
     seg_feats = run_dir / "03_segment" / "features.parquet"
     feats = read_table(seg_feats).to_pandas() if seg_feats.exists() else None
     model = None
@@ -115,7 +120,7 @@ def _inputs(cfg: Config, run_dir: Path, metrics: dict[str, Any]) -> ReportInputs
     return ReportInputs(run_dir, feats, model, roll, metrics.get("reproduce"))
 
 
-def _figures(cfg: Config, run_dir: Path, metrics: dict[str, Any], figdir: Path) -> list[Figure]:
+def _figures(cfg: Config, run_dir: Path, metrics: RunMetrics, figdir: Path) -> list[Figure]:
     from lfdpipe.report import figures as F  # matplotlib loads only to draw
 
     out = get_task(cfg.task).figures(cfg, _inputs(cfg, run_dir, metrics), figdir)
@@ -135,7 +140,7 @@ def report(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
     if not (run_dir / "01_ingest" / MANIFEST).exists():
         raise InputError(f"{run_dir}: nothing to report (run lfd run first)")
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         (tmp / "figures").mkdir()
         metrics = _collect(cfg, run_dir)
         figs = _figures(cfg, run_dir, metrics, tmp / "figures")
@@ -144,7 +149,7 @@ def report(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
             task.headline(cfg, metrics) + _segmentation_row(metrics), task.claims(cfg)
         )
         metrics["headline"] = [
-            dict(zip(("quantity", "ours", "seed", "comment"), r, strict=True)) for r in rows
+            {"quantity": q, "ours": ours, "seed": seed, "comment": c} for q, ours, seed, c in rows
         ]
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2, default=str) + "\n")
         doc = _document(cfg, run_dir, metrics, rows, figs)
@@ -173,13 +178,13 @@ def _model_json(cfg: Config, run_dir: Path) -> Path | None:
         return model_json(run_dir / "models", *config_model(cfg, run_dir))
 
 
-def _model_line(metrics: dict[str, Any]) -> str:
+def _model_line(metrics: RunMetrics) -> str:
     m = metrics.get("model")
     return f"{m['name']}@v{m['version']:04d}" if m else "no model yet"
 
 
 def _document(
-    cfg: Config, run_dir: Path, metrics: dict[str, Any], rows: list[HeadlineRow],
+    cfg: Config, run_dir: Path, metrics: RunMetrics, rows: list[HeadlineRow],
     figs: list[Figure],
 ) -> Document:  # fmt: skip
     """Build the report: headline, figures, scenes, events, the task's tables, provenance."""

@@ -67,7 +67,7 @@ def reproduce(
         raise InputError(f"{run_dir / '03_segment'}: no segmented features (run lfd segment first)")
     task = get_task(cfg.task)
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         name, version = config_model(cfg, run_dir, model)
         arrays, meta = load_model(run_dir / "models", name, version)
         feats = read_table(run_dir / "03_segment" / "features.parquet").to_pandas()

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 
 from lfdpipe._configload import to_plain
 from lfdpipe.config import Config
+from lfdpipe.documents import Json
 from lfdpipe.errors import InputError
 from lfdpipe.schemas import SEGMENTED, SEGMENTS, OutputSchema, read_table, write_table
 from lfdpipe.stages._manifest import file_record
@@ -38,7 +39,7 @@ def plan(cfg: Config, run_dir: Path) -> StagePlan:
     src = run_dir / "02_extract"
     inputs = [file_record(f, run_dir) for f in sorted(src.glob("*.parquet"))]
     inputs += [file_record(f, run_dir) for f in task.extra_inputs(cfg, "segment", run_dir)]
-    config: dict[str, Any] = {"task": cfg.task, "segment": to_plain(cfg.segment)}
+    config: dict[str, Json] = {"task": cfg.task, "segment": to_plain(cfg.segment)}
     config |= task.stage_config("segment", cfg)
     outputs = {
         "segments.parquet": OutputSchema(SEGMENTS, allow_extra=False),
@@ -66,7 +67,7 @@ def segment(cfg: Config, run_dir: Path, force: bool = False) -> dict[str, Any]:
         raise InputError(f"{src}: no features (run lfd extract first)")
     task = get_task(cfg.task)
 
-    def build(tmp: Path) -> dict[str, Any]:
+    def build(tmp: Path) -> dict[str, object]:
         feats = read_table(src / "features.parquet").to_pandas()
         episodes = read_table(run_dir / "01_ingest" / "episodes.parquet").to_pandas()
         ids = {

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from lfdpipe._procs import die_with_parent
 from lfdpipe.config import Config
@@ -46,7 +45,7 @@ class SynthResult:
     collisions: int
     size_bytes: int
     sha256: str
-    detail: dict[str, Any]
+    detail: Mapping[str, object]
 
 
 def plan_jobs(cfg: Config, out: Path, batches: tuple[str, ...] | None = None) -> list[SynthJob]:

@@ -16,21 +16,24 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Generic, NotRequired, Protocol, TypedDict, TypeVar, cast
+from typing import ClassVar, Generic, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 
 from lfdpipe._configload import to_plain
+from lfdpipe.documents import Json
 from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import IngestContext
 from lfdpipe.report.document import Table
+from lfdpipe.report.metrics import Correction, Outcome, ReproduceMetrics, RunMetrics
 from lfdpipe.schemas import SegmentRow
 from lfdpipe.sections import Config
+from lfdpipe.segment.agreement import SegmentScore
 
 __all__ = [
     "Task",
@@ -40,6 +43,8 @@ __all__ = [
     "ImproveContext",
     "SupervisorLoop",
     "ReportInputs",
+    "Outcome",
+    "Correction",
     "SynthRecord",
     "SynthBatch",
     "HeadlineRow",
@@ -80,7 +85,7 @@ class EpisodeFeatures:
     """
 
     table: pd.DataFrame
-    stats: dict[str, Any]
+    stats: dict[str, Json]
     frames: dict[str, np.ndarray] = field(default_factory=dict)
     frame_names: dict[str, str] = field(default_factory=dict)
 
@@ -108,7 +113,7 @@ class Segmentation:
     labels: np.ndarray
     action_index: np.ndarray
     columns: dict[str, np.ndarray] = field(default_factory=dict)
-    episodes: dict[str, Any] = field(default_factory=dict)
+    episodes: dict[str, SegmentScore] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -141,40 +146,6 @@ class ImproveContext:
     arrays: dict[str, np.ndarray]
     meta: ModelMeta
     progress: Progress | None = None
-
-
-class Outcome(TypedDict):
-    """One scene driven in a round of the supervisor loop, as ``rounds.json`` holds it.
-
-    ``failure`` says what went wrong (None on success); the rest is the task's: the
-    closed loop's ``status``, the run's ``seed``, the route stretch it got wrong
-    (``wrong_step``), where it ended (``ended_at``: x, y, t_s), a miss distance.
-    """
-
-    scene: str
-    success: bool
-    failure: NotRequired[str | None]
-    status: NotRequired[str]
-    seed: NotRequired[int]
-    wrong_step: NotRequired[int | None]
-    ended_at: NotRequired[dict[str, float] | None]
-    miss_m: NotRequired[float]
-
-
-class Correction(TypedDict):
-    """The supervisor's correction of one failed scene: the raw log it recorded.
-
-    ``episode`` is the log (under ``07_improve``; None when none could be recorded, with
-    a ``note``); ``takeover`` where the supervisor took over (t_s, x, y),
-    ``supervised_s`` how long it drove, ``ended`` how the corrected run ended.
-    """
-
-    scene: str
-    episode: str | None
-    takeover: NotRequired[dict[str, float]]
-    supervised_s: NotRequired[float]
-    ended: NotRequired[str]
-    note: NotRequired[str]
 
 
 class SupervisorLoop(Protocol):
@@ -217,7 +188,7 @@ class ReportInputs:
     features: pd.DataFrame | None
     model: tuple[dict[str, np.ndarray], ModelMeta] | None
     rollouts: pd.DataFrame | None
-    reproduce: dict[str, Any] | None
+    reproduce: ReproduceMetrics | None
 
 
 @dataclass(frozen=True)
@@ -243,7 +214,7 @@ class SynthRecord:
     duration_s: float
     messages: dict[str, int]
     collisions: int
-    detail: dict[str, Any]
+    detail: Mapping[str, object]
 
 
 class Task(ABC, Generic[C]):
@@ -283,7 +254,7 @@ class Task(ABC, Generic[C]):
             )
         return cast(C, cfg)
 
-    def config_class_for(self, data: Mapping[str, Any]) -> type[Config]:
+    def config_class_for(self, data: Mapping[str, object]) -> type[Config]:
         """Return the class a config file of this task is built as, from its tables.
 
         The default is :attr:`config_class`; a family whose sections depend on one of
@@ -308,7 +279,7 @@ class Task(ABC, Generic[C]):
         """Whether the task has this stage (with ``cfg``: whether that config runs it)."""
         return stage in self.stages
 
-    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Json]:
         """Return the config values ``stage`` depends on beyond its own section.
 
         The default serialises the sections named in :attr:`depends`; a task may narrow
@@ -340,7 +311,7 @@ class Task(ABC, Generic[C]):
             Naming the episode, for data the task cannot use.
         """
 
-    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
+    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, object]:
         """Return task metrics over all episodes' features for the extract manifest."""
         return {}
 
@@ -366,7 +337,7 @@ class Task(ABC, Generic[C]):
     # reproduce, improve ------------------------------------------------------------
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """Reproduce and score every scene into ``ctx.out``.
 
         Writes ``rollouts.parquet``, ``events.parquet``, ``metrics.json`` and
@@ -395,7 +366,7 @@ class Task(ABC, Generic[C]):
         raise InputError(f"task {self.name!r} has no improve stage")
 
     # report ------------------------------------------------------------------------
-    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+    def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Return the report's headline rows from the run's metrics."""
         return []
 
@@ -407,7 +378,7 @@ class Task(ABC, Generic[C]):
         """Return what a document claims per headline quantity (the seed column; none)."""
         return {}
 
-    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+    def tables(self, cfg: Config, metrics: RunMetrics) -> list[Table]:
         """Return the task's own report tables (after the scenes and the safety events)."""
         return []
 

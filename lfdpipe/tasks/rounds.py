@@ -13,10 +13,17 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, NotRequired, TypedDict
+from typing import Any
 
+from lfdpipe.report.metrics import (
+    LearningPoint,
+    Outcome,
+    RoundEntry,
+    RoundsDoc,
+    RoundUpdate,
+)
 from lfdpipe.sections import Config
-from lfdpipe.tasks.base import Correction, Outcome, Progress
+from lfdpipe.tasks.base import Progress
 
 __all__ = [
     "IMPROVE_DIR",
@@ -40,40 +47,6 @@ def write_json(path: Path, doc: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     tmp.replace(path)
-
-
-class RoundUpdate(TypedDict):
-    """What a round's model update adds to its entry in ``rounds.json``."""
-
-    samples_added: int
-    samples: int
-    episodes: int
-    new_model: str
-    parent: dict[str, Any] | None
-    initial_data_ll: dict[str, float | bool]
-
-
-class RoundEntry(TypedDict):
-    """One round of ``rounds.json``: the model driven, every scene's outcome, corrections.
-
-    A round that led to an update also holds the :class:`RoundUpdate` fields; one that
-    could record no correction, a ``note``.
-    """
-
-    round: int
-    model: str
-    scenes: int
-    successes: int
-    success: bool
-    outcomes: list[Outcome]
-    corrections: list[Correction]
-    samples_added: NotRequired[int]
-    samples: NotRequired[int]
-    episodes: NotRequired[int]
-    new_model: NotRequired[str]
-    parent: NotRequired[dict[str, Any] | None]
-    initial_data_ll: NotRequired[dict[str, float | bool]]
-    note: NotRequired[str]
 
 
 def add_update(entry: RoundEntry, update: RoundUpdate) -> None:
@@ -102,28 +75,6 @@ def round_entry(
     if progress is not None:
         progress(f"round {r}: {entry['successes']}/{entry['scenes']} scenes with {model}")
     return entry
-
-
-class LearningPoint(TypedDict):
-    """One round on the learning curve: the model, its successes, the data after it."""
-
-    round: int
-    model: str
-    successes: int
-    scenes: int
-    interventions: int
-    samples: int | None
-
-
-class RoundsDoc(TypedDict):
-    """``07_improve/rounds.json``: every round, the learning curve, where the loop began."""
-
-    task: str
-    success: bool
-    rounds: list[RoundEntry]
-    learning_curve: list[LearningPoint]
-    initial_data_ll: float | None
-    initial_samples: int
 
 
 def rounds_doc(

@@ -6,6 +6,7 @@ caption.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,9 @@ import numpy as np
 import pandas as pd
 
 from lfdpipe.report.figures import ACTION_COLOURS, FRAME_COLOURS, SMALL, frame_colours, save
+from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta
+from lfdpipe.tasks.frameskill.reproduce import FrameSkillGroup, FrameSkillScenario
 
 __all__ = [
     "fig_sweep",
@@ -109,7 +112,9 @@ def fig_subtask_reproduction(
     )
 
 
-def fig_frameskill_paths(rollouts: pd.DataFrame, runs: list[dict[str, Any]], path: Path) -> str:
+def fig_frameskill_paths(
+    rollouts: pd.DataFrame, runs: Sequence[FrameSkillScenario], path: Path
+) -> str:
     """Top view of the first unseen placements: TP-GMM and world-frame tool paths."""
     names = sorted({r["name"] for r in runs if r["mode"] == "autonomous"})[:4]
     fig, axes = plt.subplots(1, max(1, len(names)), figsize=(2.6 * max(1, len(names)), 4.6))
@@ -143,7 +148,9 @@ def fig_frameskill_paths(rollouts: pd.DataFrame, runs: list[dict[str, Any]], pat
     )
 
 
-def fig_frameskill_errors(summary: dict[str, Any], tolerance: float, path: Path) -> str:
+def fig_frameskill_errors(
+    summary: Mapping[str, FrameSkillGroup], tolerance: float, path: Path
+) -> str:
     """Mean end error of every sub-task: TP-GMM, world-frame GMR, the demonstrations."""
     groups = [
         ("generalisation_autonomous", "TP-GMM (unseen)", "#4c72b0"),
@@ -170,7 +177,7 @@ def fig_frameskill_errors(summary: dict[str, Any], tolerance: float, path: Path)
 
 def fig_retimed_speed(
     t: np.ndarray, pos: np.ndarray, labels: list[str], limits: dict[str, dict[str, float]],
-    timing: dict[str, dict[str, Any]], scene: str, path: Path,
+    timing: dict[str, SubtaskTiming], scene: str, path: Path,
 ) -> str:  # fmt: skip
     """Draw the tool's speed along one scene's retimed path, each sub-task's tool limits dashed.
 
@@ -198,7 +205,7 @@ def fig_retimed_speed(
             v = limits.get(sub, {}).get(key)
             if v is not None and np.isfinite(v):
                 ax.hlines(v, lo, hi, colors=c, linestyles="--" if dashed else "-.", lw=1)
-        share = timing.get(sub, {}).get("active", {})
+        share = timing[sub].get("active", {}) if sub in timing else {}
         if share:
             top = max(share, key=lambda k: share[k])
             ax.text((lo + hi) / 2, 0.04, top.replace("_", " "), ha="center", fontsize=SMALL,

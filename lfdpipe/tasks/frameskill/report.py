@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, NotRequired, TypedDict
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe.report.document import of, plural
+from lfdpipe.report.metrics import RunMetrics
+from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.config import FrameSkillConfig
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
@@ -18,13 +21,19 @@ from lfdpipe.tasks.frameskill.frames import (
     read_frames,
     subtask_model,
 )
+from lfdpipe.tasks.frameskill.reproduce import (
+    FrameSkillGroup,
+    FrameSkillMetrics,
+    FrameSkillScenario,
+    frameskill_metrics,
+)
 
 __all__ = [
     "frameskill_headline", "frameskill_figures", "model_figures", "timing_rows", "sweep_comment",
 ]  # fmt: skip
 
 
-def _errors(s: dict[str, Any]) -> str:
+def _errors(s: FrameSkillGroup) -> str:
     return ", ".join(f"{k} {v * 1000:.1f}" for k, v in s["end_error_m_mean"].items())
 
 
@@ -39,7 +48,13 @@ _CONSTRAINT_NAMES = {
 }
 
 
-def timing_rows(runs: list[dict[str, Any]], what: str = "the joint limits") -> list[HeadlineRow]:
+class Timed(TypedDict):
+    """A scenario record of a retimed run (``timing = "time_optimal"``), any cell's."""
+
+    timing: NotRequired[dict[str, SubtaskTiming]]
+
+
+def timing_rows(runs: Sequence[Timed], what: str = "the joint limits") -> list[HeadlineRow]:
     """Return the retimed cycle against the demonstrated timing and the bound, and what binds.
 
     ``runs``: scenario records with a ``timing`` (``timing = "time_optimal"``); ``what``
@@ -50,7 +65,7 @@ def timing_rows(runs: list[dict[str, Any]], what: str = "the joint limits") -> l
         return []
     subs = list(timed[0])
 
-    def mean(key: str) -> float:
+    def mean(key: Literal["demonstrated", "retimed", "time_optimal_bound"]) -> float:
         return float(np.mean([sum(t[s][key] for s in subs) for t in timed]))
 
     totals = [sum(t[s]["retimed"] for s in subs) for t in timed]
@@ -95,11 +110,11 @@ def sweep_comment(sweep: dict[str, Any], layouts: str = "dross layouts") -> str:
     return f"{chosen} chosen by the sweep ({grid} in {where}){why}"
 
 
-def _sweep_row(rep: dict[str, Any]) -> list[HeadlineRow]:
+def _sweep_row(rep: FrameSkillMetrics) -> list[HeadlineRow]:
     """Return the limit sweep's row: the value chosen, the cycle time at each value."""
-    sweep = (rep.get("timing") or {}).get("sweep")
-    if not sweep:
+    if "timing" not in rep:
         return []
+    sweep = rep["timing"]["sweep"]
     times = ", ".join(f"{r['value']:g}: {r['time_s_mean']:.2f} s" for r in sweep["sweep"])
     return [
         (
@@ -111,7 +126,7 @@ def _sweep_row(rep: dict[str, Any]) -> list[HeadlineRow]:
     ]
 
 
-def _bound_row(timed: list[dict[str, Any]], subs: list[str]) -> HeadlineRow:
+def _bound_row(timed: list[dict[str, SubtaskTiming]], subs: list[str]) -> HeadlineRow:
     """Return which constraint bounds each sub-task's retimed time, and each limit's peak use."""
     active = []
     for s in subs:
@@ -135,7 +150,7 @@ def _bound_row(timed: list[dict[str, Any]], subs: list[str]) -> HeadlineRow:
     )
 
 
-def _joint_row(runs: list[dict[str, Any]]) -> list[HeadlineRow]:
+def _joint_row(runs: list[FrameSkillScenario]) -> list[HeadlineRow]:
     """Return the peak joint speed against the limits, and how many runs warned."""
     if not runs:
         return []
@@ -151,16 +166,18 @@ def _joint_row(runs: list[dict[str, Any]]) -> list[HeadlineRow]:
     ]
 
 
-def frameskill_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
+def frameskill_headline(metrics: RunMetrics) -> list[HeadlineRow]:
     """Rows of numbers this run measured."""
     rows: list[HeadlineRow] = []
-    rep = metrics.get("reproduce", {})
+    rep = frameskill_metrics(metrics.get("reproduce"))
+    if rep is None:
+        return rows
     summ = rep.get("summary", {})
     tp, world = (
         summ.get("generalisation_autonomous"),
         summ.get("generalisation_autonomous_world_frame"),
     )
-    tol = rep.get("tolerance_m", 0.01)
+    tol = rep["tolerance_m"]
     if tp:
         rows.append(
             (
@@ -259,14 +276,15 @@ def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) 
     from lfdpipe.tasks.frameskill import figures as TF
 
     out: list[Figure] = model_figures(data, figdir)
-    rep = data.reproduce or {}
+    rep = frameskill_metrics(data.reproduce)
+    if rep is None:
+        return out
     if data.rollouts is not None and len(data.rollouts) and "scenarios" in rep:
         name = "placements.png"
         out.append((name, TF.fig_frameskill_paths(data.rollouts, rep["scenarios"], figdir / name)))
         name = "end_errors.png"
-        cap = TF.fig_frameskill_errors(rep["summary"], rep["tolerance_m"], figdir / name)
+        cap = TF.fig_frameskill_errors(rep.get("summary", {}), rep["tolerance_m"], figdir / name)
         out.append((name, cap))
-    sweep = (rep.get("timing") or {}).get("sweep")
-    if sweep:
-        out.append(("sweep.png", TF.fig_sweep(sweep, figdir / "sweep.png")))
+    if "timing" in rep:
+        out.append(("sweep.png", TF.fig_sweep(rep["timing"]["sweep"], figdir / "sweep.png")))
     return out

@@ -19,9 +19,10 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NotRequired
+from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
 
 import numpy as np
 import pandas as pd
@@ -31,12 +32,13 @@ from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
-from lfdpipe.report.scenarios import ScenarioRecord, summarise
+from lfdpipe.report.metrics import ReproduceMetrics
+from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
 from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import KinematicWorld, Placement
 from lfdpipe.sim.arm_exec import Trajectory, execute
-from lfdpipe.sim.retime import Retimed, ToolLimits, joint_path, retime
+from lfdpipe.sim.retime import Retimed, SubtaskTiming, ToolLimits, joint_path, retime
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
@@ -52,7 +54,13 @@ from lfdpipe.tasks.frameskill.sweep import (
 )
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
-__all__ = ["reproduce_frameskill", "FrameSkillScenario"]
+if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
+    from typing_extensions import ReadOnly
+
+__all__ = [
+    "reproduce_frameskill", "FrameSkillScenario", "FrameSkillGroup", "FrameSkillTiming",
+    "FrameSkillMetrics", "frameskill_metrics",
+]  # fmt: skip
 
 #: control ticks (one IK solve each) from which reproduce says how many it will run
 LARGE_TICKS = 50_000
@@ -68,7 +76,47 @@ class FrameSkillScenario(ScenarioRecord):
     joint_speed_use: NotRequired[float]
     tracking_m: NotRequired[dict[str, float]]
     #: timing = "time_optimal": per sub-task, the demonstrated, retimed and bound times (s)
-    timing: NotRequired[dict[str, dict[str, Any]]]
+    timing: NotRequired[dict[str, SubtaskTiming]]
+
+
+class FrameSkillGroup(GroupCounts):
+    """A summary group of frame-skill runs: the counts and the mean end error per sub-task."""
+
+    end_error_m_mean: dict[str, float]
+    end_error_m_max: float
+    time_s_mean: float
+    tracking_max_m: NotRequired[float]
+
+
+class FrameSkillTiming(TypedDict):
+    """``metrics.json`` ``timing`` (a limit sweep ran): the tool limits used, the sweep's table.
+
+    ``sweep`` is :func:`~lfdpipe.tasks.frameskill.sweep.choose_limit`'s document with
+    the limit, the scenes and the search mode; its rows carry the numbers a cell watches
+    under the cell's own keys.
+    """
+
+    source: str
+    tool_limits: dict[str, dict[str, float]]
+    sweep: dict[str, Any]
+
+
+class FrameSkillMetrics(ReproduceMetrics):
+    """The frame-skill family's ``05_reproduce/metrics.json``."""
+
+    tolerance_m: float
+    scenarios: ReadOnly[NotRequired[Sequence[FrameSkillScenario]]]
+    summary: ReadOnly[NotRequired[Mapping[str, FrameSkillGroup]]]
+    timing: NotRequired[FrameSkillTiming]
+
+
+def frameskill_metrics(doc: ReproduceMetrics | None) -> FrameSkillMetrics | None:
+    """Return a frame-skill run's reproduce document as the family's (None: not reproduced).
+
+    The report reads a run with the task that wrote it (a run folder holds one task's
+    outputs), so the document is the family's.
+    """
+    return cast("FrameSkillMetrics | None", doc)
 
 
 def _run(
@@ -81,7 +129,7 @@ def _run(
     q = arrays["orientation"]
     q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
     traj = Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
-    timing: dict[str, dict[str, Any]] = {}
+    timing: dict[str, SubtaskTiming] = {}
     with bullet_client() as cid:
         arm, obstacles = arm_scene(cfg, cid, poses)
         world = KinematicWorld(arm, obstacles)
@@ -187,9 +235,13 @@ def _manual(cfg: FrameSkillConfig, run_dir: Any, feats: pd.DataFrame) -> list[Fr
     return out
 
 
-def _means(rs: list[FrameSkillScenario]) -> dict[str, Any]:
+def _group(counts: GroupCounts, rs: list[FrameSkillScenario]) -> FrameSkillGroup:
     names = list(rs[0]["end_error_m"]) if rs else []
-    return {
+    group: FrameSkillGroup = {
+        "scenes": counts["scenes"],
+        "successes": counts["successes"],
+        "success_rate": counts["success_rate"],
+        "collisions": counts["collisions"],
         "end_error_m_mean": {
             n: round(float(np.mean([r["end_error_m"][n] for r in rs if n in r["end_error_m"]])), 5)
             for n in names
@@ -198,12 +250,10 @@ def _means(rs: list[FrameSkillScenario]) -> dict[str, Any]:
             max((max(r["end_error_m"].values(), default=0.0) for r in rs), default=0.0), 5
         ),
         "time_s_mean": round(float(np.mean([r["time_s"]["total"] for r in rs])), 3),
-        **(
-            {"tracking_max_m": round(max(r["tracking_m"]["max"] for r in rs), 5)}
-            if all("tracking_m" in r for r in rs)
-            else {}
-        ),
     }
+    if all("tracking_m" in r for r in rs):
+        group["tracking_max_m"] = round(max(r["tracking_m"]["max"] for r in rs), 5)
+    return group
 
 
 @dataclass(frozen=True)
@@ -275,7 +325,7 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
 
 def _sweep(
     cfg: FrameSkillConfig, ctx: ReproduceContext
-) -> tuple[dict[str, Any], dict[str, ToolLimits]]:
+) -> tuple[FrameSkillTiming, dict[str, ToolLimits]]:
     """Measure ``reproduce.sweep_limit`` over ``sweep_values`` in the demonstrations' placements.
 
     The TP-GMM skill is retimed at each value and executed in the frames of each
@@ -318,7 +368,7 @@ def _sweep(
 
 def reproduce_frameskill(
     cfg: FrameSkillConfig, ctx: ReproduceContext
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> tuple[FrameSkillMetrics, dict[str, object]]:
     """Reproduce every unseen placement with TP-GMM and with the world-frame model.
 
     With ``reproduce.sweep_limit`` the swept tool limit is measured first in the
@@ -354,11 +404,11 @@ def reproduce_frameskill(
         rows.append(r.assign(**tag)[[*tag, *r.columns]])
         events += [tag | dict(e) for e in ev]
     records += _manual(cfg, ctx.run_dir, ctx.features)
-    metrics: dict[str, Any] = {
+    metrics: FrameSkillMetrics = {
         "task": cfg.task,
         "model": {"name": ctx.model_name, "version": meta["version"]},
         "tolerance_m": cfg.reproduce.tolerance_m,
-        "summary": summarise(records, _means),
+        "summary": summarise(records, _group),
         "scenarios": records,
     }
     if timing is not None:

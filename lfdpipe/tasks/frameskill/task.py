@@ -9,11 +9,13 @@ from typing import Any, Protocol, TypeVar, cast
 import numpy as np
 import pandas as pd
 
+from lfdpipe.documents import Json
 from lfdpipe.errors import ConfigError
 from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.report.document import Table
+from lfdpipe.report.metrics import ReproduceMetrics, RunMetrics
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.tasks.base import (
@@ -172,11 +174,11 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """Run unseen placements on the arm with both models; score the demonstrations."""
         return reproduce_frameskill(self.config(cfg), ctx)
 
-    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+    def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Measured numbers: TP-GMM against the world frame, the demonstrations."""
         return frameskill_headline(metrics)
 
@@ -216,7 +218,7 @@ class FrameSkillTask(SkillHooks[Config]):
     synth_stem = "demo"
     synth_topics = TOPICS
 
-    def config_class_for(self, data: Mapping[str, Any]) -> type[Config]:
+    def config_class_for(self, data: Mapping[str, object]) -> type[Config]:
         """Return the config class of the cell ``[scene] kind`` names."""
         return cell_of(data).config_class
 
@@ -250,7 +252,7 @@ class FrameSkillTask(SkillHooks[Config]):
             return stage in self.stages
         return self.cell(self.config(cfg)).supports(stage, cfg)
 
-    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Json]:
         """Return what the cell's ``stage`` depends on beyond its own section."""
         return self.cell(self.config(cfg)).stage_config(stage, cfg)
 
@@ -264,7 +266,7 @@ class FrameSkillTask(SkillHooks[Config]):
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """Reproduce in the cell's scenes and judge the runs the cell's way."""
         return self.cell(self.config(cfg)).reproduce(cfg, ctx)
 
@@ -284,7 +286,7 @@ class FrameSkillTask(SkillHooks[Config]):
         """Return the cell's part of the supervisor loop."""
         return self.cell(self.config(cfg)).supervisor(cfg, ctx)
 
-    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+    def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Return the cell's headline rows."""
         return self.cell(self.config(cfg)).headline(cfg, metrics)
 
@@ -296,7 +298,7 @@ class FrameSkillTask(SkillHooks[Config]):
         """Return what the cell's document claims per headline quantity."""
         return self.cell(self.config(cfg)).claims(cfg)
 
-    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+    def tables(self, cfg: Config, metrics: RunMetrics) -> list[Table]:
         """Return the cell's own report tables."""
         return self.cell(self.config(cfg)).tables(cfg, metrics)
 

@@ -10,12 +10,28 @@ demonstrated transitions or adapts to a wider or narrower drift reads them from 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["turn_angles", "shortest_segments", "transitions", "route", "side_sum"]
+__all__ = [
+    "turn_angles", "shortest_segments", "transitions", "route", "side_sum", "SideSum", "SideWidth",
+]  # fmt: skip
+
+
+class SideSum(TypedDict):
+    """The demonstrations' width between two walls, as the side sectors read it (m)."""
+
+    side_sum_m: float | None
+    walls_within_m: float
+    decisions: int
+
+
+class SideWidth(SideSum):
+    """A model's ``side_width``: the width and the two sectors it was read from."""
+
+    sectors: list[str]
 
 
 def turn_angles(segs: pd.DataFrame | None, actions: list[str], nominal: np.ndarray) -> np.ndarray:
@@ -88,7 +104,7 @@ def route(feats: pd.DataFrame, flag: str = "flag") -> tuple[list[str], list[int]
 
 def side_sum(
     feats: pd.DataFrame, left: str, right: str, walls_within_m: float, forward: str = "forward"
-) -> dict[str, Any]:
+) -> SideSum:
     """Return the width the side sectors read between two walls (``left`` + ``right``, m).
 
     The median over the decisions driving ``forward`` with both side distances closer

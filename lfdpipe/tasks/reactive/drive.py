@@ -21,7 +21,7 @@ import math
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NotRequired
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 import pandas as pd
@@ -44,12 +44,16 @@ from lfdpipe.sim.driving import (
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, ReactiveReproduce, unseen_scene
+from lfdpipe.tasks.reactive.demonstrated import SideWidth
 from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
 from lfdpipe.tasks.reactive.synth import robot_at, sensor_sim, world_of
 from lfdpipe.tasks.reactive.watch import Watch
 
-__all__ = ["drive_scenes", "drive_one", "score_demonstrations", "ReactiveScenario"]
+__all__ = [
+    "drive_scenes", "drive_one", "drive_sweep", "score_demonstrations", "ReactiveScenario",
+    "BandRecord", "FailedWorld",
+]  # fmt: skip
 
 
 class ReactiveScenario(ScenarioRecord):
@@ -64,12 +68,31 @@ class ReactiveScenario(ScenarioRecord):
     path_error_m: NotRequired[float]
 
 
+class FailedWorld(TypedDict):
+    """A world of a band that was not completed: its parameters and why."""
+
+    world: int
+    scene: dict[str, float]
+    failure: str
+
+
+class BandRecord(TypedDict):
+    """One band of ``reproduce.sweep``: its parameter and edges, the worlds driven in it."""
+
+    parameter: str
+    band: list[float]
+    scenes: int
+    successes: int
+    collisions: int
+    failed: list[FailedWorld]
+
+
 def drive_one(
     cfg: ReactiveConfig,
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
     i: int,
-    side_width: dict[str, Any] | None = None,
+    side_width: SideWidth | None = None,
     noise_index: int | None = None,
     watch: Watch | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
@@ -97,7 +120,7 @@ class _Driver:
         cfg: ReactiveConfig,
         arrays: dict[str, np.ndarray],
         n: int,
-        side_width: dict[str, Any] | None,
+        side_width: SideWidth | None,
     ) -> None:
         self.rep = rep = cfg.reproduce
         self.arrays, self.n = arrays, n
@@ -285,7 +308,7 @@ def _number(v: Any) -> float:
 
 
 def _check_model(
-    rep: ReactiveReproduce, arrays: dict[str, np.ndarray], side_width: dict[str, Any] | None
+    rep: ReactiveReproduce, arrays: dict[str, np.ndarray], side_width: SideWidth | None
 ) -> None:
     """Raise InputError when the model lacks what the driver's options read."""
     if _uses_demonstrated(rep):
@@ -314,7 +337,7 @@ def _drive(
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
     i: int,
-    side_width: dict[str, Any] | None = None,
+    side_width: SideWidth | None = None,
     noise_index: int | None = None,
     watch: Watch | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
@@ -505,7 +528,7 @@ class _StartRun:
     arrays: dict[str, np.ndarray]
     actions: tuple[str, ...]
     index: int
-    side_width: dict[str, Any] | None = None
+    side_width: SideWidth | None = None
     unseen: int = -1  # >= 0: the unseen world of that index, from its first start
     band: dict[str, tuple[float, float]] | None = None  # that world drawn in a sweep's band
 
@@ -528,8 +551,8 @@ def drive_sweep(
     cfg: ReactiveConfig,
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
-    side_width: dict[str, Any] | None = None,
-) -> list[dict[str, Any]]:
+    side_width: SideWidth | None = None,
+) -> list[BandRecord]:
     """Drive ``reproduce.sweep_scenes`` unseen worlds in every band of ``reproduce.sweep``.
 
     World ``k`` of a band is the ``k``-th unseen world with the band's parameter drawn
@@ -546,10 +569,10 @@ def drive_sweep(
         for name, band in bands for k in range(rep.sweep_scenes)
     ]  # fmt: skip
     done = list(map_ordered(_drive_start, jobs, cfg.executor, "sweep worlds"))
-    out = []
+    out: list[BandRecord] = []
     for j, (name, (lo, hi)) in enumerate(bands):
         recs = [rec for rec, _, _ in done[j * rep.sweep_scenes : (j + 1) * rep.sweep_scenes]]
-        failed = [
+        failed: list[FailedWorld] = [
             {"world": k, "scene": r["scene"], "failure": r.get("failure") or r["status"]}
             for k, r in enumerate(recs) if not r["success"]
         ]  # fmt: skip
@@ -565,7 +588,7 @@ def drive_scenes(
     cfg: ReactiveConfig,
     arrays: dict[str, np.ndarray],
     actions: tuple[str, ...],
-    side_width: dict[str, Any] | None = None,
+    side_width: SideWidth | None = None,
     limit: int = 0,
     label: str = "",
 ) -> tuple[list[ReactiveScenario], pd.DataFrame, pd.DataFrame]:

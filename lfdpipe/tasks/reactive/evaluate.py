@@ -10,24 +10,65 @@ recall, and the confusion matrix (rows: demonstrated, columns: predicted).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 
 from lfdpipe.tasks.reactive.policy import fit_classifier, predict_actions
+from lfdpipe.tasks.reactive.select import Setting
 
-__all__ = ["leave_one_episode_out", "scores"]
+__all__ = ["leave_one_episode_out", "scores", "ActionScore", "Scores", "MethodScores", "Evaluation"]
+
+
+class ActionScore(TypedDict):
+    """One action's held-out precision and recall (None: never predicted / demonstrated)."""
+
+    precision: float | None
+    recall: float | None
+    support: int
+
+
+class Scores(TypedDict):
+    """Pooled held-out scores: accuracy, per action, the confusion matrix (rows: demonstrated)."""
+
+    accuracy: float | None
+    per_action: dict[str, ActionScore]
+    confusion: list[list[int]]
+
+
+class MethodScores(Scores):
+    """One method's scores, its per-fold accuracies and, for the policy, what it chose."""
+
+    fold_accuracy: list[float]
+    #: fit.select, nested: the setting each fold chose without its episode
+    settings_per_fold: NotRequired[list[Setting]]
+    #: why the policy was scored as it was (two episodes: no nested choice)
+    note: NotRequired[str]
+    #: the held-out decisions against the scoring-only ground truth
+    accuracy_vs_truth: NotRequired[float]
+
+
+class Evaluation(TypedDict, total=False):
+    """``metrics.json`` ``evaluation``: the folds and each method's scores (one episode: a note)."""
+
+    note: str
+    folds: int
+    samples: int
+    policy: MethodScores
+    knn: MethodScores
+    random_forest: MethodScores
+
 
 Predictor = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def scores(y: np.ndarray, pred: np.ndarray, actions: tuple[str, ...]) -> dict[str, Any]:
+def scores(y: np.ndarray, pred: np.ndarray, actions: tuple[str, ...]) -> Scores:
     """Accuracy, per-action precision/recall/support and the confusion matrix."""
     n = len(actions)
     conf = np.zeros((n, n), dtype=np.int64)
     np.add.at(conf, (y, pred), 1)
-    per: dict[str, Any] = {}
+    per: dict[str, ActionScore] = {}
     for i, a in enumerate(actions):
         tp, col, row = conf[i, i], conf[:, i].sum(), conf[i].sum()
         per[a] = {
@@ -83,8 +124,8 @@ def leave_one_episode_out(
     seed: int,
     knn_k: int,
     forest_trees: int,
-    policy: tuple[np.ndarray, list[Any]] | None = None,
-) -> dict[str, Any]:
+    policy: tuple[np.ndarray, list[Setting]] | None = None,
+) -> tuple[Evaluation, np.ndarray]:
     """Score the policy and the baselines, each fold holding out one episode.
 
     Parameters
@@ -102,10 +143,11 @@ def leave_one_episode_out(
 
     Returns
     -------
-    dict
+    evaluation : Evaluation
         ``folds`` and, per method (``policy``, ``knn``, ``random_forest``), the pooled
-        :func:`scores` and the per-fold accuracies; ``predictions`` (n_samples,) of the
-        policy, for the report.
+        :func:`scores` and the per-fold accuracies.
+    predictions : ndarray of shape (n_samples,)
+        The policy's held-out prediction of every decision, for the report.
     """
     x = np.asarray(X, dtype=np.float64)
     lab = np.asarray(y, dtype=np.int64)
@@ -126,10 +168,17 @@ def leave_one_episode_out(
             else:
                 pred[name][test] = run(x[~test], lab[~test], x[test])
             per_fold[name].append(round(float(np.mean(pred[name][test] == lab[test])), 4))
-    out: dict[str, Any] = {"folds": len(folds), "samples": len(lab)}
+    scored: dict[str, MethodScores] = {}
     for name in methods:
-        out[name] = scores(lab, pred[name], actions) | {"fold_accuracy": per_fold[name]}
+        sc = scores(lab, pred[name], actions)
+        scored[name] = {
+            "accuracy": sc["accuracy"], "per_action": sc["per_action"],
+            "confusion": sc["confusion"], "fold_accuracy": per_fold[name],
+        }  # fmt: skip
     if policy is not None:
-        out["policy"]["settings_per_fold"] = policy[1]
-    out["predictions"] = pred["policy"]
-    return out
+        scored["policy"]["settings_per_fold"] = policy[1]
+    out: Evaluation = {
+        "folds": len(folds), "samples": len(lab), "policy": scored["policy"],
+        "knn": scored["knn"], "random_forest": scored["random_forest"],
+    }  # fmt: skip
+    return out, pred["policy"]

@@ -6,6 +6,7 @@ caption.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,8 @@ from lfdpipe.report.figures import (
     SMALL,
     save,
 )
+from lfdpipe.tasks.reactive.drive import ReactiveScenario
+from lfdpipe.tasks.reactive.evaluate import Evaluation
 from lfdpipe.tasks.reactive.select import Selection
 
 __all__ = [
@@ -35,12 +38,13 @@ def _action_colours(actions: list[str]) -> dict[str, Any]:
     return {a: ACTION_COLOURS.get(a, cmap(i % 10)) for i, a in enumerate(actions)}
 
 
-def fig_reactive_evaluation(evaluation: dict[str, Any], actions: list[str], path: Path) -> str:
+def fig_reactive_evaluation(evaluation: Evaluation, actions: list[str], path: Path) -> str:
     """Leave-one-episode-out: accuracy of the policy and the baselines, and its confusion."""
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 4), gridspec_kw={"width_ratios": [1, 1.3]})
-    names = [("policy", "GMM policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")]
-    acc = [evaluation[m]["accuracy"] for m, _ in names]
-    bars = ax0.bar([n for _, n in names], acc, color=["#4c72b0", "#8c8c8c", "#8c8c8c"])
+    methods = (evaluation["policy"], evaluation["knn"], evaluation["random_forest"])
+    names = ("GMM policy", "k-NN", "RandomForest")
+    acc = [m["accuracy"] or 0.0 for m in methods]
+    bars = ax0.bar(list(names), acc, color=["#4c72b0", "#8c8c8c", "#8c8c8c"])
     for b, v in zip(bars, acc, strict=True):
         ax0.text(b.get_x() + b.get_width() / 2, v + 0.01, f"{v:.3f}", ha="center", fontsize=8)
     ax0.set(ylim=(0, 1.08), ylabel="accuracy (held-out episodes)",
@@ -93,7 +97,7 @@ def fig_reactive_paths(
     segments: np.ndarray,
     waypoints: list[tuple[float, float, float]],
     rollouts: pd.DataFrame,
-    runs: list[dict[str, Any]],
+    runs: Sequence[ReactiveScenario],
     path: Path,
 ) -> str:
     """Draw the scene's walls, its waypoints and every closed-loop run from its start pose.

@@ -23,6 +23,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import ModelMeta, Parent, check_family
 from lfdpipe.tasks.reactive.config import ReactiveConfig
 from lfdpipe.tasks.reactive.demonstrated import (
+    SideWidth,
     route,
     shortest_segments,
     side_sum,
@@ -32,7 +33,7 @@ from lfdpipe.tasks.reactive.demonstrated import (
 from lfdpipe.tasks.reactive.features import feature_names
 from lfdpipe.tasks.reactive.policy import command_table, fit_classifier, predict_actions
 from lfdpipe.tasks.reactive.select import Grid, Selection, grid_of, select_settings
-from lfdpipe.tasks.reactive.speeds import fit_speeds_gmr
+from lfdpipe.tasks.reactive.speeds import SpeedsMetrics, fit_speeds_gmr
 
 _CLASSIFIER = ("weights", "means", "covariances", "component_action")
 
@@ -56,6 +57,15 @@ CommandMeta = TypedDict(
 )
 
 
+class ReactiveFitMetrics(TypedDict):
+    """``model.json`` ``metrics``: the training data per action, the fit on it."""
+
+    samples_per_action: dict[str, int]
+    action_accuracy_train: float
+    n_components: int
+    gmr: NotRequired[SpeedsMetrics]
+
+
 class ReactiveMeta(ModelMeta):
     """A reactive model's ``model.json``: the per-action GMM classifier and its actions."""
 
@@ -69,8 +79,8 @@ class ReactiveMeta(ModelMeta):
     route: NotRequired[list[str]]
     route_end_flag: NotRequired[int]
     route_episodes: NotRequired[int]
-    side_width: NotRequired[dict[str, Any]]
-    metrics: dict[str, Any]
+    side_width: NotRequired[SideWidth]
+    metrics: ReactiveFitMetrics
 
 
 def reactive_meta(meta: ModelMeta) -> ReactiveMeta:
@@ -175,7 +185,7 @@ def fit_reactive(
     pred = predict_actions(arrays, X, len(vocab))
     counts = {a: int(np.sum(y == i)) for i, a in enumerate(vocab)}
     extra = _route_and_width(cfg, features)
-    gmr_metrics: dict[str, Any] = {}
+    gmr_metrics: SpeedsMetrics | None = None
     if f.speeds_gmr:
         gmr, gmr_metrics = _speeds_gmr(cfg, features, X, labels, warm_gmr)
         arrays |= {f"gmr.{name}": v for name, v in gmr.items()}
@@ -203,7 +213,7 @@ def fit_reactive(
             "samples_per_action": counts,
             "action_accuracy_train": round(float(np.mean(pred == y)), 4),
             "n_components": int(len(arrays["weights"])),
-            **({"gmr": gmr_metrics} if gmr_metrics else {}),
+            **({"gmr": gmr_metrics} if gmr_metrics is not None else {}),
         },
     }
     return arrays, cast(ReactiveMeta, meta)
@@ -267,7 +277,10 @@ def _route_and_width(cfg: ReactiveConfig, features: pd.DataFrame) -> dict[str, A
     if cfg.fit.width_sectors:
         left, right = cfg.fit.width_sectors
         width = side_sum(features, left, right, cfg.fit.walls_within_m)
-        out["side_width"] = width | {"sectors": [left, right]}
+        out["side_width"] = {
+            "side_sum_m": width["side_sum_m"], "walls_within_m": width["walls_within_m"],
+            "decisions": width["decisions"], "sectors": [left, right],
+        }  # fmt: skip
     return out
 
 
@@ -277,7 +290,7 @@ def _speeds_gmr(
     X: np.ndarray,
     labels: np.ndarray,
     warm: dict[str, np.ndarray] | None,
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+) -> tuple[dict[str, np.ndarray], SpeedsMetrics]:
     """Fit the GMM over [features, lsp, asp] with GMR to the speeds (``fit.speeds_gmr``)."""
     f = cfg.fit
     speeds = features[["lsp", "asp"]].to_numpy(dtype=np.float64)

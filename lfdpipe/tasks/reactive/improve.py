@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -32,6 +31,7 @@ from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, unseen_scene
+from lfdpipe.tasks.reactive.demonstrated import SideWidth
 from lfdpipe.tasks.reactive.drive import drive_one
 from lfdpipe.tasks.reactive.features import feature_names
 from lfdpipe.tasks.reactive.fit import reactive_meta
@@ -71,7 +71,7 @@ class _Policy:
 
     arrays: dict[str, np.ndarray]
     actions: tuple[str, ...]
-    side_width: dict[str, Any] | None
+    side_width: SideWidth | None
 
 
 @dataclass(frozen=True)

@@ -2,34 +2,63 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Literal, NotRequired, TypedDict, cast
 
+from lfdpipe.io.artefacts import Training
 from lfdpipe.report.document import Table, confusion_table, of, plural
 from lfdpipe.report.figures import fig_bic
+from lfdpipe.report.metrics import RoundsDoc, RunMetrics
+from lfdpipe.signal.ambiguity import Ambiguity
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
-from lfdpipe.tasks.reactive.fit import reactive_meta
+from lfdpipe.tasks.reactive.fit import ReactiveFitMetrics, Settings, reactive_meta
+from lfdpipe.tasks.reactive.reproduce import (
+    ReactiveGroup,
+    ReactiveMetrics,
+    reactive_metrics,
+)
+from lfdpipe.tasks.reactive.select import Selection
 
 __all__ = ["reactive_headline", "reactive_figures", "reactive_tables"]
 
 
-def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
+class _Fit(TypedDict):
+    """The report's ``fit`` part of a reactive run: the model's metrics, data and choice."""
+
+    metrics: ReactiveFitMetrics
+    training: Training
+    settings: NotRequired[Settings]
+    selection: NotRequired[Selection]
+
+
+def _fit(metrics: RunMetrics) -> _Fit | None:
+    """Return the run's ``fit`` part as a reactive model's (the run is this family's)."""
+    return cast("_Fit | None", metrics.get("fit"))
+
+
+def _ambiguity(metrics: RunMetrics) -> Ambiguity:
+    """Return the extract manifest's ambiguity report (empty: none was measured)."""
+    return cast(Ambiguity, metrics.get("extract", {}).get("ambiguity", {}))
+
+
+def reactive_headline(metrics: RunMetrics) -> list[HeadlineRow]:
     """Rows of numbers this run measured (no seed document for a user's own robot)."""
     rows: list[HeadlineRow] = []
-    fit = metrics.get("fit", {})
+    fit = _fit(metrics)
     if fit:
-        per = fit.get("metrics", {}).get("samples_per_action", {})
+        per = fit["metrics"]["samples_per_action"]
         rows.append(
             (
                 "training decisions per action",
                 ", ".join(f"{a} {n}" for a, n in per.items()),
                 "-",
-                f"{len(fit.get('training', {}).get('episodes', []))} episodes",
+                f"{len(fit['training']['episodes'])} episodes",
             )
         )
-    amb = metrics.get("extract", {}).get("ambiguity", {})
-    if "knn_accuracy" in amb.get("with_flag", {}):
+    amb = _ambiguity(metrics)
+    if "with_flag" in amb and "knn_accuracy" in amb["with_flag"]:
         w, wo = amb["with_flag"], amb["without_flag"]
         rows.append(
             (
@@ -41,7 +70,8 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                 f"decisions too: {amb['with_flag_history']['knn_accuracy']:.3f}",
             )
         )
-    ev = metrics.get("reproduce", {}).get("evaluation")
+    rep = reactive_metrics(metrics.get("reproduce"))
+    ev = rep["evaluation"] if rep is not None else None
     if ev and "policy" in ev:
         p, k, f = ev["policy"], ev["knn"], ev["random_forest"]
         rec = [
@@ -65,20 +95,20 @@ def reactive_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
                     "the annotation is never learned from",
                 )
             )
-    rows += _closed_loop_rows(metrics.get("reproduce", {}).get("summary", {}))
+    rows += _closed_loop_rows(rep.get("summary", {}) if rep is not None else {})
     return rows + _loop_row(metrics.get("improve"))
 
 
-def _closed_loop_rows(summ: dict[str, Any]) -> list[HeadlineRow]:
+def _closed_loop_rows(summ: Mapping[str, ReactiveGroup]) -> list[HeadlineRow]:
     """Return the closed loop's rows: the starts, unseen worlds, no-flag and paper policies."""
     rows: list[HeadlineRow] = []
     auto, man = summ.get("training_autonomous"), summ.get("training_manual")
     if auto:
-        t, t_man = auto["time_s_mean"], (man or {}).get("time_s_mean")
+        t, t_man = auto["time_s_mean"], man["time_s_mean"] if man else None
         times = f"time per route {t:.1f} s" if t is not None else "no route completed"
         if man and t_man is not None:
             times += f" (demonstrations {t_man:.1f} s, {of(man)})"
-        if auto.get("path_error_m_mean") is not None:
+        if "path_error_m_mean" in auto:
             times += (
                 f"; {auto['path_error_m_mean']:.2f} m from the nearest demonstrated path (mean)"
             )
@@ -118,7 +148,7 @@ def _closed_loop_rows(summ: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
-def _few(summ: dict[str, Any], key: str) -> str:
+def _few(summ: Mapping[str, ReactiveGroup], key: str) -> str:
     """Say when a comparison drove fewer scenes than the shipped policy (comparison_scenes)."""
     kind = key.split("_autonomous")[0]
     s, base = summ.get(key), summ.get(f"{kind}_autonomous")
@@ -130,15 +160,15 @@ def _few(summ: dict[str, Any], key: str) -> str:
     )
 
 
-def _loop_row(imp: dict[str, Any] | None) -> list[HeadlineRow]:
+def _loop_row(imp: RoundsDoc | None) -> list[HeadlineRow]:
     """Return the supervisor loop in one row: where it ended, its corrections, its data."""
-    if not imp or not imp.get("learning_curve"):
+    if not imp or not imp["learning_curve"]:
         return []
     lc = imp["learning_curve"]
     n = sum(r["interventions"] for r in lc)
-    samples = [r["samples"] for r in lc if r.get("samples")]
+    samples = [r["samples"] for r in lc if r["samples"]]
     ended = "success" if imp["success"] else "no success"
-    first = imp.get("initial_samples", "-")
+    first = imp["initial_samples"]
     grew = f"{first} -> {samples[-1]}" if samples else f"{first} (no update)"
     return [
         (
@@ -150,7 +180,7 @@ def _loop_row(imp: dict[str, Any] | None) -> list[HeadlineRow]:
     ]
 
 
-def _time(s: dict[str, Any]) -> str:
+def _time(s: ReactiveGroup) -> str:
     t = s["time_s_mean"]
     return f"time per route {t:.1f} s" if t is not None else "no route completed"
 
@@ -179,8 +209,10 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
     if selection:
         name = "selection.png"
         out.append((name, TF.fig_reactive_selection(selection, figdir / name)))
-    rep = data.reproduce or {}
-    if "policy" in rep.get("evaluation", {}):
+    rep = reactive_metrics(data.reproduce)
+    if rep is None:
+        return out
+    if "policy" in rep["evaluation"]:
         name = "evaluation.png"
         out.append((name, TF.fig_reactive_evaluation(rep["evaluation"], actions, figdir / name)))
     if "scenarios" in rep and data.rollouts is not None and len(data.rollouts):
@@ -197,15 +229,15 @@ def reactive_figures(cfg: ReactiveConfig, data: ReportInputs, figdir: Path) -> l
     return out
 
 
-def _ablation_table(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
+def _ablation_table(cfg: ReactiveConfig, rep: ReactiveMetrics) -> list[Table]:
     """Tabulate the driver ablation: the shipped driver and each variant, same starts."""
-    summ = metrics.get("reproduce", {}).get("summary", {})
+    summ = rep.get("summary", {})
     base = summ.get("training_autonomous")
-    rep = cfg.reproduce
-    names = (*rep.variants, *(("no_flag",) if rep.no_flag else ()))
+    r = cfg.reproduce
+    names = (*r.variants, *(("no_flag",) if r.no_flag else ()))
     if not names or not base:
         return []
-    unseen = rep.unseen_scenes > 0
+    unseen = r.unseen_scenes > 0
     rows = []
     for name in ("", *names):
         suffix = f"_{name}" if name else ""
@@ -238,9 +270,10 @@ def _ablation_table(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]
     ]  # fmt: skip
 
 
-def _selection_table(metrics: dict[str, Any]) -> list[Table]:
+def _selection_table(metrics: RunMetrics, rep: ReactiveMetrics | None) -> list[Table]:
     """Tabulate ``fit.select``'s grid: every setting's held-out accuracy, the one chosen."""
-    sel = metrics.get("fit", {}).get("selection")
+    fit = _fit(metrics)
+    sel = fit.get("selection") if fit else None
     if not sel:
         return []
     best = sel["chosen"]
@@ -251,10 +284,10 @@ def _selection_table(metrics: dict[str, Any]) -> list[Table]:
         )
         for g in sel["grid"]
     ]  # fmt: skip
-    per = metrics.get("reproduce", {}).get("evaluation", {}).get("policy", {})
-    nested = per.get("settings_per_fold")
+    per = rep["evaluation"].get("policy") if rep is not None else None
+    nested = per.get("settings_per_fold") if per is not None else None
     note = f"{sel['folds']} folds, {sel['samples']} decisions; ties: fewer components, larger floor"
-    if nested:
+    if per is not None and nested:
         chosen = sorted({(s["k_max"], s["reg_covar"]) for s in nested})
         note += (
             ". lfd reproduce chose again without each held-out episode (nested): "
@@ -271,9 +304,9 @@ def _selection_table(metrics: dict[str, Any]) -> list[Table]:
     ]
 
 
-def _sweep_table(metrics: dict[str, Any]) -> list[Table]:
+def _sweep_table(rep: ReactiveMetrics) -> list[Table]:
     """Tabulate the band sweep: worlds completed per band, and where each failure was."""
-    sweep = metrics.get("reproduce", {}).get("sweep")
+    sweep = rep.get("sweep")
     if not sweep:
         return []
     rows = []
@@ -299,13 +332,20 @@ def _sweep_table(metrics: dict[str, Any]) -> list[Table]:
     ]
 
 
-def reactive_tables(cfg: ReactiveConfig, metrics: dict[str, Any]) -> list[Table]:
+def reactive_tables(cfg: ReactiveConfig, metrics: RunMetrics) -> list[Table]:
     """Tabulate the selection, the driver ablation, the band sweep, the confusion matrices."""
-    ev = metrics.get("reproduce", {}).get("evaluation", {})
+    rep = reactive_metrics(metrics.get("reproduce"))
+    out = _selection_table(metrics, rep)
+    if rep is None:
+        return out
+    ev = rep["evaluation"]
     actions = list(cfg.actions.actions)
-    out = _selection_table(metrics) + _ablation_table(cfg, metrics) + _sweep_table(metrics)
-    for key, title in (("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest")):
-        m = ev.get(key, {}).get("confusion")
+    out += _ablation_table(cfg, rep) + _sweep_table(rep)
+    methods: tuple[tuple[Literal["policy", "knn", "random_forest"], str], ...] = (
+        ("policy", "policy"), ("knn", "k-NN"), ("random_forest", "RandomForest"),
+    )  # fmt: skip
+    for key, title in methods:
+        m = ev[key]["confusion"] if key in ev else None
         if not m:
             continue
         out.append(

@@ -12,27 +12,31 @@ Foxglove).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, NotRequired, cast
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe._progress import amount, announce
+from lfdpipe.documents import ModelName
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, write_tables
-from lfdpipe.report.scenarios import summarise
+from lfdpipe.report.metrics import ReproduceMetrics
+from lfdpipe.report.scenarios import GroupCounts, summarise
 from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim.world2d import PathIndex
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.reactive.config import ReactiveConfig, driver_variant
 from lfdpipe.tasks.reactive.drive import (
+    BandRecord,
     ReactiveScenario,
     drive_scenes,
     drive_sweep,
     score_demonstrations,
 )
-from lfdpipe.tasks.reactive.evaluate import leave_one_episode_out
+from lfdpipe.tasks.reactive.evaluate import Evaluation, leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import (
     fit_reactive,
     reactive_meta,
@@ -41,21 +45,61 @@ from lfdpipe.tasks.reactive.fit import (
 )
 from lfdpipe.tasks.reactive.select import nested_predictions
 
-__all__ = ["reproduce_reactive"]
+if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
+    from typing_extensions import ReadOnly
+
+__all__ = ["reproduce_reactive", "ReactiveGroup", "ReactiveMetrics", "reactive_metrics"]
 
 #: closed-loop steps (at most) from which reproduce says how many it may drive
 LARGE_STEPS = 1e6
 _ROLLOUT_COLUMNS = ["scenario", "mode", "t_s", "x", "y", "yaw", "action", "clearance_m"]
 
 
-def _means(rs: list[ReactiveScenario]) -> dict[str, Any]:
+class ReactiveGroup(GroupCounts):
+    """A summary group of reactive runs: the counts, the time of the completed ones."""
+
+    time_s_mean: float | None
+    min_clearance_m: float
+    failures: list[str]
+    path_error_m_mean: NotRequired[float]
+
+
+class ReactiveMetrics(ReproduceMetrics):
+    """The reactive family's ``05_reproduce/metrics.json``: the evaluation, the closed loop.
+
+    ``sweep``: the unseen worlds per band of ``reproduce.sweep``.
+    """
+
+    evaluation: Evaluation
+    scenarios: ReadOnly[NotRequired[Sequence[ReactiveScenario]]]
+    summary: ReadOnly[NotRequired[Mapping[str, ReactiveGroup]]]
+    sweep: NotRequired[list[BandRecord]]
+
+
+def reactive_metrics(doc: ReproduceMetrics | None) -> ReactiveMetrics | None:
+    """Return a reactive run's reproduce document as the family's (None: not reproduced).
+
+    The report reads a run with the task that wrote it (a run folder holds one task's
+    outputs), so the document is the family's.
+    """
+    return cast("ReactiveMetrics | None", doc)
+
+
+def _group(counts: GroupCounts, rs: list[ReactiveScenario]) -> ReactiveGroup:
     ok = [r["time_s"]["total"] for r in rs if r["success"]]
     pe = [r["path_error_m"] for r in rs if "path_error_m" in r]
-    return {
+    group: ReactiveGroup = {
+        "scenes": counts["scenes"],
+        "successes": counts["successes"],
+        "success_rate": counts["success_rate"],
+        "collisions": counts["collisions"],
         "time_s_mean": round(float(np.mean(ok)), 3) if ok else None,
         "min_clearance_m": min(r["min_clearance_m"] for r in rs),
         "failures": sorted(r["name"] for r in rs if not r["success"]),
-    } | ({"path_error_m_mean": round(float(np.mean(pe)), 4)} if pe else {})
+    }
+    if pe:
+        group["path_error_m_mean"] = round(float(np.mean(pe)), 4)
+    return group
 
 
 def _path_errors(
@@ -192,20 +236,20 @@ def _drive_without_flag(
 
 def reproduce_reactive(
     cfg: ReactiveConfig, ctx: ReproduceContext
-) -> tuple[dict[str, Any], dict[str, Any]]:
+) -> tuple[ReactiveMetrics, dict[str, object]]:
     """Evaluate the policy offline and, with a scene, in closed loop; write the tables."""
     feats, meta = ctx.features, reactive_meta(ctx.meta)
     X, y = training_arrays(cfg, feats)
     vocab = tuple(meta["actions"])
     f, r = cfg.fit, cfg.reproduce
     if feats["episode_index"].nunique() < 2:
-        ev: dict[str, Any] = {"note": "one episode: no leave-one-episode-out evaluation"}
+        ev: Evaluation = {"note": "one episode: no leave-one-episode-out evaluation"}
         pred = None
     else:
         episodes = feats["episode_index"].to_numpy()
         nested = f.select and len(np.unique(episodes)) >= 3
         settings = meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
-        ev = leave_one_episode_out(
+        ev, pred = leave_one_episode_out(
             X, y, episodes, vocab,
             k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
             knn_k=r.knn_k, forest_trees=r.forest_trees,
@@ -217,18 +261,14 @@ def reproduce_reactive(
                 "fit.select: two episodes leave none to choose on once one is held out; "
                 "scored with the fitted settings (chosen on both)"
             )
-        pred = ev.pop("predictions")
     truth = feats["truth"].to_numpy(dtype=object)
     has_truth = ~pd.isna(truth)
     if pred is not None and has_truth.any():
         names = np.array(vocab, dtype=object)[pred]
         agree = names[has_truth] == truth[has_truth]
         ev["policy"]["accuracy_vs_truth"] = round(float(np.mean(agree)), 4)
-    metrics: dict[str, Any] = {
-        "task": cfg.task,
-        "model": {"name": ctx.model_name, "version": meta["version"]},
-        "evaluation": ev,
-    }
+    model: ModelName = {"name": ctx.model_name, "version": meta["version"]}
+    metrics: ReactiveMetrics = {"task": cfg.task, "model": model, "evaluation": ev}
     rollouts = pd.DataFrame(columns=_ROLLOUT_COLUMNS)
     events = pd.DataFrame(columns=EVENT_COLUMNS)
     if cfg.scene.given and r.closed_loop:
@@ -252,8 +292,10 @@ def reproduce_reactive(
         )
         records += manual
         rollouts = pd.concat([rollouts, demo_rows], ignore_index=True)
-        metrics["scenarios"] = records
-        metrics["summary"] = summarise(records, _means)
+        metrics = {
+            "task": cfg.task, "model": model, "evaluation": ev, "scenarios": records,
+            "summary": summarise(records, _group),
+        }  # fmt: skip
         if r.sweep_scenes:
             metrics["sweep"] = drive_sweep(cfg, ctx.arrays, vocab, meta.get("side_width"))
         if len(ev_rows):

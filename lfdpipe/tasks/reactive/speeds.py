@@ -8,14 +8,27 @@ closed loop may take its forward speed from the GMR mean for the state it reads.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 
 from lfdpipe.models.gmm import GMMFit, fit_gmm, update_gmm
 from lfdpipe.models.gmr import GMR, log_gaussian
 
-__all__ = ["fit_speeds_gmr", "mean_log_likelihood"]
+__all__ = ["fit_speeds_gmr", "mean_log_likelihood", "SpeedsMetrics"]
+
+
+class SpeedsMetrics(TypedDict):
+    """The speeds' GMM and GMR in ``model.json`` ``metrics.gmr``."""
+
+    log_likelihood: float
+    bic: float
+    bic_curve: dict[str, float]
+    n_components: int
+    n_iter: int
+    converged: bool
+    action_accuracy_train: float
+    speed_rmse: dict[str, float]
 
 
 def fit_speeds_gmr(
@@ -29,7 +42,7 @@ def fit_speeds_gmr(
     max_iter: int,
     tol: float,
     parent: dict[str, np.ndarray] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+) -> tuple[dict[str, np.ndarray], SpeedsMetrics]:
     """Fit the GMM over ``X`` = [inputs, lsp, asp] and GMR to the speeds.
 
     Parameters
@@ -64,7 +77,7 @@ def fit_speeds_gmr(
     p_action = np.stack([resp[:, comp_action == i].sum(axis=1) for i in range(len(actions))], 1)
     pred = np.array(actions, dtype=object)[np.argmax(p_action, axis=1)]
     speeds = model.predict_mean(X[:, :n_in])
-    metrics = {
+    metrics: SpeedsMetrics = {
         "log_likelihood": round(gm.log_likelihood, 6),
         "bic": round(gm.bic, 3),
         "bic_curve": {str(k_): round(v, 3) for k_, v in gm.bic_curve.items()},

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from lfdpipe._configload import to_plain
+from lfdpipe.documents import Json
 from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import ModelMeta, Parent
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.io.lerobot import LeRobotFeatures
 from lfdpipe.io.signals import SONAR_RING, IngestContext
+from lfdpipe.report.metrics import ReproduceMetrics, RunMetrics
 from lfdpipe.schemas import FEATURES_COMMON, read_table
 from lfdpipe.sections import Config
 from lfdpipe.signal.ambiguity import ambiguity_report
@@ -83,7 +84,7 @@ class ReactiveTask(Task[ReactiveConfig]):
             "operator.kind": list(registered_demonstrators()),
         }
 
-    def stage_config(self, stage: str, cfg: Config) -> dict[str, Any]:
+    def stage_config(self, stage: str, cfg: Config) -> dict[str, Json]:
         """Ingest depends on the sensor when its kind needs a geometry (a PointCloud ring)."""
         c = self.config(cfg)
         if stage == "ingest":
@@ -101,7 +102,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         table, stats = reactive_features(self.config(cfg), episode)
         return EpisodeFeatures(table, stats)
 
-    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, Any]:
+    def extract_metrics(self, cfg: Config, features: pd.DataFrame) -> dict[str, object]:
         """How ambiguous features -> action is, with and without the flag.
 
         k-NN accuracy leave-one-episode-out (the flag as a context neighbours share) and
@@ -157,7 +158,7 @@ class ReactiveTask(Task[ReactiveConfig]):
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """Leave-one-episode-out evaluation; the closed loop when a scene is given."""
         return reproduce_reactive(self.config(cfg), ctx)
 
@@ -225,7 +226,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         """Return ``[report] claims``: a document's figure per headline quantity."""
         return dict(self.config(cfg).report.claims)
 
-    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+    def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Measured numbers: accuracy against the baselines, the closed loop."""
         return reactive_headline(metrics)
 
@@ -233,7 +234,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         """Features by action, the evaluation, the driven paths."""
         return reactive_figures(self.config(cfg), data, figdir)
 
-    def tables(self, cfg: Config, metrics: dict[str, Any]) -> list[Table]:
+    def tables(self, cfg: Config, metrics: RunMetrics) -> list[Table]:
         """Tabulate the held-out confusion matrices of the policy and its baselines."""
         return reactive_tables(self.config(cfg), metrics)
 

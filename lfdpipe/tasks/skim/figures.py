@@ -7,12 +7,14 @@ caption.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 
@@ -22,6 +24,8 @@ from lfdpipe.report.figures import (
     save,
 )
 from lfdpipe.tasks.frameskill.figures import fig_sweep as family_sweep
+from lfdpipe.tasks.skim.config import DrossBathScene
+from lfdpipe.tasks.skim.scoring import Dross, SkimGroup, SkimScenario
 
 __all__ = [
     "fig_dross",
@@ -32,8 +36,17 @@ __all__ = [
 ]
 
 
-def _dross_timeline(ax: Any, rec: dict[str, Any], per_ball: float, penalty: float) -> None:
-    d = rec["dross"]
+class _Scored(NamedTuple):
+    """One scored budget run of a scene: how it was run, its efficiency and dross."""
+
+    name: str
+    mode: str
+    efficiency_pct: float
+    dross: Dross
+
+
+def _dross_timeline(ax: Axes, rec: _Scored, per_ball: float, penalty: float) -> None:
+    d = rec.dross
     tl = d["timeline"]
     eff = np.array(tl["in_bucket"]) * per_ball - np.array(tl["spilled"]) * penalty
     for op in d["operations"]:
@@ -48,7 +61,7 @@ def _dross_timeline(ax: Any, rec: dict[str, Any], per_ball: float, penalty: floa
         xlim=(0, d["budget_s"]),
         xlabel="time in the budget (s)",
         ylabel="efficiency (%), balls",
-        title=f"{rec['name']} {rec['mode']}: {rec['efficiency_pct']:.0f} %, "
+        title=f"{rec.name} {rec.mode}: {rec.efficiency_pct:.0f} %, "
         f"{d['raking_operations']} raking and {d['scooping_operations']} scooping "
         "operations",
     )
@@ -56,21 +69,25 @@ def _dross_timeline(ax: Any, rec: dict[str, Any], per_ball: float, penalty: floa
     ax.legend(fontsize=SMALL, loc="upper left")
 
 
-def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, path: Path) -> str:
+def fig_dross(records: Sequence[SkimScenario], per_ball: float, penalty: float, path: Path) -> str:
     """Thesis Figs. 5.4-5.5: dross removed in the 100 s budget, every scene and one timeline."""
-    runs = [r for r in records if r.get("dross", {}).get("timeline")]
-    first = runs[0]["name"]
-    shown = [r for r in runs if r["name"] == first]
-    runs += [r["replay"] | {"name": r["name"], "mode": "replayed"} for r in runs if r.get("replay")]
+    scored = [r for r in records if "dross" in r and r["dross"]["timeline"]]
+    runs = [_Scored(r["name"], r["mode"], r["efficiency_pct"], r["dross"]) for r in scored]
+    first = runs[0].name
+    shown = [r for r in runs if r.name == first]
+    runs += [
+        _Scored(r["name"], "replayed", p["efficiency_pct"], p["dross"])
+        for r in scored if (p := r.get("replay"))
+    ]  # fmt: skip
     fig = plt.figure(figsize=(11, 2.8 + 2.4 * len(shown)))
     grid = fig.add_gridspec(len(shown), 2, width_ratios=(1.1, 1.0))
     bars = fig.add_subplot(grid[:, 0])
-    names = sorted({r["name"] for r in runs})
-    modes = [m for m in ("autonomous", "manual", "replayed") if any(r["mode"] == m for r in runs)]
+    names = sorted({r.name for r in runs})
+    modes = [m for m in ("autonomous", "manual", "replayed") if any(r.mode == m for r in runs)]
     width = 0.8 / len(modes)
     colours = {"autonomous": "#c44e52", "manual": "0.35", "replayed": "0.75"}
     for i, mode in enumerate(modes):
-        val = {r["name"]: r["efficiency_pct"] for r in runs if r["mode"] == mode}
+        val = {r.name: r.efficiency_pct for r in runs if r.mode == mode}
         ys = [val.get(n, np.nan) for n in names]
         mean = float(np.nanmean(ys))
         bars.barh(np.arange(len(names)) + i * width, ys, width, color=colours[mode],
@@ -103,7 +120,7 @@ def fig_dross(records: list[dict[str, Any]], per_ball: float, penalty: float, pa
 
 
 def fig_skim_scenes(
-    rollouts: pd.DataFrame, records: list[dict[str, Any]], scene: Any, path: Path
+    rollouts: pd.DataFrame, records: Sequence[SkimScenario], scene: DrossBathScene, path: Path
 ) -> str:
     """Every scene's reproduction from above with its task frames (small multiples)."""
     auto = [r for r in records if r["mode"] == "autonomous"]
@@ -143,7 +160,7 @@ def fig_skim_scenes(
     )
 
 
-def _skim_outcome(rec: dict[str, Any], g: pd.DataFrame, frames: list[Any]) -> str:
+def _skim_outcome(rec: SkimScenario, g: pd.DataFrame, frames: list[tuple[str, list[float]]]) -> str:
     """Return a panel title's outcome: stopped, or how far the tool ended from the bucket."""
     if not rec["success"]:
         return "stopped"
@@ -190,7 +207,7 @@ def fig_raking_height(rollouts: pd.DataFrame, zinc: float, path: Path) -> str:
     return text
 
 
-def fig_subtask_times(summary: dict[str, Any], path: Path) -> str:
+def fig_subtask_times(summary: Mapping[str, SkimGroup], path: Path) -> str:
     """Thesis Fig. 5.3: time per sub-task, manual vs autonomous."""
     keys = [
         k

@@ -2,20 +2,29 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from lfdpipe.report.document import of, plural
+from lfdpipe.report.metrics import RunMetrics
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.report import model_figures, sweep_comment, timing_rows
 from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.skim.scoring import (
+    Dross,
+    SkimGroup,
+    SkimScenario,
+    SkimTiming,
+    skim_metrics,
+)
 
 __all__ = ["skim_headline", "skim_figures"]
 
 
-def _timing_comment(timing: dict[str, Any] | None, speed_factor: float | None) -> str:
+def _timing_comment(timing: SkimTiming | None, speed_factor: float | None) -> str:
     """Say how the cycle was timed: retimed under the limits (and the sweep), or a setting."""
     if timing is None or timing.get("source") != "time_optimal":
         sf = speed_factor if timing is None else timing.get("speed_factor")
@@ -31,7 +40,7 @@ def _timing_comment(timing: dict[str, Any] | None, speed_factor: float | None) -
 
 
 def _cycle_rows(
-    auto: dict[str, Any], man: dict[str, Any], timing: dict[str, Any] | None,
+    auto: SkimGroup, man: SkimGroup, timing: SkimTiming | None,
     speed_factor: float | None,
 ) -> list[HeadlineRow]:  # fmt: skip
     t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
@@ -85,7 +94,9 @@ def _cycle_rows(
     ]
 
 
-def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
+def _loop_rows(
+    metrics: RunMetrics, runs: Sequence[SkimScenario], gen: SkimGroup | None
+) -> list[HeadlineRow]:
     rows: list[HeadlineRow] = []
     imp = metrics.get("improve")
     if imp and imp.get("learning_curve"):
@@ -102,13 +113,11 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
                 "is added to the training data and the TP-GMMs refitted",
             )
         )
-    gen = s.get("generalisation_autonomous")
     if gen:
-        runs = [
-            r for r in metrics.get("reproduce", {}).get("scenarios", [])
-            if r["kind"] == "generalisation" and r["mode"] == "autonomous"
+        failed = [
+            r["name"] for r in runs
+            if r["kind"] == "generalisation" and r["mode"] == "autonomous" and not r["success"]
         ]  # fmt: skip
-        failed = [r["name"] for r in runs if not r["success"]]
         rows.append(
             (
                 "unseen scenes completed",
@@ -120,23 +129,23 @@ def _loop_rows(metrics: dict[str, Any], s: dict[str, Any]) -> list[HeadlineRow]:
     return rows
 
 
-def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
-    records = metrics.get("reproduce", {}).get("scenarios", [])
+def _dross_rows(records: Sequence[SkimScenario]) -> list[HeadlineRow]:
     eff = [r for r in records if r.get("efficiency_pct") is not None]
     if not eff:
         return []
-    by_mode: dict[str, list[dict[str, Any]]] = {}
+    # per mode, each scored run's efficiency and dross
+    by_mode: dict[str, list[tuple[float, Dross]]] = {}
     for r in eff:
-        by_mode.setdefault(r["mode"], []).append(r)
+        by_mode.setdefault(r["mode"], []).append((r["efficiency_pct"], r["dross"]))
     # the demonstrations replayed open loop, kept with the manual (closed-loop) records
-    replayed = [r["replay"] | {"name": r["name"]} for r in eff if r.get("replay")]
+    replayed = [(p["efficiency_pct"], p["dross"]) for r in eff if (p := r.get("replay"))]
     if replayed:
         by_mode["replayed"] = replayed
     parts = []
     for mode, rs in by_mode.items():
-        pct = np.array([r["efficiency_pct"] for r in rs])
-        balls = sum(r["dross"]["balls_in_bucket"] for r in rs)
-        spilled = sum(r["dross"]["balls_spilled"] for r in rs)
+        pct = np.array([e for e, _ in rs])
+        balls = sum(d["balls_in_bucket"] for _, d in rs)
+        spilled = sum(d["balls_spilled"] for _, d in rs)
         spread = f" ± {pct.std():.0f}" if len(rs) > 1 else ""
         parts.append(
             f"{mode} {pct.mean():.0f}{spread} % ({balls} in, {spilled} spilled; "
@@ -161,17 +170,21 @@ def _dross_rows(metrics: dict[str, Any]) -> list[HeadlineRow]:
     ]
 
 
-def skim_headline(metrics: dict[str, Any]) -> list[HeadlineRow]:
+def skim_headline(metrics: RunMetrics) -> list[HeadlineRow]:
     """(quantity, ours, seed document, comment) rows of the skim report."""
-    s = metrics.get("reproduce", {}).get("summary", {})
+    rep = skim_metrics(metrics.get("reproduce"))
+    if rep is None:  # not reproduced: nothing measured to show
+        return []
+    s = rep.get("summary", {})
+    records = rep.get("scenarios", [])
     auto, man = s.get("training_autonomous"), s.get("training_manual")
-    rep = metrics["reproduce"]
     rows = (
         _cycle_rows(auto, man, rep.get("timing"), rep.get("speed_factor")) if auto and man else []
     )
-    runs = [r for r in rep.get("scenarios", []) if r["mode"] == "autonomous"]
+    runs = [r for r in records if r["mode"] == "autonomous"]
     rows += timing_rows(runs, "the joint and task limits")
-    return rows + _loop_rows(metrics, s) + _dross_rows(metrics)
+    gen = s.get("generalisation_autonomous")
+    return rows + _loop_rows(metrics, records, gen) + _dross_rows(records)
 
 
 def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[Figure]:
@@ -180,39 +193,40 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
 
     if data.rollouts is None or data.reproduce is None:
         return []
-    roll, rep = data.rollouts, data.reproduce
+    roll, rep = data.rollouts, skim_metrics(data.reproduce)
+    assert rep is not None  # checked above
+    summ, records = rep.get("summary", {}), rep.get("scenarios", [])
     out: list[Figure] = [
         (
             "raking_height.png",
             TF.fig_raking_height(roll, cfg.scene.zinc_level_m, figdir / "raking_height.png"),
         ),
-        ("subtask_times.png", TF.fig_subtask_times(rep["summary"], figdir / "subtask_times.png")),
+        ("subtask_times.png", TF.fig_subtask_times(summ, figdir / "subtask_times.png")),
     ]
     sweep = (rep.get("timing") or {}).get("sweep")
     if sweep:
-        man = rep["summary"].get("training_manual", {}).get("time_s_mean", {}).get("total")
+        group = summ.get("training_manual")
+        man = group["time_s_mean"].get("total") if group else None
         out.append(("sweep.png", TF.fig_sweep(sweep, man, figdir / "sweep.png")))
-    timed = [r for r in rep["scenarios"] if r["mode"] == "autonomous" and r.get("timing")]
+    timed = [r for r in records if r["mode"] == "autonomous" and r.get("timing")]
     if timed:
         out.append(("retimed_speed.png", _speed_figure(cfg, roll, timed[0], figdir)))
-    if any(r.get("dross", {}).get("timeline") for r in rep["scenarios"]):
+    if any("dross" in r and r["dross"]["timeline"] for r in records):
         r = cfg.reproduce
         out.append(
             (
                 "dross.png",
                 TF.fig_dross(
-                    rep["scenarios"], r.efficiency_per_ball_pct, r.spill_penalty_pct,
+                    records, r.efficiency_per_ball_pct, r.spill_penalty_pct,
                     figdir / "dross.png",
                 ),
             )
         )  # fmt: skip
-    out.append(
-        ("scenes.png", TF.fig_skim_scenes(roll, rep["scenarios"], cfg.scene, figdir / "scenes.png"))
-    )
+    out.append(("scenes.png", TF.fig_skim_scenes(roll, records, cfg.scene, figdir / "scenes.png")))
     return out
 
 
-def _speed_figure(cfg: SkimConfig, roll: Any, rec: dict[str, Any], figdir: Path) -> str:
+def _speed_figure(cfg: SkimConfig, roll: pd.DataFrame, rec: SkimScenario, figdir: Path) -> str:
     """Draw the tool's speed along the first retimed scene's commanded path, with its limits."""
     from lfdpipe.tasks.frameskill.figures import fig_retimed_speed
 

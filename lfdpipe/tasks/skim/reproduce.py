@@ -49,7 +49,7 @@ from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import wrap_angle, yaw_tilt
-from lfdpipe.sim.retime import ToolLimits, retime
+from lfdpipe.sim.retime import SubtaskTiming, ToolLimits, retime
 from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import SkimRollout, Trajectory, execute, scene_joint_path
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
@@ -67,7 +67,10 @@ from lfdpipe.tasks.frameskill.sweep import (
 )
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.scoring import (
+    Dross,
+    SkimMetrics,
     SkimScenario,
+    SkimTiming,
     efficiency,
     operations,
     score_run,
@@ -409,7 +412,7 @@ def _scored(job: _SceneRun, ro: SkimRollout) -> SkimScenario:
     return rec
 
 
-def _dross(ro: SkimRollout, cfg: SkimConfig) -> dict[str, Any]:
+def _dross(ro: SkimRollout, cfg: SkimConfig) -> Dross:
     """Return the dross-removal record of one budget run."""
     r = cfg.reproduce
     ops = operations(ro.label, r.rate_hz)
@@ -510,7 +513,7 @@ class Cycle:
     """A scene's learned cycle, and (retimed) per sub-task its times and what bounds them."""
 
     traj: Trajectory
-    timing: dict[str, dict[str, Any]] | None = None
+    timing: dict[str, SubtaskTiming] | None = None
 
 
 @dataclass(frozen=True)
@@ -582,7 +585,7 @@ def _retime_jobs(
 
 def scene_cycles(
     cfg: SkimConfig, scenes: list[Scene], physics: SkimScene, plans: dict[str, Trajectory],
-) -> tuple[dict[str, Cycle], dict[str, Any], dict[str, SkimRollout]]:  # fmt: skip
+) -> tuple[dict[str, Cycle], SkimTiming, dict[str, SkimRollout]]:  # fmt: skip
     """Return each scene's learned cycle by name, the ``timing`` record, the swept runs.
 
     ``timing = "demonstrated"``: the plans as they are (each sub-task its demonstrated
@@ -592,8 +595,8 @@ def scene_cycles(
     """
     r = cfg.reproduce
     if r.timing != "time_optimal":
-        record = {"source": "demonstrated", "speed_factor": r.speed_factor}
-        return {name: Cycle(plan) for name, plan in plans.items()}, record, {}
+        plain: SkimTiming = {"source": "demonstrated", "speed_factor": r.speed_factor}
+        return {name: Cycle(plan) for name, plan in plans.items()}, plain, {}
     retimes = _retime_jobs(cfg, scenes, physics, plans)
     limits, sweep = r.tool(), None
     swept: dict[str, tuple[SkimRollout, Cycle]] = {}
@@ -603,7 +606,7 @@ def scene_cycles(
     todo = [replace(retimes[sc.name], limits=limits) for sc in scenes if sc.name not in swept]
     done = iter(map_ordered(_retime_one, todo, cfg.executor, "retiming"))
     cycles = {sc.name: swept[sc.name][1] if sc.name in swept else next(done) for sc in scenes}
-    record = {
+    record: SkimTiming = {
         "source": "time_optimal",
         "tool_limits": limits_record(limits),
         "sweep": sweep,
@@ -626,7 +629,7 @@ def reproduction_physics(cfg: SkimConfig) -> SkimScene:
     return replace(cfg.scene, time_step_s=r.time_step_s, solver_iterations=r.solver_iterations)
 
 
-def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, Any], dict[str, Any]]:
+def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[SkimMetrics, dict[str, object]]:
     """Reproduce and score every scene into ``ctx.out``; return metrics and manifest fields."""
     segs = read_table(ctx.run_dir / "03_segment" / "segments.parquet").to_pandas()
     frames = read_table(ctx.run_dir / "02_extract" / "frames.parquet").to_pandas()
@@ -642,7 +645,7 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[dict[str, An
     cycles, timing, swept = scene_cycles(cfg, scenes, physics, plans)
     runs = _drive(cfg, ctx, scenes, physics, cycles, swept)
     _budget(cfg, ctx, scenes, physics, cycles, runs.records)
-    metrics = {
+    metrics: SkimMetrics = {
         "task": cfg.task,
         "model": {"name": ctx.model_name, "version": meta["version"]},
         "speed_factor": timing.get("speed_factor"),

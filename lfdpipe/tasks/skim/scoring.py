@@ -12,23 +12,73 @@ training scenes, the mean distance to the scene's own demonstration at equal pha
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
 
 import numpy as np
 
-from lfdpipe.report.scenarios import ScenarioRecord, summarise
+from lfdpipe.report.metrics import ReproduceMetrics
+from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
+from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.sim.skim_exec import SkimRollout
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
+if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
+    from typing_extensions import ReadOnly
+
 __all__ = [
     "SkimScenario",
+    "Operation",
+    "Dross",
+    "Replay",
+    "SkimGroup",
+    "SkimTiming",
+    "SkimMetrics",
+    "skim_metrics",
     "disturbance",
     "efficiency",
     "operations",
     "score_run",
     "summary",
 ]
+
+
+class Operation(TypedDict):
+    """One raking (T2) or scooping (T3) operation of a budget run (s from its start)."""
+
+    kind: str
+    start_s: float
+    end_s: float
+
+
+class DrossTimeline(TypedDict):
+    """The balls in the bucket and spilled over a budget run, sampled."""
+
+    t_s: list[float]
+    in_bucket: list[int]
+    spilled: list[int]
+
+
+class Dross(TypedDict):
+    """The dross removal of one budget run: the balls, the operations, their timeline."""
+
+    budget_s: float
+    executed_s: float
+    stopped: bool
+    balls_in_bucket: int
+    balls_spilled: int
+    raking_operations: int
+    scooping_operations: int
+    operations: list[Operation]
+    timeline: DrossTimeline
+
+
+class Replay(TypedDict):
+    """A manual record's demonstration repeated open loop over the budget."""
+
+    efficiency_pct: float
+    dross: Dross
 
 
 class SkimScenario(ScenarioRecord, total=False):
@@ -38,13 +88,55 @@ class SkimScenario(ScenarioRecord, total=False):
     distance_to_demo_m: float | None
     frames: dict[str, list[float]]
     efficiency_pct: float
-    dross: dict[str, Any]
+    dross: Dross
     #: manual records: the demonstration repeated open loop over the budget
-    replay: dict[str, Any]
+    replay: Replay
     tracking_m: dict[str, float]
     joint_speed_use: float
     #: timing = "time_optimal": per sub-task, the retimed, demonstrated and bound times (s)
-    timing: dict[str, dict[str, Any]]
+    timing: dict[str, SubtaskTiming]
+
+
+class SkimGroup(GroupCounts):
+    """A summary group of skim runs: the counts, tracking, time per sub-task, the raking."""
+
+    deviation_warnings: int
+    tracking_max_m: float
+    joint_speed_use_max: float
+    time_s_mean: dict[str, float]
+    t2_height_std_m_mean: float
+
+
+class SkimTiming(TypedDict, total=False):
+    """``metrics.json`` ``timing``: how the cycle was timed.
+
+    ``source = "demonstrated"``: at ``speed_factor``; ``"time_optimal"``: retimed under
+    the tool limits used (``tool_limits``), chosen by the limit sweep (``sweep``: its
+    document, None without one).
+    """
+
+    source: str
+    speed_factor: float
+    tool_limits: dict[str, dict[str, float]]
+    sweep: dict[str, Any] | None
+
+
+class SkimMetrics(ReproduceMetrics):
+    """The skim's ``05_reproduce/metrics.json``: the timing, every scene run, their summary."""
+
+    speed_factor: float | None
+    timing: SkimTiming
+    scenarios: ReadOnly[NotRequired[Sequence[SkimScenario]]]
+    summary: ReadOnly[NotRequired[Mapping[str, SkimGroup]]]
+
+
+def skim_metrics(doc: ReproduceMetrics | None) -> SkimMetrics | None:
+    """Return a skim run's reproduce document as the skim's (None: not reproduced).
+
+    The report reads a run with the task that wrote it (a run folder holds one task's
+    outputs), so the document is the skim's.
+    """
+    return cast("SkimMetrics | None", doc)
 
 
 def disturbance(z: np.ndarray, zinc: float, rate_hz: float) -> dict[str, float]:
@@ -76,13 +168,13 @@ def efficiency(in_bucket: int, spilled: int, per_ball: float, penalty: float) ->
     return round(in_bucket * per_ball - spilled * penalty, 2)
 
 
-def operations(labels: list[str], rate_hz: float) -> list[dict[str, Any]]:
+def operations(labels: list[str], rate_hz: float) -> list[Operation]:
     """Raking (T2) and scooping (T3) operations as runs of ticks: kind, start_s, end_s.
 
     A run cut off by the end of the budget still counts (it was started).
     """
     kinds = {"T2": "raking", "T3": "scooping"}
-    out: list[dict[str, Any]] = []
+    out: list[Operation] = []
     start = 0
     for i in range(1, len(labels) + 1):
         if i == len(labels) or labels[i] != labels[start]:
@@ -142,14 +234,18 @@ def score_run(
     return rec
 
 
-def summary(records: list[SkimScenario]) -> dict[str, Any]:
+def summary(records: list[SkimScenario]) -> dict[str, SkimGroup]:
     """Return the per kind and mode means of the scenario records (``metrics.json``)."""
-    return summarise(records, _means)
+    return summarise(records, _group)
 
 
-def _means(rs: list[SkimScenario]) -> dict[str, Any]:
+def _group(counts: GroupCounts, rs: list[SkimScenario]) -> SkimGroup:
     """Deviation warnings, tracking, time per sub-task and the raking disturbance of a group."""
     return {
+        "scenes": counts["scenes"],
+        "successes": counts["successes"],
+        "success_rate": counts["success_rate"],
+        "collisions": counts["collisions"],
         "deviation_warnings": sum(r["deviation_warnings"] for r in rs),
         "tracking_max_m": round(max(r["tracking_m"]["max"] for r in rs), 5),
         "joint_speed_use_max": round(max(r["joint_speed_use"] for r in rs), 4),

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 from lfdpipe.io.lerobot import LeRobotFeatures
+from lfdpipe.report.metrics import ReproduceMetrics, RunMetrics
 from lfdpipe.schemas import FEATURES_COMMON
 from lfdpipe.sections import Config
 from lfdpipe.sim.teleop_skim import record_skim_demo
@@ -71,7 +71,7 @@ class DrossBathCell(SkillHooks[SkimConfig]):
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
-    ) -> tuple[dict[str, Any], dict[str, Any]]:
+    ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """TP-GMR cycles on the arm behind the safety monitor; the demonstrations replayed."""
         return reproduce_skim(self.config(cfg), ctx)
 
@@ -96,7 +96,7 @@ class DrossBathCell(SkillHooks[SkimConfig]):
         """Return the moved-bucket loop: the supervisor rakes and scoops where T3 misses."""
         return SkimLoop(self.config(cfg), ctx)
 
-    def headline(self, cfg: Config, metrics: dict[str, Any]) -> list[HeadlineRow]:
+    def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Return the thesis' claims next to ours."""
         return skim_headline(metrics)
 
