@@ -17,10 +17,11 @@ import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
-from lfdpipe.errors import ConfigError
+from lfdpipe.errors import ConfigError, InputError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.schemas import read_table
 from lfdpipe.tasks import load_config
+from lfdpipe.tasks.frameskill.config import ArmControl
 from tests.conftest import CONFIGS, copy_run
 
 
@@ -581,3 +582,29 @@ def test_a_family_refuses_another_familys_model(reach_run: Path) -> None:
         r"reactive policy's per-action GMM",
     ):
         reactive_meta(meta)
+
+
+def test_the_retimers_joint_limits_are_one_rule_for_the_family_and_the_cells() -> None:
+    """``ArmControl.joint_limits``: the first joints' limits; a joint after them holds still."""
+    t = np.linspace(0.0, 1.0, 5)
+    still_finger = np.c_[t, 2 * t, np.full(5, 0.04)]  # two joints move, the finger holds
+    urdf_vel = np.array([1.0, 2.0, 0.5])
+    r = ArmControl(joint_accel_limits_dps2=(90.0, 180.0))
+    vel, acc = r.joint_limits(still_finger, urdf_vel, "arm.urdf")
+    assert vel.tolist() == [1.0, 2.0]  # the URDF's, for the joints the retimer sees
+    assert np.allclose(acc, [np.pi / 2, np.pi])
+    own = ArmControl(joint_accel_limits_dps2=(90.0, 180.0), joint_speed_limits_dps=(45.0, 90.0))
+    assert np.allclose(
+        own.joint_limits(still_finger, urdf_vel, "arm.urdf")[0], [np.pi / 4, np.pi / 2]
+    )
+    moving = still_finger.copy()
+    moving[:, 2] = t
+    with pytest.raises(InputError, match=r"arm\.urdf's 3 movable joints, and joint 2 after them"):
+        r.joint_limits(moving, urdf_vel, "arm.urdf")
+    short = ArmControl(joint_accel_limits_dps2=(90.0, 180.0), joint_speed_limits_dps=(45.0,))
+    with pytest.raises(InputError, match=r"joint_speed_limits_dps: 1: give one per joint"):
+        short.joint_limits(still_finger, urdf_vel, "arm.urdf")
+    with pytest.raises(InputError, match=r"4 limits for arm\.urdf's 3 movable joints"):
+        ArmControl(joint_accel_limits_dps2=(90.0,) * 4).joint_limits(
+            still_finger, urdf_vel, "arm.urdf"
+        )

@@ -15,6 +15,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+import numpy as np
+import numpy.typing as npt
+
 from lfdpipe.errors import InputError
 from lfdpipe.io.urdf import Urdf, read_urdf, resolve_urdf
 from lfdpipe.sections import (
@@ -391,6 +394,36 @@ class ArmControl(Section):
     def tool(self) -> dict[str, ToolLimits]:
         """Return each sub-task's limits on the tool, by name."""
         return {k: v.limits() for k, v in self.tool_limits.items()}
+
+    def joint_limits(
+        self, q: npt.NDArray[np.float64], urdf_vel: npt.NDArray[np.float64], urdf: str
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Return the retimer's joint velocity and acceleration limits (rad/s, rad/s^2).
+
+        ``q`` (n, dof): the joint path to retime; ``urdf_vel``: the URDF's velocity limits,
+        used where ``joint_speed_limits_dps`` is empty. ``joint_accel_limits_dps2`` gives
+        the first joints' limits in the URDF's order; a joint after them (a gripper's
+        finger) must hold still along the path, and the retimer sees the first
+        ``len(acc)`` joints only (``q[:, :len(acc)]``). InputError naming ``urdf``
+        otherwise.
+        """
+        vel = np.radians(self.joint_speed_limits_dps) if self.joint_speed_limits_dps else urdf_vel
+        acc = np.radians(np.asarray(self.joint_accel_limits_dps2, dtype=np.float64))
+        n = len(acc)
+        moving = [j for j in range(n, q.shape[1]) if np.ptp(q[:, j]) > 1e-9]
+        if n > q.shape[1] or moving or len(vel) < n:
+            raise InputError(
+                f"[reproduce] joint_accel_limits_dps2: {n} limits for {urdf}'s "
+                f"{q.shape[1]} movable joints"
+                + (f", and joint {moving[0]} after them moves along the path" if moving else "")
+                + (
+                    f", joint_speed_limits_dps: {len(vel)}"
+                    if len(vel) < n and self.joint_speed_limits_dps
+                    else ""
+                )
+                + ": give one per joint that moves, in the URDF's order"
+            )
+        return np.asarray(vel[:n], dtype=np.float64), acc
 
     def check_timing(self, subtasks: list[str]) -> None:
         """Raise KeyCheck unless the timing's settings fit: accel limits, known sub-tasks."""

@@ -176,27 +176,14 @@ def _retimed(
 ) -> Retimed:  # fmt: skip
     """Return ``traj`` retimed by TOPP-RA under the joints' limits (``timing = "time_optimal"``).
 
-    ``joint_accel_limits_dps2`` gives the first joints' acceleration limits (URDF order);
-    a joint after them - a gripper's finger - must hold still along the path. The tool's
-    limits are ``limits`` (default: the config's ``tool_limits``).
+    The joints' limits: :meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`;
+    the tool's are ``limits`` (default: the config's ``tool_limits``).
     """
     r = cfg.reproduce
     q = joint_path(world, traj)
-    vel = (
-        np.radians(r.joint_speed_limits_dps) if r.joint_speed_limits_dps else world.velocity_limits
-    )
-    acc = np.radians(np.asarray(r.joint_accel_limits_dps2, dtype=np.float64))
-    n = len(acc)
-    moving = [j for j in range(n, q.shape[1]) if np.ptp(q[:, j]) > 1e-9]
-    if n > q.shape[1] or moving:
-        raise InputError(
-            f"[reproduce] joint_accel_limits_dps2: {n} limits for {world.urdf}'s "
-            f"{q.shape[1]} movable joints"
-            + (f", and joint {moving[0]} after them moves along the path" if moving else "")
-            + ": give one per joint that moves, in the URDF's order"
-        )
+    vel, acc = r.joint_limits(q, world.velocity_limits, world.urdf)
     tool = r.tool() if limits is None else limits
-    return retime(traj, q[:, :n], vel[:n], acc, r.limit_fraction, cfg.extract.rate_hz, tool)
+    return retime(traj, q[:, : len(acc)], vel, acc, r.limit_fraction, cfg.extract.rate_hz, tool)
 
 
 def _demo_poses(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:

@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
@@ -537,17 +536,17 @@ class _RetimeJob:
 
     cfg: SkimConfig
     plan: Trajectory
-    q: np.ndarray  # (n, dof) the joint path
+    q: np.ndarray  # (n, dof) the joint path, the joints the limits hold for
     vel: np.ndarray  # (dof,) the joints' velocity limits (rad/s)
+    acc: np.ndarray  # (dof,) and acceleration limits (rad/s^2)
     limits: dict[str, ToolLimits]
 
 
 def _retime_one(job: _RetimeJob) -> Cycle:
     """Retime one scene's cycle by TOPP-RA (:func:`~lfdpipe.sim.retime.retime`)."""
     r, plan = job.cfg.reproduce, job.plan
-    acc = np.radians(np.asarray(r.joint_accel_limits_dps2, dtype=np.float64))
     rt = retime(
-        plan.tool(), job.q, job.vel, acc, r.limit_fraction, r.rate_hz, job.limits,
+        plan.tool(), job.q, job.vel, job.acc, r.limit_fraction, r.rate_hz, job.limits,
         {"yaw": plan.yaw, "tilt": plan.tilt},
     )  # fmt: skip
     out = rt.traj
@@ -562,9 +561,9 @@ def _retime_jobs(
     """Return each scene's retiming, by name: its joint path by IK, the limits of the config.
 
     The joints come from IK every ``ik_every`` ticks in the scene, teleported
-    (:func:`~lfdpipe.sim.skim_exec.scene_joint_path`); their limits are
-    ``joint_speed_limits_dps`` (or the URDF's) and ``joint_accel_limits_dps2``, the
-    tool's each sub-task's ``tool_limits``.
+    (:func:`~lfdpipe.sim.skim_exec.scene_joint_path`); their limits are the family's
+    (:meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`), the tool's each
+    sub-task's ``tool_limits``.
     """
     r = cfg.reproduce
     jobs = [_JointsJob(physics, sc.frames, plans[sc.name], r.ik_every) for sc in scenes]
@@ -572,14 +571,8 @@ def _retime_jobs(
     for sc, (q, urdf_vel) in zip(
         scenes, map_ordered(_joints_one, jobs, cfg.executor, "joint paths"), strict=True
     ):
-        vel = np.radians(r.joint_speed_limits_dps) if r.joint_speed_limits_dps else urdf_vel
-        if len(r.joint_accel_limits_dps2) != q.shape[1] or len(vel) != q.shape[1]:
-            raise InputError(
-                f"[reproduce] joint_speed_limits_dps and joint_accel_limits_dps2: one per joint "
-                f"of {physics.arm_urdf} ({q.shape[1]}), got {len(vel)} and "
-                f"{len(r.joint_accel_limits_dps2)}"
-            )
-        out[sc.name] = _RetimeJob(cfg, plans[sc.name], q, np.asarray(vel), r.tool())
+        vel, acc = r.joint_limits(q, urdf_vel, physics.arm_urdf)
+        out[sc.name] = _RetimeJob(cfg, plans[sc.name], q[:, : len(acc)], vel, acc, r.tool())
     return out
 
 
