@@ -191,10 +191,9 @@ def _rollout_figures(cfg: SkimConfig, data: ReportInputs, figdir: Path) -> list[
     """Raking height, time per sub-task, dross over the budget, every scene from above."""
     from lfdpipe.tasks.skim import figures as TF  # matplotlib loads only to draw
 
-    if data.rollouts is None or data.reproduce is None:
-        return []
     roll, rep = data.rollouts, skim_metrics(data.reproduce)
-    assert rep is not None  # checked above
+    if roll is None or rep is None:
+        return []
     summ, records = rep.get("summary", {}), rep.get("scenarios", [])
     out: list[Figure] = [
         (
