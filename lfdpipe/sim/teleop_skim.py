@@ -35,13 +35,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.rosout import stamp_msg as _stamp
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames, scoop_front
 from lfdpipe.sim.skim_exec import Observation, Trajectory
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
-from lfdpipe.sim.teleop_tunnel import EPOCH_NS
 
 __all__ = [
     "SkimDemoStats",

@@ -153,10 +153,10 @@ def _write_readme(cfg: Config, out: Path, results: list[SynthResult], options: l
     """Describe the dataset: how it was made, topics, rates, counts (deterministic)."""
     cfg_name, out_name = _rel(cfg.source), _rel(out)
     lines = [
-        f"# Sample dataset: {cfg.task}",
+        f"# Sample dataset: {cfg.source.stem}",
         "",
         "Simulated teleoperation recorded by `lfd synth` in the "
-        f"{get_task(cfg.task).synth_world} of "
+        f"{get_task(cfg.task).synth_world_of(cfg)} of "
         f"`{cfg_name}`, written as real robots write it: MCAP, ROS 2 profile, CDR "
         "messages with their `ros2msg` schemas embedded (from the rosbags type store, "
         "ROS 2 Humble definitions).",

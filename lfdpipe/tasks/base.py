@@ -411,6 +411,10 @@ class Task(ABC, Generic[C]):
     #: What a recorded log holds: (topic, type, rate, content) rows for its README.
     synth_topics: ClassVar[tuple[tuple[str, str, str, str], ...]] = ()
 
+    def synth_world_of(self, cfg: Config) -> str:
+        """Return what ``cfg``'s demonstrations are simulated in (default: :attr:`synth_world`)."""
+        return self.synth_world
+
     def synth_topic_rows(self, cfg: Config) -> tuple[tuple[str, str, str, str], ...]:
         """Return what ``cfg``'s recorded logs hold (default: :attr:`synth_topics`)."""
         return self.synth_topics

@@ -80,7 +80,10 @@ def test_flag_makes_the_tunnel_mapping_much_less_ambiguous(
     assert sum(with_["errors_by_decisions_since_change"].values()) == with_["errors"]
     hist = amb["with_flag_history"]
     assert hist["knn_accuracy_within_action"] > with_["knn_accuracy_within_action"]
-    assert hist["errors_by_decisions_since_change"]["0"] >= with_["errors"] // 3
+    assert hist["errors"] < with_["errors"]
+    # ... and what is left sits mostly at an action change or the decision after it
+    by_since = hist["errors_by_decisions_since_change"]
+    assert by_since["0"] + by_since["1"] >= hist["errors"] / 2
     feats = pd.read_parquet(runs["tunnel"] / "02_extract" / "features.parquet")
     truth = feats["truth"].to_numpy(dtype=object)
     # the left turn (going out) and the right turn (coming back) never share a flag

@@ -1,8 +1,8 @@
 """lfd improve on the reactive family: the tunnel's supervisor loop run by the family.
 
-The tunnel seed as a reactive config (tests/tasks/tunnel_reactive.py) starts from the
-initial batch (5 demonstrations, 655 decisions; the paper's 610 samples) and drives its 10 training
-starts and 4 unseen tunnels each round in PyBullet; the tunnel's teleoperator
+The tunnel seed as a reactive config (tests/tasks/tunnel_reactive.py) starts from its
+weak start (the teleoperator's first two loops, 258 decisions, recorded by the loop) and
+drives its 10 training starts each round in PyBullet; the tunnel's teleoperator
 (``[operator] kind = "tunnel_route"``) watches a failed run and takes over; its log is a
 ROSARIA log like the demonstrations, ingested by the family.
 """
@@ -25,26 +25,26 @@ from tests.tasks.tunnel_reactive import tunnel_as_reactive
 
 @pytest.mark.slow
 @pytest.mark.loops
-def test_the_family_supervisor_corrects_the_tunnel_from_the_initial_batch(tmp_path: Path) -> None:
-    data = DATASETS / "tunnel"
-    path = tunnel_as_reactive(
-        tmp_path, data, unseen=4, improve_input=data / "initial", improve_unseen=4
-    )
+def test_the_family_supervisor_corrects_the_tunnel_from_its_weak_start(tmp_path: Path) -> None:
+    path = tunnel_as_reactive(tmp_path, DATASETS / "tunnel")
     res = CliRunner().invoke(app, ["improve", str(path), "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     rounds = doc["rounds"]
     first = rounds[0]
-    # measured: 13 of 14 in rounds 1 and 2 (unseen_00 goes on past the muck pile), 14 of 14
-    # in round 3
-    assert first["scenes"] == 14 and first["successes"] < 14
+    # measured: 0 of 10 in round 1, 10 of 10 in round 2 after two corrections
+    assert first["scenes"] == 10 and first["successes"] < 10
     failed = [o for o in first["outcomes"] if not o["success"]]
-    # measured: it turns left again at the muck pile instead of stopping (off the route)
-    assert all(o["failure"].startswith("off the route: action 4") for o in failed), failed
-    assert doc["success"] and len(rounds) <= 3
-    assert doc["initial_samples"] == 655  # 1 Hz decisions of the 5 loops (paper: 610)
+    # measured: it turns left again at the muck pile instead of stopping, or turns round
+    # at the junction on the way back (off the route at action 4 or 7)
+    assert all(
+        o["failure"].startswith(("off the route: action 4", "off the route: action 7"))
+        for o in failed
+    ), failed
+    assert doc["success"] and len(rounds) <= 2
+    assert doc["initial_samples"] == 258  # 1 Hz decisions of the first two loops
     assert all(r["initial_data_ll"]["ok"] for r in rounds[:-1])
-    assert rounds[1]["model"] == first["new_model"] and first["samples"] > 655
+    assert rounds[1]["model"] == first["new_model"] and first["samples"] > 258
     cfg = load_config(path)
     for c in first["corrections"]:
         log = tmp_path / "run" / c["episode"]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import shutil
 from pathlib import Path
 from types import SimpleNamespace
@@ -15,12 +14,10 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.io.info import info_from_mcap
-from lfdpipe.io.signals import SONAR_RING, Columns, IngestContext, SonarGeometry, flattener_for
-from lfdpipe.sim._bullet import bullet_client
-from lfdpipe.sim.tunnel import TunnelWorld
-from lfdpipe.tasks import load_config
-from lfdpipe.tasks.reactive.config import ReactiveConfig
-from lfdpipe.tasks.tunnel.demonstrator import tunnel_params
+from lfdpipe.io.signals import Columns, flattener_for
+from lfdpipe.tasks import get_task, load_config
+from lfdpipe.tasks.reactive.config import ReactiveConfig, sensor_kind
+from lfdpipe.tasks.reactive.synth import sensor_sim, world_of
 from tests.conftest import CONFIGS, DATASETS, SKIM_SKILL
 
 ROWS_PER_MESSAGE = {"sonar": 16, "tf_static": 3}  # a ring of 16; TP1-TP3
@@ -70,34 +67,30 @@ def test_sample_dataset_rows_match_inspect(runner: CliRunner, tmp_path: Path, ta
 
 
 def test_sonar_points_matched_to_transducers_by_geometry() -> None:
+    """The tunnel's PointCloud, simulated as the sample logs were, comes back per transducer."""
     cfg = load_config(CONFIGS / "tunnel.toml")
     assert isinstance(cfg, ReactiveConfig)
-    sc, _ = tunnel_params(cfg)  # the tunnel's own simulator, which recorded the sample logs
-    geo = SonarGeometry(
-        sc.sonar_x_m,
-        sc.sonar_y_m,
-        tuple(math.radians(a) for a in sc.sonar_angles_deg),
-        math.radians(6),
-    )
-    ring = IngestContext({SONAR_RING: geo})
+    ring = get_task(cfg.task).ingest_context(cfg)  # the ring's geometry from [sensor]
     flat = flattener_for("sensor_msgs/msg/PointCloud")
-    assert flat is not None
-    rng = np.random.default_rng(3)
-    with bullet_client() as cid:
-        world = TunnelWorld(cid, sc)
+    message = sensor_kind("pointcloud").message
+    assert flat is not None and message is not None
+    beams, rng = sensor_sim(cfg), np.random.default_rng(3)
+    header = SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=0), frame_id="base_link")
+    heard = 0
+    with world_of(cfg) as world:
         for x, y, yaw in [(5.0, 0.3, 0.1), (19.5, 0.0, 0.8), (20.0, 14.0, 1.57), (3.0, -0.5, 3.1)]:
-            scan = world.sonar(x, y, yaw, rng)
-            header = SimpleNamespace(stamp=SimpleNamespace(sec=1, nanosec=0), frame_id="base_link")
-            pts = [
-                SimpleNamespace(x=a, y=b, z=0.0) for a, b in zip(scan.x_m, scan.y_m, strict=True)
-            ]
+            ranges = beams.measure(beams.true_ranges(world, x, y, yaw), rng)
+            _, msg = message(cfg.sensor, ranges, 0.1)
+            pts = [SimpleNamespace(**pt) for pt in msg["points"]]  # type: ignore[attr-defined]
             cols = Columns()
             flat(SimpleNamespace(header=header, points=pts), 1_000_000_000, cols, ring)
             valid = np.array(cols.data["valid"])
-            assert sorted(np.flatnonzero(valid)) == sorted(scan.index.tolist())
-            got = np.array(cols.data["range_m"])[scan.index]
-            assert np.allclose(got, scan.range_m, atol=1e-5)
-            assert np.all(np.isnan(np.array(cols.data["range_m"])[~valid]))
+            assert valid.tolist() == np.isfinite(ranges).tolist()
+            got = np.array(cols.data["range_m"])
+            assert np.allclose(got[valid], ranges[valid], atol=1e-5)
+            assert np.all(np.isnan(got[~valid]))
+            heard += int(valid.sum())
+    assert 8 <= heard < 4 * 16  # echoes, and transducers without one
 
 
 def make_input(tmp_path: Path, n: int = 2) -> Path:

@@ -55,7 +55,8 @@ def test_run_skips_and_reruns_exactly_downstream(
     assert set(states(runner, run).values()) == {"up to date"}
     assert run_json(runner, run) == dict.fromkeys(everything, False)
     # one segment key changed: segment and fit are stale, and only they rerun
-    key = ["--set", "segment.min_segment_s=0.3"]  # the closing 0.5 s stop becomes a segment
+    # the shortest forward runs (9.0-9.2 s) join the turn before them
+    key = ["--set", "segment.min_segment_s=9.25"]
     assert states(runner, run, *key) == {
         "ingest": "up to date",
         "extract": "up to date",
@@ -67,7 +68,7 @@ def test_run_skips_and_reruns_exactly_downstream(
     }
     res = runner.invoke(app, ["status", CFG, "--run-dir", str(run), "--json", *BASE, *key])
     why = {s["stage"]: s["reasons"] for s in json.loads(res.stdout)}
-    assert why["segment"] == ["config segment.min_segment_s: 1.0 -> 0.3"]
+    assert why["segment"] == ["config segment.min_segment_s: 1.0 -> 9.25"]
     assert why["fit"] == ["upstream segment is stale"]
     assert run_json(runner, run, *key) == {
         "ingest": False,

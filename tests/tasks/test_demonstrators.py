@@ -98,8 +98,9 @@ def test_the_tunnel_route_operator_records_the_route_as_a_rosaria_log(tmp_path: 
     log = tmp_path / "logs" / "run_000.mcap"
     stats = record_reactive_demo(cfg, 3, 0, log)
     assert stats.collisions == 0 and stats.lap
-    # a loop of the route at the paper's speeds: about 105 s (the shipped logs: 104-110 s)
-    assert 95.0 < stats.duration_s < 125.0
+    # a loop of the route at the paper's speeds, the last U-turn at the start wall
+    # included: about 130 s (the shipped logs: 125-136 s)
+    assert 115.0 < stats.duration_s < 150.0
     sonar = _messages(log, "/RosAria/sonar")
     assert sonar and sonar[0][0] == "sensor_msgs/msg/PointCloud"
     assert stats.messages["/RosAria/sonar"] == len(sonar)

@@ -62,17 +62,17 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     for stage in (ingest, extract, segment, fit, reproduce, report):
         stage(cfg, run)
     # how ambiguous the action is without and with the flag: the family measures on the
-    # annotation's truth what the tunnel measures (README: 0.803 and 0.957, 1306 decisions)
+    # annotation's truth what the tunnel measures (README: 0.807 and 0.962, 1304 decisions)
     amb = json.loads((run / "02_extract" / "_manifest.json").read_text())["metrics"]["ambiguity"]
-    assert amb["samples"] == 1306
+    assert amb["samples"] == 1304
     assert (amb["without_flag"]["knn_accuracy"], amb["with_flag"]["knn_accuracy"]) == (
-        0.8032,
-        0.9571,
+        0.8067,
+        0.9624,
     )
     m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
     auto = m["summary"]["training_autonomous"]
     assert (auto["scenes"], auto["successes"], auto["collisions"]) == (2, 2, 0)
-    # measured 105.0 s a route; the demonstrations, scored by the same rules: 104.2 s,
+    # measured 105.5 s a route; the demonstrations, scored by the same rules: 104.1 s,
     # every one the route up to its return (the logs go on: a U-turn at the start wall)
     assert 95.0 < auto["time_s_mean"] < 120.0
     manual = m["summary"]["training_manual"]
@@ -105,7 +105,7 @@ def test_the_family_drives_the_tunnels_route_in_pybullet(tmp_path: Path) -> None
     # the comparisons drive the first start pose and unseen tunnel
     driven = {r["name"] for r in m["scenarios"] if r.get("ablation") == "paper"}
     assert driven == {"start_00", "unseen_00"}
-    # every training run's mean distance to the nearest demonstrated path (measured 0.02 m)
+    # every training run's mean distance to the nearest demonstrated path (measured 0.05 m)
     assert 0.0 < auto["path_error_m_mean"] < 0.1
     blind = [r for r in m["scenarios"] if r.get("ablation") == "no_flag"]
     assert all(r["failure"].startswith("off the route: ") for r in blind)

@@ -58,7 +58,6 @@ __all__ = [
     "Act",
     "DemoRun",
     "Demonstrator",
-    "DemoRecord",
     "demonstrator",
     "registered_demonstrators",
     "DEMONSTRATOR_GROUP",
@@ -493,9 +492,9 @@ class Demonstrator:
     of ``[scene]`` and its own settings (a reaction delay) from ``rng``, in that order,
     and returns the start pose (x, y in m, yaw in rad) and the :class:`DemoRun`.
     ``params`` is the class of its ``[operator]`` keys (an :class:`OperatorBase`).
-    ``record(cfg, seed, index, path)``, when given, records ``lfd synth``'s
-    demonstrations in the demonstrator's own simulator instead of the family's (the
-    tunnel's teleoperator: the logs of the seed paper's robot, byte for byte).
+    ``drives_route``: its runs drive a route of their own to its end (:attr:`DemoRun.done`),
+    so a recording ends there, not where the scene's lap closes (the tunnel's
+    teleoperator turns round at the start wall after the lap is back home).
 
     A package adds one through the ``lfdpipe.demonstrators`` entry-point group::
 
@@ -507,16 +506,7 @@ class Demonstrator:
     params: type[OperatorBase]
     begin: Callable[[ReactiveConfig, np.random.Generator, int], tuple[Pose, DemoRun]]
     description: str = ""
-    record: Callable[[ReactiveConfig, int, int, Path], DemoRecord] | None = None
-
-
-class DemoRecord(NamedTuple):
-    """What a demonstrator that records in its own simulator says of one recording."""
-
-    duration_s: float
-    messages: dict[str, int]
-    collisions: int
-    detail: dict[str, object]
+    drives_route: bool = False
 
 
 #: A planar pose: x, y (m), yaw (rad).

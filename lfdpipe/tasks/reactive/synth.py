@@ -188,7 +188,8 @@ def _record(
     sc, op = cfg.scene, cfg.operator
     rng = np.random.default_rng(seed)
     beams = sensor_sim(cfg)
-    (x0, y0, yaw0), run = demonstrator(op.kind).begin(cfg, rng, index)
+    demo = demonstrator(op.kind)
+    (x0, y0, yaw0), run = demo.begin(cfg, rng, index)
     robot = robot_at(cfg, x0, y0, yaw0)
     route = RouteProgress(sc.geometry.waypoints, sc.close_loop, robot.x, robot.y)
     dt = 1.0 / sc.scan_rate_hz
@@ -214,7 +215,8 @@ def _record(
                 robot,
             )
             slip = (1 + rng.normal(0, op.wheel_slip), 1 + rng.normal(0, op.wheel_slip))
-            if done or run.done:  # the lap's last pose is logged, then the operator stops
+            # the lap's (or the demonstrator's route's) last pose is logged, then it stops
+            if run.done or (done and not demo.drives_route):
                 break
             robot.step(act.lin, act.ang, dt, slip)
             if world.clearance(robot.x, robot.y) < sc.robot_radius_m:

@@ -34,7 +34,6 @@ from lfdpipe.tasks.base import (
 )
 from lfdpipe.tasks.reactive.config import (
     ReactiveConfig,
-    demonstrator,
     registered_demonstrators,
     registered_sensor_kinds,
     sensor_kind,
@@ -74,7 +73,12 @@ class ReactiveTask(Task[ReactiveConfig]):
     features_extra = True
     synth_stem = "run"
     synth_topics = TOPICS
-    synth_world = "2-D world (walls and boxes, kinematic robot)"
+
+    def synth_world_of(self, cfg: Config) -> str:
+        """Return the ``[scene]`` simulator the demonstrations are recorded in."""
+        if self.config(cfg).scene.simulator == "pybullet":
+            return "PyBullet world (walls and boxes as bodies, rays cast; kinematic robot)"
+        return "2-D world (walls and boxes, kinematic robot)"
 
     def plugins(self) -> dict[str, list[str]]:
         """Return the registered sensor kinds, scene layouts and demonstrators."""
@@ -243,12 +247,8 @@ class ReactiveTask(Task[ReactiveConfig]):
         return topic_rows(self.config(cfg))
 
     def record(self, cfg: Config, seed: int, index: int, path: Path) -> SynthRecord:
-        """One demonstration by the ``[operator]`` demonstrator (in its own simulator, if any)."""
+        """One demonstration by the ``[operator]`` demonstrator in the ``[scene]`` simulator."""
         c = self.config(cfg)
-        own = demonstrator(c.operator.kind).record
-        if own is not None:
-            r = own(c, seed, index, path)
-            return SynthRecord(r.duration_s, r.messages, r.collisions, dict(r.detail))
         st = record_reactive_demo(c, seed, index, path)
         detail = {"actions": st.actions, "lap": st.lap}
         return SynthRecord(st.duration_s, st.messages, st.collisions, detail)

@@ -1,6 +1,6 @@
 """The mining tunnel as a scene layout of the reactive family (``[scene] layout = "tunnel"``).
 
-The map of :mod:`lfdpipe.sim.tunnel` as wall segments and boxes: the main drift along
+The paper's Fig. 5 as wall segments and boxes: the main drift along
 +x from the start wall to the junction at ``main_length_m`` and on for
 ``stub_length_m``, the branch to the left (+y) ending at the muck pile ``branch_length_m``
 from the junction, both ``width_m`` wide. The walls are the drifts' inner faces; the
