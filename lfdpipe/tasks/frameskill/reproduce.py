@@ -46,10 +46,9 @@ from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
 from lfdpipe.tasks.frameskill.sweep import (
-    choose_limit,
     limits_record,
     run_record,
-    search_limits,
+    sweep_limit,
     with_limit,
 )
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
@@ -341,14 +340,8 @@ def _sweep(
         done = map_ordered(_run_placement, jobs, cfg.executor, "sweep runs")
         return [run_record(rec) for rec, _, _ in done]
 
-    chunk = max(1, cfg.executor.workers)
-    rows = search_limits(
-        list(r.sweep_values), len(swept), measure, r.sweep_tracking_max_m, r.sweep_search, chunk
-    )
-    sweep = choose_limit(rows, r.sweep_tracking_max_m)
-    sweep["limit"] = r.sweep_limit
-    sweep["scenes"] = {"swept": len(swept), "training": len(demos), "layouts": 1}
-    sweep["search"] = r.sweep_search
+    used = {"swept": len(swept), "training": len(demos), "layouts": 1}
+    sweep = sweep_limit(r, len(swept), measure, cfg.executor.workers, used)
     limits = with_limit(base, r.sweep_limit, sweep["chosen"])
     return {"source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep}, limits
 

@@ -18,16 +18,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from lfdpipe.report.document import plural
 from lfdpipe.sim.retime import ToolLimits
 
+if TYPE_CHECKING:
+    from lfdpipe.tasks.frameskill.config import ArmControl
+
 __all__ = [
     "Measure", "Watch", "run_record", "choose_limit", "search_limits", "with_limit",
-    "limits_record",
+    "limits_record", "sweep_limit",
 ]  # fmt: skip
 
 
@@ -194,3 +197,24 @@ def search_limits(
                 break
         rows.append(_row(float(v), done, watches))
     return rows
+
+
+def sweep_limit(
+    r: ArmControl, n: int, measure: Measure, workers: int, scenes: dict[str, int],
+    watches: Sequence[Watch] = (),
+) -> dict[str, Any]:  # fmt: skip
+    """Sweep ``r.sweep_limit`` over ``r.sweep_values`` in ``n`` runs; return its document.
+
+    The rows (:func:`search_limits`, ``r.sweep_search``; a value's runs ``workers`` at a
+    time) and the choice (:func:`choose_limit`), then the limit, ``scenes`` (how many
+    were swept, of how many training scenes, with how many layouts each) and the search.
+    """
+    chunk = max(1, workers)  # a value's scenes: as many at once as run at once
+    rows = search_limits(
+        list(r.sweep_values), n, measure, r.sweep_tracking_max_m, r.sweep_search, chunk, watches
+    )
+    out = choose_limit(rows, r.sweep_tracking_max_m, watches)
+    out["limit"] = r.sweep_limit
+    out["scenes"] = scenes
+    out["search"] = r.sweep_search
+    return out

@@ -58,10 +58,9 @@ from lfdpipe.tasks.frameskill.frames import frame_poses
 from lfdpipe.tasks.frameskill.plan import largest_step, plan_skill
 from lfdpipe.tasks.frameskill.sweep import (
     Watch,
-    choose_limit,
     limits_record,
     run_record,
-    search_limits,
+    sweep_limit,
     with_limit,
 )
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
@@ -282,7 +281,7 @@ def _sweep(
     scene's first dross layout is seeded as its autonomous run in :func:`_drive` is,
     and ``sweep_seeds - 1`` more layouts follow, so every value meets the same balls.
     ``sweep_search = "until_failure"`` measures the smallest value, then the larger
-    ones in ascending order up to the first that fails (:func:`search_limits`; the same
+    ones in ascending order up to the first that fails (:func:`sweep_limit`; the same
     choice as over every value). Returns the ``sweep`` record of ``metrics.json`` and,
     by scene name, the first layout's rollout and cycle at the chosen value (the
     autonomous run of that scene: :func:`_drive` does not run it again).
@@ -311,16 +310,9 @@ def _sweep(
             for (rec, ro, _), (_, i) in zip(done, todo, strict=True)
         ]
 
-    chunk = max(1, cfg.executor.workers)  # a value's scenes: as many at once as run at once
+    used = {"swept": len(swept), "training": len(training), "layouts": r.sweep_seeds}
     watches = dross_watches(r.sweep_height_std_max_m)
-    rows = search_limits(
-        list(r.sweep_values), len(layouts), measure, r.sweep_tracking_max_m, r.sweep_search,
-        chunk, watches,
-    )  # fmt: skip
-    out = choose_limit(rows, r.sweep_tracking_max_m, watches)
-    out["limit"] = r.sweep_limit
-    out["scenes"] = {"swept": len(swept), "training": len(training), "layouts": r.sweep_seeds}
-    out["search"] = r.sweep_search
+    out = sweep_limit(r, len(layouts), measure, cfg.executor.workers, used, watches)
     chosen = results.get(float(out["chosen"]), [])
     first = {
         sc.name: got
