@@ -377,6 +377,7 @@ def test_lfd_init_writes_a_starter_config_that_runs(tmp_path: Path, runner: CliR
         "scan": "/scan", "action": "/teleop/action", "cmd_vel": "/cmd_vel", "pose": "/odom"
     }  # fmt: skip
     assert cfg.ingest.input == data and list(cfg.extract.sectors) == ["front", "left", "right"]
+    assert cfg.fit.select and cfg.fit.select_window == (1, 2, 3, 5)
     res = runner.invoke(app, ["run", str(out), "--json"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "runs" / "mine" / "06_report" / "report.md").exists()
@@ -668,7 +669,10 @@ def test_lfd_init_on_a_users_table_runs_as_written(
     assert ev["samples"] > 1000 and 0.0 < ev["policy"]["accuracy"] <= 1.0
     # the starter chose its own settings; two laps are too few to choose again per fold
     model = json.loads(next((run / "models").glob("*/v0001/model.json")).read_text())
-    assert model["settings"]["source"] == "selection" and len(model["selection"]["grid"]) == 12
+    assert model["settings"]["source"] == "selection" and len(model["selection"]["grid"]) == 36
+    # the window too: averaging 1, 2 or 3 rows (the table's own decisions are rows)
+    assert {g["window"] for g in model["selection"]["grid"]} == {1, 2, 3}
+    assert c.fit.select_window == (1, 2, 3)
     assert "settings_per_fold" not in ev["policy"] and "two episodes" in ev["policy"]["note"]
 
 

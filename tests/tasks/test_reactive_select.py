@@ -6,13 +6,20 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.models.gmm import fit_gmm
 from lfdpipe.sections import ExecutorConfig
-from lfdpipe.tasks.reactive.policy import fit_classifier, ladder_classifiers, predict_actions
+from lfdpipe.tasks.reactive.policy import (
+    Context,
+    fit_classifier,
+    ladder_classifiers,
+    predict_actions,
+    with_context,
+)
 from lfdpipe.tasks.reactive.select import grid_of, nested_predictions, select_settings
 from tests.conftest import CONFIGS, DATASETS
 
@@ -108,6 +115,121 @@ def test_nested_scores_never_choose_with_the_held_out_episode() -> None:
         assert got == inner["chosen"]
         arrays, _ = fit_classifier(x[rest], y[rest], 2, got["k_max"], got["reg_covar"])
         np.testing.assert_array_equal(pred[ep == e], predict_actions(arrays, x[ep == e], 2))
+
+
+def test_the_window_whose_inputs_tell_the_actions_apart_is_chosen_nested_too() -> None:
+    """Two windows' inputs on the same rows: one separates the rings, one is blurred."""
+    x, y, ep = _rings(5, episodes=4, per=60)
+    rng = np.random.default_rng(6)
+    blurred = x + rng.normal(0.0, 1.5, x.shape)
+    g = grid_of((1, 4), (1e-4,), 2, 0, 500, 1e-4, windows=(3, 1))
+    assert g.inputs == ((1, 0), (3, 0))
+    xs = {(1, 0): blurred, (3, 0): x}
+    sel = select_settings(xs, y, ep, g, INLINE)
+    acc = {(s["window"], s["k_max"]): s["accuracy"] for s in sel["grid"]}
+    assert len(acc) == 4 and acc[(3, 4)] > 0.99 and acc[(1, 4)] < 0.9
+    assert (sel["chosen"]["window"], sel["chosen"]["k_max"]) == (3, 4)
+    # each window's grid points are what a grid of that window alone scores
+    alone = select_settings(blurred, y, ep, grid_of((1, 4), (1e-4,), 2, 0, 500, 1e-4), INLINE)
+    assert [a["accuracy"] for a in alone["grid"]] == [acc[(1, 1)], acc[(1, 4)]]
+    pred, chosen = nested_predictions(xs, y, ep, g, INLINE)
+    for e, got in zip(range(4), chosen, strict=True):
+        rest = ep != e
+        inner = select_settings({k: v[rest] for k, v in xs.items()}, y[rest], ep[rest], g, INLINE)
+        assert got == inner["chosen"] and got["window"] == 3
+        arrays, _ = fit_classifier(x[rest], y[rest], 2, got["k_max"], got["reg_covar"])
+        np.testing.assert_array_equal(pred[ep == e], predict_actions(arrays, x[ep == e], 2))
+    # ties go to the shorter window
+    same = select_settings({(1, 0): x, (3, 0): x}, y, ep, g, INLINE)
+    assert same["chosen"]["window"] == 1
+
+
+def test_temporal_context_offline_is_what_the_closed_loop_remembers() -> None:
+    """with_context over an episode's rows equals Context fed the same decisions."""
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(9, 2))
+    pos = np.r_[np.arange(4), np.arange(5)]  # two episodes: 4 and 5 decisions
+    got = with_context(x, pos, 2)
+    assert got.shape == (9, 6)
+    np.testing.assert_array_equal(got[:, :2], x)
+    # the first decision of an episode stands in for those before it
+    np.testing.assert_array_equal(got[4, 2:], 0.0)
+    np.testing.assert_array_equal(got[5], np.r_[x[5], x[5] - x[4], x[5] - x[4]])
+    np.testing.assert_array_equal(got[8], np.r_[x[8], x[8] - x[7], x[8] - x[6]])
+    for lo, hi in ((0, 4), (4, 9)):
+        mem = Context(2)
+        for i in range(lo, hi):
+            peek = mem.inputs(x[i], push=False)  # between decisions: remembers nothing
+            np.testing.assert_array_equal(peek, mem.inputs(x[i], push=True))
+            np.testing.assert_array_equal(peek, got[i])
+    np.testing.assert_array_equal(with_context(x, pos, 0), x)
+
+
+@pytest.mark.slow
+def test_chosen_inputs_are_the_extracts_work_at_that_window_and_drive_with_it(
+    tmp_path: Path, runner: CliRunner
+) -> None:
+    """Three corridor laps, fit.select_window and select_context: the model at the
+    chosen inputs is the one fitted with that ``extract.window`` and ``fit.context`` by
+    hand, and the closed loop drives it the same."""
+    data = tmp_path / "logs"
+    data.mkdir()
+    for p in sorted((DATASETS / "corridor" / "initial").glob("*.mcap"))[:3]:
+        (data / p.name).symlink_to(p)
+    cfg = str(CONFIGS / "corridor.toml")
+    common = [
+        "--set", f"ingest.input={data}", "--set", "scene.starts=[[2, 0.8, 0]]",
+        "--set", "reproduce.unseen_scenes=0",
+    ]  # fmt: skip
+    chosen_run, by_hand = tmp_path / "chosen", tmp_path / "by_hand"
+    res = runner.invoke(app, [
+        "run", cfg, "--run-dir", str(chosen_run), *common, "--set", "fit.select=true",
+        "--set", "fit.select_k_max=[4]", "--set", "fit.select_reg_covar=[1e-4]",
+        "--set", "fit.select_window=[1]", "--set", "fit.select_context=[0, 1]",
+    ])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    meta = json.loads(
+        (chosen_run / "models" / "corridor-policy" / "v0001" / "model.json").read_text()
+    )
+    grid = {(g["window"], g["context"]): g["accuracy"] for g in meta["selection"]["grid"]}
+    # measured on three laps, averaging 1 scan (the extract's own window is 2): the
+    # change over the last decision as an input too 0.8096, without it 0.8051
+    assert grid == {(1, 0): 0.8051, (1, 1): 0.8096}
+    assert meta["settings"] | {"source": "-"} == {
+        "k_max": 4, "reg_covar": 1e-4, "window": 1, "context": 1, "source": "-",
+    }  # fmt: skip
+    assert meta["settings"]["source"] == "selection"
+    assert meta["inputs"] == ["front", "right", "front.d1", "right.d1"]
+    res = runner.invoke(app, [
+        "run", cfg, "--run-dir", str(by_hand), *common, "--set", "extract.window=1",
+        "--set", "fit.context=1", "--set", "fit.k_max=4", "--set", "fit.reg_covar=1e-4",
+    ])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    a = np.load(chosen_run / "models" / "corridor-policy" / "v0001" / "model.npz")
+    b = np.load(by_hand / "models" / "corridor-policy" / "v0001" / "model.npz")
+    assert sorted(a.files) == sorted(b.files)
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # the closed loop averaged 1 scan per decision and remembered the last decision, as the
+    # hand-made one did
+    roll_a = pd.read_parquet(chosen_run / "05_reproduce" / "rollouts.parquet")
+    roll_b = pd.read_parquet(by_hand / "05_reproduce" / "rollouts.parquet")
+    auto = roll_a[roll_a["mode"] == "autonomous"]
+    assert len(auto) > 100
+    pd.testing.assert_frame_equal(
+        auto.reset_index(drop=True), roll_b[roll_b["mode"] == "autonomous"].reset_index(drop=True)
+    )
+    # the evaluation scores every input on the same decisions; the baselines see the model's
+    ev = json.loads((chosen_run / "05_reproduce" / "metrics.json").read_text())["evaluation"]
+    ev_b = json.loads((by_hand / "05_reproduce" / "metrics.json").read_text())["evaluation"]
+    # (those of the largest window: here the hand-made run's, both at window 1)
+    assert ev["samples"] == ev_b["samples"]
+    assert (ev["knn"], ev["random_forest"]) == (ev_b["knn"], ev_b["random_forest"])
+    # chosen again without each held-out lap (nested): the same inputs every time
+    per_fold = [(s["window"], s["context"]) for s in ev["policy"]["settings_per_fold"]]
+    assert per_fold == [(1, 1)] * 3
+    report = (chosen_run / "06_report" / "report.md").read_text()
+    assert "window 1 scans, context 1 decisions" in report
 
 
 @pytest.mark.slow

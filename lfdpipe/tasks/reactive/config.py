@@ -603,7 +603,13 @@ class ReactiveFit(FitBase):
     ``select`` picks ``k_max`` and ``reg_covar`` itself: every pair of ``select_k_max``
     and ``select_reg_covar`` is scored by leave-one-episode-out accuracy on the training
     episodes and the best is fitted (``model.json`` ``selection``; lfd reproduce scores
-    it nested, choosing again without each held-out episode).
+    it nested, choosing again without each held-out episode). ``select_window`` adds the
+    decision window to the grid: the scans averaged per decision (``extract.window``)
+    are tried at each of these values, the features computed again from ``01_ingest``
+    for each; the model records the window it was fitted at, and the closed loop
+    averages as many scans (empty: the extract's window only). ``context`` adds
+    temporal context to the inputs: each feature's change over each of the last this
+    many decisions; ``select_context`` tries each of these values (empty: ``context``).
     """
 
     k_max: int = field(default=4, metadata={"ge": 1, "le": 32})
@@ -611,6 +617,9 @@ class ReactiveFit(FitBase):
     select: bool = False
     select_k_max: tuple[int, ...] = field(default=(1, 2, 4, 8), metadata={"ge": 1, "le": 32})
     select_reg_covar: tuple[float, ...] = field(default=(1e-4, 1e-3, 1e-2), metadata=COVAR)
+    select_window: tuple[int, ...] = field(default=(), metadata={"ge": 1, "le": 100})
+    context: int = field(default=0, metadata={"ge": 0, "le": 10})
+    select_context: tuple[int, ...] = field(default=(), metadata={"ge": 0, "le": 10})
     speeds_gmr: bool = False
     gmr_k: int = field(default=0, metadata={"ge": 0, "le": 64})
     gmr_k_range: tuple[int, int] = field(
@@ -1008,6 +1017,13 @@ class ReactiveConfig(Config):
                     f"fit.{key}", "is empty: fit.select needs at least one value to try",
                     ("fit.select",),
                 )  # fmt: skip
+        for key in ("select_window", "select_context"):
+            if getattr(self.fit, key) and not self.fit.select:
+                raise KeyCheck(
+                    f"fit.{key}",
+                    "is tried with the other settings: set fit.select = true",
+                    ("fit.select",),
+                )
         if rep.junction_open_m > 0 and not (rep.commit_turns and rep.side_sectors):
             raise KeyCheck(
                 "reproduce.junction_open_m",

@@ -45,7 +45,7 @@ from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
 from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, ReactiveReproduce, unseen_scene
 from lfdpipe.tasks.reactive.demonstrated import SideWidth
-from lfdpipe.tasks.reactive.policy import action_log_posterior, predict_actions
+from lfdpipe.tasks.reactive.policy import Context, action_log_posterior, predict_actions
 from lfdpipe.tasks.reactive.sensing import OnlineSectors
 from lfdpipe.tasks.reactive.synth import robot_at, sensor_sim, world_of
 from lfdpipe.tasks.reactive.watch import Watch
@@ -124,6 +124,7 @@ class _Driver:
     ) -> None:
         self.rep = rep = cfg.reproduce
         self.arrays, self.n = arrays, n
+        self.context = Context(cfg.fit.context)
         self.commands = arrays["action_commands"]
         _check_model(rep, arrays, side_width)
         vocab = cfg.actions.actions
@@ -225,9 +226,9 @@ class _Driver:
         self.scan(online)
         just_done = self.turn_progress()
         if decision_tick:
-            return self.decide(online.decide(self.adapt(True)), t)
+            return self.decide(self.context.inputs(online.decide(self.adapt(True)), True), t)
         if just_done and t >= self.hold_until:
-            return self.decide(online.peek(self.adapt(False)), t)
+            return self.decide(self.context.inputs(online.peek(self.adapt(False)), False), t)
         return self.act
 
     def decide(self, x: np.ndarray, t: float) -> int:

@@ -92,9 +92,13 @@ def _pose(episode: EpisodeSignals, t_dec: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def reactive_features(
-    cfg: ReactiveConfig, episode: EpisodeSignals
+    cfg: ReactiveConfig, episode: EpisodeSignals, first_after: int = 0
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Decision rows of one episode (pure but for reading its signal tables).
+
+    The first decision is taken once the window is full, or with ``first_after`` once
+    that many scans have come if more (the decision window's selection puts every
+    window it tries on the same decisions: those of the largest).
 
     Raises
     ------
@@ -108,15 +112,14 @@ def reactive_features(
     t_scan, raw = readings_from_episode(cfg.sensor, episode)
     ranges = clean_ranges(raw, cfg.sensor.max_range_m)
     readings, warnings = _check_readings(cfg, episode, t_scan, raw, ranges)
-    if len(t_scan) < e.window:
-        raise InputError(
-            f"episode {eid}: {len(t_scan)} scans, the decision window needs {e.window}"
-        )
+    first = max(e.window, first_after)
+    if len(t_scan) < first:
+        raise InputError(f"episode {eid}: {len(t_scan)} scans, the decision window needs {first}")
     n_gaps, longest = check_gaps(t_scan, e.report_gap_s, e.max_gap_s, f"episode {eid}: scan")
     blind_s = _blind_s(cfg, episode, t_scan, ranges)
     share, _ = invalid_stats(t_scan, ranges)
     period = round(1e9 / e.rate_hz)
-    t_dec = np.arange(t_scan[e.window - 1], t_scan[-1] + 1, period, dtype=np.int64)
+    t_dec = np.arange(t_scan[first - 1], t_scan[-1] + 1, period, dtype=np.int64)
     online = OnlineSectors(cfg.sensor, e)
     idx = np.searchsorted(t_scan, t_dec, side="right")
     feats = np.empty((len(t_dec), len(online.names)))

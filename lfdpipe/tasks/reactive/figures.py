@@ -68,12 +68,19 @@ def fig_reactive_evaluation(evaluation: Evaluation, actions: list[str], path: Pa
 
 
 def fig_reactive_selection(selection: Selection, path: Path) -> str:
-    """Draw ``fit.select``'s grid: held-out accuracy against k_max, one line per floor."""
+    """Draw ``fit.select``'s grid: held-out accuracy against k_max, a line per floor and window."""
     grid = selection["grid"]
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    for reg in sorted({g["reg_covar"] for g in grid}):
-        pts = sorted((g["k_max"], g["accuracy"]) for g in grid if g["reg_covar"] == reg)
-        ax.plot(*zip(*pts, strict=True), marker="o", label=f"reg_covar {reg:g}")
+    inputs = sorted({(g["window"], g["context"]) for g in grid})
+    for w, c in inputs:
+        for reg in sorted({g["reg_covar"] for g in grid}):
+            pts = sorted(
+                (g["k_max"], g["accuracy"])
+                for g in grid
+                if g["reg_covar"] == reg and (g["window"], g["context"]) == (w, c)
+            )
+            label = f"reg_covar {reg:g}" + (f", window {w}, context {c}" if len(inputs) > 1 else "")
+            ax.plot(*zip(*pts, strict=True), marker="o", label=label)
     best = selection["chosen"]
     ax.plot(best["k_max"], best["accuracy"], marker="*", markersize=14, color="black",
             linestyle="none", label="chosen")  # fmt: skip
@@ -87,9 +94,10 @@ def fig_reactive_selection(selection: Selection, path: Path) -> str:
     fig.tight_layout()
     save(fig, path)
     return (
-        "The policy's settings (fit.select): accuracy on held-out episodes of every k_max "
-        f"and covariance floor tried; the star is the one fitted (k_max {best['k_max']}, "
-        f"reg_covar {best['reg_covar']:g})."
+        "The policy's settings (fit.select): accuracy on held-out episodes of every k_max, "
+        "covariance floor, decision window and temporal context tried; the star is the one "
+        f"fitted (k_max {best['k_max']}, reg_covar {best['reg_covar']:g}, window "
+        f"{best['window']} scans, context {best['context']} decisions)."
     )
 
 

@@ -14,6 +14,7 @@ from the parent, keeping their number of components.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, NotRequired, TypedDict, cast
 
 import numpy as np
@@ -31,23 +32,35 @@ from lfdpipe.tasks.reactive.demonstrated import (
     turn_angles,
 )
 from lfdpipe.tasks.reactive.features import feature_names
-from lfdpipe.tasks.reactive.policy import command_table, fit_classifier, predict_actions
-from lfdpipe.tasks.reactive.select import Grid, Selection, grid_of, select_settings
+from lfdpipe.tasks.reactive.policy import (
+    command_table,
+    fit_classifier,
+    predict_actions,
+    with_context,
+)
+from lfdpipe.tasks.reactive.select import Grid, InputKey, Selection, grid_of, select_settings
 from lfdpipe.tasks.reactive.speeds import SpeedsMetrics, fit_speeds_gmr
+from lfdpipe.tasks.reactive.windows import at_inputs, segmented_at, window_tables
 
 _CLASSIFIER = ("weights", "means", "covariances", "component_action")
 
 __all__ = [
     "ReactiveMeta", "Settings", "fit_reactive", "reactive_meta", "selection_grid",
-    "training_arrays",
+    "training_arrays", "inputs_of", "input_names",
 ]  # fmt: skip
 
 
 class Settings(TypedDict):
-    """The classifier's settings and where they come from (``model.json`` ``settings``)."""
+    """The classifier's settings and where they come from (``model.json`` ``settings``).
+
+    ``window``: the scans averaged per decision of the features it was fitted on;
+    ``context``: the decisions back over which each feature's change is an input too.
+    """
 
     k_max: int
     reg_covar: float
+    window: int
+    context: int
     source: str
 
 
@@ -95,8 +108,20 @@ def reactive_meta(meta: ModelMeta) -> ReactiveMeta:
     return cast(ReactiveMeta, meta)
 
 
+def input_names(cfg: ReactiveConfig) -> list[str]:
+    """Return the policy's inputs: the features, then each one's change over the last decisions.
+
+    ``<feature>.d<k>``: its change since the decision ``k`` back (``fit.context``).
+    """
+    names = feature_names(cfg)
+    return names + [f"{n}.d{k}" for k in range(1, cfg.fit.context + 1) for n in names]
+
+
 def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Return the inputs (n_samples, n_features) and action indices (n_samples,).
+    """Return the inputs (n_samples, n_inputs) and action indices (n_samples,).
+
+    The inputs are :func:`input_names`: with ``fit.context`` each feature's change over
+    the last decisions of its episode (the rows of an episode in decision order).
 
     Raises
     ------
@@ -119,6 +144,9 @@ def training_arrays(cfg: ReactiveConfig, features: pd.DataFrame) -> tuple[np.nda
             f"episode {int(r['episode_index'])}, decision {int(r['frame_index'])}: a feature "
             f"is not finite ({', '.join(f'{n}={r[n]}' for n in names)})"
         )
+    if cfg.fit.context:
+        position = features.groupby("episode_index", sort=False).cumcount().to_numpy()
+        X = with_context(X, position, cfg.fit.context)
     vocab = cfg.actions.actions
     idx = {a: i for i, a in enumerate(vocab)}
     labels = features["segment"].astype(str).to_numpy()
@@ -138,7 +166,7 @@ def _warm(
         return None, None
     meta, arrays = parent["meta"], parent["arrays"]
     same = meta.get("actions") == list(cfg.actions.actions)
-    if not same or meta.get("inputs") != feature_names(cfg):
+    if not same or meta.get("inputs") != input_names(cfg):
         return None, None
     classifier = {k: arrays[k] for k in _CLASSIFIER if k in arrays}
     gmr = {k[len("gmr.") :]: v for k, v in arrays.items() if k.startswith("gmr.")}
@@ -150,17 +178,30 @@ def fit_reactive(
     features: pd.DataFrame,
     segments: pd.DataFrame | None = None,
     parent: Parent | None = None,
+    run_dir: Path | None = None,
 ) -> tuple[dict[str, np.ndarray], ReactiveMeta]:
     """Fit the policy on the segmented features; return the model arrays and metadata.
 
     ``segments`` is ``segments.parquet`` (the durations behind the turn angles and the
     shortest segments; None: both 0); ``parent`` the stored model an update
-    warm-starts from.
+    warm-starts from. ``run_dir`` holds the ingested episodes the features came from:
+    a decision window other than the extract's (``fit.select_window``, or the parent's)
+    computes the features and segments again from them at that window.
     """
     f, vocab = cfg.fit, cfg.actions.actions
     X, y = training_arrays(cfg, features)
     warm, warm_gmr = _warm(cfg, parent)
-    settings, selection = _settings(cfg, X, y, features["episode_index"].to_numpy(), parent)
+    episodes = features["episode_index"].to_numpy()
+    settings, selection = _settings(cfg, X, y, episodes, parent, features, run_dir)
+    window, context = settings["window"], settings["context"]
+    if (window, context) != (cfg.extract.window, f.context):
+        moved = window != cfg.extract.window
+        cfg = at_inputs(cfg, window, context)
+        f = cfg.fit
+        if moved:
+            features, segments = segmented_at(cfg, _ingested(run_dir), np.unique(episodes))
+        X, y = training_arrays(cfg, features)
+        warm, warm_gmr = _warm(cfg, parent)
     arrays, ks = fit_classifier(
         X, y, len(vocab), settings["k_max"], settings["reg_covar"], f.seed, f.max_iter, f.tol,
         warm,
@@ -193,7 +234,7 @@ def fit_reactive(
     meta: dict[str, Any] = {
         "kind": "gmm-action-classifier",
         "family": "reactive",
-        "inputs": feature_names(cfg),
+        "inputs": input_names(cfg),
         "actions": list(vocab),
         "action_source": cfg.actions.source,
         "components_per_action": {vocab[int(k)]: v for k, v in ks.items()},
@@ -219,47 +260,92 @@ def fit_reactive(
     return arrays, cast(ReactiveMeta, meta)
 
 
+def _ingested(run_dir: Path | None) -> Path:
+    if run_dir is None:
+        raise ValueError("a decision window other than the extract's needs the run folder")
+    return run_dir
+
+
 def _settings(
     cfg: ReactiveConfig,
     X: np.ndarray,
     y: np.ndarray,
     episodes: np.ndarray,
     parent: Parent | None,
+    features: pd.DataFrame,
+    run_dir: Path | None,
 ) -> tuple[Settings, Selection | None]:
-    """Return the config's ``k_max`` and ``reg_covar``, or with ``fit.select`` its grid's best.
+    """Return the config's settings, or with ``fit.select`` its grid's best.
 
     An update keeps the settings its parent was fitted with (its components are
     warm-started, not chosen again); one episode leaves nothing to hold out: the config's.
     """
-    f = cfg.fit
+    f, window, context = cfg.fit, cfg.extract.window, cfg.fit.context
+    plain: Settings = {
+        "k_max": f.k_max, "reg_covar": f.reg_covar, "window": window, "context": context,
+        "source": "config",
+    }  # fmt: skip
     if not f.select:
-        return {"k_max": f.k_max, "reg_covar": f.reg_covar, "source": "config"}, None
+        return plain, None
     if parent is not None:
         got = parent["meta"].get("settings")
         if isinstance(got, dict) and {"k_max", "reg_covar"} <= set(got):
             s: Settings = {
                 "k_max": int(got["k_max"]),
                 "reg_covar": float(got["reg_covar"]),
+                "window": int(got.get("window", window)),
+                "context": int(got.get("context", context)),
                 "source": "parent",
             }
             return s, None
     if len(np.unique(episodes)) < 2:
-        return {
-            "k_max": f.k_max, "reg_covar": f.reg_covar,
-            "source": "config (one episode: none to hold out for fit.select)",
-        }, None  # fmt: skip
+        return plain | {"source": "config (one episode: none to hold out for fit.select)"}, None
     g = selection_grid(cfg)
-    sel = select_settings(X, y, episodes, g, cfg.executor)
+    if g.inputs == ((window, context),):
+        sel = select_settings(X, y, episodes, g, cfg.executor)
+    else:
+        xs, y, episodes, _ = inputs_of(cfg, run_dir, g.inputs, features)
+        sel = select_settings(xs, y, episodes, g, cfg.executor)
     best = sel["chosen"]
-    return {"k_max": best["k_max"], "reg_covar": best["reg_covar"], "source": "selection"}, sel
+    return {
+        "k_max": best["k_max"], "reg_covar": best["reg_covar"], "window": best["window"],
+        "context": best["context"], "source": "selection",
+    }, sel  # fmt: skip
+
+
+def inputs_of(
+    cfg: ReactiveConfig, run_dir: Path | None, keys: tuple[InputKey, ...], features: pd.DataFrame
+) -> tuple[dict[InputKey, np.ndarray], np.ndarray, np.ndarray, pd.DataFrame]:
+    """Return the inputs of each (window, context), the actions, the episodes, the table.
+
+    ``features`` are the segmented features at the extract's window. Other windows'
+    are computed again from ``run_dir``'s ingested episodes, every window's on the same
+    decisions (:func:`~.windows.window_tables`); the table is then the largest
+    window's (its labels and ground truth are every window's), else ``features``.
+    """
+    windows = sorted({w for w, _ in keys})
+    episodes = features["episode_index"].to_numpy()
+    if windows == [cfg.extract.window]:
+        tables = {windows[0]: features}
+    else:
+        tables = window_tables(cfg, _ingested(run_dir), windows, np.unique(episodes))
+    xs = {(w, c): training_arrays(at_inputs(cfg, w, c), tables[w])[0] for w, c in keys}
+    last = tables[windows[-1]]
+    _, y = training_arrays(at_inputs(cfg, windows[-1], 0), last)
+    return xs, y, last["episode_index"].to_numpy(), last
 
 
 def selection_grid(cfg: ReactiveConfig) -> Grid:
-    """Return ``fit.select_k_max`` x ``fit.select_reg_covar`` for :mod:`~.select`."""
+    """Return the windows x contexts x ``fit.select_k_max`` x ``fit.select_reg_covar``.
+
+    Without ``fit.select_window`` the one window is the extract's; without
+    ``fit.select_context`` the one context is ``fit.context``.
+    """
     f = cfg.fit
     return grid_of(
-        f.select_k_max, f.select_reg_covar, len(cfg.actions.actions), f.seed, f.max_iter, f.tol
-    )
+        f.select_k_max, f.select_reg_covar, len(cfg.actions.actions), f.seed, f.max_iter, f.tol,
+        f.select_window or (cfg.extract.window,), f.select_context or (f.context,),
+    )  # fmt: skip
 
 
 def _route_and_width(cfg: ReactiveConfig, features: pd.DataFrame) -> dict[str, Any]:

@@ -33,11 +33,11 @@ from lfdpipe.tasks.base import Correction, ImproveContext, Outcome
 from lfdpipe.tasks.reactive.config import ReactiveConfig, demonstrator, unseen_scene
 from lfdpipe.tasks.reactive.demonstrated import SideWidth
 from lfdpipe.tasks.reactive.drive import drive_one
-from lfdpipe.tasks.reactive.features import feature_names
-from lfdpipe.tasks.reactive.fit import reactive_meta
+from lfdpipe.tasks.reactive.fit import reactive_meta, training_arrays
 from lfdpipe.tasks.reactive.speeds import mean_log_likelihood
 from lfdpipe.tasks.reactive.synth import ReactiveLog
 from lfdpipe.tasks.reactive.watch import Watch, first_wrong, takeover_time
+from lfdpipe.tasks.reactive.windows import at_inputs, model_config, segmented_at
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 
 __all__ = ["ReactiveLoop", "loop_scenes", "LoopScene"]
@@ -72,6 +72,8 @@ class _Policy:
     arrays: dict[str, np.ndarray]
     actions: tuple[str, ...]
     side_width: SideWidth | None
+    #: the model's inputs: the scans averaged per decision, the decisions remembered
+    inputs: tuple[int, int]
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,8 @@ class _Judge:
 def _judge_one(job: _Judge) -> Outcome:
     """Drive one scene; return its outcome (success, failure, the wrong stretch, the end)."""
     sc, p = job.scene, job.policy
-    rec, rows, _ = drive_one(sc.cfg, p.arrays, p.actions, sc.start, p.side_width, sc.noise)
+    cfg = at_inputs(sc.cfg, *p.inputs)
+    rec, rows, _ = drive_one(cfg, p.arrays, p.actions, sc.start, p.side_width, sc.noise)
     ok = bool(rec["success"])
     names = [r["action"] for r in rows]
     driven = [a for k, a in enumerate(names) if k == 0 or a != names[k - 1]]
@@ -114,7 +117,7 @@ class _Correct:
 def _correct_one(job: _Correct) -> tuple[Correction, Path | None]:
     """Record the demonstrator's correction of one failed scene: its record and its log."""
     sc, p, o = job.scene, job.policy, job.outcome
-    cfg, imp = sc.cfg, sc.cfg.improve
+    cfg, imp = at_inputs(sc.cfg, *p.inputs), sc.cfg.improve
     path = job.root / "corrections" / f"round_{job.round:02d}_{o['scene']}.mcap"
     sup_seed = imp.seed * 1000 + job.round * 10 + job.k
     # each correction's log an hour after the one before it (any seed: the stamps' seconds
@@ -162,18 +165,31 @@ class ReactiveLoop:
     def __init__(self, cfg: ReactiveConfig, ctx: ImproveContext) -> None:
         self.cfg = cfg
         self.scenes = loop_scenes(cfg)
-        self.root = ctx.out
-        self.X0 = ctx.features[feature_names(cfg)].to_numpy(dtype=np.float64)
+        self.root, self.start, self.features = ctx.out, ctx.start, ctx.features
+        self._initial: dict[tuple[int, int], np.ndarray] = {}
         self._driven: _Policy | None = None
 
     def log_likelihood(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> float:
-        """Return the initial data's mean log-likelihood per sample under the policy's GMM."""
-        return float(mean_log_likelihood(arrays, self.X0))
+        """Return the initial data's mean log-likelihood per sample under the policy's GMM.
+
+        The initial data as the model's inputs: at its decision window and context.
+        """
+        mcfg = model_config(self.cfg, reactive_meta(meta).get("settings"))
+        key = (mcfg.extract.window, mcfg.fit.context)
+        if key not in self._initial:
+            feats = self.features
+            if key[0] != self.cfg.extract.window:
+                episodes = np.unique(feats["episode_index"].to_numpy())
+                feats, _ = segmented_at(mcfg, self.start, episodes)
+            self._initial[key] = training_arrays(mcfg, feats)[0]
+        return float(mean_log_likelihood(arrays, self._initial[key]))
 
     def judge(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> list[Outcome]:
         """Drive every scene with the model's policy; return the outcomes."""
         model = reactive_meta(meta)
-        self._driven = _Policy(arrays, tuple(model["actions"]), model.get("side_width"))
+        mcfg = model_config(self.cfg, model.get("settings"))
+        inputs = (mcfg.extract.window, mcfg.fit.context)
+        self._driven = _Policy(arrays, tuple(model["actions"]), model.get("side_width"), inputs)
         jobs = [_Judge(s, self._driven) for s in self.scenes]
         return list(map_ordered(_judge_one, jobs, self.cfg.executor, "scenes"))
 

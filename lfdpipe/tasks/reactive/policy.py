@@ -19,6 +19,8 @@ from lfdpipe.models.gmm import SELECT_SAMPLES, GMMFit, fit_gmm, fit_gmm_ladder, 
 from lfdpipe.models.gmr import log_gaussian, logsumexp
 
 __all__ = [
+    "with_context",
+    "Context",
     "fit_classifier",
     "ladder_classifiers",
     "action_log_posterior",
@@ -27,6 +29,51 @@ __all__ = [
 ]
 
 Array = npt.NDArray[np.float64]
+
+
+def with_context(X: npt.ArrayLike, position: npt.ArrayLike, n: int) -> Array:
+    """Return the inputs with each one's change over each of the last ``n`` decisions.
+
+    ``position`` is every row's decision number within its episode (its rows in order):
+    row ``i`` gets ``x_i - x_{i-k}`` for k = 1..n, the episode's first decision standing
+    in for those before it (a change of 0 at the start). Changes, not the past values
+    themselves: a full-covariance GMM sees the same either way (they are a linear map
+    of each other) but for the covariance floor, and a distance-based baseline (k-NN)
+    is fairer on them.
+    """
+    x = np.asarray(X, dtype=np.float64)
+    if n == 0:
+        return x
+    pos = np.asarray(position, dtype=np.int64)
+    i = np.arange(len(x))
+    cols = [x] + [x - x[i - np.minimum(k, pos)] for k in range(1, n + 1)]
+    return np.hstack(cols)
+
+
+class Context:
+    """The closed loop's memory of its last decisions, for :func:`with_context`'s inputs."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.past: list[Array] = []
+
+    def inputs(self, x: Array, push: bool) -> Array:
+        """Return ``x`` with its changes over the last decisions; ``push``: remember ``x``.
+
+        A decision at the decision rate is remembered; one between them (a committed
+        turn just ended) reads the memory and leaves it as it is.
+        """
+        if self.n == 0:
+            return x
+        h = self.past
+        cols = [x]
+        for k in range(1, self.n + 1):
+            prev = h[-k] if len(h) >= k else (h[0] if h else x)
+            cols.append(x - prev)
+        if push:
+            h.append(x)
+            del h[: -self.n]
+        return np.concatenate(cols)
 
 
 def fit_classifier(

@@ -19,7 +19,7 @@ from lfdpipe.tasks.reactive.reproduce import (
     ReactiveMetrics,
     reactive_metrics,
 )
-from lfdpipe.tasks.reactive.select import Selection
+from lfdpipe.tasks.reactive.select import Selection, Setting
 
 __all__ = ["reactive_headline", "reactive_figures", "reactive_tables"]
 
@@ -277,27 +277,35 @@ def _selection_table(metrics: RunMetrics, rep: ReactiveMetrics | None) -> list[T
     if not sel:
         return []
     best = sel["chosen"]
+
+    def key(s: Setting) -> tuple[int, int, int, float]:
+        return (s["window"], s["context"], s["k_max"], s["reg_covar"])
+
     rows = [
         (
-            str(g["k_max"]), f"{g['reg_covar']:g}", f"{g['accuracy']:.4f}",
-            "chosen" if (g["k_max"], g["reg_covar"]) == (best["k_max"], best["reg_covar"]) else "",
+            str(g["window"]), str(g["context"]), str(g["k_max"]), f"{g['reg_covar']:g}",
+            f"{g['accuracy']:.4f}", "chosen" if key(g) == key(best) else "",
         )
         for g in sel["grid"]
     ]  # fmt: skip
     per = rep["evaluation"].get("policy") if rep is not None else None
     nested = per.get("settings_per_fold") if per is not None else None
-    note = f"{sel['folds']} folds, {sel['samples']} decisions; ties: fewer components, larger floor"
+    note = (
+        f"{sel['folds']} folds, {sel['samples']} decisions; window: scans averaged per "
+        "decision; context: decisions back whose change is an input; ties: fewer "
+        "components, larger floor, less context, shorter window"
+    )
     if per is not None and nested:
-        chosen = sorted({(s["k_max"], s["reg_covar"]) for s in nested})
+        chosen = sorted({key(s) for s in nested})
         note += (
             ". lfd reproduce chose again without each held-out episode (nested): "
-            + ", ".join(f"k_max {k} / {r:g}" for k, r in chosen)
+            + ", ".join(f"window {w} / context {c} / k_max {k} / {r:g}" for w, c, k, r in chosen)
             + f"; its accuracy {per['accuracy']:.3f} is the policy's in the rows above"
         )
     return [
         Table(
             "Settings the policy chose (fit.select): leave-one-episode-out accuracy",
-            ("k_max", "reg_covar", "accuracy", ""),
+            ("window", "context", "k_max", "reg_covar", "accuracy", ""),
             rows,
             note,
         )

@@ -39,11 +39,13 @@ from lfdpipe.tasks.reactive.drive import (
 from lfdpipe.tasks.reactive.evaluate import Evaluation, leave_one_episode_out
 from lfdpipe.tasks.reactive.fit import (
     fit_reactive,
+    inputs_of,
     reactive_meta,
     selection_grid,
     training_arrays,
 )
-from lfdpipe.tasks.reactive.select import nested_predictions
+from lfdpipe.tasks.reactive.select import InputKey, nested_predictions
+from lfdpipe.tasks.reactive.windows import model_config
 
 if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
     from typing_extensions import ReadOnly
@@ -195,10 +197,12 @@ def _with_variants(
     """
     out_r, out_roll, out_ev = list(records), [rollouts], [events]
     few = cfg.reproduce.comparison_scenes
+    meta = reactive_meta(ctx.meta)
+    model_cfg = model_config(cfg, meta.get("settings"))
     runs = [
         (name, drive_scenes(
-            dataclasses.replace(cfg, reproduce=driver_variant(cfg.reproduce, name)),
-            ctx.arrays, vocab, reactive_meta(ctx.meta).get("side_width"), few, name,
+            dataclasses.replace(model_cfg, reproduce=driver_variant(cfg.reproduce, name)),
+            ctx.arrays, vocab, meta.get("side_width"), few, name,
         ))
         for name in cfg.reproduce.variants
     ]  # fmt: skip
@@ -229,8 +233,9 @@ def _drive_without_flag(
         extract=dataclasses.replace(cfg.extract, flag="none"),
         reproduce=dataclasses.replace(cfg.reproduce, variants=(), no_flag=False),
     )
-    arrays, meta = fit_reactive(ncfg, ctx.features, segments, None)
+    arrays, meta = fit_reactive(ncfg, ctx.features, segments, None, ctx.run_dir)
     few = cfg.reproduce.comparison_scenes
+    ncfg = model_config(ncfg, meta.get("settings"))
     return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"), few, "no_flag")
 
 
@@ -242,6 +247,8 @@ def reproduce_reactive(
     X, y = training_arrays(cfg, feats)
     vocab = tuple(meta["actions"])
     f, r = cfg.fit, cfg.reproduce
+    model_cfg = model_config(cfg, meta.get("settings"))
+    scored = feats  # the decisions the evaluation scores
     if feats["episode_index"].nunique() < 2:
         ev: Evaluation = {"note": "one episode: no leave-one-episode-out evaluation"}
         pred = None
@@ -249,19 +256,26 @@ def reproduce_reactive(
         episodes = feats["episode_index"].to_numpy()
         nested = f.select and len(np.unique(episodes)) >= 3
         settings = meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
+        grid = selection_grid(cfg)
+        xs: Mapping[InputKey, np.ndarray] | np.ndarray = X
+        mine = (model_cfg.extract.window, model_cfg.fit.context)
+        if f.select and (len(grid.inputs) > 1 or grid.inputs[0] != mine):
+            # every window and context tried on the same decisions; the baselines see the
+            # model's inputs
+            xs, y, episodes, scored = inputs_of(cfg, ctx.run_dir, (*grid.inputs, mine), feats)
+            X = xs[mine]
         ev, pred = leave_one_episode_out(
             X, y, episodes, vocab,
             k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
             knn_k=r.knn_k, forest_trees=r.forest_trees,
-            policy=nested_predictions(X, y, episodes, selection_grid(cfg), cfg.executor)
-            if nested else None,
+            policy=nested_predictions(xs, y, episodes, grid, cfg.executor) if nested else None,
         )  # fmt: skip
         if f.select and not nested:
             ev["policy"]["note"] = (
                 "fit.select: two episodes leave none to choose on once one is held out; "
                 "scored with the fitted settings (chosen on both)"
             )
-    truth = feats["truth"].to_numpy(dtype=object)
+    truth = scored["truth"].to_numpy(dtype=object)
     has_truth = ~pd.isna(truth)
     if pred is not None and has_truth.any():
         names = np.array(vocab, dtype=object)[pred]
@@ -280,7 +294,8 @@ def reproduce_reactive(
                 f"{sc.scan_rate_hz:g} Hz = up to {amount(steps)} control steps "
                 "(scene.time_limit_s, scene.scan_rate_hz)"
             )
-        records, rollouts, ev_rows = drive_scenes(cfg, ctx.arrays, vocab, meta.get("side_width"))
+        width = meta.get("side_width")
+        records, rollouts, ev_rows = drive_scenes(model_cfg, ctx.arrays, vocab, width)
         segments = _segments(ctx.run_dir) if r.no_flag or r.route else None
         records, rollouts, ev_rows = _with_variants(
             cfg, ctx, vocab, records, rollouts, ev_rows, segments
@@ -297,7 +312,7 @@ def reproduce_reactive(
             "summary": summarise(records, _group),
         }  # fmt: skip
         if r.sweep_scenes:
-            metrics["sweep"] = drive_sweep(cfg, ctx.arrays, vocab, meta.get("side_width"))
+            metrics["sweep"] = drive_sweep(model_cfg, ctx.arrays, vocab, width)
         if len(ev_rows):
             events = ev_rows.reindex(columns=EVENT_COLUMNS)
             for col in ("ablation", "subtask", "obstacle", "note"):

@@ -1,11 +1,14 @@
-"""Settings the policy picks itself: ``k_max`` and ``reg_covar`` by held-out accuracy.
+"""Settings the policy picks itself: its inputs, ``k_max`` and ``reg_covar`` by held-out accuracy.
 
 With ``fit.select`` on, ``lfd fit`` tries every pair of ``fit.select_k_max`` and
-``fit.select_reg_covar`` by leave-one-episode-out accuracy on the training episodes and
-fits the policy with the best (ties: fewer components, then the larger covariance floor:
-the smoother model). Per held-out episode and covariance floor one EM ladder serves
-every ``k_max`` (:func:`~.policy.ladder_classifiers`), so the grid costs
-``episodes x floors`` fits of the largest ``k_max``, on the executor.
+``fit.select_reg_covar`` - with ``fit.select_window`` at every decision window, on the
+features at that window (:mod:`~.windows`), and with ``fit.select_context`` at every
+temporal context (:func:`~.policy.with_context`) - by leave-one-episode-out accuracy on
+the training episodes and fits the policy with the best (ties: fewer components, the
+larger covariance floor: the smoother model, then less context and the shorter window:
+the quicker). Per held-out episode, covariance floor and inputs one EM ladder serves
+every ``k_max`` (:func:`~.policy.ladder_classifiers`), so the grid costs ``episodes x
+floors x windows x contexts`` fits of the largest ``k_max``, on the executor.
 
 ``lfd reproduce`` scores the policy nested (:func:`nested_predictions`): for each
 held-out episode the settings are chosen again on the other episodes alone, by the same
@@ -16,6 +19,7 @@ of all outer folds are the pairs of episodes, each fitted once.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TypedDict
 
@@ -24,12 +28,25 @@ import numpy as np
 from lfdpipe.executor import ExecutorConfig, map_ordered
 from lfdpipe.tasks.reactive.policy import ladder_classifiers, predict_actions
 
-__all__ = ["Grid", "Setting", "Selection", "grid_of", "nested_predictions", "select_settings"]
+__all__ = [
+    "Grid", "Setting", "Selection", "InputKey", "Inputs", "grid_of", "nested_predictions",
+    "select_settings",
+]  # fmt: skip
+
+
+#: The policy's inputs named by their decision window and temporal context.
+InputKey = tuple[int, int]
+#: The inputs of each (window, context) tried, (n_samples, n_inputs), on the same rows.
+Inputs = Mapping[InputKey, np.ndarray]
+#: Held-out predictions by (inputs, held-out episodes, floor), then by ``k_max``.
+Predictions = dict[tuple[InputKey, tuple[int, ...], float], dict[int, np.ndarray]]
 
 
 class Setting(TypedDict):
     """One point of the grid and its pooled held-out accuracy."""
 
+    window: int
+    context: int
     k_max: int
     reg_covar: float
     accuracy: float
@@ -59,6 +76,7 @@ class _Held:
     seed: int
     max_iter: int
     tol: float
+    inputs: InputKey
 
 
 def _predict_held(job: _Held) -> dict[int, np.ndarray]:
@@ -71,13 +89,20 @@ def _predict_held(job: _Held) -> dict[int, np.ndarray]:
 
 
 def _best(grid: list[Setting]) -> Setting:
-    """Return the most accurate; ties: fewer components, then the larger floor."""
-    return max(grid, key=lambda s: (s["accuracy"], -s["k_max"], s["reg_covar"]))
+    """Return the best; ties: fewer components, larger floor, less context, shorter window."""
+    return max(
+        grid,
+        key=lambda s: (s["accuracy"], -s["k_max"], s["reg_covar"], -s["context"], -s["window"]),
+    )
 
 
 @dataclass(frozen=True)
 class Grid:
-    """The settings tried (``k_max`` x ``reg_covar``) and the EM's own settings."""
+    """The settings tried (inputs x ``k_max`` x ``reg_covar``) and the EM's own settings.
+
+    ``inputs``: the (window, context) pairs tried, each the policy's inputs at that
+    decision window with that temporal context.
+    """
 
     k_maxes: tuple[int, ...]
     regs: tuple[float, ...]
@@ -85,23 +110,34 @@ class Grid:
     seed: int
     max_iter: int
     tol: float
+    inputs: tuple[InputKey, ...]
+
+
+def _inputs(g: Grid, x: Inputs | np.ndarray) -> Inputs:
+    """Return the inputs by key: one array is the inputs of the grid's one key."""
+    if isinstance(x, np.ndarray):
+        if len(g.inputs) != 1:
+            raise ValueError(f"inputs for {g.inputs} (window, context) expected, got one array")
+        return {g.inputs[0]: x}
+    return x
 
 
 def _run(
     g: Grid,
-    x: np.ndarray,
+    xs: Inputs,
     y: np.ndarray,
     ep: np.ndarray,
     helds: list[tuple[int, ...]],
     ex: ExecutorConfig,
-) -> dict[tuple[tuple[int, ...], float], dict[int, np.ndarray]]:
+) -> Predictions:
     jobs = [
-        _Held(x, y, ep, h, g.n_actions, g.k_maxes, reg, g.seed, g.max_iter, g.tol)
+        _Held(xs[w], y, ep, h, g.n_actions, g.k_maxes, reg, g.seed, g.max_iter, g.tol, w)
+        for w in g.inputs
         for reg in g.regs
         for h in helds
     ]
     out = map_ordered(_predict_held, jobs, ex, "settings fits")
-    return {(j.held, j.reg_covar): p for j, p in zip(jobs, out, strict=True)}
+    return {(j.inputs, j.held, j.reg_covar): p for j, p in zip(jobs, out, strict=True)}
 
 
 def _grid(
@@ -109,35 +145,43 @@ def _grid(
     y: np.ndarray,
     ep: np.ndarray,
     folds: list[int],
-    preds: dict[tuple[tuple[int, ...], float], dict[int, np.ndarray]],
+    preds: Predictions,
     held_of: dict[int, tuple[int, ...]],
 ) -> list[Setting]:
     """Pooled accuracy of every setting over ``folds`` (fold e's rows from ``held_of[e]``)."""
     grid: list[Setting] = []
-    for k in g.k_maxes:
-        for reg in g.regs:
-            right = total = 0
-            for e in folds:
-                held = held_of[e]
-                rows = np.isin(ep, held)
-                pred = preds[(held, reg)][k]
-                mine = ep[rows] == e  # a pair's predictions hold both episodes' rows
-                right += int(np.sum(pred[mine] == y[rows][mine]))
-                total += int(np.sum(mine))
-            grid.append({"k_max": k, "reg_covar": reg, "accuracy": round(right / total, 4)})
+    for w in g.inputs:
+        for k in g.k_maxes:
+            for reg in g.regs:
+                right = total = 0
+                for e in folds:
+                    held = held_of[e]
+                    rows = np.isin(ep, held)
+                    pred = preds[(w, held, reg)][k]
+                    mine = ep[rows] == e  # a pair's predictions hold both episodes' rows
+                    right += int(np.sum(pred[mine] == y[rows][mine]))
+                    total += int(np.sum(mine))
+                acc = round(right / total, 4)
+                grid.append({
+                    "window": w[0], "context": w[1], "k_max": k, "reg_covar": reg,
+                    "accuracy": acc,
+                })  # fmt: skip
     return grid
 
 
 def select_settings(
-    x: np.ndarray,
+    x: Inputs | np.ndarray,
     y: np.ndarray,
     episodes: np.ndarray,
     g: Grid,
     ex: ExecutorConfig,
 ) -> Selection:
-    """Leave-one-episode-out accuracy of every setting; the best is ``chosen``."""
+    """Leave-one-episode-out accuracy of every setting; the best is ``chosen``.
+
+    ``x``: the inputs of each (window, context) of the grid (one array for a grid of one).
+    """
     folds = [int(e) for e in np.unique(episodes)]
-    preds = _run(g, x, y, episodes, [(e,) for e in folds], ex)
+    preds = _run(g, _inputs(g, x), y, episodes, [(e,) for e in folds], ex)
     grid = _grid(g, y, episodes, folds, preds, {e: (e,) for e in folds})
     return {
         "by": "leave-one-episode-out accuracy",
@@ -149,7 +193,7 @@ def select_settings(
 
 
 def nested_predictions(
-    x: np.ndarray,
+    x: Inputs | np.ndarray,
     y: np.ndarray,
     episodes: np.ndarray,
     g: Grid,
@@ -162,14 +206,15 @@ def nested_predictions(
     """
     folds = [int(e) for e in np.unique(episodes)]
     pairs = [tuple(p) for p in itertools.combinations(folds, 2)]
-    preds = _run(g, x, y, episodes, [(e,) for e in folds] + pairs, ex)
+    preds = _run(g, _inputs(g, x), y, episodes, [(e,) for e in folds] + pairs, ex)
     out = np.empty(len(y), dtype=np.int64)
     chosen: list[Setting] = []
     for e in folds:
         inner = [f for f in folds if f != e]
         held_of: dict[int, tuple[int, ...]] = {f: (min(e, f), max(e, f)) for f in inner}
         best = _best(_grid(g, y, episodes, inner, preds, held_of))
-        out[episodes == e] = preds[((e,), best["reg_covar"])][best["k_max"]]
+        key = (best["window"], best["context"])
+        out[episodes == e] = preds[(key, (e,), best["reg_covar"])][best["k_max"]]
         chosen.append(best)
     return out, chosen
 
@@ -181,7 +226,10 @@ def grid_of(
     seed: int,
     max_iter: int,
     tol: float,
+    windows: tuple[int, ...] = (1,),
+    contexts: tuple[int, ...] = (0,),
 ) -> Grid:
-    """Return the grid of ``fit.select_k_max`` x ``fit.select_reg_covar``."""
+    """Return the grid of windows x contexts x ``fit.select_k_max`` x ``fit.select_reg_covar``."""
     ks, rs = tuple(sorted(set(k_maxes))), tuple(sorted(set(regs)))
-    return Grid(ks, rs, n_actions, seed, max_iter, tol)
+    keys = tuple((w, c) for w in sorted(set(windows)) for c in sorted(set(contexts)))
+    return Grid(ks, rs, n_actions, seed, max_iter, tol, keys)

@@ -270,13 +270,16 @@ def starter_config(log: Path, out: Path, time: str | None = None) -> str:
         lines += ["[ingest.csv.signals]"] + [f'{s} = "{s}"' for s in c["signals"]]
         lines += ["[ingest.csv.labels]", f'action = "{c["label"]}"']
     lines += _extract_lines(parts)
+    table = parts.get("period_s") is not None
+    windows, per = ("[1, 2, 3]", "rows") if table else ("[1, 2, 3, 5]", "scans")
     lines += [
         "",
         "[fit]",
         f'name = "{name}-policy"',
-        "select = true                # k_max and reg_covar chosen by held-out accuracy from:",
+        "select = true                # k_max, reg_covar, window chosen by held-out accuracy from:",
         "select_k_max = [1, 2, 4, 8]  # ... GMM components per action at most",
         "select_reg_covar = [1e-4, 1e-3, 1e-2]  # ... the covariance floor (feature units^2)",
+        f"select_window = {windows}  # ... {per} averaged per decision (extract.window)",
         "k_max = 4                    # (with select = false: these)",
         "reg_covar = 1e-4",
         "",

@@ -158,7 +158,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         """Fit the per-action GMM classifier, the actions' commands and what demonstrations show."""
         segs_path = run_dir / "03_segment" / "segments.parquet"
         segs = read_table(segs_path).to_pandas() if segs_path.exists() else None
-        return fit_reactive(self.config(cfg), features, segs, parent)
+        return fit_reactive(self.config(cfg), features, segs, parent, run_dir)
 
     def reproduce(
         self, cfg: Config, ctx: ReproduceContext
