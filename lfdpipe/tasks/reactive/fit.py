@@ -1,8 +1,11 @@
 """Reactive fit: the per-action GMM classifier over the features, and each action's command.
 
 Inputs are the feature columns of :func:`~.features.feature_names` (the sectors, then
-the flag); the labels are the segment of every decision (``lfd segment``: the operator's
-label or the cut commands - never ``truth``). The model also stores the command each
+the flag), with ``fit.context`` each one's change over the last decisions too
+(:func:`input_names`); the labels are the segment of every decision (``lfd segment``:
+the operator's label or the cut commands - never ``truth``). With ``fit.select`` the
+settings - and with ``fit.select_window`` / ``fit.select_context`` the decision window
+and the context - are chosen by held-out accuracy (:mod:`~.select`, :mod:`~.windows`). The model also stores the command each
 action drives in closed loop (:func:`~.policy.command_table`) and what the
 demonstrations show about the actions (:mod:`~.demonstrated`): the angle each turn
 sweeps, each action's shortest segment, which action follows which; with the route flag
