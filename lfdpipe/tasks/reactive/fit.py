@@ -5,14 +5,15 @@ the flag), with ``fit.context`` each one's change over the last decisions too
 (:func:`input_names`); the labels are the segment of every decision (``lfd segment``:
 the operator's label or the cut commands - never ``truth``). With ``fit.select`` the
 settings - and with ``fit.select_window`` / ``fit.select_context`` the decision window
-and the context - are chosen by held-out accuracy (:mod:`~.select`, :mod:`~.windows`). The model also stores the command each
-action drives in closed loop (:func:`~.policy.command_table`) and what the
-demonstrations show about the actions (:mod:`~.demonstrated`): the angle each turn
-sweeps, each action's shortest segment, which action follows which; with the route flag
-the route and the episodes that run all of it; optionally the width between the walls
-(``fit.width_sectors``) and a GMM/GMR to the speeds (``fit.speeds_gmr``, arrays
-``gmr.*``). ``lfd fit --update`` warm-starts each action's GMM (and the GMR's mixture)
-from the parent, keeping their number of components.
+and the context - are chosen by held-out accuracy (:mod:`~.select`, :mod:`~.windows`).
+The model also stores the command each action drives in closed loop
+(:func:`~.policy.command_table`) and what the demonstrations show about the actions
+(:mod:`~.demonstrated`): the angle each turn sweeps, each action's shortest segment,
+which action follows which; with the route flag the route and the episodes that run all
+of it; optionally the width between the walls (``fit.width_sectors``) and a GMM/GMR to
+the speeds (``fit.speeds_gmr``, arrays ``gmr.*``). ``lfd fit --update`` warm-starts each
+action's GMM (and the GMR's mixture) from the parent, keeping their number of
+components.
 """
 
 from __future__ import annotations
