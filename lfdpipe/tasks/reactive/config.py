@@ -1011,19 +1011,6 @@ class ReactiveConfig(Config):
                 "name the left and right sectors in fit.width_sectors",
                 ("fit.width_sectors",),
             )
-        for key in ("select_k_max", "select_reg_covar"):
-            if self.fit.select and not getattr(self.fit, key):
-                raise KeyCheck(
-                    f"fit.{key}", "is empty: fit.select needs at least one value to try",
-                    ("fit.select",),
-                )  # fmt: skip
-        for key in ("select_window", "select_context"):
-            if getattr(self.fit, key) and not self.fit.select:
-                raise KeyCheck(
-                    f"fit.{key}",
-                    "is tried with the other settings: set fit.select = true",
-                    ("fit.select",),
-                )
         if rep.junction_open_m > 0 and not (rep.commit_turns and rep.side_sectors):
             raise KeyCheck(
                 "reproduce.junction_open_m",
@@ -1038,6 +1025,22 @@ class ReactiveConfig(Config):
                 f"(reproduce.limiter_stop_m {rep.limiter_stop_m:g} m)",
                 ("reproduce.limiter_stop_m",),
             )
+
+    def _check_select(self) -> None:
+        """Raise KeyCheck for an empty grid of fit.select, or a grid without fit.select."""
+        for key in ("select_k_max", "select_reg_covar"):
+            if self.fit.select and not getattr(self.fit, key):
+                raise KeyCheck(
+                    f"fit.{key}", "is empty: fit.select needs at least one value to try",
+                    ("fit.select",),
+                )  # fmt: skip
+        for key in ("select_window", "select_context"):
+            if getattr(self.fit, key) and not self.fit.select:
+                raise KeyCheck(
+                    f"fit.{key}",
+                    "is tried with the other settings: set fit.select = true",
+                    ("fit.select",),
+                )
 
     def _check_variants(self) -> None:
         """Raise KeyCheck for an unknown variant or one that removes a part that is off."""
@@ -1149,6 +1152,7 @@ class ReactiveConfig(Config):
         self._check_segment()
         self._check_fit()
         self._check_driver()
+        self._check_select()
         self._check_variants()
         self._check_choose()
         step = self.scene.robot_radius_m * self.scene.scan_rate_hz

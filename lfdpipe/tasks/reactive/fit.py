@@ -192,20 +192,14 @@ def fit_reactive(
     a decision window other than the extract's (``fit.select_window``, or the parent's)
     computes the features and segments again from them at that window.
     """
-    f, vocab = cfg.fit, cfg.actions.actions
     X, y = training_arrays(cfg, features)
-    warm, warm_gmr = _warm(cfg, parent)
     episodes = features["episode_index"].to_numpy()
     settings, selection = _settings(cfg, X, y, episodes, parent, features, run_dir)
-    window, context = settings["window"], settings["context"]
-    if (window, context) != (cfg.extract.window, f.context):
-        moved = window != cfg.extract.window
-        cfg = at_inputs(cfg, window, context)
-        f = cfg.fit
-        if moved:
-            features, segments = segmented_at(cfg, _ingested(run_dir), np.unique(episodes))
+    if (settings["window"], settings["context"]) != (cfg.extract.window, cfg.fit.context):
+        cfg, features, segments = _at_settings(cfg, settings, features, segments, run_dir)
         X, y = training_arrays(cfg, features)
-        warm, warm_gmr = _warm(cfg, parent)
+    f, vocab = cfg.fit, cfg.actions.actions
+    warm, warm_gmr = _warm(cfg, parent)
     arrays, ks = fit_classifier(
         X, y, len(vocab), settings["k_max"], settings["reg_covar"], f.seed, f.max_iter, f.tol,
         warm,
@@ -262,6 +256,25 @@ def fit_reactive(
         },
     }
     return arrays, cast(ReactiveMeta, meta)
+
+
+def _at_settings(
+    cfg: ReactiveConfig,
+    settings: Settings,
+    features: pd.DataFrame,
+    segments: pd.DataFrame | None,
+    run_dir: Path | None,
+) -> tuple[ReactiveConfig, pd.DataFrame, pd.DataFrame | None]:
+    """Return the config, features and segments at the chosen (or the parent's) inputs.
+
+    Another decision window computes the features and segments again at it.
+    """
+    window, context = settings["window"], settings["context"]
+    out = at_inputs(cfg, window, context)
+    if window != cfg.extract.window:
+        episodes = np.unique(features["episode_index"].to_numpy())
+        features, segments = segmented_at(out, _ingested(run_dir), episodes)
+    return out, features, segments
 
 
 def _ingested(run_dir: Path | None) -> Path:

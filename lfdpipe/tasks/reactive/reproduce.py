@@ -239,48 +239,58 @@ def _drive_without_flag(
     return drive_scenes(ncfg, arrays, vocab, meta.get("side_width"), few, "no_flag")
 
 
+def _evaluate(
+    cfg: ReactiveConfig, model_cfg: ReactiveConfig, ctx: ReproduceContext, vocab: tuple[str, ...]
+) -> Evaluation:
+    """Score the policy and the baselines leave-one-episode-out (with fit.select, nested).
+
+    With a grid of several inputs (windows, contexts) every one is scored on the same
+    decisions, and the baselines see the model's inputs (``model_cfg``'s).
+    """
+    feats, meta = ctx.features, reactive_meta(ctx.meta)
+    X, y = training_arrays(cfg, feats)
+    f, r = cfg.fit, cfg.reproduce
+    if feats["episode_index"].nunique() < 2:
+        return {"note": "one episode: no leave-one-episode-out evaluation"}
+    scored = feats  # the decisions the evaluation scores
+    episodes = feats["episode_index"].to_numpy()
+    nested = f.select and len(np.unique(episodes)) >= 3
+    settings = meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
+    grid = selection_grid(cfg)
+    xs: Mapping[InputKey, np.ndarray] | np.ndarray = X
+    mine = (model_cfg.extract.window, model_cfg.fit.context)
+    if f.select and (len(grid.inputs) > 1 or grid.inputs[0] != mine):
+        xs, y, episodes, scored = inputs_of(cfg, ctx.run_dir, (*grid.inputs, mine), feats)
+        X = xs[mine]
+    ev, pred = leave_one_episode_out(
+        X, y, episodes, vocab,
+        k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
+        knn_k=r.knn_k, forest_trees=r.forest_trees,
+        policy=nested_predictions(xs, y, episodes, grid, cfg.executor) if nested else None,
+    )  # fmt: skip
+    if f.select and not nested:
+        ev["policy"]["note"] = (
+            "fit.select: two episodes leave none to choose on once one is held out; "
+            "scored with the fitted settings (chosen on both)"
+        )
+    truth = scored["truth"].to_numpy(dtype=object)
+    has_truth = ~pd.isna(truth)
+    if has_truth.any():
+        names = np.array(vocab, dtype=object)[pred]
+        agree = names[has_truth] == truth[has_truth]
+        ev["policy"]["accuracy_vs_truth"] = round(float(np.mean(agree)), 4)
+    return ev
+
+
 def reproduce_reactive(
     cfg: ReactiveConfig, ctx: ReproduceContext
 ) -> tuple[ReactiveMetrics, dict[str, object]]:
     """Evaluate the policy offline and, with a scene, in closed loop; write the tables."""
     feats, meta = ctx.features, reactive_meta(ctx.meta)
-    X, y = training_arrays(cfg, feats)
     vocab = tuple(meta["actions"])
-    f, r = cfg.fit, cfg.reproduce
+    r = cfg.reproduce
     model_cfg = model_config(cfg, meta.get("settings"))
-    scored = feats  # the decisions the evaluation scores
-    if feats["episode_index"].nunique() < 2:
-        ev: Evaluation = {"note": "one episode: no leave-one-episode-out evaluation"}
-        pred = None
-    else:
-        episodes = feats["episode_index"].to_numpy()
-        nested = f.select and len(np.unique(episodes)) >= 3
-        settings = meta.get("settings") or {"k_max": f.k_max, "reg_covar": f.reg_covar}
-        grid = selection_grid(cfg)
-        xs: Mapping[InputKey, np.ndarray] | np.ndarray = X
-        mine = (model_cfg.extract.window, model_cfg.fit.context)
-        if f.select and (len(grid.inputs) > 1 or grid.inputs[0] != mine):
-            # every window and context tried on the same decisions; the baselines see the
-            # model's inputs
-            xs, y, episodes, scored = inputs_of(cfg, ctx.run_dir, (*grid.inputs, mine), feats)
-            X = xs[mine]
-        ev, pred = leave_one_episode_out(
-            X, y, episodes, vocab,
-            k_max=int(settings["k_max"]), reg_covar=float(settings["reg_covar"]), seed=f.seed,
-            knn_k=r.knn_k, forest_trees=r.forest_trees,
-            policy=nested_predictions(xs, y, episodes, grid, cfg.executor) if nested else None,
-        )  # fmt: skip
-        if f.select and not nested:
-            ev["policy"]["note"] = (
-                "fit.select: two episodes leave none to choose on once one is held out; "
-                "scored with the fitted settings (chosen on both)"
-            )
-    truth = scored["truth"].to_numpy(dtype=object)
-    has_truth = ~pd.isna(truth)
-    if pred is not None and has_truth.any():
-        names = np.array(vocab, dtype=object)[pred]
-        agree = names[has_truth] == truth[has_truth]
-        ev["policy"]["accuracy_vs_truth"] = round(float(np.mean(agree)), 4)
+    ev = _evaluate(cfg, model_cfg, ctx, vocab)
     model: ModelName = {"name": ctx.model_name, "version": meta["version"]}
     metrics: ReactiveMetrics = {"task": cfg.task, "model": model, "evaluation": ev}
     rollouts = pd.DataFrame(columns=_ROLLOUT_COLUMNS)
