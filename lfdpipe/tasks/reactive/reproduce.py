@@ -180,6 +180,7 @@ def demonstrated_paths(run_dir: Path, features: pd.DataFrame) -> dict[str, pd.Da
 
 def _with_variants(
     cfg: ReactiveConfig,
+    model_cfg: ReactiveConfig,
     ctx: ReproduceContext,
     vocab: tuple[str, ...],
     records: list[ReactiveScenario],
@@ -193,12 +194,12 @@ def _with_variants(
     policy fitted on the same features without the context flag. Their records carry
     ``ablation`` (the variant's name, or ``no_flag``), their rollouts and events the mode
     ``autonomous_<name>``; the same seeds, so a variant that removes a part the shipped
-    policy never used drives exactly the same runs.
+    policy never used drives exactly the same runs. The variants drive with the model's
+    inputs (``model_cfg``); the policy without the flag chooses its own from ``cfg``.
     """
     out_r, out_roll, out_ev = list(records), [rollouts], [events]
     few = cfg.reproduce.comparison_scenes
     meta = reactive_meta(ctx.meta)
-    model_cfg = model_config(cfg, meta.get("settings"))
     runs = [
         (name, drive_scenes(
             dataclasses.replace(model_cfg, reproduce=driver_variant(cfg.reproduce, name)),
@@ -308,7 +309,7 @@ def reproduce_reactive(
         records, rollouts, ev_rows = drive_scenes(model_cfg, ctx.arrays, vocab, width)
         segments = _segments(ctx.run_dir) if r.no_flag or r.route else None
         records, rollouts, ev_rows = _with_variants(
-            cfg, ctx, vocab, records, rollouts, ev_rows, segments
+            cfg, model_cfg, ctx, vocab, records, rollouts, ev_rows, segments
         )
         paths = demonstrated_paths(ctx.run_dir, feats)
         _path_errors(records, rollouts, paths)
