@@ -20,7 +20,7 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
 
@@ -38,19 +38,22 @@ from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import KinematicWorld, Placement
 from lfdpipe.sim.arm_exec import Trajectory, execute
-from lfdpipe.sim.retime import Retimed, SubtaskTiming, ToolLimits, joint_path, retime
+from lfdpipe.sim.retime import SubtaskTiming, ToolLimits, joint_path
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
+from lfdpipe.tasks.frameskill.cycles import (
+    Cycle,
+    Retiming,
+    SweepRun,
+    retime_cycle,
+    retimings,
+    sweep_cycles,
+)
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
-from lfdpipe.tasks.frameskill.sweep import (
-    limits_record,
-    run_record,
-    sweep_limit,
-    with_limit,
-)
+from lfdpipe.tasks.frameskill.sweep import limits_record, run_record, with_limit
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
 if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
@@ -118,24 +121,58 @@ def frameskill_metrics(doc: ReproduceMetrics | None) -> FrameSkillMetrics | None
     return cast("FrameSkillMetrics | None", doc)
 
 
+def _plan(
+    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
+    poses: dict[str, np.ndarray], world_only: bool,
+) -> Trajectory:  # fmt: skip
+    """Return the skill's plan for the frames' ``poses``, the demonstrated orientation held."""
+    rate = cfg.extract.rate_hz
+    plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
+    q = arrays["orientation"]
+    q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
+    return Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
+
+
+def _retiming(
+    cfg: FrameSkillConfig, traj: Trajectory, poses: dict[str, np.ndarray],
+    limits: dict[str, ToolLimits] | None = None,
+) -> Retiming:  # fmt: skip
+    """Return the plan's retiming along the arm's joint path in the placement (TOPP-RA).
+
+    The joints' limits: :meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`;
+    the tool's are ``limits`` (default: the config's ``tool_limits``).
+    """
+    with bullet_client() as cid:
+        arm, obstacles = arm_scene(cfg, cid, poses)
+        world = KinematicWorld(arm, obstacles)
+        path = (joint_path(world, traj), world.velocity_limits)
+        job = retimings(cfg.reproduce, [traj], [path], world.urdf, cfg.extract.rate_hz)[0]
+    return job if limits is None else replace(job, limits=limits)
+
+
 def _run(
     cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
     poses: dict[str, np.ndarray], world_only: bool, name: str,
     limits: dict[str, ToolLimits] | None = None,
 ) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
+    """Plan, (retime) and execute the skill in one placement; score the run."""
+    traj = _plan(cfg, arrays, meta, poses, world_only)
+    timing = None
+    if cfg.reproduce.timing == "time_optimal":
+        cycle = retime_cycle(_retiming(cfg, traj, poses, limits))
+        traj, timing = cycle.traj, cycle.timing
+    return _execute(cfg, poses, traj, timing, world_only, name)
+
+
+def _execute(
+    cfg: FrameSkillConfig, poses: dict[str, np.ndarray], traj: Trajectory,
+    timing: dict[str, SubtaskTiming] | None, world_only: bool, name: str,
+) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
+    """Execute ``traj`` on the arm in the placement behind the monitor; score the run."""
     rate = cfg.extract.rate_hz
-    plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
-    q = arrays["orientation"]
-    q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
-    traj = Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
-    timing: dict[str, SubtaskTiming] = {}
     with bullet_client() as cid:
         arm, obstacles = arm_scene(cfg, cid, poses)
-        world = KinematicWorld(arm, obstacles)
-        if cfg.reproduce.timing == "time_optimal":
-            rt = _retimed(cfg, world, traj, limits)
-            traj, timing = rt.traj, rt.times
-        ro = execute(world, traj, cfg.reproduce.control(rate))
+        ro = execute(KinematicWorld(arm, obstacles), traj, cfg.reproduce.control(rate))
     labels = np.asarray(ro.label, dtype=object)
     errors: dict[str, float] = {}
     for sub_name, sub in cfg.skill.subtasks.items():
@@ -167,22 +204,6 @@ def _run(
         }
     )  # fmt: skip
     return rec, rows, ro.events
-
-
-def _retimed(
-    cfg: FrameSkillConfig, world: KinematicWorld, traj: Trajectory,
-    limits: dict[str, ToolLimits] | None = None,
-) -> Retimed:  # fmt: skip
-    """Return ``traj`` retimed by TOPP-RA under the joints' limits (``timing = "time_optimal"``).
-
-    The joints' limits: :meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`;
-    the tool's are ``limits`` (default: the config's ``tool_limits``).
-    """
-    r = cfg.reproduce
-    q = joint_path(world, traj)
-    vel, acc = r.joint_limits(q, world.velocity_limits, world.urdf)
-    tool = r.tool() if limits is None else limits
-    return retime(traj, q[:, : len(acc)], vel, acc, r.limit_fraction, cfg.extract.rate_hz, tool)
 
 
 def _demo_poses(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
@@ -309,40 +330,61 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
                 )
 
 
+@dataclass(frozen=True)
+class _DemoPath:
+    """A demonstration's placement whose plan's joint path the sweep retimes (to a worker)."""
+
+    cfg: FrameSkillConfig
+    arrays: dict[str, np.ndarray]
+    meta: FrameSkillMeta
+    poses: dict[str, np.ndarray]
+
+
+def _demo_retiming(job: _DemoPath) -> Retiming:
+    """Return the TP-GMM plan's retiming in a demonstration's placement."""
+    return _retiming(job.cfg, _plan(job.cfg, job.arrays, job.meta, job.poses, False), job.poses)
+
+
+@dataclass(frozen=True)
+class _SweepJob:
+    """A demonstration's placement the sweep executes the retimed skill in (to a worker)."""
+
+    cfg: FrameSkillConfig
+    poses: dict[str, np.ndarray]
+    name: str
+
+
+def _sweep_execute(
+    job: _SweepJob, cycle: Cycle
+) -> tuple[FrameSkillScenario, tuple[pd.DataFrame, list[Event]]]:
+    """Execute the cycle retimed at one value of the sweep; return its record (and rows)."""
+    rec, rows, events = _execute(job.cfg, job.poses, cycle.traj, cycle.timing, False, job.name)
+    return rec, (rows, events)
+
+
 def _sweep(
     cfg: FrameSkillConfig, ctx: ReproduceContext
 ) -> tuple[FrameSkillTiming, dict[str, ToolLimits]]:
     """Measure ``reproduce.sweep_limit`` over ``sweep_values`` in the demonstrations' placements.
 
-    The TP-GMM skill is retimed at each value and executed in the frames of each
-    demonstration (the first ``sweep_scenes``; 0: every one); the family's rule
-    (:mod:`lfdpipe.tasks.frameskill.sweep`) chooses the value. Returns the ``timing``
-    record of ``metrics.json`` (the limits used and the sweep's table) and the limits.
+    The TP-GMM skill is retimed at each value (on its joint path in each placement, found
+    once) and executed in the frames of each demonstration (the first ``sweep_scenes``;
+    0: every one); the family's rule (:mod:`lfdpipe.tasks.frameskill.sweep`) chooses the
+    value. Returns the ``timing`` record of ``metrics.json`` (the limits used and the
+    sweep's table) and the limits.
     """
     r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
     demos = sorted(_demo_poses(ctx.run_dir).items())
     swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
-    base = r.tool()
-
-    def measure(todo: list[tuple[float, int]]) -> list[dict[str, Any]]:
-        jobs = [
-            _PlacementRun(
-                cfg,
-                ctx.arrays,
-                meta,
-                swept[i][1],
-                False,
-                f"demo_{swept[i][0]:03d}",
-                with_limit(base, r.sweep_limit, v),
-            )  # fmt: skip
-            for v, i in todo
-        ]
-        done = map_ordered(_run_placement, jobs, cfg.executor, "sweep runs")
-        return [run_record(rec) for rec, _, _ in done]
-
+    paths = [_DemoPath(cfg, ctx.arrays, meta, poses) for _, poses in swept]
+    rts = map_ordered(_demo_retiming, paths, cfg.executor, "joint paths")
+    runs = [
+        SweepRun(rt, _SweepJob(cfg, poses, f"demo_{ei:03d}"), _sweep_execute)
+        for rt, (ei, poses) in zip(rts, swept, strict=True)
+    ]
     used = {"swept": len(swept), "training": len(demos), "layouts": 1}
-    sweep = sweep_limit(r, len(swept), measure, cfg.executor.workers, used)
-    limits = with_limit(base, r.sweep_limit, sweep["chosen"])
+    sweep, _ = sweep_cycles(r, runs, cfg.executor, lambda _, rec, __: run_record(rec), used)
+    limits = with_limit(r.tool(), r.sweep_limit, sweep["chosen"])
     return {"source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep}, limits
 
 

@@ -48,21 +48,23 @@ from lfdpipe.io.path_mcap import write_path_mcap
 from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
 from lfdpipe.schemas import read_table
 from lfdpipe.signal.geometry import wrap_angle, yaw_tilt
-from lfdpipe.sim.retime import SubtaskTiming, ToolLimits, retime
+from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.sim.skim import TaskFrames, sample_frames
 from lfdpipe.sim.skim_exec import SkimRollout, Trajectory, execute, scene_joint_path
 from lfdpipe.sim.teleop_skim import ClosedLoopOperator
 from lfdpipe.tasks.base import ReproduceContext
+from lfdpipe.tasks.frameskill.cycles import (
+    Cycle,
+    Retiming,
+    SweepRun,
+    retime_cycle,
+    retimings,
+    sweep_cycles,
+)
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.frames import frame_poses
 from lfdpipe.tasks.frameskill.plan import largest_step, plan_skill
-from lfdpipe.tasks.frameskill.sweep import (
-    Watch,
-    limits_record,
-    run_record,
-    sweep_limit,
-    with_limit,
-)
+from lfdpipe.tasks.frameskill.sweep import Watch, limits_record, run_record, with_limit
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.scoring import (
     Dross,
@@ -84,7 +86,7 @@ __all__ = [
     "budget_trajectory",
     "subtask_durations",
     "reproduction_physics",
-    "Cycle",
+    "SkimCycle",
     "scene_cycles",
     "dross_watches",
 ]
@@ -231,14 +233,6 @@ class _Runs:
 _LAYOUT_SEED_STEP = 1000
 
 
-@dataclass(frozen=True)
-class _SweepRun:
-    """One run of the sweep: a scene's cycle retimed at one value, executed (to a worker)."""
-
-    retime: _RetimeJob
-    run: _SceneRun
-
-
 def dross_watches(height_std_max_m: float = 0.0) -> tuple[Watch, ...]:
     """Return what the sweep watches in the bath: the balls, and the raking height's std.
 
@@ -265,26 +259,23 @@ def _sweep_record(rec: SkimScenario, ro: SkimRollout) -> dict[str, Any]:
     return run_record(rec, extra)
 
 
-def _sweep_one(job: _SweepRun) -> tuple[SkimScenario, SkimRollout, Cycle]:
-    """Retime the cycle at the job's limits, execute it with the dross, score it."""
-    cycle = _retime_one(job.retime)
-    rec, ro = _run_one(replace(job.run, traj=cycle.traj))
-    return rec, ro, cycle
+def _sweep_execute(job: _SceneRun, cycle: Cycle) -> tuple[SkimScenario, SkimRollout]:
+    """Execute a scene's cycle retimed at one value of the sweep, with the dross; score it."""
+    return _run_one(replace(job, traj=_skim(cycle).traj))
 
 
 def _sweep(
-    cfg: SkimConfig, scenes: list[Scene], physics: SkimScene, retimes: dict[str, _RetimeJob],
-) -> tuple[dict[str, Any], dict[str, tuple[SkimRollout, Cycle]]]:  # fmt: skip
+    cfg: SkimConfig, scenes: list[Scene], physics: SkimScene, retimes: dict[str, Retiming],
+) -> tuple[dict[str, Any], dict[str, tuple[SkimRollout, SkimCycle]]]:  # fmt: skip
     """Measure ``reproduce.sweep_limit`` over ``sweep_values`` in the training scenes.
 
-    The sweep runs in the first ``sweep_scenes`` training scenes (0: every one). Each
-    scene's first dross layout is seeded as its autonomous run in :func:`_drive` is,
-    and ``sweep_seeds - 1`` more layouts follow, so every value meets the same balls.
-    ``sweep_search = "until_failure"`` measures the smallest value, then the larger
-    ones in ascending order up to the first that fails (:func:`sweep_limit`; the same
-    choice as over every value). Returns the ``sweep`` record of ``metrics.json`` and,
-    by scene name, the first layout's rollout and cycle at the chosen value (the
-    autonomous run of that scene: :func:`_drive` does not run it again).
+    The family's sweep (:func:`~lfdpipe.tasks.frameskill.cycles.sweep_cycles`) in the
+    first ``sweep_scenes`` training scenes (0: every one). Each scene's first dross
+    layout is seeded as its autonomous run in :func:`_drive` is, and ``sweep_seeds - 1``
+    more layouts follow, so every value meets the same balls. Returns the ``sweep``
+    record of ``metrics.json`` and, by scene name, the first layout's rollout and cycle
+    at the chosen value (the autonomous run of that scene: :func:`_drive` does not run
+    it again).
     """
     r = cfg.reproduce
     training = [(i, sc) for i, sc in enumerate(scenes) if sc.kind == "training"]
@@ -292,31 +283,22 @@ def _sweep(
     layouts = [
         (sc, 2 * i + 1 + k * _LAYOUT_SEED_STEP) for i, sc in swept for k in range(r.sweep_seeds)
     ]
-    results: dict[float, list[tuple[SkimRollout, Cycle]]] = {}
+    runs = []
+    for sc, seed in layouts:
+        rt = retimes[sc.name]
+        plan = _skim(Cycle(rt.plan, None, rt.extra)).traj  # replaced by each value's retiming
+        job = _SceneRun(cfg, physics, sc, "autonomous", plan, seed, None, False)
+        runs.append(SweepRun(rt, job, _sweep_execute))
 
-    def measure(todo: list[tuple[float, int]]) -> list[dict[str, Any]]:
-        jobs = []
-        for v, i in todo:
-            sc, seed = layouts[i]
-            job = retimes[sc.name]
-            job = replace(job, limits=with_limit(job.limits, r.sweep_limit, v))
-            run = _SceneRun(cfg, physics, sc, "autonomous", job.plan, seed, None, False)
-            jobs.append(_SweepRun(job, run))
-        done = map_ordered(_sweep_one, jobs, cfg.executor, "sweep runs")
-        for (v, _), (_, ro, cycle) in zip(todo, done, strict=True):
-            results.setdefault(float(v), []).append((ro, cycle))
-        return [
-            _sweep_record(rec, ro) | {"seed": layouts[i][1]}
-            for (rec, ro, _), (_, i) in zip(done, todo, strict=True)
-        ]
+    def record(i: int, rec: SkimScenario, ro: SkimRollout) -> dict[str, Any]:
+        return _sweep_record(rec, ro) | {"seed": layouts[i][1]}
 
     used = {"swept": len(swept), "training": len(training), "layouts": r.sweep_seeds}
     watches = dross_watches(r.sweep_height_std_max_m)
-    out = sweep_limit(r, len(layouts), measure, cfg.executor.workers, used, watches)
-    chosen = results.get(float(out["chosen"]), [])
+    out, chosen = sweep_cycles(r, runs, cfg.executor, record, used, watches)
     first = {
-        sc.name: got
-        for (sc, seed), got in zip(layouts, chosen, strict=True)
+        sc.name: (ro, _skim(cycle))
+        for (sc, seed), (ro, cycle) in zip(layouts, chosen, strict=True)
         if seed < _LAYOUT_SEED_STEP  # the scene's first layout: its autonomous run's balls
     }
     return out, first
@@ -324,7 +306,7 @@ def _sweep(
 
 def _drive(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
-    cycles: dict[str, Cycle], done: dict[str, SkimRollout],
+    cycles: dict[str, SkimCycle], done: dict[str, SkimRollout],
 ) -> _Runs:  # fmt: skip
     """Execute the learned cycle (and, in training scenes, the demonstration) per scene.
 
@@ -426,7 +408,7 @@ def _dross(ro: SkimRollout, cfg: SkimConfig) -> Dross:
 
 def _budget(
     cfg: SkimConfig, ctx: ReproduceContext, scenes: list[Scene], physics: SkimScene,
-    cycles: dict[str, Cycle], records: list[SkimScenario],
+    cycles: dict[str, SkimCycle], records: list[SkimScenario],
 ) -> None:  # fmt: skip
     """Dross removal within the budget: the learned cycle repeated, the operator in closed loop.
 
@@ -500,11 +482,20 @@ def _budget_one(job: _BudgetRun) -> SkimRollout:
 
 
 @dataclass(frozen=True)
-class Cycle:
+class SkimCycle:
     """A scene's learned cycle, and (retimed) per sub-task its times and what bounds them."""
 
     traj: Trajectory
     timing: dict[str, SubtaskTiming] | None = None
+
+
+def _skim(cycle: Cycle) -> SkimCycle:
+    """Return the family's cycle as the skim's: the scoop's yaw and tilt read at the new times."""
+    t = cycle.traj
+    return SkimCycle(
+        Trajectory(t.pos, cycle.extra["yaw"], cycle.extra["tilt"], list(t.label), t.cov),
+        cycle.timing,
+    )
 
 
 @dataclass(frozen=True)
@@ -522,55 +513,27 @@ def _joints_one(job: _JointsJob) -> tuple[np.ndarray, np.ndarray]:
     return scene_joint_path(job.physics, job.frames, job.plan, job.every)
 
 
-@dataclass(frozen=True)
-class _RetimeJob:
-    """One scene's cycle to retime along its joint path, under these limits (to a worker)."""
-
-    cfg: SkimConfig
-    plan: Trajectory
-    q: np.ndarray  # (n, dof) the joint path, the joints the limits hold for
-    vel: np.ndarray  # (dof,) the joints' velocity limits (rad/s)
-    acc: np.ndarray  # (dof,) and acceleration limits (rad/s^2)
-    limits: dict[str, ToolLimits]
-
-
-def _retime_one(job: _RetimeJob) -> Cycle:
-    """Retime one scene's cycle by TOPP-RA (:func:`~lfdpipe.sim.retime.retime`)."""
-    r, plan = job.cfg.reproduce, job.plan
-    rt = retime(
-        plan.tool(), job.q, job.vel, job.acc, r.limit_fraction, r.rate_hz, job.limits,
-        {"yaw": plan.yaw, "tilt": plan.tilt},
-    )  # fmt: skip
-    out = rt.traj
-    return Cycle(
-        Trajectory(out.pos, rt.extra["yaw"], rt.extra["tilt"], list(out.label), out.cov), rt.times
-    )
-
-
 def _retime_jobs(
     cfg: SkimConfig, scenes: list[Scene], physics: SkimScene, plans: dict[str, Trajectory]
-) -> dict[str, _RetimeJob]:
+) -> dict[str, Retiming]:
     """Return each scene's retiming, by name: its joint path by IK, the limits of the config.
 
     The joints come from IK every ``ik_every`` ticks in the scene, teleported
-    (:func:`~lfdpipe.sim.skim_exec.scene_joint_path`); their limits are the family's
-    (:meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`), the tool's each
-    sub-task's ``tool_limits``.
+    (:func:`~lfdpipe.sim.skim_exec.scene_joint_path`); the family's
+    :func:`~lfdpipe.tasks.frameskill.cycles.retimings` holds them to its limits.
     """
     r = cfg.reproduce
     jobs = [_JointsJob(physics, sc.frames, plans[sc.name], r.ik_every) for sc in scenes]
-    out = {}
-    for sc, (q, urdf_vel) in zip(
-        scenes, map_ordered(_joints_one, jobs, cfg.executor, "joint paths"), strict=True
-    ):
-        vel, acc = r.joint_limits(q, urdf_vel, physics.arm_urdf)
-        out[sc.name] = _RetimeJob(cfg, plans[sc.name], q[:, : len(acc)], vel, acc, r.tool())
-    return out
+    paths = map_ordered(_joints_one, jobs, cfg.executor, "joint paths")
+    tools = [plans[sc.name].tool() for sc in scenes]
+    extras = [{"yaw": plans[sc.name].yaw, "tilt": plans[sc.name].tilt} for sc in scenes]
+    out = retimings(r, tools, paths, physics.arm_urdf, r.rate_hz, extras)
+    return {sc.name: job for sc, job in zip(scenes, out, strict=True)}
 
 
 def scene_cycles(
     cfg: SkimConfig, scenes: list[Scene], physics: SkimScene, plans: dict[str, Trajectory],
-) -> tuple[dict[str, Cycle], SkimTiming, dict[str, SkimRollout]]:  # fmt: skip
+) -> tuple[dict[str, SkimCycle], SkimTiming, dict[str, SkimRollout]]:  # fmt: skip
     """Return each scene's learned cycle by name, the ``timing`` record, the swept runs.
 
     ``timing = "demonstrated"``: the plans as they are (each sub-task its demonstrated
@@ -581,16 +544,18 @@ def scene_cycles(
     r = cfg.reproduce
     if r.timing != "time_optimal":
         plain: SkimTiming = {"source": "demonstrated", "speed_factor": r.speed_factor}
-        return {name: Cycle(plan) for name, plan in plans.items()}, plain, {}
+        return {name: SkimCycle(plan) for name, plan in plans.items()}, plain, {}
     retimes = _retime_jobs(cfg, scenes, physics, plans)
     limits, sweep = r.tool(), None
-    swept: dict[str, tuple[SkimRollout, Cycle]] = {}
+    swept: dict[str, tuple[SkimRollout, SkimCycle]] = {}
     if r.sweep_limit:
         sweep, swept = _sweep(cfg, scenes, physics, retimes)
         limits = with_limit(limits, r.sweep_limit, sweep["chosen"])
     todo = [replace(retimes[sc.name], limits=limits) for sc in scenes if sc.name not in swept]
-    done = iter(map_ordered(_retime_one, todo, cfg.executor, "retiming"))
-    cycles = {sc.name: swept[sc.name][1] if sc.name in swept else next(done) for sc in scenes}
+    done = iter(map_ordered(retime_cycle, todo, cfg.executor, "retiming"))
+    cycles = {
+        sc.name: swept[sc.name][1] if sc.name in swept else _skim(next(done)) for sc in scenes
+    }
     record: SkimTiming = {
         "source": "time_optimal",
         "tool_limits": limits_record(limits),
