@@ -111,13 +111,15 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     assert starts == [
         f"reach: {s}" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
     ]
-    # work counts as they happen: logs, episodes, runs (2 placements, TP-GMM and world frame);
+    # work counts as they happen: logs, episodes, the cycles retimed and the runs (2
+    # placements, TP-GMM and world frame);
     # a count under way is printed too when a stage takes longer than 10 s (a busy machine)
     found = [re.search(r"(\w+) (\d+)/(\d+) (\w+) \(at \d+ s\)$", ln) for ln in lines]
     counts = [(m[1], int(m[2]), int(m[3]), m[4]) for m in found if m]
     assert all(0 < k <= n for _, k, n, _ in counts)
     assert [c for c in counts if c[1] == c[2]] == [
-        ("ingest", 8, 8, "logs"), ("extract", 8, 8, "episodes"), ("reproduce", 4, 4, "runs"),
+        ("ingest", 8, 8, "logs"), ("extract", 8, 8, "episodes"), ("reproduce", 4, 4, "retiming"),
+        ("reproduce", 4, 4, "runs"),
     ]  # fmt: skip
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
     # every line is the run's: make pipeline shows two runs side by side

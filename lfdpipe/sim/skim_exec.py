@@ -134,16 +134,17 @@ class _KinematicSkimArm(_SkimArm):
 
 
 def scene_joint_path(
-    scene: SkimScene, frames: TaskFrames, traj: Trajectory, every: int
+    scene: SkimScene, frames: TaskFrames, traj: arm_exec.Trajectory, every: int
 ) -> tuple[Array, Array]:
     """Return the retimer's joint path in the scene (no dross) and the URDF's velocity limits.
 
-    The joints put the scoop on each tick of ``traj`` (IK every ``every`` ticks, teleported).
+    The joints put the scoop on each tick of ``traj`` (the executor's: :meth:`Trajectory.tool`;
+    IK every ``every`` ticks, teleported).
     """
     with bullet_client(False) as cid:
         world = SkimWorld(cid, scene, frames, np.random.default_rng(0), balls=False)
         arm = _KinematicSkimArm(world)
-        return joint_path(arm, traj.tool(), every), arm.velocity_limits
+        return joint_path(arm, traj, every), arm.velocity_limits
 
 
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:

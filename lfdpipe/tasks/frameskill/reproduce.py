@@ -20,7 +20,6 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
 
@@ -29,31 +28,34 @@ import pandas as pd
 
 from lfdpipe._progress import amount, announce
 from lfdpipe.errors import InputError
-from lfdpipe.executor import map_ordered
 from lfdpipe.io.path_mcap import write_path_mcap
-from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, Event, covariance_columns, write_tables
+from lfdpipe.io.rollouts import EPOCH_NS, EVENT_COLUMNS, covariance_columns, write_tables
+from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.report.metrics import ReproduceMetrics
 from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
 from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.arm import KinematicWorld, Placement
-from lfdpipe.sim.arm_exec import Trajectory, execute
-from lfdpipe.sim.retime import SubtaskTiming, ToolLimits, joint_path
+from lfdpipe.sim.arm_exec import Rollout, Trajectory, execute
+from lfdpipe.sim.retime import SubtaskTiming, joint_path
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
-from lfdpipe.tasks.frameskill.cycles import (
-    Cycle,
-    Retiming,
-    SweepRun,
-    retime_cycle,
-    retimings,
-    sweep_cycles,
-)
+from lfdpipe.tasks.frameskill.cycles import Cycle
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.plan import plan_skill
+from lfdpipe.tasks.frameskill.scenes import (
+    Cycles,
+    Run,
+    Scene,
+    SceneCell,
+    ScenePlans,
+    drive,
+    scene_cycles,
+    training_scenes,
+)
 from lfdpipe.tasks.frameskill.scoring import run_score
 from lfdpipe.tasks.frameskill.segment import target_position
-from lfdpipe.tasks.frameskill.sweep import limits_record, run_record, with_limit
+from lfdpipe.tasks.frameskill.sweep import run_record
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
 
 if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
@@ -133,46 +135,27 @@ def _plan(
     return Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
 
 
-def _retiming(
-    cfg: FrameSkillConfig, traj: Trajectory, poses: dict[str, np.ndarray],
-    limits: dict[str, ToolLimits] | None = None,
-) -> Retiming:  # fmt: skip
-    """Return the plan's retiming along the arm's joint path in the placement (TOPP-RA).
-
-    The joints' limits: :meth:`~lfdpipe.tasks.frameskill.config.ArmControl.joint_limits`;
-    the tool's are ``limits`` (default: the config's ``tool_limits``).
-    """
+def _joint_path(
+    cfg: FrameSkillConfig, scene: Scene[None], plan: Cycle
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return the plan's joint path in the placement by IK, and the URDF's velocity limits."""
     with bullet_client() as cid:
-        arm, obstacles = arm_scene(cfg, cid, poses)
-        world = KinematicWorld(arm, obstacles)
-        path = (joint_path(world, traj), world.velocity_limits)
-        job = retimings(cfg.reproduce, [traj], [path], world.urdf, cfg.extract.rate_hz)[0]
-    return job if limits is None else replace(job, limits=limits)
+        world = KinematicWorld(*arm_scene(cfg, cid, scene.pose))
+        return joint_path(world, plan.traj), world.velocity_limits
 
 
-def _run(
-    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
-    poses: dict[str, np.ndarray], world_only: bool, name: str,
-    limits: dict[str, ToolLimits] | None = None,
-) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
-    """Plan, (retime) and execute the skill in one placement; score the run."""
-    traj = _plan(cfg, arrays, meta, poses, world_only)
-    timing = None
-    if cfg.reproduce.timing == "time_optimal":
-        cycle = retime_cycle(_retiming(cfg, traj, poses, limits))
-        traj, timing = cycle.traj, cycle.timing
-    return _execute(cfg, poses, traj, timing, world_only, name)
-
-
-def _execute(
-    cfg: FrameSkillConfig, poses: dict[str, np.ndarray], traj: Trajectory,
-    timing: dict[str, SubtaskTiming] | None, world_only: bool, name: str,
-) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:  # fmt: skip
-    """Execute ``traj`` on the arm in the placement behind the monitor; score the run."""
-    rate = cfg.extract.rate_hz
+def _execute(run: Run[FrameSkillConfig, None]) -> tuple[FrameSkillScenario, Rollout]:
+    """Execute the run's cycle on the arm in its placement behind the monitor; score it."""
+    cfg = run.ctx
     with bullet_client() as cid:
-        arm, obstacles = arm_scene(cfg, cid, poses)
-        ro = execute(KinematicWorld(arm, obstacles), traj, cfg.reproduce.control(rate))
+        world = KinematicWorld(*arm_scene(cfg, cid, run.scene.pose))
+        ro = execute(world, run.cycle.traj, cfg.reproduce.control(cfg.extract.rate_hz))
+    return _score(run, ro), ro
+
+
+def _score(run: Run[FrameSkillConfig, None], ro: Rollout) -> FrameSkillScenario:
+    """Return a run's record: every sub-task's end error, success, the family's scores."""
+    cfg, poses = run.ctx, run.scene.pose
     labels = np.asarray(ro.label, dtype=object)
     errors: dict[str, float] = {}
     for sub_name, sub in cfg.skill.subtasks.items():
@@ -183,19 +166,28 @@ def _execute(
         errors[sub_name] = round(float(np.linalg.norm(ro.executed[ticks[-1]] - goal)), 5)
     ok = not ro.stopped and len(errors) == len(cfg.skill.subtasks)
     ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
-    score = run_score(ro, list(cfg.skill.subtasks), rate)
+    score = run_score(ro, list(cfg.skill.subtasks), cfg.extract.rate_hz)
     rec: FrameSkillScenario = {
-        "name": name, "kind": "generalisation", "mode": "autonomous", "success": ok,
+        "name": run.scene.name, "kind": "generalisation", "mode": "autonomous", "success": ok,
         "collisions": score["collisions"], "deviation_warnings": score["deviation_warnings"],
         "time_s": score["time_s"], "end_error_m": errors,
         "tracking_m": score["tracking_m"], "joint_speed_use": score["joint_speed_use"],
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip
-    if timing:
-        rec["timing"] = timing
-    if world_only:
-        rec["ablation"] = "world_frame"
-    rows = pd.DataFrame(
+    if run.cycle.timing:
+        rec["timing"] = run.cycle.timing
+    if run.ablation:
+        rec["ablation"] = run.ablation
+    return rec
+
+
+#: The tabletop's part of the family's scene runs.
+_CELL = SceneCell(_joint_path, _execute, _score)
+
+
+def _rows(ro: Rollout) -> pd.DataFrame:
+    """Return a run's rollout table: the executed and commanded tool, the GMR envelope."""
+    return pd.DataFrame(
         {
             "t_s": [round(float(t), 6) for t in ro.t], "subtask": ro.label,
             **{a: ro.executed[:, i] for i, a in enumerate("xyz")},
@@ -203,7 +195,6 @@ def _execute(
             "mahalanobis": ro.mahalanobis, **covariance_columns(ro.cov, len(ro.t)),
         }
     )  # fmt: skip
-    return rec, rows, ro.events
 
 
 def _demo_poses(run_dir: Path) -> dict[int, dict[str, np.ndarray]]:
@@ -263,23 +254,6 @@ def _group(counts: GroupCounts, rs: list[FrameSkillScenario]) -> FrameSkillGroup
     return group
 
 
-@dataclass(frozen=True)
-class _PlacementRun:
-    """One reproduction of a placement, TP-GMM or world-frame (pickled to a worker)."""
-
-    cfg: FrameSkillConfig
-    arrays: dict[str, np.ndarray]
-    meta: FrameSkillMeta
-    poses: dict[str, np.ndarray]
-    world_only: bool
-    name: str
-    limits: dict[str, ToolLimits] | None = None
-
-
-def _run_placement(job: _PlacementRun) -> tuple[FrameSkillScenario, pd.DataFrame, list[Event]]:
-    return _run(job.cfg, job.arrays, job.meta, job.poses, job.world_only, job.name, job.limits)
-
-
 #: the rate (Hz) at which the reachability check follows each demonstration by IK
 _REACH_CHECK_HZ = 10.0
 
@@ -330,119 +304,78 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
                 )
 
 
-@dataclass(frozen=True)
-class _DemoPath:
-    """A demonstration's placement whose plan's joint path the sweep retimes (to a worker)."""
-
-    cfg: FrameSkillConfig
-    arrays: dict[str, np.ndarray]
-    meta: FrameSkillMeta
-    poses: dict[str, np.ndarray]
-
-
-def _demo_retiming(job: _DemoPath) -> Retiming:
-    """Return the TP-GMM plan's retiming in a demonstration's placement."""
-    return _retiming(job.cfg, _plan(job.cfg, job.arrays, job.meta, job.poses, False), job.poses)
-
-
-@dataclass(frozen=True)
-class _SweepJob:
-    """A demonstration's placement the sweep executes the retimed skill in (to a worker)."""
-
-    cfg: FrameSkillConfig
-    poses: dict[str, np.ndarray]
-    name: str
-
-
-def _sweep_execute(
-    job: _SweepJob, cycle: Cycle
-) -> tuple[FrameSkillScenario, tuple[pd.DataFrame, list[Event]]]:
-    """Execute the cycle retimed at one value of the sweep; return its record (and rows)."""
-    rec, rows, events = _execute(job.cfg, job.poses, cycle.traj, cycle.timing, False, job.name)
-    return rec, (rows, events)
-
-
-def _sweep(
-    cfg: FrameSkillConfig, ctx: ReproduceContext
-) -> tuple[FrameSkillTiming, dict[str, ToolLimits]]:
-    """Measure ``reproduce.sweep_limit`` over ``sweep_values`` in the demonstrations' placements.
-
-    The TP-GMM skill is retimed at each value (on its joint path in each placement, found
-    once) and executed in the frames of each demonstration (the first ``sweep_scenes``;
-    0: every one); the family's rule (:mod:`lfdpipe.tasks.frameskill.sweep`) chooses the
-    value. Returns the ``timing`` record of ``metrics.json`` (the limits used and the
-    sweep's table) and the limits.
-    """
-    r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
-    demos = sorted(_demo_poses(ctx.run_dir).items())
-    swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
-    paths = [_DemoPath(cfg, ctx.arrays, meta, poses) for _, poses in swept]
-    rts = map_ordered(_demo_retiming, paths, cfg.executor, "joint paths")
-    runs = [
-        SweepRun(rt, _SweepJob(cfg, poses, f"demo_{ei:03d}"), _sweep_execute)
-        for rt, (ei, poses) in zip(rts, swept, strict=True)
-    ]
-    used = {"swept": len(swept), "training": len(demos), "layouts": 1}
-    sweep, _ = sweep_cycles(r, runs, cfg.executor, lambda _, rec, __: run_record(rec), used)
-    limits = with_limit(r.tool(), r.sweep_limit, sweep["chosen"])
-    return {"source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep}, limits
-
-
 def reproduce_frameskill(
     cfg: FrameSkillConfig, ctx: ReproduceContext
 ) -> tuple[FrameSkillMetrics, dict[str, object]]:
     """Reproduce every unseen placement with TP-GMM and with the world-frame model.
 
-    With ``reproduce.sweep_limit`` the swept tool limit is measured first in the
-    demonstrations' placements (:func:`_sweep`) and the placements run at the value
-    chosen.
+    The family's scene runs (:mod:`lfdpipe.tasks.frameskill.scenes`) in unseen
+    placements; with ``reproduce.sweep_limit`` the swept tool limit is measured first in
+    the demonstrations' placements (the training scenes, not driven otherwise) and the
+    placements run at the value chosen. The demonstrations are scored from their logs.
     """
     check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
-    meta = frameskill_meta(ctx.meta)
-    timing, limits = _sweep(cfg, ctx) if cfg.reproduce.sweep_limit else (None, None)
-    rng = np.random.default_rng(cfg.reproduce.seed)
-    placements = [sample_frame_poses(cfg, rng) for _ in range(cfg.reproduce.placements)]
-    records: list[FrameSkillScenario] = []
-    rows: list[pd.DataFrame] = []
-    events: list[dict[str, Any]] = []
-    modes = [False, True] if cfg.reproduce.world_baseline else [False]
-    jobs = [
-        _PlacementRun(cfg, ctx.arrays, meta, poses, world_only, f"unseen_{i:02d}", limits)
-        for i, poses in enumerate(placements)
-        for world_only in modes
+    r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
+    rng = np.random.default_rng(r.seed)
+    scenes: list[Scene[None]] = [
+        Scene(f"unseen_{i:02d}", "generalisation", sample_frame_poses(cfg, rng))
+        for i in range(r.placements)
     ]
-    ticks = len(jobs) * float(np.sum(ctx.arrays["durations"])) * cfg.extract.rate_hz
+    ablations = [None, "world_frame"] if r.world_baseline else [None]
+    plans: Cycles = {
+        (sc.name, a): Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, a is not None))
+        for sc in scenes
+        for a in ablations
+    }
+    training = None
+    if r.sweep_limit:
+        frames = read_table(ctx.run_dir / "02_extract" / "frames.parquet").to_pandas()
+        training = training_scenes(frames, 0, "demo_{:03d}")
+        swept = training[: r.sweep_scenes] if r.sweep_scenes else training
+        plans |= {
+            (sc.name, None): Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False)) for sc in swept
+        }
+    urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
+    sp = ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, training)
+    n_runs = len(scenes) * len(ablations)
+    ticks = n_runs * float(np.sum(ctx.arrays["durations"])) * cfg.extract.rate_hz
     if ticks >= LARGE_TICKS:
         announce(
-            f"reproduce: {len(jobs)} runs at {cfg.extract.rate_hz:g} Hz (extract.rate_hz) = "
+            f"reproduce: {n_runs} runs at {cfg.extract.rate_hz:g} Hz (extract.rate_hz) = "
             f"{amount(ticks)} IK steps"
         )
-    for job, (rec, r, ev) in zip(
-        jobs, map_ordered(_run_placement, jobs, cfg.executor, "runs"), strict=True
-    ):
-        records.append(rec)
-        abl = "world_frame" if job.world_only else None
-        tag: dict[str, Any] = {"scenario": job.name, "mode": "autonomous", "ablation": abl}
-        rows.append(r.assign(**tag)[[*tag, *r.columns]])
-        events += [tag | dict(e) for e in ev]
+    cycles, timed, _ = scene_cycles(r, sp, _CELL, cfg.executor, lambda _, rec, __: run_record(rec))
+    runs = drive(sp, _CELL, cycles, cfg.executor)
+    records: list[FrameSkillScenario] = [rec for _, rec, _ in runs]
+    rows: list[pd.DataFrame] = []
+    events: list[dict[str, Any]] = []
+    for job, _, ro in runs:
+        tag: dict[str, Any] = {
+            "scenario": job.scene.name,
+            "mode": "autonomous",
+            "ablation": job.ablation,
+        }
+        r_ = _rows(ro)
+        rows.append(r_.assign(**tag)[[*tag, *r_.columns]])
+        events += [tag | dict(e) for e in ro.events]
     records += _manual(cfg, ctx.run_dir, ctx.features)
     metrics: FrameSkillMetrics = {
         "task": cfg.task,
         "model": {"name": ctx.model_name, "version": meta["version"]},
-        "tolerance_m": cfg.reproduce.tolerance_m,
+        "tolerance_m": r.tolerance_m,
         "summary": summarise(records, _group),
         "scenarios": records,
     }
-    if timing is not None:
-        metrics["timing"] = timing
+    if r.sweep_limit:
+        metrics["timing"] = {
+            "source": "time_optimal", "tool_limits": timed["tool_limits"], "sweep": timed["sweep"],
+        }  # fmt: skip
     ev_df = pd.DataFrame(events).reindex(columns=EVENT_COLUMNS)
     for col in ("ablation", "subtask", "obstacle", "note"):
         ev_df[col] = ev_df[col].astype(object).where(ev_df[col].notna(), None)
     roll = pd.concat(rows, ignore_index=True)
     write_tables(ctx.out, roll, ev_df, metrics)
     paths = roll.assign(mode=np.where(roll["ablation"].notna(), "world_frame", roll["mode"]))
-    frames = {
-        job.name: {k: p for k, p in job.poses.items() if k != WORLD} for job in jobs[:: len(modes)]
-    }
-    write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS, frames)
+    frames_at = {sc.name: {k: p for k, p in sc.pose.items() if k != WORLD} for sc in scenes}
+    write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS, frames_at)
     return metrics, {"model": metrics["model"]}

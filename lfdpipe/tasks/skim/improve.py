@@ -32,7 +32,9 @@ from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_log_likeliho
 from lfdpipe.tasks.rounds import IMPROVE_DIR
 from lfdpipe.tasks.skim.config import SkimConfig, SkimScene
 from lfdpipe.tasks.skim.reproduce import (
+    BathScene,
     Scene,
+    bath_frames,
     cycle_trajectory,
     reproduction_physics,
     scene_frames,
@@ -48,7 +50,7 @@ class _Setup:
     """What every round drives with: the scenes, sub-task durations, the reach."""
 
     cfg: SkimConfig
-    scenes: list[tuple[Scene, int]]
+    scenes: list[tuple[BathScene, int]]
     durations: dict[str, float]
     reach: float
 
@@ -79,7 +81,7 @@ def _setup(cfg: SkimConfig, r0: Path) -> _Setup:
         tp3 = (float(tf.tp3[0] + move[0]), float(tf.tp3[1] + move[1]), float(tf.tp3[2] + move[2]))
         tf = replace(tf, tp3=tp3)
         pose = dict(pose) | {"tp3": np.r_[tp3, pose["tp3"][3:]]}
-        scenes.append((Scene(f"moved_bucket_{i:02d}", "moved_bucket", pose, tf, None), 3000 + i))
+        scenes.append((Scene(f"moved_bucket_{i:02d}", "moved_bucket", pose, frames=tf), 3000 + i))
     # over the bucket: within its inner half-width, less a margin for the scoop's lip
     reach = min(cfg.scene.bucket_size[:2]) / 2 - imp.reach_margin_m
     return _Setup(cfg, scenes, durations, reach)
@@ -93,7 +95,7 @@ def _judge(
     physics = reproduction_physics(cfg)
     trajs, jobs = {}, []
     for sc, seed in su.scenes:
-        traj = cycle_trajectory(arrays, meta, sc.pose, sc.frames, su.durations, cfg)
+        traj = cycle_trajectory(arrays, meta, sc.pose, bath_frames(sc), su.durations, cfg)
         trajs[sc.name] = traj
         jobs.append(_Judge(cfg, physics, sc, seed, traj, su.reach))
     return map_ordered(_judge_one, jobs, cfg.executor, "scenes"), trajs
@@ -105,7 +107,7 @@ class _Judge:
 
     cfg: SkimConfig
     physics: SkimScene
-    scene: Scene
+    scene: BathScene
     seed: int
     traj: Trajectory
     reach: float
@@ -114,13 +116,13 @@ class _Judge:
 def _judge_one(job: _Judge) -> Outcome:
     """Execute the cycle; return the outcome (success, the miss at the bucket, the end)."""
     sc, ro = job.scene, execute(
-        job.physics, job.scene.frames, job.traj, np.random.default_rng(job.seed),
+        job.physics, bath_frames(job.scene), job.traj, np.random.default_rng(job.seed),
         job.cfg.reproduce.control(job.cfg.reproduce.rate_hz), balls=False,
     )  # fmt: skip
     # where the dross leaves the scoop: the middle of its front edge, at the last yaw
     yaw = float(job.traj.yaw[len(ro.executed) - 1])
     front = ro.executed[-1, :2] + job.physics.tool_size[1] / 2 * scoop_front(yaw)
-    miss = float(np.linalg.norm(front - np.asarray(sc.frames.tp3[:2])))
+    miss = float(np.linalg.norm(front - np.asarray(bath_frames(sc).tp3[:2])))
     done = not ro.stopped and all(s in ro.label for s in ("T1", "T2", "T3"))
     ok = done and miss <= job.reach
     stop = next((e for e in ro.events if e["kind"] == "collision_stop"), None)
@@ -165,8 +167,8 @@ def _correct(
     path = root / "corrections" / f"round_{rnd:02d}_{name}.mcap"
     tmp = path.with_name(f".{path.name}.tmp")
     record_skim_demo(
-        cfg.scene, cfg.operator, cfg.improve.seed * 1000 + rnd * 10 + k, tmp, frames=sc.frames,
-        balls=False, prefix=prefix,
+        cfg.scene, cfg.operator, cfg.improve.seed * 1000 + rnd * 10 + k, tmp,
+        frames=bath_frames(sc), balls=False, prefix=prefix,
     )  # fmt: skip
     tmp.replace(path)
     end = prefix.pos[-1]
