@@ -213,6 +213,18 @@ class FitBase(Section):
 
 
 @dataclass(frozen=True)
+class ReportClaims(Section):
+    """``lfd report``: what a document claims of this robot, beside what the run measured.
+
+    ``claims`` maps a headline row's quantity (as the report words it) to the claim a
+    paper or a requirement makes of it, shown in the headline's seed-document column; a
+    claim whose row the run did not measure is listed as not measured.
+    """
+
+    claims: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
 class ImproveBase(Section):
     """``lfd improve``: the weak start, how far the loop may go, and how updates are made."""
 

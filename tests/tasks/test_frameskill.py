@@ -534,6 +534,53 @@ def test_a_shape_drawn_round_the_origin_is_placed_in_the_arms_workspace(
 
 
 @pytest.mark.slow
+def test_the_demonstrations_replayed_in_their_own_frames_time_the_cycle(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """reproduce.training and replay: TP-GMM in the demonstrations' frames, each replayed there."""
+    from lfdpipe.tasks.frameskill.report import frameskill_headline
+
+    run = copy_run(reach_run, tmp_path / "run")
+    args = ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+    sets = [
+        "reproduce.placements=1", "reproduce.world_baseline=false", "reproduce.training=true",
+        "reproduce.replay=true", "reproduce.training_scenes=3", "reproduce.manual_scenes=2",
+    ]  # fmt: skip
+    res = runner.invoke(app, [*args, *(a for s in sets for a in ("--set", s))])
+    assert res.exit_code == 0, res.output
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+    # the training scenes first, each with its autonomous run and (the first two) the replay
+    assert [(r["name"], r["mode"]) for r in m["scenarios"]] == [
+        ("demo_000", "autonomous"), ("demo_000", "manual"), ("demo_001", "autonomous"),
+        ("demo_001", "manual"), ("demo_002", "autonomous"), ("unseen_00", "autonomous"),
+    ]  # fmt: skip
+    auto, man = m["summary"]["training_autonomous"], m["summary"]["training_manual"]
+    # the demonstrations replayed on the arm end where the operator put the tool
+    assert (auto["scenes"], man["scenes"], man["successes"]) == (3, 2, 2)
+    assert man["end_error_m_max"] <= 0.01
+    # TP-GMM in a demonstration's own frames keeps near it (measured 3.7-5.5 cm mean over the 8) and
+    # is retimed faster than the operator moved (4.0 s against 6.4 s over the 8 scenes)
+    near = [
+        r["distance_to_demo_m"]
+        for r in m["scenarios"]
+        if r["name"] < "u" and r["mode"] == "autonomous"
+    ]
+    assert all(0.0 < d < 0.08 for d in near) and len(near) == 3
+    assert auto["time_s_mean"] < man["time_s_mean"]
+    roll = read_table(run / "05_reproduce" / "rollouts.parquet").to_pandas()
+    assert set(roll.loc[roll["scenario"] == "demo_000", "mode"]) == {"autonomous", "manual"}
+    row = next(
+        r for r in frameskill_headline({"reproduce": m}) if r[0].startswith("time per cycle")
+    )
+    assert row[0] == "time per cycle approach+transport+place, autonomous vs manual"
+    assert row[1] == f"{auto['time_s_mean']:.1f} s vs {man['time_s_mean']:.1f} s"
+    assert "the demonstrations of 2 of the 3 training scenes replayed" in row[3]
+    # a replay needs the training scenes to replay in
+    res = runner.invoke(app, [*args, "--set", "reproduce.replay=true"])
+    assert res.exit_code == 1 and "reproduce.replay" in res.output and "training" in res.output
+
+
+@pytest.mark.slow
 def test_the_limit_sweep_measures_a_tool_limit_for_any_arm(
     reach_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:

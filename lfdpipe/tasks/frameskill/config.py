@@ -35,6 +35,7 @@ from lfdpipe.sections import (
     ImproveBase,
     IngestConfig,
     KeyCheck,
+    ReportClaims,
     Section,
     SegmentBase,
 )
@@ -382,6 +383,11 @@ class ArmControl(Section):
     # smallest, then larger values in ascending order up to the first that fails - the
     # same choice
     sweep_search: str = field(default="every", metadata={"choices": ("every", "until_failure")})
+    # the training scenes - each demonstration's own frames - reproduced (a cell that runs
+    # them: the first training_scenes; 0: every one), the demonstration replayed there
+    # as the manual baseline in the first manual_scenes of them (0: every one)
+    training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    manual_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
 
     def control(self, rate_hz: float) -> Control:
         """Return the executor's settings at the control rate ``rate_hz``."""
@@ -477,6 +483,20 @@ class FrameSkillReproduce(ArmControl):
     seed: int = field(default=900, metadata=NONNEG)
     tolerance_m: float = field(default=0.01, metadata={"gt": 0.0, "le": 1.0})
     world_baseline: bool = True
+    # reproduce in the demonstrations' own frames too (training scenes: training_scenes of
+    # them), and replay the demonstrations there through the executor as the manual
+    # baseline (manual_scenes of them); without replay their logged ends are scored
+    training: bool = False
+    replay: bool = False
+
+    def check(self) -> None:
+        """Raise KeyCheck when the demonstrations are to be replayed in no training scene."""
+        if self.replay and not self.training:
+            raise KeyCheck(
+                "reproduce.replay",
+                "replays the demonstrations in their training scenes: set training = true",
+                ("reproduce.training",),
+            )
 
 
 @dataclass(frozen=True)
@@ -493,6 +513,7 @@ class FrameSkillConfig(Config):
     improve: ImproveBase
     robot: Robot
     skill: Skill
+    report: ReportClaims
 
     def check(self) -> None:
         """Raise KeyCheck unless ``[robot]`` fits its URDF (read as text, no simulator).

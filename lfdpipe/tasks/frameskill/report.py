@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal, NotRequired, TypedDict
 
@@ -30,6 +30,7 @@ from lfdpipe.tasks.frameskill.reproduce import (
 
 __all__ = [
     "frameskill_headline", "frameskill_figures", "model_figures", "timing_rows", "sweep_comment",
+    "timing_comment", "cycle_row",
 ]  # fmt: skip
 
 
@@ -108,6 +109,48 @@ def sweep_comment(sweep: dict[str, Any], layouts: str = "dross layouts") -> str:
         where += ", ascending up to the first failing value"
     chosen = f"{sweep['limit']} = {sweep['chosen']:g}"
     return f"{chosen} chosen by the sweep ({grid} in {where}){why}"
+
+
+def timing_comment(timing: Mapping[str, Any] | None, retimed: bool) -> str:
+    """Say how the cycle was timed: retimed under the limits (and the sweep), or a setting.
+
+    ``timing``: ``metrics.json``'s (its ``speed_factor``, its ``sweep``); ``retimed``:
+    whether the runs were retimed (``timing = "time_optimal"``).
+    """
+    if not retimed:
+        sf = (timing or {}).get("speed_factor")
+        return (
+            f"executed at reproduce.speed_factor {sf:g}x the demonstrations' mean speed, a "
+            "setting: the time follows from it"
+            if sf is not None
+            else "each sub-task as long as its demonstrations"
+        )
+    note = "the learned path retimed time-optimally (TOPP-RA) under the joint and tool limits"
+    sweep = (timing or {}).get("sweep")
+    return f"{note}; {sweep_comment(sweep)}" if sweep else note
+
+
+def cycle_row(
+    t_auto: float, t_man: float, n_auto: int, n_man: int, subtasks: Sequence[str], timing: str
+) -> HeadlineRow:
+    """Return the training scenes' time per cycle: the skill against the demonstrations.
+
+    ``t_auto``, ``t_man``: the mean time of the autonomous runs and of the demonstrations
+    replayed, in ``n_auto`` and ``n_man`` training scenes; ``timing`` says how the cycle
+    was timed (:func:`timing_comment`).
+    """
+    fewer = (
+        f"; manual: the demonstrations of {n_man} of the {n_auto} training scenes replayed "
+        "(reproduce.manual_scenes)"
+        if n_man < n_auto
+        else ""
+    )
+    return (
+        f"time per cycle {'+'.join(subtasks)}, autonomous vs manual",
+        f"{t_auto:.1f} s vs {t_man:.1f} s",
+        "-",
+        f"{timing}; ratio {t_auto / t_man:.2f}{fewer}",
+    )
 
 
 def _sweep_row(rep: FrameSkillMetrics) -> list[HeadlineRow]:
@@ -201,7 +244,15 @@ def frameskill_headline(metrics: RunMetrics) -> list[HeadlineRow]:
         if r["mode"] == "autonomous" and "ablation" not in r and "joint_speed_use" in r
     ]  # fmt: skip
     rows += timing_rows(runs) + _sweep_row(rep) + _joint_row(runs)
-    man = summ.get("training_manual")
+    auto, man = summ.get("training_autonomous"), summ.get("training_manual")
+    if auto and man:
+        retimed = any("timing" in r for r in runs)
+        subs = list(auto["end_error_m_mean"])
+        note = timing_comment(rep.get("timing"), retimed)
+        rows.append(
+            cycle_row(auto["time_s_mean"], man["time_s_mean"], auto["scenes"], man["scenes"],
+                      subs, note)
+        )  # fmt: skip
     if man:
         rows.append(
             (

@@ -19,7 +19,7 @@ demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
 
@@ -53,7 +53,7 @@ from lfdpipe.tasks.frameskill.scenes import (
     scene_cycles,
     training_scenes,
 )
-from lfdpipe.tasks.frameskill.scoring import run_score
+from lfdpipe.tasks.frameskill.scoring import distance_to_demo, run_score
 from lfdpipe.tasks.frameskill.segment import target_position
 from lfdpipe.tasks.frameskill.sweep import run_record
 from lfdpipe.tasks.frameskill.synth import arm_scene, sample_frame_poses
@@ -76,9 +76,11 @@ class FrameSkillScenario(ScenarioRecord):
     end_error_m: dict[str, float]
     frames: dict[str, list[float]]
     #: autonomous runs: the peak joint speed over its velocity limit (0 with no limit) and
-    #: the executed tool's distance from the commanded one (max, mean)
+    #: the executed tool's distance from the commanded one (max, mean); in a training
+    #: scene, the mean distance to its demonstration at equal phase
     joint_speed_use: NotRequired[float]
     tracking_m: NotRequired[dict[str, float]]
+    distance_to_demo_m: NotRequired[float | None]
     #: timing = "time_optimal": per sub-task, the demonstrated, retimed and bound times (s)
     timing: NotRequired[dict[str, SubtaskTiming]]
 
@@ -168,17 +170,32 @@ def _score(run: Run[FrameSkillConfig, None], ro: Rollout) -> FrameSkillScenario:
     ok = ok and all(e <= cfg.reproduce.tolerance_m for e in errors.values())
     score = run_score(ro, list(cfg.skill.subtasks), cfg.extract.rate_hz)
     rec: FrameSkillScenario = {
-        "name": run.scene.name, "kind": "generalisation", "mode": "autonomous", "success": ok,
+        "name": run.scene.name, "kind": run.scene.kind, "mode": run.mode, "success": ok,
         "collisions": score["collisions"], "deviation_warnings": score["deviation_warnings"],
         "time_s": score["time_s"], "end_error_m": errors,
         "tracking_m": score["tracking_m"], "joint_speed_use": score["joint_speed_use"],
         "frames": {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD},
     }  # fmt: skip
+    if run.scene.demo is not None and run.mode == "autonomous":
+        subs = list(cfg.skill.subtasks)
+        rec["distance_to_demo_m"] = distance_to_demo(ro, run.scene.demo, subs)
     if run.cycle.timing:
         rec["timing"] = run.cycle.timing
     if run.ablation:
         rec["ablation"] = run.ablation
     return rec
+
+
+def _replay(feats: pd.DataFrame) -> Callable[[Scene[None]], Cycle]:
+    """Return the replay of a training scene's demonstration: its logged tool poses."""
+
+    def replay(sc: Scene[None]) -> Cycle:
+        g = feats[feats["episode_index"] == sc.episode]
+        quat = g[["qx", "qy", "qz", "qw"]].to_numpy(dtype=np.float64)
+        labels = [str(x) for x in g["segment"]]
+        return Cycle(Trajectory(g[["x", "y", "z"]].to_numpy(dtype=np.float64), quat, labels))
+
+    return replay
 
 
 #: The tabletop's part of the family's scene runs.
@@ -304,61 +321,83 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
                 )
 
 
-def reproduce_frameskill(
-    cfg: FrameSkillConfig, ctx: ReproduceContext
-) -> tuple[FrameSkillMetrics, dict[str, object]]:
-    """Reproduce every unseen placement with TP-GMM and with the world-frame model.
+def _scenes(
+    cfg: FrameSkillConfig, ctx: ReproduceContext, meta: FrameSkillMeta
+) -> tuple[ScenePlans[FrameSkillConfig, None], list[Scene[None]]]:
+    """Return the scenes to drive and their plans; the demonstrations' scenes.
 
-    The family's scene runs (:mod:`lfdpipe.tasks.frameskill.scenes`) in unseen
-    placements; with ``reproduce.sweep_limit`` the swept tool limit is measured first in
-    the demonstrations' placements (the training scenes, not driven otherwise) and the
-    placements run at the value chosen. The demonstrations are scored from their logs.
+    The unseen placements (``reproduce.seed``) with TP-GMM and, ``world_baseline``, the
+    world-frame GMR; with ``training`` the demonstrations' scenes first (TP-GMM). The
+    sweep runs in the demonstrations' scenes, driven or not.
     """
-    check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
-    r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
+    r = cfg.reproduce
     rng = np.random.default_rng(r.seed)
-    scenes: list[Scene[None]] = [
+    unseen: list[Scene[None]] = [
         Scene(f"unseen_{i:02d}", "generalisation", sample_frame_poses(cfg, rng))
         for i in range(r.placements)
     ]
     ablations = [None, "world_frame"] if r.world_baseline else [None]
     plans: Cycles = {
         (sc.name, a): Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, a is not None))
-        for sc in scenes
+        for sc in unseen
         for a in ablations
     }
-    training = None
-    if r.sweep_limit:
+    demos: list[Scene[None]] = []
+    if r.sweep_limit or r.training or r.replay:
         frames = read_table(ctx.run_dir / "02_extract" / "frames.parquet").to_pandas()
-        training = training_scenes(frames, 0, "demo_{:03d}")
-        swept = training[: r.sweep_scenes] if r.sweep_scenes else training
-        plans |= {
-            (sc.name, None): Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False)) for sc in swept
-        }
+        demos = training_scenes(frames, 0, "demo_{:03d}", None, ctx.features)
+    driven = demos[: r.training_scenes] if r.training_scenes else demos
+    scenes = [*driven, *unseen] if r.training else unseen
+    swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
+    for sc in [*(driven if r.training else []), *(swept if r.sweep_limit else [])]:
+        if (sc.name, None) not in plans:
+            plans[(sc.name, None)] = Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False))
     urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
-    sp = ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, training)
-    n_runs = len(scenes) * len(ablations)
+    sweep_in = None if r.training else demos
+    return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in), demos
+
+
+def reproduce_frameskill(
+    cfg: FrameSkillConfig, ctx: ReproduceContext
+) -> tuple[FrameSkillMetrics, dict[str, object]]:
+    """Reproduce every unseen placement with TP-GMM and with the world-frame model.
+
+    The family's scene runs (:mod:`lfdpipe.tasks.frameskill.scenes`) in unseen
+    placements (and, ``reproduce.training``, first in the demonstrations' own frames);
+    with ``reproduce.sweep_limit`` the swept tool limit is measured in the
+    demonstrations' scenes and every run made at the value chosen. The demonstrations
+    are replayed through the executor in their scenes (``replay``), or their logged
+    ends scored by the same rule.
+    """
+    check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
+    r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
+    sp, _ = _scenes(cfg, ctx, meta)
+    n_runs = sum(1 for name, _ in sp.plans if name in {sc.name for sc in sp.scenes})
     ticks = n_runs * float(np.sum(ctx.arrays["durations"])) * cfg.extract.rate_hz
     if ticks >= LARGE_TICKS:
         announce(
             f"reproduce: {n_runs} runs at {cfg.extract.rate_hz:g} Hz (extract.rate_hz) = "
             f"{amount(ticks)} IK steps"
         )
-    cycles, timed, _ = scene_cycles(r, sp, _CELL, cfg.executor, lambda _, rec, __: run_record(rec))
-    runs = drive(sp, _CELL, cycles, cfg.executor)
+    cycles, timed, swept = scene_cycles(
+        r, sp, _CELL, cfg.executor, lambda _, rec, __: run_record(rec)
+    )
+    replay = _replay(ctx.features) if r.replay else None
+    runs = drive(sp, _CELL, cycles, cfg.executor, replay, r.manual_scenes, swept)
     records: list[FrameSkillScenario] = [rec for _, rec, _ in runs]
     rows: list[pd.DataFrame] = []
     events: list[dict[str, Any]] = []
     for job, _, ro in runs:
         tag: dict[str, Any] = {
             "scenario": job.scene.name,
-            "mode": "autonomous",
+            "mode": job.mode,
             "ablation": job.ablation,
         }
-        r_ = _rows(ro)
-        rows.append(r_.assign(**tag)[[*tag, *r_.columns]])
+        table = _rows(ro)
+        rows.append(table.assign(**tag)[[*tag, *table.columns]])
         events += [tag | dict(e) for e in ro.events]
-    records += _manual(cfg, ctx.run_dir, ctx.features)
+    if not r.replay:
+        records += _manual(cfg, ctx.run_dir, ctx.features)
     metrics: FrameSkillMetrics = {
         "task": cfg.task,
         "model": {"name": ctx.model_name, "version": meta["version"]},
@@ -376,6 +415,6 @@ def reproduce_frameskill(
     roll = pd.concat(rows, ignore_index=True)
     write_tables(ctx.out, roll, ev_df, metrics)
     paths = roll.assign(mode=np.where(roll["ablation"].notna(), "world_frame", roll["mode"]))
-    frames_at = {sc.name: {k: p for k, p in sc.pose.items() if k != WORLD} for sc in scenes}
+    frames_at = {sc.name: {k: p for k, p in sc.pose.items() if k != WORLD} for sc in sp.scenes}
     write_path_mcap(ctx.out / "repro.mcap", paths, EPOCH_NS, frames_at)
     return metrics, {"model": metrics["model"]}

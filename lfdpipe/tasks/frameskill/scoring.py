@@ -5,7 +5,8 @@ numbers of it that mean the same for any arm and skill (the reach's placements a
 skim's scenes alike): the seconds spent in each sub-task and in all, the distance of
 the executed tool from the commanded one (max and mean: where the arm lags, held to
 its joint speed limits), the collision stops and deviation warnings, and the peak
-joint speed over its limit.
+joint speed over its limit; in a training scene, the distance to the scene's own
+demonstration at equal phase (the skim thesis' Fig. 5.1).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from lfdpipe.sim.arm_exec import Rollout
 
-__all__ = ["RunScore", "subtask_times", "tracking", "run_score"]
+__all__ = ["RunScore", "subtask_times", "tracking", "run_score", "distance_to_demo"]
 
 
 class RunScore(TypedDict):
@@ -56,3 +57,29 @@ def run_score(ro: Rollout, subtasks: Sequence[str], rate_hz: float) -> RunScore:
         "tracking_m": tracking(ro),
         "joint_speed_use": max(ro.joint_speed_use, default=0.0),
     }
+
+
+def distance_to_demo(
+    ro: Rollout, demo: tuple[np.ndarray, np.ndarray], subtasks: Sequence[str]
+) -> float | None:
+    """Return the executed tool's mean distance (m) to the demonstration at equal phase.
+
+    ``demo``: the demonstration's sub-task per sample and its tool positions. Per
+    sub-task both paths are resampled to the same number of points (200) and the
+    distances averaged, then the sub-tasks' means; None when no sub-task has two points
+    of each.
+    """
+    d = []
+    for s in subtasks:
+        a = ro.executed[[i for i, x in enumerate(ro.label) if x == s]]
+        b = demo[1][demo[0] == s]
+        if len(a) > 1 and len(b) > 1:
+            u = np.linspace(0, 1, 200)
+            ai = np.column_stack(
+                [np.interp(u, np.linspace(0, 1, len(a)), a[:, k]) for k in range(3)]
+            )
+            bi = np.column_stack(
+                [np.interp(u, np.linspace(0, 1, len(b)), b[:, k]) for k in range(3)]
+            )
+            d.append(float(np.mean(np.linalg.norm(ai - bi, axis=1))))
+    return round(float(np.mean(d)), 5) if d else None

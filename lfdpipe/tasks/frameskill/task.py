@@ -17,7 +17,7 @@ from lfdpipe.io.lerobot import POSE, LeRobotFeatures
 from lfdpipe.report.document import Table
 from lfdpipe.report.metrics import ReproduceMetrics, RunMetrics
 from lfdpipe.schemas import FEATURES_COMMON
-from lfdpipe.sections import Config
+from lfdpipe.sections import Config, ReportClaims
 from lfdpipe.tasks.base import (
     EpisodeFeatures,
     Figure,
@@ -101,6 +101,8 @@ class SkillParts(Protocol):
     def segment(self) -> FrameSkillSegment: ...  # noqa: D102
     @property
     def fit(self) -> FrameSkillFit: ...  # noqa: D102
+    @property
+    def report(self) -> ReportClaims: ...  # noqa: D102
 
 
 P = TypeVar("P", bound=Config)
@@ -145,6 +147,10 @@ class SkillHooks(Task[P]):
         c = self.parts(cfg)
         return fit_frameskill(c.skill, c.fit, features, *fit_tables(run_dir), parent)
 
+    def claims(self, cfg: Config) -> Mapping[str, str]:
+        """Return ``[report] claims``: a document's figure per headline quantity."""
+        return dict(self.parts(cfg).report.claims)
+
 
 class TabletopCell(SkillHooks[FrameSkillConfig]):
     """The family's own cell: any arm URDF on a table, boxes as obstacles (``tabletop``)."""
@@ -161,6 +167,7 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
         "segment": ("skill",),
         "fit": ("skill",),
         "reproduce": ("robot", "skill", "extract"),
+        "report": ("report",),
     }
     features_schema = FEATURES_COMMON
     features_extra = True

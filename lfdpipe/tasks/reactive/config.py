@@ -41,6 +41,7 @@ from lfdpipe.sections import (
     ImproveBase,
     IngestConfig,
     KeyCheck,
+    ReportClaims,
     Section,
     SegmentBase,
 )
@@ -66,7 +67,6 @@ __all__ = [
     "ReactiveFit",
     "ReactiveReproduce",
     "ReactiveImprove",
-    "ReactiveReport",
     "unseen_scene",
     "SENSOR_KINDS",
     "SENSOR_KIND_GROUP",
@@ -730,18 +730,6 @@ class ReactiveReproduce(Section):
 
 
 @dataclass(frozen=True)
-class ReactiveReport(Section):
-    """``lfd report``: what a document claims of this robot, beside what the run measured.
-
-    ``claims`` maps a headline row's quantity (as the report words it) to the claim a
-    paper or a requirement makes of it, shown in the headline's seed-document column; a
-    claim whose row the run did not measure is listed as not measured.
-    """
-
-    claims: dict[str, str] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
 class ReactiveImprove(ImproveBase):
     """``lfd improve``: the scenes of a round and when the demonstrator takes over.
 
@@ -857,7 +845,7 @@ class ReactiveConfig(Config):
     fit: ReactiveFit
     reproduce: ReactiveReproduce
     improve: ReactiveImprove
-    report: ReactiveReport
+    report: ReportClaims
     sensor: Sensor
     actions: Actions
 

@@ -16,6 +16,7 @@ from lfdpipe.sections import (
     Config,
     ImproveBase,
     KeyCheck,
+    ReportClaims,
     SynthConfig,
 )
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
@@ -67,10 +68,6 @@ class SkimReproduce(ArmControl):
     monitor_reach_m: float = field(default=0.05, metadata=NONNEG)
     deviation_limit: float = field(default=4.0, metadata=POS)
     deviation_min_m: float = field(default=0.01, metadata=NONNEG)
-    training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
-    # the demonstrations replayed as the manual baseline in the first this many training
-    # scenes (0: every one)
-    manual_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     generalisation_scenes: int = field(default=3, metadata={"ge": 0, "le": 100})
     generalisation_seed: int = field(default=500, metadata=NONNEG)
     budget_s: float = field(default=100.0, metadata={"gt": 0.0, "le": 3600.0})
@@ -127,6 +124,7 @@ class SkimConfig(Config):
     reproduce: SkimReproduce
     improve: SkimImprove
     skill: Skill
+    report: ReportClaims
 
     def check(self) -> None:
         """Raise KeyCheck unless ``[skill]`` is the cell's: TP1-TP3 on /tf_static, T1-T3.

@@ -1,4 +1,4 @@
-"""The skim report: headline rows next to the thesis' figures, and the task's plots."""
+"""The skim report: the dross bath's headline rows and plots (its claims: ``[report.claims]``)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pandas as pd
 from lfdpipe.report.document import of, plural
 from lfdpipe.report.metrics import RunMetrics
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
-from lfdpipe.tasks.frameskill.report import model_figures, sweep_comment, timing_rows
-from lfdpipe.tasks.skim.config import SkimConfig
+from lfdpipe.tasks.frameskill.report import cycle_row, model_figures, timing_comment, timing_rows
+from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 from lfdpipe.tasks.skim.scoring import (
     Dross,
     SkimGroup,
@@ -24,27 +24,15 @@ from lfdpipe.tasks.skim.scoring import (
 __all__ = ["skim_headline", "skim_figures"]
 
 
-def _timing_comment(timing: SkimTiming | None, speed_factor: float | None) -> str:
-    """Say how the cycle was timed: retimed under the limits (and the sweep), or a setting."""
-    if timing is None or timing.get("source") != "time_optimal":
-        sf = speed_factor if timing is None else timing.get("speed_factor")
-        return (
-            f"executed at reproduce.speed_factor {sf:g}x the demonstrations' mean speed, a "
-            "setting: the time follows from it"
-            if sf is not None
-            else "time of the executed rollouts"
-        )
-    note = "the learned path retimed time-optimally (TOPP-RA) under the joint and tool limits"
-    sweep = timing.get("sweep")
-    return f"{note}; {sweep_comment(sweep)}" if sweep else note
-
-
 def _cycle_rows(
     auto: SkimGroup, man: SkimGroup, timing: SkimTiming | None,
     speed_factor: float | None,
 ) -> list[HeadlineRow]:  # fmt: skip
     t_auto, t_man = auto["time_s_mean"]["total"], man["time_s_mean"]["total"]
-    pace_note = _timing_comment(timing, speed_factor)
+    retimed = timing is not None and timing.get("source") == "time_optimal"
+    note = timing_comment(
+        {"speed_factor": speed_factor} if timing is None else timing, retimed
+    )  # fmt: skip
     # the manual baseline replayed in fewer scenes (reproduce.manual_scenes): say so
     fewer = (
         f"; manual: the demonstrations of {man['scenes']} of the {auto['scenes']} training "
@@ -55,12 +43,7 @@ def _cycle_rows(
     h_auto, h_man = auto["t2_height_std_m_mean"], man["t2_height_std_m_mean"]
     n_dev = auto.get("deviation_warnings", 0)
     rows: list[HeadlineRow] = [
-        (
-            "time per cycle T1+T2+T3, autonomous vs manual",
-            f"{t_auto:.1f} s vs {t_man:.1f} s",
-            "43 s vs 52 s (thesis §5.2.3)",
-            f"{pace_note}; ratio {t_auto / t_man:.2f} (thesis {43 / 52:.2f}){fewer}",
-        )
+        cycle_row(t_auto, t_man, auto["scenes"], man["scenes"], SKIM_SUBTASKS, note)
     ]
     if "tracking_max_m" in auto:
         rows.append(
@@ -68,7 +51,7 @@ def _cycle_rows(
                 "tracking (training scenes): largest distance executed to commanded",
                 f"{auto['tracking_max_m'] * 1000:.1f} mm, {n_dev} deviation "
                 f"{plural(n_dev, 'warning')}",
-                "follows the learned path (thesis §5.2.5 warns on deviation)",
+                "-",
                 f"joints held to their velocity limits, peak use {auto['joint_speed_use_max']:.0%}",
             )
         )
@@ -76,7 +59,7 @@ def _cycle_rows(
         (
             "bath disturbance in T2 (height std), autonomous vs manual",
             f"{h_auto * 1000:.2f} mm vs {h_man * 1000:.2f} mm",
-            "autonomous smoother (thesis Fig. 5.2)",
+            "-",
             (
                 "autonomous smoother, as in the thesis"
                 if h_auto < h_man
@@ -87,7 +70,7 @@ def _cycle_rows(
         (
             "collisions (training scenes), success",
             f"{auto['collisions']}, {of(auto)}",
-            "collision-free, stop on collision (thesis §5.2.5)",
+            "-",
             f"{auto['collisions']} collision {plural(auto['collisions'], 'stop')} and "
             f"{n_dev} deviation {plural(n_dev, 'warning')} in {auto['scenes']} scenes",
         ),
@@ -108,7 +91,7 @@ def _loop_rows(
                 f"{'success' if imp['success'] else 'no success'} in round "
                 f"{lc[-1]['round']}: {lc[0]['successes']} -> {lc[-1]['successes']} of "
                 f"{lc[-1]['scenes']} moved-bucket scenes, {n} {plural(n, 'intervention')}",
-                "extra training where the robot fails (paper §III; thesis §5.4)",
+                "-",
                 f"{len(lc)} {plural(len(lc), 'round')}; each intervention's demonstration "
                 "is added to the training data and the TP-GMMs refitted",
             )
@@ -122,7 +105,7 @@ def _loop_rows(
             (
                 "unseen scenes completed",
                 of(gen),
-                "generalisation is what TP-GMM is for (thesis §3.2.4)",
+                "-",
                 ("failed: " + ", ".join(failed)) if failed else "every one completed",
             )
         )
@@ -162,7 +145,7 @@ def _dross_rows(records: Sequence[SkimScenario]) -> list[HeadlineRow]:
         (
             "dross removal efficiency in 100 s (balls in the bucket, spilled)",
             "; ".join(parts),
-            "68 % autonomous, 100 % manual (thesis §5.2.4)",
+            "-",
             f"scored in {where}; mean ± std over the scenes; manual is the simulated "
             "operator in closed loop (it sees the dross and the scoop), replayed the "
             "demonstrations repeated open loop",

@@ -21,7 +21,7 @@ from lfdpipe.report.metrics import ReproduceMetrics
 from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
 from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.sim.skim_exec import SkimRollout
-from lfdpipe.tasks.frameskill.scoring import run_score
+from lfdpipe.tasks.frameskill.scoring import distance_to_demo, run_score
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
 if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
@@ -216,21 +216,7 @@ def score_run(
         "joint_speed_use": score["joint_speed_use"],
     }
     if demo is not None and len(ro.executed):
-        # at equal phase: both paths resampled to the same number of points per sub-task
-        d = []
-        for s in SKIM_SUBTASKS:
-            a = ro.executed[[i for i, x in enumerate(labels) if x == s]]
-            b = demo[1][demo[0] == s]
-            if len(a) > 1 and len(b) > 1:
-                u = np.linspace(0, 1, 200)
-                ai = np.column_stack(
-                    [np.interp(u, np.linspace(0, 1, len(a)), a[:, k]) for k in range(3)]
-                )
-                bi = np.column_stack(
-                    [np.interp(u, np.linspace(0, 1, len(b)), b[:, k]) for k in range(3)]
-                )
-                d.append(float(np.mean(np.linalg.norm(ai - bi, axis=1))))
-        rec["distance_to_demo_m"] = round(float(np.mean(d)), 5) if d else None
+        rec["distance_to_demo_m"] = distance_to_demo(ro, demo, SKIM_SUBTASKS)
     return rec
 
 

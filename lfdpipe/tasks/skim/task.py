@@ -54,6 +54,7 @@ class DrossBathCell(SkillHooks[SkimConfig]):
         "budget, the supervisor who moves the bucket (T1-T3, frames TP1-TP3)"
     )
     config_class = SkimConfig
+    depends = {"report": ("report",)}
     features_schema = FEATURES_COMMON
     features_extra = True  # the family's pose, speed and frame views follow
     synth_stem = "demo"
