@@ -34,7 +34,7 @@ def _import_quietly() -> Any:
 
 pb = _import_quietly()
 
-__all__ = ["pb", "bullet_client", "static_box"]
+__all__ = ["pb", "bullet_client", "static_box", "set_physics"]
 
 
 @contextmanager
@@ -48,6 +48,14 @@ def bullet_client(gui: bool = False) -> Iterator[int]:
         yield cid
     finally:
         pb.disconnect(physicsClientId=cid)
+
+
+def set_physics(cid: int, time_step_s: float, solver_iterations: int) -> None:
+    """Give a client gravity (9.81 m/s^2 down z), its physics step and solver iterations."""
+    pb.setGravity(0, 0, -9.81, physicsClientId=cid)
+    pb.setPhysicsEngineParameter(
+        fixedTimeStep=time_step_s, numSolverIterations=solver_iterations, physicsClientId=cid
+    )
 
 
 def static_box(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -22,7 +23,10 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.sim._bullet import pb
 
-__all__ = ["Arm", "Placement", "PlacedArm", "placed", "KinematicWorld"]
+__all__ = [
+    "Arm", "Placement", "PlacedArm", "placed", "SimArm", "ArmScene", "KinematicWorld",
+    "PhysicsWorld",
+]  # fmt: skip
 
 Array = npt.NDArray[np.float64]
 
@@ -254,38 +258,153 @@ def placed(arm: Arm, origin: Sequence[float]) -> Arm | PlacedArm:
     return arm if not any(origin) else PlacedArm(arm, origin)
 
 
-class KinematicWorld:
-    """An arm set to its joint commands (no dynamics) among static bodies, for the executor.
+class SimArm(Protocol):
+    """An arm in its PyBullet scene, as the executor's worlds drive it.
 
-    The executor's :class:`~lfdpipe.sim.arm_exec.ArmWorld` of the frame-skill family: a
-    position-controlled arm tracking slow trajectories reaches each commanded joint
-    position within its tick, so the joints are set there; their speed is the step
-    over the tick. ``obstacles`` names the bodies the monitor watches (the table). The
-    arm is set at the trajectory's first pose (IK from its home joints, each time), where a
-    robot's approach move would bring it; from there each joint moves at most its
-    velocity limit fast.
+    :class:`ArmScene` is any URDF among the family's static obstacles; the skim's
+    :class:`~lfdpipe.sim.skim.SkimWorld` is the iiwa with its scoop over the dross bath.
     """
 
-    def __init__(self, arm: Arm | PlacedArm, obstacles: dict[str, int]) -> None:
+    #: the arm's movable joints, in command order
+    n_joints: int
+    #: the URDF's joint velocity limits (rad/s or m/s; inf where it gives none)
+    velocity_limits: Array
+    #: what the arm is, for messages (its URDF)
+    urdf: str
+
+    def start_pose(self, pos: Array, quat: Array) -> Sequence[float] | Array:
+        """Teleport the arm to a posture for this tool pose (xyzw); return its joints."""
+        ...
+
+    def ik(self, pos: Array, quat: Array) -> Sequence[float] | Array:
+        """Return joints (IK from the arm's state) that put the tool at ``pos``, ``quat``."""
+        ...
+
+    def set_joints(self, q: Sequence[float] | Array) -> None:
+        """Teleport the joints to ``q``."""
+        ...
+
+    def joint_positions(self) -> Array:
+        """Return the joints' positions."""
+        ...
+
+    def motor(self, q: Sequence[float] | Array) -> None:
+        """Give the joints' position-controlled motors their targets ``q``."""
+        ...
+
+    def step(self) -> None:
+        """Advance the physics by one time step."""
+        ...
+
+    def joint_speeds(self) -> Array:
+        """Return the joints' speeds (the physics')."""
+        ...
+
+    def tcp(self) -> Array:
+        """Return the tool centre point (m) in the trajectory's frame."""
+        ...
+
+    def contacts(self, margin: float) -> list[tuple[str, float]]:
+        """Return (obstacle, distance) of every arm or tool part within ``margin`` of one."""
+        ...
+
+
+class ArmScene:
+    """Any arm of :class:`Arm` (or placed: :class:`PlacedArm`) among named static obstacles.
+
+    The family's :class:`SimArm`: the arm is started at a pose by IK from its home
+    joints; ``obstacles`` names the bodies the monitor watches (the table, the boxes).
+    Under physics (:class:`PhysicsWorld`) the joints' motors hold each target with the
+    URDF's effort limits at ``position_gain``.
+    """
+
+    def __init__(
+        self, arm: Arm | PlacedArm, obstacles: dict[str, int], position_gain: float = 0.3
+    ) -> None:
         base = arm if isinstance(arm, Arm) else arm.arm
-        self.arm, self.obstacles = arm, obstacles
+        self.arm, self.obstacles, self.base = arm, obstacles, base
         self.n_joints = len(base.joints)
         self.velocity_limits = base.velocity_limits
         self.urdf = str(base.urdf)
-        self._home = arm.joint_positions()
-        self._q = self._home
+        self.home = arm.joint_positions()
+        self.gain = position_gain
+        self.effort = [
+            float(pb.getJointInfo(base.body, j, physicsClientId=base.cid)[10]) for j in base.joints
+        ]
+
+    def start_pose(self, pos: Array, quat: Array) -> Array:
+        """Set the arm at the pose by IK from its home joints; return its joints."""
+        self.arm.set_joints(self.home)
+        self.arm.set_joints(self.arm.ik(pos, quat.tolist()))
+        return self.arm.joint_positions()
+
+    def ik(self, pos: Array, quat: Array) -> Array:
+        """Return IK from the arm's joints."""
+        return self.arm.ik(pos, quat.tolist())
+
+    def set_joints(self, q: Sequence[float] | Array) -> None:
+        """Set the joints to ``q``."""
+        self.arm.set_joints(q)
+
+    def joint_positions(self) -> Array:
+        """Return the joints' positions."""
+        return self.arm.joint_positions()
+
+    def motor(self, q: Sequence[float] | Array) -> None:
+        """Send position targets to the joints' motors (the URDF's efforts, the gain)."""
+        b = self.base
+        pb.setJointMotorControlArray(
+            b.body, b.joints, pb.POSITION_CONTROL, targetPositions=list(q), forces=self.effort,
+            positionGains=[self.gain] * self.n_joints, physicsClientId=b.cid,
+        )  # fmt: skip
+
+    def step(self) -> None:
+        """Advance the physics by one time step."""
+        pb.stepSimulation(physicsClientId=self.base.cid)
+
+    def joint_speeds(self) -> Array:
+        """Return the joints' speeds."""
+        b = self.base
+        st = pb.getJointStates(b.body, b.joints, physicsClientId=b.cid)
+        return np.array([s[1] for s in st], dtype=np.float64)
+
+    def tcp(self) -> Array:
+        """Return the tool centre point, in the skill's frame."""
+        return self.arm.tcp()[0]
+
+    def contacts(self, margin: float) -> list[tuple[str, float]]:
+        """Return the arm's links (not the tool's, nor the base) near each obstacle."""
+        return [
+            (name, d) for name, body in self.obstacles.items()
+            for d in self.arm.contacts(body, margin)
+        ]  # fmt: skip
+
+
+class KinematicWorld:
+    """An arm set to its joint commands (no dynamics), for the executor (an ArmWorld).
+
+    A position-controlled arm tracking slow trajectories reaches each commanded joint
+    position within its tick, so the joints are set there; their speed is the step
+    over the tick. The arm is set at the trajectory's first pose
+    (:meth:`SimArm.start_pose`: from its home joints, each time), where a robot's
+    approach move would bring it; from there each joint moves at most its velocity
+    limit fast.
+    """
+
+    def __init__(self, arm: SimArm) -> None:
+        self.arm = arm
+        self.n_joints, self.velocity_limits, self.urdf = arm.n_joints, arm.velocity_limits, arm.urdf
+        self._q = arm.joint_positions()
         self._speed = np.zeros(self.n_joints)
 
     def start(self, pos: Array, quat: Array) -> Array:
-        """Set the arm at the first pose (IK from its home joints); return its joints."""
-        self.arm.set_joints(self._home)
-        self.arm.set_joints(self.arm.ik(pos, quat.tolist()))
-        self._q = self.arm.joint_positions()
+        """Set the arm at the first pose; return its joints."""
+        self._q = np.asarray(self.arm.start_pose(pos, quat), dtype=np.float64)
         return self._q
 
     def joint_targets(self, pos: Array, quat: Array) -> Array:
         """Return IK from the arm's joints."""
-        return self.arm.ik(pos, quat.tolist())
+        return np.asarray(self.arm.ik(pos, quat))
 
     def command(self, q: Array) -> None:
         """Set the joints to ``q``."""
@@ -302,12 +421,56 @@ class KinematicWorld:
         return self._speed
 
     def tcp(self) -> Array:
-        """Return the tool centre point, in the skill's frame."""
-        return self.arm.tcp()[0]
+        """Return the tool centre point."""
+        return self.arm.tcp()
 
     def contacts(self, margin: float) -> list[tuple[str, float]]:
-        """Return the arm's links (not the tool's, nor the base) near each obstacle."""
-        return [
-            (name, d) for name, body in self.obstacles.items()
-            for d in self.arm.contacts(body, margin)
-        ]  # fmt: skip
+        """Return the arm's parts near the scene's obstacles."""
+        return self.arm.contacts(margin)
+
+
+class PhysicsWorld:
+    """An arm under physics, its joints' motors position-controlled, for the executor.
+
+    The simulator's motors track each commanded joint position (the arm lags where its
+    motors cannot hold the path: gravity, inertia, the effort limits), ``time_step_s``
+    physics steps per control tick; at the first pose (:meth:`SimArm.start_pose`) the
+    arm is held ``settle_s`` before the run starts (the skim's dross settles on the zinc).
+    """
+
+    def __init__(self, arm: SimArm, time_step_s: float, settle_s: float = 0.0) -> None:
+        self.arm, self.time_step_s, self.settle_s = arm, time_step_s, settle_s
+        self.n_joints, self.velocity_limits, self.urdf = arm.n_joints, arm.velocity_limits, arm.urdf
+
+    def start(self, pos: Array, quat: Array) -> Array:
+        """Put the arm at the start pose and hold it there for ``settle_s``."""
+        q = np.asarray(self.arm.start_pose(pos, quat))
+        self.arm.motor(q.tolist())
+        for _ in range(round(self.settle_s / self.time_step_s)):
+            self.arm.step()
+        return q
+
+    def joint_targets(self, pos: Array, quat: Array) -> Array:
+        """Return IK from the arm's state."""
+        return np.asarray(self.arm.ik(pos, quat))
+
+    def command(self, q: Array) -> None:
+        """Send position targets to the joints' motors."""
+        self.arm.motor(q.tolist())
+
+    def advance(self, dt: float) -> None:
+        """Step the physics for ``dt``."""
+        for _ in range(max(1, round(dt / self.time_step_s))):
+            self.arm.step()
+
+    def joint_speeds(self) -> Array:
+        """Return the joints' measured speeds."""
+        return np.asarray(self.arm.joint_speeds())
+
+    def tcp(self) -> Array:
+        """Return the tool centre point."""
+        return self.arm.tcp()
+
+    def contacts(self, margin: float) -> list[tuple[str, float]]:
+        """Return the arm's parts near the scene's obstacles."""
+        return self.arm.contacts(margin)

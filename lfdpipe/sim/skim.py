@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from lfdpipe.sim._bullet import pb, static_box
+from lfdpipe.sim._bullet import pb, set_physics, static_box
 from lfdpipe.sim.skim_params import SkimScene
 
 __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "scoop_front", "STALK_M"]
@@ -125,7 +125,7 @@ _FLIP = (1.0, 0.0, 0.0, 0.0)  # rotation of pi about x: the flange's z points in
 
 
 class SkimWorld:
-    """The arm, tool, bath, strip, bucket and dross balls in one PyBullet client."""
+    """The arm, tool, bath, strip, bucket and dross balls in one PyBullet client (a SimArm)."""
 
     def __init__(
         self,
@@ -140,12 +140,7 @@ class SkimWorld:
 
         self.carry = carry
         self.cid, self.scene, self.frames = cid, scene, frames
-        pb.setGravity(0, 0, -9.81, physicsClientId=cid)
-        pb.setPhysicsEngineParameter(
-            fixedTimeStep=scene.time_step_s,
-            numSolverIterations=scene.solver_iterations,
-            physicsClientId=cid,
-        )
+        set_physics(cid, scene.time_step_s, scene.solver_iterations)
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
         self.floor = int(pb.loadURDF("plane.urdf", physicsClientId=cid))
         self.arm = int(
@@ -157,8 +152,9 @@ class SkimWorld:
         self.joint_names = [i[1].decode() for i in info]
         self._lo = [float(i[8]) for i in info]
         self._hi = [float(i[9]) for i in info]
-        #: the URDF's joint velocity limits (rad/s)
-        self.urdf_velocity = [float(i[11]) for i in info]
+        #: the URDF's joint velocity limits (rad/s), and the URDF (a :class:`~.arm.SimArm`)
+        self.velocity_limits = np.array([float(i[11]) for i in info], dtype=np.float64)
+        self.urdf = scene.arm_urdf
         for j, q in enumerate(_ARM_REST[: self.n_joints]):
             pb.resetJointState(self.arm, j, q, physicsClientId=cid)
         self._build_bath()
@@ -315,9 +311,9 @@ class SkimWorld:
 
     def joint_targets(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
         """Joint angles (rad) that put the TCP at ``tcp`` with the given yaw and tilt (IK)."""
-        return self.tool_targets(tcp, tool_quat_xyzw(yaw, tilt))
+        return self.ik(tcp, tool_quat_xyzw(yaw, tilt))
 
-    def tool_targets(self, tcp: Vec, tq: Vec) -> list[float]:
+    def ik(self, tcp: Vec, tq: Vec) -> list[float]:
         """Joint angles (rad) that put the TCP at ``tcp`` with orientation ``tq`` (xyzw, IK)."""
         rot = np.asarray(pb.getMatrixFromQuaternion(tq, physicsClientId=self.cid)).reshape(3, 3)
         flange = np.asarray(tcp) + rot @ self.stalk_offset
@@ -339,10 +335,10 @@ class SkimWorld:
         return [float(v) for v in q[: self.n_joints]]
 
     def start_joints(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
-        """Joint angles for a start pose at ``yaw`` and ``tilt`` (:meth:`start_tool`)."""
-        return self.start_tool(tcp, tool_quat_xyzw(yaw, tilt))
+        """Joint angles for a start pose at ``yaw`` and ``tilt`` (:meth:`start_pose`)."""
+        return self.start_pose(tcp, tool_quat_xyzw(yaw, tilt))
 
-    def start_tool(self, tcp: Vec, tq: Vec) -> list[float]:
+    def start_pose(self, tcp: Vec, tq: Vec) -> list[float]:
         """Joint angles for a start pose (orientation ``tq``, xyzw): the best of several IK seeds.
 
         One IK solve from the rest posture can settle in a posture with the last wrist
@@ -358,19 +354,19 @@ class SkimWorld:
         for wrist in _START_WRIST_SEEDS:
             seed = list(_ARM_REST[: self.n_joints])
             seed[-1] = wrist
-            self.reset_joints(seed)
+            self.set_joints(seed)
             for _ in range(_START_REFINE):
-                self.reset_joints(self.tool_targets(tcp, tq))
+                self.set_joints(self.ik(tcp, tq))
             q = np.asarray(self.joint_state()[0])
             margin = float(np.min(np.minimum(q - lo, hi - q)))
             err = float(np.linalg.norm(self.tcp_pose()[0] - target))
             found.append((err, margin, q.tolist()))
         best_err = min(f[0] for f in found)
         q_best = max((f for f in found if f[0] <= best_err + 1e-3), key=lambda f: f[1])[2]
-        self.reset_joints(q_best)
+        self.set_joints(q_best)
         return q_best
 
-    def command_joints(self, q: Sequence[float]) -> None:
+    def motor(self, q: Vec) -> None:
         """Send position targets to the arm's joint motors."""
         pb.setJointMotorControlArray(
             self.arm,
@@ -382,7 +378,7 @@ class SkimWorld:
             physicsClientId=self.cid,
         )
 
-    def reset_joints(self, q: Sequence[float]) -> None:
+    def set_joints(self, q: Vec) -> None:
         """Teleport the arm to joint angles ``q`` (for a start pose)."""
         for j, v in enumerate(q):
             pb.resetJointState(self.arm, j, v, physicsClientId=self.cid)
@@ -392,6 +388,18 @@ class SkimWorld:
         """Joint positions (rad) and velocities (rad/s)."""
         st = pb.getJointStates(self.arm, list(range(self.n_joints)), physicsClientId=self.cid)
         return [float(s[0]) for s in st], [float(s[1]) for s in st]
+
+    def joint_positions(self) -> npt.NDArray[np.float64]:
+        """Return the joint positions (rad)."""
+        return np.asarray(self.joint_state()[0])
+
+    def joint_speeds(self) -> npt.NDArray[np.float64]:
+        """Return the joint velocities (rad/s)."""
+        return np.asarray(self.joint_state()[1])
+
+    def tcp(self) -> npt.NDArray[np.float64]:
+        """Return the tool centre point's position."""
+        return self.tcp_pose()[0]
 
     def step(self) -> None:
         """Advance the physics by one time step, carrying the tool with the flange."""

@@ -1,7 +1,8 @@
 """The skim's arm in its scene for the executor: the iiwa and scoop over the dross bath.
 
-The arm follows the trajectory by IK and position control under physics, as in the
-synthetic demonstrations (PyBullet's damped, null-space IK with joint limits, 100
+The arm follows the trajectory by IK and position control under physics (the family's
+:class:`~lfdpipe.sim.arm.PhysicsWorld`, the bath's :class:`~lfdpipe.sim.skim.SkimWorld`
+its :class:`~lfdpipe.sim.arm.SimArm`), as in the synthetic demonstrations (PyBullet's damped, null-space IK with joint limits, 100
 iterations: 0.05 mm median error here, against FABRIK in the thesis - it is the solver
 the scene already has, and accurate at this rate), behind the monitor of
 :mod:`lfdpipe.sim.arm_exec`: the obstacles are the bath walls, the strip, the bucket and
@@ -24,6 +25,7 @@ import numpy.typing as npt
 
 from lfdpipe.sim import arm_exec
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.arm import KinematicWorld, PhysicsWorld
 from lfdpipe.sim.arm_exec import Control
 from lfdpipe.sim.retime import joint_path
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, tool_quat_xyzw
@@ -77,62 +79,6 @@ class Observation:
     in_bucket: npt.NDArray[np.bool_]  # (n_balls,) which of them lie in the bucket
 
 
-class _SkimArm:
-    """The skim world as the executor's :class:`~lfdpipe.sim.arm_exec.ArmWorld`."""
-
-    def __init__(self, world: SkimWorld) -> None:
-        self.world = world
-        self.n_joints = world.n_joints
-        self.velocity_limits = np.asarray(world.urdf_velocity, dtype=np.float64)
-        self.urdf = world.scene.arm_urdf
-        self.time_step_s = world.scene.time_step_s
-
-    def start(self, pos: Array, quat: Array) -> Array:
-        """Put the arm at the start pose and hold it there while the dross settles."""
-        q = np.asarray(self.world.start_tool(pos, quat))
-        self.world.command_joints(q.tolist())
-        for _ in range(round(_SETTLE_S / self.time_step_s)):
-            self.world.step()
-        return q
-
-    def joint_targets(self, pos: Array, quat: Array) -> Array:
-        """Return IK from the arm's state."""
-        return np.asarray(self.world.tool_targets(pos, quat))
-
-    def command(self, q: Array) -> None:
-        """Send position targets to the joint motors."""
-        self.world.command_joints(q.tolist())
-
-    def advance(self, dt: float) -> None:
-        """Step the physics for ``dt``."""
-        for _ in range(max(1, round(dt / self.time_step_s))):
-            self.world.step()
-
-    def joint_speeds(self) -> Array:
-        """Return the joints' measured speeds."""
-        return np.asarray(self.world.joint_state()[1])
-
-    def tcp(self) -> Array:
-        """Return the tool centre point, world."""
-        return self.world.tcp_pose()[0]
-
-    def contacts(self, margin: float) -> list[tuple[str, float]]:
-        """Return the arm and tool near the bath walls, strip, bucket and floor."""
-        return self.world.contacts(margin=margin)
-
-
-class _KinematicSkimArm(_SkimArm):
-    """The skim's arm set to its joint commands (teleported, no dynamics): the retimer's IK pass."""
-
-    def start(self, pos: Array, quat: Array) -> Array:
-        """Put the arm at the start pose (the best of several IK seeds)."""
-        return np.asarray(self.world.start_tool(pos, quat))
-
-    def command(self, q: Array) -> None:
-        """Set the joints to ``q``."""
-        self.world.reset_joints(q.tolist())
-
-
 def scene_joint_path(
     scene: SkimScene, frames: TaskFrames, traj: arm_exec.Trajectory, every: int
 ) -> tuple[Array, Array]:
@@ -143,8 +89,7 @@ def scene_joint_path(
     """
     with bullet_client(False) as cid:
         world = SkimWorld(cid, scene, frames, np.random.default_rng(0), balls=False)
-        arm = _KinematicSkimArm(world)
-        return joint_path(arm, traj, every), arm.velocity_limits
+        return joint_path(KinematicWorld(world), traj, every), world.velocity_limits
 
 
 def _dross_count(world: SkimWorld, scene: SkimScene) -> tuple[int, int]:
@@ -198,9 +143,8 @@ def execute(
                 dross.append((i * dt_tick, *_dross_count(world, scene)))
 
         sampling = dross_every_s > 0 and bool(world.balls)
-        ro = arm_exec.execute(
-            _SkimArm(world), traj.tool(), c, operator, sample if sampling else None
-        )
+        arm = PhysicsWorld(world, scene.time_step_s, _SETTLE_S)
+        ro = arm_exec.execute(arm, traj.tool(), c, operator, sample if sampling else None)
         out = SkimRollout(**vars(ro))
         if world.balls:
             out.balls_in_bucket, out.balls_spilled = _dross_count(world, scene)

@@ -298,7 +298,7 @@ class _Recorder:
         """Drive the robot's part of a correction: it follows ``prefix``, one pose per 10 ms."""
         world, per_s = self.world, round(1.0 / self.dt)
         for k in range(len(prefix.pos)):
-            world.command_joints(world.joint_targets(prefix.pos[k], prefix.yaw[k], prefix.tilt[k]))
+            world.motor(world.joint_targets(prefix.pos[k], prefix.yaw[k], prefix.tilt[k]))
             for _ in range(self.ik_every):
                 t = self.step * self.dt
                 lab = prefix.label[k]
@@ -327,7 +327,7 @@ class _Recorder:
                 self.note(t, mode)
             if self.step % self.ik_every == 0:
                 target, pose = hand.along(stroke, i, n, t, raking)
-                world.command_joints(world.joint_targets(target.tolist(), pose[3], pose[4]))
+                world.motor(world.joint_targets(target.tolist(), pose[3], pose[4]))
             world.step()
             tcp = self.sensors(t)
             if tcp is not None and self.label == "T2":
@@ -409,7 +409,7 @@ def record_skim_demo(
         first = strokes[0].start
         if prefix is not None:
             first = (*prefix.pos[0], prefix.yaw[0], prefix.tilt[0])
-        world.reset_joints(world.joint_targets(first[:3], first[3], first[4]))
+        world.set_joints(world.joint_targets(first[:3], first[3], first[4]))
         # let the balls settle on the zinc before the operator starts
         for _ in range(round(0.5 / scene.time_step_s)):
             world.step()

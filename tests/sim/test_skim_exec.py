@@ -116,7 +116,7 @@ def test_the_start_posture_keeps_the_wrist_off_its_limit() -> None:
     home = np.r_[0.295, -0.337, 0.552]  # where the learned T1 of that scene starts
     with bullet_client(False) as cid:
         world = SkimWorld(cid, cfg.scene, frames, np.random.default_rng(0), balls=False)
-        world.reset_joints(world.joint_targets(home, frames.yaw1))  # one solve from rest
+        world.set_joints(world.joint_targets(home, frames.yaw1))  # one solve from rest
         one = float(np.linalg.norm(world.tcp_pose()[0] - home))
         q = np.asarray(world.start_joints(home, frames.yaw1))
         best = float(np.linalg.norm(world.tcp_pose()[0] - home))

@@ -581,6 +581,32 @@ def test_the_demonstrations_replayed_in_their_own_frames_time_the_cycle(
 
 
 @pytest.mark.slow
+def test_under_physics_the_motors_track_the_skill_and_lag_behind_it(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    """reproduce.dynamics = "physics": the Panda's motors under gravity, not set joints."""
+    tracking = {}
+    for dynamics in ("kinematic", "physics"):
+        run = copy_run(reach_run, tmp_path / dynamics)
+        args = ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)]
+        sets = ["reproduce.placements=3", "reproduce.world_baseline=false",
+                f'reproduce.dynamics="{dynamics}"']  # fmt: skip
+        res = runner.invoke(app, [*args, *(a for s in sets for a in ("--set", s))])
+        assert res.exit_code == 0, res.output
+        m = json.loads((run / "05_reproduce" / "metrics.json").read_text())
+        unseen = m["summary"]["generalisation_autonomous"]
+        # every sub-task still ends within the centimetre (measured up to 6.2 mm of 10)
+        assert unseen["successes"] == 3 and unseen["end_error_m_max"] <= 0.01
+        tracking[dynamics] = unseen["tracking_max_m"]
+        roll = read_table(run / "05_reproduce" / "rollouts.parquet").to_pandas()
+        tracking[dynamics + "_rows"] = len(roll)
+    # the same commands (the same ticks), the motors a few millimetres behind them where
+    # set joints are within IK's error (measured 8.0 against 4.9 mm over 10 placements)
+    assert tracking["kinematic_rows"] == tracking["physics_rows"]
+    assert tracking["kinematic"] < tracking["physics"] < 0.02
+
+
+@pytest.mark.slow
 def test_the_limit_sweep_measures_a_tool_limit_for_any_arm(
     reach_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:

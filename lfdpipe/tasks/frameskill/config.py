@@ -388,6 +388,10 @@ class ArmControl(Section):
     # as the manual baseline in the first manual_scenes of them (0: every one)
     training_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
     manual_scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    # the physics of an execution under dynamics (the dross bath's always): the step and the
+    # constraint solver's iterations per step
+    time_step_s: float = field(default=0.005, metadata={"gt": 0.0, "le": 0.05})
+    solver_iterations: int = field(default=10, metadata={"ge": 1, "le": 500})
 
     def control(self, rate_hz: float) -> Control:
         """Return the executor's settings at the control rate ``rate_hz``."""
@@ -488,6 +492,12 @@ class FrameSkillReproduce(ArmControl):
     # baseline (manual_scenes of them); without replay their logged ends are scored
     training: bool = False
     replay: bool = False
+    # "kinematic": the joints are set where they are commanded (a position-controlled arm
+    # tracking slow paths); "physics": the simulator's motors track the commands under
+    # gravity (each joint's URDF effort at position_gain; time_step_s, solver_iterations),
+    # so the arm lags where its motors cannot hold the path
+    dynamics: str = field(default="kinematic", metadata={"choices": ("kinematic", "physics")})
+    position_gain: float = field(default=0.3, metadata={"gt": 0.0, "le": 1.0})
 
     def check(self) -> None:
         """Raise KeyCheck when the demonstrations are to be replayed in no training scene."""

@@ -34,8 +34,8 @@ from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.report.metrics import ReproduceMetrics
 from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
 from lfdpipe.schemas import episode_names, read_table
-from lfdpipe.sim._bullet import bullet_client
-from lfdpipe.sim.arm import KinematicWorld, Placement
+from lfdpipe.sim._bullet import bullet_client, set_physics
+from lfdpipe.sim.arm import ArmScene, KinematicWorld, PhysicsWorld, Placement
 from lfdpipe.sim.arm_exec import Rollout, Trajectory, execute
 from lfdpipe.sim.retime import SubtaskTiming, joint_path
 from lfdpipe.tasks.base import ReproduceContext
@@ -142,16 +142,24 @@ def _joint_path(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Return the plan's joint path in the placement by IK, and the URDF's velocity limits."""
     with bullet_client() as cid:
-        world = KinematicWorld(*arm_scene(cfg, cid, scene.pose))
+        world = KinematicWorld(ArmScene(*arm_scene(cfg, cid, scene.pose)))
         return joint_path(world, plan.traj), world.velocity_limits
 
 
 def _execute(run: Run[FrameSkillConfig, None]) -> tuple[FrameSkillScenario, Rollout]:
-    """Execute the run's cycle on the arm in its placement behind the monitor; score it."""
-    cfg = run.ctx
+    """Execute the run's cycle on the arm in its placement behind the monitor; score it.
+
+    ``reproduce.dynamics``: the joints set where commanded, or tracked by the motors under
+    physics (:class:`~lfdpipe.sim.arm.PhysicsWorld`).
+    """
+    cfg, r = run.ctx, run.ctx.reproduce
     with bullet_client() as cid:
-        world = KinematicWorld(*arm_scene(cfg, cid, run.scene.pose))
-        ro = execute(world, run.cycle.traj, cfg.reproduce.control(cfg.extract.rate_hz))
+        arm = ArmScene(*arm_scene(cfg, cid, run.scene.pose), r.position_gain)
+        world: KinematicWorld | PhysicsWorld = KinematicWorld(arm)
+        if r.dynamics == "physics":
+            set_physics(cid, r.time_step_s, r.solver_iterations)
+            world = PhysicsWorld(arm, r.time_step_s)
+        ro = execute(world, run.cycle.traj, r.control(cfg.extract.rate_hz))
     return _score(run, ro), ro
 
 
