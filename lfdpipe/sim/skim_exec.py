@@ -2,8 +2,9 @@
 
 The arm follows the trajectory by IK and position control under physics (the family's
 :class:`~lfdpipe.sim.arm.PhysicsWorld`, the bath's :class:`~lfdpipe.sim.skim.SkimWorld`
-its :class:`~lfdpipe.sim.arm.SimArm`), as in the synthetic demonstrations (PyBullet's damped, null-space IK with joint limits, 100
-iterations: 0.05 mm median error here, against FABRIK in the thesis - it is the solver
+its :class:`~lfdpipe.sim.arm.SimArm`), as in the synthetic demonstrations (PyBullet's
+damped, null-space IK with joint limits, 100 iterations: 0.05 mm median error here,
+against FABRIK in the thesis - it is the solver
 the scene already has, and accurate at this rate), behind the monitor of
 :mod:`lfdpipe.sim.arm_exec`: the obstacles are the bath walls, the strip, the bucket and
 the floor. What the skim adds is the dross: the balls in the bucket and spilled at the
