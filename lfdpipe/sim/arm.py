@@ -13,7 +13,7 @@ Quaternions here are PyBullet's xyzw (converted to lfdpipe's wxyz by the callers
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -38,10 +38,11 @@ class Arm:
         self,
         cid: int,
         urdf: Path,
-        ee_link: str,
+        ee_link: str | None,
         tcp_offset: Sequence[float] = (0.0, 0.0, 0.0),
         home: Sequence[float] = (),
         ik_iterations: int = 100,
+        ik_threshold: float = 1e-5,
     ) -> None:
         self.cid = cid
         self.urdf = urdf
@@ -65,16 +66,16 @@ class Arm:
                 lo.append(a if a < b else -np.pi)
                 hi.append(b if a < b else np.pi)
                 speed.append(float(info[11]) if info[11] > 0 else np.inf)
-        if ee_link not in links:
+        if ee_link is not None and ee_link not in links:
             raise InputError(
                 f"{urdf}: no link {ee_link!r} ([robot] ee_link); links: {', '.join(links)}"
             )
-        self.ee = links[ee_link]
+        self.ee = links[ee_link] if ee_link is not None else max(links.values())
         self.lower, self.upper = np.array(lo), np.array(hi)
         #: the URDF's joint velocity limits (rad/s or m/s; inf where it gives none)
         self.velocity_limits = np.array(speed, dtype=np.float64)
         self.tcp_offset = np.asarray(tcp_offset, dtype=np.float64)
-        self.ik_iterations = ik_iterations
+        self.ik_iterations, self.ik_threshold = ik_iterations, ik_threshold
         # the tool's own links - everything distal to the last movable joint above the
         # ee link (wrist flange, hand, fingers) - may touch what the tool grasps
         root = self.ee
@@ -131,14 +132,51 @@ class Arm:
         """Return joints (IK from the current ones, within the limits) for a TCP pose."""
         rot = np.asarray(pb.getMatrixFromQuaternion(quat_xyzw), dtype=np.float64).reshape(3, 3)
         flange = np.asarray(pos, dtype=np.float64) - rot @ self.tcp_offset
+        q = self.ik_link(flange, quat_xyzw)
+        return np.asarray(np.clip(q, self.lower, self.upper), dtype=np.float64)
+
+    def ik_link(self, pos: Array, quat_xyzw: Sequence[float]) -> Array:
+        """Return PyBullet's IK for a pose of the ee link itself (no TCP offset).
+
+        From the current joints, its null space within the limits and towards the home
+        posture; not clipped to the limits.
+        """
         q = pb.calculateInverseKinematics(
-            self.body, self.ee, flange.tolist(), list(quat_xyzw),
+            self.body, self.ee, pos.tolist(), list(quat_xyzw),
             lowerLimits=self.lower.tolist(), upperLimits=self.upper.tolist(),
             jointRanges=(self.upper - self.lower).tolist(), restPoses=self.home.tolist(),
-            maxNumIterations=self.ik_iterations, residualThreshold=1e-5,
+            maxNumIterations=self.ik_iterations, residualThreshold=self.ik_threshold,
             physicsClientId=self.cid,
         )  # fmt: skip
-        return np.asarray(np.clip(q[: len(self.joints)], self.lower, self.upper), dtype=np.float64)
+        return np.asarray(q[: len(self.joints)], dtype=np.float64)
+
+    def best_start(
+        self, target: Array, solve: Callable[[], Sequence[float] | Array],
+        tcp: Callable[[], Array], seeds: Sequence[Sequence[float]], refine: int = 10,
+        set_joints: Callable[[Sequence[float] | Array], None] | None = None,
+    ) -> list[float]:  # fmt: skip
+        """Set and return the joints of a start pose: the best of several IK seeds.
+
+        One IK solve from one posture can settle where a joint is at its limit and miss
+        the pose (and keep that posture as a trajectory goes on). Each seed posture is
+        refined by ``refine`` solves (``solve()``: IK for the pose from the joints as
+        they are); of the solutions whose ``tcp()`` is within 1 mm of the most accurate
+        one's distance to ``target``, the one farthest from its joint limits is set
+        (``set_joints``, default the arm's own) and returned.
+        """
+        put = set_joints or self.set_joints
+        found: list[tuple[float, float, list[float]]] = []
+        for seed in seeds:
+            put(list(seed))
+            for _ in range(refine):
+                put(solve())
+            q = self.joint_positions()
+            margin = float(np.min(np.minimum(q - self.lower, self.upper - q)))
+            found.append((float(np.linalg.norm(tcp() - target)), margin, q.tolist()))
+        best_err = min(f[0] for f in found)
+        q_best = max((f for f in found if f[0] <= best_err + 1e-3), key=lambda f: f[1])[2]
+        put(q_best)
+        return q_best
 
     def move_to(self, pos: Sequence[float] | Array, quat_xyzw: Sequence[float]) -> Array:
         """Put the TCP at ``pos`` with orientation ``quat_xyzw`` (IK); return where it is."""

@@ -29,11 +29,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from lfdpipe.sim._bullet import pb, set_physics, static_box
+from lfdpipe.sim.arm import Arm
 from lfdpipe.sim.skim_params import SkimScene
 
 __all__ = ["SkimWorld", "TaskFrames", "sample_frames", "scoop_front", "STALK_M"]
@@ -143,20 +145,15 @@ class SkimWorld:
         set_physics(cid, scene.time_step_s, scene.solver_iterations)
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
         self.floor = int(pb.loadURDF("plane.urdf", physicsClientId=cid))
-        self.arm = int(
-            pb.loadURDF(scene.arm_urdf, (0, 0, 0), useFixedBase=True, physicsClientId=cid)
-        )
-        self.n_joints = int(pb.getNumJoints(self.arm, physicsClientId=cid))
-        self.ee_link = self.n_joints - 1
-        info = [pb.getJointInfo(self.arm, j, physicsClientId=cid) for j in range(self.n_joints)]
-        self.joint_names = [i[1].decode() for i in info]
-        self._lo = [float(i[8]) for i in info]
-        self._hi = [float(i[9]) for i in info]
+        #: the arm at its rest posture, the flange its last link (IK: :meth:`Arm.ik_link`)
+        self.robot = Arm(
+            cid, Path(scene.arm_urdf), None, home=_ARM_REST,
+            ik_iterations=scene.ik_iterations, ik_threshold=scene.ik_threshold,
+        )  # fmt: skip
+        self.arm, self.ee_link = self.robot.body, self.robot.ee
+        self.n_joints, self.joint_names = len(self.robot.joints), self.robot.joint_names()
         #: the URDF's joint velocity limits (rad/s), and the URDF (a :class:`~.arm.SimArm`)
-        self.velocity_limits = np.array([float(i[11]) for i in info], dtype=np.float64)
-        self.urdf = scene.arm_urdf
-        for j, q in enumerate(_ARM_REST[: self.n_joints]):
-            pb.resetJointState(self.arm, j, q, physicsClientId=cid)
+        self.velocity_limits, self.urdf = self.robot.velocity_limits, scene.arm_urdf
         self._build_bath()
         self._build_bucket()
         self._build_tool()
@@ -317,22 +314,7 @@ class SkimWorld:
         """Joint angles (rad) that put the TCP at ``tcp`` with orientation ``tq`` (xyzw, IK)."""
         rot = np.asarray(pb.getMatrixFromQuaternion(tq, physicsClientId=self.cid)).reshape(3, 3)
         flange = np.asarray(tcp) + rot @ self.stalk_offset
-        fq = _qmul(tq, _FLIP)
-        sc = self.scene
-        q = pb.calculateInverseKinematics(
-            self.arm,
-            self.ee_link,
-            flange.tolist(),
-            fq,
-            lowerLimits=self._lo,
-            upperLimits=self._hi,
-            jointRanges=[h - lo for lo, h in zip(self._lo, self._hi, strict=True)],
-            restPoses=list(_ARM_REST[: self.n_joints]),
-            maxNumIterations=sc.ik_iterations,
-            residualThreshold=sc.ik_threshold,
-            physicsClientId=self.cid,
-        )
-        return [float(v) for v in q[: self.n_joints]]
+        return [float(v) for v in self.robot.ik_link(flange, _qmul(tq, _FLIP))]
 
     def start_joints(self, tcp: Sequence[float], yaw: float, tilt: float = 0.0) -> list[float]:
         """Joint angles for a start pose at ``yaw`` and ``tilt`` (:meth:`start_pose`)."""
@@ -345,26 +327,12 @@ class SkimWorld:
         joint at its limit: it misses the pose by up to 3 cm there, and the posture is
         kept as the trajectory goes on (up to 2.5 cm off at the bucket). Each seed - the
         rest posture with the last joint at -2.8 ... 2.8 rad - is refined by repeated
-        solves; of the solutions within 1 mm of the most accurate one, the one farthest
-        from its joint limits is returned. The arm is left there (teleported).
+        solves (:meth:`Arm.best_start`). The arm is left there (teleported).
         """
+        seeds = [[*_ARM_REST[: self.n_joints - 1], w] for w in _START_WRIST_SEEDS]
         target = np.asarray(tcp, dtype=np.float64)
-        lo, hi = np.asarray(self._lo), np.asarray(self._hi)
-        found: list[tuple[float, float, list[float]]] = []
-        for wrist in _START_WRIST_SEEDS:
-            seed = list(_ARM_REST[: self.n_joints])
-            seed[-1] = wrist
-            self.set_joints(seed)
-            for _ in range(_START_REFINE):
-                self.set_joints(self.ik(tcp, tq))
-            q = np.asarray(self.joint_state()[0])
-            margin = float(np.min(np.minimum(q - lo, hi - q)))
-            err = float(np.linalg.norm(self.tcp_pose()[0] - target))
-            found.append((err, margin, q.tolist()))
-        best_err = min(f[0] for f in found)
-        q_best = max((f for f in found if f[0] <= best_err + 1e-3), key=lambda f: f[1])[2]
-        self.set_joints(q_best)
-        return q_best
+        solve = lambda: self.ik(tcp, tq)  # noqa: E731
+        return self.robot.best_start(target, solve, self.tcp, seeds, _START_REFINE, self.set_joints)
 
     def motor(self, q: Vec) -> None:
         """Send position targets to the arm's joint motors."""

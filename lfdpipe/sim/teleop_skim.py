@@ -38,6 +38,7 @@ import numpy.typing as npt
 from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
+from lfdpipe.sim.hand import Hand, Pose, Stroke, move
 from lfdpipe.sim.rosout import stamp_msg as _stamp
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames, scoop_front
 from lfdpipe.sim.skim_exec import Observation, Trajectory
@@ -49,7 +50,6 @@ __all__ = [
     "plan_strokes",
     "dump_pose",
     "rake_ends",
-    "Stroke",
     "ZINC_DEPTH_M",
     "ClosedLoopOperator",
     "strokes_trajectory",
@@ -58,16 +58,6 @@ __all__ = [
 #: The operator holds the scoop plate this far below the zinc level while raking, so
 #: the floating dross passes over the plate.
 ZINC_DEPTH_M = 0.008
-
-
-@dataclass(frozen=True)
-class Stroke:
-    """One minimum-jerk stroke of the hand: pose (x, y, z, yaw, tilt) to pose."""
-
-    start: tuple[float, float, float, float, float]
-    end: tuple[float, float, float, float, float]
-    duration_s: float
-    label: str
 
 
 @dataclass
@@ -83,21 +73,6 @@ class SkimDemoStats:
     t2_height_dev_m: list[float] = field(default_factory=list)
     frames: TaskFrames | None = None
     contact_kinds: set[str] = field(default_factory=set)
-
-
-def _move(
-    a: tuple[float, float, float, float, float],
-    b: tuple[float, float, float, float, float],
-    speed: float,
-    label: str,
-    min_s: float = 0.6,
-) -> Stroke:
-    dist = math.dist(a[:3], b[:3]) + 0.05 * abs(b[3] - a[3]) + 0.05 * abs(b[4] - a[4])
-    return Stroke(a, b, max(min_s, dist / speed), label)
-
-
-#: A tool pose of the operator's hand: x, y, z (m), yaw and tilt (rad).
-Pose = tuple[float, float, float, float, float]
 
 
 def dump_pose(op: SkimOperator, frames: TaskFrames) -> Pose:
@@ -151,69 +126,26 @@ def plan_strokes(
         over = tuple(
             bb + k * (bb - aa) if i < 3 else bb for i, (aa, bb) in enumerate(zip(a, b, strict=True))
         )
-        first = _move(a, over, speed, label)  # type: ignore[arg-type]
+        first = move(a, over, speed, label)  # type: ignore[arg-type]
         return [first, Stroke(over, b, rng.uniform(0.6, 1.0), label)]  # type: ignore[arg-type]
 
     strokes: list[Stroke] = [Stroke(home, home, rng.uniform(*op.pause_s), "T1")]
     strokes += overshoot(home, above1, v1, "T1")
-    strokes.append(_move(above1, at1, v1 * 0.5, "T1"))
+    strokes.append(move(above1, at1, v1 * 0.5, "T1"))
     strokes.append(Stroke(at1, at1, rng.uniform(*op.pause_s), "T2"))
-    strokes.append(_move(at1, at2, v2, "T2"))
+    strokes.append(move(at1, at2, v2, "T2"))
     strokes.append(Stroke(at2, at2, rng.uniform(*op.pause_s), "T2"))
-    strokes.append(_move(at2, lift, v3 * 0.6, "T3"))
+    strokes.append(move(at2, lift, v3 * 0.6, "T3"))
     strokes += overshoot(lift, above3, v3, "T3")
-    strokes.append(_move(above3, dump, v3, "T3", min_s=op.dump_s))
+    strokes.append(move(above3, dump, v3, "T3", min_s=op.dump_s))
     strokes.append(Stroke(dump, dump, 1.0, "T3"))
-    strokes.append(_move(dump, above3, v3, "T3", min_s=1.0))
+    strokes.append(move(dump, above3, v3, "T3", min_s=1.0))
     return strokes
 
 
 def _raking(stroke: Stroke) -> bool:
     """Whether ``stroke`` moves the scoop in T2 (where the hand's height drifts)."""
     return stroke.label == "T2" and stroke.start != stroke.end
-
-
-def _min_jerk(s: float) -> float:
-    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-
-
-class _Hand:
-    """Tremor and height drift of the operator's hand (smooth, seeded)."""
-
-    def __init__(self, op: SkimOperator, rng: np.random.Generator) -> None:
-        self.amp = op.tremor_m
-        self.freq = op.tremor_hz * rng.uniform(0.7, 1.3, (3, 3))
-        self.phase = rng.uniform(0, 2 * math.pi, (3, 3))
-        self.weight = rng.uniform(0.3, 1.0, (3, 3))
-        self.drift = op.drift_m
-        self.drift_f = rng.uniform(0.12, 0.3, 2)
-        self.drift_p = rng.uniform(0, 2 * math.pi, 2)
-
-    def tremor(self, t: float) -> npt.NDArray[np.float64]:
-        w = np.sin(2 * math.pi * self.freq * t + self.phase) * self.weight
-        return np.asarray(self.amp * w.sum(axis=1) / self.weight.sum(axis=1), dtype=np.float64)
-
-    def along(
-        self, stroke: Stroke, i: int, n: int, t: float, raking: bool
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Return the hand's target position and intended pose at step ``i`` of ``n``.
-
-        Minimum jerk from the stroke's start to its end, the tremor at time ``t`` on the
-        position and, ``raking``, the height drift: the level wanders while raking,
-        fading in and out with the stroke, so holding still at TP1/TP2 is still.
-        """
-        a, b = np.asarray(stroke.start), np.asarray(stroke.end)
-        pose = a + (b - a) * _min_jerk((i + 1) / n)
-        target = pose[:3] + self.tremor(t)
-        if raking:
-            target[2] += self.height_drift(t) * math.sin(math.pi * (i + 1) / n)
-        return target, pose
-
-    def height_drift(self, t: float) -> float:
-        return float(
-            self.drift * 0.6 * math.sin(2 * math.pi * self.drift_f[0] * t + self.drift_p[0])
-            + self.drift * 0.4 * math.sin(2 * math.pi * self.drift_f[1] * t + self.drift_p[1])
-        )
 
 
 def _quat_msg(q_xyzw: tuple[float, float, float, float] | list[float]) -> dict[str, float]:
@@ -310,7 +242,7 @@ class _Recorder:
                 self.step += 1
         self.label = ""  # the supervisor's first note says it took over
 
-    def stroke(self, stroke: Stroke, hand: _Hand, mode: dict[str, Any], corrected: bool) -> None:
+    def stroke(self, stroke: Stroke, hand: Hand, mode: dict[str, Any], corrected: bool) -> None:
         """Move the operator's hand along one stroke (min-jerk), with tremor and drift."""
         world, dt, stats = self.world, self.dt, self.stats
         n = max(1, round(stroke.duration_s / dt))
@@ -396,7 +328,7 @@ def record_skim_demo(
     rng = np.random.default_rng(seed)
     frames = frames or sample_frames(scene, rng)
     strokes = plan_strokes(scene, op, frames, rng)
-    hand = _Hand(op, rng)
+    hand = Hand(op.tremor_m, op.tremor_hz, op.drift_m, rng)
     if prefix is not None:
         # the supervisor's part: from the pause at TP1 that starts raking on
         first_t2 = min(i for i, s in enumerate(strokes) if s.label == "T2")
@@ -422,7 +354,7 @@ def record_skim_demo(
     return stats
 
 
-def strokes_trajectory(strokes: list[Stroke], hand: _Hand, t0: float, rate_hz: float) -> Trajectory:
+def strokes_trajectory(strokes: list[Stroke], hand: Hand, t0: float, rate_hz: float) -> Trajectory:
     """Return the hand's path along ``strokes`` at ``rate_hz``: min-jerk, tremor, drift.
 
     As :meth:`_Recorder.stroke` moves the hand, at the control rate of reproduction;
@@ -477,7 +409,7 @@ class ClosedLoopOperator:
         self.scene, self.op, self.frames, self.rate_hz = scene, op, frames, rate_hz
         self.budget_ticks = round(budget_s * rate_hz)
         self.rng = rng
-        self.hand = _Hand(op, rng)
+        self.hand = Hand(op.tremor_m, op.tremor_hz, op.drift_m, rng)
         self.dumped = False  # the last trajectory ended with a dump
         self.passes: list[dict[str, float]] = []
 
@@ -574,9 +506,9 @@ class ClosedLoopOperator:
         dump = (*here[:4], tilt)
         level = (*here[:4], 0.0)
         strokes = [
-            _move(here, dump, self.op.speed_mps[2], "T3", min_s=self.op.dump_s),
+            move(here, dump, self.op.speed_mps[2], "T3", min_s=self.op.dump_s),
             Stroke(dump, dump, 1.0, "T3"),
-            _move(dump, level, self.op.speed_mps[2], "T3", min_s=1.0),
+            move(dump, level, self.op.speed_mps[2], "T3", min_s=1.0),
         ]
         traj = strokes_trajectory(strokes, self.hand, tick / self.rate_hz, self.rate_hz)
         return self._cut(traj, tick)

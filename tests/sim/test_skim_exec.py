@@ -120,6 +120,6 @@ def test_the_start_posture_keeps_the_wrist_off_its_limit() -> None:
         one = float(np.linalg.norm(world.tcp_pose()[0] - home))
         q = np.asarray(world.start_joints(home, frames.yaw1))
         best = float(np.linalg.norm(world.tcp_pose()[0] - home))
-        margin = np.minimum(q - np.asarray(world._lo), np.asarray(world._hi) - q)
+        margin = np.minimum(q - world.robot.lower, world.robot.upper - q)
     assert one > 0.01  # one solve from rest ends with the wrist at its limit, off the pose
     assert best < 0.005 and np.degrees(margin.min()) > 10.0

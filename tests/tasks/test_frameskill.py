@@ -606,6 +606,39 @@ def test_under_physics_the_motors_track_the_skill_and_lag_behind_it(
     assert tracking["kinematic"] < tracking["physics"] < 0.02
 
 
+def test_the_demonstrators_hand_trembles_at_its_frequency(tmp_path: Path) -> None:
+    """[operator] tremor_m: the recorded tool shakes by that much, near tremor_hz."""
+    from dataclasses import replace
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    from lfdpipe.tasks.frameskill.synth import record_frameskill_demo
+
+    cfg = load_config(CONFIGS / "reach.toml")
+
+    def tool(tremor_m: float) -> np.ndarray:
+        op = replace(cfg.operator, position_noise_m=0.0, tremor_m=tremor_m, tremor_hz=6.0)
+        path = tmp_path / f"{tremor_m}.mcap"
+        record_frameskill_demo(replace(cfg, operator=op), 3, 0, path)
+        with path.open("rb") as f:
+            msgs = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/ee_pose"]
+            )
+            return np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]
+                             for _, _, _, m in msgs])  # fmt: skip
+
+    calm, shaky = tool(0.0), tool(0.002)
+    d = shaky - calm  # the same moves (no white noise): the tremor, as the arm followed it
+    assert calm.shape == shaky.shape
+    assert float(np.sqrt(np.mean(d**2))) > 0.0005 and float(np.abs(d).max()) < 0.0025
+    rate = cfg.operator.rate_hz
+    for axis in range(3):
+        power = np.abs(np.fft.rfft(d[:, axis] - d[:, axis].mean())) ** 2
+        peak = np.fft.rfftfreq(len(d), 1.0 / rate)[int(np.argmax(power))]
+        assert 0.7 * 6.0 - 0.5 <= peak <= 1.3 * 6.0 + 0.5, (axis, peak)
+
+
 @pytest.mark.slow
 def test_the_limit_sweep_measures_a_tool_limit_for_any_arm(
     reach_run: Path, tmp_path: Path, runner: CliRunner

@@ -236,15 +236,20 @@ class FrameSkillOperator(Section):
 
     Each sub-task is a minimum-jerk move of ``subtasks.<name>.duration_s`` (scaled per
     demonstration by U(1 -/+ ``speed_jitter``)) to its target through a via point lifted
-    ``lift_m`` (uniform range) above the straight line, then a rest of ``rest_s``.
+    ``lift_m`` (uniform range) above the straight line, then a rest of ``rest_s``; the
+    hand's tremor (``position_noise_m``, ``tremor_m``) on every sample.
     """
 
     rate_hz: float = field(default=100.0, metadata={"gt": 0.0, "le": 1000.0})
     lift_m: tuple[float, float] = field(default=(0.05, 0.12), metadata=NONNEG_RANGE)
     speed_jitter: float = field(default=0.1, metadata={"ge": 0.0, "le": 0.5})
     rest_s: float = field(default=0.3, metadata={"ge": 0.0, "le": 60.0})
-    # a hand's tremor is millimetres
+    # a hand's tremor is millimetres: white noise per sample ...
     position_noise_m: float = field(default=0.0005, metadata={"ge": 0.0, "le": 0.1})
+    # ... and, tremor_m > 0, a smooth tremor of that amplitude near tremor_hz (sim/hand.py:
+    # three sinusoids per axis, as the skim's operator's hand through its haptic device)
+    tremor_m: float = field(default=0.0, metadata={"ge": 0.0, "le": 0.05})
+    tremor_hz: float = field(default=6.0, metadata={"gt": 0.0, "le": 50.0})
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ from lfdpipe.io.urdf import resolve_urdf
 from lfdpipe.signal.geometry import matrix_from_quaternion, quaternion_multiply
 from lfdpipe.sim._bullet import bullet_client, static_box
 from lfdpipe.sim.arm import Arm, PlacedArm, Placement, placed
+from lfdpipe.sim.hand import Hand
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig, SceneBox
 from lfdpipe.tasks.frameskill.segment import target_position
 
@@ -171,8 +172,11 @@ def record_frameskill_demo(
             plan += [(name, p) for p in path_] + [(name, p) for p in rest]
             cur = goal
         last = None
+        hand = Hand(op.tremor_m, op.tremor_hz, 0.0, rng) if op.tremor_m > 0 else None
         for name, target in plan:
             noisy = target + rng.normal(0.0, op.position_noise_m, 3)
+            if hand is not None:
+                noisy = noisy + hand.tremor(t)
             at = arm.move_to(noisy, _quat_xyzw(orient))
             if any(arm.touches(body) for body in obstacles.values()):
                 collisions += 1
