@@ -26,7 +26,6 @@ ground truth for scoring only.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +38,7 @@ from lfdpipe.io.rollouts import EPOCH_NS
 from lfdpipe.io.ros2write import Ros2McapWriter
 from lfdpipe.sim._bullet import bullet_client
 from lfdpipe.sim.hand import Hand, Pose, Stroke, move
-from lfdpipe.sim.rosout import stamp_msg as _stamp
+from lfdpipe.sim.rosout import ArmLog
 from lfdpipe.sim.skim import SkimWorld, TaskFrames, sample_frames, scoop_front
 from lfdpipe.sim.skim_exec import Observation, Trajectory
 from lfdpipe.sim.skim_params import SkimOperator, SkimScene
@@ -148,82 +147,49 @@ def _raking(stroke: Stroke) -> bool:
     return stroke.label == "T2" and stroke.start != stroke.end
 
 
-def _quat_msg(q_xyzw: tuple[float, float, float, float] | list[float]) -> dict[str, float]:
-    return {"x": q_xyzw[0], "y": q_xyzw[1], "z": q_xyzw[2], "w": q_xyzw[3]}
-
-
 class _Recorder:
-    """One demonstration being recorded: the simulated arm, the log writer, the clock.
+    """One demonstration being recorded: the simulated arm, the log, the clock.
 
-    Every message gets a header stamp with the operator's jitter and a log time a little
-    after it, both drawn from the demonstration's ``rng`` in message order.
+    Every message gets a header stamp with the operator's jitter and a log time 0.2-1.5
+    ms after it, both drawn from the demonstration's ``rng`` in message order
+    (:class:`~lfdpipe.sim.rosout.ArmLog`).
     """
 
     def __init__(
         self, world: SkimWorld, out: Ros2McapWriter, scene: SkimScene, op: SkimOperator,
         rng: np.random.Generator, seed: int, stats: SkimDemoStats,
     ) -> None:  # fmt: skip
-        self.world, self.out, self.scene, self.op, self.rng = world, out, scene, op, rng
+        self.world, self.scene, self.op = world, scene, op
         self.seed, self.stats = seed, stats
-        self.t0_ns = EPOCH_NS + seed * 3_600_000_000_000
+        t0_ns = EPOCH_NS + seed * 3_600_000_000_000
+        self.log = ArmLog(out, rng, t0_ns, op.stamp_jitter_s, (2e5, 1.5e6))
         self.dt = scene.time_step_s
         self.pose_every = max(1, round(1.0 / (scene.pose_rate_hz * self.dt)))
         self.joint_every = max(1, round(1.0 / (scene.joint_rate_hz * self.dt)))
         self.ik_every = max(1, round(0.01 / self.dt))
-        self.counts: dict[str, int] = {}
         self.step = 0
         self.label = ""
         self.subtask_start = 0.0
 
-    def emit(self, topic: str, typename: str, msg: dict[str, Any], t: float, **kw: Any) -> None:
-        """Write one message stamped at ``t`` (s from the demonstration's start)."""
-        stamp = self.t0_ns + int(round((t + self.rng.normal(0.0, self.op.stamp_jitter_s)) * 1e9))
-        log_ns = stamp + int(self.rng.uniform(2e5, 1.5e6))
-        if "header" in msg:
-            msg["header"]["stamp"] = _stamp(stamp)
-        for tf in msg.get("transforms", ()):
-            tf["header"]["stamp"] = _stamp(stamp)
-        self.out.write(topic, typename, msg, log_ns, **kw)
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-
     def note(self, t: float, fields: dict[str, Any]) -> None:
         """Write an annotation: the sub-task (and who drives), for scoring only."""
-        data = json.dumps({"subtask": self.label, "demo": self.seed} | fields)
-        self.emit("/teleop/annotation", "std_msgs/msg/String", {"data": data}, t)
+        self.log.note(t, {"subtask": self.label, "demo": self.seed} | fields)
 
     def frames(self, frames: TaskFrames) -> None:
         """Write the task frames on ``/tf_static`` (latched)."""
-        tfs = [
-            {
-                "header": {"frame_id": "world"},
-                "child_frame_id": name,
-                "transform": {
-                    "translation": {"x": p[0], "y": p[1], "z": p[2]},
-                    "rotation": _quat_msg((0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))),
-                },
-            }
+        self.log.frames({
+            name: (p, {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)})
             for name, (p, yaw) in frames.as_dict().items()
-        ]
-        self.emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
+        })  # fmt: skip
 
     def sensors(self, t: float) -> npt.NDArray[np.float64] | None:
         """Write this physics step's sensor messages; return the tool position if a pose went."""
         tcp = None
         if self.step % self.pose_every == 0:
             tcp, tq = self.world.tcp_pose()
-            pose = {
-                "position": {"x": tcp[0], "y": tcp[1], "z": tcp[2]},
-                "orientation": _quat_msg(tq),
-            }
-            msg = {"header": {"frame_id": "world"}, "pose": pose}
-            self.emit("/ee_pose", "geometry_msgs/msg/PoseStamped", msg, t)
+            self.log.pose(t, tcp, tq)
         if self.step % self.joint_every == 0:
-            qpos, qvel = self.world.joint_state()
-            msg = {
-                "header": {"frame_id": ""}, "name": self.world.joint_names,
-                "position": qpos, "velocity": qvel,
-            }  # fmt: skip
-            self.emit("/joint_states", "sensor_msgs/msg/JointState", msg, t)
+            self.log.joints(t, self.world.joint_names, *self.world.joint_state())
         return tcp
 
     def robot(self, prefix: Trajectory) -> None:
@@ -282,14 +248,13 @@ class _Recorder:
         """Close the log: the last sub-task's time, the ``end`` note, duration, dross."""
         t = self.step * self.dt
         self.stats.subtask_s[self.label] = t - self.subtask_start
-        data = json.dumps({"subtask": "end", "demo": self.seed})
-        self.emit("/teleop/annotation", "std_msgs/msg/String", {"data": data}, t)
+        self.log.note(t, {"subtask": "end", "demo": self.seed})
         self.stats.duration_s = t
         if self.world.balls:
             self.stats.balls_in_bucket = int(
                 self.world.in_bucket(self.world.ball_positions()).sum()
             )
-        self.stats.messages = self.counts
+        self.stats.messages = self.log.counts
 
 
 def record_skim_demo(

@@ -15,11 +15,9 @@ Topics: ``/ee_pose`` (geometry_msgs/msg/PoseStamped, the tool centre point, at
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -31,6 +29,7 @@ from lfdpipe.signal.geometry import matrix_from_quaternion, quaternion_multiply
 from lfdpipe.sim._bullet import bullet_client, static_box
 from lfdpipe.sim.arm import Arm, PlacedArm, Placement, placed
 from lfdpipe.sim.hand import Hand
+from lfdpipe.sim.rosout import ArmLog
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig, SceneBox
 from lfdpipe.tasks.frameskill.segment import target_position
 
@@ -131,7 +130,6 @@ def record_frameskill_demo(
     rng = np.random.default_rng(seed)
     op = cfg.operator
     poses = sample_frame_poses(cfg, rng)
-    counts: dict[str, int] = {}
     collisions = 0
     with bullet_client() as cid, Ros2McapWriter(path) as out:
         arm, obstacles = arm_scene(cfg, cid, poses)
@@ -139,26 +137,13 @@ def record_frameskill_demo(
         pos, q_xyzw = arm.tcp()
         orient = np.array([q_xyzw[3], q_xyzw[0], q_xyzw[1], q_xyzw[2]])  # held (wxyz)
 
-        def emit(
-            topic: str, typename: str, msg: dict[str, Any], t: float, latched: bool = False
-        ) -> None:
-            ns = EPOCH_NS + int(round(t * 1e9))
-            if "header" in msg:
-                msg["header"]["stamp"] = {"sec": ns // 10**9, "nanosec": ns % 10**9}
-            out.write(topic, typename, msg, ns, latched=latched)
-            counts[topic] = counts.get(topic, 0) + 1
-
-        tfs = []
-        for name, fp in poses.items():
-            if name == WORLD:
-                continue
-            tfs.append(
-                {"header": {"stamp": {"sec": EPOCH_NS // 10**9, "nanosec": 0}, "frame_id": WORLD},
-                 "child_frame_id": cfg.skill.frames[name].tf_child or name,
-                 "transform": {"translation": dict(zip("xyz", map(float, fp[:3]), strict=True)),
-                               "rotation": dict(zip("wxyz", map(float, fp[3:]), strict=True))}}
-            )  # fmt: skip
-        emit("/tf_static", "tf2_msgs/msg/TFMessage", {"transforms": tfs}, 0.0, latched=True)
+        log = ArmLog(out, None, EPOCH_NS, 0.0)
+        log.frames({
+            cfg.skill.frames[name].tf_child or name: (
+                [float(v) for v in fp[:3]], dict(zip("wxyz", map(float, fp[3:]), strict=True))
+            )
+            for name, fp in poses.items() if name != WORLD
+        })  # fmt: skip
         dt = 1.0 / op.rate_hz
         t = 0.0
         plan: list[tuple[str, np.ndarray]] = []
@@ -181,18 +166,11 @@ def record_frameskill_demo(
             if any(arm.touches(body) for body in obstacles.values()):
                 collisions += 1
             tq = arm.tcp()[1]
-            msg = {"header": {"frame_id": WORLD},
-                   "pose": {"position": dict(zip("xyz", map(float, at), strict=True)),
-                            "orientation": {"x": float(tq[0]), "y": float(tq[1]), "z": float(tq[2]),
-                                            "w": float(tq[3])}}}  # fmt: skip
-            emit("/ee_pose", "geometry_msgs/msg/PoseStamped", msg, t)
-            emit("/joint_states", "sensor_msgs/msg/JointState",
-                 {"header": {"frame_id": ""}, "name": names,
-                  "position": arm.joint_positions().tolist()}, t)  # fmt: skip
+            log.pose(t, [float(v) for v in at], [float(v) for v in tq])
+            log.joints(t, names, arm.joint_positions().tolist())
             if name != last:
-                emit("/teleop/annotation", "std_msgs/msg/String",
-                     {"data": json.dumps({"subtask": name})}, t)  # fmt: skip
+                log.note(t, {"subtask": name})
                 last = name
             t += dt
     frames = {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD}
-    return FrameSkillDemoStats(t, counts, collisions, frames)
+    return FrameSkillDemoStats(t, log.counts, collisions, frames)
