@@ -575,6 +575,10 @@ def test_the_demonstrations_replayed_in_their_own_frames_time_the_cycle(
     assert row[0] == "time per cycle approach+transport+place, autonomous vs manual"
     assert row[1] == f"{auto['time_s_mean']:.1f} s vs {man['time_s_mean']:.1f} s"
     assert "the demonstrations of 2 of the 3 training scenes replayed" in row[3]
+    res = runner.invoke(app, ["report", str(CONFIGS / "reach.toml"), "--run-dir", str(run)])
+    assert res.exit_code == 0, res.output
+    report = (run / "06_report" / "report.md").read_text()
+    assert row[0] in report and "subtask_times.png" in report  # the times per sub-task drawn
     # a replay needs the training scenes to replay in
     res = runner.invoke(app, [*args, "--set", "reproduce.replay=true"])
     assert res.exit_code == 1 and "reproduce.replay" in res.output and "training" in res.output

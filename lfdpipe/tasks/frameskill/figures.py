@@ -277,3 +277,26 @@ def fig_sweep(
         f"each value: {sweep['chosen']:g} chosen ({chosen['time_s_mean']:.1f} s per cycle)"
         f"{why}.{part}{note}"
     )
+
+
+def fig_subtask_times(
+    groups: Mapping[str, Mapping[str, float]], subtasks: Sequence[str], path: Path, note: str = ""
+) -> str:
+    """Mean time per sub-task and per cycle of each group of runs (the skim thesis' Fig. 5.3).
+
+    ``groups``: per summary group (``training_manual``, ``training_autonomous``, ...) the
+    mean seconds of each sub-task and their ``total``; ``note`` ends the caption.
+    """
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    width = 0.8 / max(1, len(groups))
+    names = [*subtasks, "total"]
+    for i, (k, times) in enumerate(groups.items()):
+        vals = [times[s] for s in names]
+        ax.bar(np.arange(len(names)) + i * width, vals, width, label=k.replace("_", " "))
+    ax.set_xticks(np.arange(len(names)) + width * (len(groups) - 1) / 2)
+    ax.set_xticklabels(names)
+    ax.set(ylabel="time (s)", title="time per sub-task (mean over scenes)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save(fig, path)
+    return f"Mean time per sub-task and per cycle{note}."

@@ -155,9 +155,9 @@ def cycle_row(
 
 def _sweep_row(rep: FrameSkillMetrics) -> list[HeadlineRow]:
     """Return the limit sweep's row: the value chosen, the cycle time at each value."""
-    if "timing" not in rep:
+    sweep = rep.get("timing", {}).get("sweep")
+    if sweep is None:
         return []
-    sweep = rep["timing"]["sweep"]
     times = ", ".join(f"{r['value']:g}: {r['time_s_mean']:.2f} s" for r in sweep["sweep"])
     return [
         (
@@ -336,6 +336,25 @@ def frameskill_figures(cfg: FrameSkillConfig, data: ReportInputs, figdir: Path) 
         name = "end_errors.png"
         cap = TF.fig_frameskill_errors(rep.get("summary", {}), rep["tolerance_m"], figdir / name)
         out.append((name, cap))
-    if "timing" in rep:
-        out.append(("sweep.png", TF.fig_sweep(rep["timing"]["sweep"], figdir / "sweep.png")))
+    sweep = rep.get("timing", {}).get("sweep")
+    if sweep is not None:
+        out.append(("sweep.png", TF.fig_sweep(sweep, figdir / "sweep.png")))
+    groups = _subtask_times(rep.get("scenarios", []), list(cfg.skill.subtasks))
+    if any(k.startswith("training_") for k in groups):  # the skill against the operator
+        name = "subtask_times.png"
+        out.append((name, TF.fig_subtask_times(groups, list(cfg.skill.subtasks), figdir / name)))
     return out
+
+
+def _subtask_times(
+    records: Sequence[FrameSkillScenario], subtasks: list[str]
+) -> dict[str, dict[str, float]]:
+    """Return per summary group (TP-GMM runs, the replays) each sub-task's mean time (s)."""
+    groups: dict[str, list[dict[str, float]]] = {}
+    for r in records:
+        if "ablation" not in r and all(s in r["time_s"] for s in subtasks):
+            groups.setdefault(f"{r['kind']}_{r['mode']}", []).append(r["time_s"])
+    return {
+        k: {s: round(float(np.mean([t[s] for t in ts])), 2) for s in [*subtasks, "total"]}
+        for k, ts in groups.items()
+    }

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
+from typing import TYPE_CHECKING, Any, NotRequired, cast
 
 import numpy as np
 import pandas as pd
@@ -45,6 +45,7 @@ from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
 from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scenes import (
     Cycles,
+    CycleTiming,
     Run,
     Scene,
     SceneCell,
@@ -94,17 +95,8 @@ class FrameSkillGroup(GroupCounts):
     tracking_max_m: NotRequired[float]
 
 
-class FrameSkillTiming(TypedDict):
-    """``metrics.json`` ``timing`` (a limit sweep ran): the tool limits used, the sweep's table.
-
-    ``sweep`` is :func:`~lfdpipe.tasks.frameskill.sweep.choose_limit`'s document with
-    the limit, the scenes and the search mode; its rows carry the numbers a cell watches
-    under the cell's own keys.
-    """
-
-    source: str
-    tool_limits: dict[str, dict[str, float]]
-    sweep: dict[str, Any]
+#: ``metrics.json`` ``timing`` (a limit sweep ran): the family's record.
+FrameSkillTiming = CycleTiming
 
 
 class FrameSkillMetrics(ReproduceMetrics):
@@ -414,9 +406,7 @@ def reproduce_frameskill(
         "scenarios": records,
     }
     if r.sweep_limit:
-        metrics["timing"] = {
-            "source": "time_optimal", "tool_limits": timed["tool_limits"], "sweep": timed["sweep"],
-        }  # fmt: skip
+        metrics["timing"] = timed
     ev_df = pd.DataFrame(events).reindex(columns=EVENT_COLUMNS)
     for col in ("ablation", "subtask", "obstacle", "note"):
         ev_df[col] = ev_df[col].astype(object).where(ev_df[col].notna(), None)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, TypedDict, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -42,8 +42,8 @@ if TYPE_CHECKING:
     from lfdpipe.tasks.frameskill.config import ArmControl
 
 __all__ = [
-    "Scene", "Run", "SceneCell", "Cycles", "training_scenes", "ScenePlans", "scene_cycles", "drive",
-    "LAYOUT_SEED_STEP",
+    "Scene", "Run", "SceneCell", "Cycles", "CycleTiming", "training_scenes", "ScenePlans",
+    "scene_cycles", "drive", "LAYOUT_SEED_STEP",
 ]  # fmt: skip
 
 Array = npt.NDArray[np.float64]
@@ -187,11 +187,27 @@ class _SweepExecute(Generic[C, F, S, R]):
 Cycles = dict[tuple[str, str | None], Cycle]
 
 
+class CycleTiming(TypedDict, total=False):
+    """``metrics.json`` ``timing``: how the cycles were timed.
+
+    ``source = "demonstrated"``: as planned (a cell adds its ``speed_factor``);
+    ``"time_optimal"``: retimed under the tool limits used (``tool_limits``), the swept
+    one chosen by the limit sweep (``sweep``: :func:`~.sweep.choose_limit`'s document
+    with the limit, the scenes and the search; its rows carry the numbers a cell watches
+    under the cell's own keys; None without a sweep).
+    """
+
+    source: str
+    speed_factor: float
+    tool_limits: dict[str, dict[str, float]]
+    sweep: dict[str, Any] | None
+
+
 def scene_cycles(
     r: ArmControl, sp: ScenePlans[C, F], cell: SceneCell[C, F, S, R], executor: ExecutorConfig,
     record: Callable[[int, S, R], dict[str, Any]], watches: Sequence[Watch] = (),
     layouts: int = 1,
-) -> tuple[Cycles, dict[str, Any], dict[str, tuple[R, Cycle]]]:  # fmt: skip
+) -> tuple[Cycles, CycleTiming, dict[str, tuple[R, Cycle]]]:  # fmt: skip
     """Time every plan; return the cycles, the ``timing`` record and the sweep's runs.
 
     ``timing = "demonstrated"``: the plans as they are. ``"time_optimal"``: each plan
@@ -236,7 +252,9 @@ def scene_cycles(
     )
     cycles = dict(zip(todo, done, strict=True))
     cycles |= {(name, None): got[1] for name, got in swept.items()}
-    timing = {"source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep}
+    timing: CycleTiming = {
+        "source": "time_optimal", "tool_limits": limits_record(limits), "sweep": sweep,
+    }  # fmt: skip
     return {k: cycles[k] for k in keys}, timing, swept
 
 

@@ -23,8 +23,9 @@ from lfdpipe.report.figures import (
     SMALL,
     save,
 )
+from lfdpipe.tasks.frameskill.figures import fig_subtask_times as family_times
 from lfdpipe.tasks.frameskill.figures import fig_sweep as family_sweep
-from lfdpipe.tasks.skim.config import DrossBathScene
+from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, DrossBathScene
 from lfdpipe.tasks.skim.scoring import Dross, SkimGroup, SkimScenario
 
 __all__ = [
@@ -208,24 +209,12 @@ def fig_raking_height(rollouts: pd.DataFrame, zinc: float, path: Path) -> str:
 
 
 def fig_subtask_times(summary: Mapping[str, SkimGroup], path: Path) -> str:
-    """Thesis Fig. 5.3: time per sub-task, manual vs autonomous."""
-    keys = [
-        k
-        for k in ("training_manual", "training_autonomous", "generalisation_autonomous")
-        if k in summary
-    ]
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
-    width = 0.8 / max(1, len(keys))
-    for i, k in enumerate(keys):
-        vals = [summary[k]["time_s_mean"][s] for s in ("T1", "T2", "T3", "total")]
-        ax.bar(np.arange(4) + i * width, vals, width, label=k.replace("_", " "))
-    ax.set_xticks(np.arange(4) + width * (len(keys) - 1) / 2)
-    ax.set_xticklabels(["T1", "T2", "T3", "total"])
-    ax.set(ylabel="time (s)", title="time per sub-task (mean over scenes)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    save(fig, path)
-    return "Mean time per sub-task and per cycle (thesis Fig. 5.3: 43 s autonomous, 52 s manual)."
+    """Thesis Fig. 5.3: time per sub-task, manual vs autonomous (the family's figure)."""
+    keys = ("training_manual", "training_autonomous", "generalisation_autonomous")
+    groups = {k: summary[k]["time_s_mean"] for k in keys if k in summary}
+    return family_times(
+        groups, SKIM_SUBTASKS, path, " (thesis Fig. 5.3: 43 s autonomous, 52 s manual)"
+    )
 
 
 def fig_sweep(sweep: dict[str, Any], manual_s: float | None, path: Path) -> str:

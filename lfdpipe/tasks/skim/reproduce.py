@@ -73,7 +73,6 @@ from lfdpipe.tasks.skim.scoring import (
     Dross,
     SkimMetrics,
     SkimScenario,
-    SkimTiming,
     efficiency,
     operations,
     score_run,
@@ -434,10 +433,7 @@ def reproduce_skim(cfg: SkimConfig, ctx: ReproduceContext) -> tuple[SkimMetrics,
 
     watches = dross_watches(r.sweep_height_std_max_m)
     cycles, timed, swept = scene_cycles(r, sp, _CELL, cfg.executor, keep, watches, r.sweep_seeds)
-    timing: SkimTiming = {"source": "demonstrated", "speed_factor": r.speed_factor}
-    if r.timing == "time_optimal":
-        timing = {"source": "time_optimal", "tool_limits": timed["tool_limits"],
-                  "sweep": timed["sweep"]}  # fmt: skip
+    timing = timed if r.timing == "time_optimal" else timed | {"speed_factor": r.speed_factor}
     replayed = lambda sc: as_cycle(replay(ctx.features, sc.episode))  # noqa: E731
     runs = drive(
         sp, _CELL, cycles, cfg.executor, replayed, r.manual_scenes, {} if ctx.gui else swept

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, NotRequired, TypedDict, cast
+from typing import TYPE_CHECKING, NotRequired, TypedDict, cast
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from lfdpipe.report.metrics import ReproduceMetrics
 from lfdpipe.report.scenarios import GroupCounts, ScenarioRecord, summarise
 from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.sim.skim_exec import SkimRollout
+from lfdpipe.tasks.frameskill.scenes import CycleTiming
 from lfdpipe.tasks.frameskill.scoring import distance_to_demo, run_score
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 
@@ -107,18 +108,8 @@ class SkimGroup(GroupCounts):
     t2_height_std_m_mean: float
 
 
-class SkimTiming(TypedDict, total=False):
-    """``metrics.json`` ``timing``: how the cycle was timed.
-
-    ``source = "demonstrated"``: at ``speed_factor``; ``"time_optimal"``: retimed under
-    the tool limits used (``tool_limits``), chosen by the limit sweep (``sweep``: its
-    document, None without one).
-    """
-
-    source: str
-    speed_factor: float
-    tool_limits: dict[str, dict[str, float]]
-    sweep: dict[str, Any] | None
+#: ``metrics.json`` ``timing``: the family's record, with the pace of demonstrated timing.
+SkimTiming = CycleTiming
 
 
 class SkimMetrics(ReproduceMetrics):
