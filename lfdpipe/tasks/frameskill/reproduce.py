@@ -323,8 +323,8 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
 
 def _scenes(
     cfg: FrameSkillConfig, ctx: ReproduceContext, meta: FrameSkillMeta
-) -> tuple[ScenePlans[FrameSkillConfig, None], list[Scene[None]]]:
-    """Return the scenes to drive and their plans; the demonstrations' scenes.
+) -> ScenePlans[FrameSkillConfig, None]:
+    """Return the scenes to drive and their plans (and the sweep's scenes).
 
     The unseen placements (``reproduce.seed``) with TP-GMM and, ``world_baseline``, the
     world-frame GMR; with ``training`` the demonstrations' scenes first (TP-GMM). The
@@ -354,7 +354,7 @@ def _scenes(
             plans[(sc.name, None)] = Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False))
     urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
     sweep_in = None if r.training else demos
-    return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in), demos
+    return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in)
 
 
 def reproduce_frameskill(
@@ -371,7 +371,7 @@ def reproduce_frameskill(
     """
     check_reach(cfg, ctx.features, ctx.run_dir, ctx.arrays["orientation"])
     r, meta = cfg.reproduce, frameskill_meta(ctx.meta)
-    sp, _ = _scenes(cfg, ctx, meta)
+    sp = _scenes(cfg, ctx, meta)
     n_runs = sum(1 for name, _ in sp.plans if name in {sc.name for sc in sp.scenes})
     ticks = n_runs * float(np.sum(ctx.arrays["durations"])) * cfg.extract.rate_hz
     if ticks >= LARGE_TICKS:

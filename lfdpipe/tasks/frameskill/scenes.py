@@ -12,8 +12,10 @@ runs the sweep, :func:`drive` executes every run on the executor and hands back 
 sweep's runs at the value chosen instead of running them again.
 
 Seeds: every run of a scene is numbered in order (its autonomous runs, then its manual
-one), from 1 over the scenes driven; the sweep's ``k``-th dross layout of a training
-scene is the seed of its autonomous run plus ``k`` times 1000.
+one), from 1 over the scenes driven; the sweep's ``k``-th layout of the ``i``-th
+training scene is seeded ``2 i + 1 + 1000 k``: its autonomous run's seed where each
+training scene has one autonomous and one manual run (the dross bath's, whose balls
+the seed lays out).
 """
 
 from __future__ import annotations
