@@ -15,6 +15,12 @@ GMR covariance) off the learned one raises a ``deviation_warning`` once per excu
 ``tolerance_m`` of its target, no collision. The same placements are run with the
 world-frame model (ablation ``world_frame``: plain GMR in robot coordinates), and the
 demonstrations' own sub-task ends are scored by the same rule (mode ``manual``).
+
+These are the family's scene runs (:mod:`lfdpipe.tasks.frameskill.scenes`): with
+``reproduce.training`` the skill runs in each demonstration's own frames too, and with
+``replay`` the demonstrations are replayed there through the same executor as the
+manual baseline instead; ``dynamics = "physics"`` executes under the simulator's motors
+(:class:`~lfdpipe.sim.arm.PhysicsWorld`) rather than setting the joints.
 """
 
 from __future__ import annotations
