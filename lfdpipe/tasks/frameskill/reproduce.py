@@ -349,15 +349,16 @@ def _scenes(
         for a in ablations
     }
     demos: list[Scene[None]] = []
-    if r.sweep_limit or r.training or r.replay:
+    if r.sweep_limit or r.training:  # (replay needs training)
         frames = read_table(ctx.run_dir / "02_extract" / "frames.parquet").to_pandas()
         demos = training_scenes(frames, 0, "demo_{:03d}", None, ctx.features)
     driven = demos[: r.training_scenes] if r.training_scenes else demos
     scenes = [*driven, *unseen] if r.training else unseen
+    # TP-GMM in the scenes driven, else in those the sweep runs in (it sweeps in the
+    # driven ones when there are training scenes)
     swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
-    for sc in [*(driven if r.training else []), *(swept if r.sweep_limit else [])]:
-        if (sc.name, None) not in plans:
-            plans[(sc.name, None)] = Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False))
+    for sc in driven if r.training else swept if r.sweep_limit else []:
+        plans[(sc.name, None)] = Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False))
     urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
     sweep_in = None if r.training else demos
     return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in)
