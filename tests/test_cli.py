@@ -109,7 +109,8 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     lines = res.stderr.splitlines()
     starts = [ln.split(" ... ")[0] for ln in lines if " ... (at " in ln]
     assert starts == [
-        f"reach: {s}" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
+        f"reach: {s}"
+        for s in ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
     ]
     # work counts as they happen: logs, episodes, the cycles retimed and the runs (2
     # placements, TP-GMM and world frame);
@@ -117,15 +118,18 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     found = [re.search(r"(\w+) (\d+)/(\d+) (\w+) \(at \d+ s\)$", ln) for ln in lines]
     counts = [(m[1], int(m[2]), int(m[3]), m[4]) for m in found if m]
     assert all(0 < k <= n for _, k, n, _ in counts)
-    assert [c for c in counts if c[1] == c[2]] == [
+    assert [c for c in counts if c[1] == c[2] and c[0] != "improve"] == [
         ("ingest", 8, 8, "logs"), ("extract", 8, 8, "episodes"), ("reproduce", 4, 4, "retiming"),
         ("reproduce", 4, 4, "runs"),
     ]  # fmt: skip
+    # the supervisor loop: its 2 placements driven each round, the failed ones corrected
+    assert ("improve", 2, 2, "runs") in counts and ("improve", 2, 2, "corrections") in counts
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
     # every line is the run's: make pipeline shows two runs side by side
     assert lines and all(ln.startswith("reach: ") for ln in lines)
     ran = ", ".join(
-        f"{s} ran" for s in ("ingest", "extract", "segment", "fit", "reproduce", "report")
+        f"{s} ran"
+        for s in ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
     )
     assert f"reach: run (frameskill): {ran}" in lines
     start = lines.index(f"reach: run (frameskill): {ran}")

@@ -210,8 +210,10 @@ def test_the_scene_kind_picks_the_frame_skill_cell(tmp_path: Path) -> None:
     assert isinstance(skim, SkimConfig) and type(reach) is family.config_class
     assert (family.cell(skim).name, family.cell(reach).name) == ("dross_bath", "tabletop")
     assert family.config(skim) is skim
-    # only the bath's cell has a supervisor loop; the family lists every stage a cell runs
-    assert family.supports("improve", skim) and not family.supports("improve", reach)
+    # both cells have a supervisor loop; one that starts from no MCAP logs has none
+    assert family.supports("improve", skim) and family.supports("improve", reach)
+    lerobot = load_config(CONFIGS / "reach-lerobot.toml")
+    assert not family.supports("improve", lerobot)
     assert "improve" in family.stages
     p = write(tmp_path, 'task = "frameskill"\n[scene]\nkind = "kitchen"\n')
     with pytest.raises(

@@ -44,6 +44,9 @@ class Outcome(TypedDict):
     wrong_step: NotRequired[int | None]
     ended_at: NotRequired[dict[str, float] | None]
     miss_m: NotRequired[float]
+    #: an arm's: the first sub-task it did not finish, every sub-task's end error (m)
+    subtask: NotRequired[str | None]
+    end_error_m: NotRequired[dict[str, float]]
 
 
 class Correction(TypedDict):
@@ -51,12 +54,14 @@ class Correction(TypedDict):
 
     ``episode`` is the log (under ``07_improve``; None when none could be recorded, with
     a ``note``); ``takeover`` where the supervisor took over (t_s, x, y),
+    ``takeover_subtask`` the sub-task an arm's supervisor began with,
     ``supervised_s`` how long it drove, ``ended`` how the corrected run ended.
     """
 
     scene: str
     episode: str | None
     takeover: NotRequired[dict[str, float]]
+    takeover_subtask: NotRequired[str]
     supervised_s: NotRequired[float]
     ended: NotRequired[str]
     note: NotRequired[str]

@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from lfdpipe.report.document import plural
 from lfdpipe.report.metrics import (
     LearningPoint,
     Outcome,
@@ -23,7 +24,7 @@ from lfdpipe.report.metrics import (
     RoundUpdate,
 )
 from lfdpipe.sections import Config
-from lfdpipe.tasks.base import Progress
+from lfdpipe.tasks.base import HeadlineRow, Progress
 
 __all__ = [
     "IMPROVE_DIR",
@@ -32,6 +33,7 @@ __all__ = [
     "RoundsDoc",
     "RoundUpdate",
     "add_update",
+    "loop_row",
     "round_entry",
     "round_dir",
     "rounds_doc",
@@ -106,3 +108,30 @@ def round_dir(folder: Path, models: Path) -> Path:
     folder.mkdir(parents=True)
     os.symlink(models.resolve(), folder / "models", target_is_directory=True)
     return folder
+
+
+def loop_row(
+    imp: RoundsDoc | None, start: str = "its weak start", scenes: str = "", what: str = "correction"
+) -> list[HeadlineRow]:
+    """Return the supervisor loop in one headline row: per round, where it ended, its data.
+
+    ``start`` names the weak start, ``scenes`` the kind of scene counted (after the
+    count), ``what`` a correction; no row before the loop has run.
+    """
+    if not imp or not imp["learning_curve"]:
+        return []
+    lc = imp["learning_curve"]
+    n = sum(r["interventions"] for r in lc)
+    samples = [r["samples"] for r in lc if r["samples"]]
+    ended = "success" if imp["success"] else "no success"
+    first = imp["initial_samples"]
+    grew = f"{first} -> {samples[-1]}" if samples else f"{first} (no update)"
+    kind = f" {scenes}" if scenes else ""
+    return [
+        (
+            f"supervisor loop from {start}: scenes completed per round",
+            " -> ".join(f"{r['successes']}" for r in lc) + f" of {lc[-1]['scenes']}{kind}",
+            "-",
+            f"{ended} in round {lc[-1]['round']}; {n} {plural(n, what)}; samples {grew}",
+        )
+    ]

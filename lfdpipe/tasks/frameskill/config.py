@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -44,6 +45,7 @@ from lfdpipe.sim.retime import ToolLimits
 
 __all__ = [
     "SubtaskLimits",
+    "FrameSkillImprove",
     "FrameSkillConfig",
     "Robot",
     "FrameSource",
@@ -185,6 +187,12 @@ class FrameRange(Section):
     low_m: tuple[float, float, float] = (0.4, -0.2, 0.0)
     high_m: tuple[float, float, float] = (0.6, 0.2, 0.0)
     yaw_deg: tuple[float, float] = (-30.0, 30.0)
+
+    def middle(self) -> FrameRange:
+        """Return the range shrunk to its middle: the frame always at one pose."""
+        mid = tuple((lo + hi) / 2 for lo, hi in zip(self.low_m, self.high_m, strict=True))
+        yaw = (self.yaw_deg[0] + self.yaw_deg[1]) / 2
+        return FrameRange(mid, mid, (yaw, yaw))  # type: ignore[arg-type]
 
     def check(self) -> None:
         """Raise ValueError unless the box and the yaw range run from low to high."""
@@ -515,6 +523,27 @@ class FrameSkillReproduce(ArmControl):
 
 
 @dataclass(frozen=True)
+class FrameSkillImprove(ImproveBase):
+    """``lfd improve`` of the family's cell: the weak start and the scenes of a round.
+
+    The loop starts from the demonstrations of ``initial_input`` (default: those of
+    ``[ingest] input``), or records ``weak_start_demos`` itself (``07_improve/initial``,
+    seeds ``synth.seed + i``) with the frames of ``weak_start_fixed`` held at the middle
+    of their ``[scene.frames]`` range: a weak start that never saw them move. Each round
+    drives the first ``scenes`` unseen placements of ``lfd reproduce`` (0: every one of
+    ``reproduce.placements``); in a failed one the demonstrator takes over at the first
+    sub-task the robot did not finish and demonstrates the rest from where the arm
+    stands. Updates refit the TP-GMMs on all the data unless ``warm_start``.
+    """
+
+    initial_input: Path = Path()
+    weak_start_demos: int = field(default=0, metadata={"ge": 0, "le": 100})
+    weak_start_fixed: tuple[str, ...] = ()
+    scenes: int = field(default=0, metadata={"ge": 0, "le": 1000})
+    warm_start: bool = False
+
+
+@dataclass(frozen=True)
 class FrameSkillConfig(Config):
     """A frame-skill run configuration: the generic one with the family's sections."""
 
@@ -525,7 +554,7 @@ class FrameSkillConfig(Config):
     segment: FrameSkillSegment
     fit: FrameSkillFit
     reproduce: FrameSkillReproduce
-    improve: ImproveBase
+    improve: FrameSkillImprove
     robot: Robot
     skill: Skill
     report: ReportClaims
@@ -570,6 +599,14 @@ class FrameSkillConfig(Config):
                 raise KeyCheck(
                     f"scene.boxes.{name}.frame",
                     f"{box.frame!r} is not {WORLD!r} or a frame of [skill.frames] "
+                    f"({', '.join(self.skill.frames) or 'none'})",
+                    ("skill.frames",),
+                )
+        for name in self.improve.weak_start_fixed:
+            if name not in self.skill.frames:
+                raise KeyCheck(
+                    "improve.weak_start_fixed",
+                    f"{name!r} is not a frame of [skill.frames] "
                     f"({', '.join(self.skill.frames) or 'none'})",
                     ("skill.frames",),
                 )

@@ -111,6 +111,19 @@ def _smoothed(e: FrameSkillExtract, xyz: np.ndarray, eid: str) -> np.ndarray:
     return smooth(xyz, e.smoother, **params)
 
 
+def tool_speed(ts: np.ndarray, xyz: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Return the tool's speed over 0.1 s (central difference) at each sample of the clock.
+
+    Over 0.1 s, so that a hand's tremor does not read as motion; ``ts`` (s) and ``xyz``
+    (n, 3) are on the common clock of ``rate_hz``.
+    """
+    half = max(1, round(0.05 * rate_hz))
+    rows = np.arange(len(ts))
+    hi, lo = np.minimum(rows + half, len(ts) - 1), np.maximum(rows - half, 0)
+    span = np.maximum(ts[hi] - ts[lo], 1e-9)
+    return np.asarray(np.linalg.norm(xyz[hi] - xyz[lo], axis=1) / span, dtype=np.float64)
+
+
 def frameskill_features(
     e: FrameSkillExtract, skill: Skill, episode: EpisodeSignals
 ) -> tuple[pd.DataFrame, dict[str, Any], dict[str, np.ndarray]]:
@@ -158,12 +171,7 @@ def frameskill_features(
     src_s = (t - t[0]) / 1e9
     xyz = _smoothed(e, np.column_stack([np.interp(ts, src_s, p[:, i]) for i in range(3)]), eid)
     quat = slerp(src_s, q, ts)
-    # speed over 0.1 s (central difference): the hand's tremor does not read as motion
-    half = max(1, round(0.05 * e.rate_hz))
-    rows = np.arange(len(tt))
-    hi, lo = np.minimum(rows + half, len(tt) - 1), np.maximum(rows - half, 0)
-    span = np.maximum(ts[hi] - ts[lo], 1e-9)
-    speed = np.linalg.norm(xyz[hi] - xyz[lo], axis=1) / span
+    speed = tool_speed(ts, xyz, e.rate_hz)
     cols: dict[str, Any] = {
         "frame_index": np.arange(len(tt), dtype=np.int64),
         "timestamp": ts,

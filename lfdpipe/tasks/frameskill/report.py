@@ -27,6 +27,7 @@ from lfdpipe.tasks.frameskill.reproduce import (
     FrameSkillScenario,
     frameskill_metrics,
 )
+from lfdpipe.tasks.rounds import loop_row
 
 __all__ = [
     "frameskill_headline", "frameskill_figures", "model_figures", "timing_rows", "sweep_comment",
@@ -262,7 +263,7 @@ def frameskill_headline(metrics: RunMetrics) -> list[HeadlineRow]:
                 f"mean end error per sub-task (mm): {_errors(man)}",
             )
         )
-    return rows
+    return rows + loop_row(metrics.get("improve"), scenes="unseen placements")
 
 
 def _components(arrays: dict[str, np.ndarray], meta: FrameSkillMeta, feats: pd.DataFrame,

@@ -69,7 +69,8 @@ if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
     from typing_extensions import ReadOnly
 
 __all__ = [
-    "reproduce_frameskill", "FrameSkillScenario", "FrameSkillGroup", "FrameSkillTiming",
+    "reproduce_frameskill", "tabletop_plan", "TABLETOP_RUNS", "unseen_scenes",
+    "FrameSkillScenario", "FrameSkillGroup", "FrameSkillTiming",
     "FrameSkillMetrics", "frameskill_metrics",
 ]  # fmt: skip
 
@@ -123,7 +124,7 @@ def frameskill_metrics(doc: ReproduceMetrics | None) -> FrameSkillMetrics | None
     return cast("FrameSkillMetrics | None", doc)
 
 
-def _plan(
+def tabletop_plan(
     cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
     poses: dict[str, np.ndarray], world_only: bool,
 ) -> Trajectory:  # fmt: skip
@@ -205,7 +206,7 @@ def _replay(feats: pd.DataFrame) -> Callable[[Scene[None]], Cycle]:
 
 
 #: The tabletop's part of the family's scene runs.
-_CELL = SceneCell(_joint_path, _execute, _score)
+TABLETOP_RUNS = SceneCell(_joint_path, _execute, _score)
 
 
 def _rows(ro: Rollout) -> pd.DataFrame:
@@ -327,6 +328,15 @@ def check_reach(cfg: FrameSkillConfig, feats: pd.DataFrame, run_dir: Path, q: np
                 )
 
 
+def unseen_scenes(cfg: FrameSkillConfig) -> list[Scene[None]]:
+    """Return the unseen placements: ``reproduce.placements`` drawn with ``reproduce.seed``."""
+    rng = np.random.default_rng(cfg.reproduce.seed)
+    return [
+        Scene(f"unseen_{i:02d}", "generalisation", sample_frame_poses(cfg, rng))
+        for i in range(cfg.reproduce.placements)
+    ]
+
+
 def _scenes(
     cfg: FrameSkillConfig, ctx: ReproduceContext, meta: FrameSkillMeta
 ) -> ScenePlans[FrameSkillConfig, None]:
@@ -337,14 +347,10 @@ def _scenes(
     sweep runs in the demonstrations' scenes, driven or not.
     """
     r = cfg.reproduce
-    rng = np.random.default_rng(r.seed)
-    unseen: list[Scene[None]] = [
-        Scene(f"unseen_{i:02d}", "generalisation", sample_frame_poses(cfg, rng))
-        for i in range(r.placements)
-    ]
+    unseen = unseen_scenes(cfg)
     ablations = [None, "world_frame"] if r.world_baseline else [None]
     plans: Cycles = {
-        (sc.name, a): Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, a is not None))
+        (sc.name, a): Cycle(tabletop_plan(cfg, ctx.arrays, meta, sc.pose, a is not None))
         for sc in unseen
         for a in ablations
     }
@@ -358,7 +364,7 @@ def _scenes(
     # driven ones when there are training scenes)
     swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
     for sc in driven if r.training else swept if r.sweep_limit else []:
-        plans[(sc.name, None)] = Cycle(_plan(cfg, ctx.arrays, meta, sc.pose, False))
+        plans[(sc.name, None)] = Cycle(tabletop_plan(cfg, ctx.arrays, meta, sc.pose, False))
     urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
     sweep_in = None if r.training else demos
     return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in)
@@ -387,10 +393,10 @@ def reproduce_frameskill(
             f"{amount(ticks)} IK steps"
         )
     cycles, timed, swept = scene_cycles(
-        r, sp, _CELL, cfg.executor, lambda _, rec, __: run_record(rec)
+        r, sp, TABLETOP_RUNS, cfg.executor, lambda _, rec, __: run_record(rec)
     )
     replay = _replay(ctx.features) if r.replay else None
-    runs = drive(sp, _CELL, cycles, cfg.executor, replay, r.manual_scenes, swept)
+    runs = drive(sp, TABLETOP_RUNS, cycles, cfg.executor, replay, r.manual_scenes, swept)
     records: list[FrameSkillScenario] = [rec for _, rec, _ in runs]
     rows: list[pd.DataFrame] = []
     events: list[dict[str, Any]] = []

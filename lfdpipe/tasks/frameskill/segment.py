@@ -35,7 +35,7 @@ from lfdpipe.signal.smooth import smooth
 from lfdpipe.tasks.base import Segmentation
 from lfdpipe.tasks.frameskill.config import FrameSkillSegment, Skill, Subtask
 
-__all__ = ["segment_frameskill", "target_position", "RULE_FUNCTIONS"]
+__all__ = ["segment_frameskill", "target_position", "path_ends", "RULE_FUNCTIONS"]
 
 
 def target_position(pose: np.ndarray, offset: tuple[float, float, float]) -> np.ndarray:
@@ -163,6 +163,34 @@ def _ends(
             raise _never(name, sub, span, goal, eid)
         if rel <= 0:  # already there: the sub-task has no motion of its own
             raise InputError(f"episode {eid}: sub-task {name!r} ends where it starts")
+        ends.append(start + rel)
+        start += rel
+    return ends
+
+
+def path_ends(
+    skill: Skill, xyz: np.ndarray, speed: np.ndarray, poses: dict[str, np.ndarray]
+) -> list[int]:
+    """Return where each sub-task's rule cuts a tool path, in order, until one does not fire.
+
+    The rules as :func:`segment_frameskill` applies them to an episode, on a path given as
+    positions (n, 3) and speeds (n,), the heights taken in each target frame of the
+    frames' ``poses`` (wxyz): which sub-tasks a robot's own path finished the way the
+    demonstrations do. The path is part of a longer one: a rule fires before its last
+    sample or not at all, and a sub-task whose rule is ``end`` does not end in it.
+    """
+    n = len(xyz)
+    start, ends = 0, []
+    for sub in skill.subtasks.values():
+        if start >= n - 1 or sub.rule == "end":
+            break
+        pose = poses[sub.target]
+        R = matrix_from_quaternion(pose[3:][None])[0]
+        height = ((xyz[start:] - pose[:3]) @ R)[:, 2]
+        goal = target_position(pose, sub.offset_m)
+        rel = RULE_FUNCTIONS[sub.rule](_Span(xyz[start:], speed[start:], goal, height), sub)
+        if rel is None or rel <= 0 or start + rel >= n - 1:
+            break
         ends.append(start + rel)
         start += rel
     return ends

@@ -34,7 +34,8 @@ from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig, SceneBox
 from lfdpipe.tasks.frameskill.segment import target_position
 
 __all__ = [
-    "record_frameskill_demo", "sample_frame_poses", "arm_scene", "box_pose", "min_jerk", "TOPICS",
+    "record_frameskill_demo", "RobotPart", "sample_frame_poses", "arm_scene", "box_pose",
+    "min_jerk", "TOPICS",
 ]  # fmt: skip
 
 TOPICS = (
@@ -123,14 +124,67 @@ class FrameSkillDemoStats:
     frames: dict[str, list[float]]
 
 
+@dataclass(frozen=True)
+class RobotPart:
+    """The robot's part of a correction: its tool path up to where the supervisor took over.
+
+    ``pos`` (n, 3) the executed tool positions at ``rate_hz`` from the start of the cycle,
+    ``label`` each one's sub-task; ``takeover`` the sub-task the demonstrator does first.
+    """
+
+    pos: np.ndarray
+    label: list[str]
+    rate_hz: float
+    takeover: str
+
+
+def _moves(
+    cfg: FrameSkillConfig, poses: dict[str, np.ndarray], rng: np.random.Generator,
+    cur: np.ndarray, names: list[str],
+) -> list[tuple[str, np.ndarray]]:  # fmt: skip
+    """Return the demonstrator's targets, one per sample: each sub-task of ``names`` in turn."""
+    op = cfg.operator
+    plan: list[tuple[str, np.ndarray]] = []
+    for name in names:
+        sub = cfg.skill.subtasks[name]
+        goal = target_position(poses[sub.target], sub.offset_m)
+        dur = sub.duration_s * rng.uniform(1 - op.speed_jitter, 1 + op.speed_jitter)
+        via = (cur + goal) / 2 + np.array([0.0, 0.0, rng.uniform(*op.lift_m)])
+        path_ = min_jerk(cur, goal, via, max(2, int(round(dur * op.rate_hz))))
+        rest = np.repeat(goal[None], int(round(op.rest_s * op.rate_hz)), axis=0)
+        plan += [(name, p) for p in path_] + [(name, p) for p in rest]
+        cur = goal
+    return plan
+
+
+def _robot_samples(robot: RobotPart, rate_hz: float) -> list[tuple[str, np.ndarray]]:
+    """Return the robot's tool path at the log's rate (linear between control ticks)."""
+    n = len(robot.pos)
+    if not n:
+        return []
+    t_r = np.arange(n) / robot.rate_hz
+    t = np.arange(0.0, t_r[-1] + 1e-9, 1.0 / rate_hz)
+    xyz = np.stack([np.interp(t, t_r, robot.pos[:, i]) for i in range(3)], axis=1)
+    at = np.minimum(np.searchsorted(t_r, t + 1e-9, side="right") - 1, n - 1)
+    return [(robot.label[k], p) for k, p in zip(at, xyz, strict=True)]
+
+
 def record_frameskill_demo(
-    cfg: FrameSkillConfig, seed: int, index: int, path: Path
-) -> FrameSkillDemoStats:
-    """Demonstrate every sub-task once for newly drawn frame poses and write the log."""
+    cfg: FrameSkillConfig, seed: int, index: int, path: Path,
+    poses: dict[str, np.ndarray] | None = None, robot: RobotPart | None = None,
+) -> FrameSkillDemoStats:  # fmt: skip
+    """Demonstrate every sub-task once for newly drawn frame poses and write the log.
+
+    ``poses``: the frames' poses (wxyz) instead of drawn ones. ``robot``: a correction of
+    ``lfd improve`` - the arm first follows the robot's own tool path (annotated ``"mode":
+    "robot"``), then the demonstrator, the supervisor, takes over where the arm stands,
+    holds it there for ``operator.rest_s`` and demonstrates the sub-task the robot did not
+    finish and the ones after it (``"mode": "supervisor"``, ``"takeover": true`` on its
+    first note).
+    """
     rng = np.random.default_rng(seed)
     op = cfg.operator
-    poses = sample_frame_poses(cfg, rng)
-    collisions = 0
+    poses = sample_frame_poses(cfg, rng) if poses is None else poses
     with bullet_client() as cid, Ros2McapWriter(path) as out:
         arm, obstacles = arm_scene(cfg, cid, poses)
         names = arm.joint_names()
@@ -145,32 +199,41 @@ def record_frameskill_demo(
             for name, fp in poses.items() if name != WORLD
         })  # fmt: skip
         dt = 1.0 / op.rate_hz
-        t = 0.0
-        plan: list[tuple[str, np.ndarray]] = []
-        cur = pos
-        for name, sub in cfg.skill.subtasks.items():
-            goal = target_position(poses[sub.target], sub.offset_m)
-            dur = sub.duration_s * rng.uniform(1 - op.speed_jitter, 1 + op.speed_jitter)
-            via = (cur + goal) / 2 + np.array([0.0, 0.0, rng.uniform(*op.lift_m)])
-            path_ = min_jerk(cur, goal, via, max(2, int(round(dur * op.rate_hz))))
-            rest = np.repeat(goal[None], int(round(op.rest_s * op.rate_hz)), axis=0)
-            plan += [(name, p) for p in path_] + [(name, p) for p in rest]
-            cur = goal
-        last = None
-        hand = Hand(op.tremor_m, op.tremor_hz, 0.0, rng) if op.tremor_m > 0 else None
-        for name, target in plan:
-            noisy = target + rng.normal(0.0, op.position_noise_m, 3)
-            if hand is not None:
-                noisy = noisy + hand.tremor(t)
-            at = arm.move_to(noisy, _quat_xyzw(orient))
+        t, last, collisions = 0.0, None, 0
+
+        def sample(name: str, target: np.ndarray, mode: dict[str, object]) -> None:
+            nonlocal t, last, collisions
+            at = arm.move_to(target, _quat_xyzw(orient))
             if any(arm.touches(body) for body in obstacles.values()):
                 collisions += 1
             tq = arm.tcp()[1]
             log.pose(t, [float(v) for v in at], [float(v) for v in tq])
             log.joints(t, names, arm.joint_positions().tolist())
-            if name != last:
-                log.note(t, {"subtask": name})
+            if name != last or mode.get("takeover"):
+                log.note(t, {"subtask": name} | mode)
                 last = name
             t += dt
+
+        todo, mode = list(cfg.skill.subtasks), dict[str, object]()
+        if robot is not None:
+            for name, target in _robot_samples(robot, op.rate_hz):
+                sample(name, target, {"mode": "robot"})
+            todo = todo[todo.index(robot.takeover) :]
+            mode = {"mode": "supervisor", "takeover": True}
+            if len(robot.pos):
+                # the supervisor takes the device where the arm stands and holds it there
+                # for a rest, as at every target, before moving on
+                pos = arm.tcp()[0]
+                for _ in range(int(round(op.rest_s * op.rate_hz))):
+                    sample(robot.label[-1], pos, mode)
+                    mode.pop("takeover", None)
+        plan = _moves(cfg, poses, rng, pos, todo)
+        hand = Hand(op.tremor_m, op.tremor_hz, 0.0, rng) if op.tremor_m > 0 else None
+        for name, target in plan:
+            noisy = target + rng.normal(0.0, op.position_noise_m, 3)
+            if hand is not None:
+                noisy = noisy + hand.tremor(t)
+            sample(name, noisy, mode)
+            mode.pop("takeover", None)
     frames = {k: [round(float(v), 5) for v in p] for k, p in poses.items() if k != WORLD}
     return FrameSkillDemoStats(t, log.counts, collisions, frames)

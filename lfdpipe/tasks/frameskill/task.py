@@ -42,6 +42,7 @@ from lfdpipe.tasks.frameskill.config import (
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
 from lfdpipe.tasks.frameskill.frames import read_frames
+from lfdpipe.tasks.frameskill.improve import TabletopLoop, record_weak_start
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
@@ -161,7 +162,7 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
         "when every sub-task ends within tolerance_m of its target"
     )
     config_class = FrameSkillConfig
-    stages = ("ingest", "extract", "segment", "fit", "reproduce", "report")
+    stages = ("ingest", "extract", "segment", "fit", "reproduce", "improve", "report")
     depends = {
         "extract": ("skill",),
         "segment": ("skill",),
@@ -184,6 +185,55 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
     ) -> tuple[ReproduceMetrics, dict[str, object]]:
         """Run unseen placements on the arm with both models; score the demonstrations."""
         return reproduce_frameskill(self.config(cfg), ctx)
+
+    def supports(self, stage: str, cfg: Config | None = None) -> bool:
+        """Improve needs MCAP logs to start from (or records its own) read by topic.
+
+        The loop's logs - its weak start, the corrections - are ROS 2 MCAP with the tool
+        pose on a topic, as ``lfd synth`` writes them: a config reading the pose from
+        a table (CSV, LeRobot) cannot ingest them.
+        """
+        if stage != "improve" or cfg is None:
+            return super().supports(stage, cfg)
+        c = self.config(cfg)
+        if c.extract.pose_signal not in c.ingest.topics:
+            return False
+        return bool(c.improve.weak_start_demos or self.improve_inputs(cfg))
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the loop's initial logs: ``improve.initial_input``, else ``ingest.input``.
+
+        None when the loop records its weak start itself (``improve.weak_start_demos``).
+        """
+        c = self.config(cfg)
+        if c.improve.weak_start_demos:
+            return []
+        src = c.improve.initial_input if c.improve.initial_input.is_absolute() else c.ingest.input
+        return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+
+    def improve_source(self, cfg: Config) -> str:
+        """Say where the improve stage's initial data come from (for ``lfd run``)."""
+        c = self.config(cfg)
+        imp = c.improve
+        if imp.weak_start_demos:
+            held = ", ".join(imp.weak_start_fixed)
+            fixed = f", {held} held still" if held else ""
+            n = imp.weak_start_demos
+            return f"{n} demonstrations it records itself{fixed} (improve.weak_start_demos)"
+        if imp.initial_input.is_absolute():
+            return f"{imp.initial_input} (improve.initial_input)"
+        return f"{c.ingest.input} (ingest.input)"
+
+    def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
+        """Return the weak start: demonstrations recorded into ``out/initial``, or given."""
+        c = self.config(cfg)
+        if not c.improve.weak_start_demos:
+            return self.improve_inputs(cfg)
+        return record_weak_start(c, out / "initial")
+
+    def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
+        """Return the loop in unseen placements: the demonstrator takes over where one fails."""
+        return TabletopLoop(self.config(cfg), ctx)
 
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Measured numbers: TP-GMM against the world frame, the demonstrations."""

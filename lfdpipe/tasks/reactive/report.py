@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Literal, NotRequired, TypedDict, cast
 
 from lfdpipe.io.artefacts import Training
-from lfdpipe.report.document import Table, confusion_table, of, plural
+from lfdpipe.report.document import Table, confusion_table, of
 from lfdpipe.report.figures import fig_bic
-from lfdpipe.report.metrics import RoundsDoc, RunMetrics
+from lfdpipe.report.metrics import RunMetrics
 from lfdpipe.signal.ambiguity import Ambiguity
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.reactive.config import ReactiveConfig
@@ -20,6 +20,7 @@ from lfdpipe.tasks.reactive.reproduce import (
     reactive_metrics,
 )
 from lfdpipe.tasks.reactive.select import Selection, Setting
+from lfdpipe.tasks.rounds import loop_row
 
 __all__ = ["reactive_headline", "reactive_figures", "reactive_tables"]
 
@@ -96,7 +97,7 @@ def reactive_headline(metrics: RunMetrics) -> list[HeadlineRow]:
                 )
             )
     rows += _closed_loop_rows(rep.get("summary", {}) if rep is not None else {})
-    return rows + _loop_row(metrics.get("improve"))
+    return rows + loop_row(metrics.get("improve"))
 
 
 def _closed_loop_rows(summ: Mapping[str, ReactiveGroup]) -> list[HeadlineRow]:
@@ -158,26 +159,6 @@ def _few(summ: Mapping[str, ReactiveGroup], key: str) -> str:
     return (
         f"; the first {s['scenes']} of the {base['scenes']} {where} (reproduce.comparison_scenes)"
     )
-
-
-def _loop_row(imp: RoundsDoc | None) -> list[HeadlineRow]:
-    """Return the supervisor loop in one row: where it ended, its corrections, its data."""
-    if not imp or not imp["learning_curve"]:
-        return []
-    lc = imp["learning_curve"]
-    n = sum(r["interventions"] for r in lc)
-    samples = [r["samples"] for r in lc if r["samples"]]
-    ended = "success" if imp["success"] else "no success"
-    first = imp["initial_samples"]
-    grew = f"{first} -> {samples[-1]}" if samples else f"{first} (no update)"
-    return [
-        (
-            "supervisor loop from its weak start: scenes completed per round",
-            " -> ".join(f"{r['successes']}" for r in lc) + f" of {lc[-1]['scenes']}",
-            "-",
-            f"{ended} in round {lc[-1]['round']}; {n} {plural(n, 'correction')}; samples {grew}",
-        )
-    ]
 
 
 def _time(s: ReactiveGroup) -> str:

@@ -12,6 +12,7 @@ from lfdpipe.report.document import of, plural
 from lfdpipe.report.metrics import RunMetrics
 from lfdpipe.tasks.base import Figure, HeadlineRow, ReportInputs
 from lfdpipe.tasks.frameskill.report import cycle_row, model_figures, timing_comment, timing_rows
+from lfdpipe.tasks.rounds import loop_row
 from lfdpipe.tasks.skim.config import SKIM_SUBTASKS, SkimConfig
 from lfdpipe.tasks.skim.scoring import (
     Dross,
@@ -80,22 +81,10 @@ def _cycle_rows(
 def _loop_rows(
     metrics: RunMetrics, runs: Sequence[SkimScenario], gen: SkimGroup | None
 ) -> list[HeadlineRow]:
-    rows: list[HeadlineRow] = []
-    imp = metrics.get("improve")
-    if imp and imp.get("learning_curve"):
-        lc = imp["learning_curve"]
-        n = sum(r["interventions"] for r in lc)
-        rows.append(
-            (
-                "supervisor loop from demonstrations whose bucket never moved",
-                f"{'success' if imp['success'] else 'no success'} in round "
-                f"{lc[-1]['round']}: {lc[0]['successes']} -> {lc[-1]['successes']} of "
-                f"{lc[-1]['scenes']} moved-bucket scenes, {n} {plural(n, 'intervention')}",
-                "-",
-                f"{len(lc)} {plural(len(lc), 'round')}; each intervention's demonstration "
-                "is added to the training data and the TP-GMMs refitted",
-            )
-        )
+    rows = loop_row(
+        metrics.get("improve"), "demonstrations whose bucket never moved", "moved-bucket scenes",
+        "intervention",
+    )  # fmt: skip
     if gen:
         failed = [
             r["name"] for r in runs
