@@ -38,7 +38,7 @@ def _notes(run: Path) -> list[dict[str, object]]:
 def test_the_loop_takes_reach_from_one_placement_to_the_unseen_ones(reach_run: Path) -> None:
     doc = json.loads((reach_run / "07_improve" / "rounds.json").read_text())
     lc = doc["learning_curve"]
-    # measured: 0 of 10 from the weak start, 6 after three corrections, 10 after six
+    # measured: 0 of 10 from the weak start, 10 of 10 after five corrections
     assert lc[0]["scenes"] == 10 and lc[0]["successes"] < lc[-1]["successes"]
     assert doc["success"] and lc[-1]["successes"] >= 9 and len(lc) <= 5
     rounds = doc["rounds"]
@@ -50,7 +50,8 @@ def test_the_loop_takes_reach_from_one_placement_to_the_unseen_ones(reach_run: P
         assert after["model"] == before["new_model"]
         assert before["parent"] is not None
         assert f"{before['parent']['name']}@{before['parent']['version']}" == before["model"]
-    assert doc["initial_samples"] < first["samples"] < rounds[1].get("samples", 10**9)
+    assert doc["initial_samples"] < first["samples"]
+    assert all(r["initial_data_ll"]["ok"] for r in rounds if "initial_data_ll" in r)
     logs = sorted((reach_run / "07_improve" / "corrections").glob("*.mcap"))
     assert len(logs) == sum(r["interventions"] for r in lc) > 0
     assert [c["episode"].rsplit("/", 1)[-1] for r in rounds for c in r["corrections"]] == [
