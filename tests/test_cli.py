@@ -103,7 +103,8 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
     from tests.conftest import CONFIGS
 
     cmd = [sys.executable, "-m", "lfdpipe", "run", str(CONFIGS / "reach.toml"),
-           "--run-dir", str(tmp_path / "run"), "--set", "reproduce.placements=2"]  # fmt: skip
+           "--run-dir", str(tmp_path / "run"), "--set", "reproduce.placements=2",
+           "--set", "improve.weak_start_demos=0"]  # fmt: skip
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     lines = res.stderr.splitlines()
@@ -122,8 +123,9 @@ def test_lfd_run_outside_a_terminal_shows_each_stage_and_ends_with_the_headline(
         ("ingest", 8, 8, "logs"), ("extract", 8, 8, "episodes"), ("reproduce", 4, 4, "retiming"),
         ("reproduce", 4, 4, "runs"),
     ]  # fmt: skip
-    # the supervisor loop: its 2 placements driven each round, the failed ones corrected
-    assert ("improve", 2, 2, "runs") in counts and ("improve", 2, 2, "corrections") in counts
+    # the supervisor loop from the sample demonstrations (no weak start): its 2 placements
+    # driven, both completed in round 1
+    assert ("improve", 2, 2, "runs") in counts and ("improve", 8, 8, "episodes") in counts
     head = json.loads((tmp_path / "run" / "06_report" / "metrics.json").read_text())["headline"]
     # every line is the run's: make pipeline shows two runs side by side
     assert lines and all(ln.startswith("reach: ") for ln in lines)
