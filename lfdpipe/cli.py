@@ -743,7 +743,32 @@ def improve(
             "--max-rounds", min=1, metavar="N", help="Rounds at most (improve.max_rounds)."
         ),
     ] = None,
-    force: ForceOpt = False,
+    corrections: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--corrections",
+            metavar="DIR",
+            help="A person is the supervisor: a folder of correction logs (any format lfd "
+            "ingest reads) beside the failures.json that --export-failures wrote, naming "
+            "the model version they correct; repeat for later batches, in order.",
+        ),
+    ] = None,
+    export_failures: Annotated[
+        Path | None,
+        typer.Option(
+            "--export-failures",
+            metavar="DIR",
+            help="Judge the current model's scenes and write where it fails to "
+            "DIR/failures.json, for an operator to record corrections beside it.",
+        ),
+    ] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Rerun even when up to date; take corrections made for another model version.",
+        ),
+    ] = False,
     set_: SetOpt = None,
     evaluate: EvaluateOpt = None,
     executor: ExecutorOpt = None,
@@ -751,7 +776,7 @@ def improve(
     as_json: JsonOpt = False,
 ) -> None:
     """Run the supervisor loop: drive, correct where it fails, update, repeat."""
-    from lfdpipe.stages.improve import improve as run_improve
+    from lfdpipe.stages import improve as stage
 
     cfg = load(config, placement(set_, executor, scheduler), evaluate)
     with stderr.status("improve") as status:
@@ -760,7 +785,23 @@ def improve(
             status.update(f"improve: {msg}")
             stderr.print(f"improve: {msg}", markup=False)
 
-        doc = run_improve(cfg, run_dir or cfg.run_dir, model, max_rounds, force, progress)
+        if export_failures is not None:
+            out = stage.export_failures(
+                cfg, run_dir or cfg.run_dir, export_failures, model, progress
+            )
+            if as_json:
+                print_json(out)
+                return
+            stderr.print(
+                f"improve: {len(out['failures'])} of {out['scenes']} scenes fail with "
+                f"{out['model']}: {export_failures / stage.FAILURES}",
+                markup=False,
+            )
+            return
+        batches = [p.resolve() for p in corrections or ()]
+        doc = stage.improve(
+            cfg, run_dir or cfg.run_dir, model, max_rounds, force, progress, batches
+        )
     if as_json:
         print_json(doc)
         return

@@ -47,6 +47,8 @@ class Outcome(TypedDict):
     #: an arm's: the first sub-task it did not finish, every sub-task's end error (m)
     subtask: NotRequired[str | None]
     end_error_m: NotRequired[dict[str, float]]
+    #: the scene's task frames (wxyz poses), to demonstrate a correction in
+    frames: NotRequired[dict[str, list[float]]]
 
 
 class Correction(TypedDict):
@@ -63,6 +65,9 @@ class Correction(TypedDict):
     takeover: NotRequired[dict[str, float]]
     takeover_subtask: NotRequired[str]
     supervised_s: NotRequired[float]
+    #: a person's correction (``lfd improve --corrections``): "person", the version it corrects
+    supervisor: NotRequired[str]
+    corrects: NotRequired[str]
     ended: NotRequired[str]
     note: NotRequired[str]
 

@@ -29,10 +29,11 @@ update); the model versions in ``<run-dir>/models/<fit.name>-improve/``.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
-from collections.abc import Callable
-from dataclasses import replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -64,21 +65,28 @@ from lfdpipe.tasks.rounds import (
     write_json,
 )
 
-__all__ = ["improve", "plan", "prepare_round", "supervise", "update_model", "STAGE_DIR"]
+__all__ = [
+    "improve", "plan", "prepare_round", "supervise", "update_model", "person_rounds",
+    "export_failures", "read_batch", "current_model", "Batch", "FAILURES", "STAGE_DIR",
+]  # fmt: skip
 
 STAGE_DIR = IMPROVE_DIR
 
 
 def plan(
-    cfg: Config, run_dir: Path, model: str | None = None, max_rounds: int | None = None
-) -> StagePlan:
+    cfg: Config, run_dir: Path, model: str | None = None, max_rounds: int | None = None,
+    corrections: Sequence[Path] = (),
+) -> StagePlan:  # fmt: skip
     """Return the stage folder, input records and config this stage would run with.
 
-    ``max_rounds`` equal to the config's changes nothing (it is recorded as None).
+    ``max_rounds`` equal to the config's changes nothing (it is recorded as None);
+    ``corrections``: a person's correction batches (every file in them is an input).
     """
     if max_rounds == cfg.improve.max_rounds:
         max_rounds = None
     inputs = [file_record(p) for p in get_task(cfg.task).improve_inputs(cfg)]
+    for batch in corrections:
+        inputs += [file_record(p) for p in sorted(batch.rglob("*")) if p.is_file()]
     if model:
         found = model_json(run_dir / "models", *parse_ref(model))
         if found is not None:
@@ -91,6 +99,7 @@ def plan(
         "task": cfg.task,
         "model": model,
         "max_rounds": max_rounds,
+        **({"corrections": [str(b) for b in corrections]} if corrections else {}),
         **{k: to_plain(getattr(cfg, k)) for k in sections},
     }
     return StagePlan("improve", run_dir / STAGE_DIR, inputs, config)
@@ -103,18 +112,29 @@ def improve(
     max_rounds: int | None = None,
     force: bool = False,
     progress: Progress | None = None,
+    corrections: Sequence[Path] = (),
 ) -> dict[str, Any]:
-    """Run the supervisor loop; write ``07_improve/``; return ``rounds.json``."""
+    """Run the supervisor loop; write ``07_improve/``; return ``rounds.json``.
+
+    With ``corrections`` a person is the supervisor: each folder is one batch of
+    correction logs (:func:`person_rounds`), and ``force`` also takes a batch made for
+    another model version.
+    """
     rounds_n = max_rounds if max_rounds is not None else cfg.improve.max_rounds
     task = get_task(cfg.task)
+    batches = [read_batch(b) for b in corrections]
 
     def build(tmp: Path) -> dict[str, object]:
         (tmp / "corrections").mkdir()
-        doc = supervise(cfg, task, run_dir, tmp, model, rounds_n, progress)
+        if batches:
+            doc = person_rounds(cfg, task, run_dir, tmp, model, batches, force, progress)
+        else:
+            doc = supervise(cfg, task, run_dir, tmp, model, rounds_n, progress)
         write_json(tmp / "rounds.json", doc)
         return {"success": doc["success"], "rounds": len(doc["rounds"])}
 
-    return run_stage(plan(cfg, run_dir, model, max_rounds), build, force, result="rounds.json")
+    p = plan(cfg, run_dir, model, max_rounds, corrections)
+    return run_stage(p, build, force, result="rounds.json")
 
 
 def prepare_round(cfg: Config, run: Path, logs: list[Path]) -> Path:
@@ -240,3 +260,177 @@ def update_model(
             "ok": bool(ll_after >= ll0 - cfg_i.improve.ll_drop_max),
         },
     }
+
+
+#: A correction batch's sidecar, written by :func:`export_failures`: the model version
+#: the batch corrects and where it fails.
+FAILURES = "failures.json"
+
+
+@dataclass(frozen=True)
+class Batch:
+    """A person's correction logs for one model version (one folder)."""
+
+    folder: Path
+    model: str
+    logs: list[Path]
+
+
+def read_batch(folder: Path) -> Batch:
+    """Read a folder of correction logs and the version its ``failures.json`` names.
+
+    Every entry of the folder but the sidecar and hidden ones is a log (a file, or a
+    folder such as a rosbag2 recording), in any format ``lfd ingest`` reads.
+
+    Raises
+    ------
+    InputError
+        No such folder, no sidecar naming a model version, or no log beside it.
+    """
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder of correction logs")
+    side = folder / FAILURES
+    try:
+        doc = json.loads(side.read_text())
+        model = str(doc["model"])
+        parse_ref(model)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        why = "missing" if not side.exists() else f"unreadable ({exc})"
+        raise InputError(
+            f"{side}: {why}: a batch of corrections names the model version it corrects "
+            f"in {FAILURES} (written by lfd improve --export-failures {folder})"
+        ) from None
+    logs = sorted(p for p in folder.iterdir() if p.name != FAILURES and not p.name.startswith("."))
+    if not logs:
+        raise InputError(f"{folder}: no correction logs beside {FAILURES}")
+    return Batch(folder, model, logs)
+
+
+def _copy_logs(batch: Batch, dest: Path) -> list[Path]:
+    """Copy a batch's logs into the stage folder (the run keeps what it learned from)."""
+    dest.mkdir(parents=True)
+    out = []
+    for log in batch.logs:
+        to = dest / log.name
+        if log.is_dir():
+            shutil.copytree(log, to)
+        else:
+            shutil.copyfile(log, to)
+        out.append(to)
+    return out
+
+
+def person_rounds(
+    cfg: Config, task: Task[Any], run_dir: Path, out: Path, model: str | None,
+    batches: list[Batch], force: bool = False, progress: Progress | None = None,
+) -> RoundsDoc:  # fmt: skip
+    """Run the loop with a person as the supervisor; return the ``rounds.json`` document.
+
+    Round 0 prepares the initial logs as :func:`supervise`'s and starts from ``model``,
+    else the version the first batch corrects. Then per batch, in order: it must correct
+    the current model (the version its ``failures.json`` names; ``force`` takes it
+    anyway); the
+    current model's scenes are judged, the batch's logs are copied into
+    ``corrections/person_NN/`` and the model updated on the initial logs and every batch
+    so far. A last round re-evaluates the model after the last batch.
+
+    Raises
+    ------
+    InputError
+        A batch made for another version than the current one (without ``force``).
+    """
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+    models = run_dir / "models"
+    start = model or batches[0].model
+    version_ref, ctx = _start(cfg, cfg_i, task, run_dir, out, start, progress)
+    loop = task.supervisor(cfg, ctx)
+    ll0 = float(loop.log_likelihood(ctx.arrays, ctx.meta))
+    n0 = len(ctx.features)
+    logs: list[Path] = []
+    rounds: list[RoundEntry] = []
+    for r, batch in enumerate(batches, start=1):
+        if batch.model != version_ref and not force:
+            raise InputError(
+                f"{batch.folder / FAILURES}: the corrections are for {batch.model}, the "
+                f"current model is {version_ref}: record them for it "
+                f"(lfd improve --export-failures), or pass --force"
+            )
+        arrays, meta = load_model(models, *parse_ref(version_ref))
+        entry = round_entry(r, version_ref, loop.judge(arrays, meta), progress)
+        copied = _copy_logs(batch, out / "corrections" / f"person_{r:02d}")
+        for p in copied:
+            entry["corrections"].append({
+                "scene": "-", "episode": f"{IMPROVE_DIR}/{p.relative_to(out)}",
+                "supervisor": "person", "corrects": batch.model,
+            })  # fmt: skip
+        logs += copied
+        version_ref, fields = update_model(
+            cfg_i, out / "rounds" / f"round_{r:02d}", models, ctx.initial + logs,
+            version_ref, n0, ll0, loop.log_likelihood,
+        )  # fmt: skip
+        add_update(entry, fields)
+        rounds.append(entry)
+        write_json(out / "rounds.json", rounds_doc(cfg, rounds, ll0, n0, False))
+    # the re-evaluation of the model the last batch made
+    arrays, meta = load_model(models, *parse_ref(version_ref))
+    last = round_entry(len(batches) + 1, version_ref, loop.judge(arrays, meta), progress)
+    rounds.append(last)
+    return rounds_doc(cfg, rounds, ll0, n0, last["success"])
+
+
+def current_model(run_dir: Path) -> str | None:
+    """Return the supervisor loop's current model (``rounds.json``'s last), None if none ran."""
+    try:
+        doc = json.loads((run_dir / STAGE_DIR / "rounds.json").read_text())
+        last = doc["rounds"][-1]
+    except (OSError, ValueError, KeyError, IndexError):
+        return None
+    return str(last.get("new_model") or last["model"])
+
+
+def export_failures(
+    cfg: Config, run_dir: Path, dest: Path, model: str | None = None,
+    progress: Progress | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """Judge the current model's scenes; write where it fails to ``dest/failures.json``.
+
+    The model is ``model``, else the loop's current one (:func:`current_model`), else
+    the one round 0 fits on the loop's initial logs. The sidecar names it, so the
+    correction logs an operator records into ``dest`` for the listed scenes are taken
+    by ``lfd improve --corrections dest`` for that version only.
+
+    Raises
+    ------
+    InputError
+        ``dest`` already holds a ``failures.json`` (never overwritten).
+    """
+    side = dest / FAILURES
+    if side.exists():
+        raise InputError(f"{side}: exists; export into a new folder (a batch is one version)")
+    task = get_task(cfg.task)
+    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+    scratch = run_dir / f".{STAGE_DIR}.export"
+    shutil.rmtree(scratch, ignore_errors=True)
+    try:
+        version_ref, ctx = _start(
+            cfg, cfg_i, task, run_dir, scratch, model or current_model(run_dir), progress
+        )
+        loop = task.supervisor(cfg, ctx)
+        arrays, meta = load_model(run_dir / "models", *parse_ref(version_ref))
+        outcomes = loop.judge(arrays, meta)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    failed = [o for o in outcomes if not o["success"]]
+    doc = {
+        "task": cfg.task,
+        "model": version_ref,
+        "scenes": len(outcomes),
+        "failures": failed,
+        "how": (
+            "record a correction log for each failure (the scene, where it went wrong) "
+            f"into this folder, then: lfd improve CONFIG --corrections {dest}"
+        ),
+    }
+    dest.mkdir(parents=True, exist_ok=True)
+    write_json(side, doc)
+    return doc

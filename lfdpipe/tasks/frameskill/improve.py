@@ -124,6 +124,7 @@ def _outcome(cfg: FrameSkillConfig, run: Run[FrameSkillConfig, None], rec: Frame
     out: Outcome = {
         "scene": run.scene.name, "seed": run.seed, "success": bool(rec["success"]),
         "failure": why, "subtask": None if rec["success"] else failed, "end_error_m": errors,
+        "frames": rec["frames"],
         "ended_at": None if rec["success"] else {
             "x": round(float(end[0]), 4), "y": round(float(end[1]), 4),
             "z": round(float(end[2]), 4), "t_s": round(float(ro.t[-1]), 2),
