@@ -5,6 +5,7 @@ weak start's model fails among four unseen placements (the loop's first four); t
 person demonstrates each listed placement (recorded as ``lfd synth`` records, in that
 placement's frames) into the folder beside the sidecar, and ``--corrections`` takes the
 batch: a new version whose parent is the one corrected, re-evaluated in ``rounds.json``.
+And a loop killed mid-round: its model versions stay whole, and the rerun finds them.
 """
 
 from __future__ import annotations
@@ -77,3 +78,40 @@ def test_a_person_corrects_the_listed_failures_and_the_model_learns_them(tmp_pat
     # nothing changed: up to date
     res = runner.invoke(app, [*args, "--corrections", str(batch), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["up_to_date"]
+
+
+@pytest.mark.slow
+@pytest.mark.loops
+def test_a_loop_killed_after_an_update_keeps_its_versions_and_reruns_onto_them(
+    tmp_path: Path,
+) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "lfdpipe", "improve", str(CONFIGS / "reach.toml"),
+           "--run-dir", str(run), *FEW]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    v2 = run / "models" / "reach-tpgmm-improve" / "v0002" / "model.json"
+    deadline = time.monotonic() + 300
+    while not v2.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # mid-round: round 2 judges with the new version
+    proc.wait()
+    assert v2.exists() and not (run / "07_improve").exists()
+    made = {p.parent.name: p.read_bytes() for p in run.glob("models/*-improve/v*/model.json")}
+    for version in made:  # every version written is whole: its digest verifies
+        load_model(run / "models", "reach-tpgmm-improve", int(version[1:]))
+    res = CliRunner().invoke(
+        app, ["improve", str(CONFIGS / "reach.toml"), "--run-dir", str(run), *FEW, "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    # the rerun finds the versions the killed run made (same data, same fingerprint)
+    assert doc["rounds"][0]["new_model"] == "reach-tpgmm-improve@2"
+    after = {p.parent.name: p.read_bytes() for p in run.glob("models/*-improve/v*/model.json")}
+    assert all(after[v] == made[v] for v in made)
