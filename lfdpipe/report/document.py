@@ -289,10 +289,14 @@ def event_table(events: pd.DataFrame | None, runs: int) -> Table:
 
 def _correction(c: Correction) -> str:
     """Say where a correction took over and how long the supervisor drove (when known)."""
+    if c.get("supervisor") == "person":
+        return f"{Path(str(c['episode'])).name} by a person"
     text = str(c["scene"])
     take = c.get("takeover") or {}
+    if "takeover_subtask" in c:
+        text += f" from the {c['takeover_subtask']}"
     if "t_s" in take:
-        text += f" from {take['t_s']:g} s"
+        text += f" {'at' if 'takeover_subtask' in c else 'from'} {take['t_s']:g} s"
     if "supervised_s" in c:
         text += f" for {c['supervised_s']:g} s"
     return text
