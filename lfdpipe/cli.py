@@ -789,19 +789,28 @@ def improve(
             out = stage.export_failures(
                 cfg, run_dir or cfg.run_dir, export_failures, model, progress
             )
-            if as_json:
-                print_json(out)
-                return
-            stderr.print(
-                f"improve: {len(out['failures'])} of {out['scenes']} scenes fail with "
-                f"{out['model']}: {export_failures / stage.FAILURES}",
-                markup=False,
+        else:
+            batches = [p.resolve() for p in corrections or ()]
+            doc = stage.improve(
+                cfg, run_dir or cfg.run_dir, model, max_rounds, force, progress, batches
             )
-            return
-        batches = [p.resolve() for p in corrections or ()]
-        doc = stage.improve(
-            cfg, run_dir or cfg.run_dir, model, max_rounds, force, progress, batches
-        )
+    if export_failures is not None:
+        _say_failures(out, export_failures / stage.FAILURES, as_json)
+    else:
+        _say_rounds(doc, as_json)
+
+
+def _say_failures(out: dict[str, Any], path: Path, as_json: bool) -> None:
+    """Print where the current model fails (``lfd improve --export-failures``)."""
+    if as_json:
+        print_json(out)
+        return
+    n, scenes = len(out["failures"]), out["scenes"]
+    stderr.print(f"improve: {n} of {scenes} scenes fail with {out['model']}: {path}", markup=False)
+
+
+def _say_rounds(doc: dict[str, Any], as_json: bool) -> None:
+    """Print the supervisor loop's rounds, or its document with ``--json``."""
     if as_json:
         print_json(doc)
         return

@@ -52,7 +52,7 @@ from lfdpipe.stages.fit import fit
 from lfdpipe.stages.ingest import ingest
 from lfdpipe.stages.segment import segment
 from lfdpipe.tasks import ImproveContext, Task, get_task
-from lfdpipe.tasks.base import Progress
+from lfdpipe.tasks.base import Progress, SupervisorLoop
 from lfdpipe.tasks.rounds import (
     IMPROVE_DIR,
     RoundEntry,
@@ -194,24 +194,19 @@ def supervise(
     ``max_rounds``; ``rounds.json`` is written after every round.
     """
     imp = cfg.improve
-    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
-    models = run_dir / "models"
-    version_ref, ctx = _start(cfg, cfg_i, task, run_dir, out, model, progress)
-    loop = task.supervisor(cfg, ctx)
-    ll0 = float(loop.log_likelihood(ctx.arrays, ctx.meta))
-    n0 = len(ctx.features)
+    lp = _Loop.begin(cfg, task, run_dir, out, model, progress)
+    version_ref = lp.version
     corrections: list[Path] = []
     rounds: list[RoundEntry] = []
     success = False
     for r in range(1, max_rounds + 1):
-        arrays, meta = load_model(models, *parse_ref(version_ref))
-        entry = round_entry(r, version_ref, loop.judge(arrays, meta), progress)
+        entry = lp.judge(r, version_ref)
         if entry["success"]:
             rounds.append(entry)
             success = True
             break
         failed = [o for o in entry["outcomes"] if not o["success"]][: imp.corrections_per_round]
-        for record, path in loop.correct(failed, r):
+        for record, path in lp.loop.correct(failed, r):
             entry["corrections"].append(record)
             if path is not None:
                 corrections.append(path)
@@ -219,14 +214,60 @@ def supervise(
             rounds.append(entry | {"note": "no correction could be recorded"})
             break
         # the update: the initial logs and every correction so far
-        version_ref, fields = update_model(
-            cfg_i, out / "rounds" / f"round_{r:02d}", models, ctx.initial + corrections,
-            version_ref, n0, ll0, loop.log_likelihood,
+        version_ref = lp.update(r, corrections, version_ref, entry, rounds)
+    return lp.doc(rounds, success)
+
+
+@dataclass
+class _Loop:
+    """One run of the loop's rounds: round 0's context, the task's loop, the start's data."""
+
+    cfg: Config
+    cfg_i: Config
+    out: Path
+    models: Path
+    ctx: ImproveContext
+    loop: SupervisorLoop
+    version: str
+    ll0: float
+    n0: int
+    progress: Progress | None
+
+    @classmethod
+    def begin(
+        cls, cfg: Config, task: Task[Any], run_dir: Path, out: Path, model: str | None,
+        progress: Progress | None,
+    ) -> _Loop:  # fmt: skip
+        """Round 0: the initial logs prepared, the starting model, the task's loop."""
+        cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
+        version, ctx = _start(cfg, cfg_i, task, run_dir, out, model, progress)
+        loop = task.supervisor(cfg, ctx)
+        ll0 = float(loop.log_likelihood(ctx.arrays, ctx.meta))
+        return cls(cfg, cfg_i, out, run_dir / "models", ctx, loop, version, ll0,
+                   len(ctx.features), progress)  # fmt: skip
+
+    def judge(self, r: int, version_ref: str) -> RoundEntry:
+        """Return round ``r``'s record: every scene judged with ``version_ref``."""
+        arrays, meta = load_model(self.models, *parse_ref(version_ref))
+        return round_entry(r, version_ref, self.loop.judge(arrays, meta), self.progress)
+
+    def update(
+        self, r: int, logs: list[Path], version_ref: str, entry: RoundEntry,
+        rounds: list[RoundEntry],
+    ) -> str:  # fmt: skip
+        """Update on the initial logs and ``logs``; record round ``r``; return the new version."""
+        new, fields = update_model(
+            self.cfg_i, self.out / "rounds" / f"round_{r:02d}", self.models,
+            self.ctx.initial + logs, version_ref, self.n0, self.ll0, self.loop.log_likelihood,
         )  # fmt: skip
         add_update(entry, fields)
         rounds.append(entry)
-        write_json(out / "rounds.json", rounds_doc(cfg, rounds, ll0, n0, success))
-    return rounds_doc(cfg, rounds, ll0, n0, success)
+        write_json(self.out / "rounds.json", self.doc(rounds, False))
+        return new
+
+    def doc(self, rounds: list[RoundEntry], success: bool) -> RoundsDoc:
+        """Return the ``rounds.json`` document of ``rounds``."""
+        return rounds_doc(self.cfg, rounds, self.ll0, self.n0, success)
 
 
 def update_model(
@@ -339,13 +380,8 @@ def person_rounds(
     InputError
         A batch made for another version than the current one (without ``force``).
     """
-    cfg_i = replace(cfg, fit=replace(cfg.fit, name=f"{cfg.fit.name}-improve"))
-    models = run_dir / "models"
-    start = model or batches[0].model
-    version_ref, ctx = _start(cfg, cfg_i, task, run_dir, out, start, progress)
-    loop = task.supervisor(cfg, ctx)
-    ll0 = float(loop.log_likelihood(ctx.arrays, ctx.meta))
-    n0 = len(ctx.features)
+    lp = _Loop.begin(cfg, task, run_dir, out, model or batches[0].model, progress)
+    version_ref = lp.version
     logs: list[Path] = []
     rounds: list[RoundEntry] = []
     for r, batch in enumerate(batches, start=1):
@@ -355,8 +391,7 @@ def person_rounds(
                 f"current model is {version_ref}: record them for it "
                 f"(lfd improve --export-failures), or pass --force"
             )
-        arrays, meta = load_model(models, *parse_ref(version_ref))
-        entry = round_entry(r, version_ref, loop.judge(arrays, meta), progress)
+        entry = lp.judge(r, version_ref)
         copied = _copy_logs(batch, out / "corrections" / f"person_{r:02d}")
         for p in copied:
             entry["corrections"].append({
@@ -364,18 +399,11 @@ def person_rounds(
                 "supervisor": "person", "corrects": batch.model,
             })  # fmt: skip
         logs += copied
-        version_ref, fields = update_model(
-            cfg_i, out / "rounds" / f"round_{r:02d}", models, ctx.initial + logs,
-            version_ref, n0, ll0, loop.log_likelihood,
-        )  # fmt: skip
-        add_update(entry, fields)
-        rounds.append(entry)
-        write_json(out / "rounds.json", rounds_doc(cfg, rounds, ll0, n0, False))
+        version_ref = lp.update(r, logs, version_ref, entry, rounds)
     # the re-evaluation of the model the last batch made
-    arrays, meta = load_model(models, *parse_ref(version_ref))
-    last = round_entry(len(batches) + 1, version_ref, loop.judge(arrays, meta), progress)
+    last = lp.judge(len(batches) + 1, version_ref)
     rounds.append(last)
-    return rounds_doc(cfg, rounds, ll0, n0, last["success"])
+    return lp.doc(rounds, last["success"])
 
 
 def current_model(run_dir: Path) -> str | None:

@@ -33,6 +33,8 @@ __all__ = [
     "RoundsDoc",
     "RoundUpdate",
     "add_update",
+    "given_logs",
+    "given_source",
     "loop_row",
     "round_entry",
     "round_dir",
@@ -49,6 +51,23 @@ def write_json(path: Path, doc: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     tmp.replace(path)
+
+
+def given_logs(initial_input: Path, ingest_input: Path) -> list[Path]:
+    """Return the loop's initial logs: those of ``initial_input`` if given, else the data's.
+
+    ``initial_input`` is given when absolute (a config resolves the paths it names); a
+    log file is one log, a folder holds its ``.mcap`` logs.
+    """
+    src = initial_input if initial_input.is_absolute() else ingest_input
+    return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+
+
+def given_source(initial_input: Path, ingest_input: Path) -> str:
+    """Say where :func:`given_logs` takes the loop's initial logs from (for ``lfd run``)."""
+    if initial_input.is_absolute():
+        return f"{initial_input} (improve.initial_input)"
+    return f"{ingest_input} (ingest.input)"
 
 
 def add_update(entry: RoundEntry, update: RoundUpdate) -> None:

@@ -47,6 +47,7 @@ from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headl
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
+from lfdpipe.tasks.rounds import given_logs, given_source
 
 __all__ = [
     "FrameSkillTask", "TabletopCell", "TABLETOP", "SkillHooks", "SkillParts", "episode_features",
@@ -208,8 +209,7 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
         c = self.config(cfg)
         if c.improve.weak_start_demos:
             return []
-        src = c.improve.initial_input if c.improve.initial_input.is_absolute() else c.ingest.input
-        return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+        return given_logs(c.improve.initial_input, c.ingest.input)
 
     def improve_source(self, cfg: Config) -> str:
         """Say where the improve stage's initial data come from (for ``lfd run``)."""
@@ -220,9 +220,7 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
             fixed = f", {held} held still" if held else ""
             n = imp.weak_start_demos
             return f"{n} demonstrations it records itself{fixed} (improve.weak_start_demos)"
-        if imp.initial_input.is_absolute():
-            return f"{imp.initial_input} (improve.initial_input)"
-        return f"{c.ingest.input} (ingest.input)"
+        return given_source(imp.initial_input, c.ingest.input)
 
     def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
         """Return the weak start: demonstrations recorded into ``out/initial``, or given."""

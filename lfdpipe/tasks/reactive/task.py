@@ -47,6 +47,7 @@ from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
 from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo, topic_rows
+from lfdpipe.tasks.rounds import given_logs, given_source
 
 __all__ = ["ReactiveTask"]
 
@@ -182,8 +183,7 @@ class ReactiveTask(Task[ReactiveConfig]):
         c = self.config(cfg)
         if c.improve.weak_start_demos:
             return []
-        src = c.improve.initial_input if c.improve.initial_input.is_absolute() else c.ingest.input
-        return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+        return given_logs(c.improve.initial_input, c.ingest.input)
 
     def improve_source(self, cfg: Config) -> str:
         """Say where the improve stage's initial data come from (for ``lfd run``)."""
@@ -192,9 +192,7 @@ class ReactiveTask(Task[ReactiveConfig]):
             cut = f", {imp.weak_start_s:g} s each" if imp.weak_start_s else ""
             n = imp.weak_start_demos
             return f"{n} demonstrations it records itself{cut} (improve.weak_start_demos)"
-        if imp.initial_input.is_absolute():
-            return f"{imp.initial_input} (improve.initial_input)"
-        return f"{self.config(cfg).ingest.input} (ingest.input)"
+        return given_source(imp.initial_input, self.config(cfg).ingest.input)
 
     def improve_logs(self, cfg: Config, out: Path) -> list[Path]:
         """Return the weak start: demonstrations recorded into ``out/initial``, or given."""
