@@ -13,7 +13,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from lfdpipe.report.document import plural
 from lfdpipe.report.metrics import (
@@ -33,6 +33,7 @@ __all__ = [
     "RoundsDoc",
     "RoundUpdate",
     "add_update",
+    "GivenLogs",
     "given_logs",
     "given_source",
     "loop_row",
@@ -61,6 +62,23 @@ def given_logs(initial_input: Path, ingest_input: Path) -> list[Path]:
     """
     src = initial_input if initial_input.is_absolute() else ingest_input
     return [src] if src.is_file() else sorted(src.rglob("*.mcap"))
+
+
+class GivenLogs:
+    """A task whose loop starts from given logs unless it records its weak start (mixin).
+
+    Its config's ``[improve]`` has ``weak_start_demos`` and ``initial_input``.
+    """
+
+    def improve_inputs(self, cfg: Config) -> list[Path]:
+        """Return the loop's initial logs: ``improve.initial_input``, else ``ingest.input``.
+
+        None when the loop records its weak start itself (``improve.weak_start_demos``).
+        """
+        c = cast("Any", self).config(cfg)  # the task's own check of its config
+        if c.improve.weak_start_demos:
+            return []
+        return given_logs(c.improve.initial_input, c.ingest.input)
 
 
 def given_source(initial_input: Path, ingest_input: Path) -> str:

@@ -47,7 +47,7 @@ from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headl
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
-from lfdpipe.tasks.rounds import given_logs, given_source
+from lfdpipe.tasks.rounds import GivenLogs, given_source
 
 __all__ = [
     "FrameSkillTask", "TabletopCell", "TABLETOP", "SkillHooks", "SkillParts", "episode_features",
@@ -154,7 +154,7 @@ class SkillHooks(Task[P]):
         return dict(self.parts(cfg).report.claims)
 
 
-class TabletopCell(SkillHooks[FrameSkillConfig]):
+class TabletopCell(GivenLogs, SkillHooks[FrameSkillConfig]):
     """The family's own cell: any arm URDF on a table, boxes as obstacles (``tabletop``)."""
 
     name = "tabletop"
@@ -200,16 +200,6 @@ class TabletopCell(SkillHooks[FrameSkillConfig]):
         if c.extract.pose_signal not in c.ingest.topics:
             return False
         return bool(c.improve.weak_start_demos or self.improve_inputs(cfg))
-
-    def improve_inputs(self, cfg: Config) -> list[Path]:
-        """Return the loop's initial logs: ``improve.initial_input``, else ``ingest.input``.
-
-        None when the loop records its weak start itself (``improve.weak_start_demos``).
-        """
-        c = self.config(cfg)
-        if c.improve.weak_start_demos:
-            return []
-        return given_logs(c.improve.initial_input, c.ingest.input)
 
     def improve_source(self, cfg: Config) -> str:
         """Say where the improve stage's initial data come from (for ``lfd run``)."""

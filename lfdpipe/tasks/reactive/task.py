@@ -47,12 +47,12 @@ from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
 from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo, topic_rows
-from lfdpipe.tasks.rounds import given_logs, given_source
+from lfdpipe.tasks.rounds import GivenLogs, given_source
 
 __all__ = ["ReactiveTask"]
 
 
-class ReactiveTask(Task[ReactiveConfig]):
+class ReactiveTask(GivenLogs, Task[ReactiveConfig]):
     """A mobile robot of any range sensor and action set, configured, not programmed."""
 
     name = "reactive"
@@ -174,16 +174,6 @@ class ReactiveTask(Task[ReactiveConfig]):
         c = self.config(cfg)
         simulable = sensor_kind(c.sensor.kind).message is not None
         return c.scene.given and c.reproduce.closed_loop and simulable
-
-    def improve_inputs(self, cfg: Config) -> list[Path]:
-        """Return the loop's initial logs: ``improve.initial_input``, else ``ingest.input``.
-
-        None when the loop records its weak start itself (``improve.weak_start_demos``).
-        """
-        c = self.config(cfg)
-        if c.improve.weak_start_demos:
-            return []
-        return given_logs(c.improve.initial_input, c.ingest.input)
 
     def improve_source(self, cfg: Config) -> str:
         """Say where the improve stage's initial data come from (for ``lfd run``)."""
