@@ -45,7 +45,7 @@ from lfdpipe.errors import InputError
 from lfdpipe.io.artefacts import ModelMeta, load_model, model_json, parse_ref
 from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
-from lfdpipe.stages._manifest import file_record
+from lfdpipe.stages._manifest import MANIFEST, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
 from lfdpipe.stages.extract import extract
 from lfdpipe.stages.fit import fit
@@ -67,7 +67,8 @@ from lfdpipe.tasks.rounds import (
 
 __all__ = [
     "improve", "plan", "prepare_round", "supervise", "update_model", "person_rounds",
-    "export_failures", "read_batch", "current_model", "Batch", "FAILURES", "STAGE_DIR",
+    "export_failures", "read_batch", "current_model", "taken_corrections", "Batch", "FAILURES",
+    "STAGE_DIR",
 ]  # fmt: skip
 
 STAGE_DIR = IMPROVE_DIR
@@ -92,8 +93,8 @@ def plan(
         if found is not None:
             inputs.append(file_record(found, run_dir))
     # the loop runs every stage, and a weak start it records itself is seeded by synth:
-    # every section but where the work runs
-    skip = PLACEMENT_SECTIONS
+    # every section but where the work runs and what the report claims
+    skip = (*PLACEMENT_SECTIONS, "report")
     sections = [s for s in section_names(type(cfg)) if s not in skip]
     config = {
         "task": cfg.task,
@@ -404,6 +405,19 @@ def person_rounds(
     last = lp.judge(len(batches) + 1, version_ref)
     rounds.append(last)
     return lp.doc(rounds, last["success"])
+
+
+def taken_corrections(run_dir: Path) -> list[Path]:
+    """Return the person's correction batches the stage last took (none: the simulated loop).
+
+    ``lfd run`` reruns the loop with them, so a person's rounds are not replaced by the
+    simulated supervisor's.
+    """
+    try:
+        doc = json.loads((run_dir / STAGE_DIR / MANIFEST).read_text())
+        return [Path(str(p)) for p in doc["config"].get("corrections", [])]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return []
 
 
 def current_model(run_dir: Path) -> str | None:

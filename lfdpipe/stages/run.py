@@ -150,8 +150,11 @@ NODES: tuple[StageNode, ...] = (
     ),
     StageNode(
         "improve",
-        lambda c, r, i: _diff(improve.plan(c, r)),
-        lambda c, r, i, f: _ran(improve.improve(c, r, force=f)),
+        # a person's correction batches, once taken, stay in the loop
+        lambda c, r, i: _diff(improve.plan(c, r, corrections=improve.taken_corrections(r))),
+        lambda c, r, i, f: _ran(
+            improve.improve(c, r, force=f, corrections=improve.taken_corrections(r))
+        ),
     ),
     StageNode(
         "report",

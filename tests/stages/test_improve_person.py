@@ -10,6 +10,7 @@ And a loop killed mid-round: its model versions stay whole, and the rerun finds 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from typer.testing import CliRunner
 
 from lfdpipe.cli import app
 from lfdpipe.io.artefacts import load_model
+from lfdpipe.stages._manifest import is_up_to_date
+from lfdpipe.stages.improve import plan, taken_corrections
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.frameskill.synth import record_frameskill_demo
 from tests.conftest import CONFIGS
@@ -78,6 +81,13 @@ def test_a_person_corrects_the_listed_failures_and_the_model_learns_them(tmp_pat
     # nothing changed: up to date
     res = runner.invoke(app, [*args, "--corrections", str(batch), "--json"])
     assert res.exit_code == 0 and json.loads(res.stdout)["up_to_date"]
+    # lfd run keeps the batches the loop took: with them the stage is up to date, and
+    # without them it would be the simulated supervisor's loop
+    few = dataclasses.replace(cfg, improve=dataclasses.replace(cfg.improve, scenes=4))
+    assert taken_corrections(run) == [batch.resolve()]
+    kept, bare = plan(few, run, corrections=taken_corrections(run)), plan(few, run)
+    assert is_up_to_date(kept.folder, kept.inputs, kept.config)
+    assert not is_up_to_date(bare.folder, bare.inputs, bare.config)
 
 
 @pytest.mark.slow

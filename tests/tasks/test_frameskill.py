@@ -288,7 +288,8 @@ def test_a_csv_of_tool_poses_and_frame_columns_fits_the_same_model(
         + f"[ingest.csv.signals]\n{signals}\n\n"
         + rest.replace('pose_signal = "ee_pose"', f'pose_signal = "table"\npose_columns = {pose}')
     )
-    res = runner.invoke(app, ["run", str(cfg), "--json"])
+    # the model is the point: reproduced in 2 of the unseen placements
+    res = runner.invoke(app, ["run", str(cfg), "--set", "reproduce.placements=2", "--json"])
     assert res.exit_code == 0, res.output
     mine, _ = load_model(tmp_path / "run" / "models", "reach-tpgmm")
     theirs, _ = load_model(reach_run / "models", "reach-tpgmm")
@@ -361,15 +362,18 @@ def test_large_work_is_announced_before_it_starts(
     assert res.exit_code == 0, res.stderr
     said = f"extract: 8 episodes at 50 Hz = {amount(seconds * 50)} samples (extract.rate_hz)"
     assert said in res.stderr
+    two = ["--set", "reproduce.placements=2"]  # 2 placements, TP-GMM and world frame
     monkeypatch.setattr(frameskill_reproduce, "LARGE_TICKS", 10**9)
-    res = runner.invoke(app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run)])
-    assert res.exit_code == 0 and "IK steps" not in res.stderr  # below the threshold: silent
-    monkeypatch.setattr(frameskill_reproduce, "LARGE_TICKS", 1000)
     res = runner.invoke(
-        app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run), "--force"]
+        app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run), *two]
+    )
+    assert res.exit_code == 0 and "IK steps" not in res.stderr  # below the threshold: silent
+    monkeypatch.setattr(frameskill_reproduce, "LARGE_TICKS", 100)
+    res = runner.invoke(
+        app, ["reproduce", str(CONFIGS / "reach.toml"), "--run-dir", str(run), *two, "--force"]
     )
     assert res.exit_code == 0, res.stderr
-    assert "reproduce: 20 runs at 50 Hz (extract.rate_hz) = " in res.stderr
+    assert "reproduce: 4 runs at 50 Hz (extract.rate_hz) = " in res.stderr
     assert res.stderr.index("IK steps") < res.stderr.index("generalisation_autonomous")
 
 

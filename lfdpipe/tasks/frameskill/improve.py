@@ -120,6 +120,9 @@ def _outcome(cfg: FrameSkillConfig, run: Run[FrameSkillConfig, None], rec: Frame
         why = f"{failed} ended {errors[failed]:.4f} m from its target (tolerance_m {tol:g})"
     elif failed is not None:
         why = f"stopped before {failed}"
+    elif not rec["success"]:  # stopped by the monitor with every end in tolerance
+        failed = str(ro.label[-1]) if ro.label else next(iter(cfg.skill.subtasks))
+        why = f"stopped in {failed}"
     end = ro.executed[-1]
     out: Outcome = {
         "scene": run.scene.name, "seed": run.seed, "success": bool(rec["success"]),
