@@ -7,6 +7,12 @@ export MPLBACKEND := Agg
 # One BLAS thread is as fast as two for our sizes and much faster on a busy machine.
 export OMP_NUM_THREADS := 1
 export OPENBLAS_NUM_THREADS := 1
+# numpy's ufuncs at the AVX2 level on every x86-64 machine: its AVX-512 loops (exp, log,
+# arctan2) round differently in the last bit, and the golden files and a model's bytes
+# would then depend on the machine (lfdpipe sets the same when it is imported first).
+ifeq ($(shell uname -m),x86_64)
+export NPY_DISABLE_CPU_FEATURES := X86_V4 AVX512_ICL AVX512_SPR
+endif
 
 .PHONY: setup setup-viewer lock test test-fast test-lerobot test-viewer test-interop test-mutants test-loops pipeline pipeline-tunnel pipeline-skim evaluate evaluate-tunnel evaluate-skim examples example-corridor example-reach example-reach-lerobot bench lint datasets clean
 
