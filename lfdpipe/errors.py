@@ -6,6 +6,7 @@ __all__ = [
     "SchemaError",
     "ConfigError",
     "ArtefactError",
+    "ObservationError",
 ]
 
 
@@ -31,3 +32,7 @@ class ConfigError(LfdError):
 
 class ArtefactError(LfdError):
     """A model artefact is missing, tampered with, or of an unsupported version."""
+
+
+class ObservationError(LfdError):
+    """An observation handed to a policy lacks a field, is not finite, or has another layout."""

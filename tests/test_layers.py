@@ -1,11 +1,11 @@
 """The package's layers point one way and its modules import no cycle (walked with ``ast``).
 
-cli -> stages -> tasks/families -> config, sim, io, signal, models, segment, report
--> the base (errors, sections, schemas, executor, progress). The config loader knows no
-task: its caller (``lfdpipe.tasks.load_config``) gives it the task's config class. A
-module may import its own layer or a lower one. Every import counts - at the top of a
-module or inside a function - and importing ``a.b.c`` imports the packages ``a`` and
-``a.b`` first.
+cli -> stages (and the policy runtime, ``lfdpipe.policy``) -> tasks/families -> config,
+sim, io, signal, models, segment, report -> the base (errors, sections, schemas,
+executor, progress). The config loader knows no task: its caller
+(``lfdpipe.tasks.load_config``) gives it the task's config class. A module may import
+its own layer or a lower one. Every import counts - at the top of a module or inside a
+function - and importing ``a.b.c`` imports the packages ``a`` and ``a.b`` first.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 from tests.conftest import ROOT
 
 PACKAGE = ROOT / "lfdpipe"
-_LAYER = {"cli": 5, "__main__": 5, "testing": 5, "stages": 4, "tasks": 3}
+_LAYER = {"cli": 5, "__main__": 5, "testing": 5, "stages": 4, "policy": 4, "tasks": 3}
 _LAYER |= dict.fromkeys(("config", "sim", "io", "signal", "models", "segment", "report"), 2)
 
 

@@ -16,7 +16,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Generic, Protocol, TypeVar, cast
+from typing import ClassVar, Generic, Never, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -42,6 +42,7 @@ __all__ = [
     "ReproduceContext",
     "ImproveContext",
     "SupervisorLoop",
+    "Policy",
     "ReportInputs",
     "Outcome",
     "Correction",
@@ -146,6 +147,26 @@ class ImproveContext:
     arrays: dict[str, np.ndarray]
     meta: ModelMeta
     progress: Progress | None = None
+
+
+Obs = TypeVar("Obs", contravariant=True)
+Dec = TypeVar("Dec", covariant=True)
+
+
+class Policy(Protocol[Obs, Dec]):
+    """A fitted model that drives: :meth:`reset` before a run, :meth:`act` per observation.
+
+    A family's runtime (``lfdpipe.policy.load_policy`` gives it) is the object its closed
+    loop drives with, so what ``lfd reproduce`` measured is what the robot runs.
+    """
+
+    def reset(self) -> None:
+        """Forget the last run: the next :meth:`act` starts a new one."""
+        ...
+
+    def act(self, observation: Obs) -> Dec:
+        """Take one observation; return the decision in force after it."""
+        ...
 
 
 class SupervisorLoop(Protocol):
@@ -364,6 +385,15 @@ class Task(ABC, Generic[C]):
     def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
         """Return the task's part of the supervisor loop (:class:`SupervisorLoop`)."""
         raise InputError(f"task {self.name!r} has no improve stage")
+
+    def policy(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta
+    ) -> Policy[Never, object]:
+        """Return the fitted model as the policy that drives (``lfdpipe.policy``).
+
+        Its observation type is the family's own (a scan, a tool pose with its frames).
+        """
+        raise InputError(f"task {self.name!r} has no policy runtime")
 
     # report ------------------------------------------------------------------------
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:

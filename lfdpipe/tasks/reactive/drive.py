@@ -19,34 +19,20 @@ import dataclasses
 import itertools
 import math
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 import pandas as pd
 
-from lfdpipe.errors import InputError
 from lfdpipe.executor import map_ordered
 from lfdpipe.io.rollouts import Event
-from lfdpipe.models.gmr import GMR
 from lfdpipe.report.scenarios import ScenarioRecord, first_deviation
-from lfdpipe.sim.driving import (
-    JunctionRule,
-    SideOpening,
-    WidthAdapter,
-    choose_among,
-    junction_creep,
-    lane_reflex,
-    limiter_scale,
-    side_offset,
-)
 from lfdpipe.sim.world2d import RouteProgress
 from lfdpipe.sim.worlds import RangeWorld
-from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, ReactiveReproduce, unseen_scene
+from lfdpipe.tasks.reactive.config import Act, ReactiveConfig, unseen_scene
 from lfdpipe.tasks.reactive.demonstrated import SideWidth
-from lfdpipe.tasks.reactive.policy import Context, action_log_posterior, predict_actions
-from lfdpipe.tasks.reactive.sensing import OnlineSectors
+from lfdpipe.tasks.reactive.runtime import Odometry, RangeScan, ReactivePolicy
 from lfdpipe.tasks.reactive.synth import robot_at, sensor_sim, world_of
 from lfdpipe.tasks.reactive.watch import Watch
 
@@ -105,233 +91,6 @@ def drive_one(
         return _drive(world, cfg, arrays, actions, i, side_width, noise_index, watch)
 
 
-_DRIVER_ARRAYS = ("action_angle", "action_min_s", "action_next", "action_first")
-
-
-def _uses_demonstrated(rep: ReactiveReproduce) -> bool:
-    return rep.transitions or rep.hold_fraction > 0 or rep.commit_turns
-
-
-class _Driver:
-    """The driver's options between the policy and the wheels (state of one run)."""
-
-    def __init__(
-        self,
-        cfg: ReactiveConfig,
-        arrays: dict[str, np.ndarray],
-        n: int,
-        side_width: SideWidth | None,
-    ) -> None:
-        self.rep = rep = cfg.reproduce
-        self.arrays, self.n = arrays, n
-        self.context = Context(cfg.fit.context)
-        self.commands = arrays["action_commands"]
-        _check_model(rep, arrays, side_width)
-        vocab = cfg.actions.actions
-        self.forward = vocab.index(rep.forward_action) if rep.forward_action in vocab else -1
-        self.rate_hz = cfg.scene.scan_rate_hz
-        self.act = -1
-        self.cmd = np.zeros(2)
-        self.hold_until = 0.0
-        self.turn_left = 0.0  # the committed turn's angle (rad; 0: none under way)
-        self.yaw_total = 0.0  # the heading turned so far, unwrapped (rad)
-        self.turn_from = 0.0  # ... when the committed turn began
-        self.turn_done = False
-        self.creeping = False  # a committed turn's junction creep is under way
-        self.offsets: list[float] = []
-        self.front = math.inf
-        self.odo = 0.0  # the odometer (m)
-        self.v = 0.0  # the robot's forward speed now (m/s)
-        self.brake: Callable[[], float] = lambda: 1.0  # the robot's braking now (m/s^2)
-        self.sides = {1: SideOpening(), -1: SideOpening()}  # left (1), right (-1)
-        self.rule = JunctionRule(
-            rep.junction_open_m, rep.junction_window_m, rep.junction_offset_m,
-            rep.junction_arc_deg, rep.junction_creep_mps, 1.0,
-        )  # fmt: skip
-        names = list(cfg.extract.sectors)
-        self.width: WidthAdapter | None = None
-        if rep.width_window > 0 and side_width is not None:
-            left, right = side_width["sectors"]
-            self.i_width = (
-                names.index(rep.width_front_sector) if rep.width_front_sector else -1,
-                names.index(left),
-                names.index(right),
-            )
-            self.width = WidthAdapter(
-                _number(side_width.get("side_sum_m")), float(side_width["walls_within_m"]),
-                rep.width_window, rep.width_front_m, cfg.sensor.max_range_m,
-            )  # fmt: skip
-        self.gmr: GMR | None = None
-        self.scale = np.maximum(np.abs(self.commands).max(axis=0), 1e-9)
-        if rep.forward_from_gmr or rep.choose == "gmr":
-            d = arrays["gmr.means"].shape[1] - 2
-            self.gmr = GMR.from_gmm(
-                arrays["gmr.weights"], arrays["gmr.means"], arrays["gmr.covariances"],
-                np.arange(d), np.array([d, d + 1]),
-            )  # fmt: skip
-
-    def scan(self, online: OnlineSectors) -> None:
-        """Take the last scan: the side offset, the openings, the nearest echo ahead."""
-        rep = self.rep
-        if rep.side_sectors:
-            left, right = (online.nearest(s) for s in rep.side_sectors)
-            self.offsets.append(side_offset(left, right, rep.lane_side_max_m))
-            del self.offsets[:-10]
-            for sgn, near in ((1, left), (-1, right)):
-                self.sides[sgn].scan(near > rep.junction_open_m > 0, self.odo)
-        if rep.limiter_sector:
-            self.front = online.nearest(rep.limiter_sector)
-
-    def turn_progress(self) -> bool:
-        """End a junction creep after its arc and a committed turn after its angle.
-
-        Returns True when a committed turn just ended.
-        """
-        swept = abs(self.yaw_total - self.turn_from)
-        if self.creeping and swept >= math.radians(self.rep.junction_arc_deg):
-            self.creeping = False
-            self.cmd[0] = self.commands[self.act][0]
-        if self.turn_left > 0.0 and swept >= self.turn_left:
-            self.turn_left = 0.0
-            self.turn_done = True
-            return True
-        return False
-
-    def adapt(self, tick: bool) -> Callable[[list[float]], list[float]] | None:
-        """Return the width adaptation of the sector values (None: off)."""
-        width = self.width
-        if width is None:
-            return None
-        observe = tick and self.act == self.forward and self.turn_left == 0.0
-        i_front, i_left, i_right = self.i_width
-
-        def adapted(vals: list[float]) -> list[float]:
-            front = vals[i_front] if i_front >= 0 else math.nan
-            f, left, right = width.read(front, vals[i_left], vals[i_right], observe)
-            out = list(vals)
-            out[i_left], out[i_right] = left, right
-            if i_front >= 0:
-                out[i_front] = f
-            return out
-
-        return adapted
-
-    def tick(self, online: OnlineSectors, decision_tick: bool, t: float) -> int:
-        """Take one scan and decide when it is time; return the action in force.
-
-        A decision every decision tick; between ticks one when a committed turn just
-        ended (and no hold is under way), reading the sectors now and the flag as its
-        last tick left it.
-        """
-        self.scan(online)
-        just_done = self.turn_progress()
-        if decision_tick:
-            return self.decide(self.context.inputs(online.decide(self.adapt(True)), True), t)
-        if just_done and t >= self.hold_until:
-            return self.decide(self.context.inputs(online.peek(self.adapt(False)), False), t)
-        return self.act
-
-    def decide(self, x: np.ndarray, t: float) -> int:
-        """One decision on features ``x``; act on it unless a turn or a hold is under way."""
-        rep = self.rep
-        if rep.choose == "gmr" and self.gmr is not None:
-            # the paper's mapping: the action whose command is nearest to GMR's speeds
-            speeds = self.gmr.predict_mean(x[None, :])[0]
-            d2 = (((self.commands - speeds) / self.scale) ** 2).sum(axis=1)
-            p = np.exp(-0.5 * (d2 - d2.min()))
-        elif rep.transitions:
-            p = np.exp(action_log_posterior(self.arrays, x[None, :], self.n)[0])
-        else:
-            p = None
-        if p is None:
-            a = int(predict_actions(self.arrays, x[None, :], self.n)[0])
-        elif rep.transitions:
-            nxt, first = self.arrays["action_next"], self.arrays["action_first"]
-            a, _ = choose_among(p, self.act, self.turn_done, nxt, first)
-        else:
-            a = int(np.argmax(p))
-        if self.act >= 0 and (self.turn_left > 0.0 or t < self.hold_until):
-            return self.act
-        if a != self.act and rep.hold_fraction > 0:
-            self.hold_until = t + rep.hold_fraction * float(self.arrays["action_min_s"][a])
-        self.act, self.turn_done, self.creeping = a, False, False
-        self.cmd = np.array(self.commands[a], dtype=np.float64)
-        if a == self.forward and self.gmr is not None:
-            # the learned speed: the demonstrations slow down where they turn or stop
-            speed = float(self.gmr.predict_mean(x[None, :])[0, 0])
-            self.cmd[0] = min(self.cmd[0], max(rep.forward_min_mps, speed))
-        angle = float(self.arrays["action_angle"][a]) if rep.commit_turns else 0.0
-        if angle > 0.0:
-            self.turn_left, self.turn_from = angle, self.yaw_total
-            # the robot's braking: its acceleration limit, or for a first-order robot (time
-            # constant tau, stopping from v within v tau) the constant v / (2 tau)
-            rule = dataclasses.replace(self.rule, acc_mps2=self.brake())
-            opened = {sgn: side.at for sgn, side in self.sides.items()}
-            creep = junction_creep(angle, float(self.cmd[1]), self.odo, self.v, opened, rule)
-            if creep is not None:
-                self.cmd[0], self.creeping = creep, True
-        return a
-
-    def command(self) -> tuple[float, float]:
-        """Return the wheel command: the action's, with the reflex and the limiter forward."""
-        rep = self.rep
-        lin, ang = float(self.cmd[0]), float(self.cmd[1])
-        if self.act != self.forward or self.forward < 0:
-            return lin, ang
-        if rep.side_sectors and rep.lane_gain_dps_per_m > 0:
-            ang += lane_reflex(
-                self.offsets, rep.lane_gain_dps_per_m, rep.lane_damping_s, rep.lane_max_dps,
-                self.rate_hz,
-            )  # fmt: skip
-        if rep.limiter_sector:
-            lin *= limiter_scale(self.front, rep.limiter_slow_m, rep.limiter_stop_m)
-        return lin, ang
-
-    def moved(self, dyaw: float, v: float, dt: float) -> None:
-        """Take the robot's step: heading turned (rad), forward speed (m/s), time (s)."""
-        self.yaw_total += dyaw
-        self.v = v
-        self.odo += v * dt
-
-
-def _refuse_commandless(actions: tuple[str, ...], arrays: dict[str, np.ndarray]) -> None:
-    """Raise InputError for an action the closed loop cannot drive (no command)."""
-    missing = [a for a, ok in zip(actions, arrays["action_has_command"], strict=True) if not ok]
-    if missing:
-        raise InputError(
-            f"action {missing[0]!r} has no command for the closed loop: no command was logged "
-            "with it; give it one in [actions.commands]"
-        )
-
-
-def _number(v: Any) -> float:
-    return math.nan if v is None else float(v)
-
-
-def _check_model(
-    rep: ReactiveReproduce, arrays: dict[str, np.ndarray], side_width: SideWidth | None
-) -> None:
-    """Raise InputError when the model lacks what the driver's options read."""
-    if _uses_demonstrated(rep):
-        missing = [k for k in _DRIVER_ARRAYS if k not in arrays]
-        if missing:
-            raise InputError(
-                f"the model has no {missing[0]} (fitted before lfdpipe stored what the "
-                "demonstrations show about the actions): run lfd fit again"
-            )
-    for on, key in ((rep.forward_from_gmr, "forward_from_gmr"), (rep.choose == "gmr", "choose")):
-        if on and "gmr.means" not in arrays:
-            raise InputError(
-                f"reproduce.{key} reads the speeds' GMR, which the model has not: "
-                "fit it with fit.speeds_gmr = true"
-            )
-    if rep.width_window > 0 and side_width is None:
-        raise InputError(
-            "reproduce.width_window reads the demonstrations' width between the walls, which "
-            "the model has not: fit it with fit.width_sectors"
-        )
-
-
 def _drive(
     world: RangeWorld,
     cfg: ReactiveConfig,
@@ -343,20 +102,17 @@ def _drive(
     watch: Watch | None = None,
 ) -> tuple[ReactiveScenario, list[dict[str, Any]], list[Event]]:
     """Drive from start ``i``; the sensor noise is start ``noise_index``'s (default ``i``)."""
-    sc, sen = cfg.scene, cfg.sensor
+    sc = cfg.scene
     noise = i if noise_index is None else noise_index
     rng = np.random.default_rng(cfg.reproduce.seed + 1000 * (noise + 1))
     x0, y0, yaw0 = sc.geometry.starts[i]
     robot = robot_at(cfg, x0, y0, math.radians(yaw0))
     route = RouteProgress(sc.geometry.waypoints, sc.close_loop, x0, y0)
-    online = OnlineSectors(sen, cfg.extract)
     beams = sensor_sim(cfg)
     dt = 1.0 / sc.scan_rate_hz
     every = max(1, round(sc.scan_rate_hz / cfg.extract.rate_hz))
-    _refuse_commandless(actions, arrays)
-    act = 0
-    driver = _Driver(cfg, arrays, len(actions), side_width)
-    driver.brake = robot.brake_mps2
+    policy = ReactivePolicy(cfg, arrays, actions, side_width)
+    odometer = 0.0
     rows: list[dict[str, Any]] = []
     events: list[Event] = []
     min_clear = math.inf
@@ -366,10 +122,11 @@ def _drive(
     for step in range(n_steps):
         true = beams.true_ranges(world, robot.x, robot.y, robot.yaw)
         seen = beams.measure(true, rng)
-        online.push(seen)
-        act = driver.tick(online, step % every == every - 1 or step == 0, step * dt)
-        name = actions[act]
-        lin, ang = driver.command()
+        scan = RangeScan(step * dt, seen, Odometry(odometer, robot.yaw, robot.v))
+        # the simulator's clock: a decision every `every` scans, and on the first
+        decision = policy.act(scan, decide=step % every == every - 1 or step == 0)
+        name = str(decision.action)
+        lin, ang = decision.linear_mps, decision.angular_rps
         if watch is not None:
             was = watch.in_control
             sup = watch.step(step * dt, robot, true, seen, name)
@@ -387,9 +144,8 @@ def _drive(
             {"t_s": round(step * dt, 6), "x": robot.x, "y": robot.y, "yaw": robot.yaw,
              "action": name, "clearance_m": clear}
         )  # fmt: skip
-        yaw = robot.yaw
         robot.step(lin, ang, dt, (1.0, 1.0))
-        driver.moved((robot.yaw - yaw + math.pi) % (2 * math.pi) - math.pi, robot.v, dt)
+        odometer += robot.v * dt
         if world.clearance(robot.x, robot.y) < sc.robot_radius_m:
             status = "collision"
             events.append(

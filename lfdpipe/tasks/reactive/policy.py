@@ -10,6 +10,7 @@ loop call the same functions.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = [
     "fit_classifier",
     "ladder_classifiers",
     "action_log_posterior",
+    "Classifier",
     "predict_actions",
     "command_table",
 ]
@@ -191,6 +193,42 @@ def ladder_classifiers(
 _CHUNK_ROWS = 65536
 
 
+class Classifier:
+    """A stored classifier ready to score: its covariances' Cholesky factors taken once.
+
+    The closed loop and the runtime score one decision at a time; the factors are the
+    same numbers every call, so they are computed once here.
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray], n_actions: int) -> None:
+        self.means = arrays["means"]
+        self.chol = np.linalg.cholesky(arrays["covariances"])
+        self.log_weights = np.log(arrays["weights"])
+        self.component_action = arrays["component_action"]
+        self.n_actions = n_actions
+        self._own = [self.component_action == a for a in range(n_actions)]
+
+    def log_posterior(self, X: npt.ArrayLike) -> Array:
+        """Log P(action | x) of every row, shape (n_samples, n_actions); -inf: unseen action."""
+        x = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        lp = log_gaussian(x, self.means, self.chol) + self.log_weights[None, :]
+        out = np.full((len(x), self.n_actions), -np.inf)
+        for a, own in enumerate(self._own):
+            if own.any():
+                out[:, a] = logsumexp(lp[:, own], axis=1)
+        norm = logsumexp(out, axis=1, keepdims=True)
+        return np.asarray(out - norm, dtype=np.float64)
+
+    def mahalanobis(self, x: npt.ArrayLike, action: int) -> float:
+        """Return the distance of ``x`` from the nearest component of ``action`` (inf: none)."""
+        v = np.asarray(x, dtype=np.float64)
+        best = math.inf
+        for k in np.flatnonzero(self._own[action]):
+            z = np.linalg.solve(self.chol[k], v - self.means[k])
+            best = min(best, float(np.sqrt(z @ z)))
+        return best
+
+
 def action_log_posterior(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> Array:
     """Log P(action | x) for every row, shape (n_samples, n_actions); -inf for unseen actions."""
     x = np.atleast_2d(np.asarray(X, dtype=np.float64))
@@ -200,16 +238,7 @@ def action_log_posterior(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_acti
             for lo in range(0, len(x), _CHUNK_ROWS)
         ]
         return np.concatenate(parts)
-    chol = np.linalg.cholesky(arrays["covariances"])
-    lp = log_gaussian(x, arrays["means"], chol) + np.log(arrays["weights"])[None, :]
-    comp = arrays["component_action"]
-    out = np.full((len(x), n_actions), -np.inf)
-    for a in range(n_actions):
-        own = comp == a
-        if own.any():
-            out[:, a] = logsumexp(lp[:, own], axis=1)
-    norm = logsumexp(out, axis=1, keepdims=True)
-    return np.asarray(out - norm, dtype=np.float64)
+    return Classifier(arrays, n_actions).log_posterior(x)
 
 
 def predict_actions(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> np.ndarray:

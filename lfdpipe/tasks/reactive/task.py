@@ -39,14 +39,16 @@ from lfdpipe.tasks.reactive.config import (
     sensor_kind,
 )
 from lfdpipe.tasks.reactive.features import reactive_features
-from lfdpipe.tasks.reactive.fit import fit_reactive
+from lfdpipe.tasks.reactive.fit import fit_reactive, reactive_meta
 from lfdpipe.tasks.reactive.improve import ReactiveLoop
 from lfdpipe.tasks.reactive.layouts import registered_layouts
 from lfdpipe.tasks.reactive.report import reactive_figures, reactive_headline, reactive_tables
 from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
+from lfdpipe.tasks.reactive.runtime import ReactivePolicy
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
 from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo, topic_rows
+from lfdpipe.tasks.reactive.windows import model_config
 from lfdpipe.tasks.rounds import GivenLogs, given_source
 
 __all__ = ["ReactiveTask"]
@@ -96,6 +98,12 @@ class ReactiveTask(GivenLogs, Task[ReactiveConfig]):
             needs = sensor_kind(c.sensor.kind).geometry is not None
             return {"sensor": to_plain(c.sensor)} if needs else {}
         return super().stage_config(stage, cfg)
+
+    def policy(self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta) -> ReactivePolicy:
+        """Return the policy with the driver of ``[reproduce]``, at the window its fit chose."""
+        m = reactive_meta(meta)
+        c = model_config(self.config(cfg), m.get("settings"))
+        return ReactivePolicy(c, arrays, tuple(m["actions"]), m.get("side_width"))
 
     def ingest_context(self, cfg: Config) -> IngestContext:
         """Return the ring geometry for a PointCloud sensor (``sonar_ring``), else nothing."""

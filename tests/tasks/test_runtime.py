@@ -1,0 +1,129 @@
+"""The policy runtime (``lfdpipe.policy``): a model loaded as the policy that drives.
+
+A corridor log replayed scan by scan through ``load_policy(...).act`` decides at the
+times ``lfd extract`` does, on the same features bit for bit, and picks the action the
+stored model gives those features offline - decision by decision. A bad observation
+is refused with a one-line typed error; a tampered model is not loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lfdpipe.errors import ArtefactError, ObservationError
+from lfdpipe.io.artefacts import load_model
+from lfdpipe.io.episode import EpisodeSignals
+from lfdpipe.policy import Odometry, RangeScan, ReactivePolicy, load_policy, model_location
+from lfdpipe.tasks import load_config
+from lfdpipe.tasks.reactive.policy import predict_actions
+from lfdpipe.tasks.reactive.sensing import readings_from_episode
+from tests.conftest import CONFIGS, copy_run
+
+
+def _reproduced(run: Path) -> tuple[str, int]:
+    """The model ``lfd reproduce`` evaluated in ``run``: name and version."""
+    m = json.loads((run / "05_reproduce" / "metrics.json").read_text())["model"]
+    return str(m["name"]), int(m["version"])
+
+
+def test_a_replayed_log_gets_the_offline_actions_decision_by_decision(corridor_run: Path) -> None:
+    cfg = load_config(CONFIGS / "corridor.toml")
+    name, version = _reproduced(corridor_run)
+    folder = corridor_run / "models" / name / f"v{version:04d}"
+    policy = load_policy(folder, cfg)
+    assert isinstance(policy, ReactivePolicy)
+    arrays, meta = load_model(corridor_run / "models", name, version)
+    feats = pd.read_parquet(corridor_run / "02_extract" / "features.parquet")
+    episodes = pd.read_parquet(corridor_run / "01_ingest" / "episodes.parquet")
+    compared = 0
+    for index, eid in zip(episodes["episode_index"][:2], episodes["episode_id"], strict=False):
+        ep = EpisodeSignals(eid, corridor_run / "01_ingest" / eid)
+        t_ns, raw = readings_from_episode(cfg.sensor, ep)
+        policy.reset()
+        decided = []
+        for t, r in zip(t_ns, raw, strict=True):
+            d = policy.act(RangeScan((int(t) - int(t_ns[0])) / 1e9, r))
+            if d.decided:
+                decided.append(d)
+        rows = feats[feats["episode_index"] == index]
+        # the decision times are extract's, the features bit for bit
+        want_t = (rows["t_ns"].to_numpy() - int(t_ns[0])) / 1e9
+        got_t = np.array([d.decision_t_s for d in decided])
+        assert len(got_t) >= len(want_t) - 1  # the last is taken once a later scan comes
+        n = len(want_t) if len(got_t) >= len(want_t) else len(got_t)
+        np.testing.assert_allclose(got_t[:n], want_t[:n], rtol=0, atol=1e-9)
+        x = rows[list(meta["inputs"])].to_numpy(dtype=np.float64)
+        got_x = np.array([d.features for d in decided[:n]])
+        assert got_x.tobytes() == x[:n].tobytes()
+        # the actions: the stored model's offline predictions, decision by decision
+        offline = np.array(meta["actions"])[predict_actions(arrays, x, len(meta["actions"]))]
+        got = np.array([d.action for d in decided[:n]])
+        assert (got == offline[:n]).all(), int((got != offline[:n]).sum())
+        # and each command is its action's
+        for d in decided[:n]:
+            lin, ang = cfg.actions.commands[str(d.action)]
+            assert (d.linear_mps, d.angular_rps) == (lin, math.radians(ang))
+        compared += n
+    assert compared > 500
+    # the monitor: a state far from every demonstration warns, the demonstrated ones rarely
+    assert np.mean([d.deviation_warning for d in decided]) < 0.05
+    policy.reset()
+    far = np.full(len(cfg.sensor.headings), 4.0)  # a hall: 4 m free all round, never demonstrated
+    d = [policy.act(RangeScan(k * 0.1, far)) for k in range(4)][-1]
+    assert d.decided and d.deviation_warning and d.mahalanobis > policy.monitor_limit
+
+
+def test_a_bad_observation_is_refused_with_one_line(corridor_run: Path) -> None:
+    cfg = load_config(CONFIGS / "corridor.toml")
+    policy = load_policy(corridor_run / "models" / _reproduced(corridor_run)[0], cfg)
+    assert isinstance(policy, ReactivePolicy)
+    n = len(cfg.sensor.headings)
+    ok = np.full(n, 2.0)
+    cases = {
+        "ranges in shape (120,); the config's [sensor] (laserscan) has 121 beams": RangeScan(
+            0.0, ok[:-1]
+        ),
+        "scan time t_s is nan; expected a finite number": RangeScan(math.nan, ok),
+        "ranges are not numbers": RangeScan(0.0, ["a"] * n),
+        "odometry yaw_rad is inf": RangeScan(0.0, ok, Odometry(0.0, math.inf, 0.0)),
+    }
+    for said, obs in cases.items():
+        policy.reset()
+        with pytest.raises(ObservationError) as err:
+            policy.act(obs)
+        assert said in str(err.value) and "\n" not in str(err.value)
+    policy.reset()
+    policy.act(RangeScan(1.0, ok))
+    with pytest.raises(ObservationError, match="older than the last"):
+        policy.act(RangeScan(0.5, ok))
+    # no echo is not an error: NaN, inf and beyond the range are no echo (REP 117)
+    policy.reset()
+    blind = np.r_[np.nan, np.inf, 9.0, -1.0, ok[4:]]
+    assert policy.act(RangeScan(0.0, blind)).action is None  # the window fills first
+    assert policy.act(RangeScan(0.1, blind)).action is not None
+
+
+def test_a_model_is_found_by_name_version_or_folder_and_a_tampered_one_refused(
+    corridor_run: Path, tmp_path: Path
+) -> None:
+    cfg = load_config(CONFIGS / "corridor.toml")
+    name, version = _reproduced(corridor_run)
+    models = corridor_run / "models"
+    assert model_location(f"{name}@{version}", cfg) == (cfg.run_dir / "models", name, version)
+    assert model_location(models / name, cfg) == (models, name, None)
+    assert model_location(models / name / f"v{version:04d}", cfg) == (models, name, version)
+    run = copy_run(corridor_run, tmp_path / "run")
+    npz = run / "models" / name / f"v{version:04d}" / "model.npz"
+    data = bytearray(npz.read_bytes())
+    data[-40] ^= 0xFF
+    npz.write_bytes(bytes(data))
+    with pytest.raises(ArtefactError, match="refused"):
+        load_policy(npz.parent, cfg)
+    with pytest.raises(ArtefactError, match="no such model"):
+        load_policy(tmp_path / "models" / "nothing", cfg)
