@@ -13,7 +13,11 @@ observation and decision are the family's:
   :class:`RangeScan` (the scan's time, its ranges in the config's beam order, odometry
   where the driver turns by angle) in, a :class:`ReactiveDecision` (the action, the
   commanded linear and angular speed, P(action), the monitor's Mahalanobis distance and
-  deviation warning) out.
+  deviation warning) out;
+- frame-skill (:class:`~lfdpipe.tasks.frameskill.runtime.FrameSkillPolicy`): a
+  :class:`ToolObservation` (its time, the tool's position, the task frames' poses with
+  the first of a run) in, a :class:`ToolDecision` (the next control tick's target pose,
+  its GMR covariance and sub-task, the monitor's Mahalanobis distance and warning) out.
 
 A model is loaded only when its digests verify (``lfd models verify``); a bad
 observation raises :class:`~lfdpipe.errors.ObservationError`.
@@ -29,11 +33,12 @@ from lfdpipe.io.artefacts import load_model, parse_ref
 from lfdpipe.sections import Config
 from lfdpipe.tasks import get_task, load_config
 from lfdpipe.tasks.base import Policy
+from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy, ToolDecision, ToolObservation
 from lfdpipe.tasks.reactive.runtime import Odometry, RangeScan, ReactiveDecision, ReactivePolicy
 
 __all__ = [
     "load_policy", "model_location", "Policy", "ReactivePolicy", "RangeScan", "Odometry",
-    "ReactiveDecision",
+    "ReactiveDecision", "FrameSkillPolicy", "ToolObservation", "ToolDecision",
 ]  # fmt: skip
 
 

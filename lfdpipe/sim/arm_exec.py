@@ -32,7 +32,10 @@ import numpy.typing as npt
 from lfdpipe.errors import InputError
 from lfdpipe.io.rollouts import Event
 
-__all__ = ["ArmWorld", "Trajectory", "Rollout", "Control", "execute", "MAX_TOOL_SPEED_MPS"]
+__all__ = [
+    "ArmWorld", "Trajectory", "Rollout", "Control", "execute", "envelope_distance",
+    "MAX_TOOL_SPEED_MPS",
+]  # fmt: skip
 
 #: A bound on how fast any point of the arm or tool moves (m/s), for skipping monitor
 #: ticks in which no contact is possible (the skim's demonstrations peak near 0.5 m/s).
@@ -163,6 +166,14 @@ class _JointTargets:
         return np.asarray((1.0 - u) * self.q_a + u * self.q_b)
 
 
+def envelope_distance(d: Array, cov: Array) -> float:
+    """Return the Mahalanobis length of the tool's offset ``d`` (3,) under a covariance (3, 3).
+
+    The safety monitor's distance, here and in a frame-skill policy at run time.
+    """
+    return float(np.sqrt(max(float(d @ np.linalg.solve(cov, d)), 0.0)))
+
+
 def _deviation(
     out: Rollout, traj: Trajectory, i: int, tcp: Array, dt_tick: float, limit: float,
     min_m: float, deviating: bool,
@@ -175,7 +186,7 @@ def _deviation(
         return deviating
     ref = traj.pos if traj.mean is None else traj.mean
     d = tcp - ref[i]
-    m = float(np.sqrt(max(float(d @ np.linalg.solve(traj.cov[i], d)), 0.0)))
+    m = envelope_distance(d, traj.cov[i])
     out.mahalanobis[i] = m
     off = m > limit and float(np.linalg.norm(d)) > min_m
     if off and not deviating:

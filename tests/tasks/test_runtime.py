@@ -2,8 +2,11 @@
 
 A corridor log replayed scan by scan through ``load_policy(...).act`` decides at the
 times ``lfd extract`` does, on the same features bit for bit, and picks the action the
-stored model gives those features offline - decision by decision. A bad observation
-is refused with a one-line typed error; a tampered model is not loaded.
+stored model gives those features offline - decision by decision. The reach skill,
+given an unseen placement's frames and the tool where the reproduction had it, gives
+tick by tick the target the closed loop commanded next and the monitor's distance it
+measured. A bad observation is refused with a one-line typed error; a tampered model
+is not loaded.
 """
 
 from __future__ import annotations
@@ -19,8 +22,17 @@ import pytest
 from lfdpipe.errors import ArtefactError, ObservationError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.policy import Odometry, RangeScan, ReactivePolicy, load_policy, model_location
+from lfdpipe.policy import (
+    FrameSkillPolicy,
+    Odometry,
+    RangeScan,
+    ReactivePolicy,
+    ToolObservation,
+    load_policy,
+    model_location,
+)
 from lfdpipe.tasks import load_config
+from lfdpipe.tasks.frameskill.reproduce import unseen_scenes
 from lfdpipe.tasks.reactive.policy import predict_actions
 from lfdpipe.tasks.reactive.sensing import readings_from_episode
 from tests.conftest import CONFIGS, copy_run
@@ -127,3 +139,71 @@ def test_a_model_is_found_by_name_version_or_folder_and_a_tampered_one_refused(
         load_policy(npz.parent, cfg)
     with pytest.raises(ArtefactError, match="no such model"):
         load_policy(tmp_path / "models" / "nothing", cfg)
+
+
+def test_the_reach_skill_gives_the_reproductions_targets_and_monitor_tick_by_tick(
+    reach_run: Path,
+) -> None:
+    cfg = load_config(CONFIGS / "reach.toml")
+    name, version = _reproduced(reach_run)
+    policy = load_policy(reach_run / "models" / name / f"v{version:04d}", cfg)
+    assert isinstance(policy, FrameSkillPolicy)
+    rollouts = pd.read_parquet(reach_run / "05_reproduce" / "rollouts.parquet")
+    for scene in unseen_scenes(cfg)[:2]:
+        ro = rollouts[
+            (rollouts["scenario"] == scene.name)
+            & rollouts["ablation"].isna()
+            & (rollouts["mode"] == "autonomous")
+        ]
+        executed = ro[["x", "y", "z"]].to_numpy()
+        frames = {k: v for k, v in scene.pose.items() if k != "world"}
+        policy.reset()
+        got = [
+            policy.act(ToolObservation(i / cfg.extract.rate_hz, p, frames if i == 0 else None))
+            for i, p in enumerate(executed)
+        ]
+        # the target of the next tick is what the closed loop commanded there, and the
+        # monitor reads the executed tool as the executor's monitor did
+        targets = np.array([d.target_m for d in got])
+        assert targets[:-1].tobytes() == ro[["gx", "gy", "gz"]].to_numpy()[1:].tobytes()
+        m = np.array([d.mahalanobis for d in got])
+        assert m.tobytes() == ro["mahalanobis"].to_numpy().tobytes()
+        assert [d.subtask for d in got[:-1]] == list(ro["subtask"])[1:]
+        assert [d.done for d in got].index(True) == len(ro) - 1
+        assert not any(d.deviation_warning for d in got)
+    # the frames moved by 5 cm: planned for again, the skill going on at the same time
+    policy.reset()
+    frames = {k: v for k, v in unseen_scenes(cfg)[0].pose.items() if k != "world"}
+    first = policy.act(ToolObservation(0.0, executed[0], frames))
+    moved = {k: v + np.r_[0.05, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] for k, v in frames.items()}
+    a = policy.act(ToolObservation(2.0, executed[0]))
+    b = policy.act(ToolObservation(2.0, executed[0], moved))
+    assert first.tick == 0 and a.tick == b.tick == 2 * cfg.extract.rate_hz
+    again = policy.cycle(moved).traj.pos[b.tick + 1]
+    assert b.target_m.tobytes() == again.tobytes() and not np.allclose(a.target_m, again)
+
+
+def test_a_bad_tool_observation_is_refused_with_one_line(reach_run: Path) -> None:
+    cfg = load_config(CONFIGS / "reach.toml")
+    policy = load_policy(reach_run / "models" / _reproduced(reach_run)[0], cfg)
+    assert isinstance(policy, FrameSkillPolicy)
+    frames = {k: v for k, v in unseen_scenes(cfg)[0].pose.items() if k != "world"}
+    here = np.array([0.4, 0.0, 0.3])
+    tilted = {**frames, "goal": np.r_[frames["goal"][:3], 1.0, 1.0, 0.0, 0.0]}
+    cases = {
+        "has no frames; the first of a run needs the pose of every frame": ToolObservation(
+            0.0, here
+        ),
+        "no pose of frame 'goal'; the skill uses goal, object": ToolObservation(
+            0.0, here, {"object": frames["object"]}
+        ),
+        "position_m is not finite": ToolObservation(0.0, [0.4, np.nan, 0.3], frames),
+        "position_m has shape (2,); expected (3,)": ToolObservation(0.0, here[:2], frames),
+        "frame goal's quaternion has norm 1.4142": ToolObservation(0.0, here, tilted),
+        "t_s is inf": ToolObservation(math.inf, here, frames),
+    }
+    for said, obs in cases.items():
+        policy.reset()
+        with pytest.raises(ObservationError) as err:
+            policy.act(obs)
+        assert said in str(err.value) and "\n" not in str(err.value), str(err.value)

@@ -35,12 +35,8 @@ from lfdpipe.tasks.frameskill.config import FrameSkillConfig
 from lfdpipe.tasks.frameskill.cycles import Cycle
 from lfdpipe.tasks.frameskill.features import tool_speed
 from lfdpipe.tasks.frameskill.fit import frameskill_log_likelihood, frameskill_meta
-from lfdpipe.tasks.frameskill.reproduce import (
-    TABLETOP_RUNS,
-    FrameSkillScenario,
-    tabletop_plan,
-    unseen_scenes,
-)
+from lfdpipe.tasks.frameskill.reproduce import TABLETOP_RUNS, FrameSkillScenario, unseen_scenes
+from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy
 from lfdpipe.tasks.frameskill.scenes import Cycles, Run, Scene, ScenePlans, drive, scene_cycles
 from lfdpipe.tasks.frameskill.segment import path_ends
 from lfdpipe.tasks.frameskill.synth import RobotPart, record_frameskill_demo
@@ -176,10 +172,8 @@ class TabletopLoop:
     def judge(self, arrays: dict[str, np.ndarray], meta: ModelMeta) -> list[Outcome]:
         """Reproduce every scene as ``lfd reproduce`` does; return the outcomes."""
         cfg, m = self.cfg, frameskill_meta(meta)
-        plans: Cycles = {
-            (sc.name, None): Cycle(tabletop_plan(cfg, arrays, m, sc.pose, False))
-            for sc in self.scenes
-        }
+        policy = FrameSkillPolicy(cfg, arrays, m)
+        plans: Cycles = {(sc.name, None): Cycle(policy.plan(sc.pose)) for sc in self.scenes}
         sp = ScenePlans(cfg, self.scenes, plans, self.urdf, cfg.extract.rate_hz, [])
         r = dataclasses.replace(cfg.reproduce, sweep_limit="")
         cycles, _, _ = scene_cycles(r, sp, TABLETOP_RUNS, cfg.executor, lambda *_: {})

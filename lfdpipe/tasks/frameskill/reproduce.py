@@ -43,12 +43,12 @@ from lfdpipe.schemas import episode_names, read_table
 from lfdpipe.sim._bullet import bullet_client, set_physics
 from lfdpipe.sim.arm import ArmScene, KinematicWorld, PhysicsWorld, Placement
 from lfdpipe.sim.arm_exec import Rollout, Trajectory, execute
-from lfdpipe.sim.retime import SubtaskTiming, joint_path
+from lfdpipe.sim.retime import SubtaskTiming
 from lfdpipe.tasks.base import ReproduceContext
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.cycles import Cycle
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta, frameskill_meta
-from lfdpipe.tasks.frameskill.plan import plan_skill
+from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy, placement_joint_path
 from lfdpipe.tasks.frameskill.scenes import (
     Cycles,
     CycleTiming,
@@ -69,7 +69,7 @@ if TYPE_CHECKING:  # annotations only (Python 3.13's typing has it)
     from typing_extensions import ReadOnly
 
 __all__ = [
-    "reproduce_frameskill", "tabletop_plan", "TABLETOP_RUNS", "unseen_scenes",
+    "reproduce_frameskill", "TABLETOP_RUNS", "unseen_scenes",
     "FrameSkillScenario", "FrameSkillGroup", "FrameSkillTiming",
     "FrameSkillMetrics", "frameskill_metrics",
 ]  # fmt: skip
@@ -122,27 +122,6 @@ def frameskill_metrics(doc: ReproduceMetrics | None) -> FrameSkillMetrics | None
     outputs), so the document is the family's.
     """
     return cast("FrameSkillMetrics | None", doc)
-
-
-def tabletop_plan(
-    cfg: FrameSkillConfig, arrays: dict[str, np.ndarray], meta: FrameSkillMeta,
-    poses: dict[str, np.ndarray], world_only: bool,
-) -> Trajectory:  # fmt: skip
-    """Return the skill's plan for the frames' ``poses``, the demonstrated orientation held."""
-    rate = cfg.extract.rate_hz
-    plan = plan_skill(arrays, meta, poses, list(arrays["durations"]), rate, world_only=world_only)
-    q = arrays["orientation"]
-    q_xyzw = np.array([q[1], q[2], q[3], q[0]], dtype=np.float64)
-    return Trajectory(plan.pos, np.tile(q_xyzw, (len(plan.pos), 1)), list(plan.labels), plan.cov)
-
-
-def _joint_path(
-    cfg: FrameSkillConfig, scene: Scene[None], plan: Cycle
-) -> tuple[np.ndarray, np.ndarray]:
-    """Return the plan's joint path in the placement by IK, and the URDF's velocity limits."""
-    with bullet_client() as cid:
-        world = KinematicWorld(ArmScene(*arm_scene(cfg, cid, scene.pose)))
-        return joint_path(world, plan.traj), world.velocity_limits
 
 
 def _execute(run: Run[FrameSkillConfig, None]) -> tuple[FrameSkillScenario, Rollout]:
@@ -206,7 +185,7 @@ def _replay(feats: pd.DataFrame) -> Callable[[Scene[None]], Cycle]:
 
 
 #: The tabletop's part of the family's scene runs.
-TABLETOP_RUNS = SceneCell(_joint_path, _execute, _score)
+TABLETOP_RUNS = SceneCell(placement_joint_path, _execute, _score)
 
 
 def _rows(ro: Rollout) -> pd.DataFrame:
@@ -349,10 +328,9 @@ def _scenes(
     r = cfg.reproduce
     unseen = unseen_scenes(cfg)
     ablations = [None, "world_frame"] if r.world_baseline else [None]
+    policy = FrameSkillPolicy(cfg, ctx.arrays, meta)  # what lfdpipe.policy gives the robot
     plans: Cycles = {
-        (sc.name, a): Cycle(tabletop_plan(cfg, ctx.arrays, meta, sc.pose, a is not None))
-        for sc in unseen
-        for a in ablations
+        (sc.name, a): Cycle(policy.plan(sc.pose, a is not None)) for sc in unseen for a in ablations
     }
     demos: list[Scene[None]] = []
     if r.sweep_limit or r.training:  # (replay needs training)
@@ -364,7 +342,7 @@ def _scenes(
     # driven ones when there are training scenes)
     swept = demos[: r.sweep_scenes] if r.sweep_scenes else demos
     for sc in driven if r.training else swept if r.sweep_limit else []:
-        plans[(sc.name, None)] = Cycle(tabletop_plan(cfg, ctx.arrays, meta, sc.pose, False))
+        plans[(sc.name, None)] = Cycle(policy.plan(sc.pose))
     urdf = str(resolve_urdf(cfg.robot.urdf, cfg.source.parent))
     sweep_in = None if r.training else demos
     return ScenePlans(cfg, scenes, plans, urdf, cfg.extract.rate_hz, sweep_in)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol, TypeVar, cast
+from typing import Any, Never, Protocol, TypeVar, cast
 
 import numpy as np
 import pandas as pd
@@ -23,6 +23,7 @@ from lfdpipe.tasks.base import (
     Figure,
     HeadlineRow,
     ImproveContext,
+    Policy,
     ReportInputs,
     ReproduceContext,
     Segmentation,
@@ -40,11 +41,12 @@ from lfdpipe.tasks.frameskill.config import (
     Skill,
 )
 from lfdpipe.tasks.frameskill.features import frameskill_features
-from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables
+from lfdpipe.tasks.frameskill.fit import fit_frameskill, fit_tables, frameskill_meta
 from lfdpipe.tasks.frameskill.frames import read_frames
 from lfdpipe.tasks.frameskill.improve import TabletopLoop, record_weak_start
 from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headline
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
+from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 from lfdpipe.tasks.rounds import GivenLogs, given_source
@@ -223,6 +225,12 @@ class TabletopCell(GivenLogs, SkillHooks[FrameSkillConfig]):
         """Return the loop in unseen placements: the demonstrator takes over where one fails."""
         return TabletopLoop(self.config(cfg), ctx)
 
+    def policy(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta
+    ) -> FrameSkillPolicy:
+        """Return the skill that plans for the frames given and reads the plan at each tick."""
+        return FrameSkillPolicy(self.config(cfg), arrays, frameskill_meta(meta))
+
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Measured numbers: TP-GMM against the world frame, the demonstrations."""
         return frameskill_headline(metrics)
@@ -330,6 +338,12 @@ class FrameSkillTask(SkillHooks[Config]):
     def supervisor(self, cfg: Config, ctx: ImproveContext) -> SupervisorLoop:
         """Return the cell's part of the supervisor loop."""
         return self.cell(self.config(cfg)).supervisor(cfg, ctx)
+
+    def policy(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta
+    ) -> Policy[Never, object]:
+        """Return the cell's policy runtime."""
+        return self.cell(self.config(cfg)).policy(cfg, arrays, meta)
 
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Return the cell's headline rows."""
