@@ -828,6 +828,70 @@ def _say_rounds(doc: dict[str, Any], as_json: bool) -> None:
 
 @app.command()
 @handle_errors
+def act(
+    config: ConfigArg,
+    input_path: Annotated[
+        Path,
+        typer.Option(
+            "--input",
+            help="New logs to run the policy along (file or folder).",
+            callback=_absolute,
+        ),
+    ],
+    model: Annotated[
+        str | None,
+        typer.Option(
+            metavar="NAME[@V]", help="The model version (default: the one the config fits)."
+        ),
+    ] = None,
+    run_dir: RunDirOpt = None,
+    force: ForceOpt = False,
+    set_: SetOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Shadow mode: run the policy along new logs as if it drove, beside the operator.
+
+    Writes 08_act/: decisions.parquet (per decision, what the policy would have done and
+    what the operator did), shadow.json (the agreement per action or sub-task and where
+    they part) and shadow.md (the section lfd report adds).
+    """
+    from lfdpipe.stages.act import act as run_act
+
+    cfg = load(config, set_)
+    out = run_dir or cfg.run_dir
+    with stderr.status("act"), listening(_ignore, _say):
+        doc = run_act(cfg, out, input_path, model, force=force)
+    if as_json:
+        print_json(doc)
+        return
+    m = doc["model"]
+    where = f"{m['name']} v{m['version']:04d} along {len(doc['logs'])} logs"
+    if "agreement" in doc:
+        stderr.print(
+            f"act: {where}: {doc['decisions']} decisions, the operator's action "
+            f"({doc['operator']}) at {100 * doc['agreement']:.1f} %, "
+            f"{doc['deviation_warnings']} deviation warnings",
+            markup=False,
+        )
+        for a, v in doc["per_action"].items():
+            stderr.print(f"  {a}: {v['agreed']} of {v['decisions']}", markup=False)
+    else:
+        stderr.print(
+            f"act: {where}: {doc['samples']} samples against the skill's path",
+            markup=False,
+        )
+        for sub, v in doc["per_subtask"].items():
+            stderr.print(
+                f"  {sub}: the operator's tool {1000 * v['median_distance_m']:.1f} mm from the "
+                f"skill's path (median; p95 {1000 * v['p95_distance_m']:.1f} mm), "
+                f"{v['warnings']} beyond the monitor's limit",
+                markup=False,
+            )
+    stderr.print(f"act: {out / '08_act'}", markup=False)
+
+
+@app.command()
+@handle_errors
 def report(
     config: ConfigArg,
     run_dir: RunDirOpt = None,

@@ -80,6 +80,27 @@ def test_the_cli_sets_one_blas_thread_from_any_shell() -> None:
     assert out.stdout.split()[1] == "3"
 
 
+def test_numpy_runs_its_avx2_loops_on_every_x86_machine_unless_the_user_chose() -> None:
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("the AVX-512 loops exist on x86-64 only")
+    probe = (
+        "import os, lfdpipe, numpy; from numpy._core._multiarray_umath import __cpu_features__ "
+        "as f; print(os.environ['NPY_DISABLE_CPU_FEATURES'].replace(' ', ','), f['AVX512_SKX'])"
+    )
+    plain = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"}
+    out = subprocess.run([sys.executable, "-c", probe], env=plain, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["X86_V4,AVX512_ICL,AVX512_SPR", "False"]
+    mine = plain | {"NPY_DISABLE_CPU_FEATURES": ""}  # a value the user chose is kept
+    out = subprocess.run([sys.executable, "-c", probe], env=mine, capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.startswith(" ")  # still empty
+
+
 def test_gui_without_a_display_is_one_clean_error(
     runner: CliRunner, monkeypatch: pytest.MonkeyPatch
 ) -> None:

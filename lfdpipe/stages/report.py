@@ -30,13 +30,14 @@ from lfdpipe.schemas import read_table
 from lfdpipe.sections import PLACEMENT_SECTIONS
 from lfdpipe.stages._manifest import MANIFEST, code_fingerprint, file_record
 from lfdpipe.stages._runner import StagePlan, run_stage
+from lfdpipe.stages.act import shadow_tables
 from lfdpipe.stages.fit import config_model
 from lfdpipe.tasks import Figure, HeadlineRow, ReportInputs, get_task
 
 __all__ = ["report", "plan", "STAGE_DIR"]
 
 STAGE_DIR = "06_report"
-_SOURCES = ("01_ingest", "02_extract", "03_segment", "05_reproduce", "07_improve")
+_SOURCES = ("01_ingest", "02_extract", "03_segment", "05_reproduce", "07_improve", "08_act")
 
 
 def plan(cfg: Config, run_dir: Path) -> StagePlan:
@@ -199,6 +200,7 @@ def _document(
     doc.tables += get_task(cfg.task).tables(cfg, metrics)
     if metrics.get("improve", {}).get("rounds"):
         doc.tables.append(rounds_table(metrics["improve"]))
+    doc.tables += shadow_tables(run_dir)  # lfd act's, when it ran
     doc.provenance = provenance(code_fingerprint())
     doc.config = {k: v for k, v in to_plain(cfg).items() if k not in PLACEMENT_SECTIONS}
     doc.inputs = [(str(d["path"]), str(d["sha256"])) for d in metrics["datasets"]]

@@ -43,6 +43,7 @@ __all__ = [
     "ImproveContext",
     "SupervisorLoop",
     "Policy",
+    "Shadow",
     "ReportInputs",
     "Outcome",
     "Correction",
@@ -167,6 +168,20 @@ class Policy(Protocol[Obs, Dec]):
     def act(self, observation: Obs) -> Dec:
         """Take one observation; return the decision in force after it."""
         ...
+
+
+@dataclass(frozen=True)
+class Shadow:
+    """A policy run along logs without acting (``lfd act``): per decision, and in sum.
+
+    ``rows``: one per decision, what the policy would have done beside what the
+    operator did; ``summary``: the agreement (per action or sub-task) and where they
+    part; ``tables``: the report's section (``lfd report`` adds it).
+    """
+
+    rows: pd.DataFrame
+    summary: dict[str, Json]
+    tables: list[Table]
 
 
 class SupervisorLoop(Protocol):
@@ -394,6 +409,13 @@ class Task(ABC, Generic[C]):
         Its observation type is the family's own (a scan, a tool pose with its frames).
         """
         raise InputError(f"task {self.name!r} has no policy runtime")
+
+    def shadow(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta,
+        episodes: list[EpisodeSignals],
+    ) -> Shadow:  # fmt: skip
+        """Run the policy along ingested episodes as if it drove (``lfd act``)."""
+        raise InputError(f"task {self.name!r} has no shadow mode (lfd act)")
 
     # report ------------------------------------------------------------------------
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:

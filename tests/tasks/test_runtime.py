@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from typer.testing import CliRunner
 
+from lfdpipe.cli import app
 from lfdpipe.errors import ArtefactError, ObservationError
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.episode import EpisodeSignals
@@ -207,3 +209,77 @@ def test_a_bad_tool_observation_is_refused_with_one_line(reach_run: Path) -> Non
         with pytest.raises(ObservationError) as err:
             policy.act(obs)
         assert said in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
+def test_lfd_act_puts_the_policy_beside_the_operator_on_new_corridor_logs(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    config = str(CONFIGS / "corridor.toml")
+    fresh = tmp_path / "fresh"
+    res = runner.invoke(
+        app, ["synth", config, "--demos", "2", "--seed", "300", "--out", str(fresh)]
+    )
+    assert res.exit_code == 0, res.output
+    run = copy_run(corridor_run, tmp_path / "run")
+    name, version = _reproduced(run)
+    args = ["act", config, "--run-dir", str(run), "--input", str(fresh / "initial")]
+    res = runner.invoke(app, [*args, "--model", f"{name}@{version}", "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    rows = pd.read_parquet(run / "08_act" / "decisions.parquet")
+    assert doc["decisions"] == len(rows) > 800 and doc["logs"] == ["run_000", "run_001"]
+    # every decision: the policy's action beside the logged label, agreement as counted
+    assert set(rows["operator_action"]) <= set(cfg_actions := doc["per_action"])
+    assert doc["agreement"] == round(float(rows["agree"].mean()), 4)
+    assert 0.7 < doc["agreement"] < 1.0  # held-out logs: the policy is no copy of the operator
+    for a, v in doc["per_action"].items():
+        own = rows[rows["operator_action"] == a]
+        assert v["decisions"] == len(own) and v["agreed"] == int(own["agree"].sum())
+        assert sum(v["policy_chose"].values()) == len(own)
+    assert cfg_actions.keys() <= {"forward", "veer_right", "veer_left", "turn_left"}
+    longest = doc["longest_disagreements"][0]
+    off = rows[(rows["episode"] == longest["episode"]) & ~rows["agree"]]
+    assert longest["from_s"] in set(off["t_s"].round(3))
+    # the report's section; a rerun is up to date
+    md = (run / "08_act" / "shadow.md").read_text()
+    assert f"Shadow mode, {name} v{version:04d} along initial: agreement per action" in md
+    assert runner.invoke(app, ["report", config, "--run-dir", str(run)]).exit_code == 0
+    assert "agreement per action" in (run / "06_report" / "report.md").read_text()
+    res = runner.invoke(app, [*args, "--json"])
+    assert res.exit_code == 0 and json.loads(res.stdout)["up_to_date"]
+    # logs of another scanner: one line, exit 1, the last shadow run left as it was
+    res = runner.invoke(app, [*args, "--set", "sensor.beams=120", "--force"])
+    assert res.exit_code == 1 and "120" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert (run / "08_act" / "shadow.md").read_text() == md
+
+
+def test_lfd_act_holds_the_operators_reach_against_the_skills_path(
+    reach_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    config = str(CONFIGS / "reach.toml")
+    fresh = tmp_path / "fresh"
+    res = runner.invoke(
+        app, ["synth", config, "--demos", "2", "--seed", "300", "--out", str(fresh)]
+    )
+    assert res.exit_code == 0, res.output
+    run = copy_run(reach_run, tmp_path / "run")
+    res = runner.invoke(
+        app, ["act", config, "--run-dir", str(run), "--input", str(fresh / "initial"), "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    rows = pd.read_parquet(run / "08_act" / "decisions.parquet")
+    assert doc["samples"] == len(rows) and set(doc["per_subtask"]) == {
+        "approach",
+        "transport",
+        "place",
+    }
+    for sub, v in doc["per_subtask"].items():
+        own = rows[rows["subtask"] == sub]
+        assert v["median_distance_m"] == round(float(own["distance_m"].median()), 4)
+        # a new demonstration of the same task: the operator within a few cm of the skill
+        assert v["median_distance_m"] < 0.02 and v["subtask_agreement"] > 0.9
+    # the skill's cycle is retimed for the arm: faster than the operator's
+    for t in doc["cycle_times"]:
+        assert 0 < t["skill_s"] < t["operator_s"]
+    assert "the operator against the skill's path" in (run / "08_act" / "shadow.md").read_text()

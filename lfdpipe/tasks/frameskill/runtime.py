@@ -69,8 +69,9 @@ class ToolDecision:
     ``tick``: the control tick the observation's time falls on (from the run's first
     observation, at ``extract.rate_hz``); ``target_m``, ``target_quat_xyzw``,
     ``covariance`` (GMR, 3 x 3) and ``subtask`` are those of the next tick, held at the
-    last once the skill is ``done``. ``mahalanobis``: the tool's distance from the
-    skill's mean now; ``deviation_warning`` beyond ``reproduce.deviation_limit`` and
+    last once the skill is ``done``. ``expected_m``: where the skill has the tool now (the
+    monitor's reference); ``mahalanobis``: the tool's distance from it under the GMR
+    covariance; ``deviation_warning`` beyond ``reproduce.deviation_limit`` and
     ``reproduce.deviation_min_m`` together (the executor's monitor).
     """
 
@@ -80,6 +81,7 @@ class ToolDecision:
     target_m: Array
     target_quat_xyzw: Array
     covariance: Array
+    expected_m: Array
     mahalanobis: float
     deviation_warning: bool
     done: bool
@@ -148,6 +150,11 @@ class FrameSkillPolicy:
         urdf = str(resolve_urdf(self.cfg.robot.urdf, Path(self.cfg.source).parent))
         (rt,) = retimings(r, [plan.traj], [path], urdf, self.rate_hz, [plan.extra])
         return retime_cycle(rt)
+
+    @property
+    def planned(self) -> Cycle | None:
+        """The cycle the run follows (None before its first observation)."""
+        return self._cycle
 
     def reset(self) -> None:
         """Forget the run: the next :meth:`act` starts a new cycle with its frames."""
@@ -220,15 +227,16 @@ class FrameSkillPolicy:
         now, nxt = min(tick, n - 1), min(tick + 1, n - 1)
         c = self.control
         dist, warn = math.nan, False
+        ref = traj.pos if traj.mean is None else traj.mean
         if traj.cov is not None:
-            ref = traj.pos if traj.mean is None else traj.mean
             d = pos - ref[now]
             dist = envelope_distance(d, traj.cov[now])
             warn = dist > c.deviation_limit and float(np.linalg.norm(d)) > c.min_deviation_m
         cov = traj.cov[nxt] if traj.cov is not None else np.full((3, 3), np.nan)
         return ToolDecision(
-            t_s=float(obs.t_s), tick=tick, subtask=traj.label[nxt], target_m=traj.pos[nxt].copy(),
-            target_quat_xyzw=traj.quat[nxt].copy(), covariance=np.array(cov), mahalanobis=dist,
+            t_s=float(obs.t_s), tick=tick, subtask=traj.label[nxt],
+            target_m=traj.pos[nxt].copy(), target_quat_xyzw=traj.quat[nxt].copy(),
+            covariance=np.array(cov), expected_m=ref[now].copy(), mahalanobis=dist,
             deviation_warning=warn, done=tick + 1 >= n,
         )  # fmt: skip
 

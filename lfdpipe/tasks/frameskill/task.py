@@ -27,6 +27,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    Shadow,
     SupervisorLoop,
     SynthBatch,
     SynthRecord,
@@ -48,6 +49,7 @@ from lfdpipe.tasks.frameskill.report import frameskill_figures, frameskill_headl
 from lfdpipe.tasks.frameskill.reproduce import reproduce_frameskill
 from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy
 from lfdpipe.tasks.frameskill.segment import segment_frameskill
+from lfdpipe.tasks.frameskill.shadow import frameskill_shadow
 from lfdpipe.tasks.frameskill.synth import TOPICS, record_frameskill_demo
 from lfdpipe.tasks.rounds import GivenLogs, given_source
 
@@ -231,6 +233,13 @@ class TabletopCell(GivenLogs, SkillHooks[FrameSkillConfig]):
         """Return the skill that plans for the frames given and reads the plan at each tick."""
         return FrameSkillPolicy(self.config(cfg), arrays, frameskill_meta(meta))
 
+    def shadow(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta,
+        episodes: list[EpisodeSignals],
+    ) -> Shadow:  # fmt: skip
+        """Run the skill along the logs: its targets beside the operator's tool."""
+        return frameskill_shadow(self.policy(cfg, arrays, meta), episodes)
+
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Measured numbers: TP-GMM against the world frame, the demonstrations."""
         return frameskill_headline(metrics)
@@ -344,6 +353,13 @@ class FrameSkillTask(SkillHooks[Config]):
     ) -> Policy[Never, object]:
         """Return the cell's policy runtime."""
         return self.cell(self.config(cfg)).policy(cfg, arrays, meta)
+
+    def shadow(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta,
+        episodes: list[EpisodeSignals],
+    ) -> Shadow:  # fmt: skip
+        """Run the cell's policy along the logs (``lfd act``)."""
+        return self.cell(self.config(cfg)).shadow(cfg, arrays, meta, episodes)
 
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:
         """Return the cell's headline rows."""

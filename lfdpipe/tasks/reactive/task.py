@@ -27,6 +27,7 @@ from lfdpipe.tasks.base import (
     ReportInputs,
     ReproduceContext,
     Segmentation,
+    Shadow,
     SupervisorLoop,
     SynthRecord,
     Table,
@@ -47,6 +48,7 @@ from lfdpipe.tasks.reactive.reproduce import reproduce_reactive
 from lfdpipe.tasks.reactive.runtime import ReactivePolicy
 from lfdpipe.tasks.reactive.segment import segment_reactive
 from lfdpipe.tasks.reactive.sensing import geometry
+from lfdpipe.tasks.reactive.shadow import reactive_shadow
 from lfdpipe.tasks.reactive.synth import TOPICS, record_reactive_demo, topic_rows
 from lfdpipe.tasks.reactive.windows import model_config
 from lfdpipe.tasks.rounds import GivenLogs, given_source
@@ -104,6 +106,13 @@ class ReactiveTask(GivenLogs, Task[ReactiveConfig]):
         m = reactive_meta(meta)
         c = model_config(self.config(cfg), m.get("settings"))
         return ReactivePolicy(c, arrays, tuple(m["actions"]), m.get("side_width"))
+
+    def shadow(
+        self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta,
+        episodes: list[EpisodeSignals],
+    ) -> Shadow:  # fmt: skip
+        """Run the policy along the logs: its action beside the operator's, per decision."""
+        return reactive_shadow(self.policy(cfg, arrays, meta), episodes)
 
     def ingest_context(self, cfg: Config) -> IngestContext:
         """Return the ring geometry for a PointCloud sensor (``sonar_ring``), else nothing."""
