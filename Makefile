@@ -146,8 +146,8 @@ bench: $(STAMP)
 	@for f in tests/bench/bench_*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 lint: $(STAMP)
-	$(BIN)/ruff check lfdpipe tests
-	$(BIN)/ruff format --check lfdpipe tests
+	$(BIN)/ruff check lfdpipe tests examples
+	$(BIN)/ruff format --check lfdpipe tests examples
 	$(BIN)/mypy
 
 # Regenerate the sample datasets byte-for-byte from configs and seeds.

@@ -35,9 +35,9 @@ from lfdpipe.policy import (
 )
 from lfdpipe.tasks import load_config
 from lfdpipe.tasks.frameskill.reproduce import unseen_scenes
-from lfdpipe.tasks.reactive.policy import predict_actions
+from lfdpipe.tasks.reactive.policy import Classifier, fit_classifier, predict_actions
 from lfdpipe.tasks.reactive.sensing import readings_from_episode
-from tests.conftest import CONFIGS, copy_run
+from tests.conftest import CONFIGS, DATASETS, ROOT, copy_run
 
 
 def _reproduced(run: Path) -> tuple[str, int]:
@@ -283,3 +283,49 @@ def test_lfd_act_holds_the_operators_reach_against_the_skills_path(
     for t in doc["cycle_times"]:
         assert 0 < t["skill_s"] < t["operator_s"]
     assert "the operator against the skill's path" in (run / "08_act" / "shadow.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("script", "log", "fixture", "model"),
+    [
+        ("deploy_corridor.py", "corridor/initial/run_000.mcap", "corridor_run", "corridor-policy"),
+        ("deploy_reach.py", "reach/initial/demo_000.mcap", "reach_run", "reach-tpgmm"),
+    ],
+)
+def test_the_deployment_examples_drive_from_a_replayed_log(
+    script: str, log: str, fixture: str, model: str, request: pytest.FixtureRequest
+) -> None:
+    import subprocess
+    import sys
+
+    run: Path = request.getfixturevalue(fixture)
+    folder = run / "models" / model
+    cmd = [sys.executable, str(ROOT / "examples" / script), str(DATASETS / log), str(folder)]
+    out = subprocess.run([*cmd, "--fast"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    if script == "deploy_corridor.py":  # a decision every 0.2 s of a 77 s lap
+        assert len(lines) > 300 and lines[0].split()[:3] == ["0.10", "s", "forward"]
+    else:  # every tenth tick of the skill, through its three sub-tasks to the end
+        assert [ln.split()[2] for ln in (lines[0], lines[-1])] == ["approach", "place"]
+
+
+@pytest.mark.parametrize("k_max", [3, 8])
+def test_one_query_scores_as_the_batch_does_bit_for_bit(k_max: int) -> None:
+    # per action k_max components or fewer (one action none): the one-query path sums
+    # padded rows below 8 components and each action's own from 8 on
+    rng = np.random.default_rng(k_max)
+    # each action ten separate clusters: BIC takes every component k_max allows
+    centres = rng.uniform(-20, 20, (3, 10, 2))
+    X = np.vstack([rng.normal(c, 0.2, (40, 2)) for c in centres.reshape(-1, 2)])
+    y = np.repeat([0, 1, 3], 400)
+    arrays, chosen = fit_classifier(X, y, 4, k_max, 1e-4)
+    assert set(chosen.values()) == {k_max}
+    clf = Classifier(arrays, 4)
+    for x in rng.uniform(-20, 20, (50, 2)):
+        logp, quad = clf.score(x)
+        assert logp.tobytes() == clf.log_posterior(x[None, :])[0].tobytes()
+        assert logp[2] == -np.inf
+        diff = x - arrays["means"]
+        want = [d @ np.linalg.solve(c, d) for d, c in zip(diff, arrays["covariances"], strict=True)]
+        np.testing.assert_allclose(quad, want, rtol=1e-9)

@@ -31,6 +31,7 @@ __all__ = [
 ]
 
 Array = npt.NDArray[np.float64]
+_LOG2PI = float(np.log(2 * np.pi))  # log_gaussian's
 
 
 def with_context(X: npt.ArrayLike, position: npt.ArrayLike, n: int) -> Array:
@@ -207,26 +208,63 @@ class Classifier:
         self.component_action = arrays["component_action"]
         self.n_actions = n_actions
         self._own = [self.component_action == a for a in range(n_actions)]
+        self._logdet = 2.0 * np.log(np.diagonal(self.chol, axis1=1, axis2=2)).sum(axis=1)
+        # one query's per-action sums in one logsumexp: each action's components in a row,
+        # padded with -inf (index K). Only while every row is shorter than 8: numpy sums
+        # fewer than 8 terms one after another, so a padded row (+ 0.0) is summed exactly
+        # as the action's own; from 8 on it sums in blocks and the padding would regroup
+        self._present = [a for a, own in enumerate(self._own) if own.any()]
+        rows = [np.flatnonzero(self._own[a]) for a in self._present]
+        width = max((len(r) for r in rows), default=0)
+        self._rows: np.ndarray | None = None
+        if 0 < width < 8:
+            K = len(self.component_action)
+            self._rows = np.array([np.r_[r, np.full(width - len(r), K)] for r in rows])
 
     def log_posterior(self, X: npt.ArrayLike) -> Array:
         """Log P(action | x) of every row, shape (n_samples, n_actions); -inf: unseen action."""
         x = np.atleast_2d(np.asarray(X, dtype=np.float64))
         lp = log_gaussian(x, self.means, self.chol) + self.log_weights[None, :]
-        out = np.full((len(x), self.n_actions), -np.inf)
+        return self._posterior(lp)
+
+    def _posterior(self, lp: Array) -> Array:
+        out = np.full((len(lp), self.n_actions), -np.inf)
         for a, own in enumerate(self._own):
             if own.any():
                 out[:, a] = logsumexp(lp[:, own], axis=1)
         norm = logsumexp(out, axis=1, keepdims=True)
         return np.asarray(out - norm, dtype=np.float64)
 
-    def mahalanobis(self, x: npt.ArrayLike, action: int) -> float:
-        """Return the distance of ``x`` from the nearest component of ``action`` (inf: none)."""
+    def score(self, x: npt.ArrayLike) -> tuple[Array, Array]:
+        """Return log P(action | x) and the squared distances from every component, of one x.
+
+        ``x`` (D,); the log posterior (n_actions,), the squared Mahalanobis distances (K,).
+
+        :func:`~lfdpipe.models.gmr.log_gaussian`'s numbers for one query in one batched
+        solve over the components (its loop solves each in turn; the same LAPACK call per
+        component, so the same bits), at a tenth of the time.
+        """
         v = np.asarray(x, dtype=np.float64)
-        best = math.inf
-        for k in np.flatnonzero(self._own[action]):
-            z = np.linalg.solve(self.chol[k], v - self.means[k])
-            best = min(best, float(np.sqrt(z @ z)))
-        return best
+        diff = v[None, :] - self.means  # (K, D)
+        z = np.ascontiguousarray(np.linalg.solve(self.chol, diff[:, :, None])[:, :, 0])[None]
+        quad = np.einsum("nkd,nkd->nk", z, z)
+        D = self.means.shape[1]
+        lg = -0.5 * (quad + self._logdet[None, :] + D * _LOG2PI)
+        lp = np.asarray(lg, dtype=np.float64) + self.log_weights[None, :]
+        if self._rows is None:
+            return self._posterior(lp)[0], quad[0]
+        out = np.full((1, self.n_actions), -np.inf)
+        out[0, self._present] = logsumexp(np.append(lp[0], -np.inf)[self._rows], axis=1)
+        norm = logsumexp(out, axis=1, keepdims=True)
+        return np.asarray(out - norm, dtype=np.float64)[0], quad[0]
+
+    def mahalanobis(self, quad: Array, action: int) -> float:
+        """Return the distance from the nearest component of ``action`` (inf: none).
+
+        ``quad``: :meth:`score`'s squared distances.
+        """
+        own = quad[self._own[action]]
+        return float(np.sqrt(own.min())) if own.size else math.inf
 
 
 def action_log_posterior(arrays: dict[str, np.ndarray], X: npt.ArrayLike, n_actions: int) -> Array:

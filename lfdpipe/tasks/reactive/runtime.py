@@ -174,6 +174,7 @@ class _Driver:
         self.act = -1
         self.p_act = math.nan  # P(action | x) of the decision in force
         self.x = np.empty(0)  # the features of the last decision
+        self.quad = np.empty(0)  # ... their squared Mahalanobis distance from every component
         self.cmd = np.zeros(2)
         self.hold_until = 0.0
         self.turn_left = 0.0  # the committed turn's angle (rad; 0: none under way)
@@ -275,7 +276,7 @@ class _Driver:
         """One decision on features ``x``; act on it unless a turn or a hold is under way."""
         rep = self.rep
         self.x = x
-        logp = self.classifier.log_posterior(x[None, :])[0]
+        logp, self.quad = self.classifier.score(x)
         if rep.choose == "gmr" and self.gmr is not None:
             # the paper's mapping: the action whose command is nearest to GMR's speeds
             speeds = self.gmr.predict_mean(x[None, :])[0]
@@ -432,7 +433,7 @@ class ReactivePolicy:
     def _tick(self, t: float) -> None:
         self.driver.tick(self.online, t)
         self._decided, self._at = True, t
-        self._dist = self.classifier.mahalanobis(self.driver.x, self.driver.act)
+        self._dist = self.classifier.mahalanobis(self.driver.quad, self.driver.act)
 
     def act(self, obs: RangeScan, decide: bool | None = None) -> ReactiveDecision:
         """Take one scan and return the command in force after it.
@@ -472,7 +473,7 @@ class ReactivePolicy:
         elif just_done and obs.t_s >= dr.hold_until and self._decided:
             dr.between(self.online, obs.t_s)
             self._at = obs.t_s
-            self._dist = self.classifier.mahalanobis(dr.x, dr.act)
+            self._dist = self.classifier.mahalanobis(dr.quad, dr.act)
             decided = True
         return self._decision(obs.t_s, decided)
 
