@@ -408,14 +408,14 @@ class Task(ABC, Generic[C]):
 
         Its observation type is the family's own (a scan, a tool pose with its frames).
         """
-        raise InputError(f"task {self.name!r} has no policy runtime")
+        raise InputError(f"{self.name!r} has no policy runtime (lfdpipe.policy, lfd act)")
 
     def shadow(
         self, cfg: Config, arrays: dict[str, np.ndarray], meta: ModelMeta,
         episodes: list[EpisodeSignals],
     ) -> Shadow:  # fmt: skip
         """Run the policy along ingested episodes as if it drove (``lfd act``)."""
-        raise InputError(f"task {self.name!r} has no shadow mode (lfd act)")
+        raise InputError(f"{self.name!r} has no shadow mode (lfd act)")
 
     # report ------------------------------------------------------------------------
     def headline(self, cfg: Config, metrics: RunMetrics) -> list[HeadlineRow]:

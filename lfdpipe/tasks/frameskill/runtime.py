@@ -18,6 +18,7 @@ again, the skill going on at the same time along the new path.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,7 +166,7 @@ class FrameSkillPolicy:
 
     def _check(self, obs: ToolObservation) -> tuple[Array, dict[str, np.ndarray] | None]:
         t = obs.t_s
-        if not isinstance(t, (int, float)) or not math.isfinite(t):
+        if not isinstance(t, numbers.Real) or not math.isfinite(t):
             raise ObservationError(f"tool observation t_s is {t!r}; expected a finite number")
         if t < self._last:
             raise ObservationError(

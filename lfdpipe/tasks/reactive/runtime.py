@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -389,7 +390,7 @@ class ReactivePolicy:
     def _check(self, obs: RangeScan) -> tuple[int, Array]:
         """Return the scan's time (ns) and cleaned ranges, or raise ObservationError."""
         t = obs.t_s
-        if not isinstance(t, (int, float)) or not math.isfinite(t):
+        if not isinstance(t, numbers.Real) or not math.isfinite(t):
             raise ObservationError(f"scan time t_s is {t!r}; expected a finite number of seconds")
         t_ns = round(t * 1e9)
         if self._last_ns is not None and t_ns < self._last_ns:
@@ -415,7 +416,7 @@ class ReactivePolicy:
         if odo is not None:
             for key in ("distance_m", "yaw_rad", "speed_mps"):
                 v = getattr(odo, key)
-                if not isinstance(v, (int, float)) or not math.isfinite(v):
+                if not isinstance(v, numbers.Real) or not math.isfinite(v):
                     raise ObservationError(
                         f"scan at t_s {t:.6f}: odometry {key} is {v!r}; expected a finite number"
                     )
