@@ -29,7 +29,7 @@ from lfdpipe.report.scenarios import GroupCounts, first_deviation
 
 __all__ = [
     "Table", "Document", "scene_table", "event_table", "confusion_table", "provenance", "of",
-    "plural",
+    "plural", "table_markdown",
 ]  # fmt: skip
 
 #: packages whose versions decide the numbers (the provenance block lists them)
@@ -69,13 +69,7 @@ class Document:
         for name, caption in self.figures:
             lines += [f"![{md(_alt(caption))}](figures/{name})", "", caption, ""]
         for t in self.tables:
-            lines += [f"## {t.title}", ""]
-            if t.rows:
-                lines += ["| " + " | ".join(t.header) + " |", "|" + "---|" * len(t.header)]
-                lines += ["| " + " | ".join(md(c) for c in r) + " |" for r in t.rows]
-                lines.append("")
-            if t.note:
-                lines += [t.note, ""]
+            lines += table_markdown(t)
         lines += ["## Provenance", ""]
         lines += [f"- {k}: {v}" for k, v in self.provenance]
         lines += ["", "Inputs (sha256):", ""]
@@ -120,6 +114,18 @@ class Document:
         parts.append(e(json.dumps(self.config, indent=2, sort_keys=True, default=str)))
         parts.append("</pre></details></body></html>")
         return "\n".join(parts) + "\n"
+
+
+def table_markdown(t: Table) -> list[str]:
+    """Return a table as Markdown lines: its title as a section, the rows, the note."""
+    lines = [f"## {t.title}", ""]
+    if t.rows:
+        lines += ["| " + " | ".join(t.header) + " |", "|" + "---|" * len(t.header)]
+        lines += ["| " + " | ".join(_md_cell(c) for c in r) + " |" for r in t.rows]
+        lines.append("")
+    if t.note:
+        lines += [t.note, ""]
+    return lines
 
 
 def _md_cell(text: str) -> str:

@@ -25,7 +25,7 @@ from lfdpipe.config import section_names
 from lfdpipe.errors import ArtefactError, InputError
 from lfdpipe.io.artefacts import load_model, model_json, parse_ref
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.report.document import Table
+from lfdpipe.report.document import Table, table_markdown
 from lfdpipe.sections import PLACEMENT_SECTIONS, Config
 from lfdpipe.stages import ingest as ingest_stage
 from lfdpipe.stages._manifest import file_record
@@ -40,8 +40,8 @@ SHADOW = "shadow.json"
 SECTION = "shadow.md"
 
 
-def _model(cfg: Config, run_dir: Path, model: str | None) -> tuple[str, int]:
-    """Return the model (name, version) the stage runs: ``--model``, else the config's fit."""
+def _model(cfg: Config, run_dir: Path, model: str | None) -> tuple[str, int, Path]:
+    """Return the model the stage runs (``--model``, else the config's fit) and its json."""
     if model:
         name, version = parse_ref(model)
     else:
@@ -50,39 +50,29 @@ def _model(cfg: Config, run_dir: Path, model: str | None) -> tuple[str, int]:
     if found is None:
         what = f"{name}@{version}" if version else name
         raise ArtefactError(f"{run_dir / 'models'}: no model {what} (see lfd models list)")
-    return name, int(found.parent.name.lstrip("v"))
+    return name, int(found.parent.name.lstrip("v")), found
+
+
+def shadow_tables_of(tables: list[dict[str, Any]]) -> list[Table]:
+    """Return ``shadow.json``'s tables as report tables."""
+    return [
+        Table(t["title"], tuple(t["header"]), [tuple(r) for r in t["rows"]], t["note"])
+        for t in tables
+    ]
 
 
 def shadow_tables(run_dir: Path) -> list[Table]:
     """Return the report section of the run's last ``lfd act`` (none if it has not run)."""
     try:
         doc = json.loads((run_dir / STAGE_DIR / SHADOW).read_text())
-        return [
-            Table(t["title"], tuple(t["header"]), [tuple(r) for r in t["rows"]], t["note"])
-            for t in doc["tables"]
-        ]
+        return shadow_tables_of(doc["tables"])
     except (OSError, ValueError, KeyError, TypeError):
         return []
 
 
-def _markdown(tables: list[dict[str, Any]]) -> str:
-    lines = []
-    for t in tables:
-        lines += [f"## {t['title']}", ""]
-        if t["rows"]:
-            lines += ["| " + " | ".join(t["header"]) + " |", "|" + "---|" * len(t["header"])]
-            lines += ["| " + " | ".join(r) + " |" for r in t["rows"]]
-            lines.append("")
-        if t["note"]:
-            lines += [t["note"], ""]
-    return "\n".join(lines)
-
-
 def plan(cfg: Config, run_dir: Path, model: str | None, input_path: Path) -> StagePlan:
     """Return the stage folder, input records and config this stage would run with."""
-    name, version = _model(cfg, run_dir, model)
-    found = model_json(run_dir / "models", name, version)
-    assert found is not None
+    name, version, found = _model(cfg, run_dir, model)
     logs = ingest_stage.plan(cfg, run_dir / STAGE_DIR / "_logs", input_path)
     inputs = [file_record(found, run_dir), *logs.inputs]
     config: dict[str, Any] = {"task": cfg.task, "model": f"{name}@{version}"}
@@ -115,7 +105,7 @@ def act(
     if not input_path.exists():
         raise InputError(f"{input_path}: no such file or folder (lfd act --input: the logs)")
     the_plan = plan(cfg, run_dir, model, input_path)
-    name, version = _model(cfg, run_dir, model)
+    name, version, _ = _model(cfg, run_dir, model)
     task = get_task(cfg.task)
 
     def build(tmp: Path) -> dict[str, object]:
@@ -141,7 +131,8 @@ def act(
             **shadow.summary, "tables": tables,
         }  # fmt: skip
         (tmp / SHADOW).write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-        (tmp / SECTION).write_text(_markdown(tables))
+        section = [line for t in shadow_tables_of(tables) for line in table_markdown(t)]
+        (tmp / SECTION).write_text("\n".join(section))
         return {"model": {"name": name, "version": version}}
 
     return run_stage(the_plan, build, force, result=SHADOW)

@@ -180,7 +180,7 @@ class Shadow:
     """
 
     rows: pd.DataFrame
-    summary: dict[str, Json]
+    summary: Mapping[str, object]  # the family's TypedDict, written as JSON
     tables: list[Table]
 
 

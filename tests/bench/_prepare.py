@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,12 +20,9 @@ from lfdpipe.tasks import load_config
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def fitted(task: str) -> tuple[Config, dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """Return the config, model arrays, model.json and the run's small tables for ``task``.
-
-    The tables (``segments``, ``frames`` when the task has them) are read before the
-    scratch folder goes.
-    """
+@contextmanager
+def fitted_run(task: str) -> Iterator[tuple[Config, Path]]:
+    """Yield the config and a scratch run of ``task`` on its sample data, fitted."""
     cfg = load_config(ROOT / "configs" / f"{task}.toml")
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp)
@@ -31,6 +30,16 @@ def fitted(task: str) -> tuple[Config, dict[str, Any], dict[str, Any], dict[str,
         extract(cfg, run)
         segment(cfg, run)
         fit(cfg, run)
+        yield cfg, run
+
+
+def fitted(task: str) -> tuple[Config, dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Return the config, model arrays, model.json and the run's small tables for ``task``.
+
+    The tables (``segments``, ``frames`` when the task has them) are read before the
+    scratch folder goes.
+    """
+    with fitted_run(task) as (cfg, run):
         arrays, meta = load_model(run / "models", cfg.fit.name)
         tables = {
             name: read_table(path).to_pandas()

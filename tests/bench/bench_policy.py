@@ -13,20 +13,14 @@ control ticks (``extract.rate_hz``).
 from __future__ import annotations
 
 import json
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
-from _prepare import ROOT  # the benchmarks run as scripts from their folder
+from _prepare import fitted, fitted_run  # the benchmarks run as scripts from their folder
 
 from lfdpipe.io.artefacts import load_model
 from lfdpipe.io.episode import EpisodeSignals
-from lfdpipe.stages.extract import extract
-from lfdpipe.stages.fit import fit
-from lfdpipe.stages.ingest import ingest
-from lfdpipe.stages.segment import segment
-from lfdpipe.tasks import get_task, load_config
+from lfdpipe.tasks import get_task
 from lfdpipe.tasks.frameskill.reproduce import unseen_scenes
 from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy, ToolObservation
 from lfdpipe.tasks.reactive.runtime import RangeScan, ReactivePolicy
@@ -44,13 +38,7 @@ def _us(seconds: list[float]) -> dict[str, float]:
 
 
 def corridor() -> dict[str, object]:
-    cfg = load_config(ROOT / "configs" / "corridor.toml")
-    with tempfile.TemporaryDirectory() as tmp:
-        run = Path(tmp)
-        ingest(cfg, run)
-        extract(cfg, run)
-        segment(cfg, run)
-        fit(cfg, run)
+    with fitted_run("corridor") as (cfg, run):
         arrays, meta = load_model(run / "models", cfg.fit.name)
         folder = run / "01_ingest"
         logs = [readings_from_episode(cfg.sensor, EpisodeSignals(p.name, p))
@@ -80,14 +68,7 @@ def corridor() -> dict[str, object]:
 
 
 def reach() -> dict[str, object]:
-    cfg = load_config(ROOT / "configs" / "reach.toml")
-    with tempfile.TemporaryDirectory() as tmp:
-        run = Path(tmp)
-        ingest(cfg, run)
-        extract(cfg, run)
-        segment(cfg, run)
-        fit(cfg, run)
-        arrays, meta = load_model(run / "models", cfg.fit.name)
+    cfg, arrays, meta, _ = fitted("reach")
     policy = get_task(cfg.task).policy(cfg, arrays, meta)
     assert isinstance(policy, FrameSkillPolicy)
     frames = {k: v for k, v in unseen_scenes(cfg)[0].pose.items() if k != "world"}

@@ -211,18 +211,26 @@ def test_a_bad_tool_observation_is_refused_with_one_line(reach_run: Path) -> Non
         assert said in str(err.value) and "\n" not in str(err.value), str(err.value)
 
 
-def test_lfd_act_puts_the_policy_beside_the_operator_on_new_corridor_logs(
-    corridor_run: Path, tmp_path: Path, runner: CliRunner
-) -> None:
-    config = str(CONFIGS / "corridor.toml")
-    fresh = tmp_path / "fresh"
+def _new_logs(runner: CliRunner, config: str, base: Path, tmp: Path) -> tuple[Path, list[str]]:
+    """Record 2 new demonstrations (seeds the samples do not use); copy the run.
+
+    Returns the copy and ``lfd act``'s arguments on the new logs.
+    """
+    fresh = tmp / "fresh"
     res = runner.invoke(
         app, ["synth", config, "--demos", "2", "--seed", "300", "--out", str(fresh)]
     )
     assert res.exit_code == 0, res.output
-    run = copy_run(corridor_run, tmp_path / "run")
+    run = copy_run(base, tmp / "run")
+    return run, ["act", config, "--run-dir", str(run), "--input", str(fresh / "initial")]
+
+
+def test_lfd_act_puts_the_policy_beside_the_operator_on_new_corridor_logs(
+    corridor_run: Path, tmp_path: Path, runner: CliRunner
+) -> None:
+    config = str(CONFIGS / "corridor.toml")
+    run, args = _new_logs(runner, config, corridor_run, tmp_path)
     name, version = _reproduced(run)
-    args = ["act", config, "--run-dir", str(run), "--input", str(fresh / "initial")]
     res = runner.invoke(app, [*args, "--model", f"{name}@{version}", "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
@@ -257,15 +265,8 @@ def test_lfd_act_holds_the_operators_reach_against_the_skills_path(
     reach_run: Path, tmp_path: Path, runner: CliRunner
 ) -> None:
     config = str(CONFIGS / "reach.toml")
-    fresh = tmp_path / "fresh"
-    res = runner.invoke(
-        app, ["synth", config, "--demos", "2", "--seed", "300", "--out", str(fresh)]
-    )
-    assert res.exit_code == 0, res.output
-    run = copy_run(reach_run, tmp_path / "run")
-    res = runner.invoke(
-        app, ["act", config, "--run-dir", str(run), "--input", str(fresh / "initial"), "--json"]
-    )
+    run, args = _new_logs(runner, config, reach_run, tmp_path)
+    res = runner.invoke(app, [*args, "--json"])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     rows = pd.read_parquet(run / "08_act" / "decisions.parquet")

@@ -161,8 +161,24 @@ class FrameSkillPolicy:
         """Forget the run: the next :meth:`act` starts a new cycle with its frames."""
         self._cycle: Cycle | None = None
         self._poses: dict[str, np.ndarray] = {}
-        self._t0 = 0.0
+        self._t0: float | None = None
         self._last = -math.inf
+
+    def start(self, frames: Mapping[str, npt.ArrayLike]) -> Cycle:
+        """Start a run for the frames' poses: plan it and return its cycle.
+
+        The run's first :meth:`act` may then leave the frames out; its time is the
+        run's start.
+
+        Raises
+        ------
+        ObservationError
+            A frame missing, of another shape, not finite, or not a unit quaternion.
+        """
+        self.reset()
+        self._poses = self._frame_poses(frames, "the run's frames")
+        self._cycle = self.cycle(self._poses)
+        return self._cycle
 
     def _check(self, obs: ToolObservation) -> tuple[Array, dict[str, np.ndarray] | None]:
         t = obs.t_s
@@ -180,22 +196,24 @@ class FrameSkillPolicy:
                     f"the pose of every frame the skill uses ({', '.join(self.frames)})"
                 )
             return pos, None
+        return pos, self._frame_poses(obs.frames, f"tool observation at t_s {t:.6f}")
+
+    def _frame_poses(self, frames: Mapping[str, npt.ArrayLike], where: str) -> dict[str, Array]:
         poses = {}
         for name in self.frames:
-            if name not in obs.frames:
+            if name not in frames:
                 raise ObservationError(
-                    f"tool observation at t_s {t:.6f}: no pose of frame {name!r}; the skill "
-                    f"uses {', '.join(self.frames)}"
+                    f"{where}: no pose of frame {name!r}; the skill uses {', '.join(self.frames)}"
                 )
-            p = _finite(obs.frames[name], (7,), f"tool observation at t_s {t:.6f}: frame {name}")
+            p = _finite(frames[name], (7,), f"{where}: frame {name}")
             norm = float(np.linalg.norm(p[3:]))
             if abs(norm - 1.0) > 1e-3:
                 raise ObservationError(
-                    f"tool observation at t_s {t:.6f}: frame {name}'s quaternion has norm "
-                    f"{norm:.4f}; expected a unit quaternion [qw, qx, qy, qz]"
+                    f"{where}: frame {name}'s quaternion has norm {norm:.4f}; expected a unit "
+                    "quaternion [qw, qx, qy, qz]"
                 )
             poses[name] = p
-        return pos, poses
+        return poses
 
     def _moved(self, poses: dict[str, np.ndarray]) -> bool:
         tol = self.cfg.reproduce.tolerance_m
@@ -216,13 +234,16 @@ class FrameSkillPolicy:
             missing, of another shape or not finite, a quaternion that is not a unit one.
         """
         pos, poses = self._check(obs)
-        if self._cycle is None:
+        if self._t0 is None:
             self._t0 = float(obs.t_s)
-        if poses is not None and (self._cycle is None or self._moved(poses)):
-            self._cycle, self._poses = self.cycle(poses), poses
-        assert self._cycle is not None
+        cycle = self._cycle
+        if poses is not None and (cycle is None or self._moved(poses)):
+            cycle = self._cycle = self.cycle(poses)
+            self._poses = poses
+        if cycle is None:  # _check refuses a first observation without frames
+            raise ObservationError(f"tool observation at t_s {obs.t_s}: no frames planned for")
         self._last = float(obs.t_s)
-        traj = self._cycle.traj
+        traj = cycle.traj
         n = len(traj.pos)
         tick = int(round((obs.t_s - self._t0) * self.rate_hz))
         now, nxt = min(tick, n - 1), min(tick + 1, n - 1)

@@ -14,12 +14,12 @@ the monitor's warning. The cycle times themselves are listed per log.
 from __future__ import annotations
 
 import math
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
-from lfdpipe.documents import Json
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.report.document import Table
 from lfdpipe.sim.arm_exec import envelope_distance
@@ -28,7 +28,9 @@ from lfdpipe.tasks.frameskill.config import WORLD
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy, ToolObservation
 
-__all__ = ["frameskill_shadow", "SHADOW_COLUMNS"]
+__all__ = [
+    "frameskill_shadow", "SHADOW_COLUMNS", "FrameSkillShadow", "SubtaskShadow", "CycleTimes",
+]  # fmt: skip
 
 #: The columns of ``08_act/decisions.parquet`` for a frame skill.
 SHADOW_COLUMNS = (
@@ -45,21 +47,17 @@ def _episode_rows(policy: FrameSkillPolicy, ep: EpisodeSignals) -> tuple[pd.Data
     ts = feats["timestamp"].to_numpy(dtype=np.float64)
     xyz = feats[["x", "y", "z"]].to_numpy(dtype=np.float64)
     truth = feats["truth"].to_numpy(dtype=object)
-    policy.reset()
-    policy.act(ToolObservation(0.0, xyz[0], poses))  # plans for the log's frames
-    planned = policy.planned
-    assert planned is not None
+    planned = policy.start(poses)  # planned for the log's frames
     skill_s = (len(planned.traj.pos) - 1) / policy.rate_hz
     skill_at = _aligned(ts, truth, planned.traj.label, policy.rate_hz)
     traj = planned.traj
     mean = traj.pos if traj.mean is None else traj.mean
     label = np.asarray(traj.label, dtype=object)
     c = policy.control
-    policy.reset()
     rows = []
     for i in range(len(ts)):
         at = float(skill_at[i])
-        d = policy.act(ToolObservation(at, xyz[i], poses if i == 0 else None))
+        d = policy.act(ToolObservation(at, xyz[i]))
         # the skill's path where it is nearest the operator's tool, in the sub-task the
         # skill is in at that share of the work: the tube the monitor would hold it to
         own = np.flatnonzero(label == d.subtask)
@@ -112,22 +110,51 @@ def _aligned(
     return np.asarray(out, dtype=np.float64)
 
 
+class SubtaskShadow(TypedDict):
+    """The operator's tool against the skill's path in one sub-task."""
+
+    samples: int
+    median_distance_m: float
+    p95_distance_m: float
+    warnings: int
+    subtask_agreement: NotRequired[float]  # where the logs are annotated
+
+
+class CycleTimes(TypedDict):
+    """One log's cycle: the operator's and the skill's (s)."""
+
+    episode: str
+    operator_s: float
+    skill_s: float
+
+
+class FrameSkillShadow(TypedDict):
+    """``shadow.json``'s frame-skill part."""
+
+    episodes: int
+    samples: int
+    per_subtask: dict[str, SubtaskShadow]
+    deviation_warnings: int
+    cycle_times: list[CycleTimes]
+
+
 def frameskill_shadow(policy: FrameSkillPolicy, episodes: list[EpisodeSignals]) -> Shadow:
-    """Run the skill along the episodes; return the ticks, the agreement, the section."""
-    parts, times = [], []
+    """Run the skill along the episodes; return the samples, the agreement, the section."""
+    parts: list[pd.DataFrame] = []
+    times: list[CycleTimes] = []
     for ep in episodes:
         rows, skill_s = _episode_rows(policy, ep)
         parts.append(rows)
-        times.append({"episode": ep.episode_id, "operator_s": round(float(rows["t_s"].iloc[-1]), 3),
-                      "skill_s": round(skill_s, 3)})  # fmt: skip
+        op_s = round(float(rows["t_s"].iloc[-1]), 3)
+        times.append({"episode": ep.episode_id, "operator_s": op_s, "skill_s": round(skill_s, 3)})
     rows = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=SHADOW_COLUMNS)
-    per: dict[str, Json] = {}
+    per: dict[str, SubtaskShadow] = {}
     for sub in policy.meta["subtasks"]:
         own = rows[rows["subtask"] == sub]
         if not len(own):
             continue
         dist = own["distance_m"].to_numpy()
-        entry: dict[str, Json] = {
+        entry: SubtaskShadow = {
             "samples": len(own), "median_distance_m": round(float(np.median(dist)), 4),
             "p95_distance_m": round(float(np.percentile(dist, 95)), 4),
             "warnings": int(own["deviation_warning"].sum()),
@@ -136,24 +163,20 @@ def frameskill_shadow(policy: FrameSkillPolicy, episodes: list[EpisodeSignals]) 
         if len(known):
             entry["subtask_agreement"] = round(float((known["operator_subtask"] == sub).mean()), 4)
         per[sub] = entry
-    summary: dict[str, Json] = {
+    summary: FrameSkillShadow = {
         "episodes": len(episodes), "samples": len(rows), "per_subtask": per,
-        "deviation_warnings": int(rows["deviation_warning"].sum()),
-        "cycle_times": times,  # type: ignore[dict-item]
+        "deviation_warnings": int(rows["deviation_warning"].sum()), "cycle_times": times,
     }  # fmt: skip
     return Shadow(rows, summary, _section(summary))
 
 
-def _section(s: dict[str, Json]) -> list[Table]:
-    per, times = s["per_subtask"], s["cycle_times"]
-    assert isinstance(per, dict) and isinstance(times, list)
+def _section(s: FrameSkillShadow) -> list[Table]:
     rows = []
-    for sub, v in per.items():
-        assert isinstance(v, dict)
+    for sub, v in s["per_subtask"].items():
         agreed = v.get("subtask_agreement")
         rows.append((
             sub, str(v["samples"]), _mm(v["median_distance_m"]), _mm(v["p95_distance_m"]),
-            str(v["warnings"]), "-" if agreed is None else f"{100 * float(agreed):.1f} %",  # type: ignore[arg-type]
+            str(v["warnings"]), "-" if agreed is None else f"{100 * agreed:.1f} %",
         ))  # fmt: skip
     note = (
         f"{s['samples']} samples along {s['episodes']} logs: the operator's tool against the "
@@ -162,12 +185,12 @@ def _section(s: dict[str, Json]) -> list[Table]:
     )
     head = ("sub-task", "samples", "median distance", "p95 distance", "beyond limit",
             "sub-task agreed")  # fmt: skip
-    cycles = [(str(t["episode"]), str(t["operator_s"]), str(t["skill_s"])) for t in times]  # type: ignore[index]
+    cycles = [(t["episode"], str(t["operator_s"]), str(t["skill_s"])) for t in s["cycle_times"]]
     return [
         Table("the operator against the skill's path", head, rows, note),
         Table("cycle times", ("log", "operator's cycle s", "skill's cycle s"), cycles, ""),
     ]
 
 
-def _mm(v: Json) -> str:
-    return "-" if not isinstance(v, (int, float)) or math.isnan(v) else f"{1000 * v:.1f} mm"
+def _mm(v: float) -> str:
+    return "-" if math.isnan(v) else f"{1000 * v:.1f} mm"

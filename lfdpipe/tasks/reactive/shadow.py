@@ -10,11 +10,11 @@ whose command is nearest to the one the operator logged (``"commands"``).
 from __future__ import annotations
 
 import math
+from typing import TypedDict
 
 import numpy as np
 import pandas as pd
 
-from lfdpipe.documents import Json
 from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.report.document import Table
@@ -24,7 +24,9 @@ from lfdpipe.tasks.reactive.features import reactive_features
 from lfdpipe.tasks.reactive.runtime import Odometry, RangeScan, ReactiveDecision, ReactivePolicy
 from lfdpipe.tasks.reactive.sensing import readings_from_episode
 
-__all__ = ["reactive_shadow", "SHADOW_COLUMNS"]
+__all__ = [
+    "reactive_shadow", "SHADOW_COLUMNS", "ReactiveShadow", "ActionAgreement", "Disagreement",
+]  # fmt: skip
 
 #: The columns of ``08_act/decisions.parquet`` for a reactive policy.
 SHADOW_COLUMNS = (
@@ -106,9 +108,42 @@ def _episode_rows(policy: ReactivePolicy, ep: EpisodeSignals) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(SHADOW_COLUMNS))
 
 
-def _stretches(rows: pd.DataFrame) -> list[dict[str, Json]]:
+class ActionAgreement(TypedDict):
+    """How often the policy chose one operator's action, and what it chose instead."""
+
+    decisions: int
+    agreed: int
+    agreement: float
+    policy_chose: dict[str, int]
+
+
+class Disagreement(TypedDict):
+    """A run of decisions where the policy did one thing and the operator another."""
+
+    episode: str
+    from_s: float
+    to_s: float
+    decisions: int
+    operator: str | None
+    policy: str
+
+
+class ReactiveShadow(TypedDict):
+    """``shadow.json``'s reactive part: the agreement, per action, where they part."""
+
+    episodes: int
+    decisions: int
+    operator: str
+    agreement: float
+    per_action: dict[str, ActionAgreement]
+    deviation_warnings: int
+    disagreements: int
+    longest_disagreements: list[Disagreement]
+
+
+def _stretches(rows: pd.DataFrame) -> list[Disagreement]:
     """Return the runs of decisions where the policy and the operator part, longest first."""
-    out: list[dict[str, Json]] = []
+    out: list[Disagreement] = []
     for eid, g in rows.groupby("episode", sort=False):
         off = ~g["agree"].to_numpy()
         t = g["t_s"].to_numpy()
@@ -127,7 +162,7 @@ def _stretches(rows: pd.DataFrame) -> list[dict[str, Json]]:
                 "operator": None if op[i] is None else str(op[i]), "policy": str(act[i]),
             })  # fmt: skip
             i = j + 1
-    out.sort(key=lambda s: (-int(s["decisions"]), str(s["episode"]), float(s["from_s"])))  # type: ignore[arg-type]
+    out.sort(key=lambda s: (-s["decisions"], s["episode"], s["from_s"]))
     return out
 
 
@@ -136,7 +171,7 @@ def reactive_shadow(policy: ReactivePolicy, episodes: list[EpisodeSignals]) -> S
     parts = [_episode_rows(policy, ep) for ep in episodes]
     rows = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=SHADOW_COLUMNS)
     known = rows[rows["operator_action"].notna()]
-    per: dict[str, Json] = {}
+    per: dict[str, ActionAgreement] = {}
     for a in policy.actions:
         own = known[known["operator_action"] == a]
         if len(own):
@@ -148,7 +183,7 @@ def reactive_shadow(policy: ReactivePolicy, episodes: list[EpisodeSignals]) -> S
     stretches = _stretches(known)
     source = "labels" if policy.cfg.actions.source == "labels" else "nearest command"
     agreement = round(float(known["agree"].mean()), 4) if len(known) else math.nan
-    summary: dict[str, Json] = {
+    summary: ReactiveShadow = {
         "episodes": len(episodes), "decisions": len(rows), "operator": source,
         "agreement": agreement, "per_action": per,
         "deviation_warnings": int(rows["deviation_warning"].sum()),
@@ -157,16 +192,12 @@ def reactive_shadow(policy: ReactivePolicy, episodes: list[EpisodeSignals]) -> S
     return Shadow(rows, summary, _section(summary))
 
 
-def _section(s: dict[str, Json]) -> list[Table]:
-    per, longest = s["per_action"], s["longest_disagreements"]
-    assert isinstance(per, dict) and isinstance(longest, list)
-    rows = []
-    for a, v in per.items():
-        assert isinstance(v, dict)
-        chose = v["policy_chose"]
-        assert isinstance(chose, dict)
-        mix = ", ".join(f"{k} {n}" for k, n in chose.items())
-        rows.append((a, str(v["decisions"]), _pct(v["agreement"]), mix))
+def _section(s: ReactiveShadow) -> list[Table]:
+    rows = [
+        (a, str(v["decisions"]), _pct(v["agreement"]),
+         ", ".join(f"{k} {n}" for k, n in v["policy_chose"].items()))
+        for a, v in s["per_action"].items()
+    ]  # fmt: skip
     note = (
         f"{s['decisions']} decisions along {s['episodes']} logs; the policy chose the "
         f"operator's action ({s['operator']}) at {_pct(s['agreement'])} of them, with "
@@ -174,18 +205,15 @@ def _section(s: dict[str, Json]) -> list[Table]:
     )
     head = ("operator's action", "decisions", "policy agreed", "policy chose")
     out = [Table("agreement per action", head, rows, note)]
-    if longest:
-        listed = []
-        for d in longest:
-            assert isinstance(d, dict)
-            listed.append(
-                (str(d["episode"]), str(d["from_s"]), str(d["to_s"]), str(d["operator"]),
-                 str(d["policy"]))
-            )  # fmt: skip
+    listed = [
+        (d["episode"], str(d["from_s"]), str(d["to_s"]), str(d["operator"]), d["policy"])
+        for d in s["longest_disagreements"]
+    ]
+    if listed:
         cols = ("log", "from s", "to s", "operator", "policy")
         out.append(Table("longest disagreements", cols, listed, ""))
     return out
 
 
-def _pct(v: Json) -> str:
-    return "-" if not isinstance(v, (int, float)) or math.isnan(v) else f"{100 * v:.1f} %"
+def _pct(v: float) -> str:
+    return "-" if math.isnan(v) else f"{100 * v:.1f} %"
