@@ -34,7 +34,10 @@ from lfdpipe.policy import (
     model_location,
 )
 from lfdpipe.tasks import load_config
+from lfdpipe.tasks.frameskill.config import FrameSkillConfig
+from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.reproduce import unseen_scenes
+from lfdpipe.tasks.frameskill.shadow import operator_subtasks
 from lfdpipe.tasks.reactive.policy import Classifier, fit_classifier, predict_actions
 from lfdpipe.tasks.reactive.sensing import readings_from_episode
 from tests.conftest import CONFIGS, DATASETS, ROOT, copy_run
@@ -330,3 +333,28 @@ def test_one_query_scores_as_the_batch_does_bit_for_bit(k_max: int) -> None:
         diff = x - arrays["means"]
         want = [d @ np.linalg.solve(c, d) for d, c in zip(diff, arrays["covariances"], strict=True)]
         np.testing.assert_allclose(quad, want, rtol=1e-9)
+
+
+def test_without_an_annotation_the_rules_cut_the_operators_sub_tasks(reach_run: Path) -> None:
+    cfg = load_config(CONFIGS / "reach.toml")
+    assert isinstance(cfg, FrameSkillConfig)
+    segmented = pd.read_parquet(reach_run / "03_segment" / "features.parquet").merge(
+        pd.read_parquet(reach_run / "01_ingest" / "episodes.parquet")[
+            ["episode_index", "episode_id"]
+        ]
+    )
+    for folder in sorted((reach_run / "01_ingest").iterdir())[:3]:
+        if not folder.is_dir():
+            continue
+        feats, _, frames = frameskill_features(
+            cfg.extract, cfg.skill, EpisodeSignals(folder.name, folder)
+        )
+        truth, source = operator_subtasks(cfg, feats, frames, folder.name)
+        assert source == "annotation"
+        cut, source = operator_subtasks(cfg, feats.assign(truth=None), frames, folder.name)
+        # the rules exactly as lfd segment cut this demonstration
+        assert source == "rules"
+        assert list(cut) == list(segmented[segmented["episode_id"] == folder.name]["segment"])
+        # a path that stops halfway: no sub-tasks, the whole cycle stands in
+        half = feats.iloc[: len(feats) // 3].assign(truth=None)
+        assert operator_subtasks(cfg, half, frames, folder.name)[1] == "none"

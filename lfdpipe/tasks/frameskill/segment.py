@@ -35,7 +35,9 @@ from lfdpipe.signal.smooth import smooth
 from lfdpipe.tasks.base import Segmentation
 from lfdpipe.tasks.frameskill.config import FrameSkillSegment, Skill, Subtask
 
-__all__ = ["segment_frameskill", "target_position", "path_ends", "RULE_FUNCTIONS"]
+__all__ = [
+    "segment_frameskill", "subtask_ends", "target_position", "path_ends", "RULE_FUNCTIONS",
+]  # fmt: skip
 
 
 def target_position(pose: np.ndarray, offset: tuple[float, float, float]) -> np.ndarray:
@@ -136,10 +138,19 @@ def _never(name: str, sub: Subtask, span: _Span, goal: np.ndarray, eid: str) -> 
     )
 
 
-def _ends(
+def subtask_ends(
     skill: Skill, cutoff: float, rate_hz: float, g: pd.DataFrame, poses: dict[str, np.ndarray],
     eid: str,
 ) -> list[int]:  # fmt: skip
+    """Return the last sample of every sub-task of one episode's rows ``g``, cut by its rule.
+
+    The tool path low-passed at ``cutoff`` Hz, the targets in the frames' ``poses``.
+
+    Raises
+    ------
+    InputError
+        Naming the episode ``eid`` and the sub-task whose rule never fires.
+    """
     xyz, speed = _tool_path(cutoff, rate_hz, g)
     start = 0
     ends = []
@@ -230,7 +241,7 @@ def segment_frameskill(
             str(p): fr.loc[p, ["x", "y", "z", "qw", "qx", "qy", "qz"]].to_numpy(dtype=np.float64)
             for p in fr.index
         }
-        ends = _ends(skill, seg.cutoff_hz, rate_hz, g, poses, eid)
+        ends = subtask_ends(skill, seg.cutoff_hz, rate_hz, g, poses, eid)
         t = g["timestamp"].to_numpy(dtype=np.float64)
         start = 0
         lab = np.full(len(g), None, dtype=object)

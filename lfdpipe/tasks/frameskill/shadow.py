@@ -4,11 +4,12 @@ Each log's tool pose on the common clock and its frames (``lfd extract``'s) go t
 :class:`~.runtime.FrameSkillPolicy`, planned for the log's frames. The skill and the
 operator take their own time (the skill retimed for the arm, the operator at a
 person's pace), so the two are compared at the same share of the work: of each
-sub-task where the log is annotated with them (``/annotation``), else of the cycle. Per
-sample: the skill's sub-task there (beside the operator's, where annotated) and the
-operator's tool against the skill's path in that sub-task - the distance to its nearest
-point, in m and as the monitor's Mahalanobis distance under its GMR covariance, with
-the monitor's warning. The cycle times themselves are listed per log.
+sub-task - the log's annotation (``/annotation``) where it names them all, else the
+sub-tasks' rules cut the operator's path as ``lfd segment`` does - or, where neither
+gives them all, of the cycle. Per sample: the skill's sub-task there (beside the
+operator's) and the operator's tool against the skill's path in that sub-task - the
+distance to its nearest point, in m and as the monitor's Mahalanobis distance under its
+GMR covariance, with the monitor's warning. The cycle times are listed per log.
 """
 
 from __future__ import annotations
@@ -20,16 +21,19 @@ import numpy as np
 import numpy.typing as npt
 import pandas as pd
 
+from lfdpipe.errors import InputError
 from lfdpipe.io.episode import EpisodeSignals
 from lfdpipe.report.document import Table
 from lfdpipe.sim.arm_exec import envelope_distance
 from lfdpipe.tasks.base import Shadow
-from lfdpipe.tasks.frameskill.config import WORLD
+from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.features import frameskill_features
 from lfdpipe.tasks.frameskill.runtime import FrameSkillPolicy, ToolObservation
+from lfdpipe.tasks.frameskill.segment import subtask_ends
 
 __all__ = [
-    "frameskill_shadow", "SHADOW_COLUMNS", "FrameSkillShadow", "SubtaskShadow", "CycleTimes",
+    "frameskill_shadow", "operator_subtasks", "SHADOW_COLUMNS", "FrameSkillShadow",
+    "SubtaskShadow", "CycleTimes",
 ]  # fmt: skip
 
 #: The columns of ``08_act/decisions.parquet`` for a frame skill.
@@ -40,13 +44,42 @@ SHADOW_COLUMNS = (
 )  # fmt: skip
 
 
-def _episode_rows(policy: FrameSkillPolicy, ep: EpisodeSignals) -> tuple[pd.DataFrame, float]:
+def operator_subtasks(
+    cfg: FrameSkillConfig, feats: pd.DataFrame, frames: dict[str, np.ndarray], eid: str
+) -> tuple[np.ndarray, str]:
+    """Return the operator's sub-task at every sample and where it comes from.
+
+    The log's annotation when it names every sub-task (``"annotation"``); else the
+    sub-tasks' rules, cutting the path exactly as ``lfd segment`` does (``"rules"``: the
+    rest after the last one is labelled with it); else none (``"none"``: a rule that
+    does not fire in the log).
+    """
+    names = list(cfg.skill.subtasks)
+    truth = feats["truth"].to_numpy(dtype=object)
+    if {x for x in truth if x is not None} == set(names):
+        return truth, "annotation"
+    labels = np.full(len(feats), None, dtype=object)
+    try:
+        ends = subtask_ends(
+            cfg.skill, cfg.segment.cutoff_hz, cfg.extract.rate_hz, feats, frames, eid
+        )
+    except InputError:
+        return labels, "none"
+    start = 0
+    for name, end in zip(names, ends, strict=True):
+        labels[start : end + 1] = name
+        start = end + 1
+    labels[start:] = names[-1]
+    return labels, "rules"
+
+
+def _episode_rows(policy: FrameSkillPolicy, ep: EpisodeSignals) -> tuple[pd.DataFrame, float, str]:
     cfg = policy.cfg
     feats, _, frames = frameskill_features(cfg.extract, cfg.skill, ep)
     poses = {k: v for k, v in frames.items() if k != WORLD}
     ts = feats["timestamp"].to_numpy(dtype=np.float64)
     xyz = feats[["x", "y", "z"]].to_numpy(dtype=np.float64)
-    truth = feats["truth"].to_numpy(dtype=object)
+    truth, source = operator_subtasks(cfg, feats, frames, ep.episode_id)
     planned = policy.start(poses)  # planned for the log's frames
     skill_s = (len(planned.traj.pos) - 1) / policy.rate_hz
     skill_at = _aligned(ts, truth, planned.traj.label, policy.rate_hz)
@@ -73,7 +106,7 @@ def _episode_rows(policy: FrameSkillPolicy, ep: EpisodeSignals) -> tuple[pd.Data
             "distance_m": dist, "mahalanobis": m,
             "deviation_warning": bool(m > c.deviation_limit and dist > c.min_deviation_m),
         })  # fmt: skip
-    return pd.DataFrame(rows, columns=list(SHADOW_COLUMNS)), skill_s
+    return pd.DataFrame(rows, columns=list(SHADOW_COLUMNS)), skill_s, source
 
 
 def _spans(labels: npt.ArrayLike, t: np.ndarray) -> dict[str, tuple[float, float]]:
@@ -91,8 +124,9 @@ def _aligned(
 ) -> np.ndarray:
     """Return, per operator sample, the skill's time at the same share of the work.
 
-    With every sub-task annotated in the log: the same share of that sub-task (each
-    runs from its first to its last sample); else of the whole cycle.
+    With the operator's every sub-task known (``truth``: annotated or cut by the rules):
+    the same share of that sub-task (each from its first to its last sample); else of
+    the whole cycle.
     """
     t_skill = np.arange(len(skill_labels)) / rate_hz
     mine, theirs = _spans(skill_labels, t_skill), _spans(truth, ts)
@@ -121,11 +155,12 @@ class SubtaskShadow(TypedDict):
 
 
 class CycleTimes(TypedDict):
-    """One log's cycle: the operator's and the skill's (s)."""
+    """One log's cycle: the operator's and the skill's (s), where its sub-tasks came from."""
 
     episode: str
     operator_s: float
     skill_s: float
+    subtasks_from: str  # the log's annotation, the sub-tasks' rules, or none
 
 
 class FrameSkillShadow(TypedDict):
@@ -143,10 +178,13 @@ def frameskill_shadow(policy: FrameSkillPolicy, episodes: list[EpisodeSignals]) 
     parts: list[pd.DataFrame] = []
     times: list[CycleTimes] = []
     for ep in episodes:
-        rows, skill_s = _episode_rows(policy, ep)
+        rows, skill_s, source = _episode_rows(policy, ep)
         parts.append(rows)
         op_s = round(float(rows["t_s"].iloc[-1]), 3)
-        times.append({"episode": ep.episode_id, "operator_s": op_s, "skill_s": round(skill_s, 3)})
+        times.append({
+            "episode": ep.episode_id, "operator_s": op_s, "skill_s": round(skill_s, 3),
+            "subtasks_from": source,
+        })  # fmt: skip
     rows = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=SHADOW_COLUMNS)
     per: dict[str, SubtaskShadow] = {}
     for sub in policy.meta["subtasks"]:
@@ -185,10 +223,14 @@ def _section(s: FrameSkillShadow) -> list[Table]:
     )
     head = ("sub-task", "samples", "median distance", "p95 distance", "beyond limit",
             "sub-task agreed")  # fmt: skip
-    cycles = [(t["episode"], str(t["operator_s"]), str(t["skill_s"])) for t in s["cycle_times"]]
+    cycles = [
+        (t["episode"], str(t["operator_s"]), str(t["skill_s"]), t["subtasks_from"])
+        for t in s["cycle_times"]
+    ]
+    cols = ("log", "operator's cycle s", "skill's cycle s", "operator's sub-tasks from")
     return [
         Table("the operator against the skill's path", head, rows, note),
-        Table("cycle times", ("log", "operator's cycle s", "skill's cycle s"), cycles, ""),
+        Table("cycle times", cols, cycles, ""),
     ]
 
 
