@@ -440,6 +440,10 @@ def ingest(
 
 
 ForceOpt = Annotated[bool, typer.Option("--force", help="Rerun even if up to date.")]
+ModelOpt = Annotated[
+    str | None,
+    typer.Option(metavar="NAME[@V]", help="The model version (default: the one the config fits)."),
+]
 
 
 @app.command()
@@ -672,12 +676,7 @@ def export_lerobot(
 def reproduce(
     config: ConfigArg,
     run_dir: RunDirOpt = None,
-    model: Annotated[
-        str | None,
-        typer.Option(
-            metavar="NAME[@V]", help="The model version (default: the one the config fits)."
-        ),
-    ] = None,
+    model: ModelOpt = None,
     force: ForceOpt = False,
     gui: Annotated[bool, typer.Option("--gui", help="Open the PyBullet window to watch.")] = False,
     set_: SetOpt = None,
@@ -838,12 +837,7 @@ def act(
             callback=_absolute,
         ),
     ],
-    model: Annotated[
-        str | None,
-        typer.Option(
-            metavar="NAME[@V]", help="The model version (default: the one the config fits)."
-        ),
-    ] = None,
+    model: ModelOpt = None,
     run_dir: RunDirOpt = None,
     force: ForceOpt = False,
     set_: SetOpt = None,

@@ -72,7 +72,11 @@ def shadow_tables(run_dir: Path) -> list[Table]:
 
 def plan(cfg: Config, run_dir: Path, model: str | None, input_path: Path) -> StagePlan:
     """Return the stage folder, input records and config this stage would run with."""
-    name, version, found = _model(cfg, run_dir, model)
+    return _plan(cfg, run_dir, _model(cfg, run_dir, model), input_path)
+
+
+def _plan(cfg: Config, run_dir: Path, model: tuple[str, int, Path], input_path: Path) -> StagePlan:
+    name, version, found = model
     logs = ingest_stage.plan(cfg, run_dir / STAGE_DIR / "_logs", input_path)
     inputs = [file_record(found, run_dir), *logs.inputs]
     config: dict[str, Any] = {"task": cfg.task, "model": f"{name}@{version}"}
@@ -104,8 +108,9 @@ def act(
     """
     if not input_path.exists():
         raise InputError(f"{input_path}: no such file or folder (lfd act --input: the logs)")
-    the_plan = plan(cfg, run_dir, model, input_path)
-    name, version, _ = _model(cfg, run_dir, model)
+    found = _model(cfg, run_dir, model)  # once: finding the config's fit hashes its data
+    the_plan = _plan(cfg, run_dir, found, input_path)
+    name, version, _ = found
     task = get_task(cfg.task)
 
     def build(tmp: Path) -> dict[str, object]:

@@ -34,6 +34,7 @@ from lfdpipe.sim.arm_exec import Trajectory, envelope_distance
 from lfdpipe.sim.retime import joint_path
 from lfdpipe.tasks.frameskill.config import WORLD, FrameSkillConfig
 from lfdpipe.tasks.frameskill.cycles import Cycle, retime_cycle, retimings
+from lfdpipe.tasks.frameskill.features import IDENTITY
 from lfdpipe.tasks.frameskill.fit import FrameSkillMeta
 from lfdpipe.tasks.frameskill.plan import plan_skill
 from lfdpipe.tasks.frameskill.scenes import Scene
@@ -132,8 +133,7 @@ class FrameSkillPolicy:
 
     def plan(self, poses: Mapping[str, np.ndarray], world_only: bool = False) -> Trajectory:
         """Return the skill's TP-GMR plan for the frames' poses (``world_only``: plain GMR)."""
-        full = {WORLD: np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), **poses}
-        return tabletop_plan(self.cfg, self.arrays, self.meta, full, world_only)
+        return tabletop_plan(self.cfg, self.arrays, self.meta, _with_world(poses), world_only)
 
     def cycle(self, poses: Mapping[str, np.ndarray]) -> Cycle:
         """Return the plan timed as the closed loop times it in that placement.
@@ -146,8 +146,8 @@ class FrameSkillPolicy:
         plan = Cycle(self.plan(poses))
         if r.timing != "time_optimal":
             return plan
-        full = {WORLD: np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]), **poses}
-        path = placement_joint_path(self.cfg, Scene("policy", "deployment", full), plan)
+        scene: Scene[None] = Scene("policy", "deployment", _with_world(poses))
+        path = placement_joint_path(self.cfg, scene, plan)
         urdf = str(resolve_urdf(self.cfg.robot.urdf, Path(self.cfg.source).parent))
         (rt,) = retimings(r, [plan.traj], [path], urdf, self.rate_hz, [plan.extra])
         return retime_cycle(rt)
@@ -261,6 +261,11 @@ class FrameSkillPolicy:
             covariance=np.array(cov), expected_m=ref[now].copy(), mahalanobis=dist,
             deviation_warning=warn, done=tick + 1 >= n,
         )  # fmt: skip
+
+
+def _with_world(poses: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Return the frames' poses with the world frame (the identity) among them."""
+    return {WORLD: IDENTITY, **poses}
 
 
 def _finite(v: npt.ArrayLike, shape: tuple[int, ...], what: str) -> Array:
